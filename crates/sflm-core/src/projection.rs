@@ -1,0 +1,295 @@
+//! The projection matcher: the paper's Structure from Linear Motion (§3.5).
+//!
+//! A vertical band of frame A is cut into horizontal strips (16 px tall, every 4 px); each strip
+//! is projected to a 1-D signal by column sums (kept as integer sums, never rounded means);
+//! windows of 16 samples every 4 px are compared with the same strip of frame B shifted by each
+//! candidate `d` in the direction of motion; the cost is the mean absolute error and the shift is
+//! its argmin.
+//!
+//! The work is organised so that nothing is summed twice: the frame is first summed in row
+//! blocks of `gcd(strip_height, strip_stride)` rows, so each strip is a few additions of row
+//! blocks, and frame B's projection is stored reversed for leftward motion, so that the
+//! candidate shifts of one column are adjacent in memory and the SIMD kernel takes 16 of them at
+//! once.
+
+use crate::image::{LumaView, check_same_size};
+use crate::median::{MedianScratch, median3x3};
+use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
+use crate::select::Selector;
+use crate::shiftmap::{GridGeometry, ShiftMap};
+use crate::simd::CpuLevel;
+use crate::{Direction, Error, Matcher, kernels};
+
+/// Where a projection match reads in a frame of a given size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProjectionLayout {
+    /// Band columns of frame A, `x0..x1`.
+    pub band: (usize, usize),
+    /// Columns of frame B the search reads.
+    pub b_cols: (usize, usize),
+    /// Number of strips.
+    pub strips: usize,
+    /// Number of windows per strip.
+    pub windows: usize,
+}
+
+/// The paper's 1-D projection matcher, with its reusable buffers.
+///
+/// ```
+/// use sflm_core::{LumaView, Matcher, MatchConfig, ProjectionMatcher, ProjectionParams, ShiftMap};
+/// // A random texture moving 5 px leftward between frames.
+/// let (w, h) = (120, 40);
+/// let tex: Vec<u8> = (0..(w + 5) * h).map(|i| ((i * 2654435761usize) >> 13) as u8).collect();
+/// let crop = |off: usize| -> Vec<u8> {
+///     (0..h).flat_map(|y| tex[y * (w + 5) + off..y * (w + 5) + off + w].to_vec()).collect()
+/// };
+/// let (a, b) = (crop(0), crop(5)); // A(x) = B(x - 5): content moved 5 px to the left
+/// let config = MatchConfig {
+///     search: "0..15".parse()?,
+///     band: sflm_core::Band { x0_px: None, width_px: 64 },
+///     ..MatchConfig::default()
+/// };
+/// let mut matcher = ProjectionMatcher::new(ProjectionParams::default(), config)?;
+/// let mut map = ShiftMap::new();
+/// matcher.match_pair(&LumaView::new(&a, w, h)?, &LumaView::new(&b, w, h)?, &mut map)?;
+/// assert!(map.cells().iter().all(|c| c.shift_px == 5.0));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct ProjectionMatcher {
+    params: ProjectionParams,
+    config: MatchConfig,
+    scratch: Scratch,
+    median: MedianScratch,
+}
+
+/// Buffers reused from pair to pair.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Row-block column sums of frame A over the band (plus one column for the texture).
+    blocks_a: Vec<u16>,
+    /// Row-block column sums of frame B over the searched columns, reversed when leftward.
+    blocks_b: Vec<u16>,
+    /// One strip's projection of A.
+    strip_a: Vec<u16>,
+    /// One strip's projection of B, padded for the vector loads.
+    strip_b: Vec<u16>,
+    /// Prefix sums of |ΔA| along the strip (texture).
+    texture_prefix: Vec<u32>,
+    /// Costs of one strip, `windows × lanes`.
+    costs16: Vec<u16>,
+    costs32: Vec<u32>,
+    /// Per-block partial sums of the SIMD kernel.
+    partial: Vec<u16>,
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 { a } else { gcd(b, a % b) }
+}
+
+/// Candidate lanes rounded up to the SIMD width.
+pub(crate) fn padded_lanes(n: usize) -> usize {
+    n.div_ceil(16) * 16
+}
+
+impl ProjectionMatcher {
+    /// A matcher for `params` and `config`; sizes that cannot work in any frame are refused here,
+    /// the rest when a frame size is known.
+    pub fn new(params: ProjectionParams, config: MatchConfig) -> Result<Self, Error> {
+        check_param("strip_height", params.strip_height, 1, MAX_STRIP_HEIGHT)?;
+        check_param("strip_stride", params.strip_stride, 1, usize::MAX)?;
+        check_param("window", params.window, 1, usize::MAX)?;
+        check_param("window_stride", params.window_stride, 1, usize::MAX)?;
+        if let Some(c) = config.refine.confidence {
+            check_finite("min_texture", c.min_texture, 0.0, f32::MAX)?;
+            check_finite("max_uniqueness_ratio", c.max_uniqueness_ratio, 0.0, 1.0)?;
+        }
+        Ok(Self { params, config, scratch: Scratch::default(), median: MedianScratch::default() })
+    }
+
+    /// The strip and window sizes.
+    pub fn params(&self) -> &ProjectionParams {
+        &self.params
+    }
+
+    /// Where a match reads in a `width × height` frame, or why it cannot.
+    pub fn layout(&self, width: usize, height: usize) -> Result<ProjectionLayout, Error> {
+        let p = &self.params;
+        check_param("strip_height", p.strip_height, 1, height)?;
+        let (x0, x1) = self.config.band.resolve(width)?;
+        check_param("window", p.window, 1, x1 - x0)?;
+        let b_cols = b_columns(x0, x1, width, self.config.search, self.config.direction, 0)?;
+        Ok(ProjectionLayout {
+            band: (x0, x1),
+            b_cols,
+            strips: (height - p.strip_height) / p.strip_stride + 1,
+            windows: (x1 - x0 - p.window) / p.window_stride + 1,
+        })
+    }
+
+    /// Whether the 16-bit SIMD kernel can hold this configuration's costs exactly.
+    fn fits_u16(&self) -> bool {
+        self.params.strip_height * self.params.window * 255 < u16::MAX as usize
+    }
+}
+
+fn check_finite(name: &'static str, v: f32, min: f32, max: f32) -> Result<(), Error> {
+    if !(v.is_finite() && v >= min && v <= max) {
+        return Err(Error::Parameter { name, value: v as f64, min: min as f64, max: max as f64 });
+    }
+    Ok(())
+}
+
+/// Sums `rows` rows starting at `y0` over columns `x0..x1` into `out` (in order, or reversed).
+fn sum_rows(view: &LumaView<'_>, y0: usize, rows: usize, x0: usize, x1: usize, reversed: bool, out: &mut [u16]) {
+    out.fill(0);
+    for y in y0..y0 + rows {
+        let row = &view.row(y)[x0..x1];
+        if reversed {
+            for (o, &p) in out.iter_mut().zip(row.iter().rev()) {
+                *o += p as u16;
+            }
+        } else {
+            for (o, &p) in out.iter_mut().zip(row) {
+                *o += p as u16;
+            }
+        }
+    }
+}
+
+/// Adds `count` consecutive row blocks of `len` values, starting at block `first`, into `out`.
+fn sum_blocks(blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
+    out[..len].copy_from_slice(&blocks[first * len..(first + 1) * len]);
+    for b in first + 1..first + count {
+        for (o, &v) in out[..len].iter_mut().zip(&blocks[b * len..(b + 1) * len]) {
+            *o += v;
+        }
+    }
+}
+
+impl Matcher for ProjectionMatcher {
+    fn grid(&self, width: usize, height: usize) -> Result<GridGeometry, Error> {
+        let l = self.layout(width, height)?;
+        let p = &self.params;
+        Ok(GridGeometry {
+            cols: l.windows,
+            rows: l.strips,
+            first_x_px: l.band.0 as f32 + p.window as f32 / 2.0,
+            first_y_px: p.strip_height as f32 / 2.0,
+            pitch_x_px: p.window_stride as f32,
+            pitch_y_px: p.strip_stride as f32,
+            footprint_w_px: p.window as f32,
+            footprint_h_px: p.strip_height as f32,
+        })
+    }
+
+    fn config(&self) -> &MatchConfig {
+        &self.config
+    }
+
+    fn set_search(&mut self, search: SearchRange) {
+        self.config.search = search;
+    }
+
+    fn match_pair(&mut self, a: &LumaView<'_>, b: &LumaView<'_>, out: &mut ShiftMap) -> Result<(), Error> {
+        check_same_size(a, b)?;
+        let (width, height) = (a.width(), a.height());
+        let layout = self.layout(width, height)?;
+        let geometry = self.grid(width, height)?;
+        out.reset(geometry);
+
+        let p = self.params;
+        let config = self.config;
+        let (x0, x1) = layout.band;
+        let band = x1 - x0;
+        let n = config.search.len();
+        let lanes = padded_lanes(n);
+        let rb = gcd(p.strip_height, p.strip_stride);
+        let blocks_per_strip = p.strip_height / rb;
+        let block_step = p.strip_stride / rb;
+        let n_blocks = (layout.strips - 1) * block_step + blocks_per_strip;
+        // One column past the band, when the frame has it, for the texture of the last window.
+        let a_len = if x1 < width { band + 1 } else { band };
+        let (bx0, bx1) = layout.b_cols;
+        let b_len = bx1 - bx0;
+        let reversed = config.direction == Direction::Leftward;
+        let selector = Selector::new(&config, p.strip_height * p.window);
+        let want_texture = config.refine.confidence.is_some();
+        let cpu = config.cpu.clamp_to_supported();
+        let simd = cpu == CpuLevel::Avx2 && self.fits_u16();
+
+        let s = &mut self.scratch;
+        s.blocks_a.resize(n_blocks * a_len, 0);
+        s.blocks_b.resize(n_blocks * b_len, 0);
+        for blk in 0..n_blocks {
+            sum_rows(a, blk * rb, rb, x0, x0 + a_len, false, &mut s.blocks_a[blk * a_len..(blk + 1) * a_len]);
+            sum_rows(b, blk * rb, rb, bx0, bx1, reversed, &mut s.blocks_b[blk * b_len..(blk + 1) * b_len]);
+        }
+        s.strip_a.resize(a_len, 0);
+        // Vector loads read up to `lanes - n` values past the last real shift: keep them zero.
+        s.strip_b.resize(b_len + lanes - n, 0);
+        s.strip_b[b_len..].fill(0);
+        s.texture_prefix.resize(band + 1, 0);
+
+        let windows = layout.windows;
+        for strip in 0..layout.strips {
+            let first = strip * block_step;
+            sum_blocks(&s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
+            sum_blocks(&s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
+            if want_texture {
+                s.texture_prefix[0] = 0;
+                for i in 0..band {
+                    let d = if i + 1 < a_len { s.strip_a[i + 1].abs_diff(s.strip_a[i]) } else { 0 };
+                    s.texture_prefix[i + 1] = s.texture_prefix[i] + d as u32;
+                }
+            }
+            let texture = |w: usize| {
+                if want_texture {
+                    let q = w * p.window_stride;
+                    s.texture_prefix[q + p.window] - s.texture_prefix[q]
+                } else {
+                    0
+                }
+            };
+            let cells = &mut out.cells_mut()[strip * windows..(strip + 1) * windows];
+            if simd {
+                s.costs16.resize(windows * lanes, 0);
+                s.partial.resize((band / gcd(p.window, p.window_stride)) * 16, 0);
+                kernels::projection_costs_u16(
+                    cpu,
+                    &s.strip_a[..band],
+                    &s.strip_b,
+                    reversed,
+                    n,
+                    p.window,
+                    p.window_stride,
+                    windows,
+                    &mut s.partial,
+                    &mut s.costs16,
+                );
+                for (w, cell) in cells.iter_mut().enumerate() {
+                    *cell = kernels::select_u16(cpu, &selector, &mut s.costs16[w * lanes..(w + 1) * lanes], texture(w));
+                }
+            } else {
+                s.costs32.resize(windows * n, 0);
+                kernels::projection_costs_scalar(
+                    &s.strip_a[..band],
+                    &s.strip_b,
+                    reversed,
+                    n,
+                    p.window,
+                    p.window_stride,
+                    windows,
+                    &mut s.costs32,
+                );
+                for (w, cell) in cells.iter_mut().enumerate() {
+                    *cell = selector.select_scalar(&s.costs32[w * n..(w + 1) * n], texture(w));
+                }
+            }
+        }
+        if config.refine.median {
+            median3x3(out.cells_mut(), geometry.cols, geometry.rows, &mut self.median);
+        }
+        Ok(())
+    }
+}

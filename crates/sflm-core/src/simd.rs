@@ -1,0 +1,56 @@
+//! Run-time choice of the kernels' instruction set.
+//!
+//! The scalar kernels are the specification; the SIMD ones must give bit-identical
+//! shift maps (see the equivalence tests). The best level this CPU supports is detected
+//! once; the environment variable `SFLM_CPU=scalar` lowers it (`SFLM_CPU=avx2` asks for
+//! AVX2 and falls back to scalar where the CPU lacks it).
+
+use std::sync::OnceLock;
+
+/// Instruction set used by the matching kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[non_exhaustive]
+pub enum CpuLevel {
+    /// Portable Rust, the specification.
+    Scalar,
+    /// x86-64 AVX2.
+    Avx2,
+}
+
+impl CpuLevel {
+    /// The best level this CPU supports, lowered by `SFLM_CPU` (detected once, then cached).
+    pub fn detect() -> Self {
+        static LEVEL: OnceLock<CpuLevel> = OnceLock::new();
+        *LEVEL.get_or_init(|| {
+            let best = Self::best_supported();
+            match std::env::var("SFLM_CPU").as_deref() {
+                Ok("scalar") => CpuLevel::Scalar,
+                _ => best,
+            }
+        })
+    }
+
+    /// The best level this CPU supports, ignoring `SFLM_CPU`.
+    pub fn best_supported() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return CpuLevel::Avx2;
+            }
+        }
+        CpuLevel::Scalar
+    }
+
+    /// This level if the CPU supports it, else the best it does.
+    pub fn clamp_to_supported(self) -> Self {
+        self.min(Self::best_supported())
+    }
+
+    /// Name for logs and benchmarks.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CpuLevel::Scalar => "scalar",
+            CpuLevel::Avx2 => "avx2",
+        }
+    }
+}

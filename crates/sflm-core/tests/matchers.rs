@@ -1,0 +1,473 @@
+//! Integration tests of the matchers: known shifts, an exhaustive reference, SIMD equivalence.
+
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use sflm_core::{
+    Band, BlockMatcher, BlockParams, CellStatus, Confidence, CpuLevel, Direction, Error, LumaView, MatchConfig,
+    Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
+};
+
+/// A smooth random texture (box-blurred noise, contrast-stretched), `w × h`, seeded.
+fn texture(w: usize, h: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let noise: Vec<f32> = (0..w * h).map(|_| rng.r#gen::<f32>()).collect();
+    let mut out = vec![0f32; w * h];
+    let r = 2i64;
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            let mut s = 0.0;
+            let mut k = 0.0;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if xx >= 0 && yy >= 0 && xx < w as i64 && yy < h as i64 {
+                        s += noise[(yy as usize) * w + xx as usize];
+                        k += 1.0;
+                    }
+                }
+            }
+            out[y as usize * w + x as usize] = s / k;
+        }
+    }
+    let (lo, hi) = out.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+    out.iter().map(|v| (v - lo) / (hi - lo) * 235.0 + 10.0).collect()
+}
+
+/// Samples a `tw`-wide texture at column `x + offset` (linear interpolation), row `y`.
+fn sample(tex: &[f32], tw: usize, x: f32, y: usize) -> f32 {
+    let x0 = x.floor() as usize;
+    let f = x - x0 as f32;
+    tex[y * tw + x0] * (1.0 - f) + tex[y * tw + x0 + 1] * f
+}
+
+/// A pair moving `shift` px in `direction`: A(x) = B(x − d) for leftward.
+fn shifted_pair(w: usize, h: usize, shift: f32, direction: Direction, seed: u64) -> (Vec<u8>, Vec<u8>) {
+    let margin = shift.ceil() as usize + 2;
+    let tw = w + 2 * margin;
+    let tex = texture(tw, h, seed);
+    let q = |v: f32| v.round().clamp(0.0, 255.0) as u8;
+    let mut a = vec![0u8; w * h];
+    let mut b = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let base = (x + margin) as f32;
+            b[y * w + x] = q(sample(&tex, tw, base, y));
+            let ax = match direction {
+                Direction::Leftward => base - shift,
+                _ => base + shift,
+            };
+            a[y * w + x] = q(sample(&tex, tw, ax, y));
+        }
+    }
+    // Content of A at x is content of B at x - d (leftward): A(x) = T(x - d + m), B(x - d) = T(x - d + m).
+    (a, b)
+}
+
+fn run(m: &mut dyn Matcher, a: &[u8], b: &[u8], w: usize, h: usize) -> Result<ShiftMap, Error> {
+    let mut map = ShiftMap::new();
+    m.match_pair(&LumaView::new(a, w, h)?, &LumaView::new(b, w, h)?, &mut map)?;
+    Ok(map)
+}
+
+fn improved() -> Refinements {
+    Refinements {
+        subpixel: true,
+        confidence: Some(Confidence { min_texture: 1.0, max_uniqueness_ratio: 0.9 }),
+        median: true,
+    }
+}
+
+fn config(search: (usize, usize), direction: Direction, band: usize, refine: Refinements, cpu: CpuLevel) -> MatchConfig {
+    MatchConfig {
+        search: SearchRange::new(search.0, search.1).unwrap(),
+        direction,
+        band: Band { x0_px: None, width_px: band },
+        refine,
+        cpu,
+    }
+}
+
+fn cpus() -> Vec<CpuLevel> {
+    let mut v = vec![CpuLevel::Scalar];
+    if CpuLevel::best_supported() > CpuLevel::Scalar {
+        v.push(CpuLevel::best_supported());
+    }
+    v
+}
+
+mod known_shift {
+    use super::*;
+
+    #[test]
+    fn integer_shift_is_found_on_every_cell() {
+        for cpu in cpus() {
+            for direction in [Direction::Leftward, Direction::Rightward] {
+                let (w, h) = (480, 96);
+                let (a, b) = shifted_pair(w, h, 23.0, direction, 1);
+                let c = config((0, 63), direction, 200, Refinements::paper(), cpu);
+                let mut proj = ProjectionMatcher::new(ProjectionParams::default(), c).unwrap();
+                let map = run(&mut proj, &a, &b, w, h).unwrap();
+                assert!(map.cells().iter().all(|c| c.shift_px == 23.0), "{cpu:?} {direction:?} projection");
+                let mut block = BlockMatcher::new(BlockParams::default(), c).unwrap();
+                let map = run(&mut block, &a, &b, w, h).unwrap();
+                assert!(map.cells().iter().all(|c| c.shift_px == 23.0), "{cpu:?} {direction:?} block");
+            }
+        }
+    }
+
+    #[test]
+    fn subpixel_shift_is_found_within_a_quarter_pixel() {
+        for cpu in cpus() {
+            for shift in [10.3f32, 17.5, 30.8] {
+                let (w, h) = (480, 96);
+                let (a, b) = shifted_pair(w, h, shift, Direction::Leftward, 2);
+                let c = config((0, 63), Direction::Leftward, 200, improved(), cpu);
+                for matcher in [
+                    Box::new(ProjectionMatcher::new(ProjectionParams::default(), c).unwrap()) as Box<dyn Matcher>,
+                    Box::new(BlockMatcher::new(BlockParams::default(), c).unwrap()),
+                ] {
+                    let mut matcher = matcher;
+                    let map = run(matcher.as_mut(), &a, &b, w, h).unwrap();
+                    let valid: Vec<_> = map.cells().iter().filter(|c| c.is_valid()).collect();
+                    assert!(valid.len() * 10 >= map.cells().len() * 9, "most cells are textured and valid");
+                    for cell in valid {
+                        assert!((cell.shift_px - shift).abs() <= 0.25, "{cpu:?} shift {shift}: {}", cell.shift_px);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn textureless_cells_are_invalid_not_guessed() {
+        for cpu in cpus() {
+            let (w, h) = (480, 96);
+            let (mut a, mut b) = shifted_pair(w, h, 12.0, Direction::Leftward, 3);
+            // Rows 40.. are a flat grey wall with ±1 grey level of noise in both frames.
+            let mut rng = Pcg64::seed_from_u64(9);
+            for y in 40..h {
+                for x in 0..w {
+                    a[y * w + x] = 128 + rng.gen_range(0..=2) - 1;
+                    b[y * w + x] = 128 + rng.gen_range(0..=2) - 1;
+                }
+            }
+            let c = config((0, 63), Direction::Leftward, 200, improved(), cpu);
+            let mut proj = ProjectionMatcher::new(ProjectionParams::default(), c).unwrap();
+            let map = run(&mut proj, &a, &b, w, h).unwrap();
+            let g = *map.geometry();
+            for row in 0..g.rows {
+                let (_, y) = g.centre(0, row);
+                for col in 0..g.cols {
+                    let cell = map.cell(col, row);
+                    if y - g.footprint_h_px / 2.0 >= 40.0 {
+                        assert_ne!(cell.status, CellStatus::Valid, "flat cell at row {row} was guessed");
+                    } else if y + g.footprint_h_px / 2.0 <= 40.0 {
+                        assert!(cell.is_valid() && (cell.shift_px - 12.0).abs() <= 0.25, "textured cell at row {row}: {cell:?}");
+                    }
+                }
+            }
+            let mut block = BlockMatcher::new(BlockParams::default(), c).unwrap();
+            let map = run(&mut block, &a, &b, w, h).unwrap();
+            let g = *map.geometry();
+            for row in 0..g.rows {
+                let (_, y) = g.centre(0, row);
+                if y - g.footprint_h_px / 2.0 >= 40.0 {
+                    for col in 0..g.cols {
+                        assert_ne!(map.cell(col, row).status, CellStatus::Valid, "flat block at row {row}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn two_layers_keep_their_own_shifts() {
+        // Top half near (shift 30), bottom half far (shift 8): the grid tells them apart.
+        let (w, h) = (480, 128);
+        let (a_near, b_near) = shifted_pair(w, h, 30.0, Direction::Leftward, 4);
+        let (a_far, b_far) = shifted_pair(w, h, 8.0, Direction::Leftward, 5);
+        let mut a = a_far.clone();
+        let mut b = b_far.clone();
+        a[..64 * w].copy_from_slice(&a_near[..64 * w]);
+        b[..64 * w].copy_from_slice(&b_near[..64 * w]);
+        let c = config((0, 63), Direction::Leftward, 200, Refinements::paper(), CpuLevel::detect());
+        let mut proj = ProjectionMatcher::new(ProjectionParams::default(), c).unwrap();
+        let map = run(&mut proj, &a, &b, w, h).unwrap();
+        let g = *map.geometry();
+        for row in 0..g.rows {
+            let (_, y) = g.centre(0, row);
+            let want = if y + 8.0 <= 64.0 { Some(30.0) } else if y - 8.0 >= 64.0 { Some(8.0) } else { None };
+            if let Some(want) = want {
+                for col in 0..g.cols {
+                    assert_eq!(map.cell(col, row).shift_px, want, "row {row} col {col}");
+                }
+            }
+        }
+    }
+}
+
+/// Obviously-correct references, written as directly as possible from the paper's description.
+mod reference {
+    use super::*;
+
+    pub struct Raw {
+        pub shift: usize,
+        pub cost: u64,
+    }
+
+    /// The paper's SfLM by its definition: per strip and window, column sums from the pixels,
+    /// every candidate's 1-D MAE, first argmin.
+    pub fn projection(a: &[u8], b: &[u8], w: usize, h: usize, p: ProjectionParams, c: &MatchConfig) -> Vec<Raw> {
+        let (x0, x1) = c.band.resolve(w).unwrap();
+        let mut out = Vec::new();
+        let mut y0 = 0;
+        while y0 + p.strip_height <= h {
+            let mut q = x0;
+            while q + p.window <= x1 {
+                let col_sum = |img: &[u8], x: usize| -> i64 { (y0..y0 + p.strip_height).map(|y| img[y * w + x] as i64).sum() };
+                let mut best = (usize::MAX, u64::MAX);
+                for d in c.search.min_px()..=c.search.max_px() {
+                    let cost: u64 = (q..q + p.window)
+                        .map(|x| {
+                            let bx = match c.direction {
+                                Direction::Leftward => x - d,
+                                _ => x + d,
+                            };
+                            (col_sum(a, x) - col_sum(b, bx)).unsigned_abs()
+                        })
+                        .sum();
+                    if cost < best.1 {
+                        best = (d, cost);
+                    }
+                }
+                out.push(Raw { shift: best.0, cost: best.1 });
+                q += p.window_stride;
+            }
+            y0 += p.strip_stride;
+        }
+        out
+    }
+
+    /// The 2-D block matcher by its definition.
+    pub fn block(a: &[u8], b: &[u8], w: usize, h: usize, p: BlockParams, c: &MatchConfig) -> Vec<Raw> {
+        let (x0, x1) = c.band.resolve(w).unwrap();
+        let mut out = Vec::new();
+        let mut y0 = 0;
+        while y0 + p.block <= h {
+            let mut q = x0;
+            while q + p.block <= x1 {
+                let mut best = (usize::MAX, u64::MAX);
+                for d in c.search.min_px()..=c.search.max_px() {
+                    let mut cost = 0u64;
+                    for y in y0..y0 + p.block {
+                        for x in q..q + p.block {
+                            let bx = match c.direction {
+                                Direction::Leftward => x - d,
+                                _ => x + d,
+                            };
+                            cost += a[y * w + x].abs_diff(b[y * w + bx]) as u64;
+                        }
+                    }
+                    if cost < best.1 {
+                        best = (d, cost);
+                    }
+                }
+                out.push(Raw { shift: best.0, cost: best.1 });
+                q += p.grid;
+            }
+            y0 += p.grid;
+        }
+        out
+    }
+}
+
+fn random_pair(w: usize, h: usize, seed: u64) -> (Vec<u8>, Vec<u8>) {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let a = (0..w * h).map(|_| rng.r#gen()).collect();
+    let b = (0..w * h).map(|_| rng.r#gen()).collect();
+    (a, b)
+}
+
+fn arb_direction() -> impl Strategy<Value = Direction> {
+    prop_oneof![Just(Direction::Leftward), Just(Direction::Rightward)]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// On random textures (uncorrelated frames, the hardest case for tie-breaking), the fast
+    /// projection matcher gives exactly the reference's argmin and cost, on every CPU level.
+    #[test]
+    fn projection_matches_the_reference(
+        seed in any::<u64>(),
+        w in 60usize..140,
+        h in 16usize..60,
+        strip_height in 1usize..20,
+        strip_stride in 1usize..7,
+        window in 1usize..20,
+        window_stride in 1usize..7,
+        min in 0usize..6,
+        n in 1usize..40,
+        direction in arb_direction(),
+    ) {
+        let band = 40usize.min(w - min - n);
+        prop_assume!(strip_height <= h && window <= band && (w - band) / 2 >= min + n);
+        let (a, b) = random_pair(w, h, seed);
+        let p = ProjectionParams { strip_height, strip_stride, window, window_stride };
+        for cpu in cpus() {
+            let c = config((min, min + n - 1), direction, band, Refinements::none(), cpu);
+            let mut m = ProjectionMatcher::new(p, c).unwrap();
+            let map = run(&mut m, &a, &b, w, h).unwrap();
+            let want = reference::projection(&a, &b, w, h, p, &c);
+            prop_assert_eq!(map.cells().len(), want.len());
+            for (got, want) in map.cells().iter().zip(&want) {
+                prop_assert_eq!(got.shift_px, want.shift as f32);
+                prop_assert_eq!(got.cost, want.cost as f32 / (strip_height * window) as f32);
+            }
+        }
+    }
+
+    /// The same for the block matcher, whatever the block and grid (tiles of any side).
+    #[test]
+    fn block_matches_the_reference(
+        seed in any::<u64>(),
+        w in 60usize..120,
+        h in 12usize..40,
+        block in 1usize..14,
+        grid in 1usize..9,
+        min in 0usize..6,
+        n in 1usize..40,
+        direction in arb_direction(),
+    ) {
+        let band = 32usize.min(w - min - n);
+        prop_assume!(block <= h && block <= band && (w - band) / 2 >= min + n);
+        let (a, b) = random_pair(w, h, seed);
+        let p = BlockParams { block, grid };
+        for cpu in cpus() {
+            let c = config((min, min + n - 1), direction, band, Refinements::none(), cpu);
+            let mut m = BlockMatcher::new(p, c).unwrap();
+            let map = run(&mut m, &a, &b, w, h).unwrap();
+            let want = reference::block(&a, &b, w, h, p, &c);
+            prop_assert_eq!(map.cells().len(), want.len());
+            for (got, want) in map.cells().iter().zip(&want) {
+                prop_assert_eq!(got.shift_px, want.shift as f32);
+                prop_assert_eq!(got.cost, want.cost as f32 / (block * block) as f32);
+            }
+        }
+    }
+}
+
+/// SIMD and scalar kernels give bit-identical shift maps, over sizes with odd tails.
+mod simd_equivalence {
+    use super::*;
+
+    const CASES: &[(usize, usize, usize, u64)] = &[
+        // (band width, search min, candidates, seed)
+        (200, 0, 64, 1),
+        (197, 3, 61, 2),
+        (33, 0, 1, 3),
+        (64, 5, 17, 4),
+        (120, 1, 33, 5),
+        (75, 0, 100, 6),
+    ];
+
+    fn maps_equal(a: &ShiftMap, b: &ShiftMap) -> bool {
+        a.geometry() == b.geometry()
+            && a.cells().iter().zip(b.cells()).all(|(x, y)| {
+                x.shift_px.to_bits() == y.shift_px.to_bits() && x.cost.to_bits() == y.cost.to_bits() && x.status == y.status
+            })
+    }
+
+    #[test]
+    fn projection_simd_equals_scalar() {
+        let simd = CpuLevel::best_supported();
+        if simd == CpuLevel::Scalar {
+            eprintln!("no SIMD level on this CPU: nothing to compare");
+            return;
+        }
+        for &(band, min, n, seed) in CASES {
+            for direction in [Direction::Leftward, Direction::Rightward] {
+                for refine in [Refinements::none(), Refinements::paper(), improved()] {
+                    for params in [
+                        ProjectionParams::default(),
+                        ProjectionParams { strip_height: 9, strip_stride: 3, window: 11, window_stride: 5 },
+                        ProjectionParams { strip_height: 16, strip_stride: 16, window: 16, window_stride: 16 },
+                    ] {
+                        let (w, h) = (band + 2 * (min + n) + 7, 77);
+                        let (a, b) = shifted_pair(w, h, (min + n / 2) as f32 + 0.4, direction, seed);
+                        let run_at = |cpu| {
+                            let mut m = ProjectionMatcher::new(params, config((min, min + n - 1), direction, band, refine, cpu)).unwrap();
+                            run(&mut m, &a, &b, w, h).unwrap()
+                        };
+                        assert!(maps_equal(&run_at(CpuLevel::Scalar), &run_at(simd)), "{band} {min} {n} {direction:?} {params:?} {refine:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn block_simd_equals_scalar() {
+        let simd = CpuLevel::best_supported();
+        if simd == CpuLevel::Scalar {
+            eprintln!("no SIMD level on this CPU: nothing to compare");
+            return;
+        }
+        for &(band, min, n, seed) in CASES {
+            for direction in [Direction::Leftward, Direction::Rightward] {
+                for refine in [Refinements::none(), improved()] {
+                    for params in [BlockParams::default(), BlockParams { block: 15, grid: 10 }, BlockParams { block: 7, grid: 3 }] {
+                        if params.block > band {
+                            continue;
+                        }
+                        let (w, h) = (band + 2 * (min + n) + 5, 61);
+                        let (a, b) = shifted_pair(w, h, (min + n / 2) as f32 + 0.3, direction, seed);
+                        let run_at = |cpu| {
+                            let mut m = BlockMatcher::new(params, config((min, min + n - 1), direction, band, refine, cpu)).unwrap();
+                            run(&mut m, &a, &b, w, h).unwrap()
+                        };
+                        assert!(maps_equal(&run_at(CpuLevel::Scalar), &run_at(simd)), "{band} {min} {n} {direction:?} {params:?}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+mod errors {
+    use super::*;
+
+    #[test]
+    fn sizes_must_match_and_fit() {
+        let (a, b) = random_pair(300, 50, 1);
+        let mut m = ProjectionMatcher::new(ProjectionParams::default(), MatchConfig::default()).unwrap();
+        let mut map = ShiftMap::new();
+        let va = LumaView::new(&a, 300, 50).unwrap();
+        let vb = LumaView::new(&b[..300 * 40], 300, 40).unwrap();
+        assert!(matches!(m.match_pair(&va, &vb, &mut map), Err(Error::SizeMismatch { .. })));
+        // Band 200 centred in 300 px leaves 50 px: a 64-candidate search does not fit.
+        let err = m.match_pair(&va, &va, &mut map).unwrap_err();
+        assert!(matches!(err, Error::SearchOutsideFrame { max_fit: 50, .. }), "{err}");
+        assert!(err.to_string().contains("largest shift that fits"));
+    }
+
+    #[test]
+    fn nonsense_parameters_are_refused() {
+        let bad = [
+            ProjectionParams { strip_stride: 0, ..ProjectionParams::default() },
+            ProjectionParams { window_stride: 0, ..ProjectionParams::default() },
+            ProjectionParams { strip_height: 0, ..ProjectionParams::default() },
+            ProjectionParams { strip_height: 129, ..ProjectionParams::default() },
+        ];
+        for p in bad {
+            assert!(matches!(ProjectionMatcher::new(p, MatchConfig::default()), Err(Error::Parameter { .. })), "{p:?}");
+        }
+        // A window wider than the band is refused once the frame is known.
+        let p = ProjectionParams { window: 201, ..ProjectionParams::default() };
+        let m = ProjectionMatcher::new(p, MatchConfig::default()).unwrap();
+        assert!(matches!(m.layout(480, 640), Err(Error::Parameter { name: "window", .. })));
+        assert!(BlockMatcher::new(BlockParams { block: 0, grid: 10 }, MatchConfig::default()).is_err());
+        assert!(BlockMatcher::new(BlockParams { block: 20, grid: 0 }, MatchConfig::default()).is_err());
+    }
+}
