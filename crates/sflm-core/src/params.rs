@@ -170,6 +170,14 @@ pub struct Confidence {
     pub max_uniqueness_ratio: f32,
 }
 
+impl Confidence {
+    /// Defaults for the projection matcher: its samples are column sums, so sensor noise is
+    /// already averaged over the strip (σ = 2 grey levels gives about 0.6 here).
+    pub const PROJECTION: Confidence = Confidence { min_texture: 1.0, max_uniqueness_ratio: 0.9 };
+    /// Defaults for the block matcher: its samples are single pixels (σ = 2 gives about 2.3).
+    pub const BLOCK: Confidence = Confidence { min_texture: 3.0, max_uniqueness_ratio: 0.9 };
+}
+
 /// The refinements beyond the paper, each switchable, and the paper's median.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Refinements {
@@ -185,6 +193,11 @@ impl Refinements {
     /// The paper's profile exactly: integer argmin, every cell kept, 3×3 median.
     pub fn paper() -> Self {
         Self { subpixel: false, confidence: None, median: true }
+    }
+
+    /// Everything on: sub-pixel, the given confidence tests, median.
+    pub fn full(confidence: Confidence) -> Self {
+        Self { subpixel: true, confidence: Some(confidence), median: true }
     }
 
     /// Nothing after the argmin: the raw matcher, for tests and diagnostics.
