@@ -1,1 +1,50 @@
-fn main(){}
+//! `sflm`: camera-only canopy profiling for vineyard and orchard sprayers.
+//!
+//! Subcommands:
+//!
+//! * `sflm pair A B` — the shift grid between two frames, as CSV (and optionally a picture).
+//!
+//! Errors are printed as `error: …` on standard error with exit code 1; usage errors keep
+//! clap's exit code 2.
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod frames;
+mod pair;
+mod render;
+
+/// Command line of `sflm`.
+#[derive(Debug, Parser)]
+#[command(
+    name = "sflm",
+    version,
+    about = "Structure from Linear Motion: canopy profiling from one sideways camera"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Measure the shift grid between two frames.
+    Pair(pair::PairArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Pair(args) => pair::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            let _ = writeln!(std::io::stderr(), "error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

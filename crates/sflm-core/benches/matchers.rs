@@ -1,1 +1,170 @@
-fn main(){}
+//! Criterion benches of the matchers on fixed, seeded frame pairs.
+//!
+//! `cargo bench -p sflm-core --bench matchers` — one group per matcher, one entry per row of the
+//! configuration tables below, each at every CPU level this machine has (`scalar` is the
+//! specification, the SIMD level is what runs by default). Each iteration is one whole pair:
+//! projection or blocks, argmin, refinements, 3×3 median and the canopy threshold.
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use sflm_core::{
+    Band, BlockMatcher, BlockParams, CanopyMap, CanopyThreshold, Confidence, CpuLevel, Direction, InvalidPolicy,
+    LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
+};
+
+/// A seeded pair: a near layer (shift 30 px) over a far layer (shift 8 px), both of smooth
+/// noise, with sensor noise added to each frame. `A(x) = B(x − d)`.
+fn pair(w: usize, h: usize, seed: u64) -> (Vec<u8>, Vec<u8>) {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let tw = w + 64;
+    let mut layer = || {
+        let raw: Vec<f32> = (0..tw * h).map(|_| rng.r#gen::<f32>() * 255.0).collect();
+        // Horizontal then vertical 3-tap box blur.
+        let mut t = raw.clone();
+        for y in 0..h {
+            for x in 1..tw - 1 {
+                t[y * tw + x] = (raw[y * tw + x - 1] + raw[y * tw + x] + raw[y * tw + x + 1]) / 3.0;
+            }
+        }
+        let mut u = t.clone();
+        for y in 1..h - 1 {
+            for x in 0..tw {
+                u[y * tw + x] = (t[(y - 1) * tw + x] + t[y * tw + x] + t[(y + 1) * tw + x]) / 3.0;
+            }
+        }
+        u
+    };
+    let (near, far) = (layer(), layer());
+    let mut a = vec![0u8; w * h];
+    let mut b = vec![0u8; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            // Leaves cover the frame in vertical bands of 60 px with gaps of 40 px (in B's frame).
+            let is_near = |bx: usize| (bx / 50) % 5 < 3;
+            let bval = |bx: usize| {
+                if is_near(bx) {
+                    near[y * tw + bx]
+                } else {
+                    far[y * tw + bx]
+                }
+            };
+            let bx = x + 32;
+            b[y * w + x] = (bval(bx) + rng.gen_range(-2.0..2.0)).clamp(0.0, 255.0) as u8;
+            // A at x sees what B sees at x - d, d depending on the layer there.
+            let an = bx - 30;
+            let av = if is_near(an) {
+                near[y * tw + an]
+            } else {
+                far[y * tw + bx - 8]
+            };
+            a[y * w + x] = (av + rng.gen_range(-2.0..2.0)).clamp(0.0, 255.0) as u8;
+        }
+    }
+    (a, b)
+}
+
+struct Case {
+    name: &'static str,
+    width: usize,
+    height: usize,
+    band: usize,
+    refine: fn() -> Refinements,
+}
+
+const PROJECTION: &[Case] = &[
+    Case {
+        name: "paper_480x640_band200_64",
+        width: 480,
+        height: 640,
+        band: 200,
+        refine: Refinements::paper,
+    },
+    Case {
+        name: "full_480x640_band200_64",
+        width: 480,
+        height: 640,
+        band: 200,
+        refine: || Refinements::full(Confidence::PROJECTION),
+    },
+];
+
+const BLOCK: &[Case] = &[
+    Case {
+        name: "paper_640x480_full_64",
+        width: 640,
+        height: 480,
+        band: 640 - 64,
+        refine: Refinements::paper,
+    },
+    Case {
+        name: "paper_640x480_band200_64",
+        width: 640,
+        height: 480,
+        band: 200,
+        refine: Refinements::paper,
+    },
+    Case {
+        name: "full_640x480_band200_64",
+        width: 640,
+        height: 480,
+        band: 200,
+        refine: || Refinements::full(Confidence::BLOCK),
+    },
+];
+
+fn levels() -> Vec<CpuLevel> {
+    CpuLevel::all_supported()
+}
+
+fn bench_group(c: &mut Criterion, group: &str, cases: &[Case], make: fn(MatchConfig) -> Box<dyn Matcher>) {
+    let mut g = c.benchmark_group(group);
+    g.throughput(Throughput::Elements(1));
+    for case in cases {
+        let (a, b) = pair(case.width, case.height, 42);
+        for cpu in levels() {
+            let config = MatchConfig {
+                search: SearchRange::new(0, 63).expect("valid range"),
+                direction: Direction::Leftward,
+                // A band narrower than the frame is centred; the full-frame case starts at column 64,
+                // the first with a match for every candidate (leftward motion).
+                band: Band {
+                    x0_px: (case.band == case.width - 64).then_some(64),
+                    width_px: case.band,
+                },
+                refine: (case.refine)(),
+                cpu,
+            };
+            let mut matcher = make(config);
+            let va = LumaView::new(&a, case.width, case.height).expect("pair size");
+            let vb = LumaView::new(&b, case.width, case.height).expect("pair size");
+            let threshold = CanopyThreshold::new(1.0, 2.0).expect("valid band");
+            let mut map = ShiftMap::new();
+            let mut canopy = CanopyMap::new();
+            g.bench_function(BenchmarkId::new(case.name, cpu.as_str()), |bench| {
+                bench.iter(|| {
+                    matcher.match_pair(&va, &vb, &mut map).expect("bench pair fits");
+                    // f·b = 40 px·m: canopy 1..2 m is shifts 20..40 px (the near layer).
+                    canopy.update(&map, 400.0, 0.1, threshold, InvalidPolicy::Clear);
+                    std::hint::black_box(canopy.canopy_fraction())
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
+fn projection(c: &mut Criterion) {
+    bench_group(c, "projection", PROJECTION, |config| {
+        Box::new(ProjectionMatcher::new(ProjectionParams::default(), config).expect("valid params"))
+    });
+}
+
+fn block(c: &mut Criterion) {
+    bench_group(c, "block", BLOCK, |config| {
+        Box::new(BlockMatcher::new(BlockParams::default(), config).expect("valid params"))
+    });
+}
+
+criterion_group!(benches, projection, block);
+criterion_main!(benches);

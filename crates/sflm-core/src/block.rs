@@ -64,7 +64,7 @@ fn gcd(a: usize, b: usize) -> usize {
 /// Tile side: the largest divisor of `gcd(block, grid)` whose tile sums fit 16 bits.
 fn tile_side(block: usize, grid: usize) -> usize {
     let g = gcd(block, grid);
-    (1..=g.min(16)).rev().find(|t| g % t == 0).unwrap_or(1)
+    (1..=g.min(16)).rev().find(|&t| g.is_multiple_of(t)).unwrap_or(1)
 }
 
 impl BlockMatcher {
@@ -82,7 +82,12 @@ impl BlockMatcher {
                 max: f32::MAX as f64,
             });
         }
-        Ok(Self { params, config, scratch: Scratch::default(), median: MedianScratch::default() })
+        Ok(Self {
+            params,
+            config,
+            scratch: Scratch::default(),
+            median: MedianScratch::default(),
+        })
     }
 
     /// The block size and grid pitch.
@@ -181,7 +186,13 @@ impl Matcher for BlockMatcher {
                     for tx in 0..tiles_x {
                         let c0 = x0 + tx * t;
                         let sum: u32 = (c0..c0 + t)
-                            .map(|x| if x + 1 < width { row[x + 1].abs_diff(row[x]) as u32 } else { 0 })
+                            .map(|x| {
+                                if x + 1 < width {
+                                    row[x + 1].abs_diff(row[x]) as u32
+                                } else {
+                                    0
+                                }
+                            })
                             .sum();
                         if r == 0 {
                             s.tile_texture[ty * tiles_x + tx] = 0;
@@ -206,7 +217,18 @@ impl Matcher for BlockMatcher {
 
         s.costs.resize(layout.cols * lanes, 0);
         for row in 0..layout.rows {
-            kernels::block_costs(cpu, &s.tiles, tiles_x, lanes, n, row * step, step, per_block, layout.cols, &mut s.costs);
+            kernels::block_costs(
+                cpu,
+                &s.tiles,
+                tiles_x,
+                lanes,
+                n,
+                row * step,
+                step,
+                per_block,
+                layout.cols,
+                &mut s.costs,
+            );
             for col in 0..layout.cols {
                 let texture = if want_texture {
                     let mut sum = 0;
@@ -220,11 +242,13 @@ impl Matcher for BlockMatcher {
                     0
                 };
                 let cell = kernels::select_u32(cpu, &selector, &mut s.costs[col * lanes..(col + 1) * lanes], texture);
-                out.cells_mut()[row * layout.cols + col] = cell;
+                out.cells_mut(row * layout.cols + col..row * layout.cols + col + 1)
+                    .set(0, cell);
             }
         }
         if config.refine.median {
-            median3x3(out.cells_mut(), geometry.cols, geometry.rows, &mut self.median);
+            let (shifts, statuses) = out.shifts_mut_with_statuses();
+            median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
         }
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! The canopy map: which cells see the leaf wall, by a double threshold on distance (paper §3.5).
 
 use crate::Error;
-use crate::shiftmap::{GridGeometry, ShiftMap};
+use crate::shiftmap::{CellStatus, GridGeometry, ShiftMap};
 
 /// The distance band of the leaf wall, metres from the camera, both ends included.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -16,10 +16,20 @@ impl CanopyThreshold {
     /// A band `near_m ..= far_m`, with `0 < near_m < far_m`.
     pub fn new(near_m: f64, far_m: f64) -> Result<Self, Error> {
         if !(near_m.is_finite() && near_m > 0.0) {
-            return Err(Error::Parameter { name: "canopy_near_m", value: near_m, min: f64::MIN_POSITIVE, max: far_m });
+            return Err(Error::Parameter {
+                name: "canopy_near_m",
+                value: near_m,
+                min: f64::MIN_POSITIVE,
+                max: far_m,
+            });
         }
         if !(far_m.is_finite() && far_m > near_m) {
-            return Err(Error::Parameter { name: "canopy_far_m", value: far_m, min: near_m, max: f64::MAX });
+            return Err(Error::Parameter {
+                name: "canopy_far_m",
+                value: far_m,
+                min: near_m,
+                max: f64::MAX,
+            });
         }
         Ok(Self { near_m, far_m })
     }
@@ -85,21 +95,24 @@ impl CanopyMap {
         policy: InvalidPolicy,
     ) {
         let (lo, hi) = threshold.shift_band_px(focal_px, baseline_m);
+        let invalid = match policy {
+            InvalidPolicy::Clear => CanopyState::Clear,
+            InvalidPolicy::Canopy => CanopyState::Canopy,
+            InvalidPolicy::Unknown => CanopyState::Unknown,
+        };
         self.geometry = *shifts.geometry();
         self.states.clear();
-        self.states.extend(shifts.cells().iter().map(|c| {
-            if !c.is_valid() {
-                match policy {
-                    InvalidPolicy::Clear => CanopyState::Clear,
-                    InvalidPolicy::Canopy => CanopyState::Canopy,
-                    InvalidPolicy::Unknown => CanopyState::Unknown,
+        self.states
+            .extend(shifts.shifts().iter().zip(shifts.statuses()).map(|(&s, &status)| {
+                let s = s as f64;
+                if status != CellStatus::Valid {
+                    invalid
+                } else if lo <= s && s <= hi {
+                    CanopyState::Canopy
+                } else {
+                    CanopyState::Clear
                 }
-            } else if (lo..=hi).contains(&(c.shift_px as f64)) {
-                CanopyState::Canopy
-            } else {
-                CanopyState::Clear
-            }
-        }));
+            }));
     }
 
     /// The grid, the same as the shift map's.
@@ -117,7 +130,10 @@ impl CanopyMap {
     /// # Panics
     /// If the cell is outside the grid.
     pub fn state(&self, col: usize, row: usize) -> CanopyState {
-        assert!(col < self.geometry.cols && row < self.geometry.rows, "cell ({col}, {row}) outside the grid");
+        assert!(
+            col < self.geometry.cols && row < self.geometry.rows,
+            "cell ({col}, {row}) outside the grid"
+        );
         self.states[row * self.geometry.cols + col]
     }
 
@@ -133,13 +149,25 @@ impl CanopyMap {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::shiftmap::{Cell, CellStatus};
+    use crate::shiftmap::Cell;
 
     fn map(cells: &[(f32, CellStatus)]) -> ShiftMap {
         let mut m = ShiftMap::new();
-        m.reset(GridGeometry { cols: cells.len(), rows: 1, ..GridGeometry::default() });
-        for (c, &(s, st)) in m.cells_mut().iter_mut().zip(cells) {
-            *c = Cell { shift_px: s, cost: 0.0, status: st };
+        m.reset(GridGeometry {
+            cols: cells.len(),
+            rows: 1,
+            ..GridGeometry::default()
+        });
+        let mut out = m.cells_mut(0..cells.len());
+        for (i, &(s, st)) in cells.iter().enumerate() {
+            out.set(
+                i,
+                Cell {
+                    shift_px: s,
+                    cost: 0.0,
+                    status: st,
+                },
+            );
         }
         m
     }

@@ -70,7 +70,9 @@ pub enum Error {
         max_candidates: usize,
     },
     /// The band does not fit inside the frame.
-    #[error("band {x0}..{x1} does not fit a frame {width} px wide (band width must be <= {width} and start at 0 ..= {max_x0})")]
+    #[error(
+        "band {x0}..{x1} does not fit a frame {width} px wide (band width must be <= {width} and start at 0 ..= {max_x0})"
+    )]
     BandOutsideFrame {
         /// First column of the band.
         x0: usize,
@@ -103,7 +105,9 @@ pub enum Error {
         max_fit: i64,
     },
     /// The frames no longer overlap enough: the canopy shift leaves the band without a match.
-    #[error("frames do not overlap enough: the search needs shifts up to {needed_px} px, but the band leaves room for {available_px} px (slow down, raise the frame rate or narrow the band)")]
+    #[error(
+        "frames do not overlap enough: the search needs shifts up to {needed_px} px, but the band leaves room for {available_px} px (slow down, raise the frame rate or narrow the band)"
+    )]
     InsufficientOverlap {
         /// Largest shift the plan needs.
         needed_px: usize,

@@ -35,14 +35,26 @@ impl Intrinsics {
         check("height_px", height_px as f64, 1.0, crate::MAX_DIMENSION_PX as f64)?;
         check("cx_px", cx_px, 0.0, width_px as f64)?;
         check("cy_px", cy_px, 0.0, height_px as f64)?;
-        Ok(Self { focal_px, cx_px, cy_px, width_px, height_px })
+        Ok(Self {
+            focal_px,
+            cx_px,
+            cy_px,
+            width_px,
+            height_px,
+        })
     }
 
     /// Intrinsics from the horizontal field of view, principal point at the image centre.
     pub fn from_hfov(hfov_deg: f64, width_px: usize, height_px: usize) -> Result<Self, Error> {
         check("hfov_deg", hfov_deg, 1.0, 179.0)?;
         let focal = width_px as f64 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
-        Self::new(focal, width_px as f64 / 2.0, height_px as f64 / 2.0, width_px, height_px)
+        Self::new(
+            focal,
+            width_px as f64 / 2.0,
+            height_px as f64 / 2.0,
+            width_px,
+            height_px,
+        )
     }
 
     /// The intrinsics of the same camera rotated 90° (width and height swapped).
@@ -69,7 +81,12 @@ impl Intrinsics {
 
 fn check(name: &'static str, v: f64, min: f64, max: f64) -> Result<(), Error> {
     if !(v.is_finite() && v >= min && v <= max) {
-        return Err(Error::Parameter { name, value: v, min, max });
+        return Err(Error::Parameter {
+            name,
+            value: v,
+            min,
+            max,
+        });
     }
     Ok(())
 }
@@ -158,14 +175,28 @@ impl SearchPlanner {
         check("margin", self.margin, 0.0, 0.9)?;
         check("candidates", self.candidates as f64, 1.0, MAX_CANDIDATES as f64)?;
         check("max_gap", self.max_gap as f64, 1.0, 1000.0)?;
-        let far_shift = |gap: usize| shift_px(self.focal_px, baseline_m(speed_mps, interval_s * gap as f64), self.canopy_far_m);
-        let gap = (1..=self.max_gap).find(|&g| far_shift(g) >= self.min_shift_px).unwrap_or(self.max_gap);
+        let far_shift = |gap: usize| {
+            shift_px(
+                self.focal_px,
+                baseline_m(speed_mps, interval_s * gap as f64),
+                self.canopy_far_m,
+            )
+        };
+        let gap = (1..=self.max_gap)
+            .find(|&g| far_shift(g) >= self.min_shift_px)
+            .unwrap_or(self.max_gap);
         let b = baseline_m(speed_mps, interval_s * gap as f64);
-        let (lo, hi) = (shift_px(self.focal_px, b, self.canopy_far_m), shift_px(self.focal_px, b, self.canopy_near_m));
+        let (lo, hi) = (
+            shift_px(self.focal_px, b, self.canopy_far_m),
+            shift_px(self.focal_px, b, self.canopy_near_m),
+        );
         let need_lo = (lo * (1.0 - self.margin)).floor().max(0.0) as usize;
         let need_hi = (hi * (1.0 + self.margin)).ceil() as usize;
         if hi.ceil() as usize > self.room_px {
-            return Err(Error::InsufficientOverlap { needed_px: hi.ceil() as usize, available_px: self.room_px });
+            return Err(Error::InsufficientOverlap {
+                needed_px: hi.ceil() as usize,
+                available_px: self.room_px,
+            });
         }
         let need_hi = need_hi.min(self.room_px);
         let width = need_hi - need_lo + 1;
@@ -260,17 +291,26 @@ mod tests {
 
     #[test]
     fn too_fast_for_the_band_is_reported() {
-        let fast = SearchPlanner { room_px: 80, ..planner() };
+        let fast = SearchPlanner {
+            room_px: 80,
+            ..planner()
+        };
         assert_eq!(
             fast.plan(3.0, 1.0 / 15.0),
-            Err(Error::InsufficientOverlap { needed_px: 100, available_px: 80 })
+            Err(Error::InsufficientOverlap {
+                needed_px: 100,
+                available_px: 80
+            })
         );
         assert!(planner().plan(0.0, 1.0 / 15.0).is_err());
     }
 
     #[test]
     fn room_depends_on_the_direction() {
-        let band = Band { x0_px: Some(100), width_px: 200 };
+        let band = Band {
+            x0_px: Some(100),
+            width_px: 200,
+        };
         assert_eq!(SearchPlanner::room_px(&band, 480, Direction::Leftward).unwrap(), 100);
         assert_eq!(SearchPlanner::room_px(&band, 480, Direction::Rightward).unwrap(), 180);
     }

@@ -27,17 +27,38 @@ impl<'a> LumaView<'a> {
     pub fn with_stride(data: &'a [u8], width: usize, height: usize, stride: usize) -> Result<Self, Error> {
         for (what, value) in [("width", width), ("height", height)] {
             if !(1..=MAX_DIMENSION_PX).contains(&value) {
-                return Err(Error::ImageDimension { what, value, min: 1, max: MAX_DIMENSION_PX });
+                return Err(Error::ImageDimension {
+                    what,
+                    value,
+                    min: 1,
+                    max: MAX_DIMENSION_PX,
+                });
             }
         }
         if stride < width {
-            return Err(Error::ImageDimension { what: "stride", value: stride, min: width, max: usize::MAX });
+            return Err(Error::ImageDimension {
+                what: "stride",
+                value: stride,
+                min: width,
+                max: usize::MAX,
+            });
         }
         let needed = stride * (height - 1) + width;
         if data.len() < needed {
-            return Err(Error::BufferTooSmall { len: data.len(), needed, width, height, stride });
+            return Err(Error::BufferTooSmall {
+                len: data.len(),
+                needed,
+                width,
+                height,
+                stride,
+            });
         }
-        Ok(Self { data, width, height, stride })
+        Ok(Self {
+            data,
+            width,
+            height,
+            stride,
+        })
     }
 
     /// Width in pixels.
@@ -48,6 +69,20 @@ impl<'a> LumaView<'a> {
     /// Height in pixels.
     pub fn height(&self) -> usize {
         self.height
+    }
+
+    /// Bytes from the start of one row to the next.
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Rows `y0 .. y0 + rows` as one slice (`stride` bytes apart, the last one `width` long).
+    ///
+    /// # Panics
+    /// If the rows are not all inside the image.
+    pub(crate) fn rows(&self, y0: usize, rows: usize) -> &'a [u8] {
+        assert!(rows >= 1 && y0 + rows <= self.height);
+        &self.data[y0 * self.stride..(y0 + rows - 1) * self.stride + self.width]
     }
 
     /// Row `y` as a slice of `width` pixels.
@@ -97,12 +132,24 @@ mod tests {
     fn short_buffer_is_refused() {
         let data = [0u8; 11];
         let err = LumaView::new(&data, 3, 4).unwrap_err();
-        assert_eq!(err, Error::BufferTooSmall { len: 11, needed: 12, width: 3, height: 4, stride: 3 });
+        assert_eq!(
+            err,
+            Error::BufferTooSmall {
+                len: 11,
+                needed: 12,
+                width: 3,
+                height: 4,
+                stride: 3
+            }
+        );
     }
 
     #[test]
     fn zero_and_narrow_stride_are_refused() {
-        assert!(matches!(LumaView::new(&[], 0, 1), Err(Error::ImageDimension { what: "width", .. })));
+        assert!(matches!(
+            LumaView::new(&[], 0, 1),
+            Err(Error::ImageDimension { what: "width", .. })
+        ));
         assert!(matches!(
             LumaView::with_stride(&[0; 16], 4, 2, 3),
             Err(Error::ImageDimension { what: "stride", .. })

@@ -3,8 +3,9 @@
 //! Every SIMD function here has a scalar twin that defines its result; the equivalence tests in
 //! `tests/simd_equivalence.rs` compare whole shift maps from both, bit for bit.
 
+use crate::image::LumaView;
 use crate::select::{Cost, Selector};
-use crate::shiftmap::Cell;
+use crate::shiftmap::{Cell, CellStatus, CellsMut};
 use crate::simd::CpuLevel;
 
 /// Index into frame B's strip of sample `i` of frame A at candidate 0 (see `projection.rs`).
@@ -41,11 +42,16 @@ pub(crate) fn projection_costs_scalar(
 
 /// Projection costs in 16-bit lanes, `lanes = n` rounded up to 16; padded lanes hold `u16::MAX`.
 ///
+/// When `lanes <= 64` the argmin of each window is also written to `best` (see [`Best`]), so
+/// that selection need not search again, with the best non-adjacent cost when `want_second`
+/// (where the kernel can); then `costs` is written only if `keep_costs` (sub-pixel reads it).
+///
 /// # Panics
 /// If the buffers are shorter than the layout needs (a bug in the caller, never input).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn projection_costs_u16(
     cpu: CpuLevel,
+    lanes: usize,
     a: &[u16],
     b: &[u16],
     reversed: bool,
@@ -55,32 +61,191 @@ pub(crate) fn projection_costs_u16(
     windows: usize,
     partial: &mut [u16],
     costs: &mut [u16],
+    best: &mut [u64],
+    keep_costs: bool,
+    want_second: bool,
 ) {
-    let lanes = crate::projection::padded_lanes(n);
     let band = a.len();
-    assert!(b.len() >= band + lanes - 1 && costs.len() >= windows * lanes);
+    assert!(lanes.is_multiple_of(16) && lanes >= n && lanes - n < 16);
+    assert!(b.len() >= band + lanes - 1 && costs.len() >= windows * lanes && best.len() >= windows);
     assert!((windows - 1) * window_stride + window <= band);
+    let bw = gcd(window, window_stride);
+    let partial_needed = (((windows - 1) * window_stride + window) / bw + 1) * 64;
     match cpu {
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 => {
-            let bw = gcd(window, window_stride);
-            assert!(partial.len() >= ((windows - 1) * window_stride + window) / bw * 16);
+            assert!(partial.len() >= partial_needed);
             // SAFETY: AVX2 is present (`cpu` is clamped to what the CPU supports) and the
             // asserts above bound every load and store the kernel makes.
-            unsafe { avx2::projection_costs(a, b, reversed, n, window, window_stride, windows, partial, costs) }
+            unsafe {
+                avx2::projection_costs(
+                    a,
+                    b,
+                    reversed,
+                    n,
+                    lanes,
+                    window,
+                    window_stride,
+                    windows,
+                    partial,
+                    costs,
+                    best,
+                    keep_costs,
+                    want_second,
+                )
+            }
         }
         _ => {
             for w in 0..windows {
                 let p = w * window_stride;
                 for k in 0..lanes {
                     costs[w * lanes + k] = if k < n {
-                        (p..p + window).map(|i| a[i].abs_diff(b[b_index(i, band, reversed) + k])).sum()
+                        (p..p + window)
+                            .map(|i| a[i].abs_diff(b[b_index(i, band, reversed) + k]))
+                            .sum()
                     } else {
                         u16::MAX
                     };
                 }
+                let cell = &costs[w * lanes..w * lanes + n];
+                let (i, c) = crate::select::argmin(cell);
+                let second = want_second.then(|| crate::select::second_non_adjacent(cell, i));
+                best[w] = Best::pack(i, c, second);
             }
         }
+    }
+}
+
+/// Sums `rows` rows of `view` starting at `y0` over columns `x0..x1` into `out`, in column order
+/// or reversed (the projection of one row block).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sum_rows_generic(
+    view: &LumaView<'_>,
+    y0: usize,
+    rows: usize,
+    x0: usize,
+    x1: usize,
+    reversed: bool,
+    out: &mut [u16],
+) {
+    out.fill(0);
+    for y in y0..y0 + rows {
+        let row = &view.row(y)[x0..x1];
+        if reversed {
+            for (o, &p) in out.iter_mut().zip(row.iter().rev()) {
+                *o += p as u16;
+            }
+        } else {
+            for (o, &p) in out.iter_mut().zip(row) {
+                *o += p as u16;
+            }
+        }
+    }
+}
+
+/// Adds `count` consecutive row blocks of `len` values, starting at block `first`, into `out`.
+#[inline(always)]
+fn sum_blocks_generic(blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
+    out[..len].copy_from_slice(&blocks[first * len..(first + 1) * len]);
+    for b in first + 1..first + count {
+        for (o, &v) in out[..len].iter_mut().zip(&blocks[b * len..(b + 1) * len]) {
+            *o += v;
+        }
+    }
+}
+
+/// Column sums of `n_blocks` consecutive blocks of `rb` rows over columns `x0..x1`, block `k`
+/// into `out[k * len .. (k + 1) * len]`, in column order or reversed; integer sums, identical
+/// at every CPU level.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sum_row_blocks(
+    cpu: CpuLevel,
+    view: &LumaView<'_>,
+    rb: usize,
+    n_blocks: usize,
+    x0: usize,
+    x1: usize,
+    reversed: bool,
+    out: &mut [u16],
+) {
+    let len = x1 - x0;
+    assert!(n_blocks * rb <= view.height() && x1 <= view.width() && out.len() >= n_blocks * len);
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 if len >= 16 && rb <= 16 => {
+            // SAFETY: AVX2 is present; the assert bounds every row read and every store.
+            unsafe { avx2::sum_row_blocks(view, rb, n_blocks, x0, x1, reversed, out) }
+        }
+        _ => {
+            for k in 0..n_blocks {
+                sum_rows_generic(view, k * rb, rb, x0, x1, reversed, &mut out[k * len..(k + 1) * len]);
+            }
+        }
+    }
+}
+
+/// Moves a strip's sum from one set of row blocks to the next: adds blocks `add`, subtracts
+/// blocks `sub`. Wrapping 16-bit arithmetic is exact because every true sum is below 2^15.
+#[inline(always)]
+fn slide_blocks_generic(
+    blocks: &[u16],
+    len: usize,
+    add: std::ops::Range<usize>,
+    sub: std::ops::Range<usize>,
+    out: &mut [u16],
+) {
+    if add.len() == 1 && sub.len() == 1 {
+        // One block in, one out (consecutive strips): a single pass.
+        let (a, s) = (
+            &blocks[add.start * len..(add.start + 1) * len],
+            &blocks[sub.start * len..(sub.start + 1) * len],
+        );
+        for ((o, &a), &s) in out[..len].iter_mut().zip(a).zip(s) {
+            *o = o.wrapping_add(a).wrapping_sub(s);
+        }
+        return;
+    }
+    for b in add {
+        for (o, &v) in out[..len].iter_mut().zip(&blocks[b * len..(b + 1) * len]) {
+            *o = o.wrapping_add(v);
+        }
+    }
+    for b in sub {
+        for (o, &v) in out[..len].iter_mut().zip(&blocks[b * len..(b + 1) * len]) {
+            *o = o.wrapping_sub(v);
+        }
+    }
+}
+
+/// See [`slide_blocks_generic`]; compiled for the CPU level.
+pub(crate) fn slide_blocks(
+    cpu: CpuLevel,
+    blocks: &[u16],
+    len: usize,
+    add: std::ops::Range<usize>,
+    sub: std::ops::Range<usize>,
+    out: &mut [u16],
+) {
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the function only compiles safe code for it.
+            unsafe { avx2::slide_blocks(blocks, len, add, sub, out) }
+        }
+        _ => slide_blocks_generic(blocks, len, add, sub, out),
+    }
+}
+
+/// See [`sum_blocks_generic`]; compiled for the CPU level.
+pub(crate) fn sum_blocks(cpu: CpuLevel, blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the function only compiles safe code for it.
+            unsafe { avx2::sum_blocks(blocks, len, first, count, out) }
+        }
+        _ => sum_blocks_generic(blocks, len, first, count, out),
     }
 }
 
@@ -136,7 +301,7 @@ pub(crate) fn tile_costs(
 ) {
     let tiles_x = a_len / t;
     let lanes = out.len() / tiles_x;
-    assert!(t <= 16 && a_len % t == 0 && a_len <= band && lanes % 32 == 0 && lanes >= n);
+    assert!(t <= 16 && a_len.is_multiple_of(t) && a_len <= band && lanes.is_multiple_of(32) && lanes >= n);
     assert!(a_rows.len() >= t * a_len && b_rows.len() >= t * b_stride && b_stride >= band + lanes - 1);
     match cpu {
         #[cfg(target_arch = "x86_64")]
@@ -202,20 +367,166 @@ pub(crate) fn block_costs(
     }
 }
 
+/// A window's argmin from the kernel, packed in a `u64`: bits 0–15 the best cost, 16–31 its
+/// candidate index, 32–47 the best non-adjacent cost (`u16::MAX` when there is none) and bit 48
+/// set when that second cost was computed.
+pub(crate) struct Best;
+
+impl Best {
+    const SECOND_DONE: u64 = 1 << 48;
+
+    #[inline]
+    pub fn pack(index: usize, cost: u16, second: Option<Option<u16>>) -> u64 {
+        let mut v = cost as u64 | (index as u64) << 16;
+        if let Some(second) = second {
+            v |= (second.unwrap_or(u16::MAX) as u64) << 32 | Self::SECOND_DONE;
+        }
+        v
+    }
+
+    #[inline]
+    pub fn index(v: u64) -> usize {
+        (v >> 16 & 0xFFFF) as usize
+    }
+
+    #[inline]
+    pub fn cost(v: u64) -> u16 {
+        v as u16
+    }
+
+    /// `Some(second)` when the kernel computed it.
+    #[inline]
+    pub fn second(v: u64) -> Option<Option<u16>> {
+        (v & Self::SECOND_DONE != 0).then(|| {
+            let s = (v >> 32) as u16;
+            (s != u16::MAX).then_some(s)
+        })
+    }
+}
+
+/// Sizes shared by the passes of the SIMD projection kernels.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    /// Samples per block: windows overlap, so absolute differences are summed per block of
+    /// `gcd(window, window_stride)` samples and each window takes the difference of two prefix
+    /// sums over blocks.
+    bw: usize,
+    n_blocks: usize,
+    per_window: usize,
+    block_step: usize,
+    windows: usize,
+    lanes: usize,
+    n: usize,
+    /// Index into B of sample 0 at candidate 0, and its step per sample: leftward strips of B
+    /// are stored reversed, so sample i of A meets B at band − 1 − i.
+    base: isize,
+    step: isize,
+}
+
+impl Geometry {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        band: usize,
+        reversed: bool,
+        n: usize,
+        lanes: usize,
+        window: usize,
+        window_stride: usize,
+        windows: usize,
+    ) -> Self {
+        let bw = gcd(window, window_stride);
+        Self {
+            bw,
+            n_blocks: ((windows - 1) * window_stride + window) / bw,
+            per_window: window / bw,
+            block_step: window_stride / bw,
+            windows,
+            lanes,
+            n,
+            base: if reversed { band as isize - 1 } else { 0 },
+            step: if reversed { -1 } else { 1 },
+        }
+    }
+}
+
 fn gcd(a: usize, b: usize) -> usize {
     if b == 0 { a } else { gcd(b, a % b) }
 }
 
-/// Turns one cell's padded 16-bit costs into a [`Cell`]; `costs` is restored before returning.
-pub(crate) fn select_u16(cpu: CpuLevel, sel: &Selector, costs: &mut [u16], texture_sum: u32) -> Cell {
+/// Turns a strip's padded 16-bit costs (`windows × lanes`) into cells; `textures` holds each
+/// window's texture sum, or is empty when the confidence test is off. `best` holds the
+/// kernel's argmins (see [`projection_costs_u16`]) when `lanes <= 64`.
+pub(crate) fn select_strip_u16(
+    cpu: CpuLevel,
+    sel: &Selector,
+    costs: &mut [u16],
+    lanes: usize,
+    textures: &[u32],
+    best: &[u64],
+    out: &mut CellsMut<'_>,
+) {
+    let windows = out.len();
+    assert!(lanes.is_multiple_of(16) && lanes >= sel.n && costs.len() >= windows * lanes);
+    assert!(textures.is_empty() || textures.len() >= windows);
+    if lanes <= 64 && !sel.subpixel && sel.confidence.is_none() {
+        // The paper's profile: the kernel's argmin is the whole answer.
+        let best = &best[..windows];
+        let min = sel.min_px as u32;
+        for (s, &b) in out.shifts.iter_mut().zip(best) {
+            *s = (min + Best::index(b) as u32) as f32;
+        }
+        for (c, &b) in out.costs.iter_mut().zip(best) {
+            *c = Best::cost(b) as f32 / sel.pixels;
+        }
+        out.statuses.fill(CellStatus::Valid);
+        return;
+    }
+    if lanes <= 64 {
+        assert!(best.len() >= windows);
+        for w in 0..windows {
+            let (i, c) = (Best::index(best[w]), Best::cost(best[w]));
+            let costs = &mut costs[w * lanes..(w + 1) * lanes];
+            let second = match Best::second(best[w]) {
+                Some(second) => second,
+                None if sel.needs_second() => second_u16(cpu, costs, sel.n, i),
+                None => None,
+            };
+            out.set(
+                w,
+                sel.finish(&costs[..sel.n], i, c, second, textures.get(w).copied().unwrap_or(0)),
+            );
+        }
+        return;
+    }
     match cpu {
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 => {
-            assert!(costs.len() % 16 == 0 && costs.len() >= sel.n);
-            // SAFETY: AVX2 is present; `costs` holds whole 16-lane groups (asserted).
-            unsafe { avx2::select_u16(sel, costs, texture_sum) }
+            // SAFETY: AVX2 is present; every window's costs are whole 16-lane groups (asserted).
+            unsafe { avx2::select_strip_u16(sel, costs, lanes, textures, out) }
         }
-        _ => sel.select_scalar(costs, texture_sum),
+        _ => {
+            for w in 0..windows {
+                out.set(
+                    w,
+                    sel.select_scalar(
+                        &costs[w * lanes..(w + 1) * lanes],
+                        textures.get(w).copied().unwrap_or(0),
+                    ),
+                );
+            }
+        }
+    }
+}
+
+/// Best cost among candidates at least two away from `best` (see [`crate::select`]).
+fn second_u16(cpu: CpuLevel, costs: &mut [u16], n: usize, best: usize) -> Option<u16> {
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; `costs` holds whole 16-lane groups (the caller's assert).
+            second_by_masking(costs, n, best, |c| unsafe { avx2::min_u16(c) }.0)
+        }
+        _ => crate::select::second_non_adjacent(&costs[..n], best),
     }
 }
 
@@ -224,7 +535,7 @@ pub(crate) fn select_u32(cpu: CpuLevel, sel: &Selector, costs: &mut [u32], textu
     match cpu {
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 => {
-            assert!(costs.len() % 8 == 0 && costs.len() >= sel.n);
+            assert!(costs.len().is_multiple_of(8) && costs.len() >= sel.n);
             // SAFETY: AVX2 is present; `costs` holds whole 8-lane groups (asserted).
             unsafe { avx2::select_u32(sel, costs, texture_sum) }
         }
@@ -254,12 +565,14 @@ fn second_by_masking<T: Cost>(costs: &mut [T], n: usize, best: usize, min: impl 
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{b_index, gcd, second_by_masking};
-    use crate::select::Selector;
-    use crate::shiftmap::Cell;
+    use super::{Best, Geometry, b_index, second_by_masking};
 
-    /// See [`super::projection_costs_u16`]: 16 candidate shifts per vector; frame B's strip is
-    /// laid out so that the 16 candidates of one sample of A are 16 adjacent values.
+    use crate::select::Selector;
+    use crate::shiftmap::{Cell, CellsMut};
+
+    /// See [`super::projection_costs_u16`]: 16 candidate shifts per vector, up to four vectors
+    /// (64 candidates) per pass; frame B's strip is laid out so that the 16 candidates of one
+    /// sample of A are 16 adjacent values.
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn projection_costs(
@@ -267,64 +580,326 @@ mod avx2 {
         b: &[u16],
         reversed: bool,
         n: usize,
+        lanes: usize,
         window: usize,
         window_stride: usize,
         windows: usize,
         partial: &mut [u16],
         costs: &mut [u16],
+        best: &mut [u64],
+        keep_costs: bool,
+        want_second: bool,
     ) {
-        let band = a.len();
-        let lanes = super::super::projection::padded_lanes(n);
-        // Windows overlap: sum absolute differences in blocks of `bw` samples, then each window
-        // adds its `window / bw` blocks.
-        let bw = gcd(window, window_stride);
-        let used = (windows - 1) * window_stride + window;
-        let n_blocks = used / bw;
-        let per_window = window / bw;
-        let block_step = window_stride / bw;
-        for g in 0..lanes / 16 {
-            let k0 = g * 16;
-            for j in 0..n_blocks {
-                let mut acc = _mm256_setzero_si256();
-                for i in j * bw..(j + 1) * bw {
-                    let av = _mm256_set1_epi16(a[i] as i16);
-                    // SAFETY: b_index(i) + k0 + 15 <= band + lanes - 2 < b.len() (caller's assert).
-                    let bv = unsafe { _mm256_loadu_si256(b.as_ptr().add(b_index(i, band, reversed) + k0) as *const __m256i) };
-                    // Column sums are < 2^15, so the difference fits i16 and its absolute value is exact.
-                    acc = _mm256_add_epi16(acc, _mm256_abs_epi16(_mm256_sub_epi16(av, bv)));
+        let geo = Geometry::new(a.len(), reversed, n, lanes, window, window_stride, windows);
+        let keep_costs = keep_costs || lanes > 64;
+        let groups = lanes / 16;
+        let mut g = 0;
+        while g < groups {
+            let chunk = (groups - g).min(4);
+            // SAFETY: same contract as this function's; `g + chunk <= groups`.
+            unsafe {
+                match chunk {
+                    4 => chunk_costs::<4>(a, b, &geo, g * 16, partial, costs, best, keep_costs, want_second),
+                    3 => chunk_costs::<3>(a, b, &geo, g * 16, partial, costs, best, keep_costs, want_second),
+                    2 => chunk_costs::<2>(a, b, &geo, g * 16, partial, costs, best, keep_costs, want_second),
+                    _ => chunk_costs::<1>(a, b, &geo, g * 16, partial, costs, best, keep_costs, want_second),
                 }
-                // SAFETY: partial holds n_blocks * 16 values (caller's assert).
-                unsafe { _mm256_storeu_si256(partial.as_mut_ptr().add(j * 16) as *mut __m256i, acc) };
             }
-            // Lanes at or past `n` are padding: force them to u16::MAX so they never win.
-            let pad = if k0 + 16 > n {
-                let mut m = [0u16; 16];
-                for (l, v) in m.iter_mut().enumerate() {
-                    if k0 + l >= n {
-                        *v = u16::MAX;
-                    }
-                }
-                // SAFETY: reading 32 bytes from a 16 × u16 array.
-                unsafe { _mm256_loadu_si256(m.as_ptr() as *const __m256i) }
+            g += chunk;
+        }
+    }
+
+    /// One pass over the strip for candidates `k0 .. k0 + 16 C`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn chunk_costs<const C: usize>(
+        a: &[u16],
+        b: &[u16],
+        g: &Geometry,
+        k0: usize,
+        partial: &mut [u16],
+        costs: &mut [u16],
+        best: &mut [u64],
+        keep_costs: bool,
+        want_second: bool,
+    ) {
+        let zero = _mm256_setzero_si256();
+        let pa = a.as_ptr();
+        // SAFETY: base + k0 is an index inside b (base <= band - 1, k0 < lanes).
+        let pb0 = unsafe { b.as_ptr().offset(g.base + k0 as isize) };
+        let pp = partial.as_mut_ptr();
+        // partial[j] holds the running sum of blocks 0..j (prefix sums, wrapping in 16 bits):
+        // a window's cost is the difference of two, exact because every cost is < 2^16.
+        let mut acc = [zero; C];
+        for (c, acc) in acc.iter().enumerate() {
+            // SAFETY: partial holds (n_blocks + 1) * 64 values (caller's assert), C <= 4.
+            unsafe { _mm256_storeu_si256(pp.add(c * 16) as *mut __m256i, *acc) };
+        }
+        // One sample of A against 16 C candidates of B.
+        let column = |acc: &mut [__m256i; C], i: usize| {
+            // SAFETY: i < n_blocks * bw <= band = a.len().
+            let av = _mm256_set1_epi16(unsafe { *pa.add(i) } as i16);
+            // SAFETY: the index base + step·i + k0 + 16 C - 1 lies in 0 ..= band + lanes - 2,
+            // inside b (the caller asserts b.len() >= band + lanes - 1).
+            let pb = unsafe { pb0.offset(g.step * i as isize) };
+            for (c, acc) in acc.iter_mut().enumerate() {
+                // SAFETY: see above.
+                let bv = unsafe { _mm256_loadu_si256(pb.add(16 * c) as *const __m256i) };
+                // Column sums are < 2^15, so the difference fits i16 and its absolute value is exact.
+                *acc = _mm256_add_epi16(*acc, _mm256_abs_epi16(_mm256_sub_epi16(av, bv)));
+            }
+        };
+        for j in 0..g.n_blocks {
+            if g.bw == 4 {
+                // The paper's 16/4 windows: blocks of four samples, unrolled.
+                column(&mut acc, 4 * j);
+                column(&mut acc, 4 * j + 1);
+                column(&mut acc, 4 * j + 2);
+                column(&mut acc, 4 * j + 3);
             } else {
-                _mm256_setzero_si256()
-            };
-            for w in 0..windows {
-                let j0 = w * block_step;
-                let mut sum = _mm256_setzero_si256();
-                for t in 0..per_window {
-                    // SAFETY: j0 + t < n_blocks, inside partial.
-                    let v = unsafe { _mm256_loadu_si256(partial.as_ptr().add((j0 + t) * 16) as *const __m256i) };
-                    sum = _mm256_add_epi16(sum, v);
+                for i in j * g.bw..(j + 1) * g.bw {
+                    column(&mut acc, i);
                 }
-                // OR after the sum keeps padded lanes at u16::MAX whatever they summed to.
-                sum = _mm256_or_si256(sum, pad);
-                // SAFETY: costs holds windows * lanes values (caller's assert).
-                unsafe { _mm256_storeu_si256(costs.as_mut_ptr().add(w * lanes + k0) as *mut __m256i, sum) };
+            }
+            for (c, acc) in acc.iter().enumerate() {
+                // SAFETY: (j + 1) * C + c < (n_blocks + 1) * 4: inside partial.
+                unsafe { _mm256_storeu_si256(pp.add(((j + 1) * C + c) * 16) as *mut __m256i, *acc) };
+            }
+        }
+        // Lanes at or past `n` are padding: OR-ing u16::MAX keeps them from ever winning.
+        let mut pad = [zero; C];
+        let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        for (c, pad) in pad.iter_mut().enumerate() {
+            // Candidate index of each lane, compared with n - 1 (all below 2^15: signed compare is exact).
+            let k = _mm256_add_epi16(lane, _mm256_set1_epi16((k0 + 16 * c) as i16));
+            *pad = _mm256_cmpgt_epi16(k, _mm256_set1_epi16((g.n - 1) as i16));
+        }
+        // With every candidate in this pass, the argmin is found here, in registers.
+        let fused = 16 * C == g.lanes;
+        let padded = k0 + 16 * C > g.n;
+        let pc = costs.as_mut_ptr();
+        let span = g.per_window * C * 16;
+        let step = g.block_step * C * 16;
+        if C == 4 && fused {
+            // The common case, 64 candidates in one pass, written out so the four vectors stay
+            // in registers.
+            // SAFETY: same contract as this function's; C == 4.
+            unsafe { windows_fused4(g, pp, span, step, padded, &pad, keep_costs, want_second, pc, best) };
+            return;
+        }
+        for w in 0..g.windows {
+            // SAFETY: window w's prefix sums lie at blocks j0 and j0 + per_window <= n_blocks,
+            // inside partial.
+            let lo_p = unsafe { pp.add(w * step) };
+            let mut sums = [zero; C];
+            for (c, sum) in sums.iter_mut().enumerate() {
+                // SAFETY: see above.
+                *sum = unsafe {
+                    _mm256_sub_epi16(
+                        _mm256_loadu_si256(lo_p.add(span + 16 * c) as *const __m256i),
+                        _mm256_loadu_si256(lo_p.add(16 * c) as *const __m256i),
+                    )
+                };
+            }
+            if padded {
+                for (sum, pad) in sums.iter_mut().zip(&pad) {
+                    *sum = _mm256_or_si256(*sum, *pad);
+                }
+            }
+            if keep_costs {
+                for (c, sum) in sums.iter().enumerate() {
+                    // SAFETY: costs holds windows * lanes values (caller's assert).
+                    unsafe { _mm256_storeu_si256(pc.add(w * g.lanes + k0 + 16 * c) as *mut __m256i, *sum) };
+                }
+            }
+            if fused {
+                let mut m = sums[0];
+                for sum in &sums[1..] {
+                    m = _mm256_min_epu16(m, *sum);
+                }
+                let m128 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+                let v = _mm_extract_epi16(_mm_minpos_epu16(m128), 0) as u32;
+                let vb = _mm256_set1_epi16(v as i16);
+                // The first lane equal to the minimum: compare masks packed to bytes (the
+                // permute undoes packs' interleaving of 128-bit halves), then one bit scan.
+                let mut mask = 0u64;
+                for (pair, sums) in sums.chunks(2).enumerate() {
+                    let e0 = _mm256_cmpeq_epi16(sums[0], vb);
+                    let e1 = if sums.len() == 2 {
+                        _mm256_cmpeq_epi16(sums[1], vb)
+                    } else {
+                        zero
+                    };
+                    let packed = _mm256_permute4x64_epi64(_mm256_packs_epi16(e0, e1), 0b11_01_10_00);
+                    mask |= (_mm256_movemask_epi8(packed) as u32 as u64) << (32 * pair);
+                }
+                // SAFETY: w < windows <= best.len() (caller's assert).
+                unsafe { *best.get_unchecked_mut(w) = Best::pack(mask.trailing_zeros() as usize, v as u16, None) };
             }
         }
     }
 
+    /// See [`super::sum_row_blocks`]: 16 columns at a time, a block's rows summed in a
+    /// register, stored in order or reversed (words reversed within the vector, the vector
+    /// stored mirrored).
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn sum_row_blocks(
+        view: &crate::image::LumaView<'_>,
+        rb: usize,
+        n_blocks: usize,
+        x0: usize,
+        x1: usize,
+        reversed: bool,
+        out: &mut [u16],
+    ) {
+        let len = x1 - x0;
+        let stride = view.stride();
+        let pixels = view.rows(0, n_blocks * rb);
+        let reverse_words = _mm256_setr_epi8(
+            14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1,
+        );
+        for k in 0..n_blocks {
+            let first = pixels.as_ptr().wrapping_add(k * rb * stride + x0);
+            let dst = out.as_mut_ptr().wrapping_add(k * len);
+            let mut x = 0;
+            loop {
+                // The last vector overlaps the one before instead of a scalar tail: a column's
+                // sum computed twice is the same.
+                let xs = x.min(len - 16);
+                // SAFETY (loads): row k·rb + r < n_blocks·rb rows and columns x0 + xs ..
+                // x0 + xs + 16 <= x1 <= width lie inside `pixels` (the caller's assert).
+                let load = |r: usize| {
+                    // SAFETY: see above.
+                    _mm256_cvtepu8_epi16(unsafe { _mm_loadu_si128(first.add(r * stride + xs) as *const __m128i) })
+                };
+                let acc = if rb == 4 {
+                    // The paper's strips (16 rows every 4): blocks of four rows, unrolled.
+                    _mm256_add_epi16(_mm256_add_epi16(load(0), load(1)), _mm256_add_epi16(load(2), load(3)))
+                } else {
+                    (0..rb).fold(_mm256_setzero_si256(), |acc, r| _mm256_add_epi16(acc, load(r)))
+                };
+                // SAFETY: block k's output is out[k·len .. (k+1)·len] and xs + 16 <= len.
+                unsafe {
+                    if reversed {
+                        let r = _mm256_shuffle_epi8(_mm256_permute4x64_epi64(acc, 0b01_00_11_10), reverse_words);
+                        _mm256_storeu_si256(dst.add(len - xs - 16) as *mut __m256i, r);
+                    } else {
+                        _mm256_storeu_si256(dst.add(xs) as *mut __m256i, acc);
+                    }
+                }
+                x = xs + 16;
+                if x >= len {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// The window loop of [`chunk_costs`] for `C == 4` with the argmin fused.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn windows_fused4<const C: usize>(
+        g: &Geometry,
+        pp: *const u16,
+        span: usize,
+        step: usize,
+        padded: bool,
+        pad: &[__m256i; C],
+        keep_costs: bool,
+        want_second: bool,
+        pc: *mut u16,
+        best: &mut [u64],
+    ) {
+        let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        let lanes = [
+            lane,
+            _mm256_add_epi16(lane, _mm256_set1_epi16(16)),
+            _mm256_add_epi16(lane, _mm256_set1_epi16(32)),
+            _mm256_add_epi16(lane, _mm256_set1_epi16(48)),
+        ];
+        let two = _mm256_set1_epi16(2);
+        debug_assert!(C == 4 && best.len() >= g.windows);
+        for (w, best) in best.iter_mut().enumerate().take(g.windows) {
+            // SAFETY: the prefix sums of window w lie at blocks w·block_step and
+            // w·block_step + per_window <= n_blocks, inside partial (the caller's contract).
+            let (mut s0, mut s1, mut s2, mut s3) = unsafe {
+                let lo = pp.add(w * step) as *const __m256i;
+                let hi = pp.add(w * step + span) as *const __m256i;
+                (
+                    _mm256_sub_epi16(_mm256_loadu_si256(hi), _mm256_loadu_si256(lo)),
+                    _mm256_sub_epi16(_mm256_loadu_si256(hi.add(1)), _mm256_loadu_si256(lo.add(1))),
+                    _mm256_sub_epi16(_mm256_loadu_si256(hi.add(2)), _mm256_loadu_si256(lo.add(2))),
+                    _mm256_sub_epi16(_mm256_loadu_si256(hi.add(3)), _mm256_loadu_si256(lo.add(3))),
+                )
+            };
+            if padded {
+                s0 = _mm256_or_si256(s0, pad[0]);
+                s1 = _mm256_or_si256(s1, pad[1]);
+                s2 = _mm256_or_si256(s2, pad[2]);
+                s3 = _mm256_or_si256(s3, pad[3]);
+            }
+            if keep_costs {
+                // SAFETY: costs holds windows × lanes values and lanes == 64 here.
+                unsafe {
+                    let out = pc.add(w * g.lanes);
+                    _mm256_storeu_si256(out as *mut __m256i, s0);
+                    _mm256_storeu_si256(out.add(16) as *mut __m256i, s1);
+                    _mm256_storeu_si256(out.add(32) as *mut __m256i, s2);
+                    _mm256_storeu_si256(out.add(48) as *mut __m256i, s3);
+                }
+            }
+            let m = _mm256_min_epu16(_mm256_min_epu16(s0, s1), _mm256_min_epu16(s2, s3));
+            let m128 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+            let v = _mm_extract_epi16(_mm_minpos_epu16(m128), 0) as u32;
+            let vb = _mm256_set1_epi16(v as i16);
+            // First lane equal to the minimum: compare masks packed to bytes, the permute
+            // undoing packs' interleaving of 128-bit halves, then one bit scan.
+            let e01 = _mm256_packs_epi16(_mm256_cmpeq_epi16(s0, vb), _mm256_cmpeq_epi16(s1, vb));
+            let e23 = _mm256_packs_epi16(_mm256_cmpeq_epi16(s2, vb), _mm256_cmpeq_epi16(s3, vb));
+            let m01 = _mm256_movemask_epi8(_mm256_permute4x64_epi64(e01, 0b11_01_10_00)) as u32 as u64;
+            let m23 = _mm256_movemask_epi8(_mm256_permute4x64_epi64(e23, 0b11_01_10_00)) as u32 as u64;
+            let idx = (m01 | (m23 << 32)).trailing_zeros();
+            let second = if want_second {
+                // Mask the best candidate and its neighbours (|k − idx| < 2) and take the minimum
+                // again: the best non-adjacent cost (u16::MAX when every candidate is masked).
+                let vi = _mm256_set1_epi16(idx as i16);
+                let near = |s: __m256i, l: __m256i| {
+                    _mm256_or_si256(s, _mm256_cmpgt_epi16(two, _mm256_abs_epi16(_mm256_sub_epi16(l, vi))))
+                };
+                let m = _mm256_min_epu16(
+                    _mm256_min_epu16(near(s0, lanes[0]), near(s1, lanes[1])),
+                    _mm256_min_epu16(near(s2, lanes[2]), near(s3, lanes[3])),
+                );
+                let m128 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+                let second = _mm_extract_epi16(_mm_minpos_epu16(m128), 0) as u16;
+                Some((second != u16::MAX).then_some(second))
+            } else {
+                None
+            };
+            *best = Best::pack(idx as usize, v as u16, second);
+        }
+    }
+
+    /// See [`super::slide_blocks`]: the generic code, compiled for AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn slide_blocks(
+        blocks: &[u16],
+        len: usize,
+        add: std::ops::Range<usize>,
+        sub: std::ops::Range<usize>,
+        out: &mut [u16],
+    ) {
+        super::slide_blocks_generic(blocks, len, add, sub, out)
+    }
+
+    /// See [`super::sum_blocks`]: the generic code, compiled for AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn sum_blocks(blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
+        super::sum_blocks_generic(blocks, len, first, count, out)
+    }
 
     /// See [`super::tile_costs`]: 32 candidate shifts per vector of bytes, widened to 16 bits.
     #[target_feature(enable = "avx2")]
@@ -356,7 +931,8 @@ mod avx2 {
                         // SAFETY: r < t and i < a_len: inside a_rows (caller's assert).
                         let av = _mm256_set1_epi8(unsafe { *a.add(i) } as i8);
                         // SAFETY: b_index(i) + k0 + 31 <= band + lanes - 2 < b_stride.
-                        let bv = unsafe { _mm256_loadu_si256(b.add(b_index(i, band, reversed) + k0) as *const __m256i) };
+                        let bv =
+                            unsafe { _mm256_loadu_si256(b.add(b_index(i, band, reversed) + k0) as *const __m256i) };
                         let d = _mm256_or_si256(_mm256_subs_epu8(av, bv), _mm256_subs_epu8(bv, av));
                         lo = _mm256_add_epi16(lo, _mm256_unpacklo_epi8(d, zero));
                         hi = _mm256_add_epi16(hi, _mm256_unpackhi_epi8(d, zero));
@@ -392,31 +968,53 @@ mod avx2 {
     }
 
     #[target_feature(enable = "avx2")]
-    unsafe fn min_u16(costs: &[u16]) -> (u16, __m256i) {
-        // SAFETY (all loads): costs.len() is a multiple of 16 (caller's assert).
+    pub(super) unsafe fn min_u16(costs: &[u16]) -> (u16, __m256i) {
+        // SAFETY: costs.len() is a non-zero multiple of 16 (caller's assert).
         let mut m = unsafe { _mm256_loadu_si256(costs.as_ptr() as *const __m256i) };
         for g in 1..costs.len() / 16 {
-            m = _mm256_min_epu16(m, unsafe { _mm256_loadu_si256(costs.as_ptr().add(g * 16) as *const __m256i) });
+            // SAFETY: group g lies inside costs.
+            m = _mm256_min_epu16(m, unsafe {
+                _mm256_loadu_si256(costs.as_ptr().add(g * 16) as *const __m256i)
+            });
         }
         let m128 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
         let v = _mm_extract_epi16(_mm_minpos_epu16(m128), 0) as u16;
         (v, _mm256_set1_epi16(v as i16))
     }
 
+    /// See [`super::select_strip_u16`].
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn select_strip_u16(
+        sel: &Selector,
+        costs: &mut [u16],
+        lanes: usize,
+        textures: &[u32],
+        out: &mut CellsMut<'_>,
+    ) {
+        for w in 0..out.len() {
+            let texture = textures.get(w).copied().unwrap_or(0);
+            // SAFETY: window w's costs are whole 16-lane groups (caller's assert).
+            out.set(w, unsafe {
+                select_u16(sel, &mut costs[w * lanes..(w + 1) * lanes], texture)
+            });
+        }
+    }
+
     /// See [`super::select_u16`].
     #[target_feature(enable = "avx2")]
+    #[inline]
     pub(super) unsafe fn select_u16(sel: &Selector, costs: &mut [u16], texture_sum: u32) -> Cell {
         // SAFETY: same contract as this function's.
         let (v, vb) = unsafe { min_u16(costs) };
-        let mut best = 0;
-        for g in 0..costs.len() / 16 {
+        // The first group holding the minimum, without a data-dependent branch (the group
+        // varies from cell to cell and a mispredicted branch costs more than the compares).
+        let mut best = usize::MAX;
+        for g in (0..costs.len() / 16).rev() {
             // SAFETY: whole 16-lane group inside costs.
             let c = unsafe { _mm256_loadu_si256(costs.as_ptr().add(g * 16) as *const __m256i) };
             let mask = _mm256_movemask_epi8(_mm256_cmpeq_epi16(c, vb)) as u32;
-            if mask != 0 {
-                best = g * 16 + mask.trailing_zeros() as usize / 2;
-                break;
-            }
+            let here = g * 16 + (mask.trailing_zeros() as usize) / 2;
+            best = if mask != 0 { here } else { best };
         }
         let second = if sel.needs_second() {
             // SAFETY: same contract as this function's.
@@ -429,10 +1027,13 @@ mod avx2 {
 
     #[target_feature(enable = "avx2")]
     unsafe fn min_u32(costs: &[u32]) -> u32 {
-        // SAFETY (all loads): costs.len() is a multiple of 8 (caller's assert).
+        // SAFETY: costs.len() is a non-zero multiple of 8 (caller's assert).
         let mut m = unsafe { _mm256_loadu_si256(costs.as_ptr() as *const __m256i) };
         for g in 1..costs.len() / 8 {
-            m = _mm256_min_epu32(m, unsafe { _mm256_loadu_si256(costs.as_ptr().add(g * 8) as *const __m256i) });
+            // SAFETY: group g lies inside costs.
+            m = _mm256_min_epu32(m, unsafe {
+                _mm256_loadu_si256(costs.as_ptr().add(g * 8) as *const __m256i)
+            });
         }
         let m = _mm_min_epu32(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
         let m = _mm_min_epu32(m, _mm_shuffle_epi32(m, 0b01_00_11_10));

@@ -40,7 +40,7 @@
 //! let mut matcher = ProjectionMatcher::new(ProjectionParams::default(), config)?;
 //! let mut map = ShiftMap::new();
 //! matcher.match_pair(&LumaView::new(&a, w, h)?, &LumaView::new(&b, w, h)?, &mut map)?;
-//! assert!(map.cells().iter().all(|c| c.shift_px == 7.0));
+//! assert!(map.iter().all(|c| c.shift_px == 7.0));
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]

@@ -118,7 +118,9 @@ impl FromStr for SearchRange {
         };
         let (min, max) = (parse(a)?, parse(b)?);
         if min < 0 || max < 0 {
-            return Err(format!("invalid search range {s:?} (shifts are >= 0; the direction is set by --direction)"));
+            return Err(format!(
+                "invalid search range {s:?} (shifts are >= 0; the direction is set by --direction)"
+            ));
         }
         SearchRange::new(min as usize, max as usize).map_err(|e| e.to_string())
     }
@@ -135,7 +137,10 @@ pub struct Band {
 
 impl Default for Band {
     fn default() -> Self {
-        Self { x0_px: None, width_px: 200 }
+        Self {
+            x0_px: None,
+            width_px: 200,
+        }
     }
 }
 
@@ -153,7 +158,12 @@ impl Band {
         let max_x0 = width - self.width_px;
         let x0 = self.x0_px.unwrap_or(max_x0 / 2);
         if x0 > max_x0 {
-            return Err(Error::BandOutsideFrame { x0, x1: x0 + self.width_px, width, max_x0 });
+            return Err(Error::BandOutsideFrame {
+                x0,
+                x1: x0 + self.width_px,
+                width,
+                max_x0,
+            });
         }
         Ok((x0, x0 + self.width_px))
     }
@@ -173,9 +183,15 @@ pub struct Confidence {
 impl Confidence {
     /// Defaults for the projection matcher: its samples are column sums, so sensor noise is
     /// already averaged over the strip (σ = 2 grey levels gives about 0.6 here).
-    pub const PROJECTION: Confidence = Confidence { min_texture: 1.0, max_uniqueness_ratio: 0.9 };
+    pub const PROJECTION: Confidence = Confidence {
+        min_texture: 1.0,
+        max_uniqueness_ratio: 0.9,
+    };
     /// Defaults for the block matcher: its samples are single pixels (σ = 2 gives about 2.3).
-    pub const BLOCK: Confidence = Confidence { min_texture: 3.0, max_uniqueness_ratio: 0.9 };
+    pub const BLOCK: Confidence = Confidence {
+        min_texture: 3.0,
+        max_uniqueness_ratio: 0.9,
+    };
 }
 
 /// The refinements beyond the paper, each switchable, and the paper's median.
@@ -192,17 +208,29 @@ pub struct Refinements {
 impl Refinements {
     /// The paper's profile exactly: integer argmin, every cell kept, 3×3 median.
     pub fn paper() -> Self {
-        Self { subpixel: false, confidence: None, median: true }
+        Self {
+            subpixel: false,
+            confidence: None,
+            median: true,
+        }
     }
 
     /// Everything on: sub-pixel, the given confidence tests, median.
     pub fn full(confidence: Confidence) -> Self {
-        Self { subpixel: true, confidence: Some(confidence), median: true }
+        Self {
+            subpixel: true,
+            confidence: Some(confidence),
+            median: true,
+        }
     }
 
     /// Nothing after the argmin: the raw matcher, for tests and diagnostics.
     pub fn none() -> Self {
-        Self { subpixel: false, confidence: None, median: false }
+        Self {
+            subpixel: false,
+            confidence: None,
+            median: false,
+        }
     }
 }
 
@@ -221,7 +249,12 @@ pub struct ProjectionParams {
 
 impl Default for ProjectionParams {
     fn default() -> Self {
-        Self { strip_height: 16, strip_stride: 4, window: 16, window_stride: 4 }
+        Self {
+            strip_height: 16,
+            strip_stride: 4,
+            window: 16,
+            window_stride: 4,
+        }
     }
 }
 
@@ -276,7 +309,12 @@ impl Default for MatchConfig {
 
 pub(crate) fn check_param(name: &'static str, value: usize, min: usize, max: usize) -> Result<(), Error> {
     if value < min || value > max {
-        return Err(Error::Parameter { name, value: value as f64, min: min as f64, max: max as f64 });
+        return Err(Error::Parameter {
+            name,
+            value: value as f64,
+            min: min as f64,
+            max: max as f64,
+        });
     }
     Ok(())
 }
@@ -336,10 +374,39 @@ mod tests {
     #[test]
     fn band_is_centred_by_default_and_must_fit() {
         assert_eq!(Band::default().resolve(480).unwrap(), (140, 340));
-        assert_eq!(Band { x0_px: Some(0), width_px: 480 }.resolve(480).unwrap(), (0, 480));
-        assert!(matches!(Band { x0_px: Some(300), width_px: 200 }.resolve(480), Err(Error::BandOutsideFrame { .. })));
-        assert!(matches!(Band { x0_px: None, width_px: 0 }.resolve(480), Err(Error::Parameter { .. })));
-        assert!(matches!(Band { x0_px: None, width_px: 481 }.resolve(480), Err(Error::Parameter { .. })));
+        assert_eq!(
+            Band {
+                x0_px: Some(0),
+                width_px: 480
+            }
+            .resolve(480)
+            .unwrap(),
+            (0, 480)
+        );
+        assert!(matches!(
+            Band {
+                x0_px: Some(300),
+                width_px: 200
+            }
+            .resolve(480),
+            Err(Error::BandOutsideFrame { .. })
+        ));
+        assert!(matches!(
+            Band {
+                x0_px: None,
+                width_px: 0
+            }
+            .resolve(480),
+            Err(Error::Parameter { .. })
+        ));
+        assert!(matches!(
+            Band {
+                x0_px: None,
+                width_px: 481
+            }
+            .resolve(480),
+            Err(Error::Parameter { .. })
+        ));
     }
 
     #[test]

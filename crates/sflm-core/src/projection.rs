@@ -17,7 +17,6 @@ use crate::median::{MedianScratch, median3x3};
 use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
-use crate::simd::CpuLevel;
 use crate::{Direction, Error, Matcher, kernels};
 
 /// Where a projection match reads in a frame of a given size.
@@ -52,7 +51,7 @@ pub struct ProjectionLayout {
 /// let mut matcher = ProjectionMatcher::new(ProjectionParams::default(), config)?;
 /// let mut map = ShiftMap::new();
 /// matcher.match_pair(&LumaView::new(&a, w, h)?, &LumaView::new(&b, w, h)?, &mut map)?;
-/// assert!(map.cells().iter().all(|c| c.shift_px == 5.0));
+/// assert!(map.iter().all(|c| c.shift_px == 5.0));
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 #[derive(Debug, Clone)]
@@ -76,18 +75,22 @@ struct Scratch {
     strip_b: Vec<u16>,
     /// Prefix sums of |ΔA| along the strip (texture).
     texture_prefix: Vec<u32>,
+    /// Texture sum of each window of the strip (empty without the confidence test).
+    textures: Vec<u32>,
     /// Costs of one strip, `windows × lanes`.
     costs16: Vec<u16>,
     costs32: Vec<u32>,
-    /// Per-block partial sums of the SIMD kernel.
+    /// Prefix sums over blocks of the SIMD kernel.
     partial: Vec<u16>,
+    /// Each window's argmin from the kernel (see `kernels::Best`).
+    best: Vec<u64>,
 }
 
 fn gcd(a: usize, b: usize) -> usize {
     if b == 0 { a } else { gcd(b, a % b) }
 }
 
-/// Candidate lanes rounded up to the SIMD width.
+/// Candidate lanes rounded up to the SIMD width of the 16-bit kernel.
 pub(crate) fn padded_lanes(n: usize) -> usize {
     n.div_ceil(16) * 16
 }
@@ -104,7 +107,12 @@ impl ProjectionMatcher {
             check_finite("min_texture", c.min_texture, 0.0, f32::MAX)?;
             check_finite("max_uniqueness_ratio", c.max_uniqueness_ratio, 0.0, 1.0)?;
         }
-        Ok(Self { params, config, scratch: Scratch::default(), median: MedianScratch::default() })
+        Ok(Self {
+            params,
+            config,
+            scratch: Scratch::default(),
+            median: MedianScratch::default(),
+        })
     }
 
     /// The strip and window sizes.
@@ -135,36 +143,14 @@ impl ProjectionMatcher {
 
 fn check_finite(name: &'static str, v: f32, min: f32, max: f32) -> Result<(), Error> {
     if !(v.is_finite() && v >= min && v <= max) {
-        return Err(Error::Parameter { name, value: v as f64, min: min as f64, max: max as f64 });
+        return Err(Error::Parameter {
+            name,
+            value: v as f64,
+            min: min as f64,
+            max: max as f64,
+        });
     }
     Ok(())
-}
-
-/// Sums `rows` rows starting at `y0` over columns `x0..x1` into `out` (in order, or reversed).
-fn sum_rows(view: &LumaView<'_>, y0: usize, rows: usize, x0: usize, x1: usize, reversed: bool, out: &mut [u16]) {
-    out.fill(0);
-    for y in y0..y0 + rows {
-        let row = &view.row(y)[x0..x1];
-        if reversed {
-            for (o, &p) in out.iter_mut().zip(row.iter().rev()) {
-                *o += p as u16;
-            }
-        } else {
-            for (o, &p) in out.iter_mut().zip(row) {
-                *o += p as u16;
-            }
-        }
-    }
-}
-
-/// Adds `count` consecutive row blocks of `len` values, starting at block `first`, into `out`.
-fn sum_blocks(blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
-    out[..len].copy_from_slice(&blocks[first * len..(first + 1) * len]);
-    for b in first + 1..first + count {
-        for (o, &v) in out[..len].iter_mut().zip(&blocks[b * len..(b + 1) * len]) {
-            *o += v;
-        }
-    }
 }
 
 impl Matcher for ProjectionMatcher {
@@ -203,6 +189,7 @@ impl Matcher for ProjectionMatcher {
         let (x0, x1) = layout.band;
         let band = x1 - x0;
         let n = config.search.len();
+        let cpu = config.cpu.clamp_to_supported();
         let lanes = padded_lanes(n);
         let rb = gcd(p.strip_height, p.strip_stride);
         let blocks_per_strip = p.strip_height / rb;
@@ -215,16 +202,13 @@ impl Matcher for ProjectionMatcher {
         let reversed = config.direction == Direction::Leftward;
         let selector = Selector::new(&config, p.strip_height * p.window);
         let want_texture = config.refine.confidence.is_some();
-        let cpu = config.cpu.clamp_to_supported();
-        let simd = cpu == CpuLevel::Avx2 && self.fits_u16();
+        let simd = cpu.has_avx2() && self.fits_u16();
 
         let s = &mut self.scratch;
         s.blocks_a.resize(n_blocks * a_len, 0);
         s.blocks_b.resize(n_blocks * b_len, 0);
-        for blk in 0..n_blocks {
-            sum_rows(a, blk * rb, rb, x0, x0 + a_len, false, &mut s.blocks_a[blk * a_len..(blk + 1) * a_len]);
-            sum_rows(b, blk * rb, rb, bx0, bx1, reversed, &mut s.blocks_b[blk * b_len..(blk + 1) * b_len]);
-        }
+        kernels::sum_row_blocks(cpu, a, rb, n_blocks, x0, x0 + a_len, false, &mut s.blocks_a);
+        kernels::sum_row_blocks(cpu, b, rb, n_blocks, bx0, bx1, reversed, &mut s.blocks_b);
         s.strip_a.resize(a_len, 0);
         // Vector loads read up to `lanes - n` values past the last real shift: keep them zero.
         s.strip_b.resize(b_len + lanes - n, 0);
@@ -234,29 +218,49 @@ impl Matcher for ProjectionMatcher {
         let windows = layout.windows;
         for strip in 0..layout.strips {
             let first = strip * block_step;
-            sum_blocks(&s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
-            sum_blocks(&s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
-            if want_texture {
-                s.texture_prefix[0] = 0;
-                for i in 0..band {
-                    let d = if i + 1 < a_len { s.strip_a[i + 1].abs_diff(s.strip_a[i]) } else { 0 };
-                    s.texture_prefix[i + 1] = s.texture_prefix[i] + d as u32;
-                }
+            if strip == 0 || block_step >= blocks_per_strip {
+                kernels::sum_blocks(cpu, &s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
+                kernels::sum_blocks(cpu, &s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
+            } else {
+                // Overlapping strips: add the blocks that enter, subtract those that leave.
+                let add = first - block_step + blocks_per_strip..first + blocks_per_strip;
+                let sub = first - block_step..first;
+                kernels::slide_blocks(cpu, &s.blocks_a, a_len, add.clone(), sub.clone(), &mut s.strip_a);
+                kernels::slide_blocks(cpu, &s.blocks_b, b_len, add, sub, &mut s.strip_b);
             }
-            let texture = |w: usize| {
-                if want_texture {
-                    let q = w * p.window_stride;
-                    s.texture_prefix[q + p.window] - s.texture_prefix[q]
-                } else {
-                    0
+            s.textures.clear();
+            if want_texture {
+                // |A[i+1] − A[i]| for i in the band (0 past the frame's last column), as prefix
+                // sums, so each window's texture is one difference.
+                let mut acc = 0u32;
+                s.texture_prefix[0] = 0;
+                for (i, (pre, (&x, &y))) in s.texture_prefix[1..]
+                    .iter_mut()
+                    .zip(s.strip_a.iter().zip(&s.strip_a[1..]))
+                    .enumerate()
+                {
+                    if i < band {
+                        acc += x.abs_diff(y) as u32;
+                    }
+                    *pre = acc;
                 }
-            };
-            let cells = &mut out.cells_mut()[strip * windows..(strip + 1) * windows];
+                if a_len == band {
+                    s.texture_prefix[band] = acc;
+                }
+                let prefix = &s.texture_prefix;
+                s.textures.extend((0..windows).map(|w| {
+                    let q = w * p.window_stride;
+                    prefix[q + p.window] - prefix[q]
+                }));
+            }
+            let mut cells = out.cells_mut(strip * windows..(strip + 1) * windows);
             if simd {
                 s.costs16.resize(windows * lanes, 0);
-                s.partial.resize((band / gcd(p.window, p.window_stride)) * 16, 0);
+                s.partial.resize((band / gcd(p.window, p.window_stride) + 1) * 64, 0);
+                s.best.resize(windows, 0);
                 kernels::projection_costs_u16(
                     cpu,
+                    lanes,
                     &s.strip_a[..band],
                     &s.strip_b,
                     reversed,
@@ -266,10 +270,11 @@ impl Matcher for ProjectionMatcher {
                     windows,
                     &mut s.partial,
                     &mut s.costs16,
+                    &mut s.best,
+                    selector.subpixel || selector.needs_second(),
+                    selector.needs_second(),
                 );
-                for (w, cell) in cells.iter_mut().enumerate() {
-                    *cell = kernels::select_u16(cpu, &selector, &mut s.costs16[w * lanes..(w + 1) * lanes], texture(w));
-                }
+                kernels::select_strip_u16(cpu, &selector, &mut s.costs16, lanes, &s.textures, &s.best, &mut cells);
             } else {
                 s.costs32.resize(windows * n, 0);
                 kernels::projection_costs_scalar(
@@ -282,13 +287,17 @@ impl Matcher for ProjectionMatcher {
                     windows,
                     &mut s.costs32,
                 );
-                for (w, cell) in cells.iter_mut().enumerate() {
-                    *cell = selector.select_scalar(&s.costs32[w * n..(w + 1) * n], texture(w));
+                for w in 0..windows {
+                    cells.set(
+                        w,
+                        selector.select_scalar(&s.costs32[w * n..(w + 1) * n], s.textures.get(w).copied().unwrap_or(0)),
+                    );
                 }
             }
         }
         if config.refine.median {
-            median3x3(out.cells_mut(), geometry.cols, geometry.rows, &mut self.median);
+            let (shifts, statuses) = out.shifts_mut_with_statuses();
+            median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
         }
         Ok(())
     }

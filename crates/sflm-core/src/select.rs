@@ -68,6 +68,7 @@ impl Selector {
 
     /// The cell, given its real costs, the argmin, the best non-adjacent cost (needed only with
     /// the confidence test) and the texture sum of frame A over the cell.
+    #[inline]
     pub fn finish<T: Cost>(&self, costs: &[T], best: usize, best_cost: T, second: Option<T>, texture_sum: u32) -> Cell {
         let c0: u32 = best_cost.into();
         let mut shift = (self.min_px + best) as f32;
@@ -81,7 +82,7 @@ impl Selector {
         }
         let mut status = CellStatus::Valid;
         if let Some(conf) = self.confidence {
-            if (texture_sum as f32) / self.pixels < conf.min_texture {
+            if (texture_sum as f32) < conf.min_texture * self.pixels {
                 status = CellStatus::LowTexture;
             } else if conf.max_uniqueness_ratio < 1.0
                 && let Some(second) = second
@@ -90,7 +91,11 @@ impl Selector {
                 status = CellStatus::Ambiguous;
             }
         }
-        Cell { shift_px: shift, cost: c0 as f32 / self.pixels, status }
+        Cell {
+            shift_px: shift,
+            cost: c0 as f32 / self.pixels,
+            status,
+        }
     }
 
     /// Whether `finish` needs the best non-adjacent cost.
@@ -102,7 +107,11 @@ impl Selector {
     pub fn select_scalar<T: Cost>(&self, costs: &[T], texture_sum: u32) -> Cell {
         let costs = &costs[..self.n];
         let (best, best_cost) = argmin(costs);
-        let second = if self.needs_second() { second_non_adjacent(costs, best) } else { None };
+        let second = if self.needs_second() {
+            second_non_adjacent(costs, best)
+        } else {
+            None
+        };
         self.finish(costs, best, best_cost, second, texture_sum)
     }
 }
@@ -115,7 +124,11 @@ mod tests {
     fn selector(subpixel: bool, confidence: Option<Confidence>, n: usize) -> Selector {
         let config = MatchConfig {
             search: SearchRange::new(10, 10 + n - 1).unwrap(),
-            refine: Refinements { subpixel, confidence, median: false },
+            refine: Refinements {
+                subpixel,
+                confidence,
+                median: false,
+            },
             ..MatchConfig::default()
         };
         Selector::new(&config, 4)
@@ -151,17 +164,29 @@ mod tests {
 
     #[test]
     fn confidence_marks_flat_and_ambiguous_cells() {
-        let conf = Confidence { min_texture: 1.0, max_uniqueness_ratio: 0.8 };
+        let conf = Confidence {
+            min_texture: 1.0,
+            max_uniqueness_ratio: 0.8,
+        };
         let s = selector(false, Some(conf), 6);
         // Texture 3 over 4 pixels = 0.75 < 1.0.
-        assert_eq!(s.select_scalar(&[9u32, 1, 9, 9, 9, 9], 3).status, CellStatus::LowTexture);
+        assert_eq!(
+            s.select_scalar(&[9u32, 1, 9, 9, 9, 9], 3).status,
+            CellStatus::LowTexture
+        );
         // Best 8, second 9 (non-adjacent): 8 >= 0.8 * 9 → ambiguous.
-        assert_eq!(s.select_scalar(&[20u32, 8, 20, 20, 9, 20], 40).status, CellStatus::Ambiguous);
+        assert_eq!(
+            s.select_scalar(&[20u32, 8, 20, 20, 9, 20], 40).status,
+            CellStatus::Ambiguous
+        );
         // Best 2, second 9: unique.
         let cell = s.select_scalar(&[20u32, 2, 20, 20, 9, 20], 40);
         assert_eq!(cell.status, CellStatus::Valid);
         assert_eq!(cell.cost, 0.5);
         // Two perfect matches are ambiguous.
-        assert_eq!(s.select_scalar(&[0u32, 5, 5, 0, 5, 5], 40).status, CellStatus::Ambiguous);
+        assert_eq!(
+            s.select_scalar(&[0u32, 5, 5, 0, 5, 5], 40).status,
+            CellStatus::Ambiguous
+        );
     }
 }

@@ -39,12 +39,16 @@ impl GridGeometry {
 
     /// Centre of cell `(col, row)` in frame-A pixels.
     pub fn centre(&self, col: usize, row: usize) -> (f32, f32) {
-        (self.first_x_px + col as f32 * self.pitch_x_px, self.first_y_px + row as f32 * self.pitch_y_px)
+        (
+            self.first_x_px + col as f32 * self.pitch_x_px,
+            self.first_y_px + row as f32 * self.pitch_y_px,
+        )
     }
 }
 
 /// Why a cell holds, or does not hold, a measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
 pub enum CellStatus {
     /// The shift is a measurement.
     #[default]
@@ -74,10 +78,35 @@ impl Cell {
 }
 
 /// A grid of shifts measured between two frames.
+///
+/// Stored as three parallel arrays (shifts, costs, statuses) in row-major order, row 0 at the
+/// top of the frame, so that consumers and the SIMD post-processing read them as plain slices.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ShiftMap {
     geometry: GridGeometry,
-    cells: Vec<Cell>,
+    shifts: Vec<f32>,
+    costs: Vec<f32>,
+    statuses: Vec<CellStatus>,
+}
+
+/// Mutable access to a run of cells, for the matchers.
+pub(crate) struct CellsMut<'a> {
+    pub shifts: &'a mut [f32],
+    pub costs: &'a mut [f32],
+    pub statuses: &'a mut [CellStatus],
+}
+
+impl CellsMut<'_> {
+    #[inline]
+    pub fn set(&mut self, i: usize, cell: Cell) {
+        self.shifts[i] = cell.shift_px;
+        self.costs[i] = cell.cost;
+        self.statuses[i] = cell.status;
+    }
+
+    pub fn len(&self) -> usize {
+        self.shifts.len()
+    }
 }
 
 impl ShiftMap {
@@ -89,8 +118,10 @@ impl ShiftMap {
     /// Resizes to `geometry`, reusing storage.
     pub(crate) fn reset(&mut self, geometry: GridGeometry) {
         self.geometry = geometry;
-        self.cells.clear();
-        self.cells.resize(geometry.len(), Cell::default());
+        let n = geometry.len();
+        self.shifts.resize(n, 0.0);
+        self.costs.resize(n, 0.0);
+        self.statuses.resize(n, CellStatus::Valid);
     }
 
     /// The grid.
@@ -98,26 +129,76 @@ impl ShiftMap {
         &self.geometry
     }
 
-    /// The cells in row-major order (row 0 is the top of the frame).
-    pub fn cells(&self) -> &[Cell] {
-        &self.cells
+    /// Number of cells.
+    pub fn len(&self) -> usize {
+        self.shifts.len()
     }
 
-    pub(crate) fn cells_mut(&mut self) -> &mut [Cell] {
-        &mut self.cells
+    /// True when the map has no cell.
+    pub fn is_empty(&self) -> bool {
+        self.shifts.is_empty()
+    }
+
+    /// Every cell's shift in pixels, row-major.
+    pub fn shifts(&self) -> &[f32] {
+        &self.shifts
+    }
+
+    /// Every cell's cost (mean absolute error, grey levels per pixel), row-major.
+    pub fn costs(&self) -> &[f32] {
+        &self.costs
+    }
+
+    /// Every cell's status, row-major.
+    pub fn statuses(&self) -> &[CellStatus] {
+        &self.statuses
+    }
+
+    /// Cell `i` in row-major order.
+    ///
+    /// # Panics
+    /// If `i >= len()`.
+    pub fn get(&self, i: usize) -> Cell {
+        Cell {
+            shift_px: self.shifts[i],
+            cost: self.costs[i],
+            status: self.statuses[i],
+        }
     }
 
     /// Cell `(col, row)`.
     ///
     /// # Panics
     /// If `col >= cols` or `row >= rows`.
-    pub fn cell(&self, col: usize, row: usize) -> &Cell {
-        assert!(col < self.geometry.cols && row < self.geometry.rows, "cell ({col}, {row}) outside the grid");
-        &self.cells[row * self.geometry.cols + col]
+    pub fn cell(&self, col: usize, row: usize) -> Cell {
+        assert!(
+            col < self.geometry.cols && row < self.geometry.rows,
+            "cell ({col}, {row}) outside the grid"
+        );
+        self.get(row * self.geometry.cols + col)
+    }
+
+    /// The cells in row-major order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = Cell> + '_ {
+        (0..self.len()).map(|i| self.get(i))
     }
 
     /// Number of valid cells.
     pub fn valid_count(&self) -> usize {
-        self.cells.iter().filter(|c| c.is_valid()).count()
+        self.statuses.iter().filter(|&&s| s == CellStatus::Valid).count()
+    }
+
+    /// Cells `range` for writing.
+    pub(crate) fn cells_mut(&mut self, range: std::ops::Range<usize>) -> CellsMut<'_> {
+        CellsMut {
+            shifts: &mut self.shifts[range.clone()],
+            costs: &mut self.costs[range.clone()],
+            statuses: &mut self.statuses[range],
+        }
+    }
+
+    /// Shifts for writing and statuses for reading (the median).
+    pub(crate) fn shifts_mut_with_statuses(&mut self) -> (&mut [f32], &[CellStatus]) {
+        (&mut self.shifts, &self.statuses)
     }
 }

@@ -2,8 +2,10 @@
 //!
 //! The scalar kernels are the specification; the SIMD ones must give bit-identical
 //! shift maps (see the equivalence tests). The best level this CPU supports is detected
-//! once; the environment variable `SFLM_CPU=scalar` lowers it (`SFLM_CPU=avx2` asks for
-//! AVX2 and falls back to scalar where the CPU lacks it).
+//! once; the environment variable `SFLM_CPU=scalar` lowers it. A level the CPU lacks is never
+//! used. (An AVX-512 variant of the projection kernel was measured no faster than AVX2 on this
+//! project's machines — its 64-byte loads at 2-byte offsets mostly split cache lines — and was
+//! not kept; see `docs/PERFORMANCE.md`.)
 
 use std::sync::OnceLock;
 
@@ -44,6 +46,19 @@ impl CpuLevel {
     /// This level if the CPU supports it, else the best it does.
     pub fn clamp_to_supported(self) -> Self {
         self.min(Self::best_supported())
+    }
+
+    /// Every level this CPU supports, lowest first (for equivalence tests and benchmarks).
+    pub fn all_supported() -> Vec<CpuLevel> {
+        [CpuLevel::Scalar, CpuLevel::Avx2]
+            .into_iter()
+            .filter(|&l| l <= Self::best_supported())
+            .collect()
+    }
+
+    /// True for the levels that run the AVX2 code (AVX2 and above).
+    pub(crate) fn has_avx2(self) -> bool {
+        self >= CpuLevel::Avx2
     }
 
     /// Name for logs and benchmarks.

@@ -73,27 +73,35 @@ fn run(m: &mut dyn Matcher, a: &[u8], b: &[u8], w: usize, h: usize) -> Result<Sh
 fn improved() -> Refinements {
     Refinements {
         subpixel: true,
-        confidence: Some(Confidence { min_texture: 1.0, max_uniqueness_ratio: 0.9 }),
+        confidence: Some(Confidence {
+            min_texture: 1.0,
+            max_uniqueness_ratio: 0.9,
+        }),
         median: true,
     }
 }
 
-fn config(search: (usize, usize), direction: Direction, band: usize, refine: Refinements, cpu: CpuLevel) -> MatchConfig {
+fn config(
+    search: (usize, usize),
+    direction: Direction,
+    band: usize,
+    refine: Refinements,
+    cpu: CpuLevel,
+) -> MatchConfig {
     MatchConfig {
         search: SearchRange::new(search.0, search.1).unwrap(),
         direction,
-        band: Band { x0_px: None, width_px: band },
+        band: Band {
+            x0_px: None,
+            width_px: band,
+        },
         refine,
         cpu,
     }
 }
 
 fn cpus() -> Vec<CpuLevel> {
-    let mut v = vec![CpuLevel::Scalar];
-    if CpuLevel::best_supported() > CpuLevel::Scalar {
-        v.push(CpuLevel::best_supported());
-    }
-    v
+    CpuLevel::all_supported()
 }
 
 mod known_shift {
@@ -108,10 +116,13 @@ mod known_shift {
                 let c = config((0, 63), direction, 200, Refinements::paper(), cpu);
                 let mut proj = ProjectionMatcher::new(ProjectionParams::default(), c).unwrap();
                 let map = run(&mut proj, &a, &b, w, h).unwrap();
-                assert!(map.cells().iter().all(|c| c.shift_px == 23.0), "{cpu:?} {direction:?} projection");
+                assert!(
+                    map.iter().all(|c| c.shift_px == 23.0),
+                    "{cpu:?} {direction:?} projection"
+                );
                 let mut block = BlockMatcher::new(BlockParams::default(), c).unwrap();
                 let map = run(&mut block, &a, &b, w, h).unwrap();
-                assert!(map.cells().iter().all(|c| c.shift_px == 23.0), "{cpu:?} {direction:?} block");
+                assert!(map.iter().all(|c| c.shift_px == 23.0), "{cpu:?} {direction:?} block");
             }
         }
     }
@@ -129,10 +140,14 @@ mod known_shift {
                 ] {
                     let mut matcher = matcher;
                     let map = run(matcher.as_mut(), &a, &b, w, h).unwrap();
-                    let valid: Vec<_> = map.cells().iter().filter(|c| c.is_valid()).collect();
-                    assert!(valid.len() * 10 >= map.cells().len() * 9, "most cells are textured and valid");
+                    let valid: Vec<_> = map.iter().filter(|c| c.is_valid()).collect();
+                    assert!(valid.len() * 10 >= map.len() * 9, "most cells are textured and valid");
                     for cell in valid {
-                        assert!((cell.shift_px - shift).abs() <= 0.25, "{cpu:?} shift {shift}: {}", cell.shift_px);
+                        assert!(
+                            (cell.shift_px - shift).abs() <= 0.25,
+                            "{cpu:?} shift {shift}: {}",
+                            cell.shift_px
+                        );
                     }
                 }
             }
@@ -163,7 +178,10 @@ mod known_shift {
                     if y - g.footprint_h_px / 2.0 >= 40.0 {
                         assert_ne!(cell.status, CellStatus::Valid, "flat cell at row {row} was guessed");
                     } else if y + g.footprint_h_px / 2.0 <= 40.0 {
-                        assert!(cell.is_valid() && (cell.shift_px - 12.0).abs() <= 0.25, "textured cell at row {row}: {cell:?}");
+                        assert!(
+                            cell.is_valid() && (cell.shift_px - 12.0).abs() <= 0.25,
+                            "textured cell at row {row}: {cell:?}"
+                        );
                     }
                 }
             }
@@ -191,13 +209,25 @@ mod known_shift {
         let mut b = b_far.clone();
         a[..64 * w].copy_from_slice(&a_near[..64 * w]);
         b[..64 * w].copy_from_slice(&b_near[..64 * w]);
-        let c = config((0, 63), Direction::Leftward, 200, Refinements::paper(), CpuLevel::detect());
+        let c = config(
+            (0, 63),
+            Direction::Leftward,
+            200,
+            Refinements::paper(),
+            CpuLevel::detect(),
+        );
         let mut proj = ProjectionMatcher::new(ProjectionParams::default(), c).unwrap();
         let map = run(&mut proj, &a, &b, w, h).unwrap();
         let g = *map.geometry();
         for row in 0..g.rows {
             let (_, y) = g.centre(0, row);
-            let want = if y + 8.0 <= 64.0 { Some(30.0) } else if y - 8.0 >= 64.0 { Some(8.0) } else { None };
+            let want = if y + 8.0 <= 64.0 {
+                Some(30.0)
+            } else if y - 8.0 >= 64.0 {
+                Some(8.0)
+            } else {
+                None
+            };
             if let Some(want) = want {
                 for col in 0..g.cols {
                     assert_eq!(map.cell(col, row).shift_px, want, "row {row} col {col}");
@@ -225,7 +255,8 @@ mod reference {
         while y0 + p.strip_height <= h {
             let mut q = x0;
             while q + p.window <= x1 {
-                let col_sum = |img: &[u8], x: usize| -> i64 { (y0..y0 + p.strip_height).map(|y| img[y * w + x] as i64).sum() };
+                let col_sum =
+                    |img: &[u8], x: usize| -> i64 { (y0..y0 + p.strip_height).map(|y| img[y * w + x] as i64).sum() };
                 let mut best = (usize::MAX, u64::MAX);
                 for d in c.search.min_px()..=c.search.max_px() {
                     let cost: u64 = (q..q + p.window)
@@ -241,7 +272,10 @@ mod reference {
                         best = (d, cost);
                     }
                 }
-                out.push(Raw { shift: best.0, cost: best.1 });
+                out.push(Raw {
+                    shift: best.0,
+                    cost: best.1,
+                });
                 q += p.window_stride;
             }
             y0 += p.strip_stride;
@@ -273,7 +307,10 @@ mod reference {
                         best = (d, cost);
                     }
                 }
-                out.push(Raw { shift: best.0, cost: best.1 });
+                out.push(Raw {
+                    shift: best.0,
+                    cost: best.1,
+                });
                 q += p.grid;
             }
             y0 += p.grid;
@@ -320,8 +357,8 @@ proptest! {
             let mut m = ProjectionMatcher::new(p, c).unwrap();
             let map = run(&mut m, &a, &b, w, h).unwrap();
             let want = reference::projection(&a, &b, w, h, p, &c);
-            prop_assert_eq!(map.cells().len(), want.len());
-            for (got, want) in map.cells().iter().zip(&want) {
+            prop_assert_eq!(map.len(), want.len());
+            for (got, want) in map.iter().zip(&want) {
                 prop_assert_eq!(got.shift_px, want.shift as f32);
                 prop_assert_eq!(got.cost, want.cost as f32 / (strip_height * window) as f32);
             }
@@ -349,8 +386,8 @@ proptest! {
             let mut m = BlockMatcher::new(p, c).unwrap();
             let map = run(&mut m, &a, &b, w, h).unwrap();
             let want = reference::block(&a, &b, w, h, p, &c);
-            prop_assert_eq!(map.cells().len(), want.len());
-            for (got, want) in map.cells().iter().zip(&want) {
+            prop_assert_eq!(map.len(), want.len());
+            for (got, want) in map.iter().zip(&want) {
                 prop_assert_eq!(got.shift_px, want.shift as f32);
                 prop_assert_eq!(got.cost, want.cost as f32 / (block * block) as f32);
             }
@@ -374,15 +411,17 @@ mod simd_equivalence {
 
     fn maps_equal(a: &ShiftMap, b: &ShiftMap) -> bool {
         a.geometry() == b.geometry()
-            && a.cells().iter().zip(b.cells()).all(|(x, y)| {
-                x.shift_px.to_bits() == y.shift_px.to_bits() && x.cost.to_bits() == y.cost.to_bits() && x.status == y.status
+            && a.iter().zip(b.iter()).all(|(x, y)| {
+                x.shift_px.to_bits() == y.shift_px.to_bits()
+                    && x.cost.to_bits() == y.cost.to_bits()
+                    && x.status == y.status
             })
     }
 
     #[test]
     fn projection_simd_equals_scalar() {
-        let simd = CpuLevel::best_supported();
-        if simd == CpuLevel::Scalar {
+        let levels = &CpuLevel::all_supported()[1..];
+        if levels.is_empty() {
             eprintln!("no SIMD level on this CPU: nothing to compare");
             return;
         }
@@ -391,16 +430,36 @@ mod simd_equivalence {
                 for refine in [Refinements::none(), Refinements::paper(), improved()] {
                     for params in [
                         ProjectionParams::default(),
-                        ProjectionParams { strip_height: 9, strip_stride: 3, window: 11, window_stride: 5 },
-                        ProjectionParams { strip_height: 16, strip_stride: 16, window: 16, window_stride: 16 },
+                        ProjectionParams {
+                            strip_height: 9,
+                            strip_stride: 3,
+                            window: 11,
+                            window_stride: 5,
+                        },
+                        ProjectionParams {
+                            strip_height: 16,
+                            strip_stride: 16,
+                            window: 16,
+                            window_stride: 16,
+                        },
                     ] {
                         let (w, h) = (band + 2 * (min + n) + 7, 77);
                         let (a, b) = shifted_pair(w, h, (min + n / 2) as f32 + 0.4, direction, seed);
                         let run_at = |cpu| {
-                            let mut m = ProjectionMatcher::new(params, config((min, min + n - 1), direction, band, refine, cpu)).unwrap();
+                            let mut m = ProjectionMatcher::new(
+                                params,
+                                config((min, min + n - 1), direction, band, refine, cpu),
+                            )
+                            .unwrap();
                             run(&mut m, &a, &b, w, h).unwrap()
                         };
-                        assert!(maps_equal(&run_at(CpuLevel::Scalar), &run_at(simd)), "{band} {min} {n} {direction:?} {params:?} {refine:?}");
+                        let scalar = run_at(CpuLevel::Scalar);
+                        for &simd in levels {
+                            assert!(
+                                maps_equal(&scalar, &run_at(simd)),
+                                "{simd:?} {band} {min} {n} {direction:?} {params:?} {refine:?}"
+                            );
+                        }
                     }
                 }
             }
@@ -409,25 +468,37 @@ mod simd_equivalence {
 
     #[test]
     fn block_simd_equals_scalar() {
-        let simd = CpuLevel::best_supported();
-        if simd == CpuLevel::Scalar {
+        let levels = &CpuLevel::all_supported()[1..];
+        if levels.is_empty() {
             eprintln!("no SIMD level on this CPU: nothing to compare");
             return;
         }
         for &(band, min, n, seed) in CASES {
             for direction in [Direction::Leftward, Direction::Rightward] {
                 for refine in [Refinements::none(), improved()] {
-                    for params in [BlockParams::default(), BlockParams { block: 15, grid: 10 }, BlockParams { block: 7, grid: 3 }] {
+                    for params in [
+                        BlockParams::default(),
+                        BlockParams { block: 15, grid: 10 },
+                        BlockParams { block: 7, grid: 3 },
+                    ] {
                         if params.block > band {
                             continue;
                         }
                         let (w, h) = (band + 2 * (min + n) + 5, 61);
                         let (a, b) = shifted_pair(w, h, (min + n / 2) as f32 + 0.3, direction, seed);
                         let run_at = |cpu| {
-                            let mut m = BlockMatcher::new(params, config((min, min + n - 1), direction, band, refine, cpu)).unwrap();
+                            let mut m =
+                                BlockMatcher::new(params, config((min, min + n - 1), direction, band, refine, cpu))
+                                    .unwrap();
                             run(&mut m, &a, &b, w, h).unwrap()
                         };
-                        assert!(maps_equal(&run_at(CpuLevel::Scalar), &run_at(simd)), "{band} {min} {n} {direction:?} {params:?}");
+                        let scalar = run_at(CpuLevel::Scalar);
+                        for &simd in levels {
+                            assert!(
+                                maps_equal(&scalar, &run_at(simd)),
+                                "{simd:?} {band} {min} {n} {direction:?} {params:?}"
+                            );
+                        }
                     }
                 }
             }
@@ -445,7 +516,10 @@ mod errors {
         let mut map = ShiftMap::new();
         let va = LumaView::new(&a, 300, 50).unwrap();
         let vb = LumaView::new(&b[..300 * 40], 300, 40).unwrap();
-        assert!(matches!(m.match_pair(&va, &vb, &mut map), Err(Error::SizeMismatch { .. })));
+        assert!(matches!(
+            m.match_pair(&va, &vb, &mut map),
+            Err(Error::SizeMismatch { .. })
+        ));
         // Band 200 centred in 300 px leaves 50 px: a 64-candidate search does not fit.
         let err = m.match_pair(&va, &va, &mut map).unwrap_err();
         assert!(matches!(err, Error::SearchOutsideFrame { max_fit: 50, .. }), "{err}");
@@ -455,18 +529,42 @@ mod errors {
     #[test]
     fn nonsense_parameters_are_refused() {
         let bad = [
-            ProjectionParams { strip_stride: 0, ..ProjectionParams::default() },
-            ProjectionParams { window_stride: 0, ..ProjectionParams::default() },
-            ProjectionParams { strip_height: 0, ..ProjectionParams::default() },
-            ProjectionParams { strip_height: 129, ..ProjectionParams::default() },
+            ProjectionParams {
+                strip_stride: 0,
+                ..ProjectionParams::default()
+            },
+            ProjectionParams {
+                window_stride: 0,
+                ..ProjectionParams::default()
+            },
+            ProjectionParams {
+                strip_height: 0,
+                ..ProjectionParams::default()
+            },
+            ProjectionParams {
+                strip_height: 129,
+                ..ProjectionParams::default()
+            },
         ];
         for p in bad {
-            assert!(matches!(ProjectionMatcher::new(p, MatchConfig::default()), Err(Error::Parameter { .. })), "{p:?}");
+            assert!(
+                matches!(
+                    ProjectionMatcher::new(p, MatchConfig::default()),
+                    Err(Error::Parameter { .. })
+                ),
+                "{p:?}"
+            );
         }
         // A window wider than the band is refused once the frame is known.
-        let p = ProjectionParams { window: 201, ..ProjectionParams::default() };
+        let p = ProjectionParams {
+            window: 201,
+            ..ProjectionParams::default()
+        };
         let m = ProjectionMatcher::new(p, MatchConfig::default()).unwrap();
-        assert!(matches!(m.layout(480, 640), Err(Error::Parameter { name: "window", .. })));
+        assert!(matches!(
+            m.layout(480, 640),
+            Err(Error::Parameter { name: "window", .. })
+        ));
         assert!(BlockMatcher::new(BlockParams { block: 0, grid: 10 }, MatchConfig::default()).is_err());
         assert!(BlockMatcher::new(BlockParams { block: 20, grid: 0 }, MatchConfig::default()).is_err());
     }

@@ -1,0 +1,91 @@
+//! Image files in, owned 8-bit luma buffers out.
+//!
+//! Colour images are converted with the `image` crate's `to_luma8()` (Rec. 601 weights);
+//! 16-bit images are scaled to 8 bits. Errors name the frame ("frame A") and the file, and tell
+//! a file that cannot be read from one that cannot be decoded.
+
+use std::fmt;
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use image::{ImageFormat, ImageReader};
+use sflm_core::LumaView;
+
+/// A decoded frame: tightly packed 8-bit luma pixels and the file it came from.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Which frame of the pair, for messages: "frame A" or "frame B".
+    pub label: &'static str,
+    /// The file it was decoded from.
+    pub path: PathBuf,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height` rows of `width` pixels, no padding.
+    pub pixels: Vec<u8>,
+}
+
+impl Frame {
+    /// Reads and decodes `path` (PNG or JPEG) to luma; `label` names the frame in errors.
+    pub fn load(path: &Path, label: &'static str) -> Result<Frame> {
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read {label} '{}'", path.display()))?;
+        let decode = || -> Result<image::GrayImage> {
+            let mut reader = ImageReader::new(Cursor::new(&bytes[..]));
+            // The extension is the fallback; the file's magic bytes win when they are known.
+            if let Ok(format) = ImageFormat::from_path(path) {
+                reader.set_format(format);
+            }
+            Ok(reader.with_guessed_format()?.decode()?.to_luma8())
+        };
+        let luma = decode().with_context(|| {
+            format!(
+                "cannot decode {label} '{}' (expected a PNG or JPEG image)",
+                path.display()
+            )
+        })?;
+        let (width, height) = (luma.width() as usize, luma.height() as usize);
+        let frame = Frame {
+            label,
+            path: path.to_path_buf(),
+            width,
+            height,
+            pixels: luma.into_raw(),
+        };
+        // Refuse sizes the core cannot take now, with the file's name, rather than later.
+        frame.view()?;
+        Ok(frame)
+    }
+
+    /// The frame as a view for the matchers.
+    pub fn view(&self) -> Result<LumaView<'_>> {
+        LumaView::new(&self.pixels, self.width, self.height).with_context(|| format!("{self} cannot be matched"))
+    }
+
+    /// `WIDTHxHEIGHT`.
+    pub fn size(&self) -> String {
+        format!("{}x{}", self.width, self.height)
+    }
+}
+
+impl fmt::Display for Frame {
+    /// `frame A 'a.png'`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} '{}'", self.label, self.path.display())
+    }
+}
+
+/// Loads both frames of a pair and checks that they have the same size.
+pub fn load_pair(a: &Path, b: &Path) -> Result<(Frame, Frame)> {
+    let a = Frame::load(a, "frame A")?;
+    let b = Frame::load(b, "frame B")?;
+    if (a.width, a.height) != (b.width, b.height) {
+        anyhow::bail!(
+            "{a} is {} but {b} is {}; the two frames of a pair must have the same size",
+            a.size(),
+            b.size()
+        );
+    }
+    Ok((a, b))
+}

@@ -1,0 +1,80 @@
+//! The simulator's errors.
+
+use std::path::PathBuf;
+
+/// Why a simulation could not be configured or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A parameter lies outside its valid range.
+    #[error("invalid {name} {value} (expected >= {min}, <= {max})")]
+    Parameter {
+        /// The parameter, as spelled in the TOML config (`camera.fps`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Smallest valid value.
+        min: f64,
+        /// Largest valid value.
+        max: f64,
+    },
+    /// Two parameters contradict each other.
+    #[error("invalid {name}: {reason}")]
+    Inconsistent {
+        /// The parameter to change.
+        name: &'static str,
+        /// What is wrong and what would fix it.
+        reason: String,
+    },
+    /// No preset has this name.
+    #[error("unknown preset {name:?} (expected one of {known})")]
+    UnknownPreset {
+        /// The name asked for.
+        name: String,
+        /// The preset names.
+        known: &'static str,
+    },
+    /// The TOML scene file could not be parsed.
+    #[error("cannot parse the simulation config")]
+    Config {
+        /// The parser's error, with line and column.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A file or directory could not be written.
+    #[error("cannot write {path}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An image could not be encoded.
+    #[error("cannot encode {path}")]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// The metadata could not be serialised.
+    #[error("cannot serialise {path}")]
+    Json {
+        /// The metadata file.
+        path: PathBuf,
+        /// The serialiser's error.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+/// Checks `min <= value <= max` (and finite), naming the parameter otherwise.
+pub(crate) fn check(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), SimError> {
+    if value.is_finite() && value >= min && value <= max {
+        Ok(())
+    } else {
+        Err(SimError::Parameter { name, value, min, max })
+    }
+}

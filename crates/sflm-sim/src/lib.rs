@@ -1,0 +1,60 @@
+//! The synthetic vineyard: a seeded leaf wall, a sideways camera moving along it, and the
+//! recording that the rest of sflm reads.
+//!
+//! Every accuracy figure the project reports rests on this simulator, so it follows the
+//! physics (perspective, parallax, occlusion, sampling in time) and knows nothing of the
+//! matchers under test. The scene is built of planar primitives — vine leaves with a lobed
+//! outline, trunks, cordons, shoots, posts and wires — and drawn by a z-buffer rasteriser with
+//! the pinhole model; per frame it yields colour, true depth and the ground-truth leaf mask.
+//!
+//! # Brief overview
+//!
+//! * [`SimConfig`] — every parameter (serde, TOML), [`SimConfig::preset`] (`april`, `may`,
+//!   `june`, `lab`) and [`SimConfig::validate`], whose errors name the parameter and its range.
+//! * [`Scene`] — the seeded vineyard, primitives binned along the row.
+//! * [`Renderer`] — renders a [`Frame`] (RGB, depth in metres, leaf mask) from a camera
+//!   position; its buffers are reused from frame to frame.
+//! * [`MotionProfile`] — constant, trapezoid, stop-and-go, hand-pushed; sampled per frame
+//!   into [`TrajectorySample`]s with encoder ticks.
+//! * [`write_recording`] — the recording directory of `ARCHITECTURE.md`, returning a
+//!   [`Summary`].
+//!
+//! Frames: world x along the row (direction of travel), y up, z from the camera towards the
+//! canopy; the camera looks along +z, so the static scene moves **rightward** in the image.
+//!
+//! # Example
+//!
+//! ```
+//! use sflm_sim::{Frame, Renderer, Scene, SimConfig};
+//!
+//! let mut config = SimConfig::preset("june")?;
+//! config.length_m = 2.0;
+//! let scene = Scene::generate(&config)?;
+//! let mut renderer = Renderer::new(config.camera.intrinsics()?, config.camera.height_m);
+//! let mut frame = Frame::default();
+//! renderer.render(&scene, 1.0, &mut frame);
+//! assert_eq!((frame.width, frame.height), (640, 480));
+//! assert!(frame.leaf_fraction() > 0.2);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+mod camera;
+mod config;
+mod error;
+mod leaf;
+mod motion;
+mod record;
+mod render;
+mod rng;
+mod scene;
+
+pub use camera::apply_effects;
+pub use config::{
+    Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, SimConfig,
+};
+pub use error::SimError;
+pub use motion::{MAX_FRAMES, MotionProfile, TrajectorySample};
+pub use record::{FORMAT_VERSION, Summary, write_recording};
+pub use render::{Frame, Renderer, image_direction};
+pub use scene::{Material, Scene};

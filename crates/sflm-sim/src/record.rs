@@ -1,0 +1,198 @@
+//! The recording directory (`ARCHITECTURE.md`, documented field by field in
+//! `docs/RECORDING.md`).
+
+use std::fs;
+use std::io::BufWriter;
+use std::path::Path;
+
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ImageBuffer, Luma, Rgb};
+use serde_json::json;
+use sflm_core::Direction;
+
+use crate::camera::apply_effects;
+use crate::config::SimConfig;
+use crate::error::SimError;
+use crate::render::{Frame, Renderer, image_direction};
+use crate::scene::Scene;
+
+/// Version of the recording layout written to `meta.json`.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What [`write_recording`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// Frames written.
+    pub frames: usize,
+    /// Time of the last frame, seconds.
+    pub duration_s: f64,
+    /// Camera position at the last frame, metres.
+    pub travelled_m: f64,
+    /// Image motion direction of the static scene.
+    pub direction: Direction,
+    /// Nearest and farthest z of the near row's leaves, metres.
+    pub canopy_band_m: (f64, f64),
+    /// Leaves in the scene (both rows).
+    pub leaves: usize,
+    /// Mean fraction of frame pixels that see a near-row leaf.
+    pub mean_leaf_fraction: f64,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SimError + '_ {
+    move |source| SimError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn png_encoder(path: &Path) -> Result<PngEncoder<BufWriter<fs::File>>, SimError> {
+    let file = fs::File::create(path).map_err(io(path))?;
+    // Fast compression: a recording is written once and read many times, but a 100 m pass
+    // holds thousands of frames; the "fast" level keeps writing near the render speed.
+    Ok(PngEncoder::new_with_quality(
+        BufWriter::new(file),
+        CompressionType::Fast,
+        FilterType::Adaptive,
+    ))
+}
+
+/// Writes the recording `config` describes into the directory `out` (created if missing;
+/// files of the same names are overwritten), calling `progress(done, total)` after each
+/// frame.
+///
+/// The same config gives a byte-identical directory.
+pub fn write_recording(
+    config: &SimConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Summary, SimError> {
+    config.validate()?;
+    let k = config.camera.intrinsics()?;
+    let scene = Scene::generate(config)?;
+    let samples = config.motion.trajectory(
+        config.length_m,
+        config.camera.fps,
+        config.encoder.ticks_per_m,
+        config.seed,
+    );
+    let direction = image_direction(&k);
+    let canopy = scene
+        .canopy_band_m()
+        .unwrap_or((config.scene.wall_distance_m, config.scene.wall_distance_m));
+    for dir in ["frames", "gt", "depth"] {
+        let p = out.join(dir);
+        fs::create_dir_all(&p).map_err(io(&p))?;
+    }
+    let mut renderer = Renderer::new(k, config.camera.height_m);
+    let mut frame = Frame::default();
+    let mut row = Vec::new();
+    let mut depth_mm: Vec<u16> = Vec::new();
+    let mut leaf_sum = 0.0;
+    for (i, s) in samples.iter().enumerate() {
+        renderer.render(&scene, s.x_m, &mut frame);
+        leaf_sum += frame.leaf_fraction();
+        apply_effects(&mut frame, &config.camera, &k, s.speed_mps, config.seed, i, &mut row);
+        let name = format!("{i:05}.png");
+        let (w, h) = (frame.width as u32, frame.height as u32);
+        let p = out.join("frames").join(&name);
+        write_png(&p, ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, &frame.rgb[..]))?;
+        let p = out.join("gt").join(&name);
+        write_png(&p, ImageBuffer::<Luma<u8>, _>::from_raw(w, h, &frame.leaf_mask[..]))?;
+        depth_mm.clear();
+        // Millimetres, rounded; 0 = no surface (sky), 65535 = 65.535 m or farther.
+        depth_mm.extend(frame.depth_m.iter().map(|&z| {
+            if z.is_finite() {
+                (z * 1000.0).round().clamp(1.0, 65535.0) as u16
+            } else {
+                0
+            }
+        }));
+        let p = out.join("depth").join(&name);
+        write_png(&p, ImageBuffer::<Luma<u16>, _>::from_raw(w, h, &depth_mm[..]))?;
+        progress(i + 1, samples.len());
+    }
+    let p = out.join("trajectory.csv");
+    let mut csv = String::from("t_s,x_m,speed_mps,encoder_ticks\n");
+    for s in &samples {
+        csv.push_str(&format!(
+            "{:.6},{:.6},{:.6},{}\n",
+            s.t_s, s.x_m, s.speed_mps, s.encoder_ticks
+        ));
+    }
+    fs::write(&p, csv).map_err(io(&p))?;
+    let last = samples.last().copied();
+    let summary = Summary {
+        frames: samples.len(),
+        duration_s: last.map_or(0.0, |s| s.t_s),
+        travelled_m: last.map_or(0.0, |s| s.x_m),
+        direction,
+        canopy_band_m: canopy,
+        leaves: scene.leaf_count(),
+        mean_leaf_fraction: leaf_sum / samples.len().max(1) as f64,
+    };
+    let meta = json!({
+        "format": "sflm-recording",
+        "version": FORMAT_VERSION,
+        "source": "sflm-sim",
+        "preset": config.preset,
+        "seed": config.seed,
+        "units": { "length": "m", "time": "s", "speed": "m/s", "depth_png": "mm", "pixel": "px" },
+        "frames": samples.len(),
+        "camera": {
+            "focal_px": k.focal_px,
+            "cx": k.cx_px,
+            "cy": k.cy_px,
+            "width": k.width_px,
+            "height": k.height_px,
+            "fps": config.camera.fps,
+            "orientation": config.camera.orientation,
+            "shutter": "global",
+            "exposure_s": config.camera.exposure_s,
+            "motion_blur": config.camera.motion_blur,
+            "noise_sigma": config.camera.noise_sigma,
+            "vignetting": config.camera.vignetting,
+        },
+        "extrinsics": {
+            "position_m": [0.0, config.camera.height_m, 0.0],
+            "optical_axis": [0.0, 0.0, 1.0],
+            "image_x_axis": [-1.0, 0.0, 0.0],
+            "image_y_axis": [0.0, -1.0, 0.0],
+            "travel_axis": [1.0, 0.0, 0.0],
+        },
+        "scene": {
+            "canopy_min_m": canopy.0,
+            "canopy_max_m": canopy.1,
+            "direction": direction.as_str(),
+            "wall_distance_m": config.scene.wall_distance_m,
+            "wall_thickness_m": config.scene.wall_thickness_m,
+            "leaves": scene.leaf_count(),
+            "mean_leaf_fraction": summary.mean_leaf_fraction,
+        },
+        "encoder": { "ticks_per_m": config.encoder.ticks_per_m },
+        "config": config,
+    });
+    let p = out.join("meta.json");
+    let text = serde_json::to_string_pretty(&meta).map_err(|source| SimError::Json {
+        path: p.clone(),
+        source,
+    })?;
+    fs::write(&p, text + "\n").map_err(io(&p))?;
+    Ok(summary)
+}
+
+fn write_png<P>(path: &Path, image: Option<ImageBuffer<P, &[P::Subpixel]>>) -> Result<(), SimError>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
+    let image = image.ok_or_else(|| SimError::Inconsistent {
+        name: "frame",
+        reason: "buffer size does not match the image".into(),
+    })?;
+    let enc = png_encoder(path)?;
+    image.write_with_encoder(enc).map_err(|source| SimError::Image {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(())
+}
