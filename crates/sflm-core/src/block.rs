@@ -72,15 +72,8 @@ impl BlockMatcher {
     pub fn new(params: BlockParams, config: MatchConfig) -> Result<Self, Error> {
         check_param("block", params.block, 1, MAX_BLOCK)?;
         check_param("grid", params.grid, 1, usize::MAX)?;
-        if let Some(c) = config.refine.confidence
-            && !(c.min_texture.is_finite() && c.min_texture >= 0.0 && (0.0..=1.0).contains(&c.max_uniqueness_ratio))
-        {
-            return Err(Error::Parameter {
-                name: "confidence",
-                value: c.min_texture as f64,
-                min: 0.0,
-                max: f32::MAX as f64,
-            });
+        if let Some(c) = config.refine.confidence {
+            c.validate()?;
         }
         Ok(Self {
             params,

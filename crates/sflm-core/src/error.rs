@@ -48,7 +48,7 @@ pub enum Error {
         b_height: usize,
     },
     /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {min} ..= {max})")]
+    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
     Parameter {
         /// The parameter's name as the user knows it (`window`, `strip_stride`…).
         name: &'static str,
@@ -114,4 +114,48 @@ pub enum Error {
         /// Largest shift the frame leaves room for.
         available_px: usize,
     },
+}
+
+/// `min ..= max`, or `>= min` when the range has no useful upper bound.
+fn range_text(min: f64, max: f64) -> String {
+    if max >= 1e15 {
+        format!(">= {min}")
+    } else {
+        format!("{min} ..= {max}")
+    }
+}
+
+/// A value given as text (a command-line flag, a file) that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("invalid {what} {input:?} ({expected})")]
+pub struct ParseError {
+    /// What was being parsed (`search range`, `direction`).
+    pub what: &'static str,
+    /// The text given.
+    pub input: String,
+    /// What was expected instead.
+    pub expected: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn open_ranges_read_as_lower_bounds() {
+        let e = Error::Parameter {
+            name: "strip_stride",
+            value: 0.0,
+            min: 1.0,
+            max: usize::MAX as f64,
+        };
+        assert_eq!(e.to_string(), "invalid strip_stride 0 (expected >= 1)");
+        let e = Error::Parameter {
+            name: "window",
+            value: 300.0,
+            min: 1.0,
+            max: 200.0,
+        };
+        assert_eq!(e.to_string(), "invalid window 300 (expected 1 ..= 200)");
+    }
 }

@@ -60,7 +60,7 @@ mod simd;
 
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
-pub use error::Error;
+pub use error::{Error, ParseError};
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};
 pub use image::{LumaView, MAX_DIMENSION_PX};
 pub use params::{

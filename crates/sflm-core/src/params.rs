@@ -4,6 +4,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::Error;
+use crate::error::ParseError;
 use crate::simd::CpuLevel;
 
 /// Most candidate shifts one search may hold.
@@ -40,12 +41,16 @@ impl fmt::Display for Direction {
 }
 
 impl FromStr for Direction {
-    type Err = String;
+    type Err = ParseError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "leftward" => Ok(Direction::Leftward),
             "rightward" => Ok(Direction::Rightward),
-            _ => Err(format!("unknown direction {s:?} (expected leftward or rightward)")),
+            _ => Err(ParseError {
+                what: "direction",
+                input: s.to_string(),
+                expected: "leftward or rightward".into(),
+            }),
         }
     }
 }
@@ -181,6 +186,24 @@ pub struct Confidence {
 }
 
 impl Confidence {
+    /// Checks both thresholds: `min_texture >= 0`, `0 <= max_uniqueness_ratio <= 1`.
+    pub fn validate(&self) -> Result<(), Error> {
+        let check = |name, v: f32, max: f32| {
+            if v.is_finite() && (0.0..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(Error::Parameter {
+                    name,
+                    value: v as f64,
+                    min: 0.0,
+                    max: max as f64,
+                })
+            }
+        };
+        check("min_texture", self.min_texture, f32::MAX)?;
+        check("max_uniqueness_ratio", self.max_uniqueness_ratio, 1.0)
+    }
+
     /// Defaults for the projection matcher: its samples are column sums, so sensor noise is
     /// already averaged over the strip (σ = 2 grey levels gives about 0.6 here).
     pub const PROJECTION: Confidence = Confidence {

@@ -104,8 +104,7 @@ impl ProjectionMatcher {
         check_param("window", params.window, 1, usize::MAX)?;
         check_param("window_stride", params.window_stride, 1, usize::MAX)?;
         if let Some(c) = config.refine.confidence {
-            check_finite("min_texture", c.min_texture, 0.0, f32::MAX)?;
-            check_finite("max_uniqueness_ratio", c.max_uniqueness_ratio, 0.0, 1.0)?;
+            c.validate()?;
         }
         Ok(Self {
             params,
@@ -139,18 +138,6 @@ impl ProjectionMatcher {
     fn fits_u16(&self) -> bool {
         self.params.strip_height * self.params.window * 255 < u16::MAX as usize
     }
-}
-
-fn check_finite(name: &'static str, v: f32, min: f32, max: f32) -> Result<(), Error> {
-    if !(v.is_finite() && v >= min && v <= max) {
-        return Err(Error::Parameter {
-            name,
-            value: v as f64,
-            min: min as f64,
-            max: max as f64,
-        });
-    }
-    Ok(())
 }
 
 impl Matcher for ProjectionMatcher {
