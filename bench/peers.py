@@ -30,7 +30,8 @@ All peers run on the same pairs in one run:
 
 1. sflm projection matcher on the portrait pair, with its default refinements
    and with ``--no-subpixel --no-confidence`` (the paper profile);
-2. sflm block matcher on the landscape pair, full frame and default band;
+2. sflm block matcher on the landscape pair, full frame (columns 64..640: every column
+   that has a match for all 64 leftward candidates) and default band;
 3. OpenCV ``StereoBM`` (64 disparities, block 15, one thread) on the landscape
    pair, A as the left image and B as the right one;
 4. the paper's algorithm in plain vectorised NumPy on the portrait pair
@@ -541,9 +542,9 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
         "projection_paper",
     )
     block_full, _ = sflm(
-        "sflm block (full frame)",
+        "sflm block (full frame)",  # every column with a match for all 64 candidates
         landscape,
-        ["--mode", "block", "--band-width", str(landscape.width)],
+        ["--mode", "block", "--band-x", "64", "--band-width", str(landscape.width - 64)],
         "block_full",
     )
     block_band, _ = sflm(

@@ -293,16 +293,20 @@ mod tests {
             state ^= state << 17;
             state
         };
-        for (cols, rows) in [(8, 1), (9, 3), (17, 5), (47, 157), (3, 40), (16, 16)] {
+        for (cols, rows) in [(8, 1), (9, 3), (10, 3), (17, 5), (47, 157), (3, 40), (16, 16), (11, 2)] {
             let values: Vec<(f32, bool)> = (0..cols * rows)
                 .map(|_| {
                     let r = next();
                     ((r % 64) as f32 + ((r >> 8) % 4) as f32 * 0.25, (r >> 20) % 5 != 0)
                 })
                 .collect();
-            let scalar = run(&values, cols, rows, CpuLevel::Scalar);
-            for cpu in levels() {
-                assert_eq!(scalar, run(&values, cols, rows, cpu), "{cpu:?} {cols}x{rows}");
+            // With some cells invalid, and with all valid (the SIMD all-valid path).
+            let all_valid: Vec<(f32, bool)> = values.iter().map(|&(s, _)| (s, true)).collect();
+            for values in [values, all_valid] {
+                let scalar = run(&values, cols, rows, CpuLevel::Scalar);
+                for cpu in levels() {
+                    assert_eq!(scalar, run(&values, cols, rows, cpu), "{cpu:?} {cols}x{rows}");
+                }
             }
         }
     }
