@@ -22,6 +22,7 @@ pub(crate) struct MedianScratch {
     valid: Vec<f32>,
 }
 
+#[cfg(any(test, target_arch = "x86_64"))]
 /// Calls `$m!` with the 25 comparators of a sorting network for nine values (each pair puts
 /// the smaller value first): one list serves the table below and the unrolled SIMD code.
 macro_rules! network9 {
@@ -30,6 +31,7 @@ macro_rules! network9 {
     };
 }
 
+#[cfg(any(test, target_arch = "x86_64"))]
 /// Calls `$m!` with the 19 comparators of Paeth's median-of-nine network: afterwards element 4
 /// is the median.
 macro_rules! median9 {
@@ -89,6 +91,7 @@ pub(crate) fn median3x3(
     }
     for row in 0..rows {
         let out = &mut shifts[row * cols..(row + 1) * cols];
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut col = 0;
         #[cfg(target_arch = "x86_64")]
         if cpu.clamp_to_supported().has_avx2() {

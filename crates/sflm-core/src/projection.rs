@@ -189,7 +189,7 @@ impl Matcher for ProjectionMatcher {
         let reversed = config.direction == Direction::Leftward;
         let selector = Selector::new(&config, p.strip_height * p.window);
         let want_texture = config.refine.confidence.is_some();
-        let simd = cpu.has_avx2() && self.fits_u16();
+        let simd = cpu.has_simd() && self.fits_u16();
 
         let s = &mut self.scratch;
         s.blocks_a.resize(n_blocks * a_len, 0);

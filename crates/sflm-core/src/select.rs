@@ -8,6 +8,7 @@ use crate::shiftmap::{Cell, CellStatus};
 /// A cost value the kernels produce: `u16` for the projection kernel's fast path, `u32` elsewhere.
 pub(crate) trait Cost: Copy + Ord + Into<u32> {
     /// A value larger than any real cost, for padded lanes.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     const PAD: Self;
 }
 

@@ -10,13 +10,16 @@
 use std::sync::OnceLock;
 
 /// Instruction set used by the matching kernels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum CpuLevel {
     /// Portable Rust, the specification.
     Scalar,
     /// x86-64 AVX2.
     Avx2,
+    /// AArch64 Advanced SIMD (NEON), as on the Raspberry Pi 4 and Odroid boards of the paper's
+    /// prototype.
+    Neon,
 }
 
 impl CpuLevel {
@@ -34,6 +37,12 @@ impl CpuLevel {
 
     /// The best level this CPU supports, ignoring `SFLM_CPU`.
     pub fn best_supported() -> Self {
+        #[cfg(target_arch = "aarch64")]
+        {
+            if std::arch::is_aarch64_feature_detected!("neon") {
+                return CpuLevel::Neon;
+            }
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -43,22 +52,41 @@ impl CpuLevel {
         CpuLevel::Scalar
     }
 
-    /// This level if the CPU supports it, else the best it does.
+    /// True when this CPU can run the level's kernels.
+    pub fn is_supported(self) -> bool {
+        match self {
+            CpuLevel::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            CpuLevel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "aarch64")]
+            CpuLevel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// This level if the CPU supports it, else the scalar specification.
     pub fn clamp_to_supported(self) -> Self {
-        self.min(Self::best_supported())
+        if self.is_supported() { self } else { CpuLevel::Scalar }
     }
 
     /// Every level this CPU supports, lowest first (for equivalence tests and benchmarks).
     pub fn all_supported() -> Vec<CpuLevel> {
-        [CpuLevel::Scalar, CpuLevel::Avx2]
+        [CpuLevel::Scalar, CpuLevel::Avx2, CpuLevel::Neon]
             .into_iter()
-            .filter(|&l| l <= Self::best_supported())
+            .filter(|l| l.is_supported())
             .collect()
     }
 
-    /// True for the levels that run the AVX2 code (AVX2 and above).
+    /// True for the level that runs the AVX2 code.
+    #[cfg(target_arch = "x86_64")]
     pub(crate) fn has_avx2(self) -> bool {
-        self >= CpuLevel::Avx2
+        self == CpuLevel::Avx2
+    }
+
+    /// True for any SIMD level (the 16-bit projection kernel has a SIMD version for each).
+    pub(crate) fn has_simd(self) -> bool {
+        self != CpuLevel::Scalar
     }
 
     /// Name for logs and benchmarks.
@@ -66,6 +94,7 @@ impl CpuLevel {
         match self {
             CpuLevel::Scalar => "scalar",
             CpuLevel::Avx2 => "avx2",
+            CpuLevel::Neon => "neon",
         }
     }
 }

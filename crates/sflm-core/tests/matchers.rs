@@ -399,6 +399,19 @@ proptest! {
 mod simd_equivalence {
     use super::*;
 
+    /// The equivalence tests below compare against every level `all_supported` lists: make sure
+    /// the SIMD level of the machine (or of qemu, for the NEON cross test) is among them.
+    #[test]
+    fn the_simd_level_of_this_cpu_is_tested() {
+        #[cfg(target_arch = "aarch64")]
+        assert!(CpuLevel::all_supported().contains(&CpuLevel::Neon));
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(
+            CpuLevel::all_supported().contains(&CpuLevel::Avx2),
+            std::arch::is_x86_feature_detected!("avx2")
+        );
+    }
+
     const CASES: &[(usize, usize, usize, u64)] = &[
         // (band width, search min, candidates, seed)
         (200, 0, 64, 1),
