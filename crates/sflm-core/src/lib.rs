@@ -19,7 +19,8 @@
 //! * [`geometry`] — [`Intrinsics`], baseline, distance ↔ shift, and the [`SearchPlanner`] that
 //!   follows the speed: shift range, frame gap at low speed, overlap check.
 //! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells.
-//! * [`CpuLevel`] — the SIMD level, detected once; `SFLM_CPU=scalar` forces the scalar kernels,
+//! * [`CpuLevel`] — the SIMD level (AVX2 on x86-64, NEON on aarch64), detected once;
+//!   `SFLM_CPU=scalar` forces the scalar kernels,
 //!   which are the specification.
 //!
 //! # Example
