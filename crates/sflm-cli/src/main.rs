@@ -3,6 +3,7 @@
 //! Subcommands:
 //!
 //! * `sflm pair A B` — the shift grid between two frames, as CSV (and optionally a picture).
+//! * `sflm simulate --out DIR` — a synthetic vineyard recording (`docs/RECORDING.md`).
 //!
 //! Errors are printed as `error: …` on standard error with exit code 1; usage errors keep
 //! clap's exit code 2.
@@ -15,6 +16,7 @@ use clap::{Parser, Subcommand};
 mod frames;
 mod pair;
 mod render;
+mod simulate;
 
 /// Command line of `sflm`.
 #[derive(Debug, Parser)]
@@ -29,16 +31,21 @@ struct Cli {
 }
 
 /// The subcommands.
+// Parsed once per run: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Measure the shift grid between two frames.
     Pair(pair::PairArgs),
+    /// Write a synthetic vineyard recording.
+    Simulate(simulate::SimulateArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Pair(args) => pair::run(args),
+        Command::Simulate(args) => simulate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,7 +7,10 @@ use serde::{Deserialize, Serialize};
 use sflm_core::Intrinsics;
 
 use crate::error::{SimError, check};
+use crate::gps::GpsConfig;
 use crate::motion::MotionProfile;
+use crate::sensors::SensorsConfig;
+use crate::wall::TruthConfig;
 
 /// The preset names, in growth order, then the bench.
 pub const PRESETS: [&str; 4] = ["april", "may", "june", "lab"];
@@ -28,6 +31,15 @@ pub struct SimConfig {
     pub motion: MotionProfile,
     /// The wheel encoder.
     pub encoder: EncoderConfig,
+    /// The GPS receiver (`gps.nmea`).
+    #[serde(default)]
+    pub gps: GpsConfig,
+    /// The comparison sensors (IR barrier, LIDAR, RGB-D).
+    #[serde(default)]
+    pub sensors: SensorsConfig,
+    /// The pass's ground truth (`gt_wall.png`, `gt_zones.csv`).
+    #[serde(default)]
+    pub truth: TruthConfig,
     /// The vineyard.
     pub scene: SceneConfig,
 }
@@ -265,6 +277,9 @@ impl SimConfig {
             camera: field_camera.clone(),
             motion: MotionProfile::Constant { speed_mps: 1.5 },
             encoder: EncoderConfig { ticks_per_m: 1000.0 },
+            gps: GpsConfig::default(),
+            sensors: SensorsConfig::default(),
+            truth: TruthConfig::default(),
             scene,
         };
         Ok(match name {
@@ -290,6 +305,13 @@ impl SimConfig {
                     period_s: 2.5,
                 },
                 encoder: EncoderConfig { ticks_per_m: 2000.0 },
+                // A bench indoors has no sky: keep the receiver, as a stand-in, at 10 Hz.
+                gps: GpsConfig {
+                    rate_hz: 10.0,
+                    ..GpsConfig::default()
+                },
+                sensors: SensorsConfig::default(),
+                truth: TruthConfig::default(),
                 scene: SceneConfig {
                     wall_distance_m: 1.3,
                     wall_thickness_m: 0.08,
@@ -320,24 +342,43 @@ impl SimConfig {
     /// Reads a TOML scene file: its `preset` (default `june`) gives every value the file
     /// leaves out. The result is validated.
     pub fn from_toml(text: &str) -> Result<Self, SimError> {
+        let config = Self::parse_toml(text, "june")?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads a TOML scene file over its `preset` (`default_preset` when the file names none),
+    /// without validating the result: for callers that override values before
+    /// [`SimConfig::validate`].
+    pub fn parse_toml(text: &str, default_preset: &str) -> Result<Self, SimError> {
         let user: toml::Table = text.parse().map_err(|source| SimError::Config { source })?;
-        let name = user.get("preset").and_then(|v| v.as_str()).unwrap_or("june");
+        let name = user.get("preset").and_then(|v| v.as_str()).unwrap_or(default_preset);
         let base = Self::preset(name)?;
         let mut merged = toml::Table::try_from(&base).map_err(|e| SimError::Inconsistent {
             name: "preset",
             reason: format!("cannot serialise preset {name}: {e}"),
         })?;
         merge(&mut merged, user);
-        let config: SimConfig = toml::Value::Table(merged)
+        toml::Value::Table(merged)
             .try_into()
-            .map_err(|source| SimError::Config { source })?;
-        config.validate()?;
-        Ok(config)
+            .map_err(|source| SimError::Config { source })
     }
 
     /// The configuration as TOML (a scene file that reproduces this recording).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The canopy's height range (bottom, top), metres: from the cordon to the longest shoot
+    /// plus a leaf (field), or the bench wall's lower and upper edge (lab).
+    pub fn canopy_heights_m(&self) -> (f64, f64) {
+        match &self.scene.layout {
+            Layout::Field(f) => (
+                f.cordon_height_m,
+                f.cordon_height_m + f.shoot_max_m + self.scene.leaf_max_m,
+            ),
+            Layout::Lab(l) => (l.wall_bottom_m, l.wall_bottom_m + l.wall_height_m),
+        }
     }
 
     /// Checks every parameter; the error names the first bad one and its valid range.
@@ -352,6 +393,9 @@ impl SimConfig {
         check("length_m", self.length_m, 0.0, 10_000.0)?;
         check("encoder.ticks_per_m", self.encoder.ticks_per_m, 1.0, 1.0e7)?;
         self.motion.validate()?;
+        self.gps.validate()?;
+        self.sensors.validate()?;
+        self.truth.validate()?;
         // At least one frame interval of travel, or there is no pair of frames to match.
         let one_frame_m = self.motion.distance_at(1.0 / c.fps, self.seed);
         if self.length_m < one_frame_m {

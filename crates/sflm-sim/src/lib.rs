@@ -5,7 +5,9 @@
 //! physics (perspective, parallax, occlusion, sampling in time) and knows nothing of the
 //! matchers under test. The scene is built of planar primitives — vine leaves with a lobed
 //! outline, trunks, cordons, shoots, posts and wires — and drawn by a z-buffer rasteriser with
-//! the pinhole model; per frame it yields colour, true depth and the ground-truth leaf mask.
+//! the pinhole model (scanline polygon fill; about 8 ms for a 640×480 `june` frame on one
+//! core, `cargo bench -p sflm-sim --bench render`); per frame it yields colour, true depth and
+//! the ground-truth leaf mask. The other sensors cast rays into the same scene.
 //!
 //! # Brief overview
 //!
@@ -16,8 +18,14 @@
 //!   position; its buffers are reused from frame to frame.
 //! * [`MotionProfile`] — constant, trapezoid, stop-and-go, hand-pushed; sampled per frame
 //!   into [`TrajectorySample`]s with encoder ticks.
-//! * [`write_recording`] — the recording directory of `ARCHITECTURE.md`, returning a
-//!   [`Summary`].
+//! * [`GpsConfig`] — the GPS receiver behind `gps.nmea` (RMC + VTG, noise, latency).
+//! * [`SensorsConfig`] — the comparison sensors, each sampling the scene in time as the real
+//!   device does: [`IrBarrierConfig`] (paper §3.2), [`LidarConfig`] (§3.3), [`RgbdConfig`]
+//!   (§3.4).
+//! * [`TruthConfig`] — the pass's ground truth: the orthographic leaf-wall map and the
+//!   per-nozzle-zone leaf fraction along the row.
+//! * [`write_recording`] — the recording directory of `ARCHITECTURE.md` (documented field by
+//!   field in `docs/RECORDING.md`), returning a [`Summary`].
 //!
 //! Frames: world x along the row (direction of travel), y up, z from the camera towards the
 //! canopy; the camera looks along +z, so the static scene moves **rightward** in the image.
@@ -42,19 +50,27 @@
 mod camera;
 mod config;
 mod error;
+mod gps;
 mod leaf;
 mod motion;
+mod probe;
 mod record;
 mod render;
 mod rng;
 mod scene;
+mod sensors;
+mod texture;
+mod wall;
 
 pub use camera::apply_effects;
 pub use config::{
     Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, SimConfig,
 };
 pub use error::SimError;
+pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
 pub use motion::{MAX_FRAMES, MotionProfile, TrajectorySample};
 pub use record::{FORMAT_VERSION, Summary, write_recording};
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};
+pub use sensors::{IrBarrierConfig, LidarConfig, RgbdConfig, SensorsConfig};
+pub use wall::TruthConfig;

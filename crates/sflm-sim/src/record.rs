@@ -13,8 +13,11 @@ use sflm_core::Direction;
 use crate::camera::apply_effects;
 use crate::config::SimConfig;
 use crate::error::SimError;
+use crate::gps::nmea;
 use crate::render::{Frame, Renderer, image_direction};
 use crate::scene::Scene;
+use crate::sensors::{Track, ir_barrier, ir_heights, lidar, rgbd_depth};
+use crate::wall::WallMap;
 
 /// Version of the recording layout written to `meta.json`.
 pub const FORMAT_VERSION: u32 = 1;
@@ -79,10 +82,16 @@ pub fn write_recording(
     let canopy = scene
         .canopy_band_m()
         .unwrap_or((config.scene.wall_distance_m, config.scene.wall_distance_m));
-    for dir in ["frames", "gt", "depth"] {
+    let sensors = &config.sensors;
+    for dir in ["frames", "gt", "depth"]
+        .into_iter()
+        .chain(sensors.rgbd.enabled.then_some("rgbd"))
+    {
         let p = out.join(dir);
         fs::create_dir_all(&p).map_err(io(&p))?;
     }
+    let mut right_m: Vec<f32> = Vec::new();
+    let mut rgbd_mm: Vec<u16> = Vec::new();
     let mut renderer = Renderer::new(k, config.camera.height_m);
     let mut frame = Frame::default();
     let mut row = Vec::new();
@@ -109,6 +118,22 @@ pub fn write_recording(
         }));
         let p = out.join("depth").join(&name);
         write_png(&p, ImageBuffer::<Luma<u16>, _>::from_raw(w, h, &depth_mm[..]))?;
+        if sensors.rgbd.enabled {
+            // The right imager of the stereo pair, one baseline further along the row.
+            renderer.render_depth(&scene, s.x_m + sensors.rgbd.baseline_m, &mut right_m);
+            rgbd_depth(
+                &sensors.rgbd,
+                k.focal_px,
+                frame.width,
+                &frame.depth_m,
+                &right_m,
+                config.seed,
+                i,
+                &mut rgbd_mm,
+            );
+            let p = out.join("rgbd").join(&name);
+            write_png(&p, ImageBuffer::<Luma<u16>, _>::from_raw(w, h, &rgbd_mm[..]))?;
+        }
         progress(i + 1, samples.len());
     }
     let p = out.join("trajectory.csv");
@@ -121,6 +146,65 @@ pub fn write_recording(
     }
     fs::write(&p, csv).map_err(io(&p))?;
     let last = samples.last().copied();
+    let p = out.join("gps.nmea");
+    let duration = last.map_or(0.0, |s| s.t_s);
+    let text = nmea(&config.gps, &config.motion, config.length_m, duration, config.seed);
+    fs::write(&p, text).map_err(io(&p))?;
+    let track = Track::new(&config.motion, config.length_m, duration, config.seed);
+    let ir_heights_m = ir_heights(&sensors.ir, config.canopy_heights_m());
+    if sensors.ir.enabled {
+        let p = out.join("ir_barrier.csv");
+        let text = ir_barrier(
+            &scene,
+            &sensors.ir,
+            &ir_heights_m,
+            canopy,
+            &track,
+            duration,
+            config.seed,
+        );
+        fs::write(&p, text).map_err(io(&p))?;
+    }
+    // The wall map spans every wall point the pass sees: the image's width at the wall's
+    // mid-plane beyond both ends.
+    let d = config.scene.wall_distance_m;
+    let view = (k.cx_px.max(k.width_px as f64 - 1.0 - k.cx_px) * d / k.focal_px * 100.0).ceil() / 100.0;
+    let canopy_h = config.canopy_heights_m();
+    let wall_top_m = ((canopy_h.1 + 0.1) * 10.0).ceil() / 10.0;
+    let truth = &config.truth;
+    let wall = if truth.enabled {
+        let x1 = last.map_or(0.0, |s| s.x_m) + view;
+        let m = WallMap::draw(&scene, -view, x1, wall_top_m, truth.wall_cell_m)?;
+        let p = out.join("gt_wall.png");
+        write_png(
+            &p,
+            ImageBuffer::<Luma<u8>, _>::from_raw(m.width as u32, m.height as u32, &m.mask[..]),
+        )?;
+        let p = out.join("gt_zones.csv");
+        fs::write(&p, m.zones_csv(canopy_h, truth.zones, truth.zone_step_m)).map_err(io(&p))?;
+        Some(json!({
+            "wall_png": "gt_wall.png",
+            "zones_csv": "gt_zones.csv",
+            "x0_m": m.x0_m,
+            "top_m": m.top_m,
+            "cell_m": m.cell_m,
+            "width": m.width,
+            "height": m.height,
+            "wall_cover": m.mask.iter().filter(|&&v| v != 0).count() as f64 / m.mask.len().max(1) as f64,
+            "zones": truth.zones,
+            "zone_step_m": truth.zone_step_m,
+            "canopy_bottom_m": canopy_h.0,
+            "canopy_top_m": canopy_h.1,
+        }))
+    } else {
+        None
+    };
+    let lidar_height_m = sensors.lidar.height_m.unwrap_or(config.camera.height_m);
+    if sensors.lidar.enabled {
+        let p = out.join("lidar.csv");
+        let text = lidar(&scene, &sensors.lidar, lidar_height_m, &track, duration, config.seed);
+        fs::write(&p, text).map_err(io(&p))?;
+    }
     let summary = Summary {
         frames: samples.len(),
         duration_s: last.map_or(0.0, |s| s.t_s),
@@ -169,6 +253,51 @@ pub fn write_recording(
             "mean_leaf_fraction": summary.mean_leaf_fraction,
         },
         "encoder": { "ticks_per_m": config.encoder.ticks_per_m },
+        "truth": wall,
+        "sensors": {
+            "ir_barrier": sensors.ir.enabled.then(|| json!({
+                "file": "ir_barrier.csv",
+                "heights_m": ir_heights_m,
+                "source_z_m": canopy.0 - sensors.ir.clearance_m,
+                "receiver_z_m": canopy.1 + sensors.ir.clearance_m,
+                "rate_hz": sensors.ir.rate_hz,
+                "pulses": sensors.ir.pulses,
+                "train_s": sensors.ir.train_s,
+                "pause_s": sensors.ir.pause_s,
+                "carrier_hz": sensors.ir.carrier_hz,
+                "spot_m": sensors.ir.spot_m,
+            })),
+            "lidar": sensors.lidar.enabled.then(|| json!({
+                "file": "lidar.csv",
+                "position_m": [0.0, lidar_height_m, 0.0],
+                "rate_hz": sensors.lidar.rate_hz,
+                "samples_per_rev": sensors.lidar.samples_per_rev,
+                "range_sigma_m": sensors.lidar.range_sigma_m,
+                "min_range_m": sensors.lidar.min_range_m,
+                "max_range_m": sensors.lidar.max_range_m,
+                "divergence_deg": sensors.lidar.divergence_deg,
+            })),
+            "rgbd": sensors.rgbd.enabled.then(|| json!({
+                "folder": "rgbd",
+                "baseline_m": sensors.rgbd.baseline_m,
+                "right_imager_offset_m": [sensors.rgbd.baseline_m, 0.0, 0.0],
+                "disparity_sigma_px": sensors.rgbd.disparity_sigma_px,
+                "min_range_m": sensors.rgbd.min_range_m,
+                "max_range_m": sensors.rgbd.max_range_m,
+                "depth_png": "mm",
+            })),
+        },
+        "gps": {
+            "file": "gps.nmea",
+            "sentences": ["RMC", "VTG"],
+            "rate_hz": config.gps.rate_hz,
+            "latency_s": config.gps.latency_s,
+            "position_sigma_m": config.gps.position_sigma_m,
+            "speed_sigma_mps": config.gps.speed_sigma_mps,
+            "origin_lat_deg": config.gps.origin_lat_deg,
+            "origin_lon_deg": config.gps.origin_lon_deg,
+            "heading_deg": config.gps.heading_deg,
+        },
         "config": config,
     });
     let p = out.join("meta.json");

@@ -1,6 +1,7 @@
 //! The z-buffer rasteriser: each frame projects only the primitives its frustum reaches,
-//! rasterises them as triangles (1/z interpolated, exact for planar primitives), then shades
-//! each pixel once from the surface it sees.
+//! scanline-fills each outline as one polygon (1/z from the primitive's plane, affine in the
+//! image and exact), then shades each pixel once from the surface it sees, reading the leaf
+//! textures from tables (`texture.rs`) and the ground's noise along each row.
 //!
 //! Pinhole model, pixel centres at integer coordinates: a point `(X, Y, Z)` relative to the
 //! optical centre lands at `u = cx − f·X/Z`, `v = cy − f·Y/Z`. The camera looks along +z with
@@ -9,9 +10,9 @@
 
 use sflm_core::{Direction, Intrinsics};
 
-use crate::leaf::VEINS;
-use crate::rng::{hash2, value_noise};
-use crate::scene::{Background, Material, Scene, Surface, V3, dot, normalize, scale};
+use crate::rng::{LineNoise, floor_i32, hash2, value_noise};
+use crate::scene::{Background, Material, Scene, V3, dot, normalize, scale};
+use crate::texture::LeafTexture;
 
 /// Direction of the light (towards the sun): high, behind the camera, from ahead.
 const SUN: V3 = [0.30, 0.78, -0.55];
@@ -71,7 +72,31 @@ pub struct Renderer {
     camera_height_m: f64,
     inv_z: Vec<f32>,
     ids: Vec<u32>,
-    verts: Vec<[f32; 3]>,
+    /// The projected outline of the primitive being drawn.
+    ring: Vec<[f32; 2]>,
+    poly: PolygonScratch,
+    /// The primitives drawn this frame, indexed by the ids in `ids`.
+    drawn: Vec<Drawn>,
+}
+
+/// What the resolve pass needs of one primitive drawn this frame, camera-relative and
+/// compact (the scene's surfaces are larger and scattered).
+#[derive(Debug, Clone, Copy)]
+struct Drawn {
+    /// Local coordinates of the pixel ray `q = (rx, ry, 1)` at depth `z`:
+    /// `a = z·(q·g1) − a0`, `b = z·(q·g2) − b0`.
+    g1: V3,
+    g2: V3,
+    a0: f32,
+    b0: f32,
+    normal: V3,
+    front: V3,
+    back: V3,
+    spec: [f32; 3],
+    salt: u32,
+    material: Material,
+    /// A leaf of the near row: ground truth.
+    leaf: bool,
 }
 
 impl Renderer {
@@ -83,7 +108,9 @@ impl Renderer {
             camera_height_m,
             inv_z: Vec::new(),
             ids: Vec::new(),
-            verts: Vec::new(),
+            ring: Vec::new(),
+            poly: PolygonScratch::default(),
+            drawn: Vec::new(),
         }
     }
 
@@ -96,8 +123,16 @@ impl Renderer {
     pub fn render(&mut self, scene: &Scene, camera_x_m: f64, out: &mut Frame) {
         let (w, h) = (self.k.width_px, self.k.height_px);
         out.resize(w, h);
+        self.rasterise(scene, camera_x_m);
+        self.resolve(scene, camera_x_m, out);
+    }
+
+    /// Fills the depth and id buffers: background, then every primitive in the frustum.
+    fn rasterise(&mut self, scene: &Scene, camera_x_m: f64) {
+        let (w, h) = (self.k.width_px, self.k.height_px);
         self.inv_z.resize(w * h, 0.0);
         self.ids.resize(w * h, ID_SKY);
+        self.drawn.clear();
         self.background(scene);
         let (f, cx) = (self.k.focal_px, self.k.cx_px);
         for layer in &scene.layers {
@@ -113,7 +148,19 @@ impl Renderer {
                 self.raster_surface(scene, id, camera_x_m);
             }
         }
-        self.resolve(scene, camera_x_m, out);
+    }
+
+    /// Renders only the depth (z, metres; `f32::INFINITY` for sky) of `scene` from the camera
+    /// at `x = camera_x_m` into `depth_m`: the second imager of a stereo pair.
+    pub fn render_depth(&mut self, scene: &Scene, camera_x_m: f64, depth_m: &mut Vec<f32>) {
+        let (w, h) = (self.k.width_px, self.k.height_px);
+        self.rasterise(scene, camera_x_m);
+        depth_m.clear();
+        depth_m.extend(
+            self.inv_z[..w * h]
+                .iter()
+                .map(|&iz| if iz > 0.0 { 1.0 / iz } else { f32::INFINITY }),
+        );
     }
 
     /// Depth and id of ground, sky and backdrop, which need no search: the ground's depth
@@ -151,42 +198,52 @@ impl Renderer {
             s.centre[2] as f32,
         ];
         let (f, cx, cy) = (self.k.focal_px as f32, self.k.cx_px as f32, self.k.cy_px as f32);
-        let project = |a: f32, b: f32| {
+        // The primitive's plane n·p = n·c, met by the ray of pixel (u, v) at
+        // 1/z = (n₀(cx − u)/f + n₁(cy − v)/f + n₂) / (n·c): affine in the image, exact.
+        let n = s.normal;
+        let nc = dot(n, c);
+        if nc.is_nan() || nc.abs() <= 1e-9 {
+            // The plane passes through the optical centre: seen edge-on, it covers no pixel.
+            return;
+        }
+        let plane = [
+            -n[0] / (f * nc),
+            -n[1] / (f * nc),
+            (n[0] * cx / f + n[1] * cy / f + n[2]) / nc,
+        ];
+        let mut behind = false;
+        let mut project = |a: f32, b: f32| {
             let p = [
                 c[0] + a * s.e1[0] + b * s.e2[0],
                 c[1] + a * s.e1[1] + b * s.e2[1],
                 c[2] + a * s.e1[2] + b * s.e2[2],
             ];
+            // NaN counts as behind.
+            behind |= p[2].is_nan() || p[2] <= NEAR_Z_M;
             let iz = 1.0 / p[2];
-            [
-                cx - f * p[0] * iz,
-                cy - f * p[1] * iz,
-                if p[2] > NEAR_Z_M { iz } else { -1.0 },
-            ]
+            [cx - f * p[0] * iz, cy - f * p[1] * iz]
         };
-        self.verts.clear();
+        self.ring.clear();
         match s.leaf_variant {
             Some(v) => {
                 let size_px = f * dot(s.e1, s.e1).sqrt() / c[2].max(NEAR_Z_M);
-                let ring = scene.outlines.ring(v as usize, size_px);
-                self.verts.push(project(0.0, 0.0));
-                for p in ring {
-                    self.verts.push(project(p[0], p[1]));
+                for p in scene.outlines.ring(v as usize, size_px) {
+                    self.ring.push(project(p[0], p[1]));
                 }
             }
             None => {
                 for (a, b) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-                    self.verts.push(project(a, b));
+                    self.ring.push(project(a, b));
                 }
             }
         }
-        if self.verts.iter().any(|p| p[2].is_nan() || p[2] <= 0.0) {
+        if behind {
             return;
         }
         // Whole primitive off screen?
         let (w, h) = (self.k.width_px as f32, self.k.height_px as f32);
         let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-        for p in &self.verts {
+        for p in &self.ring {
             x0 = x0.min(p[0]);
             x1 = x1.max(p[0]);
             y0 = y0.min(p[1]);
@@ -195,24 +252,32 @@ impl Renderer {
         if x1 < 0.0 || y1 < 0.0 || x0 > w - 1.0 || y0 > h - 1.0 {
             return;
         }
-        let (w, h) = (self.k.width_px, self.k.height_px);
-        let apex = self.verts[0];
-        for i in 1..self.verts.len() - 1 {
-            triangle(
-                &mut self.inv_z,
-                &mut self.ids,
-                w,
-                h,
-                apex,
-                self.verts[i],
-                self.verts[i + 1],
-                id,
-            );
-        }
+        let local = self.drawn.len() as u32;
+        self.drawn.push(Drawn {
+            g1: s.g1,
+            g2: s.g2,
+            a0: dot(c, s.g1),
+            b0: dot(c, s.g2),
+            normal: s.normal,
+            front: s.front,
+            back: s.back,
+            spec: s.spec,
+            salt: s.salt,
+            material: s.material,
+            leaf: s.material == Material::Leaf && s.near_row,
+        });
+        let target = Target {
+            inv_z: &mut self.inv_z,
+            ids: &mut self.ids,
+            width: self.k.width_px,
+            height: self.k.height_px,
+        };
+        fill_polygon(target, &self.ring, plane, local, &mut self.poly);
     }
 
     /// Depth, mask and colour of every pixel from the surface it sees.
     fn resolve(&self, scene: &Scene, camera_x_m: f64, out: &mut Frame) {
+        debug_assert!(self.drawn.len() < ID_BACKDROP as usize);
         let (w, h) = (self.k.width_px, self.k.height_px);
         let (f, cx, cy) = (self.k.focal_px as f32, self.k.cx_px as f32, self.k.cy_px as f32);
         let cam_h = self.camera_height_m as f32;
@@ -220,96 +285,175 @@ impl Renderer {
         let cam_wrap = camera_x_m.rem_euclid(4096.0) as f32;
         for y in 0..h {
             let ry = -(y as f32 - cy) / f;
+            let sky_rgb = to_rgb8(sky(ry));
+            // Ground and backdrop lie at one depth per row: their noise is read along a line.
+            let row = y * w;
+            let mut ground_row = None;
+            let mut backdrop_row = None;
             for x in 0..w {
-                let i = y * w + x;
+                let i = row + x;
                 let iz = self.inv_z[i];
                 let id = self.ids[i];
                 let z = if iz > 0.0 { 1.0 / iz } else { f32::INFINITY };
                 out.depth_m[i] = z;
                 let rx = -(x as f32 - cx) / f;
-                let colour = match id {
-                    ID_SKY => sky(ry),
-                    ID_GROUND => ground(scene.background, cam_wrap + rx * z, z),
-                    ID_BACKDROP => backdrop(scene.background, cam_wrap + rx * z, cam_h + ry * z),
+                let (rgb, leaf) = match id {
+                    ID_SKY => (sky_rgb, false),
+                    ID_GROUND => {
+                        let g = ground_row.get_or_insert_with(|| GroundRow::new(scene.background, z));
+                        (to_rgb8(g.colour(cam_wrap + rx * z)), false)
+                    }
+                    ID_BACKDROP => {
+                        let b = backdrop_row.get_or_insert_with(|| BackdropRow::new(scene.background, cam_h + ry * z));
+                        (to_rgb8(b.colour(cam_wrap + rx * z)), false)
+                    }
                     _ => {
-                        let s = &scene.surfaces[id as usize];
-                        let p = [rx * z, ry * z, z];
-                        shade(s, p, camera_x_m, self.camera_height_m)
+                        let d = &self.drawn[id as usize];
+                        (to_rgb8(shade(d, &scene.texture, [rx, ry, 1.0], z)), d.leaf)
                     }
                 };
-                out.leaf_mask[i] = if id < ID_BACKDROP && {
-                    let s = &scene.surfaces[id as usize];
-                    s.material == Material::Leaf && s.near_row
-                } {
-                    255
-                } else {
-                    0
-                };
-                let o = &mut out.rgb[i * 3..i * 3 + 3];
-                for c in 0..3 {
-                    o[c] = (colour[c] * 255.0).clamp(0.0, 255.0) as u8;
-                }
+                out.leaf_mask[i] = if leaf { 255 } else { 0 };
+                out.rgb[i * 3..i * 3 + 3].copy_from_slice(&rgb);
             }
         }
     }
 }
 
-/// Rasterises one triangle of `(u, v, 1/z)` vertices with a depth test: pixel centres at
-/// integer coordinates, both windings, each row's span solved from the three edge functions.
-#[allow(clippy::too_many_arguments)]
 #[inline]
-fn triangle(inv_z: &mut [f32], ids: &mut [u32], w: usize, h: usize, p0: [f32; 3], p1: [f32; 3], p2: [f32; 3], id: u32) {
-    let area = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]);
-    if area.is_nan() || area.abs() <= 1e-8 {
-        return;
-    }
-    let (p1, p2) = if area < 0.0 { (p2, p1) } else { (p1, p2) };
-    let area = area.abs();
-    let y_min = p0[1].min(p1[1]).min(p2[1]).ceil().max(0.0);
-    let y_max = p0[1].max(p1[1]).max(p2[1]).floor().min(h as f32 - 1.0);
-    let x_min = p0[0].min(p1[0]).min(p2[0]).ceil().max(0.0);
-    let x_max = p0[0].max(p1[0]).max(p2[0]).floor().min(w as f32 - 1.0);
-    if y_min > y_max || x_min > x_max {
-        return;
-    }
-    // Edge i→j: E(x, y) = A x + B y + C, >= 0 inside (counter-clockwise in image axes).
-    let edge = |a: [f32; 3], b: [f32; 3]| {
-        let (ea, eb) = (-(b[1] - a[1]), b[0] - a[0]);
-        (ea, eb, -(ea * a[0] + eb * a[1]), if ea != 0.0 { 1.0 / ea } else { 0.0 })
-    };
-    let e01 = edge(p0, p1);
-    let e12 = edge(p1, p2);
-    let e20 = edge(p2, p0);
-    // 1/z is affine in the image for a planar triangle: its gradient from the barycentric
-    // weights E12, E20, E01 of p0, p1, p2.
-    let inv = 1.0 / area;
-    let za = (e12.0 * p0[2] + e20.0 * p1[2] + e01.0 * p2[2]) * inv;
-    let zb = (e12.1 * p0[2] + e20.1 * p1[2] + e01.1 * p2[2]) * inv;
-    for y in y_min as usize..=y_max as usize {
-        let yf = y as f32;
-        let (mut lo, mut hi) = (x_min, x_max);
-        for e in [e01, e12, e20] {
-            let r = e.1 * yf + e.2;
-            if e.0 > 0.0 {
-                lo = lo.max((-r * e.3).ceil());
-            } else if e.0 < 0.0 {
-                hi = hi.min((-r * e.3).floor());
-            } else if r < 0.0 {
-                hi = -1.0;
+fn to_rgb8(colour: V3) -> [u8; 3] {
+    // Round to nearest by the float format itself: adding 2²³ to a value in [0, 255] leaves
+    // its rounded integer in the low mantissa bits (no saturating float-to-int conversion).
+    // NaN fails `v > 0` and becomes 0.
+    // Plain comparisons (`maxss`/`minss`), not `f32::max`'s NaN handling.
+    colour.map(|c| {
+        let v = c * 255.0;
+        let v = if v > 0.0 { v } else { 0.0 };
+        let v = if v < 255.0 { v } else { 255.0 };
+        (v + 8_388_608.0).to_bits() as u8
+    })
+}
+
+/// `ceil(x)` as an integer (see [`floor_i32`]).
+#[inline]
+fn ceil_i32(x: f32) -> i32 {
+    -floor_i32(-x)
+}
+
+/// Even–odd point-in-polygon test of `(x, y)` against the closed `ring`, with the
+/// half-open conventions of [`fill_polygon`]: the ray casters and the rasteriser agree.
+pub(crate) fn point_in_ring(ring: &[[f32; 2]], x: f32, y: f32) -> bool {
+    let mut odd = false;
+    let closing = ring.last().copied().zip(ring.first().copied());
+    for (a, b) in ring.windows(2).map(|p| (p[0], p[1])).chain(closing) {
+        let (top, bottom) = if a[1] < b[1] { (a, b) } else { (b, a) };
+        if top[1] <= y && y < bottom[1] {
+            let xc = top[0] + (y - top[1]) * (bottom[0] - top[0]) / (bottom[1] - top[1]);
+            if xc <= x {
+                odd = !odd;
             }
         }
-        if lo > hi {
+    }
+    odd
+}
+
+/// The depth and id buffers a primitive is drawn into.
+pub(crate) struct Target<'a> {
+    pub(crate) inv_z: &'a mut [f32],
+    pub(crate) ids: &'a mut [u32],
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+}
+
+/// A polygon edge, oriented downwards: it crosses the rows `y_top <= y < y_bottom`.
+#[derive(Debug, Clone, Copy)]
+struct Edge {
+    y_top: f32,
+    y_bottom: f32,
+    x_top: f32,
+    dx_dy: f32,
+}
+
+/// Scratch of [`fill_polygon`], reused from primitive to primitive.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PolygonScratch {
+    edges: Vec<Edge>,
+    active: Vec<Edge>,
+    crossings: Vec<f32>,
+}
+
+/// Scanline-fills the closed polygon `ring` (pixel coordinates; the last vertex joins the
+/// first) with a depth test against the plane `1/z = plane·(u, v, 1)`, keeping the nearest.
+///
+/// Pixel centres at integer coordinates; even–odd rule; half-open on both axes: a row `y`
+/// meets an edge when `y_top <= y < y_bottom`, and a span between crossings `xa < xb` covers
+/// the centres `xa <= x < xb`. Two polygons that share an edge therefore never both cover a
+/// pixel on it, and none is dropped.
+pub(crate) fn fill_polygon(t: Target<'_>, ring: &[[f32; 2]], plane: [f32; 3], id: u32, sc: &mut PolygonScratch) {
+    let (w, h) = (t.width as i32, t.height as i32);
+    sc.edges.clear();
+    let (mut y_lo, mut y_hi) = (f32::MAX, f32::MIN);
+    let closing = ring.last().copied().zip(ring.first().copied());
+    for (a, b) in ring.windows(2).map(|p| (p[0], p[1])).chain(closing) {
+        if a[1] == b[1] || a[1].is_nan() || b[1].is_nan() {
             continue;
         }
-        let row = y * w;
-        // Relative to p0, so the plane keeps f32 precision far from the image origin.
-        let base = p0[2] + zb * (yf - p0[1]) - za * p0[0];
-        for x in lo as usize..=hi as usize {
-            let z = za * x as f32 + base;
-            let i = row + x;
-            if z > inv_z[i] {
-                inv_z[i] = z;
-                ids[i] = id;
+        let (top, bottom) = if a[1] < b[1] { (a, b) } else { (b, a) };
+        sc.edges.push(Edge {
+            y_top: top[1],
+            y_bottom: bottom[1],
+            x_top: top[0],
+            dx_dy: (bottom[0] - top[0]) / (bottom[1] - top[1]),
+        });
+        y_lo = y_lo.min(top[1]);
+        y_hi = y_hi.max(bottom[1]);
+    }
+    if sc.edges.is_empty() {
+        return;
+    }
+    sc.edges.sort_unstable_by(|a, b| a.y_top.total_cmp(&b.y_top));
+    sc.active.clear();
+    let (y_first, y_last) = (ceil_i32(y_lo).max(0), (ceil_i32(y_hi) - 1).min(h - 1));
+    let mut next = 0;
+    for y in y_first..=y_last {
+        let yf = y as f32;
+        while next < sc.edges.len() && sc.edges[next].y_top <= yf {
+            if sc.edges[next].y_bottom > yf {
+                sc.active.push(sc.edges[next]);
+            }
+            next += 1;
+        }
+        sc.active.retain(|e| e.y_bottom > yf);
+        sc.crossings.clear();
+        for e in &sc.active {
+            let x = e.x_top + (yf - e.y_top) * e.dx_dy;
+            // Insertion sort: a handful of crossings per row.
+            let mut j = sc.crossings.len();
+            sc.crossings.push(x);
+            while j > 0 && sc.crossings[j - 1] > x {
+                sc.crossings[j] = sc.crossings[j - 1];
+                j -= 1;
+            }
+            sc.crossings[j] = x;
+        }
+        let row = y as usize * t.width;
+        let z_row = plane[1] * yf + plane[2];
+        for span in sc.crossings.chunks_exact(2) {
+            let lo = ceil_i32(span[0]).max(0);
+            let hi = (ceil_i32(span[1]) - 1).min(w - 1);
+            if lo > hi {
+                continue;
+            }
+            let (lo, hi) = (lo as usize, hi as usize);
+            let inv_z = &mut t.inv_z[row + lo..=row + hi];
+            let ids = &mut t.ids[row + lo..=row + hi];
+            // Branch-free, stepping 1/z along the span (spans are at most a frame wide: the
+            // accumulated rounding stays far below the depth resolution).
+            let mut z = plane[0] * lo as f32 + z_row;
+            for (iz, pid) in inv_z.iter_mut().zip(ids.iter_mut()) {
+                let nearer = z > *iz;
+                *iz = if nearer { z } else { *iz };
+                *pid = if nearer { id } else { *pid };
+                z += plane[0];
             }
         }
     }
@@ -348,33 +492,18 @@ pub(crate) fn lighting(material: Material, colour: V3, normal: V3, shade: f32) -
     }
 }
 
-/// Colour of surface `s` at `p` (camera-relative).
-fn shade(s: &Surface, p: V3, camera_x_m: f64, camera_height_m: f64) -> V3 {
-    let d = [
-        p[0] - (s.centre[0] - camera_x_m) as f32,
-        p[1] - (s.centre[1] - camera_height_m) as f32,
-        p[2] - s.centre[2] as f32,
-    ];
-    let (a, b) = (dot(d, s.g1), dot(d, s.g2));
-    let (front, back) = (s.front, s.back);
+/// Colour of the drawn primitive `s` where the pixel ray `q = (rx, ry, 1)` meets it at depth
+/// `z`.
+#[inline]
+fn shade(s: &Drawn, tex: &LeafTexture, q: V3, z: f32) -> V3 {
+    let (a, b) = (z * dot(q, s.g1) - s.a0, z * dot(q, s.g2) - s.b0);
+    let front = s.front;
     match s.material {
         Material::Leaf => {
-            let seen_front = dot(s.normal, p) <= 0.0;
-            let base = if seen_front { front } else { back };
-            let mottle = 0.86 + 0.28 * value_noise(a * 3.0 + 17.0, b * 3.0, s.salt);
-            // Five main veins from the petiole junction, tapering towards the lobe tips.
-            let mut vein: f32 = 0.0;
-            for v in VEINS {
-                let along = a * v[0] + b * v[1];
-                if along > 0.0 && along < 1.0 {
-                    let across = (b * v[0] - a * v[1]).abs();
-                    let wv = 0.035 * (1.0 - 0.7 * along);
-                    if across < wv {
-                        vein = vein.max(1.0 - across / wv);
-                    }
-                }
-            }
-            let light = mottle * (1.0 + 0.35 * vein);
+            let seen_front = dot(s.normal, q) <= 0.0;
+            let base = if seen_front { front } else { s.back };
+            // Mottle and the five main veins, tabulated (`texture.rs`).
+            let light = tex.light(a, b, s.salt);
             // A glossy patch where the blade catches the sun.
             let (sa, sb) = (a - s.spec[0], b - s.spec[1]);
             let spot = (1.0 - (sa * sa + sb * sb) * 8.0).max(0.0);
@@ -408,74 +537,184 @@ fn sky(ray_y: f32) -> V3 {
     [0.82 - 0.40 * t, 0.87 - 0.27 * t, 0.93 - 0.08 * t]
 }
 
-fn ground(bg: Background, xf: f32, z: f32) -> V3 {
-    let coarse = value_noise(xf * 1.3, z * 1.3, 11);
-    let fine = value_noise(xf * 9.0, z * 9.0, 12);
-    let grain = (hash2((xf * 60.0) as i32, (z * 60.0) as i32, 13) >> 24) as f32 / 255.0;
-    match bg {
-        Background::Field { wall_z, back_z } => {
-            // Weeded soil under each row, grass in the aisles.
-            let strip = |rz: f32| ((z - rz).abs() - 0.3).max(0.0) / 0.25;
-            let near = strip(wall_z);
-            let far = back_z.map_or(f32::MAX, strip);
-            let grassy = (near.min(far).min(1.0) * (0.6 + 0.8 * coarse) - 0.3 * fine).clamp(0.0, 1.0);
-            let soil = [0.42, 0.34, 0.25];
-            let grass = [0.24, 0.36, 0.13];
-            let t = 0.75 + 0.25 * fine + 0.2 * grain;
-            [
-                (soil[0] + (grass[0] - soil[0]) * grassy) * t,
-                (soil[1] + (grass[1] - soil[1]) * grassy) * t,
-                (soil[2] + (grass[2] - soil[2]) * grassy) * t,
-            ]
+/// The ground along one image row (one depth `z`): weeded soil under each row, grass in the
+/// aisles, value noise at 1.3 and 9 cycles per metre and a 1/60 m grain.
+struct GroundRow {
+    bg: Background,
+    /// How far the row lies from the weeded strips, 0 (on one) to 1 (in the grass).
+    strip: f32,
+    coarse: LineNoise,
+    fine: LineNoise,
+    grain_cell: i32,
+    grain: f32,
+    z_cell: i32,
+}
+
+impl GroundRow {
+    fn new(bg: Background, z: f32) -> Self {
+        let strip = match bg {
+            Background::Field { wall_z, back_z } => {
+                let strip = |rz: f32| ((z - rz).abs() - 0.3).max(0.0) / 0.25;
+                strip(wall_z).min(back_z.map_or(f32::MAX, strip)).min(1.0)
+            }
+            Background::Lab { .. } => 0.0,
+        };
+        Self {
+            bg,
+            strip,
+            coarse: LineNoise::new(z * 1.3, 11),
+            fine: LineNoise::new(z * 9.0, 12),
+            grain_cell: i32::MIN,
+            grain: 0.0,
+            z_cell: (z * 60.0) as i32,
         }
-        Background::Lab { .. } => scale([0.55, 0.54, 0.52], 0.85 + 0.15 * coarse + 0.1 * grain),
+    }
+
+    #[inline]
+    fn colour(&mut self, xf: f32) -> V3 {
+        let coarse = self.coarse.at(xf * 1.3);
+        let cell = (xf * 60.0) as i32;
+        if cell != self.grain_cell {
+            self.grain_cell = cell;
+            self.grain = (hash2(cell, self.z_cell, 13) >> 24) as f32 / 255.0;
+        }
+        let grain = self.grain;
+        match self.bg {
+            Background::Field { .. } => {
+                let fine = self.fine.at(xf * 9.0);
+                let grassy = (self.strip * (0.6 + 0.8 * coarse) - 0.3 * fine).clamp(0.0, 1.0);
+                let soil = [0.42, 0.34, 0.25];
+                let grass = [0.24, 0.36, 0.13];
+                let t = 0.75 + 0.25 * fine + 0.2 * grain;
+                [
+                    (soil[0] + (grass[0] - soil[0]) * grassy) * t,
+                    (soil[1] + (grass[1] - soil[1]) * grassy) * t,
+                    (soil[2] + (grass[2] - soil[2]) * grassy) * t,
+                ]
+            }
+            Background::Lab { .. } => scale([0.55, 0.54, 0.52], 0.85 + 0.15 * coarse + 0.1 * grain),
+        }
     }
 }
 
-fn backdrop(bg: Background, xf: f32, y: f32) -> V3 {
-    // Folds in the cloth: slow brightness waves along x.
-    let fold = 0.8 + 0.2 * value_noise(xf * 4.0, y * 0.5, 21);
-    match bg {
-        Background::Lab { magenta: true, .. } => scale([0.80, 0.12, 0.62], fold),
-        _ => scale([0.72, 0.71, 0.68], 0.9 + 0.1 * fold),
+/// The backdrop along one image row (one height `y` on the cloth): folds are slow brightness
+/// waves along x.
+struct BackdropRow {
+    bg: Background,
+    fold: LineNoise,
+}
+
+impl BackdropRow {
+    fn new(bg: Background, y: f32) -> Self {
+        Self {
+            bg,
+            fold: LineNoise::new(y * 0.5, 21),
+        }
+    }
+
+    #[inline]
+    fn colour(&mut self, xf: f32) -> V3 {
+        let fold = 0.8 + 0.2 * self.fold.at(xf * 4.0);
+        match self.bg {
+            Background::Lab { magenta: true, .. } => scale([0.80, 0.12, 0.62], fold),
+            _ => scale([0.72, 0.71, 0.68], 0.9 + 0.1 * fold),
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::Rng;
+
+    /// The reference, as simple as possible: a pixel centre is inside when a ray to +x
+    /// crosses the boundary an odd number of times (the same half-open conventions).
+    fn inside(ring: &[[f32; 2]], x: f32, y: f32) -> bool {
+        let mut odd = false;
+        for (i, &a) in ring.iter().enumerate() {
+            let b = ring[(i + 1) % ring.len()];
+            let (top, bottom) = if a[1] < b[1] { (a, b) } else { (b, a) };
+            if top[1] <= y && y < bottom[1] {
+                let xc = top[0] + (y - top[1]) * (bottom[0] - top[0]) / (bottom[1] - top[1]);
+                if xc <= x {
+                    odd = !odd;
+                }
+            }
+        }
+        odd
+    }
+
+    fn fill(ring: &[[f32; 2]], plane: [f32; 3], id: u32, iz: &mut [f32], ids: &mut [u32], w: usize, h: usize) {
+        let t = Target {
+            inv_z: iz,
+            ids,
+            width: w,
+            height: h,
+        };
+        fill_polygon(t, ring, plane, id, &mut PolygonScratch::default());
+    }
 
     #[test]
-    fn triangle_covers_pixel_centres_inside_and_keeps_the_nearest() {
-        let (w, h) = (8, 8);
+    fn polygon_fill_matches_a_point_in_polygon_reference() {
+        let (w, h) = (37, 29);
+        let mut rng = Rng::new(3, 0);
+        for case in 0..300 {
+            // Random star-shaped and random self-intersecting rings, partly off screen.
+            let n = 3 + case % 17;
+            let c = [rng.range(-5.0, 42.0) as f32, rng.range(-5.0, 34.0) as f32];
+            let ring: Vec<[f32; 2]> = (0..n)
+                .map(|i| {
+                    if case % 3 == 0 {
+                        [rng.range(-8.0, 45.0) as f32, rng.range(-8.0, 37.0) as f32]
+                    } else {
+                        let t = std::f64::consts::TAU * i as f64 / n as f64;
+                        let r = rng.range(2.0, 20.0);
+                        [c[0] + (r * t.cos()) as f32, c[1] + (r * t.sin()) as f32]
+                    }
+                })
+                .collect();
+            let mut iz = vec![0.0; w * h];
+            let mut ids = vec![ID_SKY; w * h];
+            fill(&ring, [0.0, 0.0, 1.0], 1, &mut iz, &mut ids, w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    assert_eq!(
+                        ids[y * w + x] == 1,
+                        inside(&ring, x as f32, y as f32),
+                        "case {case}, pixel ({x}, {y}), ring {ring:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn polygons_sharing_an_edge_cover_each_pixel_once_and_the_nearest_wins() {
+        let (w, h) = (16, 16);
         let mut iz = vec![0.0; w * h];
         let mut ids = vec![ID_SKY; w * h];
-        // Both windings, overlapping; the nearer (larger 1/z) wins.
-        triangle(
-            &mut iz,
-            &mut ids,
-            w,
-            h,
-            [0.0, 0.0, 0.5],
-            [7.0, 0.0, 0.5],
-            [0.0, 7.0, 0.5],
-            1,
-        );
-        triangle(
-            &mut iz,
-            &mut ids,
-            w,
-            h,
-            [0.0, 0.0, 1.0],
-            [0.0, 3.0, 1.0],
-            [3.0, 0.0, 1.0],
-            2,
-        );
-        assert_eq!(ids[0], 2);
-        assert_eq!(ids[2 * w + 2], 1, "outside the small one (2+2 > 3)");
-        assert_eq!(ids[7 * w + 7], ID_SKY);
-        let covered = ids.iter().filter(|&&i| i != ID_SKY).count();
-        // Pixel centres with x + y <= 7: 36.
-        assert_eq!(covered, 36);
+        // A square cut along its diagonal through pixel centres, both windings.
+        let (a, b, c, d) = ([1.0, 1.0], [13.0, 1.0], [13.0, 13.0], [1.0, 13.0]);
+        fill(&[a, b, c], [0.0, 0.0, 0.5], 1, &mut iz, &mut ids, w, h);
+        let mut once = vec![0u8; w * h];
+        once.iter_mut().zip(&ids).for_each(|(o, &i)| *o += (i == 1) as u8);
+        let mut iz2 = vec![0.0; w * h];
+        let mut ids2 = vec![ID_SKY; w * h];
+        fill(&[a, d, c], [0.0, 0.0, 0.5], 2, &mut iz2, &mut ids2, w, h);
+        once.iter_mut().zip(&ids2).for_each(|(o, &i)| *o += (i == 2) as u8);
+        for y in 0..h {
+            for x in 0..w {
+                let expected = (1..13).contains(&x) && (1..13).contains(&y);
+                assert_eq!(once[y * w + x], expected as u8, "({x}, {y})");
+            }
+        }
+        // Depth test: a nearer (larger 1/z) square replaces, a farther one does not.
+        fill(&[a, b, c, d], [0.0, 0.0, 1.0], 3, &mut iz, &mut ids, w, h);
+        fill(&[a, b, c, d], [0.0, 0.0, 0.2], 4, &mut iz, &mut ids, w, h);
+        assert_eq!(ids[5 * w + 5], 3);
+        assert_eq!(iz[5 * w + 5], 1.0);
+        // 1/z follows the plane.
+        fill(&[a, b, c, d], [0.5, 0.25, 2.0], 5, &mut iz, &mut ids, w, h);
+        assert_eq!(iz[3 * w + 7], 0.5 * 7.0 + 0.25 * 3.0 + 2.0);
     }
 }

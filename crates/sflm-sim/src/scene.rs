@@ -9,6 +9,7 @@ use crate::config::{Backdrop, FieldLayout, LabLayout, Layout, SimConfig};
 use crate::error::SimError;
 use crate::leaf::{Outlines, VARIANTS};
 use crate::rng::Rng;
+use crate::texture::LeafTexture;
 
 /// Blade width in outline units (the terminal lobe's tip is at 1; the superior lobes reach
 /// ±0.75 across): `leaf_min_m`/`leaf_max_m` are blade widths.
@@ -114,6 +115,7 @@ pub struct Scene {
     pub(crate) layers: Vec<Layer>,
     pub(crate) background: Background,
     pub(crate) outlines: Outlines,
+    pub(crate) texture: LeafTexture,
     /// Nearest and farthest z of the near row's leaves (any vertex).
     canopy_z: (f64, f64),
     leaves: usize,
@@ -181,6 +183,7 @@ impl Scene {
             layers: vec![Layer::default(), Layer::default()],
             background,
             outlines: Outlines::new(),
+            texture: LeafTexture::new(),
             canopy_z: (f64::INFINITY, f64::NEG_INFINITY),
             leaves: 0,
         })

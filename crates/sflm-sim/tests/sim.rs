@@ -52,8 +52,8 @@ fn same_seed_gives_a_byte_identical_recording() {
     let (fa, fb) = (files(a.path()), files(b.path()));
     assert_eq!(
         fa.len(),
-        3 * s.frames + 2,
-        "frames, gt, depth, meta.json, trajectory.csv"
+        4 * s.frames + 7,
+        "frames, gt, depth, rgbd, meta.json, trajectory.csv, gps.nmea, ir_barrier.csv, lidar.csv, gt_wall.png, gt_zones.csv"
     );
     assert!(fa == fb, "same seed, different bytes");
     c.seed += 1;
@@ -305,4 +305,277 @@ fn growth_stages_cover_more_of_the_wall() {
     let (a, m, j) = (cover("april"), cover("may"), cover("june"));
     assert!(a < m && m < j, "april {a:.3} may {m:.3} june {j:.3}");
     assert!(a < 0.1 && j > 0.35, "april {a:.3} june {j:.3}");
+}
+
+/// A fix parsed back from `gps.nmea`.
+#[derive(Debug)]
+struct Fix {
+    t_s: f64,
+    lat_deg: f64,
+    lon_deg: f64,
+    rmc_mps: f64,
+    vtg_knots_mps: f64,
+    vtg_kmh_mps: f64,
+    course_deg: f64,
+}
+
+/// The fields of one sentence after checking its frame and checksum.
+fn fields(line: &str) -> Vec<&str> {
+    let body = line.strip_prefix('$').expect("starts with $");
+    let (body, sum) = body.split_once('*').expect("has *checksum");
+    let x = body.bytes().fold(0u8, |a, b| a ^ b);
+    assert_eq!(format!("{x:02X}"), sum, "checksum of {line}");
+    body.split(',').collect()
+}
+
+fn parse_angle(v: &str, hemi: &str, deg_digits: usize) -> f64 {
+    let d: f64 = v[..deg_digits].parse().unwrap();
+    let m: f64 = v[deg_digits..].parse().unwrap();
+    let a = d + m / 60.0;
+    if hemi == "S" || hemi == "W" { -a } else { a }
+}
+
+fn parse_nmea(text: &str) -> Vec<Fix> {
+    assert!(text.ends_with("\r\n"));
+    let lines: Vec<&str> = text.split_terminator("\r\n").collect();
+    assert_eq!(lines.len() % 2, 0, "RMC + VTG pairs");
+    lines
+        .chunks(2)
+        .map(|pair| {
+            let r = fields(pair[0]);
+            let v = fields(pair[1]);
+            assert_eq!((r[0], r[2], r.len()), ("GPRMC", "A", 13), "{}", pair[0]);
+            assert_eq!(
+                (v[0], v[2], v[6], v[8], v.len()),
+                ("GPVTG", "T", "N", "K", 10),
+                "{}",
+                pair[1]
+            );
+            let hms = r[1];
+            let t = hms[0..2].parse::<f64>().unwrap() * 3600.0
+                + hms[2..4].parse::<f64>().unwrap() * 60.0
+                + hms[4..].parse::<f64>().unwrap()
+                - 36_000.0;
+            Fix {
+                t_s: t,
+                lat_deg: parse_angle(r[3], r[4], 2),
+                lon_deg: parse_angle(r[5], r[6], 3),
+                rmc_mps: r[7].parse::<f64>().unwrap() * 1852.0 / 3600.0,
+                course_deg: r[8].parse().unwrap(),
+                vtg_knots_mps: v[5].parse::<f64>().unwrap() * 1852.0 / 3600.0,
+                vtg_kmh_mps: v[7].parse::<f64>().unwrap() / 3.6,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn gps_nmea_parses_back_and_agrees_with_the_trajectory_within_its_noise() {
+    let mut c = small("june");
+    c.length_m = 4.0;
+    c.camera.width_px = 32;
+    c.camera.height_px = 24;
+    c.motion = MotionProfile::HandPushed {
+        mean_mps: 1.2,
+        variation: 0.4,
+        period_s: 1.5,
+    };
+    c.gps.rate_hz = 10.0;
+    c.gps.latency_s = 0.2;
+    c.gps.speed_sigma_mps = 0.05;
+    c.gps.position_sigma_m = 0.3;
+    let dir = tempfile::tempdir().unwrap();
+    let s = write_recording(&c, dir.path(), &mut |_, _| {}).unwrap();
+    let fixes = parse_nmea(&fs::read_to_string(dir.path().join("gps.nmea")).unwrap());
+    assert_eq!(fixes.len(), (s.duration_s * 10.0 + 1e-9).floor() as usize + 1);
+    let r = 6_371_008.8_f64;
+    let (lat0, lon0) = (c.gps.origin_lat_deg, c.gps.origin_lon_deg);
+    let h = c.gps.heading_deg.to_radians();
+    let (mut err_sum, mut err_lagged) = (0.0, 0.0);
+    for (k, f) in fixes.iter().enumerate() {
+        assert!((f.t_s - k as f64 / 10.0).abs() < 1e-6, "fix {k} at {}", f.t_s);
+        assert!((f.course_deg - c.gps.heading_deg).abs() < 0.05);
+        // The three speed fields agree to their printed precision.
+        assert!((f.rmc_mps - f.vtg_knots_mps).abs() < 1e-9);
+        assert!((f.rmc_mps - f.vtg_kmh_mps).abs() < 1e-3);
+        // Against the truth one latency earlier: within the bounded noise (±3.47 σ).
+        let t_fix = (f.t_s - c.gps.latency_s).max(0.0);
+        let v = c.motion.speed_at(t_fix, c.length_m, c.seed);
+        assert!(
+            (f.rmc_mps - v).abs() <= 3.47 * 0.05 + 1e-3,
+            "fix {k}: {} m/s vs {v}",
+            f.rmc_mps
+        );
+        err_sum += (f.rmc_mps - v).abs();
+        err_lagged += (f.rmc_mps - c.motion.speed_at(f.t_s, c.length_m, c.seed)).abs();
+        // Position: along-row distance from the origin versus x at the fix time.
+        let north = (f.lat_deg - lat0).to_radians() * r;
+        let east = (f.lon_deg - lon0).to_radians() * r * lat0.to_radians().cos();
+        let along = north * h.cos() + east * h.sin();
+        let x = c.motion.distance_at(t_fix, c.seed);
+        assert!(
+            (along - x).abs() <= 3.47 * 0.3 + 0.01,
+            "fix {k}: along {along} vs x {x}"
+        );
+    }
+    // The latency is visible: the fixes match the lagged truth better than the present one.
+    assert!(err_sum < err_lagged, "{err_sum} vs {err_lagged}");
+    // Zero noise and latency: the speeds are exact to the printed 0.001 knot.
+    c.gps.speed_sigma_mps = 0.0;
+    c.gps.latency_s = 0.0;
+    write_recording(&c, dir.path(), &mut |_, _| {}).unwrap();
+    let fixes = parse_nmea(&fs::read_to_string(dir.path().join("gps.nmea")).unwrap());
+    for f in &fixes {
+        let v = c.motion.speed_at(f.t_s, c.length_m, c.seed);
+        assert!((f.rmc_mps - v).abs() < 0.0006, "{} vs {v}", f.rmc_mps);
+    }
+}
+
+/// A tiny-frame recording of `preset` at a constant speed, sensors on, RGB-D off.
+fn sensor_pass(preset: &str, speed: f64, length: f64) -> (SimConfig, tempfile::TempDir) {
+    let mut c = small(preset);
+    c.camera.width_px = 32;
+    c.camera.height_px = 24;
+    c.length_m = length;
+    c.motion = MotionProfile::Constant { speed_mps: speed };
+    c.sensors.rgbd.enabled = false;
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(&c, dir.path(), &mut |_, _| {}).unwrap();
+    (c, dir)
+}
+
+fn csv_rows(path: &Path) -> (String, Vec<Vec<f64>>) {
+    let text = fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().to_string();
+    let rows = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn ir_barrier_lines_per_metre_equal_30_hz_over_speed() {
+    for &v in &[0.1, 0.6, 1.5] {
+        let (c, dir) = sensor_pass("lab", v, 1.5);
+        let (header, rows) = csv_rows(&dir.path().join("ir_barrier.csv"));
+        assert_eq!(header, "t_s,x_m,r1,r2,r3,r4");
+        let span = rows.last().unwrap()[1] - rows[0][1];
+        let per_m = (rows.len() - 1) as f64 / span;
+        let expected = c.sensors.ir.rate_hz / v;
+        assert!(
+            (per_m / expected - 1.0).abs() < 0.02,
+            "{v} m/s: {per_m} lines/m, expected {expected}"
+        );
+        for r in &rows {
+            assert!(r[2..].iter().all(|&b| b == 0.0 || b == 1.0));
+        }
+        // The bench wall blocks some lines and leaves some free.
+        let blocked: f64 = rows.iter().map(|r| r[2..].iter().sum::<f64>()).sum();
+        let total = (rows.len() * 4) as f64;
+        assert!(
+            blocked > 0.05 * total && blocked < 0.95 * total,
+            "{v}: {blocked} of {total}"
+        );
+    }
+}
+
+#[test]
+fn lidar_lines_per_metre_equal_5_hz_over_speed_and_samples_form_a_spiral() {
+    for &v in &[0.1, 0.6] {
+        let (c, dir) = sensor_pass("june", v, 1.2);
+        let (header, rows) = csv_rows(&dir.path().join("lidar.csv"));
+        assert_eq!(header, "t_s,x_m,angle_deg,range_m");
+        // A vertical line per revolution: the samples at 0°.
+        let starts: Vec<&Vec<f64>> = rows.iter().filter(|r| r[2] == 0.0).collect();
+        let span = starts.last().unwrap()[1] - starts[0][1];
+        let per_m = (starts.len() - 1) as f64 / span;
+        let expected = c.sensors.lidar.rate_hz / v;
+        assert!(
+            (per_m / expected - 1.0).abs() < 0.03,
+            "{v} m/s: {per_m} lines/m, expected {expected}"
+        );
+        // 1° steps, and x advancing within a revolution: a spiral, not a stack of circles.
+        assert_eq!(rows[1][2] - rows[0][2], 1.0);
+        assert!(rows[359][1] - rows[0][1] > 0.9 * v / 5.0 * 359.0 / 360.0);
+        // Returns from the wall (about 1.5 m, near 0°) and nothing above the sky.
+        let wall: Vec<f64> = rows
+            .iter()
+            .filter(|r| r[2] <= 10.0 && r[3] > 0.0)
+            .map(|r| r[3])
+            .collect();
+        assert!(
+            !wall.is_empty() && wall.iter().all(|&r| (1.0..2.0).contains(&r)),
+            "{wall:?}"
+        );
+        assert!(
+            rows.iter().filter(|r| r[2] == 90.0).all(|r| r[3] == 0.0),
+            "sky: no return"
+        );
+    }
+}
+
+#[test]
+fn wall_map_and_zones_cover_the_pass_and_agree_with_each_other() {
+    let (c, dir) = sensor_pass("june", 1.5, 2.0);
+    let meta: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(dir.path().join("meta.json")).unwrap()).unwrap();
+    let t = &meta["truth"];
+    let wall = image::open(dir.path().join("gt_wall.png")).unwrap().to_luma8();
+    assert_eq!(
+        (wall.width() as u64, wall.height() as u64),
+        (t["width"].as_u64().unwrap(), t["height"].as_u64().unwrap())
+    );
+    assert_eq!(t["cell_m"], 0.01);
+    assert!(t["x0_m"].as_f64().unwrap() < 0.0);
+    // 1 cm cells over the pass plus a view either side, 0..top in height.
+    let span = wall.width() as f64 * 0.01;
+    assert!(span > 2.0 + 1.0 && span < 2.0 + 4.0, "{span}");
+    assert!(wall.pixels().all(|p| p.0[0] == 0 || p.0[0] == 255));
+    let cover = t["wall_cover"].as_f64().unwrap();
+    assert!(cover > 0.2 && cover < 0.9, "june wall cover {cover}");
+    // Zones: 10, their mean over the canopy band equals the map's leaf fraction there.
+    let (header, rows) = csv_rows(&dir.path().join("gt_zones.csv"));
+    assert_eq!(header.split(',').count(), 1 + c.truth.zones);
+    assert_eq!(rows.len(), (wall.width() as usize).div_ceil(5));
+    let (bottom, top) = c.canopy_heights_m();
+    let top_m = t["top_m"].as_f64().unwrap();
+    let (mut leaf, mut all) = (0.0, 0.0);
+    for (_, y, p) in wall.enumerate_pixels() {
+        let h = top_m - (y as f64 + 0.5) * 0.01;
+        if h >= bottom && h < top {
+            leaf += (p.0[0] == 255) as u8 as f64;
+            all += 1.0;
+        }
+    }
+    let zone_mean: f64 =
+        rows.iter().map(|r| r[1..].iter().sum::<f64>()).sum::<f64>() / (rows.len() * c.truth.zones) as f64;
+    assert!((zone_mean - leaf / all).abs() < 0.02, "{zone_mean} vs {}", leaf / all);
+    // Denser in the lower half of the june canopy than in the top zone.
+    let col = |z: usize| rows.iter().map(|r| r[z]).sum::<f64>() / rows.len() as f64;
+    assert!(col(3) > col(10), "zone 3 {} vs zone 10 {}", col(3), col(10));
+}
+
+#[test]
+fn the_example_scene_file_spells_out_the_june_preset_exactly() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/scene-june.toml");
+    let text = fs::read_to_string(&path).expect("examples/scene-june.toml is shipped");
+    assert_eq!(SimConfig::from_toml(&text).unwrap(), SimConfig::preset("june").unwrap());
+    // Every key of the preset is present in the file (none relies on the defaults).
+    let file: toml::Table = text.parse().unwrap();
+    let preset: toml::Table = toml::Table::try_from(SimConfig::preset("june").unwrap()).unwrap();
+    fn keys(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+        for (k, v) in t {
+            match v {
+                toml::Value::Table(s) => keys(s, &format!("{prefix}{k}."), out),
+                _ => out.push(format!("{prefix}{k}")),
+            }
+        }
+    }
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    keys(&file, "", &mut a);
+    keys(&preset, "", &mut b);
+    for k in b {
+        assert!(a.contains(&k), "examples/scene-june.toml lacks {k}");
+    }
 }

@@ -1,0 +1,458 @@
+//! The comparison sensors of the paper (§3.2–3.4), each sampling the scene in time as the real
+//! device does: the IR barrier, the 2-D LIDAR and the RGB-D camera's stereo depth. Formats in
+//! `docs/RECORDING.md`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{SimError, check};
+use crate::motion::MotionProfile;
+use crate::rng::{Rng, hash2, mix};
+use crate::scene::Scene;
+
+/// All comparison sensors.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorsConfig {
+    /// The IR barrier (`ir_barrier.csv`).
+    pub ir: IrBarrierConfig,
+    /// The 2-D LIDAR (`lidar.csv`).
+    pub lidar: LidarConfig,
+    /// The RGB-D camera's depth (`rgbd/`).
+    pub rgbd: RgbdConfig,
+}
+
+/// An IR barrier (§3.2): an extended source on the camera's side of the wall and receivers
+/// behind it, each line of sight horizontal (along z) at its height. The source sends trains
+/// of `pulses` pulses of the 38 kHz carrier lasting `train_s`, then pauses `pause_s`; one
+/// train is evaluated per sample at `rate_hz`, and a line counts free when at least half its
+/// pulses arrive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IrBarrierConfig {
+    /// Write `ir_barrier.csv`.
+    pub enabled: bool,
+    /// Receivers, spread evenly over the canopy height when `heights_m` is empty.
+    pub receivers: usize,
+    /// Receiver heights, metres; empty = `receivers` at the centres of equal bands of the
+    /// canopy height.
+    pub heights_m: Vec<f64>,
+    /// Samples (pulse trains evaluated) per second.
+    pub rate_hz: f64,
+    /// Pulses per train.
+    pub pulses: usize,
+    /// Duration of one train, seconds.
+    pub train_s: f64,
+    /// Pause after a train, seconds.
+    pub pause_s: f64,
+    /// Carrier frequency, Hz (recorded; the carrier itself is not simulated).
+    pub carrier_hz: f64,
+    /// Diameter of the beam spot on the wall, metres.
+    pub spot_m: f64,
+    /// Distance of the source and the receivers from the wall's faces, metres.
+    pub clearance_m: f64,
+}
+
+impl Default for IrBarrierConfig {
+    /// The paper's prototype: 4 receivers, 10 pulses in 0.7 ms then 18 ms pause, 30 Hz,
+    /// a 3 cm spot ("a few centimeters").
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            receivers: 4,
+            heights_m: Vec::new(),
+            rate_hz: 30.0,
+            pulses: 10,
+            train_s: 0.0007,
+            pause_s: 0.018,
+            carrier_hz: 38_000.0,
+            spot_m: 0.03,
+            clearance_m: 0.1,
+        }
+    }
+}
+
+/// A 2-D LIDAR (§3.3) on the vehicle, rotating in the vertical plane across the row (the
+/// `y`–`z` plane at the vehicle's `x`); sample `i` of a revolution is taken at angle
+/// `i · 360° / samples_per_rev`, where 0° looks along +z (towards the wall) and 90° straight
+/// up, at its own time, so successive samples lie on a spiral along the row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LidarConfig {
+    /// Write `lidar.csv`.
+    pub enabled: bool,
+    /// Revolutions per second.
+    pub rate_hz: f64,
+    /// Samples per revolution (360 = 1°).
+    pub samples_per_rev: usize,
+    /// Height of the scanner's centre, metres; `None` = the camera's height.
+    pub height_m: Option<f64>,
+    /// Standard deviation of the range noise, metres.
+    pub range_sigma_m: f64,
+    /// Nearest valid range, metres.
+    pub min_range_m: f64,
+    /// Farthest valid range, metres.
+    pub max_range_m: f64,
+    /// Full beam divergence, degrees: the footprint's diameter is `range · divergence`.
+    pub divergence_deg: f64,
+}
+
+impl Default for LidarConfig {
+    /// A Robotis LDS-01: 360° at 1°, 5 Hz, 0.12–3.5 m, ±15 mm.
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            rate_hz: 5.0,
+            samples_per_rev: 360,
+            height_m: None,
+            range_sigma_m: 0.015,
+            min_range_m: 0.12,
+            max_range_m: 3.5,
+            divergence_deg: 1.0,
+        }
+    }
+}
+
+/// The depth of an RGB-D camera (§3.4) aligned with the frames: a stereo pair whose left
+/// imager is the camera and whose right imager sits `baseline_m` further along the row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RgbdConfig {
+    /// Write `rgbd/`.
+    pub enabled: bool,
+    /// Stereo baseline, metres.
+    pub baseline_m: f64,
+    /// Standard deviation of the disparity error, pixels: depth noise `z² · σ_d / (f · B)`.
+    pub disparity_sigma_px: f64,
+    /// Nearest measured depth, metres (closer: no value).
+    pub min_range_m: f64,
+    /// Farthest measured depth, metres (farther: no value).
+    pub max_range_m: f64,
+    /// A left pixel whose point the right imager sees at a depth differing by more than this
+    /// fraction is occluded there: no value.
+    pub occlusion_tolerance: f64,
+}
+
+impl Default for RgbdConfig {
+    /// A RealSense D435: 50 mm baseline, 0.08 px subpixel accuracy, 0.28–10 m.
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            baseline_m: 0.05,
+            disparity_sigma_px: 0.08,
+            min_range_m: 0.28,
+            max_range_m: 10.0,
+            occlusion_tolerance: 0.03,
+        }
+    }
+}
+
+impl SensorsConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let ir = &self.ir;
+        check("sensors.ir.receivers", ir.receivers as f64, 1.0, 64.0)?;
+        for &h in &ir.heights_m {
+            check("sensors.ir.heights_m", h, 0.0, 5.0)?;
+        }
+        check("sensors.ir.rate_hz", ir.rate_hz, 1.0, 1000.0)?;
+        check("sensors.ir.pulses", ir.pulses as f64, 1.0, 1000.0)?;
+        check("sensors.ir.train_s", ir.train_s, 1e-5, 1.0 / ir.rate_hz)?;
+        check("sensors.ir.pause_s", ir.pause_s, 0.0, 1.0 / ir.rate_hz - ir.train_s)?;
+        check("sensors.ir.carrier_hz", ir.carrier_hz, 1.0, 1e7)?;
+        check("sensors.ir.spot_m", ir.spot_m, 0.0, 0.5)?;
+        check("sensors.ir.clearance_m", ir.clearance_m, 0.0, 5.0)?;
+        let l = &self.lidar;
+        check("sensors.lidar.rate_hz", l.rate_hz, 0.1, 100.0)?;
+        check("sensors.lidar.samples_per_rev", l.samples_per_rev as f64, 4.0, 10_000.0)?;
+        if let Some(h) = l.height_m {
+            check("sensors.lidar.height_m", h, 0.05, 5.0)?;
+        }
+        check("sensors.lidar.range_sigma_m", l.range_sigma_m, 0.0, 1.0)?;
+        check("sensors.lidar.min_range_m", l.min_range_m, 0.0, 10.0)?;
+        check("sensors.lidar.max_range_m", l.max_range_m, l.min_range_m, 100.0)?;
+        check("sensors.lidar.divergence_deg", l.divergence_deg, 0.0, 10.0)?;
+        let r = &self.rgbd;
+        check("sensors.rgbd.baseline_m", r.baseline_m, 0.001, 1.0)?;
+        check("sensors.rgbd.disparity_sigma_px", r.disparity_sigma_px, 0.0, 10.0)?;
+        check("sensors.rgbd.min_range_m", r.min_range_m, 0.0, 10.0)?;
+        check("sensors.rgbd.max_range_m", r.max_range_m, r.min_range_m, 65.0)?;
+        check("sensors.rgbd.occlusion_tolerance", r.occlusion_tolerance, 0.0, 1.0)
+    }
+}
+
+/// The vehicle's position at any time of the pass: the speed integrated on a 1 ms grid
+/// (midpoint rule), interpolated linearly.
+#[derive(Debug, Clone)]
+pub(crate) struct Track {
+    step_s: f64,
+    x_m: Vec<f64>,
+}
+
+impl Track {
+    pub(crate) fn new(motion: &MotionProfile, length_m: f64, duration_s: f64, seed: u64) -> Self {
+        let step_s = 1e-3;
+        let n = (duration_s / step_s).ceil() as usize + 2;
+        let mut x_m = Vec::with_capacity(n);
+        let mut x = 0.0;
+        for i in 0..n {
+            x_m.push(x);
+            x += step_s * motion.speed_at((i as f64 + 0.5) * step_s, length_m, seed);
+        }
+        Self { step_s, x_m }
+    }
+
+    /// Position at `t_s` (clamped to the pass).
+    pub(crate) fn x_at(&self, t_s: f64) -> f64 {
+        let u = (t_s / self.step_s).max(0.0);
+        let i = (u.floor() as usize).min(self.x_m.len() - 2);
+        let f = (u - i as f64).min(1.0);
+        self.x_m[i] + f * (self.x_m[i + 1] - self.x_m[i])
+    }
+}
+
+/// The receivers' heights: given, or the centres of equal bands of `canopy` (bottom, top).
+pub(crate) fn ir_heights(ir: &IrBarrierConfig, canopy: (f64, f64)) -> Vec<f64> {
+    if !ir.heights_m.is_empty() {
+        return ir.heights_m.clone();
+    }
+    let n = ir.receivers;
+    (0..n)
+        .map(|i| canopy.0 + (i as f64 + 0.5) * (canopy.1 - canopy.0) / n as f64)
+        .collect()
+}
+
+/// `ir_barrier.csv`: header `t_s,x_m,r1,…,rN`, one row per sample, 1 = line of sight
+/// blocked.
+pub(crate) fn ir_barrier(
+    scene: &Scene,
+    ir: &IrBarrierConfig,
+    heights: &[f64],
+    wall: (f64, f64),
+    track: &Track,
+    duration_s: f64,
+    seed: u64,
+) -> String {
+    let mut rng = Rng::new(seed, 0x4952_0000);
+    let (z_source, z_receiver) = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
+    let span = z_receiver - z_source;
+    // The spot: its centre and eight points at two thirds of its radius.
+    let r = ir.spot_m / 3.0;
+    let offsets: Vec<(f64, f64)> = std::iter::once((0.0, 0.0))
+        .chain((0..8).map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 8.0;
+            (r * a.cos(), r * a.sin())
+        }))
+        .collect();
+    let mut out = String::from("t_s,x_m");
+    for i in 1..=heights.len() {
+        out.push_str(&format!(",r{i}"));
+    }
+    out.push('\n');
+    let need = ir.pulses.div_ceil(2);
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 / ir.rate_hz;
+        if t > duration_s + 1e-9 {
+            break;
+        }
+        out.push_str(&format!("{t:.6},{:.6}", track.x_at(t)));
+        for &h in heights {
+            let mut arrived = 0;
+            for p in 0..ir.pulses {
+                let tp = t + p as f64 * ir.train_s / ir.pulses as f64;
+                let x = track.x_at(tp);
+                let open = offsets
+                    .iter()
+                    .filter(|(dx, dy)| scene.cast([x + dx, h + dy, z_source], [0.0, 0.0, 1.0], span).is_none())
+                    .count();
+                // A pulse arrives with the probability of the beam's unobstructed fraction.
+                if rng.unit() < open as f64 / offsets.len() as f64 {
+                    arrived += 1;
+                }
+            }
+            out.push_str(if arrived >= need { ",0" } else { ",1" });
+        }
+        out.push('\n');
+        k += 1;
+    }
+    out
+}
+
+/// `lidar.csv`: header `t_s,x_m,angle_deg,range_m`, one row per sample; range 0 = no valid
+/// return.
+pub(crate) fn lidar(
+    scene: &Scene,
+    l: &LidarConfig,
+    height_m: f64,
+    track: &Track,
+    duration_s: f64,
+    seed: u64,
+) -> String {
+    let mut rng = Rng::new(seed, 0x4C49_4441);
+    let mut out = String::from("t_s,x_m,angle_deg,range_m\n");
+    let dt = 1.0 / (l.rate_hz * l.samples_per_rev as f64);
+    let half_div = l.divergence_deg.to_radians() / 2.0;
+    let mut i = 0u64;
+    loop {
+        let t = i as f64 * dt;
+        if t > duration_s + 1e-9 {
+            break;
+        }
+        let x = track.x_at(t);
+        let k = (i % l.samples_per_rev as u64) as f64;
+        let angle = 360.0 * k / l.samples_per_rev as f64;
+        let a = angle.to_radians();
+        // The footprint: the beam's axis and four rays at its edge (in the scan plane and
+        // across it); the nearest return wins.
+        let mut best: Option<f64> = None;
+        for (da, dx) in [
+            (0.0, 0.0),
+            (half_div, 0.0),
+            (-half_div, 0.0),
+            (0.0, half_div),
+            (0.0, -half_div),
+        ] {
+            let (s, c) = (a + da).sin_cos();
+            let d = [dx.sin(), s * dx.cos(), c * dx.cos()];
+            if let Some(hit) = scene.cast([x, height_m, 0.0], d, l.max_range_m) {
+                best = Some(best.map_or(hit.t_m, |b: f64| b.min(hit.t_m)));
+            }
+        }
+        let range = best
+            .map(|r| r + l.range_sigma_m * rng.normal())
+            .filter(|r| (l.min_range_m..=l.max_range_m).contains(r))
+            .unwrap_or(0.0);
+        out.push_str(&format!("{t:.6},{x:.6},{angle:.1},{range:.4}\n"));
+        i += 1;
+    }
+    out
+}
+
+/// The RGB-D depth of frame `index` in millimetres (0 = no value) from the left imager's
+/// depth and the right imager's (`baseline_m` further along +x, so a point at depth `z` seen
+/// at image column `u` in the left is at `u + f·B/z` in the right).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn rgbd_depth(
+    r: &RgbdConfig,
+    focal_px: f64,
+    width: usize,
+    left_m: &[f32],
+    right_m: &[f32],
+    seed: u64,
+    index: usize,
+    out_mm: &mut Vec<u16>,
+) {
+    out_mm.clear();
+    let fb = (focal_px * r.baseline_m) as f32;
+    let salt = mix(seed ^ mix(index as u64 ^ 0x5247_4244)) as u32;
+    let sigma_d = r.disparity_sigma_px as f32;
+    for (i, &z) in left_m.iter().enumerate() {
+        let (x, y) = (i % width, i / width);
+        let mut v = 0u16;
+        if z.is_finite() && z >= r.min_range_m as f32 && z <= r.max_range_m as f32 {
+            let d = fb / z;
+            let ur = x as f32 + d;
+            let ui = ur.round() as isize;
+            let seen = (0..width as isize).contains(&ui) && {
+                let zr = right_m[y * width + ui as usize];
+                (zr - z).abs() <= r.occlusion_tolerance as f32 * z
+            };
+            if seen {
+                // Disparity noise (sum of four uniform bytes: mean 510, sd 147.8).
+                let h = hash2(x as i32, y as i32, salt);
+                let u = (h & 255) + ((h >> 8) & 255) + ((h >> 16) & 255) + (h >> 24);
+                let nd = (u as f32 - 510.0) / 147.8 * sigma_d;
+                let zn = fb / (d + nd);
+                v = (zn * 1000.0).round().clamp(1.0, 65535.0) as u16;
+            }
+        }
+        out_mm.push(v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+    use crate::render::{Frame, Renderer};
+
+    fn noise_sd_mm(z: f32) -> f64 {
+        let r = RgbdConfig::default();
+        let (w, h) = (64, 64);
+        let plane = vec![z; w * h];
+        let mut out = Vec::new();
+        rgbd_depth(&r, 500.0, w, &plane, &plane, 3, 0, &mut out);
+        // Columns whose match falls inside the right image.
+        let vals: Vec<f64> = out.iter().filter(|&&v| v != 0).map(|&v| v as f64).collect();
+        assert!(vals.len() > w * h / 2, "{} valid", vals.len());
+        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+        assert!((mean - z as f64 * 1000.0).abs() < 2.0, "unbiased: {mean} at {z} m");
+        (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn rgbd_depth_noise_grows_with_distance_squared() {
+        let (near, far) = (noise_sd_mm(1.0), noise_sd_mm(3.0));
+        // σ_z = z² σ_d / (f B) = 3.2 mm at 1 m, 28.8 mm at 3 m.
+        assert!((near - 3.2).abs() < 1.0, "{near} mm at 1 m");
+        let ratio = far / near;
+        assert!((7.0..11.0).contains(&ratio), "ratio {ratio}, expected ≈ 9");
+    }
+
+    #[test]
+    fn rgbd_gives_no_value_below_its_minimum_range_or_for_the_sky() {
+        let r = RgbdConfig::default();
+        let mut out = Vec::new();
+        let z = [0.2f32, f32::INFINITY, 20.0, 1.0];
+        rgbd_depth(&r, 100.0, 4, &z, &z, 1, 0, &mut out);
+        assert_eq!(&out[..3], &[0, 0, 0]);
+    }
+
+    #[test]
+    fn rgbd_occlusion_hole_lies_beside_the_leaf_on_the_side_away_from_the_right_imager() {
+        // One leaf 1 m away in front of the lab backdrop (1.7 m).
+        let c = SimConfig::preset("lab").unwrap();
+        let k = c.camera.intrinsics().unwrap();
+        let mut scene = Scene::empty(&c).unwrap();
+        scene.add_leaf(
+            [0.0, c.camera.height_m - 0.05, 1.0],
+            0.12,
+            std::f64::consts::FRAC_PI_2,
+            true,
+        );
+        let mut renderer = Renderer::new(k, c.camera.height_m);
+        let mut frame = Frame::default();
+        renderer.render(&scene, 0.0, &mut frame);
+        let mut right = Vec::new();
+        renderer.render_depth(&scene, c.sensors.rgbd.baseline_m, &mut right);
+        let mut mm = Vec::new();
+        let w = frame.width;
+        rgbd_depth(&c.sensors.rgbd, k.focal_px, w, &frame.depth_m, &right, 1, 0, &mut mm);
+        let y = k.cy_px.round() as usize;
+        let row = |i: usize| frame.leaf_mask[y * w + i] != 0;
+        let first = (0..w).find(|&i| row(i)).expect("leaf on the centre row");
+        let last = (0..w).rev().find(|&i| row(i)).unwrap();
+        // Expected hole width: f·B·(1/z_leaf − 1/z_backdrop).
+        let hole = k.focal_px * 0.05 * (1.0 / 1.0 - 1.0 / 1.7);
+        assert!(hole > 4.0);
+        for i in last + 2..last + hole as usize - 1 {
+            assert_eq!(mm[y * w + i], 0, "hole at column {i} right of the leaf (edge {last})");
+            assert!((frame.depth_m[y * w + i] - 1.7).abs() < 0.01, "backdrop behind");
+        }
+        for i in first - hole as usize..first - 1 {
+            let v = mm[y * w + i] as f32 / 1000.0;
+            assert!((v - 1.7).abs() < 0.05, "valid backdrop left of the leaf at {i}: {v}");
+        }
+        // The leaf itself is measured.
+        let mid = (first + last) / 2;
+        assert!((mm[y * w + mid] as f32 / 1000.0 - frame.depth_m[y * w + mid]).abs() < 0.02);
+    }
+
+    #[test]
+    fn track_interpolates_the_integrated_speed() {
+        let m = MotionProfile::Constant { speed_mps: 2.0 };
+        let t = Track::new(&m, 10.0, 3.0, 0);
+        assert!((t.x_at(1.2345) - 2.469).abs() < 1e-9);
+        assert_eq!(t.x_at(-1.0), 0.0);
+    }
+}

@@ -1,0 +1,216 @@
+//! Ground truth for the whole pass: the orthographic leaf-wall map in wall coordinates
+//! (`gt_wall.png`) and the leaf fraction of each nozzle zone along the row (`gt_zones.csv`).
+//!
+//! The map looks at the near row along +z, orthographically: a cell is leaf when the first
+//! near-row primitive a ray along +z meets through the cell's centre is a leaf (shoots,
+//! trunks, posts and wires in front of a leaf hide it, as in the per-frame masks; the next row
+//! and the ground are not part of the wall). Drawn with the renderer's polygon fill, so the
+//! map and the frames agree on the leaf outlines.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{SimError, check};
+use crate::render::{PolygonScratch, Target, fill_polygon};
+use crate::scene::{Material, Scene};
+
+/// The pass's ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TruthConfig {
+    /// Write `gt_wall.png` and `gt_zones.csv`.
+    pub enabled: bool,
+    /// Size of a wall-map cell, metres (1 cm by default).
+    pub wall_cell_m: f64,
+    /// Nozzle zones over the canopy height.
+    pub zones: usize,
+    /// Length of a `gt_zones.csv` bin along the row, metres.
+    pub zone_step_m: f64,
+}
+
+impl Default for TruthConfig {
+    /// 1 cm cells, 10 zones (the paper's "approximately ten nozzles", §3), 5 cm bins.
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            wall_cell_m: 0.01,
+            zones: 10,
+            zone_step_m: 0.05,
+        }
+    }
+}
+
+impl TruthConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<(), SimError> {
+        check("truth.wall_cell_m", self.wall_cell_m, 0.001, 0.5)?;
+        check("truth.zones", self.zones as f64, 1.0, 100.0)?;
+        check("truth.zone_step_m", self.zone_step_m, self.wall_cell_m, 100.0)
+    }
+}
+
+/// The leaf-wall map: `width × height` cells, row 0 at the top (`top_m`), column 0 at `x0_m`.
+#[derive(Debug, Clone)]
+pub(crate) struct WallMap {
+    pub x0_m: f64,
+    pub top_m: f64,
+    pub cell_m: f64,
+    pub width: usize,
+    pub height: usize,
+    /// 255 leaf, 0 not.
+    pub mask: Vec<u8>,
+}
+
+/// Cells of a map at most this many, 8 bytes each while drawing (a 1 km pass at 1 cm and
+/// 2.5 m is 2.5·10⁷).
+const MAX_CELLS: usize = 30_000_000;
+
+impl WallMap {
+    /// The map of `scene`'s near row over `x0_m..x1_m` and heights `0..top_m`.
+    pub(crate) fn draw(scene: &Scene, x0_m: f64, x1_m: f64, top_m: f64, cell_m: f64) -> Result<Self, SimError> {
+        let width = ((x1_m - x0_m) / cell_m).ceil().max(1.0) as usize;
+        let height = (top_m / cell_m).ceil().max(1.0) as usize;
+        if width.saturating_mul(height) > MAX_CELLS {
+            return Err(SimError::Parameter {
+                name: "truth.wall_cell_m",
+                value: cell_m,
+                min: ((x1_m - x0_m) * top_m / MAX_CELLS as f64).sqrt(),
+                max: 0.5,
+            });
+        }
+        let mut depth = vec![f32::NEG_INFINITY; width * height];
+        let mut ids = vec![u32::MAX; width * height];
+        let mut ring: Vec<[f32; 2]> = Vec::new();
+        let mut scratch = PolygonScratch::default();
+        // Cell centres at integer (u, v): u = (x − x0)/cell − ½, v = (top − y)/cell − ½.
+        let to_uv = |x: f64, y: f64| [((x - x0_m) / cell_m - 0.5) as f32, ((top_m - y) / cell_m - 0.5) as f32];
+        let layer = &scene.layers[0];
+        let lo = layer.keys.partition_point(|&x| x < x0_m - layer.half_extent);
+        let hi = layer.keys.partition_point(|&x| x <= x1_m + layer.half_extent);
+        for &id in &layer.items[lo..hi] {
+            let s = &scene.surfaces[id as usize];
+            let n = [s.normal[0] as f64, s.normal[1] as f64, s.normal[2] as f64];
+            if n[2].abs() < 1e-3 {
+                // Edge-on to the view: no area on the map.
+                continue;
+            }
+            ring.clear();
+            let corner = |a: f32, b: f32| {
+                let x = s.centre[0] + (a * s.e1[0] + b * s.e2[0]) as f64;
+                let y = s.centre[1] + (a * s.e1[1] + b * s.e2[1]) as f64;
+                to_uv(x, y)
+            };
+            match s.leaf_variant {
+                Some(v) => ring.extend(
+                    scene
+                        .outlines
+                        .ring(v as usize, f32::INFINITY)
+                        .iter()
+                        .map(|p| corner(p[0], p[1])),
+                ),
+                None => ring.extend([(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(a, b)| corner(a, b))),
+            }
+            // Nearer wins: the fill keeps the larger value, so draw −z, affine in (u, v).
+            let (gx, gy) = (n[0] / n[2], n[1] / n[2]);
+            let plane = [
+                (gx * cell_m) as f32,
+                (-gy * cell_m) as f32,
+                (-s.centre[2] + gx * (x0_m + 0.5 * cell_m - s.centre[0]) + gy * (top_m - 0.5 * cell_m - s.centre[1]))
+                    as f32,
+            ];
+            let target = Target {
+                inv_z: &mut depth,
+                ids: &mut ids,
+                width,
+                height,
+            };
+            fill_polygon(target, &ring, plane, id, &mut scratch);
+        }
+        let mask = ids
+            .iter()
+            .map(|&id| {
+                let leaf = id != u32::MAX && scene.surfaces[id as usize].material == Material::Leaf;
+                if leaf { 255 } else { 0 }
+            })
+            .collect();
+        Ok(Self {
+            x0_m,
+            top_m,
+            cell_m,
+            width,
+            height,
+            mask,
+        })
+    }
+
+    /// `gt_zones.csv`: header `x_m,z1,…,zN` (z1 the lowest zone), one row per `step_m` bin
+    /// along the map, each value the fraction of the zone's cells in the bin that are leaf.
+    pub(crate) fn zones_csv(&self, canopy: (f64, f64), zones: usize, step_m: f64) -> String {
+        let mut out = String::from("x_m");
+        for z in 1..=zones {
+            out.push_str(&format!(",z{z}"));
+        }
+        out.push('\n');
+        let per_bin = ((step_m / self.cell_m).round() as usize).max(1);
+        let zone_h = (canopy.1 - canopy.0) / zones as f64;
+        // Rows of each zone: cells whose centre height lies in [bottom, top).
+        let rows: Vec<Vec<usize>> = (0..zones)
+            .map(|z| {
+                let (b, t) = (canopy.0 + z as f64 * zone_h, canopy.0 + (z + 1) as f64 * zone_h);
+                (0..self.height)
+                    .filter(|&j| {
+                        let y = self.top_m - (j as f64 + 0.5) * self.cell_m;
+                        y >= b && y < t
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut c0 = 0;
+        while c0 < self.width {
+            let c1 = (c0 + per_bin).min(self.width);
+            let x = self.x0_m + (c0 + c1) as f64 / 2.0 * self.cell_m;
+            out.push_str(&format!("{x:.4}"));
+            for rs in &rows {
+                let (mut leaf, mut all) = (0usize, 0usize);
+                for &j in rs {
+                    for i in c0..c1 {
+                        leaf += (self.mask[j * self.width + i] != 0) as usize;
+                        all += 1;
+                    }
+                }
+                out.push_str(&format!(",{:.4}", leaf as f64 / all.max(1) as f64));
+            }
+            out.push('\n');
+            c0 = c1;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+
+    #[test]
+    fn a_placed_leaf_lands_on_the_wall_map_at_its_position_and_size() {
+        let c = SimConfig::preset("june").unwrap();
+        let mut scene = Scene::empty(&c).unwrap();
+        // Tip up: the blade spans x ∈ 1 ± 0.075·(0.75 reach) and y up to 1.3 + 0.1.
+        scene.add_leaf([1.0, 1.3, 1.5], 0.1, std::f64::consts::FRAC_PI_2, true);
+        let m = WallMap::draw(&scene, 0.0, 2.0, 2.0, 0.01).unwrap();
+        assert_eq!((m.width, m.height), (200, 200));
+        let at = |x: f64, y: f64| m.mask[((2.0 - y) / 0.01) as usize * m.width + (x / 0.01) as usize];
+        assert_eq!(at(1.0, 1.35), 255);
+        assert_eq!(at(1.0, 1.42), 0, "beyond the tip");
+        assert_eq!(at(1.3, 1.35), 0);
+        let zones = m.zones_csv((1.0, 1.5), 5, 0.05);
+        let lines: Vec<&str> = zones.lines().collect();
+        assert_eq!(lines[0], "x_m,z1,z2,z3,z4,z5");
+        assert_eq!(lines.len(), 1 + 40);
+        // The bin over x = 1.0–1.05, zone 4 (1.3–1.4 m) is mostly leaf; zone 1 is empty.
+        let row: Vec<f64> = lines[21].split(',').map(|v| v.parse().unwrap()).collect();
+        assert!((row[0] - 1.025).abs() < 1e-9);
+        assert!(row[4] > 0.5, "{row:?}");
+        assert_eq!(row[1], 0.0);
+    }
+}
