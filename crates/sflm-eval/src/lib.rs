@@ -1,0 +1,54 @@
+//! The evaluation bench of sflm: the paper's Table 1 (four leaf detectors against a ground truth
+//! of the same wall) rebuilt as library calls, so that `sflm eval` can rerun it at any speed.
+//!
+//! Everything is compared in *wall coordinates*: x along the row in the direction of travel,
+//! height above the ground, 1 cm per pixel by default (the paper's maps, §4). This crate does not
+//! simulate sensors and reads no recording: it takes frames and maps from its caller.
+//!
+//! # Brief overview
+//!
+//! * [`metrics`] — [`WallGeometry`] (size, origin, resolution), [`WallMap`] (binary leaf map
+//!   with [`WallMap::fill_rect_m`] for sample footprints) and [`Confusion`] (TP/FP/TN/FN, TPR,
+//!   FPR, accuracy: paper eqs. 1–3; an undefined rate is `None`, never NaN).
+//! * [`segment`] — the paper's ground truth (§3.1): 11×11 Gaussian blur (σ = 2.0, OpenCV's
+//!   default), leaves = not (260° < hue < 340° and saturation > 20 %).
+//! * [`panorama`] — [`PanoramaBuilder`]: the central bands of contiguous frames, placed by the
+//!   displacement measured with sflm-core's projection matcher, or by a given one (encoder).
+//! * [`report`] — `table.csv` ([`report::CSV_HEADER`]), the Markdown table beside the paper's
+//!   [`report::PAPER_TABLE`], the Fig. 10 error map and the accuracy-against-speed plot.
+//!
+//! # Example
+//!
+//! ```
+//! use sflm_eval::report::{self, System, TableRow};
+//! use sflm_eval::{WallGeometry, WallMap};
+//!
+//! // A 2 m × 1.5 m wall at 1 cm per pixel, leaves in its lower half.
+//! let wall = WallGeometry::covering(0.0, 2.0, 0.0, 1.5, 0.01)?;
+//! let mut truth = WallMap::new(wall);
+//! truth.fill_rect_m(0.0, 2.0, 0.0, 0.75, true);
+//! // A sensor that saw the leaves of the first metre only.
+//! let mut seen = WallMap::new(wall);
+//! seen.fill_rect_m(0.0, 1.0, 0.0, 0.75, true);
+//! let counts = seen.compare(&truth)?;
+//! assert_eq!(counts.tpr(), Some(0.5));
+//! assert_eq!(counts.fpr(), Some(0.0));
+//! let row = TableRow { system: System::Ir, speed_mps: 0.6, vertical_res: 4.0, horizontal_res_per_m: 60.0, counts };
+//! assert!(report::csv_string(&[row]).starts_with("system,speed_mps,"));
+//! let errors = report::error_map(&seen, &truth)?; // grey / white / red / blue
+//! assert_eq!(errors.dimensions(), (200, 150));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+mod error;
+pub mod metrics;
+pub mod panorama;
+pub mod report;
+pub mod segment;
+
+pub use error::EvalError;
+pub use metrics::{Confusion, DEFAULT_RESOLUTION_M, WallGeometry, WallMap};
+pub use panorama::{Panorama, PanoramaBuilder, PanoramaParams};
+pub use report::{System, TableRow};
+pub use segment::{SegmentParams, segment_leaves};
