@@ -12,7 +12,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use sflm_sim::{MotionProfile, Orientation, SimConfig, SimError, write_recording};
+use sflm_sim::{MotionProfile, Orientation, Shutter, SimConfig, SimError, write_recording};
 
 /// The growth stage or the bench.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -178,6 +178,36 @@ pub struct SimulateArgs {
     /// Nozzle zones over the canopy height in gt_zones.csv.
     #[arg(long, value_name = "N")]
     pub zones: Option<usize>,
+    /// Rolling shutter: sensor line l of n exposed at t + l/n · READOUT_S (seconds; 1/30 is
+    /// typical). Without it the shutter is the config's (global in every preset).
+    #[arg(long, allow_negative_numbers = true, value_name = "READOUT_S")]
+    pub rolling_shutter: Option<f64>,
+    /// Vertical bounce of the camera: amplitude in metres @ frequency in Hz (e.g. 0.01@2.5).
+    #[arg(long, value_name = "AMP_M@HZ", value_parser = amplitude_at, allow_hyphen_values = true)]
+    pub bounce: Option<(f64, f64)>,
+    /// Pitch oscillation of the camera: amplitude in degrees @ frequency in Hz (e.g. 0.5@1.5).
+    #[arg(long, value_name = "AMP_DEG@HZ", value_parser = amplitude_at, allow_hyphen_values = true)]
+    pub pitch: Option<(f64, f64)>,
+    /// Per-frame gain jitter: light × exp(SIGMA · N), N seeded per frame (0.05 ≈ ±5 %).
+    #[arg(long, allow_negative_numbers = true, value_name = "SIGMA")]
+    pub gain_jitter: Option<f64>,
+    /// Periodic light flicker: relative amplitude @ frequency in Hz (e.g. 0.1@100 for lamps on
+    /// 50 Hz mains), averaged over the exposure.
+    #[arg(long, value_name = "AMP@HZ", value_parser = amplitude_at, allow_hyphen_values = true)]
+    pub flicker: Option<(f64, f64)>,
+}
+
+/// Parses `AMP@HZ` (two numbers); the ranges are checked by `SimConfig::validate`.
+fn amplitude_at(text: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, f) = text
+        .split_once('@')
+        .ok_or_else(|| format!("expected AMPLITUDE@HZ, e.g. 0.01@2.5, got {text:?}"))?;
+    let number = |s: &str| {
+        s.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{s:?} is not a number (expected AMPLITUDE@HZ, e.g. 0.01@2.5)"))
+    };
+    Ok((number(a)?, number(f)?))
 }
 
 /// The flag that sets a config key, for error messages.
@@ -219,6 +249,14 @@ const FLAGS: &[(&str, &str)] = &[
     ("sensors.lidar.range_sigma_m", "--lidar-noise"),
     ("sensors.rgbd.baseline_m", "--rgbd-baseline"),
     ("truth.zones", "--zones"),
+    ("camera.readout_s", "--rolling-shutter"),
+    ("vibration.bounce_m", "--bounce"),
+    ("vibration.bounce_hz", "--bounce"),
+    ("vibration.pitch_deg", "--pitch"),
+    ("vibration.pitch_hz", "--pitch"),
+    ("camera.gain_sigma", "--gain-jitter"),
+    ("camera.flicker_amplitude", "--flicker"),
+    ("camera.flicker_hz", "--flicker"),
 ];
 
 impl SimulateArgs {
@@ -259,6 +297,11 @@ impl SimulateArgs {
             "--lidar-noise" => self.lidar_noise.is_some(),
             "--rgbd-baseline" => self.rgbd_baseline.is_some(),
             "--zones" => self.zones.is_some(),
+            "--rolling-shutter" => self.rolling_shutter.is_some(),
+            "--bounce" => self.bounce.is_some(),
+            "--pitch" => self.pitch.is_some(),
+            "--gain-jitter" => self.gain_jitter.is_some(),
+            "--flicker" => self.flicker.is_some(),
             _ => false,
         };
         given.then_some(flag)
@@ -318,6 +361,25 @@ impl SimulateArgs {
         }
         if let Some(v) = self.vignetting {
             cam.vignetting = v;
+        }
+        if let Some(v) = self.rolling_shutter {
+            cam.shutter = Shutter::Rolling;
+            cam.readout_s = v;
+        }
+        if let Some(v) = self.gain_jitter {
+            cam.gain_sigma = v;
+        }
+        if let Some((a, hz)) = self.flicker {
+            cam.flicker_amplitude = a;
+            cam.flicker_hz = hz;
+        }
+        if let Some((a, hz)) = self.bounce {
+            c.vibration.bounce_m = a;
+            c.vibration.bounce_hz = hz;
+        }
+        if let Some((a, hz)) = self.pitch {
+            c.vibration.pitch_deg = a;
+            c.vibration.pitch_hz = hz;
         }
         if let Some(v) = self.wall_distance {
             c.scene.wall_distance_m = v;

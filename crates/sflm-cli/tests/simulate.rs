@@ -285,3 +285,58 @@ fn sensor_flags_reach_the_recording_and_no_sensors_leaves_them_out() {
     assert_rejected(&["--ir-rate", "0"], "--ir-rate");
     assert_rejected(&["--rgbd-baseline", "-0.05"], "--rgbd-baseline");
 }
+
+#[test]
+fn shutter_vibration_and_flicker_flags_reach_the_recording() {
+    let dir = TempDir::new().unwrap();
+    let out = dir.path().join("rec");
+    let r = run(&small(
+        out.to_str().unwrap(),
+        &[
+            "--rolling-shutter",
+            "0.03",
+            "--bounce",
+            "0.01@2.5",
+            "--pitch",
+            "0.5@1.5",
+            "--gain-jitter",
+            "0.05",
+            "--flicker",
+            "0.1@100",
+        ],
+    ));
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["camera"]["shutter"], "rolling");
+    assert_eq!(meta["camera"]["readout_s"], 0.03);
+    assert_eq!(meta["camera"]["readout_axis"], "rows");
+    assert_eq!(meta["camera"]["gain"]["flicker_hz"], 100.0);
+    assert_eq!(meta["config"]["camera"]["gain_sigma"], 0.05);
+    assert_eq!(meta["vibration"]["bounce_m"], 0.01);
+    assert_eq!(meta["vibration"]["pitch_hz"], 1.5);
+    assert!(out.join("poses.csv").is_file() && out.join("frames_gain.csv").is_file());
+    // Off by default: no extra files, a global shutter.
+    let plain = dir.path().join("plain");
+    let r = run(&small(plain.to_str().unwrap(), &[]));
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(!plain.join("poses.csv").exists() && !plain.join("frames_gain.csv").exists());
+    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(plain.join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["camera"]["shutter"], "global");
+    assert!(meta["vibration"].is_null());
+}
+
+#[test]
+fn bad_shutter_vibration_and_flicker_values_are_rejected_naming_the_flag() {
+    // Readout longer than the 1/15 s frame interval.
+    assert_rejected(&["--rolling-shutter", "0.1"], "--rolling-shutter");
+    assert_rejected(&["--rolling-shutter", "-0.01"], "--rolling-shutter");
+    assert_rejected(&["--bounce", "0.5@2"], "--bounce");
+    assert_rejected(&["--bounce", "0.01@0"], "--bounce");
+    assert_rejected(&["--pitch=-1@2"], "--pitch");
+    assert_rejected(&["--gain-jitter", "-0.1"], "--gain-jitter");
+    assert_rejected(&["--flicker", "2@100"], "--flicker");
+    // Not AMPLITUDE@HZ: a usage error.
+    let r = run(&["simulate", "--out", "/tmp/x", "--bounce", "0.01"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("AMPLITUDE@HZ"), "{}", r.stderr);
+}

@@ -40,6 +40,9 @@ pub struct SimConfig {
     /// The pass's ground truth (`gt_wall.png`, `gt_zones.csv`).
     #[serde(default)]
     pub truth: TruthConfig,
+    /// Vibration of the camera mount: vertical bounce and pitch (off by default).
+    #[serde(default)]
+    pub vibration: VibrationConfig,
     /// The vineyard.
     pub scene: SceneConfig,
 }
@@ -54,7 +57,20 @@ pub enum Orientation {
     Portrait,
 }
 
-/// A pinhole, global-shutter camera looking sideways (+z) at the row from the vehicle.
+/// When the rows of a frame are exposed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Shutter {
+    /// Every pixel exposed at the frame's time `t`.
+    #[default]
+    Global,
+    /// Sensor row `r` (of `H`) exposed at `t + r/H · readout_s`: the camera moves between rows.
+    /// In portrait the sensor's rows are the delivered image's columns, read left to right.
+    Rolling,
+}
+
+/// A pinhole camera looking sideways (+z) at the row from the vehicle, global shutter unless
+/// [`Shutter::Rolling`].
 ///
 /// `width_px`, `height_px`, `focal_px`/`hfov_deg` and the principal point describe the sensor
 /// in landscape; [`Orientation::Portrait`] rotates the delivered image with
@@ -88,6 +104,85 @@ pub struct CameraConfig {
     pub noise_sigma: f64,
     /// Brightness lost in the image corners, 0 (none) to 1 (black corners).
     pub vignetting: f64,
+    /// Global or rolling shutter.
+    #[serde(default)]
+    pub shutter: Shutter,
+    /// Rolling shutter: time from the first sensor row's exposure to the last's, seconds
+    /// (default 1/30 s, a typical CMOS readout at 30 fps); unused with a global shutter.
+    #[serde(default = "default_readout_s")]
+    pub readout_s: f64,
+    /// Per-frame gain jitter: the frame's light × `exp(gain_sigma · N)`, `N` a seeded
+    /// (bounded) standard normal per frame; 0 = none.
+    #[serde(default)]
+    pub gain_sigma: f64,
+    /// Relative amplitude of a periodic light flicker (mains lighting), 0 = none: gain ×
+    /// `1 + a · mean of sin(2π·flicker_hz·t + φ)` over the exposure.
+    #[serde(default)]
+    pub flicker_amplitude: f64,
+    /// Frequency of the light flicker, Hz (100 Hz: lamps on 50 Hz mains).
+    #[serde(default = "default_flicker_hz")]
+    pub flicker_hz: f64,
+}
+
+/// A CMOS sensor read out over one frame interval at 30 fps.
+fn default_readout_s() -> f64 {
+    1.0 / 30.0
+}
+
+/// Lamps on 50 Hz mains flicker at twice the mains frequency.
+fn default_flicker_hz() -> f64 {
+    100.0
+}
+
+impl CameraConfig {
+    /// True when a frame's gain can differ from 1 (`gain_sigma` or `flicker_amplitude` set).
+    pub fn has_gain(&self) -> bool {
+        self.gain_sigma > 0.0 || self.flicker_amplitude > 0.0
+    }
+}
+
+/// Vibration of the camera mount, applied to the camera pose (per frame, and per band of rows
+/// with a rolling shutter): `y(t) = height_m + bounce_m · sin(2π·bounce_hz·t + φ_b)`, pitch
+/// `θ(t) = pitch_deg · sin(2π·pitch_hz·t + φ_p)` about the world x axis (positive tilts the
+/// optical axis up); the phases are seeded and written to `meta.json → vibration`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VibrationConfig {
+    /// Amplitude of the vertical bounce, metres (0 = none).
+    pub bounce_m: f64,
+    /// Frequency of the bounce, Hz.
+    pub bounce_hz: f64,
+    /// Amplitude of the pitch oscillation, degrees (0 = none).
+    pub pitch_deg: f64,
+    /// Frequency of the pitch oscillation, Hz.
+    pub pitch_hz: f64,
+}
+
+impl Default for VibrationConfig {
+    /// Off; the frequencies of a tractor's body on an orchard track (1–4 Hz) when switched on.
+    fn default() -> Self {
+        Self {
+            bounce_m: 0.0,
+            bounce_hz: 2.5,
+            pitch_deg: 0.0,
+            pitch_hz: 1.5,
+        }
+    }
+}
+
+impl VibrationConfig {
+    /// True when either oscillation has a non-zero amplitude.
+    pub fn is_on(&self) -> bool {
+        self.bounce_m > 0.0 || self.pitch_deg > 0.0
+    }
+
+    /// Checks the amplitudes and frequencies.
+    pub fn validate(&self) -> Result<(), SimError> {
+        check("vibration.bounce_m", self.bounce_m, 0.0, 0.2)?;
+        check("vibration.bounce_hz", self.bounce_hz, 0.01, 200.0)?;
+        check("vibration.pitch_deg", self.pitch_deg, 0.0, 15.0)?;
+        check("vibration.pitch_hz", self.pitch_hz, 0.01, 200.0)
+    }
 }
 
 impl CameraConfig {
@@ -247,6 +342,11 @@ impl SimConfig {
             motion_blur: false,
             noise_sigma: 0.0,
             vignetting: 0.0,
+            shutter: Shutter::Global,
+            readout_s: default_readout_s(),
+            gain_sigma: 0.0,
+            flicker_amplitude: 0.0,
+            flicker_hz: default_flicker_hz(),
         };
         let field = |shoot: (f64, f64), missing: f64, laterals: f64| FieldLayout {
             cordon_height_m: 0.8,
@@ -280,6 +380,7 @@ impl SimConfig {
             gps: GpsConfig::default(),
             sensors: SensorsConfig::default(),
             truth: TruthConfig::default(),
+            vibration: VibrationConfig::default(),
             scene,
         };
         Ok(match name {
@@ -312,6 +413,7 @@ impl SimConfig {
                 },
                 sensors: SensorsConfig::default(),
                 truth: TruthConfig::default(),
+                vibration: VibrationConfig::default(),
                 scene: SceneConfig {
                     wall_distance_m: 1.3,
                     wall_thickness_m: 0.08,
@@ -390,6 +492,14 @@ impl SimConfig {
         check("camera.noise_sigma", c.noise_sigma, 0.0, 64.0)?;
         check("camera.vignetting", c.vignetting, 0.0, 1.0)?;
         check("camera.height_m", c.height_m, 0.05, 5.0)?;
+        if c.shutter == Shutter::Rolling {
+            // The readout of one frame must end before the next frame's begins.
+            check("camera.readout_s", c.readout_s, 1.0e-4, 1.0 / c.fps)?;
+        }
+        check("camera.gain_sigma", c.gain_sigma, 0.0, 1.0)?;
+        check("camera.flicker_amplitude", c.flicker_amplitude, 0.0, 0.95)?;
+        check("camera.flicker_hz", c.flicker_hz, 0.01, 10_000.0)?;
+        self.vibration.validate()?;
         check("length_m", self.length_m, 0.0, 10_000.0)?;
         check("encoder.ticks_per_m", self.encoder.ticks_per_m, 1.0, 1.0e7)?;
         self.motion.validate()?;

@@ -15,9 +15,13 @@
 //!   `june`, `lab`) and [`SimConfig::validate`], whose errors name the parameter and its range.
 //! * [`Scene`] — the seeded vineyard, primitives binned along the row.
 //! * [`Renderer`] — renders a [`Frame`] (RGB, depth in metres, leaf mask) from a camera
-//!   position; its buffers are reused from frame to frame.
+//!   position, or band by band from each [`Band`]'s own [`Pose`]; its buffers are reused
+//!   from frame to frame.
 //! * [`MotionProfile`] — constant, trapezoid, stop-and-go, hand-pushed; sampled per frame
 //!   into [`TrajectorySample`]s with encoder ticks.
+//! * [`CameraPath`] — the pose at any instant (travel, [`VibrationConfig`] bounce and pitch)
+//!   and the bands a [`Shutter::Rolling`] exposes at their own times; [`frame_gain`] — the
+//!   per-frame gain jitter and mains flicker. All three effects are off in every preset.
 //! * [`GpsConfig`] — the GPS receiver behind `gps.nmea` (RMC + VTG, noise, latency).
 //! * [`SensorsConfig`] — the comparison sensors, each sampling the scene in time as the real
 //!   device does: [`IrBarrierConfig`] (paper §3.2), [`LidarConfig`] (§3.3), [`RgbdConfig`]
@@ -53,6 +57,7 @@ mod error;
 mod gps;
 mod leaf;
 mod motion;
+mod pose;
 mod probe;
 mod record;
 mod render;
@@ -62,13 +67,15 @@ mod sensors;
 mod texture;
 mod wall;
 
-pub use camera::apply_effects;
+pub use camera::{apply_effects, frame_gain};
 pub use config::{
-    Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, SimConfig,
+    Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, Shutter,
+    SimConfig, VibrationConfig,
 };
 pub use error::SimError;
 pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
 pub use motion::{MAX_FRAMES, MotionProfile, TrajectorySample};
+pub use pose::{BAND_TOLERANCE_PX, Band, CameraPath, Pose};
 pub use record::{FORMAT_VERSION, Summary, write_recording};
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};

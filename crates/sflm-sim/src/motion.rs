@@ -1,7 +1,8 @@
 //! Speed profiles, the trajectory sampled per frame, and the wheel encoder.
 //!
 //! The vehicle starts at `x = 0` at `t = 0` and travels along +x until it has covered the
-//! pass length; frame `k` is exposed at `t = k / fps` (global shutter, mid-exposure).
+//! pass length; frame `k` is exposed at `t = k / fps` (global shutter, mid-exposure; a rolling
+//! shutter's first line, see `CameraPath`).
 
 use serde::{Deserialize, Serialize};
 

@@ -10,10 +10,11 @@ use image::{ImageBuffer, Luma, Rgb};
 use serde_json::json;
 use sflm_core::Direction;
 
-use crate::camera::apply_effects;
-use crate::config::SimConfig;
+use crate::camera::{apply_effects, frame_gain};
+use crate::config::{Shutter, SimConfig};
 use crate::error::SimError;
 use crate::gps::nmea;
+use crate::pose::{Band, CameraPath};
 use crate::render::{Frame, Renderer, image_direction};
 use crate::scene::Scene;
 use crate::sensors::{Track, ir_barrier, ir_heights, lidar, rgbd_depth};
@@ -97,10 +98,44 @@ pub fn write_recording(
     let mut row = Vec::new();
     let mut depth_mm: Vec<u16> = Vec::new();
     let mut leaf_sum = 0.0;
+    let path = CameraPath::new(config);
+    // Nearest surface a band's image motion is bounded for: the canopy's near edge, or the
+    // ground at the image's bottom row when that is nearer.
+    let bottom_row = (k.height_px as f64 - 1.0 - k.cy_px).max(1e-9);
+    let z_near_m = canopy.0.min(config.camera.height_m * k.focal_px / bottom_row);
+    let (mut bands, mut right_bands): (Vec<Band>, Vec<Band>) = (Vec::new(), Vec::new());
+    let has_gain = config.camera.has_gain();
+    let mut gains = String::from("t_s,gain\n");
+    let vibration = config.vibration.is_on();
+    let mut poses = String::from("t_s,x_m,y_m,pitch_deg\n");
     for (i, s) in samples.iter().enumerate() {
-        renderer.render(&scene, s.x_m, &mut frame);
+        path.bands(&k, s, z_near_m, &mut bands);
+        renderer.render_bands(&scene, &bands, &mut frame);
         leaf_sum += frame.leaf_fraction();
-        apply_effects(&mut frame, &config.camera, &k, s.speed_mps, config.seed, i, &mut row);
+        let gain = frame_gain(&config.camera, config.seed, i, s.t_s);
+        if has_gain {
+            gains.push_str(&format!("{:.6},{:.6}\n", s.t_s, gain));
+        }
+        if vibration {
+            let p = path.pose(s, 0.0);
+            poses.push_str(&format!(
+                "{:.6},{:.6},{:.6},{:.6}\n",
+                s.t_s,
+                p.x_m,
+                config.camera.height_m + p.bounce_m,
+                p.pitch_rad.to_degrees()
+            ));
+        }
+        apply_effects(
+            &mut frame,
+            &config.camera,
+            &k,
+            s.speed_mps,
+            gain,
+            config.seed,
+            i,
+            &mut row,
+        );
         let name = format!("{i:05}.png");
         let (w, h) = (frame.width as u32, frame.height as u32);
         let p = out.join("frames").join(&name);
@@ -119,8 +154,15 @@ pub fn write_recording(
         let p = out.join("depth").join(&name);
         write_png(&p, ImageBuffer::<Luma<u16>, _>::from_raw(w, h, &depth_mm[..]))?;
         if sensors.rgbd.enabled {
-            // The right imager of the stereo pair, one baseline further along the row.
-            renderer.render_depth(&scene, s.x_m + sensors.rgbd.baseline_m, &mut right_m);
+            // The right imager of the stereo pair, one baseline further along the row, on the
+            // same mount (same vibration and line timing).
+            right_bands.clear();
+            right_bands.extend(bands.iter().map(|b| {
+                let mut b = b.clone();
+                b.pose.x_m += sensors.rgbd.baseline_m;
+                b
+            }));
+            renderer.render_depth_bands(&scene, &right_bands, &mut right_m);
             rgbd_depth(
                 &sensors.rgbd,
                 k.focal_px,
@@ -145,6 +187,14 @@ pub fn write_recording(
         ));
     }
     fs::write(&p, csv).map_err(io(&p))?;
+    if has_gain {
+        let p = out.join("frames_gain.csv");
+        fs::write(&p, gains).map_err(io(&p))?;
+    }
+    if vibration {
+        let p = out.join("poses.csv");
+        fs::write(&p, poses).map_err(io(&p))?;
+    }
     let last = samples.last().copied();
     let p = out.join("gps.nmea");
     let duration = last.map_or(0.0, |s| s.t_s);
@@ -230,7 +280,17 @@ pub fn write_recording(
             "height": k.height_px,
             "fps": config.camera.fps,
             "orientation": config.camera.orientation,
-            "shutter": "global",
+            "shutter": config.camera.shutter,
+            "readout_s": (config.camera.shutter == Shutter::Rolling).then_some(config.camera.readout_s),
+            "readout_axis": (config.camera.shutter == Shutter::Rolling).then_some(
+                if k.is_portrait() { "columns" } else { "rows" }
+            ),
+            "gain": has_gain.then(|| json!({
+                "file": "frames_gain.csv",
+                "gain_sigma": config.camera.gain_sigma,
+                "flicker_amplitude": config.camera.flicker_amplitude,
+                "flicker_hz": config.camera.flicker_hz,
+            })),
             "exposure_s": config.camera.exposure_s,
             "motion_blur": config.camera.motion_blur,
             "noise_sigma": config.camera.noise_sigma,
@@ -243,6 +303,15 @@ pub fn write_recording(
             "image_y_axis": [0.0, -1.0, 0.0],
             "travel_axis": [1.0, 0.0, 0.0],
         },
+        "vibration": vibration.then(|| json!({
+            "file": "poses.csv",
+            "bounce_m": config.vibration.bounce_m,
+            "bounce_hz": config.vibration.bounce_hz,
+            "bounce_phase_rad": path.bounce_phase_rad,
+            "pitch_deg": config.vibration.pitch_deg,
+            "pitch_hz": config.vibration.pitch_hz,
+            "pitch_phase_rad": path.pitch_phase_rad,
+        })),
         "scene": {
             "canopy_min_m": canopy.0,
             "canopy_max_m": canopy.1,

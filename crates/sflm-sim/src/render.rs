@@ -10,6 +10,7 @@
 
 use sflm_core::{Direction, Intrinsics};
 
+use crate::pose::{Band, Pose};
 use crate::rng::{LineNoise, floor_i32, hash2, value_noise};
 use crate::scene::{Background, Material, Scene, V3, dot, normalize, scale};
 use crate::texture::LeafTexture;
@@ -99,6 +100,50 @@ struct Drawn {
     leaf: bool,
 }
 
+/// One band's camera, as the rasteriser and the resolve pass need it.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    camera_x_m: f64,
+    /// Height of the optical centre above the ground (mounting height + bounce), metres.
+    camera_height_m: f64,
+    /// `cos` and `sin` of the pitch; `pitched` false when the pitch is exactly 0, so an
+    /// unvibrated camera takes the same arithmetic as before vibration existed.
+    cos: f32,
+    sin: f32,
+    pitched: bool,
+    /// The band's pixels: columns `x0..=x1`, rows `y0..=y1`.
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+}
+
+impl View {
+    /// A world vector in camera coordinates (the camera pitched by θ about x).
+    #[inline]
+    fn rotate(&self, v: V3) -> V3 {
+        if self.pitched {
+            [
+                v[0],
+                self.cos * v[1] - self.sin * v[2],
+                self.sin * v[1] + self.cos * v[2],
+            ]
+        } else {
+            v
+        }
+    }
+
+    /// World y and z of the camera ray `(·, ry, 1)` of an image row.
+    #[inline]
+    fn world_yz(&self, ry: f32) -> (f32, f32) {
+        if self.pitched {
+            (self.cos * ry + self.sin, -self.sin * ry + self.cos)
+        } else {
+            (ry, 1.0)
+        }
+    }
+}
+
 impl Renderer {
     /// A renderer for a camera with intrinsics `k` whose optical centre is `camera_height_m`
     /// above the ground.
@@ -119,33 +164,82 @@ impl Renderer {
         &self.k
     }
 
-    /// Renders `scene` from the camera at `x = camera_x_m` into `out` (resized as needed).
-    pub fn render(&mut self, scene: &Scene, camera_x_m: f64, out: &mut Frame) {
-        let (w, h) = (self.k.width_px, self.k.height_px);
-        out.resize(w, h);
-        self.rasterise(scene, camera_x_m);
-        self.resolve(scene, camera_x_m, out);
+    fn full_band(&self, camera_x_m: f64) -> Band {
+        Band {
+            rows: 0..self.k.height_px,
+            cols: 0..self.k.width_px,
+            pose: Pose::at(camera_x_m),
+        }
     }
 
-    /// Fills the depth and id buffers: background, then every primitive in the frustum.
-    fn rasterise(&mut self, scene: &Scene, camera_x_m: f64) {
+    /// Renders `scene` from the camera at `x = camera_x_m` (no vibration, every pixel at
+    /// once) into `out` (resized as needed).
+    pub fn render(&mut self, scene: &Scene, camera_x_m: f64, out: &mut Frame) {
+        let band = self.full_band(camera_x_m);
+        self.render_bands(scene, std::slice::from_ref(&band), out);
+    }
+
+    /// Renders `scene` into `out` (resized as needed), each band of pixels from its own
+    /// camera pose: the rolling shutter and the vibration (`CameraPath::bands`). Colour,
+    /// depth and mask of a pixel all come from its band's pose. Bands are clipped to the
+    /// image; pixels no band covers keep their previous values.
+    pub fn render_bands(&mut self, scene: &Scene, bands: &[Band], out: &mut Frame) {
+        let (w, h) = (self.k.width_px, self.k.height_px);
+        out.resize(w, h);
+        for band in bands {
+            if let Some(view) = self.view(band) {
+                self.rasterise(scene, &view);
+                self.resolve(scene, &view, out);
+            }
+        }
+    }
+
+    /// The band's camera, or `None` when it covers no pixel of the image.
+    fn view(&self, band: &Band) -> Option<View> {
+        let (w, h) = (self.k.width_px, self.k.height_px);
+        let (x0, x1) = (band.cols.start, band.cols.end.min(w));
+        let (y0, y1) = (band.rows.start, band.rows.end.min(h));
+        if x0 >= x1 || y0 >= y1 {
+            return None;
+        }
+        let p = band.pose;
+        Some(View {
+            camera_x_m: p.x_m,
+            camera_height_m: self.camera_height_m + p.bounce_m,
+            cos: p.pitch_rad.cos() as f32,
+            sin: p.pitch_rad.sin() as f32,
+            pitched: p.pitch_rad != 0.0,
+            x0,
+            x1: x1 - 1,
+            y0,
+            y1: y1 - 1,
+        })
+    }
+
+    /// Fills the band's depth and id buffers: background, then every primitive in its
+    /// frustum.
+    fn rasterise(&mut self, scene: &Scene, view: &View) {
         let (w, h) = (self.k.width_px, self.k.height_px);
         self.inv_z.resize(w * h, 0.0);
         self.ids.resize(w * h, ID_SKY);
         self.drawn.clear();
-        self.background(scene);
+        self.background(scene, view);
         let (f, cx) = (self.k.focal_px, self.k.cx_px);
+        // A pitched camera's depth of a point reaches |sin θ| · its height difference beyond
+        // the world z (heights within 5 m: `validate`).
+        let margin = if view.pitched { view.sin.abs() as f64 * 5.0 } else { 0.0 };
+        let camera_x_m = view.camera_x_m;
         for layer in &scene.layers {
             if layer.items.is_empty() {
                 continue;
             }
-            let zf = layer.z_max.max(0.0) as f64;
-            let lo = camera_x_m - (w as f64 - 1.0 - cx) * zf / f - layer.half_extent;
-            let hi = camera_x_m + cx * zf / f + layer.half_extent;
+            let zf = layer.z_max.max(0.0) as f64 + margin;
+            let lo = camera_x_m - (view.x1 as f64 - cx) * zf / f - layer.half_extent;
+            let hi = camera_x_m + (cx - view.x0 as f64) * zf / f + layer.half_extent;
             let start = layer.keys.partition_point(|&x| x < lo);
             let end = layer.keys.partition_point(|&x| x <= hi);
             for &id in &layer.items[start..end] {
-                self.raster_surface(scene, id, camera_x_m);
+                self.raster_surface(scene, id, view);
             }
         }
     }
@@ -153,54 +247,100 @@ impl Renderer {
     /// Renders only the depth (z, metres; `f32::INFINITY` for sky) of `scene` from the camera
     /// at `x = camera_x_m` into `depth_m`: the second imager of a stereo pair.
     pub fn render_depth(&mut self, scene: &Scene, camera_x_m: f64, depth_m: &mut Vec<f32>) {
-        let (w, h) = (self.k.width_px, self.k.height_px);
-        self.rasterise(scene, camera_x_m);
-        depth_m.clear();
-        depth_m.extend(
-            self.inv_z[..w * h]
-                .iter()
-                .map(|&iz| if iz > 0.0 { 1.0 / iz } else { f32::INFINITY }),
-        );
+        let band = self.full_band(camera_x_m);
+        self.render_depth_bands(scene, std::slice::from_ref(&band), depth_m);
     }
 
-    /// Depth and id of ground, sky and backdrop, which need no search: the ground's depth
-    /// depends only on the image row.
-    fn background(&mut self, scene: &Scene) {
+    /// [`Renderer::render_depth`] with each band from its own pose (as
+    /// [`Renderer::render_bands`]); pixels no band covers are `f32::INFINITY`.
+    pub fn render_depth_bands(&mut self, scene: &Scene, bands: &[Band], depth_m: &mut Vec<f32>) {
         let (w, h) = (self.k.width_px, self.k.height_px);
+        depth_m.clear();
+        depth_m.resize(w * h, f32::INFINITY);
+        for band in bands {
+            let Some(view) = self.view(band) else { continue };
+            self.rasterise(scene, &view);
+            for y in view.y0..=view.y1 {
+                let r = y * w + view.x0..=y * w + view.x1;
+                for (d, &iz) in depth_m[r.clone()].iter_mut().zip(&self.inv_z[r]) {
+                    *d = if iz > 0.0 { 1.0 / iz } else { f32::INFINITY };
+                }
+            }
+        }
+    }
+
+    /// Depth and id of ground, sky and backdrop, which need no search: their depth depends
+    /// only on the image row.
+    fn background(&mut self, scene: &Scene, view: &View) {
+        let w = self.k.width_px;
         let (f, cy) = (self.k.focal_px as f32, self.k.cy_px as f32);
-        let cam_h = self.camera_height_m as f32;
+        let cam_h = view.camera_height_m as f32;
         let backdrop = match scene.background {
             Background::Lab { backdrop_z, .. } => Some(1.0 / backdrop_z),
             Background::Field { .. } => None,
         };
-        for y in 0..h {
-            let ground = (y as f32 - cy) / (cam_h * f);
+        for y in view.y0..=view.y1 {
+            let (ground, b) = if view.pitched {
+                // The ray (·, ry, 1) rises by its world y per unit of depth.
+                let (wy, wz) = view.world_yz(-(y as f32 - cy) / f);
+                (-wy / cam_h, backdrop.map(|b| b * wz))
+            } else {
+                ((y as f32 - cy) / (cam_h * f), backdrop)
+            };
             let (mut iz, mut id) = if ground > 0.0 {
                 (ground, ID_GROUND)
             } else {
                 (0.0, ID_SKY)
             };
-            if let Some(b) = backdrop
+            if let Some(b) = b
                 && b > iz
             {
                 (iz, id) = (b, ID_BACKDROP);
             }
-            self.inv_z[y * w..(y + 1) * w].fill(iz);
-            self.ids[y * w..(y + 1) * w].fill(id);
+            self.inv_z[y * w + view.x0..=y * w + view.x1].fill(iz);
+            self.ids[y * w + view.x0..=y * w + view.x1].fill(id);
         }
     }
 
-    fn raster_surface(&mut self, scene: &Scene, id: u32, camera_x_m: f64) {
+    fn raster_surface(&mut self, scene: &Scene, id: u32, view: &View) {
         let s = &scene.surfaces[id as usize];
-        let c = [
-            (s.centre[0] - camera_x_m) as f32,
-            (s.centre[1] - self.camera_height_m) as f32,
-            s.centre[2] as f32,
+        let d = [
+            s.centre[0] - view.camera_x_m,
+            s.centre[1] - view.camera_height_m,
+            s.centre[2],
         ];
+        let c = if view.pitched {
+            let (cs, sn) = (view.cos as f64, view.sin as f64);
+            [
+                d[0] as f32,
+                (cs * d[1] - sn * d[2]) as f32,
+                (sn * d[1] + cs * d[2]) as f32,
+            ]
+        } else {
+            [d[0] as f32, d[1] as f32, d[2] as f32]
+        };
+        let (e1, e2, n) = (view.rotate(s.e1), view.rotate(s.e2), view.rotate(s.normal));
         let (f, cx, cy) = (self.k.focal_px as f32, self.k.cx_px as f32, self.k.cy_px as f32);
+        let (bx0, bx1, by0, by1) = (view.x0 as f32, view.x1 as f32, view.y0 as f32, view.y1 as f32);
+        // Every point of the primitive lies within |e1| + |e2| of its centre: when that ball
+        // is in front of the camera and projects outside the band, skip the outline (a band
+        // of a rolling shutter sees a few rows of the frame).
+        let r = dot(e1, e1).sqrt() + dot(e2, e2).sqrt();
+        if c[2] - r > NEAR_Z_M {
+            let (z_lo, z_hi) = (c[2] - r, c[2] + r);
+            let span = |a: f32| {
+                let (p, q) = ((a - r) / z_lo, (a - r) / z_hi);
+                let (s, t) = ((a + r) / z_lo, (a + r) / z_hi);
+                (p.min(q).min(s).min(t), p.max(q).max(s).max(t))
+            };
+            let ((xl, xh), (yl, yh)) = (span(c[0]), span(c[1]));
+            // u = cx − f·X/Z and v = cy − f·Y/Z decrease with X/Z and Y/Z.
+            if cx - f * xl < bx0 || cx - f * xh > bx1 || cy - f * yl < by0 || cy - f * yh > by1 {
+                return;
+            }
+        }
         // The primitive's plane n·p = n·c, met by the ray of pixel (u, v) at
         // 1/z = (n₀(cx − u)/f + n₁(cy − v)/f + n₂) / (n·c): affine in the image, exact.
-        let n = s.normal;
         let nc = dot(n, c);
         if nc.is_nan() || nc.abs() <= 1e-9 {
             // The plane passes through the optical centre: seen edge-on, it covers no pixel.
@@ -214,9 +354,9 @@ impl Renderer {
         let mut behind = false;
         let mut project = |a: f32, b: f32| {
             let p = [
-                c[0] + a * s.e1[0] + b * s.e2[0],
-                c[1] + a * s.e1[1] + b * s.e2[1],
-                c[2] + a * s.e1[2] + b * s.e2[2],
+                c[0] + a * e1[0] + b * e2[0],
+                c[1] + a * e1[1] + b * e2[1],
+                c[2] + a * e1[2] + b * e2[2],
             ];
             // NaN counts as behind.
             behind |= p[2].is_nan() || p[2] <= NEAR_Z_M;
@@ -226,7 +366,7 @@ impl Renderer {
         self.ring.clear();
         match s.leaf_variant {
             Some(v) => {
-                let size_px = f * dot(s.e1, s.e1).sqrt() / c[2].max(NEAR_Z_M);
+                let size_px = f * dot(e1, e1).sqrt() / c[2].max(NEAR_Z_M);
                 for p in scene.outlines.ring(v as usize, size_px) {
                     self.ring.push(project(p[0], p[1]));
                 }
@@ -240,8 +380,7 @@ impl Renderer {
         if behind {
             return;
         }
-        // Whole primitive off screen?
-        let (w, h) = (self.k.width_px as f32, self.k.height_px as f32);
+        // Whole primitive outside the band?
         let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
         for p in &self.ring {
             x0 = x0.min(p[0]);
@@ -249,16 +388,17 @@ impl Renderer {
             y0 = y0.min(p[1]);
             y1 = y1.max(p[1]);
         }
-        if x1 < 0.0 || y1 < 0.0 || x0 > w - 1.0 || y0 > h - 1.0 {
+        if x1 < bx0 || y1 < by0 || x0 > bx1 || y0 > by1 {
             return;
         }
+        let (g1, g2) = (view.rotate(s.g1), view.rotate(s.g2));
         let local = self.drawn.len() as u32;
         self.drawn.push(Drawn {
-            g1: s.g1,
-            g2: s.g2,
-            a0: dot(c, s.g1),
-            b0: dot(c, s.g2),
-            normal: s.normal,
+            g1,
+            g2,
+            a0: dot(c, g1),
+            b0: dot(c, g2),
+            normal: n,
             front: s.front,
             back: s.back,
             spec: s.spec,
@@ -271,26 +411,30 @@ impl Renderer {
             ids: &mut self.ids,
             width: self.k.width_px,
             height: self.k.height_px,
+            clip: [view.x0 as i32, view.x1 as i32, view.y0 as i32, view.y1 as i32],
         };
         fill_polygon(target, &self.ring, plane, local, &mut self.poly);
     }
 
-    /// Depth, mask and colour of every pixel from the surface it sees.
-    fn resolve(&self, scene: &Scene, camera_x_m: f64, out: &mut Frame) {
+    /// Depth, mask and colour of every pixel of the band from the surface it sees.
+    fn resolve(&self, scene: &Scene, view: &View, out: &mut Frame) {
         debug_assert!(self.drawn.len() < ID_BACKDROP as usize);
-        let (w, h) = (self.k.width_px, self.k.height_px);
+        let w = self.k.width_px;
         let (f, cx, cy) = (self.k.focal_px as f32, self.k.cx_px as f32, self.k.cy_px as f32);
-        let cam_h = self.camera_height_m as f32;
+        let cam_h = view.camera_height_m as f32;
         // Textures repeat every 4096 m; wrapping the camera once keeps f32 precision.
-        let cam_wrap = camera_x_m.rem_euclid(4096.0) as f32;
-        for y in 0..h {
+        let cam_wrap = view.camera_x_m.rem_euclid(4096.0) as f32;
+        for y in view.y0..=view.y1 {
             let ry = -(y as f32 - cy) / f;
-            let sky_rgb = to_rgb8(sky(ry));
+            // The row's ray in the world: its rise and its depth across the row per unit of
+            // camera depth (ry and 1 for an unpitched camera).
+            let (wy, wz) = view.world_yz(ry);
+            let sky_rgb = to_rgb8(sky(if view.pitched { wy / wz } else { ry }));
             // Ground and backdrop lie at one depth per row: their noise is read along a line.
             let row = y * w;
             let mut ground_row = None;
             let mut backdrop_row = None;
-            for x in 0..w {
+            for x in view.x0..=view.x1 {
                 let i = row + x;
                 let iz = self.inv_z[i];
                 let id = self.ids[i];
@@ -300,11 +444,11 @@ impl Renderer {
                 let (rgb, leaf) = match id {
                     ID_SKY => (sky_rgb, false),
                     ID_GROUND => {
-                        let g = ground_row.get_or_insert_with(|| GroundRow::new(scene.background, z));
+                        let g = ground_row.get_or_insert_with(|| GroundRow::new(scene.background, z * wz));
                         (to_rgb8(g.colour(cam_wrap + rx * z)), false)
                     }
                     ID_BACKDROP => {
-                        let b = backdrop_row.get_or_insert_with(|| BackdropRow::new(scene.background, cam_h + ry * z));
+                        let b = backdrop_row.get_or_insert_with(|| BackdropRow::new(scene.background, cam_h + wy * z));
                         (to_rgb8(b.colour(cam_wrap + rx * z)), false)
                     }
                     _ => {
@@ -362,6 +506,8 @@ pub(crate) struct Target<'a> {
     pub(crate) ids: &'a mut [u32],
     pub(crate) width: usize,
     pub(crate) height: usize,
+    /// The pixels that may be written: columns `clip[0]..=clip[1]`, rows `clip[2]..=clip[3]`.
+    pub(crate) clip: [i32; 4],
 }
 
 /// A polygon edge, oriented downwards: it crosses the rows `y_top <= y < y_bottom`.
@@ -389,7 +535,8 @@ pub(crate) struct PolygonScratch {
 /// the centres `xa <= x < xb`. Two polygons that share an edge therefore never both cover a
 /// pixel on it, and none is dropped.
 pub(crate) fn fill_polygon(t: Target<'_>, ring: &[[f32; 2]], plane: [f32; 3], id: u32, sc: &mut PolygonScratch) {
-    let (w, h) = (t.width as i32, t.height as i32);
+    let [x_min, x_max, y_min, y_max] = t.clip;
+    debug_assert!(x_min >= 0 && y_min >= 0 && x_max < t.width as i32 && y_max < t.height as i32);
     sc.edges.clear();
     let (mut y_lo, mut y_hi) = (f32::MAX, f32::MIN);
     let closing = ring.last().copied().zip(ring.first().copied());
@@ -412,7 +559,7 @@ pub(crate) fn fill_polygon(t: Target<'_>, ring: &[[f32; 2]], plane: [f32; 3], id
     }
     sc.edges.sort_unstable_by(|a, b| a.y_top.total_cmp(&b.y_top));
     sc.active.clear();
-    let (y_first, y_last) = (ceil_i32(y_lo).max(0), (ceil_i32(y_hi) - 1).min(h - 1));
+    let (y_first, y_last) = (ceil_i32(y_lo).max(y_min), (ceil_i32(y_hi) - 1).min(y_max));
     let mut next = 0;
     for y in y_first..=y_last {
         let yf = y as f32;
@@ -438,8 +585,8 @@ pub(crate) fn fill_polygon(t: Target<'_>, ring: &[[f32; 2]], plane: [f32; 3], id
         let row = y as usize * t.width;
         let z_row = plane[1] * yf + plane[2];
         for span in sc.crossings.chunks_exact(2) {
-            let lo = ceil_i32(span[0]).max(0);
-            let hi = (ceil_i32(span[1]) - 1).min(w - 1);
+            let lo = ceil_i32(span[0]).max(x_min);
+            let hi = (ceil_i32(span[1]) - 1).min(x_max);
             if lo > hi {
                 continue;
             }
@@ -650,6 +797,7 @@ mod tests {
             ids,
             width: w,
             height: h,
+            clip: [0, w as i32 - 1, 0, h as i32 - 1],
         };
         fill_polygon(t, ring, plane, id, &mut PolygonScratch::default());
     }

@@ -122,6 +122,7 @@ impl WallMap {
                 ids: &mut ids,
                 width,
                 height,
+                clip: [0, width as i32 - 1, 0, height as i32 - 1],
             };
             fill_polygon(target, &ring, plane, id, &mut scratch);
         }

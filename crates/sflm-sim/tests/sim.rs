@@ -4,7 +4,10 @@ use std::fs;
 use std::path::Path;
 
 use sflm_core::Direction;
-use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, SimError, image_direction, write_recording};
+use sflm_sim::{
+    Band, CameraPath, Frame, MotionProfile, Pose, Renderer, Scene, Shutter, SimConfig, SimError, TrajectorySample,
+    frame_gain, image_direction, write_recording,
+};
 
 fn small(preset: &str) -> SimConfig {
     let mut c = SimConfig::preset(preset).unwrap();
@@ -578,4 +581,321 @@ fn the_example_scene_file_spells_out_the_june_preset_exactly() {
     for k in b {
         assert!(a.contains(&k), "examples/scene-june.toml lacks {k}");
     }
+}
+
+/// The frame of `config` at `sample`, every band at its own pose (shutter and vibration).
+fn render_at(c: &SimConfig, scene: &Scene, sample: &TrajectorySample, z_near_m: f64) -> Frame {
+    let k = c.camera.intrinsics().unwrap();
+    let mut bands = Vec::new();
+    CameraPath::new(c).bands(&k, sample, z_near_m, &mut bands);
+    let mut r = Renderer::new(k, c.camera.height_m);
+    let mut f = Frame::default();
+    r.render_bands(scene, &bands, &mut f);
+    f
+}
+
+/// Mean column of the mask pixels of each row (`None` for rows without any).
+fn row_centroids(f: &Frame) -> Vec<Option<f64>> {
+    (0..f.height)
+        .map(|y| {
+            let row = &f.leaf_mask[y * f.width..(y + 1) * f.width];
+            let (s, n) = row
+                .iter()
+                .enumerate()
+                .filter(|(_, m)| **m == 255)
+                .fold((0.0, 0.0), |(s, n), (x, _)| (s + x as f64, n + 1.0));
+            (n > 0.0).then(|| s / n)
+        })
+        .collect()
+}
+
+/// Mean row of the mask pixels.
+fn centroid_y(f: &Frame) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for (i, &m) in f.leaf_mask.iter().enumerate() {
+        if m == 255 {
+            s += (i / f.width) as f64;
+            n += 1.0;
+        }
+    }
+    s / n
+}
+
+fn at_speed(t_s: f64, x_m: f64, speed_mps: f64) -> TrajectorySample {
+    TrajectorySample {
+        t_s,
+        x_m,
+        speed_mps,
+        encoder_ticks: 0,
+    }
+}
+
+#[test]
+fn rolling_shutter_skews_a_vertical_edge_by_f_v_readout_over_z_and_global_does_not() {
+    let mut c = SimConfig::preset("june").unwrap();
+    let v = 3.0;
+    c.motion = MotionProfile::Constant { speed_mps: v };
+    let k = c.camera.intrinsics().unwrap();
+    let z = 1.5;
+    // A column of facing leaves from the top of the image to the bottom, all at depth z.
+    let mut scene = Scene::empty(&c).unwrap();
+    for i in 0..8 {
+        scene.add_leaf(
+            [0.0, 0.45 + 0.21 * i as f64, z],
+            0.12,
+            -std::f64::consts::FRAC_PI_2,
+            true,
+        );
+    }
+    let s = at_speed(0.0, 0.5, v);
+    let global = render_at(&c, &scene, &s, z);
+    assert_eq!(
+        global,
+        render(&c, &scene, 0.5),
+        "global shutter: the whole frame at one pose"
+    );
+    c.camera.shutter = Shutter::Rolling;
+    let rolling = render_at(&c, &scene, &s, z);
+    // Row r is exposed r/H · readout later: the camera has moved v·t, the scene f·v·t/z
+    // pixels rightward.
+    let expected_slope = k.focal_px * v * c.camera.readout_s / (k.height_px as f64 * z);
+    let pairs: Vec<(f64, f64)> = row_centroids(&global)
+        .into_iter()
+        .zip(row_centroids(&rolling))
+        .enumerate()
+        .filter_map(|(r, (g, s))| Some((r as f64, s? - g?)))
+        .collect();
+    assert!(pairs.len() > 300, "{} rows with leaf", pairs.len());
+    let n = pairs.len() as f64;
+    let (mr, ms) = (
+        pairs.iter().map(|p| p.0).sum::<f64>() / n,
+        pairs.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let slope = pairs.iter().map(|p| (p.0 - mr) * (p.1 - ms)).sum::<f64>()
+        / pairs.iter().map(|p| (p.0 - mr).powi(2)).sum::<f64>();
+    let intercept = ms - slope * mr;
+    let total = expected_slope * k.height_px as f64;
+    assert!(
+        (slope - expected_slope).abs() < 0.02 * expected_slope,
+        "skew {slope:.5} px/row, f·v·readout/(z·H) = {expected_slope:.5} ({total:.1} px over the frame)"
+    );
+    assert!(intercept.abs() < 0.3, "row 0 is exposed at t: offset {intercept:.3} px");
+    // Rows through a lobe's tip gain or lose a few pixels as it shifts: the residual is
+    // the outline's sampling, small on average.
+    let rms = (pairs
+        .iter()
+        .map(|&(r, s)| (s - expected_slope * r).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    assert!(rms < 0.35, "residual {rms:.3} px rms");
+    // Depth and mask follow the same per-row pose as the colour.
+    for (i, &m) in rolling.leaf_mask.iter().enumerate() {
+        assert_eq!(m == 255, (rolling.depth_m[i] - z as f32).abs() < 1e-3, "pixel {i}");
+    }
+}
+
+#[test]
+fn a_bounce_moves_a_leaf_by_f_dy_over_z_and_a_pitch_by_f_tan_theta() {
+    let c = SimConfig::preset("june").unwrap();
+    let k = c.camera.intrinsics().unwrap();
+    let mut r = Renderer::new(k, c.camera.height_m);
+    let mut f = Frame::default();
+    let mut at = |scene: &Scene, pose: Pose| {
+        let band = Band {
+            rows: 0..k.height_px,
+            cols: 0..k.width_px,
+            pose,
+        };
+        r.render_bands(scene, &[band], &mut f);
+        f.clone()
+    };
+    for &z in &[1.2, 1.5, 3.0] {
+        let mut scene = Scene::empty(&c).unwrap();
+        scene.add_leaf(
+            [0.0, c.camera.height_m + 0.04, z],
+            0.08,
+            -std::f64::consts::FRAC_PI_2,
+            true,
+        );
+        let still = centroid_y(&at(&scene, Pose::at(0.0)));
+        for dy in [0.01, -0.02] {
+            let moved = at(
+                &scene,
+                Pose {
+                    bounce_m: dy,
+                    ..Pose::at(0.0)
+                },
+            );
+            // The camera rises by dy: the scene moves down the image by f·dy/z.
+            let shift = centroid_y(&moved) - still;
+            let expected = k.focal_px * dy / z;
+            assert!(
+                (shift - expected).abs() < 0.2,
+                "z {z} dy {dy}: {shift:.3} px, expected {expected:.3}"
+            );
+        }
+        for deg in [0.5f64, -1.5] {
+            let theta = deg.to_radians();
+            let pitched = at(
+                &scene,
+                Pose {
+                    pitch_rad: theta,
+                    ..Pose::at(0.0)
+                },
+            );
+            // Optical axis tilted up by θ: the scene near the axis moves down by ≈ f·tan θ.
+            let shift = centroid_y(&pitched) - still;
+            let expected = k.focal_px * theta.tan();
+            assert!(
+                (shift - expected).abs() < 0.3 + 0.02 * expected.abs(),
+                "z {z} pitch {deg}°: {shift:.3} px, f·tan θ = {expected:.3}"
+            );
+            for (i, &m) in pitched.leaf_mask.iter().enumerate() {
+                if m == 255 {
+                    // Depth along the tilted optical axis of a point on the plane z.
+                    assert!(pitched.depth_m[i] > z as f32 * 0.99 && pitched.depth_m[i] < z as f32 * 1.03);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn vibration_and_rolling_shutter_keep_the_mask_the_pixels_whose_depth_is_a_near_leaf() {
+    let mut c = small("june");
+    c.motion = MotionProfile::Constant { speed_mps: 3.0 };
+    c.camera.shutter = Shutter::Rolling;
+    c.vibration.bounce_m = 0.02;
+    c.vibration.pitch_deg = 1.0;
+    let mut scene = Scene::empty(&c).unwrap();
+    for i in 0..120 {
+        let near = i % 2 == 0;
+        let (a, b) = ((i * 37 % 101) as f64 / 101.0, (i * 53 % 89) as f64 / 89.0);
+        let z = if near { 1.4 + 0.2 * a } else { 3.9 + 0.2 * b };
+        scene.add_leaf([a * 3.0 - 1.5, 0.6 + b * 1.3, z], 0.06 + 0.04 * b, a * 6.0, near);
+    }
+    let f = render_at(&c, &scene, &at_speed(0.4, 0.0, 3.0), 1.4);
+    let mut leaves = 0;
+    for (i, &m) in f.leaf_mask.iter().enumerate() {
+        // Depth along a pitched axis of a point at world z: within a few % of z.
+        let d = f.depth_m[i];
+        assert_eq!(m == 255, (1.35..=1.66).contains(&d), "pixel {i}: mask {m}, depth {d}");
+        leaves += (m == 255) as usize;
+    }
+    assert!(leaves > 1000, "{leaves}");
+}
+
+#[test]
+fn vibration_is_recorded_in_poses_csv_and_meta() {
+    let mut c = small("june");
+    c.vibration.bounce_m = 0.01;
+    c.vibration.pitch_deg = 0.5;
+    let dir = tempfile::tempdir().unwrap();
+    let s = write_recording(&c, dir.path(), &mut |_, _| {}).unwrap();
+    let meta: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(dir.path().join("meta.json")).unwrap()).unwrap();
+    let v = &meta["vibration"];
+    assert_eq!(v["file"], "poses.csv");
+    let path = CameraPath::new(&c);
+    assert_eq!(v["bounce_phase_rad"].as_f64(), Some(path.bounce_phase_rad));
+    let (head, rows) = csv_rows(&dir.path().join("poses.csv"));
+    assert_eq!(head, "t_s,x_m,y_m,pitch_deg");
+    assert_eq!(rows.len(), s.frames);
+    for r in &rows {
+        // y(t) = height + A·sin(2π f t + φ), as meta.json describes it.
+        let y = c.camera.height_m
+            + 0.01 * (std::f64::consts::TAU * v["bounce_hz"].as_f64().unwrap() * r[0] + path.bounce_phase_rad).sin();
+        assert!((r[2] - y).abs() < 2e-6, "{r:?} y {y}");
+        assert!(r[3].abs() <= 0.5 + 1e-6);
+    }
+    assert!(rows.iter().any(|r| (r[2] - c.camera.height_m).abs() > 1e-3));
+    // Off: no file, null in meta.
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(&small("june"), dir.path(), &mut |_, _| {}).unwrap();
+    assert!(!dir.path().join("poses.csv").exists());
+    assert!(!dir.path().join("frames_gain.csv").exists());
+}
+
+fn read_rgb(path: &Path) -> Vec<u8> {
+    image::open(path).unwrap().to_rgb8().into_raw()
+}
+
+#[test]
+fn frame_brightness_follows_the_recorded_gain_and_off_is_gain_one() {
+    let mut c = small("june");
+    c.length_m = 1.0;
+    assert!(
+        (0..10).all(|i| frame_gain(&c.camera, c.seed, i, i as f64 / 15.0) == 1.0),
+        "off: exactly 1"
+    );
+    let off = tempfile::tempdir().unwrap();
+    write_recording(&c, off.path(), &mut |_, _| {}).unwrap();
+    c.camera.gain_sigma = 0.08;
+    c.camera.flicker_amplitude = 0.1;
+    let on = tempfile::tempdir().unwrap();
+    let s = write_recording(&c, on.path(), &mut |_, _| {}).unwrap();
+    let (head, rows) = csv_rows(&on.path().join("frames_gain.csv"));
+    assert_eq!(head, "t_s,gain");
+    assert_eq!(rows.len(), s.frames);
+    let gains: Vec<f64> = rows.iter().map(|r| r[1]).collect();
+    let spread = gains.iter().cloned().fold(f64::MIN, f64::max) - gains.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.05, "gains vary: {gains:?}");
+    for (i, g) in gains.iter().enumerate() {
+        let name = format!("{i:05}.png");
+        let (a, b) = (
+            read_rgb(&off.path().join("frames").join(&name)),
+            read_rgb(&on.path().join("frames").join(&name)),
+        );
+        // Brightness ratio over the pixels the gain does not saturate.
+        let (mut sa, mut sb) = (0.0, 0.0);
+        for (&x, &y) in a.iter().zip(&b) {
+            if (x as f64) * g < 250.0 && x > 10 {
+                sa += x as f64;
+                sb += y as f64;
+            }
+        }
+        let ratio = sb / sa;
+        assert!(
+            (ratio - g).abs() < 0.005 * g,
+            "frame {i}: brightness ratio {ratio:.4}, gain {g:.4}"
+        );
+        // Depth and mask are those of the scene.
+        assert_eq!(
+            fs::read(off.path().join("gt").join(&name)).unwrap(),
+            fs::read(on.path().join("gt").join(&name)).unwrap()
+        );
+    }
+    let meta: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(on.path().join("meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["camera"]["gain"]["file"], "frames_gain.csv");
+}
+
+#[test]
+fn new_camera_parameters_are_validated_naming_key_and_range() {
+    let check = |edit: &dyn Fn(&mut SimConfig), key: &str| {
+        let mut c = SimConfig::preset("june").unwrap();
+        edit(&mut c);
+        let (name, msg) = param_name(c.validate().unwrap_err());
+        assert_eq!(name, key, "{msg}");
+        assert!(msg.contains("expected >="), "{msg}");
+    };
+    check(
+        &|c| {
+            c.camera.shutter = Shutter::Rolling;
+            c.camera.readout_s = 0.5;
+        },
+        "camera.readout_s",
+    );
+    check(&|c| c.camera.gain_sigma = -0.1, "camera.gain_sigma");
+    check(&|c| c.camera.flicker_amplitude = 1.5, "camera.flicker_amplitude");
+    check(&|c| c.camera.flicker_hz = 0.0, "camera.flicker_hz");
+    check(&|c| c.vibration.bounce_m = 0.5, "vibration.bounce_m");
+    check(&|c| c.vibration.bounce_hz = -1.0, "vibration.bounce_hz");
+    check(&|c| c.vibration.pitch_deg = f64::NAN, "vibration.pitch_deg");
+    check(&|c| c.vibration.pitch_hz = 0.0, "vibration.pitch_hz");
+    // A global shutter ignores the readout time.
+    let mut c = SimConfig::preset("june").unwrap();
+    c.camera.readout_s = 0.5;
+    c.validate().unwrap();
 }
