@@ -13,6 +13,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod eval;
 mod frames;
 mod pair;
 mod render;
@@ -39,6 +40,8 @@ enum Command {
     Pair(pair::PairArgs),
     /// Write a synthetic vineyard recording.
     Simulate(simulate::SimulateArgs),
+    /// Rerun the paper's Table 1 (IR, LIDAR, RGB-D, SfLM) in simulation at any speeds.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Pair(args) => pair::run(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

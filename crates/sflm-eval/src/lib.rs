@@ -2,8 +2,9 @@
 //! of the same wall) rebuilt as library calls, so that `sflm eval` can rerun it at any speed.
 //!
 //! Everything is compared in *wall coordinates*: x along the row in the direction of travel,
-//! height above the ground, 1 cm per pixel by default (the paper's maps, §4). This crate does not
-//! simulate sensors and reads no recording: it takes frames and maps from its caller.
+//! height above the ground, 1 cm per pixel by default (the paper's maps, §4). The sensors are
+//! simulated by `sflm-sim`; this crate reads its recordings only through the documented format
+//! (`docs/RECORDING.md`), so a real recording in the same layout is evaluated the same way.
 //!
 //! # Brief overview
 //!
@@ -16,6 +17,11 @@
 //!   displacement measured with sflm-core's projection matcher, or by a given one (encoder).
 //! * [`report`] — `table.csv` ([`report::CSV_HEADER`]), the Markdown table beside the paper's
 //!   [`report::PAPER_TABLE`], the Fig. 10 error map and the accuracy-against-speed plot.
+//! * [`recording`] — [`Recording::open`]: a recording directory (meta, trajectory, frames,
+//!   sensor files, ground truth).
+//! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall (footprint model
+//!   in its docs), and the paper-style ground truth.
+//! * [`mod@bench`] — one pass evaluated into Table 1 rows ([`evaluate`]).
 //!
 //! # Example
 //!
@@ -41,14 +47,20 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bench;
 mod error;
 pub mod metrics;
 pub mod panorama;
+pub mod recording;
 pub mod report;
 pub mod segment;
+pub mod systems;
 
+pub use bench::{BenchOptions, PassReport, evaluate};
 pub use error::EvalError;
 pub use metrics::{Confusion, DEFAULT_RESOLUTION_M, WallGeometry, WallMap};
 pub use panorama::{Panorama, PanoramaBuilder, PanoramaParams};
+pub use recording::{Recording, RecordingError};
 pub use report::{System, TableRow};
 pub use segment::{SegmentParams, segment_leaves};
+pub use systems::{SflmOptions, SystemError, SystemMap};

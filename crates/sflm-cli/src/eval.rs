@@ -1,0 +1,185 @@
+//! `sflm eval`: the paper's Table 1 rerun in simulation at any list of speeds.
+//!
+//! For each speed it renders a recording of the preset at that constant speed (into
+//! `--out/recordings/` or a temporary directory), runs the four systems of `sflm-eval` on it and
+//! compares each with the simulator's exact wall ground truth. It prints Table 1 with the
+//! paper's figures beside ours and, with `--out`, writes `table.csv`, `table.md`, one
+//! error-coloured wall map per system and speed (`maps/{system}_{speed}mps.png`, the paper's
+//! Fig. 10 colours) and `accuracy_vs_speed.png`.
+
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use clap::builder::PossibleValuesParser;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use sflm_eval::bench::{self, BenchOptions};
+use sflm_eval::report::{self, TableRow};
+use sflm_eval::{Recording, SflmOptions};
+use sflm_sim::{MotionProfile, PRESETS, SimConfig, write_recording};
+
+/// Arguments of `sflm eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Scene preset.
+    #[arg(long, default_value = "lab", value_parser = PossibleValuesParser::new(PRESETS))]
+    pub preset: String,
+    /// Cart speeds, m/s, comma-separated (each a constant-speed pass).
+    #[arg(long, default_value = "0.1,0.6", allow_negative_numbers = true, value_delimiter = ',', value_parser = parse_speed, value_name = "M/S,...")]
+    pub speeds: Vec<f64>,
+    /// Seed of the scene layout and the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory: recordings/, maps/, table.csv, table.md, accuracy_vs_speed.png.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// SfLM with every refinement of the core (sub-pixel, confidence tests) instead of the
+    /// paper's profile.
+    #[arg(long)]
+    pub full: bool,
+    /// Read recordings already in `--out/recordings/` instead of rendering them again.
+    #[arg(long, requires = "out")]
+    pub reuse: bool,
+    /// Skip the paper-style ground truth (panorama + segmentation).
+    #[arg(long)]
+    pub no_paper_truth: bool,
+}
+
+/// Parses one speed: a finite number of m/s, `> 0` and `<= 10`.
+pub fn parse_speed(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("invalid speed {s:?} (expected a number of m/s, > 0 and <= 10, e.g. 0.1,0.6)"))?;
+    if !(v.is_finite() && v > 0.0 && v <= 10.0) {
+        return Err(format!("invalid speed {v} (expected > 0 and <= 10 m/s)"));
+    }
+    Ok(v)
+}
+
+/// The name of a speed in file names: `0.1` → `0.1`, `3` → `3`.
+fn speed_name(v: f64) -> String {
+    format!("{v}")
+}
+
+/// Runs `sflm eval`.
+pub fn run(args: &EvalArgs) -> Result<()> {
+    if args.speeds.is_empty() {
+        bail!("--speeds is empty (expected at least one speed, e.g. 0.1,0.6)");
+    }
+    let t0 = Instant::now();
+    let temp;
+    let rec_root: PathBuf = match &args.out {
+        Some(out) => out.join("recordings"),
+        None => {
+            temp = tempfile::tempdir().context("cannot create a temporary directory for the recordings")?;
+            temp.path().to_path_buf()
+        }
+    };
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out.join("maps")).with_context(|| format!("cannot create {}", out.display()))?;
+    }
+    let bar = if std::io::stderr().is_terminal() {
+        ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg:<28} [{bar:40}] {pos}/{len}, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let options = BenchOptions {
+        sflm: if args.full {
+            SflmOptions::full()
+        } else {
+            SflmOptions::paper()
+        },
+        paper_truth: !args.no_paper_truth,
+    };
+    let mut rows: Vec<TableRow> = Vec::new();
+    let mut notes = String::new();
+    for &speed in &args.speeds {
+        let dir = rec_root.join(format!("{}-{}mps-seed{}", args.preset, speed_name(speed), args.seed));
+        if !(args.reuse && dir.join("meta.json").is_file()) {
+            let config = sim_config(&args.preset, speed, args.seed)?;
+            bar.set_message(format!("render {} m/s", speed_name(speed)));
+            bar.set_position(0);
+            write_recording(&config, &dir, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .with_context(|| format!("cannot write the recording to {}", dir.display()))?;
+        }
+        let rec = Recording::open(&dir).with_context(|| format!("cannot open the recording {}", dir.display()))?;
+        bar.set_message(format!("evaluate {} m/s", speed_name(speed)));
+        bar.set_length(bench::work_units(&rec, &options) as u64);
+        bar.set_position(0);
+        let pass = bench::evaluate(&rec, &options, &|n| bar.inc(n as u64))
+            .with_context(|| format!("cannot evaluate {}", dir.display()))?;
+        let _ = writeln!(
+            notes,
+            "{} m/s: SfLM matched {} pairs (largest frame gap {}), {} frames unmeasured",
+            speed_name(speed),
+            pass.sflm.pairs,
+            pass.sflm.max_gap,
+            pass.sflm.skipped
+        );
+        if let Some((_, c)) = &pass.paper_truth {
+            let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1}%", 100.0 * v));
+            let _ = writeln!(
+                notes,
+                "{} m/s: paper-style ground truth (panorama + segmentation) against the exact one: TPR {}, FPR {}, accuracy {}",
+                speed_name(speed),
+                pct(c.tpr()),
+                pct(c.fpr()),
+                pct(c.accuracy())
+            );
+        }
+        if let Some(out) = &args.out {
+            let maps = out.join("maps");
+            for (system, map) in &pass.maps {
+                let path = maps.join(format!("{}_{}mps.png", system.as_str(), speed_name(speed)));
+                report::save_png(&report::error_map(map, &pass.truth)?, &path)?;
+            }
+            if let Some((map, _)) = &pass.paper_truth {
+                let path = maps.join(format!("paper_truth_{}mps.png", speed_name(speed)));
+                report::save_png(&report::error_map(map, &pass.truth)?, &path)?;
+            }
+        }
+        // The nominal speed (the recording's mean equals it to rounding).
+        rows.extend(pass.rows.into_iter().map(|r| TableRow { speed_mps: speed, ..r }));
+    }
+    bar.finish_and_clear();
+    print!("{}", report::markdown(&rows));
+    print!("\n{notes}");
+    if let Some(out) = &args.out {
+        write_outputs(out, &rows)?;
+        println!(
+            "wrote table.csv, table.md, maps/ and accuracy_vs_speed.png to {}",
+            out.display()
+        );
+    }
+    println!("sflm eval: {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn write_outputs(out: &Path, rows: &[TableRow]) -> Result<()> {
+    report::write_csv(&out.join("table.csv"), rows)?;
+    report::write_markdown(&out.join("table.md"), rows)?;
+    report::write_accuracy_plot(&out.join("accuracy_vs_speed.png"), rows, 900, 600)?;
+    Ok(())
+}
+
+/// The preset at a constant `speed`, seeded.
+fn sim_config(preset: &str, speed: f64, seed: u64) -> Result<SimConfig> {
+    let mut c = SimConfig::preset(preset).with_context(|| format!("unknown preset {preset:?}"))?;
+    c.seed = seed;
+    c.motion = MotionProfile::Constant { speed_mps: speed };
+    c.validate()
+        .with_context(|| format!("the {preset} preset at {speed} m/s is not a valid scene"))?;
+    Ok(c)
+}

@@ -1,0 +1,58 @@
+//! The bench on a short simulated lab pass: every system maps the wall, the table's columns are
+//! what they say.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use sflm_eval::bench::{self, BenchOptions};
+use sflm_eval::report::System;
+use sflm_eval::{Recording, SflmOptions};
+use sflm_sim::{MotionProfile, SimConfig, write_recording};
+
+fn lab_pass(dir: &std::path::Path, speed_mps: f64) -> Recording {
+    let mut c = SimConfig::preset("lab").unwrap();
+    c.length_m = 0.8;
+    c.motion = MotionProfile::Constant { speed_mps };
+    write_recording(&c, dir, &mut |_, _| {}).unwrap();
+    Recording::open(dir).unwrap()
+}
+
+#[test]
+fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = lab_pass(tmp.path(), 0.8);
+    let options = BenchOptions {
+        sflm: SflmOptions::paper(),
+        paper_truth: true,
+    };
+    let done = AtomicUsize::new(0);
+    let pass = bench::evaluate(&rec, &options, &|n| {
+        done.fetch_add(n, Ordering::Relaxed);
+    })
+    .unwrap();
+    assert_eq!(done.into_inner(), bench::work_units(&rec, &options));
+    let systems: Vec<System> = pass.rows.iter().map(|r| r.system).collect();
+    assert_eq!(systems, System::ALL);
+    let meta = rec.meta();
+    let f_over_d = meta.camera.focal_px / meta.scene.wall_distance_m;
+    for r in &pass.rows {
+        let c = r.counts;
+        assert_eq!(c.total(), pass.truth.geometry().len() as u64);
+        assert_eq!(c.positives(), pass.truth.leaf_count() as u64);
+        assert!((r.speed_mps - 0.8).abs() < 1e-6);
+        let (v, h) = (r.vertical_res, r.horizontal_res_per_m);
+        let ok = match r.system {
+            System::Ir => v == 4.0 && (h - 30.0 / 0.8).abs() < 1.5,
+            System::Lidar => (50.0..=90.0).contains(&v) && (h - 5.0 / 0.8).abs() < 0.1,
+            System::Rgbd => (h - f_over_d).abs() < 1e-9 && (v - 1.5 * f_over_d).abs() < 1.0,
+            System::Sflm => (h - f_over_d / 4.0).abs() < 1e-9 && (v - 1.5 * f_over_d / 4.0).abs() < 2.0,
+        };
+        assert!(ok, "{}: vertical {v}, horizontal {h}", r.system.as_str());
+    }
+    let tpr = |s: System| pass.rows.iter().find(|r| r.system == s).unwrap().counts.tpr().unwrap();
+    assert!(tpr(System::Rgbd) > 0.85, "RGB-D TPR {}", tpr(System::Rgbd));
+    assert!(tpr(System::Sflm) > 0.85, "SfLM TPR {}", tpr(System::Sflm));
+    assert!(tpr(System::Ir) < 0.2, "4 spots of 3 cm cannot cover a 1.5 m wall");
+    let (_, paper) = pass.paper_truth.unwrap();
+    assert!(paper.accuracy().unwrap() > 0.85, "paper-style truth {paper:?}");
+    assert!(pass.sflm.pairs > 0);
+}
