@@ -16,6 +16,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use clap::builder::PossibleValuesParser;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use sflm_core::{Confidence, GreenMask};
 use sflm_eval::bench::{self, BenchOptions};
 use sflm_eval::report::{self, TableRow};
 use sflm_eval::{Recording, SflmOptions};
@@ -40,12 +41,38 @@ pub struct EvalArgs {
     /// paper's profile.
     #[arg(long)]
     pub full: bool,
+    /// SfLM with the sub-pixel parabola only (on top of the paper's profile).
+    #[arg(long, conflicts_with = "full")]
+    pub subpixel: bool,
+    /// SfLM with the texture and uniqueness tests only (on top of the paper's profile).
+    #[arg(long, conflicts_with = "full")]
+    pub confidence: bool,
+    /// AND SfLM's canopy map with a green mask (excess green `2G − R − B >= 20` on at least half
+    /// of each cell's pitch, paper §4.1).
+    #[arg(long)]
+    pub green_mask: bool,
     /// Read recordings already in `--out/recordings/` instead of rendering them again.
     #[arg(long, requires = "out")]
     pub reuse: bool,
     /// Skip the paper-style ground truth (panorama + segmentation).
     #[arg(long)]
     pub no_paper_truth: bool,
+}
+
+/// SfLM's profile from the flags: the paper's, plus what `--full`, `--subpixel`,
+/// `--confidence` and `--green-mask` add.
+fn sflm_options(args: &EvalArgs) -> SflmOptions {
+    let mut options = if args.full {
+        SflmOptions::full()
+    } else {
+        SflmOptions::paper()
+    };
+    options.refine.subpixel |= args.subpixel;
+    if args.confidence {
+        options.refine.confidence = Some(Confidence::PROJECTION);
+    }
+    options.green = args.green_mask.then(GreenMask::default);
+    options
 }
 
 /// Parses one speed: a finite number of m/s, `> 0` and `<= 10`.
@@ -93,11 +120,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let options = BenchOptions {
-        sflm: if args.full {
-            SflmOptions::full()
-        } else {
-            SflmOptions::paper()
-        },
+        sflm: sflm_options(args),
         paper_truth: !args.no_paper_truth,
     };
     let mut rows: Vec<TableRow> = Vec::new();

@@ -115,6 +115,20 @@ impl CanopyMap {
             }));
     }
 
+    /// ANDs the map with a green mask (`green[i]` for cell `i`, see [`crate::GreenMask::cells`]):
+    /// canopy cells that are not green become clear; other cells are left as they are.
+    ///
+    /// # Panics
+    /// If `green` does not hold one value per cell.
+    pub fn apply_green(&mut self, green: &[bool]) {
+        assert_eq!(green.len(), self.states.len(), "one green value per cell");
+        for (state, &g) in self.states.iter_mut().zip(green) {
+            if *state == CanopyState::Canopy && !g {
+                *state = CanopyState::Clear;
+            }
+        }
+    }
+
     /// The grid, the same as the shift map's.
     pub fn geometry(&self) -> &GridGeometry {
         &self.geometry
@@ -204,6 +218,23 @@ mod tests {
             c.update(&shifts, 500.0, 0.2, t, policy);
             assert_eq!(c.states(), &[want, want]);
         }
+    }
+
+    #[test]
+    fn green_mask_clears_canopy_that_is_not_green() {
+        let t = CanopyThreshold::new(1.0, 2.0).unwrap();
+        let shifts = map(&[
+            (75.0, CellStatus::Valid),
+            (75.0, CellStatus::Valid),
+            (10.0, CellStatus::Valid),
+        ]);
+        let mut c = CanopyMap::new();
+        c.update(&shifts, 500.0, 0.2, t, InvalidPolicy::Clear);
+        c.apply_green(&[true, false, true]);
+        assert_eq!(
+            c.states(),
+            &[CanopyState::Canopy, CanopyState::Clear, CanopyState::Clear]
+        );
     }
 
     #[test]

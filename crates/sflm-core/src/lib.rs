@@ -18,7 +18,8 @@
 //!   paper (sub-pixel parabola, [`Confidence`] tests); the 3×3 median is the paper's.
 //! * [`geometry`] — [`Intrinsics`], baseline, distance ↔ shift, and the [`SearchPlanner`] that
 //!   follows the speed: shift range, frame gap at low speed, overlap check.
-//! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells.
+//! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells,
+//!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
 //! * [`CpuLevel`] — the SIMD level (AVX2 on x86-64, NEON on aarch64), detected once;
 //!   `SFLM_CPU=scalar` forces the scalar kernels,
 //!   which are the specification.
@@ -50,6 +51,7 @@ mod block;
 mod canopy;
 mod error;
 pub mod geometry;
+mod green;
 mod image;
 mod kernels;
 mod median;
@@ -63,6 +65,7 @@ pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
 pub use error::{Error, ParseError};
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};
+pub use green::GreenMask;
 pub use image::{LumaView, MAX_DIMENSION_PX};
 pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,

@@ -44,8 +44,8 @@ use std::collections::BTreeMap;
 
 use image::{GrayImage, RgbImage};
 use sflm_core::{
-    Band, CanopyMap, CanopyState, CanopyThreshold, Confidence, InvalidPolicy, LumaView, MatchConfig, Matcher,
-    ProjectionMatcher, ProjectionParams, Refinements, SearchPlanner, SearchRange, ShiftMap,
+    Band, CanopyMap, CanopyState, CanopyThreshold, Confidence, GreenMask, InvalidPolicy, LumaView, MatchConfig,
+    Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchPlanner, SearchRange, ShiftMap,
 };
 use thiserror::Error;
 
@@ -467,6 +467,9 @@ pub struct SflmOptions {
     pub max_gap: usize,
     /// What an invalid cell becomes (the bench: no leaf).
     pub policy: InvalidPolicy,
+    /// AND the canopy map with a green mask on frame `k`'s colours (paper §4.1); `None` for
+    /// distance alone.
+    pub green: Option<GreenMask>,
 }
 
 impl SflmOptions {
@@ -483,6 +486,7 @@ impl SflmOptions {
             candidates: 64,
             max_gap: 30,
             policy: InvalidPolicy::Clear,
+            green: None,
         }
     }
 
@@ -576,6 +580,7 @@ pub fn sflm_map(
     };
     let mut shifts = ShiftMap::new();
     let mut canopy = CanopyMap::new();
+    let mut green = Vec::new();
     let mut votes = Votes::new(geometry);
     let mut stats = SflmStats::default();
     let mut last_paired = 0;
@@ -608,6 +613,12 @@ pub fn sflm_map(
         matcher.match_pair(&a, &b, &mut shifts).map_err(core(k, k + gap))?;
         let baseline = traj[k + gap].x_m - traj[k].x_m;
         canopy.update(&shifts, meta.camera.focal_px, baseline, threshold, options.policy);
+        if let Some(mask) = options.green {
+            let rgb = rec.frame(k)?;
+            mask.cells(rgb.as_raw(), w, h, canopy.geometry(), &mut green)
+                .map_err(core(k, k + gap))?;
+            canopy.apply_green(&green);
+        }
         stats.pairs += 1;
         stats.max_gap = stats.max_gap.max(gap);
         // Frames that are not paired leave their strip to the paired neighbours.

@@ -56,3 +56,32 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
     assert!(paper.accuracy().unwrap() > 0.85, "paper-style truth {paper:?}");
     assert!(pass.sflm.pairs > 0);
 }
+
+/// The green mask removes canopy cells over the magenta backdrop (the window fattening around
+/// every leaf) and nothing the depth band missed: fewer false positives, no more true ones.
+#[test]
+fn green_mask_removes_false_positives_over_the_backdrop() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = lab_pass(tmp.path(), 0.8);
+    let run = |green| {
+        let options = BenchOptions {
+            sflm: SflmOptions {
+                green,
+                ..SflmOptions::paper()
+            },
+            paper_truth: false,
+        };
+        let pass = bench::evaluate(&rec, &options, &|_| {}).unwrap();
+        pass.rows.iter().find(|r| r.system == System::Sflm).unwrap().counts
+    };
+    let plain = run(None);
+    let green = run(Some(sflm_core::GreenMask::default()));
+    assert!(
+        green.fp * 2 < plain.fp,
+        "FP {} with the mask, {} without",
+        green.fp,
+        plain.fp
+    );
+    assert!(green.tp <= plain.tp);
+    assert!(green.accuracy().unwrap() > plain.accuracy().unwrap());
+}
