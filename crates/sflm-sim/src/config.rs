@@ -384,7 +384,7 @@ impl SimConfig {
             scene,
         };
         Ok(match name {
-            "april" => base(name, scene((0.05, 0.09), 0.15, field((0.10, 0.35), 0.30, 0.3))),
+            "april" => base(name, scene((0.06, 0.11), 0.15, field((0.15, 0.45), 0.20, 0.6))),
             "may" => base(name, scene((0.07, 0.12), 0.25, field((0.45, 0.80), 0.15, 0.3))),
             "june" => base(name, scene((0.12, 0.20), 0.35, field((0.85, 1.10), 0.05, 2.2))),
             "lab" => SimConfig {
