@@ -64,7 +64,7 @@ pub enum EvalError {
     #[error("the pass holds no frame (a panorama needs at least 1)")]
     EmptyPass,
     /// The core refused a matcher configuration or a pair of frames.
-    #[error("matching frame {frame} with frame {}: {source}", frame.saturating_sub(1))]
+    #[error("matching frame {frame} with frame {}", frame.saturating_sub(1))]
     Core {
         /// Index of the second frame of the pair.
         frame: usize,
@@ -72,7 +72,7 @@ pub enum EvalError {
         source: sflm_core::Error,
     },
     /// A file could not be written.
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("cannot write {}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -80,7 +80,7 @@ pub enum EvalError {
         source: std::io::Error,
     },
     /// An image could not be encoded or written.
-    #[error("cannot write image {}: {source}", path.display())]
+    #[error("cannot write image {}", path.display())]
     Image {
         /// The file.
         path: PathBuf,

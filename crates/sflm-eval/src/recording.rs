@@ -24,7 +24,7 @@ use crate::{WallGeometry, WallMap};
 #[non_exhaustive]
 pub enum RecordingError {
     /// A file cannot be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -32,7 +32,7 @@ pub enum RecordingError {
         source: std::io::Error,
     },
     /// `meta.json` is not JSON.
-    #[error("{} is not valid JSON: {source}", path.display())]
+    #[error("{} is not valid JSON", path.display())]
     Json {
         /// The file.
         path: PathBuf,
@@ -70,7 +70,7 @@ pub enum RecordingError {
         message: String,
     },
     /// An image cannot be decoded.
-    #[error("cannot decode image {}: {source}", path.display())]
+    #[error("cannot decode image {}", path.display())]
     Image {
         /// The file.
         path: PathBuf,

@@ -63,7 +63,7 @@ pub enum SystemError {
     #[error(transparent)]
     Eval(#[from] EvalError),
     /// The matcher refused a pair.
-    #[error("SfLM on frames {frame_a} and {frame_b}: {source}")]
+    #[error("SfLM on frames {frame_a} and {frame_b}")]
     Core {
         /// Frame A (earlier).
         frame_a: usize,
