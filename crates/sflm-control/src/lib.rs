@@ -1,0 +1,62 @@
+//! The sprayer controller's logic, without I/O: which rows each nozzle sprays, when it should
+//! spray, and when to tell its valve so that the spray lands where the camera saw the leaves.
+//!
+//! A camera looks sideways at the vine row ahead of a vertical boom of nozzles (paper §4.1).
+//! For each frame, [`sflm_core`] gives a [`sflm_core::CanopyMap`]; this crate turns it into the
+//! leaf fraction of each nozzle's zone, decides open or closed along the wall, and delays the
+//! decision by the distance travelled from the camera to the nozzles. Every length is in metres
+//! of travel, never in seconds, so starts, stops and accelerations do not misalign the spray
+//! (§4.3). Nothing here reads a device or a file, or allocates per frame once warmed up.
+//!
+//! # Brief overview
+//!
+//! * [`Zones`] — the image rows of each nozzle, from the camera [`Mount`] and a [`ZoneLayout`]
+//!   (pinhole model) or given as [`RowSpan`]s; [`Zones::leaf_fractions`] reads a canopy map.
+//!   Nozzle 1 is the lowest.
+//! * [`Decider`] — threshold with hysteresis, margins and minimum lengths ([`DecisionConfig`]),
+//!   producing [`Transition`]s of a plan along the wall; [`Proportional`] maps a leaf fraction
+//!   to a duty for PWM valves.
+//! * [`DelayLine`] — the plan indexed by odometer, commanding each valve when its nozzle reaches
+//!   the planned wall position, early by its latency at the current speed ([`DelayConfig`]).
+//! * [`Error`] — every refusal names the parameter, the value and the valid range.
+//!
+//! # Example
+//!
+//! ```
+//! use sflm_control::{DecisionConfig, Decider, DelayConfig, DelayLine};
+//!
+//! // One nozzle, nozzles 1.5 m behind the camera, 50 ms valves.
+//! let mut decider = Decider::new(DecisionConfig::default(), 1)?;
+//! let delay = DelayConfig { offset_m: 1.5, open_latency_s: 0.05, close_latency_s: 0.05 };
+//! let mut line = DelayLine::new(delay, 1)?;
+//! let mut plan = Vec::new();
+//! // At 2 m/s and 20 fps the camera sees a leafy stretch of wall from 1.0 m to 2.0 m.
+//! let mut opened_at_m = None;
+//! for frame in 0..100 {
+//!     let odometer_m = frame as f64 * 0.1;
+//!     let leaves = if (1.0..2.0).contains(&odometer_m) { 0.6 } else { 0.0 };
+//!     plan.clear();
+//!     decider.update(odometer_m, &[leaves], &mut plan)?;
+//!     for t in &plan {
+//!         line.plan(*t)?;
+//!     }
+//!     let commands = line.advance(odometer_m, 2.0)?;
+//!     if commands[0] > 0.0 && opened_at_m.is_none() {
+//!         opened_at_m = Some(odometer_m - 1.5);
+//!     }
+//! }
+//! // Commanded at the first frame past 0.95 m of wall minus the 10 cm of latency.
+//! assert_eq!(opened_at_m.map(|x| (x * 10.0).round() / 10.0), Some(0.9));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod decision;
+pub mod delay;
+mod error;
+pub mod zones;
+
+pub use decision::{Decider, DecisionConfig, Proportional, Transition};
+pub use delay::{DelayConfig, DelayLine};
+pub use error::Error;
+pub use zones::{DEFAULT_NOZZLES, MAX_NOZZLES, Mount, RowSpan, ZoneLayout, Zones};

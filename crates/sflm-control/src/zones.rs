@@ -1,0 +1,386 @@
+//! Nozzle zones: which image rows each nozzle sprays, and the leaf fraction of each zone.
+//!
+//! The nozzles are stacked along the wall height. With a pinhole camera looking perpendicularly
+//! at a wall `D` metres away, from a height `h`, image row `v` (pixels, down) sees the height
+//! `y = h − (v − cy)·D/f` (metres, up), so the height `y` is on row `v = cy + (h − y)·f/D`.
+//! Pixel row `i` covers `[i, i + 1)`, the convention of [`sflm_core::GridGeometry`].
+
+use sflm_core::{CanopyMap, CanopyState, GridGeometry, Intrinsics};
+
+use crate::error::{Error, check};
+
+/// Number of nozzles when none is given: the paper's prototype (§4.1, "up to ten equally spaced
+/// nozzles along the height of the wall").
+pub const DEFAULT_NOZZLES: usize = 10;
+
+/// Most nozzles a controller drives.
+pub const MAX_NOZZLES: usize = 64;
+
+/// Where the camera is, relative to the ground and the wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mount {
+    /// Height of the camera's optical centre above the ground, metres.
+    pub camera_height_m: f64,
+    /// Distance from the camera to the wall along the optical axis, metres.
+    pub wall_distance_m: f64,
+}
+
+/// The part of the wall the nozzles cover, split into equal heights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZoneLayout {
+    /// Number of nozzles, `1 ..= MAX_NOZZLES`.
+    pub nozzles: usize,
+    /// Height of the lowest nozzle zone's bottom edge, metres above the ground.
+    pub bottom_m: f64,
+    /// Height of the highest nozzle zone's top edge, metres above the ground.
+    pub top_m: f64,
+}
+
+impl ZoneLayout {
+    /// [`DEFAULT_NOZZLES`] nozzles over `bottom_m ..= top_m`.
+    pub fn new(bottom_m: f64, top_m: f64) -> Self {
+        Self {
+            nozzles: DEFAULT_NOZZLES,
+            bottom_m,
+            top_m,
+        }
+    }
+}
+
+/// The image rows one nozzle sprays: `top_px ..< bottom_px`, continuous pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowSpan {
+    /// First row (the zone's top edge, the higher on the wall).
+    pub top_px: f64,
+    /// One past the last row (the zone's bottom edge).
+    pub bottom_px: f64,
+}
+
+impl RowSpan {
+    /// True when `y_px` lies in `top_px ..< bottom_px`.
+    pub fn contains(&self, y_px: f64) -> bool {
+        self.top_px <= y_px && y_px < self.bottom_px
+    }
+}
+
+/// The row span of every nozzle, nozzle 1 (index 0) the lowest on the wall.
+///
+/// Spans are clipped to the image; a span that lies entirely outside it is refused. Explicit
+/// spans may overlap (jets often do).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Zones {
+    spans: Vec<RowSpan>,
+}
+
+impl Zones {
+    /// Equal heights of the wall, mapped to rows through the pinhole model.
+    pub fn from_geometry(intrinsics: &Intrinsics, mount: &Mount, layout: &ZoneLayout) -> Result<Self, Error> {
+        check("nozzles", layout.nozzles as f64, 1.0, MAX_NOZZLES as f64)?;
+        check("camera_height_m", mount.camera_height_m, 0.0, 100.0)?;
+        check("wall_distance_m", mount.wall_distance_m, 0.01, 100.0)?;
+        check("wall_bottom_m", layout.bottom_m, 0.0, 100.0)?;
+        // The top must lie above the bottom; the range names the bottom as the least value.
+        check("wall_top_m", layout.top_m, layout.bottom_m + 1e-3, 100.0)?;
+        let step_m = (layout.top_m - layout.bottom_m) / layout.nozzles as f64;
+        let spans: Vec<RowSpan> = (0..layout.nozzles)
+            .map(|i| {
+                let low_m = layout.bottom_m + i as f64 * step_m;
+                RowSpan {
+                    top_px: row_of_height(intrinsics, mount, low_m + step_m),
+                    bottom_px: row_of_height(intrinsics, mount, low_m),
+                }
+            })
+            .collect();
+        Self::clipped(spans, intrinsics.height_px)
+    }
+
+    /// Explicit spans, `spans[0]` for nozzle 1 (the lowest), in an image `height_px` rows high.
+    pub fn from_rows(spans: &[RowSpan], height_px: usize) -> Result<Self, Error> {
+        check("nozzles", spans.len() as f64, 1.0, MAX_NOZZLES as f64)?;
+        for span in spans {
+            check("zone_top_px", span.top_px, f64::MIN, f64::MAX)?;
+            check("zone_bottom_px", span.bottom_px, span.top_px + 1e-9, f64::MAX)?;
+        }
+        Self::clipped(spans.to_vec(), height_px)
+    }
+
+    fn clipped(mut spans: Vec<RowSpan>, height_px: usize) -> Result<Self, Error> {
+        let h = height_px as f64;
+        for (i, span) in spans.iter_mut().enumerate() {
+            if span.bottom_px <= 0.0 || span.top_px >= h {
+                return Err(Error::ZoneOutsideImage {
+                    nozzle: i + 1,
+                    top_px: span.top_px,
+                    bottom_px: span.bottom_px,
+                    height_px,
+                });
+            }
+            span.top_px = span.top_px.max(0.0);
+            span.bottom_px = span.bottom_px.min(h);
+        }
+        Ok(Self { spans })
+    }
+
+    /// Number of nozzles.
+    pub fn len(&self) -> usize {
+        self.spans.len()
+    }
+
+    /// True when there is no nozzle (never, for zones built by this type's constructors).
+    pub fn is_empty(&self) -> bool {
+        self.spans.is_empty()
+    }
+
+    /// The spans, index 0 for nozzle 1 (the lowest).
+    pub fn spans(&self) -> &[RowSpan] {
+        &self.spans
+    }
+
+    /// Leaf fraction `0..=1` of every zone: of the map's cells whose centre row falls in the
+    /// zone, the fraction that are [`CanopyState::Canopy`] (`Unknown` cells count as not canopy).
+    ///
+    /// `out` receives one value per nozzle, `out[0]` for nozzle 1.
+    pub fn leaf_fractions(&self, map: &CanopyMap, out: &mut [f64]) -> Result<(), Error> {
+        self.leaf_fractions_of(map.geometry(), map.states(), out)
+    }
+
+    /// [`Zones::leaf_fractions`] over a grid and its row-major states, for maps built elsewhere.
+    pub fn leaf_fractions_of(
+        &self,
+        geometry: &GridGeometry,
+        states: &[CanopyState],
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        if states.len() != geometry.len() {
+            return Err(Error::Length {
+                what: "canopy_states",
+                got: states.len(),
+                expected: geometry.len(),
+            });
+        }
+        if out.len() != self.spans.len() {
+            return Err(Error::Length {
+                what: "leaf_fractions",
+                got: out.len(),
+                expected: self.spans.len(),
+            });
+        }
+        for (i, (span, out)) in self.spans.iter().zip(out.iter_mut()).enumerate() {
+            let (mut cells, mut canopy) = (0usize, 0usize);
+            if geometry.cols > 0 {
+                for (row, states) in states.chunks_exact(geometry.cols).enumerate() {
+                    let y = geometry.first_y_px as f64 + row as f64 * geometry.pitch_y_px as f64;
+                    if span.contains(y) {
+                        cells += states.len();
+                        canopy += states.iter().filter(|&&s| s == CanopyState::Canopy).count();
+                    }
+                }
+            }
+            if cells == 0 {
+                return Err(Error::EmptyZone {
+                    nozzle: i + 1,
+                    top_px: span.top_px,
+                    bottom_px: span.bottom_px,
+                    rows: geometry.rows,
+                    first_y_px: geometry.first_y_px,
+                    pitch_y_px: geometry.pitch_y_px,
+                });
+            }
+            *out = canopy as f64 / cells as f64;
+        }
+        Ok(())
+    }
+}
+
+/// Image row `v = cy + (h − y)·f/D` on which the wall height `height_m` appears.
+pub fn row_of_height(intrinsics: &Intrinsics, mount: &Mount, height_m: f64) -> f64 {
+    intrinsics.cy_px + (mount.camera_height_m - height_m) * intrinsics.focal_px / mount.wall_distance_m
+}
+
+/// Wall height `y = h − (v − cy)·D/f` seen on image row `row_px`.
+pub fn height_of_row(intrinsics: &Intrinsics, mount: &Mount, row_px: f64) -> f64 {
+    mount.camera_height_m - (row_px - intrinsics.cy_px) * mount.wall_distance_m / intrinsics.focal_px
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // f = 400 px, cy = 240 px, camera 1.0 m high, wall 1.6 m away: 250 px per metre of wall.
+    fn camera() -> (Intrinsics, Mount) {
+        (
+            Intrinsics::new(400.0, 320.0, 240.0, 640, 480).unwrap(),
+            Mount {
+                camera_height_m: 1.0,
+                wall_distance_m: 1.6,
+            },
+        )
+    }
+
+    #[test]
+    fn rows_of_a_known_geometry() {
+        let (k, m) = camera();
+        assert_eq!(row_of_height(&k, &m, 1.0), 240.0);
+        assert_eq!(row_of_height(&k, &m, 0.6), 340.0);
+        assert!((height_of_row(&k, &m, 340.0) - 0.6).abs() < 1e-12);
+        // 0.4 ..= 1.4 m in 4 nozzles of 0.25 m = 62.5 px each; nozzle 1 the lowest (largest rows).
+        let layout = ZoneLayout {
+            nozzles: 4,
+            bottom_m: 0.4,
+            top_m: 1.4,
+        };
+        let z = Zones::from_geometry(&k, &m, &layout).unwrap();
+        let want = [(327.5, 390.0), (265.0, 327.5), (202.5, 265.0), (140.0, 202.5)];
+        assert_eq!(z.len(), 4);
+        for (span, (top, bottom)) in z.spans().iter().zip(want) {
+            assert!(
+                (span.top_px - top).abs() < 1e-9 && (span.bottom_px - bottom).abs() < 1e-9,
+                "{span:?}"
+            );
+        }
+        assert_eq!(
+            Zones::from_geometry(&k, &m, &ZoneLayout::new(0.4, 1.4)).unwrap().len(),
+            10
+        );
+    }
+
+    #[test]
+    fn zones_are_clipped_to_the_image_and_refused_outside_it() {
+        let (k, m) = camera();
+        // 0.0 m is row 490, below the 480-row image: nozzle 1 is clipped.
+        let z = Zones::from_geometry(&k, &m, &ZoneLayout::new(0.0, 1.0)).unwrap();
+        assert_eq!(z.spans()[0].bottom_px, 480.0);
+        // A wall starting at 2.0 m lies above row 0.
+        let layout = ZoneLayout {
+            nozzles: 2,
+            bottom_m: 2.0,
+            top_m: 3.0,
+        };
+        assert!(matches!(
+            Zones::from_geometry(&k, &m, &layout),
+            Err(Error::ZoneOutsideImage { nozzle: 1, .. })
+        ));
+    }
+
+    #[test]
+    fn parameters_are_checked() {
+        let (k, m) = camera();
+        let bad = |layout: ZoneLayout| Zones::from_geometry(&k, &m, &layout).unwrap_err();
+        assert!(matches!(
+            bad(ZoneLayout {
+                nozzles: 0,
+                ..ZoneLayout::new(0.4, 1.4)
+            }),
+            Error::Parameter { name: "nozzles", .. }
+        ));
+        assert!(matches!(
+            bad(ZoneLayout::new(1.4, 0.4)),
+            Error::Parameter { name: "wall_top_m", .. }
+        ));
+        let m0 = Mount {
+            wall_distance_m: 0.0,
+            ..m
+        };
+        assert!(Zones::from_geometry(&k, &m0, &ZoneLayout::new(0.4, 1.4)).is_err());
+        let reversed = RowSpan {
+            top_px: 10.0,
+            bottom_px: 5.0,
+        };
+        assert!(matches!(
+            Zones::from_rows(&[reversed], 480),
+            Err(Error::Parameter {
+                name: "zone_bottom_px",
+                ..
+            })
+        ));
+        assert!(Zones::from_rows(&[], 480).is_err());
+    }
+
+    fn grid(cols: usize, rows: usize) -> GridGeometry {
+        // Cells centred at y = 5, 15, 25, …: 10-px pitch.
+        GridGeometry {
+            cols,
+            rows,
+            first_x_px: 5.0,
+            first_y_px: 5.0,
+            pitch_x_px: 10.0,
+            pitch_y_px: 10.0,
+            footprint_w_px: 10.0,
+            footprint_h_px: 10.0,
+        }
+    }
+
+    #[test]
+    fn fractions_on_a_hand_made_canopy_map() {
+        use CanopyState::{Canopy as C, Clear as o, Unknown as U};
+        // 4 columns × 4 rows (centres y = 5, 15, 25, 35).
+        #[rustfmt::skip]
+        let states = [
+            C, C, C, C,
+            C, o, o, o,
+            o, o, o, o,
+            C, U, o, o,
+        ];
+        // Nozzle 1 (lowest) rows 20..40 (cell rows 2, 3); nozzle 2 rows 0..20 (cell rows 0, 1).
+        let spans = [
+            RowSpan {
+                top_px: 20.0,
+                bottom_px: 40.0,
+            },
+            RowSpan {
+                top_px: 0.0,
+                bottom_px: 20.0,
+            },
+        ];
+        let z = Zones::from_rows(&spans, 40).unwrap();
+        let mut out = [0.0; 2];
+        z.leaf_fractions_of(&grid(4, 4), &states, &mut out).unwrap();
+        assert_eq!(out, [1.0 / 8.0, 5.0 / 8.0]);
+        // A span boundary on a centre belongs to the span below it (top_px inclusive).
+        let z = Zones::from_rows(
+            &[RowSpan {
+                top_px: 15.0,
+                bottom_px: 25.0,
+            }],
+            40,
+        )
+        .unwrap();
+        let mut one = [0.0];
+        z.leaf_fractions_of(&grid(4, 4), &states, &mut one).unwrap();
+        assert_eq!(one, [0.25]);
+    }
+
+    #[test]
+    fn a_zone_without_cells_and_wrong_lengths_are_errors() {
+        let z = Zones::from_rows(
+            &[RowSpan {
+                top_px: 6.0,
+                bottom_px: 14.0,
+            }],
+            40,
+        )
+        .unwrap();
+        let states = [CanopyState::Canopy; 4];
+        let mut out = [0.0];
+        assert!(matches!(
+            z.leaf_fractions_of(&grid(1, 4), &states, &mut out),
+            Err(Error::EmptyZone { nozzle: 1, .. })
+        ));
+        assert!(matches!(
+            z.leaf_fractions_of(&grid(1, 3), &states, &mut out),
+            Err(Error::Length {
+                what: "canopy_states",
+                ..
+            })
+        ));
+        assert!(matches!(
+            z.leaf_fractions_of(&grid(1, 4), &states, &mut [0.0; 2]),
+            Err(Error::Length {
+                what: "leaf_fractions",
+                ..
+            })
+        ));
+        // An empty canopy map (nothing matched yet) has no cell in any zone.
+        assert!(z.leaf_fractions(&CanopyMap::new(), &mut out).is_err());
+    }
+}
