@@ -1,12 +1,14 @@
 //! Integration tests of the `sflm` binary: one binary, one function per case, named after what
 //! it guards. No input may make the binary panic: every run goes through [`run`], which checks.
 
+mod common;
 mod scene;
 
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
-use assert_cmd::cargo::{cargo_bin, cargo_bin_cmd};
+use assert_cmd::cargo::cargo_bin;
+use common::{Run, run_in};
 use scene::{Motion, Pair, Scene, Truth};
 use tempfile::TempDir;
 
@@ -18,34 +20,6 @@ fn workspace_root() -> PathBuf {
 /// The demo pair shipped with the project.
 fn demo_dir() -> PathBuf {
     workspace_root().join("examples/pair")
-}
-
-/// What a run of `sflm` gave.
-#[derive(Debug)]
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-/// Runs `sflm ARGS` in `dir` and checks it did not panic, whatever it was given.
-fn run_in(dir: &Path, args: &[&str]) -> Run {
-    let out = cargo_bin_cmd!("sflm")
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("sflm runs");
-    let run = Run {
-        code: out.status.code().expect("sflm exits with a code, not a signal"),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert!(
-        !run.stderr.contains("panicked"),
-        "sflm {args:?} panicked:\n{}",
-        run.stderr
-    );
-    run
 }
 
 fn run(args: &[&str]) -> Run {

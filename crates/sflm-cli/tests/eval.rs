@@ -1,33 +1,11 @@
 //! Integration tests of `sflm eval`: one function per case, named after what it guards.
 
+mod common;
+
 use std::fs;
 
-use assert_cmd::cargo::cargo_bin_cmd;
+use common::run;
 use tempfile::TempDir;
-
-/// What a run of `sflm` gave.
-#[derive(Debug)]
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-/// Runs `sflm ARGS` and checks it did not panic.
-fn run(args: &[&str]) -> Run {
-    let out = cargo_bin_cmd!("sflm").args(args).output().expect("sflm runs");
-    let run = Run {
-        code: out.status.code().expect("sflm exits with a code, not a signal"),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert!(
-        !run.stderr.contains("panicked"),
-        "sflm {args:?} panicked:\n{}",
-        run.stderr
-    );
-    run
-}
 
 #[test]
 fn eval_writes_the_table_maps_and_plot() {

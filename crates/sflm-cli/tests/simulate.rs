@@ -1,35 +1,13 @@
 //! Integration tests of `sflm simulate`: one function per case, named after what it guards.
 //! No input may make the binary panic: every run goes through [`run`], which checks.
 
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use assert_cmd::cargo::cargo_bin_cmd;
+use common::run;
 use tempfile::TempDir;
-
-/// What a run of `sflm` gave.
-#[derive(Debug)]
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-/// Runs `sflm ARGS` and checks it did not panic.
-fn run(args: &[&str]) -> Run {
-    let out = cargo_bin_cmd!("sflm").args(args).output().expect("sflm runs");
-    let run = Run {
-        code: out.status.code().expect("sflm exits with a code, not a signal"),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert!(
-        !run.stderr.contains("panicked"),
-        "sflm {args:?} panicked:\n{}",
-        run.stderr
-    );
-    run
-}
 
 /// A small, fast recording's flags (160×120, 0.3 m).
 fn small<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
