@@ -311,6 +311,41 @@ mod tests {
     }
 
     #[test]
+    fn fractions_through_a_canopy_map_made_from_shifts() {
+        use sflm_core::{CanopyMap, CanopyThreshold, CellStatus, InvalidPolicy, ShiftMap};
+        // f·b = 100 px·m, canopy 1..2 m = shifts 50..100 px. Top row near (canopy), bottom far.
+        let shifts = vec![75.0, 75.0, 10.0, 10.0];
+        let statuses = vec![CellStatus::Valid; 4];
+        let map = ShiftMap::from_parts(grid(2, 2), shifts, vec![0.0; 4], statuses).unwrap();
+        let mut canopy = CanopyMap::new();
+        canopy.update(
+            &map,
+            500.0,
+            0.2,
+            CanopyThreshold::new(1.0, 2.0).unwrap(),
+            InvalidPolicy::Clear,
+        );
+        let spans = [
+            RowSpan {
+                top_px: 10.0,
+                bottom_px: 20.0,
+            },
+            RowSpan {
+                top_px: 0.0,
+                bottom_px: 10.0,
+            },
+        ];
+        let z = Zones::from_rows(&spans, 20).unwrap();
+        let mut out = [0.0; 2];
+        z.leaf_fractions(&canopy, &mut out).unwrap();
+        assert_eq!(
+            out,
+            [0.0, 1.0],
+            "nozzle 1 (lowest) sees the far row, nozzle 2 the canopy"
+        );
+    }
+
+    #[test]
     fn fractions_on_a_hand_made_canopy_map() {
         use CanopyState::{Canopy as C, Clear as o, Unknown as U};
         // 4 columns × 4 rows (centres y = 5, 15, 25, 35).

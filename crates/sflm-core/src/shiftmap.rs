@@ -115,6 +115,37 @@ impl ShiftMap {
         Self::default()
     }
 
+    /// A map from its parts, for shift grids measured elsewhere (a recording, a test): each
+    /// slice holds one value per cell of `geometry`, row-major.
+    pub fn from_parts(
+        geometry: GridGeometry,
+        shifts: Vec<f32>,
+        costs: Vec<f32>,
+        statuses: Vec<CellStatus>,
+    ) -> Result<Self, crate::Error> {
+        let n = geometry.len();
+        for (what, len) in [
+            ("shifts", shifts.len()),
+            ("costs", costs.len()),
+            ("statuses", statuses.len()),
+        ] {
+            if len != n {
+                return Err(crate::Error::Parameter {
+                    name: what,
+                    value: len as f64,
+                    min: n as f64,
+                    max: n as f64,
+                });
+            }
+        }
+        Ok(Self {
+            geometry,
+            shifts,
+            costs,
+            statuses,
+        })
+    }
+
     /// Resizes to `geometry`, reusing storage.
     pub(crate) fn reset(&mut self, geometry: GridGeometry) {
         self.geometry = geometry;
@@ -200,5 +231,22 @@ impl ShiftMap {
     /// Shifts for writing and statuses for reading (the median).
     pub(crate) fn shifts_mut_with_statuses(&mut self) -> (&mut [f32], &[CellStatus]) {
         (&mut self.shifts, &self.statuses)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn from_parts_checks_one_value_per_cell() {
+        let g = GridGeometry {
+            cols: 2,
+            rows: 1,
+            ..GridGeometry::default()
+        };
+        let m = ShiftMap::from_parts(g, vec![1.0, 2.0], vec![0.0; 2], vec![CellStatus::Valid; 2]).unwrap();
+        assert_eq!(m.cell(1, 0).shift_px, 2.0);
+        assert!(ShiftMap::from_parts(g, vec![1.0], vec![0.0; 2], vec![CellStatus::Valid; 2]).is_err());
     }
 }
