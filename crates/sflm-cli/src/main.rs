@@ -4,6 +4,8 @@
 //!
 //! * `sflm pair A B` — the shift grid between two frames, as CSV (and optionally a picture).
 //! * `sflm simulate --out DIR` — a synthetic vineyard recording (`docs/RECORDING.md`).
+//! * `sflm eval` — the paper's Table 1 rerun in simulation (`docs/RESULTS.md`).
+//! * `sflm run` — the sprayer controller: frames and speed in, nozzle states out, savings.
 //!
 //! Errors are printed as `error: …` on standard error with exit code 1; usage errors keep
 //! clap's exit code 2.
@@ -17,6 +19,7 @@ mod eval;
 mod frames;
 mod pair;
 mod render;
+mod run;
 mod simulate;
 
 /// Command line of `sflm`.
@@ -42,6 +45,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Rerun the paper's Table 1 (IR, LIDAR, RGB-D, SfLM) in simulation at any speeds.
     Eval(eval::EvalArgs),
+    /// Run the sprayer controller: frames and speed in, nozzle commands and savings out.
+    Run(run::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +55,7 @@ fn main() -> ExitCode {
         Command::Pair(args) => pair::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Run(args) => run::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -19,6 +19,11 @@
 //! * [`DelayLine`] — the plan indexed by odometer, commanding each valve when its nozzle reaches
 //!   the planned wall position, early by its latency at the current speed ([`DelayConfig`]).
 //! * [`Error`] — every refusal names the parameter, the value and the valid range.
+//! * [`Controller`] — the loop ([`ControllerConfig`]): pairs frames from a [`FrameSource`] at the
+//!   speed of a [`SpeedSource`] ([`ConstantSpeed`], [`TrajectorySpeed`]), matches, maps the
+//!   canopy, decides and delays; closes every nozzle below a minimum speed; [`LoopError`] says
+//!   why it stopped.
+//! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
 //!
 //! # Example
 //!
@@ -51,12 +56,20 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod controller;
 pub mod decision;
 pub mod delay;
 mod error;
+pub mod source;
+pub mod stats;
 pub mod zones;
 
+pub use controller::{Controller, ControllerConfig, LoopCounters, LoopError, Step};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use error::Error;
+pub use source::{
+    ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint, TrajectorySpeed,
+};
+pub use stats::{NozzleStats, SprayStats};
 pub use zones::{DEFAULT_NOZZLES, MAX_NOZZLES, Mount, RowSpan, ZoneLayout, Zones};
