@@ -300,7 +300,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut config = ControllerConfig::new(setup.intrinsics, setup.direction, canopy, zones);
     config.decision.on_pct = args.threshold;
     config.decision.off_pct = (args.threshold - 5.0).max(0.0);
-    config.green = args.green_mask.then(GreenMask::default);
+    config.sflm.green = args.green_mask.then(GreenMask::default);
     let nozzles = args.nozzles;
     let mut controller = Controller::new(config).context("controller configuration")?;
 

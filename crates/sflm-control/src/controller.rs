@@ -5,7 +5,7 @@
 //! 2. the [`SearchPlanner`] chooses, at the current speed, the older frame `k − n` to pair with
 //!    and the shifts to search;
 //! 3. the [`ProjectionMatcher`] measures the shifts **from frame `k` to frame `k − n`** (so the
-//!    map lies on the newest frame, whose colours the optional [`GreenMask`] reads; the image
+//!    map lies on the newest frame, whose colours the optional [`GreenMask`](sflm_core::GreenMask) reads; the image
 //!    motion is therefore the reverse of the scene's forward motion);
 //! 4. the [`CanopyMap`] keeps the cells in the canopy band, for the baseline measured by the
 //!    odometer between the two frames, optionally AND-ed with the green mask;
@@ -21,8 +21,8 @@
 //! Every buffer is allocated in [`Controller::new`]; a frame in steady state allocates nothing.
 
 use sflm_core::{
-    Band, CanopyMap, CanopyState, CanopyThreshold, Direction, GreenMask, Intrinsics, InvalidPolicy, LumaView,
-    MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchPlanner, SearchRange, ShiftMap,
+    CanopyMap, CanopyState, CanopyThreshold, Direction, Intrinsics, LumaView, MatchConfig, Matcher, ProjectionMatcher,
+    SearchPlanner, SearchRange, SflmProfile, ShiftMap,
 };
 use thiserror::Error;
 
@@ -131,24 +131,9 @@ pub struct ControllerConfig {
     pub canopy: CanopyThreshold,
     /// Each nozzle's image rows.
     pub zones: Zones,
-    /// Width of the centred analysed band, pixels (paper §3.5: 200).
-    pub band_width_px: usize,
-    /// Strip and window sizes of the matcher.
-    pub projection: ProjectionParams,
-    /// Refinements after the argmin.
-    pub refine: Refinements,
-    /// Widening of the canopy's shift range by the planner, fraction.
-    pub margin: f64,
-    /// Least shift of the canopy's far edge before an older frame is paired, pixels.
-    pub min_shift_px: f64,
-    /// Candidate shifts per search (the constant work per frame).
-    pub candidates: usize,
-    /// Largest frame gap `n`; the ring holds `max_gap + 1` frames.
-    pub max_gap: usize,
-    /// What an invalid cell becomes.
-    pub policy: InvalidPolicy,
-    /// AND the canopy map with a green mask on the newest frame (paper §4.1).
-    pub green: Option<GreenMask>,
+    /// How SfLM runs: matcher sizes, band, refinements, frame pairing, invalid cells, green mask
+    /// (on the newest frame, paper §4.1). The ring holds `max_gap + 1` frames.
+    pub sflm: SflmProfile,
     /// Threshold, hysteresis, margins, minimum lengths.
     pub decision: DecisionConfig,
     /// Camera-to-nozzle offset and valve latencies.
@@ -168,15 +153,7 @@ impl ControllerConfig {
             direction,
             canopy,
             zones,
-            band_width_px: 200,
-            projection: ProjectionParams::default(),
-            refine: Refinements::paper(),
-            margin: 0.15,
-            min_shift_px: 16.0,
-            candidates: 64,
-            max_gap: 30,
-            policy: InvalidPolicy::Clear,
-            green: None,
+            sflm: SflmProfile::paper(),
             decision: DecisionConfig::default(),
             delay: DelayConfig {
                 offset_m: 0.5,
@@ -266,19 +243,16 @@ impl Controller {
         let core = |source| LoopError::Core { frame: None, source };
         let control = |source| LoopError::Control { frame: None, source };
         check("min_speed_mps", config.min_speed_mps, 0.0, 100.0).map_err(control)?;
-        check("max_gap", config.max_gap as f64, 1.0, 1000.0).map_err(control)?;
+        check("max_gap", config.sflm.max_gap as f64, 1.0, 1000.0).map_err(control)?;
         let (w, h) = (config.intrinsics.width_px, config.intrinsics.height_px);
-        let band = Band {
-            x0_px: None,
-            width_px: config.band_width_px,
-        };
+        let band = config.sflm.band();
         // Frame k is matched against the older frame k − n: content moves the other way.
         let direction = reverse(config.direction);
         let match_config = MatchConfig {
             search: SearchRange::default(),
             direction,
             band,
-            refine: config.refine,
+            refine: config.sflm.refine,
             ..MatchConfig::default()
         };
         let room_px = SearchPlanner::room_px(&band, w, direction).map_err(core)?;
@@ -286,7 +260,7 @@ impl Controller {
             search: SearchRange::new(0, room_px.clamp(1, 63)).map_err(core)?,
             ..match_config
         };
-        let matcher = ProjectionMatcher::new(config.projection, match_config).map_err(core)?;
+        let matcher = ProjectionMatcher::new(config.sflm.projection, match_config).map_err(core)?;
         let grid = matcher.grid(w, h).map_err(core)?;
         // Every zone must hold cells of the map: check once, here, rather than at every frame.
         let nozzles = config.zones.len();
@@ -295,19 +269,10 @@ impl Controller {
             .zones
             .leaf_fractions_of(&grid, &vec![CanopyState::Clear; grid.len()], &mut fractions)
             .map_err(control)?;
-        if let Some(g) = &config.green {
+        if let Some(g) = &config.sflm.green {
             g.validate().map_err(core)?;
         }
-        let planner = SearchPlanner {
-            focal_px: config.intrinsics.focal_px,
-            canopy_near_m: config.canopy.near_m,
-            canopy_far_m: config.canopy.far_m,
-            margin: config.margin,
-            min_shift_px: config.min_shift_px,
-            candidates: config.candidates,
-            max_gap: config.max_gap,
-            room_px,
-        };
+        let planner = config.sflm.planner(config.intrinsics.focal_px, config.canopy, room_px);
         // Validates the planner's own parameters once.
         planner.plan(1.0, 0.1).map(|_| ()).or_else(|e| match e {
             sflm_core::Error::InsufficientOverlap { .. } => Ok(()),
@@ -315,7 +280,7 @@ impl Controller {
         })?;
         let decider = Decider::new(config.decision, nozzles).map_err(control)?;
         let delay = DelayLine::new(config.delay, nozzles).map_err(control)?;
-        let ring = (0..=config.max_gap)
+        let ring = (0..=config.sflm.max_gap)
             .map(|_| Slot {
                 luma: vec![0; w * h],
                 odometer_m: 0.0,
@@ -331,7 +296,7 @@ impl Controller {
         )
         .map_err(core)?;
         let mut canopy = CanopyMap::new();
-        canopy.update(&shifts, 1.0, 1.0, config.canopy, config.policy);
+        canopy.update(&shifts, 1.0, 1.0, config.canopy, config.sflm.policy);
         let green = vec![false; cells];
         Ok(Self {
             matcher,
@@ -458,9 +423,9 @@ impl Controller {
                             focal_px,
                             baseline_m,
                             self.config.canopy,
-                            self.config.policy,
+                            self.config.sflm.policy,
                         );
-                        if let Some(mask) = &self.config.green {
+                        if let Some(mask) = &self.config.sflm.green {
                             mask.cells(frame.rgb, w, h, self.canopy.geometry(), &mut self.green)
                                 .map_err(core)?;
                             self.canopy.apply_green(&self.green);
@@ -657,7 +622,7 @@ mod tests {
             CanopyThreshold::new(0.7, 1.5).unwrap(),
             zones,
         );
-        c.band_width_px = 120;
+        c.sflm.band_width_px = 120;
         c.delay.offset_m = 0.5;
         c
     }

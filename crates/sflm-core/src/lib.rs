@@ -20,6 +20,8 @@
 //!   follows the speed: shift range, frame gap at low speed, overlap check.
 //! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells,
 //!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
+//! * [`SflmProfile`] — how SfLM runs along a pass (matcher, band, pairing, green mask), shared
+//!   by the comparison bench and the controller.
 //! * [`CpuLevel`] — the SIMD level (AVX2 on x86-64, NEON on aarch64), detected once;
 //!   `SFLM_CPU=scalar` forces the scalar kernels,
 //!   which are the specification.
@@ -56,6 +58,7 @@ mod image;
 mod kernels;
 mod median;
 mod params;
+mod profile;
 mod projection;
 mod select;
 mod shiftmap;
@@ -71,6 +74,7 @@ pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
 };
+pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};
 pub use simd::CpuLevel;

@@ -44,8 +44,8 @@ use std::collections::BTreeMap;
 
 use image::{GrayImage, RgbImage};
 use sflm_core::{
-    Band, CanopyMap, CanopyState, CanopyThreshold, Confidence, GreenMask, InvalidPolicy, LumaView, MatchConfig,
-    Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchPlanner, SearchRange, ShiftMap,
+    Band, CanopyMap, CanopyState, CanopyThreshold, Confidence, LumaView, MatchConfig, Matcher, ProjectionMatcher,
+    Refinements, SearchPlanner, SearchRange, ShiftMap,
 };
 use thiserror::Error;
 
@@ -448,57 +448,9 @@ pub fn rgbd_map(
     })
 }
 
-/// How SfLM is run on a recording.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SflmOptions {
-    /// Strip and window sizes (paper: 16/4, 16/4).
-    pub projection: ProjectionParams,
-    /// Width of the centred band, pixels (paper: 200).
-    pub band_width_px: usize,
-    /// Refinements after the argmin.
-    pub refine: Refinements,
-    /// Widening of the canopy's shift range by the planner, fraction.
-    pub margin: f64,
-    /// Least shift of the canopy's far edge before an older frame is paired, pixels.
-    pub min_shift_px: f64,
-    /// Candidate shifts per search.
-    pub candidates: usize,
-    /// Largest frame gap.
-    pub max_gap: usize,
-    /// What an invalid cell becomes (the bench: no leaf).
-    pub policy: InvalidPolicy,
-    /// AND the canopy map with a green mask on frame `k`'s colours (paper §4.1); `None` for
-    /// distance alone.
-    pub green: Option<GreenMask>,
-}
-
-impl SflmOptions {
-    /// The paper's profile (§3.5): integer argmin, every cell kept, 3×3 median; 64 candidates,
-    /// the far edge of the canopy shifting at least one window length (16 px) between the pair
-    /// (frames up to 30 apart at low speed), 15 % margin.
-    pub fn paper() -> Self {
-        Self {
-            projection: ProjectionParams::default(),
-            band_width_px: 200,
-            refine: Refinements::paper(),
-            margin: 0.15,
-            min_shift_px: 16.0,
-            candidates: 64,
-            max_gap: 30,
-            policy: InvalidPolicy::Clear,
-            green: None,
-        }
-    }
-
-    /// The paper's profile with every refinement of the core: sub-pixel and the projection
-    /// matcher's confidence tests.
-    pub fn full() -> Self {
-        Self {
-            refine: Refinements::full(Confidence::PROJECTION),
-            ..Self::paper()
-        }
-    }
-}
+/// How SfLM is run on a recording: the core's [`sflm_core::SflmProfile`] (the paper's profile
+/// by default; the bench scores invalid cells as no leaf).
+pub type SflmOptions = sflm_core::SflmProfile;
 
 /// Rec. 601 luma, as the panorama builder computes it.
 fn luma(img: &RgbImage, out: &mut Vec<u8>) {
@@ -534,10 +486,7 @@ pub fn sflm_map(
     let meta = rec.meta();
     let pin = Pinhole::of(rec);
     let (w, h) = (meta.camera.width_px, meta.camera.height_px);
-    let band = Band {
-        x0_px: None,
-        width_px: options.band_width_px,
-    };
+    let band = options.band();
     let direction = meta.scene.direction;
     let core = |frame_a, frame_b| {
         move |source| SystemError::Core {
@@ -555,17 +504,9 @@ pub fn sflm_map(
     };
     let mut matcher = ProjectionMatcher::new(options.projection, config).map_err(core(0, 0))?;
     let grid = matcher.grid(w, h).map_err(core(0, 0))?;
-    let planner = SearchPlanner {
-        focal_px: meta.camera.focal_px,
-        canopy_near_m: meta.scene.canopy_min_m,
-        canopy_far_m: meta.scene.canopy_max_m,
-        margin: options.margin,
-        min_shift_px: options.min_shift_px,
-        candidates: options.candidates,
-        max_gap: options.max_gap,
-        room_px: SearchPlanner::room_px(&band, w, direction).map_err(core(0, 0))?,
-    };
     let threshold = CanopyThreshold::new(meta.scene.canopy_min_m, meta.scene.canopy_max_m).map_err(core(0, 0))?;
+    let room_px = SearchPlanner::room_px(&band, w, direction).map_err(core(0, 0))?;
+    let planner = options.planner(meta.camera.focal_px, threshold, room_px);
     let interval_s = 1.0 / meta.camera.fps;
     let traj = rec.trajectory();
     let n = rec.frames();

@@ -1,0 +1,106 @@
+//! The SfLM profile shared by everything that runs the matcher along a pass (the comparison
+//! bench, the controller): matcher sizes, band, refinements, how frames are paired, what an
+//! invalid cell becomes, and the optional green mask.
+
+use crate::canopy::{CanopyThreshold, InvalidPolicy};
+use crate::geometry::SearchPlanner;
+use crate::green::GreenMask;
+use crate::params::{Band, Confidence, ProjectionParams, Refinements};
+
+/// How SfLM is run on a stream of frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SflmProfile {
+    /// Strip and window sizes (paper: 16/4, 16/4).
+    pub projection: ProjectionParams,
+    /// Width of the centred band, pixels (paper: 200).
+    pub band_width_px: usize,
+    /// Refinements after the argmin.
+    pub refine: Refinements,
+    /// Widening of the canopy's shift range by the planner, fraction.
+    pub margin: f64,
+    /// Least shift of the canopy's far edge before an older frame is paired, pixels.
+    pub min_shift_px: f64,
+    /// Candidate shifts per search (the constant work per frame).
+    pub candidates: usize,
+    /// Largest frame gap `n`.
+    pub max_gap: usize,
+    /// What an invalid cell becomes (default: no leaf).
+    pub policy: InvalidPolicy,
+    /// AND the canopy map with a green mask on the frame's colours (paper §4.1); `None` for
+    /// distance alone.
+    pub green: Option<GreenMask>,
+}
+
+impl SflmProfile {
+    /// The paper's profile (§3.5): 200 px centred band, 16/4 strips and windows, integer argmin,
+    /// every cell kept, 3×3 median; 64 candidates, the far edge of the canopy shifting at least
+    /// one window length (16 px) between the pair (frames up to 30 apart at low speed), 15 %
+    /// margin; invalid cells no leaf; no green mask.
+    pub fn paper() -> Self {
+        Self {
+            projection: ProjectionParams::default(),
+            band_width_px: 200,
+            refine: Refinements::paper(),
+            margin: 0.15,
+            min_shift_px: 16.0,
+            candidates: 64,
+            max_gap: 30,
+            policy: InvalidPolicy::Clear,
+            green: None,
+        }
+    }
+
+    /// The paper's profile with every refinement of the core: sub-pixel and the projection
+    /// matcher's confidence tests.
+    pub fn full() -> Self {
+        Self {
+            refine: Refinements::full(Confidence::PROJECTION),
+            ..Self::paper()
+        }
+    }
+
+    /// The centred band.
+    pub fn band(&self) -> Band {
+        Band {
+            x0_px: None,
+            width_px: self.band_width_px,
+        }
+    }
+
+    /// The search planner for a camera of focal length `focal_px`, the canopy band `canopy`, and
+    /// `room_px` of room for the shift (see [`SearchPlanner::room_px`]).
+    pub fn planner(&self, focal_px: f64, canopy: CanopyThreshold, room_px: usize) -> SearchPlanner {
+        SearchPlanner {
+            focal_px,
+            canopy_near_m: canopy.near_m,
+            canopy_far_m: canopy.far_m,
+            margin: self.margin,
+            min_shift_px: self.min_shift_px,
+            candidates: self.candidates,
+            max_gap: self.max_gap,
+            room_px,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn full_is_the_paper_profile_with_every_refinement() {
+        let (p, f) = (SflmProfile::paper(), SflmProfile::full());
+        assert_eq!(p.refine, Refinements::paper());
+        assert!(f.refine.subpixel && f.refine.confidence.is_some() && f.refine.median);
+        assert_eq!(SflmProfile { refine: p.refine, ..f }, p);
+        let planner = p.planner(500.0, CanopyThreshold::new(1.0, 2.0).unwrap(), 140);
+        assert_eq!((planner.candidates, planner.max_gap, planner.room_px), (64, 30, 140));
+        assert_eq!(
+            p.band(),
+            Band {
+                x0_px: None,
+                width_px: 200
+            }
+        );
+    }
+}
