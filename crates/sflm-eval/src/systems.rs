@@ -510,12 +510,15 @@ pub fn sflm_map(
     let interval_s = 1.0 / meta.camera.fps;
     let traj = rec.trajectory();
     let n = rec.frames();
-    let mut cache: BTreeMap<usize, Vec<u8>> = BTreeMap::new();
-    let load = |k: usize, cache: &mut BTreeMap<usize, Vec<u8>>| -> Result<(), SystemError> {
+    // Each frame is decoded once: its luma, and its colours too when the green mask reads them.
+    type Decoded = (Vec<u8>, Option<RgbImage>);
+    let mut cache: BTreeMap<usize, Decoded> = BTreeMap::new();
+    let load = |k: usize, cache: &mut BTreeMap<usize, Decoded>| -> Result<(), SystemError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = cache.entry(k) {
+            let rgb = rec.frame(k)?;
             let mut buf = Vec::new();
-            luma(&rec.frame(k)?, &mut buf);
-            slot.insert(buf);
+            luma(&rgb, &mut buf);
+            slot.insert((buf, options.green.is_some().then_some(rgb)));
         }
         Ok(())
     };
@@ -545,7 +548,7 @@ pub fn sflm_map(
         cache.retain(|&i, _| i >= k);
         load(k, &mut cache)?;
         load(k + gap, &mut cache)?;
-        let (Some(a), Some(b)) = (cache.get(&k), cache.get(&(k + gap))) else {
+        let (Some((a, rgb)), Some((b, _))) = (cache.get(&k), cache.get(&(k + gap))) else {
             continue;
         };
         let a = LumaView::new(a, w, h).map_err(core(k, k + gap))?;
@@ -554,8 +557,7 @@ pub fn sflm_map(
         matcher.match_pair(&a, &b, &mut shifts).map_err(core(k, k + gap))?;
         let baseline = traj[k + gap].x_m - traj[k].x_m;
         canopy.update(&shifts, meta.camera.focal_px, baseline, threshold, options.policy);
-        if let Some(mask) = options.green {
-            let rgb = rec.frame(k)?;
+        if let (Some(mask), Some(rgb)) = (options.green, rgb) {
             mask.cells(rgb.as_raw(), w, h, canopy.geometry(), &mut green)
                 .map_err(core(k, k + gap))?;
             canopy.apply_green(&green);
