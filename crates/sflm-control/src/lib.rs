@@ -69,7 +69,8 @@ pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use error::Error;
 pub use source::{
-    ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint, TrajectorySpeed,
+    BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint,
+    TrajectorySpeed,
 };
 pub use stats::{NozzleStats, SprayStats};
 pub use zones::{DEFAULT_NOZZLES, MAX_NOZZLES, Mount, RowSpan, ZoneLayout, Zones};

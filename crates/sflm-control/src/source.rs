@@ -27,9 +27,25 @@ pub struct FrameRef<'a> {
     pub height_px: usize,
 }
 
+/// A frame a source could not deliver while its stream goes on (a corrupt or missing file, a
+/// frame cut off at the end of a stream): the source returns it boxed as its error, and the loop
+/// skips the frame, counts and logs it, and after too many in a row applies its fail-safe.
+/// Any other error from a source ends the loop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("frame {index} skipped: {reason}")]
+pub struct BadFrame {
+    /// Frame number in the stream, from 0.
+    pub index: u64,
+    /// When the frame was due, seconds, if the source knows (its nominal time).
+    pub t_s: Option<f64>,
+    /// What was wrong, naming the file or stream.
+    pub reason: String,
+}
+
 /// Where frames come from.
 pub trait FrameSource {
-    /// The next frame, `Ok(None)` at the end of the stream.
+    /// The next frame, `Ok(None)` at the end of the stream; a [`BadFrame`] error for a frame
+    /// to skip, any other error to stop.
     fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError>;
 }
 
