@@ -345,6 +345,16 @@ impl Controller {
         &self.canopy
     }
 
+    /// The shift map of the last matched frame (on that frame, shifts towards the older one).
+    pub fn shifts(&self) -> &ShiftMap {
+        &self.shifts
+    }
+
+    /// Each nozzle's image rows.
+    pub fn zones(&self) -> &Zones {
+        &self.config.zones
+    }
+
     /// Processes one frame with the speed at its time.
     pub fn process(&mut self, frame: &FrameRef<'_>, speed: SpeedSample) -> Result<Step<'_>, LoopError> {
         let k = frame.index;
