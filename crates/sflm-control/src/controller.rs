@@ -18,6 +18,21 @@
 //! that cannot be paired yet (the ring is still filling) or whose plan the band cannot hold
 //! (too fast for the overlap) is counted and leaves the plan as it was.
 //!
+//! **Valve ticks.** Between two frames [`Controller::run`] advances the delay line every
+//! [`ControllerConfig::tick_s`] (5 ms: 1 cm at 2 m/s) with the speed source's odometer, so a
+//! valve is commanded when its nozzle reaches the planned wall position rather than at the next
+//! frame (13 cm later at 2 m/s and 15 fps). Each tick is a [`Step`] of kind [`StepKind::Tick`].
+//! [`Controller::run_paced`] lets a pacer sleep until each step's time (`--realtime`).
+//!
+//! **Bad frames and the fail-safe.** A source returns a [`BadFrame`] for a frame it could not
+//! deliver (corrupt, missing, cut short); the loop skips it ([`StepKind::Skipped`], with its
+//! reason), counts it, and after more than [`ControllerConfig::max_bad_frames`] in a row
+//! engages the [`FailSafe`] (every nozzle closed, open, or held) until the next good frame.
+//! Any other source error stops the loop.
+//!
+//! **Proportional mode.** With [`ControllerConfig::proportional`], the decider's open intervals
+//! carry a duty from the zone's leaf fraction, in 5 % steps, revised as the fraction changes.
+//!
 //! Every buffer is allocated in [`Controller::new`]; a frame in steady state allocates nothing.
 
 use sflm_core::{
@@ -26,10 +41,10 @@ use sflm_core::{
 };
 use thiserror::Error;
 
-use crate::decision::{Decider, DecisionConfig, Transition};
+use crate::decision::{Decider, DecisionConfig, Proportional, Transition};
 use crate::delay::{DelayConfig, DelayLine};
 use crate::error::{Error, check};
-use crate::source::{FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource};
+use crate::source::{BadFrame, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource};
 use crate::stats::SprayStats;
 use crate::zones::Zones;
 
@@ -140,13 +155,63 @@ pub struct ControllerConfig {
     pub delay: DelayConfig,
     /// Below this speed every nozzle is closed, m/s.
     pub min_speed_mps: f64,
+    /// Interval of the valve ticks between frames, seconds (`0` for none, else `0.0005 ..= 1`):
+    /// [`Controller::run`] advances the delay line at these instants too, so valve commands are
+    /// not quantised to the distance between frames (13 cm at 2 m/s and 15 fps).
+    pub tick_s: f64,
+    /// More than this many unusable frames in a row ([`BadFrame`]) engage the fail-safe,
+    /// `0 ..= 1000`.
+    pub max_bad_frames: u32,
+    /// What the nozzles do while the fail-safe is engaged.
+    pub fail_safe: FailSafe,
+    /// Proportional mode (PWM valves): an open nozzle's duty follows its zone's leaf fraction
+    /// (in steps of 5 %, at least 5 %) instead of being fully open; `None` for on/off valves.
+    pub proportional: Option<Proportional>,
+}
+
+/// What every nozzle does while the fail-safe is engaged; below the minimum speed they close
+/// whatever this says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FailSafe {
+    /// Close every nozzle (no product on what was not seen). The default.
+    #[default]
+    Closed,
+    /// Open every nozzle fully (never miss canopy: continuous spraying).
+    Open,
+    /// Keep every nozzle as it was when the fail-safe engaged.
+    Hold,
+}
+
+impl FailSafe {
+    /// The name used in configuration files and flags: `closed`, `open`, `hold`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailSafe::Closed => "closed",
+            FailSafe::Open => "open",
+            FailSafe::Hold => "hold",
+        }
+    }
+}
+
+impl std::str::FromStr for FailSafe {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "closed" => Ok(FailSafe::Closed),
+            "open" => Ok(FailSafe::Open),
+            "hold" => Ok(FailSafe::Hold),
+            _ => Err(format!("invalid fail-safe {s:?} (expected closed, open or hold)")),
+        }
+    }
 }
 
 impl ControllerConfig {
     /// The paper's matcher profile (§3.5: 200 px band, 16-px strips and windows, 3×3 median;
     /// 64 candidates, far edge shifting at least 16 px, frames up to 30 apart), the default
-    /// decision, nozzles 0.5 m behind the camera with 50 ms valves, and nozzles closed below
-    /// 0.1 m/s (a walking pace a tractor does not spray at).
+    /// decision, nozzles 0.5 m behind the camera with 50 ms valves, nozzles closed below
+    /// 0.1 m/s (a walking pace a tractor does not spray at), valve ticks every 5 ms (1 cm at
+    /// 2 m/s), and every nozzle closed after more than 3 unusable frames in a row.
     pub fn new(intrinsics: Intrinsics, direction: Direction, canopy: CanopyThreshold, zones: Zones) -> Self {
         Self {
             intrinsics,
@@ -161,14 +226,31 @@ impl ControllerConfig {
                 close_latency_s: 0.05,
             },
             min_speed_mps: 0.1,
+            tick_s: 0.005,
+            max_bad_frames: 3,
+            fail_safe: FailSafe::Closed,
+            proportional: None,
         }
     }
 }
 
-/// What one frame gave, borrowed from the controller until the next frame.
+/// What a step of the loop was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepKind {
+    /// A frame was processed.
+    Frame,
+    /// A valve tick between frames: the delay line advanced, no frame was read.
+    Tick,
+    /// The source could not deliver a frame ([`BadFrame`]); it was skipped.
+    Skipped,
+}
+
+/// What one step gave, borrowed from the controller until the next step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step<'a> {
-    /// The frame.
+    /// Frame, tick or skipped frame.
+    pub kind: StepKind,
+    /// The frame (for a tick, the last frame processed or skipped; 0 before any).
     pub index: u64,
     /// Its time, seconds.
     pub t_s: f64,
@@ -180,8 +262,15 @@ pub struct Step<'a> {
     pub gap_frames: Option<usize>,
     /// Leaf fraction of each zone at the last matched frame, index 0 for nozzle 1.
     pub leaf_fractions: &'a [f64],
-    /// What each nozzle applies from now on (after the delay line and the minimum-speed rule).
+    /// What each nozzle applies from now on (after the delay line, the fail-safe and the
+    /// minimum-speed rule).
     pub states: &'a [f32],
+    /// Why the frame was skipped ([`StepKind::Skipped`]).
+    pub reason: Option<&'a str>,
+    /// The fail-safe in force, if engaged.
+    pub fail_safe: Option<FailSafe>,
+    /// The fail-safe engaged or was released at this step.
+    pub fail_safe_changed: bool,
 }
 
 /// Frames the loop saw and what became of them.
@@ -197,6 +286,12 @@ pub struct LoopCounters {
     pub no_pair: u64,
     /// Frames whose plan the band could not hold (too fast for the overlap).
     pub no_overlap: u64,
+    /// Frames the source could not deliver ([`BadFrame`]), skipped.
+    pub bad_frames: u64,
+    /// Times the fail-safe engaged.
+    pub fail_safes: u64,
+    /// Valve ticks between frames.
+    pub ticks: u64,
 }
 
 /// One frame of the ring.
@@ -226,8 +321,19 @@ pub struct Controller {
     plan: Vec<Transition>,
     delay: DelayLine,
     states: Vec<f32>,
+    /// The duty last planned per nozzle (proportional mode).
+    duty: Vec<f32>,
     stats: SprayStats,
     counters: LoopCounters,
+    /// Time of the last step (frame, tick or skip) the valves were advanced to.
+    actuated_s: Option<f64>,
+    /// Speed and odometer then.
+    actuated: SpeedSample,
+    bad_in_a_row: u32,
+    /// The last frame processed or skipped (the index of the ticks after it).
+    last_seen: Option<u64>,
+    fail_safe: Option<FailSafe>,
+    reason: String,
 }
 
 fn reverse(d: Direction) -> Direction {
@@ -244,6 +350,13 @@ impl Controller {
         let control = |source| LoopError::Control { frame: None, source };
         check("min_speed_mps", config.min_speed_mps, 0.0, 100.0).map_err(control)?;
         check("max_gap", config.sflm.max_gap as f64, 1.0, 1000.0).map_err(control)?;
+        if config.tick_s != 0.0 {
+            check("tick_s", config.tick_s, 0.0005, 1.0).map_err(control)?;
+        }
+        check("max_bad_frames", config.max_bad_frames as f64, 0.0, 1000.0).map_err(control)?;
+        if let Some(p) = config.proportional {
+            Proportional::new(p.zero_pct, p.full_pct).map_err(control)?;
+        }
         let (w, h) = (config.intrinsics.width_px, config.intrinsics.height_px);
         let band = config.sflm.band();
         // Frame k is matched against the older frame k − n: content moves the other way.
@@ -314,8 +427,18 @@ impl Controller {
             plan: Vec::with_capacity(4 * nozzles),
             delay,
             states: vec![0.0; nozzles],
+            duty: vec![0.0; nozzles],
             stats: SprayStats::new(nozzles),
             counters: LoopCounters::default(),
+            actuated_s: None,
+            actuated: SpeedSample {
+                speed_mps: 0.0,
+                odometer_m: 0.0,
+            },
+            bad_in_a_row: 0,
+            last_seen: None,
+            fail_safe: None,
+            reason: String::with_capacity(256),
             config,
         })
     }
@@ -387,7 +510,9 @@ impl Controller {
                     previous_s,
                 });
             }
-            self.interval_s = Some(frame.t_s - previous_s);
+            // Per frame number, so that a skipped frame does not double the interval.
+            let steps = self.last_index.map_or(1, |i| k.saturating_sub(i).max(1));
+            self.interval_s = Some((frame.t_s - previous_s) / steps as f64);
         }
         if let Some(last) = self.ring_slot(0).map(|s| s.odometer_m)
             && speed.odometer_m < last
@@ -400,6 +525,7 @@ impl Controller {
         }
         self.last_t_s = Some(frame.t_s);
         self.last_index = Some(k);
+        self.last_seen = Some(k);
         self.counters.frames += 1;
 
         // Into the ring.
@@ -448,6 +574,7 @@ impl Controller {
                         self.decider
                             .update(speed.odometer_m, &self.fractions, &mut self.plan)
                             .map_err(control)?;
+                        self.plan_duties(speed.odometer_m);
                         for t in &self.plan {
                             self.delay.plan(*t).map_err(control)?;
                         }
@@ -464,14 +591,11 @@ impl Controller {
         } else {
             self.counters.no_pair += 1;
         }
-        let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps).map_err(control)?;
-        if moving {
-            self.states.copy_from_slice(commanded);
-        } else {
-            self.states.fill(0.0);
-        }
-        self.stats.record(frame.t_s, speed.odometer_m, &self.states);
+        let released = self.fail_safe.take().is_some();
+        self.bad_in_a_row = 0;
+        self.actuate(frame.t_s, speed).map_err(control)?;
         Ok(Step {
+            kind: StepKind::Frame,
             index: k,
             t_s: frame.t_s,
             odometer_m: speed.odometer_m,
@@ -479,7 +603,142 @@ impl Controller {
             gap_frames,
             leaf_fractions: &self.fractions,
             states: &self.states,
+            reason: None,
+            fail_safe: None,
+            fail_safe_changed: released,
         })
+    }
+
+    /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the
+    /// fail-safe when engaged and by the minimum-speed rule; records the statistics.
+    fn actuate(&mut self, t_s: f64, speed: SpeedSample) -> Result<(), Error> {
+        let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps)?;
+        let moving = speed.speed_mps >= self.config.min_speed_mps && speed.speed_mps > 0.0;
+        match (moving, self.fail_safe) {
+            (false, _) => self.states.fill(0.0),
+            (true, None) => self.states.copy_from_slice(commanded),
+            (true, Some(FailSafe::Closed)) => self.states.fill(0.0),
+            (true, Some(FailSafe::Open)) => self.states.fill(1.0),
+            (true, Some(FailSafe::Hold)) => {}
+        }
+        self.stats.record(t_s, speed.odometer_m, &self.states);
+        self.actuated_s = Some(t_s);
+        self.actuated = speed;
+        Ok(())
+    }
+
+    /// A valve tick between frames at `t_s` (after the last step, before the next frame):
+    /// advances the delay line to the odometer `speed` gives and returns the valves' states.
+    pub fn tick(&mut self, t_s: f64, speed: SpeedSample) -> Result<Step<'_>, LoopError> {
+        let index = self.last_seen.unwrap_or(0);
+        let control = |source| LoopError::Control {
+            frame: Some(index),
+            source,
+        };
+        check("speed_mps", speed.speed_mps, 0.0, 100.0).map_err(control)?;
+        if let Some(previous_s) = self.actuated_s
+            && (t_s.is_nan() || t_s <= previous_s)
+        {
+            return Err(LoopError::Time {
+                frame: index,
+                t_s,
+                previous_s,
+            });
+        }
+        self.counters.ticks += 1;
+        self.actuate(t_s, speed).map_err(control)?;
+        Ok(self.step(StepKind::Tick, index, t_s, speed, false))
+    }
+
+    /// A frame the source could not deliver: counts it, engages the fail-safe after more than
+    /// [`ControllerConfig::max_bad_frames`] in a row, and advances the valves to `t_s` when the
+    /// source gave the frame's time (else they stay as they are).
+    pub fn skip(&mut self, bad: &BadFrame, speed: Option<SpeedSample>) -> Result<Step<'_>, LoopError> {
+        self.counters.bad_frames += 1;
+        self.last_seen = Some(bad.index);
+        self.bad_in_a_row = self.bad_in_a_row.saturating_add(1);
+        let engage = self.fail_safe.is_none() && self.bad_in_a_row > self.config.max_bad_frames;
+        if engage {
+            self.fail_safe = Some(self.config.fail_safe);
+            self.counters.fail_safes += 1;
+        }
+        self.reason.clear();
+        self.reason.push_str(&bad.reason);
+        let t_s = match (bad.t_s, speed, self.actuated_s) {
+            (Some(t), Some(sample), previous) if previous.is_none_or(|p| t > p) => {
+                let control = |source| LoopError::Control {
+                    frame: Some(bad.index),
+                    source,
+                };
+                check("speed_mps", sample.speed_mps, 0.0, 100.0).map_err(control)?;
+                self.actuate(t, sample).map_err(control)?;
+                t
+            }
+            (t, _, previous) => {
+                if engage {
+                    // Apply the fail-safe now, without moving the valves' clock.
+                    match self.config.fail_safe {
+                        FailSafe::Closed => self.states.fill(0.0),
+                        FailSafe::Open => self.states.fill(1.0),
+                        FailSafe::Hold => {}
+                    }
+                    if let Some(p) = previous {
+                        self.stats.record(p, self.actuated.odometer_m, &self.states);
+                    }
+                }
+                previous.or(t).unwrap_or(0.0)
+            }
+        };
+        let sample = speed.unwrap_or(self.actuated);
+        let mut step = self.step(StepKind::Skipped, bad.index, t_s, sample, engage);
+        step.reason = Some(&self.reason);
+        Ok(step)
+    }
+
+    fn step(&self, kind: StepKind, index: u64, t_s: f64, speed: SpeedSample, changed: bool) -> Step<'_> {
+        Step {
+            kind,
+            index,
+            t_s,
+            odometer_m: speed.odometer_m,
+            speed_mps: speed.speed_mps,
+            gap_frames: None,
+            leaf_fractions: &self.fractions,
+            states: &self.states,
+            reason: None,
+            fail_safe: self.fail_safe,
+            fail_safe_changed: changed,
+        }
+    }
+
+    /// In proportional mode, turns the decider's open transitions into duties and plans a duty
+    /// change for every open nozzle whose leaf fraction moved by a step.
+    fn plan_duties(&mut self, position_m: f64) {
+        let Some(p) = self.config.proportional else {
+            return;
+        };
+        let duty = |f: f64| ((p.duty(f) * 20.0).round() / 20.0).clamp(0.05, 1.0) as f32;
+        let planned = self.plan.len();
+        for t in &mut self.plan {
+            if t.value > 0.0 {
+                t.value = duty(self.fractions[t.nozzle]);
+                self.duty[t.nozzle] = t.value;
+            }
+        }
+        for i in 0..self.fractions.len() {
+            if !self.decider.is_above_threshold(i) || self.plan[..planned].iter().any(|t| t.nozzle == i) {
+                continue;
+            }
+            let d = duty(self.fractions[i]);
+            if d != self.duty[i] {
+                self.duty[i] = d;
+                self.plan.push(Transition {
+                    nozzle: i,
+                    from_m: position_m,
+                    value: d,
+                });
+            }
+        }
     }
 
     /// The ring slot of the frame `back` frames before the newest, if it was filled.
@@ -490,11 +749,25 @@ impl Controller {
         })
     }
 
-    /// Runs the loop to the end of `frames`, calling `on_step` after every frame.
+    /// Runs the loop to the end of `frames`, calling `on_step` after every step: each frame,
+    /// each skipped frame and each valve tick between frames, in time order.
     pub fn run(
         &mut self,
         frames: &mut dyn FrameSource,
         speed: &mut dyn SpeedSource,
+        on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
+    ) -> Result<(), LoopError> {
+        self.run_paced(frames, speed, &mut |_| {}, on_step)
+    }
+
+    /// [`Controller::run`], calling `pace(t_s)` before each step at stream time `t_s`: a
+    /// pacer that sleeps until then plays a file as a camera delivers it, and applies the valve
+    /// ticks at their time (the frame is read ahead, processed at its time).
+    pub fn run_paced(
+        &mut self,
+        frames: &mut dyn FrameSource,
+        speed: &mut dyn SpeedSource,
+        pace: &mut dyn FnMut(f64),
         on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
     ) -> Result<(), LoopError> {
         loop {
@@ -502,8 +775,32 @@ impl Controller {
             let frame = match frames.next_frame() {
                 Ok(Some(frame)) => frame,
                 Ok(None) => return Ok(()),
-                Err(source) => return Err(LoopError::Frame { after, source }),
+                Err(source) => {
+                    let Some(bad) = source.downcast_ref::<BadFrame>() else {
+                        return Err(LoopError::Frame { after, source });
+                    };
+                    let sample = match bad.t_s {
+                        Some(t) if self.actuated_s.is_none_or(|p| t > p) => {
+                            self.ticks_until(t, speed, pace, on_step)?;
+                            pace(t);
+                            Some(speed.at(t).map_err(|source| LoopError::Speed {
+                                frame: bad.index,
+                                t_s: t,
+                                source,
+                            })?)
+                        }
+                        _ => None,
+                    };
+                    let step = self.skip(bad, sample)?;
+                    let index = step.index;
+                    on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
+                    continue;
+                }
             };
+            if frame.t_s.is_finite() {
+                self.ticks_until(frame.t_s, speed, pace, on_step)?;
+            }
+            pace(frame.t_s);
             let sample = speed.at(frame.t_s).map_err(|source| LoopError::Speed {
                 frame: frame.index,
                 t_s: frame.t_s,
@@ -514,12 +811,46 @@ impl Controller {
             on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
         }
     }
+
+    /// The valve ticks after the last step and before `t_s`.
+    fn ticks_until(
+        &mut self,
+        t_s: f64,
+        speed: &mut dyn SpeedSource,
+        pace: &mut dyn FnMut(f64),
+        on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
+    ) -> Result<(), LoopError> {
+        let (Some(mut t), tick_s) = (self.actuated_s, self.config.tick_s) else {
+            return Ok(());
+        };
+        if tick_s <= 0.0 {
+            return Ok(());
+        }
+        // At most one second of ticks per gap: a stream that pauses longer does not flood.
+        let limit = (1.0 / tick_s).ceil() as usize;
+        for _ in 0..limit {
+            t += tick_s;
+            if t >= t_s - 0.25 * tick_s {
+                break;
+            }
+            pace(t);
+            let index = self.last_seen.unwrap_or(0);
+            let sample = speed.at(t).map_err(|source| LoopError::Speed {
+                frame: index,
+                t_s: t,
+                source,
+            })?;
+            let step = self.tick(t, sample)?;
+            on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::source::ConstantSpeed;
+    use crate::source::{ConstantSpeed, TrajectoryPoint, TrajectorySpeed};
     use crate::zones::RowSpan;
 
     /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
@@ -535,6 +866,12 @@ mod tests {
         rgb: Vec<u8>,
         /// Upper half canopy only when the camera is past this odometer, metres.
         canopy_from_m: f64,
+        /// Upper half canopy only before this odometer, metres.
+        canopy_to_m: f64,
+        /// Positions along the row instead of `speed_mps · t`, if given.
+        trajectory: Option<TrajectorySpeed>,
+        /// Frames delivered as [`BadFrame`]s.
+        bad: std::ops::Range<u64>,
     }
 
     const F_PX: f64 = 200.0;
@@ -567,6 +904,9 @@ mod tests {
                 next: 0,
                 rgb: vec![0; width * height * 3],
                 canopy_from_m: f64::NEG_INFINITY,
+                canopy_to_m: f64::INFINITY,
+                trajectory: None,
+                bad: 0..0,
             }
         }
 
@@ -590,9 +930,20 @@ mod tests {
             let k = self.next;
             self.next += 1;
             let t_s = k as f64 / self.fps;
-            let x_m = self.speed_mps * t_s;
+            if self.bad.contains(&k) {
+                return Err(Box::new(BadFrame {
+                    index: k,
+                    t_s: Some(t_s),
+                    reason: format!("frame{k}.png is corrupt"),
+                }));
+            }
+            let x_m = match &mut self.trajectory {
+                Some(t) => t.at(t_s)?.odometer_m,
+                None => self.speed_mps * t_s,
+            };
+            let canopy = (self.canopy_from_m..self.canopy_to_m).contains(&x_m);
             for y in 0..self.height {
-                let upper = y < self.height / 2 && x_m >= self.canopy_from_m;
+                let upper = y < self.height / 2 && canopy;
                 let z = if upper { NEAR_M } else { FAR_M };
                 for x in 0..self.width {
                     // Mirrored pinhole, so that content moves rightward as the camera moves
@@ -637,12 +988,28 @@ mod tests {
         c
     }
 
+    /// The states at every frame.
     fn run(wall: &mut Wall, config: ControllerConfig, speed: f64) -> (Controller, Vec<Vec<f32>>) {
+        let (c, steps) = run_steps(wall, config, speed);
+        let log = steps
+            .into_iter()
+            .filter(|s| s.0 == StepKind::Frame)
+            .map(|s| s.2)
+            .collect();
+        (c, log)
+    }
+
+    /// Kind, odometer and states at every step (frames and ticks).
+    fn run_steps(
+        wall: &mut Wall,
+        config: ControllerConfig,
+        speed: f64,
+    ) -> (Controller, Vec<(StepKind, f64, Vec<f32>)>) {
         let mut c = Controller::new(config).unwrap();
         let mut speed = ConstantSpeed::new(speed, 0.0).unwrap();
         let mut log = Vec::new();
         c.run(wall, &mut speed, &mut |s| {
-            log.push(s.states.to_vec());
+            log.push((s.kind, s.odometer_m, s.states.to_vec()));
             Ok(())
         })
         .unwrap();
@@ -682,15 +1049,20 @@ mod tests {
         let config = config(&wall);
         let (offset, margin) = (config.delay.offset_m, config.decision.margin_before_m);
         let latency_m = config.delay.open_latency_s * 1.0;
-        let (_, log) = run(&mut wall, config, 1.0);
-        let first_open = log.iter().position(|s| s[3] > 0.0).expect("nozzle 4 opens");
-        // At frame k the odometer is k / 20 m; the nozzles face k / 20 − offset.
-        let wall_m = first_open as f64 / 20.0 - offset;
+        let (c, log) = run_steps(&mut wall, config, 1.0);
+        let first_open = log.iter().find(|s| s.2[3] > 0.0).expect("nozzle 4 opens");
+        // The nozzles face the odometer minus the offset. The canopy is seen at the first frame
+        // past it (5 cm apart at 1 m/s and 20 fps); the valve is commanded at the tick (5 mm
+        // apart) its latency ahead of that.
+        let wall_m = first_open.1 - offset;
         let want = 1.5 - margin - latency_m;
         assert!(
-            (wall_m - want).abs() <= 0.05 + 1e-9,
+            wall_m >= want - 0.005 - 1e-9 && wall_m <= want + 0.05 + 0.005,
             "opened at wall {wall_m} m, want ≈ {want}"
         );
+        // Ticks between frames: 10 ms apart at 5 ms, one per gap.
+        assert_eq!(c.counters().ticks, 79 * 9);
+        assert!(log.iter().any(|s| s.0 == StepKind::Tick && s.2[3] > 0.0));
     }
 
     #[test]
@@ -756,5 +1128,203 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// Speed `v(t)` integrated at 1 ms into a trajectory.
+    fn trajectory(duration_s: f64, v: impl Fn(f64) -> f64) -> Vec<TrajectoryPoint> {
+        let dt = 0.001;
+        let mut x = 0.0;
+        (0..=(duration_s / dt) as usize)
+            .map(|i| {
+                let t = i as f64 * dt;
+                let p = TrajectoryPoint {
+                    t_s: t,
+                    x_m: x,
+                    speed_mps: v(t),
+                };
+                x += 0.5 * (v(t) + v(t + dt)) * dt;
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_valves_open_and_close_where_planned_through_a_stop_and_go() {
+        // 1 m/s², up to 1 m/s, cruise, down to a stop at 2 m, 1 s standing, and away again:
+        // the nozzles (0.5 m behind) reach the canopy's start while braking and its end while
+        // accelerating.
+        let v = |t: f64| match t {
+            t if t < 1.0 => t,
+            t if t < 2.5 => 1.0,
+            t if t < 3.5 => 3.5 - t,
+            t if t < 4.5 => 0.0,
+            t if t < 5.5 => t - 4.5,
+            _ => 1.0,
+        };
+        let points = trajectory(8.0, v);
+        let truth = TrajectorySpeed::new(points.clone()).unwrap();
+        let mut wall = Wall::new(160, 0.0);
+        wall.canopy_from_m = 1.6;
+        wall.canopy_to_m = 2.2;
+        wall.trajectory = Some(truth.clone());
+        let config = config(&wall);
+        let (offset, lat_on, lat_off) = (
+            config.delay.offset_m,
+            config.delay.open_latency_s,
+            config.delay.close_latency_s,
+        );
+        let decision = config.decision;
+        let mut c = Controller::new(config).unwrap();
+        let mut speed = TrajectorySpeed::new(points).unwrap();
+        let mut steps = Vec::new();
+        c.run(&mut wall, &mut speed, &mut |s| {
+            steps.push((
+                s.kind,
+                s.t_s,
+                s.odometer_m,
+                s.leaf_fractions[3],
+                s.states[3],
+                s.gap_frames.is_some(),
+                s.leaf_fractions.to_vec(),
+            ));
+            Ok(())
+        })
+        .unwrap();
+        // Where the plan puts the edges: the same decision on the fractions of the matched
+        // frames, each transition replacing what was planned at or after it.
+        let mut decider = Decider::new(decision, 4).unwrap();
+        let mut plan: Vec<(f64, f32)> = Vec::new();
+        let mut out = Vec::new();
+        for s in steps.iter().filter(|s| s.0 == StepKind::Frame && s.5) {
+            out.clear();
+            decider.update(s.2, &s.6, &mut out).unwrap();
+            for t in out.iter().filter(|t| t.nozzle == 3) {
+                while plan.last().is_some_and(|p| p.0 >= t.from_m) {
+                    plan.pop();
+                }
+                if plan.last().map_or(0.0, |p| p.1) != t.value {
+                    plan.push((t.from_m, t.value));
+                }
+            }
+        }
+        assert_eq!(plan.len(), 2, "one open interval: {plan:?}");
+        let (plan_on, plan_off) = (plan[0].0, plan[1].0);
+        // Where the valve really opened and closed: the wall the nozzles faced a latency after
+        // the command, on the true trajectory.
+        // Where the valve really opened and closed: the wall the nozzles faced a latency after
+        // the command, on the true trajectory. Below the minimum speed (the stop) every nozzle
+        // closes; the plan resumes where it was when the sprayer moves again.
+        let mut truth = truth;
+        let edges: Vec<_> = steps
+            .windows(2)
+            .filter(|w| (w[0].4 > 0.0) != (w[1].4 > 0.0))
+            .map(|w| w[1].clone())
+            .collect();
+        let (on, off) = (&edges[0], &edges[edges.len() - 1]);
+        let opened_m = truth.at(on.1 + lat_on).unwrap().odometer_m - offset;
+        let closed_m = truth.at(off.1 + lat_off).unwrap().odometer_m - offset;
+        // Braking and accelerating at 1 m/s² between ticks 5 ms apart: within 5 mm.
+        assert!(
+            (opened_m - plan_on).abs() < 0.005,
+            "opened at {opened_m}, planned {plan_on}"
+        );
+        assert!(
+            (closed_m - plan_off).abs() < 0.005,
+            "closed at {closed_m}, planned {plan_off}"
+        );
+        // The opening fell while braking, the closing while accelerating away, and in between
+        // the nozzle closed for the stop only.
+        assert!(on.1 > 2.5 && on.1 < 3.5, "opened at t = {} s", on.1);
+        assert!(off.1 > 4.5 && off.1 < 5.5, "closed at t = {} s", off.1);
+        assert_eq!(edges.len(), 4, "{edges:?}");
+        // Speed falls below 0.1 m/s at 3.4 s and climbs above it at 4.6 s.
+        assert!(edges[1].1 >= 3.4 && edges[2].1 <= 4.61, "{edges:?}");
+    }
+
+    #[test]
+    fn more_bad_frames_in_a_row_than_allowed_engage_the_fail_safe() {
+        for fail_safe in [FailSafe::Closed, FailSafe::Open, FailSafe::Hold] {
+            let mut wall = Wall::new(80, 1.0);
+            wall.bad = 40..46;
+            let mut config = config(&wall);
+            config.fail_safe = fail_safe;
+            config.max_bad_frames = 3;
+            let mut c = Controller::new(config).unwrap();
+            let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+            let mut log = Vec::new();
+            c.run(&mut wall, &mut speed, &mut |s| {
+                log.push((
+                    s.kind,
+                    s.index,
+                    s.states.to_vec(),
+                    s.fail_safe,
+                    s.fail_safe_changed,
+                    s.reason.map(String::from),
+                ));
+                Ok(())
+            })
+            .unwrap();
+            let counters = c.counters();
+            assert_eq!(counters.bad_frames, 6);
+            assert_eq!(counters.fail_safes, 1);
+            assert_eq!(counters.frames, 74);
+            let skipped: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Skipped).collect();
+            assert_eq!(skipped.len(), 6);
+            assert_eq!(skipped[0].5.as_deref(), Some("frame40.png is corrupt"));
+            // Frames 40, 41, 42 are tolerated; the 4th in a row (43) engages it.
+            assert!(skipped[..3].iter().all(|s| s.3.is_none() && !s.4));
+            assert!(skipped[3].4 && skipped[3].3 == Some(fail_safe), "{fail_safe:?}");
+            let before = log.iter().rev().find(|s| s.1 == 39).unwrap().2.clone();
+            assert_eq!(
+                before,
+                vec![0.0, 0.0, 1.0, 1.0],
+                "the upper nozzles open before the outage"
+            );
+            let during: Vec<_> = log.iter().filter(|s| s.3.is_some()).collect();
+            assert!(!during.is_empty());
+            for s in &during {
+                let want = match fail_safe {
+                    FailSafe::Closed => vec![0.0; 4],
+                    FailSafe::Open => vec![1.0; 4],
+                    FailSafe::Hold => before.clone(),
+                };
+                assert_eq!(s.2, want, "{fail_safe:?}");
+            }
+            // The next good frame releases it.
+            let release = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 46).unwrap();
+            assert!(release.4 && release.3.is_none());
+        }
+    }
+
+    #[test]
+    fn proportional_mode_gives_duties_from_the_leaf_fraction() {
+        let mut wall = Wall::new(60, 1.0);
+        let mut cfg = config(&wall);
+        cfg.proportional = Some(Proportional::new(0.0, 100.0).unwrap());
+        let mut c = Controller::new(cfg).unwrap();
+        let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+        let mut log = Vec::new();
+        c.run(&mut wall, &mut speed, &mut |s| {
+            if s.kind == StepKind::Frame {
+                log.push((s.leaf_fractions.to_vec(), s.states.to_vec()));
+            }
+            Ok(())
+        })
+        .unwrap();
+        // The wall does not change along the row: the duty applied at the end is the one the
+        // leaf fraction gives, in 5 % steps.
+        let (fractions, states) = log.last().unwrap();
+        for (n, (&f, &d)) in fractions.iter().zip(states).enumerate() {
+            assert_eq!(d * 20.0, (d * 20.0).round(), "nozzle {}: {d}", n + 1);
+            // Between the thresholds (10 and 15 %) the hysteresis decides.
+            if f * 100.0 > 15.0 || (d > 0.0 && f * 100.0 >= 10.0) {
+                assert!((d as f64 - f).abs() <= 0.1, "nozzle {}: duty {d}, leaf {f}", n + 1);
+            } else {
+                assert_eq!(d, 0.0, "nozzle {}: leaf {f}", n + 1);
+            }
+        }
+        assert_eq!(states[0], 0.0);
+        assert!(states[1] > 0.0 && states[1] < 0.5, "{states:?}");
+        assert!(states[3] >= 0.9, "{states:?}");
     }
 }

@@ -64,7 +64,7 @@ pub mod source;
 pub mod stats;
 pub mod zones;
 
-pub use controller::{Controller, ControllerConfig, LoopCounters, LoopError, Step};
+pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use error::Error;
