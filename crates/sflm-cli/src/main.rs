@@ -21,6 +21,8 @@ mod pair;
 mod render;
 mod run;
 mod simulate;
+mod sources;
+mod sprayer;
 
 /// Command line of `sflm`.
 #[derive(Debug, Parser)]
@@ -55,7 +57,12 @@ fn main() -> ExitCode {
         Command::Pair(args) => pair::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Eval(args) => eval::run(args),
-        Command::Run(args) => run::run(args),
+        Command::Run(args) => match run::run(args) {
+            // Stopped by Ctrl-C, everything written: the shell's code for SIGINT.
+            Ok(true) => return ExitCode::from(130),
+            Ok(false) => Ok(()),
+            Err(e) => Err(e),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -53,13 +53,23 @@ fn nozzle_log_has_the_contract_header_and_one_row_per_frame() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(rows.len() as u64, summary["frames"].as_u64().unwrap());
+    // A row per frame, and a row per valve tick between frames where a state changed (same
+    // frame number, later time, different states).
+    let frames = frame_numbers(&rows);
+    assert_eq!(frames.len() as u64, summary["frames"].as_u64().unwrap());
     // 20 m at 2 m/s and 15 fps: 151 frames, frame numbers in order, states 0 or 1.
-    assert_eq!(rows.len(), 151);
-    for (k, row) in rows.iter().enumerate() {
+    assert_eq!(frames, (0..151).collect::<Vec<u64>>());
+    assert!(rows.len() > 151, "valve ticks log their changes too");
+    let mut last_t = f64::NEG_INFINITY;
+    for (i, row) in rows.iter().enumerate() {
         assert_eq!(row.len(), 8);
-        assert_eq!(row[1], k.to_string());
+        let t: f64 = row[0].parse().unwrap();
+        assert!(t > last_t, "row {i}: {row:?}");
+        last_t = t;
         assert!(row[4..].iter().all(|s| *s == "0" || *s == "1"), "{row:?}");
+        if i > 0 && row[1] == rows[i - 1][1] {
+            assert_ne!(row[4..], rows[i - 1][4..], "a tick row without a change: {row:?}");
+        }
     }
     assert_eq!(summary["per_nozzle"].as_array().unwrap().len(), 4);
     let overall = summary["overall"]["saving_by_distance"].as_f64().unwrap();
@@ -93,7 +103,21 @@ fn a_recording_plays_with_its_trajectory() {
     assert!(r.stdout.contains("recording"), "{}", r.stdout);
     let text = fs::read_to_string(&csv).unwrap();
     let frames = fs::read_dir(rec.join("frames")).unwrap().count();
-    assert_eq!(text.lines().count(), frames + 1);
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(frame_numbers(&rows).len(), frames);
+}
+
+/// The frame numbers of a nozzle log's rows, each once, in order.
+fn frame_numbers(rows: &[Vec<&str>]) -> Vec<u64> {
+    let mut frames: Vec<u64> = Vec::new();
+    for row in rows {
+        let k: u64 = row[1].parse().unwrap();
+        assert!(frames.last().is_none_or(|&last| k >= last), "{row:?}");
+        if frames.last() != Some(&k) {
+            frames.push(k);
+        }
+    }
+    frames
 }
 
 /// Asserts a bad flag fails cleanly, naming the flag and the valid range.
@@ -117,5 +141,168 @@ fn bad_flags_name_the_flag_and_range() {
     assert_rejected(&["--speed", "0"], "--speed", "> 0 and <= 10");
     let r = run(&["run", "--input", "/nonexistent/recording"]);
     assert_eq!(r.code, 1);
-    assert!(r.stderr.starts_with("error: opening the recording"), "{}", r.stderr);
+    assert!(
+        r.stderr.starts_with("error: --input /nonexistent/recording: no such"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
+    let dir = TempDir::new().unwrap();
+    let csv = dir.path().join("nozzles.csv");
+    let report = dir.path().join("report");
+    // The default pass, paced at its frame rate: 10 s of stream, interrupted after about 2.
+    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
+        .args(["run", "--realtime", "--nozzles-out"])
+        .arg(&csv)
+        .arg("--report")
+        .arg(&report)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the log has rows (the scene is generated first), then interrupt.
+    let start = std::time::Instant::now();
+    while fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 5 {
+        assert!(start.elapsed().as_secs() < 60, "no rows after 60 s");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // The log is flushed at least every second while the run goes on.
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted: stopped cleanly"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("overall saving"), "{stdout}");
+    // Every row whole, the report written and saying so.
+    let text = fs::read_to_string(&csv).unwrap();
+    assert!(text.ends_with('\n'));
+    assert!(text.lines().all(|l| l.split(',').count() == 14), "{text}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["interrupted"], true);
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(frames > 0 && frames < 151, "{frames} frames");
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(frame_numbers(&rows).len() as u64, frames);
+    // Paced: no more stream time than wall time went by (the valve ticks up to the next frame
+    // run unpaced once Ctrl-C is seen: at most one frame interval, 1/15 s).
+    let stream_s = summary["total_s"].as_f64().unwrap();
+    assert!(
+        stream_s <= summary["wall_time_s"].as_f64().unwrap() + 1.0 / 15.0,
+        "{summary}"
+    );
+    assert!(report.join("events.log").is_file());
+}
+
+#[test]
+fn a_config_file_sets_the_run_and_flags_override_it() {
+    let dir = TempDir::new().unwrap();
+    let config = dir.path().join("sprayer.toml");
+    fs::write(
+        &config,
+        "[nozzles]\ncount = 4\noffset_m = 0.8\n[decision]\nthreshold_pct = 30\n[safety]\nfail_safe = \"open\"\n",
+    )
+    .unwrap();
+    let report = dir.path().join("r");
+    let cfg = config.to_str().unwrap();
+    let r = run(&["run", "--config", cfg, "--report", report.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("4 nozzles, threshold 30 %"), "{}", r.stdout);
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["nozzle_offset_m"], 0.8);
+    assert_eq!(summary["fail_safe"], "open");
+    let r = run(&[
+        "run",
+        "--config",
+        cfg,
+        "--nozzles",
+        "6",
+        "--fail-safe",
+        "hold",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("6 nozzles, threshold 30 %"), "{}", r.stdout);
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["fail_safe"], "hold");
+}
+
+#[test]
+fn a_bad_config_file_names_the_file_the_key_and_the_range() {
+    let dir = TempDir::new().unwrap();
+    let config = dir.path().join("sprayer.toml");
+    for (text, want) in [
+        (
+            "[decision]\nthreshold_pct = 120\n",
+            "invalid decision.threshold_pct = 120",
+        ),
+        ("[nozzles]\ncont = 4\n", "cont"),
+        ("[safety\n", "invalid config"),
+    ] {
+        fs::write(&config, text).unwrap();
+        let r = run(&["run", "--config", config.to_str().unwrap()]);
+        assert_eq!(r.code, 1, "{text}");
+        assert!(r.stderr.contains(want), "{text}: {}", r.stderr);
+        assert!(r.stderr.contains("sprayer.toml"), "{text}: {}", r.stderr);
+    }
+    let r = run(&["run", "--config", "/nonexistent/sprayer.toml"]);
+    assert_eq!(r.code, 1);
+    assert!(
+        r.stderr.contains("cannot read the config /nonexistent/sprayer.toml"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
+fn missing_frames_of_a_recording_are_skipped_and_counted() {
+    let dir = TempDir::new().unwrap();
+    let rec = dir.path().join("rec");
+    let r = run(&[
+        "simulate",
+        "--out",
+        rec.to_str().unwrap(),
+        "--length",
+        "3",
+        "--speed",
+        "1.5",
+        "--no-sensors",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    // Frame 10 deleted, frames 20 to 25 corrupt: 6 in a row engage the fail-safe.
+    fs::remove_file(rec.join("frames/00010.png")).unwrap();
+    for k in 20..26 {
+        fs::write(rec.join(format!("frames/{k:05}.png")), b"not a png").unwrap();
+    }
+    let report = dir.path().join("r");
+    let r = run(&[
+        "run",
+        "--input",
+        rec.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("warning: frame 10 skipped"), "{}", r.stderr);
+    assert!(r.stderr.contains("warning: frame 22 skipped"), "{}", r.stderr);
+    assert!(r.stderr.contains("fail-safe engaged"), "{}", r.stderr);
+    assert!(r.stderr.contains("fail-safe released at frame 26"), "{}", r.stderr);
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames_skipped"], 7);
+    assert_eq!(summary["fail_safes"], 1);
+    let events = fs::read_to_string(report.join("events.log")).unwrap();
+    assert_eq!(events.lines().filter(|l| l.contains("skipped")).count(), 7, "{events}");
 }

@@ -49,6 +49,18 @@ pub trait FrameSource {
     fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError>;
 }
 
+impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        (**self).next_frame()
+    }
+}
+
+impl<S: FrameSource + ?Sized> FrameSource for &mut S {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        (**self).next_frame()
+    }
+}
+
 /// Speed and distance travelled at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpeedSample {

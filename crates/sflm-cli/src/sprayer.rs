@@ -1,0 +1,408 @@
+//! The sprayer configuration file (`sflm run --config sprayer.toml`): every parameter of the
+//! run in one documented TOML file, `examples/sprayer.toml`. Flags override the file; the file
+//! overrides the defaults (and what a recording's `meta.json` says).
+//!
+//! Unknown sections and keys are refused (a typo must not fall back to a default silently), and
+//! every value is checked against its range; errors name the file, the key, the value and the
+//! valid range.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::Deserialize;
+use sflm_control::FailSafe;
+use sflm_core::Direction;
+
+/// The whole file; every key is optional.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SprayerFile {
+    /// `[camera]`.
+    #[serde(default)]
+    pub camera: CameraSection,
+    /// `[row]`.
+    #[serde(default)]
+    pub row: RowSection,
+    /// `[nozzles]`.
+    #[serde(default)]
+    pub nozzles: NozzleSection,
+    /// `[decision]`.
+    #[serde(default)]
+    pub decision: DecisionSection,
+    /// `[proportional]`.
+    #[serde(default)]
+    pub proportional: ProportionalSection,
+    /// `[matcher]`.
+    #[serde(default)]
+    pub matcher: MatcherSection,
+    /// `[safety]`.
+    #[serde(default)]
+    pub safety: SafetySection,
+    /// `[speed]`.
+    #[serde(default)]
+    pub speed: SpeedSection,
+}
+
+/// `[camera]`: the camera and how it is mounted.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSection {
+    /// Frames per second.
+    pub fps: Option<f64>,
+    /// Focal length, pixels of the sensor.
+    pub focal_px: Option<f64>,
+    /// Horizontal field of view of the sensor, degrees (instead of `focal_px`).
+    pub hfov_deg: Option<f64>,
+    /// `leftward` or `rightward`: how the scene moves across the image driving forwards.
+    pub direction: Option<String>,
+    /// `cw` or `ccw`: the camera lies on its side; frames are turned a quarter turn this way.
+    pub portrait: Option<String>,
+    /// Height of the camera above the ground, metres.
+    pub height_m: Option<f64>,
+}
+
+/// `[row]`: the row being sprayed.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RowSection {
+    /// Distance from the camera to the canopy wall, metres (maps nozzle heights to rows).
+    pub wall_distance_m: Option<f64>,
+    /// `"MIN..MAX"` metres from the camera, or `"auto"`.
+    pub canopy: Option<String>,
+    /// Bottom of the sprayed height, metres above the ground.
+    pub canopy_bottom_m: Option<f64>,
+    /// Top of the sprayed height, metres above the ground.
+    pub canopy_top_m: Option<f64>,
+}
+
+/// `[nozzles]`: the boom.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NozzleSection {
+    /// Number of nozzles.
+    pub count: Option<usize>,
+    /// Distance from the camera's line of sight back to the nozzles, metres.
+    pub offset_m: Option<f64>,
+    /// Valve opening latency, seconds.
+    pub open_latency_s: Option<f64>,
+    /// Valve closing latency, seconds.
+    pub close_latency_s: Option<f64>,
+    /// Explicit image rows per nozzle, `[[top_px, bottom_px], …]` from nozzle 1 (the lowest).
+    pub rows: Option<Vec<[f64; 2]>>,
+}
+
+/// `[decision]`: when a nozzle opens.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DecisionSection {
+    /// Open above this leaf percentage.
+    pub threshold_pct: Option<f64>,
+    /// Close this many points below the threshold.
+    pub hysteresis_pct: Option<f64>,
+    /// Shortest open interval, metres of wall.
+    pub min_on_m: Option<f64>,
+    /// Shortest closed gap, metres of wall.
+    pub min_off_m: Option<f64>,
+    /// Open this far before the canopy, metres.
+    pub margin_before_m: Option<f64>,
+    /// Close this far after the canopy, metres.
+    pub margin_after_m: Option<f64>,
+}
+
+/// `[proportional]`: PWM valves.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProportionalSection {
+    /// Duty from the leaf fraction instead of on/off.
+    pub enabled: Option<bool>,
+    /// Leaf percentage giving duty 0.
+    pub zero_pct: Option<f64>,
+    /// Leaf percentage giving duty 1.
+    pub full_pct: Option<f64>,
+}
+
+/// `[matcher]`: the depth engine.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MatcherSection {
+    /// Width of the centred band, pixels.
+    pub band_width_px: Option<usize>,
+    /// AND the canopy map with an excess-green mask.
+    pub green_mask: Option<bool>,
+}
+
+/// `[safety]`: what happens when things go wrong.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// Below this speed every nozzle closes, m/s.
+    pub min_speed_mps: Option<f64>,
+    /// More unusable frames in a row than this engage the fail-safe.
+    pub max_bad_frames: Option<u32>,
+    /// `closed`, `open` or `hold`.
+    pub fail_safe: Option<String>,
+    /// Valve tick interval between frames, seconds (0: none).
+    pub tick_s: Option<f64>,
+}
+
+/// `[speed]`.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedSection {
+    /// A constant speed, m/s.
+    pub speed_mps: Option<f64>,
+}
+
+/// Portrait mounting: which way the frames are turned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rotation {
+    /// A quarter turn clockwise.
+    Cw,
+    /// A quarter turn counter-clockwise.
+    Ccw,
+}
+
+impl std::str::FromStr for Rotation {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim() {
+            "cw" => Ok(Rotation::Cw),
+            "ccw" => Ok(Rotation::Ccw),
+            _ => Err(format!("invalid portrait rotation {s:?} (expected cw or ccw)")),
+        }
+    }
+}
+
+/// The canopy band: fixed, or found from the shifts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CanopyBand {
+    /// `MIN..MAX` metres from the camera.
+    Fixed(f64, f64),
+    /// Found from the distribution of shifts and tracked.
+    Auto,
+}
+
+/// `MIN..MAX` metres (`0 < MIN < MAX <= 100`) or `auto`.
+pub fn parse_canopy(s: &str) -> Result<CanopyBand, String> {
+    if s.trim() == "auto" {
+        return Ok(CanopyBand::Auto);
+    }
+    let bad =
+        || format!("invalid canopy band {s:?} (expected auto or MIN..MAX metres, 0 < MIN < MAX <= 100, e.g. 0.8..1.6)");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(a.is_finite() && b.is_finite() && a > 0.0 && a < b && b <= 100.0) {
+        return Err(bad());
+    }
+    Ok(CanopyBand::Fixed(a, b))
+}
+
+/// A numeric range check naming the key.
+fn range(file: &Path, key: &str, value: f64, min: f64, max: f64) -> Result<()> {
+    if !(value.is_finite() && value >= min && value <= max) {
+        bail!(
+            "invalid {key} = {value} in {} (expected {min} ..= {max})",
+            file.display()
+        );
+    }
+    Ok(())
+}
+
+fn opt(file: &Path, key: &str, value: Option<f64>, min: f64, max: f64) -> Result<()> {
+    value.map_or(Ok(()), |v| range(file, key, v, min, max))
+}
+
+impl SprayerFile {
+    /// Reads, parses and checks `path`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read the config {}", path.display()))?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and checks `text`, read from `path` (for messages).
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        let file: SprayerFile = toml::from_str(text)
+            .map_err(|e| anyhow::anyhow!("invalid config {}: {}", path.display(), e.to_string().trim()))?;
+        file.validate(path)?;
+        Ok(file)
+    }
+
+    /// Checks every value against its range.
+    pub fn validate(&self, p: &Path) -> Result<()> {
+        let c = &self.camera;
+        opt(p, "camera.fps", c.fps, 0.1, 1000.0)?;
+        opt(p, "camera.focal_px", c.focal_px, 1.0, 1.0e6)?;
+        opt(p, "camera.hfov_deg", c.hfov_deg, 1.0, 179.0)?;
+        if c.focal_px.is_some() && c.hfov_deg.is_some() {
+            bail!("{}: give camera.focal_px or camera.hfov_deg, not both", p.display());
+        }
+        if let Some(d) = &c.direction {
+            d.parse::<Direction>().map_err(|_| {
+                anyhow::anyhow!(
+                    "invalid camera.direction = {d:?} in {} (expected leftward or rightward)",
+                    p.display()
+                )
+            })?;
+        }
+        if let Some(r) = &c.portrait {
+            r.parse::<Rotation>().map_err(|_| {
+                anyhow::anyhow!(
+                    "invalid camera.portrait = {r:?} in {} (expected cw or ccw)",
+                    p.display()
+                )
+            })?;
+        }
+        opt(p, "camera.height_m", c.height_m, 0.0, 20.0)?;
+        let r = &self.row;
+        opt(p, "row.wall_distance_m", r.wall_distance_m, 0.05, 100.0)?;
+        if let Some(s) = &r.canopy {
+            parse_canopy(s).map_err(|e| anyhow::anyhow!("row.canopy in {}: {e}", p.display()))?;
+        }
+        opt(p, "row.canopy_bottom_m", r.canopy_bottom_m, 0.0, 20.0)?;
+        opt(p, "row.canopy_top_m", r.canopy_top_m, 0.0, 20.0)?;
+        if let (Some(b), Some(t)) = (r.canopy_bottom_m, r.canopy_top_m)
+            && b >= t
+        {
+            bail!(
+                "invalid row.canopy_bottom_m = {b} and row.canopy_top_m = {t} in {} (expected bottom < top)",
+                p.display()
+            );
+        }
+        let n = &self.nozzles;
+        opt(
+            p,
+            "nozzles.count",
+            n.count.map(|v| v as f64),
+            1.0,
+            sflm_control::MAX_NOZZLES as f64,
+        )?;
+        opt(p, "nozzles.offset_m", n.offset_m, 0.0, 100.0)?;
+        opt(p, "nozzles.open_latency_s", n.open_latency_s, 0.0, 10.0)?;
+        opt(p, "nozzles.close_latency_s", n.close_latency_s, 0.0, 10.0)?;
+        if let Some(rows) = &n.rows {
+            range(
+                p,
+                "nozzles.rows (count)",
+                rows.len() as f64,
+                1.0,
+                sflm_control::MAX_NOZZLES as f64,
+            )?;
+            if let Some(count) = n.count
+                && count != rows.len()
+            {
+                bail!(
+                    "{}: nozzles.count = {count} but nozzles.rows lists {} nozzles",
+                    p.display(),
+                    rows.len()
+                );
+            }
+            for (i, [top, bottom]) in rows.iter().enumerate() {
+                if !(top.is_finite() && bottom.is_finite() && top < bottom && *top >= 0.0) {
+                    bail!(
+                        "invalid nozzles.rows[{i}] = [{top}, {bottom}] in {} (expected [top_px, bottom_px], 0 <= top < bottom)",
+                        p.display()
+                    );
+                }
+            }
+        }
+        let d = &self.decision;
+        opt(p, "decision.threshold_pct", d.threshold_pct, 0.0, 100.0)?;
+        opt(p, "decision.hysteresis_pct", d.hysteresis_pct, 0.0, 100.0)?;
+        opt(p, "decision.min_on_m", d.min_on_m, 0.0, 100.0)?;
+        opt(p, "decision.min_off_m", d.min_off_m, 0.0, 100.0)?;
+        opt(p, "decision.margin_before_m", d.margin_before_m, 0.0, 100.0)?;
+        opt(p, "decision.margin_after_m", d.margin_after_m, 0.0, 100.0)?;
+        let q = &self.proportional;
+        opt(p, "proportional.zero_pct", q.zero_pct, 0.0, 100.0)?;
+        opt(p, "proportional.full_pct", q.full_pct, 0.0, 100.0)?;
+        if let (Some(z), Some(f)) = (q.zero_pct, q.full_pct)
+            && z >= f
+        {
+            bail!(
+                "invalid proportional.zero_pct = {z} and proportional.full_pct = {f} in {} (expected zero < full)",
+                p.display()
+            );
+        }
+        opt(
+            p,
+            "matcher.band_width_px",
+            self.matcher.band_width_px.map(|v| v as f64),
+            16.0,
+            16384.0,
+        )?;
+        let s = &self.safety;
+        opt(p, "safety.min_speed_mps", s.min_speed_mps, 0.0, 100.0)?;
+        opt(p, "safety.max_bad_frames", s.max_bad_frames.map(f64::from), 0.0, 1000.0)?;
+        if let Some(f) = &s.fail_safe {
+            f.parse::<FailSafe>().map_err(|_| {
+                anyhow::anyhow!(
+                    "invalid safety.fail_safe = {f:?} in {} (expected closed, open or hold)",
+                    p.display()
+                )
+            })?;
+        }
+        if let Some(t) = s.tick_s
+            && t != 0.0
+        {
+            range(p, "safety.tick_s", t, 0.0005, 1.0)?;
+        }
+        opt(p, "speed.speed_mps", self.speed.speed_mps, 0.0, 10.0)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<SprayerFile> {
+        SprayerFile::parse(text, Path::new("sprayer.toml"))
+    }
+
+    #[test]
+    fn the_example_file_parses_and_sets_every_section() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/sprayer.toml");
+        let f = SprayerFile::load(&path).unwrap();
+        assert_eq!(f.camera.fps, Some(15.0));
+        assert_eq!(f.nozzles.count, Some(10));
+        assert_eq!(f.row.canopy.as_deref(), Some("auto"));
+        assert_eq!(f.safety.fail_safe.as_deref(), Some("closed"));
+        assert!(f.decision.threshold_pct.is_some() && f.proportional.enabled == Some(false));
+    }
+
+    #[test]
+    fn errors_name_the_key_the_value_and_the_range() {
+        let e = parse("[camera]\nfps = 0\n").unwrap_err().to_string();
+        assert_eq!(e, "invalid camera.fps = 0 in sprayer.toml (expected 0.1 ..= 1000)");
+        let e = parse("[nozzles]\ncount = 65\n").unwrap_err().to_string();
+        assert!(e.contains("nozzles.count = 65") && e.contains("1 ..= 64"), "{e}");
+        let e = parse("[safety]\nfail_safe = \"maybe\"\n").unwrap_err().to_string();
+        assert!(
+            e.contains("safety.fail_safe") && e.contains("closed, open or hold"),
+            "{e}"
+        );
+        let e = parse("[row]\ncanopy = \"2..1\"\n").unwrap_err().to_string();
+        assert!(e.contains("row.canopy") && e.contains("MIN..MAX"), "{e}");
+        let e = parse("[camera]\nfocal_px = 500\nhfov_deg = 60\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not both"), "{e}");
+        let e = parse("[nozzles]\nrows = [[10, 5]]\n").unwrap_err().to_string();
+        assert!(e.contains("nozzles.rows[0]"), "{e}");
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_are_refused() {
+        let e = format!("{:#}", parse("[camera]\nfsp = 15\n").unwrap_err());
+        assert!(e.contains("fsp") && e.contains("sprayer.toml"), "{e}");
+        let e = format!("{:#}", parse("[camera]\nfps = \"fast\"\n").unwrap_err());
+        assert!(e.contains("fps") || e.contains("invalid type"), "{e}");
+        let e = format!("{:#}", parse("[tractor]\nspeed = 2\n").unwrap_err());
+        assert!(e.contains("tractor"), "{e}");
+    }
+}
