@@ -1,0 +1,294 @@
+//! Frames from a directory of PNG or JPEG files.
+
+use std::cmp::Ordering;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+
+use image::{ColorType, ImageDecoder, ImageReader};
+use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
+
+use crate::error::{Error, check};
+use crate::{MAX_PIXELS, MAX_SIDE_PX};
+
+/// The extensions read, compared without regard to case.
+const EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// Frames from the PNG and JPEG files of a directory, in the natural order of their names
+/// (`frame2.png` before `frame10.png`, see [`natural_cmp`]); other files and subdirectories are
+/// ignored. Frame `k` is the `k`-th file, at `t_s = k / fps`.
+///
+/// Grey, grey + alpha, RGB and RGBA images, 8 or 16 bits, are delivered as packed 8-bit RGB
+/// (alpha dropped) in one buffer reused from frame to frame. A file that cannot be read or
+/// decoded is a [`BadFrame`] naming it, and the next call goes on with the next file. A frame
+/// of another size than the first is delivered as it is: the controller refuses it.
+#[derive(Debug)]
+pub struct ImageDirSource {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    fps: f64,
+    next: usize,
+    dimensions: (usize, usize),
+    /// Frame 0 is already in `rgb` (decoded by `open` to learn the size).
+    first_decoded: bool,
+    raw: Vec<u8>,
+    rgb: Vec<u8>,
+}
+
+impl ImageDirSource {
+    /// Lists the images of `dir`, to be delivered at `fps` (`0.001 ..= 100000`), and decodes
+    /// until one succeeds to learn [`ImageDirSource::dimensions`]. Errors when `dir` is missing,
+    /// is not a directory, holds no image, or none of them decodes.
+    pub fn open(dir: impl AsRef<Path>, fps: f64) -> Result<Self, Error> {
+        check("fps", fps, 0.001, 100_000.0, "0.001 ..= 100000")?;
+        let dir = dir.as_ref().to_path_buf();
+        let io_err = |source| Error::Io {
+            what: format!("image directory {}", dir.display()),
+            source,
+        };
+        match std::fs::metadata(&dir) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(Error::DirMissing { dir }),
+            Err(e) => return Err(io_err(e)),
+            Ok(m) if !m.is_dir() => return Err(Error::NotADirectory { dir }),
+            Ok(_) => {}
+        }
+        let mut files = Vec::new();
+        for entry in std::fs::read_dir(&dir).map_err(io_err)? {
+            let path = entry.map_err(io_err)?.path();
+            let is_image = path
+                .extension()
+                .and_then(OsStr::to_str)
+                .is_some_and(|e| EXTENSIONS.iter().any(|x| x.eq_ignore_ascii_case(e)));
+            if is_image && path.is_file() {
+                files.push(path);
+            }
+        }
+        if files.is_empty() {
+            return Err(Error::NoImages { dir });
+        }
+        files.sort_by(|a, b| {
+            let (a, b) = (a.file_name().unwrap_or_default(), b.file_name().unwrap_or_default());
+            natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()).then_with(|| a.cmp(b))
+        });
+        let (mut raw, mut rgb) = (Vec::new(), Vec::new());
+        let mut first_error = None;
+        for (k, path) in files.iter().enumerate() {
+            match decode_into(path, &mut raw, &mut rgb) {
+                Ok(dimensions) => {
+                    return Ok(Self {
+                        dir,
+                        fps,
+                        next: 0,
+                        dimensions,
+                        first_decoded: k == 0,
+                        raw,
+                        rgb,
+                        files,
+                    });
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        Err(Error::NoImageDecodes {
+            dir,
+            count: files.len(),
+            first: first_error.unwrap_or_default(),
+        })
+    }
+
+    /// Width and height of the first image that decodes, pixels.
+    pub fn dimensions(&self) -> (usize, usize) {
+        self.dimensions
+    }
+
+    /// Frames per second.
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// How many images the directory held when opened.
+    pub fn frame_count(&self) -> usize {
+        self.files.len()
+    }
+
+    /// The file name of frame `k` (to write its mask under the same name).
+    pub fn name(&self, k: u64) -> Option<&OsStr> {
+        self.path(k).and_then(Path::file_name)
+    }
+
+    /// The path of frame `k`.
+    pub fn path(&self, k: u64) -> Option<&Path> {
+        usize::try_from(k)
+            .ok()
+            .and_then(|k| self.files.get(k))
+            .map(PathBuf::as_path)
+    }
+}
+
+impl FrameSource for ImageDirSource {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        let k = self.next;
+        let Some(path) = self.files.get(k) else {
+            return Ok(None);
+        };
+        self.next += 1;
+        let t_s = k as f64 / self.fps;
+        let (width_px, height_px) = if k == 0 && self.first_decoded {
+            self.dimensions
+        } else {
+            decode_into(path, &mut self.raw, &mut self.rgb).map_err(|reason| BadFrame {
+                index: k as u64,
+                t_s: Some(t_s),
+                reason,
+            })?
+        };
+        Ok(Some(FrameRef {
+            index: k as u64,
+            t_s,
+            rgb: &self.rgb[..3 * width_px * height_px],
+            width_px,
+            height_px,
+        }))
+    }
+}
+
+/// Decodes `path` to packed RGB in `rgb` (through `raw` unless it already is RGB8); the error
+/// names the file and gives the decoder's message.
+fn decode_into(path: &Path, raw: &mut Vec<u8>, rgb: &mut Vec<u8>) -> Result<(usize, usize), String> {
+    let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let reader = ImageReader::open(path)
+        .map_err(|e| fail(&e))?
+        .with_guessed_format()
+        .map_err(|e| fail(&e))?;
+    let decoder = reader.into_decoder().map_err(|e| fail(&e))?;
+    let (w, h) = decoder.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    if w == 0 || h == 0 || w > MAX_SIDE_PX || h > MAX_SIDE_PX || w * h > MAX_PIXELS {
+        return Err(fail(&format_args!(
+            "image {w}×{h} (expected sides 1 ..= {MAX_SIDE_PX}, at most {MAX_PIXELS} pixels)"
+        )));
+    }
+    let color = decoder.color_type();
+    let n = w * h;
+    if color == ColorType::Rgb8 {
+        rgb.resize(3 * n, 0);
+        decoder.read_image(rgb).map_err(|e| fail(&e))?;
+        return Ok((w, h));
+    }
+    let channels = match color {
+        ColorType::L8 | ColorType::L16 => 1,
+        ColorType::La8 | ColorType::La16 => 2,
+        ColorType::Rgb16 => 3,
+        ColorType::Rgba8 | ColorType::Rgba16 => 4,
+        other => {
+            return Err(fail(&format_args!(
+                "colour type {other:?} not read (expected 8 or 16-bit grey or RGB)"
+            )));
+        }
+    };
+    let wide = matches!(
+        color,
+        ColorType::L16 | ColorType::La16 | ColorType::Rgb16 | ColorType::Rgba16
+    );
+    raw.resize(n * channels * if wide { 2 } else { 1 }, 0);
+    decoder.read_image(raw).map_err(|e| fail(&e))?;
+    rgb.resize(3 * n, 0);
+    if wide {
+        // Samples are native-endian u16; 65535 maps to 255, rounded.
+        let narrow = |b: &[u8]| ((u32::from(u16::from_ne_bytes([b[0], b[1]])) * 255 + 32767) / 65535) as u8;
+        for (out, px) in rgb.chunks_exact_mut(3).zip(raw.chunks_exact(2 * channels)) {
+            spread(out, channels, |c| narrow(&px[2 * c..]));
+        }
+    } else {
+        for (out, px) in rgb.chunks_exact_mut(3).zip(raw.chunks_exact(channels)) {
+            spread(out, channels, |c| px[c]);
+        }
+    }
+    Ok((w, h))
+}
+
+/// One RGB pixel from a pixel of `channels` samples: grey is copied to all three, alpha dropped.
+#[inline]
+fn spread(out: &mut [u8], channels: usize, sample: impl Fn(usize) -> u8) {
+    if channels < 3 {
+        out.fill(sample(0));
+    } else {
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = sample(c);
+        }
+    }
+}
+
+/// Natural order of names: runs of ASCII digits compare as numbers (`frame2` < `frame10`),
+/// everything else byte by byte. Names equal but for leading zeros (`f01`, `f1`) fall back to
+/// byte order, so the order is total.
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    let (x, y) = (a.as_bytes(), b.as_bytes());
+    let (mut i, mut j) = (0, 0);
+    while i < x.len() && j < y.len() {
+        if x[i].is_ascii_digit() && y[j].is_ascii_digit() {
+            let run = |s: &[u8], k: usize| k + s[k..].iter().take_while(|c| c.is_ascii_digit()).count();
+            let (ie, je) = (run(x, i), run(y, j));
+            let strip = |s: &[u8]| {
+                let z = s.iter().take_while(|&&c| c == b'0').count();
+                s[z..].to_vec()
+            };
+            let (p, q) = (strip(&x[i..ie]), strip(&y[j..je]));
+            let by_value = p.len().cmp(&q.len()).then_with(|| p.cmp(&q));
+            if by_value != Ordering::Equal {
+                return by_value;
+            }
+            (i, j) = (ie, je);
+        } else {
+            if x[i] != y[j] {
+                return x[i].cmp(&y[j]);
+            }
+            (i, j) = (i + 1, j + 1);
+        }
+    }
+    (x.len() - i).cmp(&(y.len() - j)).then_with(|| x.cmp(y))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order_compares_numbers_by_value() {
+        let mut names = vec![
+            "frame10.png",
+            "frame2.png",
+            "frame1.png",
+            "a.png",
+            "frame02.png",
+            "frame.png",
+            "b1",
+        ];
+        names.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(
+            names,
+            [
+                "a.png",
+                "b1",
+                "frame.png",
+                "frame1.png",
+                "frame02.png",
+                "frame2.png",
+                "frame10.png"
+            ]
+        );
+        assert_eq!(natural_cmp("x9y", "x10y"), Ordering::Less);
+        assert_eq!(natural_cmp("x10y", "x10z"), Ordering::Less);
+        assert_eq!(natural_cmp("x", "x"), Ordering::Equal);
+        assert_eq!(
+            natural_cmp("99999999999999999999999", "100000000000000000000000"),
+            Ordering::Less
+        );
+    }
+}

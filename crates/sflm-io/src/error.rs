@@ -1,0 +1,164 @@
+//! The crate's error type.
+
+use std::path::PathBuf;
+
+/// Why a source, a writer or a pacer could not be made or could not go on.
+///
+/// A frame that a source skips while its stream goes on is not one of these: it is a
+/// [`sflm_control::BadFrame`].
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// Reading or writing failed.
+    #[error("{what}: {source}")]
+    Io {
+        /// The file, directory or stream.
+        what: String,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The image directory does not exist.
+    #[error("image directory {}: does not exist", dir.display())]
+    DirMissing {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// The path given as an image directory is something else.
+    #[error("image directory {}: not a directory", dir.display())]
+    NotADirectory {
+        /// The path.
+        dir: PathBuf,
+    },
+    /// The image directory holds no PNG or JPEG file.
+    #[error("image directory {}: no image in it (expected files ending in .png, .jpg or .jpeg)", dir.display())]
+    NoImages {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// None of the images of the directory decodes.
+    #[error("image directory {}: none of its {count} images decodes (the first: {first})", dir.display())]
+    NoImageDecodes {
+        /// The directory.
+        dir: PathBuf,
+        /// How many images it holds.
+        count: usize,
+        /// Why the first one failed, naming it.
+        first: String,
+    },
+    /// A parameter is out of its range.
+    #[error("invalid {name} {value} (expected {expected})")]
+    Invalid {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The valid range.
+        expected: &'static str,
+    },
+    /// The stream does not begin with the YUV4MPEG2 signature.
+    #[error("{what}: not a YUV4MPEG2 stream (expected \"YUV4MPEG2 \" at byte 0, found {found:?})")]
+    NotY4m {
+        /// The stream.
+        what: String,
+        /// The first bytes, as text.
+        found: String,
+    },
+    /// The stream ended inside its header.
+    #[error("{what}: stream cut off in its header after {got} bytes")]
+    HeaderCutOff {
+        /// The stream.
+        what: String,
+        /// Bytes of header that arrived.
+        got: usize,
+    },
+    /// A stream or frame header line is longer than any real one.
+    #[error("{what}: header line at byte {offset} longer than {max} bytes")]
+    HeaderTooLong {
+        /// The stream.
+        what: String,
+        /// Where the line starts, bytes from the start of the stream.
+        offset: u64,
+        /// The longest line accepted.
+        max: usize,
+    },
+    /// A header tag has a value it cannot have.
+    #[error("{what}: invalid header tag {tag}{value} (expected {expected})")]
+    BadTag {
+        /// The stream.
+        what: String,
+        /// The tag letter.
+        tag: char,
+        /// Its value as written.
+        value: String,
+        /// The values accepted.
+        expected: &'static str,
+    },
+    /// A header tag this reader does not know.
+    #[error("{what}: unknown header tag {field:?} (expected one of W, H, F, I, A, C, X)")]
+    UnknownTag {
+        /// The stream.
+        what: String,
+        /// The whole field as written.
+        field: String,
+    },
+    /// A tag the header must have is missing.
+    #[error("{what}: header has no {tag} tag (it is required)")]
+    MissingTag {
+        /// The stream.
+        what: String,
+        /// The tag letter.
+        tag: char,
+    },
+    /// The frame is larger than this reader accepts.
+    #[error("{what}: frame {width_px}×{height_px} too large (expected at most {max_pixels} pixels)")]
+    TooLarge {
+        /// The stream.
+        what: String,
+        /// Width, pixels.
+        width_px: usize,
+        /// Height, pixels.
+        height_px: usize,
+        /// The most pixels accepted.
+        max_pixels: usize,
+    },
+    /// Where a frame should start there is something else.
+    #[error("{what}: bad frame marker at byte {offset} (expected \"FRAME\", found {found:?})")]
+    BadFrameMarker {
+        /// The stream.
+        what: String,
+        /// Bytes from the start of the stream.
+        offset: u64,
+        /// What was there, as text.
+        found: String,
+    },
+    /// The stream has no frame rate and none was given.
+    #[error("{what}: no frame rate (the header has no F tag; give one with set_fps)")]
+    NoFrameRate {
+        /// The stream.
+        what: String,
+    },
+    /// A frame handed to the writer is smaller than its size says.
+    #[error("{what}: frame of {got} bytes (expected {expected}: 3 × {width_px} × {height_px})")]
+    ShortFrame {
+        /// The stream.
+        what: String,
+        /// Bytes given.
+        got: usize,
+        /// Bytes needed.
+        expected: usize,
+        /// Width, pixels.
+        width_px: usize,
+        /// Height, pixels.
+        height_px: usize,
+    },
+}
+
+/// `Ok` if `value` is finite and within `lo ..= hi`.
+pub(crate) fn check(name: &'static str, value: f64, lo: f64, hi: f64, expected: &'static str) -> Result<(), Error> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::Invalid { name, value, expected })
+    }
+}
