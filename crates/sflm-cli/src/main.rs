@@ -17,6 +17,8 @@ use clap::{Parser, Subcommand};
 
 mod eval;
 mod frames;
+mod nozzle_plot;
+mod overlay;
 mod pair;
 mod render;
 mod run;

@@ -58,6 +58,13 @@ pub fn turbo(t: f32) -> [u8; 3] {
 /// like a darkened "no measurement" cell and the legend's "blue … red" holds.
 const TURBO_SPAN: (f32, f32) = (0.08, 0.95);
 
+/// The colour of `t` in `0..=1` on the part of Turbo used for measurements ([`TURBO_SPAN`]):
+/// 0 dark blue, 1 dark red, never the near-black ends (those mean "no measurement").
+pub fn turbo_measured(t: f32) -> [u8; 3] {
+    let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
+    turbo(TURBO_SPAN.0 + t * (TURBO_SPAN.1 - TURBO_SPAN.0))
+}
+
 /// Where a shift lies on the colour scale of `search`, as an argument of [`turbo`].
 fn scale(shift_px: f32, search: SearchRange) -> f32 {
     let (lo, hi) = (search.min_px() as f32, search.max_px() as f32);

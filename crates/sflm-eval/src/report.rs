@@ -287,7 +287,10 @@ pub fn save_png(image: &RgbImage, path: &Path) -> Result<(), EvalError> {
 static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 /// Registers the shipped font as plotters' `sans-serif`, once per process.
-fn ensure_font() -> Result<(), EvalError> {
+///
+/// Every plot drawn with plotters' `("sans-serif", size)` font calls this first (the binary's
+/// overlays and nozzle timeline too), so all of them use the shipped font.
+pub fn ensure_font() -> Result<(), EvalError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     if *REGISTERED.get_or_init(|| register_font("sans-serif", FontStyle::Normal, FONT).is_ok()) {
         Ok(())
