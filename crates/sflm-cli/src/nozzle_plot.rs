@@ -8,9 +8,6 @@
 //! until the next; a duty counts as that fraction of open), so the two can be checked against
 //! each other.
 
-// run.rs (being rewritten) wires this in for `--report`; until then only the tests call it.
-#![cfg_attr(not(test), allow(dead_code))]
-
 use anyhow::{Context, Result, anyhow, ensure};
 use image::RgbImage;
 use plotters::prelude::*;
@@ -119,16 +116,22 @@ impl Timeline {
         self.first.zip(self.last)
     }
 
+    // Checked against the controller's statistics in the tests.
+    #[cfg(test)]
     /// Open time and distance per nozzle, index 0 for nozzle 1.
     pub fn open(&self) -> &[NozzleStats] {
         &self.open
     }
 
+    // Checked against the controller's statistics in the tests.
+    #[cfg(test)]
     /// Duration of the pass, seconds (time going backwards not counted).
     pub fn total_s(&self) -> f64 {
         self.total_s
     }
 
+    // Checked against the controller's statistics in the tests.
+    #[cfg(test)]
     /// Distance of the pass, metres.
     pub fn total_m(&self) -> f64 {
         self.total_m

@@ -15,10 +15,6 @@
 //! centre row lies in the zone; this picture shows those cells' tiles, so what is drawn inside a
 //! zone is what its percentage was computed from, to within half a pitch at the zone's edges.
 
-// run.rs (being rewritten) wires these in for `--mask-out` and `--overlay`; until then only the
-// tests call them.
-#![cfg_attr(not(test), allow(dead_code))]
-
 use anyhow::{Context, Result, bail, ensure};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use plotters::prelude::*;
@@ -147,7 +143,7 @@ pub struct Depth<'a> {
     pub canopy: &'a CanopyMap,
     /// Focal length, pixels.
     pub focal_px: f64,
-    /// Distance travelled between the two frames of the pair, metres (see [`Baselines`]).
+    /// Distance travelled between the two frames of the pair, metres (`Step::baseline_m`).
     pub baseline_m: f64,
     /// Distances of the colour scale, metres: `near` is red, `far` blue (see [`depth_range_m`]).
     pub range_m: (f64, f64),
@@ -193,43 +189,6 @@ pub fn caption(step: &Step<'_>) -> String {
         "frame {}   t {:.2} s   {:.2} m   {:.2} m/s   {matched}",
         step.index, step.t_s, step.odometer_m, step.speed_mps
     )
-}
-
-/// The odometer of the last frames, to give the baseline of the pair a step matched
-/// (`Step::gap_frames` frames back), which the overlay's distances need.
-#[derive(Debug, Clone)]
-pub struct Baselines {
-    odometers_m: Vec<f64>,
-    pushed: usize,
-}
-
-impl Baselines {
-    /// Room for the frame and `max_gap` frames before it (`SflmProfile::max_gap`).
-    pub fn new(max_gap: usize) -> Self {
-        Self {
-            odometers_m: vec![0.0; max_gap + 1],
-            pushed: 0,
-        }
-    }
-
-    /// Records the odometer of the newest frame.
-    pub fn push(&mut self, odometer_m: f64) {
-        let cap = self.odometers_m.len();
-        self.odometers_m[self.pushed % cap] = odometer_m;
-        self.pushed += 1;
-    }
-
-    /// Distance from the frame `gap` frames before the newest to the newest, metres; `None` when
-    /// that frame is not held.
-    pub fn baseline_m(&self, gap: usize) -> Option<f64> {
-        let cap = self.odometers_m.len();
-        if gap >= cap || gap >= self.pushed {
-            return None;
-        }
-        let newest = self.odometers_m[(self.pushed - 1) % cap];
-        let older = self.odometers_m[(self.pushed - 1 - gap) % cap];
-        Some(newest - older)
-    }
 }
 
 fn scale(c: u8, g: f32) -> u8 {
@@ -714,184 +673,5 @@ mod tests {
             })
             .is_err()
         );
-    }
-
-    #[test]
-    fn baselines_are_odometer_differences_back_to_the_pair() {
-        let mut b = Baselines::new(2);
-        assert_eq!(b.baseline_m(0), None);
-        for x in [0.0, 0.1, 0.3, 0.6] {
-            b.push(x);
-        }
-        assert_eq!(b.baseline_m(0), Some(0.0));
-        assert!((b.baseline_m(1).unwrap() - 0.3).abs() < 1e-12);
-        assert!((b.baseline_m(2).unwrap() - 0.5).abs() < 1e-12);
-        assert_eq!(b.baseline_m(3), None, "only max_gap frames back are held");
-    }
-}
-
-/// Pictures of a real simulated pass, to look at: `SFLM_VIZ_SAMPLES=DIR cargo test --release -p
-/// sflm-cli render_samples -- --nocapture` writes overlays, masks and the nozzle timeline of a
-/// `june` pass (landscape and portrait) into `DIR` and prints the overlay's time per frame.
-#[cfg(test)]
-mod samples {
-    use std::path::Path;
-    use std::time::{Duration, Instant};
-
-    use sflm_control::{
-        Controller, ControllerConfig, FrameRef, FrameSource, Mount, SourceError, TrajectoryPoint, TrajectorySpeed,
-        ZoneLayout, Zones,
-    };
-    use sflm_core::CanopyThreshold;
-    use sflm_sim::{Frame, MotionProfile, Orientation, Renderer, Scene, SimConfig, TrajectorySample, image_direction};
-
-    use super::*;
-    use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
-
-    struct SimFrames {
-        scene: Scene,
-        renderer: Renderer,
-        trajectory: Vec<TrajectorySample>,
-        frame: Frame,
-        next: usize,
-    }
-
-    impl FrameSource for SimFrames {
-        fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
-            let Some(sample) = self.trajectory.get(self.next) else {
-                return Ok(None);
-            };
-            self.renderer.render(&self.scene, sample.x_m, &mut self.frame);
-            self.next += 1;
-            Ok(Some(FrameRef {
-                index: (self.next - 1) as u64,
-                t_s: sample.t_s,
-                rgb: &self.frame.rgb,
-                width_px: self.frame.width,
-                height_px: self.frame.height,
-            }))
-        }
-    }
-
-    /// Runs a `june` pass of `length_m` as `sflm run` does, drawing every frame's overlay.
-    fn pass(dir: &Path, name: &str, orientation: Orientation, length_m: f64) {
-        let mut config = SimConfig::preset("june").unwrap();
-        config.length_m = length_m;
-        config.camera.orientation = orientation;
-        config.motion = MotionProfile::Constant { speed_mps: 2.0 };
-        config.validate().unwrap();
-        let intrinsics = config.camera.intrinsics().unwrap();
-        let scene = Scene::generate(&config).unwrap();
-        let trajectory = config.motion.trajectory(
-            config.length_m,
-            config.camera.fps,
-            config.encoder.ticks_per_m,
-            config.seed,
-        );
-        let points = trajectory
-            .iter()
-            .map(|s| TrajectoryPoint {
-                t_s: s.t_s,
-                x_m: s.x_m,
-                speed_mps: s.speed_mps,
-            })
-            .collect();
-        let mut speed = TrajectorySpeed::new(points).unwrap();
-        let (near, far) = scene.canopy_band_m().unwrap();
-        let (bottom_m, top_m) = config.canopy_heights_m();
-        let mount = Mount {
-            camera_height_m: config.camera.height_m,
-            wall_distance_m: config.scene.wall_distance_m,
-        };
-        let zones = Zones::from_geometry(&intrinsics, &mount, &ZoneLayout::new(bottom_m, top_m)).unwrap();
-        let threshold = CanopyThreshold::new(near, far).unwrap();
-        let cc = ControllerConfig::new(intrinsics, image_direction(&intrinsics), threshold, zones);
-        let on_pct = cc.decision.on_pct;
-        let max_gap = cc.sflm.max_gap;
-        let mut controller = Controller::new(cc).unwrap();
-        let mut frames = SimFrames {
-            renderer: Renderer::new(intrinsics, config.camera.height_m),
-            scene,
-            trajectory,
-            frame: Frame::default(),
-            next: 0,
-        };
-        let mut baselines = Baselines::new(max_gap);
-        let mut timeline = Timeline::new(controller.zones().len());
-        let (mut drawn, mut spent) = (0u32, Duration::ZERO);
-        let (mut mask_time, mut png_time) = (Duration::ZERO, Duration::ZERO);
-        while let Some(frame) = frames.next_frame().unwrap() {
-            let (w, h, rgb) = (frame.width_px, frame.height_px, frame.rgb.to_vec());
-            let sample = sflm_control::SpeedSource::at(&mut speed, frame.t_s).unwrap();
-            let step = controller.process(&frame, sample).unwrap();
-            let (index, gap, odometer_m) = (step.index, step.gap_frames, step.odometer_m);
-            let (states, fractions, text) = (step.states.to_vec(), step.leaf_fractions.to_vec(), caption(&step));
-            timeline.push(step.t_s, step.odometer_m, &states);
-            baselines.push(odometer_m);
-            let depth = gap.and_then(|g| baselines.baseline_m(g)).map(|baseline_m| Depth {
-                shifts: controller.shifts(),
-                canopy: controller.canopy(),
-                focal_px: intrinsics.focal_px,
-                baseline_m,
-                range_m: depth_range_m(near, far),
-            });
-            let started = Instant::now();
-            let img = overlay_image(&OverlayInput {
-                rgb: &rgb,
-                width_px: w,
-                height_px: h,
-                depth,
-                zones: controller.zones().spans(),
-                states: &states,
-                fractions: &fractions,
-                threshold_pct: Some(on_pct),
-                caption: &text,
-            })
-            .unwrap();
-            spent += started.elapsed();
-            drawn += 1;
-            let started = Instant::now();
-            let mut png = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut png, image::ImageFormat::Png).unwrap();
-            png_time += started.elapsed();
-            let started = Instant::now();
-            let mask = mask_image(controller.canopy(), w, h);
-            mask_time += started.elapsed();
-            if index % 40 == 20 {
-                img.save(dir.join(format!("{name}-overlay-{index:04}.png"))).unwrap();
-                mask.save(dir.join(format!("{name}-mask-{index:04}.png"))).unwrap();
-            }
-        }
-        eprintln!(
-            "{name}: {drawn} frames, overlay {:.2} ms per frame (its PNG encoding {:.2} ms), mask {:.2} ms",
-            spent.as_secs_f64() * 1e3 / drawn as f64,
-            png_time.as_secs_f64() * 1e3 / drawn as f64,
-            mask_time.as_secs_f64() * 1e3 / drawn as f64
-        );
-        let stats = controller.stats();
-        for (n, (a, b)) in timeline.open().iter().zip(stats.nozzles()).enumerate() {
-            assert!((a.open_m - b.open_m).abs() < 1e-9, "nozzle {}", n + 1);
-        }
-        let lanes: usize = (0..timeline.nozzles()).map(|n| timeline.lane(n).len()).sum();
-        eprintln!("{name}: {lanes} changes stored over {drawn} frames");
-        timeline_plot(&timeline, Axis::Distance, 900, 480)
-            .unwrap()
-            .save(dir.join(format!("{name}-nozzles.png")))
-            .unwrap();
-        timeline_plot(&timeline, Axis::Time, 640, 400)
-            .unwrap()
-            .save(dir.join(format!("{name}-nozzles-time.png")))
-            .unwrap();
-    }
-
-    #[test]
-    fn render_samples_when_asked() {
-        let Some(dir) = std::env::var_os("SFLM_VIZ_SAMPLES") else {
-            return;
-        };
-        let dir = Path::new(&dir);
-        std::fs::create_dir_all(dir).unwrap();
-        pass(dir, "landscape", Orientation::Landscape, 20.0);
-        pass(dir, "portrait", Orientation::Portrait, 6.0);
     }
 }

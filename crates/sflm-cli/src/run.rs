@@ -27,6 +27,10 @@ use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
 use sflm_eval::Recording;
 use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction};
 
+use sflm_io::{Colorspace, FrameRate, ImageDirSource, Y4mSource, Y4mWriter};
+
+use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
+use crate::overlay::{Depth, OverlayInput, caption, depth_range_m, mask_image, overlay_image};
 use crate::sources::{RecordingFrames, Rotated, SimFrames, Stoppable};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 
@@ -34,7 +38,9 @@ use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// What to play: `sim` (the default: a simulated `june` pass, 20 m at 2 m/s, 15 fps,
-    /// rendered in memory) or a recording directory (`sflm simulate --out DIR`).
+    /// rendered in memory), a recording directory (`sflm simulate --out DIR`), a directory of
+    /// PNG/JPEG frames (in natural name order, needs --fps), a `.y4m` file, or `-` for Y4M on
+    /// standard input (`ffmpeg -i field.mp4 -f yuv4mpegpipe - | sflm run --input - …`).
     #[arg(long, value_name = "SOURCE")]
     pub input: Option<String>,
     /// Every parameter in one TOML file (see `examples/sprayer.toml`); flags override it.
@@ -65,6 +71,27 @@ pub struct RunArgs {
     /// Frames per second (0.1 ..= 1000): of the simulated pass, or of footage.
     #[arg(long, value_parser = parse_fps)]
     pub fps: Option<f64>,
+    /// Focal length of the camera's sensor, pixels (1 ..= 1e6), for footage.
+    #[arg(long, value_parser = parse_focal, value_name = "PX", conflicts_with = "hfov_deg")]
+    pub focal_px: Option<f64>,
+    /// Horizontal field of view of the camera's sensor, degrees (1 ..= 179), for footage.
+    #[arg(long, value_parser = parse_hfov, value_name = "DEG")]
+    pub hfov_deg: Option<f64>,
+    /// How the scene moves across the image driving forwards, for footage: leftward or
+    /// rightward [default: rightward].
+    #[arg(long)]
+    pub direction: Option<Direction>,
+    /// The camera lies on its side: turn each frame a quarter turn, cw or ccw, so that the
+    /// canopy's height runs down the image.
+    #[arg(long, value_name = "cw|ccw")]
+    pub portrait: Option<Rotation>,
+    /// Height of the camera above the ground, metres (0 ..= 20): with --wall-distance, maps the
+    /// nozzles' heights to image rows.
+    #[arg(long, value_parser = parse_height, value_name = "M")]
+    pub camera_height: Option<f64>,
+    /// Distance from the camera to the canopy wall, metres (0.05 ..= 100).
+    #[arg(long, value_parser = parse_wall, value_name = "M")]
+    pub wall_distance: Option<f64>,
     /// Distance from the camera's line of sight back to the nozzles, metres (0 ..= 100)
     /// [default: 0.5].
     #[arg(long, value_parser = parse_offset, value_name = "M")]
@@ -83,8 +110,17 @@ pub struct RunArgs {
     /// a row per frame, and per valve tick between frames where a state changed.
     #[arg(long, value_name = "FILE")]
     pub nozzles_out: Option<PathBuf>,
-    /// Write `summary.json` (per-nozzle and overall savings, counters, latency) and
-    /// `events.log` into this directory.
+    /// Write each frame's canopy mask into this directory: an 8-bit PNG of the frame's size
+    /// and name, 255 canopy, 0 no canopy, 128 not analysed.
+    #[arg(long, value_name = "DIR")]
+    pub mask_out: Option<PathBuf>,
+    /// Draw each frame with its depth map, canopy map, nozzle zones and states (paper Figs.
+    /// 15–16): a directory of PNGs, or a `.y4m` file (4:2:0).
+    #[arg(long, value_name = "DIR|FILE.y4m")]
+    pub overlay: Option<PathBuf>,
+    /// Write `summary.json` (per-nozzle and overall savings, counters, latency), `events.log`
+    /// and the nozzle timelines `nozzles.png` (by distance) and `nozzles_time.png` (paper Figs.
+    /// 17–18) into this directory.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
     /// Print no live line and no end table, only warnings and errors.
@@ -125,6 +161,22 @@ fn parse_offset(s: &str) -> Result<f64, String> {
     parse_f64_in(s, "nozzle offset", 0.0, 100.0, " m")
 }
 
+fn parse_focal(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "focal length", 1.0, 1.0e6, " px")
+}
+
+fn parse_hfov(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "field of view", 1.0, 179.0, " degrees")
+}
+
+fn parse_height(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "camera height", 0.0, 20.0, " m")
+}
+
+fn parse_wall(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "wall distance", 0.05, 100.0, " m")
+}
+
 fn parse_bad_frames(s: &str) -> Result<u32, String> {
     match s.trim().parse::<u32>() {
         Ok(n) if n <= 1000 => Ok(n),
@@ -143,6 +195,10 @@ struct Setup {
     mount: Option<Mount>,
     /// Canopy height range the nozzles cover, metres; `None`: the whole image height.
     heights_m: Option<(f64, f64)>,
+    /// Frame rate, for the overlay video.
+    fps: f64,
+    /// File name of each frame (image directories), for the masks and overlays.
+    names: Option<Vec<String>>,
 }
 
 /// The built-in default: `june`, 20 m at 2 m/s, 15 fps.
@@ -194,6 +250,8 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
             wall_distance_m: config.scene.wall_distance_m,
         }),
         heights_m: Some(config.canopy_heights_m()),
+        fps: config.camera.fps,
+        names: None,
     })
 }
 
@@ -225,12 +283,108 @@ fn recording(dir: &Path) -> Result<Setup> {
             wall_distance_m: meta.scene.wall_distance_m,
         }),
         heights_m: meta.truth.as_ref().map(|t| (t.canopy_bottom_m, t.canopy_top_m)),
+        fps: c.fps,
+        names: None,
         frames: Box::new(RecordingFrames {
             rec,
             next: 0,
             rgb: Vec::new(),
         }),
     })
+}
+
+/// Footage: a directory of images or a Y4M stream, with the camera from the flags or the config.
+fn footage(input: &str, args: &RunArgs, file: &SprayerFile) -> Result<Setup> {
+    let fps = args.fps.or(file.camera.fps);
+    let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource>, _, f64, _) =
+        if input == "-" || input.to_ascii_lowercase().ends_with(".y4m") {
+            let mut src: Box<dyn Y4mLike> = if input == "-" {
+                Box::new(Y4mSource::stdin().context("--input -: Y4M on standard input")?)
+            } else {
+                Box::new(Y4mSource::open(input).with_context(|| format!("--input {input}"))?)
+            };
+            if let Some(fps) = fps {
+                src.set_fps(fps).context("--fps")?;
+            }
+            let Some(fps) = src.fps() else {
+                bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
+            };
+            let dims = src.dimensions();
+            let what = if input == "-" {
+                "Y4M on standard input".to_string()
+            } else {
+                format!("Y4M {input}")
+            };
+            (what, src.into_source(), dims, fps, None)
+        } else {
+            let Some(fps) = fps else {
+                bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
+            };
+            let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
+            let names = (0..src.frame_count() as u64)
+                .map(|k| {
+                    src.name(k)
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default()
+                })
+                .collect();
+            let what = format!("images {input} ({} frames)", src.frame_count());
+            let dims = src.dimensions();
+            (what, Box::new(src), dims, fps, Some(names))
+        };
+    let intrinsics = match (
+        args.focal_px.or(file.camera.focal_px),
+        args.hfov_deg.or(file.camera.hfov_deg),
+    ) {
+        (Some(f), _) => Intrinsics::new(f, w as f64 / 2.0, h as f64 / 2.0, w, h).context("--focal-px")?,
+        (None, Some(hfov)) => Intrinsics::from_hfov(hfov, w, h).context("--hfov-deg")?,
+        (None, None) => bail!(
+            "--input {input}: footage needs the camera's focal length: give --focal-px or --hfov-deg (or camera.focal_px / camera.hfov_deg in --config)"
+        ),
+    };
+    let Some(speed) = args.speed.or(file.speed.speed_mps) else {
+        bail!("--input {input}: footage has no trajectory: give --speed M/S (or speed.speed_mps in --config)");
+    };
+    let direction = match (args.direction, file.camera.direction.as_deref()) {
+        (Some(d), _) => d,
+        (None, Some(d)) => d.parse().map_err(|e| anyhow::anyhow!("camera.direction: {e}"))?,
+        (None, None) => Direction::Rightward,
+    };
+    Ok(Setup {
+        what: format!("{what}, {fps} fps, {speed} m/s"),
+        frames,
+        speed: Box::new(ConstantSpeed::new(speed, 0.0).context("--speed")?),
+        intrinsics,
+        direction,
+        canopy: None,
+        mount: None,
+        heights_m: None,
+        fps,
+        names,
+    })
+}
+
+/// A Y4M source from a file or standard input, behind one type.
+trait Y4mLike {
+    fn set_fps(&mut self, fps: f64) -> Result<(), sflm_io::Error>;
+    fn fps(&self) -> Option<f64>;
+    fn dimensions(&self) -> (usize, usize);
+    fn into_source(self: Box<Self>) -> Box<dyn FrameSource>;
+}
+
+impl<R: std::io::Read + 'static> Y4mLike for Y4mSource<R> {
+    fn set_fps(&mut self, fps: f64) -> Result<(), sflm_io::Error> {
+        Y4mSource::set_fps(self, fps)
+    }
+    fn fps(&self) -> Option<f64> {
+        Y4mSource::fps(self)
+    }
+    fn dimensions(&self) -> (usize, usize) {
+        Y4mSource::dimensions(self)
+    }
+    fn into_source(self: Box<Self>) -> Box<dyn FrameSource> {
+        self
+    }
 }
 
 /// Everything resolved from the flags, the config file and the input.
@@ -265,6 +419,118 @@ struct Outputs {
     line: String,
     /// Processing time of each frame, from its arrival to its nozzle commands, µs.
     latencies_us: Vec<f32>,
+    /// Every state change, for the report's plots.
+    timeline: Timeline,
+    pictures: Pictures,
+}
+
+/// Where the overlay goes.
+enum OverlaySink {
+    /// A PNG per frame.
+    Dir(PathBuf),
+    /// One Y4M video, opened at the first frame (its size).
+    Y4m(PathBuf, Option<Y4mWriter<BufWriter<File>>>),
+}
+
+/// The per-frame pictures: masks and overlays.
+struct Pictures {
+    masks: Option<PathBuf>,
+    overlay: Option<OverlaySink>,
+    names: Option<Vec<String>>,
+    fps: f64,
+    focal_px: f64,
+    depth_range_m: (f64, f64),
+    threshold_pct: f64,
+    zones: Vec<RowSpan>,
+}
+
+impl Pictures {
+    /// The file name of frame `k`'s picture: the frame's own name as PNG, or `00042.png`.
+    fn name(&self, k: u64) -> String {
+        match self.names.as_ref().and_then(|n| n.get(k as usize)) {
+            Some(name) => Path::new(name).with_extension("png").to_string_lossy().into_owned(),
+            None => format!("{k:05}.png"),
+        }
+    }
+
+    fn frame(&mut self, step: &Step<'_>) -> Result<()> {
+        let Some(frame) = step.frame else {
+            return Ok(());
+        };
+        let (w, h) = (frame.width_px, frame.height_px);
+        if let Some(dir) = &self.masks {
+            let path = dir.join(self.name(step.index));
+            let mask = if step.gap_frames.is_some() {
+                mask_image(step.canopy, w, h)
+            } else {
+                // Not matched: nothing analysed.
+                image::GrayImage::from_pixel(w as u32, h as u32, image::Luma([128]))
+            };
+            mask.save(&path)
+                .with_context(|| format!("writing the mask {}", path.display()))?;
+        }
+        if self.overlay.is_none() {
+            return Ok(());
+        }
+        let depth = step.baseline_m.map(|baseline_m| Depth {
+            shifts: step.shifts,
+            canopy: step.canopy,
+            focal_px: self.focal_px,
+            baseline_m,
+            range_m: self.depth_range_m,
+        });
+        let text = caption(step);
+        let img = overlay_image(&OverlayInput {
+            rgb: frame.rgb,
+            width_px: w,
+            height_px: h,
+            depth,
+            zones: &self.zones,
+            states: step.states,
+            fractions: step.leaf_fractions,
+            threshold_pct: Some(self.threshold_pct),
+            caption: &text,
+        })?;
+        let name = self.name(step.index);
+        match self.overlay.as_mut() {
+            Some(OverlaySink::Dir(dir)) => {
+                let path = dir.join(name);
+                img.save(&path)
+                    .with_context(|| format!("writing the overlay {}", path.display()))?;
+            }
+            Some(OverlaySink::Y4m(path, writer)) => {
+                if writer.is_none() {
+                    let rate =
+                        FrameRate::from_fps(self.fps).with_context(|| format!("the overlay {}", path.display()))?;
+                    *writer = Some(
+                        Y4mWriter::create(&*path, w, h, rate, Colorspace::C420jpeg)
+                            .with_context(|| format!("creating the overlay {}", path.display()))?,
+                    );
+                }
+                if let Some(wr) = writer.as_mut() {
+                    // A frame of another size would corrupt the video: the loop refuses it first.
+                    wr.write_frame(img.as_raw())
+                        .with_context(|| format!("writing the overlay {}", path.display()))?;
+                }
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        if let Some(OverlaySink::Y4m(path, writer)) = self.overlay.as_mut()
+            && let Some(w) = writer.take()
+        {
+            let mut inner = w
+                .finish()
+                .with_context(|| format!("writing the overlay {}", path.display()))?;
+            inner
+                .flush()
+                .with_context(|| format!("writing the overlay {}", path.display()))?;
+        }
+        Ok(())
+    }
 }
 
 impl Outputs {
@@ -273,7 +539,7 @@ impl Outputs {
         Ok(BufWriter::new(file))
     }
 
-    fn new(args: &RunArgs, nozzles: usize, live: bool) -> Result<Self> {
+    fn new(args: &RunArgs, nozzles: usize, live: bool, pictures: Pictures) -> Result<Self> {
         let csv = match &args.nozzles_out {
             Some(path) => {
                 let mut w = Self::create(path)?;
@@ -304,6 +570,8 @@ impl Outputs {
             last_row: vec![f32::NAN; nozzles],
             line: String::new(),
             latencies_us: Vec::with_capacity(1 << 14),
+            timeline: Timeline::new(nozzles),
+            pictures,
         })
     }
 
@@ -319,11 +587,14 @@ impl Outputs {
         Ok(())
     }
 
-    fn step(&mut self, step: &Step<'_>) -> std::io::Result<()> {
+    fn step(&mut self, step: &Step<'_>) -> Result<()> {
+        self.timeline.push(step.t_s, step.odometer_m, step.states);
+        self.pictures.frame(step)?;
         match step.kind {
             StepKind::Skipped => {
                 let reason = step.reason.unwrap_or("unusable frame");
-                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))?;
+                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))
+                    .context("writing events.log")?;
             }
             StepKind::Frame | StepKind::Tick => {}
         }
@@ -340,7 +611,7 @@ impl Outputs {
                 ),
                 None => format!("fail-safe released at frame {}", step.index),
             };
-            self.event(step.t_s, &text)?;
+            self.event(step.t_s, &text).context("writing events.log")?;
         }
         let changed = step.states.iter().zip(&self.last_row).any(|(a, b)| a != b);
         if step.kind != StepKind::Tick || changed {
@@ -354,7 +625,7 @@ impl Outputs {
                 for &s in step.states {
                     let _ = write!(self.line, ",{s}");
                 }
-                writeln!(w, "{}", self.line)?;
+                writeln!(w, "{}", self.line).context("writing the nozzle log")?;
             }
             self.last_row.copy_from_slice(step.states);
         }
@@ -377,7 +648,7 @@ impl Outputs {
             eprint!("{}", self.line);
         }
         if self.last_flush.elapsed() >= Duration::from_secs(1) {
-            self.flush()?;
+            self.flush().context("writing the logs")?;
         }
         Ok(())
     }
@@ -403,7 +674,7 @@ impl Outputs {
             w.flush().with_context(|| format!("writing {}", path.display()))?;
         }
         let _ = self.nozzles;
-        Ok(())
+        self.pictures.finish()
     }
 }
 
@@ -427,26 +698,30 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     let speed_flag = args.speed.or(file.speed.speed_mps);
     let fps = args.fps.or(file.camera.fps);
     let input = args.input.as_deref().unwrap_or("sim");
+    let path = Path::new(input);
     let mut setup = match input {
         "sim" => simulated(speed_flag, fps)?,
-        path => {
-            let dir = Path::new(path);
-            if dir.join("meta.json").is_file() {
-                recording(dir)?
-            } else if dir.is_dir() {
-                bail!(
-                    "--input {path}: the directory holds no meta.json, so it is not a recording (`sflm simulate --out DIR`)"
-                );
-            } else {
-                bail!("--input {path}: no such recording directory (expected sim or a recording directory)");
+        _ if path.join("meta.json").is_file() => {
+            let mut setup = recording(path)?;
+            if let Some(v) = speed_flag {
+                setup.speed = Box::new(ConstantSpeed::new(v, 0.0).context("--speed")?);
             }
+            setup
         }
+        _ if input == "-" || path.is_dir() || (path.is_file() && input.to_ascii_lowercase().ends_with(".y4m")) => {
+            footage(input, args, &file)?
+        }
+        _ if path.exists() => bail!(
+            "--input {input}: not a recording, an image directory or a .y4m file (expected sim, a directory, FILE.y4m or -)"
+        ),
+        _ => bail!("--input {input}: no such file or directory (expected sim, a directory, FILE.y4m or -)"),
     };
-    if let (Some(v), true) = (speed_flag, input != "sim") {
-        setup.speed = Box::new(ConstantSpeed::new(v, 0.0).context("--speed")?);
-    }
-    if let Some(rotation) = file.camera.portrait.as_deref() {
-        let rotation: Rotation = rotation.parse().map_err(anyhow::Error::msg)?;
+    let rotation = match (args.portrait, file.camera.portrait.as_deref()) {
+        (Some(r), _) => Some(r),
+        (None, Some(r)) => Some(r.parse::<Rotation>().map_err(anyhow::Error::msg)?),
+        (None, None) => None,
+    };
+    if let Some(rotation) = rotation {
         let frames = std::mem::replace(&mut setup.frames, Box::new(Empty));
         setup.frames = Box::new(Rotated {
             inner: frames,
@@ -518,10 +793,32 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     }
     let mut controller = Controller::new(config).context("controller configuration")?;
 
+    for dir in [&args.mask_out, &args.overlay].into_iter().flatten() {
+        if dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m")) {
+            continue;
+        }
+        fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let pictures = Pictures {
+        masks: args.mask_out.clone(),
+        overlay: args.overlay.as_ref().map(|p| {
+            if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m")) {
+                OverlaySink::Y4m(p.clone(), None)
+            } else {
+                OverlaySink::Dir(p.clone())
+            }
+        }),
+        names: setup.names.take(),
+        fps: setup.fps,
+        focal_px: setup.intrinsics.focal_px,
+        depth_range_m: depth_range_m(canopy_m.0, canopy_m.1),
+        threshold_pct: settings.threshold_pct,
+        zones: controller.zones().spans().to_vec(),
+    };
     install_ctrl_c();
     let live = std::io::stderr().is_terminal() && !args.quiet;
-    let mut out = Outputs::new(args, nozzles, live)?;
-    let mut sink_error: Option<std::io::Error> = None;
+    let mut out = Outputs::new(args, nozzles, live, pictures)?;
+    let mut sink_error: Option<anyhow::Error> = None;
     // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
     let arrived = std::cell::Cell::new(Instant::now());
     let clock = Instant::now();
@@ -547,7 +844,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         }
         if let Err(e) = out.step(step) {
             sink_error.get_or_insert(e);
-            return Err("writing the nozzle log failed".into());
+            return Err("an output failed".into());
         }
         Ok(())
     };
@@ -559,7 +856,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     let interrupted = STOP.load(Ordering::SeqCst);
     out.finish()?;
     if let Some(e) = sink_error {
-        return Err(e).context("writing the nozzle log");
+        return Err(e);
     }
     // A source error still leaves the logs and the report written, then reports the error.
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -582,6 +879,14 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     }
     if let Some(dir) = &args.report {
         report.write(dir)?;
+        for (axis, name) in [(Axis::Distance, "nozzles.png"), (Axis::Time, "nozzles_time.png")] {
+            let path = dir.join(name);
+            if out.timeline.span().is_some() {
+                timeline_plot(&out.timeline, axis, 900, 480)
+                    .and_then(|img| img.save(&path).map_err(anyhow::Error::from))
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
     }
     result.context("running the controller")?;
     if interrupted {

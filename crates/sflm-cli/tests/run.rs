@@ -306,3 +306,275 @@ fn missing_frames_of_a_recording_are_skipped_and_counted() {
     let events = fs::read_to_string(report.join("events.log")).unwrap();
     assert_eq!(events.lines().filter(|l| l.contains("skipped")).count(), 7, "{events}");
 }
+
+/// A short recording (`sflm simulate`), and its camera's focal length and canopy band.
+fn recording(dir: &std::path::Path, length_m: &str) -> (std::path::PathBuf, f64, String) {
+    let rec = dir.join("rec");
+    let r = run(&[
+        "simulate",
+        "--out",
+        rec.to_str().unwrap(),
+        "--length",
+        length_m,
+        "--speed",
+        "1.5",
+        "--no-sensors",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(rec.join("meta.json")).unwrap()).unwrap();
+    let focal = meta["camera"]["focal_px"].as_f64().unwrap();
+    let band = format!(
+        "{}..{}",
+        meta["scene"]["canopy_min_m"].as_f64().unwrap(),
+        meta["scene"]["canopy_max_m"].as_f64().unwrap()
+    );
+    (rec, focal, band)
+}
+
+/// The recording's frames as one Y4M stream (4:4:4).
+fn y4m_of(rec: &std::path::Path) -> Vec<u8> {
+    let mut paths: Vec<_> = fs::read_dir(rec.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    paths.sort();
+    let first = image::open(&paths[0]).unwrap().to_rgb8();
+    let rate = sflm_io::FrameRate::new(15, 1).unwrap();
+    let mut w = sflm_io::Y4mWriter::new(
+        Vec::new(),
+        "test".into(),
+        first.width() as usize,
+        first.height() as usize,
+        rate,
+        sflm_io::Colorspace::C444,
+    )
+    .unwrap();
+    for p in &paths {
+        w.write_frame(image::open(p).unwrap().to_rgb8().as_raw()).unwrap();
+    }
+    w.finish().unwrap()
+}
+
+#[test]
+fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "3");
+    let frames = rec.join("frames");
+    let (masks, overlays) = (dir.path().join("masks"), dir.path().join("overlays"));
+    let f = focal.to_string();
+    let args = [
+        "run",
+        "--input",
+        frames.to_str().unwrap(),
+        "--fps",
+        "15",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+        "--mask-out",
+        masks.to_str().unwrap(),
+        "--overlay",
+        overlays.to_str().unwrap(),
+    ];
+    let r = run(&args);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("images"), "{}", r.stdout);
+    let n = fs::read_dir(&frames).unwrap().count();
+    // A mask and an overlay per frame, under the frame's name, the frame's size.
+    for k in [0, n / 2, n - 1] {
+        let name = format!("{k:05}.png");
+        let frame = image::open(frames.join(&name)).unwrap();
+        let mask = image::open(masks.join(&name)).unwrap();
+        assert_eq!((mask.width(), mask.height()), (frame.width(), frame.height()));
+        let mask = mask.as_luma8().expect("8-bit grey").clone();
+        assert!(mask.pixels().all(|p| [0, 128, 255].contains(&p.0[0])));
+        if k > 0 {
+            assert!(mask.pixels().any(|p| p.0[0] == 255), "frame {k} has canopy");
+        }
+        let overlay = image::open(overlays.join(&name)).unwrap();
+        assert_eq!((overlay.width(), overlay.height()), (frame.width(), frame.height()));
+    }
+    assert_eq!(fs::read_dir(&masks).unwrap().count(), n);
+    // Footage needs its frame rate, its focal length and its speed: each missing one is named.
+    for (drop, want) in [
+        ("--fps", "needs --fps"),
+        ("--focal-px", "--focal-px or --hfov-deg"),
+        ("--speed", "give --speed"),
+    ] {
+        let i = args.iter().position(|a| *a == drop).unwrap();
+        let fewer: Vec<&str> = args
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i && *j != i + 1)
+            .map(|(_, a)| *a)
+            .collect();
+        let r = run(&fewer);
+        assert_eq!(r.code, 1, "{fewer:?}");
+        assert!(r.stderr.contains(want), "{fewer:?}: {}", r.stderr);
+    }
+}
+
+#[test]
+fn y4m_plays_from_a_file_and_from_standard_input() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "3");
+    let bytes = y4m_of(&rec);
+    let file = dir.path().join("pass.y4m");
+    fs::write(&file, &bytes).unwrap();
+    let f = focal.to_string();
+    let csv = dir.path().join("a.csv");
+    let common = ["--focal-px", &f, "--speed", "1.5", "--canopy", &band];
+    let mut args = vec![
+        "run",
+        "--input",
+        file.to_str().unwrap(),
+        "--nozzles-out",
+        csv.to_str().unwrap(),
+    ];
+    args.extend(common);
+    let r = run(&args);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let from_file = fs::read_to_string(&csv).unwrap();
+    // The same stream on standard input gives the same nozzle log.
+    let csv2 = dir.path().join("b.csv");
+    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
+    cmd.args(["run", "--input", "-", "--nozzles-out", csv2.to_str().unwrap()])
+        .args(common)
+        .write_stdin(bytes.clone());
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(fs::read_to_string(&csv2).unwrap(), from_file);
+    let n = fs::read_dir(rec.join("frames")).unwrap().count();
+    let rows: Vec<Vec<&str>> = from_file.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(frame_numbers(&rows).len(), n);
+}
+
+#[test]
+fn a_y4m_stream_cut_off_mid_frame_ends_cleanly_with_the_report() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "2");
+    let bytes = y4m_of(&rec);
+    let n = fs::read_dir(rec.join("frames")).unwrap().count();
+    // Cut in the middle of the last frame.
+    let frame_bytes = (bytes.len() - bytes.iter().position(|&b| b == b'\n').unwrap() - 1) / n;
+    let cut = &bytes[..bytes.len() - frame_bytes / 2];
+    let report = dir.path().join("r");
+    let f = focal.to_string();
+    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
+    cmd.args([
+        "run",
+        "--input",
+        "-",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+        "--report",
+    ])
+    .arg(&report)
+    .write_stdin(cut.to_vec());
+    let out = cmd.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("warning: frame {} skipped", n - 1)),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"].as_u64().unwrap() as usize, n - 1);
+    assert_eq!(summary["frames_skipped"], 1);
+    assert!(report.join("nozzles.png").is_file() && report.join("events.log").is_file());
+}
+
+#[test]
+fn a_frame_of_another_size_mid_stream_is_an_error_naming_both_sizes() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "2");
+    let frames = rec.join("frames");
+    let small = image::RgbImage::from_pixel(320, 240, image::Rgb([10, 200, 10]));
+    small.save(frames.join("00005.png")).unwrap();
+    let report = dir.path().join("r");
+    let csv = dir.path().join("n.csv");
+    let f = focal.to_string();
+    let r = run(&[
+        "run",
+        "--input",
+        frames.to_str().unwrap(),
+        "--fps",
+        "15",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+        "--report",
+        report.to_str().unwrap(),
+        "--nozzles-out",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 1);
+    assert!(
+        r.stderr.contains("frame 5 is 320×240 px, expected 640×480 px"),
+        "{}",
+        r.stderr
+    );
+    // What came before is kept.
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], 5);
+    assert!(summary["error"].as_str().unwrap().contains("320×240"));
+    assert_eq!(
+        fs::read_to_string(&csv)
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap()
+            .split(',')
+            .count(),
+        14
+    );
+}
+
+#[test]
+fn the_overlay_can_be_a_y4m_video_and_proportional_mode_logs_duties() {
+    let dir = TempDir::new().unwrap();
+    let video = dir.path().join("overlay.y4m");
+    let csv = dir.path().join("n.csv");
+    let r = run(&[
+        "run",
+        "--speed",
+        "4",
+        "--proportional",
+        "--overlay",
+        video.to_str().unwrap(),
+        "--nozzles-out",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let bytes = fs::read(&video).unwrap();
+    assert!(bytes.starts_with(b"YUV4MPEG2 W640 H480 F15:1"), "{:?}", &bytes[..40]);
+    // 20 m at 4 m/s and 15 fps: 76 frames.
+    let frames = bytes.windows(6).filter(|w| w == b"FRAME\n").count();
+    assert_eq!(frames, 76);
+    let text = fs::read_to_string(&csv).unwrap();
+    let duties: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .flat_map(|l| {
+            l.split(',')
+                .skip(4)
+                .map(|v| v.parse::<f64>().unwrap())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(duties.iter().all(|d| (0.0..=1.0).contains(d)));
+    assert!(duties.iter().any(|&d| d > 0.0 && d < 1.0), "some duty in between");
+}

@@ -260,6 +260,9 @@ pub struct Step<'a> {
     pub speed_mps: f64,
     /// The gap `n` of the pair matched at this frame, `None` when it was not matched.
     pub gap_frames: Option<usize>,
+    /// Distance travelled between the two frames of that pair, metres (the baseline of
+    /// [`Controller::shifts`]), `None` when the frame was not matched.
+    pub baseline_m: Option<f64>,
     /// Leaf fraction of each zone at the last matched frame, index 0 for nozzle 1.
     pub leaf_fractions: &'a [f64],
     /// What each nozzle applies from now on (after the delay line, the fail-safe and the
@@ -271,6 +274,12 @@ pub struct Step<'a> {
     pub fail_safe: Option<FailSafe>,
     /// The fail-safe engaged or was released at this step.
     pub fail_safe_changed: bool,
+    /// The frame ([`StepKind::Frame`]), for outputs that draw on it.
+    pub frame: Option<FrameRef<'a>>,
+    /// The shift map of the last matched frame (this frame's when `gap_frames` is set).
+    pub shifts: &'a ShiftMap,
+    /// Its canopy map.
+    pub canopy: &'a CanopyMap,
 }
 
 /// Frames the loop saw and what became of them.
@@ -479,7 +488,7 @@ impl Controller {
     }
 
     /// Processes one frame with the speed at its time.
-    pub fn process(&mut self, frame: &FrameRef<'_>, speed: SpeedSample) -> Result<Step<'_>, LoopError> {
+    pub fn process<'s>(&'s mut self, frame: &FrameRef<'s>, speed: SpeedSample) -> Result<Step<'s>, LoopError> {
         let k = frame.index;
         let control = |source| LoopError::Control { frame: Some(k), source };
         let core = |source| LoopError::Core { frame: Some(k), source };
@@ -541,6 +550,7 @@ impl Controller {
 
         let moving = speed.speed_mps >= self.config.min_speed_mps && speed.speed_mps > 0.0;
         let mut gap_frames = None;
+        let mut matched_baseline_m = None;
         if !moving {
             self.counters.below_min_speed += 1;
         } else if let Some(interval_s) = self.interval_s {
@@ -580,6 +590,7 @@ impl Controller {
                         }
                         self.counters.matched += 1;
                         gap_frames = Some(plan.gap_frames);
+                        matched_baseline_m = Some(baseline_m);
                     } else {
                         self.counters.no_pair += 1;
                     }
@@ -601,11 +612,15 @@ impl Controller {
             odometer_m: speed.odometer_m,
             speed_mps: speed.speed_mps,
             gap_frames,
+            baseline_m: matched_baseline_m,
             leaf_fractions: &self.fractions,
             states: &self.states,
             reason: None,
             fail_safe: None,
             fail_safe_changed: released,
+            frame: Some(*frame),
+            shifts: &self.shifts,
+            canopy: &self.canopy,
         })
     }
 
@@ -703,11 +718,15 @@ impl Controller {
             odometer_m: speed.odometer_m,
             speed_mps: speed.speed_mps,
             gap_frames: None,
+            baseline_m: None,
             leaf_fractions: &self.fractions,
             states: &self.states,
             reason: None,
             fail_safe: self.fail_safe,
             fail_safe_changed: changed,
+            frame: None,
+            shifts: &self.shifts,
+            canopy: &self.canopy,
         }
     }
 
