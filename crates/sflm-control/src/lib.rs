@@ -24,6 +24,8 @@
 //!   canopy, decides and delays; closes every nozzle below a minimum speed; [`LoopError`] says
 //!   why it stopped.
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
+//! * [`device`] — what the tractor's devices exchange with the loop: [`SensorMessage`]s of
+//!   [`SpeedReading`]s on a shared [`Clock`], [`NozzleSink`]s for valves, [`NoSpeed`].
 //!
 //! # Example
 //!
@@ -59,6 +61,7 @@
 pub mod controller;
 pub mod decision;
 pub mod delay;
+pub mod device;
 mod error;
 pub mod source;
 pub mod stats;
@@ -67,6 +70,7 @@ pub mod zones;
 pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
+pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, SensorEvent, SensorMessage, SpeedReading};
 pub use error::Error;
 pub use source::{
     BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint,

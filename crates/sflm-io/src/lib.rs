@@ -1,6 +1,6 @@
 //! Where `sflm run` gets its frames: a directory of images, a YUV4MPEG2 file or pipe (a camera
-//! through `ffmpeg -f yuv4mpegpipe`), optionally paced to play a recording as a camera would;
-//! and where it writes its overlay video.
+//! through `ffmpeg -f yuv4mpegpipe`); and where it writes its overlay video. (Playing a file at
+//! its frame rate, `--realtime`, is the loop's pacer: `sflm_control::Controller::run_paced`.)
 //!
 //! Every source is a [`sflm_control::FrameSource`] delivering packed 8-bit RGB in a buffer it
 //! reuses from frame to frame. A frame it cannot deliver while its stream goes on (a corrupt
@@ -16,8 +16,6 @@
 //! * [`Y4mSource`] — a YUV4MPEG2 stream from a file ([`Y4mSource::open`]), the standard input
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
-//! * [`Paced`] — delivers a source's frames at their times, on a [`Clock`] ([`SystemClock`] or a
-//!   test's).
 //! * [`Error`] — every refusal names the file or stream, the value and what was expected.
 //!
 //! # Colour
@@ -62,13 +60,11 @@
 
 mod dir;
 mod error;
-mod paced;
 pub mod y4m;
 mod yuv;
 
 pub use dir::{ImageDirSource, natural_cmp};
 pub use error::Error;
-pub use paced::{Clock, Paced, SystemClock};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};
 
 /// The longest side of a frame accepted, pixels.
