@@ -22,6 +22,9 @@
 //! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall (footprint model
 //!   in its docs), and the paper-style ground truth.
 //! * [`mod@bench`] — one pass evaluated into Table 1 rows ([`evaluate`]).
+//! * [`spray`] — spray accuracy (§4.4): the controller on a simulated pass against the truth
+//!   at each nozzle and an oracle ([`spray::run_pass`]: missed canopy, wasted spray, savings,
+//!   alignment of the valves' edges).
 //!
 //! # Example
 //!
@@ -54,6 +57,7 @@ pub mod panorama;
 pub mod recording;
 pub mod report;
 pub mod segment;
+pub mod spray;
 pub mod systems;
 
 pub use bench::{BenchOptions, PassReport, evaluate};
