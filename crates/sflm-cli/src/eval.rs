@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::Args;
 use clap::builder::PossibleValuesParser;
+use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use sflm_core::{Confidence, GreenMask};
 use sflm_eval::bench::{self, BenchOptions};
@@ -22,9 +22,25 @@ use sflm_eval::report::{self, TableRow};
 use sflm_eval::{Recording, SflmOptions};
 use sflm_sim::{MotionProfile, PRESETS, SimConfig, write_recording};
 
+// Declared here rather than in `main.rs`: `spray` is a subcommand of `eval`.
+#[path = "spray.rs"]
+pub(crate) mod spray;
+
+/// What `sflm eval` runs besides Table 1.
+#[derive(Debug, Subcommand)]
+pub enum EvalCommand {
+    /// Spray accuracy in simulation (paper §4.4): each nozzle's spray against the true leaf
+    /// fraction of its zone, beside an oracle; missed canopy, wasted spray, savings, alignment.
+    Spray(spray::SprayArgs),
+}
+
 /// Arguments of `sflm eval`.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
+    /// `sflm eval spray …`; without it, Table 1.
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
     /// Scene preset.
     #[arg(long, default_value = "lab", value_parser = PossibleValuesParser::new(PRESETS))]
     pub preset: String,
@@ -94,6 +110,9 @@ fn speed_name(v: f64) -> String {
 
 /// Runs `sflm eval`.
 pub fn run(args: &EvalArgs) -> Result<()> {
+    if let Some(EvalCommand::Spray(spray)) = &args.command {
+        return spray::run(spray);
+    }
     if args.speeds.is_empty() {
         bail!("--speeds is empty (expected at least one speed, e.g. 0.1,0.6)");
     }
