@@ -150,11 +150,9 @@ fn stop_and_go_keeps_every_valve_edge_within_one_frame_of_travel_of_the_plan() {
 }
 
 /// The target: the delay line aligned within 1 cm at the nozzle through stop-and-go.
-/// Commands are issued only at frames today (13 cm apart at 2 m/s and 15 fps), so this fails by
-/// the frame quantisation (measured on this pass: max 13.0 cm, median 6.3 cm, 40 edges); it
-/// passes once the loop steps at sub-frame ticks between frames. Run it with `--ignored`.
+/// The valves are commanded at the loop's ticks between frames (2 ms: 4 mm of travel at 2 m/s),
+/// not only at frames (13 cm apart at 2 m/s and 15 fps).
 #[test]
-#[ignore = "needs the controller's sub-frame ticks: edges land up to one frame of travel late (13.0 cm measured)"]
 fn stop_and_go_keeps_every_valve_edge_within_1cm_of_the_plan() {
     let (_, json) = spray(&[
         "--preset",

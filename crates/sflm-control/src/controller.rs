@@ -19,7 +19,7 @@
 //! (too fast for the overlap) is counted and leaves the plan as it was.
 //!
 //! **Valve ticks.** Between two frames [`Controller::run`] advances the delay line every
-//! [`ControllerConfig::tick_s`] (5 ms: 1 cm at 2 m/s) with the speed source's odometer, so a
+//! [`ControllerConfig::tick_s`] (2 ms: 4 mm at 2 m/s, 6 mm at 3 m/s) with the speed source's odometer, so a
 //! valve is commanded when its nozzle reaches the planned wall position rather than at the next
 //! frame (13 cm later at 2 m/s and 15 fps). Each tick is a [`Step`] of kind [`StepKind::Tick`].
 //! [`Controller::run_paced`] lets a pacer sleep until each step's time (`--realtime`).
@@ -210,7 +210,7 @@ impl ControllerConfig {
     /// The paper's matcher profile (§3.5: 200 px band, 16-px strips and windows, 3×3 median;
     /// 64 candidates, far edge shifting at least 16 px, frames up to 30 apart), the default
     /// decision, nozzles 0.5 m behind the camera with 50 ms valves, nozzles closed below
-    /// 0.1 m/s (a walking pace a tractor does not spray at), valve ticks every 5 ms (1 cm at
+    /// 0.1 m/s (a walking pace a tractor does not spray at), valve ticks every 2 ms (4 mm at
     /// 2 m/s), and every nozzle closed after more than 3 unusable frames in a row.
     pub fn new(intrinsics: Intrinsics, direction: Direction, canopy: CanopyThreshold, zones: Zones) -> Self {
         Self {
@@ -226,7 +226,7 @@ impl ControllerConfig {
                 close_latency_s: 0.05,
             },
             min_speed_mps: 0.1,
-            tick_s: 0.005,
+            tick_s: 0.002,
             max_bad_frames: 3,
             fail_safe: FailSafe::Closed,
             proportional: None,
@@ -1071,16 +1071,16 @@ mod tests {
         let (c, log) = run_steps(&mut wall, config, 1.0);
         let first_open = log.iter().find(|s| s.2[3] > 0.0).expect("nozzle 4 opens");
         // The nozzles face the odometer minus the offset. The canopy is seen at the first frame
-        // past it (5 cm apart at 1 m/s and 20 fps); the valve is commanded at the tick (5 mm
+        // past it (5 cm apart at 1 m/s and 20 fps); the valve is commanded at the tick (2 mm
         // apart) its latency ahead of that.
         let wall_m = first_open.1 - offset;
         let want = 1.5 - margin - latency_m;
         assert!(
-            wall_m >= want - 0.005 - 1e-9 && wall_m <= want + 0.05 + 0.005,
+            wall_m >= want - 0.002 - 1e-9 && wall_m <= want + 0.05 + 0.002,
             "opened at wall {wall_m} m, want ≈ {want}"
         );
-        // Ticks between frames: 10 ms apart at 5 ms, one per gap.
-        assert_eq!(c.counters().ticks, 79 * 9);
+        // Ticks between frames 50 ms apart, every 2 ms: 24 per gap.
+        assert_eq!(c.counters().ticks, 79 * 24);
         assert!(log.iter().any(|s| s.0 == StepKind::Tick && s.2[3] > 0.0));
     }
 
@@ -1242,13 +1242,13 @@ mod tests {
         let (on, off) = (&edges[0], &edges[edges.len() - 1]);
         let opened_m = truth.at(on.1 + lat_on).unwrap().odometer_m - offset;
         let closed_m = truth.at(off.1 + lat_off).unwrap().odometer_m - offset;
-        // Braking and accelerating at 1 m/s² between ticks 5 ms apart: within 5 mm.
+        // Braking and accelerating at 1 m/s² between ticks 2 ms apart: within 2 mm.
         assert!(
-            (opened_m - plan_on).abs() < 0.005,
+            (opened_m - plan_on).abs() < 0.002,
             "opened at {opened_m}, planned {plan_on}"
         );
         assert!(
-            (closed_m - plan_off).abs() < 0.005,
+            (closed_m - plan_off).abs() < 0.002,
             "closed at {closed_m}, planned {plan_off}"
         );
         // The opening fell while braking, the closing while accelerating away, and in between
