@@ -24,6 +24,9 @@
 //!   canopy, decides and delays; closes every nozzle below a minimum speed; [`LoopError`] says
 //!   why it stopped.
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
+//! * [`CanopyTracker`] — `--canopy auto`: the canopy's distance band from the distribution of
+//!   one frame's shifts (the nearest strong mode), followed slowly along the row
+//!   ([`AutoCanopyConfig`]).
 //!
 //! # Example
 //!
@@ -56,6 +59,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod auto_canopy;
 pub mod controller;
 pub mod decision;
 pub mod delay;
@@ -64,6 +68,7 @@ pub mod source;
 pub mod stats;
 pub mod zones;
 
+pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
 pub use controller::{Controller, ControllerConfig, LoopCounters, LoopError, Step};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
