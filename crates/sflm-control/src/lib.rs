@@ -26,6 +26,9 @@
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
 //! * [`device`] — what the tractor's devices exchange with the loop: [`SensorMessage`]s of
 //!   [`SpeedReading`]s on a shared [`Clock`], [`NozzleSink`]s for valves, [`NoSpeed`].
+//! * [`CanopyTracker`] — `--canopy auto`: the canopy's distance band from the distribution of
+//!   one frame's shifts (the nearest strong mode), followed slowly along the row
+//!   ([`AutoCanopyConfig`]).
 //!
 //! # Example
 //!
@@ -58,6 +61,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod auto_canopy;
 pub mod controller;
 pub mod decision;
 pub mod delay;
@@ -67,6 +71,7 @@ pub mod source;
 pub mod stats;
 pub mod zones;
 
+pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
 pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
