@@ -20,8 +20,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
-    ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, Proportional, RowSpan, SourceError,
-    SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones,
+    AutoCanopyConfig, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, Proportional, RowSpan,
+    SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones,
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
 use sflm_eval::Recording;
@@ -387,6 +387,9 @@ impl<R: std::io::Read + 'static> Y4mLike for Y4mSource<R> {
     }
 }
 
+/// The wall distance `--canopy auto` starts from when nothing gives it, metres.
+const DEFAULT_WALL_M: f64 = 1.2;
+
 /// Everything resolved from the flags, the config file and the input.
 struct Settings {
     nozzles: usize,
@@ -742,20 +745,32 @@ pub fn run(args: &RunArgs) -> Result<bool> {
             Some(band) => band,
             None => match setup.canopy {
                 Some((a, b)) => CanopyBand::Fixed(a, b),
-                None => bail!("no canopy band: give --canopy MIN..MAX (metres) or row.canopy in --config"),
+                None => bail!(
+                    "no canopy band: give --canopy MIN..MAX (metres) or --canopy auto (or row.canopy in --config)"
+                ),
             },
         },
         green_mask: args.green_mask || file.matcher.green_mask.unwrap_or(false),
     };
+    // `auto` starts from 0.6 ..= 1.6 × the wall distance (the search range must hold the
+    // canopy's shifts for the tracker to see them) and follows what it finds.
+    let wall_m = args
+        .wall_distance
+        .or(file.row.wall_distance_m)
+        .or(setup.mount.map(|m| m.wall_distance_m))
+        .unwrap_or(DEFAULT_WALL_M);
     let canopy_m = match settings.canopy {
         CanopyBand::Fixed(a, b) => (a, b),
-        CanopyBand::Auto => bail!("--canopy auto is not available in this build"),
+        CanopyBand::Auto => (0.6 * wall_m, 1.6 * wall_m),
     };
     let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1)
         .with_context(|| format!("invalid canopy band {}..{} m (--canopy)", canopy_m.0, canopy_m.1))?;
     let nozzles = settings.nozzles;
     let zones = zones(&setup, &file, nozzles)?;
     let mut config = ControllerConfig::new(setup.intrinsics, setup.direction, canopy, zones);
+    if settings.canopy == CanopyBand::Auto {
+        config.auto_canopy = Some(AutoCanopyConfig::default());
+    }
     let d = &file.decision;
     config.decision.on_pct = settings.threshold_pct;
     config.decision.off_pct = (settings.threshold_pct - d.hysteresis_pct.unwrap_or(5.0)).max(0.0);
@@ -868,6 +883,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         nozzles,
         threshold_pct: settings.threshold_pct,
         canopy_m,
+        auto_canopy: settings.canopy == CanopyBand::Auto,
         green_mask: settings.green_mask,
         elapsed_s,
         latency_us: latency,
@@ -988,6 +1004,7 @@ struct Report<'a> {
     nozzles: usize,
     threshold_pct: f64,
     canopy_m: (f64, f64),
+    auto_canopy: bool,
     green_mask: bool,
     elapsed_s: f64,
     latency_us: Option<(f32, f32, f32)>,
@@ -996,6 +1013,19 @@ struct Report<'a> {
 }
 
 impl Report<'_> {
+    /// The band used: fixed, or what `auto` found at the end.
+    fn canopy_text(&self) -> String {
+        let b = self.controller.canopy_band();
+        match (self.auto_canopy, self.controller.canopy_tracked()) {
+            (false, _) => format!("{:.2}..{:.2} m", self.canopy_m.0, self.canopy_m.1),
+            (true, true) => format!("auto, tracked at {:.2}..{:.2} m at the end", b.near_m, b.far_m),
+            (true, false) => format!(
+                "auto, never found (stayed at the start band {:.2}..{:.2} m)",
+                self.canopy_m.0, self.canopy_m.1
+            ),
+        }
+    }
+
     fn text(&self) -> String {
         let stats = self.controller.stats();
         let counters = self.controller.counters();
@@ -1004,7 +1034,7 @@ impl Report<'_> {
         let _ = writeln!(
             out,
             "{} frames ({} matched, {} below the minimum speed, {} unpaired, {} too fast for the overlap, {} skipped), \
-             {:.2} m in {:.2} s, {} nozzles, threshold {} %, canopy {:.2}..{:.2} m; {:.2} s wall time",
+             {:.2} m in {:.2} s, {} nozzles, threshold {} %, canopy {}; {:.2} s wall time",
             counters.frames,
             counters.matched,
             counters.below_min_speed,
@@ -1015,8 +1045,7 @@ impl Report<'_> {
             stats.total_s(),
             self.nozzles,
             self.threshold_pct,
-            self.canopy_m.0,
-            self.canopy_m.1,
+            self.canopy_text(),
             self.elapsed_s
         );
         if counters.fail_safes > 0 {
@@ -1081,8 +1110,10 @@ impl Report<'_> {
             "late_transitions": self.controller.late_transitions(),
             "nozzles": self.nozzles,
             "threshold_pct": self.threshold_pct,
-            "canopy_min_m": self.canopy_m.0,
-            "canopy_max_m": self.canopy_m.1,
+            "canopy_min_m": self.controller.canopy_band().near_m,
+            "canopy_max_m": self.controller.canopy_band().far_m,
+            "canopy_auto": self.auto_canopy,
+            "canopy_tracked": self.controller.canopy_tracked(),
             "green_mask": self.green_mask,
             "proportional": config.proportional.is_some(),
             "fail_safe": config.fail_safe.as_str(),

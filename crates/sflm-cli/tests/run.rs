@@ -578,3 +578,58 @@ fn the_overlay_can_be_a_y4m_video_and_proportional_mode_logs_duties() {
     assert!(duties.iter().all(|d| (0.0..=1.0).contains(d)));
     assert!(duties.iter().any(|&d| d > 0.0 && d < 1.0), "some duty in between");
 }
+
+#[test]
+fn canopy_auto_finds_the_band_of_a_recording_and_of_footage() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "6");
+    let (near, far): (f64, f64) = {
+        let (a, b) = band.split_once("..").unwrap();
+        (a.parse().unwrap(), b.parse().unwrap())
+    };
+    let report = dir.path().join("r");
+    let summary = |args: &[&str]| -> serde_json::Value {
+        let r = run(args);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        assert!(r.stdout.contains("canopy auto, tracked at"), "{}", r.stdout);
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap()
+    };
+    let within = |s: &serde_json::Value| {
+        assert_eq!(s["canopy_tracked"], true, "{s}");
+        let (n, f) = (s["canopy_min_m"].as_f64().unwrap(), s["canopy_max_m"].as_f64().unwrap());
+        assert!(
+            (n - near).abs() <= 0.1 * near && (f - far).abs() <= 0.1 * far,
+            "{n}..{f} against {near}..{far}"
+        );
+    };
+    let r = report.to_str().unwrap();
+    within(&summary(&[
+        "run",
+        "--input",
+        rec.to_str().unwrap(),
+        "--canopy",
+        "auto",
+        "--report",
+        r,
+    ]));
+    // Footage: no meta.json, the wall distance roughly known (1.5 m in the simulation).
+    let frames = rec.join("frames");
+    let f = focal.to_string();
+    within(&summary(&[
+        "run",
+        "--input",
+        frames.to_str().unwrap(),
+        "--fps",
+        "15",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        "auto",
+        "--wall-distance",
+        "1.4",
+        "--report",
+        r,
+    ]));
+}

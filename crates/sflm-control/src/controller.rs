@@ -41,6 +41,7 @@ use sflm_core::{
 };
 use thiserror::Error;
 
+use crate::auto_canopy::{AutoCanopyConfig, CanopyTracker};
 use crate::decision::{Decider, DecisionConfig, Proportional, Transition};
 use crate::delay::{DelayConfig, DelayLine};
 use crate::error::{Error, check};
@@ -142,8 +143,13 @@ pub struct ControllerConfig {
     pub intrinsics: Intrinsics,
     /// Image motion of the static scene from an older frame to a newer one, travelling forwards.
     pub direction: Direction,
-    /// The canopy's distance band, metres from the camera.
+    /// The canopy's distance band, metres from the camera; with
+    /// [`ControllerConfig::auto_canopy`], the band to start from until the tracker is confident
+    /// (make it generous: the tracker sees only the shifts the search range holds).
     pub canopy: CanopyThreshold,
+    /// `--canopy auto`: find the band from the shifts of each matched frame and follow it
+    /// slowly ([`CanopyTracker`]); `None` keeps [`ControllerConfig::canopy`].
+    pub auto_canopy: Option<AutoCanopyConfig>,
     /// Each nozzle's image rows.
     pub zones: Zones,
     /// How SfLM runs: matcher sizes, band, refinements, frame pairing, invalid cells, green mask
@@ -217,6 +223,7 @@ impl ControllerConfig {
             intrinsics,
             direction,
             canopy,
+            auto_canopy: None,
             zones,
             sflm: SflmProfile::paper(),
             decision: DecisionConfig::default(),
@@ -343,6 +350,10 @@ pub struct Controller {
     last_seen: Option<u64>,
     fail_safe: Option<FailSafe>,
     reason: String,
+    /// The canopy band in force (tracked with `auto_canopy`).
+    band: CanopyThreshold,
+    tracker: Option<CanopyTracker>,
+    room_px: usize,
 }
 
 fn reverse(d: Direction) -> Direction {
@@ -400,6 +411,11 @@ impl Controller {
             sflm_core::Error::InsufficientOverlap { .. } => Ok(()),
             e => Err(core(e)),
         })?;
+        let tracker = config
+            .auto_canopy
+            .map(CanopyTracker::new)
+            .transpose()
+            .map_err(control)?;
         let decider = Decider::new(config.decision, nozzles).map_err(control)?;
         let delay = DelayLine::new(config.delay, nozzles).map_err(control)?;
         let ring = (0..=config.sflm.max_gap)
@@ -448,6 +464,9 @@ impl Controller {
             last_seen: None,
             fail_safe: None,
             reason: String::with_capacity(256),
+            band: config.canopy,
+            tracker,
+            room_px,
             config,
         })
     }
@@ -475,6 +494,17 @@ impl Controller {
     /// The canopy map of the last matched frame.
     pub fn canopy(&self) -> &CanopyMap {
         &self.canopy
+    }
+
+    /// The canopy band in force, metres: [`ControllerConfig::canopy`], or the tracked band
+    /// with [`ControllerConfig::auto_canopy`] once the tracker is confident.
+    pub fn canopy_band(&self) -> CanopyThreshold {
+        self.band
+    }
+
+    /// True once `--canopy auto`'s tracker gives the band.
+    pub fn canopy_tracked(&self) -> bool {
+        self.tracker.as_ref().is_some_and(|t| t.current().is_some())
     }
 
     /// The shift map of the last matched frame (on that frame, shifts towards the older one).
@@ -564,13 +594,14 @@ impl Controller {
                         self.matcher.set_search(plan.search);
                         self.matcher.match_pair(&a, &b, &mut self.shifts).map_err(core)?;
                         let focal_px = self.config.intrinsics.focal_px;
-                        self.canopy.update(
-                            &self.shifts,
-                            focal_px,
-                            baseline_m,
-                            self.config.canopy,
-                            self.config.sflm.policy,
-                        );
+                        if let Some(t) = &mut self.tracker
+                            && let Some(band) = t.update(&self.shifts, focal_px, baseline_m)
+                        {
+                            self.band = band;
+                            self.planner = self.config.sflm.planner(focal_px, band, self.room_px);
+                        }
+                        self.canopy
+                            .update(&self.shifts, focal_px, baseline_m, self.band, self.config.sflm.policy);
                         if let Some(mask) = &self.config.sflm.green {
                             mask.cells(frame.rgb, w, h, self.canopy.geometry(), &mut self.green)
                                 .map_err(core)?;
@@ -1345,5 +1376,33 @@ mod tests {
         assert_eq!(states[0], 0.0);
         assert!(states[1] > 0.0 && states[1] < 0.5, "{states:?}");
         assert!(states[3] >= 0.9, "{states:?}");
+    }
+
+    #[test]
+    fn auto_canopy_finds_the_near_plane_and_the_same_nozzles_open() {
+        let mut wall = Wall::new(80, 1.0);
+        let mut cfg = config(&wall);
+        cfg.decision.on_pct = 50.0;
+        cfg.decision.off_pct = 40.0;
+        // A generous start around the near plane at 1 m (the far one is at 4 m).
+        cfg.canopy = CanopyThreshold::new(0.6, 1.6).unwrap();
+        cfg.auto_canopy = Some(AutoCanopyConfig::default());
+        let mut c = Controller::new(cfg).unwrap();
+        assert!(!c.canopy_tracked());
+        let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+        let mut last = Vec::new();
+        c.run(&mut wall, &mut speed, &mut |s| {
+            last = s.states.to_vec();
+            Ok(())
+        })
+        .unwrap();
+        assert!(c.canopy_tracked());
+        let band = c.canopy_band();
+        assert!(band.near_m < NEAR_M && band.far_m > NEAR_M, "{band:?}");
+        assert!(
+            band.near_m > 0.6 && band.far_m < 1.6,
+            "narrower than the start: {band:?}"
+        );
+        assert_eq!(last, vec![0.0, 0.0, 1.0, 1.0]);
     }
 }
