@@ -354,6 +354,8 @@ pub struct Controller {
     band: CanopyThreshold,
     tracker: Option<CanopyTracker>,
     room_px: usize,
+    /// Columns `c0..c1` converted to luma.
+    luma_cols: (usize, usize),
 }
 
 fn reverse(d: Direction) -> Direction {
@@ -389,6 +391,12 @@ impl Controller {
             ..MatchConfig::default()
         };
         let room_px = SearchPlanner::room_px(&band, w, direction).map_err(core)?;
+        let (x0, x1) = band.resolve(w).map_err(core)?;
+        // The older frame is read at x − d (leftward) or x + d (rightward), d <= room_px.
+        let luma_cols = match direction {
+            Direction::Leftward => (x0 - room_px.min(x0), x1),
+            Direction::Rightward => (x0, (x1 + room_px).min(w)),
+        };
         let match_config = MatchConfig {
             search: SearchRange::new(0, room_px.clamp(1, 63)).map_err(core)?,
             ..match_config
@@ -467,6 +475,7 @@ impl Controller {
             band: config.canopy,
             tracker,
             room_px,
+            luma_cols,
             config,
         })
     }
@@ -571,9 +580,14 @@ impl Controller {
         let cap = self.ring.len();
         let head = self.pushed % cap;
         let slot = &mut self.ring[head];
-        for (y, p) in slot.luma.iter_mut().zip(frame.rgb.chunks_exact(3)) {
-            // Rec. 601 luma, as the evaluation's panorama computes it.
-            *y = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
+        // Only the columns a match reads: the band, and the room beside it on the side the
+        // older frame is searched (the other columns stay 0 and are never read).
+        let (c0, c1) = self.luma_cols;
+        for (row, rgb) in slot.luma.chunks_exact_mut(w).zip(frame.rgb.chunks_exact(3 * w)) {
+            for (y, p) in row[c0..c1].iter_mut().zip(rgb[3 * c0..3 * c1].chunks_exact(3)) {
+                // Rec. 601 luma, as the evaluation's panorama computes it.
+                *y = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
+            }
         }
         slot.odometer_m = speed.odometer_m;
         self.pushed += 1;
