@@ -81,6 +81,56 @@ impl GreenMask {
             });
         }
         out.clear();
+        // The pitch around a centre, in whole pixels, clipped to the frame.
+        let span = |c: f32, pitch: f32, len: usize| {
+            let lo = (c - pitch / 2.0).round().max(0.0) as usize;
+            let hi = ((c + pitch / 2.0).round().max(0.0) as usize).min(len);
+            (lo.min(hi), hi)
+        };
+        if grid.cols > MAX_COLS {
+            return self.cells_by_cell(rgb, width, height, grid, out);
+        }
+        // Row by row over each row of cells: every frame row is read once, left to right,
+        // into per-column counts (the frame arrives cold in cache; cell by cell it was read in
+        // 12-byte pieces).
+        let mut xs = [(0usize, 0usize); MAX_COLS];
+        for (col, x) in xs[..grid.cols].iter_mut().enumerate() {
+            *x = span(grid.centre(col, 0).0, grid.pitch_x_px, width);
+        }
+        let mut counts = [0u32; MAX_COLS];
+        let t = self.min_excess_green;
+        for row in 0..grid.rows {
+            let (y0, y1) = span(grid.centre(0, row).1, grid.pitch_y_px, height);
+            let counts = &mut counts[..grid.cols];
+            counts.fill(0);
+            for y in y0..y1 {
+                let line = &rgb[y * width * 3..(y + 1) * width * 3];
+                for (n, &(x0, x1)) in counts.iter_mut().zip(&xs[..grid.cols]) {
+                    *n += line[x0 * 3..x1 * 3]
+                        .chunks_exact(3)
+                        .map(|p| (2 * p[1] as i32 - p[0] as i32 - p[2] as i32 >= t) as u32)
+                        .sum::<u32>();
+                }
+            }
+            for (&n, &(x0, x1)) in counts.iter().zip(&xs[..grid.cols]) {
+                let total = (x1 - x0) * (y1 - y0);
+                out.push(total > 0 && n as f32 >= self.min_fraction * total as f32);
+            }
+        }
+        Ok(())
+    }
+
+    /// [`GreenMask::cells`] cell by cell, the specification (and the path for grids wider than
+    /// [`MAX_COLS`]); `rgb` is checked by the caller.
+    fn cells_by_cell(
+        &self,
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        grid: &GridGeometry,
+        out: &mut Vec<bool>,
+    ) -> Result<(), Error> {
+        out.clear();
         for row in 0..grid.rows {
             for col in 0..grid.cols {
                 let (cx, cy) = grid.centre(col, row);
@@ -104,6 +154,9 @@ impl GreenMask {
         Ok(())
     }
 }
+
+/// Widest grid the row-by-row path of [`GreenMask::cells`] takes, cells.
+const MAX_COLS: usize = 2048;
 
 #[cfg(test)]
 mod tests {
@@ -147,5 +200,41 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn row_by_row_equals_cell_by_cell(
+            seed in 0u64..1_000_000,
+            (w, h) in (8usize..80, 8usize..60),
+            pitch in proptest::prop_oneof![proptest::prelude::Just(4.0f32), proptest::prelude::Just(10.0f32), 3.0f32..12.0],
+            first in 0.0f32..8.0,
+            t in -40i32..60,
+        ) {
+            let mut v = seed;
+            let rgb: Vec<u8> = (0..w * h * 3)
+                .map(|_| {
+                    v = v.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (v >> 56) as u8
+                })
+                .collect();
+            let cols = ((w as f32 - first) / pitch).max(1.0) as usize;
+            let rows = ((h as f32 - first) / pitch).max(1.0) as usize;
+            let grid = GridGeometry {
+                cols,
+                rows,
+                first_x_px: first,
+                first_y_px: first,
+                pitch_x_px: pitch,
+                pitch_y_px: pitch,
+                footprint_w_px: 16.0,
+                footprint_h_px: 16.0,
+            };
+            let m = GreenMask { min_excess_green: t, min_fraction: 0.5 };
+            let (mut fast, mut spec) = (Vec::new(), Vec::new());
+            m.cells(&rgb, w, h, &grid, &mut fast).unwrap();
+            m.cells_by_cell(&rgb, w, h, &grid, &mut spec).unwrap();
+            proptest::prop_assert_eq!(fast, spec);
+        }
     }
 }
