@@ -7,12 +7,11 @@
 //! when standard error is a terminal, warnings for skipped frames and the fail-safe, and at the
 //! end each nozzle's and the whole boom's product savings against continuous spraying.
 //!
-//! Nothing recorded is lost: the nozzle log and the events log are flushed at least every
-//! second, and Ctrl-C, a truncated stream or a source error still write them and the report.
+//! Nothing recorded is lost: the nozzle log and the events log are written line by line, and Ctrl-C, a truncated stream or a source error still write them and the report.
 
 use std::fmt::Write as _;
 use std::fs::{self, File};
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, IsTerminal, LineWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -410,13 +409,12 @@ fn install_ctrl_c() {
     });
 }
 
-/// The nozzle log, the events log and the live line, flushed at least every second.
+/// The nozzle log, the events log and the live line, written line by line.
 struct Outputs {
     nozzles: usize,
-    csv: Option<(PathBuf, BufWriter<File>)>,
-    events: Option<(PathBuf, BufWriter<File>)>,
+    csv: Option<(PathBuf, LineWriter<File>)>,
+    events: Option<(PathBuf, LineWriter<File>)>,
     live: bool,
-    last_flush: Instant,
     last_live: Instant,
     last_row: Vec<f32>,
     line: String,
@@ -537,9 +535,11 @@ impl Pictures {
 }
 
 impl Outputs {
-    fn create(path: &Path) -> Result<BufWriter<File>> {
+    /// A log written line by line: a stalled stream or a crash loses at most the line being
+    /// written (a few dozen lines a second: no cost worth buffering for).
+    fn create(path: &Path) -> Result<LineWriter<File>> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        Ok(BufWriter::new(file))
+        Ok(LineWriter::new(file))
     }
 
     fn new(args: &RunArgs, nozzles: usize, live: bool, pictures: Pictures) -> Result<Self> {
@@ -568,7 +568,6 @@ impl Outputs {
             csv,
             events,
             live,
-            last_flush: Instant::now(),
             last_live: Instant::now() - Duration::from_secs(1),
             last_row: vec![f32::NAN; nozzles],
             line: String::new(),
@@ -649,20 +648,6 @@ impl Outputs {
                 });
             }
             eprint!("{}", self.line);
-        }
-        if self.last_flush.elapsed() >= Duration::from_secs(1) {
-            self.flush().context("writing the logs")?;
-        }
-        Ok(())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.last_flush = Instant::now();
-        if let Some((_, w)) = self.csv.as_mut() {
-            w.flush()?;
-        }
-        if let Some((_, w)) = self.events.as_mut() {
-            w.flush()?;
         }
         Ok(())
     }

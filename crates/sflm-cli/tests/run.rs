@@ -169,7 +169,7 @@ fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
         assert!(start.elapsed().as_secs() < 60, "no rows after 60 s");
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    // The log is flushed at least every second while the run goes on.
+    // The log is on disk while the run goes on (written line by line).
     let status = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -632,4 +632,65 @@ fn canopy_auto_finds_the_band_of_a_recording_and_of_footage() {
         "--report",
         r,
     ]));
+}
+
+#[test]
+fn what_a_stalled_stream_gave_is_on_disk_before_it_ends() {
+    use std::io::Write as _;
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "2");
+    let bytes = y4m_of(&rec);
+    let n = fs::read_dir(rec.join("frames")).unwrap().count();
+    let (csv, events) = (dir.path().join("n.csv"), dir.path().join("r/events.log"));
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
+        .args([
+            "run",
+            "--input",
+            "-",
+            "--focal-px",
+            &focal.to_string(),
+            "--speed",
+            "1.5",
+            "--canopy",
+            &band,
+        ])
+        .arg("--nozzles-out")
+        .arg(&csv)
+        .arg("--report")
+        .arg(dir.path().join("r"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Every frame sent, and half a frame more: the stream stalls mid-frame, the pipe open.
+    let mut stdin = child.stdin.take().unwrap();
+    let frame = (bytes.len() - bytes.iter().position(|&b| b == b'\n').unwrap() - 1) / n;
+    stdin.write_all(&bytes).unwrap();
+    stdin
+        .write_all(&bytes[bytes.len() - frame..bytes.len() - frame / 2])
+        .unwrap();
+    stdin.flush().unwrap();
+    let start = std::time::Instant::now();
+    loop {
+        let text = fs::read_to_string(&csv).unwrap_or_default();
+        let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        if rows.last().is_some_and(|r| r[1] == (n - 1).to_string()) {
+            break;
+        }
+        assert!(
+            start.elapsed().as_secs() < 60,
+            "the last frame's row is not on disk: {text}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(events.is_file());
+    // The stream ends cut off: the half frame is skipped, the run ends cleanly.
+    drop(stdin);
+    assert!(child.wait().unwrap().success());
+    assert!(
+        fs::read_to_string(&events)
+            .unwrap()
+            .contains(&format!("frame {n} skipped"))
+    );
 }
