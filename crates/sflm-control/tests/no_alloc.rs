@@ -148,7 +148,11 @@ fn config(green: bool) -> ControllerConfig {
     c
 }
 
-/// Warms a controller up, then counts the allocations of [`COUNTED`] frames.
+/// Valve ticks per frame interval (the loop's 2 ms at 15 fps would be 33).
+const TICKS: usize = 8;
+
+/// Warms a controller up, then counts the allocations of [`COUNTED`] frames and the valve
+/// ticks between them.
 fn steady_state_allocations(green: bool) -> u64 {
     let mut controller = Controller::new(config(green)).unwrap();
     let mut rgb = vec![0u8; WIDTH * HEIGHT * 3];
@@ -165,6 +169,7 @@ fn steady_state_allocations(green: bool) -> u64 {
             );
         }
         let v = speed_mps(k);
+        let previous_odometer_m = odometer_m;
         if k > 0 {
             odometer_m += v / FPS;
         }
@@ -181,6 +186,17 @@ fn steady_state_allocations(green: bool) -> u64 {
             odometer_m,
         };
         let (states, n) = counted(|| {
+            // The loop's valve ticks between the previous frame and this one.
+            if k > 0 {
+                for j in 1..TICKS {
+                    let f = j as f64 / TICKS as f64;
+                    let sample = SpeedSample {
+                        speed_mps: v,
+                        odometer_m: previous_odometer_m + f * (odometer_m - previous_odometer_m),
+                    };
+                    controller.tick((k as f64 - 1.0 + f) / FPS, sample).unwrap();
+                }
+            }
             let step = controller.process(&frame, speed).unwrap();
             let mut s = [0.0f32; NOZZLES];
             s.copy_from_slice(step.states);
