@@ -19,13 +19,14 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
-    AutoCanopyConfig, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, Proportional, RowSpan,
-    SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones,
+    AutoCanopyConfig, Clock, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, Proportional,
+    RowSpan, SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones,
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
 use sflm_eval::Recording;
 use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction};
 
+use sflm_io::v4l2::{V4l2Source, V4l2Uri};
 use sflm_io::{Colorspace, FrameRate, ImageDirSource, Y4mSource, Y4mWriter};
 
 use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
@@ -38,8 +39,10 @@ use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 pub struct RunArgs {
     /// What to play: `sim` (the default: a simulated `june` pass, 20 m at 2 m/s, 15 fps,
     /// rendered in memory), a recording directory (`sflm simulate --out DIR`), a directory of
-    /// PNG/JPEG frames (in natural name order, needs --fps), a `.y4m` file, or `-` for Y4M on
-    /// standard input (`ffmpeg -i field.mp4 -f yuv4mpegpipe - | sflm run --input - …`).
+    /// PNG/JPEG frames (in natural name order, needs --fps), a `.y4m` file, `-` for Y4M on
+    /// standard input (`ffmpeg -i field.mp4 -f yuv4mpegpipe - | sflm run --input - …`), or a
+    /// camera, `v4l2:/dev/video0?width=640&height=480&fps=15[&format=yuyv|mjpg]` (a build with
+    /// `--features v4l2`).
     #[arg(long, value_name = "SOURCE")]
     pub input: Option<String>,
     /// Every parameter in one TOML file (see `examples/sprayer.toml`); flags override it.
@@ -295,42 +298,52 @@ fn recording(dir: &Path) -> Result<Setup> {
 /// Footage: a directory of images or a Y4M stream, with the camera from the flags or the config.
 fn footage(input: &str, args: &RunArgs, file: &SprayerFile) -> Result<Setup> {
     let fps = args.fps.or(file.camera.fps);
-    let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource>, _, f64, _) =
-        if input == "-" || input.to_ascii_lowercase().ends_with(".y4m") {
-            let mut src: Box<dyn Y4mLike> = if input == "-" {
-                Box::new(Y4mSource::stdin().context("--input -: Y4M on standard input")?)
-            } else {
-                Box::new(Y4mSource::open(input).with_context(|| format!("--input {input}"))?)
-            };
-            if let Some(fps) = fps {
-                src.set_fps(fps).context("--fps")?;
-            }
-            let Some(fps) = src.fps() else {
-                bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
-            };
-            let dims = src.dimensions();
-            let what = if input == "-" {
-                "Y4M on standard input".to_string()
-            } else {
-                format!("Y4M {input}")
-            };
-            (what, src.into_source(), dims, fps, None)
+    let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource>, _, f64, _) = if input.starts_with("v4l2:") {
+        let uri = V4l2Uri::parse(input)?;
+        let src = V4l2Source::open(&uri, Clock::new())?;
+        let dims = src.dimensions();
+        (
+            format!("camera {}", uri.device.display()),
+            Box::new(src),
+            dims,
+            f64::from(uri.fps),
+            None,
+        )
+    } else if input == "-" || input.to_ascii_lowercase().ends_with(".y4m") {
+        let mut src: Box<dyn Y4mLike> = if input == "-" {
+            Box::new(Y4mSource::stdin().context("--input -: Y4M on standard input")?)
         } else {
-            let Some(fps) = fps else {
-                bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
-            };
-            let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
-            let names = (0..src.frame_count() as u64)
-                .map(|k| {
-                    src.name(k)
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default()
-                })
-                .collect();
-            let what = format!("images {input} ({} frames)", src.frame_count());
-            let dims = src.dimensions();
-            (what, Box::new(src), dims, fps, Some(names))
+            Box::new(Y4mSource::open(input).with_context(|| format!("--input {input}"))?)
         };
+        if let Some(fps) = fps {
+            src.set_fps(fps).context("--fps")?;
+        }
+        let Some(fps) = src.fps() else {
+            bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
+        };
+        let dims = src.dimensions();
+        let what = if input == "-" {
+            "Y4M on standard input".to_string()
+        } else {
+            format!("Y4M {input}")
+        };
+        (what, src.into_source(), dims, fps, None)
+    } else {
+        let Some(fps) = fps else {
+            bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
+        };
+        let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
+        let names = (0..src.frame_count() as u64)
+            .map(|k| {
+                src.name(k)
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            })
+            .collect();
+        let what = format!("images {input} ({} frames)", src.frame_count());
+        let dims = src.dimensions();
+        (what, Box::new(src), dims, fps, Some(names))
+    };
     let intrinsics = match (
         args.focal_px.or(file.camera.focal_px),
         args.hfov_deg.or(file.camera.hfov_deg),
@@ -696,7 +709,11 @@ pub fn run(args: &RunArgs) -> Result<bool> {
             }
             setup
         }
-        _ if input == "-" || path.is_dir() || (path.is_file() && input.to_ascii_lowercase().ends_with(".y4m")) => {
+        _ if input.starts_with("v4l2:")
+            || input == "-"
+            || path.is_dir()
+            || (path.is_file() && input.to_ascii_lowercase().ends_with(".y4m")) =>
+        {
             footage(input, args, &file)?
         }
         _ if path.exists() => bail!(

@@ -60,6 +60,7 @@
 
 mod dir;
 mod error;
+pub mod v4l2;
 pub mod y4m;
 mod yuv;
 
