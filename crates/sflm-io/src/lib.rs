@@ -60,11 +60,13 @@
 
 mod dir;
 mod error;
+pub mod valves;
 pub mod y4m;
 mod yuv;
 
 pub use dir::{ImageDirSource, natural_cmp};
 pub use error::Error;
+pub use valves::{OutputError, OutputUri, open_output, parse_output_uri};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};
 
 /// The longest side of a frame accepted, pixels.

@@ -1,0 +1,168 @@
+//! Nozzle states as text: a CSV row or a terminal line on every change.
+//!
+//! `sflm run --nozzles-out` already writes a row for every step of the loop (with the frame,
+//! odometer and speed); these write only the changes, which is what a valve board would have
+//! been told, for a bench without hardware.
+
+use std::io::Write;
+
+use sflm_control::{NozzleSink, SourceError};
+
+use super::OutputError;
+use super::link::check_nozzles;
+
+/// Changes of state as CSV: header `t_s,n1,…,nN`, then a row at the first call and at every
+/// change, `t_s` with 0.1 ms, states as the loop gives them (0/1, or a duty `0 ..= 1`). Each row
+/// is flushed, so the file is whole up to the last change if the program stops.
+#[derive(Debug)]
+pub struct CsvSink<W: Write> {
+    name: String,
+    out: W,
+    last: Option<Vec<f32>>,
+    nozzles: usize,
+    line: String,
+}
+
+impl<W: Write> CsvSink<W> {
+    /// Writes the header of `nozzles` (`1 ..= 64`) columns to `out`; `name` names it in errors.
+    pub fn new(name: String, mut out: W, nozzles: usize) -> Result<Self, OutputError> {
+        check_nozzles(&name, nozzles)?;
+        let mut header = String::from("t_s");
+        for n in 1..=nozzles {
+            header.push_str(&format!(",n{n}"));
+        }
+        writeln!(out, "{header}")
+            .and_then(|()| out.flush())
+            .map_err(|source| OutputError::Write {
+                output: name.clone(),
+                source,
+            })?;
+        Ok(Self {
+            name,
+            out,
+            last: None,
+            nozzles,
+            line: String::new(),
+        })
+    }
+
+    /// The writer.
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+impl<W: Write> NozzleSink for CsvSink<W> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
+        if states.len() != self.nozzles {
+            return Err(OutputError::StateCount {
+                output: self.name.clone(),
+                got: states.len(),
+                expected: self.nozzles,
+            }
+            .into());
+        }
+        if self.last.as_deref() == Some(states) {
+            return Ok(());
+        }
+        use std::fmt::Write as _;
+        self.line.clear();
+        let _ = write!(self.line, "{t_s:.4}");
+        for s in states {
+            let _ = write!(self.line, ",{s}");
+        }
+        writeln!(self.out, "{}", self.line)
+            .and_then(|()| self.out.flush())
+            .map_err(|source| OutputError::Write {
+                output: self.name.clone(),
+                source,
+            })?;
+        match &mut self.last {
+            Some(l) => l.copy_from_slice(states),
+            None => self.last = Some(states.to_vec()),
+        }
+        Ok(())
+    }
+}
+
+/// Changes of state as one compact line each, `t=  12.345s |..##5.|`: nozzle 1 first, `.`
+/// closed, `#` fully open, a digit `1 ..= 9` for a duty in tenths.
+#[derive(Debug)]
+pub struct TerminalSink<W: Write> {
+    out: W,
+    last: Option<Vec<f32>>,
+    nozzles: usize,
+    line: String,
+}
+
+impl<W: Write> TerminalSink<W> {
+    /// A sink of `nozzles` (`1 ..= 64`) states writing to `out` (the standard output for
+    /// `terminal`).
+    pub fn new(out: W, nozzles: usize) -> Result<Self, OutputError> {
+        check_nozzles("terminal", nozzles)?;
+        Ok(Self {
+            out,
+            last: None,
+            nozzles,
+            line: String::new(),
+        })
+    }
+
+    /// The writer.
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+/// The character of one state on a terminal line.
+fn state_char(s: f32) -> char {
+    if s >= 1.0 {
+        '#'
+    } else if s > 0.0 {
+        // 1 ..= 9: a duty above 0 never shows as closed, one below 1 never as fully open.
+        let tenths = (s * 10.0).round().clamp(1.0, 9.0) as u32;
+        char::from_digit(tenths, 10).unwrap_or('?')
+    } else {
+        '.'
+    }
+}
+
+impl<W: Write> NozzleSink for TerminalSink<W> {
+    fn name(&self) -> &str {
+        "terminal"
+    }
+
+    fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
+        if states.len() != self.nozzles {
+            return Err(OutputError::StateCount {
+                output: "terminal".into(),
+                got: states.len(),
+                expected: self.nozzles,
+            }
+            .into());
+        }
+        if self.last.as_deref() == Some(states) {
+            return Ok(());
+        }
+        use std::fmt::Write as _;
+        self.line.clear();
+        let _ = write!(self.line, "t={t_s:8.3}s |");
+        self.line.extend(states.iter().map(|&s| state_char(s)));
+        self.line.push('|');
+        writeln!(self.out, "{}", self.line)
+            .and_then(|()| self.out.flush())
+            .map_err(|source| OutputError::Write {
+                output: "terminal".into(),
+                source,
+            })?;
+        match &mut self.last {
+            Some(l) => l.copy_from_slice(states),
+            None => self.last = Some(states.to_vec()),
+        }
+        Ok(())
+    }
+}
