@@ -17,6 +17,9 @@
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
 //! * [`Error`] — every refusal names the file or stream, the value and what was expected.
+//! * [`valves`] — nozzle outputs: the valve frame and its decoders, frames to serial and UDP
+//!   boards on change and as a heartbeat, GPIO lines (feature `gpio`), [`parse_output_uri`] →
+//!   [`OutputUri`] → [`open_output`]; [`OutputError`] (`docs/VALVES.md`).
 //!
 //! # Colour
 //!
