@@ -17,6 +17,9 @@
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
 //! * [`Error`] — every refusal names the file or stream, the value and what was expected.
+//! * [`valves`] — nozzle outputs: the valve frame and its decoders, frames to serial and UDP
+//!   boards on change and as a heartbeat, GPIO lines (feature `gpio`), [`parse_output_uri`] →
+//!   [`OutputUri`] → [`open_output`]; [`OutputError`] (`docs/VALVES.md`).
 //!
 //! # Colour
 //!
@@ -61,11 +64,13 @@
 mod dir;
 mod error;
 pub mod v4l2;
+pub mod valves;
 pub mod y4m;
 mod yuv;
 
 pub use dir::{ImageDirSource, natural_cmp};
 pub use error::Error;
+pub use valves::{OutputError, OutputUri, open_output, parse_output_uri};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};
 
 /// The longest side of a frame accepted, pixels.
