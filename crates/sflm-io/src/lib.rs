@@ -60,11 +60,18 @@
 
 mod dir;
 mod error;
+mod gps;
+pub mod gpsd;
+pub mod nmea;
 pub mod y4m;
 mod yuv;
 
 pub use dir::{ImageDirSource, natural_cmp};
 pub use error::Error;
+pub use gps::{
+    BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, parse_gps_uri, spawn_gps,
+    spawn_gpsd, spawn_nmea_serial, spawn_nmea_udp,
+};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};
 
 /// The longest side of a frame accepted, pixels.
