@@ -17,6 +17,12 @@
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
 //! * [`Error`] — every refusal names the file or stream, the value and what was expected.
+//! * GPS speed sources (`docs/GPS.md`): [`parse_gps_uri`] reads `nmea-serial:/dev/ttyUSB0?baud=4800`,
+//!   `nmea-udp:0.0.0.0:10110` or `gpsd:127.0.0.1:2947` into a [`GpsUri`]; [`spawn_gps`] (or
+//!   [`spawn_nmea_serial`], [`spawn_nmea_udp`], [`spawn_gpsd`]) runs the backend on a thread sending
+//!   [`sflm_control::SensorMessage`]s, until its [`GpsHandle`] is stopped or dropped; a lost device
+//!   is retried with backoff. [`NmeaDecoder`] turns NMEA bytes into readings (m/s) and counted
+//!   rejections ([`nmea`] parses the sentences, [`GpsLimits`] bounds the acceleration); [`GpsError`].
 //!
 //! # Colour
 //!

@@ -522,16 +522,28 @@ mod serial {
         handle.stop();
     }
 
+    /// A `socat` linking two ptys, killed on drop (also when a test fails).
+    struct Socat(Child);
+
+    impl Drop for Socat {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+
     /// `socat` on PATH, or a failure saying what to install.
-    fn socat(dir: &Path) -> Child {
-        Command::new("socat")
-            .arg(format!("pty,raw,echo=0,link={}", dir.join("gps").display()))
-            .arg(format!("pty,raw,echo=0,link={}", dir.join("feed").display()))
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot run socat ({e}): install it (Debian: apt-get install socat)"))
+    fn socat(dir: &Path) -> Socat {
+        Socat(
+            Command::new("socat")
+                .arg(format!("pty,raw,echo=0,link={}", dir.join("gps").display()))
+                .arg(format!("pty,raw,echo=0,link={}", dir.join("feed").display()))
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap_or_else(|e| panic!("cannot run socat ({e}): install it (Debian: apt-get install socat)")),
+        )
     }
 
     fn wait_for(path: &Path) {
@@ -571,20 +583,19 @@ mod serial {
     fn a_serial_port_that_goes_away_is_lost_then_restored_when_back() {
         let dir = tempfile::tempdir().unwrap();
         let gps = dir.path().join("gps");
-        let mut first = socat(dir.path());
+        let first = socat(dir.path());
         wait_for(&gps);
         wait_for(&dir.path().join("feed"));
         let (tx, rx) = channel();
         let handle = spawn_nmea_serial(gps.to_str().unwrap(), 9600, GpsLimits::default(), 1, Clock::new(), tx).unwrap();
         feed_until(&dir.path().join("feed"), &rx, "reading", 0.0, |e| speed(e).is_some());
-        first.kill().unwrap();
-        first.wait().unwrap();
+        drop(first);
         let seen = until(&rx, "Lost", |e| matches!(e, SensorEvent::Lost { .. }));
         assert!(seen.iter().all(|e| !matches!(e, SensorEvent::Restored)), "{seen:?}");
         // The port comes back under the same name: the backend reopens it.
         let _ = std::fs::remove_file(&gps);
         let _ = std::fs::remove_file(dir.path().join("feed"));
-        let mut second = socat(dir.path());
+        let _second = socat(dir.path());
         wait_for(&gps);
         wait_for(&dir.path().join("feed"));
         let seen = feed_until(&dir.path().join("feed"), &rx, "reading after Restored", 100.0, |e| {
@@ -596,8 +607,6 @@ mod serial {
             "Restored before the reading: {seen:?}"
         );
         handle.stop();
-        second.kill().unwrap();
-        second.wait().unwrap();
     }
 }
 
