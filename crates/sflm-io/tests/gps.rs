@@ -653,12 +653,22 @@ mod gpsd {
             Self { child }
         }
 
+        /// SIGTERM to the group, SIGKILL after 5 s if gpsfake is still there (it can outlive
+        /// its gpsd), then reaps it.
         fn stop(&mut self) {
             let group = format!("-{}", self.child.id());
-            let _ = Command::new("kill")
-                .args(["-TERM", "--", &group])
-                .stderr(Stdio::null())
-                .status();
+            let signal = |sig: &str| {
+                let _ = Command::new("kill")
+                    .args([sig, "--", &group])
+                    .stderr(Stdio::null())
+                    .status();
+            };
+            signal("-TERM");
+            let end = Instant::now() + Duration::from_secs(5);
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < end {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            signal("-KILL");
             let _ = self.child.wait();
         }
     }
