@@ -611,12 +611,17 @@ impl Outputs {
                 self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))
                     .context("writing events.log")?;
             }
-            StepKind::Frame | StepKind::Tick => {}
+            // Logged when it begins (the fail-safe change below), not at every tick.
+            StepKind::NoSpeed | StepKind::Frame | StepKind::Tick => {}
         }
         if step.fail_safe_changed {
+            let why = match step.kind {
+                StepKind::NoSpeed => format!("no usable speed ({})", step.reason.unwrap_or("no sensor")),
+                _ => "too many unusable frames in a row".to_string(),
+            };
             let text = match step.fail_safe {
                 Some(action) => format!(
-                    "fail-safe engaged after too many unusable frames in a row (frame {}): every nozzle {}",
+                    "fail-safe engaged: {why} (frame {}): every nozzle {}",
                     step.index,
                     match action {
                         FailSafe::Closed => "closed",

@@ -44,6 +44,7 @@ use thiserror::Error;
 use crate::auto_canopy::{AutoCanopyConfig, CanopyTracker};
 use crate::decision::{Decider, DecisionConfig, Proportional, Transition};
 use crate::delay::{DelayConfig, DelayLine};
+use crate::device::NoSpeed;
 use crate::error::{Error, check};
 use crate::source::{BadFrame, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource};
 use crate::stats::SprayStats;
@@ -168,8 +169,10 @@ pub struct ControllerConfig {
     /// More than this many unusable frames in a row ([`BadFrame`]) engage the fail-safe,
     /// `0 ..= 1000`.
     pub max_bad_frames: u32,
-    /// What the nozzles do while the fail-safe is engaged.
+    /// What the nozzles do while the fail-safe for frames is engaged.
     pub fail_safe: FailSafe,
+    /// What the nozzles do while no speed is usable (the speed source returns [`NoSpeed`]).
+    pub no_speed: FailSafe,
     /// Proportional mode (PWM valves): an open nozzle's duty follows its zone's leaf fraction
     /// (in steps of 5 %, at least 5 %) instead of being fully open; `None` for on/off valves.
     pub proportional: Option<Proportional>,
@@ -236,6 +239,7 @@ impl ControllerConfig {
             tick_s: 0.002,
             max_bad_frames: 3,
             fail_safe: FailSafe::Closed,
+            no_speed: FailSafe::Closed,
             proportional: None,
         }
     }
@@ -250,6 +254,9 @@ pub enum StepKind {
     Tick,
     /// The source could not deliver a frame ([`BadFrame`]); it was skipped.
     Skipped,
+    /// No usable speed ([`NoSpeed`]): the frame (or tick) was not processed, the no-speed
+    /// fail-safe applies.
+    NoSpeed,
 }
 
 /// What one step gave, borrowed from the controller until the next step.
@@ -275,7 +282,8 @@ pub struct Step<'a> {
     /// What each nozzle applies from now on (after the delay line, the fail-safe and the
     /// minimum-speed rule).
     pub states: &'a [f32],
-    /// Why the frame was skipped ([`StepKind::Skipped`]).
+    /// Why the frame was skipped ([`StepKind::Skipped`]) or no speed was usable
+    /// ([`StepKind::NoSpeed`]).
     pub reason: Option<&'a str>,
     /// The fail-safe in force, if engaged.
     pub fail_safe: Option<FailSafe>,
@@ -304,8 +312,10 @@ pub struct LoopCounters {
     pub no_overlap: u64,
     /// Frames the source could not deliver ([`BadFrame`]), skipped.
     pub bad_frames: u64,
-    /// Times the fail-safe engaged.
+    /// Times a fail-safe engaged (frames or speed).
     pub fail_safes: u64,
+    /// Steps with no usable speed ([`NoSpeed`]).
+    pub no_speed: u64,
     /// Valve ticks between frames.
     pub ticks: u64,
 }
@@ -349,6 +359,10 @@ pub struct Controller {
     /// The last frame processed or skipped (the index of the ticks after it).
     last_seen: Option<u64>,
     fail_safe: Option<FailSafe>,
+    /// The no-speed fail-safe, while engaged.
+    speed_fail: Option<FailSafe>,
+    /// A fail-safe engaged or was released since the last step given out.
+    changed: bool,
     reason: String,
     /// The canopy band in force (tracked with `auto_canopy`).
     band: CanopyThreshold,
@@ -471,6 +485,8 @@ impl Controller {
             bad_in_a_row: 0,
             last_seen: None,
             fail_safe: None,
+            speed_fail: None,
+            changed: false,
             reason: String::with_capacity(256),
             band: config.canopy,
             tracker,
@@ -647,9 +663,12 @@ impl Controller {
         } else {
             self.counters.no_pair += 1;
         }
-        let released = self.fail_safe.take().is_some();
+        if self.fail_safe.take().is_some() {
+            self.changed = true;
+        }
         self.bad_in_a_row = 0;
         self.actuate(frame.t_s, speed).map_err(control)?;
+        let released = std::mem::take(&mut self.changed);
         Ok(Step {
             kind: StepKind::Frame,
             index: k,
@@ -673,6 +692,10 @@ impl Controller {
     /// fail-safe when engaged and by the minimum-speed rule; records the statistics.
     fn actuate(&mut self, t_s: f64, speed: SpeedSample) -> Result<(), Error> {
         let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps)?;
+        // A usable speed again: the no-speed fail-safe is released.
+        if self.speed_fail.take().is_some() {
+            self.changed = true;
+        }
         let moving = speed.speed_mps >= self.config.min_speed_mps && speed.speed_mps > 0.0;
         match (moving, self.fail_safe) {
             (false, _) => self.states.fill(0.0),
@@ -750,12 +773,46 @@ impl Controller {
             }
         };
         let sample = speed.unwrap_or(self.actuated);
-        let mut step = self.step(StepKind::Skipped, bad.index, t_s, sample, engage);
-        step.reason = Some(&self.reason);
-        Ok(step)
+        Ok(self.step(StepKind::Skipped, bad.index, t_s, sample, engage))
     }
 
-    fn step(&self, kind: StepKind, index: u64, t_s: f64, speed: SpeedSample, changed: bool) -> Step<'_> {
+    /// No usable speed at `t_s` (the speed source returned [`NoSpeed`]): engages the no-speed
+    /// fail-safe ([`ControllerConfig::no_speed`]) until a speed is usable again; the frame, if
+    /// any, is not processed. The statistics count the time now, and the distance travelled
+    /// meanwhile, with these states, when a speed is back.
+    pub fn no_speed(&mut self, t_s: f64, index: u64, reason: &str) -> Step<'_> {
+        self.counters.no_speed += 1;
+        let mut engaged = false;
+        if self.speed_fail.is_none() {
+            self.speed_fail = Some(self.config.no_speed);
+            self.counters.fail_safes += 1;
+            engaged = true;
+        }
+        match self.config.no_speed {
+            FailSafe::Closed => self.states.fill(0.0),
+            FailSafe::Open => self.states.fill(1.0),
+            FailSafe::Hold => {}
+        }
+        let t_s = match self.actuated_s {
+            Some(p) if t_s.is_nan() || t_s <= p => p,
+            _ => t_s,
+        };
+        self.stats.record(t_s, self.actuated.odometer_m, &self.states);
+        self.actuated_s = Some(t_s);
+        self.last_seen = Some(index);
+        self.reason.clear();
+        self.reason.push_str(reason);
+        let sample = SpeedSample {
+            speed_mps: 0.0,
+            odometer_m: self.actuated.odometer_m,
+        };
+        self.step(StepKind::NoSpeed, index, t_s, sample, engaged)
+    }
+
+    /// A step; `changed` also takes the fail-safe changes pending since the last step.
+    fn step(&mut self, kind: StepKind, index: u64, t_s: f64, speed: SpeedSample, changed: bool) -> Step<'_> {
+        let changed = changed | std::mem::take(&mut self.changed);
+        let reason = matches!(kind, StepKind::Skipped | StepKind::NoSpeed).then_some(self.reason.as_str());
         Step {
             kind,
             index,
@@ -766,8 +823,8 @@ impl Controller {
             baseline_m: None,
             leaf_fractions: &self.fractions,
             states: &self.states,
-            reason: None,
-            fail_safe: self.fail_safe,
+            reason,
+            fail_safe: self.speed_fail.or(self.fail_safe),
             fail_safe_changed: changed,
             frame: None,
             shifts: &self.shifts,
@@ -847,11 +904,17 @@ impl Controller {
                         Some(t) if self.actuated_s.is_none_or(|p| t > p) => {
                             self.ticks_until(t, speed, pace, on_step)?;
                             pace(t);
-                            Some(speed.at(t).map_err(|source| LoopError::Speed {
-                                frame: bad.index,
-                                t_s: t,
-                                source,
-                            })?)
+                            match speed.at(t) {
+                                Ok(sample) => Some(sample),
+                                Err(source) if source.is::<NoSpeed>() => None,
+                                Err(source) => {
+                                    return Err(LoopError::Speed {
+                                        frame: bad.index,
+                                        t_s: t,
+                                        source,
+                                    });
+                                }
+                            }
                         }
                         _ => None,
                     };
@@ -865,11 +928,24 @@ impl Controller {
                 self.ticks_until(frame.t_s, speed, pace, on_step)?;
             }
             pace(frame.t_s);
-            let sample = speed.at(frame.t_s).map_err(|source| LoopError::Speed {
-                frame: frame.index,
-                t_s: frame.t_s,
-                source,
-            })?;
+            let sample = match speed.at(frame.t_s) {
+                Ok(sample) => sample,
+                Err(source) => match source.downcast_ref::<NoSpeed>() {
+                    Some(no) => {
+                        let step = self.no_speed(frame.t_s, frame.index, &no.reason);
+                        let index = step.index;
+                        on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
+                        continue;
+                    }
+                    None => {
+                        return Err(LoopError::Speed {
+                            frame: frame.index,
+                            t_s: frame.t_s,
+                            source,
+                        });
+                    }
+                },
+            };
             let step = self.process(&frame, sample)?;
             let index = step.index;
             on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
@@ -899,12 +975,19 @@ impl Controller {
             }
             pace(t);
             let index = self.last_seen.unwrap_or(0);
-            let sample = speed.at(t).map_err(|source| LoopError::Speed {
-                frame: index,
-                t_s: t,
-                source,
-            })?;
-            let step = self.tick(t, sample)?;
+            let step = match speed.at(t) {
+                Ok(sample) => self.tick(t, sample)?,
+                Err(source) => match source.downcast_ref::<NoSpeed>() {
+                    Some(no) => self.no_speed(t, index, &no.reason),
+                    None => {
+                        return Err(LoopError::Speed {
+                            frame: index,
+                            t_s: t,
+                            source,
+                        });
+                    }
+                },
+            };
             on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
         }
         Ok(())
@@ -1418,5 +1501,84 @@ mod tests {
             "narrower than the start: {band:?}"
         );
         assert_eq!(last, vec![0.0, 0.0, 1.0, 1.0]);
+    }
+
+    /// A constant speed with an outage: [`NoSpeed`] for `t` in `outage`.
+    struct Outage {
+        inner: ConstantSpeed,
+        outage: std::ops::Range<f64>,
+    }
+
+    impl SpeedSource for Outage {
+        fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
+            if self.outage.contains(&t_s) {
+                return Err(Box::new(NoSpeed {
+                    t_s,
+                    reason: "every sensor silent".into(),
+                }));
+            }
+            self.inner.at(t_s)
+        }
+    }
+
+    #[test]
+    fn no_usable_speed_engages_its_own_fail_safe_until_a_speed_is_back() {
+        for action in [FailSafe::Closed, FailSafe::Open, FailSafe::Hold] {
+            let mut wall = Wall::new(80, 1.0);
+            let mut cfg = config(&wall);
+            cfg.no_speed = action;
+            let mut c = Controller::new(cfg).unwrap();
+            let mut speed = Outage {
+                inner: ConstantSpeed::new(1.0, 0.0).unwrap(),
+                outage: 2.0..2.5,
+            };
+            let mut log = Vec::new();
+            c.run(&mut wall, &mut speed, &mut |s| {
+                log.push((
+                    s.kind,
+                    s.t_s,
+                    s.states.to_vec(),
+                    s.fail_safe,
+                    s.fail_safe_changed,
+                    s.reason.map(String::from),
+                ));
+                Ok(())
+            })
+            .unwrap();
+            let counters = c.counters();
+            assert_eq!(counters.fail_safes, 1, "{action:?}");
+            // Frames 40 ..= 49 (2.0 ..< 2.5 s) and the ticks between them.
+            let during: Vec<_> = log.iter().filter(|s| s.0 == StepKind::NoSpeed).collect();
+            assert_eq!(counters.no_speed as usize, during.len());
+            assert!(
+                during.len() > 10 && during.iter().all(|s| (2.0..2.5).contains(&s.1)),
+                "{action:?}"
+            );
+            assert_eq!(counters.frames, 70, "the 10 frames without a speed are not processed");
+            assert!(during[0].4 && during[0].3 == Some(action));
+            assert_eq!(during[0].5.as_deref(), Some("every sensor silent"));
+            let before = log.iter().rev().find(|s| s.1 < 2.0).unwrap().2.clone();
+            assert_eq!(before, vec![0.0, 0.0, 1.0, 1.0]);
+            let want = match action {
+                FailSafe::Closed => vec![0.0; 4],
+                FailSafe::Open => vec![1.0; 4],
+                FailSafe::Hold => before.clone(),
+            };
+            assert!(during.iter().all(|s| s.2 == want && s.3 == Some(action)), "{action:?}");
+            // The first step with a speed releases it.
+            let after = log.iter().find(|s| s.1 >= 2.5).unwrap();
+            assert!(after.4 && after.3.is_none(), "{after:?}");
+            // The distance travelled through the outage is learnt when the speed is back and
+            // counted with the fail-safe's states: the whole 3.95 m pass is there.
+            assert!((c.stats().total_m() - 3.95).abs() < 1e-6, "{}", c.stats().total_m());
+            let open_m = c.stats().nozzles()[0].open_m;
+            match action {
+                FailSafe::Open => assert!(
+                    (open_m - 0.5).abs() < 0.01,
+                    "nozzle 1 open in the outage only: {open_m}"
+                ),
+                _ => assert_eq!(open_m, 0.0),
+            }
+        }
     }
 }
