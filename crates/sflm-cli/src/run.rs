@@ -19,15 +19,16 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
-    AutoCanopyConfig, Clock, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, Proportional,
-    RowSpan, SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones,
+    AutoCanopyConfig, Clock, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, NozzleSink,
+    Proportional, RowSpan, SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout,
+    Zones,
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
 use sflm_eval::Recording;
 use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction};
 
 use sflm_io::v4l2::{V4l2Source, V4l2Uri};
-use sflm_io::{Colorspace, FrameRate, ImageDirSource, Y4mSource, Y4mWriter};
+use sflm_io::{Colorspace, FrameRate, ImageDirSource, OutputUri, Y4mSource, Y4mWriter, open_output, parse_output_uri};
 
 use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
 use crate::overlay::{Depth, OverlayInput, caption, depth_range_m, mask_image, overlay_image};
@@ -120,6 +121,19 @@ pub struct RunArgs {
     /// 15–16): a directory of PNGs, or a `.y4m` file (4:2:0).
     #[arg(long, value_name = "DIR|FILE.y4m")]
     pub overlay: Option<PathBuf>,
+    /// Send the nozzle states to a valve output (repeatable): `serial:/dev/ttyUSB0?baud=115200`
+    /// (a relay board: the valve frame of docs/VALVES.md on change and as a heartbeat),
+    /// `udp:127.0.0.1:8888` (the same frame as a datagram), `gpio:gpiochip0:5,6,13,…` (one
+    /// line per nozzle, a build with `--features gpio`), `csv:FILE`, `terminal`.
+    #[arg(long = "output", value_name = "URI", value_parser = parse_output)]
+    pub outputs: Vec<OutputUri>,
+    /// What the other outputs do while an output fails to write: closed, open or hold
+    /// [default: closed].
+    #[arg(long, value_name = "ACTION")]
+    pub output_fail_safe: Option<FailSafe>,
+    /// What the nozzles do while no speed is usable: closed, open or hold [default: closed].
+    #[arg(long, value_name = "ACTION")]
+    pub no_speed_fail_safe: Option<FailSafe>,
     /// Write `summary.json` (per-nozzle and overall savings, counters, latency), `events.log`
     /// and the nozzle timelines `nozzles.png` (by distance) and `nozzles_time.png` (paper Figs.
     /// 17–18) into this directory.
@@ -177,6 +191,10 @@ fn parse_height(s: &str) -> Result<f64, String> {
 
 fn parse_wall(s: &str) -> Result<f64, String> {
     parse_f64_in(s, "wall distance", 0.05, 100.0, " m")
+}
+
+fn parse_output(s: &str) -> Result<OutputUri, String> {
+    parse_output_uri(s).map_err(|e| e.to_string())
 }
 
 fn parse_bad_frames(s: &str) -> Result<u32, String> {
@@ -436,6 +454,18 @@ struct Outputs {
     /// Every state change, for the report's plots.
     timeline: Timeline,
     pictures: Pictures,
+    sinks: Vec<Sink>,
+    output_fail_safe: FailSafe,
+    /// What the outputs were last sent (for `hold`), and the states to send now.
+    sent: Vec<f32>,
+    to_send: Vec<f32>,
+}
+
+/// A valve output and whether it is failing.
+struct Sink {
+    sink: Box<dyn NozzleSink + Send>,
+    failing: bool,
+    failures: u64,
 }
 
 /// Where the overlay goes.
@@ -555,7 +585,18 @@ impl Outputs {
         Ok(LineWriter::new(file))
     }
 
-    fn new(args: &RunArgs, nozzles: usize, live: bool, pictures: Pictures) -> Result<Self> {
+    fn new(args: &RunArgs, nozzles: usize, live: bool, pictures: Pictures, output_fail_safe: FailSafe) -> Result<Self> {
+        let sinks = args
+            .outputs
+            .iter()
+            .map(|uri| {
+                Ok(Sink {
+                    sink: open_output(uri, nozzles).with_context(|| format!("--output {uri}"))?,
+                    failing: false,
+                    failures: 0,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let csv = match &args.nozzles_out {
             Some(path) => {
                 let mut w = Self::create(path)?;
@@ -587,6 +628,10 @@ impl Outputs {
             latencies_us: Vec::with_capacity(1 << 14),
             timeline: Timeline::new(nozzles),
             pictures,
+            sinks,
+            output_fail_safe,
+            sent: vec![0.0; nozzles],
+            to_send: vec![0.0; nozzles],
         })
     }
 
@@ -602,7 +647,49 @@ impl Outputs {
         Ok(())
     }
 
+    /// Sends the states to every valve output; while one fails to write, the others get the
+    /// output fail-safe's states. A failing output is retried at every step.
+    fn send(&mut self, step: &Step<'_>) -> Result<()> {
+        if self.sinks.is_empty() {
+            return Ok(());
+        }
+        let failing = self.sinks.iter().any(|s| s.failing);
+        match (failing, self.output_fail_safe) {
+            (false, _) => self.to_send.copy_from_slice(step.states),
+            (true, FailSafe::Closed) => self.to_send.fill(0.0),
+            (true, FailSafe::Open) => self.to_send.fill(1.0),
+            (true, FailSafe::Hold) => self.to_send.copy_from_slice(&self.sent),
+        }
+        let mut events = Vec::new();
+        for s in &mut self.sinks {
+            match s.sink.apply(step.t_s, &self.to_send) {
+                Ok(()) if s.failing => {
+                    s.failing = false;
+                    events.push(format!("output {} works again", s.sink.name()));
+                }
+                Ok(()) => {}
+                Err(e) => {
+                    s.failures += 1;
+                    if !s.failing {
+                        s.failing = true;
+                        events.push(format!(
+                            "output {} failed: {e}; the other outputs get the output fail-safe (every nozzle {})",
+                            s.sink.name(),
+                            self.output_fail_safe.as_str()
+                        ));
+                    }
+                }
+            }
+        }
+        self.sent.copy_from_slice(&self.to_send);
+        for e in events {
+            self.event(step.t_s, &e).context("writing events.log")?;
+        }
+        Ok(())
+    }
+
     fn step(&mut self, step: &Step<'_>) -> Result<()> {
+        self.send(step)?;
         self.timeline.push(step.t_s, step.odometer_m, step.states);
         self.pictures.frame(step)?;
         match step.kind {
@@ -805,6 +892,11 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         (None, None) => config.fail_safe,
     };
     config.tick_s = s.tick_s.unwrap_or(config.tick_s);
+    config.no_speed = match (args.no_speed_fail_safe, s.no_speed_fail_safe.as_deref()) {
+        (Some(f), _) => f,
+        (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
+        (None, None) => config.no_speed,
+    };
     let p = &file.proportional;
     if args.proportional || p.enabled.unwrap_or(false) {
         let (zero, full) = (p.zero_pct.unwrap_or(0.0), p.full_pct.unwrap_or(60.0));
@@ -839,7 +931,12 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     };
     install_ctrl_c();
     let live = std::io::stderr().is_terminal() && !args.quiet;
-    let mut out = Outputs::new(args, nozzles, live, pictures)?;
+    let output_fail_safe = match (args.output_fail_safe, file.safety.output_fail_safe.as_deref()) {
+        (Some(f), _) => f,
+        (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
+        (None, None) => FailSafe::Closed,
+    };
+    let mut out = Outputs::new(args, nozzles, live, pictures, output_fail_safe)?;
     let mut sink_error: Option<anyhow::Error> = None;
     // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
     let arrived = std::cell::Cell::new(Instant::now());

@@ -139,8 +139,12 @@ pub struct SafetySection {
     pub min_speed_mps: Option<f64>,
     /// More unusable frames in a row than this engage the fail-safe.
     pub max_bad_frames: Option<u32>,
-    /// `closed`, `open` or `hold`.
+    /// `closed`, `open` or `hold`: after too many unusable frames.
     pub fail_safe: Option<String>,
+    /// `closed`, `open` or `hold`: while no speed is usable.
+    pub no_speed_fail_safe: Option<String>,
+    /// `closed`, `open` or `hold`: what the other outputs do while one fails to write.
+    pub output_fail_safe: Option<String>,
     /// Valve tick interval between frames, seconds (0: none).
     pub tick_s: Option<f64>,
 }

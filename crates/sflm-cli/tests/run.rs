@@ -694,3 +694,121 @@ fn what_a_stalled_stream_gave_is_on_disk_before_it_ends() {
             .contains(&format!("frame {n} skipped"))
     );
 }
+
+/// Valve frames received on a UDP socket until the sender is quiet for 2 s.
+fn receive_frames(socket: &std::net::UdpSocket) -> Vec<sflm_io::valves::ValveFrame> {
+    socket
+        .set_read_timeout(Some(std::time::Duration::from_secs(2)))
+        .unwrap();
+    let mut frames = Vec::new();
+    let mut buf = [0u8; 128];
+    while let Ok(n) = socket.recv(&mut buf) {
+        frames.push(sflm_io::valves::decode(&buf[..n]).expect("every datagram is a valve frame"));
+    }
+    frames
+}
+
+#[test]
+fn valve_frames_go_out_over_udp_and_an_output_failure_engages_its_fail_safe() {
+    let dir = TempDir::new().unwrap();
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let uri = format!("udp:{}", socket.local_addr().unwrap());
+    let csv = dir.path().join("n.csv");
+    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
+        .args(["run", "--nozzles", "4", "--output", &uri, "--nozzles-out"])
+        .arg(&csv)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let frames = receive_frames(&socket);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The masks sent, in order and without repeats, are the nozzle log's states.
+    let mut sent: Vec<u64> = frames.iter().map(|f| f.mask_bits().unwrap()).collect();
+    sent.dedup();
+    let text = fs::read_to_string(&csv).unwrap();
+    let mut logged: Vec<u64> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .skip(4)
+                .enumerate()
+                .map(|(i, v)| ((v == "1") as u64) << i)
+                .sum()
+        })
+        .collect();
+    logged.dedup();
+    assert!(logged.len() >= 2, "the pass opens nozzles: {logged:?}");
+    assert_eq!(sent, logged);
+    // Heartbeats: far more frames than changes (100 ms over a 10 s pass), sequence numbers
+    // counting up.
+    assert!(frames.len() >= 90, "{} frames", frames.len());
+    assert!(frames.windows(2).all(|w| w[1].seq() == w[0].seq().wrapping_add(1)));
+
+    // An output that opens but fails later (a serial board unplugged: the far end of a
+    // pseudo-terminal pair goes away): logged, and the other outputs are closed.
+    let pty = dir.path().join("pty");
+    let mut socat = std::process::Command::new("socat")
+        .arg(format!("pty,raw,echo=0,link={}", pty.display()))
+        .arg("pty,raw,echo=0")
+        .spawn()
+        .expect("socat runs (apt-get install socat; .ci/run installs it)");
+    let start = std::time::Instant::now();
+    while !pty.exists() {
+        assert!(start.elapsed().as_secs() < 10, "socat made no pty");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let report = dir.path().join("r");
+    let serial = format!("serial:{}", pty.display());
+    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
+        .args([
+            "run",
+            "--realtime",
+            "--nozzles",
+            "4",
+            "--output",
+            &uri,
+            "--output",
+            &serial,
+            "--report",
+        ])
+        .arg(&report)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let events = report.join("events.log");
+    // Once frames flow, unplug the board.
+    socket
+        .set_read_timeout(Some(std::time::Duration::from_secs(60)))
+        .unwrap();
+    let mut buf = [0u8; 128];
+    socket.recv(&mut buf).expect("frames flow");
+    let _ = socat.kill();
+    let _ = socat.wait();
+    let start = std::time::Instant::now();
+    while !fs::read_to_string(&events).unwrap_or_default().contains("failed") {
+        assert!(start.elapsed().as_secs() < 30, "no output failure logged");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // From then on the UDP board is told to close everything.
+    let mut closed = 0;
+    for _ in 0..5 {
+        let n = socket.recv(&mut buf).unwrap();
+        closed += (sflm_io::valves::decode(&buf[..n]).unwrap().mask_bits() == Some(0)) as usize;
+    }
+    assert!(closed >= 4, "{closed} of 5 frames closed after the failure");
+    std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(
+        stderr.contains(&format!("output {serial}")) && stderr.contains("failed"),
+        "{stderr}"
+    );
+}
