@@ -24,6 +24,10 @@
 //!   canopy, decides and delays; closes every nozzle below a minimum speed; [`LoopError`] says
 //!   why it stopped.
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
+//! * [`SpeedFusion`] — one speed and odometer from encoders, GPS, the optical estimate and a
+//!   constant ([`SensorConfig`], [`FusionConfig`]): gating against a reference filter, slip,
+//!   staleness, an encoder scale learnt from GPS, and a log of [`FusionEvent`]s.
+//! * [`optical_speed`] — the speed from a shift map, its canopy map and the band's distance.
 //! * [`device`] — what the tractor's devices exchange with the loop: [`SensorMessage`]s of
 //!   [`SpeedReading`]s on a shared [`Clock`], [`NozzleSink`]s for valves, [`NoSpeed`].
 //!
@@ -63,6 +67,8 @@ pub mod decision;
 pub mod delay;
 pub mod device;
 mod error;
+pub mod fusion;
+pub mod optical;
 pub mod source;
 pub mod stats;
 pub mod zones;
@@ -72,6 +78,11 @@ pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, SensorEvent, SensorMessage, SpeedReading};
 pub use error::Error;
+pub use fusion::{
+    ActiveSource, FusionConfig, FusionEvent, FusionEventKind, SensorConfig, SensorCounters, SensorKind, SensorStatus,
+    SpeedFusion,
+};
+pub use optical::{OpticalSpeed, optical_speed};
 pub use source::{
     BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint,
     TrajectorySpeed,

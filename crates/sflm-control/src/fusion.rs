@@ -1,0 +1,1253 @@
+//! One speed and one odometer from several speed sensors: wheel encoders, GPS receivers, the
+//! camera's own optical estimate ([`crate::optical`]) and a constant fallback (paper §4.3: the
+//! speed decides whether activations line up; encoders over GPS; redundant measurements to
+//! reject inconsistent ones).
+//!
+//! # How it decides
+//!
+//! * **Reference speed.** A scalar Kalman filter on the forward speed (a random walk of
+//!   [`FusionConfig::accel_sigma_mps2`]) takes every accepted reading, each with its sensor's
+//!   [`SensorConfig::noise_mps`]. A reading is accepted when it lies within
+//!   `tolerance_abs_mps + tolerance_rel · v̂ + 2 √P` of the filter's prediction `v̂` (variance
+//!   `P`): the filter *is* the recent history the sensors are voted against, so with three
+//!   sensors the two that agree keep the filter where they are and out-vote the third, and with
+//!   two the one consistent with the history wins. A sensor whose readings keep failing for
+//!   [`FusionConfig::outvote_s`] is out-voted (an event) and comes back after passing for
+//!   [`FusionConfig::restore_s`]. If every fresh sensor fails for [`FusionConfig::reset_s`] the
+//!   filter restarts at their weighted median ([`SensorConfig::weight`]).
+//! * **Odometer.** While an encoder is usable (fresh, not failing, not out-voted, not slipping)
+//!   the odometer advances by its own increments times its scale: encoders win on short-term
+//!   accuracy. Otherwise it integrates the reference speed. It never decreases, and the speed
+//!   is never below zero.
+//! * **Scale.** Against a second, absolute-only filter (GPS and optical readings only), each
+//!   encoder's scale (wrong `ticks_per_m`, tyre wear) follows `v_abs / v_encoder` with a time
+//!   constant of [`FusionConfig::scale_time_s`] while the speed is above
+//!   [`FusionConfig::scale_min_speed_mps`], bounded to `scale_min ..= scale_max`.
+//! * **Slip.** An encoder faster than the absolute filter by more than `slip_rel · v + slip_abs_mps`
+//!   for [`FusionConfig::slip_confirm_s`], or out-voted while above the reference, is slipping:
+//!   the odometer follows the reference until it agrees again for
+//!   [`FusionConfig::slip_release_s`]. A slip onset is a step in the encoder's speed that no
+//!   tractor makes, so the gate catches it at its first reading; the slow test catches slips
+//!   too small for the gate.
+//! * **Staleness.** A sensor whose last reading is older than its [`SensorConfig::timeout_s`]
+//!   drops out (an event) until its next reading; a [`SensorEvent::Lost`] drops it at once.
+//!   Between readings a sensor is extrapolated at its last speed, at most for its timeout.
+//! * **Time.** A message is applied once the asked time reaches its send time
+//!   ([`SensorMessage::t_s`]); a reading describes `reading.t_s − latency_s`. No usable sensor
+//!   is a [`NoSpeed`] error, which the loop treats as its fail-safe.
+//!
+//! Every change of state is a [`FusionEvent`] in a log drained by [`SpeedFusion::drain_events`].
+
+use std::collections::VecDeque;
+use std::fmt;
+use std::sync::mpsc::{Receiver, TryRecvError};
+
+use crate::device::{NoSpeed, SensorEvent, SensorMessage, SpeedReading};
+use crate::error::{Error, check};
+use crate::source::{SourceError, SpeedSample, SpeedSource};
+
+/// What a sensor measures, which decides how the fusion uses it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum SensorKind {
+    /// A wheel encoder: an odometer and a speed, accurate over short times, biased by slip and
+    /// by its scale.
+    Encoder,
+    /// A GPS receiver: speed over ground, noisy and late, unbiased over long times.
+    Gps,
+    /// The camera's optical estimate ([`crate::optical`]): speed at the frame rate, biased by
+    /// the canopy's distance.
+    Optical,
+    /// A constant speed, the last resort when no other sensor is usable (messages ignored).
+    Constant {
+        /// The speed, m/s.
+        speed_mps: f64,
+    },
+}
+
+impl SensorKind {
+    /// Absolute sensors correct encoders: GPS and optical.
+    fn is_absolute(self) -> bool {
+        matches!(self, SensorKind::Gps | SensorKind::Optical)
+    }
+}
+
+impl fmt::Display for SensorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SensorKind::Encoder => f.write_str("encoder"),
+            SensorKind::Gps => f.write_str("GPS"),
+            SensorKind::Optical => f.write_str("optical"),
+            SensorKind::Constant { speed_mps } => write!(f, "constant {speed_mps} m/s"),
+        }
+    }
+}
+
+/// How the fusion treats one sensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorConfig {
+    /// A name for events (`encoder:gpiochip0:17`).
+    pub name: String,
+    /// What it measures.
+    pub kind: SensorKind,
+    /// Silent longer than this, seconds, it drops out (`0.01 ..= 60`).
+    pub timeout_s: f64,
+    /// Age of a reading when it is stamped, seconds (`0 ..= 5`): a GPS's fix lags.
+    pub latency_s: f64,
+    /// Standard deviation of one speed reading, m/s (`0.001 ..= 10`), for the filter.
+    pub noise_mps: f64,
+    /// Trust (`0.01 ..= 100`): which encoder is used first, and the weight in the median a
+    /// reset starts from.
+    pub weight: f64,
+}
+
+impl SensorConfig {
+    /// A wheel encoder: timeout 0.5 s (its backend reports at least every 0.1 s), no latency,
+    /// 0.02 m/s, weight 3.
+    pub fn encoder(name: impl Into<String>) -> Self {
+        Self {
+            name: name.into(),
+            kind: SensorKind::Encoder,
+            timeout_s: 0.5,
+            latency_s: 0.0,
+            noise_mps: 0.02,
+            weight: 3.0,
+        }
+    }
+
+    /// A GPS: timeout 2.5 s (a 1 Hz receiver may miss a fix), latency 0.1 s, 0.05 m/s
+    /// (`sflm-sim`'s default receiver), weight 2.
+    pub fn gps(name: impl Into<String>) -> Self {
+        Self {
+            name: name.into(),
+            kind: SensorKind::Gps,
+            timeout_s: 2.5,
+            latency_s: 0.1,
+            noise_mps: 0.05,
+            weight: 2.0,
+        }
+    }
+
+    /// The optical estimate: timeout 1 s, no latency (stamped with frame B's time), 0.1 m/s
+    /// (its error is set by the canopy's depth, see [`crate::optical`]), weight 1.
+    pub fn optical(name: impl Into<String>) -> Self {
+        Self {
+            name: name.into(),
+            kind: SensorKind::Optical,
+            timeout_s: 1.0,
+            latency_s: 0.0,
+            noise_mps: 0.1,
+            weight: 1.0,
+        }
+    }
+
+    /// A constant speed, used only when nothing else is: weight 0.01.
+    pub fn constant(name: impl Into<String>, speed_mps: f64) -> Self {
+        Self {
+            name: name.into(),
+            kind: SensorKind::Constant { speed_mps },
+            timeout_s: 60.0,
+            latency_s: 0.0,
+            noise_mps: 1.0,
+            weight: 0.01,
+        }
+    }
+
+    fn validate(&self) -> Result<(), Error> {
+        check("timeout_s", self.timeout_s, 0.01, 60.0)?;
+        check("latency_s", self.latency_s, 0.0, 5.0)?;
+        check("noise_mps", self.noise_mps, 0.001, 10.0)?;
+        check("weight", self.weight, 0.01, 100.0)?;
+        if let SensorKind::Constant { speed_mps } = self.kind {
+            check("constant speed_mps", speed_mps, 0.0, 100.0)?;
+        }
+        Ok(())
+    }
+}
+
+/// The fusion's rules; [`Default`] gives values for a tractor at 0.5–4 m/s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionConfig {
+    /// Absolute part of the gate, m/s (`0 ..= 10`; default 0.08).
+    pub tolerance_abs_mps: f64,
+    /// Relative part of the gate (`0 ..= 1`; default 0.05).
+    pub tolerance_rel: f64,
+    /// Random-walk intensity of the speed, m/s² (`0.001 ..= 20`; default 0.1): how fast the
+    /// reference filter follows when no encoder is usable. Low, because a sprayer in a row
+    /// changes speed slowly; the encoder follows real accelerations, which pass the gate at
+    /// its reading rate.
+    pub accel_sigma_mps2: f64,
+    /// Failing this long, seconds, a sensor is out-voted (`0 ..= 10`; default 0.2).
+    pub outvote_s: f64,
+    /// Passing this long, seconds, an out-voted sensor is readmitted (`0 ..= 10`; default 0.5).
+    pub restore_s: f64,
+    /// Every fresh sensor failing this long, seconds, restarts the filter (`0.01 ..= 60`; 1.0).
+    pub reset_s: f64,
+    /// Slip: relative excess of the encoder over the absolute speed (`0 ..= 1`; default 0.05).
+    pub slip_rel: f64,
+    /// Slip: absolute excess, m/s (`0 ..= 10`; default 0.05).
+    pub slip_abs_mps: f64,
+    /// Slip: the excess lasts this long, seconds (`0 ..= 60`; default 0.5).
+    pub slip_confirm_s: f64,
+    /// Slip ends after the encoder agrees this long, seconds (`0 ..= 60`; default 0.5).
+    pub slip_release_s: f64,
+    /// Time constant of the encoders' scale, seconds (`1 ..= 1e5`; default 30).
+    pub scale_time_s: f64,
+    /// Lowest encoder scale (`0.1 ..= 1`; default 0.8).
+    pub scale_min: f64,
+    /// Highest encoder scale (`1 ..= 10`; default 1.25).
+    pub scale_max: f64,
+    /// The scale is learnt only above this speed, m/s (`0 ..= 100`; default 0.3).
+    pub scale_min_speed_mps: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            tolerance_abs_mps: 0.08,
+            tolerance_rel: 0.05,
+            accel_sigma_mps2: 0.1,
+            outvote_s: 0.2,
+            restore_s: 0.5,
+            reset_s: 1.0,
+            slip_rel: 0.05,
+            slip_abs_mps: 0.05,
+            slip_confirm_s: 0.5,
+            slip_release_s: 0.5,
+            scale_time_s: 30.0,
+            scale_min: 0.8,
+            scale_max: 1.25,
+            scale_min_speed_mps: 0.3,
+        }
+    }
+}
+
+impl FusionConfig {
+    fn validate(&self) -> Result<(), Error> {
+        check("tolerance_abs_mps", self.tolerance_abs_mps, 0.0, 10.0)?;
+        check("tolerance_rel", self.tolerance_rel, 0.0, 1.0)?;
+        check("accel_sigma_mps2", self.accel_sigma_mps2, 0.001, 20.0)?;
+        check("outvote_s", self.outvote_s, 0.0, 10.0)?;
+        check("restore_s", self.restore_s, 0.0, 10.0)?;
+        check("reset_s", self.reset_s, 0.01, 60.0)?;
+        check("slip_rel", self.slip_rel, 0.0, 1.0)?;
+        check("slip_abs_mps", self.slip_abs_mps, 0.0, 10.0)?;
+        check("slip_confirm_s", self.slip_confirm_s, 0.0, 60.0)?;
+        check("slip_release_s", self.slip_release_s, 0.0, 60.0)?;
+        check("scale_time_s", self.scale_time_s, 1.0, 1e5)?;
+        check("scale_min", self.scale_min, 0.1, 1.0)?;
+        check("scale_max", self.scale_max, 1.0, 10.0)?;
+        check("scale_min_speed_mps", self.scale_min_speed_mps, 0.0, 100.0)
+    }
+}
+
+/// What the odometer follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActiveSource {
+    /// Nothing usable: [`NoSpeed`].
+    None,
+    /// Encoder number `.0`'s increments.
+    Encoder(usize),
+    /// The reference filter over GPS and optical readings.
+    Reference,
+    /// The constant sensor number `.0`.
+    Constant(usize),
+}
+
+/// What changed.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum FusionEventKind {
+    /// Silent beyond its timeout, or lost: dropped.
+    Dropped,
+    /// A reading again after being dropped.
+    Restored,
+    /// Its readings disagreed with the others for `outvote_s`.
+    OutVoted {
+        /// Its speed, m/s.
+        speed_mps: f64,
+        /// The reference speed, m/s.
+        reference_mps: f64,
+    },
+    /// Out-voted no more.
+    Readmitted,
+    /// An encoder faster than the ground speed.
+    SlipBegins {
+        /// Its speed (scaled), m/s.
+        speed_mps: f64,
+        /// The ground speed, m/s.
+        reference_mps: f64,
+    },
+    /// The encoder agrees again.
+    SlipEnds,
+    /// The odometer follows another source.
+    ActiveSource {
+        /// Before.
+        from: ActiveSource,
+        /// After.
+        to: ActiveSource,
+    },
+    /// Every fresh sensor disagreed with the filter: restarted at their median, or at the
+    /// reading of the sensor (`sensor` set) that had no other to be out-voted by.
+    ReferenceReset {
+        /// The new reference, m/s.
+        speed_mps: f64,
+    },
+    /// The backend refused input ([`SensorEvent::Rejected`]).
+    DeviceRejected {
+        /// The backend's reason.
+        reason: String,
+    },
+    /// The backend lost its device ([`SensorEvent::Lost`]).
+    DeviceLost {
+        /// The backend's reason.
+        reason: String,
+    },
+    /// The backend's device is back ([`SensorEvent::Restored`]).
+    DeviceRestored,
+    /// A reading older than the sensor's previous one, or not finite: dropped.
+    BadReading {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// One entry of the fusion's log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionEvent {
+    /// When, seconds (the asked time at which it was noticed).
+    pub t_s: f64,
+    /// The sensor, if the event concerns one.
+    pub sensor: Option<usize>,
+    /// What.
+    pub kind: FusionEventKind,
+    /// The same, for a person: `t = 3.200 s: encoder "enc" slips (2.30 m/s, ground 2.00 m/s)`.
+    pub text: String,
+}
+
+/// Per-sensor counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SensorCounters {
+    /// Readings received.
+    pub readings: u64,
+    /// Readings the filter took.
+    pub accepted: u64,
+    /// Readings outside the gate.
+    pub gated: u64,
+    /// Readings dropped (out of order, not finite, negative odometer step).
+    pub bad: u64,
+    /// [`SensorEvent::Rejected`] from the backend.
+    pub rejected: u64,
+    /// [`SensorEvent::Lost`].
+    pub lost: u64,
+    /// [`SensorEvent::Restored`].
+    pub restored: u64,
+    /// Times out-voted.
+    pub outvoted: u64,
+    /// Slips begun.
+    pub slips: u64,
+}
+
+/// What the fusion knows of one sensor now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorStatus {
+    /// A reading within its timeout, and not lost.
+    pub fresh: bool,
+    /// Out-voted (or slipping, for an encoder).
+    pub outvoted: bool,
+    /// An encoder in slip.
+    pub slipping: bool,
+    /// Its last reading failed the gate.
+    pub failing: bool,
+    /// An encoder's scale (1 for other kinds).
+    pub scale: f64,
+    /// Its last speed (scaled), m/s.
+    pub last_speed_mps: Option<f64>,
+}
+
+/// A scalar Kalman filter on the speed.
+#[derive(Debug, Clone, Copy, Default)]
+struct SpeedFilter {
+    /// `(t_s, v, P)` once initialised.
+    state: Option<(f64, f64, f64)>,
+}
+
+impl SpeedFilter {
+    fn predict(&self, t_s: f64, q: f64) -> Option<(f64, f64)> {
+        self.state.map(|(t0, v, p)| (v, p + q * (t_s - t0).max(0.0)))
+    }
+
+    fn update(&mut self, t_s: f64, z: f64, r: f64, q: f64) {
+        self.state = Some(match self.state {
+            None => (t_s, z, r),
+            Some((t0, v, p)) => {
+                let p = p + q * (t_s - t0).max(0.0);
+                let k = p / (p + r);
+                (t_s.max(t0), v + k * (z - v), (1.0 - k) * p)
+            }
+        });
+    }
+}
+
+#[derive(Debug, Clone)]
+struct SensorState {
+    config: SensorConfig,
+    counters: SensorCounters,
+    /// Last reading: measured time (latency removed), raw speed, raw odometer.
+    last: Option<(f64, Option<f64>, Option<f64>)>,
+    lost: bool,
+    fresh: bool,
+    failing_since: Option<f64>,
+    passing_since: Option<f64>,
+    outvoted: bool,
+    slipping: bool,
+    /// Since when an encoder runs faster than the absolute filter.
+    excess_since: Option<f64>,
+    /// Since when an encoder agrees with the absolute filter.
+    agree_since: Option<f64>,
+    scale: f64,
+    /// The raw encoder odometer the fused odometer has used up to.
+    odo_used_m: Option<f64>,
+    /// The time of the last scale update.
+    scale_t_s: Option<f64>,
+}
+
+impl SensorState {
+    fn speed_scaled(&self) -> Option<f64> {
+        self.last.and_then(|(_, v, _)| v).map(|v| v * self.scale)
+    }
+
+    /// The raw odometer at `t_s`, extrapolated at the last speed for at most the timeout.
+    fn odometer_at(&self, t_s: f64) -> Option<f64> {
+        let (t0, v, odo) = self.last?;
+        let odo = odo?;
+        let dt = (t_s - t0).clamp(0.0, self.config.timeout_s);
+        Some(odo + v.unwrap_or(0.0).max(0.0) * dt)
+    }
+
+    fn usable(&self) -> bool {
+        self.fresh && !self.outvoted && !self.slipping && self.failing_since.is_none()
+    }
+}
+
+/// One speed and a non-decreasing odometer from several sensors; see the [module](self) docs.
+///
+/// ```
+/// use sflm_control::fusion::{FusionConfig, SensorConfig, SpeedFusion};
+/// use sflm_control::{SensorEvent, SensorMessage, SpeedReading, SpeedSource};
+///
+/// let mut fusion = SpeedFusion::new(FusionConfig::default(), vec![SensorConfig::encoder("enc")], None)?;
+/// for k in 0..=10 {
+///     let t_s = k as f64 * 0.1;
+///     let reading = SpeedReading { t_s, speed_mps: Some(2.0), odometer_m: Some(2.0 * t_s), fix: None };
+///     fusion.push(SensorMessage { sensor: 0, t_s, event: SensorEvent::Reading(reading) });
+/// }
+/// fusion.at(0.0)?;
+/// let s = fusion.at(1.0)?;
+/// assert!((s.odometer_m - 2.0).abs() < 1e-9 && s.speed_mps == 2.0);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct SpeedFusion {
+    config: FusionConfig,
+    sensors: Vec<SensorState>,
+    rx: Option<Receiver<SensorMessage>>,
+    pending: VecDeque<SensorMessage>,
+    reference: SpeedFilter,
+    absolute: SpeedFilter,
+    active: ActiveSource,
+    events: Vec<FusionEvent>,
+    /// Last answer: time, speed, odometer.
+    last: Option<(f64, f64, f64)>,
+    /// Since when every fresh sensor fails the gate.
+    all_failing_since: Option<f64>,
+}
+
+impl SpeedFusion {
+    /// A fusion of `sensors` (sensor `i` of a [`SensorMessage`] is `sensors[i]`), fed by `rx`
+    /// if given and by [`SpeedFusion::push`].
+    pub fn new(
+        config: FusionConfig,
+        sensors: Vec<SensorConfig>,
+        rx: Option<Receiver<SensorMessage>>,
+    ) -> Result<Self, Error> {
+        config.validate()?;
+        check("sensors", sensors.len() as f64, 1.0, 64.0)?;
+        for s in &sensors {
+            s.validate()?;
+        }
+        let sensors = sensors
+            .into_iter()
+            .map(|config| SensorState {
+                fresh: matches!(config.kind, SensorKind::Constant { .. }),
+                config,
+                counters: SensorCounters::default(),
+                last: None,
+                lost: false,
+                failing_since: None,
+                passing_since: None,
+                outvoted: false,
+                slipping: false,
+                excess_since: None,
+                agree_since: None,
+                scale: 1.0,
+                odo_used_m: None,
+                scale_t_s: None,
+            })
+            .collect();
+        Ok(Self {
+            config,
+            sensors,
+            rx,
+            pending: VecDeque::new(),
+            reference: SpeedFilter::default(),
+            absolute: SpeedFilter::default(),
+            active: ActiveSource::None,
+            events: Vec::new(),
+            last: None,
+            all_failing_since: None,
+        })
+    }
+
+    /// Queues a message, applied once an asked time reaches its `t_s`.
+    pub fn push(&mut self, msg: SensorMessage) {
+        self.pending.push_back(msg);
+    }
+
+    /// The log since the last call, oldest first.
+    pub fn drain_events(&mut self) -> Vec<FusionEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// What the odometer follows now.
+    pub fn active(&self) -> ActiveSource {
+        self.active
+    }
+
+    /// Sensor `i`'s counts, if it exists.
+    pub fn counters(&self, i: usize) -> Option<SensorCounters> {
+        self.sensors.get(i).map(|s| s.counters)
+    }
+
+    /// Sensor `i`'s state, if it exists.
+    pub fn status(&self, i: usize) -> Option<SensorStatus> {
+        self.sensors.get(i).map(|s| SensorStatus {
+            fresh: s.fresh,
+            outvoted: s.outvoted,
+            slipping: s.slipping,
+            failing: s.failing_since.is_some(),
+            scale: s.scale,
+            last_speed_mps: s.speed_scaled(),
+        })
+    }
+
+    /// The reference filter's speed, m/s, if it has started.
+    pub fn reference_mps(&self) -> Option<f64> {
+        self.reference.state.map(|(_, v, _)| v.max(0.0))
+    }
+
+    fn q(&self) -> f64 {
+        self.config.accel_sigma_mps2 * self.config.accel_sigma_mps2
+    }
+
+    fn log(&mut self, t_s: f64, sensor: Option<usize>, kind: FusionEventKind) {
+        let who = |i: usize| {
+            let s = &self.sensors[i].config;
+            format!("{} \"{}\"", s.kind, s.name)
+        };
+        let name_of = |a: ActiveSource| match a {
+            ActiveSource::None => "nothing".to_string(),
+            ActiveSource::Encoder(i) | ActiveSource::Constant(i) => who(i),
+            ActiveSource::Reference => "the GPS/optical reference".to_string(),
+        };
+        let what = match &kind {
+            FusionEventKind::Dropped => "dropped: silent beyond its timeout or lost".to_string(),
+            FusionEventKind::Restored => "restored: reading again".to_string(),
+            FusionEventKind::OutVoted { speed_mps, reference_mps } => {
+                format!("out-voted: {speed_mps:.2} m/s against {reference_mps:.2} m/s")
+            }
+            FusionEventKind::Readmitted => "readmitted: agrees again".to_string(),
+            FusionEventKind::SlipBegins { speed_mps, reference_mps } => {
+                format!("slips: {speed_mps:.2} m/s, ground {reference_mps:.2} m/s")
+            }
+            FusionEventKind::SlipEnds => "slip ends".to_string(),
+            FusionEventKind::ActiveSource { from, to } => {
+                format!("odometer now follows {} (was {})", name_of(*to), name_of(*from))
+            }
+            FusionEventKind::ReferenceReset { speed_mps } => {
+                format!("disagreed with by every sensor: the reference restarts at {speed_mps:.2} m/s")
+            }
+            FusionEventKind::DeviceRejected { reason } => format!("input rejected: {reason}"),
+            FusionEventKind::DeviceLost { reason } => format!("device lost: {reason}"),
+            FusionEventKind::DeviceRestored => "device back".to_string(),
+            FusionEventKind::BadReading { reason } => format!("reading dropped: {reason}"),
+        };
+        let text = match sensor {
+            Some(i) => format!("t = {t_s:.3} s: {} {what}", who(i)),
+            None => format!("t = {t_s:.3} s: {what}"),
+        };
+        self.events.push(FusionEvent { t_s, sensor, kind, text });
+    }
+
+    fn apply(&mut self, msg: SensorMessage) {
+        let i = msg.sensor;
+        let Some(s) = self.sensors.get_mut(i) else {
+            return;
+        };
+        if let SensorKind::Constant { .. } = s.config.kind {
+            return;
+        }
+        let t = msg.t_s;
+        match msg.event {
+            SensorEvent::Reading(r) => self.reading(i, t, r),
+            SensorEvent::Rejected { reason } => {
+                s.counters.rejected += 1;
+                self.log(t, Some(i), FusionEventKind::DeviceRejected { reason });
+            }
+            SensorEvent::Lost { reason } => {
+                s.counters.lost += 1;
+                s.lost = true;
+                self.log(t, Some(i), FusionEventKind::DeviceLost { reason });
+            }
+            SensorEvent::Restored => {
+                s.counters.restored += 1;
+                s.lost = false;
+                self.log(t, Some(i), FusionEventKind::DeviceRestored);
+            }
+        }
+    }
+
+    fn bad(&mut self, i: usize, t_s: f64, reason: String) {
+        self.sensors[i].counters.bad += 1;
+        self.log(t_s, Some(i), FusionEventKind::BadReading { reason });
+    }
+
+    fn reading(&mut self, i: usize, t_msg: f64, r: SpeedReading) {
+        let q = self.q();
+        let cfg = self.config;
+        let s = &mut self.sensors[i];
+        s.counters.readings += 1;
+        let tm = r.t_s - s.config.latency_s;
+        let finite = |x: Option<f64>| x.is_none_or(f64::is_finite);
+        if !tm.is_finite() || !finite(r.speed_mps) || !finite(r.odometer_m) {
+            return self.bad(i, t_msg, "not finite".into());
+        }
+        if let Some((t0, _, odo0)) = s.last {
+            if tm < t0 {
+                return self.bad(i, t_msg, format!("measured at {tm:.3} s, before its previous {t0:.3} s"));
+            }
+            if let (Some(a), Some(b)) = (odo0, r.odometer_m)
+                && b < a
+            {
+                return self.bad(i, t_msg, format!("odometer went back from {a:.3} m to {b:.3} m"));
+            }
+        }
+        let s = &mut self.sensors[i];
+        // A reading without a speed still moves an encoder's odometer: the speed is then the
+        // odometer's rate since the previous one.
+        let speed = r.speed_mps.map(|v| v.max(0.0)).or_else(|| match (s.last, r.odometer_m) {
+            (Some((t0, _, Some(a))), Some(b)) if tm > t0 => Some((b - a) / (tm - t0)),
+            _ => None,
+        });
+        s.last = Some((tm, speed, r.odometer_m));
+        let Some(v) = speed else { return };
+        let z = v * s.scale;
+        let (kind, noise) = (s.config.kind, s.config.noise_mps);
+        let rn = noise * noise;
+        let pass = match self.reference.predict(tm, q) {
+            None => true,
+            Some((vh, p)) => (z - vh).abs() <= cfg.tolerance_abs_mps + cfg.tolerance_rel * vh.abs() + 2.0 * p.sqrt(),
+        };
+        // Out-voting needs a voter: with no other sensor fresh and agreeing, the filter is
+        // what lags (a lone sensor, or every other one out), so it restarts at this reading.
+        let voters = self.sensors.iter().enumerate().any(|(j, o)| {
+            j != i && o.usable() && !matches!(o.config.kind, SensorKind::Constant { .. })
+        });
+        if !pass && !voters {
+            self.reference.state = Some((tm, z, rn));
+            if kind.is_absolute() {
+                self.absolute.state = Some((tm, z, rn));
+            }
+            self.log(t_msg, Some(i), FusionEventKind::ReferenceReset { speed_mps: z });
+        }
+        let pass = pass || !voters;
+        let s = &mut self.sensors[i];
+        if pass {
+            s.failing_since = None;
+            s.passing_since.get_or_insert(tm);
+            if !s.outvoted && !s.slipping {
+                s.counters.accepted += 1;
+                self.reference.update(tm, z, rn, q);
+                if kind.is_absolute() {
+                    self.absolute.update(tm, z, rn, q);
+                }
+            }
+        } else {
+            s.counters.gated += 1;
+            s.passing_since = None;
+            s.failing_since.get_or_insert(tm);
+        }
+        if kind == SensorKind::Encoder {
+            self.learn_scale(i, tm, v);
+        }
+    }
+
+    /// Follows `v_abs / v_encoder` slowly while the encoder is used and the speed is high enough.
+    fn learn_scale(&mut self, i: usize, t_s: f64, v_raw: f64) {
+        let cfg = self.config;
+        let Some((_, v_abs, _)) = self.absolute.state else { return };
+        let s = &mut self.sensors[i];
+        let prev = s.scale_t_s.replace(t_s);
+        if !s.usable() || v_raw < cfg.scale_min_speed_mps || v_abs < cfg.scale_min_speed_mps {
+            return;
+        }
+        // Only while some absolute sensor is fresh and taken (the filter is then current).
+        let abs_ok = self.sensors.iter().any(|o| o.config.kind.is_absolute() && o.usable());
+        let s = &mut self.sensors[i];
+        if let (Some(t0), true) = (prev, abs_ok) {
+            let a = ((t_s - t0) / cfg.scale_time_s).clamp(0.0, 1.0);
+            s.scale = (s.scale + a * (v_abs / v_raw - s.scale)).clamp(cfg.scale_min, cfg.scale_max);
+        }
+    }
+
+    /// Freshness, out-voting, slip and the reset, at `t_s`.
+    fn update_states(&mut self, t_s: f64) {
+        let cfg = self.config;
+        let q = self.q();
+        let v_ref = self.reference.predict(t_s, q).map(|(v, _)| v);
+        let abs_fresh = self.sensors.iter().any(|o| o.config.kind.is_absolute() && o.usable());
+        let v_abs = if abs_fresh { self.absolute.state.map(|(_, v, _)| v) } else { None };
+        for i in 0..self.sensors.len() {
+            let s = &self.sensors[i];
+            if let SensorKind::Constant { .. } = s.config.kind {
+                continue;
+            }
+            let fresh = !s.lost && s.last.is_some_and(|(t0, _, _)| t_s - t0 <= s.config.timeout_s);
+            if fresh != s.fresh {
+                self.sensors[i].fresh = fresh;
+                let kind = if fresh { FusionEventKind::Restored } else { FusionEventKind::Dropped };
+                self.log(t_s, Some(i), kind);
+            }
+            let s = &self.sensors[i];
+            let speed = s.speed_scaled().unwrap_or(0.0);
+            let reference_mps = v_ref.unwrap_or(0.0);
+            if !s.outvoted && !s.slipping && s.failing_since.is_some_and(|f| t_s - f >= cfg.outvote_s) {
+                let encoder_fast = s.config.kind == SensorKind::Encoder && speed > reference_mps;
+                let s = &mut self.sensors[i];
+                if encoder_fast {
+                    s.slipping = true;
+                    s.counters.slips += 1;
+                    self.log(t_s, Some(i), FusionEventKind::SlipBegins { speed_mps: speed, reference_mps });
+                } else {
+                    s.outvoted = true;
+                    s.counters.outvoted += 1;
+                    self.log(t_s, Some(i), FusionEventKind::OutVoted { speed_mps: speed, reference_mps });
+                }
+            }
+            // The slow slip test against the absolute filter.
+            let s = &mut self.sensors[i];
+            if s.config.kind == SensorKind::Encoder
+                && let Some(va) = v_abs
+            {
+                if speed > va * (1.0 + cfg.slip_rel) + cfg.slip_abs_mps && s.fresh {
+                    s.agree_since = None;
+                    let since = *s.excess_since.get_or_insert(t_s);
+                    if !s.slipping && t_s - since >= cfg.slip_confirm_s {
+                        s.slipping = true;
+                        s.counters.slips += 1;
+                        self.log(t_s, Some(i), FusionEventKind::SlipBegins { speed_mps: speed, reference_mps: va });
+                    }
+                } else {
+                    s.excess_since = None;
+                    s.agree_since.get_or_insert(t_s);
+                }
+            } else {
+                s.excess_since = None;
+                s.agree_since.get_or_insert(t_s);
+            }
+            let s = &mut self.sensors[i];
+            let passing = s.passing_since.is_some_and(|p| t_s - p >= cfg.restore_s.max(cfg.slip_release_s));
+            let agreeing = s.agree_since.is_some_and(|a| t_s - a >= cfg.slip_release_s);
+            if s.slipping && passing && agreeing {
+                s.slipping = false;
+                self.log(t_s, Some(i), FusionEventKind::SlipEnds);
+            } else if s.outvoted && s.passing_since.is_some_and(|p| t_s - p >= cfg.restore_s) {
+                s.outvoted = false;
+                self.log(t_s, Some(i), FusionEventKind::Readmitted);
+            }
+        }
+        // Every fresh sensor failing: the filter is what is wrong (a real change of speed
+        // faster than it allows, or a start from a wrong sensor). Restart at the median.
+        let fresh: Vec<usize> = (0..self.sensors.len())
+            .filter(|&i| {
+                let s = &self.sensors[i];
+                s.fresh && !matches!(s.config.kind, SensorKind::Constant { .. }) && s.speed_scaled().is_some()
+            })
+            .collect();
+        let all_failing = !fresh.is_empty()
+            && fresh.iter().all(|&i| {
+                let s = &self.sensors[i];
+                s.failing_since.is_some() || s.outvoted || s.slipping
+            });
+        if !all_failing {
+            self.all_failing_since = None;
+            return;
+        }
+        let since = *self.all_failing_since.get_or_insert(t_s);
+        if t_s - since < cfg.reset_s {
+            return;
+        }
+        let mut votes: Vec<(f64, f64)> = fresh
+            .iter()
+            .filter_map(|&i| self.sensors[i].speed_scaled().map(|v| (v, self.sensors[i].config.weight)))
+            .collect();
+        let v = weighted_median(&mut votes);
+        let r = fresh
+            .iter()
+            .map(|&i| self.sensors[i].config.noise_mps.powi(2))
+            .fold(f64::INFINITY, f64::min);
+        self.reference.state = Some((t_s, v, r));
+        for &i in &fresh {
+            let s = &mut self.sensors[i];
+            s.failing_since = None;
+            s.passing_since = Some(t_s);
+            s.outvoted = false;
+            s.slipping = false;
+        }
+        self.all_failing_since = None;
+        self.log(t_s, None, FusionEventKind::ReferenceReset { speed_mps: v });
+    }
+
+    fn choose(&self) -> ActiveSource {
+        let best = |pred: &dyn Fn(&SensorState) -> bool| {
+            self.sensors
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| pred(s))
+                .max_by(|a, b| a.1.config.weight.total_cmp(&b.1.config.weight))
+                .map(|(i, _)| i)
+        };
+        if let Some(i) = best(&|s| s.config.kind == SensorKind::Encoder && s.usable() && s.last.is_some()) {
+            return ActiveSource::Encoder(i);
+        }
+        if self.reference.state.is_some() && best(&|s| s.config.kind.is_absolute() && s.usable()).is_some() {
+            return ActiveSource::Reference;
+        }
+        match best(&|s| matches!(s.config.kind, SensorKind::Constant { .. })) {
+            Some(i) => ActiveSource::Constant(i),
+            None => ActiveSource::None,
+        }
+    }
+
+    fn no_speed(&self, t_s: f64) -> SourceError {
+        let mut why = Vec::new();
+        for s in &self.sensors {
+            let state = if s.last.is_none() {
+                "no reading yet"
+            } else if !s.fresh {
+                "silent beyond its timeout or lost"
+            } else if s.slipping {
+                "slipping"
+            } else if s.outvoted {
+                "out-voted"
+            } else {
+                "disagreeing with the others"
+            };
+            why.push(format!("{} \"{}\": {state}", s.config.kind, s.config.name));
+        }
+        Box::new(NoSpeed {
+            t_s,
+            reason: why.join("; "),
+        })
+    }
+}
+
+/// The weighted median of `(value, weight)` (the lower one at a tie); 0 if empty.
+fn weighted_median(votes: &mut [(f64, f64)]) -> f64 {
+    votes.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = votes.iter().map(|v| v.1).sum();
+    let mut acc = 0.0;
+    for &(v, w) in votes.iter() {
+        acc += w;
+        if acc >= total / 2.0 {
+            return v;
+        }
+    }
+    0.0
+}
+
+impl SpeedSource for SpeedFusion {
+    /// Speed and odometer at `t_s`; a time before the previous one is answered with the
+    /// previous sample (the odometer does not go back).
+    fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
+        if let Some((t0, v, odo)) = self.last
+            && t_s < t0
+        {
+            return Ok(SpeedSample { speed_mps: v, odometer_m: odo });
+        }
+        if let Some(rx) = &self.rx {
+            loop {
+                match rx.try_recv() {
+                    Ok(m) => self.pending.push_back(m),
+                    Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
+                }
+            }
+        }
+        while self.pending.front().is_some_and(|m| m.t_s <= t_s) {
+            if let Some(m) = self.pending.pop_front() {
+                self.apply(m);
+            }
+        }
+        self.update_states(t_s);
+        let active = self.choose();
+        if active != self.active {
+            let from = self.active;
+            self.active = active;
+            self.log(t_s, None, FusionEventKind::ActiveSource { from, to: active });
+        }
+        if active == ActiveSource::None {
+            return Err(self.no_speed(t_s));
+        }
+        let q = self.q();
+        let v_ref = self.reference.predict(t_s, q).map(|(v, _)| v.max(0.0));
+        // Every encoder's used odometer follows its own while it is not the source, so a
+        // switch to it counts only what comes after.
+        let mut enc_step = None;
+        for (i, s) in self.sensors.iter_mut().enumerate() {
+            let Some(now) = s.odometer_at(t_s) else { continue };
+            let used = s.odo_used_m.unwrap_or(now);
+            if active == ActiveSource::Encoder(i) {
+                enc_step = Some((s.speed_scaled().unwrap_or(0.0), (now - used).max(0.0) * s.scale));
+            }
+            s.odo_used_m = Some(used.max(now));
+        }
+        let (speed, step) = match active {
+            ActiveSource::None => (0.0, 0.0),
+            ActiveSource::Encoder(_) => enc_step.unwrap_or((0.0, 0.0)),
+            ActiveSource::Reference => {
+                let v = v_ref.unwrap_or(0.0);
+                let dt = self.last.map_or(0.0, |(t0, _, _)| t_s - t0);
+                let v0 = self.last.map_or(v, |(_, v0, _)| v0);
+                (v, 0.5 * (v + v0) * dt)
+            }
+            ActiveSource::Constant(i) => {
+                let v = match self.sensors[i].config.kind {
+                    SensorKind::Constant { speed_mps } => speed_mps,
+                    _ => 0.0,
+                };
+                (v, v * self.last.map_or(0.0, |(t0, _, _)| t_s - t0))
+            }
+        };
+        let odo = self.last.map_or(0.0, |(_, _, o)| o) + step.max(0.0);
+        let speed = speed.max(0.0);
+        self.last = Some((t_s, speed, odo));
+        Ok(SpeedSample { speed_mps: speed, odometer_m: odo })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reading(sensor: usize, t_s: f64, speed: Option<f64>, odo: Option<f64>) -> SensorMessage {
+        SensorMessage {
+            sensor,
+            t_s,
+            event: SensorEvent::Reading(SpeedReading {
+                t_s,
+                speed_mps: speed,
+                odometer_m: odo,
+                fix: None,
+            }),
+        }
+    }
+
+    fn fusion(sensors: Vec<SensorConfig>) -> SpeedFusion {
+        SpeedFusion::new(FusionConfig::default(), sensors, None).unwrap()
+    }
+
+    fn kinds(f: &mut SpeedFusion) -> Vec<(Option<usize>, FusionEventKind)> {
+        f.drain_events().into_iter().map(|e| (e.sensor, e.kind)).collect()
+    }
+
+    /// Encoder (sensor 0) at `v_enc(t)` integrated, GPS (sensor 1) at the true `v(t)`, every
+    /// 10 ms and 200 ms; asks every 20 ms; returns the fused odometer at the end.
+    fn drive(
+        f: &mut SpeedFusion,
+        t_end: f64,
+        v: &dyn Fn(f64) -> f64,
+        v_enc: &dyn Fn(f64) -> f64,
+        mut each: impl FnMut(f64, &SpeedSample, &SpeedFusion),
+    ) -> f64 {
+        let (mut enc, mut k, mut last) = (0.0, 0, 0.0);
+        while (k as f64) * 0.01 <= t_end + 1e-9 {
+            let t = k as f64 * 0.01;
+            if k > 0 {
+                enc += 0.01 * v_enc(t - 0.005);
+            }
+            f.push(reading(0, t, Some(v_enc(t)), Some(enc)));
+            if k % 20 == 0 {
+                f.push(reading(1, t, Some(v(t)), None));
+            }
+            if k % 2 == 0 {
+                let s = f.at(t).unwrap();
+                each(t, &s, f);
+                last = s.odometer_m;
+            }
+            k += 1;
+        }
+        last
+    }
+
+    #[test]
+    fn an_encoder_alone_gives_its_increments_and_extrapolates_boundedly() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc")]);
+        f.push(reading(0, 0.0, Some(2.0), Some(10.0)));
+        f.push(reading(0, 0.1, Some(2.0), Some(10.2)));
+        assert_eq!(f.at(0.0).unwrap().odometer_m, 0.0);
+        assert!((f.at(0.1).unwrap().odometer_m - 0.2).abs() < 1e-12);
+        // Between readings at the last speed, at most for the timeout (0.5 s) …
+        assert!((f.at(0.3).unwrap().odometer_m - 0.6).abs() < 1e-12);
+        // … and a reading that shows it overshot holds the odometer, never takes it back.
+        f.push(reading(0, 0.35, Some(0.0), Some(10.5)));
+        let s = f.at(0.4).unwrap();
+        assert!((s.odometer_m - 0.6).abs() < 1e-12 && s.speed_mps == 0.0, "{s:?}");
+        assert!((f.at(0.5).unwrap().odometer_m - 0.6).abs() < 1e-12);
+        // A time before the last one is answered with the last sample.
+        assert!((f.at(0.1).unwrap().odometer_m - 0.6).abs() < 1e-12);
+        assert_eq!(f.active(), ActiveSource::Encoder(0));
+    }
+
+    #[test]
+    fn a_silent_sensor_drops_out_and_no_sensor_is_no_speed() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc")]);
+        let e = f.at(0.0).unwrap_err();
+        assert!(e.downcast_ref::<NoSpeed>().is_some(), "{e}");
+        assert!(e.to_string().contains("no reading yet"), "{e}");
+        f.push(reading(0, 0.0, Some(1.0), Some(0.0)));
+        f.at(0.0).unwrap();
+        let e = f.at(0.6).unwrap_err();
+        assert!(e.to_string().contains("silent beyond its timeout"), "{e}");
+        let ev = kinds(&mut f);
+        assert!(ev.contains(&(Some(0), FusionEventKind::Dropped)), "{ev:?}");
+        f.push(reading(0, 0.7, Some(1.0), Some(0.7)));
+        let s = f.at(0.7).unwrap();
+        // Back, and the encoder's own odometer covers the silence.
+        assert!((s.odometer_m - 0.7).abs() < 1e-9, "{s:?}");
+        assert!(kinds(&mut f).contains(&(Some(0), FusionEventKind::Restored)));
+    }
+
+    #[test]
+    fn messages_wait_for_their_time_and_come_through_the_channel() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let mut f = SpeedFusion::new(FusionConfig::default(), vec![SensorConfig::encoder("enc")], Some(rx)).unwrap();
+        tx.send(reading(0, 0.0, Some(1.0), Some(0.0))).unwrap();
+        tx.send(reading(0, 1.0, Some(1.0), Some(1.0))).unwrap();
+        // The second is not applied at 0.5 s: the fusion does not know the future.
+        assert!((f.at(0.5).unwrap().odometer_m - 0.0).abs() < 1e-12);
+        assert_eq!(f.counters(0).unwrap().readings, 1);
+        assert!((f.at(1.0).unwrap().odometer_m - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_gps_alone_integrates_its_speed_shifted_by_its_latency() {
+        let mut gps = SensorConfig::gps("gps");
+        gps.latency_s = 0.2;
+        let mut f = fusion(vec![gps]);
+        for k in 0..=10 {
+            f.push(reading(0, 0.2 + k as f64 * 0.2, Some(1.5), None));
+        }
+        f.at(0.2).unwrap();
+        let s = f.at(2.2).unwrap();
+        assert!((s.odometer_m - 3.0).abs() < 1e-9 && (s.speed_mps - 1.5).abs() < 1e-9, "{s:?}");
+        assert_eq!(f.active(), ActiveSource::Reference);
+        // The reading stamped 0.2 s described 0.0 s.
+        assert_eq!(f.sensors[0].last.map(|l| l.0), Some(2.0));
+    }
+
+    #[test]
+    fn of_three_sensors_the_one_that_disagrees_is_outvoted() {
+        let mut f = fusion(vec![
+            SensorConfig::encoder("enc"),
+            SensorConfig::gps("gps"),
+            SensorConfig::optical("cam"),
+        ]);
+        for k in 0..=300 {
+            let t = k as f64 * 0.01;
+            f.push(reading(0, t, Some(2.0), Some(2.0 * t)));
+            if k % 20 == 0 {
+                f.push(reading(1, t, Some(2.0), None));
+            }
+            if k % 5 == 0 {
+                f.push(reading(2, t, Some(if t > 1.0 { 2.6 } else { 2.0 }), None));
+            }
+            let s = f.at(t).unwrap();
+            assert!((s.odometer_m - 2.0 * t).abs() < 1e-9);
+        }
+        let ev = kinds(&mut f);
+        assert!(
+            ev.iter()
+                .any(|e| e.0 == Some(2) && matches!(e.1, FusionEventKind::OutVoted { .. })),
+            "{ev:?}"
+        );
+        assert!(f.status(2).unwrap().outvoted && !f.status(0).unwrap().outvoted);
+        assert_eq!(f.counters(2).unwrap().outvoted, 1);
+        assert!(f.counters(2).unwrap().gated >= 1);
+    }
+
+    #[test]
+    fn an_encoder_step_is_slip_and_the_gps_carries_the_odometer_until_it_ends() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        let mut gps = SensorConfig::gps("gps");
+        gps.latency_s = 0.0;
+        f.sensors[1].config = gps;
+        let slip = |t: f64| if (2.0..4.0).contains(&t) { 1.15 } else { 1.0 };
+        let mut slipping_seen = false;
+        let odo = drive(&mut f, 6.0, &|_| 2.0, &|t| 2.0 * slip(t), |t, s, f| {
+            if (2.3..3.9).contains(&t) {
+                slipping_seen |= f.status(0).unwrap().slipping;
+                assert_eq!(f.active(), ActiveSource::Reference, "t {t}");
+            }
+            assert!((s.odometer_m - 2.0 * t).abs() < 0.02, "t {t}: {s:?}");
+        });
+        assert!(slipping_seen);
+        assert!((odo - 12.0).abs() < 0.02, "{odo}");
+        let ev = kinds(&mut f);
+        let slip_begins = ev
+            .iter()
+            .filter(|e| matches!(e.1, FusionEventKind::SlipBegins { .. }))
+            .count();
+        assert_eq!(slip_begins, 1, "{ev:?}");
+        assert!(ev.contains(&(Some(0), FusionEventKind::SlipEnds)), "{ev:?}");
+        assert_eq!(f.active(), ActiveSource::Encoder(0));
+    }
+
+    #[test]
+    fn a_slip_too_small_for_the_gate_is_caught_against_the_gps() {
+        // 12 % at 1 m/s is 0.12 m/s: inside the gate (0.08 + 0.05 + the filter's spread),
+        // beyond the slip test (0.05 + 5 %).
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        f.sensors[1].config.latency_s = 0.0;
+        let mut first = None;
+        drive(&mut f, 5.0, &|_| 1.0, &|t| if t >= 2.0 { 1.12 } else { 1.0 }, |t, _, f| {
+            if first.is_none() && f.status(0).unwrap().slipping {
+                first = Some(t);
+            }
+        });
+        let t = first.expect("slip flagged");
+        assert!((2.0..3.5).contains(&t), "{t}");
+        assert_eq!(f.counters(0).unwrap().slips, 1);
+    }
+
+    #[test]
+    fn the_encoder_scale_follows_the_gps_slowly_and_within_bounds() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        f.sensors[1].config.latency_s = 0.0;
+        // A wrong ticks_per_m: the encoder reads 4 % short; within the gate and the slip test.
+        drive(&mut f, 120.0, &|_| 2.0, &|_| 1.92, |_, _, _| {});
+        let scale = f.status(0).unwrap().scale;
+        assert!((scale - 2.0 / 1.92).abs() < 0.005, "{scale}");
+        // Learnt slowly: after 5 s it has moved less than a fifth of the way.
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        f.sensors[1].config.latency_s = 0.0;
+        drive(&mut f, 5.0, &|_| 2.0, &|_| 1.92, |_, _, _| {});
+        assert!(f.status(0).unwrap().scale < 1.0 + 0.2 * (2.0 / 1.92 - 1.0));
+        // Bounded: never beyond scale_max, whatever the GPS says.
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        f.sensors[1].config.latency_s = 0.0;
+        f.config.tolerance_rel = 1.0;
+        f.config.slip_rel = 1.0;
+        drive(&mut f, 200.0, &|_| 2.0, &|_| 1.0, |_, _, _| {});
+        assert!(f.status(0).unwrap().scale <= 1.25 + 1e-12);
+    }
+
+    #[test]
+    fn backend_events_are_counted_and_a_lost_device_drops_at_once() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc")]);
+        f.push(reading(0, 0.0, Some(1.0), Some(0.0)));
+        f.at(0.0).unwrap();
+        let ev = |event| SensorMessage { sensor: 0, t_s: 0.05, event };
+        f.push(ev(SensorEvent::Rejected { reason: "bad edge".into() }));
+        f.push(ev(SensorEvent::Lost { reason: "chip gone".into() }));
+        assert!(f.at(0.1).is_err());
+        f.push(SensorMessage {
+            sensor: 0,
+            t_s: 0.2,
+            event: SensorEvent::Restored,
+        });
+        f.push(reading(0, 0.2, Some(1.0), Some(0.2)));
+        assert!(f.at(0.2).is_ok());
+        let c = f.counters(0).unwrap();
+        assert_eq!((c.rejected, c.lost, c.restored, c.readings), (1, 1, 1, 2));
+        let log = f.drain_events();
+        let text: Vec<&str> = log.iter().map(|e| e.text.as_str()).collect();
+        assert!(text.contains(&"t = 0.050 s: encoder \"enc\" input rejected: bad edge"), "{text:?}");
+        assert!(text.iter().any(|t| t.contains("device lost: chip gone")), "{text:?}");
+        assert!(log.iter().any(|e| e.kind == FusionEventKind::Dropped));
+    }
+
+    #[test]
+    fn bad_readings_are_dropped_and_counted() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc")]);
+        f.push(reading(0, 0.1, Some(1.0), Some(1.0)));
+        f.push(reading(0, 0.05, Some(1.0), Some(1.1)));
+        f.push(reading(0, 0.15, Some(1.0), Some(0.5)));
+        f.push(reading(0, 0.16, Some(f64::NAN), Some(1.2)));
+        f.push(reading(0, 0.2, Some(-3.0), Some(1.1)));
+        let s = f.at(0.2).unwrap();
+        assert_eq!(f.counters(0).unwrap().bad, 3);
+        // A negative speed reads as zero.
+        assert_eq!(s.speed_mps, 0.0);
+    }
+
+    #[test]
+    fn when_every_sensor_disagrees_with_the_filter_it_restarts() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
+        f.sensors[1].config.latency_s = 0.0;
+        // Both jump together to 3 m/s: a real change the filter does not allow at once.
+        drive(&mut f, 4.0, &|t| if t < 1.0 { 1.0 } else { 3.0 }, &|t| if t < 1.0 { 1.0 } else { 3.0 }, |_, _, _| {});
+        let ev = kinds(&mut f);
+        assert!(
+            ev.iter().any(|e| matches!(e.1, FusionEventKind::ReferenceReset { .. })),
+            "{ev:?}"
+        );
+        assert_eq!(f.active(), ActiveSource::Encoder(0));
+        assert!((f.reference_mps().unwrap() - 3.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn a_constant_is_the_last_resort() {
+        let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::constant("fixed", 1.0)]);
+        assert_eq!(f.at(0.0).unwrap().speed_mps, 1.0);
+        assert_eq!(f.active(), ActiveSource::Constant(1));
+        f.at(0.5).unwrap();
+        // The encoder's first reading: it knows nothing before, so the interval since the
+        // last answer adds nothing; from then on its increments count.
+        f.push(reading(0, 1.0, Some(2.0), Some(0.0)));
+        f.push(reading(0, 1.5, Some(2.0), Some(1.0)));
+        assert!((f.at(1.0).unwrap().odometer_m - 0.5).abs() < 1e-12);
+        assert!((f.at(1.5).unwrap().odometer_m - 1.5).abs() < 1e-12);
+        assert_eq!(f.active(), ActiveSource::Encoder(0));
+        let ev = kinds(&mut f);
+        assert!(ev.iter().any(|e| e.1
+            == FusionEventKind::ActiveSource {
+                from: ActiveSource::Constant(1),
+                to: ActiveSource::Encoder(0)
+            }));
+    }
+
+    #[test]
+    fn configurations_out_of_range_are_refused_by_name() {
+        let e = SpeedFusion::new(FusionConfig::default(), vec![], None).unwrap_err();
+        assert_eq!(e.to_string(), "invalid sensors 0 (expected 1 ..= 64)");
+        let mut s = SensorConfig::gps("gps");
+        s.timeout_s = 0.0;
+        let e = SpeedFusion::new(FusionConfig::default(), vec![s], None).unwrap_err();
+        assert_eq!(e.to_string(), "invalid timeout_s 0 (expected 0.01 ..= 60)");
+        let c = FusionConfig {
+            scale_min: 1.5,
+            ..FusionConfig::default()
+        };
+        assert!(SpeedFusion::new(c, vec![SensorConfig::gps("g")], None).is_err());
+    }
+}
