@@ -5,8 +5,9 @@
 //!
 //! # How it decides
 //!
-//! * **Reference speed.** A scalar Kalman filter on the forward speed (a random walk of
-//!   [`FusionConfig::accel_sigma_mps2`]) takes every accepted reading, each with its sensor's
+//! * **Reference speed.** A Kalman filter on the forward speed and acceleration (constant
+//!   acceleration, white jerk of [`FusionConfig::jerk_sigma_mps3`]) takes every accepted
+//!   reading (encoders scaled), each with its sensor's
 //!   [`SensorConfig::noise_mps`]. A reading is accepted when it lies within
 //!   `tolerance_abs_mps + tolerance_rel · v̂ + 2 √P` of the filter's prediction `v̂` (variance
 //!   `P`): the filter *is* the recent history the sensors are voted against, so with three
@@ -19,12 +20,15 @@
 //!   the odometer advances by its own increments times its scale: encoders win on short-term
 //!   accuracy. Otherwise it integrates the reference speed. It never decreases, and the speed
 //!   is never below zero.
-//! * **Scale.** Against a second, absolute-only filter (GPS and optical readings only), each
-//!   encoder's scale (wrong `ticks_per_m`, tyre wear) follows `v_abs / v_encoder` with a time
-//!   constant of [`FusionConfig::scale_time_s`] while the speed is above
-//!   [`FusionConfig::scale_min_speed_mps`], bounded to `scale_min ..= scale_max`.
-//! * **Slip.** An encoder faster than the absolute filter by more than `slip_rel · v + slip_abs_mps`
-//!   for [`FusionConfig::slip_confirm_s`], or out-voted while above the reference, is slipping:
+//! * **Scale.** Each accepted GPS or optical reading is paired with every encoder's speed at
+//!   the reading's own time (its latency removed, so an acceleration does not bias the pair).
+//!   An encoder's scale (wrong `ticks_per_m`, tyre wear) is the least-squares ratio of these
+//!   pairs, forgetting with a time constant of [`FusionConfig::scale_time_s`], over pairs
+//!   above [`FusionConfig::scale_min_speed_mps`] while the encoder is in use, bounded to
+//!   `scale_min ..= scale_max`.
+//! * **Slip.** An encoder whose smoothed excess over those pairs is above
+//!   `slip_rel · v + slip_abs_mps` for [`FusionConfig::slip_confirm_s`], or out-voted while
+//!   above the reference, is slipping:
 //!   the odometer follows the reference until it agrees again for
 //!   [`FusionConfig::slip_release_s`]. A slip onset is a step in the encoder's speed that no
 //!   tractor makes, so the gate catches it at its first reading; the slow test catches slips
@@ -40,7 +44,7 @@
 
 use std::collections::VecDeque;
 use std::fmt;
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::Receiver;
 
 use crate::device::{NoSpeed, SensorEvent, SensorMessage, SpeedReading};
 use crate::error::{Error, check};
@@ -99,7 +103,16 @@ pub struct SensorConfig {
     /// Trust (`0.01 ..= 100`): which encoder is used first, and the weight in the median a
     /// reset starts from.
     pub weight: f64,
+    /// An encoder's scale to start from (`0.1 ..= 10`, default 1): a calibration, or what
+    /// [`SensorStatus::scale`] was at the end of the previous pass. It weighs as much as
+    /// [`SCALE_PRIOR`] in the scale's least squares, and is forgotten like the pairs.
+    pub scale: f64,
 }
+
+/// The weight of [`SensorConfig::scale`] against the pairs of the scale's least squares, in
+/// their unit (`Σ v²`, m²/s²): as much as 25 pairs at 2 m/s, five seconds of a 5 Hz GPS, so
+/// that the first seconds' noisy fixes (and a slip not yet detected) move it little.
+pub const SCALE_PRIOR: f64 = 100.0;
 
 impl SensorConfig {
     /// A wheel encoder: timeout 0.5 s (its backend reports at least every 0.1 s), no latency,
@@ -112,6 +125,7 @@ impl SensorConfig {
             latency_s: 0.0,
             noise_mps: 0.02,
             weight: 3.0,
+            scale: 1.0,
         }
     }
 
@@ -125,6 +139,7 @@ impl SensorConfig {
             latency_s: 0.1,
             noise_mps: 0.05,
             weight: 2.0,
+            scale: 1.0,
         }
     }
 
@@ -138,6 +153,7 @@ impl SensorConfig {
             latency_s: 0.0,
             noise_mps: 0.1,
             weight: 1.0,
+            scale: 1.0,
         }
     }
 
@@ -150,6 +166,7 @@ impl SensorConfig {
             latency_s: 0.0,
             noise_mps: 1.0,
             weight: 0.01,
+            scale: 1.0,
         }
     }
 
@@ -158,6 +175,7 @@ impl SensorConfig {
         check("latency_s", self.latency_s, 0.0, 5.0)?;
         check("noise_mps", self.noise_mps, 0.001, 10.0)?;
         check("weight", self.weight, 0.01, 100.0)?;
+        check("scale", self.scale, 0.1, 10.0)?;
         if let SensorKind::Constant { speed_mps } = self.kind {
             check("constant speed_mps", speed_mps, 0.0, 100.0)?;
         }
@@ -172,11 +190,12 @@ pub struct FusionConfig {
     pub tolerance_abs_mps: f64,
     /// Relative part of the gate (`0 ..= 1`; default 0.05).
     pub tolerance_rel: f64,
-    /// Random-walk intensity of the speed, m/s² (`0.001 ..= 20`; default 0.1): how fast the
-    /// reference filter follows when no encoder is usable. Low, because a sprayer in a row
-    /// changes speed slowly; the encoder follows real accelerations, which pass the gate at
-    /// its reading rate.
-    pub accel_sigma_mps2: f64,
+    /// Jerk intensity of the reference filter, m/s³ per √s (`0.001 ..= 100`; default 0.05):
+    /// how fast its acceleration may change. Low, because a sprayer changes its acceleration
+    /// seldom (start, stop); the filter then averages GPS noise over seconds when no encoder
+    /// is usable, and follows ramps without lag. A change of acceleration shows as a short
+    /// lag, and readings beyond the gate restart it (see [`FusionConfig::reset_s`]).
+    pub jerk_sigma_mps3: f64,
     /// Failing this long, seconds, a sensor is out-voted (`0 ..= 10`; default 0.2).
     pub outvote_s: f64,
     /// Passing this long, seconds, an out-voted sensor is readmitted (`0 ..= 10`; default 0.5).
@@ -189,7 +208,7 @@ pub struct FusionConfig {
     pub slip_abs_mps: f64,
     /// Slip: the excess lasts this long, seconds (`0 ..= 60`; default 0.5).
     pub slip_confirm_s: f64,
-    /// Slip ends after the encoder agrees this long, seconds (`0 ..= 60`; default 0.5).
+    /// Slip ends after the encoder agrees this long, seconds (`0 ..= 60`; default 0.25).
     pub slip_release_s: f64,
     /// Time constant of the encoders' scale, seconds (`1 ..= 1e5`; default 30).
     pub scale_time_s: f64,
@@ -206,14 +225,14 @@ impl Default for FusionConfig {
         Self {
             tolerance_abs_mps: 0.08,
             tolerance_rel: 0.05,
-            accel_sigma_mps2: 0.1,
+            jerk_sigma_mps3: 0.02,
             outvote_s: 0.2,
             restore_s: 0.5,
             reset_s: 1.0,
             slip_rel: 0.05,
             slip_abs_mps: 0.05,
             slip_confirm_s: 0.5,
-            slip_release_s: 0.5,
+            slip_release_s: 0.25,
             scale_time_s: 30.0,
             scale_min: 0.8,
             scale_max: 1.25,
@@ -226,7 +245,7 @@ impl FusionConfig {
     fn validate(&self) -> Result<(), Error> {
         check("tolerance_abs_mps", self.tolerance_abs_mps, 0.0, 10.0)?;
         check("tolerance_rel", self.tolerance_rel, 0.0, 1.0)?;
-        check("accel_sigma_mps2", self.accel_sigma_mps2, 0.001, 20.0)?;
+        check("jerk_sigma_mps3", self.jerk_sigma_mps3, 0.001, 100.0)?;
         check("outvote_s", self.outvote_s, 0.0, 10.0)?;
         check("restore_s", self.restore_s, 0.0, 10.0)?;
         check("reset_s", self.reset_s, 0.01, 60.0)?;
@@ -365,27 +384,66 @@ pub struct SensorStatus {
     pub last_speed_mps: Option<f64>,
 }
 
-/// A scalar Kalman filter on the speed.
+/// The acceleration a reset starts from is this uncertain, m/s² (a tractor's range).
+const ACCEL0_SIGMA_MPS2: f64 = 0.5;
+
+/// A Kalman filter on speed and acceleration (constant acceleration, white jerk).
 #[derive(Debug, Clone, Copy, Default)]
 struct SpeedFilter {
-    /// `(t_s, v, P)` once initialised.
-    state: Option<(f64, f64, f64)>,
+    /// `(t_s, v, a, [P00, P01, P11])` once initialised.
+    state: Option<(f64, f64, f64, [f64; 3])>,
 }
 
 impl SpeedFilter {
+    fn is_some(&self) -> bool {
+        self.state.is_some()
+    }
+
+    /// The speed at the last update.
+    fn speed(&self) -> Option<f64> {
+        self.state.map(|(_, v, _, _)| v)
+    }
+
+    fn reset(&mut self, t_s: f64, v: f64, r: f64) {
+        self.state = Some((t_s, v, 0.0, [r, 0.0, ACCEL0_SIGMA_MPS2 * ACCEL0_SIGMA_MPS2]));
+    }
+
+    /// State and covariance moved to `t_s` (not backwards) under jerk intensity `q`.
+    fn moved(&self, t_s: f64, q: f64) -> Option<(f64, f64, f64, [f64; 3])> {
+        self.state.map(|(t0, v, a, [p00, p01, p11])| {
+            let dt = (t_s - t0).max(0.0);
+            let (dt2, dt3) = (dt * dt, dt * dt * dt);
+            (
+                t_s.max(t0),
+                v + a * dt,
+                a,
+                [
+                    p00 + 2.0 * dt * p01 + dt2 * p11 + q * dt3 / 3.0,
+                    p01 + dt * p11 + q * dt2 / 2.0,
+                    p11 + q * dt,
+                ],
+            )
+        })
+    }
+
+    /// The speed predicted at `t_s` and its variance.
     fn predict(&self, t_s: f64, q: f64) -> Option<(f64, f64)> {
-        self.state.map(|(t0, v, p)| (v, p + q * (t_s - t0).max(0.0)))
+        self.moved(t_s, q).map(|(_, v, _, p)| (v, p[0]))
     }
 
     fn update(&mut self, t_s: f64, z: f64, r: f64, q: f64) {
-        self.state = Some(match self.state {
-            None => (t_s, z, r),
-            Some((t0, v, p)) => {
-                let p = p + q * (t_s - t0).max(0.0);
-                let k = p / (p + r);
-                (t_s.max(t0), v + k * (z - v), (1.0 - k) * p)
-            }
-        });
+        let Some((t, v, a, [p00, p01, p11])) = self.moved(t_s, q) else {
+            return self.reset(t_s, z, r);
+        };
+        let s = p00 + r;
+        let (k0, k1) = (p00 / s, p01 / s);
+        let y = z - v;
+        self.state = Some((
+            t,
+            v + k0 * y,
+            a + k1 * y,
+            [(1.0 - k0) * p00, (1.0 - k0) * p01, p11 - k1 * p01],
+        ));
     }
 }
 
@@ -401,14 +459,22 @@ struct SensorState {
     passing_since: Option<f64>,
     outvoted: bool,
     slipping: bool,
-    /// Since when an encoder runs faster than the absolute filter.
+    /// Since when an encoder runs faster than the absolute sensors.
     excess_since: Option<f64>,
-    /// Since when an encoder agrees with the absolute filter.
+    /// Since when an encoder agrees with the absolute sensors.
     agree_since: Option<f64>,
+    /// An encoder's recent raw odometer `(t_s, odo)`, to compare its speed with absolute
+    /// readings at their own (latency-corrected) time.
+    recent: VecDeque<(f64, f64)>,
+    /// Smoothed excess of the scaled encoder speed over the absolute readings, m/s.
+    excess_mps: Option<f64>,
+    /// Least squares of `z ≈ scale · v` with forgetting: `Σ z·v`, `Σ v²`.
+    szv: f64,
+    svv: f64,
     scale: f64,
     /// The raw encoder odometer the fused odometer has used up to.
     odo_used_m: Option<f64>,
-    /// The time of the last scale update.
+    /// The time of the last pair for the scale.
     scale_t_s: Option<f64>,
 }
 
@@ -445,7 +511,7 @@ impl SensorState {
 /// fusion.at(0.0)?;
 /// let s = fusion.at(1.0)?;
 /// assert!((s.odometer_m - 2.0).abs() < 1e-9 && s.speed_mps == 2.0);
-/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// # Ok::<(), sflm_control::SourceError>(())
 /// ```
 #[derive(Debug)]
 pub struct SpeedFusion {
@@ -454,7 +520,6 @@ pub struct SpeedFusion {
     rx: Option<Receiver<SensorMessage>>,
     pending: VecDeque<SensorMessage>,
     reference: SpeedFilter,
-    absolute: SpeedFilter,
     active: ActiveSource,
     events: Vec<FusionEvent>,
     /// Last answer: time, speed, odometer.
@@ -476,11 +541,11 @@ impl SpeedFusion {
         for s in &sensors {
             s.validate()?;
         }
+        let config_scale = (config.scale_min, config.scale_max);
         let sensors = sensors
             .into_iter()
             .map(|config| SensorState {
                 fresh: matches!(config.kind, SensorKind::Constant { .. }),
-                config,
                 counters: SensorCounters::default(),
                 last: None,
                 lost: false,
@@ -490,9 +555,14 @@ impl SpeedFusion {
                 slipping: false,
                 excess_since: None,
                 agree_since: None,
-                scale: 1.0,
+                recent: VecDeque::new(),
+                excess_mps: None,
                 odo_used_m: None,
                 scale_t_s: None,
+                scale: config.scale.clamp(config_scale.0, config_scale.1),
+                szv: SCALE_PRIOR * config.scale,
+                svv: SCALE_PRIOR,
+                config,
             })
             .collect();
         Ok(Self {
@@ -501,7 +571,6 @@ impl SpeedFusion {
             rx,
             pending: VecDeque::new(),
             reference: SpeedFilter::default(),
-            absolute: SpeedFilter::default(),
             active: ActiveSource::None,
             events: Vec::new(),
             last: None,
@@ -543,11 +612,11 @@ impl SpeedFusion {
 
     /// The reference filter's speed, m/s, if it has started.
     pub fn reference_mps(&self) -> Option<f64> {
-        self.reference.state.map(|(_, v, _)| v.max(0.0))
+        self.reference.speed().map(|v| v.max(0.0))
     }
 
     fn q(&self) -> f64 {
-        self.config.accel_sigma_mps2 * self.config.accel_sigma_mps2
+        self.config.jerk_sigma_mps3 * self.config.jerk_sigma_mps3
     }
 
     fn log(&mut self, t_s: f64, sensor: Option<usize>, kind: FusionEventKind) {
@@ -563,11 +632,17 @@ impl SpeedFusion {
         let what = match &kind {
             FusionEventKind::Dropped => "dropped: silent beyond its timeout or lost".to_string(),
             FusionEventKind::Restored => "restored: reading again".to_string(),
-            FusionEventKind::OutVoted { speed_mps, reference_mps } => {
+            FusionEventKind::OutVoted {
+                speed_mps,
+                reference_mps,
+            } => {
                 format!("out-voted: {speed_mps:.2} m/s against {reference_mps:.2} m/s")
             }
             FusionEventKind::Readmitted => "readmitted: agrees again".to_string(),
-            FusionEventKind::SlipBegins { speed_mps, reference_mps } => {
+            FusionEventKind::SlipBegins {
+                speed_mps,
+                reference_mps,
+            } => {
                 format!("slips: {speed_mps:.2} m/s, ground {reference_mps:.2} m/s")
             }
             FusionEventKind::SlipEnds => "slip ends".to_string(),
@@ -586,7 +661,12 @@ impl SpeedFusion {
             Some(i) => format!("t = {t_s:.3} s: {} {what}", who(i)),
             None => format!("t = {t_s:.3} s: {what}"),
         };
-        self.events.push(FusionEvent { t_s, sensor, kind, text });
+        self.events.push(FusionEvent {
+            t_s,
+            sensor,
+            kind,
+            text,
+        });
     }
 
     fn apply(&mut self, msg: SensorMessage) {
@@ -634,7 +714,11 @@ impl SpeedFusion {
         }
         if let Some((t0, _, odo0)) = s.last {
             if tm < t0 {
-                return self.bad(i, t_msg, format!("measured at {tm:.3} s, before its previous {t0:.3} s"));
+                return self.bad(
+                    i,
+                    t_msg,
+                    format!("measured at {tm:.3} s, before its previous {t0:.3} s"),
+                );
             }
             if let (Some(a), Some(b)) = (odo0, r.odometer_m)
                 && b < a
@@ -645,10 +729,13 @@ impl SpeedFusion {
         let s = &mut self.sensors[i];
         // A reading without a speed still moves an encoder's odometer: the speed is then the
         // odometer's rate since the previous one.
-        let speed = r.speed_mps.map(|v| v.max(0.0)).or_else(|| match (s.last, r.odometer_m) {
-            (Some((t0, _, Some(a))), Some(b)) if tm > t0 => Some((b - a) / (tm - t0)),
-            _ => None,
-        });
+        let speed = r
+            .speed_mps
+            .map(|v| v.max(0.0))
+            .or_else(|| match (s.last, r.odometer_m) {
+                (Some((t0, _, Some(a))), Some(b)) if tm > t0 => Some((b - a) / (tm - t0)),
+                _ => None,
+            });
         s.last = Some((tm, speed, r.odometer_m));
         let Some(v) = speed else { return };
         let z = v * s.scale;
@@ -660,14 +747,13 @@ impl SpeedFusion {
         };
         // Out-voting needs a voter: with no other sensor fresh and agreeing, the filter is
         // what lags (a lone sensor, or every other one out), so it restarts at this reading.
-        let voters = self.sensors.iter().enumerate().any(|(j, o)| {
-            j != i && o.usable() && !matches!(o.config.kind, SensorKind::Constant { .. })
-        });
+        let voters = self
+            .sensors
+            .iter()
+            .enumerate()
+            .any(|(j, o)| j != i && o.usable() && !matches!(o.config.kind, SensorKind::Constant { .. }));
         if !pass && !voters {
-            self.reference.state = Some((tm, z, rn));
-            if kind.is_absolute() {
-                self.absolute.state = Some((tm, z, rn));
-            }
+            self.reference.reset(tm, z, rn);
             self.log(t_msg, Some(i), FusionEventKind::ReferenceReset { speed_mps: z });
         }
         let pass = pass || !voters;
@@ -679,7 +765,7 @@ impl SpeedFusion {
                 s.counters.accepted += 1;
                 self.reference.update(tm, z, rn, q);
                 if kind.is_absolute() {
-                    self.absolute.update(tm, z, rn, q);
+                    self.compare(tm, z);
                 }
             }
         } else {
@@ -687,26 +773,56 @@ impl SpeedFusion {
             s.passing_since = None;
             s.failing_since.get_or_insert(tm);
         }
-        if kind == SensorKind::Encoder {
-            self.learn_scale(i, tm, v);
+        if kind == SensorKind::Encoder
+            && let Some(odo) = r.odometer_m
+        {
+            let s = &mut self.sensors[i];
+            s.recent.push_back((tm, odo));
+            while s.recent.front().is_some_and(|&(t0, _)| tm - t0 > RECENT_S) {
+                s.recent.pop_front();
+            }
         }
     }
 
-    /// Follows `v_abs / v_encoder` slowly while the encoder is used and the speed is high enough.
-    fn learn_scale(&mut self, i: usize, t_s: f64, v_raw: f64) {
+    /// An accepted absolute reading `z` of the time `t_s` against every encoder's speed at
+    /// that time: the slow slip test and the scale.
+    fn compare(&mut self, t_s: f64, z: f64) {
         let cfg = self.config;
-        let Some((_, v_abs, _)) = self.absolute.state else { return };
-        let s = &mut self.sensors[i];
-        let prev = s.scale_t_s.replace(t_s);
-        if !s.usable() || v_raw < cfg.scale_min_speed_mps || v_abs < cfg.scale_min_speed_mps {
-            return;
-        }
-        // Only while some absolute sensor is fresh and taken (the filter is then current).
-        let abs_ok = self.sensors.iter().any(|o| o.config.kind.is_absolute() && o.usable());
-        let s = &mut self.sensors[i];
-        if let (Some(t0), true) = (prev, abs_ok) {
-            let a = ((t_s - t0) / cfg.scale_time_s).clamp(0.0, 1.0);
-            s.scale = (s.scale + a * (v_abs / v_raw - s.scale)).clamp(cfg.scale_min, cfg.scale_max);
+        for j in 0..self.sensors.len() {
+            let s = &mut self.sensors[j];
+            if s.config.kind != SensorKind::Encoder {
+                continue;
+            }
+            let Some(v) = slope_at(&s.recent, t_s) else { continue };
+            // Smoothed over a few readings (α = 0.3: about 0.6 s at 5 Hz) against GPS noise.
+            // The onset is decided on the smoothed excess, the end on each pair: a slip ends
+            // as abruptly as it starts, and the smoothing would hold it a second longer.
+            let now = v * s.scale - z;
+            let e = s.excess_mps.map_or(now, |p| p + 0.3 * (now - p));
+            let limit = cfg.slip_rel * z + cfg.slip_abs_mps;
+            s.excess_mps = Some(if now <= limit { e.min(now) } else { e });
+            if e > limit {
+                s.excess_since.get_or_insert(t_s);
+            } else {
+                s.excess_since = None;
+            }
+            if now > limit {
+                s.agree_since = None;
+            } else {
+                s.agree_since.get_or_insert(t_s);
+            }
+            // The scale: least squares of z = scale · v, forgetting with scale_time_s, over
+            // pairs at speed while the encoder is in use, from the configured scale weighing
+            // SCALE_PRIOR. An over-count beyond the slip limit is not learnt: it is a slip
+            // until it lasts (and a calibration that far off is reported as one).
+            let prev = s.scale_t_s.replace(t_s);
+            if !s.usable() || v < cfg.scale_min_speed_mps || z < cfg.scale_min_speed_mps || now > limit || e > limit {
+                continue;
+            }
+            let forget = prev.map_or(1.0, |t0| (-(t_s - t0).max(0.0) / cfg.scale_time_s).exp());
+            s.szv = forget * s.szv + z * v;
+            s.svv = forget * s.svv + v * v;
+            s.scale = (s.szv / s.svv).clamp(cfg.scale_min, cfg.scale_max);
         }
     }
 
@@ -716,7 +832,6 @@ impl SpeedFusion {
         let q = self.q();
         let v_ref = self.reference.predict(t_s, q).map(|(v, _)| v);
         let abs_fresh = self.sensors.iter().any(|o| o.config.kind.is_absolute() && o.usable());
-        let v_abs = if abs_fresh { self.absolute.state.map(|(_, v, _)| v) } else { None };
         for i in 0..self.sensors.len() {
             let s = &self.sensors[i];
             if let SensorKind::Constant { .. } = s.config.kind {
@@ -725,7 +840,11 @@ impl SpeedFusion {
             let fresh = !s.lost && s.last.is_some_and(|(t0, _, _)| t_s - t0 <= s.config.timeout_s);
             if fresh != s.fresh {
                 self.sensors[i].fresh = fresh;
-                let kind = if fresh { FusionEventKind::Restored } else { FusionEventKind::Dropped };
+                let kind = if fresh {
+                    FusionEventKind::Restored
+                } else {
+                    FusionEventKind::Dropped
+                };
                 self.log(t_s, Some(i), kind);
             }
             let s = &self.sensors[i];
@@ -737,39 +856,56 @@ impl SpeedFusion {
                 if encoder_fast {
                     s.slipping = true;
                     s.counters.slips += 1;
-                    self.log(t_s, Some(i), FusionEventKind::SlipBegins { speed_mps: speed, reference_mps });
+                    self.log(
+                        t_s,
+                        Some(i),
+                        FusionEventKind::SlipBegins {
+                            speed_mps: speed,
+                            reference_mps,
+                        },
+                    );
                 } else {
                     s.outvoted = true;
                     s.counters.outvoted += 1;
-                    self.log(t_s, Some(i), FusionEventKind::OutVoted { speed_mps: speed, reference_mps });
+                    self.log(
+                        t_s,
+                        Some(i),
+                        FusionEventKind::OutVoted {
+                            speed_mps: speed,
+                            reference_mps,
+                        },
+                    );
                 }
             }
-            // The slow slip test against the absolute filter.
+            // The slow slip test against the absolute readings (see `compare`).
             let s = &mut self.sensors[i];
-            if s.config.kind == SensorKind::Encoder
-                && let Some(va) = v_abs
-            {
-                if speed > va * (1.0 + cfg.slip_rel) + cfg.slip_abs_mps && s.fresh {
-                    s.agree_since = None;
-                    let since = *s.excess_since.get_or_insert(t_s);
-                    if !s.slipping && t_s - since >= cfg.slip_confirm_s {
-                        s.slipping = true;
-                        s.counters.slips += 1;
-                        self.log(t_s, Some(i), FusionEventKind::SlipBegins { speed_mps: speed, reference_mps: va });
-                    }
-                } else {
-                    s.excess_since = None;
-                    s.agree_since.get_or_insert(t_s);
-                }
-            } else {
+            if !abs_fresh {
+                // Nothing to compare with: the test is void, and agreement is not required.
                 s.excess_since = None;
                 s.agree_since.get_or_insert(t_s);
+            } else if let Some(since) = s.excess_since
+                && !s.slipping
+                && t_s - since >= cfg.slip_confirm_s
+            {
+                s.slipping = true;
+                s.counters.slips += 1;
+                let excess = s.excess_mps.unwrap_or(0.0);
+                self.log(
+                    t_s,
+                    Some(i),
+                    FusionEventKind::SlipBegins {
+                        speed_mps: speed,
+                        reference_mps: speed - excess,
+                    },
+                );
             }
             let s = &mut self.sensors[i];
-            let passing = s.passing_since.is_some_and(|p| t_s - p >= cfg.restore_s.max(cfg.slip_release_s));
+            let passing = s.passing_since.is_some_and(|p| t_s - p >= cfg.slip_release_s);
             let agreeing = s.agree_since.is_some_and(|a| t_s - a >= cfg.slip_release_s);
             if s.slipping && passing && agreeing {
                 s.slipping = false;
+                s.excess_mps = None;
+                s.excess_since = None;
                 self.log(t_s, Some(i), FusionEventKind::SlipEnds);
             } else if s.outvoted && s.passing_since.is_some_and(|p| t_s - p >= cfg.restore_s) {
                 s.outvoted = false;
@@ -799,14 +935,18 @@ impl SpeedFusion {
         }
         let mut votes: Vec<(f64, f64)> = fresh
             .iter()
-            .filter_map(|&i| self.sensors[i].speed_scaled().map(|v| (v, self.sensors[i].config.weight)))
+            .filter_map(|&i| {
+                self.sensors[i]
+                    .speed_scaled()
+                    .map(|v| (v, self.sensors[i].config.weight))
+            })
             .collect();
         let v = weighted_median(&mut votes);
         let r = fresh
             .iter()
             .map(|&i| self.sensors[i].config.noise_mps.powi(2))
             .fold(f64::INFINITY, f64::min);
-        self.reference.state = Some((t_s, v, r));
+        self.reference.reset(t_s, v, r);
         for &i in &fresh {
             let s = &mut self.sensors[i];
             s.failing_since = None;
@@ -830,7 +970,7 @@ impl SpeedFusion {
         if let Some(i) = best(&|s| s.config.kind == SensorKind::Encoder && s.usable() && s.last.is_some()) {
             return ActiveSource::Encoder(i);
         }
-        if self.reference.state.is_some() && best(&|s| s.config.kind.is_absolute() && s.usable()).is_some() {
+        if self.reference.is_some() && best(&|s| s.config.kind.is_absolute() && s.usable()).is_some() {
             return ActiveSource::Reference;
         }
         match best(&|s| matches!(s.config.kind, SensorKind::Constant { .. })) {
@@ -862,6 +1002,44 @@ impl SpeedFusion {
     }
 }
 
+/// How long an encoder's raw speeds are kept for the pairs, seconds (GPS latency up to 5 s
+/// is checked in [`SensorConfig`]; later readings simply find no pair).
+const RECENT_S: f64 = 3.0;
+
+/// Half the window of the encoder's speed at an absolute reading's time, seconds.
+const SLOPE_HALF_S: f64 = 0.1;
+
+/// The odometer at `t_s` interpolated in `(t, odo)` samples (`None` outside them).
+fn odo_at(recent: &VecDeque<(f64, f64)>, t_s: f64) -> Option<f64> {
+    let i = recent.partition_point(|&(t, _)| t < t_s);
+    let &(t1, o1) = recent.get(i)?;
+    if t1 == t_s {
+        return Some(o1);
+    }
+    let &(t0, o0) = recent.get(i.checked_sub(1)?)?;
+    Some(o0 + (o1 - o0) * (t_s - t0) / (t1 - t0))
+}
+
+/// The encoder's speed at `t_s`: the odometer's slope over `t_s − h_back ..= t_s + h_fwd`,
+/// each up to [`SLOPE_HALF_S`] as far as the samples reach (together at least 40 ms; a time
+/// up to 50 ms past the last sample is taken as the last). Centred where the samples allow,
+/// so that it does not lag in an acceleration as the speed of the last tick intervals does; a
+/// reading without latency has no samples after it, and its window lags by half.
+fn slope_at(recent: &VecDeque<(f64, f64)>, t_s: f64) -> Option<f64> {
+    let (&(first, _), &(last, _)) = (recent.front()?, recent.back()?);
+    if t_s > last + 0.05 {
+        return None;
+    }
+    let t_s = t_s.min(last);
+    let (back, fwd) = (SLOPE_HALF_S.min(t_s - first), SLOPE_HALF_S.min(last - t_s));
+    let h = back.min(fwd);
+    let (back, fwd) = if h >= 0.02 { (h, h) } else { (back, fwd) };
+    if back + fwd < 0.04 {
+        return None;
+    }
+    Some((odo_at(recent, t_s + fwd)? - odo_at(recent, t_s - back)?) / (back + fwd))
+}
+
 /// The weighted median of `(value, weight)` (the lower one at a tie); 0 if empty.
 fn weighted_median(votes: &mut [(f64, f64)]) -> f64 {
     votes.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -883,14 +1061,14 @@ impl SpeedSource for SpeedFusion {
         if let Some((t0, v, odo)) = self.last
             && t_s < t0
         {
-            return Ok(SpeedSample { speed_mps: v, odometer_m: odo });
+            return Ok(SpeedSample {
+                speed_mps: v,
+                odometer_m: odo,
+            });
         }
         if let Some(rx) = &self.rx {
-            loop {
-                match rx.try_recv() {
-                    Ok(m) => self.pending.push_back(m),
-                    Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
-                }
+            while let Ok(m) = rx.try_recv() {
+                self.pending.push_back(m);
             }
         }
         while self.pending.front().is_some_and(|m| m.t_s <= t_s) {
@@ -941,7 +1119,10 @@ impl SpeedSource for SpeedFusion {
         let odo = self.last.map_or(0.0, |(_, _, o)| o) + step.max(0.0);
         let speed = speed.max(0.0);
         self.last = Some((t_s, speed, odo));
-        Ok(SpeedSample { speed_mps: speed, odometer_m: odo })
+        Ok(SpeedSample {
+            speed_mps: speed,
+            odometer_m: odo,
+        })
     }
 }
 
@@ -1059,7 +1240,10 @@ mod tests {
         }
         f.at(0.2).unwrap();
         let s = f.at(2.2).unwrap();
-        assert!((s.odometer_m - 3.0).abs() < 1e-9 && (s.speed_mps - 1.5).abs() < 1e-9, "{s:?}");
+        assert!(
+            (s.odometer_m - 3.0).abs() < 1e-9 && (s.speed_mps - 1.5).abs() < 1e-9,
+            "{s:?}"
+        );
         assert_eq!(f.active(), ActiveSource::Reference);
         // The reading stamped 0.2 s described 0.0 s.
         assert_eq!(f.sensors[0].last.map(|l| l.0), Some(2.0));
@@ -1129,13 +1313,20 @@ mod tests {
         let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
         f.sensors[1].config.latency_s = 0.0;
         let mut first = None;
-        drive(&mut f, 5.0, &|_| 1.0, &|t| if t >= 2.0 { 1.12 } else { 1.0 }, |t, _, f| {
-            if first.is_none() && f.status(0).unwrap().slipping {
-                first = Some(t);
-            }
-        });
+        drive(
+            &mut f,
+            5.0,
+            &|_| 1.0,
+            &|t| if t >= 2.0 { 1.12 } else { 1.0 },
+            |t, _, f| {
+                if first.is_none() && f.status(0).unwrap().slipping {
+                    first = Some(t);
+                }
+            },
+        );
+        // The smoothed excess needs about five fixes to pass 0.10 m/s, then slip_confirm_s.
         let t = first.expect("slip flagged");
-        assert!((2.0..3.5).contains(&t), "{t}");
+        assert!((2.0..4.5).contains(&t), "{t}");
         assert_eq!(f.counters(0).unwrap().slips, 1);
     }
 
@@ -1147,10 +1338,10 @@ mod tests {
         drive(&mut f, 120.0, &|_| 2.0, &|_| 1.92, |_, _, _| {});
         let scale = f.status(0).unwrap().scale;
         assert!((scale - 2.0 / 1.92).abs() < 0.005, "{scale}");
-        // Learnt slowly: after 5 s it has moved less than a fifth of the way.
+        // Learnt slowly: after 1 s it has moved less than a fifth of the way.
         let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
         f.sensors[1].config.latency_s = 0.0;
-        drive(&mut f, 5.0, &|_| 2.0, &|_| 1.92, |_, _, _| {});
+        drive(&mut f, 1.0, &|_| 2.0, &|_| 1.92, |_, _, _| {});
         assert!(f.status(0).unwrap().scale < 1.0 + 0.2 * (2.0 / 1.92 - 1.0));
         // Bounded: never beyond scale_max, whatever the GPS says.
         let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
@@ -1166,9 +1357,17 @@ mod tests {
         let mut f = fusion(vec![SensorConfig::encoder("enc")]);
         f.push(reading(0, 0.0, Some(1.0), Some(0.0)));
         f.at(0.0).unwrap();
-        let ev = |event| SensorMessage { sensor: 0, t_s: 0.05, event };
-        f.push(ev(SensorEvent::Rejected { reason: "bad edge".into() }));
-        f.push(ev(SensorEvent::Lost { reason: "chip gone".into() }));
+        let ev = |event| SensorMessage {
+            sensor: 0,
+            t_s: 0.05,
+            event,
+        };
+        f.push(ev(SensorEvent::Rejected {
+            reason: "bad edge".into(),
+        }));
+        f.push(ev(SensorEvent::Lost {
+            reason: "chip gone".into(),
+        }));
         assert!(f.at(0.1).is_err());
         f.push(SensorMessage {
             sensor: 0,
@@ -1181,7 +1380,10 @@ mod tests {
         assert_eq!((c.rejected, c.lost, c.restored, c.readings), (1, 1, 1, 2));
         let log = f.drain_events();
         let text: Vec<&str> = log.iter().map(|e| e.text.as_str()).collect();
-        assert!(text.contains(&"t = 0.050 s: encoder \"enc\" input rejected: bad edge"), "{text:?}");
+        assert!(
+            text.contains(&"t = 0.050 s: encoder \"enc\" input rejected: bad edge"),
+            "{text:?}"
+        );
         assert!(text.iter().any(|t| t.contains("device lost: chip gone")), "{text:?}");
         assert!(log.iter().any(|e| e.kind == FusionEventKind::Dropped));
     }
@@ -1205,7 +1407,13 @@ mod tests {
         let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
         f.sensors[1].config.latency_s = 0.0;
         // Both jump together to 3 m/s: a real change the filter does not allow at once.
-        drive(&mut f, 4.0, &|t| if t < 1.0 { 1.0 } else { 3.0 }, &|t| if t < 1.0 { 1.0 } else { 3.0 }, |_, _, _| {});
+        drive(
+            &mut f,
+            4.0,
+            &|t| if t < 1.0 { 1.0 } else { 3.0 },
+            &|t| if t < 1.0 { 1.0 } else { 3.0 },
+            |_, _, _| {},
+        );
         let ev = kinds(&mut f);
         assert!(
             ev.iter().any(|e| matches!(e.1, FusionEventKind::ReferenceReset { .. })),

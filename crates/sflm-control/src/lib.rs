@@ -79,8 +79,8 @@ pub use delay::{DelayConfig, DelayLine};
 pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, SensorEvent, SensorMessage, SpeedReading};
 pub use error::Error;
 pub use fusion::{
-    ActiveSource, FusionConfig, FusionEvent, FusionEventKind, SensorConfig, SensorCounters, SensorKind, SensorStatus,
-    SpeedFusion,
+    ActiveSource, FusionConfig, FusionEvent, FusionEventKind, SCALE_PRIOR, SensorConfig, SensorCounters, SensorKind,
+    SensorStatus, SpeedFusion,
 };
 pub use optical::{OpticalSpeed, optical_speed};
 pub use source::{

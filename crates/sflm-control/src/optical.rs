@@ -73,7 +73,11 @@ pub fn optical_speed(
     let mad = median_of(scratch);
     let distance_m = 2.0 / (1.0 / band.near_m + 1.0 / band.far_m);
     let share = (cells as f64 / shifts.len() as f64 / 0.25).min(1.0);
-    let agreement = if median > 0.0 { 1.0 / (1.0 + 10.0 * mad / median) } else { 0.0 };
+    let agreement = if median > 0.0 {
+        1.0 / (1.0 + 10.0 * mad / median)
+    } else {
+        0.0
+    };
     Some(OpticalSpeed {
         speed_mps: distance_m * median / (focal_px * dt_s),
         confidence: share * agreement,

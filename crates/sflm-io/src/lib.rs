@@ -16,6 +16,8 @@
 //! * [`Y4mSource`] — a YUV4MPEG2 stream from a file ([`Y4mSource::open`]), the standard input
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
+//! * [`GpioEncoder`] — a wheel encoder on a GPIO line (cargo feature `gpio`), its URI
+//!   ([`EncoderConfig`]) and the device-free edge counting ([`TickCounter`]).
 //! * [`Error`] — every refusal names the file or stream, the value and what was expected.
 //!
 //! # Colour
@@ -59,11 +61,13 @@
 #![deny(missing_docs)]
 
 mod dir;
+pub mod encoder;
 mod error;
 pub mod y4m;
 mod yuv;
 
 pub use dir::{ImageDirSource, natural_cmp};
+pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};
 
