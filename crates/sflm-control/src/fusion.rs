@@ -1445,6 +1445,25 @@ mod tests {
     }
 
     #[test]
+    fn the_most_trusted_encoder_carries_the_odometer_and_the_median_is_weighted() {
+        let mut a = SensorConfig::encoder("front");
+        a.weight = 1.0;
+        let mut f = fusion(vec![a, SensorConfig::encoder("rear")]);
+        for k in 0..=10 {
+            let t = k as f64 * 0.1;
+            f.push(reading(0, t, Some(2.0), Some(2.0 * t)));
+            f.push(reading(1, t, Some(2.0), Some(100.0 + 2.02 * t)));
+        }
+        f.at(0.0).unwrap();
+        let s = f.at(1.0).unwrap();
+        assert_eq!(f.active(), ActiveSource::Encoder(1));
+        assert!((s.odometer_m - 2.02).abs() < 1e-9, "{s:?}");
+        assert_eq!(weighted_median(&mut [(1.0, 2.0), (2.0, 3.0)]), 2.0);
+        assert_eq!(weighted_median(&mut [(1.0, 3.0), (2.0, 2.0), (9.0, 1.0)]), 1.0);
+        assert_eq!(weighted_median(&mut []), 0.0);
+    }
+
+    #[test]
     fn configurations_out_of_range_are_refused_by_name() {
         let e = SpeedFusion::new(FusionConfig::default(), vec![], None).unwrap_err();
         assert_eq!(e.to_string(), "invalid sensors 0 (expected 1 ..= 64)");
