@@ -15,6 +15,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod applied;
 mod eval;
 mod frames;
 mod nozzle_plot;
@@ -24,6 +25,7 @@ mod render;
 mod run;
 mod simulate;
 mod sources;
+mod speed;
 mod sprayer;
 
 /// Command line of `sflm`.

@@ -9,19 +9,23 @@
 //!
 //! Nothing recorded is lost: the nozzle log and the events log are written line by line, and Ctrl-C, a truncated stream or a source error still write them and the report.
 
+use std::cell::RefCell;
+use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::fs::{self, File};
 use std::io::{BufWriter, IsTerminal, LineWriter, Write};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
-    AutoCanopyConfig, Clock, ConstantSpeed, Controller, ControllerConfig, FailSafe, FrameSource, Mount, NozzleSink,
-    Proportional, RowSpan, SourceError, SpeedSource, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout,
-    Zones,
+    AutoCanopyConfig, Clock, Controller, ControllerConfig, FailSafe, FrameSource, FusionEventKind, Mount, NozzleSink,
+    Proportional, RowSpan, SensorEvent, SensorMessage, SourceError, SpeedReading, SpeedSource, Step, StepKind,
+    TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones, optical_speed,
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
 use sflm_eval::Recording;
@@ -30,9 +34,11 @@ use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction
 use sflm_io::v4l2::{V4l2Source, V4l2Uri};
 use sflm_io::{Colorspace, FrameRate, ImageDirSource, OutputUri, Y4mSource, Y4mWriter, open_output, parse_output_uri};
 
+use crate::applied::AppliedMap;
 use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
 use crate::overlay::{Depth, OverlayInput, caption, depth_range_m, mask_image, overlay_image};
 use crate::sources::{RecordingFrames, Rotated, SimFrames, Stoppable};
+use crate::speed::{self, SpeedSetup, SpeedUri, Taps, parse_speed_source};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 
 /// Arguments of `sflm run`.
@@ -68,9 +74,21 @@ pub struct RunArgs {
     /// (0 at 0 %, 1 from 60 %, or `[proportional]` in the config).
     #[arg(long)]
     pub proportional: bool,
-    /// Constant speed, m/s (0 ..= 10), instead of the recording's or the simulation's.
+    /// Constant speed, m/s (0 ..= 10): the simulated pass's speed, or for other inputs the
+    /// shorthand for `--speed-source const:V`.
     #[arg(long, allow_negative_numbers = true, value_parser = parse_speed, value_name = "M/S")]
     pub speed: Option<f64>,
+    /// Where speed and odometer come from (repeatable; several are fused): `const:V`,
+    /// `csv:trajectory.csv`, `sim` (the input's trajectory), `encoder:gpiochip0:17?ticks_per_m=…`
+    /// (a build with `--features gpio`), `nmea-serial:/dev/ttyUSB0?baud=4800`,
+    /// `nmea-udp:127.0.0.1:10110`, `gpsd:127.0.0.1:2947`, `optical` (the camera's own measure, a
+    /// cross-check). Default: the input's trajectory.
+    #[arg(long = "speed-source", value_name = "URI", value_parser = parse_speed_source)]
+    pub speed_sources: Vec<SpeedUri>,
+    /// Write the as-applied map: GeoJSON, one LineString per nozzle-on segment with a GPS
+    /// source (positions along the row in metres without one).
+    #[arg(long, value_name = "FILE.geojson")]
+    pub applied: Option<PathBuf>,
     /// Frames per second (0.1 ..= 1000): of the simulated pass, or of footage.
     #[arg(long, value_parser = parse_fps)]
     pub fps: Option<f64>,
@@ -208,7 +226,8 @@ fn parse_bad_frames(s: &str) -> Result<u32, String> {
 struct Setup {
     what: String,
     frames: Box<dyn FrameSource>,
-    speed: Box<dyn SpeedSource>,
+    /// The input's own trajectory (the simulated pass, a recording), if it has one.
+    trajectory: Option<Vec<TrajectoryPoint>>,
     intrinsics: Intrinsics,
     direction: Direction,
     canopy: Option<(f64, f64)>,
@@ -254,7 +273,7 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
             "simulated june pass, {} m at {speed_mps} m/s, {} fps",
             config.length_m, config.camera.fps
         ),
-        speed: Box::new(TrajectorySpeed::new(points)?),
+        trajectory: Some(points),
         frames: Box::new(SimFrames {
             renderer: Renderer::new(intrinsics, config.camera.height_m),
             scene,
@@ -291,10 +310,10 @@ fn recording(dir: &Path) -> Result<Setup> {
             speed_mps: p.speed_mps,
         })
         .collect();
-    let speed = TrajectorySpeed::new(points).context("the recording's trajectory.csv")?;
+    TrajectorySpeed::new(points.clone()).context("the recording's trajectory.csv")?;
     Ok(Setup {
         what: format!("recording {} ({} frames)", dir.display(), rec.frames()),
-        speed: Box::new(speed),
+        trajectory: Some(points),
         intrinsics,
         direction: meta.scene.direction,
         canopy: Some((meta.scene.canopy_min_m, meta.scene.canopy_max_m)),
@@ -314,11 +333,11 @@ fn recording(dir: &Path) -> Result<Setup> {
 }
 
 /// Footage: a directory of images or a Y4M stream, with the camera from the flags or the config.
-fn footage(input: &str, args: &RunArgs, file: &SprayerFile) -> Result<Setup> {
+fn footage(input: &str, args: &RunArgs, file: &SprayerFile, clock: Clock) -> Result<Setup> {
     let fps = args.fps.or(file.camera.fps);
     let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource>, _, f64, _) = if input.starts_with("v4l2:") {
         let uri = V4l2Uri::parse(input)?;
-        let src = V4l2Source::open(&uri, Clock::new())?;
+        let src = V4l2Source::open(&uri, clock)?;
         let dims = src.dimensions();
         (
             format!("camera {}", uri.device.display()),
@@ -372,18 +391,15 @@ fn footage(input: &str, args: &RunArgs, file: &SprayerFile) -> Result<Setup> {
             "--input {input}: footage needs the camera's focal length: give --focal-px or --hfov-deg (or camera.focal_px / camera.hfov_deg in --config)"
         ),
     };
-    let Some(speed) = args.speed.or(file.speed.speed_mps) else {
-        bail!("--input {input}: footage has no trajectory: give --speed M/S (or speed.speed_mps in --config)");
-    };
     let direction = match (args.direction, file.camera.direction.as_deref()) {
         (Some(d), _) => d,
         (None, Some(d)) => d.parse().map_err(|e| anyhow::anyhow!("camera.direction: {e}"))?,
         (None, None) => Direction::Rightward,
     };
     Ok(Setup {
-        what: format!("{what}, {fps} fps, {speed} m/s"),
+        what: format!("{what}, {fps} fps"),
         frames,
-        speed: Box::new(ConstantSpeed::new(speed, 0.0).context("--speed")?),
+        trajectory: None,
         intrinsics,
         direction,
         canopy: None,
@@ -456,9 +472,74 @@ struct Outputs {
     pictures: Pictures,
     sinks: Vec<Sink>,
     output_fail_safe: FailSafe,
+    /// The as-applied map, if asked.
+    applied: Option<(PathBuf, AppliedMap)>,
+    /// The fusion's events and fixes, and where optical readings go.
+    taps: Option<Rc<RefCell<Taps>>>,
+    optical: Option<Optical>,
+    /// Speed events logged, for the report.
+    speed_events: u64,
     /// What the outputs were last sent (for `hold`), and the states to send now.
     sent: Vec<f32>,
     to_send: Vec<f32>,
+}
+
+/// The optical cross-check: the camera's own speed measure sent to the fusion.
+struct Optical {
+    sensor: usize,
+    tx: Sender<SensorMessage>,
+    focal_px: f64,
+    /// `(frame, t_s)` of the last frames, to time a pair.
+    times: VecDeque<(u64, f64)>,
+    scratch: Vec<f32>,
+    sent: u64,
+}
+
+impl Optical {
+    fn step(&mut self, step: &Step<'_>, offset_s: f64) {
+        if step.kind != StepKind::Frame {
+            return;
+        }
+        if self.times.len() == 64 {
+            self.times.pop_front();
+        }
+        self.times.push_back((step.index, step.t_s));
+        let Some(gap) = step.gap_frames else {
+            return;
+        };
+        let older = step.index.saturating_sub(gap as u64);
+        let Some(&(_, t0)) = self.times.iter().find(|(k, _)| *k == older) else {
+            return;
+        };
+        let Some(o) = optical_speed(
+            step.shifts,
+            step.canopy,
+            step.canopy_band,
+            self.focal_px,
+            step.t_s - t0,
+            &mut self.scratch,
+        ) else {
+            return;
+        };
+        let t_s = step.t_s + offset_s;
+        let reading = SpeedReading {
+            t_s,
+            speed_mps: Some(o.speed_mps),
+            odometer_m: None,
+            fix: None,
+        };
+        if self
+            .tx
+            .send(SensorMessage {
+                sensor: self.sensor,
+                t_s,
+                event: SensorEvent::Reading(reading),
+            })
+            .is_ok()
+        {
+            self.sent += 1;
+        }
+    }
 }
 
 /// A valve output and whether it is failing.
@@ -585,7 +666,14 @@ impl Outputs {
         Ok(LineWriter::new(file))
     }
 
-    fn new(args: &RunArgs, nozzles: usize, live: bool, pictures: Pictures, output_fail_safe: FailSafe) -> Result<Self> {
+    fn new(
+        args: &RunArgs,
+        nozzles: usize,
+        live: bool,
+        pictures: Pictures,
+        output_fail_safe: FailSafe,
+        applied: Option<AppliedMap>,
+    ) -> Result<Self> {
         let sinks = args
             .outputs
             .iter()
@@ -630,6 +718,10 @@ impl Outputs {
             pictures,
             sinks,
             output_fail_safe,
+            applied: args.applied.clone().zip(applied),
+            taps: None,
+            optical: None,
+            speed_events: 0,
             sent: vec![0.0; nozzles],
             to_send: vec![0.0; nozzles],
         })
@@ -688,7 +780,44 @@ impl Outputs {
         Ok(())
     }
 
+    /// The fusion's events (logged), fixes (to the as-applied map) and the optical reading.
+    fn speed(&mut self, step: &Step<'_>) -> Result<()> {
+        let Some(taps) = &self.taps else {
+            return Ok(());
+        };
+        let (events, fixes, offset) = {
+            let mut t = taps.borrow_mut();
+            (std::mem::take(&mut t.events), std::mem::take(&mut t.fixes), t.offset_s)
+        };
+        for e in events {
+            self.speed_events += 1;
+            let text = format!("speed: {}", e.text);
+            match e.kind {
+                // Every rejected sentence goes to the log file, not to the terminal.
+                FusionEventKind::DeviceRejected { .. } | FusionEventKind::BadReading { .. } => {
+                    if let Some((_, w)) = self.events.as_mut() {
+                        writeln!(w, "t={:.3}s {text}", e.t_s).context("writing events.log")?;
+                    }
+                }
+                _ => self.event(e.t_s, &text).context("writing events.log")?,
+            }
+        }
+        if let Some((_, map)) = self.applied.as_mut() {
+            for (odometer_m, fix) in fixes {
+                map.push_fix(odometer_m, fix);
+            }
+        }
+        if let (Some(o), Some(offset)) = (self.optical.as_mut(), offset) {
+            o.step(step, offset);
+        }
+        Ok(())
+    }
+
     fn step(&mut self, step: &Step<'_>) -> Result<()> {
+        self.speed(step)?;
+        if let Some((_, map)) = self.applied.as_mut() {
+            map.push(step.t_s, step.odometer_m, step.states);
+        }
         self.send(step)?;
         self.timeline.push(step.t_s, step.odometer_m, step.states);
         self.pictures.frame(step)?;
@@ -767,6 +896,17 @@ impl Outputs {
             w.flush().with_context(|| format!("writing {}", path.display()))?;
         }
         let _ = self.nozzles;
+        if let Some((path, map)) = self.applied.as_mut() {
+            map.finish();
+            map.write(path)?;
+            if !map.has_gps() {
+                eprintln!(
+                    "note: {}: {} nozzle-on segments; no GPS source, so no coordinates: positions along the row in metres",
+                    path.display(),
+                    map.segments()
+                );
+            }
+        }
         self.pictures.finish()
     }
 }
@@ -792,21 +932,16 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     let fps = args.fps.or(file.camera.fps);
     let input = args.input.as_deref().unwrap_or("sim");
     let path = Path::new(input);
+    let clock = Clock::new();
     let mut setup = match input {
         "sim" => simulated(speed_flag, fps)?,
-        _ if path.join("meta.json").is_file() => {
-            let mut setup = recording(path)?;
-            if let Some(v) = speed_flag {
-                setup.speed = Box::new(ConstantSpeed::new(v, 0.0).context("--speed")?);
-            }
-            setup
-        }
+        _ if path.join("meta.json").is_file() => recording(path)?,
         _ if input.starts_with("v4l2:")
             || input == "-"
             || path.is_dir()
             || (path.is_file() && input.to_ascii_lowercase().ends_with(".y4m")) =>
         {
-            footage(input, args, &file)?
+            footage(input, args, &file, clock)?
         }
         _ if path.exists() => bail!(
             "--input {input}: not a recording, an image directory or a .y4m file (expected sim, a directory, FILE.y4m or -)"
@@ -828,6 +963,39 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         setup.intrinsics = setup.intrinsics.to_portrait();
     }
 
+    // Speed: the --speed-source list (and the config's), `--speed V` as `const:V` (for the
+    // simulated pass it is the pass's own speed), else the input's trajectory.
+    let mut uris = args.speed_sources.clone();
+    for s in file.speed.sources.iter().flatten() {
+        uris.push(parse_speed_source(s).map_err(|e| anyhow::anyhow!("speed.sources in --config: {e}"))?);
+    }
+    if let (Some(v), false) = (speed_flag, input == "sim") {
+        uris.insert(0, SpeedUri::Const(v));
+    }
+    let built = speed::build(&uris, setup.trajectory.clone(), clock)?;
+    if let Some((_, s)) = &built
+        && s.live
+        && !args.realtime
+        && !input.starts_with("v4l2:")
+    {
+        bail!(
+            "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
+            s.what
+        );
+    }
+    let (mut speed_source, speed_setup): (Box<dyn SpeedSource>, Option<SpeedSetup>) = match (built, &setup.trajectory) {
+        (Some((source, s)), _) => (source, Some(s)),
+        (None, Some(t)) => (
+            Box::new(TrajectorySpeed::new(t.clone()).context("the input's trajectory")?),
+            None,
+        ),
+        (None, None) => bail!(
+            "--input {input}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)"
+        ),
+    };
+    let speed_what = speed_setup
+        .as_ref()
+        .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());
     let canopy_file = match file.row.canopy.as_deref() {
         Some(s) => Some(parse_canopy(s).map_err(anyhow::Error::msg)?),
         None => None,
@@ -936,7 +1104,22 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
         (None, None) => FailSafe::Closed,
     };
-    let mut out = Outputs::new(args, nozzles, live, pictures, output_fail_safe)?;
+    let applied = args.applied.as_ref().map(|_| {
+        let heights = zone_heights(&setup, &file, nozzles);
+        AppliedMap::new(controller.config().delay.offset_m, heights)
+    });
+    let mut out = Outputs::new(args, nozzles, live, pictures, output_fail_safe, applied)?;
+    if let Some(s) = &speed_setup {
+        out.taps = Some(s.taps.clone());
+        out.optical = s.optical.clone().map(|(sensor, tx)| Optical {
+            sensor,
+            tx,
+            focal_px: setup.intrinsics.focal_px,
+            times: VecDeque::with_capacity(64),
+            scratch: Vec::new(),
+            sent: 0,
+        });
+    }
     let mut sink_error: Option<anyhow::Error> = None;
     // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
     let arrived = std::cell::Cell::new(Instant::now());
@@ -971,7 +1154,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         inner: setup.frames.as_mut(),
         stop: &STOP,
     };
-    let result = controller.run_paced(&mut frames, setup.speed.as_mut(), &mut pace, &mut on_step);
+    let result = controller.run_paced(&mut frames, speed_source.as_mut(), &mut pace, &mut on_step);
     let interrupted = STOP.load(Ordering::SeqCst);
     out.finish()?;
     if let Some(e) = sink_error {
@@ -988,6 +1171,9 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         threshold_pct: settings.threshold_pct,
         canopy_m,
         auto_canopy: settings.canopy == CanopyBand::Auto,
+        speed: speed_what,
+        speed_events: out.speed_events,
+        optical_readings: out.optical.as_ref().map_or(0, |o| o.sent),
         green_mask: settings.green_mask,
         elapsed_s,
         latency_us: latency,
@@ -1100,6 +1286,24 @@ fn zones(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
     }
 }
 
+/// Each nozzle's height band on the wall, metres, when the zones come from the geometry.
+fn zone_heights(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Vec<Option<(f64, f64)>> {
+    let heights = match (file.row.canopy_bottom_m, file.row.canopy_top_m, setup.heights_m) {
+        (Some(b), Some(t), _) => Some((b, t)),
+        (b, t, Some((sb, st))) => Some((b.unwrap_or(sb), t.unwrap_or(st))),
+        _ => None,
+    };
+    match (heights, file.nozzles.rows.is_none()) {
+        (Some((b, t)), true) => {
+            let h = (t - b) / nozzles as f64;
+            (0..nozzles)
+                .map(|i| Some((b + i as f64 * h, b + (i + 1) as f64 * h)))
+                .collect()
+        }
+        _ => vec![None; nozzles],
+    }
+}
+
 /// The end of a run: the table and `summary.json`.
 struct Report<'a> {
     args: &'a RunArgs,
@@ -1109,6 +1313,9 @@ struct Report<'a> {
     threshold_pct: f64,
     canopy_m: (f64, f64),
     auto_canopy: bool,
+    speed: String,
+    speed_events: u64,
+    optical_readings: u64,
     green_mask: bool,
     elapsed_s: f64,
     latency_us: Option<(f32, f32, f32)>,
@@ -1134,7 +1341,7 @@ impl Report<'_> {
         let stats = self.controller.stats();
         let counters = self.controller.counters();
         let mut out = String::new();
-        let _ = writeln!(out, "sflm run: {}", self.setup.what);
+        let _ = writeln!(out, "sflm run: {}; speed from {}", self.setup.what, self.speed);
         let _ = writeln!(
             out,
             "{} frames ({} matched, {} below the minimum speed, {} unpaired, {} too fast for the overlap, {} skipped), \
@@ -1203,6 +1410,10 @@ impl Report<'_> {
         let config = self.controller.config();
         let summary = serde_json::json!({
             "input": self.setup.what,
+            "speed_source": self.speed,
+            "speed_events": self.speed_events,
+            "optical_readings": self.optical_readings,
+            "frames_no_speed": counters.no_speed,
             "frames": counters.frames,
             "frames_matched": counters.matched,
             "frames_below_min_speed": counters.below_min_speed,

@@ -155,6 +155,8 @@ pub struct SafetySection {
 pub struct SpeedSection {
     /// A constant speed, m/s.
     pub speed_mps: Option<f64>,
+    /// Speed source URIs (`--speed-source`), fused when several.
+    pub sources: Option<Vec<String>>,
 }
 
 /// Portrait mounting: which way the frames are turned.
@@ -356,6 +358,10 @@ impl SprayerFile {
             range(p, "safety.tick_s", t, 0.0005, 1.0)?;
         }
         opt(p, "speed.speed_mps", self.speed.speed_mps, 0.0, 10.0)?;
+        for (i, uri) in self.speed.sources.iter().flatten().enumerate() {
+            crate::speed::parse_speed_source(uri)
+                .map_err(|e| anyhow::anyhow!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
+        }
         Ok(())
     }
 }

@@ -295,6 +295,8 @@ pub struct Step<'a> {
     pub shifts: &'a ShiftMap,
     /// Its canopy map.
     pub canopy: &'a CanopyMap,
+    /// The canopy band in force ([`Controller::canopy_band`]).
+    pub canopy_band: CanopyThreshold,
 }
 
 /// Frames the loop saw and what became of them.
@@ -685,6 +687,7 @@ impl Controller {
             frame: Some(*frame),
             shifts: &self.shifts,
             canopy: &self.canopy,
+            canopy_band: self.band,
         })
     }
 
@@ -829,6 +832,7 @@ impl Controller {
             frame: None,
             shifts: &self.shifts,
             canopy: &self.canopy,
+            canopy_band: self.band,
         }
     }
 

@@ -1,0 +1,429 @@
+//! `--speed-source URI` (repeatable): where `sflm run` gets its speed and odometer.
+//!
+//! * `const:V` — a constant speed, m/s (`--speed V` is the shorthand);
+//! * `csv:FILE` — a trajectory, CSV `t_s,x_m,speed_mps[,…]` with a header (a recording's
+//!   `trajectory.csv`);
+//! * `sim` — the input's own trajectory (the simulated pass, or a recording's);
+//! * `encoder:gpiochip0:17?ticks_per_m=…` — a wheel encoder on a GPIO line (feature `gpio`);
+//! * `nmea-serial:/dev/ttyUSB0?baud=4800`, `nmea-udp:127.0.0.1:10110`, `gpsd:127.0.0.1:2947` — a GPS;
+//! * `optical` — the speed the camera itself measures on the canopy (`Z·d / (f·Δt)`), as a
+//!   cross-check: it needs another source, since the canopy's distance comes from the odometer.
+//!
+//! One trajectory source (`const`, `csv`, `sim`) is used as it is. Several sources, or any
+//! device, go through [`SpeedFusion`]: readings on a channel from the devices' threads, outlier
+//! rejection, staleness, encoder slip against GPS, every switch logged. Devices stamp their
+//! readings on the run's [`Clock`]; frames from files are put on it when they are first paced,
+//! so live devices need a live camera or `--realtime`.
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::sync::mpsc::{Receiver, Sender, channel};
+
+use anyhow::{Context, Result, bail};
+use sflm_control::{
+    Clock, FusionConfig, FusionEvent, GeoFix, SensorConfig, SensorEvent, SensorMessage, SourceError, SpeedFusion,
+    SpeedReading, SpeedSample, SpeedSource, TrajectoryPoint,
+};
+use sflm_io::encoder::{EncoderConfig, GpioEncoder};
+use sflm_io::{GpsHandle, GpsUri, parse_gps_uri, spawn_gps};
+
+/// A parsed `--speed-source`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SpeedUri {
+    /// `const:V`.
+    Const(f64),
+    /// `csv:FILE`.
+    Csv(PathBuf),
+    /// `sim`.
+    Sim,
+    /// `encoder:…`.
+    Encoder(EncoderConfig),
+    /// `nmea-serial:`, `nmea-udp:`, `gpsd:`.
+    Gps(GpsUri),
+    /// `optical`.
+    Optical,
+}
+
+impl SpeedUri {
+    /// True for a device read on its own thread (stamped on the run's clock).
+    pub fn is_device(&self) -> bool {
+        matches!(self, SpeedUri::Encoder(_) | SpeedUri::Gps(_))
+    }
+
+    /// A name for messages.
+    pub fn name(&self) -> String {
+        match self {
+            SpeedUri::Const(v) => format!("const:{v}"),
+            SpeedUri::Csv(p) => format!("csv:{}", p.display()),
+            SpeedUri::Sim => "sim".into(),
+            SpeedUri::Encoder(c) => c.uri.clone(),
+            SpeedUri::Gps(g) => g.to_string(),
+            SpeedUri::Optical => "optical".into(),
+        }
+    }
+}
+
+/// Parses one `--speed-source`.
+pub fn parse_speed_source(s: &str) -> Result<SpeedUri, String> {
+    let s = s.trim();
+    let (scheme, rest) = s.split_once(':').unwrap_or((s, ""));
+    match scheme {
+        "const" => match rest.parse::<f64>() {
+            Ok(v) if v.is_finite() && (0.0..=10.0).contains(&v) => Ok(SpeedUri::Const(v)),
+            _ => Err(format!(
+                "invalid speed source {s:?}: const:V needs a speed 0 ..= 10 m/s"
+            )),
+        },
+        "csv" if !rest.is_empty() => Ok(SpeedUri::Csv(PathBuf::from(rest))),
+        "csv" => Err(format!("invalid speed source {s:?}: csv:FILE needs a file")),
+        "sim" if rest.is_empty() => Ok(SpeedUri::Sim),
+        "optical" if rest.is_empty() => Ok(SpeedUri::Optical),
+        "encoder" => EncoderConfig::parse(s)
+            .map(SpeedUri::Encoder)
+            .map_err(|e| e.to_string()),
+        "nmea-serial" | "nmea-udp" | "gpsd" => parse_gps_uri(s).map(SpeedUri::Gps).map_err(|e| e.to_string()),
+        _ => Err(format!(
+            "unknown speed source {s:?} (expected const:V, csv:FILE, sim, encoder:CHIP:LINE?ticks_per_m=…, \
+             nmea-serial:PORT, nmea-udp:HOST:PORT, gpsd:HOST:PORT or optical)"
+        )),
+    }
+}
+
+/// Reads a trajectory CSV: a header naming `t_s`, `x_m` and `speed_mps` (any order, other
+/// columns ignored), then one row per sample.
+pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectoryPoint>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read the trajectory {}", path.display()))?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        bail!("{}: empty (expected a header t_s,x_m,speed_mps)", path.display());
+    };
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let col = |name: &str| {
+        cols.iter()
+            .position(|c| *c == name)
+            .with_context(|| format!("{}: the header {header:?} has no column {name}", path.display()))
+    };
+    let (it, ix, iv) = (col("t_s")?, col("x_m")?, col("speed_mps")?);
+    let mut points = Vec::new();
+    for (n, line) in lines {
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let get = |i: usize, name: &str| -> Result<f64> {
+            f.get(i)
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .with_context(|| format!("{} line {}: bad or missing {name} in {line:?}", path.display(), n + 1))
+        };
+        points.push(TrajectoryPoint {
+            t_s: get(it, "t_s")?,
+            x_m: get(ix, "x_m")?,
+            speed_mps: get(iv, "speed_mps")?,
+        });
+    }
+    if points.is_empty() {
+        bail!("{}: no samples after the header", path.display());
+    }
+    Ok(points)
+}
+
+/// What the run's outputs take from the fusion between steps.
+#[derive(Debug, Default)]
+pub struct Taps {
+    /// Switches and rejections, to log.
+    pub events: Vec<FusionEvent>,
+    /// GPS fixes with the odometer at their time, for the as-applied map.
+    pub fixes: Vec<(f64, GeoFix)>,
+    /// Clock time minus frame time (set at the first question): where optical readings go.
+    pub offset_s: Option<f64>,
+}
+
+/// The fused speed source: a [`SpeedFusion`] fed from the devices' channel, sharing its events,
+/// fixes and the optical readings with the run's outputs.
+#[derive(Debug)]
+pub struct Fused {
+    fusion: SpeedFusion,
+    rx: Receiver<SensorMessage>,
+    clock: Clock,
+    /// Frame time → clock time, set at the first question.
+    offset_s: Option<f64>,
+    /// Fixes waiting for the odometer at their time: `(clock time, fix)`.
+    pending_fixes: Vec<(f64, GeoFix)>,
+    gps_latency_s: f64,
+    taps: Rc<RefCell<Taps>>,
+}
+
+impl SpeedSource for Fused {
+    fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
+        let offset = *self.offset_s.get_or_insert(self.clock.now_s() - t_s);
+        self.taps.borrow_mut().offset_s = Some(offset);
+        let t = t_s + offset;
+        while let Ok(msg) = self.rx.try_recv() {
+            if let SensorEvent::Reading(SpeedReading {
+                fix: Some(fix), t_s, ..
+            }) = msg.event
+            {
+                self.pending_fixes.push((t_s - self.gps_latency_s, fix));
+            }
+            self.fusion.push(msg);
+        }
+        let sample = self.fusion.at(t);
+        let mut taps = self.taps.borrow_mut();
+        taps.events.extend(self.fusion.drain_events());
+        if let Ok(s) = &sample {
+            // The odometer at a fix's time, from the speed now (fixes are a fraction of a
+            // second old).
+            let (now, speed) = (t, s.speed_mps);
+            let odometer = s.odometer_m;
+            self.pending_fixes.retain(|&(tf, fix)| {
+                if tf <= now {
+                    taps.fixes.push(((odometer - speed * (now - tf)).max(0.0), fix));
+                    false
+                } else {
+                    true
+                }
+            });
+        }
+        sample
+    }
+}
+
+/// What [`build`] made besides the speed source: the devices' handles (dropping them stops
+/// their threads), and where the optical readings go.
+pub struct SpeedSetup {
+    /// What it is, for the report.
+    pub what: String,
+    /// Shared with the fused source; empty for a single trajectory.
+    pub taps: Rc<RefCell<Taps>>,
+    /// `(sensor index, channel)` for `optical`.
+    pub optical: Option<(usize, Sender<SensorMessage>)>,
+    /// True when a device feeds the fusion.
+    pub live: bool,
+    _gps: Vec<GpsHandle>,
+    _encoders: Vec<GpioEncoder>,
+}
+
+impl std::fmt::Debug for SpeedSetup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SpeedSetup")
+            .field("what", &self.what)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Builds the speed source from the `--speed-source`s; `input` is the input's own trajectory
+/// (`sim`), if it has one.
+pub fn build(
+    uris: &[SpeedUri],
+    input: Option<Vec<TrajectoryPoint>>,
+    clock: Clock,
+) -> Result<Option<(Box<dyn SpeedSource>, SpeedSetup)>> {
+    if uris.is_empty() {
+        return Ok(None);
+    }
+    let taps = Rc::new(RefCell::new(Taps::default()));
+    let trajectory = |u: &SpeedUri| -> Result<Option<Vec<TrajectoryPoint>>> {
+        Ok(match u {
+            SpeedUri::Csv(p) => Some(read_trajectory(p)?),
+            SpeedUri::Sim => Some(input.clone().context(
+                "--speed-source sim: the input has no trajectory (only the simulated pass and recordings have one)",
+            )?),
+            _ => None,
+        })
+    };
+    if let [only] = uris {
+        let source: Box<dyn SpeedSource> = match only {
+            SpeedUri::Const(v) => Box::new(sflm_control::ConstantSpeed::new(*v, 0.0)?),
+            SpeedUri::Csv(_) | SpeedUri::Sim => Box::new(
+                sflm_control::TrajectorySpeed::new(trajectory(only)?.unwrap_or_default())
+                    .with_context(|| format!("--speed-source {}", only.name()))?,
+            ),
+            SpeedUri::Optical => {
+                bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)")
+            }
+            _ => return fused(uris, clock, taps).map(Some),
+        };
+        return Ok(Some((
+            source,
+            SpeedSetup {
+                what: only.name(),
+                taps,
+                optical: None,
+                live: false,
+                _gps: Vec::new(),
+                _encoders: Vec::new(),
+            },
+        )));
+    }
+    if let Some(u) = uris.iter().find(|u| matches!(u, SpeedUri::Csv(_) | SpeedUri::Sim)) {
+        bail!(
+            "--speed-source {}: a recorded trajectory is used alone, not fused with other sources",
+            u.name()
+        );
+    }
+    fused(uris, clock, taps).map(Some)
+}
+
+fn fused(uris: &[SpeedUri], clock: Clock, taps: Rc<RefCell<Taps>>) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
+    let (tx, rx) = channel();
+    let mut sensors = Vec::new();
+    let (mut gps, mut encoders, mut optical) = (Vec::new(), Vec::new(), None);
+    let mut gps_latency_s = 0.0;
+    for (i, u) in uris.iter().enumerate() {
+        let name = u.name();
+        match u {
+            SpeedUri::Const(v) => sensors.push(SensorConfig::constant(name, *v)),
+            SpeedUri::Encoder(c) => {
+                sensors.push(SensorConfig::encoder(name.clone()));
+                encoders.push(
+                    GpioEncoder::open(c, i, clock, tx.clone()).with_context(|| format!("--speed-source {name}"))?,
+                );
+            }
+            SpeedUri::Gps(g) => {
+                let s = SensorConfig::gps(name.clone());
+                gps_latency_s = s.latency_s;
+                sensors.push(s);
+                gps.push(spawn_gps(g, i, clock, tx.clone()).with_context(|| format!("--speed-source {name}"))?);
+            }
+            SpeedUri::Optical => {
+                sensors.push(SensorConfig::optical(name));
+                optical = Some((i, tx.clone()));
+            }
+            SpeedUri::Csv(_) | SpeedUri::Sim => unreachable!("refused by build"),
+        }
+    }
+    if uris.iter().all(|u| matches!(u, SpeedUri::Optical)) {
+        bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)");
+    }
+    let fusion = SpeedFusion::new(FusionConfig::default(), sensors, None).context("speed fusion")?;
+    let what = format!(
+        "fusion of {}",
+        uris.iter().map(SpeedUri::name).collect::<Vec<_>>().join(", ")
+    );
+    let source = Box::new(Fused {
+        fusion,
+        rx,
+        clock,
+        offset_s: None,
+        pending_fixes: Vec::new(),
+        gps_latency_s,
+        taps: taps.clone(),
+    });
+    Ok((
+        source,
+        SpeedSetup {
+            what,
+            taps,
+            optical,
+            live: uris.iter().any(SpeedUri::is_device),
+            _gps: gps,
+            _encoders: encoders,
+        },
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_scheme_parses_and_bad_ones_are_named() {
+        assert_eq!(parse_speed_source("const:2.5"), Ok(SpeedUri::Const(2.5)));
+        assert_eq!(parse_speed_source("sim"), Ok(SpeedUri::Sim));
+        assert_eq!(parse_speed_source("optical"), Ok(SpeedUri::Optical));
+        assert_eq!(parse_speed_source("csv:t.csv"), Ok(SpeedUri::Csv("t.csv".into())));
+        assert!(matches!(
+            parse_speed_source("gpsd:127.0.0.1:2947"),
+            Ok(SpeedUri::Gps(_))
+        ));
+        assert!(matches!(
+            parse_speed_source("nmea-udp:127.0.0.1:10110"),
+            Ok(SpeedUri::Gps(_))
+        ));
+        assert!(matches!(
+            parse_speed_source("encoder:gpiochip0:17?ticks_per_m=100"),
+            Ok(SpeedUri::Encoder(_))
+        ));
+        for (s, want) in [
+            ("const:-1", "0 ..= 10 m/s"),
+            ("csv:", "needs a file"),
+            ("radar:x", "unknown speed source"),
+            ("encoder:gpiochip0:17", "ticks_per_m"),
+            ("gpsd:", "gpsd"),
+        ] {
+            let e = parse_speed_source(s).unwrap_err();
+            assert!(e.contains(want), "{s}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_trajectory_csv_reads_by_its_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.csv");
+        std::fs::write(&p, "x_m,t_s,speed_mps,encoder_ticks\n0,0,1,0\n0.5,0.5,1,50\n").unwrap();
+        let t = read_trajectory(&p).unwrap();
+        assert_eq!(t.len(), 2);
+        assert_eq!((t[1].t_s, t[1].x_m, t[1].speed_mps), (0.5, 0.5, 1.0));
+        std::fs::write(&p, "t_s,x_m\n0,0\n").unwrap();
+        assert!(
+            read_trajectory(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("no column speed_mps")
+        );
+        std::fs::write(&p, "t_s,x_m,speed_mps\n0,zero,1\n").unwrap();
+        assert!(format!("{:#}", read_trajectory(&p).unwrap_err()).contains("line 2: bad or missing x_m"));
+    }
+
+    #[test]
+    fn optical_alone_and_a_trajectory_fused_are_refused() {
+        let clock = Clock::new();
+        let err = |uris: &[SpeedUri], input: Option<Vec<TrajectoryPoint>>| match build(uris, input, clock) {
+            Ok(_) => panic!("{uris:?} accepted"),
+            Err(e) => e.to_string(),
+        };
+        let e = err(&[SpeedUri::Optical], None);
+        assert!(e.contains("cross-check"), "{e}");
+        let e = err(&[SpeedUri::Sim, SpeedUri::Const(1.0)], Some(vec![]));
+        assert!(e.contains("used alone"), "{e}");
+        let e = err(&[SpeedUri::Sim], None);
+        assert!(e.contains("no trajectory"), "{e}");
+    }
+
+    #[test]
+    fn gps_over_udp_and_a_constant_are_fused_and_the_fixes_are_tapped() {
+        let clock = Clock::new();
+        // A free port for the GPS backend to bind.
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let uris = [
+            parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap(),
+            SpeedUri::Const(1.0),
+        ];
+        let (mut source, setup) = build(&uris, None, clock).unwrap().unwrap();
+        assert!(setup.live && setup.what.starts_with("fusion of nmea-udp"));
+        let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        // 3.0 knots = 1.543 m/s, a valid RMC with its checksum.
+        let body = "GPRMC,120000.00,A,4300.0000,N,00300.0000,E,3.0,90.0,121226,,,A";
+        let sum = body.bytes().fold(0u8, |a, b| a ^ b);
+        let line = format!("${body}*{sum:02X}\r\n");
+        let start = std::time::Instant::now();
+        let mut t = 0.0;
+        loop {
+            sender.send_to(line.as_bytes(), ("127.0.0.1", port)).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            t += 0.1;
+            let s = source.at(t).unwrap();
+            if !setup.taps.borrow().fixes.is_empty() {
+                assert!(s.speed_mps > 1.0, "{s:?}");
+                break;
+            }
+            assert!(start.elapsed().as_secs() < 20, "no fix tapped");
+        }
+        let (_, fix) = setup.taps.borrow().fixes[0];
+        assert!((fix.lat_deg - 43.0).abs() < 1e-9 && (fix.lon_deg - 3.0).abs() < 1e-9);
+    }
+}
