@@ -812,3 +812,77 @@ fn valve_frames_go_out_over_udp_and_an_output_failure_engages_its_fail_safe() {
         "{stderr}"
     );
 }
+
+/// `$body*XX\r\n` with its checksum.
+fn nmea(body: &str) -> String {
+    let sum = body.bytes().fold(0u8, |a, b| a ^ b);
+    format!("${body}*{sum:02X}\r\n")
+}
+
+#[test]
+fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map() {
+    let dir = TempDir::new().unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let (applied, report) = (dir.path().join("applied.geojson"), dir.path().join("r"));
+    // The simulated pass at 4 m/s (5 s), paced: its speed from a GPS and from the camera.
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
+        .args(["run", "--speed", "4", "--realtime", "--speed-source"])
+        .arg(format!("nmea-udp:127.0.0.1:{port}"))
+        .args(["--speed-source", "optical", "--applied"])
+        .arg(&applied)
+        .arg("--report")
+        .arg(&report)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A GPS driving east at 4 m/s (7.775 knots) along 43° N, 10 fixes a second.
+    let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let deg_per_m = 1.0 / (111_320.0 * 43f64.to_radians().cos());
+    let mut k = 0u32;
+    while child.try_wait().unwrap().is_none() {
+        let lon = 3.0 + 4.0 * 0.1 * k as f64 * deg_per_m;
+        let (mins, secs) = (k / 600, (k % 600) as f64 / 10.0);
+        let body = format!(
+            "GPRMC,12{mins:02}{secs:05.2},A,4300.0000,N,{:03}{:07.4},E,7.775,90.0,121226,,,A",
+            lon.trunc() as u32,
+            lon.fract() * 60.0
+        );
+        let _ = sender.send_to(nmea(&body).as_bytes(), ("127.0.0.1", port));
+        k += 1;
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert!(k < 600, "the run did not end");
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("speed from fusion of nmea-udp"), "{stdout}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let events = fs::read_to_string(report.join("events.log")).unwrap();
+    assert!(summary["optical_readings"].as_u64().unwrap() > 20, "{summary}\n{events}");
+    // The pass is travelled: the fused odometer covers most of the 20 m (the GPS needs a
+    // moment to be heard, the first frames wait for it).
+    let total_m = summary["total_m"].as_f64().unwrap();
+    assert!((15.0..21.0).contains(&total_m), "{total_m} m");
+    // Every segment is a line along 43° N, east of 3° E, in the pass's 20 m.
+    let map: serde_json::Value = serde_json::from_str(&fs::read_to_string(&applied).unwrap()).unwrap();
+    assert!(map["sflm"]["positions"].as_str().unwrap().starts_with("WGS 84"));
+    let features = map["features"].as_array().unwrap();
+    assert!(!features.is_empty());
+    for f in features {
+        assert_eq!(f["geometry"]["type"], "LineString", "{f}");
+        for p in f["geometry"]["coordinates"].as_array().unwrap() {
+            let (lon, lat) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+            assert!((lat - 43.0).abs() < 1e-9, "{p}");
+            assert!(lon >= 3.0 - 1e-9 && lon < 3.0 + 25.0 * deg_per_m, "{p}");
+        }
+        let n = f["properties"]["nozzle"].as_u64().unwrap();
+        assert!((1..=10).contains(&n));
+    }
+}
