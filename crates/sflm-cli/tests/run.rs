@@ -865,7 +865,10 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     let events = fs::read_to_string(report.join("events.log")).unwrap();
-    assert!(summary["optical_readings"].as_u64().unwrap() > 20, "{summary}\n{events}");
+    assert!(
+        summary["optical_readings"].as_u64().unwrap() > 20,
+        "{summary}\n{events}"
+    );
     // The pass is travelled: the fused odometer covers most of the 20 m (the GPS needs a
     // moment to be heard, the first frames wait for it).
     let total_m = summary["total_m"].as_f64().unwrap();

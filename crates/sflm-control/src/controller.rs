@@ -1033,8 +1033,9 @@ mod tests {
         // Value noise along x (1-px cells, linear interpolation), hashed per row band.
         let cell = x.floor() as i64;
         let h = |c: i64| {
-            let mut v =
-                (c as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((y / 4) as u64 * 0xBF58_476D_1CE4_E5B9) ^ salt;
+            let mut v = (c as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ ((y / 4) as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+                ^ salt;
             v ^= v >> 29;
             v = v.wrapping_mul(0x94D0_49BB_1331_11EB);
             (v >> 56) as f64
