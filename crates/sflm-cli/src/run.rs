@@ -259,14 +259,7 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
         config.encoder.ticks_per_m,
         config.seed,
     );
-    let points: Vec<TrajectoryPoint> = trajectory
-        .iter()
-        .map(|s| TrajectoryPoint {
-            t_s: s.t_s,
-            x_m: s.x_m,
-            speed_mps: s.speed_mps,
-        })
-        .collect();
+    let points = sflm_eval::spray::trajectory_points(&trajectory);
     let canopy = scene.canopy_band_m();
     Ok(Setup {
         what: format!(

@@ -79,18 +79,7 @@ fn nozzle_log_has_the_contract_header_and_one_row_per_frame() {
 #[test]
 fn a_recording_plays_with_its_trajectory() {
     let dir = TempDir::new().unwrap();
-    let rec = dir.path().join("rec");
-    let r = run(&[
-        "simulate",
-        "--out",
-        rec.to_str().unwrap(),
-        "--length",
-        "2",
-        "--speed",
-        "1.5",
-        "--no-sensors",
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let (rec, _, _) = recording(dir.path(), "2");
     let csv = dir.path().join("n.csv");
     let r = run(&[
         "run",
@@ -269,18 +258,7 @@ fn a_bad_config_file_names_the_file_the_key_and_the_range() {
 #[test]
 fn missing_frames_of_a_recording_are_skipped_and_counted() {
     let dir = TempDir::new().unwrap();
-    let rec = dir.path().join("rec");
-    let r = run(&[
-        "simulate",
-        "--out",
-        rec.to_str().unwrap(),
-        "--length",
-        "3",
-        "--speed",
-        "1.5",
-        "--no-sensors",
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let (rec, _, _) = recording(dir.path(), "3");
     // Frame 10 deleted, frames 20 to 25 corrupt: 6 in a row engage the fail-safe.
     fs::remove_file(rec.join("frames/00010.png")).unwrap();
     for k in 20..26 {

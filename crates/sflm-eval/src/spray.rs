@@ -877,6 +877,18 @@ impl FrameSource for SimFrames<'_> {
     }
 }
 
+/// The simulator's trajectory as the controller's speed source reads it.
+pub fn trajectory_points(samples: &[TrajectorySample]) -> Vec<TrajectoryPoint> {
+    samples
+        .iter()
+        .map(|s| TrajectoryPoint {
+            t_s: s.t_s,
+            x_m: s.x_m,
+            speed_mps: s.speed_mps,
+        })
+        .collect()
+}
+
 /// The simulator's exact wall map of the pass `config` describes: written by
 /// [`sflm_sim::write_recording`] into `dir` for a copy of `config` that renders only three
 /// frames and no sensor (the scene depends on the camera, the scene and the seed only; the map
@@ -922,15 +934,7 @@ pub fn run_pass(options: &SprayOptions, progress: &mut dyn FnMut(usize, usize)) 
         config.encoder.ticks_per_m,
         config.seed,
     );
-    let points: Vec<TrajectoryPoint> = trajectory
-        .iter()
-        .map(|s| TrajectoryPoint {
-            t_s: s.t_s,
-            x_m: s.x_m,
-            speed_mps: s.speed_mps,
-        })
-        .collect();
-    let mut speed = TrajectorySpeed::new(points)?;
+    let mut speed = TrajectorySpeed::new(trajectory_points(&trajectory))?;
     let canopy_m = scene
         .canopy_band_m()
         .unwrap_or((config.scene.wall_distance_m * 0.8, config.scene.wall_distance_m * 1.2));
