@@ -125,16 +125,11 @@ fn pass(case: &Case) -> Pass {
 }
 
 /// Rec. 601 luma, as the controller computes it.
+/// Rec. 601 luma of a whole frame, for the peer matcher's frames.
 fn luma_of(rgb: &[u8]) -> Vec<u8> {
-    let mut out = vec![0; rgb.len() / 3];
-    luma_into(rgb, &mut out);
-    out
-}
-
-fn luma_into(rgb: &[u8], out: &mut [u8]) {
-    for (y, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
-        *y = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
-    }
+    rgb.chunks_exact(3)
+        .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8)
+        .collect()
 }
 
 fn reverse(d: Direction) -> Direction {
@@ -233,16 +228,9 @@ fn bench_loop(c: &mut Criterion) {
             })
         });
 
-        // The other stages, alone.
-        let mut luma = vec![0u8; w * h];
+        // The other stages, alone (the loop's own luma conversion, of the band and the search
+        // room only, is inside `process` and not timed apart).
         let mut f = 0usize;
-        g.bench_function(BenchmarkId::new("luma", "rec601"), |b| {
-            b.iter(|| {
-                f = (f + 1) % FRAMES;
-                luma_into(&pass.rgb[f], &mut luma);
-                std::hint::black_box(luma[0])
-            })
-        });
         let config = &pass.config;
         let focal_px = config.intrinsics.focal_px;
         let baseline_m = SPEED_MPS / FPS;
