@@ -867,3 +867,63 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
         assert!((1..=10).contains(&n));
     }
 }
+
+#[test]
+fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "3");
+    let frames = rec.join("frames");
+    let traj = rec.join("trajectory.csv");
+    let f = focal.to_string();
+    let report = dir.path().join("r");
+    let base = [
+        "run",
+        "--input",
+        frames.to_str().unwrap(),
+        "--fps",
+        "15",
+        "--focal-px",
+        &f,
+        "--canopy",
+        &band,
+    ];
+    let total = |extra: &[&str]| -> serde_json::Value {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend_from_slice(extra);
+        args.extend(["--report", report.to_str().unwrap()]);
+        let r = run(&args);
+        assert_eq!(r.code, 0, "{args:?}: {}", r.stderr);
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap()
+    };
+    let csv = format!("csv:{}", traj.display());
+    let s = total(&["--speed-source", &csv]);
+    assert!(s["speed_source"].as_str().unwrap().starts_with("csv:"), "{s}");
+    // The recording's 3 m at 1.5 m/s, its first frame at 0 m.
+    assert!((s["total_m"].as_f64().unwrap() - 3.0).abs() < 0.11, "{s}");
+    let c = total(&["--speed-source", "const:1.5"]);
+    assert_eq!(c["speed_source"], "const:1.5");
+    assert!((c["total_m"].as_f64().unwrap() - s["total_m"].as_f64().unwrap()).abs() < 1e-6);
+    // Bad URIs are usage errors naming the scheme and what is expected.
+    for (uri, want) in [
+        ("radar:1", "unknown speed source"),
+        ("const:fast", "0 ..= 10 m/s"),
+        ("gpsd:", "gpsd"),
+        ("encoder:gpiochip0:17", "ticks_per_m"),
+    ] {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend(["--speed-source", uri]);
+        let r = run(&args);
+        assert_eq!(r.code, 2, "{uri}");
+        assert!(r.stderr.contains(want), "{uri}: {}", r.stderr);
+    }
+    // A device without a live camera or --realtime would run faster than its clock.
+    let mut args: Vec<&str> = base.to_vec();
+    args.extend(["--speed-source", "nmea-udp:127.0.0.1:0"]);
+    let r = run(&args);
+    assert_eq!(r.code, 1);
+    assert!(
+        r.stderr.contains("need a live camera (--input v4l2:…) or --realtime"),
+        "{}",
+        r.stderr
+    );
+}
