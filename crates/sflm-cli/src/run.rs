@@ -62,9 +62,11 @@ pub struct RunArgs {
     /// 5 points below (hysteresis) [default: 15].
     #[arg(long, value_parser = parse_threshold, value_name = "PCT")]
     pub threshold: Option<f64>,
-    /// Canopy distance band, `MIN..MAX` metres from the camera (default: the recording's or the
-    /// scene's).
-    #[arg(long, value_parser = parse_canopy, value_name = "MIN..MAX")]
+    /// Canopy distance band, `MIN..MAX` metres from the camera, or `auto`: found from the
+    /// distribution of measured shifts (the nearest strong mode) and followed along the row,
+    /// starting from 0.6 ..= 1.6 × the wall distance (default: the recording's or the scene's
+    /// band).
+    #[arg(long, value_parser = parse_canopy, value_name = "MIN..MAX|auto")]
     pub canopy: Option<CanopyBand>,
     /// AND the canopy map with a green mask (excess green `2G − R − B >= 20` on at least half of
     /// each cell, paper §4.1).
