@@ -27,7 +27,7 @@ use sflm_control::{
     Proportional, RowSpan, SensorEvent, SensorMessage, SourceError, SpeedReading, SpeedSource, Step, StepKind,
     TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones, optical_speed,
 };
-use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics};
+use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics, SflmProfile};
 use sflm_eval::Recording;
 use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction};
 
@@ -72,6 +72,10 @@ pub struct RunArgs {
     /// each cell, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
+    /// Match with the paper's profile (§3.5: integer shifts, every cell kept) instead of the
+    /// default, the same sizes with sub-pixel shifts and the texture and uniqueness tests.
+    #[arg(long)]
+    pub paper: bool,
     /// Proportional mode for PWM valves: an open nozzle's duty follows its leaf percentage
     /// (0 at 0 %, 1 from 60 %, or `[proportional]` in the config).
     #[arg(long)]
@@ -1039,6 +1043,15 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     config.delay.offset_m = args.nozzle_offset.or(n.offset_m).unwrap_or(config.delay.offset_m);
     config.delay.open_latency_s = n.open_latency_s.unwrap_or(config.delay.open_latency_s);
     config.delay.close_latency_s = n.close_latency_s.unwrap_or(config.delay.close_latency_s);
+    let paper = args.paper
+        || match file.matcher.profile.as_deref() {
+            None | Some("full") => false,
+            Some("paper") => true,
+            Some(other) => bail!("invalid matcher.profile = {other:?} (expected full or paper)"),
+        };
+    if paper {
+        config.sflm = SflmProfile::paper();
+    }
     config.sflm.green = settings.green_mask.then(GreenMask::default);
     if let Some(w) = file.matcher.band_width_px {
         config.sflm.band_width_px = w;
@@ -1425,6 +1438,7 @@ impl Report<'_> {
             "canopy_auto": self.auto_canopy,
             "canopy_tracked": self.controller.canopy_tracked(),
             "green_mask": self.green_mask,
+            "paper_profile": config.sflm.refine == SflmProfile::paper().refine,
             "proportional": config.proportional.is_some(),
             "fail_safe": config.fail_safe.as_str(),
             "nozzle_offset_m": config.delay.offset_m,

@@ -54,6 +54,10 @@ pub struct SprayArgs {
     /// each cell, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
+    /// Match with the paper's profile (§3.5: integer shifts, no texture or uniqueness test)
+    /// instead of `sflm run`'s default (the same sizes with sub-pixel shifts and both tests).
+    #[arg(long)]
+    pub paper: bool,
     /// Start the scored stretch this far along the wall, metres (0 ..= half the length): the
     /// first frames fill the controller's ring before it decides anything.
     #[arg(long, default_value_t = 0.5, value_parser = parse_lead_in, value_name = "M")]
@@ -246,6 +250,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         nozzles: args.nozzles,
         threshold_pct: args.threshold,
         green_mask: args.green_mask,
+        paper: args.paper,
         lead_in_m: args.lead_in,
     };
     if let Some(out) = &args.out {
@@ -287,7 +292,12 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         args.fps,
         args.nozzles,
         args.threshold,
-        if args.green_mask { ", green mask" } else { "" }
+        match (args.green_mask, args.paper) {
+            (false, false) => "",
+            (true, false) => ", green mask",
+            (false, true) => ", paper profile",
+            (true, true) => ", paper profile, green mask",
+        }
     );
     let _ = writeln!(
         out,
@@ -314,6 +324,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         json["speed_profile"] = profile_name(&args.speed_profile).into();
         json["fps"] = args.fps.into();
         json["green_mask"] = args.green_mask.into();
+        json["paper_profile"] = args.paper.into();
         let p = dir.join("spray.json");
         let text = serde_json::to_string_pretty(&json).context("serialising the report")?;
         std::fs::write(&p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;

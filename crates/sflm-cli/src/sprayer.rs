@@ -129,6 +129,8 @@ pub struct MatcherSection {
     pub band_width_px: Option<usize>,
     /// AND the canopy map with an excess-green mask.
     pub green_mask: Option<bool>,
+    /// `full` (the default) or `paper`.
+    pub profile: Option<String>,
 }
 
 /// `[safety]`: what happens when things go wrong.

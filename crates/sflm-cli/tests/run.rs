@@ -198,7 +198,8 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
     let config = dir.path().join("sprayer.toml");
     fs::write(
         &config,
-        "[nozzles]\ncount = 4\noffset_m = 0.8\n[decision]\nthreshold_pct = 30\n[safety]\nfail_safe = \"open\"\n",
+        "[nozzles]\ncount = 4\noffset_m = 0.8\n[decision]\nthreshold_pct = 30\n[safety]\nfail_safe = \"open\"\n\
+         [matcher]\nprofile = \"paper\"\n",
     )
     .unwrap();
     let report = dir.path().join("r");
@@ -210,6 +211,7 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["nozzle_offset_m"], 0.8);
     assert_eq!(summary["fail_safe"], "open");
+    assert_eq!(summary["paper_profile"], true);
     let r = run(&[
         "run",
         "--config",
@@ -226,6 +228,12 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["fail_safe"], "hold");
+    // Without the file: the default profile, the paper's sizes with the refinements.
+    let r = run(&["run", "--nozzles", "4", "--report", report.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["paper_profile"], false);
 }
 
 #[test]

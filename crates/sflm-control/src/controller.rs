@@ -154,7 +154,9 @@ pub struct ControllerConfig {
     /// Each nozzle's image rows.
     pub zones: Zones,
     /// How SfLM runs: matcher sizes, band, refinements, frame pairing, invalid cells, green mask
-    /// (on the newest frame, paper §4.1). The ring holds `max_gap + 1` frames.
+    /// (on the newest frame, paper §4.1). The ring holds `max_gap + 1` frames. Default
+    /// [`SflmProfile::full`]: the paper's sizes with sub-pixel shifts and the texture and
+    /// uniqueness tests, which cut the false canopy of the paper's profile (`docs/RESULTS.md`).
     pub sflm: SflmProfile,
     /// Threshold, hysteresis, margins, minimum lengths.
     pub decision: DecisionConfig,
@@ -216,8 +218,9 @@ impl std::str::FromStr for FailSafe {
 }
 
 impl ControllerConfig {
-    /// The paper's matcher profile (§3.5: 200 px band, 16-px strips and windows, 3×3 median;
-    /// 64 candidates, far edge shifting at least 16 px, frames up to 30 apart), the default
+    /// The paper's matcher sizes (§3.5: 200 px band, 16-px strips and windows, 3×3 median;
+    /// 64 candidates, far edge shifting at least 16 px, frames up to 30 apart) with the
+    /// refinements beyond the paper on ([`SflmProfile::full`]), the default
     /// decision, nozzles 0.5 m behind the camera with 50 ms valves, nozzles closed below
     /// 0.1 m/s (a walking pace a tractor does not spray at), valve ticks every 2 ms (4 mm at
     /// 2 m/s), and every nozzle closed after more than 3 unusable frames in a row.
@@ -228,7 +231,7 @@ impl ControllerConfig {
             canopy,
             auto_canopy: None,
             zones,
-            sflm: SflmProfile::paper(),
+            sflm: SflmProfile::full(),
             decision: DecisionConfig::default(),
             delay: DelayConfig {
                 offset_m: 0.5,
@@ -1453,6 +1456,9 @@ mod tests {
         let mut wall = Wall::new(60, 1.0);
         let mut cfg = config(&wall);
         cfg.proportional = Some(Proportional::new(0.0, 100.0).unwrap());
+        // The paper's profile: its strips straddling the canopy's edge give nozzle 2 a partial
+        // leaf fraction (the refinements of the default profile measure that edge sharper).
+        cfg.sflm.refine = SflmProfile::paper().refine;
         let mut c = Controller::new(cfg).unwrap();
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
         let mut log = Vec::new();

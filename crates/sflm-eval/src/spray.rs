@@ -783,6 +783,9 @@ pub struct SprayOptions {
     pub threshold_pct: f64,
     /// AND the canopy map with the green mask.
     pub green_mask: bool,
+    /// Match with the paper's profile (integer shifts, no texture or uniqueness test) instead
+    /// of the controller's default, [`sflm_core::SflmProfile::full`].
+    pub paper: bool,
     /// The scored stretch starts this far along the wall (the frame ring filling and the first
     /// decision; the camera has seen it from the first frame), metres (`0 ..= length_m / 2`).
     pub lead_in_m: f64,
@@ -801,6 +804,7 @@ impl Default for SprayOptions {
             nozzles: 10,
             threshold_pct: 15.0,
             green_mask: false,
+            paper: false,
             lead_in_m: 0.5,
         }
     }
@@ -958,6 +962,9 @@ pub fn run_pass(options: &SprayOptions, progress: &mut dyn FnMut(usize, usize)) 
     let mut cc = ControllerConfig::new(intrinsics, image_direction(&intrinsics), canopy, zones);
     cc.decision.on_pct = options.threshold_pct;
     cc.decision.off_pct = (options.threshold_pct - 5.0).max(0.0);
+    if options.paper {
+        cc.sflm = sflm_core::SflmProfile::paper();
+    }
     cc.sflm.green = options.green_mask.then(GreenMask::default);
     let mut controller = Controller::new(cc.clone())?;
 
