@@ -76,6 +76,11 @@ pub struct RunArgs {
     /// default, the same sizes with sub-pixel shifts and the texture and uniqueness tests.
     #[arg(long)]
     pub paper: bool,
+    /// Decide on the slice of the band that looks at the wall travelled since the last frame
+    /// (centred on the optical axis) instead of the whole band's 0.5–1 m of wall: more product
+    /// saved, a little more canopy missed at stops (docs/RESULTS.md).
+    #[arg(long)]
+    pub slice: bool,
     /// Proportional mode for PWM valves: an open nozzle's duty follows its leaf percentage
     /// (0 at 0 %, 1 from 60 %, or `[proportional]` in the config).
     #[arg(long)]
@@ -1053,6 +1058,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         config.sflm = SflmProfile::paper();
     }
     config.sflm.green = settings.green_mask.then(GreenMask::default);
+    config.slice = args.slice || file.decision.slice.unwrap_or(false);
     if let Some(w) = file.matcher.band_width_px {
         config.sflm.band_width_px = w;
     }
@@ -1439,6 +1445,7 @@ impl Report<'_> {
             "canopy_tracked": self.controller.canopy_tracked(),
             "green_mask": self.green_mask,
             "paper_profile": config.sflm.refine == SflmProfile::paper().refine,
+            "slice": config.slice,
             "proportional": config.proportional.is_some(),
             "fail_safe": config.fail_safe.as_str(),
             "nozzle_offset_m": config.delay.offset_m,

@@ -58,6 +58,10 @@ pub struct SprayArgs {
     /// instead of `sflm run`'s default (the same sizes with sub-pixel shifts and both tests).
     #[arg(long)]
     pub paper: bool,
+    /// Decide on the slice of the band that looks at the wall travelled since the last frame,
+    /// not on the whole band (as `sflm run --slice`).
+    #[arg(long)]
+    pub slice: bool,
     /// Start the scored stretch this far along the wall, metres (0 ..= half the length): the
     /// first frames fill the controller's ring before it decides anything.
     #[arg(long, default_value_t = 0.5, value_parser = parse_lead_in, value_name = "M")]
@@ -251,6 +255,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         threshold_pct: args.threshold,
         green_mask: args.green_mask,
         paper: args.paper,
+        slice: args.slice,
         lead_in_m: args.lead_in,
     };
     if let Some(out) = &args.out {
@@ -325,6 +330,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         json["fps"] = args.fps.into();
         json["green_mask"] = args.green_mask.into();
         json["paper_profile"] = args.paper.into();
+        json["slice"] = args.slice.into();
         let p = dir.join("spray.json");
         let text = serde_json::to_string_pretty(&json).context("serialising the report")?;
         std::fs::write(&p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;

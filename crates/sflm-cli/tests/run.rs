@@ -228,12 +228,14 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["fail_safe"], "hold");
-    // Without the file: the default profile, the paper's sizes with the refinements.
-    let r = run(&["run", "--nozzles", "4", "--report", report.to_str().unwrap()]);
+    // Without the file: the default profile, the paper's sizes with the refinements; the
+    // decisions on the band's slice that looks at the wall travelled.
+    let r = run(&["run", "--nozzles", "4", "--slice", "--report", report.to_str().unwrap()]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["paper_profile"], false);
+    assert_eq!(summary["slice"], true);
 }
 
 #[test]

@@ -175,6 +175,12 @@ pub struct ControllerConfig {
     pub fail_safe: FailSafe,
     /// What the nozzles do while no speed is usable (the speed source returns [`NoSpeed`]).
     pub no_speed: FailSafe,
+    /// Decide on the slice of the band that looks at the wall travelled since the last matched
+    /// frame (centred on the optical axis, at least 3 cell columns), rather than on the whole
+    /// band: each stretch of wall is decided once, from the cells that look at it, instead of
+    /// the 0.5–1 m of wall the band spans. Off by default: it saves more product but misses a
+    /// little more canopy at stops (`docs/RESULTS.md`, spray accuracy).
+    pub slice: bool,
     /// Proportional mode (PWM valves): an open nozzle's duty follows its zone's leaf fraction
     /// (in steps of 5 %, at least 5 %) instead of being fully open; `None` for on/off valves.
     pub proportional: Option<Proportional>,
@@ -243,6 +249,7 @@ impl ControllerConfig {
             max_bad_frames: 3,
             fail_safe: FailSafe::Closed,
             no_speed: FailSafe::Closed,
+            slice: false,
             proportional: None,
         }
     }
@@ -371,6 +378,8 @@ pub struct Controller {
     reason: String,
     /// The canopy band in force (tracked with `auto_canopy`).
     band: CanopyThreshold,
+    /// The odometer of the last decision.
+    decided_m: Option<f64>,
     tracker: Option<CanopyTracker>,
     room_px: usize,
     /// Columns `c0..c1` converted to luma.
@@ -494,6 +503,7 @@ impl Controller {
             changed: false,
             reason: String::with_capacity(256),
             band: config.canopy,
+            decided_m: None,
             tracker,
             room_px,
             luma_cols,
@@ -642,10 +652,19 @@ impl Controller {
                                 .map_err(core)?;
                             self.canopy.apply_green(&self.green);
                         }
-                        self.config
-                            .zones
-                            .leaf_fractions(&self.canopy, &mut self.fractions)
-                            .map_err(control)?;
+                        if self.config.slice {
+                            let cols = self.slice_columns(speed.odometer_m, focal_px);
+                            self.config
+                                .zones
+                                .leaf_fractions_in(&self.canopy, cols, &mut self.fractions)
+                                .map_err(control)?;
+                        } else {
+                            self.config
+                                .zones
+                                .leaf_fractions(&self.canopy, &mut self.fractions)
+                                .map_err(control)?;
+                        }
+                        self.decided_m = Some(speed.odometer_m);
                         self.plan.clear();
                         self.decider
                             .update(speed.odometer_m, &self.fractions, &mut self.plan)
@@ -692,6 +711,23 @@ impl Controller {
             canopy: &self.canopy,
             canopy_band: self.band,
         })
+    }
+
+    /// The cell columns looking at the wall travelled since the last decision: centred on the
+    /// principal point, `Δodometer · f / Z` pixels wide at the canopy's distance `Z` (the band's
+    /// harmonic centre), at least 3 columns, at most the band.
+    fn slice_columns(&self, odometer_m: f64, focal_px: f64) -> std::ops::Range<usize> {
+        let g = self.canopy.geometry();
+        let b = self.band;
+        let z = 2.0 / (1.0 / b.near_m + 1.0 / b.far_m);
+        let travel = self.decided_m.map_or(f64::INFINITY, |d| (odometer_m - d).max(0.0));
+        let pitch = g.pitch_x_px as f64;
+        let width_cols = (travel * focal_px / z / pitch).ceil().clamp(3.0, g.cols as f64) as usize;
+        let centre = (self.config.intrinsics.cx_px - g.first_x_px as f64) / pitch;
+        let c0 = (centre - width_cols as f64 / 2.0)
+            .round()
+            .clamp(0.0, (g.cols - width_cols) as f64) as usize;
+        c0..c0 + width_cols
     }
 
     /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the

@@ -144,6 +144,17 @@ impl Zones {
         self.leaf_fractions_of(map.geometry(), map.states(), out)
     }
 
+    /// [`Zones::leaf_fractions`] over the map's cell columns `cols` only (clamped to the map):
+    /// the slice of the band that looks at one stretch of wall.
+    pub fn leaf_fractions_in(
+        &self,
+        map: &CanopyMap,
+        cols: std::ops::Range<usize>,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        self.fractions(map.geometry(), map.states(), cols, out)
+    }
+
     /// [`Zones::leaf_fractions`] over a grid and its row-major states, for maps built elsewhere.
     pub fn leaf_fractions_of(
         &self,
@@ -151,6 +162,17 @@ impl Zones {
         states: &[CanopyState],
         out: &mut [f64],
     ) -> Result<(), Error> {
+        self.fractions(geometry, states, 0..geometry.cols, out)
+    }
+
+    fn fractions(
+        &self,
+        geometry: &GridGeometry,
+        states: &[CanopyState],
+        cols: std::ops::Range<usize>,
+        out: &mut [f64],
+    ) -> Result<(), Error> {
+        let cols = cols.start.min(geometry.cols)..cols.end.min(geometry.cols);
         if states.len() != geometry.len() {
             return Err(Error::Length {
                 what: "canopy_states",
@@ -171,6 +193,7 @@ impl Zones {
                 for (row, states) in states.chunks_exact(geometry.cols).enumerate() {
                     let y = geometry.first_y_px as f64 + row as f64 * geometry.pitch_y_px as f64;
                     if span.contains(y) {
+                        let states = &states[cols.clone()];
                         cells += states.len();
                         canopy += states.iter().filter(|&&s| s == CanopyState::Canopy).count();
                     }
@@ -343,6 +366,37 @@ mod tests {
             [0.0, 1.0],
             "nozzle 1 (lowest) sees the far row, nozzle 2 the canopy"
         );
+    }
+
+    #[test]
+    fn fractions_in_a_slice_of_columns_count_those_columns_only() {
+        use sflm_core::{CanopyMap, CanopyThreshold, CellStatus, InvalidPolicy, ShiftMap};
+        // 4 columns, 1 row: canopy in columns 0 and 1 (shift 75 px), far in 2 and 3.
+        let shifts = vec![75.0, 75.0, 10.0, 10.0];
+        let map = ShiftMap::from_parts(grid(4, 1), shifts, vec![0.0; 4], vec![CellStatus::Valid; 4]).unwrap();
+        let mut canopy = CanopyMap::new();
+        canopy.update(
+            &map,
+            500.0,
+            0.2,
+            CanopyThreshold::new(1.0, 2.0).unwrap(),
+            InvalidPolicy::Clear,
+        );
+        let z = Zones::from_rows(
+            &[RowSpan {
+                top_px: 0.0,
+                bottom_px: 10.0,
+            }],
+            10,
+        )
+        .unwrap();
+        let mut out = [0.0];
+        for (cols, want) in [(0..4, 0.5), (0..2, 1.0), (1..3, 0.5), (2..4, 0.0), (3..9, 0.0)] {
+            z.leaf_fractions_in(&canopy, cols.clone(), &mut out).unwrap();
+            assert_eq!(out[0], want, "{cols:?}");
+        }
+        // An empty slice holds no cell.
+        assert!(z.leaf_fractions_in(&canopy, 2..2, &mut out).is_err());
     }
 
     #[test]

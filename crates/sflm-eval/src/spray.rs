@@ -786,6 +786,9 @@ pub struct SprayOptions {
     /// Match with the paper's profile (integer shifts, no texture or uniqueness test) instead
     /// of the controller's default, [`sflm_core::SflmProfile::full`].
     pub paper: bool,
+    /// Decide on the slice of the band that looks at the wall travelled since the last frame
+    /// ([`sflm_control::ControllerConfig::slice`]).
+    pub slice: bool,
     /// The scored stretch starts this far along the wall (the frame ring filling and the first
     /// decision; the camera has seen it from the first frame), metres (`0 ..= length_m / 2`).
     pub lead_in_m: f64,
@@ -805,6 +808,7 @@ impl Default for SprayOptions {
             threshold_pct: 15.0,
             green_mask: false,
             paper: false,
+            slice: false,
             lead_in_m: 0.5,
         }
     }
@@ -966,6 +970,7 @@ pub fn run_pass(options: &SprayOptions, progress: &mut dyn FnMut(usize, usize)) 
         cc.sflm = sflm_core::SflmProfile::paper();
     }
     cc.sflm.green = options.green_mask.then(GreenMask::default);
+    cc.slice = options.slice;
     let mut controller = Controller::new(cc.clone())?;
 
     let nozzles = options.nozzles;
