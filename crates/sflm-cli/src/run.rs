@@ -238,7 +238,7 @@ struct Setup {
     what: String,
     frames: Box<dyn FrameSource>,
     /// The input's own trajectory (the simulated pass, a recording), if it has one.
-    trajectory: Option<Vec<TrajectoryPoint>>,
+    trajectory: Option<TrajectorySpeed>,
     intrinsics: Intrinsics,
     direction: Direction,
     canopy: Option<(f64, f64)>,
@@ -277,7 +277,7 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
             "simulated june pass, {} m at {speed_mps} m/s, {} fps",
             config.length_m, config.camera.fps
         ),
-        trajectory: Some(points),
+        trajectory: Some(TrajectorySpeed::new(points)?),
         frames: Box::new(SimFrames {
             renderer: Renderer::new(intrinsics, config.camera.height_m),
             scene,
@@ -314,10 +314,9 @@ fn recording(dir: &Path) -> Result<Setup> {
             speed_mps: p.speed_mps,
         })
         .collect();
-    TrajectorySpeed::new(points.clone()).context("the recording's trajectory.csv")?;
     Ok(Setup {
         what: format!("recording {} ({} frames)", dir.display(), rec.frames()),
-        trajectory: Some(points),
+        trajectory: Some(TrajectorySpeed::new(points).context("the recording's trajectory.csv")?),
         intrinsics,
         direction: meta.scene.direction,
         canopy: Some((meta.scene.canopy_min_m, meta.scene.canopy_max_m)),
@@ -395,11 +394,8 @@ fn footage(input: &str, args: &RunArgs, file: &SprayerFile, clock: Clock) -> Res
             "--input {input}: footage needs the camera's focal length: give --focal-px or --hfov-deg (or camera.focal_px / camera.hfov_deg in --config)"
         ),
     };
-    let direction = match (args.direction, file.camera.direction.as_deref()) {
-        (Some(d), _) => d,
-        (None, Some(d)) => d.parse().map_err(|e| anyhow::anyhow!("camera.direction: {e}"))?,
-        (None, None) => Direction::Rightward,
-    };
+    let direction = flag_or_key(args.direction, file.camera.direction.as_deref(), "camera.direction")?
+        .unwrap_or(Direction::Rightward);
     Ok(Setup {
         what: format!("{what}, {fps} fps"),
         frames,
@@ -462,7 +458,6 @@ fn install_ctrl_c() {
 
 /// The nozzle log, the events log and the live line, written line by line.
 struct Outputs {
-    nozzles: usize,
     csv: Option<(PathBuf, LineWriter<File>)>,
     events: Option<(PathBuf, LineWriter<File>)>,
     live: bool,
@@ -710,7 +705,6 @@ impl Outputs {
             None => None,
         };
         Ok(Self {
-            nozzles,
             csv,
             events,
             live,
@@ -750,11 +744,11 @@ impl Outputs {
             return Ok(());
         }
         let failing = self.sinks.iter().any(|s| s.failing);
-        match (failing, self.output_fail_safe) {
-            (false, _) => self.to_send.copy_from_slice(step.states),
-            (true, FailSafe::Closed) => self.to_send.fill(0.0),
-            (true, FailSafe::Open) => self.to_send.fill(1.0),
-            (true, FailSafe::Hold) => self.to_send.copy_from_slice(&self.sent),
+        if failing {
+            self.to_send.copy_from_slice(&self.sent);
+            self.output_fail_safe.apply(&mut self.to_send);
+        } else {
+            self.to_send.copy_from_slice(step.states);
         }
         let mut events = Vec::new();
         for s in &mut self.sinks {
@@ -899,7 +893,6 @@ impl Outputs {
         for (path, w) in self.csv.iter_mut().chain(self.events.iter_mut()) {
             w.flush().with_context(|| format!("writing {}", path.display()))?;
         }
-        let _ = self.nozzles;
         if let Some((path, map)) = self.applied.as_mut() {
             map.finish();
             map.write(path)?;
@@ -952,15 +945,10 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         ),
         _ => bail!("--input {input}: no such file or directory (expected sim, a directory, FILE.y4m or -)"),
     };
-    let rotation = match (args.portrait, file.camera.portrait.as_deref()) {
-        (Some(r), _) => Some(r),
-        (None, Some(r)) => Some(r.parse::<Rotation>().map_err(anyhow::Error::msg)?),
-        (None, None) => None,
-    };
+    let rotation: Option<Rotation> = flag_or_key(args.portrait, file.camera.portrait.as_deref(), "camera.portrait")?;
     if let Some(rotation) = rotation {
-        let frames = std::mem::replace(&mut setup.frames, Box::new(Empty));
         setup.frames = Box::new(Rotated {
-            inner: frames,
+            inner: setup.frames,
             rotation,
             rgb: Vec::new(),
         });
@@ -976,26 +964,22 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     if let (Some(v), false) = (speed_flag, input == "sim") {
         uris.insert(0, SpeedUri::Const(v));
     }
-    let built = speed::build(&uris, setup.trajectory.clone(), clock)?;
-    if let Some((_, s)) = &built
-        && s.live
-        && !args.realtime
-        && !input.starts_with("v4l2:")
-    {
-        bail!(
-            "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
-            s.what
-        );
-    }
-    let (mut speed_source, speed_setup): (Box<dyn SpeedSource>, Option<SpeedSetup>) = match (built, &setup.trajectory) {
-        (Some((source, s)), _) => (source, Some(s)),
-        (None, Some(t)) => (
-            Box::new(TrajectorySpeed::new(t.clone()).context("the input's trajectory")?),
-            None,
-        ),
-        (None, None) => bail!(
-            "--input {input}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)"
-        ),
+    let (mut speed_source, speed_setup): (Box<dyn SpeedSource>, Option<SpeedSetup>) = if uris.is_empty() {
+        match setup.trajectory.take() {
+            Some(t) => (Box::new(t), None),
+            None => bail!(
+                "--input {input}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)"
+            ),
+        }
+    } else {
+        let (source, s) = speed::build(&uris, setup.trajectory.take(), clock)?;
+        if s.live && !args.realtime && !input.starts_with("v4l2:") {
+            bail!(
+                "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
+                s.what
+            );
+        }
+        (source, Some(s))
     };
     let speed_what = speed_setup
         .as_ref()
@@ -1068,17 +1052,15 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         .max_bad_frames
         .or(s.max_bad_frames)
         .unwrap_or(config.max_bad_frames);
-    config.fail_safe = match (args.fail_safe, s.fail_safe.as_deref()) {
-        (Some(f), _) => f,
-        (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
-        (None, None) => config.fail_safe,
-    };
+    config.fail_safe =
+        flag_or_key(args.fail_safe, s.fail_safe.as_deref(), "safety.fail_safe")?.unwrap_or(config.fail_safe);
     config.tick_s = s.tick_s.unwrap_or(config.tick_s);
-    config.no_speed = match (args.no_speed_fail_safe, s.no_speed_fail_safe.as_deref()) {
-        (Some(f), _) => f,
-        (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
-        (None, None) => config.no_speed,
-    };
+    config.no_speed = flag_or_key(
+        args.no_speed_fail_safe,
+        s.no_speed_fail_safe.as_deref(),
+        "safety.no_speed_fail_safe",
+    )?
+    .unwrap_or(config.no_speed);
     let p = &file.proportional;
     if args.proportional || p.enabled.unwrap_or(false) {
         let (zero, full) = (p.zero_pct.unwrap_or(0.0), p.full_pct.unwrap_or(60.0));
@@ -1113,11 +1095,12 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     };
     install_ctrl_c();
     let live = std::io::stderr().is_terminal() && !args.quiet;
-    let output_fail_safe = match (args.output_fail_safe, file.safety.output_fail_safe.as_deref()) {
-        (Some(f), _) => f,
-        (None, Some(f)) => f.parse().map_err(anyhow::Error::msg)?,
-        (None, None) => FailSafe::Closed,
-    };
+    let output_fail_safe = flag_or_key(
+        args.output_fail_safe,
+        file.safety.output_fail_safe.as_deref(),
+        "safety.output_fail_safe",
+    )?
+    .unwrap_or(FailSafe::Closed);
     let applied = args.applied.as_ref().map(|_| {
         let heights = zone_heights(&setup, &file, nozzles);
         AppliedMap::new(controller.config().delay.offset_m, heights)
@@ -1234,12 +1217,40 @@ impl std::fmt::Display for DisplayChain<'_> {
     }
 }
 
-/// A source with no frames (a placeholder while wrapping).
-struct Empty;
+/// A setting from its flag, else from its config key (checked at load: a parse error here names
+/// the key all the same), else `None`.
+fn flag_or_key<T: std::str::FromStr>(flag: Option<T>, key: Option<&str>, name: &str) -> Result<Option<T>>
+where
+    T::Err: std::fmt::Display,
+{
+    match (flag, key) {
+        (Some(v), _) => Ok(Some(v)),
+        (None, Some(k)) => k.parse().map(Some).map_err(|e| anyhow::anyhow!("{name}: {e}")),
+        (None, None) => Ok(None),
+    }
+}
 
-impl FrameSource for Empty {
-    fn next_frame(&mut self) -> Result<Option<sflm_control::FrameRef<'_>>, SourceError> {
-        Ok(None)
+/// The camera's mounting: the config's keys over the input's own.
+fn mount_of(setup: &Setup, file: &SprayerFile) -> Option<Mount> {
+    match (file.camera.height_m, file.row.wall_distance_m, setup.mount) {
+        (Some(camera_height_m), Some(wall_distance_m), _) => Some(Mount {
+            camera_height_m,
+            wall_distance_m,
+        }),
+        (c, w, Some(m)) => Some(Mount {
+            camera_height_m: c.unwrap_or(m.camera_height_m),
+            wall_distance_m: w.unwrap_or(m.wall_distance_m),
+        }),
+        _ => None,
+    }
+}
+
+/// The height the nozzles cover, metres: the config's keys over the input's own.
+fn heights_of(setup: &Setup, file: &SprayerFile) -> Option<(f64, f64)> {
+    match (file.row.canopy_bottom_m, file.row.canopy_top_m, setup.heights_m) {
+        (Some(b), Some(t), _) => Some((b, t)),
+        (b, t, Some((sb, st))) => Some((b.unwrap_or(sb), t.unwrap_or(st))),
+        _ => None,
     }
 }
 
@@ -1260,22 +1271,7 @@ fn zones(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
             .collect();
         return Zones::from_rows(&spans, h).context("nozzles.rows");
     }
-    let mount = match (file.camera.height_m, file.row.wall_distance_m, setup.mount) {
-        (Some(camera_height_m), Some(wall_distance_m), _) => Some(Mount {
-            camera_height_m,
-            wall_distance_m,
-        }),
-        (c, w, Some(m)) => Some(Mount {
-            camera_height_m: c.unwrap_or(m.camera_height_m),
-            wall_distance_m: w.unwrap_or(m.wall_distance_m),
-        }),
-        _ => None,
-    };
-    let heights = match (file.row.canopy_bottom_m, file.row.canopy_top_m, setup.heights_m) {
-        (Some(b), Some(t), _) => Some((b, t)),
-        (b, t, Some((sb, st))) => Some((b.unwrap_or(sb), t.unwrap_or(st))),
-        _ => None,
-    };
+    let (mount, heights) = (mount_of(setup, file), heights_of(setup, file));
     match (mount, heights) {
         (Some(mount), Some((bottom_m, top_m))) => Zones::from_geometry(
             &setup.intrinsics,
@@ -1302,12 +1298,7 @@ fn zones(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
 
 /// Each nozzle's height band on the wall, metres, when the zones come from the geometry.
 fn zone_heights(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Vec<Option<(f64, f64)>> {
-    let heights = match (file.row.canopy_bottom_m, file.row.canopy_top_m, setup.heights_m) {
-        (Some(b), Some(t), _) => Some((b, t)),
-        (b, t, Some((sb, st))) => Some((b.unwrap_or(sb), t.unwrap_or(st))),
-        _ => None,
-    };
-    match (heights, file.nozzles.rows.is_none()) {
+    match (heights_of(setup, file), file.nozzles.rows.is_none()) {
         (Some((b, t)), true) => {
             let h = (t - b) / nozzles as f64;
             (0..nozzles)

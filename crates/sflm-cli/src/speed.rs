@@ -23,7 +23,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use anyhow::{Context, Result, bail};
 use sflm_control::{
     Clock, FusionConfig, FusionEvent, GeoFix, SensorConfig, SensorEvent, SensorMessage, SourceError, SpeedFusion,
-    SpeedReading, SpeedSample, SpeedSource, TrajectoryPoint,
+    SpeedReading, SpeedSample, SpeedSource, TrajectoryPoint, TrajectorySpeed,
 };
 use sflm_io::encoder::{EncoderConfig, GpioEncoder};
 use sflm_io::{GpsHandle, GpsUri, parse_gps_uri, spawn_gps};
@@ -156,7 +156,6 @@ pub struct Fused {
 impl SpeedSource for Fused {
     fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
         let offset = *self.offset_s.get_or_insert(self.clock.now_s() - t_s);
-        self.taps.borrow_mut().offset_s = Some(offset);
         let t = t_s + offset;
         while let Ok(msg) = self.rx.try_recv() {
             if let SensorEvent::Reading(SpeedReading {
@@ -169,6 +168,7 @@ impl SpeedSource for Fused {
         }
         let sample = self.fusion.at(t);
         let mut taps = self.taps.borrow_mut();
+        taps.offset_s = Some(offset);
         taps.events.extend(self.fusion.drain_events());
         if let Ok(s) = &sample {
             // The odometer at a fix's time, from the speed now (fixes are a fraction of a
@@ -211,39 +211,32 @@ impl std::fmt::Debug for SpeedSetup {
     }
 }
 
-/// Builds the speed source from the `--speed-source`s; `input` is the input's own trajectory
-/// (`sim`), if it has one.
+/// Builds the speed source from the `--speed-source`s (at least one); `input` is the input's
+/// own trajectory (`sim`), if it has one.
 pub fn build(
     uris: &[SpeedUri],
-    input: Option<Vec<TrajectoryPoint>>,
+    input: Option<TrajectorySpeed>,
     clock: Clock,
-) -> Result<Option<(Box<dyn SpeedSource>, SpeedSetup)>> {
+) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     if uris.is_empty() {
-        return Ok(None);
+        bail!("no speed source given");
     }
     let taps = Rc::new(RefCell::new(Taps::default()));
-    let trajectory = |u: &SpeedUri| -> Result<Option<Vec<TrajectoryPoint>>> {
-        Ok(match u {
-            SpeedUri::Csv(p) => Some(read_trajectory(p)?),
-            SpeedUri::Sim => Some(input.clone().context(
-                "--speed-source sim: the input has no trajectory (only the simulated pass and recordings have one)",
-            )?),
-            _ => None,
-        })
-    };
     if let [only] = uris {
         let source: Box<dyn SpeedSource> = match only {
             SpeedUri::Const(v) => Box::new(sflm_control::ConstantSpeed::new(*v, 0.0)?),
-            SpeedUri::Csv(_) | SpeedUri::Sim => Box::new(
-                sflm_control::TrajectorySpeed::new(trajectory(only)?.unwrap_or_default())
-                    .with_context(|| format!("--speed-source {}", only.name()))?,
+            SpeedUri::Csv(p) => Box::new(
+                TrajectorySpeed::new(read_trajectory(p)?).with_context(|| format!("--speed-source {}", only.name()))?,
             ),
+            SpeedUri::Sim => Box::new(input.context(
+                "--speed-source sim: the input has no trajectory (only the simulated pass and recordings have one)",
+            )?),
             SpeedUri::Optical => {
                 bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)")
             }
-            _ => return fused(uris, clock, taps).map(Some),
+            _ => return fused(uris, clock, taps),
         };
-        return Ok(Some((
+        return Ok((
             source,
             SpeedSetup {
                 what: only.name(),
@@ -253,7 +246,7 @@ pub fn build(
                 _gps: Vec::new(),
                 _encoders: Vec::new(),
             },
-        )));
+        ));
     }
     if let Some(u) = uris.iter().find(|u| matches!(u, SpeedUri::Csv(_) | SpeedUri::Sim)) {
         bail!(
@@ -261,7 +254,7 @@ pub fn build(
             u.name()
         );
     }
-    fused(uris, clock, taps).map(Some)
+    fused(uris, clock, taps)
 }
 
 fn fused(uris: &[SpeedUri], clock: Clock, taps: Rc<RefCell<Taps>>) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
@@ -378,13 +371,19 @@ mod tests {
     #[test]
     fn optical_alone_and_a_trajectory_fused_are_refused() {
         let clock = Clock::new();
-        let err = |uris: &[SpeedUri], input: Option<Vec<TrajectoryPoint>>| match build(uris, input, clock) {
+        let err = |uris: &[SpeedUri], input: Option<TrajectorySpeed>| match build(uris, input, clock) {
             Ok(_) => panic!("{uris:?} accepted"),
             Err(e) => e.to_string(),
         };
         let e = err(&[SpeedUri::Optical], None);
         assert!(e.contains("cross-check"), "{e}");
-        let e = err(&[SpeedUri::Sim, SpeedUri::Const(1.0)], Some(vec![]));
+        let pass = TrajectorySpeed::new(vec![TrajectoryPoint {
+            t_s: 0.0,
+            x_m: 0.0,
+            speed_mps: 1.0,
+        }])
+        .unwrap();
+        let e = err(&[SpeedUri::Sim, SpeedUri::Const(1.0)], Some(pass));
         assert!(e.contains("used alone"), "{e}");
         let e = err(&[SpeedUri::Sim], None);
         assert!(e.contains("no trajectory"), "{e}");
@@ -403,7 +402,7 @@ mod tests {
             parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap(),
             SpeedUri::Const(1.0),
         ];
-        let (mut source, setup) = build(&uris, None, clock).unwrap().unwrap();
+        let (mut source, setup) = build(&uris, None, clock).unwrap();
         assert!(setup.live && setup.what.starts_with("fusion of nmea-udp"));
         let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         // 3.0 knots = 1.543 m/s, a valid RMC with its checksum.

@@ -200,6 +200,15 @@ pub enum FailSafe {
 }
 
 impl FailSafe {
+    /// Sets `states` to what this fail-safe applies: all 0, all 1, or (hold) as they are.
+    pub fn apply(self, states: &mut [f32]) {
+        match self {
+            FailSafe::Closed => states.fill(0.0),
+            FailSafe::Open => states.fill(1.0),
+            FailSafe::Hold => {}
+        }
+    }
+
     /// The name used in configuration files and flags: `closed`, `open`, `hold`.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -692,25 +701,11 @@ impl Controller {
         }
         self.bad_in_a_row = 0;
         self.actuate(frame.t_s, speed).map_err(control)?;
-        let released = std::mem::take(&mut self.changed);
-        Ok(Step {
-            kind: StepKind::Frame,
-            index: k,
-            t_s: frame.t_s,
-            odometer_m: speed.odometer_m,
-            speed_mps: speed.speed_mps,
-            gap_frames,
-            baseline_m: matched_baseline_m,
-            leaf_fractions: &self.fractions,
-            states: &self.states,
-            reason: None,
-            fail_safe: None,
-            fail_safe_changed: released,
-            frame: Some(*frame),
-            shifts: &self.shifts,
-            canopy: &self.canopy,
-            canopy_band: self.band,
-        })
+        let mut step = self.step(StepKind::Frame, k, frame.t_s, speed, false);
+        step.gap_frames = gap_frames;
+        step.baseline_m = matched_baseline_m;
+        step.frame = Some(*frame);
+        Ok(step)
     }
 
     /// The cell columns looking at the wall travelled since the last decision: centred on the
@@ -742,9 +737,7 @@ impl Controller {
         match (moving, self.fail_safe) {
             (false, _) => self.states.fill(0.0),
             (true, None) => self.states.copy_from_slice(commanded),
-            (true, Some(FailSafe::Closed)) => self.states.fill(0.0),
-            (true, Some(FailSafe::Open)) => self.states.fill(1.0),
-            (true, Some(FailSafe::Hold)) => {}
+            (true, Some(action)) => action.apply(&mut self.states),
         }
         self.stats.record(t_s, speed.odometer_m, &self.states);
         self.actuated_s = Some(t_s);
@@ -802,11 +795,7 @@ impl Controller {
             (t, _, previous) => {
                 if engage {
                     // Apply the fail-safe now, without moving the valves' clock.
-                    match self.config.fail_safe {
-                        FailSafe::Closed => self.states.fill(0.0),
-                        FailSafe::Open => self.states.fill(1.0),
-                        FailSafe::Hold => {}
-                    }
+                    self.config.fail_safe.apply(&mut self.states);
                     if let Some(p) = previous {
                         self.stats.record(p, self.actuated.odometer_m, &self.states);
                     }
@@ -830,11 +819,7 @@ impl Controller {
             self.counters.fail_safes += 1;
             engaged = true;
         }
-        match self.config.no_speed {
-            FailSafe::Closed => self.states.fill(0.0),
-            FailSafe::Open => self.states.fill(1.0),
-            FailSafe::Hold => {}
-        }
+        self.config.no_speed.apply(&mut self.states);
         let t_s = match self.actuated_s {
             Some(p) if t_s.is_nan() || t_s <= p => p,
             _ => t_s,
