@@ -1016,7 +1016,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1)
         .with_context(|| format!("invalid canopy band {}..{} m (--canopy)", canopy_m.0, canopy_m.1))?;
     let nozzles = settings.nozzles;
-    let zones = zones(&setup, &file, nozzles)?;
+    let zones = zones(args, &setup, &file, nozzles)?;
     let mut config = ControllerConfig::new(setup.intrinsics, setup.direction, canopy, zones);
     if settings.canopy == CanopyBand::Auto {
         config.auto_canopy = Some(AutoCanopyConfig::default());
@@ -1230,9 +1230,11 @@ where
     }
 }
 
-/// The camera's mounting: the config's keys over the input's own.
-fn mount_of(setup: &Setup, file: &SprayerFile) -> Option<Mount> {
-    match (file.camera.height_m, file.row.wall_distance_m, setup.mount) {
+/// The camera's mounting: the flags over the config's keys over the input's own.
+fn mount_of(args: &RunArgs, setup: &Setup, file: &SprayerFile) -> Option<Mount> {
+    let height = args.camera_height.or(file.camera.height_m);
+    let wall = args.wall_distance.or(file.row.wall_distance_m);
+    match (height, wall, setup.mount) {
         (Some(camera_height_m), Some(wall_distance_m), _) => Some(Mount {
             camera_height_m,
             wall_distance_m,
@@ -1256,7 +1258,7 @@ fn heights_of(setup: &Setup, file: &SprayerFile) -> Option<(f64, f64)> {
 
 /// The nozzle zones: explicit rows from the config, else from the camera geometry, else the
 /// image height split evenly.
-fn zones(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
+fn zones(args: &RunArgs, setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
     let h = setup.intrinsics.height_px;
     if let Some(rows) = &file.nozzles.rows {
         if rows.len() != nozzles {
@@ -1271,7 +1273,7 @@ fn zones(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Result<Zones> {
             .collect();
         return Zones::from_rows(&spans, h).context("nozzles.rows");
     }
-    let (mount, heights) = (mount_of(setup, file), heights_of(setup, file));
+    let (mount, heights) = (mount_of(args, setup, file), heights_of(setup, file));
     match (mount, heights) {
         (Some(mount), Some((bottom_m, top_m))) => Zones::from_geometry(
             &setup.intrinsics,

@@ -937,3 +937,49 @@ fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
         r.stderr
     );
 }
+
+#[test]
+fn the_mounting_flags_place_the_zones_as_the_config_keys_do() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "3");
+    let frames = rec.join("frames");
+    let f = focal.to_string();
+    let report = dir.path().join("r");
+    let per_nozzle = |extra: &[&str], config: &str| -> serde_json::Value {
+        let cfg = dir.path().join("sprayer.toml");
+        fs::write(&cfg, config).unwrap();
+        let mut args = vec![
+            "run",
+            "--input",
+            frames.to_str().unwrap(),
+            "--fps",
+            "15",
+            "--focal-px",
+            &f,
+            "--speed",
+            "1.5",
+            "--canopy",
+            &band,
+            "--config",
+            cfg.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let r = run(&args);
+        assert_eq!(r.code, 0, "{args:?}: {}", r.stderr);
+        let s: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+        s["per_nozzle"].clone()
+    };
+    let heights = "[row]\ncanopy_bottom_m = 0.8\ncanopy_top_m = 2.1\n";
+    let by_keys = per_nozzle(
+        &[],
+        &format!("[camera]\nheight_m = 1.25\n{heights}wall_distance_m = 1.5\n"),
+    );
+    let by_flags = per_nozzle(&["--camera-height", "1.25", "--wall-distance", "1.5"], heights);
+    let without = per_nozzle(&[], heights);
+    assert_eq!(by_flags, by_keys);
+    // Without the mounting the zones split the image height instead: another spray.
+    assert_ne!(without, by_keys);
+}
