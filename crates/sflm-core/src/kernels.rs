@@ -91,7 +91,7 @@ pub(crate) fn projection_costs_u16(
             }
         }
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             assert!(partial.len() >= partial_needed);
             // SAFETY: AVX2 is present (`cpu` is clamped to what the CPU supports) and the
             // asserts above bound every load and store the kernel makes.
@@ -191,7 +191,7 @@ pub(crate) fn sum_row_blocks(
     assert!(n_blocks * rb <= view.height() && x1 <= view.width() && out.len() >= n_blocks * len);
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 if len >= 16 && rb <= 16 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 if len >= 16 && rb <= 16 => {
             // SAFETY: AVX2 is present; the assert bounds every row read and every store.
             unsafe { avx2::sum_row_blocks(view, rb, n_blocks, x0, x1, reversed, out) }
         }
@@ -247,7 +247,7 @@ pub(crate) fn slide_blocks(
 ) {
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present; the function only compiles safe code for it.
             unsafe { avx2::slide_blocks(blocks, len, add, sub, out) }
         }
@@ -259,7 +259,7 @@ pub(crate) fn slide_blocks(
 pub(crate) fn sum_blocks(cpu: CpuLevel, blocks: &[u16], len: usize, first: usize, count: usize, out: &mut [u16]) {
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present; the function only compiles safe code for it.
             unsafe { avx2::sum_blocks(blocks, len, first, count, out) }
         }
@@ -323,7 +323,7 @@ pub(crate) fn tile_costs(
     assert!(a_rows.len() >= t * a_len && b_rows.len() >= t * b_stride && b_stride >= band + lanes - 1);
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present (`cpu` is clamped to what the CPU supports); the asserts
             // bound every load (b_index(i) + lanes - 1 < b_stride) and store.
             unsafe { avx2::tile_costs(a_rows, b_rows, t, a_len, b_stride, band, reversed, out) }
@@ -383,7 +383,7 @@ pub(crate) fn block_costs(
 ) {
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present; the function only compiles safe code for it.
             unsafe { avx2::block_costs(tiles, tiles_x, lanes, n, tr0, step, per_block, cols, costs) }
         }
@@ -524,7 +524,7 @@ pub(crate) fn select_strip_u16(
     }
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present; every window's costs are whole 16-lane groups (asserted).
             unsafe { avx2::select_strip_u16(sel, costs, lanes, textures, out) }
         }
@@ -546,7 +546,7 @@ pub(crate) fn select_strip_u16(
 fn second_u16(cpu: CpuLevel, costs: &mut [u16], n: usize, best: usize) -> Option<u16> {
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             // SAFETY: AVX2 is present; `costs` holds whole 16-lane groups (the caller's assert).
             second_by_masking(costs, n, best, |c| unsafe { avx2::min_u16(c) }.0)
         }
@@ -558,7 +558,7 @@ fn second_u16(cpu: CpuLevel, costs: &mut [u16], n: usize, best: usize) -> Option
 pub(crate) fn select_u32(cpu: CpuLevel, sel: &Selector, costs: &mut [u32], texture_sum: u32) -> Cell {
     match cpu {
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
+        CpuLevel::Avx2 | CpuLevel::Avx512 => {
             assert!(costs.len().is_multiple_of(8) && costs.len() >= sel.n);
             // SAFETY: AVX2 is present; `costs` holds whole 8-lane groups (asserted).
             unsafe { avx2::select_u32(sel, costs, texture_sum) }

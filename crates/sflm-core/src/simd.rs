@@ -2,10 +2,8 @@
 //!
 //! The scalar kernels are the specification; the SIMD ones must give bit-identical
 //! shift maps (see the equivalence tests). The best level this CPU supports is detected
-//! once; the environment variable `SFLM_CPU=scalar` lowers it. A level the CPU lacks is never
-//! used. (An AVX-512 variant of the projection kernel was measured no faster than AVX2 on this
-//! project's machines — its 64-byte loads at 2-byte offsets mostly split cache lines — and was
-//! not kept; see `docs/PERFORMANCE.md`.)
+//! once; the environment variable `SFLM_CPU` lowers it (`scalar`, or `avx2` on an AVX-512
+//! machine). A level the CPU lacks is never used.
 
 use std::sync::OnceLock;
 
@@ -17,6 +15,9 @@ pub enum CpuLevel {
     Scalar,
     /// x86-64 AVX2.
     Avx2,
+    /// x86-64 AVX-512 (F, BW and VL) on top of AVX2: the projection matcher's paper profile
+    /// has its own kernel; every other kernel runs its AVX2 version.
+    Avx512,
     /// AArch64 Advanced SIMD (NEON), as on the Raspberry Pi 4 and Odroid boards of the paper's
     /// prototype.
     Neon,
@@ -30,6 +31,7 @@ impl CpuLevel {
             let best = Self::best_supported();
             match std::env::var("SFLM_CPU").as_deref() {
                 Ok("scalar") => CpuLevel::Scalar,
+                Ok("avx2") if best == CpuLevel::Avx512 => CpuLevel::Avx2,
                 _ => best,
             }
         })
@@ -45,6 +47,9 @@ impl CpuLevel {
         }
         #[cfg(target_arch = "x86_64")]
         {
+            if CpuLevel::Avx512.is_supported() {
+                return CpuLevel::Avx512;
+            }
             if std::arch::is_x86_feature_detected!("avx2") {
                 return CpuLevel::Avx2;
             }
@@ -58,6 +63,13 @@ impl CpuLevel {
             CpuLevel::Scalar => true,
             #[cfg(target_arch = "x86_64")]
             CpuLevel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            CpuLevel::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+            }
             #[cfg(target_arch = "aarch64")]
             CpuLevel::Neon => std::arch::is_aarch64_feature_detected!("neon"),
             #[allow(unreachable_patterns)]
@@ -72,16 +84,16 @@ impl CpuLevel {
 
     /// Every level this CPU supports, lowest first (for equivalence tests and benchmarks).
     pub fn all_supported() -> Vec<CpuLevel> {
-        [CpuLevel::Scalar, CpuLevel::Avx2, CpuLevel::Neon]
+        [CpuLevel::Scalar, CpuLevel::Avx2, CpuLevel::Avx512, CpuLevel::Neon]
             .into_iter()
             .filter(|l| l.is_supported())
             .collect()
     }
 
-    /// True for the level that runs the AVX2 code.
+    /// True for the levels that run the AVX2 code (AVX-512 machines run it too).
     #[cfg(target_arch = "x86_64")]
     pub(crate) fn has_avx2(self) -> bool {
-        self == CpuLevel::Avx2
+        matches!(self, CpuLevel::Avx2 | CpuLevel::Avx512)
     }
 
     /// True for any SIMD level (the 16-bit projection kernel has a SIMD version for each).
@@ -94,6 +106,7 @@ impl CpuLevel {
         match self {
             CpuLevel::Scalar => "scalar",
             CpuLevel::Avx2 => "avx2",
+            CpuLevel::Avx512 => "avx512",
             CpuLevel::Neon => "neon",
         }
     }

@@ -406,10 +406,18 @@ mod simd_equivalence {
         #[cfg(target_arch = "aarch64")]
         assert!(CpuLevel::all_supported().contains(&CpuLevel::Neon));
         #[cfg(target_arch = "x86_64")]
-        assert_eq!(
-            CpuLevel::all_supported().contains(&CpuLevel::Avx2),
-            std::arch::is_x86_feature_detected!("avx2")
-        );
+        {
+            assert_eq!(
+                CpuLevel::all_supported().contains(&CpuLevel::Avx2),
+                std::arch::is_x86_feature_detected!("avx2")
+            );
+            assert_eq!(
+                CpuLevel::all_supported().contains(&CpuLevel::Avx512),
+                std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx2")
+            );
+        }
     }
 
     const CASES: &[(usize, usize, usize, u64)] = &[
