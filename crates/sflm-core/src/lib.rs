@@ -63,6 +63,8 @@ mod projection;
 mod select;
 mod shiftmap;
 mod simd;
+#[cfg(target_arch = "x86_64")]
+mod strips;
 
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};

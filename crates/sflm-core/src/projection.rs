@@ -84,6 +84,9 @@ struct Scratch {
     partial: Vec<u16>,
     /// Each window's argmin from the kernel (see `kernels::Best`).
     best: Vec<u64>,
+    /// The AVX-512 path's buffers (see `strips.rs`).
+    #[cfg(target_arch = "x86_64")]
+    strips: crate::strips::StripScratch,
 }
 
 fn gcd(a: usize, b: usize) -> usize {
@@ -203,6 +206,38 @@ impl Matcher for ProjectionMatcher {
         s.texture_prefix.resize(band + 1, 0);
 
         let windows = layout.windows;
+        #[cfg(target_arch = "x86_64")]
+        if cpu == crate::CpuLevel::Avx512 && simd && !selector.subpixel && selector.confidence.is_none() {
+            // Argmin-only profiles on AVX-512: 32 strips at a time, transposed (see `strips.rs`).
+            use crate::strips::{LANES, Output, StripGeometry};
+            let g = StripGeometry {
+                band,
+                b_len,
+                n,
+                window: p.window,
+                window_stride: p.window_stride,
+                windows,
+                reversed,
+                row_blocks_per_strip: blocks_per_strip,
+                row_block_step: block_step,
+            };
+            let o = Output {
+                min_px: selector.min_px as u32,
+                pixels: selector.pixels,
+            };
+            s.strips.prepare(&g, a_len);
+            for s0 in (0..layout.strips).step_by(LANES) {
+                let count = (layout.strips - s0).min(LANES);
+                let mut cells = out.cells_mut(s0 * windows..(s0 + count) * windows);
+                s.strips
+                    .match_batch(&g, (&s.blocks_a, a_len), &s.blocks_b, s0, count, o, &mut cells);
+            }
+            if config.refine.median {
+                let (shifts, statuses) = out.shifts_mut_with_statuses();
+                median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
+            }
+            return Ok(());
+        }
         for strip in 0..layout.strips {
             let first = strip * block_step;
             if strip == 0 || block_step >= blocks_per_strip {

@@ -487,6 +487,73 @@ mod simd_equivalence {
         }
     }
 
+    /// The AVX-512 path matches 32 strips at a time: frame heights around whole batches, strip
+    /// sizes whose stride does and does not divide the height, and pairs of very low contrast
+    /// (many equal costs: the first minimum must win, as in the scalar specification).
+    #[test]
+    fn projection_simd_equals_scalar_across_strip_batches() {
+        let levels = &CpuLevel::all_supported()[1..];
+        if levels.is_empty() {
+            eprintln!("no SIMD level on this CPU: nothing to compare");
+            return;
+        }
+        let params = [
+            ProjectionParams::default(),
+            ProjectionParams {
+                strip_height: 12,
+                strip_stride: 4,
+                window: 8,
+                window_stride: 2,
+            },
+            ProjectionParams {
+                strip_height: 5,
+                strip_stride: 1,
+                window: 16,
+                window_stride: 16,
+            },
+            ProjectionParams {
+                strip_height: 16,
+                strip_stride: 24,
+                window: 16,
+                window_stride: 4,
+            },
+        ];
+        let mut rng = Pcg64::seed_from_u64(77);
+        for (i, &h) in [16, 139, 140, 144, 301].iter().enumerate() {
+            for (band, min, n) in [(200, 0, 64), (45, 2, 17), (96, 0, 1), (64, 1, 70)] {
+                for direction in [Direction::Leftward, Direction::Rightward] {
+                    for low_contrast in [false, true] {
+                        let w = band + 2 * (min + n) + 9;
+                        let (a, b) = if low_contrast {
+                            let mut noise = || (0..w * h).map(|_| rng.gen_range(0..3u8)).collect::<Vec<_>>();
+                            (noise(), noise())
+                        } else {
+                            shifted_pair(w, h, (min + n / 3) as f32, direction, i as u64)
+                        };
+                        for p in params {
+                            if p.strip_height > h {
+                                continue;
+                            }
+                            for refine in [Refinements::paper(), Refinements::none()] {
+                                let run_at = |cpu| {
+                                    let c = config((min, min + n - 1), direction, band, refine, cpu);
+                                    run(&mut ProjectionMatcher::new(p, c).unwrap(), &a, &b, w, h).unwrap()
+                                };
+                                let scalar = run_at(CpuLevel::Scalar);
+                                for &simd in levels {
+                                    assert!(
+                                        maps_equal(&scalar, &run_at(simd)),
+                                        "{simd:?} h {h} band {band} {min}+{n} {direction:?} {p:?} low {low_contrast}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn block_simd_equals_scalar() {
         let levels = &CpuLevel::all_supported()[1..];
