@@ -48,9 +48,10 @@ pub(crate) struct StripScratch {
     /// Each window's best cost and its candidate index so far.
     best_cost: Vec<Lanes>,
     best_index: Vec<Lanes>,
-    /// The batch's shifts and costs as floats, window-major (`windows × 32`).
-    shifts: Vec<f32>,
-    costs: Vec<f32>,
+    /// The same, transposed to strip-major order: for tile `q` of 32 windows, vector
+    /// `q·32 + t` holds strip `t`'s windows `q·32 .. q·32 + 32`.
+    cost_by_strip: Vec<Lanes>,
+    index_by_strip: Vec<Lanes>,
 }
 
 /// Sizes of one strip's matching (see `kernels::Geometry`, of which this is the subset used).
@@ -96,10 +97,17 @@ impl StripScratch {
         self.bt.resize(g.b_len.div_ceil(LANES) * LANES, Lanes::default());
         let bw = gcd(g.window, g.window_stride);
         self.ring.resize((g.window / bw + 1) * 16, Lanes::default());
-        self.best_cost.resize(g.windows, Lanes::default());
-        self.best_index.resize(g.windows, Lanes::default());
-        self.shifts.resize(g.windows * LANES, 0.0);
-        self.costs.resize(g.windows * LANES, 0.0);
+        // Whole tiles of 32 windows, for the transposition (rows past the last window are never
+        // read back).
+        let tiled = g.windows.div_ceil(LANES) * LANES;
+        for v in [
+            &mut self.best_cost,
+            &mut self.best_index,
+            &mut self.cost_by_strip,
+            &mut self.index_by_strip,
+        ] {
+            v.resize(tiled, Lanes::default());
+        }
     }
 
     /// Sums strips `s0 .. s0 + strips` of one frame from its row blocks (`len` values each)
@@ -231,25 +239,37 @@ impl StripScratch {
             }
             k0 += chunk;
         }
-        // SAFETY: AVX-512 is present; shifts and costs hold windows × 32 floats (prepare).
-        unsafe {
-            avx512::to_floats(
-                &self.best_cost[..g.windows],
-                &self.best_index[..g.windows],
-                o,
-                &mut self.shifts,
-                &mut self.costs,
-            )
-        };
+        for (src, dst) in [
+            (&self.best_cost, &mut self.cost_by_strip),
+            (&self.best_index, &mut self.index_by_strip),
+        ] {
+            for tile in 0..g.windows.div_ceil(LANES) {
+                // SAFETY: AVX-512 is present; tile q's 32 rows (windows) of 32 values and its 32
+                // output vectors lie inside the tiled buffers (prepare).
+                unsafe {
+                    avx512::transpose_tile(
+                        src[tile * LANES..].as_ptr() as *const u16,
+                        LANES,
+                        LANES,
+                        dst[tile * LANES..].as_mut_ptr(),
+                    )
+                }
+            }
+        }
+        assert!(out.shifts.len() == strips * g.windows && out.costs.len() == strips * g.windows);
         for t in 0..strips {
-            let row = t * g.windows..(t + 1) * g.windows;
-            for ((s, c), w) in out.shifts[row.clone()]
-                .iter_mut()
-                .zip(&mut out.costs[row])
-                .zip(0..g.windows)
-            {
-                *s = self.shifts[w * LANES + t];
-                *c = self.costs[w * LANES + t];
+            // SAFETY: AVX-512 is present; strip t's vectors are in the tiled buffers and its
+            // `windows` cells in `out` (asserted).
+            unsafe {
+                avx512::to_cells(
+                    &self.cost_by_strip,
+                    &self.index_by_strip,
+                    t,
+                    g.windows,
+                    o,
+                    out.shifts[t * g.windows..].as_mut_ptr(),
+                    out.costs[t * g.windows..].as_mut_ptr(),
+                )
             }
         }
         out.statuses.fill(CellStatus::Valid);
@@ -491,26 +511,36 @@ mod avx512 {
         }
     }
 
-    /// Each window's best index and cost as the cells' floats: `min_px + index` and
-    /// `cost / pixels`, the same conversions as the scalar selection, into `windows × 32`.
+    /// Strip `t`'s cells from its transposed best costs and indices: `min_px + index` and
+    /// `cost / pixels`, the same conversions as the scalar selection.
+    ///
+    /// # Safety
+    /// AVX-512F/BW present; the tiled buffers hold vector `q·32 + t` of every tile `q` of the
+    /// `windows`, and `shifts`, `costs` `windows` floats.
     #[target_feature(enable = "avx512f,avx512bw")]
-    pub(super) unsafe fn to_floats(cost: &[Lanes], index: &[Lanes], o: Output, shifts: &mut [f32], costs: &mut [f32]) {
-        assert!(cost.len() == index.len() && shifts.len() >= cost.len() * LANES && costs.len() >= cost.len() * LANES);
+    pub(super) unsafe fn to_cells(
+        cost: &[Lanes],
+        index: &[Lanes],
+        t: usize,
+        windows: usize,
+        o: Output,
+        shifts: *mut f32,
+        costs: *mut f32,
+    ) {
         let min = _mm512_set1_epi32(o.min_px as i32);
         let pixels = _mm512_set1_ps(o.pixels);
-        for (w, (c, i)) in cost.iter().zip(index).enumerate() {
-            for half in 0..2 {
-                // SAFETY: 16 values of a 32-value `Lanes`; 16 floats at w·32 + half·16 < len.
-                unsafe {
-                    let c = _mm512_cvtepu16_epi32(_mm256_loadu_si256(c.0.as_ptr().add(half * 16) as *const _));
-                    let i = _mm512_cvtepu16_epi32(_mm256_loadu_si256(i.0.as_ptr().add(half * 16) as *const _));
-                    let at = w * LANES + half * 16;
-                    _mm512_storeu_ps(
-                        shifts.as_mut_ptr().add(at),
-                        _mm512_cvtepi32_ps(_mm512_add_epi32(i, min)),
-                    );
-                    _mm512_storeu_ps(costs.as_mut_ptr().add(at), _mm512_div_ps(_mm512_cvtepi32_ps(c), pixels));
-                }
+        for w0 in (0..windows).step_by(16) {
+            let v = (w0 / LANES) * LANES + t;
+            let half = w0 % LANES;
+            let left = windows - w0;
+            let mask = if left >= 16 { 0xFFFF } else { (1u16 << left) - 1 };
+            // SAFETY: the caller's contract; 16 values of a 32-value vector; masked stores of
+            // the windows left.
+            unsafe {
+                let c = _mm512_cvtepu16_epi32(_mm256_loadu_si256(cost[v].0.as_ptr().add(half) as *const _));
+                let i = _mm512_cvtepu16_epi32(_mm256_loadu_si256(index[v].0.as_ptr().add(half) as *const _));
+                _mm512_mask_storeu_ps(shifts.add(w0), mask, _mm512_cvtepi32_ps(_mm512_add_epi32(i, min)));
+                _mm512_mask_storeu_ps(costs.add(w0), mask, _mm512_div_ps(_mm512_cvtepi32_ps(c), pixels));
             }
         }
     }
