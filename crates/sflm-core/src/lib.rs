@@ -22,9 +22,9 @@
 //!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
 //! * [`SflmProfile`] — how SfLM runs along a pass (matcher, band, pairing, green mask), shared
 //!   by the comparison bench and the controller.
-//! * [`CpuLevel`] — the SIMD level (AVX2 on x86-64, NEON on aarch64), detected once;
-//!   `SFLM_CPU=scalar` forces the scalar kernels,
-//!   which are the specification.
+//! * [`CpuLevel`] — the SIMD level (AVX2 or AVX-512 on x86-64, NEON on aarch64), detected
+//!   once; `SFLM_CPU=scalar` forces the scalar kernels, which are the specification, and
+//!   `SFLM_CPU=avx2` keeps an AVX-512 machine on AVX2.
 //!
 //! # Example
 //!
