@@ -5,10 +5,24 @@
 //! median when `k` is even. Invalid cells stay invalid and keep their shift: the median
 //! removes outliers, it does not invent measurements. Costs and statuses are untouched.
 //!
-//! The grid is first copied into a buffer with a one-cell border of invalid cells, so borders
-//! need no special case. The SIMD version sorts nine neighbour vectors of eight cells with a
-//! sorting network, invalid values replaced by +∞, and picks element `k / 2` lane by lane: the
-//! same value as the scalar specification, bit for bit.
+//! The SIMD versions give the same value as the scalar specification (`median_at`), bit for
+//! bit, for shifts that are numbers (not NaN) and not `-0.0` (a comparison network does not
+//! keep the order of `-0.0` and `0.0`, which compare equal); the matchers' shifts are such.
+//!
+//! **General path.** The grid is first copied into a buffer with a one-cell border of invalid
+//! cells, so borders need no special case. The SIMD version sorts nine neighbour vectors of
+//! eight cells with a sorting network, invalid values replaced by +∞, and picks element `k / 2`
+//! lane by lane.
+//!
+//! **All-valid path** (every cell valid, as in the paper profile; AVX2, at least 8 columns and
+//! 2 rows). Every cell then takes the median of nine values: its `k` neighbours in the grid and
+//! `9 - k` border values, of which `4 - k / 2` are −∞ and the others +∞, so that element 4 of
+//! the nine sorted is element `k / 2` of the `k` (`padding` places them). The median of nine
+//! is computed by sorted triples: each bordered row is cut into the horizontal triples around
+//! each cell, each triple sorted once (3 compare-exchanges) and kept for the three output rows
+//! that use it; the median of the 3×3 cells is then the median of (the largest of the three
+//! triples' minima, the median of their medians, the smallest of their maxima), exact for any
+//! nine values (Paeth's median network is the same computation).
 
 use crate::shiftmap::CellStatus;
 use crate::simd::CpuLevel;
@@ -20,6 +34,41 @@ pub(crate) struct MedianScratch {
     shifts: Vec<f32>,
     /// 1.0 for a valid cell, 0.0 for an invalid or border one.
     valid: Vec<f32>,
+    /// All-valid path: the border row's values along the grid.
+    #[cfg(target_arch = "x86_64")]
+    border: Vec<f32>,
+    /// All-valid path: the sorted triples of three bordered rows (minima, medians, maxima).
+    #[cfg(target_arch = "x86_64")]
+    triples: Vec<f32>,
+}
+
+#[cfg(any(test, target_arch = "x86_64"))]
+/// True when every cell is valid (no early exit: the loop vectorises).
+fn all_valid(statuses: &[CellStatus]) -> bool {
+    !statuses.iter().fold(false, |any, &s| any | (s != CellStatus::Valid))
+}
+
+#[cfg(any(test, target_arch = "x86_64"))]
+/// The border value of the all-valid path at bordered index `j` (`0..n + 2`) along a side of
+/// `n` cells: −∞ every third index, +∞ elsewhere and at both corners (`j = 0` and `n + 1`).
+///
+/// Then every three consecutive border values of a side hold exactly one −∞, and a cell of a
+/// grid of at least 2×2 cells sees, with `k` cells of the grid in its 3×3 neighbourhood:
+/// * `k = 9` (inner cell): no border value;
+/// * `k = 6` (along a side): three consecutive border values of that side, one −∞;
+/// * `k = 4` (a corner): the corner (+∞), the two values next to it on each side (one −∞
+///   on each side, as the three values from the corner hold one and the corner is +∞).
+///
+/// That is `4 - k / 2` values −∞ in each case (checked for every cell of small grids in the
+/// tests), so element 4 of the nine sorted values is element `k / 2` of the `k`.
+fn padding(j: usize, n: usize) -> f32 {
+    // −∞ at j ≡ phase (mod 3), with phase ≠ 0 (the corner j = 0) and phase ≢ n + 1.
+    let phase = if n.is_multiple_of(3) { 2 } else { 1 };
+    if j % 3 == phase {
+        f32::NEG_INFINITY
+    } else {
+        f32::INFINITY
+    }
 }
 
 #[cfg(any(test, target_arch = "x86_64"))]
@@ -65,6 +114,14 @@ pub(crate) fn median3x3(
     cpu: CpuLevel,
 ) {
     assert!(shifts.len() == cols * rows && statuses.len() == cols * rows);
+    let cpu = cpu.clamp_to_supported();
+    #[cfg(target_arch = "x86_64")]
+    if cpu.has_avx2() && cols >= 8 && rows >= 2 && all_valid(statuses) {
+        // SAFETY: AVX2 is present; the grid has at least 8 columns and 2 rows, and `shifts`
+        // one value per cell (asserted above).
+        unsafe { avx2::median_all_valid(shifts, cols, rows, &mut scratch.border, &mut scratch.triples) };
+        return;
+    }
     let pc = cols + 2;
     // Border and invalid cells: +∞ and not counted. Rows 1..=rows are rewritten in full below,
     // so only the first and last rows need filling.
@@ -94,7 +151,7 @@ pub(crate) fn median3x3(
         #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut col = 0;
         #[cfg(target_arch = "x86_64")]
-        if cpu.clamp_to_supported().has_avx2() {
+        if cpu.has_avx2() {
             while col < cols && cols >= 8 {
                 // The last vector overlaps the one before rather than leaving a scalar tail:
                 // the median reads only the scratch copy, so cells computed twice agree.
@@ -186,6 +243,129 @@ mod avx2 {
         unsafe {
             let orig = _mm256_loadu_ps(out.as_ptr());
             _mm256_storeu_ps(out.as_mut_ptr(), _mm256_blendv_ps(orig, med, centre));
+        }
+    }
+
+    /// The all-valid path (see the module docs): the median of every cell of a grid whose cells
+    /// are all valid, in place. `border` and `triples` are scratch.
+    ///
+    /// Output row `y` takes the sorted triples of bordered rows `y`, `y + 1` and `y + 2`. Those
+    /// of grid rows are kept in four slots (bordered row `r` in slot `r % 4`): row `y + 3` is
+    /// sorted after output row `y` is written (its stores are not read back at once), from
+    /// grid row `y + 2`, which no output row has overwritten yet. The two border rows are the
+    /// same: their triples are sorted once, into a fifth slot.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn median_all_valid(
+        shifts: &mut [f32],
+        cols: usize,
+        rows: usize,
+        border: &mut Vec<f32>,
+        triples: &mut Vec<f32>,
+    ) {
+        assert!(cols >= 8 && rows >= 2 && shifts.len() == cols * rows);
+        let slot = 3 * cols;
+        triples.resize(5 * slot, 0.0);
+        border.clear();
+        border.extend((1..=cols).map(|j| super::padding(j, cols)));
+        let (ring, edge) = triples.split_at_mut(4 * slot);
+        let (left, right) = (super::padding(0, cols), super::padding(cols + 1, cols));
+        // SAFETY: AVX2 is present (this function's contract).
+        unsafe { sort_triples(border, left, right, edge) };
+        // Bordered row r (1..=rows), grid row r - 1, into slot r % 4.
+        let sort_row = |r: usize, shifts: &[f32], ring: &mut [f32]| {
+            let pad = super::padding(r, rows);
+            let k = r % 4;
+            // SAFETY: AVX2 is present (this function's contract).
+            unsafe {
+                sort_triples(
+                    &shifts[(r - 1) * cols..r * cols],
+                    pad,
+                    pad,
+                    &mut ring[k * slot..(k + 1) * slot],
+                )
+            };
+        };
+        sort_row(1, shifts, ring);
+        sort_row(2, shifts, ring);
+        for y in 0..rows {
+            let part = |r: usize| {
+                if r == 0 || r == rows + 1 {
+                    &*edge
+                } else {
+                    &ring[(r % 4) * slot..(r % 4 + 1) * slot]
+                }
+            };
+            // SAFETY: AVX2 is present (this function's contract).
+            unsafe { median_row(part(y), part(y + 1), part(y + 2), &mut shifts[y * cols..(y + 1) * cols]) };
+            if y + 3 <= rows {
+                sort_row(y + 3, shifts, ring);
+            }
+        }
+    }
+
+    /// Vectors of eight at `0, 8, …` and a last one ending at `n` (overlapping the one before
+    /// rather than leaving a scalar tail), for `n >= 8`.
+    fn starts(n: usize) -> impl Iterator<Item = usize> {
+        (0..n.div_ceil(8)).map(move |i| (i * 8).min(n - 8))
+    }
+
+    /// The sorted triples around each cell of a row `src` bordered by `left` and `right`:
+    /// `(src[c - 1], src[c], src[c + 1])` for `c` in `0..cols`, `left` and `right` standing for
+    /// `src[-1]` and `src[cols]`. Into `out`: minima, then medians, then maxima, `cols` each.
+    #[target_feature(enable = "avx2")]
+    unsafe fn sort_triples(src: &[f32], left: f32, right: f32, out: &mut [f32]) {
+        let cols = src.len();
+        assert!(cols >= 8 && out.len() == 3 * cols);
+        let p = src.as_ptr();
+        for c in starts(cols) {
+            // SAFETY: c + 8 <= cols: the loads read src[c - 1..c + 9] only where c >= 1 and
+            // c + 9 <= cols respectively, the stores end at 2 * cols + c + 8 <= out.len().
+            unsafe {
+                let b = _mm256_loadu_ps(p.add(c));
+                let a = if c == 0 {
+                    let shifted = _mm256_permutevar8x32_ps(b, _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6));
+                    _mm256_blend_ps::<0x01>(shifted, _mm256_set1_ps(left))
+                } else {
+                    _mm256_loadu_ps(p.add(c - 1))
+                };
+                let d = if c + 8 == cols {
+                    let shifted = _mm256_permutevar8x32_ps(b, _mm256_setr_epi32(1, 2, 3, 4, 5, 6, 7, 7));
+                    _mm256_blend_ps::<0x80>(shifted, _mm256_set1_ps(right))
+                } else {
+                    _mm256_loadu_ps(p.add(c + 1))
+                };
+                let (lo, hi) = (_mm256_min_ps(a, b), _mm256_max_ps(a, b));
+                let (mid, hi) = (_mm256_min_ps(hi, d), _mm256_max_ps(hi, d));
+                let (lo, mid) = (_mm256_min_ps(lo, mid), _mm256_max_ps(lo, mid));
+                let q = out.as_mut_ptr().add(c);
+                _mm256_storeu_ps(q, lo);
+                _mm256_storeu_ps(q.add(cols), mid);
+                _mm256_storeu_ps(q.add(2 * cols), hi);
+            }
+        }
+    }
+
+    /// Median of three vectors, lane by lane.
+    #[target_feature(enable = "avx2")]
+    fn med3(a: __m256, b: __m256, c: __m256) -> __m256 {
+        _mm256_max_ps(_mm256_min_ps(a, b), _mm256_min_ps(_mm256_max_ps(a, b), c))
+    }
+
+    /// One output row from the sorted triples of the three bordered rows around it.
+    #[target_feature(enable = "avx2")]
+    unsafe fn median_row(t0: &[f32], t1: &[f32], t2: &[f32], out: &mut [f32]) {
+        let cols = out.len();
+        assert!(cols >= 8 && t0.len() == 3 * cols && t1.len() == 3 * cols && t2.len() == 3 * cols);
+        for c in starts(cols) {
+            // SAFETY: c + 8 <= cols: the loads end at 2 * cols + c + 8 <= 3 * cols, the store at
+            // c + 8 <= out.len().
+            unsafe {
+                let ld = |t: &[f32], part: usize| _mm256_loadu_ps(t.as_ptr().add(part * cols + c));
+                let lo = _mm256_max_ps(_mm256_max_ps(ld(t0, 0), ld(t1, 0)), ld(t2, 0));
+                let mid = med3(ld(t0, 1), ld(t1, 1), ld(t2, 1));
+                let hi = _mm256_min_ps(_mm256_min_ps(ld(t0, 2), ld(t1, 2)), ld(t2, 2));
+                _mm256_storeu_ps(out.as_mut_ptr().add(c), med3(lo, mid, hi));
+            }
         }
     }
 
@@ -287,20 +467,28 @@ mod tests {
         }
     }
 
-    #[test]
-    fn simd_equals_scalar_on_random_grids() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = move || {
+    /// A xorshift generator (reproducible test grids).
+    fn rng(seed: u64) -> impl FnMut() -> u64 {
+        let mut state = seed;
+        move || {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
             state
-        };
+        }
+    }
+
+    #[test]
+    fn simd_equals_scalar_on_random_grids() {
+        let mut next = rng(0x9E37_79B9_7F4A_7C15);
         for (cols, rows) in [(8, 1), (9, 3), (10, 3), (17, 5), (47, 157), (3, 40), (16, 16), (11, 2)] {
             let values: Vec<(f32, bool)> = (0..cols * rows)
                 .map(|_| {
                     let r = next();
-                    ((r % 64) as f32 + ((r >> 8) % 4) as f32 * 0.25, (r >> 20) % 5 != 0)
+                    (
+                        (r % 64) as f32 + ((r >> 8) % 4) as f32 * 0.25,
+                        !(r >> 20).is_multiple_of(5),
+                    )
                 })
                 .collect();
             // With some cells invalid, and with all valid (the SIMD all-valid path).
@@ -310,6 +498,165 @@ mod tests {
                 for cpu in levels() {
                     assert_eq!(scalar, run(&values, cols, rows, cpu), "{cpu:?} {cols}x{rows}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn all_valid_sees_every_cell() {
+        assert!(all_valid(&[]));
+        assert!(all_valid(&[CellStatus::Valid; 100]));
+        for i in [0, 1, 31, 32, 33, 64, 99] {
+            for bad in [CellStatus::LowTexture, CellStatus::Ambiguous] {
+                let mut statuses = [CellStatus::Valid; 100];
+                statuses[i] = bad;
+                assert!(!all_valid(&statuses), "{i} {bad:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn padding_gives_each_cell_four_minus_half_k_minus_infinities() {
+        // Every cell of the bordered grid of the all-valid path sees, besides its k grid cells,
+        // 4 - k / 2 values −∞ and the rest +∞: element 4 of the nine is element k / 2 of the k.
+        for cols in 2..=14 {
+            for rows in 2..=14 {
+                let pc = cols + 2;
+                // The bordered grid as the all-valid path sees it: border rows padding(j, cols),
+                // border columns padding(r, rows).
+                let mut grid = vec![0.0f32; pc * (rows + 2)];
+                for r in 0..rows + 2 {
+                    for j in 0..pc {
+                        grid[r * pc + j] = if r == 0 || r == rows + 1 {
+                            padding(j, cols)
+                        } else if j == 0 || j == cols + 1 {
+                            padding(r, rows)
+                        } else {
+                            0.0 // a grid cell
+                        };
+                    }
+                }
+                // The corners are +∞ for the rows' pattern and for the columns' one alike.
+                for (j, n) in [(0, cols), (cols + 1, cols), (0, rows), (rows + 1, rows)] {
+                    assert_eq!(padding(j, n), f32::INFINITY, "{cols}x{rows}");
+                }
+                for y in 0..rows {
+                    for x in 0..cols {
+                        let k = (x.min(1) + 1 + (cols - 1 - x).min(1)) * (y.min(1) + 1 + (rows - 1 - y).min(1));
+                        let window = (y..y + 3).flat_map(|r| grid[r * pc + x..r * pc + x + 3].to_vec());
+                        let (mut minus, mut plus, mut inside) = (0, 0, 0);
+                        for v in window {
+                            match v {
+                                f32::NEG_INFINITY => minus += 1,
+                                f32::INFINITY => plus += 1,
+                                _ => inside += 1,
+                            }
+                        }
+                        assert_eq!(
+                            (inside, minus, plus),
+                            (k, 4 - k / 2, 5 - k.div_ceil(2)),
+                            "{cols}x{rows} ({x}, {y})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn median_of_the_triples_is_the_median_of_nine() {
+        // The all-valid path's formula, by the 0-1 principle (min and max commute with every
+        // monotone map, so a formula of them right on all 0/1 inputs is right on all inputs).
+        for bits in 0u32..512 {
+            let v: Vec<u32> = (0..9).map(|i| (bits >> i) & 1).collect();
+            let triples: Vec<[u32; 3]> = v
+                .chunks(3)
+                .map(|t| {
+                    let mut t = [t[0], t[1], t[2]];
+                    t.sort();
+                    t
+                })
+                .collect();
+            let med3 = |a: u32, b: u32, c: u32| a.min(b).max(a.max(b).min(c));
+            let lo = triples.iter().map(|t| t[0]).max().unwrap();
+            let mid = med3(triples[0][1], triples[1][1], triples[2][1]);
+            let hi = triples.iter().map(|t| t[2]).min().unwrap();
+            let mut sorted = v.clone();
+            sorted.sort();
+            assert_eq!(med3(lo, mid, hi), sorted[4], "{bits:09b}");
+        }
+    }
+
+    /// All-valid grids of every kind of number (ties, ±∞, extremes, subnormals; not NaN nor −0).
+    fn all_valid_grid(cols: usize, rows: usize, next: &mut impl FnMut() -> u64) -> Vec<(f32, bool)> {
+        const SPECIAL: [f32; 6] = [f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX, 1e-45, -3.5];
+        (0..cols * rows)
+            .map(|_| {
+                let r = next();
+                let v = match r % 16 {
+                    0 => SPECIAL[(r >> 8) as usize % SPECIAL.len()],
+                    1..=4 => ((r >> 8) % 4) as f32,
+                    _ => {
+                        // Any finite value but −0 (the median does not order ±0, see the docs).
+                        let magnitude = (r >> 12) as u32 % 0x7F80_0000;
+                        let sign = if magnitude != 0 && (r >> 50) & 1 == 1 {
+                            0x8000_0000
+                        } else {
+                            0
+                        };
+                        f32::from_bits(magnitude | sign)
+                    }
+                };
+                (v, true)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn all_valid_grids_equal_the_scalar_median() {
+        // The all-valid path (8 columns and 2 rows or more), and the grids too small for it.
+        let mut next = rng(0x2545_F491_4F6C_DD1D);
+        let sizes = [
+            (8, 2),
+            (9, 2),
+            (8, 3),
+            (10, 4),
+            (15, 3),
+            (16, 2),
+            (17, 5),
+            (23, 7),
+            (24, 9),
+            (47, 157),
+        ];
+        let small = [(1, 1), (2, 3), (3, 2), (1, 5), (5, 1), (7, 7), (2, 2), (12, 1), (1, 12)];
+        for (cols, rows) in sizes.into_iter().chain(small) {
+            for _ in 0..4 {
+                let values = all_valid_grid(cols, rows, &mut next);
+                let scalar = run(&values, cols, rows, CpuLevel::Scalar);
+                for cpu in levels() {
+                    assert_eq!(scalar, run(&values, cols, rows, cpu), "{cpu:?} {cols}x{rows}");
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn all_valid_path_called_directly_equals_the_scalar_median() {
+        // The path itself, not only through `median3x3` (which could take another path).
+        if !CpuLevel::Avx2.is_supported() {
+            return;
+        }
+        let mut next = rng(0xD1B5_4A32_D192_ED03);
+        let mut scratch = MedianScratch::default();
+        for (cols, rows) in [(8, 2), (9, 2), (8, 3), (11, 6), (16, 4), (31, 3), (47, 157)] {
+            for _ in 0..4 {
+                let values = all_valid_grid(cols, rows, &mut next);
+                let scalar = run(&values, cols, rows, CpuLevel::Scalar);
+                let mut shifts: Vec<f32> = values.iter().map(|v| v.0).collect();
+                // SAFETY: AVX2 is present (checked above); at least 8 columns and 2 rows.
+                unsafe { avx2::median_all_valid(&mut shifts, cols, rows, &mut scratch.border, &mut scratch.triples) };
+                assert_eq!(scalar, shifts, "{cols}x{rows}");
             }
         }
     }
