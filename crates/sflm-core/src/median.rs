@@ -15,14 +15,15 @@
 //! lane by lane.
 //!
 //! **All-valid path** (every cell valid, as in the paper profile; AVX2, at least 8 columns and
-//! 2 rows). Every cell then takes the median of nine values: its `k` neighbours in the grid and
-//! `9 - k` border values, of which `4 - k / 2` are −∞ and the others +∞, so that element 4 of
+//! 2 rows). Every cell then takes the median of nine values: the `k` cells of its 3×3
+//! neighbourhood that lie in the grid and `9 - k` border values, of which `4 - k / 2` are −∞ and the others +∞, so that element 4 of
 //! the nine sorted is element `k / 2` of the `k` (`padding` places them). The median of nine
 //! is computed by sorted triples: each bordered row is cut into the horizontal triples around
 //! each cell, each triple sorted once (3 compare-exchanges) and kept for the three output rows
 //! that use it; the median of the 3×3 cells is then the median of (the largest of the three
 //! triples' minima, the median of their medians, the smallest of their maxima), exact for any
-//! nine values (Paeth's median network is the same computation).
+//! nine values (Paeth's median network is the same computation). Two output rows are done at
+//! once: they share two of their three triple rows, so some minima and maxima too.
 
 use crate::shiftmap::CellStatus;
 use crate::simd::CpuLevel;
@@ -249,11 +250,12 @@ mod avx2 {
     /// The all-valid path (see the module docs): the median of every cell of a grid whose cells
     /// are all valid, in place. `border` and `triples` are scratch.
     ///
-    /// Output row `y` takes the sorted triples of bordered rows `y`, `y + 1` and `y + 2`. Those
-    /// of grid rows are kept in four slots (bordered row `r` in slot `r % 4`): row `y + 3` is
-    /// sorted after output row `y` is written (its stores are not read back at once), from
-    /// grid row `y + 2`, which no output row has overwritten yet. The two border rows are the
-    /// same: their triples are sorted once, into a fifth slot.
+    /// Output row `y` takes the sorted triples of bordered rows `y`, `y + 1` and `y + 2`; rows
+    /// are done two at a time (they share two of their three triple rows). The triples of grid
+    /// rows are kept in six slots (bordered row `r` in slot `r % 6`): rows `y + 4` and `y + 5`
+    /// are sorted after output rows `y` and `y + 1` are written (their stores are not read back
+    /// at once), from grid rows that no output row has overwritten yet. The two border rows
+    /// are the same: their triples are sorted once, into a seventh slot.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn median_all_valid(
         shifts: &mut [f32],
@@ -264,42 +266,43 @@ mod avx2 {
     ) {
         assert!(cols >= 8 && rows >= 2 && shifts.len() == cols * rows);
         let slot = 3 * cols;
-        triples.resize(5 * slot, 0.0);
+        triples.resize(7 * slot, 0.0);
         border.clear();
         border.extend((1..=cols).map(|j| super::padding(j, cols)));
-        let (ring, edge) = triples.split_at_mut(4 * slot);
+        let (ring, edge) = triples.split_at_mut(6 * slot);
         let (left, right) = (super::padding(0, cols), super::padding(cols + 1, cols));
         // SAFETY: AVX2 is present (this function's contract).
         unsafe { sort_triples(border, left, right, edge) };
-        // Bordered row r (1..=rows), grid row r - 1, into slot r % 4.
-        let sort_row = |r: usize, shifts: &[f32], ring: &mut [f32]| {
-            let pad = super::padding(r, rows);
-            let k = r % 4;
-            // SAFETY: AVX2 is present (this function's contract).
-            unsafe {
-                sort_triples(
-                    &shifts[(r - 1) * cols..r * cols],
-                    pad,
-                    pad,
-                    &mut ring[k * slot..(k + 1) * slot],
-                )
-            };
+        // Sorts bordered rows `next..=upto` that are grid rows (grid row r - 1 into slot r % 6).
+        let mut next = 1;
+        let mut sort_until = |upto: usize, shifts: &[f32], ring: &mut [f32]| {
+            while next <= upto.min(rows) {
+                let (r, pad) = (next, super::padding(next, rows));
+                let k = r % 6;
+                let (src, out) = (&shifts[(r - 1) * cols..r * cols], &mut ring[k * slot..(k + 1) * slot]);
+                // SAFETY: AVX2 is present (this function's contract).
+                unsafe { sort_triples(src, pad, pad, out) };
+                next += 1;
+            }
         };
-        sort_row(1, shifts, ring);
-        sort_row(2, shifts, ring);
-        for y in 0..rows {
+        sort_until(3, shifts, ring);
+        for y in (0..rows).step_by(2) {
             let part = |r: usize| {
                 if r == 0 || r == rows + 1 {
                     &*edge
                 } else {
-                    &ring[(r % 4) * slot..(r % 4 + 1) * slot]
+                    &ring[(r % 6) * slot..(r % 6 + 1) * slot]
                 }
             };
-            // SAFETY: AVX2 is present (this function's contract).
-            unsafe { median_row(part(y), part(y + 1), part(y + 2), &mut shifts[y * cols..(y + 1) * cols]) };
-            if y + 3 <= rows {
-                sort_row(y + 3, shifts, ring);
+            if y + 1 < rows {
+                let (out0, out1) = shifts[y * cols..(y + 2) * cols].split_at_mut(cols);
+                // SAFETY: AVX2 is present (this function's contract).
+                unsafe { median_rows(part(y), part(y + 1), part(y + 2), part(y + 3), out0, out1) };
+            } else {
+                // SAFETY: AVX2 is present (this function's contract).
+                unsafe { median_row(part(y), part(y + 1), part(y + 2), &mut shifts[y * cols..(y + 1) * cols]) };
             }
+            sort_until(y + 5, shifts, ring);
         }
     }
 
@@ -365,6 +368,35 @@ mod avx2 {
                 let mid = med3(ld(t0, 1), ld(t1, 1), ld(t2, 1));
                 let hi = _mm256_min_ps(_mm256_min_ps(ld(t0, 2), ld(t1, 2)), ld(t2, 2));
                 _mm256_storeu_ps(out.as_mut_ptr().add(c), med3(lo, mid, hi));
+            }
+        }
+    }
+
+    /// Output rows `y` and `y + 1` from the sorted triples of bordered rows `y..y + 4`: the
+    /// pairs of rows `y + 1` and `y + 2` are shared (10 minima or maxima per vector, not 12).
+    #[target_feature(enable = "avx2")]
+    unsafe fn median_rows(t0: &[f32], t1: &[f32], t2: &[f32], t3: &[f32], out0: &mut [f32], out1: &mut [f32]) {
+        let cols = out0.len();
+        assert!(cols >= 8 && out1.len() == cols);
+        assert!(t0.len() == 3 * cols && t1.len() == 3 * cols && t2.len() == 3 * cols && t3.len() == 3 * cols);
+        for c in starts(cols) {
+            // SAFETY: c + 8 <= cols: the loads end at 2 * cols + c + 8 <= 3 * cols, the stores at
+            // c + 8 <= cols.
+            unsafe {
+                let ld = |t: &[f32], part: usize| _mm256_loadu_ps(t.as_ptr().add(part * cols + c));
+                let lo12 = _mm256_max_ps(ld(t1, 0), ld(t2, 0));
+                let (mid1, mid2) = (ld(t1, 1), ld(t2, 1));
+                let (mid_lo, mid_hi) = (_mm256_min_ps(mid1, mid2), _mm256_max_ps(mid1, mid2));
+                let hi12 = _mm256_min_ps(ld(t1, 2), ld(t2, 2));
+                // The median of (m, mid1, mid2) with mid_lo <= mid_hi: clamp m to them.
+                let mid = |m| _mm256_max_ps(mid_lo, _mm256_min_ps(mid_hi, m));
+                let out = |t: &[f32]| {
+                    let lo = _mm256_max_ps(lo12, ld(t, 0));
+                    let hi = _mm256_min_ps(hi12, ld(t, 2));
+                    med3(lo, mid(ld(t, 1)), hi)
+                };
+                _mm256_storeu_ps(out0.as_mut_ptr().add(c), out(t0));
+                _mm256_storeu_ps(out1.as_mut_ptr().add(c), out(t3));
             }
         }
     }
