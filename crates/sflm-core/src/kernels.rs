@@ -494,15 +494,7 @@ pub(crate) fn select_strip_u16(
     assert!(textures.is_empty() || textures.len() >= windows);
     if lanes <= 64 && !sel.subpixel && sel.confidence.is_none() {
         // The paper's profile: the kernel's argmin is the whole answer.
-        let best = &best[..windows];
-        let min = sel.min_px as u32;
-        for (s, &b) in out.shifts.iter_mut().zip(best) {
-            *s = (min + Best::index(b) as u32) as f32;
-        }
-        for (c, &b) in out.costs.iter_mut().zip(best) {
-            *c = Best::cost(b) as f32 / sel.pixels;
-        }
-        out.statuses.fill(CellStatus::Valid);
+        unpack_best(cpu, sel, &best[..windows], out);
         return;
     }
     if lanes <= 64 {
@@ -538,6 +530,35 @@ pub(crate) fn select_strip_u16(
                     ),
                 );
             }
+        }
+    }
+}
+
+/// Cells straight from the kernel's argmins, as [`Selector::finish`] makes them without
+/// sub-pixel and confidence: shift `min_px + index`, cost `cost / pixels`, valid.
+fn unpack_best(cpu: CpuLevel, sel: &Selector, best: &[u64], out: &mut CellsMut<'_>) {
+    let windows = out.len();
+    assert!(best.len() == windows && out.costs.len() == windows);
+    match cpu {
+        // The vector version converts `min_px + index` as an i32 (index < 2^16).
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 | CpuLevel::Avx512 if windows >= 8 && sel.min_px <= (i32::MAX - 0xFFFF) as usize => {
+            // Dividing by a power of two (the paper's 16 × 16 pixels) is multiplying by its
+            // reciprocal, exactly: both give cost · 2^−k (costs are integers below 2^16, so
+            // neither result is subnormal while the reciprocal is normal).
+            let recip = 1.0 / sel.pixels;
+            let power_of_two = sel.pixels.is_normal() && sel.pixels.to_bits() & 0x807F_FFFF == 0 && recip.is_normal();
+            // SAFETY: AVX2 is present; `best` and the cells hold `windows >= 8` values each.
+            unsafe { avx2::unpack_best(best, sel.min_px as i32, sel.pixels, power_of_two.then_some(recip), out) }
+        }
+        _ => {
+            for (s, &b) in out.shifts.iter_mut().zip(best) {
+                *s = (sel.min_px + Best::index(b)) as f32;
+            }
+            for (c, &b) in out.costs.iter_mut().zip(best) {
+                *c = Best::cost(b) as f32 / sel.pixels;
+            }
+            out.statuses.fill(CellStatus::Valid);
         }
     }
 }
@@ -1012,6 +1033,61 @@ mod avx2 {
         (v, _mm256_set1_epi16(v as i16))
     }
 
+    /// See [`super::unpack_best`]: eight windows per vector, the last vector overlapping the one
+    /// before instead of a scalar tail.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn unpack_best(
+        best: &[u64],
+        min: i32,
+        pixels: f32,
+        exact_recip: Option<f32>,
+        out: &mut CellsMut<'_>,
+    ) {
+        let windows = out.len();
+        debug_assert!(windows >= 8 && best.len() == windows);
+        let (vmin, vpixels, low16) = (
+            _mm256_set1_epi32(min),
+            _mm256_set1_ps(pixels),
+            _mm256_set1_epi32(0xFFFF),
+        );
+        let vrecip = _mm256_set1_ps(exact_recip.unwrap_or(0.0));
+        let mut w = 0;
+        loop {
+            let ws = w.min(windows - 8);
+            // SAFETY: ws + 8 <= windows = best.len().
+            let (v0, v1) = unsafe {
+                let p = best.as_ptr().add(ws) as *const __m256i;
+                (_mm256_loadu_si256(p), _mm256_loadu_si256(p.add(1)))
+            };
+            // The low halves of the eight u64s, in order: the shuffle takes windows 0, 1, 4, 5 into
+            // the low 128 bits and 2, 3, 6, 7 into the high ones, the permute swaps the middle pairs.
+            let low = _mm256_castps_si256(_mm256_shuffle_ps(
+                _mm256_castsi256_ps(v0),
+                _mm256_castsi256_ps(v1),
+                0b10_00_10_00,
+            ));
+            let low = _mm256_permute4x64_epi64(low, 0b11_01_10_00);
+            let cost = _mm256_cvtepi32_ps(_mm256_and_si256(low, low16));
+            // min + index < 2^31 (the caller's check): the signed conversion is the unsigned one.
+            let shift = _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_srli_epi32(low, 16), vmin));
+            let cost = if exact_recip.is_some() {
+                _mm256_mul_ps(cost, vrecip)
+            } else {
+                _mm256_div_ps(cost, vpixels)
+            };
+            // SAFETY: ws + 8 <= windows, the length of the shifts and of the costs (caller's assert).
+            unsafe {
+                _mm256_storeu_ps(out.shifts.as_mut_ptr().add(ws), shift);
+                _mm256_storeu_ps(out.costs.as_mut_ptr().add(ws), cost);
+            }
+            out.statuses[ws..ws + 8].fill(crate::shiftmap::CellStatus::Valid);
+            w = ws + 8;
+            if w >= windows {
+                break;
+            }
+        }
+    }
+
     /// See [`super::select_strip_u16`].
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn select_strip_u16(
@@ -1277,6 +1353,74 @@ mod neon {
                     let dst = out.as_mut_ptr().add(tc * lanes + k0);
                     vst1q_u16(dst, lo);
                     vst1q_u16(dst.add(8), hi);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The SIMD levels of this CPU, each compared with the scalar specification below.
+    fn simd_levels() -> Vec<CpuLevel> {
+        let levels: Vec<_> = CpuLevel::all_supported().into_iter().filter(|l| l.has_simd()).collect();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(levels.contains(&CpuLevel::Avx2));
+        }
+        levels
+    }
+
+    /// The paper's profile: cells straight from the kernel's argmins, against `Selector::finish`.
+    #[test]
+    fn select_strip_fast_path_equals_finish() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let (n, lanes) = (64, 64);
+        // Past i32::MAX − 0xFFFF the vector version gives way to the scalar one.
+        let big = (i32::MAX - 0xFFFF) as usize;
+        for windows in [1, 7, 8, 9, 15, 16, 17, 47, 48] {
+            for min_px in [0, 5, 1000, big, big + 1, i32::MAX as usize - 10, 1 << 40] {
+                for pixels in [256.0f32, 1.0, 3.0, 91.0, 4096.0, 16_777_216.0] {
+                    let sel = Selector {
+                        min_px,
+                        n,
+                        subpixel: false,
+                        confidence: None,
+                        pixels,
+                    };
+                    let best: Vec<u64> = (0..windows)
+                        .map(|w| {
+                            // Extreme costs on the first windows, and a second cost on some.
+                            let cost = match w {
+                                0 => 0,
+                                1 => u16::MAX,
+                                _ => rng.r#gen(),
+                            };
+                            let second = rng.gen_bool(0.5).then(|| rng.gen_bool(0.5).then(|| rng.r#gen()));
+                            Best::pack(rng.gen_range(0..n), cost, second)
+                        })
+                        .collect();
+                    for cpu in std::iter::once(CpuLevel::Scalar).chain(simd_levels()) {
+                        let mut costs = vec![0u16; windows * lanes];
+                        let (mut shifts, mut cell_costs) = (vec![f32::NAN; windows], vec![f32::NAN; windows]);
+                        let mut statuses = vec![CellStatus::Ambiguous; windows];
+                        let mut out = CellsMut {
+                            shifts: &mut shifts,
+                            costs: &mut cell_costs,
+                            statuses: &mut statuses,
+                        };
+                        select_strip_u16(cpu, &sel, &mut costs, lanes, &[], &best, &mut out);
+                        for (w, &b) in best.iter().enumerate() {
+                            let want = sel.finish(&costs[..n], Best::index(b), Best::cost(b), None, 0);
+                            let what = format!("{cpu:?} windows {windows} min {min_px} pixels {pixels} window {w}");
+                            assert_eq!(shifts[w].to_bits(), want.shift_px.to_bits(), "shift, {what}");
+                            assert_eq!(cell_costs[w].to_bits(), want.cost.to_bits(), "cost, {what}");
+                            assert_eq!(statuses[w], want.status, "status, {what}");
+                        }
+                    }
                 }
             }
         }
