@@ -191,6 +191,11 @@ pub(crate) fn sum_row_blocks(
     assert!(n_blocks * rb <= view.height() && x1 <= view.width() && out.len() >= n_blocks * len);
     match cpu {
         #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 | CpuLevel::Avx512 if len >= 32 && rb <= 16 => {
+            // SAFETY: AVX2 is present; the assert bounds every row read and every store.
+            unsafe { avx2::sum_row_blocks32(view, rb, n_blocks, x0, x1, reversed, out) }
+        }
+        #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 | CpuLevel::Avx512 if len >= 16 && rb <= 16 => {
             // SAFETY: AVX2 is present; the assert bounds every row read and every store.
             unsafe { avx2::sum_row_blocks(view, rb, n_blocks, x0, x1, reversed, out) }
@@ -791,9 +796,9 @@ mod avx2 {
         }
     }
 
-    /// See [`super::sum_row_blocks`]: 16 columns at a time, a block's rows summed in a
-    /// register, stored in order or reversed (words reversed within the vector, the vector
-    /// stored mirrored).
+    /// See [`super::sum_row_blocks`], for rows of 16 to 31 columns (see [`sum_row_blocks32`]
+    /// for wider ones): 16 columns at a time, a block's rows summed in a register, stored in
+    /// order or reversed (words reversed within the vector, the vector stored mirrored).
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn sum_row_blocks(
@@ -841,6 +846,98 @@ mod avx2 {
                     }
                 }
                 x = xs + 16;
+                if x >= len {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// See [`super::sum_row_blocks`], for rows of at least 32 columns: 32 columns at a time,
+    /// rows taken in pairs. Interleaving the bytes of two rows (`unpack`) and multiplying-adding
+    /// adjacent bytes by one (`maddubs`) gives the two rows' sum of each column as a 16-bit word,
+    /// so four rows cost two interleaves, two `maddubs` and an add per 16 columns, against four
+    /// widening loads (a port-5 shuffle each) and three adds before. `unpack` works within
+    /// 128-bit halves: `lo` holds columns 0..8 and 16..24, `hi` 8..16 and 24..32, put back in
+    /// order (or reversed) by the permutes at the store.
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn sum_row_blocks32(
+        view: &crate::image::LumaView<'_>,
+        rb: usize,
+        n_blocks: usize,
+        x0: usize,
+        x1: usize,
+        reversed: bool,
+        out: &mut [u16],
+    ) {
+        let len = x1 - x0;
+        debug_assert!(len >= 32 && rb <= 16);
+        let stride = view.stride();
+        let pixels = view.rows(0, n_blocks * rb);
+        let ones = _mm256_set1_epi8(1);
+        let reverse_words = _mm256_setr_epi8(
+            14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1, 14, 15, 12, 13, 10, 11, 8, 9, 6, 7, 4, 5, 2, 3, 0, 1,
+        );
+        // Two rows' sums of columns 0..8 | 16..24 and 8..16 | 24..32 (each below 2^9: `maddubs`
+        // cannot saturate).
+        let pair = |a: __m256i, b: __m256i| {
+            (
+                _mm256_maddubs_epi16(_mm256_unpacklo_epi8(a, b), ones),
+                _mm256_maddubs_epi16(_mm256_unpackhi_epi8(a, b), ones),
+            )
+        };
+        for k in 0..n_blocks {
+            let first = pixels.as_ptr().wrapping_add(k * rb * stride + x0);
+            let dst = out.as_mut_ptr().wrapping_add(k * len);
+            let mut x = 0;
+            loop {
+                // The last vector overlaps the one before instead of a scalar tail: a column's
+                // sum computed twice is the same.
+                let xs = x.min(len - 32);
+                let load = |r: usize| {
+                    // SAFETY: row k·rb + r < n_blocks·rb rows and columns x0 + xs .. x0 + xs + 32
+                    // <= x1 <= width lie inside `pixels` (the caller's assert).
+                    unsafe { _mm256_loadu_si256(first.add(r * stride + xs) as *const __m256i) }
+                };
+                let (lo, hi) = if rb == 4 {
+                    // The paper's strips (16 rows every 4): blocks of four rows, unrolled.
+                    let (l0, h0) = pair(load(0), load(1));
+                    let (l1, h1) = pair(load(2), load(3));
+                    (_mm256_add_epi16(l0, l1), _mm256_add_epi16(h0, h1))
+                } else {
+                    let (mut lo, mut hi) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+                    for r in (0..rb).step_by(2) {
+                        // An odd last row is paired with zeros.
+                        let next = if r + 1 < rb {
+                            load(r + 1)
+                        } else {
+                            _mm256_setzero_si256()
+                        };
+                        let (l, h) = pair(load(r), next);
+                        lo = _mm256_add_epi16(lo, l);
+                        hi = _mm256_add_epi16(hi, h);
+                    }
+                    (lo, hi)
+                };
+                // SAFETY: block k's output is out[k·len .. (k+1)·len] (the caller's assert) and
+                // xs + 32 <= len.
+                unsafe {
+                    if reversed {
+                        // Words reversed within each half: columns 7..0 | 23..16 in `lo`,
+                        // 15..8 | 31..24 in `hi`, stored mirrored at len − xs − 32.
+                        let lo = _mm256_shuffle_epi8(lo, reverse_words);
+                        let hi = _mm256_shuffle_epi8(hi, reverse_words);
+                        let d = dst.add(len - xs - 32);
+                        _mm256_storeu_si256(d as *mut __m256i, _mm256_permute2x128_si256(hi, lo, 0x31));
+                        _mm256_storeu_si256(d.add(16) as *mut __m256i, _mm256_permute2x128_si256(hi, lo, 0x20));
+                    } else {
+                        let d = dst.add(xs);
+                        _mm256_storeu_si256(d as *mut __m256i, _mm256_permute2x128_si256(lo, hi, 0x20));
+                        _mm256_storeu_si256(d.add(16) as *mut __m256i, _mm256_permute2x128_si256(lo, hi, 0x31));
+                    }
+                }
+                x = xs + 32;
                 if x >= len {
                     break;
                 }
@@ -1372,6 +1469,39 @@ mod tests {
             assert!(levels.contains(&CpuLevel::Avx2));
         }
         levels
+    }
+
+    #[test]
+    fn sum_row_blocks_simd_equals_scalar() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let (width, height, stride) = (300, 40, 307);
+        // Random pixels, and all 255 for the largest sums (16 rows: 4080).
+        for saturated in [false, true] {
+            let data: Vec<u8> = (0..stride * height)
+                .map(|_| if saturated { 255 } else { rng.r#gen() })
+                .collect();
+            let view = LumaView::with_stride(&data, width, height, stride).unwrap();
+            for len in [16, 17, 31, 32, 33, 47, 63, 64, 65, 201, 264, 300] {
+                for x0 in [0, 3, width - len].into_iter().filter(|x0| x0 + len <= width) {
+                    for rb in [1, 2, 3, 4, 5, 7, 16] {
+                        let n_blocks = height / rb;
+                        for reversed in [false, true] {
+                            let run = |cpu| {
+                                // A sentinel past the blocks catches stores out of place.
+                                let mut out = vec![0xABCDu16; n_blocks * len + 40];
+                                sum_row_blocks(cpu, &view, rb, n_blocks, x0, x0 + len, reversed, &mut out);
+                                out
+                            };
+                            let spec = run(CpuLevel::Scalar);
+                            assert!(spec[n_blocks * len..].iter().all(|&v| v == 0xABCD));
+                            for cpu in simd_levels() {
+                                assert_eq!(run(cpu), spec, "{cpu:?} len {len} x0 {x0} rb {rb} reversed {reversed}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// The paper's profile: cells straight from the kernel's argmins, against `Selector::finish`.
