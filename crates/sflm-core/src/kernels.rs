@@ -1,7 +1,9 @@
 //! The cost kernels: scalar specification and SIMD versions chosen at run time.
 //!
 //! Every SIMD function here has a scalar twin that defines its result; the equivalence tests in
-//! `tests/simd_equivalence.rs` compare whole shift maps from both, bit for bit.
+//! `tests/matchers.rs` (`simd_equivalence`) compare whole shift maps from both, bit for bit.
+//! The AVX-512 level runs these AVX2 kernels, except the projection matcher's argmin-only
+//! profiles, which have their own path in `strips.rs`.
 
 use crate::image::LumaView;
 use crate::select::Selector;
