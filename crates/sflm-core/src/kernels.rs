@@ -1003,15 +1003,17 @@ mod avx2 {
             }
             let m = _mm256_min_epu16(_mm256_min_epu16(s0, s1), _mm256_min_epu16(s2, s3));
             let m128 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
-            let v = _mm_extract_epi16(_mm_minpos_epu16(m128), 0) as u32;
-            let vb = _mm256_set1_epi16(v as i16);
-            // First lane equal to the minimum: compare masks packed to bytes, the permute
-            // undoing packs' interleaving of 128-bit halves, then one bit scan.
-            let e01 = _mm256_packs_epi16(_mm256_cmpeq_epi16(s0, vb), _mm256_cmpeq_epi16(s1, vb));
-            let e23 = _mm256_packs_epi16(_mm256_cmpeq_epi16(s2, vb), _mm256_cmpeq_epi16(s3, vb));
-            let m01 = _mm256_movemask_epi8(_mm256_permute4x64_epi64(e01, 0b11_01_10_00)) as u32 as u64;
-            let m23 = _mm256_movemask_epi8(_mm256_permute4x64_epi64(e23, 0b11_01_10_00)) as u32 as u64;
-            let idx = (m01 | (m23 << 32)).trailing_zeros();
+            let pos = _mm_minpos_epu16(m128);
+            let v = _mm_cvtsi128_si32(pos) as u32 & 0xFFFF;
+            // The minimum in every lane, broadcast from the vector (no trip through a register).
+            let vb = _mm256_broadcastw_epi16(pos);
+            // First lane equal to the minimum: the byte masks of the four compares (two bits per
+            // lane), as two 64-bit words, then one bit scan. Port 0 only, where packing the
+            // compares first took four shuffles on port 5, the window loop's bottleneck.
+            let mask = |s: __m256i| _mm256_movemask_epi8(_mm256_cmpeq_epi16(s, vb)) as u32 as u64;
+            let lo = mask(s0) | mask(s1) << 32;
+            let hi = mask(s2) | mask(s3) << 32;
+            let idx = if lo != 0 { lo.trailing_zeros() / 2 } else { 32 + hi.trailing_zeros() / 2 };
             let second = if want_second {
                 // Mask the best candidate and its neighbours (|k − idx| < 2) and take the minimum
                 // again: the best non-adjacent cost (u16::MAX when every candidate is masked).
