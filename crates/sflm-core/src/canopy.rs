@@ -374,17 +374,6 @@ mod tests {
             .collect()
     }
 
-    /// A xorshift generator (reproducible tests).
-    fn rng(seed: u64) -> impl FnMut() -> u64 {
-        let mut state = seed;
-        move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        }
-    }
-
     /// Bounds on both sides of every kind of boundary: f32 values, halfway points between two
     /// f32 (where `as f32` rounds to even) and one f64 step either side, the ends of the f32
     /// range and beyond, subnormals, zeros, infinities and NaN.
@@ -442,7 +431,7 @@ mod tests {
 
     #[test]
     fn f32_bounds_give_the_f64_comparisons() {
-        let xs = bounds(&mut rng(0x9E37_79B9_7F4A_7C15));
+        let xs = bounds(&mut crate::test_rng(0x9E37_79B9_7F4A_7C15));
         let ss = shifts_near(&xs);
         for &x in &xs {
             let (at_least, at_most) = (f32_at_least(x), f32_at_most(x));
@@ -455,7 +444,7 @@ mod tests {
 
     #[test]
     fn states_and_count_equal_the_f64_classification() {
-        let mut next = rng(0x2545_F491_4F6C_DD1D);
+        let mut next = crate::test_rng(0x2545_F491_4F6C_DD1D);
         let xs = bounds(&mut next);
         let ss = shifts_near(&xs);
         let statuses = [
@@ -508,7 +497,7 @@ mod tests {
 
     #[test]
     fn update_equals_the_f64_classification_on_shifts_at_the_band_ends() {
-        let mut next = rng(0xD1B5_4A32_D192_ED03);
+        let mut next = crate::test_rng(0xD1B5_4A32_D192_ED03);
         let mut c = CanopyMap::new();
         for _ in 0..200 {
             let focal_px = 100.0 + (next() % 1000) as f64 * 0.37;

@@ -1013,7 +1013,11 @@ mod avx2 {
             let mask = |s: __m256i| _mm256_movemask_epi8(_mm256_cmpeq_epi16(s, vb)) as u32 as u64;
             let lo = mask(s0) | mask(s1) << 32;
             let hi = mask(s2) | mask(s3) << 32;
-            let idx = if lo != 0 { lo.trailing_zeros() / 2 } else { 32 + hi.trailing_zeros() / 2 };
+            let idx = if lo != 0 {
+                lo.trailing_zeros() / 2
+            } else {
+                32 + hi.trailing_zeros() / 2
+            };
             let second = if want_second {
                 // Mask the best candidate and its neighbours (|k − idx| < 2) and take the minimum
                 // again: the best non-adjacent cost (u16::MAX when every candidate is masked).

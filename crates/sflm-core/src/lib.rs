@@ -81,6 +81,14 @@ pub use projection::{ProjectionLayout, ProjectionMatcher};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};
 pub use simd::CpuLevel;
 
+/// A seeded generator of `u64`s, for reproducible unit tests.
+#[cfg(test)]
+pub(crate) fn test_rng(seed: u64) -> impl FnMut() -> u64 {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    move || rng.r#gen()
+}
+
 /// A matcher: two frames in, a [`ShiftMap`] out, buffers reused from call to call.
 pub trait Matcher {
     /// The grid this matcher produces on `width × height` frames, or why it cannot.

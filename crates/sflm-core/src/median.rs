@@ -499,20 +499,9 @@ mod tests {
         }
     }
 
-    /// A xorshift generator (reproducible test grids).
-    fn rng(seed: u64) -> impl FnMut() -> u64 {
-        let mut state = seed;
-        move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        }
-    }
-
     #[test]
     fn simd_equals_scalar_on_random_grids() {
-        let mut next = rng(0x9E37_79B9_7F4A_7C15);
+        let mut next = crate::test_rng(0x9E37_79B9_7F4A_7C15);
         for (cols, rows) in [(8, 1), (9, 3), (10, 3), (17, 5), (47, 157), (3, 40), (16, 16), (11, 2)] {
             let values: Vec<(f32, bool)> = (0..cols * rows)
                 .map(|_| {
@@ -647,7 +636,7 @@ mod tests {
     #[test]
     fn all_valid_grids_equal_the_scalar_median() {
         // The all-valid path (8 columns and 2 rows or more), and the grids too small for it.
-        let mut next = rng(0x2545_F491_4F6C_DD1D);
+        let mut next = crate::test_rng(0x2545_F491_4F6C_DD1D);
         let sizes = [
             (8, 2),
             (9, 2),
@@ -679,7 +668,7 @@ mod tests {
         if !CpuLevel::Avx2.is_supported() {
             return;
         }
-        let mut next = rng(0xD1B5_4A32_D192_ED03);
+        let mut next = crate::test_rng(0xD1B5_4A32_D192_ED03);
         let mut scratch = MedianScratch::default();
         for (cols, rows) in [(8, 2), (9, 2), (8, 3), (11, 6), (16, 4), (31, 3), (47, 157)] {
             for _ in 0..4 {
