@@ -11,9 +11,10 @@
 //!
 //! The strips of a batch are summed in rows from the frame's row blocks, as in the AVX2 path
 //! (each from the one before: the blocks that enter added, those that leave subtracted), then
-//! transposed 32 × 32 at a time. The costs are the same integer sums as the scalar specification, and a strictly
-//! smaller cost is needed to replace the best, so the first minimum wins ties. The shift maps
-//! are bit-identical (`tests/matchers.rs`).
+//! transposed 32 × 32 at a time; each window's best cost and index are transposed back the
+//! same way and written to the cells strip by strip. The costs are the same integer sums as
+//! the scalar specification, and a strictly smaller cost is needed to replace the best, so the
+//! first minimum wins ties. The shift maps are bit-identical (`tests/matchers.rs`).
 //!
 //! Only the profiles that keep nothing but the argmin (no sub-pixel parabola, no confidence
 //! test) run here; they are the paper's. The others need every cost of a cell and stay on
