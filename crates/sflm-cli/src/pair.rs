@@ -3,7 +3,7 @@
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
@@ -179,7 +179,9 @@ pub struct PairArgs {
     /// Also write a picture of the shift map over frame A.
     #[arg(long, value_name = "FILE")]
     pub png: Option<PathBuf>,
-    /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error.
+    /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error
+    /// (with N > 1, after matching it untimed for a quarter of a second, so the processor has
+    /// clocked up and the caches are warm).
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = positive)]
     pub repeat: usize,
 }
@@ -277,6 +279,9 @@ impl PairArgs {
     }
 }
 
+/// How long `--repeat` matches untimed before it times.
+const WARM_UP: Duration = Duration::from_millis(250);
+
 /// Runs `sflm pair`.
 pub fn run(args: &PairArgs) -> Result<()> {
     let (a, b) = load_pair(&args.a, &args.b)?;
@@ -289,6 +294,15 @@ pub fn run(args: &PairArgs) -> Result<()> {
     let (view_a, view_b) = (a.view()?, b.view()?);
 
     let mut map = ShiftMap::new();
+    if args.repeat > 1 {
+        // Warm-up: a processor that was idle takes tens of milliseconds to reach its clock.
+        let start = Instant::now();
+        while start.elapsed() < WARM_UP {
+            matcher
+                .match_pair(&view_a, &view_b, &mut map)
+                .context("matching failed")?;
+        }
+    }
     let mut times_us = Vec::with_capacity(args.repeat);
     for _ in 0..args.repeat {
         let start = Instant::now();
