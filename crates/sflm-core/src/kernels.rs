@@ -2,8 +2,8 @@
 //!
 //! Every SIMD function here has a scalar twin that defines its result; the equivalence tests in
 //! `tests/matchers.rs` (`simd_equivalence`) compare whole shift maps from both, bit for bit.
-//! The AVX-512 level runs these AVX2 kernels, except the projection matcher's argmin-only
-//! profiles, which have their own path in `strips.rs`.
+//! The AVX-512 level runs these AVX2 kernels, except the projection matcher's cost kernel,
+//! which has its own path in `strips.rs` whenever the costs fit 16 bits.
 
 use crate::image::LumaView;
 use crate::select::Selector;

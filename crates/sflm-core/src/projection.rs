@@ -207,8 +207,8 @@ impl Matcher for ProjectionMatcher {
 
         let windows = layout.windows;
         #[cfg(target_arch = "x86_64")]
-        if cpu == crate::CpuLevel::Avx512 && simd && !selector.subpixel && selector.confidence.is_none() {
-            // Argmin-only profiles on AVX-512: 32 strips at a time, transposed (see `strips.rs`).
+        if cpu == crate::CpuLevel::Avx512 && simd {
+            // AVX-512: 32 strips at a time, transposed (see `strips.rs`).
             use crate::strips::{LANES, Output, StripGeometry};
             let g = StripGeometry {
                 band,
@@ -223,7 +223,14 @@ impl Matcher for ProjectionMatcher {
             };
             let o = Output {
                 min_px: selector.min_px as u32,
+                n,
                 pixels: selector.pixels,
+                subpixel: selector.subpixel,
+                min_texture_sum: selector.confidence.map(|c| c.min_texture * selector.pixels),
+                uniqueness: selector
+                    .needs_second()
+                    .then(|| selector.confidence.map(|c| c.max_uniqueness_ratio))
+                    .flatten(),
             };
             s.strips.prepare(&g, a_len);
             for s0 in (0..layout.strips).step_by(LANES) {

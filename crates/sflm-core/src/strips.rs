@@ -1,4 +1,4 @@
-//! The projection matcher's argmin-only profiles on AVX-512: 32 strips per vector.
+//! The projection matcher on AVX-512: 32 strips per vector.
 //!
 //! The AVX2 kernel (`kernels.rs`) puts 16 candidate shifts of one strip in a vector: each
 //! sample of frame A is broadcast, the loads of frame B start at every 2-byte offset (half of
@@ -7,7 +7,10 @@
 //!
 //! - a sample of A is one aligned load, and so is each row of frame B's strip;
 //! - each window's argmin is kept lane by lane as the candidates go by, with a compare into a
-//!   mask register and a masked move. There is no horizontal step at all.
+//!   mask register and a masked move. There is no horizontal step at all. When the cells need
+//!   more (the sub-pixel parabola, the uniqueness test), the same pass keeps the costs on
+//!   either side of the best and the least cost two or more candidates away from it (see
+//!   [`track`]), and the texture of A's strips is summed per window.
 //!
 //! The strips of a batch are summed in rows from the frame's row blocks, as in the AVX2 path
 //! (each from the one before: the blocks that enter added, those that leave subtracted), then
@@ -16,11 +19,14 @@
 //! the scalar specification, and a strictly smaller cost is needed to replace the best, so the
 //! first minimum wins ties. The shift maps are bit-identical (`tests/matchers.rs`).
 //!
-//! Only the profiles that keep nothing but the argmin (no sub-pixel parabola, no confidence
-//! test) run here; they are the paper's. The others need every cost of a cell and stay on
-//! the AVX2 kernel.
+//! The cells are finished as `Selector::finish` does, lane by lane with the same float
+//! operations in the same order. Every profile runs here when the costs fit 16 bits (the
+//! paper's sizes do); larger strips and windows stay on the 32-bit kernels.
 
 use crate::shiftmap::{CellStatus, CellsMut};
+
+const _: () =
+    assert!(CellStatus::Valid as u8 == 0 && CellStatus::LowTexture as u8 == 1 && CellStatus::Ambiguous as u8 == 2);
 
 /// Strips per batch: the lanes of a 512-bit vector of `u16`.
 pub(crate) const LANES: usize = 32;
@@ -46,13 +52,43 @@ pub(crate) struct StripScratch {
     bt: Vec<Lanes>,
     /// Prefix sums of the last `per_window + 1` blocks, one vector per candidate of a chunk.
     ring: Vec<Lanes>,
-    /// Each window's best cost and its candidate index so far.
-    best_cost: Vec<Lanes>,
-    best_index: Vec<Lanes>,
-    /// The same, transposed to strip-major order: for tile `q` of 32 windows, vector
-    /// `q·32 + t` holds strip `t`'s windows `q·32 .. q·32 + 32`.
-    cost_by_strip: Vec<Lanes>,
-    index_by_strip: Vec<Lanes>,
+    /// Each window's running argmin, `fields` vectors per window (see [`track`]); the windows
+    /// are rounded up to whole tiles of 32 for the transposition.
+    track: Vec<Lanes>,
+    /// Per window, the lanes whose best was set by the last candidate seen.
+    just_set: Vec<u32>,
+    /// Prefix sums of the texture of A's strips, one vector per sample, and each window's sum.
+    texture_prefix: Vec<Lanes>,
+    texture: Vec<Lanes>,
+    /// The fields the cells need, transposed to strip-major order: field `f`, tile `q` of 32
+    /// windows, strip `t` at vector `(f·tiles + q)·32 + t` holds windows `q·32 .. q·32 + 32`.
+    by_strip: Vec<Lanes>,
+}
+
+/// The fields of a window's running argmin in `StripScratch::track`: the first two for the
+/// argmin alone, all of them when the sub-pixel parabola or the uniqueness test needs more.
+pub(crate) mod track {
+    /// Best cost so far.
+    pub const BEST: usize = 0;
+    /// Its candidate index.
+    pub const INDEX: usize = 1;
+    /// The cost of the candidate before the best (the parabola's left point).
+    pub const BEFORE: usize = 2;
+    /// The cost of the candidate after the best (its right point).
+    pub const AFTER: usize = 3;
+    /// The least cost at least two candidates below the best; after the last candidate, the
+    /// best non-adjacent cost (this and `ABOVE` merged).
+    pub const BELOW: usize = 4;
+    /// The least cost at least two candidates above the best.
+    pub const ABOVE: usize = 5;
+    /// The least cost of all candidates up to the last one seen, and up to the one before it.
+    pub const PREFIX1: usize = 6;
+    pub const PREFIX2: usize = 7;
+    /// The cost of the last candidate seen.
+    pub const PREV: usize = 8;
+    /// Fields of the argmin alone, and of the full state.
+    pub const ARGMIN: usize = 2;
+    pub const ALL: usize = 9;
 }
 
 /// Sizes of one strip's matching (see `kernels::Geometry`, of which this is the subset used).
@@ -74,13 +110,34 @@ pub(crate) struct StripGeometry {
     pub row_block_step: usize,
 }
 
-/// Where a batch's results go.
+impl StripGeometry {
+    fn tiles(&self) -> usize {
+        self.windows.div_ceil(LANES)
+    }
+}
+
+/// How a window's argmin becomes a cell: `Selector::finish`, lane by lane.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Output {
     /// Shift of candidate 0.
     pub min_px: u32,
+    /// Number of candidates.
+    pub n: usize,
     /// Pixels per cell, turning cost sums into means.
     pub pixels: f32,
+    /// The parabola through the best cost and its two neighbours.
+    pub subpixel: bool,
+    /// The texture test's least texture sum (`min_texture · pixels`), when the test is on.
+    pub min_texture_sum: Option<f32>,
+    /// The uniqueness test's ratio, when below 1 (else the test is off).
+    pub uniqueness: Option<f32>,
+}
+
+impl Output {
+    /// Whether the cells need more than the argmin.
+    fn full(&self) -> bool {
+        self.subpixel || self.uniqueness.is_some()
+    }
 }
 
 fn gcd(a: usize, b: usize) -> usize {
@@ -94,21 +151,18 @@ impl StripScratch {
         self.stage_len = a_len.max(g.b_len).div_ceil(LANES);
         self.stage_a.resize(LANES * self.stage_len, Lanes::default());
         self.stage_b.resize(LANES * self.stage_len, Lanes::default());
-        self.at.resize(g.band.div_ceil(LANES) * LANES, Lanes::default());
+        self.at.resize(a_len.div_ceil(LANES) * LANES, Lanes::default());
         self.bt.resize(g.b_len.div_ceil(LANES) * LANES, Lanes::default());
         let bw = gcd(g.window, g.window_stride);
         self.ring.resize((g.window / bw + 1) * 16, Lanes::default());
         // Whole tiles of 32 windows, for the transposition (rows past the last window are never
         // read back).
-        let tiled = g.windows.div_ceil(LANES) * LANES;
-        for v in [
-            &mut self.best_cost,
-            &mut self.best_index,
-            &mut self.cost_by_strip,
-            &mut self.index_by_strip,
-        ] {
-            v.resize(tiled, Lanes::default());
-        }
+        let tiled = g.tiles() * LANES;
+        self.track.resize(tiled * track::ALL, Lanes::default());
+        self.just_set.resize(tiled, 0);
+        self.texture.resize(tiled, Lanes::default());
+        self.texture_prefix.resize(a_len + 1, Lanes::default());
+        self.by_strip.resize(6 * tiled, Lanes::default());
     }
 
     /// Sums strips `s0 .. s0 + strips` of one frame from its row blocks (`len` values each)
@@ -175,11 +229,14 @@ impl StripScratch {
         out: &mut CellsMut<'_>,
     ) {
         let sl = self.stage_len;
+        // A's strips with the column past the band, when the frame has it: the texture of the
+        // last window reads it.
+        let a_used = if o.min_texture_sum.is_some() { a_len } else { g.band };
         Self::stage_strips(
             g,
             blocks_a,
             a_len,
-            g.band,
+            a_used,
             s0,
             strips,
             &mut self.stage_a,
@@ -201,12 +258,16 @@ impl StripScratch {
         let per_window = g.window / bw;
         let block_step = g.window_stride / bw;
         let n_blocks = ((g.windows - 1) * g.window_stride + g.window) / bw;
+        let tiles = g.tiles();
+        let full = o.full();
+        let fields = if full { track::ALL } else { track::ARGMIN };
         assert!(strips <= LANES && out.len() == strips * g.windows);
         assert!(n_blocks * bw <= g.band && g.band <= self.at.len());
         // The farthest column read is (band − 1) + (n − 1) (sample band − 1 forward, sample 0
         // reversed): B's strip must hold it.
         assert!(g.b_len + 1 >= g.band + g.n && g.b_len <= self.bt.len());
-        assert!(self.ring.len() >= (per_window + 1) * 16 && self.best_cost.len() >= g.windows);
+        assert!(self.ring.len() >= (per_window + 1) * 16 && self.track.len() >= tiles * LANES * fields);
+        assert!(self.just_set.len() >= g.windows && self.by_strip.len() >= 6 * tiles * LANES);
         let geo = avx512::Geo {
             bw,
             n_blocks,
@@ -217,63 +278,112 @@ impl StripScratch {
         };
         let mut k0 = 0;
         while k0 < g.n {
-            let chunk = [16, 8, 4, 2, 1].into_iter().find(|&c| c <= g.n - k0).unwrap_or(1);
+            // The full state takes eleven registers: half the candidates per pass, so the
+            // accumulators and the state fit in the 32.
+            let widest = if full { 8 } else { 16 };
+            let chunk = [16, 8, 4, 2, 1]
+                .into_iter()
+                .find(|&c| c <= widest && c <= g.n - k0)
+                .unwrap_or(1);
             // SAFETY: AVX-512 is present; the asserts above bound every read of `at` (samples <
             // n_blocks·bw <= band), `bt` (columns <= band + n − 2 < b_len) and `ring`
             // ((per_window + 1) slots of up to 16 vectors), and the window loop stays below
-            // `windows`.
+            // `windows` (`fields` vectors each in `track`).
             unsafe {
-                let (at, bt, ring, cost, index) = (
-                    &self.at,
-                    &self.bt,
-                    &mut self.ring,
-                    &mut self.best_cost,
-                    &mut self.best_index,
-                );
-                match chunk {
-                    16 => avx512::chunk::<16>(at, bt, &geo, k0, ring, cost, index),
-                    8 => avx512::chunk::<8>(at, bt, &geo, k0, ring, cost, index),
-                    4 => avx512::chunk::<4>(at, bt, &geo, k0, ring, cost, index),
-                    2 => avx512::chunk::<2>(at, bt, &geo, k0, ring, cost, index),
-                    _ => avx512::chunk::<1>(at, bt, &geo, k0, ring, cost, index),
+                let (at, bt, ring, tr, js) = (&self.at, &self.bt, &mut self.ring, &mut self.track, &mut self.just_set);
+                match (chunk, full) {
+                    (16, _) => avx512::chunk::<16, false>(at, bt, &geo, k0, ring, tr, js),
+                    (8, false) => avx512::chunk::<8, false>(at, bt, &geo, k0, ring, tr, js),
+                    (4, false) => avx512::chunk::<4, false>(at, bt, &geo, k0, ring, tr, js),
+                    (2, false) => avx512::chunk::<2, false>(at, bt, &geo, k0, ring, tr, js),
+                    (_, false) => avx512::chunk::<1, false>(at, bt, &geo, k0, ring, tr, js),
+                    (8, true) => avx512::chunk::<8, true>(at, bt, &geo, k0, ring, tr, js),
+                    (4, true) => avx512::chunk::<4, true>(at, bt, &geo, k0, ring, tr, js),
+                    (2, true) => avx512::chunk::<2, true>(at, bt, &geo, k0, ring, tr, js),
+                    (_, true) => avx512::chunk::<1, true>(at, bt, &geo, k0, ring, tr, js),
                 }
             }
             k0 += chunk;
         }
-        for (src, dst) in [
-            (&self.best_cost, &mut self.cost_by_strip),
-            (&self.best_index, &mut self.index_by_strip),
-        ] {
-            for tile in 0..g.windows.div_ceil(LANES) {
-                // SAFETY: AVX-512 is present; tile q's 32 rows (windows) of 32 values and its 32
-                // output vectors lie inside the tiled buffers (prepare).
+        if full {
+            for w in 0..g.windows {
+                let f = &mut self.track[w * fields..(w + 1) * fields];
+                // SAFETY: AVX-512 is present; two vectors of the window's state.
+                unsafe { avx512::min_into(f, track::BELOW, track::ABOVE) };
+            }
+        }
+        if o.min_texture_sum.is_some() {
+            // SAFETY: AVX-512 is present; `at` holds a_used samples, the prefix a_len + 1
+            // vectors and the windows (q + window <= band) their texture (prepare).
+            unsafe {
+                avx512::textures(
+                    &self.at[..a_used],
+                    g.band,
+                    g.window,
+                    g.window_stride,
+                    &mut self.texture_prefix,
+                    &mut self.texture[..g.windows],
+                )
+            }
+        }
+        // The fields the cells need, transposed back to strips: best, index, and with the full
+        // state before, after and the second cost; the texture.
+        let wanted: &[(usize, usize)] = if full {
+            &[
+                (0, track::BEST),
+                (1, track::INDEX),
+                (2, track::BEFORE),
+                (3, track::AFTER),
+                (4, track::BELOW),
+            ]
+        } else {
+            &[(0, track::BEST), (1, track::INDEX)]
+        };
+        let texture = o.min_texture_sum.is_some().then_some((5, usize::MAX));
+        for &(slot, field) in wanted.iter().chain(texture.iter()) {
+            for tile in 0..tiles {
+                let (src, stride) = if field == usize::MAX {
+                    (self.texture[tile * LANES..].as_ptr() as *const u16, LANES)
+                } else {
+                    (
+                        self.track[tile * LANES * fields + field..].as_ptr() as *const u16,
+                        fields * LANES,
+                    )
+                };
+                // SAFETY: AVX-512 is present; tile q's 32 rows (windows, `stride` values apart)
+                // lie inside the tiled buffers, and its 32 output vectors inside `by_strip`.
                 unsafe {
                     avx512::transpose_tile(
-                        src[tile * LANES..].as_ptr() as *const u16,
+                        src,
+                        stride,
                         LANES,
-                        LANES,
-                        dst[tile * LANES..].as_mut_ptr(),
+                        self.by_strip[(slot * tiles + tile) * LANES..].as_mut_ptr(),
                     )
                 }
             }
         }
-        assert!(out.shifts.len() == strips * g.windows && out.costs.len() == strips * g.windows);
+        assert!(
+            out.shifts.len() == strips * g.windows
+                && out.costs.len() == strips * g.windows
+                && out.statuses.len() == strips * g.windows
+        );
         for t in 0..strips {
-            // SAFETY: AVX-512 is present; strip t's vectors are in the tiled buffers and its
-            // `windows` cells in `out` (asserted).
+            // SAFETY: AVX-512 is present; strip t's vectors are in `by_strip` and its `windows`
+            // cells in `out` (asserted); `CellStatus` is a `u8` (0 valid, 1 low texture, 2
+            // ambiguous).
             unsafe {
                 avx512::to_cells(
-                    &self.cost_by_strip,
-                    &self.index_by_strip,
+                    &self.by_strip,
+                    tiles,
                     t,
                     g.windows,
                     o,
                     out.shifts[t * g.windows..].as_mut_ptr(),
                     out.costs[t * g.windows..].as_mut_ptr(),
+                    out.statuses[t * g.windows..].as_mut_ptr() as *mut u8,
                 )
             }
         }
-        out.statuses.fill(CellStatus::Valid);
     }
 }
 
@@ -432,23 +542,27 @@ mod avx512 {
 
     /// Candidates `k0 .. k0 + C` of every window of the batch: the sums of absolute
     /// differences per block of `bw` samples, kept as running (wrapping) prefix sums in `ring`,
-    /// each window the difference of two, folded into each window's best cost and index.
+    /// each window the difference of two, folded into each window's running argmin in `track`
+    /// (see [`super::track`]; all its fields when `FULL`, else best and index).
     ///
     /// # Safety
     /// AVX-512F/BW present; `at` holds `n_blocks·bw` samples, `bt` every column
-    /// `base + step·i + k0 + c` read, `ring` `(per_window + 1)·16` vectors and `best_cost` /
-    /// `best_index` every window.
+    /// `base + step·i + k0 + c` read, `ring` `(per_window + 1)·16` vectors, `track` the fields
+    /// of every window and `just_set` every window.
     #[target_feature(enable = "avx512f,avx512bw")]
-    pub(super) unsafe fn chunk<const C: usize>(
+    pub(super) unsafe fn chunk<const C: usize, const FULL: bool>(
         at: &[Lanes],
         bt: &[Lanes],
         g: &Geo,
         k0: usize,
         ring: &mut [Lanes],
-        best_cost: &mut [Lanes],
-        best_index: &mut [Lanes],
+        track: &mut [Lanes],
+        just_set: &mut [u32],
     ) {
+        use super::track::*;
+        let fields = if FULL { ALL } else { ARGMIN };
         let zero = _mm512_setzero_si512();
+        let none = _mm512_set1_epi16(-1);
         let one = _mm512_set1_epi16(1);
         let slots = g.per_window + 1;
         let pa = at.as_ptr() as *const __m512i;
@@ -484,16 +598,24 @@ mod avx512 {
             }
             let w = (end - g.per_window) / g.block_step;
             let lo = (end - g.per_window) % slots;
-            let (pc, pi) = (
-                best_cost[w].0.as_mut_ptr() as *mut __m512i,
-                best_index[w].0.as_mut_ptr() as *mut __m512i,
-            );
-            let (mut best, mut index) = if k0 == 0 {
-                (_mm512_set1_epi16(-1), zero)
-            } else {
-                // SAFETY: window w exists (the caller's contract); `Lanes` are aligned.
-                unsafe { (_mm512_load_si512(pc), _mm512_load_si512(pi)) }
+            let pt = track[w * fields..].as_mut_ptr() as *mut __m512i;
+            let field = |f: usize| {
+                if k0 == 0 {
+                    none
+                } else {
+                    // SAFETY: f < fields: one of the window's aligned vectors.
+                    unsafe { _mm512_load_si512(pt.add(f)) }
+                }
             };
+            let (mut best, mut index) = (field(BEST), if k0 == 0 { zero } else { field(INDEX) });
+            let (mut before, mut after, mut below, mut above) = (none, none, none, none);
+            let (mut prefix1, mut prefix2, mut prev) = (none, none, none);
+            let mut just: __mmask32 = 0;
+            if FULL && k0 > 0 {
+                (before, after, below, above) = (field(BEFORE), field(AFTER), field(BELOW), field(ABOVE));
+                (prefix1, prefix2, prev) = (field(PREFIX1), field(PREFIX2), field(PREV));
+                just = just_set[w];
+            }
             let mut k = _mm512_set1_epi16(k0 as i16);
             for (c, acc) in acc.iter().enumerate() {
                 // SAFETY: slot lo of the ring, written per_window blocks ago.
@@ -502,46 +624,167 @@ mod avx512 {
                 let better = _mm512_cmplt_epu16_mask(cost, best);
                 best = _mm512_min_epu16(best, cost);
                 index = _mm512_mask_mov_epi16(index, better, k);
+                if FULL {
+                    // A new best: its left neighbour is the cost seen last, the least cost two
+                    // or more below it is the prefix minimum before that, and nothing above it
+                    // is known yet. Its right neighbour is the next cost.
+                    before = _mm512_mask_mov_epi16(before, better, prev);
+                    after = _mm512_mask_mov_epi16(after, just, cost);
+                    below = _mm512_mask_mov_epi16(below, better, prefix2);
+                    // Two or more above the best: neither the best itself nor the one after it.
+                    let far = !(better | just);
+                    above = _mm512_mask_min_epu16(_mm512_mask_mov_epi16(above, better, none), far, above, cost);
+                    prefix2 = prefix1;
+                    prefix1 = _mm512_min_epu16(prefix1, cost);
+                    prev = cost;
+                    just = better;
+                }
                 k = _mm512_add_epi16(k, one);
             }
-            // SAFETY: as above.
+            // SAFETY: the window's `fields` aligned vectors.
             unsafe {
-                _mm512_store_si512(pc, best);
-                _mm512_store_si512(pi, index);
+                _mm512_store_si512(pt.add(BEST), best);
+                _mm512_store_si512(pt.add(INDEX), index);
+                if FULL {
+                    for (f, v) in [
+                        (BEFORE, before),
+                        (AFTER, after),
+                        (BELOW, below),
+                        (ABOVE, above),
+                        (PREFIX1, prefix1),
+                        (PREFIX2, prefix2),
+                        (PREV, prev),
+                    ] {
+                        _mm512_store_si512(pt.add(f), v);
+                    }
+                    just_set[w] = just;
+                }
             }
         }
     }
 
-    /// Strip `t`'s cells from its transposed best costs and indices: `min_px + index` and
-    /// `cost / pixels`, the same conversions as the scalar selection.
+    /// `f[into] = min(f[into], f[other])`.
     ///
     /// # Safety
-    /// AVX-512F/BW present; the tiled buffers hold vector `q·32 + t` of every tile `q` of the
-    /// `windows`, and `shifts`, `costs` `windows` floats.
+    /// AVX-512F/BW present.
     #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn min_into(f: &mut [Lanes], into: usize, other: usize) {
+        let p = f.as_mut_ptr() as *mut __m512i;
+        assert!(into < f.len() && other < f.len());
+        // SAFETY: both indices are inside `f` (asserted); `Lanes` are aligned.
+        unsafe {
+            _mm512_store_si512(
+                p.add(into),
+                _mm512_min_epu16(_mm512_load_si512(p.add(into)), _mm512_load_si512(p.add(other))),
+            )
+        };
+    }
+
+    /// Each window's texture: the sum over its samples `i` of `|A[i + 1] − A[i]|`, zero for the
+    /// last sample of the band when `at` has no column past it (the frame's edge), as in the
+    /// AVX2 path.
+    ///
+    /// # Safety
+    /// AVX-512F/BW present; `prefix` holds `band + 1` vectors, every window ends in the band.
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn textures(
+        at: &[Lanes],
+        band: usize,
+        window: usize,
+        window_stride: usize,
+        prefix: &mut [Lanes],
+        texture: &mut [Lanes],
+    ) {
+        assert!(prefix.len() > band && at.len() >= band && (texture.len().max(1) - 1) * window_stride + window <= band);
+        let (pa, pp) = (at.as_ptr() as *const __m512i, prefix.as_mut_ptr() as *mut __m512i);
+        let mut acc = _mm512_setzero_si512();
+        // SAFETY: samples i + 1 < at.len() and prefix entries <= band (asserted).
+        unsafe {
+            _mm512_store_si512(pp, acc);
+            for i in 0..band {
+                if i + 1 < at.len() {
+                    let d = _mm512_sub_epi16(_mm512_load_si512(pa.add(i + 1)), _mm512_load_si512(pa.add(i)));
+                    acc = _mm512_add_epi16(acc, _mm512_abs_epi16(d));
+                }
+                _mm512_store_si512(pp.add(i + 1), acc);
+            }
+            for (w, t) in texture.iter_mut().enumerate() {
+                let q = w * window_stride;
+                let sum = _mm512_sub_epi16(_mm512_load_si512(pp.add(q + window)), _mm512_load_si512(pp.add(q)));
+                _mm512_store_si512(t as *mut Lanes as *mut __m512i, sum);
+            }
+        }
+    }
+
+    /// Strip `t`'s cells from its transposed fields (see `match_batch`): `Selector::finish`
+    /// lane by lane, with the same float operations in the same order, so the same bits.
+    ///
+    /// # Safety
+    /// AVX-512F/BW present; `by_strip` holds the fields `o` needs for every tile of the
+    /// `windows`, and `shifts`, `costs`, `statuses` `windows` values each.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn to_cells(
-        cost: &[Lanes],
-        index: &[Lanes],
+        by_strip: &[Lanes],
+        tiles: usize,
         t: usize,
         windows: usize,
         o: Output,
         shifts: *mut f32,
         costs: *mut f32,
+        statuses: *mut u8,
     ) {
         let min = _mm512_set1_epi32(o.min_px as i32);
         let pixels = _mm512_set1_ps(o.pixels);
+        let zero = _mm512_setzero_si512();
         for w0 in (0..windows).step_by(16) {
-            let v = (w0 / LANES) * LANES + t;
-            let half = w0 % LANES;
+            let (tile, half) = (w0 / LANES, w0 % LANES);
             let left = windows - w0;
             let mask = if left >= 16 { 0xFFFF } else { (1u16 << left) - 1 };
-            // SAFETY: the caller's contract; 16 values of a 32-value vector; masked stores of
-            // the windows left.
+            // Field `f` of this strip's windows w0 .. w0 + 16, widened to 32 bits.
+            let field = |f: usize| {
+                let v = &by_strip[(f * tiles + tile) * LANES + t];
+                // SAFETY: 16 values of a 32-value vector.
+                _mm512_cvtepu16_epi32(unsafe { _mm256_loadu_si256(v.0.as_ptr().add(half) as *const _) })
+            };
+            let (c0, best) = (field(0), field(1));
+            let c0f = _mm512_cvtepi32_ps(c0);
+            let mut shift = _mm512_cvtepi32_ps(_mm512_add_epi32(best, min));
+            if o.subpixel {
+                // Inside the range: best > 0 and best + 1 < n.
+                let inside = _mm512_cmpgt_epi32_mask(best, zero)
+                    & _mm512_cmplt_epi32_mask(best, _mm512_set1_epi32(o.n as i32 - 1));
+                let (cm, cp) = (_mm512_cvtepi32_ps(field(2)), _mm512_cvtepi32_ps(field(3)));
+                let denom = _mm512_add_ps(_mm512_sub_ps(cm, _mm512_mul_ps(_mm512_set1_ps(2.0), c0f)), cp);
+                let curved = inside & _mm512_cmp_ps_mask::<_CMP_GT_OQ>(denom, _mm512_setzero_ps());
+                let offset = _mm512_div_ps(_mm512_mul_ps(_mm512_set1_ps(0.5), _mm512_sub_ps(cm, cp)), denom);
+                let offset = _mm512_min_ps(_mm512_max_ps(offset, _mm512_set1_ps(-0.5)), _mm512_set1_ps(0.5));
+                shift = _mm512_mask_add_ps(shift, curved, shift, offset);
+            }
+            let mut low: __mmask16 = 0;
+            let mut ambiguous: __mmask16 = 0;
+            if let Some(least) = o.min_texture_sum {
+                low = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(_mm512_cvtepi32_ps(field(5)), _mm512_set1_ps(least));
+            }
+            if let Some(ratio) = o.uniqueness {
+                let second = field(4);
+                let some = _mm512_cmpneq_epi32_mask(second, _mm512_set1_epi32(0xFFFF));
+                let close = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(
+                    c0f,
+                    _mm512_mul_ps(_mm512_set1_ps(ratio), _mm512_cvtepi32_ps(second)),
+                );
+                ambiguous = some & close & !low;
+            }
+            let status = _mm512_mask_mov_epi32(
+                _mm512_maskz_mov_epi32(low, _mm512_set1_epi32(1)),
+                ambiguous,
+                _mm512_set1_epi32(2),
+            );
+            // SAFETY: masked stores of the windows left (the caller's contract).
             unsafe {
-                let c = _mm512_cvtepu16_epi32(_mm256_loadu_si256(cost[v].0.as_ptr().add(half) as *const _));
-                let i = _mm512_cvtepu16_epi32(_mm256_loadu_si256(index[v].0.as_ptr().add(half) as *const _));
-                _mm512_mask_storeu_ps(shifts.add(w0), mask, _mm512_cvtepi32_ps(_mm512_add_epi32(i, min)));
-                _mm512_mask_storeu_ps(costs.add(w0), mask, _mm512_div_ps(_mm512_cvtepi32_ps(c), pixels));
+                _mm512_mask_storeu_ps(shifts.add(w0), mask, shift);
+                _mm512_mask_storeu_ps(costs.add(w0), mask, _mm512_div_ps(c0f, pixels));
+                _mm_mask_storeu_epi8(statuses.add(w0) as *mut i8, mask, _mm512_cvtepi32_epi8(status));
             }
         }
     }

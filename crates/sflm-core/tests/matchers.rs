@@ -488,8 +488,10 @@ mod simd_equivalence {
     }
 
     /// The AVX-512 path matches 32 strips at a time: frame heights around whole batches, strip
-    /// sizes whose stride does and does not divide the height, and pairs of very low contrast
-    /// (many equal costs: the first minimum must win, as in the scalar specification).
+    /// sizes whose stride does and does not divide the height, every refinement alone and
+    /// together, and pairs of very low contrast (many equal costs: the first minimum must win,
+    /// and the neighbours and the second cost must be those of that minimum, as in the scalar
+    /// specification).
     #[test]
     fn projection_simd_equals_scalar_across_strip_batches() {
         let levels = &CpuLevel::all_supported()[1..];
@@ -534,7 +536,47 @@ mod simd_equivalence {
                             if p.strip_height > h {
                                 continue;
                             }
-                            for refine in [Refinements::paper(), Refinements::none()] {
+                            let texture_only = Refinements {
+                                subpixel: false,
+                                confidence: Some(Confidence {
+                                    min_texture: 1.5,
+                                    max_uniqueness_ratio: 1.0,
+                                }),
+                                median: false,
+                            };
+                            // Thresholds in the thick of the low-contrast pairs' values, so that a
+                            // texture or a second-best cost off by one term flips cells.
+                            let texture_near = Refinements {
+                                subpixel: false,
+                                confidence: Some(Confidence {
+                                    min_texture: 0.3,
+                                    max_uniqueness_ratio: 1.0,
+                                }),
+                                median: false,
+                            };
+                            let uniqueness_only = Refinements {
+                                subpixel: false,
+                                confidence: Some(Confidence {
+                                    min_texture: 0.0,
+                                    max_uniqueness_ratio: 0.97,
+                                }),
+                                median: false,
+                            };
+                            let subpixel_only = Refinements {
+                                subpixel: true,
+                                confidence: None,
+                                median: false,
+                            };
+                            for refine in [
+                                Refinements::paper(),
+                                Refinements::none(),
+                                improved(),
+                                Refinements::full(Confidence::PROJECTION),
+                                texture_only,
+                                texture_near,
+                                uniqueness_only,
+                                subpixel_only,
+                            ] {
                                 let run_at = |cpu| {
                                     let c = config((min, min + n - 1), direction, band, refine, cpu);
                                     run(&mut ProjectionMatcher::new(p, c).unwrap(), &a, &b, w, h).unwrap()
