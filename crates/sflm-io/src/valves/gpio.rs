@@ -83,14 +83,7 @@ impl<L: LineOutput> NozzleSink for GpioSink<L> {
     }
 
     fn apply(&mut self, _t_s: f64, states: &[f32]) -> Result<(), SourceError> {
-        if states.len() != self.nozzles {
-            return Err(OutputError::StateCount {
-                output: self.name.clone(),
-                got: states.len(),
-                expected: self.nozzles,
-            }
-            .into());
-        }
+        OutputError::check_state_count(&self.name, states, self.nozzles)?;
         let mut changed = !self.written;
         for (v, &s) in self.values.iter_mut().zip(states) {
             changed |= *v != is_on(s);

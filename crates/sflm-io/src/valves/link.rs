@@ -65,13 +65,7 @@ impl FrameScheduler {
 
     /// The frame to send now, if one is due.
     pub fn poll(&mut self, output: &str, t_s: f64, states: &[f32]) -> Result<Option<EncodedFrame>, OutputError> {
-        if states.len() != self.nozzles {
-            return Err(OutputError::StateCount {
-                output: output.to_string(),
-                got: states.len(),
-                expected: self.nozzles,
-            });
-        }
+        OutputError::check_state_count(output, states, self.nozzles)?;
         let frame = ValveFrame::from_states(self.next_seq, self.mode, states).map_err(|_| OutputError::Nozzles {
             output: output.to_string(),
             nozzles: states.len(),

@@ -58,14 +58,7 @@ impl<W: Write> NozzleSink for CsvSink<W> {
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
-        if states.len() != self.nozzles {
-            return Err(OutputError::StateCount {
-                output: self.name.clone(),
-                got: states.len(),
-                expected: self.nozzles,
-            }
-            .into());
-        }
+        OutputError::check_state_count(&self.name, states, self.nozzles)?;
         if self.last.as_deref() == Some(states) {
             return Ok(());
         }
@@ -137,14 +130,7 @@ impl<W: Write> NozzleSink for TerminalSink<W> {
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
-        if states.len() != self.nozzles {
-            return Err(OutputError::StateCount {
-                output: "terminal".into(),
-                got: states.len(),
-                expected: self.nozzles,
-            }
-            .into());
-        }
+        OutputError::check_state_count("terminal", states, self.nozzles)?;
         if self.last.as_deref() == Some(states) {
             return Ok(());
         }

@@ -164,6 +164,21 @@ pub enum OutputError {
     },
 }
 
+impl OutputError {
+    /// `Ok` when `states` holds one state per nozzle of an output opened for `expected`,
+    /// else [`OutputError::StateCount`] naming the output.
+    pub fn check_state_count(output: &str, states: &[f32], expected: usize) -> Result<(), OutputError> {
+        if states.len() == expected {
+            return Ok(());
+        }
+        Err(OutputError::StateCount {
+            output: output.to_string(),
+            got: states.len(),
+            expected,
+        })
+    }
+}
+
 fn expected_params(known: &[&str]) -> String {
     if known.is_empty() {
         "this output takes none".into()
