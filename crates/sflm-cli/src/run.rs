@@ -29,7 +29,7 @@ use sflm_control::{
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics, SflmProfile};
 use sflm_eval::Recording;
-use sflm_sim::{Frame, MotionProfile, Renderer, Scene, SimConfig, image_direction};
+use sflm_sim::{MotionProfile, Renderer, Scene, SimConfig, image_direction};
 
 use sflm_io::v4l2::{V4l2Source, V4l2Uri};
 use sflm_io::{Colorspace, FrameRate, ImageDirSource, OutputUri, Y4mSource, Y4mWriter, open_output, parse_output_uri};
@@ -37,9 +37,10 @@ use sflm_io::{Colorspace, FrameRate, ImageDirSource, OutputUri, Y4mSource, Y4mWr
 use crate::applied::AppliedMap;
 use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
 use crate::overlay::{Depth, OverlayInput, caption, depth_range_m, mask_image, overlay_image};
-use crate::sources::{RecordingFrames, Rotated, SimFrames, Stoppable};
+use crate::sources::{RecordingFrames, Rotated, Stoppable};
 use crate::speed::{self, SpeedSetup, SpeedUri, Taps, parse_speed_source};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
+use sflm_eval::spray::SimFrames;
 
 /// Arguments of `sflm run`.
 #[derive(Debug, Args)]
@@ -278,13 +279,11 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
             config.length_m, config.camera.fps
         ),
         trajectory: Some(TrajectorySpeed::new(points)?),
-        frames: Box::new(SimFrames {
-            renderer: Renderer::new(intrinsics, config.camera.height_m),
-            scene,
+        frames: Box::new(SimFrames::new(
+            std::borrow::Cow::Owned(scene),
+            Renderer::new(intrinsics, config.camera.height_m),
             trajectory,
-            frame: Frame::default(),
-            next: 0,
-        }),
+        )),
         direction: image_direction(&intrinsics),
         intrinsics,
         canopy: Some(canopy.unwrap_or((config.scene.wall_distance_m * 0.8, config.scene.wall_distance_m * 1.2))),

@@ -1,53 +1,13 @@
-//! The frame sources of `sflm run` that live in the command: the simulated pass rendered in
-//! memory, a recording directory, and the wrappers every source goes through (portrait
-//! rotation, the clean stop on Ctrl-C).
+//! The frame sources of `sflm run` that live in the command: a recording directory, and the
+//! wrappers every source goes through (portrait rotation, the clean stop on Ctrl-C). The
+//! simulated pass is `sflm_eval::spray::SimFrames`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use sflm_control::{FrameRef, FrameSource, SourceError};
 use sflm_eval::Recording;
-use sflm_sim::{Frame, Renderer, Scene, TrajectorySample};
 
 use crate::sprayer::Rotation;
-
-/// The simulated pass: frames rendered in memory along a trajectory.
-pub struct SimFrames {
-    /// The scene.
-    pub scene: Scene,
-    /// Its camera.
-    pub renderer: Renderer,
-    /// One sample per frame.
-    pub trajectory: Vec<TrajectorySample>,
-    /// The frame buffer, reused.
-    pub frame: Frame,
-    /// The next frame.
-    pub next: usize,
-}
-
-impl std::fmt::Debug for SimFrames {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimFrames")
-            .field("next", &self.next)
-            .finish_non_exhaustive()
-    }
-}
-
-impl FrameSource for SimFrames {
-    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
-        let Some(sample) = self.trajectory.get(self.next) else {
-            return Ok(None);
-        };
-        self.renderer.render(&self.scene, sample.x_m, &mut self.frame);
-        self.next += 1;
-        Ok(Some(FrameRef {
-            index: (self.next - 1) as u64,
-            t_s: sample.t_s,
-            rgb: &self.frame.rgb,
-            width_px: self.frame.width,
-            height_px: self.frame.height,
-        }))
-    }
-}
 
 /// A recording's frames, decoded one at a time.
 #[derive(Debug)]

@@ -45,6 +45,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use std::borrow::Cow;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -857,14 +858,44 @@ pub struct SprayReport {
     pub oracle_alignment: Alignment,
 }
 
-/// The simulated pass as a frame source.
-struct SimFrames<'a> {
-    scene: &'a Scene,
+/// The simulated pass as a frame source: each frame rendered in memory when it is asked for,
+/// from a scene and trajectory that are owned (`sflm run`) or borrowed (`sflm eval spray`).
+pub struct SimFrames<'a> {
+    scene: Cow<'a, Scene>,
     renderer: Renderer,
-    trajectory: &'a [TrajectorySample],
+    trajectory: Cow<'a, [TrajectorySample]>,
     frame: Frame,
     next: usize,
-    progress: &'a mut dyn FnMut(usize, usize),
+    progress: Option<&'a mut dyn FnMut(usize, usize)>,
+}
+
+impl<'a> SimFrames<'a> {
+    /// One frame per trajectory sample, rendered by `renderer`.
+    pub fn new(scene: Cow<'a, Scene>, renderer: Renderer, trajectory: impl Into<Cow<'a, [TrajectorySample]>>) -> Self {
+        Self {
+            scene,
+            renderer,
+            trajectory: trajectory.into(),
+            frame: Frame::default(),
+            next: 0,
+            progress: None,
+        }
+    }
+
+    /// Calls `progress(frames done, frames)` after each frame.
+    pub fn with_progress(mut self, progress: &'a mut dyn FnMut(usize, usize)) -> Self {
+        self.progress = Some(progress);
+        self
+    }
+}
+
+impl std::fmt::Debug for SimFrames<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimFrames")
+            .field("next", &self.next)
+            .field("frames", &self.trajectory.len())
+            .finish_non_exhaustive()
+    }
 }
 
 impl FrameSource for SimFrames<'_> {
@@ -872,9 +903,11 @@ impl FrameSource for SimFrames<'_> {
         let Some(sample) = self.trajectory.get(self.next) else {
             return Ok(None);
         };
-        self.renderer.render(self.scene, sample.x_m, &mut self.frame);
+        self.renderer.render(&self.scene, sample.x_m, &mut self.frame);
         self.next += 1;
-        (self.progress)(self.next, self.trajectory.len());
+        if let Some(progress) = self.progress.as_mut() {
+            progress(self.next, self.trajectory.len());
+        }
         Ok(Some(FrameRef {
             index: (self.next - 1) as u64,
             t_s: sample.t_s,
@@ -980,14 +1013,12 @@ pub fn run_pass(options: &SprayOptions, progress: &mut dyn FnMut(usize, usize)) 
     let mut steps = 0usize;
     let mut matched_m: Vec<f64> = Vec::new();
     let mut replay: Option<sflm_control::Error> = None;
-    let mut frames = SimFrames {
-        scene: &scene,
-        renderer: Renderer::new(intrinsics, config.camera.height_m),
-        trajectory: &trajectory,
-        frame: Frame::default(),
-        next: 0,
-        progress,
-    };
+    let mut frames = SimFrames::new(
+        Cow::Borrowed(&scene),
+        Renderer::new(intrinsics, config.camera.height_m),
+        &trajectory[..],
+    )
+    .with_progress(progress);
     let mut on_step = |step: &Step<'_>| -> Result<(), SourceError> {
         steps += 1;
         log.record(step.t_s, step.states);
