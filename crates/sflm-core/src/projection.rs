@@ -206,121 +206,122 @@ impl Matcher for ProjectionMatcher {
         s.texture_prefix.resize(band + 1, 0);
 
         let windows = layout.windows;
-        #[cfg(target_arch = "x86_64")]
-        if cpu == crate::CpuLevel::Avx512 && simd {
-            // AVX-512: 32 strips at a time, transposed (see `strips.rs`).
-            use crate::strips::{LANES, Output, StripGeometry};
-            let g = StripGeometry {
-                band,
-                b_len,
-                n,
-                window: p.window,
-                window_stride: p.window_stride,
-                windows,
-                reversed,
-                row_blocks_per_strip: blocks_per_strip,
-                row_block_step: block_step,
-            };
-            let o = Output {
-                min_px: selector.min_px as u32,
-                n,
-                pixels: selector.pixels,
-                subpixel: selector.subpixel,
-                min_texture_sum: selector.confidence.map(|c| c.min_texture * selector.pixels),
-                uniqueness: selector
-                    .needs_second()
-                    .then(|| selector.confidence.map(|c| c.max_uniqueness_ratio))
-                    .flatten(),
-            };
-            s.strips.prepare(&g, a_len);
-            for s0 in (0..layout.strips).step_by(LANES) {
-                let count = (layout.strips - s0).min(LANES);
-                let mut cells = out.cells_mut(s0 * windows..(s0 + count) * windows);
-                s.strips
-                    .match_batch(&g, (&s.blocks_a, a_len), &s.blocks_b, s0, count, o, &mut cells);
+        // The AVX-512 path does every strip itself; the loop below is the AVX2 and scalar one.
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_labels))]
+        'strips: {
+            #[cfg(target_arch = "x86_64")]
+            if cpu == crate::CpuLevel::Avx512 && simd {
+                // AVX-512: 32 strips at a time, transposed (see `strips.rs`).
+                use crate::strips::{LANES, Output, StripGeometry};
+                let g = StripGeometry {
+                    band,
+                    b_len,
+                    n,
+                    window: p.window,
+                    window_stride: p.window_stride,
+                    windows,
+                    reversed,
+                    row_blocks_per_strip: blocks_per_strip,
+                    row_block_step: block_step,
+                };
+                let o = Output {
+                    min_px: selector.min_px as u32,
+                    n,
+                    pixels: selector.pixels,
+                    subpixel: selector.subpixel,
+                    min_texture_sum: selector.confidence.map(|c| c.min_texture * selector.pixels),
+                    uniqueness: selector
+                        .needs_second()
+                        .then(|| selector.confidence.map(|c| c.max_uniqueness_ratio))
+                        .flatten(),
+                };
+                s.strips.prepare(&g, a_len);
+                for s0 in (0..layout.strips).step_by(LANES) {
+                    let count = (layout.strips - s0).min(LANES);
+                    let mut cells = out.cells_mut(s0 * windows..(s0 + count) * windows);
+                    s.strips
+                        .match_batch(&g, (&s.blocks_a, a_len), &s.blocks_b, s0, count, o, &mut cells);
+                }
+                break 'strips;
             }
-            if config.refine.median {
-                let (shifts, statuses) = out.shifts_mut_with_statuses();
-                median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
-            }
-            return Ok(());
-        }
-        for strip in 0..layout.strips {
-            let first = strip * block_step;
-            if strip == 0 || block_step >= blocks_per_strip {
-                kernels::sum_blocks(cpu, &s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
-                kernels::sum_blocks(cpu, &s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
-            } else {
-                // Overlapping strips: add the blocks that enter, subtract those that leave.
-                let add = first - block_step + blocks_per_strip..first + blocks_per_strip;
-                let sub = first - block_step..first;
-                kernels::slide_blocks(cpu, &s.blocks_a, a_len, add.clone(), sub.clone(), &mut s.strip_a);
-                kernels::slide_blocks(cpu, &s.blocks_b, b_len, add, sub, &mut s.strip_b);
-            }
-            s.textures.clear();
-            if want_texture {
-                // |A[i+1] − A[i]| for i in the band (0 past the frame's last column), as prefix
-                // sums, so each window's texture is one difference.
-                let mut acc = 0u32;
-                s.texture_prefix[0] = 0;
-                for (i, (pre, (&x, &y))) in s.texture_prefix[1..]
-                    .iter_mut()
-                    .zip(s.strip_a.iter().zip(&s.strip_a[1..]))
-                    .enumerate()
-                {
-                    if i < band {
-                        acc += x.abs_diff(y) as u32;
+            for strip in 0..layout.strips {
+                let first = strip * block_step;
+                if strip == 0 || block_step >= blocks_per_strip {
+                    kernels::sum_blocks(cpu, &s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
+                    kernels::sum_blocks(cpu, &s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
+                } else {
+                    // Overlapping strips: add the blocks that enter, subtract those that leave.
+                    let add = first - block_step + blocks_per_strip..first + blocks_per_strip;
+                    let sub = first - block_step..first;
+                    kernels::slide_blocks(cpu, &s.blocks_a, a_len, add.clone(), sub.clone(), &mut s.strip_a);
+                    kernels::slide_blocks(cpu, &s.blocks_b, b_len, add, sub, &mut s.strip_b);
+                }
+                s.textures.clear();
+                if want_texture {
+                    // |A[i+1] − A[i]| for i in the band (0 past the frame's last column), as prefix
+                    // sums, so each window's texture is one difference.
+                    let mut acc = 0u32;
+                    s.texture_prefix[0] = 0;
+                    for (i, (pre, (&x, &y))) in s.texture_prefix[1..]
+                        .iter_mut()
+                        .zip(s.strip_a.iter().zip(&s.strip_a[1..]))
+                        .enumerate()
+                    {
+                        if i < band {
+                            acc += x.abs_diff(y) as u32;
+                        }
+                        *pre = acc;
                     }
-                    *pre = acc;
+                    if a_len == band {
+                        s.texture_prefix[band] = acc;
+                    }
+                    let prefix = &s.texture_prefix;
+                    s.textures.extend((0..windows).map(|w| {
+                        let q = w * p.window_stride;
+                        prefix[q + p.window] - prefix[q]
+                    }));
                 }
-                if a_len == band {
-                    s.texture_prefix[band] = acc;
-                }
-                let prefix = &s.texture_prefix;
-                s.textures.extend((0..windows).map(|w| {
-                    let q = w * p.window_stride;
-                    prefix[q + p.window] - prefix[q]
-                }));
-            }
-            let mut cells = out.cells_mut(strip * windows..(strip + 1) * windows);
-            if simd {
-                s.costs16.resize(windows * lanes, 0);
-                s.partial.resize((band / gcd(p.window, p.window_stride) + 1) * 64, 0);
-                s.best.resize(windows, 0);
-                kernels::projection_costs_u16(
-                    cpu,
-                    lanes,
-                    &s.strip_a[..band],
-                    &s.strip_b,
-                    reversed,
-                    n,
-                    p.window,
-                    p.window_stride,
-                    windows,
-                    &mut s.partial,
-                    &mut s.costs16,
-                    &mut s.best,
-                    selector.subpixel || selector.needs_second(),
-                    selector.needs_second(),
-                );
-                kernels::select_strip_u16(cpu, &selector, &mut s.costs16, lanes, &s.textures, &s.best, &mut cells);
-            } else {
-                s.costs32.resize(windows * n, 0);
-                kernels::projection_costs_scalar(
-                    &s.strip_a[..band],
-                    &s.strip_b,
-                    reversed,
-                    n,
-                    p.window,
-                    p.window_stride,
-                    windows,
-                    &mut s.costs32,
-                );
-                for w in 0..windows {
-                    cells.set(
-                        w,
-                        selector.select_scalar(&s.costs32[w * n..(w + 1) * n], s.textures.get(w).copied().unwrap_or(0)),
+                let mut cells = out.cells_mut(strip * windows..(strip + 1) * windows);
+                if simd {
+                    s.costs16.resize(windows * lanes, 0);
+                    s.partial.resize((band / gcd(p.window, p.window_stride) + 1) * 64, 0);
+                    s.best.resize(windows, 0);
+                    kernels::projection_costs_u16(
+                        cpu,
+                        lanes,
+                        &s.strip_a[..band],
+                        &s.strip_b,
+                        reversed,
+                        n,
+                        p.window,
+                        p.window_stride,
+                        windows,
+                        &mut s.partial,
+                        &mut s.costs16,
+                        &mut s.best,
+                        selector.subpixel || selector.needs_second(),
+                        selector.needs_second(),
                     );
+                    kernels::select_strip_u16(cpu, &selector, &mut s.costs16, lanes, &s.textures, &s.best, &mut cells);
+                } else {
+                    s.costs32.resize(windows * n, 0);
+                    kernels::projection_costs_scalar(
+                        &s.strip_a[..band],
+                        &s.strip_b,
+                        reversed,
+                        n,
+                        p.window,
+                        p.window_stride,
+                        windows,
+                        &mut s.costs32,
+                    );
+                    for w in 0..windows {
+                        cells.set(
+                            w,
+                            selector
+                                .select_scalar(&s.costs32[w * n..(w + 1) * n], s.textures.get(w).copied().unwrap_or(0)),
+                        );
+                    }
                 }
             }
         }

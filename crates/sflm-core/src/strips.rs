@@ -215,6 +215,24 @@ impl StripScratch {
         }
     }
 
+    /// Transposes one vector per window (window `w` at `src[w·every]`, `tiles` tiles of 32
+    /// windows) into strip-major order in `dst`: strip `t` of tile `q` at `dst[q·32 + t]`.
+    fn transpose_back(src: &[Lanes], every: usize, tiles: usize, dst: &mut [Lanes]) {
+        assert!(src.len() > (tiles * LANES - 1) * every && dst.len() >= tiles * LANES);
+        for tile in 0..tiles {
+            // SAFETY: AVX-512 is present (the caller's level); the tile's 32 windows lie in `src`
+            // (`every` vectors apart) and its 32 output vectors in `dst` (asserted).
+            unsafe {
+                avx512::transpose_tile(
+                    src[tile * LANES * every..].as_ptr() as *const u16,
+                    every * LANES,
+                    LANES,
+                    dst[tile * LANES..].as_mut_ptr(),
+                )
+            }
+        }
+    }
+
     /// Matches strips `s0 .. s0 + strips` (`strips <= 32`) into `out` (`strips × windows`
     /// cells), after [`StripScratch::prepare`].
     #[allow(clippy::too_many_arguments)]
@@ -326,41 +344,16 @@ impl StripScratch {
                 )
             }
         }
-        // The fields the cells need, transposed back to strips: best, index, and with the full
-        // state before, after and the second cost; the texture.
-        let wanted: &[(usize, usize)] = if full {
-            &[
-                (0, track::BEST),
-                (1, track::INDEX),
-                (2, track::BEFORE),
-                (3, track::AFTER),
-                (4, track::BELOW),
-            ]
-        } else {
-            &[(0, track::BEST), (1, track::INDEX)]
-        };
-        let texture = o.min_texture_sum.is_some().then_some((5, usize::MAX));
-        for &(slot, field) in wanted.iter().chain(texture.iter()) {
-            for tile in 0..tiles {
-                let (src, stride) = if field == usize::MAX {
-                    (self.texture[tile * LANES..].as_ptr() as *const u16, LANES)
-                } else {
-                    (
-                        self.track[tile * LANES * fields + field..].as_ptr() as *const u16,
-                        fields * LANES,
-                    )
-                };
-                // SAFETY: AVX-512 is present; tile q's 32 rows (windows, `stride` values apart)
-                // lie inside the tiled buffers, and its 32 output vectors inside `by_strip`.
-                unsafe {
-                    avx512::transpose_tile(
-                        src,
-                        stride,
-                        LANES,
-                        self.by_strip[(slot * tiles + tile) * LANES..].as_mut_ptr(),
-                    )
-                }
-            }
+        // The fields the cells need, transposed back to strips into the slots `to_cells` reads:
+        // best and index, with the full state before, after and the second cost (slot = field),
+        // and the texture in slot 5.
+        let used = if full { track::BELOW + 1 } else { track::ARGMIN };
+        for field in 0..used {
+            let dst = &mut self.by_strip[field * tiles * LANES..];
+            Self::transpose_back(&self.track[field..], fields, tiles, dst);
+        }
+        if o.min_texture_sum.is_some() {
+            Self::transpose_back(&self.texture, 1, tiles, &mut self.by_strip[5 * tiles * LANES..]);
         }
         assert!(
             out.shifts.len() == strips * g.windows
