@@ -8,7 +8,9 @@
 //! * `sflm run` — the sprayer controller: frames and speed in, nozzle states out, savings.
 //!
 //! Errors are printed as `error: …` on standard error with exit code 1; usage errors keep
-//! clap's exit code 2.
+//! clap's exit code 2. `sflm run` also exits with 128 + a stop signal (SIGINT 130, SIGTERM 143,
+//! SIGHUP 129, SIGQUIT 131) after a clean stop, and 3 when it reached its end with a record not
+//! written or an output failing (the warnings name them).
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -21,8 +23,10 @@ mod frames;
 mod nozzle_plot;
 mod overlay;
 mod pair;
+mod records;
 mod render;
 mod run;
+mod signals;
 mod simulate;
 mod sources;
 mod speed;
@@ -61,18 +65,35 @@ fn main() -> ExitCode {
         Command::Pair(args) => pair::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Eval(args) => eval::run(args),
+        // 0, 128 + a stop signal (everything written), or 3: ended, but something was not
+        // written or an output failed (the warnings say what).
         Command::Run(args) => match run::run(args) {
-            // Stopped by Ctrl-C, everything written: the shell's code for SIGINT.
-            Ok(true) => return ExitCode::from(130),
-            Ok(false) => Ok(()),
+            Ok(outcome) => return ExitCode::from(outcome.exit_code()),
             Err(e) => Err(e),
         },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            let _ = writeln!(std::io::stderr(), "error: {err:#}");
+            let _ = writeln!(std::io::stderr(), "error: {}", chain(&err));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes, `: `-separated, each cause once: an error whose message already
+/// ends with its source's text (`cannot open: No such file or directory`) does not repeat it.
+fn chain(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let part = cause.to_string();
+        if text.ends_with(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
 }

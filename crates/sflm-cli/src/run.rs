@@ -13,19 +13,19 @@ use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::fs::{self, File};
-use std::io::{BufWriter, IsTerminal, LineWriter, Write};
+use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
-    AutoCanopyConfig, Clock, Controller, ControllerConfig, FailSafe, FrameSource, FusionEventKind, Mount, NozzleSink,
-    Proportional, RowSpan, SensorEvent, SensorMessage, SourceError, SpeedReading, SpeedSource, Step, StepKind,
-    TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones, optical_speed,
+    AutoCanopyConfig, Clock, Controller, ControllerConfig, FailSafe, FrameSource, FusionEventKind, Mount, OutputBank,
+    OutputReport, OutputRole, Prefetch, Proportional, RowSpan, SensorEvent, SensorMessage, SourceError, SpeedReading,
+    SpeedSource, SprayStats, Step, StepKind, TrajectoryPoint, TrajectorySpeed, ZoneLayout, Zones, optical_speed,
 };
 use sflm_core::{CanopyThreshold, Direction, GreenMask, Intrinsics, SflmProfile};
 use sflm_eval::Recording;
@@ -37,7 +37,9 @@ use sflm_io::{Colorspace, FrameRate, ImageDirSource, OutputUri, Y4mSource, Y4mWr
 use crate::applied::AppliedMap;
 use crate::nozzle_plot::{Axis, Timeline, timeline_plot};
 use crate::overlay::{Depth, OverlayInput, caption, depth_range_m, mask_image, overlay_image};
-use crate::sources::{RecordingFrames, Rotated, Stoppable};
+use crate::records::{Record, RecordFailure, Written};
+use crate::signals;
+use crate::sources::{RecordingFrames, Rotated};
 use crate::speed::{self, SpeedSetup, SpeedUri, Taps, parse_speed_source};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 use sflm_eval::spray::SimFrames;
@@ -164,6 +166,19 @@ pub struct RunArgs {
     /// What the nozzles do while no speed is usable: closed, open or hold [default: closed].
     #[arg(long, value_name = "ACTION")]
     pub no_speed_fail_safe: Option<FailSafe>,
+    /// A live input (a camera, `-`, `--realtime`) that delivers no frame for this long engages
+    /// the fail-safe at once, seconds (0.05 ..= 10) [default: 0.5].
+    #[arg(long, value_parser = parse_frame_timeout, value_name = "S")]
+    pub frame_timeout: Option<f64>,
+    /// A GPS silent for this long drops out of the speed fusion (with no other sensor, the
+    /// no-speed fail-safe engages), seconds (0.2 ..= 10) [default: 1.5].
+    #[arg(long, value_parser = parse_gps_timeout, value_name = "S")]
+    pub gps_timeout: Option<f64>,
+    /// What the run does when a record (nozzle log, events log, pictures, report) cannot be
+    /// written, e.g. a full disk: continue (spraying goes on, the records are incomplete and
+    /// say so) or stop (the valves are closed and the run ends) [default: continue].
+    #[arg(long, value_name = "continue|stop")]
+    pub record_failure: Option<RecordFailure>,
     /// Write `summary.json` (per-nozzle and overall savings, counters, latency), `events.log`
     /// and the nozzle timelines `nozzles.png` (by distance) and `nozzles_time.png` (paper Figs.
     /// 17–18) into this directory.
@@ -223,6 +238,14 @@ fn parse_wall(s: &str) -> Result<f64, String> {
     parse_f64_in(s, "wall distance", 0.05, 100.0, " m")
 }
 
+fn parse_frame_timeout(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "frame timeout", 0.05, 10.0, " s")
+}
+
+fn parse_gps_timeout(s: &str) -> Result<f64, String> {
+    parse_f64_in(s, "GPS timeout", 0.2, 10.0, " s")
+}
+
 fn parse_output(s: &str) -> Result<OutputUri, String> {
     parse_output_uri(s).map_err(|e| e.to_string())
 }
@@ -237,7 +260,7 @@ fn parse_bad_frames(s: &str) -> Result<u32, String> {
 /// What the controller needs to know of the input, besides the frames.
 struct Setup {
     what: String,
-    frames: Box<dyn FrameSource>,
+    frames: Box<dyn FrameSource + Send>,
     /// The input's own trajectory (the simulated pass, a recording), if it has one.
     trajectory: Option<TrajectorySpeed>,
     intrinsics: Intrinsics,
@@ -337,52 +360,53 @@ fn recording(dir: &Path) -> Result<Setup> {
 /// Footage: a directory of images or a Y4M stream, with the camera from the flags or the config.
 fn footage(input: &str, args: &RunArgs, file: &SprayerFile, clock: Clock) -> Result<Setup> {
     let fps = args.fps.or(file.camera.fps);
-    let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource>, _, f64, _) = if input.starts_with("v4l2:") {
-        let uri = V4l2Uri::parse(input)?;
-        let src = V4l2Source::open(&uri, clock)?;
-        let dims = src.dimensions();
-        (
-            format!("camera {}", uri.device.display()),
-            Box::new(src),
-            dims,
-            f64::from(uri.fps),
-            None,
-        )
-    } else if input == "-" || input.to_ascii_lowercase().ends_with(".y4m") {
-        let mut src: Box<dyn Y4mLike> = if input == "-" {
-            Box::new(Y4mSource::stdin().context("--input -: Y4M on standard input")?)
+    let (what, frames, (w, h), fps, names): (String, Box<dyn FrameSource + Send>, _, f64, _) =
+        if input.starts_with("v4l2:") {
+            let uri = V4l2Uri::parse(input)?;
+            let src = V4l2Source::open(&uri, clock)?;
+            let dims = src.dimensions();
+            (
+                format!("camera {}", uri.device.display()),
+                Box::new(src),
+                dims,
+                f64::from(uri.fps),
+                None,
+            )
+        } else if input == "-" || input.to_ascii_lowercase().ends_with(".y4m") {
+            let mut src: Box<dyn Y4mLike> = if input == "-" {
+                Box::new(Y4mSource::stdin().context("--input -: Y4M on standard input")?)
+            } else {
+                Box::new(Y4mSource::open(input).with_context(|| format!("--input {input}"))?)
+            };
+            if let Some(fps) = fps {
+                src.set_fps(fps).context("--fps")?;
+            }
+            let Some(fps) = src.fps() else {
+                bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
+            };
+            let dims = src.dimensions();
+            let what = if input == "-" {
+                "Y4M on standard input".to_string()
+            } else {
+                format!("Y4M {input}")
+            };
+            (what, src.into_source(), dims, fps, None)
         } else {
-            Box::new(Y4mSource::open(input).with_context(|| format!("--input {input}"))?)
+            let Some(fps) = fps else {
+                bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
+            };
+            let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
+            let names = (0..src.frame_count() as u64)
+                .map(|k| {
+                    src.name(k)
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default()
+                })
+                .collect();
+            let what = format!("images {input} ({} frames)", src.frame_count());
+            let dims = src.dimensions();
+            (what, Box::new(src), dims, fps, Some(names))
         };
-        if let Some(fps) = fps {
-            src.set_fps(fps).context("--fps")?;
-        }
-        let Some(fps) = src.fps() else {
-            bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
-        };
-        let dims = src.dimensions();
-        let what = if input == "-" {
-            "Y4M on standard input".to_string()
-        } else {
-            format!("Y4M {input}")
-        };
-        (what, src.into_source(), dims, fps, None)
-    } else {
-        let Some(fps) = fps else {
-            bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
-        };
-        let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
-        let names = (0..src.frame_count() as u64)
-            .map(|k| {
-                src.name(k)
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default()
-            })
-            .collect();
-        let what = format!("images {input} ({} frames)", src.frame_count());
-        let dims = src.dimensions();
-        (what, Box::new(src), dims, fps, Some(names))
-    };
     let intrinsics = match (
         args.focal_px.or(file.camera.focal_px),
         args.hfov_deg.or(file.camera.hfov_deg),
@@ -414,10 +438,10 @@ trait Y4mLike {
     fn set_fps(&mut self, fps: f64) -> Result<(), sflm_io::Error>;
     fn fps(&self) -> Option<f64>;
     fn dimensions(&self) -> (usize, usize);
-    fn into_source(self: Box<Self>) -> Box<dyn FrameSource>;
+    fn into_source(self: Box<Self>) -> Box<dyn FrameSource + Send>;
 }
 
-impl<R: std::io::Read + 'static> Y4mLike for Y4mSource<R> {
+impl<R: std::io::Read + Send + 'static> Y4mLike for Y4mSource<R> {
     fn set_fps(&mut self, fps: f64) -> Result<(), sflm_io::Error> {
         Y4mSource::set_fps(self, fps)
     }
@@ -427,7 +451,7 @@ impl<R: std::io::Read + 'static> Y4mLike for Y4mSource<R> {
     fn dimensions(&self) -> (usize, usize) {
         Y4mSource::dimensions(self)
     }
-    fn into_source(self: Box<Self>) -> Box<dyn FrameSource> {
+    fn into_source(self: Box<Self>) -> Box<dyn FrameSource + Send> {
         self
     }
 }
@@ -443,33 +467,28 @@ struct Settings {
     green_mask: bool,
 }
 
-/// Set by the Ctrl-C handler: the source ends, the loop returns, everything is written.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-fn install_ctrl_c() {
-    // A second Ctrl-C while the logs are written exits at once.
-    let _ = ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-    });
-}
-
-/// The nozzle log, the events log and the live line, written line by line.
+/// Everything a step is written to: the valve outputs (through the [`OutputBank`] and its
+/// fail-safe), the nozzle log, the events log, the live line, the pictures and the report's
+/// statistics — all of them from the states the valves were sent.
 struct Outputs {
-    csv: Option<(PathBuf, LineWriter<File>)>,
-    events: Option<(PathBuf, LineWriter<File>)>,
+    nozzle_log: Option<Record>,
+    events: Option<Record>,
     live: bool,
     last_live: Instant,
     last_row: Vec<f32>,
     line: String,
     /// Processing time of each frame, from its arrival to its nozzle commands, µs.
     latencies_us: Vec<f32>,
+    /// Where the current status minute's latencies start, and when it started.
+    status_from: (usize, f64),
     /// Every state change, for the report's plots.
     timeline: Timeline,
     pictures: Pictures,
-    sinks: Vec<Sink>,
-    output_fail_safe: FailSafe,
+    bank: OutputBank,
+    /// What the valves were sent at the last step (the commanded states without outputs).
+    sent: Vec<f32>,
+    /// Open time and distance of what the valves were sent.
+    stats: SprayStats,
     /// The as-applied map, if asked.
     applied: Option<(PathBuf, AppliedMap)>,
     /// The fusion's events and fixes, and where optical readings go.
@@ -477,9 +496,12 @@ struct Outputs {
     optical: Option<Optical>,
     /// Speed events logged, for the report.
     speed_events: u64,
-    /// What the outputs were last sent (for `hold`), and the states to send now.
-    sent: Vec<f32>,
-    to_send: Vec<f32>,
+    /// What a record that cannot be written does to the run.
+    record_failure: RecordFailure,
+    /// Pictures (masks, overlay frames) that could not be written.
+    pictures_lost: u64,
+    /// The last step: time, frame, odometer, speed (for the closing row).
+    last: (f64, u64, f64, f64),
 }
 
 /// The optical cross-check: the camera's own speed measure sent to the fusion.
@@ -538,13 +560,6 @@ impl Optical {
             self.sent += 1;
         }
     }
-}
-
-/// A valve output and whether it is failing.
-struct Sink {
-    sink: Box<dyn NozzleSink + Send>,
-    failing: bool,
-    failures: u64,
 }
 
 /// Where the overlay goes.
@@ -656,14 +671,10 @@ impl Pictures {
     }
 }
 
-impl Outputs {
-    /// A log written line by line: a stalled stream or a crash loses at most the line being
-    /// written (a few dozen lines a second: no cost worth buffering for).
-    fn create(path: &Path) -> Result<LineWriter<File>> {
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        Ok(LineWriter::new(file))
-    }
+/// Seconds of stream time between two status lines in the events log.
+const STATUS_EVERY_S: f64 = 60.0;
 
+impl Outputs {
     fn new(
         args: &RunArgs,
         nozzles: usize,
@@ -671,110 +682,106 @@ impl Outputs {
         pictures: Pictures,
         output_fail_safe: FailSafe,
         applied: Option<AppliedMap>,
+        record_failure: RecordFailure,
     ) -> Result<Self> {
         let sinks = args
             .outputs
             .iter()
-            .map(|uri| {
-                Ok(Sink {
-                    sink: open_output(uri, nozzles).with_context(|| format!("--output {uri}"))?,
-                    failing: false,
-                    failures: 0,
-                })
-            })
+            .map(|uri| open_output(uri, nozzles).with_context(|| format!("--output {uri}")))
             .collect::<Result<Vec<_>>>()?;
-        let csv = match &args.nozzles_out {
+        let nozzle_log = match &args.nozzles_out {
             Some(path) => {
-                let mut w = Self::create(path)?;
+                let mut log = Record::create(path)?;
                 let mut header = String::from("t_s,frame,odometer_m,speed_mps");
                 for n in 1..=nozzles {
                     let _ = write!(header, ",n{n}");
                 }
-                writeln!(w, "{header}").with_context(|| format!("writing {}", path.display()))?;
-                Some((path.clone(), w))
+                if let Written::Failed(e) = log.line(&header) {
+                    return Err(anyhow::Error::from(e).context(format!("writing {}", path.display())));
+                }
+                Some(log)
             }
             None => None,
         };
         let events = match &args.report {
             Some(dir) => {
                 fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-                let path = dir.join("events.log");
-                Some((path.clone(), Self::create(&path)?))
+                Some(Record::create(&dir.join("events.log"))?)
             }
             None => None,
         };
         Ok(Self {
-            csv,
+            nozzle_log,
             events,
             live,
             last_live: Instant::now() - Duration::from_secs(1),
             last_row: vec![f32::NAN; nozzles],
             line: String::new(),
             latencies_us: Vec::with_capacity(1 << 14),
+            status_from: (0, 0.0),
             timeline: Timeline::new(nozzles),
             pictures,
-            sinks,
-            output_fail_safe,
+            bank: OutputBank::new(nozzles, sinks, output_fail_safe),
+            sent: vec![0.0; nozzles],
+            stats: SprayStats::new(nozzles),
             applied: args.applied.clone().zip(applied),
             taps: None,
             optical: None,
             speed_events: 0,
-            sent: vec![0.0; nozzles],
-            to_send: vec![0.0; nozzles],
+            record_failure,
+            pictures_lost: 0,
+            last: (0.0, 0, 0.0, 0.0),
         })
     }
 
-    /// A warning: standard error and the events log.
-    fn event(&mut self, t_s: f64, text: &str) -> std::io::Result<()> {
-        if self.live {
-            eprintln!();
-        }
-        eprintln!("warning: {text}");
-        if let Some((_, w)) = self.events.as_mut() {
-            writeln!(w, "t={t_s:.3}s {text}")?;
-        }
-        Ok(())
-    }
-
-    /// Sends the states to every valve output; while one fails to write, the others get the
-    /// output fail-safe's states. A failing output is retried at every step.
-    fn send(&mut self, step: &Step<'_>) -> Result<()> {
-        if self.sinks.is_empty() {
+    /// A line of the events log (without the terminal).
+    fn log(&mut self, t_s: f64, text: &str) -> Result<()> {
+        let Some(events) = self.events.as_mut() else {
             return Ok(());
-        }
-        let failing = self.sinks.iter().any(|s| s.failing);
-        if failing {
-            self.to_send.copy_from_slice(&self.sent);
-            self.output_fail_safe.apply(&mut self.to_send);
-        } else {
-            self.to_send.copy_from_slice(step.states);
-        }
-        let mut events = Vec::new();
-        for s in &mut self.sinks {
-            match s.sink.apply(step.t_s, &self.to_send) {
-                Ok(()) if s.failing => {
-                    s.failing = false;
-                    events.push(format!("output {} works again", s.sink.name()));
-                }
-                Ok(()) => {}
-                Err(e) => {
-                    s.failures += 1;
-                    if !s.failing {
-                        s.failing = true;
-                        events.push(format!(
-                            "output {} failed: {e}; the other outputs get the output fail-safe (every nozzle {})",
-                            s.sink.name(),
-                            self.output_fail_safe.as_str()
-                        ));
-                    }
-                }
+        };
+        match events.line(&format!("t={t_s:.3}s {text}")) {
+            Written::Ok | Written::Lost => Ok(()),
+            Written::Failed(e) => {
+                let what = format!("writing {}", events.path().display());
+                self.record_failed(t_s, &what, &e)
+            }
+            Written::Recovered { lost } => {
+                let text = format!("{} works again ({lost} lines lost)", events.path().display());
+                self.warn(&text);
+                Ok(())
             }
         }
-        self.sent.copy_from_slice(&self.to_send);
-        for e in events {
-            self.event(step.t_s, &e).context("writing events.log")?;
+    }
+
+    /// A warning: standard error and the events log.
+    fn event(&mut self, t_s: f64, text: &str) -> Result<()> {
+        self.warn(text);
+        self.log(t_s, text)
+    }
+
+    /// A warning on standard error only (never fails: a closed standard error is no reason to
+    /// stop the valves).
+    fn warn(&mut self, text: &str) {
+        let mut err = std::io::stderr().lock();
+        if self.live {
+            let _ = writeln!(err);
         }
-        Ok(())
+        let _ = writeln!(err, "warning: {text}");
+    }
+
+    /// A record could not be written: warned about, and the run goes on or stops as configured.
+    fn record_failed(&mut self, t_s: f64, what: &str, e: &dyn std::fmt::Display) -> Result<()> {
+        match self.record_failure {
+            RecordFailure::Continue => {
+                self.warn(&format!(
+                    "{what} failed: {e}; the records are incomplete from t = {t_s:.3} s (lost lines are counted in the report), spraying goes on (safety.record_failure = continue)"
+                ));
+                Ok(())
+            }
+            RecordFailure::Stop => Err(anyhow::anyhow!(
+                "{what} failed: {e}; stopping the run with the valves closed (safety.record_failure = stop)"
+            )),
+        }
     }
 
     /// The fusion's events (logged), fixes (to the as-applied map) and the optical reading.
@@ -792,11 +799,9 @@ impl Outputs {
             match e.kind {
                 // Every rejected sentence goes to the log file, not to the terminal.
                 FusionEventKind::DeviceRejected { .. } | FusionEventKind::BadReading { .. } => {
-                    if let Some((_, w)) = self.events.as_mut() {
-                        writeln!(w, "t={:.3}s {text}", e.t_s).context("writing events.log")?;
-                    }
+                    self.log(e.t_s, &text)?
                 }
-                _ => self.event(e.t_s, &text).context("writing events.log")?,
+                _ => self.event(e.t_s, &text)?,
             }
         }
         if let Some((_, map)) = self.applied.as_mut() {
@@ -812,24 +817,41 @@ impl Outputs {
 
     fn step(&mut self, step: &Step<'_>) -> Result<()> {
         self.speed(step)?;
-        if let Some((_, map)) = self.applied.as_mut() {
-            map.push(step.t_s, step.odometer_m, step.states);
+        // What the valves are sent is what everything below records.
+        if self.bank.is_empty() {
+            self.sent.copy_from_slice(step.states);
+        } else {
+            let sent = self.bank.send(step.t_s, step.states);
+            self.sent.copy_from_slice(sent);
+            let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
+            for e in events {
+                self.event(step.t_s, &e)?;
+            }
         }
-        self.send(step)?;
-        self.timeline.push(step.t_s, step.odometer_m, step.states);
-        self.pictures.frame(step)?;
+        self.last = (step.t_s, step.index, step.odometer_m, step.speed_mps);
+        if let Some((_, map)) = self.applied.as_mut() {
+            map.push(step.t_s, step.odometer_m, &self.sent);
+        }
+        self.stats.record(step.t_s, step.odometer_m, &self.sent);
+        self.timeline.push(step.t_s, step.odometer_m, &self.sent);
+        if let Err(e) = self.pictures.frame(step) {
+            self.pictures_lost += 1;
+            if self.pictures_lost == 1 {
+                self.record_failed(step.t_s, "writing a picture", &format!("{e:#}"))?;
+            }
+        }
         match step.kind {
             StepKind::Skipped => {
                 let reason = step.reason.unwrap_or("unusable frame");
-                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))
-                    .context("writing events.log")?;
+                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))?;
             }
-            // Logged when it begins (the fail-safe change below), not at every tick.
-            StepKind::NoSpeed | StepKind::Frame | StepKind::Tick => {}
+            // Logged when they begin (the fail-safe change below), not at every step.
+            StepKind::NoSpeed | StepKind::Stalled | StepKind::Frame | StepKind::Tick => {}
         }
         if step.fail_safe_changed {
             let why = match step.kind {
                 StepKind::NoSpeed => format!("no usable speed ({})", step.reason.unwrap_or("no sensor")),
+                StepKind::Stalled => step.reason.unwrap_or("no frame").to_string(),
                 _ => "too many unusable frames in a row".to_string(),
             };
             let text = match step.fail_safe {
@@ -844,23 +866,11 @@ impl Outputs {
                 ),
                 None => format!("fail-safe released at frame {}", step.index),
             };
-            self.event(step.t_s, &text).context("writing events.log")?;
+            self.event(step.t_s, &text)?;
         }
-        let changed = step.states.iter().zip(&self.last_row).any(|(a, b)| a != b);
+        let changed = self.sent.iter().zip(&self.last_row).any(|(a, b)| a != b);
         if step.kind != StepKind::Tick || changed {
-            if let Some((_, w)) = self.csv.as_mut() {
-                self.line.clear();
-                let _ = write!(
-                    self.line,
-                    "{:.6},{},{:.6},{:.6}",
-                    step.t_s, step.index, step.odometer_m, step.speed_mps
-                );
-                for &s in step.states {
-                    let _ = write!(self.line, ",{s}");
-                }
-                writeln!(w, "{}", self.line).context("writing the nozzle log")?;
-            }
-            self.last_row.copy_from_slice(step.states);
+            self.row(step.t_s, step.index, step.odometer_m, step.speed_mps)?;
         }
         if self.live && step.kind == StepKind::Frame && self.last_live.elapsed() >= Duration::from_millis(100) {
             self.last_live = Instant::now();
@@ -871,39 +881,132 @@ impl Outputs {
                 step.index, step.odometer_m, step.speed_mps
             );
             // Nozzle N (the highest) first, as on the boom.
-            for &s in step.states.iter().rev() {
+            for &s in self.sent.iter().rev() {
                 self.line.push(match s {
                     s if s >= 1.0 => '█',
                     s if s > 0.0 => '▒',
                     _ => '·',
                 });
             }
-            eprint!("{}", self.line);
+            let _ = write!(std::io::stderr().lock(), "{}", self.line);
+        }
+        if step.kind == StepKind::Frame && step.t_s - self.status_from.1 >= STATUS_EVERY_S {
+            self.status(step)?;
         }
         Ok(())
     }
 
-    /// Flushes and closes both logs, naming the file that failed.
-    fn finish(&mut self) -> Result<()> {
-        if self.live {
-            eprintln!();
-            self.live = false;
+    /// A row of the nozzle log with what the valves were sent.
+    fn row(&mut self, t_s: f64, index: u64, odometer_m: f64, speed_mps: f64) -> Result<()> {
+        self.last_row.copy_from_slice(&self.sent);
+        let Some(log) = self.nozzle_log.as_mut() else {
+            return Ok(());
+        };
+        self.line.clear();
+        let _ = write!(self.line, "{t_s:.6},{index},{odometer_m:.6},{speed_mps:.6}");
+        for &s in &self.sent {
+            let _ = write!(self.line, ",{s}");
         }
-        for (path, w) in self.csv.iter_mut().chain(self.events.iter_mut()) {
-            w.flush().with_context(|| format!("writing {}", path.display()))?;
+        match log.line(&self.line) {
+            Written::Ok | Written::Lost => Ok(()),
+            Written::Failed(e) => {
+                let what = format!("writing the nozzle log {}", log.path().display());
+                self.record_failed(t_s, &what, &e)
+            }
+            Written::Recovered { lost } => {
+                let text = format!("the nozzle log {} works again ({lost} rows lost)", log.path().display());
+                self.event(t_s, &text)
+            }
+        }
+    }
+
+    /// The status line of the last minute, in the events log: frames, fail-safes and latency.
+    fn status(&mut self, step: &Step<'_>) -> Result<()> {
+        let mut window = self.latencies_us[self.status_from.0..].to_vec();
+        self.status_from = (self.latencies_us.len(), step.t_s);
+        let Some((p50, p99, max)) = percentiles(&mut window) else {
+            return Ok(());
+        };
+        let text = format!(
+            "status: frames={} latency_p50_us={p50:.0} latency_p99_us={p99:.0} latency_max_us={max:.0} (last {} frames) outputs_failing={}",
+            step.index + 1,
+            window.len(),
+            self.bank.reports().filter(|r| r.failing).count()
+        );
+        self.log(step.t_s, &text)
+    }
+
+    /// The end of the run, whatever ended it: every valve output is sent all-closed (a failing
+    /// one retried once more), and the nozzle log's last row says so. Returns whether every
+    /// valve output took it.
+    fn close(&mut self) -> Result<bool> {
+        let (t_s, index, odometer_m, speed_mps) = self.last;
+        let all = self.bank.close_all(t_s);
+        let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
+        for e in events {
+            self.event(t_s, &e)?;
+        }
+        self.sent.fill(0.0);
+        self.stats.record(t_s, odometer_m, &self.sent);
+        self.timeline.push(t_s, odometer_m, &self.sent);
+        if let Some((_, map)) = self.applied.as_mut() {
+            map.push(t_s, odometer_m, &self.sent);
+        }
+        self.row(t_s, index, odometer_m, speed_mps)?;
+        if !all {
+            let failing: Vec<String> = self
+                .bank
+                .reports()
+                .filter(|r| r.failing && r.role == OutputRole::Valves)
+                .map(|r| r.name.clone())
+                .collect();
+            self.event(
+                t_s,
+                &format!(
+                    "could not send the all-closed state to {}: its board must close on its heartbeat timeout (docs/VALVES.md)",
+                    failing.join(", ")
+                ),
+            )?;
+        }
+        Ok(all)
+    }
+
+    /// Closes the live line and writes the as-applied map and the overlay's end; what fails is
+    /// warned about and counted, never lost silently.
+    fn finish(&mut self) -> Vec<String> {
+        let mut problems = Vec::new();
+        if self.live {
+            let _ = writeln!(std::io::stderr());
+            self.live = false;
         }
         if let Some((path, map)) = self.applied.as_mut() {
             map.finish();
-            map.write(path)?;
-            if !map.has_gps() {
-                eprintln!(
+            if let Err(e) = map.write(path) {
+                problems.push(format!("{e:#}"));
+            } else if !map.has_gps() {
+                let _ = writeln!(
+                    std::io::stderr(),
                     "note: {}: {} nozzle-on segments; no GPS source, so no coordinates: positions along the row in metres",
                     path.display(),
                     map.segments()
                 );
             }
         }
-        self.pictures.finish()
+        if let Err(e) = self.pictures.finish() {
+            problems.push(format!("{e:#}"));
+        }
+        for r in self.nozzle_log.iter().chain(self.events.iter()) {
+            if r.lost > 0 {
+                problems.push(format!("{}: {} lines lost", r.path().display(), r.lost));
+            }
+        }
+        if self.pictures_lost > 0 {
+            problems.push(format!(
+                "{} pictures (masks, overlay frames) not written",
+                self.pictures_lost
+            ));
+        }
+        problems
     }
 }
 
@@ -917,8 +1020,9 @@ fn percentiles(values: &mut [f32]) -> Option<(f32, f32, f32)> {
     Some((at(0.5), at(0.99), values[values.len() - 1]))
 }
 
-/// Runs `sflm run`; `Ok(true)` when Ctrl-C stopped it (everything was still written).
-pub fn run(args: &RunArgs) -> Result<bool> {
+/// Runs `sflm run`: how it ended, or the error that ended it (the valves closed and the
+/// records written all the same).
+pub fn run(args: &RunArgs) -> Result<Outcome> {
     let started = Instant::now();
     let file = match &args.config {
         Some(path) => SprayerFile::load(path)?,
@@ -971,7 +1075,11 @@ pub fn run(args: &RunArgs) -> Result<bool> {
             ),
         }
     } else {
-        let (source, s) = speed::build(&uris, setup.trajectory.take(), clock)?;
+        let gps_timeout_s = args
+            .gps_timeout
+            .or(file.speed.gps_timeout_s)
+            .unwrap_or(sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S);
+        let (source, s) = speed::build(&uris, setup.trajectory.take(), clock, gps_timeout_s)?;
         if s.live && !args.realtime && !input.starts_with("v4l2:") {
             bail!(
                 "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
@@ -1022,7 +1130,7 @@ pub fn run(args: &RunArgs) -> Result<bool> {
     }
     let d = &file.decision;
     config.decision.on_pct = settings.threshold_pct;
-    config.decision.off_pct = (settings.threshold_pct - d.hysteresis_pct.unwrap_or(5.0)).max(0.0);
+    config.decision.off_pct = settings.threshold_pct - hysteresis_pct(settings.threshold_pct, d.hysteresis_pct)?;
     config.decision.min_on_m = d.min_on_m.unwrap_or(config.decision.min_on_m);
     config.decision.min_off_m = d.min_off_m.unwrap_or(config.decision.min_off_m);
     config.decision.margin_before_m = d.margin_before_m.unwrap_or(config.decision.margin_before_m);
@@ -1092,7 +1200,8 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         threshold_pct: settings.threshold_pct,
         zones: controller.zones().spans().to_vec(),
     };
-    install_ctrl_c();
+    let stop = signals::install()?;
+    install_panic_hook();
     let live = std::io::stderr().is_terminal() && !args.quiet;
     let output_fail_safe = flag_or_key(
         args.output_fail_safe,
@@ -1100,11 +1209,21 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         "safety.output_fail_safe",
     )?
     .unwrap_or(FailSafe::Closed);
+    let record_failure = flag_or_key(
+        args.record_failure,
+        file.safety.record_failure.as_deref(),
+        "safety.record_failure",
+    )?
+    .unwrap_or_default();
+    let frame_timeout_s = args
+        .frame_timeout
+        .or(file.safety.frame_timeout_s)
+        .unwrap_or(DEFAULT_FRAME_TIMEOUT_S);
     let applied = args.applied.as_ref().map(|_| {
         let heights = zone_heights(&setup, &file, nozzles);
         AppliedMap::new(controller.config().delay.offset_m, heights)
     });
-    let mut out = Outputs::new(args, nozzles, live, pictures, output_fail_safe, applied)?;
+    let mut out = Outputs::new(args, nozzles, live, pictures, output_fail_safe, applied, record_failure)?;
     if let Some(s) = &speed_setup {
         out.taps = Some(s.taps.clone());
         out.optical = s.optical.clone().map(|(sensor, tx)| Optical {
@@ -1116,22 +1235,31 @@ pub fn run(args: &RunArgs) -> Result<bool> {
             sent: 0,
         });
     }
+    // Frames are read on a thread of their own: a stop request is heard while the input blocks,
+    // and a live input (a camera, a pipe, a file played in real time) that stalls engages the
+    // frame fail-safe after the frame timeout. Files played as fast as possible wait as long as
+    // a frame takes to decode, so that a slow disk never changes what the run decides.
+    let live_input = input.starts_with("v4l2:") || input == "-" || args.realtime;
+    let timeout = live_input.then(|| Duration::from_secs_f64(frame_timeout_s));
+    let frames = std::mem::replace(&mut setup.frames, Box::new(NoFrames));
+    let mut frames = Prefetch::spawn(frames, stop.clone(), timeout).context("starting the frame reader")?;
     let mut sink_error: Option<anyhow::Error> = None;
     // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
     let arrived = std::cell::Cell::new(Instant::now());
     let clock = Instant::now();
     let mut first_t: Option<f64> = None;
     let realtime = args.realtime;
+    let pace_stop = stop.clone();
     let mut pace = |t_s: f64| {
         if realtime {
             let t0 = *first_t.get_or_insert(t_s);
             let due = clock + Duration::from_secs_f64((t_s - t0).max(0.0));
-            while !STOP.load(Ordering::Relaxed) {
+            while !pace_stop.load(Ordering::Relaxed) {
                 let now = Instant::now();
                 if now >= due {
                     break;
                 }
-                std::thread::sleep((due - now).min(Duration::from_millis(50)));
+                std::thread::sleep((due - now).min(Duration::from_millis(20)));
             }
         }
         arrived.set(Instant::now());
@@ -1142,27 +1270,29 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         }
         if let Err(e) = out.step(step) {
             sink_error.get_or_insert(e);
-            return Err("an output failed".into());
+            return Err("a record failed".into());
         }
         Ok(())
     };
-    let mut frames = Stoppable {
-        inner: setup.frames.as_mut(),
-        stop: &STOP,
-    };
     let result = controller.run_paced(&mut frames, speed_source.as_mut(), &mut pace, &mut on_step);
-    let interrupted = STOP.load(Ordering::SeqCst);
-    out.finish()?;
-    if let Some(e) = sink_error {
-        return Err(e);
-    }
+    let signal = signals::received();
+    // Every way out of the loop ends here: the valves first, then the records.
+    let closed = out.close();
+    let mut problems = out.finish();
     // A source error still leaves the logs and the report written, then reports the error.
     let elapsed_s = started.elapsed().as_secs_f64();
     let latency = percentiles(&mut out.latencies_us);
+    let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
     let report = Report {
         args,
         setup: &setup,
         controller: &controller,
+        stats: &out.stats,
+        outputs: &outputs,
+        output_fail_safes: out.bank.episodes(),
+        records_lost: out.nozzle_log.as_ref().map_or(0, |r| r.lost) + out.events.as_ref().map_or(0, |r| r.lost),
+        pictures_lost: out.pictures_lost,
+        record_failure,
         nozzles,
         threshold_pct: settings.threshold_pct,
         canopy_m,
@@ -1173,47 +1303,121 @@ pub fn run(args: &RunArgs) -> Result<bool> {
         green_mask: settings.green_mask,
         elapsed_s,
         latency_us: latency,
-        interrupted,
-        error: result.as_ref().err().map(|e| DisplayChain(e).to_string()),
+        stopped_by: match (&result, signal, &sink_error) {
+            (_, _, Some(_)) => "a record that could not be written".to_string(),
+            (Err(_), _, _) => "an error".to_string(),
+            (Ok(()), Some(sig), _) => signals::name(sig).to_string(),
+            (Ok(()), None, _) => "the end of the input".to_string(),
+        },
+        interrupted: signal.is_some(),
+        error: result
+            .as_ref()
+            .err()
+            .map(|e| sflm_control::outputs::error_chain(e))
+            .or_else(|| sink_error.as_ref().map(|e| format!("{e:#}"))),
     };
-    if !args.quiet {
-        print!("{}", report.text());
-    }
+    // The report before the table: a closed or full standard output must not lose it.
     if let Some(dir) = &args.report {
-        report.write(dir)?;
+        if let Err(e) = report.write(dir) {
+            problems.push(format!("{e:#}"));
+        }
         for (axis, name) in [(Axis::Distance, "nozzles.png"), (Axis::Time, "nozzles_time.png")] {
             let path = dir.join(name);
-            if out.timeline.span().is_some() {
-                timeline_plot(&out.timeline, axis, 900, 480)
+            if out.timeline.span().is_some()
+                && let Err(e) = timeline_plot(&out.timeline, axis, 900, 480)
                     .and_then(|img| img.save(&path).map_err(anyhow::Error::from))
-                    .with_context(|| format!("writing {}", path.display()))?;
+                    .with_context(|| format!("writing {}", path.display()))
+            {
+                problems.push(format!("{e:#}"));
             }
         }
+    }
+    if !args.quiet {
+        let mut stdout = std::io::stdout().lock();
+        if let Err(e) = stdout.write_all(report.text().as_bytes()).and_then(|()| stdout.flush()) {
+            problems.push(format!("printing the summary on standard output: {e}"));
+        }
+    }
+    match &closed {
+        Ok(false) => problems.push("a valve output did not take the all-closed state at the end".into()),
+        Ok(true) => {}
+        Err(e) => problems.push(format!("{e:#}")),
+    }
+    for r in &outputs {
+        if r.failing {
+            problems.push(format!("output {} was failing at the end", r.name));
+        }
+    }
+    for p in &problems {
+        let _ = writeln!(std::io::stderr(), "warning: {p}");
+    }
+    if let Some(e) = sink_error {
+        return Err(e);
     }
     result.context("running the controller")?;
-    if interrupted {
-        eprintln!("interrupted: stopped cleanly, logs and report written");
+    if let Some(sig) = signal {
+        let _ = writeln!(
+            std::io::stderr(),
+            "stopped by {}: the valves were sent all-closed, the logs and the report written",
+            signals::name(sig)
+        );
     }
-    Ok(interrupted)
+    Ok(Outcome {
+        signal,
+        degraded: !problems.is_empty(),
+    })
 }
 
-/// A `LoopError` with its sources, for the report.
-struct DisplayChain<'a>(&'a sflm_control::LoopError);
+/// How a run ended that did not end on an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Outcome {
+    /// The stop signal that ended it, if one did.
+    pub signal: Option<i32>,
+    /// Something was not written or an output failed at the end (warned about).
+    pub degraded: bool,
+}
 
-impl std::fmt::Display for DisplayChain<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut e: Option<&dyn std::error::Error> = Some(self.0);
-        let mut first = true;
-        while let Some(err) = e {
-            if !first {
-                f.write_str(": ")?;
-            }
-            write!(f, "{err}")?;
-            first = false;
-            e = err.source();
+impl Outcome {
+    /// The exit code: 128 + the signal, 3 when the run was degraded, else 0.
+    pub fn exit_code(self) -> u8 {
+        match (self.signal, self.degraded) {
+            (Some(sig), _) => u8::try_from(128 + sig).unwrap_or(1),
+            (None, true) => EXIT_DEGRADED,
+            (None, false) => 0,
         }
-        Ok(())
     }
+}
+
+/// The exit code of a run that reached its end but could not write everything or left an
+/// output failing (named in the warnings).
+pub const EXIT_DEGRADED: u8 = 3;
+
+/// How long a live input may deliver no frame before the frame fail-safe engages, seconds: 0.5 s
+/// is 7 frames at 15 fps and 1 m of row at 2 m/s — longer than any hiccup of a working camera,
+/// shorter than a valve board's own silence timeout would leave GPIO valves (which have none).
+pub const DEFAULT_FRAME_TIMEOUT_S: f64 = 0.5;
+
+/// A source that has nothing: what `Setup` holds once its frames are handed to the reader.
+struct NoFrames;
+
+impl FrameSource for NoFrames {
+    fn next_frame(&mut self) -> Result<Option<sflm_control::FrameRef<'_>>, SourceError> {
+        Ok(None)
+    }
+}
+
+/// On a panic, every valve output is sent all-closed before anything else (the unwinding that
+/// follows drops the outputs, which close them again): a bug must not leave nozzles open.
+fn install_panic_hook() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let closed = sflm_io::valves::close_all_now();
+        default(info);
+        let _ = writeln!(
+            std::io::stderr(),
+            "sflm: internal error; {closed} valve outputs were sent all-closed"
+        );
+    }));
 }
 
 /// A setting from its flag, else from its config key (checked at load: a parse error here names
@@ -1297,6 +1501,22 @@ fn zones(args: &RunArgs, setup: &Setup, file: &SprayerFile, nozzles: usize) -> R
     }
 }
 
+/// The hysteresis in points: the config's, which must leave the closing point above 0 % (else an
+/// open nozzle never closes), or by default 5 points, at most half the threshold.
+fn hysteresis_pct(threshold_pct: f64, hysteresis_pct: Option<f64>) -> Result<f64> {
+    match hysteresis_pct {
+        None => Ok(DEFAULT_HYSTERESIS_PCT.min(threshold_pct / 2.0)),
+        Some(h) if h == 0.0 || h < threshold_pct => Ok(h),
+        Some(h) => bail!(
+            "invalid decision.hysteresis_pct = {h} with a threshold of {threshold_pct} %: a nozzle would close only below {} %, so an open nozzle would never close (expected 0 <= hysteresis_pct < the threshold)",
+            threshold_pct - h
+        ),
+    }
+}
+
+/// The default hysteresis, points of leaf percentage.
+const DEFAULT_HYSTERESIS_PCT: f64 = 5.0;
+
 /// Each nozzle's height band on the wall, metres, when the zones come from the geometry.
 fn zone_heights(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Vec<Option<(f64, f64)>> {
     match (heights_of(setup, file), file.nozzles.rows.is_none()) {
@@ -1315,6 +1535,14 @@ struct Report<'a> {
     args: &'a RunArgs,
     setup: &'a Setup,
     controller: &'a Controller,
+    /// What the valves were sent.
+    stats: &'a SprayStats,
+    outputs: &'a [OutputReport],
+    output_fail_safes: u64,
+    records_lost: u64,
+    pictures_lost: u64,
+    record_failure: RecordFailure,
+    stopped_by: String,
     nozzles: usize,
     threshold_pct: f64,
     canopy_m: (f64, f64),
@@ -1344,7 +1572,7 @@ impl Report<'_> {
     }
 
     fn text(&self) -> String {
-        let stats = self.controller.stats();
+        let stats = self.stats;
         let counters = self.controller.counters();
         let mut out = String::new();
         let _ = writeln!(out, "sflm run: {}; speed from {}", self.setup.what, self.speed);
@@ -1367,6 +1595,17 @@ impl Report<'_> {
         );
         if counters.fail_safes > 0 {
             let _ = writeln!(out, "the fail-safe engaged {} times", counters.fail_safes);
+        }
+        for o in self.outputs.iter().filter(|o| o.episodes > 0) {
+            let _ = writeln!(
+                out,
+                "output {} ({}) failed {} times, {:.2} s in all{}",
+                o.name,
+                o.role.as_str(),
+                o.episodes,
+                o.failing_s,
+                if o.failing { ", still failing at the end" } else { "" }
+            );
         }
         if let Some((median, p99, _)) = self.latency_us {
             let _ = writeln!(
@@ -1397,7 +1636,7 @@ impl Report<'_> {
 
     fn write(&self, dir: &Path) -> Result<()> {
         fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let stats = self.controller.stats();
+        let stats = self.stats;
         let counters = self.controller.counters();
         let per_nozzle: Vec<serde_json::Value> = stats
             .nozzles()
@@ -1414,7 +1653,22 @@ impl Report<'_> {
             })
             .collect();
         let config = self.controller.config();
-        let summary = serde_json::json!({
+        let outputs: Vec<serde_json::Value> = self
+            .outputs
+            .iter()
+            .map(|o| {
+                serde_json::json!({
+                    "name": o.name,
+                    "role": o.role.as_str(),
+                    "episodes": o.episodes,
+                    "errors": o.errors,
+                    "retries": o.retries,
+                    "failing_s": o.failing_s,
+                    "failing_at_end": o.failing,
+                })
+            })
+            .collect();
+        let mut summary = serde_json::json!({
             "input": self.setup.what,
             "speed_source": self.speed,
             "speed_events": self.speed_events,
@@ -1426,7 +1680,7 @@ impl Report<'_> {
             "frames_unpaired": counters.no_pair,
             "frames_no_overlap": counters.no_overlap,
             "frames_skipped": counters.bad_frames,
-            "fail_safes": counters.fail_safes,
+            "fail_safes": counters.fail_safes + self.output_fail_safes,
             "ticks": counters.ticks,
             "late_transitions": self.controller.late_transitions(),
             "nozzles": self.nozzles,
@@ -1456,6 +1710,20 @@ impl Report<'_> {
             },
             "per_nozzle": per_nozzle,
         });
+        // Safety: what stopped the run, every fail-safe episode, and what the records lost.
+        let safety = serde_json::json!({
+            "stopped_by": self.stopped_by,
+            "stalls": counters.stalls,
+            "fail_safes_frames_and_speed": counters.fail_safes,
+            "fail_safes_outputs": self.output_fail_safes,
+            "outputs": outputs,
+            "records_lines_lost": self.records_lost,
+            "pictures_lost": self.pictures_lost,
+            "record_failure": self.record_failure.as_str(),
+        });
+        if let (Some(map), serde_json::Value::Object(extra)) = (summary.as_object_mut(), safety) {
+            map.extend(extra);
+        }
         let path = dir.join("summary.json");
         let text = serde_json::to_string_pretty(&summary).context("summary.json")?;
         fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;

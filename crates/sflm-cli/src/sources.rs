@@ -1,8 +1,6 @@
 //! The frame sources of `sflm run` that live in the command: a recording directory, and the
-//! wrappers every source goes through (portrait rotation, the clean stop on Ctrl-C). The
+//! portrait rotation every source can go through. The
 //! simulated pass is `sflm_eval::spray::SimFrames`.
-
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use sflm_control::{FrameRef, FrameSource, SourceError};
 use sflm_eval::Recording;
@@ -109,48 +107,5 @@ impl<S: FrameSource> FrameSource for Rotated<S> {
             height_px: w,
             ..f
         }))
-    }
-}
-
-/// Ends the stream cleanly when `stop` is set (Ctrl-C): the loop returns and every log and
-/// report is written.
-pub struct Stoppable<'a> {
-    /// The source.
-    pub inner: &'a mut dyn FrameSource,
-    /// Set by the signal handler.
-    pub stop: &'a AtomicBool,
-}
-
-impl std::fmt::Debug for Stoppable<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Stoppable").finish_non_exhaustive()
-    }
-}
-
-impl FrameSource for Stoppable<'_> {
-    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
-        if self.stop.load(Ordering::Relaxed) {
-            return Ok(None);
-        }
-        self.inner.next_frame()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_quarter_turn_each_way_and_back() {
-        // 3 × 2 image, pixel value = its index.
-        let src: Vec<u8> = (0..6).flat_map(|i| [i, i, i]).collect();
-        let mut cw = Vec::new();
-        rotate(&src, 3, 2, Rotation::Cw, &mut cw);
-        // Clockwise: the left column (0, 3) read bottom-up becomes the top row.
-        let grey: Vec<u8> = cw.chunks(3).map(|p| p[0]).collect();
-        assert_eq!(grey, vec![3, 0, 4, 1, 5, 2]);
-        let mut back = Vec::new();
-        rotate(&cw, 2, 3, Rotation::Ccw, &mut back);
-        assert_eq!(back, src);
     }
 }

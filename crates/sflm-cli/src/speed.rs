@@ -212,11 +212,13 @@ impl std::fmt::Debug for SpeedSetup {
 }
 
 /// Builds the speed source from the `--speed-source`s (at least one); `input` is the input's
-/// own trajectory (`sim`), if it has one.
+/// own trajectory (`sim`), if it has one; a GPS drops out of the fusion after `gps_timeout_s`
+/// of silence.
 pub fn build(
     uris: &[SpeedUri],
     input: Option<TrajectorySpeed>,
     clock: Clock,
+    gps_timeout_s: f64,
 ) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     if uris.is_empty() {
         bail!("no speed source given");
@@ -234,7 +236,7 @@ pub fn build(
             SpeedUri::Optical => {
                 bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)")
             }
-            _ => return fused(uris, clock, taps),
+            _ => return fused(uris, clock, taps, gps_timeout_s),
         };
         return Ok((
             source,
@@ -254,10 +256,15 @@ pub fn build(
             u.name()
         );
     }
-    fused(uris, clock, taps)
+    fused(uris, clock, taps, gps_timeout_s)
 }
 
-fn fused(uris: &[SpeedUri], clock: Clock, taps: Rc<RefCell<Taps>>) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
+fn fused(
+    uris: &[SpeedUri],
+    clock: Clock,
+    taps: Rc<RefCell<Taps>>,
+    gps_timeout_s: f64,
+) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     let (tx, rx) = channel();
     let mut sensors = Vec::new();
     let (mut gps, mut encoders, mut optical) = (Vec::new(), Vec::new(), None);
@@ -273,7 +280,8 @@ fn fused(uris: &[SpeedUri], clock: Clock, taps: Rc<RefCell<Taps>>) -> Result<(Bo
                 );
             }
             SpeedUri::Gps(g) => {
-                let s = SensorConfig::gps(name.clone());
+                let mut s = SensorConfig::gps(name.clone());
+                s.timeout_s = gps_timeout_s;
                 gps_latency_s = s.latency_s;
                 sensors.push(s);
                 gps.push(spawn_gps(g, i, clock, tx.clone()).with_context(|| format!("--speed-source {name}"))?);
@@ -402,7 +410,7 @@ mod tests {
             parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap(),
             SpeedUri::Const(1.0),
         ];
-        let (mut source, setup) = build(&uris, None, clock).unwrap();
+        let (mut source, setup) = build(&uris, None, clock, sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S).unwrap();
         assert!(setup.live && setup.what.starts_with("fusion of nmea-udp"));
         let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         // 3.0 knots = 1.543 m/s, a valid RMC with its checksum.

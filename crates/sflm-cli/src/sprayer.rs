@@ -151,6 +151,10 @@ pub struct SafetySection {
     pub output_fail_safe: Option<String>,
     /// Valve tick interval between frames, seconds (0: none).
     pub tick_s: Option<f64>,
+    /// A live input silent this long engages the frame fail-safe, seconds.
+    pub frame_timeout_s: Option<f64>,
+    /// `continue` or `stop`: when a record cannot be written.
+    pub record_failure: Option<String>,
 }
 
 /// `[speed]`.
@@ -161,6 +165,8 @@ pub struct SpeedSection {
     pub speed_mps: Option<f64>,
     /// Speed source URIs (`--speed-source`), fused when several.
     pub sources: Option<Vec<String>>,
+    /// A GPS silent this long drops out of the fusion, seconds.
+    pub gps_timeout_s: Option<f64>,
 }
 
 /// Portrait mounting: which way the frames are turned.
@@ -323,6 +329,15 @@ impl SprayerFile {
         let d = &self.decision;
         opt(p, "decision.threshold_pct", d.threshold_pct, 0.0, 100.0)?;
         opt(p, "decision.hysteresis_pct", d.hysteresis_pct, 0.0, 100.0)?;
+        if let (Some(t), Some(h)) = (d.threshold_pct, d.hysteresis_pct)
+            && h > 0.0
+            && h >= t
+        {
+            bail!(
+                "invalid decision.hysteresis_pct = {h} with decision.threshold_pct = {t} in {}: an open nozzle would never close (expected 0 <= hysteresis_pct < threshold_pct)",
+                p.display()
+            );
+        }
         opt(p, "decision.min_on_m", d.min_on_m, 0.0, 100.0)?;
         opt(p, "decision.min_off_m", d.min_off_m, 0.0, 100.0)?;
         opt(p, "decision.margin_before_m", d.margin_before_m, 0.0, 100.0)?;
@@ -361,7 +376,17 @@ impl SprayerFile {
         {
             range(p, "safety.tick_s", t, 0.0005, 1.0)?;
         }
+        opt(p, "safety.frame_timeout_s", s.frame_timeout_s, 0.05, 10.0)?;
+        if let Some(r) = &s.record_failure {
+            r.parse::<crate::records::RecordFailure>().map_err(|_| {
+                anyhow::anyhow!(
+                    "invalid safety.record_failure = {r:?} in {} (expected continue or stop)",
+                    p.display()
+                )
+            })?;
+        }
         opt(p, "speed.speed_mps", self.speed.speed_mps, 0.0, 10.0)?;
+        opt(p, "speed.gps_timeout_s", self.speed.gps_timeout_s, 0.2, 10.0)?;
         for (i, uri) in self.speed.sources.iter().flatten().enumerate() {
             crate::speed::parse_speed_source(uri)
                 .map_err(|e| anyhow::anyhow!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;

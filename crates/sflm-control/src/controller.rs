@@ -46,7 +46,7 @@ use crate::decision::{Decider, DecisionConfig, Proportional, Transition};
 use crate::delay::{DelayConfig, DelayLine};
 use crate::device::NoSpeed;
 use crate::error::{Error, check};
-use crate::source::{BadFrame, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource};
+use crate::source::{BadFrame, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, Stalled};
 use crate::stats::SprayStats;
 use crate::zones::Zones;
 
@@ -55,7 +55,7 @@ use crate::zones::Zones;
 #[non_exhaustive]
 pub enum LoopError {
     /// The frame source failed.
-    #[error("the frame source failed after frame {after:?}")]
+    #[error("the frame source failed {}", after_frame(*after))]
     Frame {
         /// The last frame processed, if any.
         after: Option<u64>,
@@ -109,7 +109,7 @@ pub enum LoopError {
         previous_s: f64,
     },
     /// The core refused the configuration (at `frame`, or at construction when `None`).
-    #[error("matching failed at frame {frame:?}")]
+    #[error("matching failed {}", at_frame(*frame))]
     Core {
         /// The frame, `None` at construction.
         frame: Option<u64>,
@@ -118,13 +118,27 @@ pub enum LoopError {
         source: sflm_core::Error,
     },
     /// The controller's logic refused a configuration or an input.
-    #[error("the controller failed at frame {frame:?}")]
+    #[error("the controller failed {}", at_frame(*frame))]
     Control {
         /// The frame, `None` at construction.
         frame: Option<u64>,
         /// The controller's error.
         #[source]
         source: Error,
+    },
+    /// The camera's frames are too small for the matcher's band and strips.
+    #[error(
+        "the camera's frames are {width_px}×{height_px} px, too small for the matcher (expected at least {min_width_px}×{min_height_px} px: the band is {min_width_px} px wide, matcher.band_width_px, and a strip {min_height_px} px tall)"
+    )]
+    FrameTooSmall {
+        /// Width of the camera's frames.
+        width_px: usize,
+        /// Their height.
+        height_px: usize,
+        /// The narrowest frame the band fits in.
+        min_width_px: usize,
+        /// The lowest frame a strip fits in.
+        min_height_px: usize,
     },
     /// The caller's step handler (a nozzle bank, a log) failed.
     #[error("the output failed at frame {frame}")]
@@ -135,6 +149,22 @@ pub enum LoopError {
         #[source]
         source: SourceError,
     },
+}
+
+/// `after frame 10`, or `before the first frame`.
+fn after_frame(frame: Option<u64>) -> String {
+    match frame {
+        Some(k) => format!("after frame {k}"),
+        None => "before the first frame".into(),
+    }
+}
+
+/// `at frame 10`, or `at set-up`.
+fn at_frame(frame: Option<u64>) -> String {
+    match frame {
+        Some(k) => format!("at frame {k}"),
+        None => "at set-up".into(),
+    }
 }
 
 /// Everything the loop needs; [`ControllerConfig::new`] fills the paper's defaults.
@@ -276,6 +306,9 @@ pub enum StepKind {
     /// No usable speed ([`NoSpeed`]): the frame (or tick) was not processed, the no-speed
     /// fail-safe applies.
     NoSpeed,
+    /// No frame came for longer than the source's timeout ([`Stalled`]): the frame fail-safe
+    /// applies at once, until the next frame.
+    Stalled,
 }
 
 /// What one step gave, borrowed from the controller until the next step.
@@ -337,6 +370,8 @@ pub struct LoopCounters {
     pub fail_safes: u64,
     /// Steps with no usable speed ([`NoSpeed`]).
     pub no_speed: u64,
+    /// Times the source stalled ([`Stalled`]: no frame within its timeout), once per stall.
+    pub stalls: u64,
     /// Valve ticks between frames.
     pub ticks: u64,
 }
@@ -347,6 +382,11 @@ struct Slot {
     luma: Vec<u8>,
     odometer_m: f64,
 }
+
+/// A band pixel at or below this luma is dark: a covered lens or no light.
+const EXPOSURE_DARK: u8 = 12;
+/// A band pixel at or above this luma is saturated: the sun in the lens, a runaway exposure.
+const EXPOSURE_BRIGHT: u8 = 243;
 
 /// The loop; see the [module documentation](self).
 #[derive(Debug)]
@@ -417,6 +457,15 @@ impl Controller {
             Proportional::new(p.zero_pct, p.full_pct).map_err(control)?;
         }
         let (w, h) = (config.intrinsics.width_px, config.intrinsics.height_px);
+        let (min_width_px, min_height_px) = (config.sflm.band_width_px, config.sflm.projection.strip_height);
+        if w < min_width_px || h < min_height_px {
+            return Err(LoopError::FrameTooSmall {
+                width_px: w,
+                height_px: h,
+                min_width_px,
+                min_height_px,
+            });
+        }
         let band = config.sflm.band();
         // Frame k is matched against the older frame k − n: content moves the other way.
         let direction = reverse(config.direction);
@@ -589,6 +638,7 @@ impl Controller {
             });
         }
         check("speed_mps", speed.speed_mps, 0.0, 100.0).map_err(control)?;
+        let moving = speed.speed_mps >= self.config.min_speed_mps && speed.speed_mps > 0.0;
         check("odometer_m", speed.odometer_m, f64::MIN, f64::MAX).map_err(control)?;
         if let Some(previous_s) = self.last_t_s {
             if !frame.t_s.is_finite() || frame.t_s <= previous_s {
@@ -611,12 +661,7 @@ impl Controller {
                 to_m: speed.odometer_m,
             }));
         }
-        self.last_t_s = Some(frame.t_s);
-        self.last_index = Some(k);
-        self.last_seen = Some(k);
-        self.counters.frames += 1;
-
-        // Into the ring.
+        // Into the ring (pushed only once the frame is known to be usable).
         let cap = self.ring.len();
         let head = self.pushed % cap;
         let slot = &mut self.ring[head];
@@ -629,10 +674,22 @@ impl Controller {
                 *y = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
             }
         }
-        slot.odometer_m = speed.odometer_m;
+        if let Some(reason) = self.unusable(head, moving) {
+            // Not pushed: the next frame pairs with the frames before this one.
+            let bad = BadFrame {
+                index: k,
+                t_s: Some(frame.t_s),
+                reason: reason.to_string(),
+            };
+            return self.skip(&bad, Some(speed));
+        }
+        self.last_t_s = Some(frame.t_s);
+        self.last_index = Some(k);
+        self.last_seen = Some(k);
+        self.counters.frames += 1;
+        self.ring[head].odometer_m = speed.odometer_m;
         self.pushed += 1;
 
-        let moving = speed.speed_mps >= self.config.min_speed_mps && speed.speed_mps > 0.0;
         let mut gap_frames = None;
         let mut matched_baseline_m = None;
         if !moving {
@@ -723,6 +780,66 @@ impl Controller {
             .round()
             .clamp(0.0, (g.cols - width_cols) as f64) as usize;
         c0..c0 + width_cols
+    }
+
+    /// Why the frame just converted into ring slot `head` cannot be used, if it cannot: a frozen
+    /// camera (the band identical to the previous frame's while moving: no parallax to measure,
+    /// every leaf would read as far), or a frame black or blown out over the band (a covered lens,
+    /// the sun in the lens: no texture, shifts of noise).
+    fn unusable(&self, head: usize, moving: bool) -> Option<&'static str> {
+        let w = self.config.intrinsics.width_px;
+        let (c0, c1) = self.luma_cols;
+        let rows = || self.ring[head].luma.chunks_exact(w).map(|r| &r[c0..c1]);
+        if moving && self.pushed > 0 {
+            let cap = self.ring.len();
+            let previous = &self.ring[(self.pushed - 1) % cap].luma;
+            if rows()
+                .zip(previous.chunks_exact(w).map(|r| &r[c0..c1]))
+                .all(|(a, b)| a == b)
+            {
+                return Some("frozen: identical to the previous frame while moving (the camera repeats a frame)");
+            }
+        }
+        // Every 4th row is enough to tell a frame with no picture from one with a dark corner.
+        let (mut dark, mut bright, mut all) = (0usize, 0usize, 0usize);
+        for row in rows().step_by(4) {
+            all += row.len();
+            dark += row.iter().filter(|&&y| y <= EXPOSURE_DARK).count();
+            bright += row.iter().filter(|&&y| y >= EXPOSURE_BRIGHT).count();
+        }
+        let limit = all - all / 50;
+        if all > 0 && dark >= limit {
+            Some("black: 98 % of the band at luma 12 or less (lens covered, no light)")
+        } else if all > 0 && bright >= limit {
+            Some("blown out: 98 % of the band at luma 243 or more (sun in the lens, exposure)")
+        } else {
+            None
+        }
+    }
+
+    /// The source has delivered no frame for `waited_s` ([`Stalled`]): engages the frame
+    /// fail-safe at once (counted once per stall), without moving the valves' clock, until the
+    /// next frame.
+    pub fn stall(&mut self, waited_s: f64) -> Step<'_> {
+        let engage = self.fail_safe.is_none();
+        if engage {
+            self.fail_safe = Some(self.config.fail_safe);
+            self.counters.fail_safes += 1;
+            self.counters.stalls += 1;
+            self.config.fail_safe.apply(&mut self.states);
+            if let Some(p) = self.actuated_s {
+                self.stats.record(p, self.actuated.odometer_m, &self.states);
+            }
+        }
+        self.reason.clear();
+        let _ = std::fmt::Write::write_fmt(
+            &mut self.reason,
+            format_args!("no frame for {waited_s:.2} s (the camera or the stream stalled)"),
+        );
+        let index = self.last_seen.unwrap_or(0);
+        let t_s = self.actuated_s.unwrap_or(0.0);
+        let sample = self.actuated;
+        self.step(StepKind::Stalled, index, t_s, sample, engage)
     }
 
     /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the
@@ -839,7 +956,8 @@ impl Controller {
     /// A step; `changed` also takes the fail-safe changes pending since the last step.
     fn step(&mut self, kind: StepKind, index: u64, t_s: f64, speed: SpeedSample, changed: bool) -> Step<'_> {
         let changed = changed | std::mem::take(&mut self.changed);
-        let reason = matches!(kind, StepKind::Skipped | StepKind::NoSpeed).then_some(self.reason.as_str());
+        let reason =
+            matches!(kind, StepKind::Skipped | StepKind::NoSpeed | StepKind::Stalled).then_some(self.reason.as_str());
         Step {
             kind,
             index,
@@ -925,6 +1043,12 @@ impl Controller {
                 Ok(Some(frame)) => frame,
                 Ok(None) => return Ok(()),
                 Err(source) => {
+                    if let Some(stalled) = source.downcast_ref::<Stalled>() {
+                        let step = self.stall(stalled.waited_s);
+                        let index = step.index;
+                        on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
+                        continue;
+                    }
                     let Some(bad) = source.downcast_ref::<BadFrame>() else {
                         return Err(LoopError::Frame { after, source });
                     };
@@ -974,9 +1098,40 @@ impl Controller {
                     }
                 },
             };
-            let step = self.process(&frame, sample)?;
+            let step = match self.misfit(&frame) {
+                // A frame of another size among the camera's (a stray file in a directory, a
+                // stream that changes size): skipped like any unusable frame.
+                Some(reason) => {
+                    let bad = BadFrame {
+                        index: frame.index,
+                        t_s: Some(frame.t_s),
+                        reason,
+                    };
+                    self.skip(&bad, Some(sample))?
+                }
+                None => self.process(&frame, sample)?,
+            };
             let index = step.index;
             on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
+        }
+    }
+
+    /// Why `frame` does not fit the camera (size, buffer), if it does not.
+    fn misfit(&self, frame: &FrameRef<'_>) -> Option<String> {
+        let (w, h) = (self.config.intrinsics.width_px, self.config.intrinsics.height_px);
+        if (frame.width_px, frame.height_px) != (w, h) {
+            Some(format!(
+                "{}×{} px, expected the camera's {w}×{h} px",
+                frame.width_px, frame.height_px
+            ))
+        } else if frame.rgb.len() < 3 * w * h {
+            Some(format!(
+                "{} bytes, expected at least {} (packed RGB of {w}×{h} px)",
+                frame.rgb.len(),
+                3 * w * h
+            ))
+        } else {
+            None
         }
     }
 
@@ -1470,6 +1625,184 @@ mod tests {
             let release = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 46).unwrap();
             assert!(release.4 && release.3.is_none());
         }
+    }
+
+    /// What goes wrong with frames `at` of a [`Wall`].
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Fault {
+        /// The previous good frame again.
+        Frozen,
+        /// Every pixel 0.
+        Black,
+        /// Every pixel 255.
+        Blown,
+        /// An 8×8 frame.
+        Small,
+        /// Three timeouts before the frame.
+        Stall,
+    }
+
+    struct Faulty {
+        wall: Wall,
+        fault: Fault,
+        at: std::ops::Range<u64>,
+        keep: Vec<u8>,
+        buf: Vec<u8>,
+        stalls: u32,
+    }
+
+    impl FrameSource for Faulty {
+        fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+            if self.fault == Fault::Stall && self.at.contains(&self.wall.next) && self.stalls > 0 {
+                self.stalls -= 1;
+                return Err(Box::new(Stalled {
+                    waited_s: 0.5 * f64::from(3 - self.stalls),
+                }));
+            }
+            let Some(f) = self.wall.next_frame()? else {
+                return Ok(None);
+            };
+            let (index, t_s) = (f.index, f.t_s);
+            let (mut w, mut h) = (f.width_px, f.height_px);
+            self.buf.clear();
+            self.buf.extend_from_slice(f.rgb);
+            if self.at.contains(&index) {
+                match self.fault {
+                    Fault::Frozen => self.buf.copy_from_slice(&self.keep),
+                    Fault::Black => self.buf.fill(0),
+                    Fault::Blown => self.buf.fill(255),
+                    Fault::Small => {
+                        (w, h) = (8, 8);
+                        self.buf.truncate(3 * 64);
+                    }
+                    Fault::Stall => {}
+                }
+            } else {
+                self.keep.clone_from(&self.buf);
+            }
+            Ok(Some(FrameRef {
+                index,
+                t_s,
+                rgb: &self.buf,
+                width_px: w,
+                height_px: h,
+            }))
+        }
+    }
+
+    #[test]
+    fn frozen_black_blown_out_and_odd_sized_frames_are_skipped_and_engage_the_fail_safe() {
+        for (fault, word) in [
+            (Fault::Frozen, "frozen"),
+            (Fault::Black, "black"),
+            (Fault::Blown, "blown out"),
+            (Fault::Small, "8×8 px, expected the camera's"),
+        ] {
+            let wall = Wall::new(80, 1.0);
+            let mut config = config(&wall);
+            config.max_bad_frames = 3;
+            let mut c = Controller::new(config).unwrap();
+            let mut source = Faulty {
+                wall,
+                fault,
+                at: 40..46,
+                keep: Vec::new(),
+                buf: Vec::new(),
+                stalls: 0,
+            };
+            let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+            let mut log = Vec::new();
+            c.run(&mut source, &mut speed, &mut |s| {
+                log.push((
+                    s.kind,
+                    s.index,
+                    s.states.to_vec(),
+                    s.fail_safe,
+                    s.reason.map(String::from),
+                ));
+                Ok(())
+            })
+            .unwrap_or_else(|e| panic!("{fault:?}: the run must go on: {e}"));
+            let counters = c.counters();
+            assert_eq!((counters.bad_frames, counters.fail_safes), (6, 1), "{fault:?}");
+            let skipped: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Skipped).collect();
+            assert_eq!(skipped.len(), 6, "{fault:?}");
+            assert!(
+                skipped[0].4.as_deref().unwrap().contains(word),
+                "{fault:?}: {:?}",
+                skipped[0].4
+            );
+            // The 4th in a row closes every nozzle; the next good frame releases the fail-safe.
+            assert_eq!(skipped[3].3, Some(FailSafe::Closed), "{fault:?}");
+            assert!(skipped[3..].iter().all(|s| s.2 == [0.0; 4]), "{fault:?}");
+            let after = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 46).unwrap();
+            assert_eq!(after.3, None, "{fault:?}");
+            // The upper nozzles open again once the pairs are whole (the skipped frames were
+            // never pushed into the ring, so frame 46 pairs with frames before 40).
+            assert_eq!(log.last().unwrap().2, [0.0, 0.0, 1.0, 1.0], "{fault:?}");
+        }
+    }
+
+    #[test]
+    fn a_stalled_source_closes_the_nozzles_at_once_until_the_next_frame() {
+        let wall = Wall::new(80, 1.0);
+        let mut c = Controller::new(config(&wall)).unwrap();
+        let mut source = Faulty {
+            wall,
+            fault: Fault::Stall,
+            at: 40..41,
+            keep: Vec::new(),
+            buf: Vec::new(),
+            stalls: 3,
+        };
+        let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+        let mut log = Vec::new();
+        c.run(&mut source, &mut speed, &mut |s| {
+            log.push((
+                s.kind,
+                s.index,
+                s.t_s,
+                s.states.to_vec(),
+                s.fail_safe,
+                s.fail_safe_changed,
+            ));
+            Ok(())
+        })
+        .unwrap();
+        let stalls: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Stalled).collect();
+        assert_eq!(stalls.len(), 3);
+        let before = log.iter().rev().find(|s| s.0 == StepKind::Frame && s.1 == 39).unwrap();
+        assert_eq!(before.3, [0.0, 0.0, 1.0, 1.0]);
+        // The first timeout engages it (once), with the valves' clock where it was.
+        assert!(stalls[0].5 && stalls[0].4 == Some(FailSafe::Closed));
+        assert!(stalls.iter().all(|s| s.3 == [0.0; 4] && s.2 <= 39.0 / 15.0 + 0.01));
+        assert!(!stalls[1].5 && !stalls[2].5);
+        let counters = c.counters();
+        assert_eq!((counters.stalls, counters.fail_safes, counters.bad_frames), (1, 1, 0));
+        let next = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 40).unwrap();
+        assert!(next.5 && next.4.is_none(), "released by the next frame");
+    }
+
+    #[test]
+    fn errors_name_frames_in_words() {
+        let e = LoopError::Frame {
+            after: Some(10),
+            source: "bad frame marker".into(),
+        };
+        assert_eq!(e.to_string(), "the frame source failed after frame 10");
+        let e = LoopError::Frame {
+            after: None,
+            source: "x".into(),
+        };
+        assert_eq!(e.to_string(), "the frame source failed before the first frame");
+        let wall = Wall::new(1, 1.0);
+        let mut config = config(&wall);
+        config.intrinsics = Intrinsics::new(560.0, 0.5, 0.5, 1, 1).unwrap();
+        let e = Controller::new(config).unwrap_err().to_string();
+        assert!(
+            e.starts_with("the camera's frames are 1×1 px, too small for the matcher (expected at least"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -99,17 +99,52 @@ pub struct SensorMessage {
     pub event: SensorEvent,
 }
 
+/// What an output is for: driving valves, or keeping a record of what they were told.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputRole {
+    /// It drives valves (a board, GPIO lines): while one fails, the other valve outputs get the
+    /// output fail-safe.
+    Valves,
+    /// It only records (a CSV file, the terminal): a failure is logged and retried, and never
+    /// changes what the valves are sent.
+    Log,
+}
+
+impl OutputRole {
+    /// `valves` or `log`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OutputRole::Valves => "valves",
+            OutputRole::Log => "log",
+        }
+    }
+}
+
 /// Where nozzle states go: a valve board, GPIO lines, a log.
 ///
-/// Called at every step of the loop, frames and valve ticks alike (every 5 ms by default),
+/// Called at every step of the loop, frames and valve ticks alike (every 2 ms by default),
 /// with the states every nozzle is to apply from `t_s` on (0 closed, 1 open, a duty in
 /// proportional mode; index 0 for nozzle 1). A sink that talks to a device sends on change and
-/// as a heartbeat, so that a device can close its valves when the heartbeat stops.
+/// as a heartbeat, so that a device can close its valves when the heartbeat stops. A sink may
+/// write nothing when nothing changed, so an `Ok` alone does not prove the output works: after a
+/// failure, [`crate::OutputBank`] calls [`force_next`](Self::force_next) before it retries, so
+/// that the retry's `Ok` is a real write.
 pub trait NozzleSink {
     /// A short name for messages (`serial:/dev/ttyUSB0`).
     fn name(&self) -> &str;
     /// Applies `states` from `t_s` on.
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError>;
+    /// Valves or a log; [`OutputRole::Valves`] unless the sink says otherwise.
+    fn role(&self) -> OutputRole {
+        OutputRole::Valves
+    }
+    /// Makes the next [`apply`](Self::apply) write, whatever the states (a frame, a row).
+    fn force_next(&mut self) {}
+    /// Opens the device, socket or file again after a failure (an unplugged board back on the
+    /// same path); nothing to do by default.
+    fn reopen(&mut self) -> Result<(), SourceError> {
+        Ok(())
+    }
 }
 
 impl<S: NozzleSink + ?Sized> NozzleSink for Box<S> {
@@ -119,6 +154,18 @@ impl<S: NozzleSink + ?Sized> NozzleSink for Box<S> {
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         (**self).apply(t_s, states)
+    }
+
+    fn role(&self) -> OutputRole {
+        (**self).role()
+    }
+
+    fn force_next(&mut self) {
+        (**self).force_next()
+    }
+
+    fn reopen(&mut self) -> Result<(), SourceError> {
+        (**self).reopen()
     }
 }
 

@@ -114,6 +114,17 @@ pub struct SensorConfig {
 /// that the first seconds' noisy fixes (and a slip not yet detected) move it little.
 pub const SCALE_PRIOR: f64 = 100.0;
 
+/// How long a GPS may be silent before it drops out of the fusion, seconds: 1.5 s.
+///
+/// Between its readings a sensor is extrapolated at its last speed, so this bounds the distance
+/// the valves are placed by a guess: 3 m at 2 m/s, 4.5 m at 3 m/s (with the encoder fused, the
+/// encoder carries on and nothing is guessed). It is 1.5 × the interval of a 1 Hz receiver, the
+/// slowest in use: its fixes, ±0.2 s of jitter and 0.1 s of latency pass; a fix it misses drops
+/// it for up to 0.5 s (the no-speed fail-safe when it is the only sensor, logged), rather than
+/// letting the sprayer run 2–3 s on a stale speed. A 5–10 Hz receiver passes 6–14 missed fixes.
+/// `--gps-timeout` / `speed.gps_timeout_s` sets it.
+pub const DEFAULT_GPS_TIMEOUT_S: f64 = 1.5;
+
 impl SensorConfig {
     /// A wheel encoder: timeout 0.5 s (its backend reports at least every 0.1 s), no latency,
     /// 0.02 m/s, weight 3.
@@ -129,13 +140,13 @@ impl SensorConfig {
         }
     }
 
-    /// A GPS: timeout 2.5 s (a 1 Hz receiver may miss a fix), latency 0.1 s, 0.05 m/s
-    /// (`sflm-sim`'s default receiver), weight 2.
+    /// A GPS: timeout [`DEFAULT_GPS_TIMEOUT_S`], latency 0.1 s, 0.05 m/s (`sflm-sim`'s default
+    /// receiver), weight 2.
     pub fn gps(name: impl Into<String>) -> Self {
         Self {
             name: name.into(),
             kind: SensorKind::Gps,
-            timeout_s: 2.5,
+            timeout_s: DEFAULT_GPS_TIMEOUT_S,
             latency_s: 0.1,
             noise_mps: 0.05,
             weight: 2.0,

@@ -73,6 +73,8 @@ pub mod device;
 mod error;
 pub mod fusion;
 pub mod optical;
+pub mod outputs;
+pub mod prefetch;
 pub mod source;
 pub mod stats;
 pub mod zones;
@@ -81,15 +83,17 @@ pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
 pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
-pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, SensorEvent, SensorMessage, SpeedReading};
+pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, OutputRole, SensorEvent, SensorMessage, SpeedReading};
 pub use error::Error;
 pub use fusion::{
     ActiveSource, FusionConfig, FusionEvent, FusionEventKind, SCALE_PRIOR, SensorConfig, SensorCounters, SensorKind,
     SensorStatus, SpeedFusion,
 };
 pub use optical::{OpticalSpeed, optical_speed};
+pub use outputs::{OutputBank, OutputEvent, OutputReport};
+pub use prefetch::Prefetch;
 pub use source::{
-    BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, TrajectoryPoint,
+    BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, Stalled, TrajectoryPoint,
     TrajectorySpeed,
 };
 pub use stats::{NozzleStats, SprayStats};

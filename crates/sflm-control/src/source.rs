@@ -5,6 +5,7 @@
 //! on a tractor. A source reports its own failures as a [`SourceError`] (boxed: each backend has
 //! its own error type); the loop wraps them in [`crate::LoopError`] with the frame they concern.
 
+use crate::device::NoSpeed;
 use crate::error::{Error, check};
 
 /// A failure of a frame or speed source, in the backend's own error type.
@@ -40,6 +41,17 @@ pub struct BadFrame {
     pub t_s: Option<f64>,
     /// What was wrong, naming the file or stream.
     pub reason: String,
+}
+
+/// The error a frame source returns when no frame has arrived for longer than it was told to
+/// wait (a camera that stalls, a pipe whose writer hangs): the loop engages its frame fail-safe
+/// at once and asks again; the next frame releases it. Only sources that are waited on with a
+/// timeout ([`crate::Prefetch`]) return it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("no frame for {waited_s:.2} s (the camera or the stream stalled)")]
+pub struct Stalled {
+    /// How long the source has waited, seconds.
+    pub waited_s: f64,
 }
 
 /// Where frames come from.
@@ -147,11 +159,21 @@ impl TrajectorySpeed {
     }
 }
 
+/// How far past its last point a trajectory still answers, seconds: frame times and trajectory
+/// times written by the same program may differ in their last digit.
+const END_SLACK_S: f64 = 1e-6;
+
 impl SpeedSource for TrajectorySpeed {
     fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
         let p = &self.points;
         let x0 = p[0].x_m;
         let last = p.len() - 1;
+        if t_s.is_nan() {
+            return Err(Box::new(NoSpeed {
+                t_s,
+                reason: "the time asked is not a number".into(),
+            }));
+        }
         if t_s <= p[0].t_s {
             return Ok(SpeedSample {
                 speed_mps: p[0].speed_mps,
@@ -159,6 +181,14 @@ impl SpeedSource for TrajectorySpeed {
             });
         }
         if t_s >= p[last].t_s {
+            // Past its last point a trajectory knows nothing: holding the last speed with the
+            // odometer frozen would stop the delay line with the valves as they were.
+            if t_s > p[last].t_s + END_SLACK_S {
+                return Err(Box::new(NoSpeed {
+                    t_s,
+                    reason: format!("the trajectory ends at t = {:.3} s", p[last].t_s),
+                }));
+            }
             return Ok(SpeedSample {
                 speed_mps: p[last].speed_mps,
                 odometer_m: p[last].x_m - x0,
@@ -193,7 +223,7 @@ mod tests {
     }
 
     #[test]
-    fn trajectory_interpolates_and_holds_outside() {
+    fn trajectory_interpolates_holds_before_and_ends_after() {
         let pt = |t_s, x_m, speed_mps| TrajectoryPoint { t_s, x_m, speed_mps };
         let mut s = TrajectorySpeed::new(vec![pt(0.0, 5.0, 0.0), pt(1.0, 6.0, 2.0), pt(2.0, 8.0, 2.0)]).unwrap();
         let at = |s: &mut TrajectorySpeed, t| {
@@ -205,7 +235,13 @@ mod tests {
         assert_eq!(at(&mut s, 1.5), (2.0, 2.0));
         // Going back in time is answered too (the cursor restarts).
         assert_eq!(at(&mut s, 0.5), (0.5, 1.0));
-        assert_eq!(at(&mut s, 9.0), (3.0, 2.0));
+        assert_eq!(at(&mut s, 2.0), (3.0, 2.0));
+        // Past the last point: no speed (the loop's no-speed fail-safe), never the last speed
+        // with a frozen odometer.
+        let e = s.at(9.0).unwrap_err();
+        let no = e.downcast_ref::<NoSpeed>().expect("NoSpeed");
+        assert_eq!(no.reason, "the trajectory ends at t = 2.000 s");
+        assert!(s.at(f64::NAN).is_err());
         assert!(TrajectorySpeed::new(vec![]).is_err());
         assert!(TrajectorySpeed::new(vec![pt(0.0, 1.0, 0.0), pt(1.0, 0.5, 0.0)]).is_err());
         assert!(TrajectorySpeed::new(vec![pt(0.0, 1.0, 0.0), pt(0.0, 1.5, 0.0)]).is_err());

@@ -866,7 +866,7 @@ pub struct SimFrames<'a> {
     trajectory: Cow<'a, [TrajectorySample]>,
     frame: Frame,
     next: usize,
-    progress: Option<&'a mut dyn FnMut(usize, usize)>,
+    progress: Option<&'a mut (dyn FnMut(usize, usize) + Send)>,
 }
 
 impl<'a> SimFrames<'a> {
@@ -883,7 +883,7 @@ impl<'a> SimFrames<'a> {
     }
 
     /// Calls `progress(frames done, frames)` after each frame.
-    pub fn with_progress(mut self, progress: &'a mut dyn FnMut(usize, usize)) -> Self {
+    pub fn with_progress(mut self, progress: &'a mut (dyn FnMut(usize, usize) + Send)) -> Self {
         self.progress = Some(progress);
         self
     }
@@ -954,7 +954,10 @@ pub fn truth_wall(config: &SimConfig, dir: &Path) -> Result<WallMap, SprayError>
 
 /// Renders the pass `options` describes, runs the controller over it and scores it;
 /// `progress(done, total)` after every frame.
-pub fn run_pass(options: &SprayOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<SprayReport, SprayError> {
+pub fn run_pass(
+    options: &SprayOptions,
+    progress: &mut (dyn FnMut(usize, usize) + Send),
+) -> Result<SprayReport, SprayError> {
     check("length_m", options.length_m, 2.0, 1000.0)?;
     check("fps", options.fps, 1.0, 120.0)?;
     check("nozzles", options.nozzles as f64, 1.0, sflm_control::MAX_NOZZLES as f64)?;

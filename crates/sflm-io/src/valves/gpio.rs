@@ -82,6 +82,10 @@ impl<L: LineOutput> NozzleSink for GpioSink<L> {
         &self.name
     }
 
+    fn force_next(&mut self) {
+        self.written = false;
+    }
+
     fn apply(&mut self, _t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         OutputError::check_state_count(&self.name, states, self.nozzles)?;
         let mut changed = !self.written;

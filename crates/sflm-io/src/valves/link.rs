@@ -8,7 +8,11 @@ use std::time::Duration;
 use sflm_control::{NozzleSink, SourceError};
 
 use super::OutputError;
+use super::emergency::EmergencyClose;
 use super::frame::{EncodedFrame, FrameMode, MAX_FRAME_NOZZLES, ValveFrame};
+
+/// Every nozzle closed, for any count up to the frame's maximum.
+const CLOSED: [f32; MAX_FRAME_NOZZLES] = [0.0; MAX_FRAME_NOZZLES];
 
 /// The heartbeat period by default: 100 ms, so a board closing its valves after
 /// [`BOARD_TIMEOUT_HEARTBEATS`] silent periods closes them 0.3 s after the loop stops (60 cm at
@@ -91,6 +95,20 @@ impl FrameScheduler {
         self.last = None;
     }
 
+    /// The all-closed frame with the next sequence number (not taken): what an emergency closer
+    /// sends (a board must not require consecutive numbers).
+    pub fn closed_frame(&self) -> Option<EncodedFrame> {
+        ValveFrame::from_states(self.next_seq, self.mode, &CLOSED[..self.nozzles])
+            .ok()
+            .map(|f| f.encode())
+    }
+
+    /// The all-closed frame to send now, whatever was sent before (it takes the next number).
+    pub fn poll_closed(&mut self, output: &str) -> Option<EncodedFrame> {
+        self.resend();
+        self.poll(output, f64::NAN, &CLOSED[..self.nozzles]).ok().flatten()
+    }
+
     /// The sequence number of the next frame.
     pub fn next_seq(&self) -> u8 {
         self.next_seq
@@ -130,10 +148,16 @@ pub(crate) fn check_nozzles(output: &str, nozzles: usize) -> Result<(), OutputEr
 ///
 /// At 115200 baud a frame of 8 nozzles (7 bytes) takes 0.6 ms on the wire, 64 duties (70 bytes)
 /// 6 ms; a write returns once the bytes are in the driver's buffer.
+///
+/// It sends an all-closed frame when it is dropped, and keeps an [`EmergencyClose`] that sends
+/// one from a panic hook.
 pub struct SerialSink {
     name: String,
+    path: String,
+    baud: u32,
     port: Box<dyn serialport::SerialPort>,
     scheduler: FrameScheduler,
+    emergency: Option<EmergencyClose>,
 }
 
 impl std::fmt::Debug for SerialSink {
@@ -149,14 +173,37 @@ impl SerialSink {
     /// Opens `path` (`/dev/ttyUSB0`, `COM3`) at `baud` for `scheduler`'s frames.
     pub fn open(path: &str, baud: u32, scheduler: FrameScheduler) -> Result<Self, OutputError> {
         let name = format!("serial:{path}");
-        let port = serialport::new(path, baud)
+        let port = Self::open_port(&name, path, baud)?;
+        let mut sink = Self {
+            name,
+            path: path.to_string(),
+            baud,
+            port,
+            scheduler,
+            emergency: None,
+        };
+        sink.arm();
+        Ok(sink)
+    }
+
+    fn open_port(name: &str, path: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, OutputError> {
+        serialport::new(path, baud)
             .timeout(SERIAL_WRITE_TIMEOUT)
             .open()
             .map_err(|e| OutputError::Open {
-                output: name.clone(),
+                output: name.to_string(),
                 source: e.into(),
-            })?;
-        Ok(Self { name, port, scheduler })
+            })
+    }
+
+    /// Registers the emergency closer on a clone of the port (none if it cannot be cloned).
+    fn arm(&mut self) {
+        self.emergency = None;
+        if let (Ok(mut port), Some(frame)) = (self.port.try_clone(), self.scheduler.closed_frame()) {
+            self.emergency = Some(EmergencyClose::register(move || {
+                let _ = port.write_all(&frame);
+            }));
+        }
     }
 
     /// The schedule of frames.
@@ -168,6 +215,19 @@ impl SerialSink {
 impl NozzleSink for SerialSink {
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn force_next(&mut self) {
+        self.scheduler.resend();
+    }
+
+    /// Opens the port again at the same path (a USB adapter unplugged and plugged back).
+    fn reopen(&mut self) -> Result<(), SourceError> {
+        self.emergency = None;
+        self.port = Self::open_port(&self.name, &self.path, self.baud)?;
+        self.arm();
+        self.scheduler.resend();
+        Ok(())
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
@@ -186,17 +246,30 @@ impl NozzleSink for SerialSink {
     }
 }
 
+impl Drop for SerialSink {
+    fn drop(&mut self) {
+        // Best effort: the orderly exit has sent all-closed already; one more frame is harmless.
+        if let Some(frame) = self.scheduler.poll_closed(&self.name) {
+            let _ = self.port.write_all(&frame);
+        }
+    }
+}
+
 /// Frames as UDP datagrams, one frame per datagram (a board on Ethernet or Wi-Fi).
 ///
 /// The socket is not connected: a board that is not listening (rebooting, out of range) is not
 /// an error here, since it closes its valves on the missing heartbeat and takes the next one
 /// when it is back; an error is a local failure (no route, no interface).
+///
+/// It sends an all-closed frame when it is dropped, and keeps an [`EmergencyClose`] that sends
+/// one from a panic hook.
 #[derive(Debug)]
 pub struct UdpSink {
     name: String,
     socket: UdpSocket,
     target: SocketAddr,
     scheduler: FrameScheduler,
+    emergency: Option<EmergencyClose>,
 }
 
 impl UdpSink {
@@ -214,18 +287,40 @@ impl UdpSink {
                 "the name resolves to no address",
             ))
         })?;
+        let socket = Self::bind(&name, target)?;
+        let mut sink = Self {
+            name,
+            socket,
+            target,
+            scheduler,
+            emergency: None,
+        };
+        sink.arm();
+        Ok(sink)
+    }
+
+    /// An ephemeral local port of `target`'s address family.
+    fn bind(name: &str, target: SocketAddr) -> Result<UdpSocket, OutputError> {
         let local: SocketAddr = if target.is_ipv4() {
             ([0, 0, 0, 0], 0).into()
         } else {
             ([0u16; 8], 0).into()
         };
-        let socket = UdpSocket::bind(local).map_err(open_err)?;
-        Ok(Self {
-            name,
-            socket,
-            target,
-            scheduler,
+        UdpSocket::bind(local).map_err(|source| OutputError::Open {
+            output: name.to_string(),
+            source,
         })
+    }
+
+    /// Registers the emergency closer on a clone of the socket.
+    fn arm(&mut self) {
+        self.emergency = None;
+        if let (Ok(socket), Some(frame)) = (self.socket.try_clone(), self.scheduler.closed_frame()) {
+            let target = self.target;
+            self.emergency = Some(EmergencyClose::register(move || {
+                let _ = socket.send_to(&frame, target);
+            }));
+        }
     }
 
     /// Where the datagrams go.
@@ -242,6 +337,19 @@ impl UdpSink {
 impl NozzleSink for UdpSink {
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn force_next(&mut self) {
+        self.scheduler.resend();
+    }
+
+    /// Binds a new local socket (after an interface went down and came back).
+    fn reopen(&mut self) -> Result<(), SourceError> {
+        self.emergency = None;
+        self.socket = Self::bind(&self.name, self.target)?;
+        self.arm();
+        self.scheduler.resend();
+        Ok(())
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
@@ -269,6 +377,15 @@ impl NozzleSink for UdpSink {
                 }
                 .into())
             }
+        }
+    }
+}
+
+impl Drop for UdpSink {
+    fn drop(&mut self) {
+        // Best effort, as for the serial sink.
+        if let Some(frame) = self.scheduler.poll_closed(&self.name) {
+            let _ = self.socket.send_to(&frame, self.target);
         }
     }
 }

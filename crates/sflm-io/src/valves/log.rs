@@ -6,21 +6,34 @@
 
 use std::io::Write;
 
-use sflm_control::{NozzleSink, SourceError};
+use sflm_control::{NozzleSink, OutputRole, SourceError};
 
 use super::OutputError;
 use super::link::check_nozzles;
 
+/// Opens a CSV output's writer again after a failure (a FIFO whose reader came back, a disk
+/// with room again): appends, never truncates.
+pub type Reopen<W> = Box<dyn FnMut() -> std::io::Result<W> + Send>;
+
 /// Changes of state as CSV: header `t_s,n1,…,nN`, then a row at the first call and at every
 /// change, `t_s` with 0.1 ms, states as the loop gives them (0/1, or a duty `0 ..= 1`). Each row
 /// is flushed, so the file is whole up to the last change if the program stops.
-#[derive(Debug)]
 pub struct CsvSink<W: Write> {
     name: String,
     out: W,
     last: Option<Vec<f32>>,
     nozzles: usize,
     line: String,
+    reopen: Option<Reopen<W>>,
+}
+
+impl<W: Write> std::fmt::Debug for CsvSink<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CsvSink")
+            .field("name", &self.name)
+            .field("nozzles", &self.nozzles)
+            .finish_non_exhaustive()
+    }
 }
 
 impl<W: Write> CsvSink<W> {
@@ -43,7 +56,15 @@ impl<W: Write> CsvSink<W> {
             last: None,
             nozzles,
             line: String::new(),
+            reopen: None,
         })
+    }
+
+    /// With a way to open the writer again after a failure ([`NozzleSink::reopen`]); without one
+    /// a retry writes to the same writer.
+    pub fn with_reopen(mut self, reopen: Reopen<W>) -> Self {
+        self.reopen = Some(reopen);
+        self
     }
 
     /// The writer.
@@ -55,6 +76,24 @@ impl<W: Write> CsvSink<W> {
 impl<W: Write> NozzleSink for CsvSink<W> {
     fn name(&self) -> &str {
         &self.name
+    }
+
+    fn role(&self) -> OutputRole {
+        OutputRole::Log
+    }
+
+    fn force_next(&mut self) {
+        self.last = None;
+    }
+
+    fn reopen(&mut self) -> Result<(), SourceError> {
+        if let Some(reopen) = self.reopen.as_mut() {
+            self.out = reopen().map_err(|source| OutputError::Open {
+                output: self.name.clone(),
+                source,
+            })?;
+        }
+        Ok(())
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
@@ -127,6 +166,14 @@ fn state_char(s: f32) -> char {
 impl<W: Write> NozzleSink for TerminalSink<W> {
     fn name(&self) -> &str {
         "terminal"
+    }
+
+    fn role(&self) -> OutputRole {
+        OutputRole::Log
+    }
+
+    fn force_next(&mut self) {
+        self.last = None;
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {

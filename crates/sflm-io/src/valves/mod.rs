@@ -44,12 +44,14 @@
 //! # Ok::<(), sflm_control::SourceError>(())
 //! ```
 
+mod emergency;
 mod frame;
 mod gpio;
 mod link;
 mod log;
 mod uri;
 
+pub use emergency::{EmergencyClose, close_all_now};
 pub use frame::{
     CRC_LEN, EncodedFrame, FrameError, FrameMode, HEADER_LEN, MAX_FRAME_LEN, MAX_FRAME_NOZZLES, MIN_FRAME_LEN, START,
     StreamDecoder, ValveFrame, crc16, decode, duty_byte, is_on,
@@ -58,7 +60,7 @@ pub use gpio::{GPIO_SUPPORTED, GpioLines, GpioSink, LineOutput};
 pub use link::{
     BOARD_TIMEOUT_HEARTBEATS, DEFAULT_HEARTBEAT_S, FrameScheduler, SERIAL_WRITE_TIMEOUT, SerialSink, UdpSink,
 };
-pub use log::{CsvSink, TerminalSink};
+pub use log::{CsvSink, Reopen, TerminalSink};
 pub use uri::{DEFAULT_BAUD, KNOWN_OUTPUTS, LinkOptions, OutputUri, open_output, parse_output_uri};
 
 /// Why an output could not be parsed, opened or written.

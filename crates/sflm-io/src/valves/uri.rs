@@ -316,8 +316,26 @@ pub fn open_output(uri: &OutputUri, nozzles: usize) -> Result<Box<dyn NozzleSink
                 output: name.clone(),
                 source,
             })?;
-            Box::new(CsvSink::new(name, BufWriter::new(file), nozzles)?)
+            let path = path.clone();
+            Box::new(
+                CsvSink::new(name, BufWriter::new(file), nozzles)?
+                    .with_reopen(Box::new(move || reopen_append(&path).map(BufWriter::new))),
+            )
         }
         OutputUri::Terminal => Box::new(TerminalSink::new(std::io::stdout(), nozzles)?),
     })
+}
+
+/// Opens a log file again to append to it. Non-blocking on Unix: a FIFO whose reader has gone
+/// is refused at once (`ENXIO`) instead of blocking the loop until a reader comes back, and a
+/// reader that stalls later makes a write fail (`EAGAIN`) rather than stop the valves' ticks.
+fn reopen_append(path: &std::path::Path) -> std::io::Result<File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.append(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(libc::O_NONBLOCK);
+    }
+    options.open(path)
 }

@@ -1,0 +1,271 @@
+//! Frames read on a thread of their own, so that the loop is never stuck inside a source.
+//!
+//! A source that blocks — a camera that stops delivering, a pipe whose writer hangs, standard
+//! input waiting for `ffmpeg` — would otherwise hold the loop inside `next_frame`: no valve tick,
+//! no fail-safe, and a stop request (Ctrl-C, `SIGTERM`) unheard until the next frame. [`Prefetch`]
+//! runs the source on a reader thread that copies each frame into a buffer of its own (two in
+//! flight, recycled: no allocation per frame in steady state) and hands it over a bounded
+//! channel. The loop's side waits in slices of [`POLL`]:
+//!
+//! * a stop flag set ends the stream at once (`Ok(None)`): the run writes its records and
+//!   closes the valves even while the reader is blocked;
+//! * with a timeout, no frame for that long returns [`Stalled`], on which the loop engages its
+//!   frame fail-safe, and again after every further timeout until a frame arrives.
+//!
+//! A reader still blocked when the run ends is left to the end of the process (a thread blocked
+//! in `read` cannot be interrupted portably); it holds nothing the run needs.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError, sync_channel};
+use std::time::{Duration, Instant};
+
+use crate::source::{FrameRef, FrameSource, SourceError, Stalled};
+
+/// How often the waiting side looks at the stop flag.
+pub const POLL: Duration = Duration::from_millis(20);
+
+/// A frame copied out of the source.
+#[derive(Debug)]
+struct Owned {
+    index: u64,
+    t_s: f64,
+    width_px: usize,
+    height_px: usize,
+    rgb: Vec<u8>,
+}
+
+enum Message {
+    Frame(Owned),
+    Error(SourceError),
+    End,
+}
+
+/// A [`FrameSource`] read on its own thread ([module doc](self)).
+pub struct Prefetch {
+    rx: Receiver<Message>,
+    recycle: SyncSender<Vec<u8>>,
+    current: Option<Owned>,
+    stop: Arc<AtomicBool>,
+    timeout: Option<Duration>,
+    waiting_since: Option<Instant>,
+    ended: bool,
+}
+
+impl std::fmt::Debug for Prefetch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prefetch")
+            .field("timeout", &self.timeout)
+            .field("ended", &self.ended)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Prefetch {
+    /// Starts reading `source` on a new thread. `stop` ends the stream when set; `timeout`, if
+    /// any, is how long to wait for a frame before [`Stalled`].
+    pub fn spawn(
+        mut source: Box<dyn FrameSource + Send>,
+        stop: Arc<AtomicBool>,
+        timeout: Option<Duration>,
+    ) -> std::io::Result<Self> {
+        // One frame being processed, one ready, one being read.
+        let (tx, rx) = sync_channel::<Message>(1);
+        let (recycle, recycled) = sync_channel::<Vec<u8>>(3);
+        std::thread::Builder::new().name("sflm-frames".into()).spawn(move || {
+            loop {
+                let message = match source.next_frame() {
+                    Ok(Some(f)) => {
+                        let mut rgb = match recycled.try_recv() {
+                            Ok(buffer) => buffer,
+                            Err(TryRecvError::Empty | TryRecvError::Disconnected) => Vec::new(),
+                        };
+                        rgb.clear();
+                        rgb.extend_from_slice(f.rgb);
+                        Message::Frame(Owned {
+                            index: f.index,
+                            t_s: f.t_s,
+                            width_px: f.width_px,
+                            height_px: f.height_px,
+                            rgb,
+                        })
+                    }
+                    Ok(None) => Message::End,
+                    Err(e) if e.is::<crate::BadFrame>() => Message::Error(e),
+                    Err(e) => {
+                        let _ = tx.send(Message::Error(e));
+                        return;
+                    }
+                };
+                let end = matches!(message, Message::End);
+                // The loop has gone (the run ended): nothing more to read for.
+                if tx.send(message).is_err() || end {
+                    return;
+                }
+            }
+        })?;
+        Ok(Self {
+            rx,
+            recycle,
+            current: None,
+            stop,
+            timeout,
+            waiting_since: None,
+            ended: false,
+        })
+    }
+}
+
+impl FrameSource for Prefetch {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        if let Some(done) = self.current.take() {
+            let _ = self.recycle.try_send(done.rgb);
+        }
+        if self.ended {
+            return Ok(None);
+        }
+        let since = *self.waiting_since.get_or_insert_with(Instant::now);
+        let mut slice_start = Instant::now();
+        loop {
+            if self.stop.load(Ordering::SeqCst) {
+                self.ended = true;
+                return Ok(None);
+            }
+            match self.rx.recv_timeout(POLL) {
+                Ok(Message::Frame(f)) => {
+                    self.waiting_since = None;
+                    let f = self.current.insert(f);
+                    return Ok(Some(FrameRef {
+                        index: f.index,
+                        t_s: f.t_s,
+                        rgb: &f.rgb,
+                        width_px: f.width_px,
+                        height_px: f.height_px,
+                    }));
+                }
+                Ok(Message::Error(e)) => {
+                    self.waiting_since = None;
+                    return Err(e);
+                }
+                Ok(Message::End) | Err(RecvTimeoutError::Disconnected) => {
+                    self.ended = true;
+                    return Ok(None);
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    if let Some(timeout) = self.timeout
+                        && slice_start.elapsed() >= timeout
+                    {
+                        return Err(Box::new(Stalled {
+                            waited_s: since.elapsed().as_secs_f64(),
+                        }));
+                    }
+                    if self.timeout.is_none() {
+                        slice_start = Instant::now();
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::BadFrame;
+
+    /// Frames 0, 1, a bad one, then a wait of `stall` before frame 3, then the end.
+    struct Slow {
+        next: u64,
+        stall: Duration,
+        rgb: Vec<u8>,
+    }
+
+    impl FrameSource for Slow {
+        fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+            let k = self.next;
+            self.next += 1;
+            match k {
+                2 => {
+                    return Err(Box::new(BadFrame {
+                        index: 2,
+                        t_s: Some(0.2),
+                        reason: "corrupt".into(),
+                    }));
+                }
+                3 => std::thread::sleep(self.stall),
+                4.. => return Ok(None),
+                _ => {}
+            }
+            self.rgb.fill(k as u8);
+            Ok(Some(FrameRef {
+                index: k,
+                t_s: k as f64 / 10.0,
+                rgb: &self.rgb,
+                width_px: 2,
+                height_px: 1,
+            }))
+        }
+    }
+
+    fn slow(stall_ms: u64) -> Box<dyn FrameSource + Send> {
+        Box::new(Slow {
+            next: 0,
+            stall: Duration::from_millis(stall_ms),
+            rgb: vec![0; 6],
+        })
+    }
+
+    #[test]
+    fn frames_bad_frames_and_the_end_come_through_in_order() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut p = Prefetch::spawn(slow(0), stop, None).unwrap();
+        for k in 0..2u8 {
+            let f = p.next_frame().unwrap().unwrap();
+            assert_eq!((f.index, f.rgb), (u64::from(k), &[k; 6][..]));
+        }
+        let e = p.next_frame().unwrap_err();
+        assert_eq!(e.downcast_ref::<BadFrame>().unwrap().index, 2);
+        assert_eq!(p.next_frame().unwrap().unwrap().rgb, &[3; 6]);
+        assert!(p.next_frame().unwrap().is_none());
+        assert!(p.next_frame().unwrap().is_none());
+    }
+
+    #[test]
+    fn a_stall_is_reported_after_the_timeout_and_again_until_a_frame_comes() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut p = Prefetch::spawn(slow(400), stop, Some(Duration::from_millis(100))).unwrap();
+        p.next_frame().unwrap();
+        p.next_frame().unwrap();
+        assert!(p.next_frame().is_err()); // the bad frame
+        let mut stalls = Vec::new();
+        let frame = loop {
+            match p.next_frame() {
+                Ok(f) => break f.map(|f| f.index),
+                Err(e) => stalls.push(e.downcast_ref::<Stalled>().expect("Stalled").waited_s),
+            }
+        };
+        assert_eq!(frame, Some(3));
+        assert!((1..=4).contains(&stalls.len()), "{stalls:?}");
+        assert!(
+            stalls.windows(2).all(|w| w[1] > w[0]),
+            "the wait accumulates: {stalls:?}"
+        );
+    }
+
+    #[test]
+    fn the_stop_flag_ends_the_stream_while_the_reader_is_blocked() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut p = Prefetch::spawn(slow(60_000), stop.clone(), None).unwrap();
+        p.next_frame().unwrap();
+        p.next_frame().unwrap();
+        assert!(p.next_frame().is_err());
+        let flag = stop.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(100));
+            flag.store(true, Ordering::SeqCst);
+        });
+        let t = Instant::now();
+        assert!(p.next_frame().unwrap().is_none());
+        assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+    }
+}
