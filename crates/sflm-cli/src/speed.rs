@@ -379,7 +379,7 @@ mod tests {
     #[test]
     fn optical_alone_and_a_trajectory_fused_are_refused() {
         let clock = Clock::new();
-        let err = |uris: &[SpeedUri], input: Option<TrajectorySpeed>| match build(uris, input, clock) {
+        let err = |uris: &[SpeedUri], input: Option<TrajectorySpeed>| match build(uris, input, clock, 1.5) {
             Ok(_) => panic!("{uris:?} accepted"),
             Err(e) => e.to_string(),
         };

@@ -60,6 +60,10 @@ fn nozzle_log_has_the_contract_header_and_one_row_per_frame() {
     // 20 m at 2 m/s and 15 fps: 151 frames, frame numbers in order, states 0 or 1.
     assert_eq!(frames, (0..151).collect::<Vec<u64>>());
     assert!(rows.len() > 151, "valve ticks log their changes too");
+    // The last row is the end of the run: every valve sent all-closed, at the last step's time.
+    let (closing, rows) = rows.split_last().unwrap();
+    assert_eq!(closing[1..4], rows.last().unwrap()[1..4], "{closing:?}");
+    assert!(closing[4..].iter().all(|s| *s == "0"), "{closing:?}");
     let mut last_t = f64::NEG_INFINITY;
     for (i, row) in rows.iter().enumerate() {
         assert_eq!(row.len(), 8);
@@ -167,7 +171,10 @@ fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(130), "{stderr}");
-    assert!(stderr.contains("interrupted: stopped cleanly"), "{stderr}");
+    assert!(
+        stderr.contains("stopped by SIGINT: the valves were sent all-closed, the logs and the report written"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("overall saving"), "{stdout}");
@@ -175,9 +182,11 @@ fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
     let text = fs::read_to_string(&csv).unwrap();
     assert!(text.ends_with('\n'));
     assert!(text.lines().all(|l| l.split(',').count() == 14), "{text}");
+    assert!(text.lines().last().unwrap().ends_with(",0,0,0,0,0,0,0,0,0,0"), "{text}");
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["interrupted"], true);
+    assert_eq!(summary["stopped_by"], "SIGINT");
     let frames = summary["frames"].as_u64().unwrap();
     assert!(frames > 0 && frames < 151, "{frames} frames");
     let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
@@ -482,7 +491,7 @@ fn a_y4m_stream_cut_off_mid_frame_ends_cleanly_with_the_report() {
 }
 
 #[test]
-fn a_frame_of_another_size_mid_stream_is_an_error_naming_both_sizes() {
+fn a_frame_of_another_size_mid_stream_is_skipped_naming_both_sizes_and_the_run_goes_on() {
     let dir = TempDir::new().unwrap();
     let (rec, focal, band) = recording(dir.path(), "2");
     let frames = rec.join("frames");
@@ -508,17 +517,20 @@ fn a_frame_of_another_size_mid_stream_is_an_error_naming_both_sizes() {
         "--nozzles-out",
         csv.to_str().unwrap(),
     ]);
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(
-        r.stderr.contains("frame 5 is 320×240 px, expected 640×480 px"),
+        r.stderr
+            .contains("frame 5 skipped: 320×240 px, expected the camera's 640×480 px"),
         "{}",
         r.stderr
     );
-    // What came before is kept.
     let summary: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["frames"], 5);
-    assert!(summary["error"].as_str().unwrap().contains("320×240"));
+    let frames = fs::read_dir(&frames).unwrap().count() as u64;
+    assert_eq!(summary["frames"].as_u64(), Some(frames - 1));
+    assert_eq!(summary["frames_skipped"], 1);
+    assert_eq!(summary["fail_safes"], 0);
+    assert!(summary["error"].is_null());
     assert_eq!(
         fs::read_to_string(&csv)
             .unwrap()
