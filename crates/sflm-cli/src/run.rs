@@ -697,7 +697,19 @@ impl Outputs {
                     let _ = write!(header, ",n{n}");
                 }
                 if let Written::Failed(e) = log.line(&header) {
-                    return Err(anyhow::Error::from(e).context(format!("writing {}", path.display())));
+                    // A disk already full: the operator hears of it before the pass begins.
+                    let what = format!("writing the nozzle log {}", path.display());
+                    match record_failure {
+                        RecordFailure::Stop => {
+                            bail!("{what} failed: {e} (safety.record_failure = stop: not starting)")
+                        }
+                        RecordFailure::Continue => {
+                            let _ = writeln!(
+                                std::io::stderr(),
+                                "warning: {what} failed: {e}; the run goes on without it (lost rows are counted in the report; safety.record_failure = continue)"
+                            );
+                        }
+                    }
                 }
                 Some(log)
             }

@@ -16,6 +16,10 @@
 //!   more ([`is_on`]), over any [`LineOutput`]; [`GpioLines`] are a chip's lines with the `gpio`
 //!   feature, and without it an error saying how to rebuild.
 //! * [`CsvSink`] (`csv:FILE`) and [`TerminalSink`] (`terminal`) — a row or a line per change.
+//! * [`BoardModel`] — the board's side: obeys valid frames, closes every valve after
+//!   [`BOARD_TIMEOUT_HEARTBEATS`] silent heartbeats (the guard for `SIGKILL` and power loss).
+//! * Every serial and UDP sink sends an all-closed frame when it is dropped and registers an
+//!   [`EmergencyClose`]; [`close_all_now`] sends them from a panic hook or a signal thread.
 //! * [`parse_output_uri`] → [`OutputUri`], [`open_output`] → `Box<dyn NozzleSink + Send>`;
 //!   every refusal is an [`OutputError`] naming the output.
 //!
@@ -44,6 +48,7 @@
 //! # Ok::<(), sflm_control::SourceError>(())
 //! ```
 
+mod board;
 mod emergency;
 mod frame;
 mod gpio;
@@ -51,6 +56,7 @@ mod link;
 mod log;
 mod uri;
 
+pub use board::BoardModel;
 pub use emergency::{EmergencyClose, close_all_now};
 pub use frame::{
     CRC_LEN, EncodedFrame, FrameError, FrameMode, HEADER_LEN, MAX_FRAME_LEN, MAX_FRAME_NOZZLES, MIN_FRAME_LEN, START,
