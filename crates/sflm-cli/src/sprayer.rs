@@ -412,6 +412,8 @@ mod tests {
         assert_eq!(f.row.canopy.as_deref(), Some("auto"));
         assert_eq!(f.safety.fail_safe.as_deref(), Some("closed"));
         assert!(f.decision.threshold_pct.is_some() && f.proportional.enabled == Some(false));
+        assert_eq!(f.safety.record_failure.as_deref(), Some("continue"));
+        assert_eq!((f.safety.frame_timeout_s, f.speed.gps_timeout_s), (Some(0.5), Some(1.5)));
     }
 
     #[test]
@@ -433,6 +435,14 @@ mod tests {
         assert!(e.contains("not both"), "{e}");
         let e = parse("[nozzles]\nrows = [[10, 5]]\n").unwrap_err().to_string();
         assert!(e.contains("nozzles.rows[0]"), "{e}");
+        let e = parse("[decision]\nthreshold_pct = 2\nhysteresis_pct = 50\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("decision.hysteresis_pct = 50") && e.contains("never close"), "{e}");
+        let e = parse("[safety]\nrecord_failure = \"later\"\n").unwrap_err().to_string();
+        assert!(e.contains("continue or stop"), "{e}");
+        let e = parse("[speed]\ngps_timeout_s = 60\n").unwrap_err().to_string();
+        assert!(e.contains("speed.gps_timeout_s = 60") && e.contains("0.2 ..= 10"), "{e}");
     }
 
     #[test]
