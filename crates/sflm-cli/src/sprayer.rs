@@ -413,7 +413,10 @@ mod tests {
         assert_eq!(f.safety.fail_safe.as_deref(), Some("closed"));
         assert!(f.decision.threshold_pct.is_some() && f.proportional.enabled == Some(false));
         assert_eq!(f.safety.record_failure.as_deref(), Some("continue"));
-        assert_eq!((f.safety.frame_timeout_s, f.speed.gps_timeout_s), (Some(0.5), Some(1.5)));
+        assert_eq!(
+            (f.safety.frame_timeout_s, f.speed.gps_timeout_s),
+            (Some(0.5), Some(1.5))
+        );
     }
 
     #[test]
@@ -438,11 +441,17 @@ mod tests {
         let e = parse("[decision]\nthreshold_pct = 2\nhysteresis_pct = 50\n")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("decision.hysteresis_pct = 50") && e.contains("never close"), "{e}");
+        assert!(
+            e.contains("decision.hysteresis_pct = 50") && e.contains("never close"),
+            "{e}"
+        );
         let e = parse("[safety]\nrecord_failure = \"later\"\n").unwrap_err().to_string();
         assert!(e.contains("continue or stop"), "{e}");
         let e = parse("[speed]\ngps_timeout_s = 60\n").unwrap_err().to_string();
-        assert!(e.contains("speed.gps_timeout_s = 60") && e.contains("0.2 ..= 10"), "{e}");
+        assert!(
+            e.contains("speed.gps_timeout_s = 60") && e.contains("0.2 ..= 10"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -149,7 +149,15 @@ fn a_failing_log_output_never_makes_the_valves_chatter() {
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
     // `--output terminal` on a standard output whose reader has gone (`| head -c1`).
     let mut child = sflm()
-        .args(["run", "-q", "--output", "terminal", "--output", &board.uri(), "--nozzles-out"])
+        .args([
+            "run",
+            "-q",
+            "--output",
+            "terminal",
+            "--output",
+            &board.uri(),
+            "--nozzles-out",
+        ])
         .arg(&csv)
         .arg("--report")
         .arg(&report)
@@ -172,7 +180,10 @@ fn a_failing_log_output_never_makes_the_valves_chatter() {
     let s = summary(&report);
     let outputs = s["outputs"].as_array().unwrap();
     assert_eq!(outputs[0]["name"], "terminal");
-    assert_eq!((outputs[0]["episodes"].as_u64(), outputs[0]["failing_at_end"].as_bool()), (Some(1), Some(true)));
+    assert_eq!(
+        (outputs[0]["episodes"].as_u64(), outputs[0]["failing_at_end"].as_bool()),
+        (Some(1), Some(true))
+    );
     assert_eq!(outputs[1]["episodes"], 0);
     let events = fs::read_to_string(report.join("events.log")).unwrap();
     assert_eq!(events.matches("output terminal (log) failed").count(), 1, "{events}");
@@ -190,8 +201,15 @@ fn every_exit_path_sends_the_valves_all_closed() {
         assert_eq!(r.code, 0, "{}", r.stderr);
         board.wait_quiet(Duration::from_millis(300));
         let frames = board.frames();
-        assert!(frames.iter().any(|(_, f)| f.mask_bits() != Some(0)), "the pass opens nozzles");
-        assert_eq!(frames.last().unwrap().1.mask_bits(), Some(0), "the last frame closes every valve");
+        assert!(
+            frames.iter().any(|(_, f)| f.mask_bits() != Some(0)),
+            "the pass opens nozzles"
+        );
+        assert_eq!(
+            frames.last().unwrap().1.mask_bits(),
+            Some(0),
+            "the last frame closes every valve"
+        );
     }
     // Every catchable stop signal: 128 + the signal, the report and the as-applied map written.
     for (name, code) in [("INT", 130), ("TERM", 143), ("HUP", 129), ("QUIT", 131)] {
@@ -248,7 +266,10 @@ fn after_sigkill_the_heartbeat_stops_so_a_board_closes_within_its_timeout() {
     let gaps: Vec<Duration> = frames.windows(2).map(|w| w[1].0 - w[0].0).collect();
     let late = gaps.iter().filter(|g| **g > Duration::from_millis(150)).count();
     assert!(late * 20 <= gaps.len(), "{late} of {} gaps over 150 ms", gaps.len());
-    assert!(gaps.iter().all(|g| *g < Duration::from_millis(300)), "a gap of 300 ms: {gaps:?}");
+    assert!(
+        gaps.iter().all(|g| *g < Duration::from_millis(300)),
+        "a gap of 300 ms: {gaps:?}"
+    );
     // After the kill nothing more comes, so such a board closes its valves 300 ms later.
     assert!(frames.last().unwrap().0 <= killed + Duration::from_millis(50));
 }
@@ -282,7 +303,12 @@ fn a_speed_trajectory_shorter_than_the_footage_engages_the_no_speed_fail_safe() 
         report.to_str().unwrap(),
     ]);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    assert!(r.stderr.contains("fail-safe engaged: no usable speed (the trajectory ends at t ="), "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("fail-safe engaged: no usable speed (the trajectory ends at t ="),
+        "{}",
+        r.stderr
+    );
     let rows: Vec<Vec<f64>> = fs::read_to_string(&csv)
         .unwrap()
         .lines()
@@ -291,8 +317,14 @@ fn a_speed_trajectory_shorter_than_the_footage_engages_the_no_speed_fail_safe() 
         .collect();
     let after: Vec<_> = rows.iter().filter(|r| r[0] > end_t + 1e-3).collect();
     assert!(after.len() > 10, "{} rows after the end", after.len());
-    assert!(after.iter().all(|r| r[4..].iter().all(|&s| s == 0.0)), "a nozzle open after the trajectory ended");
-    assert!(rows.iter().any(|r| r[4..].iter().any(|&s| s == 1.0)), "the pass opens nozzles before");
+    assert!(
+        after.iter().all(|r| r[4..].iter().all(|&s| s == 0.0)),
+        "a nozzle open after the trajectory ended"
+    );
+    assert!(
+        rows.iter().any(|r| r[4..].iter().any(|&s| s == 1.0)),
+        "the pass opens nozzles before"
+    );
     assert_eq!(summary(&report)["fail_safes"], 1);
 }
 
@@ -362,7 +394,10 @@ fn an_unplugged_board_is_reopened_when_it_comes_back_on_the_same_path() {
     assert!(frames.len() > 20, "the board back gets frames: {}", frames.len());
     assert_eq!(frames.last().unwrap().1.mask_bits(), Some(0));
     let events = fs::read_to_string(report.join("events.log")).unwrap();
-    assert!(events.contains(&format!("output {} (valves) failed", board.uri())), "{events}");
+    assert!(
+        events.contains(&format!("output {} (valves) failed", board.uri())),
+        "{events}"
+    );
     assert!(events.contains("works again after"), "{events}");
     let s = summary(&report);
     assert_eq!(s["outputs"][0]["episodes"], 1);
@@ -426,7 +461,10 @@ fn a_closed_or_full_standard_output_does_not_lose_the_report() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!stderr.contains("panicked"), "{how}: {stderr}");
         assert_eq!(out.status.code(), Some(3), "{how}: {stderr}");
-        assert!(stderr.contains("printing the summary on standard output"), "{how}: {stderr}");
+        assert!(
+            stderr.contains("printing the summary on standard output"),
+            "{how}: {stderr}"
+        );
         assert_eq!(summary(&report)["frames"], 151, "{how}");
     }
 }
@@ -436,7 +474,19 @@ fn a_stop_signal_is_heard_while_the_run_waits_for_frames() {
     let dir = TempDir::new().unwrap();
     let report = dir.path().join("r");
     let mut child = sflm()
-        .args(["run", "-q", "--input", "-", "--focal-px", "560", "--speed", "2", "--canopy", "1..2", "--report"])
+        .args([
+            "run",
+            "-q",
+            "--input",
+            "-",
+            "--focal-px",
+            "560",
+            "--speed",
+            "2",
+            "--canopy",
+            "1..2",
+            "--report",
+        ])
         .arg(&report)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
@@ -467,7 +517,18 @@ fn a_stream_that_stalls_engages_the_fail_safe_until_frames_come_again() {
     let frame = (bytes.len() - header) / n;
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
     let mut child = sflm()
-        .args(["run", "-q", "--input", "-", "--focal-px", &focal.to_string(), "--speed", "1.5", "--canopy", &band])
+        .args([
+            "run",
+            "-q",
+            "--input",
+            "-",
+            "--focal-px",
+            &focal.to_string(),
+            "--speed",
+            "1.5",
+            "--canopy",
+            &band,
+        ])
         .arg("--nozzles-out")
         .arg(&csv)
         .arg("--report")
@@ -502,7 +563,11 @@ fn a_hysteresis_that_would_keep_a_nozzle_open_is_refused() {
     fs::write(&config, "[decision]\nthreshold_pct = 2\nhysteresis_pct = 50\n").unwrap();
     let r = run(&["run", "--config", config.to_str().unwrap()]);
     assert_eq!(r.code, 1);
-    assert!(r.stderr.contains("decision.hysteresis_pct = 50") && r.stderr.contains("never close"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("decision.hysteresis_pct = 50") && r.stderr.contains("never close"),
+        "{}",
+        r.stderr
+    );
     // The flag's threshold against the file's hysteresis: refused the same way.
     fs::write(&config, "[decision]\nhysteresis_pct = 5\n").unwrap();
     let r = run(&["run", "--config", config.to_str().unwrap(), "--threshold", "3"]);
@@ -518,7 +583,17 @@ fn errors_name_frames_and_os_errors_once() {
     use std::io::Write as _;
     // A 1×1 camera: the message names the frame size and what the matcher needs.
     let mut child = sflm()
-        .args(["run", "--input", "-", "--focal-px", "560", "--speed", "2", "--canopy", "1..2"])
+        .args([
+            "run",
+            "--input",
+            "-",
+            "--focal-px",
+            "560",
+            "--speed",
+            "2",
+            "--canopy",
+            "1..2",
+        ])
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -530,7 +605,10 @@ fn errors_name_frames_and_os_errors_once() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("the camera's frames are 1×1 px, too small for the matcher"), "{stderr}");
+    assert!(
+        stderr.contains("the camera's frames are 1×1 px, too small for the matcher"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("Some(") && !stderr.contains("None"), "{stderr}");
     // An output that cannot be opened: the OS error once.
     let r = run(&["run", "--output", "serial:/dev/sflm-no-such-port"]);

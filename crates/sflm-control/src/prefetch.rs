@@ -147,9 +147,14 @@ impl FrameSource for Prefetch {
                     self.waiting_since = None;
                     return Err(e);
                 }
-                Ok(Message::End) | Err(RecvTimeoutError::Disconnected) => {
+                Ok(Message::End) => {
                     self.ended = true;
                     return Ok(None);
+                }
+                // The reader went without a word: it panicked (the hook has said why).
+                Err(RecvTimeoutError::Disconnected) => {
+                    self.ended = true;
+                    return Err("the frame reader stopped without ending the stream (it panicked)".into());
                 }
                 Err(RecvTimeoutError::Timeout) => {
                     if let Some(timeout) = self.timeout
@@ -267,5 +272,21 @@ mod tests {
         let t = Instant::now();
         assert!(p.next_frame().unwrap().is_none());
         assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+    }
+
+    struct Panics;
+
+    impl FrameSource for Panics {
+        fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+            panic!("a bug in a decoder");
+        }
+    }
+
+    #[test]
+    fn a_reader_that_panics_is_an_error_not_the_end_of_the_stream() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut p = Prefetch::spawn(Box::new(Panics), stop, None).unwrap();
+        let e = p.next_frame().unwrap_err();
+        assert!(e.to_string().contains("panicked"), "{e}");
     }
 }

@@ -106,19 +106,30 @@ mod tests {
     fn a_board_closes_within_three_heartbeats_of_the_last_frame_and_never_before() {
         let (board, seen) = drive(1.0, 0);
         // Open from 0.1 s while frames come (heartbeats only: the states do not change).
-        assert!(seen.iter().filter(|(t, _)| (0.1..1.0).contains(t)).all(|(_, closed)| !closed));
+        assert!(
+            seen.iter()
+                .filter(|(t, _)| (0.1..1.0).contains(t))
+                .all(|(_, closed)| !closed)
+        );
         // The link cut at 1.0 s: the last heartbeat was at 1.0 - at most 0.1 s, so the valves
         // close by 1.0 + 0.3 s.
         let closed_at = seen.iter().find(|(t, closed)| *t > 1.0 && *closed).unwrap().0;
         assert!(closed_at <= 1.0 + 0.3 + 1e-9, "closed at {closed_at}");
-        assert!(closed_at >= 1.0 + 0.3 - DEFAULT_HEARTBEAT_S - 1e-9, "closed at {closed_at}");
+        assert!(
+            closed_at >= 1.0 + 0.3 - DEFAULT_HEARTBEAT_S - 1e-9,
+            "closed at {closed_at}"
+        );
         assert_eq!(board.timeouts(), 1);
     }
 
     #[test]
     fn one_lost_frame_in_two_does_not_close_the_valves() {
         let (board, seen) = drive(2.0, 2);
-        assert!(seen.iter().filter(|(t, _)| (0.3..2.0).contains(t)).all(|(_, closed)| !closed));
+        assert!(
+            seen.iter()
+                .filter(|(t, _)| (0.3..2.0).contains(t))
+                .all(|(_, closed)| !closed)
+        );
         assert_eq!(board.timeouts(), 1, "only the cut closes them");
     }
 }
