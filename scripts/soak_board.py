@@ -89,7 +89,9 @@ class Board:
         self.max_gap_s = 0.0
         self.max_gap_at_s = None
         self.min_gap_s = None
-        self.timeouts = []  # [at_s since start, gap_ms, frames right after] beyond the timeout
+        # Gaps beyond the timeout: [at_s since start, gap_ms, frames right after, CLOCK_MONOTONIC
+        # of the frame that ended it].
+        self.timeouts = []
         self.burst_from = None
         self.gap_hist = [0] * len(GAP_BINS_MS)
         self.per_second = {}  # whole second since the first frame -> frames
@@ -132,7 +134,7 @@ class Board:
                 # The firmware would have closed every valve here. The third number counts the
                 # frames that come within 5 ms after it: a backlog means the sender had sent them
                 # in time and the link (here, the pty relay) held them up.
-                self.timeouts.append([round(self.last_t - self.started, 3), round(gap * 1e3, 1), 0])
+                self.timeouts.append([round(self.last_t - self.started, 3), round(gap * 1e3, 1), 0, round(t, 6)])
                 self.burst_from = t
             elif self.burst_from is not None and t - self.burst_from <= 0.005:
                 self.timeouts[-1][2] += 1

@@ -95,7 +95,7 @@ def main():
 
     fd = 1 if args.out == "-" else os.open(args.out, os.O_WRONLY)
     state = {"frames_sent": 0, "frames_planned": args.frames, "loop_frames": len(payloads), "done": False,
-             "error": None, "late_frames": 0, "max_late_ms": 0.0, "started_unix": None, "elapsed_s": 0.0}
+             "error": None, "late_frames": 0, "late_list": [], "max_late_ms": 0.0, "started_unix": None, "elapsed_s": 0.0}
 
     def save():
         if not args.progress:
@@ -125,6 +125,9 @@ def main():
                     # Late by more than a frame period: the reader did not keep up.
                     if late > period * 1e3:
                         state["late_frames"] += 1
+                        if len(state["late_list"]) < 200:
+                            # CLOCK_MONOTONIC, as the boards stamp frames: the verdict matches them.
+                            state["late_list"].append([round(due, 6), round(late, 1)])
                     state["max_late_ms"] = max(state["max_late_ms"], late)
             write_all(fd, payloads[k % len(payloads)])
             state["frames_sent"] = k + 1

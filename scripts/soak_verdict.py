@@ -230,9 +230,22 @@ def main():
         check(f"{name} board: CRC/framing errors", f"{b['crc_errors']} rejected, {b.get('skipped_bytes', 0)} bytes skipped",
               "0", bad == 0 and b["frames"] > 0)
         if b["timeouts"]:
-            info.append((f"{name} board gaps beyond {args.gap_ms:.0f} ms", ", ".join(
-                f"{g:.0f} ms at t={at:.1f} s" + (f" then {n} frames at once (sent in time, held up on the way)" if n > 1 else "")
-                for at, g, *rest in b["timeout_list"] for n in [rest[0] if rest else 0])))
+            late = stream.get("late_list") or []
+            why = []
+            for at, g, *rest in b["timeout_list"]:
+                n = rest[0] if rest else 0
+                end = rest[1] if len(rest) > 1 else None
+                text = f"{g:.0f} ms at t={at:.1f} s"
+                # A frame the streamer sent late within the gap: the input stalled, and with it
+                # the loop's ticks and heartbeats (they run when the next frame has arrived).
+                hit = [ms for due, ms in late if end is not None and end - g / 1e3 - 0.1 <= due <= end]
+                if hit:
+                    text += f", while the input was {max(hit):.0f} ms late (the streamer or sflm's read starved)"
+                elif n >= max(2, int(g / 200)):
+                    # At least half the heartbeats of the gap came at once: sflm had sent them.
+                    text += f", then {n} frames at once (sent in time, held up on the way)"
+                why.append(text)
+            info.append((f"{name} board gaps beyond {args.gap_ms:.0f} ms", "; ".join(why)))
         info.append((f"{name} board frames", f"{b['frames']} frames, {b['mean_fps']} /s mean, "
                      f"{b['min_fps_1s']}..{b['max_fps_1s']} per whole second, shortest gap {b['min_gap_ms']} ms, "
                      f"seq gaps {b['seq_gaps']}, state changes {b['state_changes']}"))
