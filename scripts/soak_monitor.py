@@ -9,8 +9,9 @@ streamer still sends frames, `ending` after it is done: the report is being writ
 those rows are not used for the leak check), rss_kib and hwm_kib (VmRSS, VmHWM), cpu_s (user +
 system), cpu_pct (over the interval), threads, fds, frames_sent (by the streamer), the last
 `status:` line of events.log (its t, frames, matched, skipped, fail_safes, latency p50/p99/max
-in µs; empty until one appears), and per board its frames, CRC/framing errors, longest gap
-(ms) and gaps beyond the timeout. Ends when the process does. Standard library only.
+in µs, outputs_failing: whichever it has; empty until one appears), and per board its frames,
+CRC/framing errors, longest gap (ms) and gaps beyond the timeout. Ends when the process does.
+Standard library only.
 """
 
 import argparse
@@ -23,7 +24,8 @@ import sys
 import time
 
 STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
-STATUS_KEYS = ("frames", "matched", "skipped", "fail_safes", "latency_p50_us", "latency_p99_us", "latency_max_us")
+STATUS_KEYS = ("frames", "matched", "skipped", "fail_safes", "latency_p50_us", "latency_p99_us", "latency_max_us",
+               "outputs_failing")
 BOARD_KEYS = (("frames", "frames"), ("crc_errors", "crc"), ("max_gap_ms", "max_gap_ms"), ("timeouts", "timeouts"))
 
 

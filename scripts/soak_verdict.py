@@ -43,9 +43,11 @@ def status_lines(path):
                 if not m:
                     continue
                 d = {"t": float(m.group("t"))}
+                # key=value fields; anything else, e.g. "(last 900 frames)", is left out.
                 for kv in m.group("rest").split():
-                    k, _, v = kv.partition("=")
-                    d[k] = num(v) if num(v) is not None else v
+                    k, eq, v = kv.partition("=")
+                    if eq and k and v:
+                        d[k] = num(v) if num(v) is not None else v
                 out.append(d)
     except OSError:
         pass
