@@ -146,17 +146,17 @@ def main():
 
     # 3. RSS, from the rows sampled while frames were still being sent.
     run = [r for r in rows if r.get("phase") == "running" and num(r.get("rss_kib"))]
-    if len(run) >= 2:
-        t = [num(r["t_s"]) for r in run]
+    # A short run's baseline: half-way, but not before 30 s (the first seconds grow the buffers).
+    SHORT_MIN_S = 30.0
+    t = [num(r["t_s"]) for r in run]
+    base_i = next((i for i, x in enumerate(t) if x >= args.rss_baseline_s), None)
+    short = base_i is None or base_i >= len(run) - 1
+    if short and len(run) >= 2:
+        half = max(t[0] + (t[-1] - t[0]) / 2, SHORT_MIN_S)
+        base_i = next((i for i, x in enumerate(t) if x >= half), None)
+    if base_i is not None and base_i < len(run) - 1:
         rss = [num(r["rss_kib"]) for r in run]
         span = t[-1] - t[0]
-        base_i = next((i for i, x in enumerate(t) if x >= args.rss_baseline_s), None)
-        short = base_i is None or base_i >= len(run) - 1
-        if short:
-            # A short trial: from half-way. Same bound, but a short run says little (see SOAK.md).
-            half = t[0] + span / 2
-            base_i = min(range(len(t)), key=lambda i: abs(t[i] - half))
-            base_i = min(base_i, len(run) - 2)
         growth = rss[-1] - rss[base_i]
         peak = max(rss[base_i:]) - rss[base_i]
         label = f"RSS growth from t={t[base_i]:.0f} s to the end" + (" (short run: from half-way)" if short else "")
@@ -183,7 +183,8 @@ def main():
             info.append(("CPU while running", f"{100 * (cpu[-1] - cpu[0]) / span:.1f} % of one core "
                          f"({cpu[-1]:.1f} s CPU at t={t[-1]:.0f} s)"))
     else:
-        check("RSS growth", f"{len(run)} samples", f"<= {args.rss_growth_kib:.0f} KiB", False)
+        check("RSS growth", f"run too short ({len(run)} samples, none after {SHORT_MIN_S:.0f} s with one after it)",
+              f"<= {args.rss_growth_kib:.0f} KiB", None if len(run) >= 2 else False)
 
     # 4./5. Latency per minute from the status lines; the whole run's from summary.json.
     lat = summary.get("latency_us") or {}
