@@ -459,15 +459,22 @@ proptest! {
     }
 }
 
-/// Any stream: whole frames of the header's size, at most one bad frame and only last, then an
-/// end or a fatal error.
+/// Any stream: whole frames of the header's size at increasing indices, bad frames anywhere
+/// (the reader resynchronises after damage, `tests/y4m_resync.rs`), then an end or a fatal
+/// error.
 fn check_fuzzed(s: &mut Y4mSource<Cursor<Vec<u8>>>) {
     let (w, h) = s.dimensions();
-    let events = drain(s, 1000);
-    for (k, e) in events.iter().enumerate() {
+    let events = drain(s, 100_000);
+    let mut last = None;
+    for e in &events {
         match e {
-            Event::Frame { size, index, .. } => assert_eq!((*size, *index), ((w, h), k as u64)),
-            Event::Bad(_) | Event::Fatal(_) => assert_eq!(k, events.len() - 1, "{events:?}"),
+            Event::Frame { size, index, .. } => {
+                assert_eq!(*size, (w, h));
+                assert!(last < Some(*index), "{events:?}");
+                last = Some(*index);
+            }
+            Event::Bad(b) => assert!(last < Some(b.index), "{events:?}"),
+            Event::Fatal(_) => {}
         }
     }
 }
