@@ -122,15 +122,43 @@ pub enum Error {
         /// The most pixels accepted.
         max_pixels: usize,
     },
-    /// Where a frame should start there is something else.
-    #[error("{what}: bad frame marker at byte {offset} (expected \"FRAME\", found {found:?})")]
+    /// Where a frame should start there is something else, and no `FRAME` line follows it
+    /// before the end of the stream.
+    #[error(
+        "{what}: bad frame marker at byte {offset} {} (expected \"FRAME\", found {found:?}); no FRAME marker in the {to_end} bytes to the end of the stream",
+        after_frame(*.after)
+    )]
     BadFrameMarker {
         /// The stream.
         what: String,
         /// Bytes from the start of the stream.
         offset: u64,
+        /// The last frame delivered or reported bad; `None` before the first.
+        after: Option<u64>,
         /// What was there, as text.
         found: String,
+        /// Bytes from `offset` to the end of the stream.
+        to_end: u64,
+    },
+    /// Where a frame should start there is something else, and no `FRAME` line follows it
+    /// within the most bytes searched ([`crate::y4m::Y4mSource::resync_limit`]).
+    #[error(
+        "{what}: bad frame marker at byte {offset} {} (expected \"FRAME\", found {found:?}); no FRAME marker in the next {limit} bytes (searched at most: {} frames of this stream, at least {} bytes)",
+        after_frame(*.after),
+        crate::y4m::RESYNC_FRAMES,
+        crate::y4m::RESYNC_MIN_BYTES
+    )]
+    NoFrameMarker {
+        /// The stream.
+        what: String,
+        /// Bytes from the start of the stream.
+        offset: u64,
+        /// The last frame delivered or reported bad; `None` before the first.
+        after: Option<u64>,
+        /// What was there, as text.
+        found: String,
+        /// Bytes searched.
+        limit: u64,
     },
     /// The stream has no frame rate and none was given.
     #[error("{what}: no frame rate (the header has no F tag; give one with set_fps)")]
@@ -152,6 +180,14 @@ pub enum Error {
         /// Height, pixels.
         height_px: usize,
     },
+}
+
+/// "after frame 10", or "before the first frame" when there was none.
+fn after_frame(after: Option<u64>) -> String {
+    match after {
+        Some(k) => format!("after frame {k}"),
+        None => "before the first frame".to_owned(),
+    }
 }
 
 /// `Ok` if `value` is finite and within `lo ..= hi`.

@@ -4,7 +4,8 @@
 //!
 //! Every source is a [`sflm_control::FrameSource`] delivering packed 8-bit RGB in a buffer it
 //! reuses from frame to frame. A frame it cannot deliver while its stream goes on (a corrupt
-//! file, a stream cut off mid-frame) is a [`sflm_control::BadFrame`], which the controller
+//! file, a Y4M frame cut short or garbage in a Y4M stream, after which the reader goes on at the
+//! next frame, a stream cut off mid-frame) is a [`sflm_control::BadFrame`], which the controller
 //! skips and counts; anything else is an [`Error`] naming the file or stream, and, for a stream,
 //! the byte offset. No input makes these panic or allocate more than its header's frame size.
 //!
@@ -40,7 +41,9 @@
 //! # Limits
 //!
 //! Frames are at most [`MAX_SIDE_PX`] on a side and [`MAX_PIXELS`] pixels; header lines at most
-//! [`y4m::MAX_LINE`] bytes; only 8-bit Y4M colour spaces are read.
+//! [`y4m::MAX_LINE`] bytes; only 8-bit Y4M colour spaces are read. After damage, a Y4M stream
+//! is searched for its next `FRAME` line for at most [`y4m::RESYNC_FRAMES`] frames' bytes
+//! ([`y4m::RESYNC_MIN_BYTES`] at least).
 //!
 //! # Example
 //!

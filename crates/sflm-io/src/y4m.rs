@@ -7,10 +7,51 @@
 //! frame with `read_exact`: a stream cut off mid-frame is indistinguishable from its end, the
 //! bytes that arrived are not counted, errors name neither the tag nor the byte offset, and it
 //! allocates the whole frame buffer from the header before any pixel arrives.
+//!
+//! # Damage
+//!
+//! A pipe or a damaged file can lose bytes or carry foreign ones, and Y4M has no checksum and no
+//! length but the header's, so the reader judges frames by their `FRAME` lines: `FRAME` and a
+//! newline, or a space and parameters up to one (at most [`MAX_LINE`] bytes, no control
+//! character, no `FRAME` marker inside: a damaged line that runs into planes soon breaks these).
+//! A sprayer must not stop over one corrupt frame, so where a `FRAME` line should be and is not:
+//!
+//! * **A frame cut short**, its planes holding the next `FRAME` line: the frame is a [`BadFrame`]
+//!   (index, time, the byte where a `FRAME` line was expected and the one where it was found),
+//!   and the next frame starts at the line found, so it is not lost too. Planes are taken for a
+//!   short frame's only when the bytes after them are not a `FRAME` line: an image can hold these
+//!   bytes by chance, and a frame whose next line is in place is delivered whole. Every frame's
+//!   planes are searched for a marker, or its beginning at their end (`memchr`'s `memmem`: a
+//!   fraction of a millisecond for 640 × 480); the bytes after them, which on a pipe come with
+//!   the next frame, are waited for only when the search finds one.
+//! * **Anything else** (garbage, a damaged `FRAME` line): the reader skips to the next `FRAME`
+//!   line. The bytes since the last `FRAME` line read are counted in frames of the stream, to the
+//!   nearest, so that the frames after the damage keep their index and their time (`index /
+//!   fps`, by which the controller pairs frames with the odometer). Less than half a frame (text
+//!   written into the pipe) costs no index: it is reported once, as a [`BadFrame`] with no time
+//!   (it is no frame, so the valves' clock is not moved) and the index of the frame after it,
+//!   saying how many bytes were skipped and "no frame lost". It is reported rather than skipped
+//!   in silence so that the log shows a link that damages its stream; it counts towards the
+//!   fail-safe like a bad frame, and the good frame after it ends the run. A frame's bytes or
+//!   more (a damaged `FRAME` line skips its whole frame) are frames lost, one [`BadFrame`] each
+//!   at its time, so the fail-safe sees how long the stream was blind.
+//! * The search is bounded ([`Y4mSource::resync_limit`]: [`RESYNC_FRAMES`] frames, at least
+//!   [`RESYNC_MIN_BYTES`]). No `FRAME` line within it, or before the end of the stream, is an
+//!   [`Error`] naming the offset and the last frame: that stream is not Y4M, or no longer.
+//!
+//! A stream cut off inside a frame ends with one [`BadFrame`] saying how many of its bytes came.
+//!
+//! What cannot be told apart: bytes added inside a frame's planes, or lost at their end with the
+//! next `FRAME` line, look like garbage after an intact frame. That frame is delivered (with its
+//! last bytes wrong, as a flipped bit, which no Y4M reader can see, would leave them), so that
+//! garbage between two frames costs no good frame. Planes that end in `F` (`FR`, …) before a
+//! `FRAME` line that lost as many bytes read as a short frame before an intact one: the frame
+//! lost is then that one rather than the next. Damage of more than half a frame's planes can
+//! shift the index of the frames after it by one.
 
 use std::fmt;
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, BufWriter, Read, Stdin, Write};
+use std::io::{self, BufRead, BufWriter, Read, Stdin, Write};
 use std::path::Path;
 
 use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
@@ -19,12 +60,23 @@ use crate::error::{Error, check};
 use crate::yuv::{self, Chroma};
 use crate::{MAX_PIXELS, MAX_SIDE_PX};
 
+mod scan;
+
+use scan::{FrameLine, Input, MARKER_LEN, Skip};
+
 /// The longest header or `FRAME` line accepted, bytes (without its newline); real ones are
 /// under 100.
 pub const MAX_LINE: usize = 4096;
 
+/// Frames of a stream searched at most for a `FRAME` line where one should be: more garbage
+/// than a few frames is a stream that is not Y4M any more (or not from this writer).
+pub const RESYNC_FRAMES: usize = 4;
+
+/// Bytes searched at least for a `FRAME` line where one should be, whatever the frame size:
+/// room for a burst of text (a log written into the pipe) between small frames.
+pub const RESYNC_MIN_BYTES: usize = 1 << 16;
+
 const MAGIC: &[u8] = b"YUV4MPEG2";
-const FRAME: &[u8] = b"FRAME";
 
 /// The colour spaces read and written: all 8 bits per sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -308,22 +360,46 @@ fn read_line(r: &mut impl BufRead, buf: &mut Vec<u8>, max: usize) -> io::Result<
 /// Frames from a YUV4MPEG2 stream, converted to packed RGB (BT.601 limited range, see the
 /// [crate docs](crate#colour)).
 ///
-/// Frame `k` is at `t_s = k / fps`, `fps` from [`Y4mSource::set_fps`] or else the header. A
-/// stream cut off inside a frame ends with one [`BadFrame`] saying how many of its bytes
-/// arrived, then `Ok(None)`; a bad `FRAME` marker or an I/O error is an [`Error`] that ends the
-/// stream (later calls return `Ok(None)`).
+/// Frame `k` is at `t_s = k / fps`, `fps` from [`Y4mSource::set_fps`] or else the header; `k`
+/// counts the frames the stream held, delivered or not, also across damage (see
+/// [the module docs](self#damage)). A frame cut short, lost or followed by garbage is a
+/// [`BadFrame`] and the stream goes on at the next `FRAME` line; a stream cut off inside a frame
+/// ends with one [`BadFrame`] saying how many of its bytes arrived, then `Ok(None)`. No `FRAME`
+/// line within [`Y4mSource::resync_limit`] bytes of where one should be, or before the end of
+/// the stream, or an I/O error, is an [`Error`] that ends the stream (later calls return
+/// `Ok(None)`).
 pub struct Y4mSource<R: Read> {
-    reader: BufReader<R>,
+    input: Input<R>,
     what: String,
     header: Y4mHeader,
     fps: Option<f64>,
-    line: Vec<u8>,
+    /// The planes of the frame being read: `yuv[..got]`; the length beyond is initialised room.
     yuv: Vec<u8>,
     rgb: Vec<u8>,
+    /// The index the next `FRAME` line gets.
     index: u64,
-    /// Bytes consumed from the start of the stream.
+    /// Bytes consumed from the start of the stream: the offset of the next byte looked at.
     offset: u64,
+    /// Where the last `FRAME` line read began and the index it got (before the first: where the
+    /// first is due, and 0): the bytes skipped by a resynchronisation are counted in frames
+    /// from there.
+    anchor: (u64, u64),
+    /// Bytes of the last `FRAME` line read, its newline included.
+    line_len: usize,
+    /// The last frame delivered or reported bad, named by the errors.
+    last: Option<u64>,
+    /// Frames lost in a resynchronisation and not reported yet.
+    lost: Option<Lost>,
     done: bool,
+}
+
+/// Frames `next .. end` lost in the damage at byte `at`, the first of which was `first`.
+#[derive(Debug, Clone, Copy)]
+struct Lost {
+    next: u64,
+    end: u64,
+    first: u64,
+    at: u64,
 }
 
 impl<R: Read> fmt::Debug for Y4mSource<R> {
@@ -334,6 +410,7 @@ impl<R: Read> fmt::Debug for Y4mSource<R> {
             .field("fps", &self.fps)
             .field("index", &self.index)
             .field("offset", &self.offset)
+            .field("last", &self.last)
             .field("done", &self.done)
             .finish_non_exhaustive()
     }
@@ -363,13 +440,13 @@ impl Y4mSource<Stdin> {
 impl<R: Read> Y4mSource<R> {
     /// Reads the header from `reader` (buffered here); `what` names the stream in errors.
     pub fn new(reader: R, what: String) -> Result<Self, Error> {
-        let mut reader = BufReader::with_capacity(1 << 16, reader);
+        let mut input = Input::new(reader);
         let mut line = Vec::new();
         let io_err = |source| Error::Io {
             what: what.clone(),
             source,
         };
-        let end = read_line(&mut reader, &mut line, MAX_LINE).map_err(io_err)?;
+        let end = read_line(&mut input, &mut line, MAX_LINE).map_err(io_err)?;
         // A wrong signature is the more useful error whatever else is wrong.
         let seen = line.len().min(MAGIC.len());
         if line[..seen] != MAGIC[..seen] || (line.len() > MAGIC.len() && line[MAGIC.len()] != b' ') {
@@ -390,16 +467,20 @@ impl<R: Read> Y4mSource<R> {
             }
         }
         let header = Y4mHeader::parse(&line, &what)?;
+        let offset = line.len() as u64 + 1;
         Ok(Self {
-            reader,
-            offset: line.len() as u64 + 1,
+            input,
+            offset,
             what,
             header,
             fps: None,
-            line,
             yuv: Vec::new(),
             rgb: Vec::new(),
             index: 0,
+            anchor: (offset, 0),
+            line_len: MARKER_LEN,
+            last: None,
+            lost: None,
             done: false,
         })
     }
@@ -432,82 +513,272 @@ impl<R: Read> Y4mSource<R> {
         &self.what
     }
 
-    /// Bytes read from the start of the stream.
+    /// Bytes consumed from the start of the stream: the offset of the next byte the reader
+    /// looks at (bytes it read ahead are not counted).
     pub fn offset(&self) -> u64 {
         self.offset
     }
 
-    /// Reads the next frame's planes into `self.yuv`. `Ok(false)` at a clean end.
-    fn read_frame(&mut self, fps: f64) -> Result<bool, SourceError> {
+    /// The most bytes searched for a `FRAME` line where one should be before the stream is
+    /// refused: [`RESYNC_FRAMES`] frames of this stream, at least [`RESYNC_MIN_BYTES`].
+    pub fn resync_limit(&self) -> u64 {
+        let frame = (MARKER_LEN + self.header.frame_bytes()) as u64;
+        (RESYNC_FRAMES as u64 * frame).max(RESYNC_MIN_BYTES as u64)
+    }
+
+    fn consume(&mut self, n: usize) {
+        self.input.consume(n);
+        self.offset += n as u64;
+    }
+
+    /// Reads the next frame's planes into `self.yuv`: `Ok(Some(index))` for a frame to deliver,
+    /// `Ok(None)` at a clean end, a [`BadFrame`] for a frame skipped (the stream goes on unless
+    /// it ended), any other error to stop.
+    fn read_frame(&mut self, fps: f64) -> Result<Option<u64>, SourceError> {
         let start = self.offset;
-        let io_err = |what: &str, source| Error::Io {
-            what: what.to_owned(),
-            source,
-        };
-        let end = read_line(&mut self.reader, &mut self.line, MAX_LINE).map_err(|e| io_err(&self.what, e))?;
-        let seen = self.line.len().min(FRAME.len());
-        if self.line[..seen] != FRAME[..seen] {
-            return Err(self.bad_marker(start));
-        }
-        let t_s = Some(self.index as f64 / fps);
-        match end {
-            Line::Eof if self.line.is_empty() => return Ok(false),
-            Line::Eof => {
+        let line_len = match self.input.frame_line().map_err(|e| io_error(&self.what, e))? {
+            FrameLine::Line(n) => n,
+            FrameLine::End => {
+                self.done = true;
+                return Ok(None);
+            }
+            FrameLine::CutOff(got) => {
+                self.done = true;
                 return Err(Box::new(BadFrame {
                     index: self.index,
-                    t_s,
+                    t_s: Some(self.index as f64 / fps),
                     reason: format!(
-                        "{}: stream cut off at byte {} in frame {}: {} of its at least {} bytes arrived, in its FRAME line",
+                        "{}: stream cut off at byte {} in frame {}: {got} of its at least {} bytes arrived, in its FRAME line",
                         self.what,
-                        start + self.line.len() as u64,
+                        start + got as u64,
                         self.index,
-                        self.line.len(),
-                        FRAME.len() + 1 + self.header.frame_bytes(),
+                        MARKER_LEN + self.header.frame_bytes(),
                     ),
                 }));
             }
-            Line::TooLong => {
-                return Err(Box::new(Error::HeaderTooLong {
-                    what: self.what.clone(),
-                    offset: start,
-                    max: MAX_LINE,
+            FrameLine::Not => return Err(self.resync(fps)),
+        };
+        self.consume(line_len);
+        let k = self.index;
+        self.index += 1;
+        self.anchor = (start, k);
+        self.line_len = line_len;
+        self.last = Some(k);
+        let t_s = Some(k as f64 / fps);
+        let planes_at = self.offset;
+
+        let len = self.header.frame_bytes();
+        let got = self.read_planes(len)?;
+        if got < len {
+            // The stream ended inside the planes: cut off, unless they hold the next frame's
+            // FRAME line (this frame is short), which is then read again as that frame.
+            if let Some(p) = scan::find_marker(&self.yuv[..got]) {
+                let found_at = planes_at + p as u64;
+                self.take_back(p, got);
+                return Err(Box::new(BadFrame {
+                    index: k,
+                    t_s,
+                    reason: format!(
+                        "{}: frame {k} corrupt (the stream ended at byte {} before its planes did, with a FRAME marker at byte {found_at} inside them: the frame is short; resynchronised there)",
+                        self.what,
+                        planes_at + got as u64,
+                    ),
                 }));
             }
-            Line::Complete => {}
-        }
-        if self.line.len() > FRAME.len() && self.line[FRAME.len()] != b' ' {
-            return Err(self.bad_marker(start));
-        }
-        self.offset += self.line.len() as u64 + 1;
-        let len = self.header.frame_bytes();
-        self.yuv.clear();
-        // `take` + `read_to_end` grows the buffer only as bytes arrive (a garbage header cannot
-        // allocate a huge frame it never sends) and counts what a cut-off stream delivered.
-        let got = (&mut self.reader)
-            .take(len as u64)
-            .read_to_end(&mut self.yuv)
-            .map_err(|e| io_err(&self.what, e))?;
-        self.offset += got as u64;
-        if got < len {
+            self.done = true;
             return Err(Box::new(BadFrame {
-                index: self.index,
+                index: k,
                 t_s,
                 reason: format!(
-                    "{}: stream cut off at byte {} in frame {}: {got} of its {len} bytes arrived",
-                    self.what, self.offset, self.index
+                    "{}: stream cut off at byte {} in frame {k}: {got} of its {len} bytes arrived",
+                    self.what, self.offset
                 ),
             }));
         }
-        Ok(true)
+        // A short frame's planes hold the next FRAME line. Only planes that may (a marker or its
+        // beginning at their end) are looked past, and only a frame whose next FRAME line is
+        // not where it should be is taken to be short: a real image can hold these bytes.
+        if scan::may_hold_marker(&self.yuv[..len]) {
+            let next = self.input.frame_line().map_err(|e| io_error(&self.what, e))?;
+            if next == FrameLine::Not {
+                let after = self.input.fill(DESCRIBED).map_err(|e| io_error(&self.what, e))?;
+                if let Some(p) = scan::find_marker_across(&self.yuv[..len], after) {
+                    let (expected_at, found_at) = (self.offset, planes_at + p as u64);
+                    let found = describe(after);
+                    self.take_back(p, len);
+                    return Err(Box::new(BadFrame {
+                        index: k,
+                        t_s,
+                        reason: format!(
+                            "{}: frame {k} corrupt (no FRAME marker at byte {expected_at} after its planes, found {found:?}; resynchronised {} bytes earlier, at the FRAME marker at byte {found_at} inside them: the frame is short)",
+                            self.what,
+                            expected_at - found_at,
+                        ),
+                    }));
+                }
+            }
+        }
+        Ok(Some(k))
     }
 
-    fn bad_marker(&self, offset: u64) -> SourceError {
-        Box::new(Error::BadFrameMarker {
-            what: self.what.clone(),
-            offset,
-            found: lossy(&self.line[..self.line.len().min(16)]),
+    /// Reads up to `len` bytes of planes into `self.yuv[..]`, growing it only as bytes arrive (a
+    /// garbage header cannot allocate a huge frame it never sends); the count read.
+    fn read_planes(&mut self, len: usize) -> Result<usize, SourceError> {
+        let mut got = 0;
+        while got < len {
+            if got == self.yuv.len() {
+                // Doubling: a frame's bytes are zeroed about once, whatever the reads' sizes.
+                let grow = (len - got).min(self.yuv.len().max(scan::CHUNK));
+                self.yuv.resize(got + grow, 0);
+            }
+            let room = self.yuv.len().min(len);
+            let n = self
+                .input
+                .read_some(&mut self.yuv[got..room])
+                .map_err(|e| io_error(&self.what, e))?;
+            if n == 0 {
+                break;
+            }
+            got += n;
+        }
+        self.offset += got as u64;
+        Ok(got)
+    }
+
+    /// Puts `yuv[from..to]` back into the input: the next frame starts there.
+    fn take_back(&mut self, from: usize, to: usize) {
+        self.input.unread(&self.yuv[from..to]);
+        self.offset -= (to - from) as u64;
+    }
+
+    /// Where a `FRAME` line should be there is none: skips to the next one and says what was
+    /// lost, or ends the stream with an error if there is none within the limit.
+    fn resync(&mut self, fps: f64) -> SourceError {
+        let at = self.offset;
+        // What a look-ahead would show is whatever had arrived: read what is described.
+        let found = match self.input.fill(DESCRIBED) {
+            Ok(b) => describe(b),
+            Err(e) => {
+                self.done = true;
+                return io_error(&self.what, e);
+            }
+        };
+        let limit = self.resync_limit();
+        let skip = match self.input.skip_to_frame_line(limit) {
+            Ok(skip) => skip,
+            Err(e) => {
+                self.done = true;
+                return io_error(&self.what, e);
+            }
+        };
+        let (skipped, line_len) = match skip {
+            Skip::Found(n, line_len) => (n, line_len),
+            Skip::End(to_end) => {
+                self.done = true;
+                return Box::new(Error::BadFrameMarker {
+                    what: self.what.clone(),
+                    offset: at,
+                    after: self.last,
+                    found,
+                    to_end,
+                });
+            }
+            Skip::Limit => {
+                self.done = true;
+                return Box::new(Error::NoFrameMarker {
+                    what: self.what.clone(),
+                    offset: at,
+                    after: self.last,
+                    found,
+                    limit,
+                });
+            }
+        };
+        self.offset += skipped;
+        let resumed_at = self.offset;
+        // The frames the bytes since the last FRAME line stand for, to the nearest: less than
+        // half a frame of garbage costs no index, a damaged FRAME line skips its frame's bytes.
+        // A frame's length is the planes' and the line's found (before any was read, the only
+        // one known).
+        let line_len = line_len.unwrap_or(self.line_len);
+        let frame = (line_len + self.header.frame_bytes()) as u64;
+        let (anchor_at, anchor_index) = self.anchor;
+        let slots = (resumed_at - anchor_at + frame / 2) / frame;
+        let next = self.index.max(anchor_index + slots);
+        let how = format!(
+            "no FRAME marker at byte {at}, found {found:?}; resynchronised {skipped} bytes later, at the FRAME marker at byte {resumed_at}"
+        );
+        if next == self.index {
+            return Box::new(BadFrame {
+                index: next,
+                t_s: None,
+                reason: format!(
+                    "{}: {skipped} bytes of garbage skipped before frame {next}, no frame lost ({how})",
+                    self.what
+                ),
+            });
+        }
+        let first = self.index;
+        self.index = next;
+        self.last = Some(first);
+        self.lost = Some(Lost {
+            next: first + 1,
+            end: next,
+            first,
+            at,
+        });
+        let frames = if next - first == 1 {
+            format!("frame {first}")
+        } else {
+            format!("frames {first} ..= {}", next - 1)
+        };
+        Box::new(BadFrame {
+            index: first,
+            t_s: Some(first as f64 / fps),
+            reason: format!(
+                "{}: frame {first} lost ({how}, a frame's bytes or more: {frames} lost, the next is frame {next})",
+                self.what
+            ),
         })
     }
+
+    /// The next frame lost in a resynchronisation, if one is still to be reported.
+    fn next_lost(&mut self, fps: f64) -> Option<SourceError> {
+        let lost = self.lost.as_mut()?;
+        if lost.next >= lost.end {
+            self.lost = None;
+            return None;
+        }
+        let index = lost.next;
+        lost.next += 1;
+        let reason = format!(
+            "{}: frame {index} lost in the damage at byte {} (see frame {})",
+            self.what, lost.at, lost.first
+        );
+        self.last = Some(index);
+        Some(Box::new(BadFrame {
+            index,
+            t_s: Some(index as f64 / fps),
+            reason,
+        }))
+    }
+}
+
+fn io_error(what: &str, source: io::Error) -> SourceError {
+    Box::new(Error::Io {
+        what: what.to_owned(),
+        source,
+    })
+}
+
+/// Bytes of what was found where a `FRAME` line should be shown in reasons and errors.
+const DESCRIBED: usize = 16;
+
+/// The first bytes of `b`, to the first newline, at most [`DESCRIBED`], as text.
+fn describe(b: &[u8]) -> String {
+    let b = &b[..b.len().min(DESCRIBED)];
+    let end = b.iter().position(|&c| c == b'\n').unwrap_or(b.len());
+    lossy(&b[..end])
 }
 
 impl<R: Read> FrameSource for Y4mSource<R> {
@@ -520,18 +791,20 @@ impl<R: Read> FrameSource for Y4mSource<R> {
                 what: self.what.clone(),
             }));
         };
-        match self.read_frame(fps) {
-            Ok(true) => {}
-            Ok(false) => {
-                self.done = true;
-                return Ok(None);
-            }
+        if let Some(bad) = self.next_lost(fps) {
+            return Err(bad);
+        }
+        let index = match self.read_frame(fps) {
+            Ok(Some(index)) => index,
+            Ok(None) => return Ok(None),
             Err(e) => {
-                // Whatever went wrong, the stream's framing is lost: nothing after it is read.
-                self.done = true;
+                if !e.is::<BadFrame>() {
+                    // The stream's framing is lost: nothing after it is read.
+                    self.done = true;
+                }
                 return Err(e);
             }
-        }
+        };
         let Y4mHeader {
             width_px: w,
             height_px: h,
@@ -539,12 +812,10 @@ impl<R: Read> FrameSource for Y4mSource<R> {
             ..
         } = self.header;
         let (cw, ch) = colorspace.chroma().plane(w, h);
-        let (luma, chroma) = self.yuv.split_at(w * h);
+        let (luma, chroma) = self.yuv[..self.header.frame_bytes()].split_at(w * h);
         let (cb, cr) = chroma.split_at(cw * ch);
         self.rgb.resize(3 * w * h, 0);
         yuv::to_rgb(luma, cb, cr, w, h, colorspace.chroma(), &mut self.rgb);
-        let index = self.index;
-        self.index += 1;
         Ok(Some(FrameRef {
             index,
             t_s: index as f64 / fps,
