@@ -18,12 +18,13 @@
 //!
 //! * **A frame cut short**, its planes holding the next `FRAME` line: the frame is a [`BadFrame`]
 //!   (index, time, the byte where a `FRAME` line was expected and the one where it was found),
-//!   and the next frame starts at the line found, so it is not lost too. Planes are taken for a
-//!   short frame's only when the bytes after them are not a `FRAME` line: an image can hold these
-//!   bytes by chance, and a frame whose next line is in place is delivered whole. Every frame's
-//!   planes are searched for a marker, or its beginning at their end (`memchr`'s `memmem`: a
-//!   fraction of a millisecond for 640 × 480); the bytes after them, which on a pipe come with
-//!   the next frame, are waited for only when the search finds one.
+//!   and the next frame starts at the line found, with the next index (the short frame counts
+//!   as one frame, whatever it lost), so it is neither lost too nor shifted in time. Planes are
+//!   taken for a short frame's only when the bytes after them are not a `FRAME` line: an image
+//!   can hold these bytes by chance, and a frame whose next line is in place is delivered whole.
+//!   Every frame's planes are searched for a marker, or its beginning at their end (`memchr`'s
+//!   `memmem`: a fraction of a millisecond for 640 × 480); the bytes after them, which on a pipe
+//!   come with the next frame, are waited for only when the search finds one.
 //! * **Anything else** (garbage, a damaged `FRAME` line): the reader skips to the next `FRAME`
 //!   line. The bytes since the last `FRAME` line read are counted in frames of the stream, to the
 //!   nearest, so that the frames after the damage keep their index and their time (`index /
