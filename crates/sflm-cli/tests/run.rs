@@ -443,6 +443,91 @@ fn a_y4m_stream_cut_off_mid_frame_ends_cleanly_with_the_report() {
 }
 
 #[test]
+fn a_y4m_stream_with_a_frame_cut_short_and_garbage_in_it_runs_to_its_end() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "2");
+    let whole = y4m_of(&rec);
+    let n = fs::read_dir(rec.join("frames")).unwrap().count();
+    let header_len = whole.iter().position(|&b| b == b'\n').unwrap() + 1;
+    let frame_len = (whole.len() - header_len) / n;
+    // Frame 3 loses 1000 bytes of its planes; a line of text lands before frame 6.
+    let mut bytes = whole.clone();
+    let garbage = b"[warning] something else wrote into the pipe\n";
+    let at = header_len + 6 * frame_len;
+    bytes.splice(at..at, garbage.iter().copied());
+    let from = header_len + 3 * frame_len + 500;
+    bytes.drain(from..from + 1000);
+    let (report, csv) = (dir.path().join("r"), dir.path().join("n.csv"));
+    let f = focal.to_string();
+    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
+    cmd.args([
+        "run",
+        "--input",
+        "-",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+    ])
+    .arg("--report")
+    .arg(&report)
+    .arg("--nozzles-out")
+    .arg(&csv)
+    .write_stdin(bytes);
+    let out = cmd.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: frame 3 skipped") && stderr.contains("the frame is short"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(&format!("{} bytes of garbage", garbage.len())),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("Some(") && !stderr.contains("panicked"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    // Every frame but the short one; the garbage is reported as a skip of its own.
+    assert_eq!(summary["frames"].as_u64().unwrap() as usize, n - 1);
+    assert_eq!(summary["frames_skipped"], 2);
+    // The frames after the damage are at their own times, as in the whole stream.
+    let clean = dir.path().join("clean.csv");
+    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
+    cmd.args([
+        "run",
+        "--input",
+        "-",
+        "--focal-px",
+        &f,
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+    ])
+    .arg("--nozzles-out")
+    .arg(&clean)
+    .write_stdin(whole);
+    assert!(cmd.output().unwrap().status.success());
+    let frame_times = |p: &std::path::Path| -> Vec<(u64, String)> {
+        let text = fs::read_to_string(p).unwrap();
+        let mut firsts: Vec<(u64, String)> = Vec::new();
+        for row in text.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()) {
+            let k: u64 = row[1].parse().unwrap();
+            if k > 6 && firsts.last().is_none_or(|(last, _)| *last != k) {
+                firsts.push((k, row[0].to_owned()));
+            }
+        }
+        firsts
+    };
+    let after = frame_times(&csv);
+    assert_eq!(after.len(), n - 7);
+    assert_eq!(after, frame_times(&clean));
+}
+
+#[test]
 fn a_frame_of_another_size_mid_stream_is_skipped_naming_both_sizes_and_the_run_goes_on() {
     let dir = TempDir::new().unwrap();
     let (rec, focal, band) = recording(dir.path(), "2");
