@@ -322,7 +322,7 @@ fn a_speed_trajectory_shorter_than_the_footage_engages_the_no_speed_fail_safe() 
         "a nozzle open after the trajectory ended"
     );
     assert!(
-        rows.iter().any(|r| r[4..].iter().any(|&s| s == 1.0)),
+        rows.iter().any(|r| r[4..].contains(&1.0)),
         "the pass opens nozzles before"
     );
     assert_eq!(summary(&report)["fail_safes"], 1);

@@ -17,7 +17,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError, sync_channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 
 use crate::source::{FrameRef, FrameSource, SourceError, Stalled};
@@ -76,10 +76,8 @@ impl Prefetch {
             loop {
                 let message = match source.next_frame() {
                     Ok(Some(f)) => {
-                        let mut rgb = match recycled.try_recv() {
-                            Ok(buffer) => buffer,
-                            Err(TryRecvError::Empty | TryRecvError::Disconnected) => Vec::new(),
-                        };
+                        // A buffer back from the loop, or a new one (the first frames).
+                        let mut rgb: Vec<u8> = recycled.try_recv().unwrap_or_default();
                         rgb.clear();
                         rgb.extend_from_slice(f.rgb);
                         Message::Frame(Owned {
