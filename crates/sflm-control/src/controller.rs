@@ -1651,6 +1651,19 @@ mod tests {
         stalls: u32,
     }
 
+    impl Faulty {
+        fn new(wall: Wall, fault: Fault, at: std::ops::Range<u64>, stalls: u32) -> Self {
+            Self {
+                wall,
+                fault,
+                at,
+                keep: Vec::new(),
+                buf: Vec::new(),
+                stalls,
+            }
+        }
+    }
+
     impl FrameSource for Faulty {
         fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
             if self.fault == Fault::Stall && self.at.contains(&self.wall.next) && self.stalls > 0 {
@@ -1702,14 +1715,7 @@ mod tests {
             let mut config = config(&wall);
             config.max_bad_frames = 3;
             let mut c = Controller::new(config).unwrap();
-            let mut source = Faulty {
-                wall,
-                fault,
-                at: 40..46,
-                keep: Vec::new(),
-                buf: Vec::new(),
-                stalls: 0,
-            };
+            let mut source = Faulty::new(wall, fault, 40..46, 0);
             let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
             let mut log = Vec::new();
             c.run(&mut source, &mut speed, &mut |s| {
@@ -1747,14 +1753,7 @@ mod tests {
     fn a_stalled_source_closes_the_nozzles_at_once_until_the_next_frame() {
         let wall = Wall::new(80, 1.0);
         let mut c = Controller::new(config(&wall)).unwrap();
-        let mut source = Faulty {
-            wall,
-            fault: Fault::Stall,
-            at: 40..41,
-            keep: Vec::new(),
-            buf: Vec::new(),
-            stalls: 3,
-        };
+        let mut source = Faulty::new(wall, Fault::Stall, 40..41, 3);
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
         let mut log = Vec::new();
         c.run(&mut source, &mut speed, &mut |s| {
