@@ -9,7 +9,8 @@
 use super::frame::{StreamDecoder, ValveFrame};
 use super::link::BOARD_TIMEOUT_HEARTBEATS;
 
-/// A valve board after `docs/VALVES.md` ([module doc](self)).
+/// A valve board after `docs/VALVES.md`: starts closed, obeys every valid frame, closes every
+/// valve after [`BOARD_TIMEOUT_HEARTBEATS`] silent heartbeat periods.
 #[derive(Debug)]
 pub struct BoardModel {
     decoder: StreamDecoder,
