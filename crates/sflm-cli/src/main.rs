@@ -14,6 +14,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use sflm_cli::{speed, sprayer};
 
 mod applied;
 mod eval;
@@ -25,8 +26,6 @@ mod render;
 mod run;
 mod simulate;
 mod sources;
-mod speed;
-mod sprayer;
 
 /// Command line of `sflm`.
 #[derive(Debug, Parser)]
