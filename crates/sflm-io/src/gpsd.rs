@@ -7,6 +7,8 @@
 //! classes (`VERSION`, `DEVICES`, `WATCH`, `SKY`, …) are ignored. gpsd closing the connection,
 //! or not being reachable, is [`SensorEvent::Lost`]; the backend reconnects with backoff and
 //! sends [`SensorEvent::Restored`] once connected.
+//!
+//! [`GpsdDecoder`] is the part without a socket: bytes in, events out.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
@@ -103,11 +105,70 @@ fn connect(host: &str, port: u16) -> std::io::Result<TcpStream> {
     Err(last)
 }
 
+/// Cuts gpsd's byte stream into report lines and turns them into [`SensorEvent`]s, as the
+/// gpsd backend does with what it reads: a [`SensorEvent::Reading`] per `TPV` with a fix and a
+/// speed that passes the [`GpsLimits`], a [`SensorEvent::Rejected`] per `TPV` without one and
+/// per line that is not JSON of a report; the other classes give nothing.
+///
+/// A line longer than [`MAX_REPORT`] is rejected once and skipped to its end, so the decoder's
+/// memory is fixed. An empty line gives nothing; bytes after the last newline wait for more.
+///
+/// ```
+/// use sflm_control::SensorEvent;
+/// use sflm_io::GpsLimits;
+/// use sflm_io::gpsd::GpsdDecoder;
+///
+/// let mut decoder = GpsdDecoder::new(GpsLimits::default());
+/// let mut events = Vec::new();
+/// let text = b"{\"class\":\"VERSION\"}\n{\"class\":\"TPV\",\"mode\":3,\"speed\":1.5}\n{\"class\":";
+/// decoder.push(text, 0.25, &mut |e| events.push(e));
+/// let [SensorEvent::Reading(r)] = &events[..] else { panic!("{events:?}") };
+/// assert_eq!((r.t_s, r.speed_mps), (0.25, Some(1.5)));
+/// ```
+#[derive(Debug, Clone)]
+pub struct GpsdDecoder {
+    check: Plausibility,
+    line: Vec<u8>,
+    overflow: bool,
+}
+
+impl GpsdDecoder {
+    /// A decoder passing on readings within `limits`.
+    pub fn new(limits: GpsLimits) -> Self {
+        Self {
+            check: Plausibility::new(limits),
+            // Real reports are under 1 kB; the buffer grows to MAX_REPORT at most.
+            line: Vec::with_capacity(4096),
+            overflow: false,
+        }
+    }
+
+    /// Decodes `bytes` received at `t_s` on the shared clock, calling `emit` for every event.
+    pub fn push(&mut self, bytes: &[u8], t_s: f64, emit: &mut dyn FnMut(SensorEvent)) {
+        for &b in bytes {
+            if b == b'\n' {
+                if !std::mem::take(&mut self.overflow)
+                    && !self.line.is_empty()
+                    && let Some(e) = event(&self.line, t_s, &mut self.check)
+                {
+                    emit(e);
+                }
+                self.line.clear();
+            } else if self.overflow {
+            } else if self.line.len() == MAX_REPORT {
+                self.overflow = true;
+                self.line.clear();
+                emit(rejected(format!("gpsd report longer than {MAX_REPORT} bytes")));
+            } else {
+                self.line.push(b);
+            }
+        }
+    }
+}
+
 /// Why a connection ended, or `None` when the backend is to stop.
 fn session(stream: &mut TcpStream, limits: GpsLimits, link: &Link) -> Option<String> {
-    let mut check = Plausibility::new(limits);
-    let mut line: Vec<u8> = Vec::with_capacity(4096);
-    let mut overflow = false;
+    let mut decoder = GpsdDecoder::new(limits);
     let mut buf = [0u8; 4096];
     loop {
         if link.stopped() {
@@ -127,26 +188,10 @@ fn session(stream: &mut TcpStream, limits: GpsLimits, link: &Link) -> Option<Str
             Err(e) => return Some(e.to_string()),
         };
         let t_s = link.clock.now_s();
-        for &b in &buf[..n] {
-            if b == b'\n' {
-                if !std::mem::take(&mut overflow)
-                    && !line.is_empty()
-                    && let Some(e) = event(&line, t_s, &mut check)
-                    && !link.send(e)
-                {
-                    return None;
-                }
-                line.clear();
-            } else if overflow {
-            } else if line.len() == MAX_REPORT {
-                overflow = true;
-                line.clear();
-                if !link.send(rejected(format!("gpsd report longer than {MAX_REPORT} bytes"))) {
-                    return None;
-                }
-            } else {
-                line.push(b);
-            }
+        let mut alive = true;
+        decoder.push(&buf[..n], t_s, &mut |e| alive &= link.send(e));
+        if !alive {
+            return None;
         }
     }
 }
