@@ -2,6 +2,7 @@
 
 use std::cmp::Ordering;
 use std::ffi::OsStr;
+use std::io::{BufRead, Cursor, Seek};
 use std::path::{Path, PathBuf};
 
 use image::{ColorType, ImageDecoder, ImageReader};
@@ -161,24 +162,81 @@ impl FrameSource for ImageDirSource {
 /// Decodes `path` to packed RGB in `rgb` (through `raw` unless it already is RGB8); the error
 /// names the file and gives the decoder's message.
 fn decode_into(path: &Path, raw: &mut Vec<u8>, rgb: &mut Vec<u8>) -> Result<(usize, usize), String> {
-    let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let reader = ImageReader::open(path)
-        .map_err(|e| fail(&e))?
-        .with_guessed_format()
-        .map_err(|e| fail(&e))?;
-    let decoder = reader.into_decoder().map_err(|e| fail(&e))?;
+    let what = path.display().to_string();
+    let reader = ImageReader::open(path).map_err(|source| Error::Io {
+        what: what.clone(),
+        source,
+    });
+    reader
+        .and_then(|r| decode(r, &what, raw, rgb))
+        .map_err(|e| e.to_string())
+}
+
+/// Decodes one PNG or JPEG image held in memory to packed 8-bit RGB in `rgb`, exactly as
+/// [`ImageDirSource`] decodes each of its files, and gives its width and height, pixels.
+///
+/// Grey, grey + alpha, RGB and RGBA, 8 or 16 bits, are read (alpha dropped, 16-bit samples
+/// rounded to 8); the format is told by the bytes. `raw` holds the decoded samples when they are
+/// not already RGB8; both buffers are resized and can be reused from image to image. `what`
+/// names the image in errors.
+///
+/// An image whose header gives a side of 0 or above [`MAX_SIDE_PX`], or more than
+/// [`MAX_PIXELS`] pixels, is refused before the buffers grow for it; within those limits
+/// the buffers take the header's size before the pixels are decoded.
+///
+/// ```
+/// let mut png = Vec::new();
+/// image::RgbImage::from_pixel(3, 2, image::Rgb([10, 20, 30]))
+///     .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+/// let (mut raw, mut rgb) = (Vec::new(), Vec::new());
+/// assert_eq!(sflm_io::decode_frame_bytes(&png, "memory", &mut raw, &mut rgb)?, (3, 2));
+/// assert_eq!(&rgb[..3], &[10, 20, 30]);
+/// let e = sflm_io::decode_frame_bytes(b"not an image", "memory", &mut raw, &mut rgb).unwrap_err();
+/// assert!(e.to_string().starts_with("memory: "), "{e}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn decode_frame_bytes(
+    bytes: &[u8],
+    what: &str,
+    raw: &mut Vec<u8>,
+    rgb: &mut Vec<u8>,
+) -> Result<(usize, usize), Error> {
+    decode(ImageReader::new(Cursor::new(bytes)), what, raw, rgb)
+}
+
+/// The decoding shared by files and bytes: from the reader on, both are the same code (a file's
+/// reader also knows the format its extension names, which the bytes' content overrides).
+fn decode<R: BufRead + Seek>(
+    reader: ImageReader<R>,
+    what: &str,
+    raw: &mut Vec<u8>,
+    rgb: &mut Vec<u8>,
+) -> Result<(usize, usize), Error> {
+    let fail = |source| Error::Image {
+        what: what.to_owned(),
+        source,
+    };
+    let reader = reader.with_guessed_format().map_err(|source| Error::Io {
+        what: what.to_owned(),
+        source,
+    })?;
+    let decoder = reader.into_decoder().map_err(fail)?;
     let (w, h) = decoder.dimensions();
     let (w, h) = (w as usize, h as usize);
     if w == 0 || h == 0 || w > MAX_SIDE_PX || h > MAX_SIDE_PX || w * h > MAX_PIXELS {
-        return Err(fail(&format_args!(
-            "image {w}×{h} (expected sides 1 ..= {MAX_SIDE_PX}, at most {MAX_PIXELS} pixels)"
-        )));
+        return Err(Error::ImageSize {
+            what: what.to_owned(),
+            width_px: w,
+            height_px: h,
+            max_side_px: MAX_SIDE_PX,
+            max_pixels: MAX_PIXELS,
+        });
     }
     let color = decoder.color_type();
     let n = w * h;
     if color == ColorType::Rgb8 {
         rgb.resize(3 * n, 0);
-        decoder.read_image(rgb).map_err(|e| fail(&e))?;
+        decoder.read_image(rgb).map_err(fail)?;
         return Ok((w, h));
     }
     let channels = match color {
@@ -187,9 +245,10 @@ fn decode_into(path: &Path, raw: &mut Vec<u8>, rgb: &mut Vec<u8>) -> Result<(usi
         ColorType::Rgb16 => 3,
         ColorType::Rgba8 | ColorType::Rgba16 => 4,
         other => {
-            return Err(fail(&format_args!(
-                "colour type {other:?} not read (expected 8 or 16-bit grey or RGB)"
-            )));
+            return Err(Error::ColourType {
+                what: what.to_owned(),
+                found: format!("{other:?}"),
+            });
         }
     };
     let wide = matches!(
@@ -197,7 +256,7 @@ fn decode_into(path: &Path, raw: &mut Vec<u8>, rgb: &mut Vec<u8>) -> Result<(usi
         ColorType::L16 | ColorType::La16 | ColorType::Rgb16 | ColorType::Rgba16
     );
     raw.resize(n * channels * if wide { 2 } else { 1 }, 0);
-    decoder.read_image(raw).map_err(|e| fail(&e))?;
+    decoder.read_image(raw).map_err(fail)?;
     rgb.resize(3 * n, 0);
     if wide {
         // Samples are native-endian u16; 65535 maps to 255, rounded.

@@ -46,6 +46,37 @@ pub enum Error {
         /// Why the first one failed, naming it.
         first: String,
     },
+    /// An image does not decode.
+    #[error("{what}: {source}")]
+    Image {
+        /// The image (its file).
+        what: String,
+        /// The decoder's error.
+        #[source]
+        source: image::ImageError,
+    },
+    /// An image's header gives a size this reader does not accept.
+    #[error("{what}: image {width_px}×{height_px} (expected sides 1 ..= {max_side_px}, at most {max_pixels} pixels)")]
+    ImageSize {
+        /// The image (its file).
+        what: String,
+        /// Width, pixels.
+        width_px: usize,
+        /// Height, pixels.
+        height_px: usize,
+        /// The longest side accepted, [`crate::MAX_SIDE_PX`].
+        max_side_px: usize,
+        /// The most pixels accepted, [`crate::MAX_PIXELS`].
+        max_pixels: usize,
+    },
+    /// An image's samples are of a kind this reader does not convert.
+    #[error("{what}: colour type {found} not read (expected 8 or 16-bit grey or RGB)")]
+    ColourType {
+        /// The image (its file).
+        what: String,
+        /// The decoder's name for it (`Rgb32F`).
+        found: String,
+    },
     /// A parameter is out of its range.
     #[error("invalid {name} {value} (expected {expected})")]
     Invalid {

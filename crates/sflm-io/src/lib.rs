@@ -12,7 +12,7 @@
 //!
 //! * [`ImageDirSource`] — PNG and JPEG files of a directory in the natural order of their
 //!   names ([`natural_cmp`]), frame `k` at `k / fps`; [`ImageDirSource::name`] gives the file of
-//!   a frame.
+//!   a frame. [`decode_frame_bytes`] is its decoding of one image, from bytes in memory.
 //! * [`Y4mSource`] — a YUV4MPEG2 stream from a file ([`Y4mSource::open`]), the standard input
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
@@ -27,7 +27,8 @@
 //!   [`spawn_nmea_serial`], [`spawn_nmea_udp`], [`spawn_gpsd`]) runs the backend on a thread sending
 //!   [`sflm_control::SensorMessage`]s, until its [`GpsHandle`] is stopped or dropped; a lost device
 //!   is retried with backoff. [`NmeaDecoder`] turns NMEA bytes into readings (m/s) and counted
-//!   rejections ([`nmea`] parses the sentences, [`GpsLimits`] bounds the acceleration); [`GpsError`].
+//!   rejections ([`nmea`] parses the sentences, [`GpsLimits`] bounds the acceleration),
+//!   [`gpsd::GpsdDecoder`] does the same for gpsd's JSON reports; [`GpsError`].
 //!
 //! # Colour
 //!
@@ -80,7 +81,7 @@ pub mod valves;
 pub mod y4m;
 mod yuv;
 
-pub use dir::{ImageDirSource, natural_cmp};
+pub use dir::{ImageDirSource, decode_frame_bytes, natural_cmp};
 pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{
