@@ -230,6 +230,11 @@ pub fn parse_output_uri(uri: &str) -> Result<OutputUri, OutputError> {
             }
             let mut lines = Vec::new();
             for item in list.split(',') {
+                // Refused at the 65th rather than after the loop: the duplicate check below is
+                // quadratic, and a list of 100 000 lines took seconds before its length was seen.
+                if lines.len() == MAX_FRAME_NOZZLES {
+                    return Err(p.bad("line", list, "at most 64 lines"));
+                }
                 let line = item
                     .trim()
                     .parse::<u32>()
@@ -238,9 +243,6 @@ pub fn parse_output_uri(uri: &str) -> Result<OutputUri, OutputError> {
                     return Err(p.bad("line", item, "each line once"));
                 }
                 lines.push(line);
-            }
-            if lines.len() > MAX_FRAME_NOZZLES {
-                return Err(p.bad("line", list, "at most 64 lines"));
             }
             let active_low = match p.get("active") {
                 None | Some("high") => false,
