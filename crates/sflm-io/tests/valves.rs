@@ -791,6 +791,10 @@ fn bad_output_uris_say_what_is_wrong_and_what_is_expected() {
     let many: Vec<String> = (0..65).map(|i| i.to_string()).collect();
     let e = parse_output_uri(&format!("gpio:gpiochip0:{}", many.join(","))).unwrap_err();
     assert!(e.to_string().ends_with("(expected at most 64 lines)"), "{e}");
+    // Refused at the 65th line, before the rest is read: a duplicate after it is not what is
+    // reported (the duplicate check is quadratic; fuzz/regressions/uris/hang-gpio-…).
+    let e = parse_output_uri(&format!("gpio:gpiochip0:{},0", many.join(","))).unwrap_err();
+    assert!(e.to_string().ends_with("(expected at most 64 lines)"), "{e}");
     let e = open_output(&OutputUri::Terminal, 65).err().unwrap();
     assert_eq!(e.to_string(), "terminal: invalid nozzle count 65 (expected 1 ..= 64)");
 }
