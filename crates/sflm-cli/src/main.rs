@@ -16,6 +16,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use sflm_cli::{speed, sprayer};
 
 mod applied;
 mod eval;
@@ -29,8 +30,6 @@ mod run;
 mod signals;
 mod simulate;
 mod sources;
-mod speed;
-mod sprayer;
 
 /// Command line of `sflm`.
 #[derive(Debug, Parser)]
