@@ -1,6 +1,7 @@
 //! The parts of the `sflm` command that read text from outside, as a library so that they can
 //! be tested and fuzzed on their own (`fuzz/`): the sprayer configuration file and the
-//! `--speed-source` URIs. Everything else of the command lives in the binary.
+//! `--speed-source` URIs, and the run's records (which the configuration names). Everything
+//! else of the command lives in the binary.
 //!
 //! # Brief overview
 //!
@@ -8,6 +9,8 @@
 //!   checked against its range ([`sprayer::SprayerFile::parse`]).
 //! * [`speed::parse_speed_source`] — one `--speed-source` URI into a [`speed::SpeedUri`];
 //!   [`speed::build`] turns them into the run's speed source.
+//! * [`records::Record`] — the nozzle and events logs, line by line, degrading on a full disk
+//!   as [`records::RecordFailure`] says.
 //!
 //! # Example
 //!
@@ -23,5 +26,6 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod records;
 pub mod speed;
 pub mod sprayer;

@@ -16,7 +16,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use sflm_cli::{speed, sprayer};
+use sflm_cli::{records, speed, sprayer};
 
 mod applied;
 mod eval;
@@ -24,7 +24,6 @@ mod frames;
 mod nozzle_plot;
 mod overlay;
 mod pair;
-mod records;
 mod render;
 mod run;
 mod signals;
