@@ -39,7 +39,11 @@ impl Frame {
             }
             Ok(reader.with_guessed_format()?.decode()?.to_luma8())
         };
-        let luma = decode().with_context(|| {
+        // A corrupt JPEG can trip an assertion of image's JPEG decoder (found by fuzzing): an
+        // error naming the file, not a crash.
+        let contained = sflm_io::catch_decoder_panic(decode)
+            .unwrap_or_else(|reason| Err(anyhow::anyhow!("corrupt image: the decoder failed on it ({reason})")));
+        let luma = contained.with_context(|| {
             format!(
                 "cannot decode {label} '{}' (expected a PNG or JPEG image)",
                 path.display()

@@ -234,6 +234,18 @@ fn corrupt_file_is_named_as_undecodable() {
 }
 
 #[test]
+fn a_jpeg_the_decoder_panics_on_is_named_as_undecodable() {
+    // Found by fuzzing the image directory's decoder: it trips an assertion of image's JPEG
+    // decoder, which `sflm pair` catches too (exit 1 with the message, not a crash's 101).
+    let crash = "fuzz/regressions/image/crash-jpeg-zune-upsampler-avx2-assert-scratch-space";
+    let err = fails(&["pair", crash, "examples/pair/b.png"], 1);
+    assert!(
+        err.contains(&format!("cannot decode frame A '{crash}'")) && err.contains("corrupt image"),
+        "{err}"
+    );
+}
+
+#[test]
 fn truncated_png_is_named_as_undecodable() {
     let dir = TempDir::new().unwrap();
     let bytes = std::fs::read(demo_dir().join("a.png")).unwrap();

@@ -1,9 +1,12 @@
 //! Frames from a directory of PNG or JPEG files.
 
+use std::cell::Cell;
 use std::cmp::Ordering;
 use std::ffi::OsStr;
 use std::io::{BufRead, Cursor, Seek};
+use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
+use std::sync::Once;
 
 use image::{ColorType, ImageDecoder, ImageReader};
 use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
@@ -182,7 +185,8 @@ fn decode_into(path: &Path, raw: &mut Vec<u8>, rgb: &mut Vec<u8>) -> Result<(usi
 ///
 /// An image whose header gives a side of 0 or above [`MAX_SIDE_PX`], or more than
 /// [`MAX_PIXELS`] pixels, is refused before the buffers grow for it; within those limits
-/// the buffers take the header's size before the pixels are decoded.
+/// the buffers take the header's size before the pixels are decoded. A corrupt JPEG that makes
+/// the decoder itself panic is [`Error::DecoderPanic`].
 ///
 /// ```
 /// let mut png = Vec::new();
@@ -236,7 +240,7 @@ fn decode<R: BufRead + Seek>(
     let n = w * h;
     if color == ColorType::Rgb8 {
         rgb.resize(3 * n, 0);
-        decoder.read_image(rgb).map_err(fail)?;
+        read_contained(decoder, rgb, what)?;
         return Ok((w, h));
     }
     let channels = match color {
@@ -256,7 +260,7 @@ fn decode<R: BufRead + Seek>(
         ColorType::L16 | ColorType::La16 | ColorType::Rgb16 | ColorType::Rgba16
     );
     raw.resize(n * channels * if wide { 2 } else { 1 }, 0);
-    decoder.read_image(raw).map_err(fail)?;
+    read_contained(decoder, raw, what)?;
     rgb.resize(3 * n, 0);
     if wide {
         // Samples are native-endian u16; 65535 maps to 255, rounded.
@@ -270,6 +274,63 @@ fn decode<R: BufRead + Seek>(
         }
     }
     Ok((w, h))
+}
+
+/// `decoder.read_image(buf)`, with a panic of the decoder turned into [`Error::DecoderPanic`]
+/// (see [`catch_decoder_panic`]). Nothing half-decoded is seen afterwards: the decoder is
+/// consumed by the call, and `buf` holds no valid image after any error.
+fn read_contained(decoder: impl ImageDecoder, buf: &mut [u8], what: &str) -> Result<(), Error> {
+    match catch_decoder_panic(|| decoder.read_image(buf)) {
+        Ok(result) => result.map_err(|source| Error::Image {
+            what: what.to_owned(),
+            source,
+        }),
+        Err(reason) => Err(Error::DecoderPanic {
+            what: what.to_owned(),
+            reason,
+        }),
+    }
+}
+
+thread_local! {
+    /// Set while this thread runs [`catch_decoder_panic`]: its panics are not printed.
+    static CONTAINED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f`, an image decoder's work on untrusted bytes, and gives a panic inside it as
+/// `Err(its message)` instead of unwinding further, without printing it.
+///
+/// `image`'s JPEG decoder (zune-jpeg, 0.5.15 when this was written) keeps assertions in its
+/// upsamplers that some corrupt files reach (fuzzing found one: `fuzz/regressions/image/`);
+/// such a file is a bad frame, not the end of a run, and no "panicked" line on stderr.
+/// [`decode_frame_bytes`] (so [`ImageDirSource`] and V4L2's MJPG frames) decode through this;
+/// `sflm pair` too.
+///
+/// The first call installs a panic hook that stays silent for the thread inside this function
+/// and hands every other panic to the hook that was there before. A build with
+/// `panic = "abort"` cannot catch anything: there, such a file still aborts.
+pub fn catch_decoder_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    static QUIET_HOOK: Once = Once::new();
+    QUIET_HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !CONTAINED.with(Cell::get) {
+                previous(info);
+            }
+        }));
+    });
+    let outer = CONTAINED.with(|c| c.replace(true));
+    // The closure's captures are the caller's, handed back only on success; after a panic the
+    // caller sees nothing but the message.
+    let result = std::panic::catch_unwind(AssertUnwindSafe(f));
+    CONTAINED.with(|c| c.set(outer));
+    result.map_err(|payload| {
+        payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into())
+    })
 }
 
 /// One RGB pixel from a pixel of `channels` samples: grey is copied to all three, alpha dropped.

@@ -69,6 +69,15 @@ pub enum Error {
         /// The most pixels accepted, [`crate::MAX_PIXELS`].
         max_pixels: usize,
     },
+    /// The image decoder panicked on a corrupt file (an assertion of `image`'s JPEG decoder),
+    /// caught by [`crate::catch_decoder_panic`].
+    #[error("{what}: corrupt image: the decoder failed on it ({reason})")]
+    DecoderPanic {
+        /// The image (its file).
+        what: String,
+        /// The decoder's panic message.
+        reason: String,
+    },
     /// An image's samples are of a kind this reader does not convert.
     #[error("{what}: colour type {found} not read (expected 8 or 16-bit grey or RGB)")]
     ColourType {

@@ -12,7 +12,8 @@
 //!
 //! * [`ImageDirSource`] — PNG and JPEG files of a directory in the natural order of their
 //!   names ([`natural_cmp`]), frame `k` at `k / fps`; [`ImageDirSource::name`] gives the file of
-//!   a frame. [`decode_frame_bytes`] is its decoding of one image, from bytes in memory.
+//!   a frame. [`decode_frame_bytes`] is its decoding of one image, from bytes in memory;
+//!   [`catch_decoder_panic`] turns a panic of the image decoder on a corrupt file into an error.
 //! * [`Y4mSource`] — a YUV4MPEG2 stream from a file ([`Y4mSource::open`]), the standard input
 //!   ([`Y4mSource::stdin`]) or any reader; [`Y4mHeader`], [`Colorspace`], [`FrameRate`].
 //! * [`Y4mWriter`] — packed RGB frames to a YUV4MPEG2 stream.
@@ -81,7 +82,7 @@ pub mod valves;
 pub mod y4m;
 mod yuv;
 
-pub use dir::{ImageDirSource, decode_frame_bytes, natural_cmp};
+pub use dir::{ImageDirSource, catch_decoder_panic, decode_frame_bytes, natural_cmp};
 pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{

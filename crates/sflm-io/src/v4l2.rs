@@ -311,17 +311,14 @@ mod capture {
                     .map_err(|e| bad(t_s, format!("{}: {e}", self.name)))?;
                 }
                 PixelFormat::Mjpg => {
-                    let img = image::load_from_memory_with_format(data, image::ImageFormat::Jpeg)
-                        .map_err(|e| bad(t_s, format!("{}: MJPG frame does not decode: {e}", self.name)))?
-                        .to_rgb8();
-                    if (img.width() as usize, img.height() as usize) != (self.width, self.height) {
-                        return Err(bad(
-                            t_s,
-                            format!("{}: MJPG frame is {}×{}", self.name, img.width(), img.height()),
-                        ));
+                    // The image directory's decoding, fuzzed (`fuzz/`): a corrupt frame from the
+                    // camera is a bad frame, even where the JPEG decoder itself panics on it. The
+                    // YUYV planes are idle here; the first holds a grey camera's samples.
+                    let (w, h) = crate::decode_frame_bytes(data, &self.name, &mut self.planes[0], &mut self.rgb)
+                        .map_err(|e| bad(t_s, format!("MJPG frame from {e}")))?;
+                    if (w, h) != (self.width, self.height) {
+                        return Err(bad(t_s, format!("{}: MJPG frame is {w}×{h}", self.name)));
                     }
-                    self.rgb.clear();
-                    self.rgb.extend_from_slice(img.as_raw());
                 }
             }
             Ok(Some(FrameRef {

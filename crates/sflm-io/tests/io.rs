@@ -767,6 +767,25 @@ fn image_dir_skips_a_corrupt_file_and_goes_on() {
 }
 
 #[test]
+fn image_dir_turns_a_jpeg_the_decoder_panics_on_into_a_bad_frame() {
+    // Found by fuzzing: a corrupt JPEG that trips an assertion of image's JPEG decoder.
+    let crash = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fuzz/regressions/image/crash-jpeg-zune-upsampler-avx2-assert-scratch-space");
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    save_rgb(&d.join("f1.png"), 4, 3, 1);
+    std::fs::copy(&crash, d.join("f2.jpg")).unwrap();
+    save_rgb(&d.join("f3.png"), 4, 3, 3);
+    let events = drain(&mut ImageDirSource::open(d, 10.0).unwrap(), 10);
+    assert_eq!(events.len(), 3, "{events:?}");
+    assert!(
+        matches!(&events[1], Event::Bad(b) if b.index == 1 && b.reason.contains("f2.jpg: corrupt image")),
+        "{events:?}"
+    );
+    assert!(matches!(&events[2], Event::Frame { index: 2, .. }));
+}
+
+#[test]
 fn image_dir_refuses_what_is_not_a_directory_of_images() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
