@@ -1419,10 +1419,15 @@ impl FrameSource for NoFrames {
 }
 
 /// On a panic, every valve output is sent all-closed before anything else (the unwinding that
-/// follows drops the outputs, which close them again): a bug must not leave nozzles open.
+/// follows drops the outputs, which close them again): a bug must not leave nozzles open. A
+/// panic the image decoder raises on a corrupt file is caught and skipped as a bad frame
+/// (`sflm_io::catch_decoder_panic`): it closes nothing.
 fn install_panic_hook() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
+        if sflm_io::panic_is_contained() {
+            return default(info);
+        }
         let closed = sflm_io::valves::close_all_now();
         default(info);
         let _ = writeln!(

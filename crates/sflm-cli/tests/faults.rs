@@ -626,3 +626,44 @@ fn the_gps_timeout_is_a_flag_with_its_range() {
     assert_eq!(r.code, 2);
     assert!(r.stderr.contains("0.05 ..= 10"), "{}", r.stderr);
 }
+
+#[test]
+fn a_jpeg_that_crashes_the_decoder_is_a_skipped_frame_and_closes_no_valve() {
+    let dir = TempDir::new().unwrap();
+    let (rec, focal, band) = recording(dir.path(), "2");
+    let frames = rec.join("frames");
+    // A file that made the JPEG decoder assert (found by fuzzing), in place of frame 5.
+    let crash = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fuzz/regressions/image/crash-jpeg-zune-upsampler-avx2-assert-scratch-space");
+    fs::remove_file(frames.join("00005.png")).unwrap();
+    fs::copy(&crash, frames.join("00005.jpg")).unwrap();
+    let board = Board::plug(dir.path(), "jpeg");
+    let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
+    let r = run(&[
+        "run",
+        "-q",
+        "--input",
+        frames.to_str().unwrap(),
+        "--fps",
+        "15",
+        "--focal-px",
+        &focal.to_string(),
+        "--speed",
+        "1.5",
+        "--canopy",
+        &band,
+        "--output",
+        &board.uri(),
+        "--nozzles-out",
+        csv.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("frame 5 skipped"), "{}", r.stderr);
+    assert!(!r.stderr.contains("internal error"), "{}", r.stderr);
+    assert_eq!(summary(&report)["frames_skipped"], 1);
+    board.wait_quiet(Duration::from_millis(300));
+    // No emergency close from the caught panic: the board got what the log says.
+    assert_eq!(sent_masks(&board.frames()), logged_masks(&csv));
+}

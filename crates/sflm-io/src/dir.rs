@@ -297,6 +297,13 @@ thread_local! {
     static CONTAINED: Cell<bool> = const { Cell::new(false) };
 }
 
+/// Whether this thread is inside [`catch_decoder_panic`]: a panic now is a corrupt image that
+/// will be caught and skipped, not a bug. A panic hook that acts on panics (`sflm run` closes
+/// every valve) asks this first.
+pub fn panic_is_contained() -> bool {
+    CONTAINED.with(Cell::get)
+}
+
 /// Runs `f`, an image decoder's work on untrusted bytes, and gives a panic inside it as
 /// `Err(its message)` instead of unwinding further, without printing it.
 ///
