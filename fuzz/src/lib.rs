@@ -1,5 +1,5 @@
 //! Coverage-guided fuzzing of every sflm parser that reads from outside, with AFL++ through
-//! `cargo afl` on the stable compiler (`scripts/fuzz` runs it; `fuzz/RESULTS.md` says what ran).
+//! `cargo afl` on the stable compiler (`scripts/fuzz` runs it; `docs/TRACTOR.md`, "Fuzzing: what ran", says what ran).
 //!
 //! One binary per target in `src/bin/`, each a `afl::fuzz!` loop around one harness here. The
 //! harnesses live in [`io`] and [`cli`], files that the crates' own `tests/fuzz_corpus.rs`
