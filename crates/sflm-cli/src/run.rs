@@ -881,7 +881,8 @@ impl Outputs {
             self.event(step.t_s, &text)?;
         }
         let changed = self.sent.iter().zip(&self.last_row).any(|(a, b)| a != b);
-        if step.kind != StepKind::Tick || changed {
+        // A stall repeats the last step's time: a row only when it changed the states.
+        if !matches!(step.kind, StepKind::Tick | StepKind::Stalled) || changed {
             self.row(step.t_s, step.index, step.odometer_m, step.speed_mps)?;
         }
         if self.live && step.kind == StepKind::Frame && self.last_live.elapsed() >= Duration::from_millis(100) {
