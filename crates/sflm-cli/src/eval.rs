@@ -57,6 +57,10 @@ pub struct EvalArgs {
     /// paper's profile.
     #[arg(long)]
     pub full: bool,
+    /// SfLM with the default profile of `sflm run`: a search that always holds the background's
+    /// shifts and the canopy decided pixel by pixel.
+    #[arg(long, conflicts_with = "full")]
+    pub standard: bool,
     /// SfLM with the sub-pixel parabola only (on top of the paper's profile).
     #[arg(long, conflicts_with = "full")]
     pub subpixel: bool,
@@ -80,6 +84,8 @@ pub struct EvalArgs {
 fn sflm_options(args: &EvalArgs) -> SflmOptions {
     let mut options = if args.full {
         SflmOptions::full()
+    } else if args.standard {
+        SflmOptions::standard()
     } else {
         SflmOptions::paper()
     };

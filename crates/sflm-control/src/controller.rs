@@ -36,8 +36,8 @@
 //! Every buffer is allocated in [`Controller::new`]; a frame in steady state allocates nothing.
 
 use sflm_core::{
-    CanopyMap, CanopyState, CanopyThreshold, Direction, Intrinsics, LumaView, MatchConfig, Matcher, ProjectionMatcher,
-    SearchPlanner, SearchRange, SflmProfile, ShiftMap,
+    CanopyEstimator, CanopyMap, CanopyState, CanopyThreshold, Direction, Intrinsics, LumaView, SearchPlanner,
+    SearchRange, SflmProfile, ShiftMap,
 };
 use thiserror::Error;
 
@@ -276,7 +276,7 @@ impl ControllerConfig {
             canopy,
             auto_canopy: None,
             zones,
-            sflm: SflmProfile::full(),
+            sflm: SflmProfile::standard(),
             decision: DecisionConfig::default(),
             delay: DelayConfig {
                 offset_m: 0.5,
@@ -392,7 +392,7 @@ const EXPOSURE_BRIGHT: u8 = 243;
 #[derive(Debug)]
 pub struct Controller {
     config: ControllerConfig,
-    matcher: ProjectionMatcher,
+    estimator: CanopyEstimator,
     planner: SearchPlanner,
     ring: Vec<Slot>,
     /// Frames pushed into the ring so far.
@@ -400,9 +400,6 @@ pub struct Controller {
     last_t_s: Option<f64>,
     last_index: Option<u64>,
     interval_s: Option<f64>,
-    shifts: ShiftMap,
-    canopy: CanopyMap,
-    green: Vec<bool>,
     fractions: Vec<f64>,
     decider: Decider,
     plan: Vec<Transition>,
@@ -469,26 +466,17 @@ impl Controller {
         let band = config.sflm.band();
         // Frame k is matched against the older frame k − n: content moves the other way.
         let direction = reverse(config.direction);
-        let match_config = MatchConfig {
-            search: SearchRange::default(),
-            direction,
-            band,
-            refine: config.sflm.refine,
-            ..MatchConfig::default()
-        };
-        let room_px = SearchPlanner::room_px(&band, w, direction).map_err(core)?;
+        let mut estimator = CanopyEstimator::new(config.sflm, direction).map_err(core)?;
+        let room_px = estimator.room_px(w).map_err(core)?;
         let (x0, x1) = band.resolve(w).map_err(core)?;
-        // The older frame is read at x − d (leftward) or x + d (rightward), d <= room_px.
+        // The older frame is read at x − d (leftward) or x + d (rightward), d <= room_px; the
+        // per-pixel decision reads its boxes' half width beyond the band on both sides.
+        let pad = config.sflm.pixel.map_or(0, |p| p.radius_x);
         let luma_cols = match direction {
-            Direction::Leftward => (x0 - room_px.min(x0), x1),
-            Direction::Rightward => (x0, (x1 + room_px).min(w)),
+            Direction::Leftward => (x0 - room_px.min(x0), (x1 + pad).min(w)),
+            Direction::Rightward => (x0.saturating_sub(pad), (x1 + room_px + pad).min(w)),
         };
-        let match_config = MatchConfig {
-            search: SearchRange::new(0, room_px.clamp(1, 63)).map_err(core)?,
-            ..match_config
-        };
-        let matcher = ProjectionMatcher::new(config.sflm.projection, match_config).map_err(core)?;
-        let grid = matcher.grid(w, h).map_err(core)?;
+        let grid = estimator.grid(w, h).map_err(core)?;
         // Every zone must hold cells of the map: check once, here, rather than at every frame.
         let nozzles = config.zones.len();
         let mut fractions = vec![0.0; nozzles];
@@ -518,29 +506,27 @@ impl Controller {
                 odometer_m: 0.0,
             })
             .collect();
-        // Warm the map buffers up to the grid's size so that the first frames allocate nothing.
-        let cells = grid.len();
-        let shifts = ShiftMap::from_parts(
-            grid,
-            vec![0.0; cells],
-            vec![0.0; cells],
-            vec![sflm_core::CellStatus::Valid; cells],
-        )
-        .map_err(core)?;
-        let mut canopy = CanopyMap::new();
-        canopy.update(&shifts, 1.0, 1.0, config.canopy, config.sflm.policy);
-        let green = vec![false; cells];
+        // Warm every buffer up with the widest search, so that no frame allocates: one match of
+        // two blank frames (whose map is all clear: every shift ties at the smallest, 0).
+        {
+            let blank = vec![0; w * h];
+            let view = LumaView::new(&blank, w, h).map_err(core)?;
+            estimator
+                .match_pair(&view, &view, SearchRange::new(0, room_px.max(1)).map_err(core)?)
+                .map_err(core)?;
+            let rgb = config.sflm.green.map(|_| vec![0; 3 * w * h]);
+            estimator
+                .classify(&view, &view, 1.0, 1.0, config.canopy, rgb.as_deref())
+                .map_err(core)?;
+        }
         Ok(Self {
-            matcher,
+            estimator,
             planner,
             ring,
             pushed: 0,
             last_t_s: None,
             last_index: None,
             interval_s: None,
-            shifts,
-            canopy,
-            green,
             fractions,
             decider,
             plan: Vec::with_capacity(4 * nozzles),
@@ -591,7 +577,7 @@ impl Controller {
 
     /// The canopy map of the last matched frame.
     pub fn canopy(&self) -> &CanopyMap {
-        &self.canopy
+        self.estimator.canopy()
     }
 
     /// The canopy band in force, metres: [`ControllerConfig::canopy`], or the tracked band
@@ -607,7 +593,7 @@ impl Controller {
 
     /// The shift map of the last matched frame (on that frame, shifts towards the older one).
     pub fn shifts(&self) -> &ShiftMap {
-        &self.shifts
+        self.estimator.shifts()
     }
 
     /// Each nozzle's image rows.
@@ -702,34 +688,27 @@ impl Controller {
                     if baseline_m > 0.0 {
                         let a = LumaView::new(&self.ring[head].luma, w, h).map_err(core)?;
                         let b = LumaView::new(&self.ring[older].luma, w, h).map_err(core)?;
-                        self.matcher.set_search(plan.search);
-                        self.matcher.match_pair(&a, &b, &mut self.shifts).map_err(core)?;
+                        let shifts = self.estimator.match_pair(&a, &b, plan.search).map_err(core)?;
                         let focal_px = self.config.intrinsics.focal_px;
                         if let Some(t) = &mut self.tracker
-                            && let Some(band) = t.update(&self.shifts, focal_px, baseline_m)
+                            && let Some(band) = t.update(shifts, focal_px, baseline_m)
                         {
                             self.band = band;
                             self.planner = self.config.sflm.planner(focal_px, band, self.room_px);
                         }
-                        self.canopy
-                            .update(&self.shifts, focal_px, baseline_m, self.band, self.config.sflm.policy);
-                        if let Some(mask) = &self.config.sflm.green {
-                            mask.cells(frame.rgb, w, h, self.canopy.geometry(), &mut self.green)
-                                .map_err(core)?;
-                            self.canopy.apply_green(&self.green);
+                        self.estimator
+                            .classify(&a, &b, focal_px, baseline_m, self.band, Some(frame.rgb))
+                            .map_err(core)?;
+                        let cols = self
+                            .config
+                            .slice
+                            .then(|| self.slice_columns(speed.odometer_m, focal_px));
+                        let canopy = self.estimator.canopy();
+                        match cols {
+                            Some(cols) => self.config.zones.leaf_fractions_in(canopy, cols, &mut self.fractions),
+                            None => self.config.zones.leaf_fractions(canopy, &mut self.fractions),
                         }
-                        if self.config.slice {
-                            let cols = self.slice_columns(speed.odometer_m, focal_px);
-                            self.config
-                                .zones
-                                .leaf_fractions_in(&self.canopy, cols, &mut self.fractions)
-                                .map_err(control)?;
-                        } else {
-                            self.config
-                                .zones
-                                .leaf_fractions(&self.canopy, &mut self.fractions)
-                                .map_err(control)?;
-                        }
+                        .map_err(control)?;
                         self.decided_m = Some(speed.odometer_m);
                         self.plan.clear();
                         self.decider
@@ -769,7 +748,7 @@ impl Controller {
     /// principal point, `Δodometer · f / Z` pixels wide at the canopy's distance `Z` (the band's
     /// harmonic centre), at least 3 columns, at most the band.
     fn slice_columns(&self, odometer_m: f64, focal_px: f64) -> std::ops::Range<usize> {
-        let g = self.canopy.geometry();
+        let g = self.estimator.canopy().geometry();
         let b = self.band;
         let z = 2.0 / (1.0 / b.near_m + 1.0 / b.far_m);
         let travel = self.decided_m.map_or(f64::INFINITY, |d| (odometer_m - d).max(0.0));
@@ -972,8 +951,8 @@ impl Controller {
             fail_safe: self.speed_fail.or(self.fail_safe),
             fail_safe_changed: changed,
             frame: None,
-            shifts: &self.shifts,
-            canopy: &self.canopy,
+            shifts: self.estimator.shifts(),
+            canopy: self.estimator.canopy(),
             canopy_band: self.band,
         }
     }

@@ -184,6 +184,16 @@ impl CanopyMap {
         self.canopy = canopy;
     }
 
+    /// Sets every state to `f(cell index, old state)` and recounts the canopy cells.
+    pub(crate) fn set_states(&mut self, f: impl Fn(usize, CanopyState) -> CanopyState) {
+        let mut canopy = 0;
+        for (i, state) in self.states.iter_mut().enumerate() {
+            *state = f(i, *state);
+            canopy += usize::from(*state == CanopyState::Canopy);
+        }
+        self.canopy = canopy;
+    }
+
     /// The grid, the same as the shift map's.
     pub fn geometry(&self) -> &GridGeometry {
         &self.geometry

@@ -136,6 +136,12 @@ pub struct SearchPlanner {
     pub max_gap: usize,
     /// Largest shift the band leaves room for in the frame (see [`SearchPlanner::room_px`]).
     pub room_px: usize,
+    /// `Some(k)`: the search always reaches down to the shift of a point `k` times as far as the
+    /// canopy's far edge, so that the row and the ground behind have candidates of their own
+    /// and are never forced onto the canopy's shifts; the search then holds at least
+    /// `candidates` shifts and more when the canopy and the background need them. `None` (the
+    /// paper): `candidates` shifts centred on the canopy's.
+    pub background_factor: Option<f64>,
 }
 
 /// One frame's plan.
@@ -190,7 +196,12 @@ impl SearchPlanner {
             shift_px(self.focal_px, b, self.canopy_far_m),
             shift_px(self.focal_px, b, self.canopy_near_m),
         );
-        let need_lo = (lo * (1.0 - self.margin)).floor().max(0.0) as usize;
+        let mut need_lo = (lo * (1.0 - self.margin)).floor().max(0.0) as usize;
+        let mut candidates = self.candidates;
+        if let Some(k) = self.background_factor {
+            check("background_factor", k, 1.0, 1e6)?;
+            need_lo = need_lo.min((lo / k).floor() as usize);
+        }
         let need_hi = (hi * (1.0 + self.margin)).ceil() as usize;
         if hi.ceil() as usize > self.room_px {
             return Err(Error::InsufficientOverlap {
@@ -200,20 +211,23 @@ impl SearchPlanner {
         }
         let need_hi = need_hi.min(self.room_px);
         let width = need_hi - need_lo + 1;
-        let (min, max, truncated) = if width <= self.candidates {
+        if self.background_factor.is_some() {
+            candidates = candidates.max(width.min(MAX_CANDIDATES));
+        }
+        let (min, max, truncated) = if width <= candidates {
             // Spend the constant budget: widen evenly, then slide inside [0, room].
-            let spare = self.candidates - width;
+            let spare = candidates - width;
             let mut min = need_lo.saturating_sub(spare / 2);
-            let mut max = min + self.candidates - 1;
+            let mut max = min + candidates - 1;
             if max > self.room_px {
                 max = self.room_px;
-                min = max.saturating_sub(self.candidates - 1);
+                min = max.saturating_sub(candidates - 1);
             }
             (min, max, false)
         } else {
             let centre = (need_lo + need_hi) / 2;
-            let min = centre.saturating_sub(self.candidates / 2);
-            (min, min + self.candidates - 1, true)
+            let min = centre.saturating_sub(candidates / 2);
+            (min, min + candidates - 1, true)
         };
         Ok(SearchPlan {
             gap_frames: gap,
@@ -240,6 +254,7 @@ mod tests {
             candidates: 64,
             max_gap: 8,
             room_px: 140,
+            background_factor: None,
         }
     }
 

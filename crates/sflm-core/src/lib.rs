@@ -58,6 +58,8 @@ mod image;
 mod kernels;
 mod median;
 mod params;
+mod pixel;
+mod estimator;
 mod profile;
 mod projection;
 mod select;
@@ -76,6 +78,8 @@ pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
 };
+pub use estimator::CanopyEstimator;
+pub use pixel::{PixelLabel, PixelParams, PixelRefiner};
 pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};

@@ -6,6 +6,7 @@ use crate::canopy::{CanopyThreshold, InvalidPolicy};
 use crate::geometry::SearchPlanner;
 use crate::green::GreenMask;
 use crate::params::{Band, Confidence, ProjectionParams, Refinements};
+use crate::pixel::PixelParams;
 
 /// How SfLM is run on a stream of frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,6 +30,20 @@ pub struct SflmProfile {
     /// AND the canopy map with a green mask on the frame's colours (paper §4.1); `None` for
     /// distance alone.
     pub green: Option<GreenMask>,
+    /// The search always reaches the shifts of what lies this many times as far as the canopy
+    /// (see [`SearchPlanner::background_factor`]); `None`: the paper's search, centred on the
+    /// canopy.
+    pub background_factor: Option<f64>,
+    /// Decide the canopy pixel by pixel ([`crate::PixelRefiner`]) where the cells only say
+    /// what to do where the pixels cannot tell; `None`: the cells alone.
+    pub pixel: Option<PixelParams>,
+}
+
+impl Default for SflmProfile {
+    /// [`SflmProfile::standard`].
+    fn default() -> Self {
+        Self::standard()
+    }
 }
 
 impl SflmProfile {
@@ -47,6 +62,19 @@ impl SflmProfile {
             max_gap: 30,
             policy: InvalidPolicy::Clear,
             green: None,
+            background_factor: None,
+            pixel: None,
+        }
+    }
+
+    /// The default of `sflm run`, `sflm eval spray` and `sflm pair`: the paper's sizes and
+    /// cells, a search that always holds the background's shifts (down to three times the
+    /// canopy's far distance), and the canopy decided pixel by pixel (5 × 5 residual boxes).
+    pub fn standard() -> Self {
+        Self {
+            background_factor: Some(1e6),
+            pixel: Some(PixelParams::default()),
+            ..Self::paper()
         }
     }
 
@@ -79,6 +107,7 @@ impl SflmProfile {
             candidates: self.candidates,
             max_gap: self.max_gap,
             room_px,
+            background_factor: self.background_factor,
         }
     }
 }

@@ -44,7 +44,7 @@ use std::collections::BTreeMap;
 
 use image::{GrayImage, RgbImage};
 use sflm_core::{
-    Band, CanopyMap, CanopyState, CanopyThreshold, Confidence, LumaView, MatchConfig, Matcher, ProjectionMatcher,
+    Band, CanopyEstimator, CanopyState, CanopyThreshold, Confidence, LumaView, MatchConfig, Matcher, ProjectionMatcher,
     Refinements, SearchPlanner, SearchRange, ShiftMap,
 };
 use thiserror::Error;
@@ -495,18 +495,12 @@ pub fn sflm_map(
             source,
         }
     };
-    let config = MatchConfig {
-        search: SearchRange::default(),
-        direction,
-        band,
-        refine: options.refine,
-        ..MatchConfig::default()
-    };
-    let mut matcher = ProjectionMatcher::new(options.projection, config).map_err(core(0, 0))?;
-    let grid = matcher.grid(w, h).map_err(core(0, 0))?;
+    let mut estimator = CanopyEstimator::new(*options, direction).map_err(core(0, 0))?;
+    let grid = estimator.grid(w, h).map_err(core(0, 0))?;
     let threshold = CanopyThreshold::new(meta.scene.canopy_min_m, meta.scene.canopy_max_m).map_err(core(0, 0))?;
-    let room_px = SearchPlanner::room_px(&band, w, direction).map_err(core(0, 0))?;
-    let planner = options.planner(meta.camera.focal_px, threshold, room_px);
+    let planner = estimator
+        .planner(meta.camera.focal_px, threshold, w)
+        .map_err(core(0, 0))?;
     let interval_s = 1.0 / meta.camera.fps;
     let traj = rec.trajectory();
     let n = rec.frames();
@@ -522,9 +516,6 @@ pub fn sflm_map(
         }
         Ok(())
     };
-    let mut shifts = ShiftMap::new();
-    let mut canopy = CanopyMap::new();
-    let mut green = Vec::new();
     let mut votes = Votes::new(geometry);
     let mut stats = SflmStats::default();
     let mut last_paired = 0;
@@ -553,15 +544,12 @@ pub fn sflm_map(
         };
         let a = LumaView::new(a, w, h).map_err(core(k, k + gap))?;
         let b = LumaView::new(b, w, h).map_err(core(k, k + gap))?;
-        matcher.set_search(plan.search);
-        matcher.match_pair(&a, &b, &mut shifts).map_err(core(k, k + gap))?;
+        estimator.match_pair(&a, &b, plan.search).map_err(core(k, k + gap))?;
         let baseline = traj[k + gap].x_m - traj[k].x_m;
-        canopy.update(&shifts, meta.camera.focal_px, baseline, threshold, options.policy);
-        if let (Some(mask), Some(rgb)) = (options.green, rgb) {
-            mask.cells(rgb.as_raw(), w, h, canopy.geometry(), &mut green)
-                .map_err(core(k, k + gap))?;
-            canopy.apply_green(&green);
-        }
+        let rgb = rgb.as_ref().map(|r| r.as_raw().as_slice());
+        let canopy = estimator
+            .classify(&a, &b, meta.camera.focal_px, baseline, threshold, rgb)
+            .map_err(core(k, k + gap))?;
         stats.pairs += 1;
         stats.max_gap = stats.max_gap.max(gap);
         // Frames that are not paired leave their strip to the paired neighbours.

@@ -1,0 +1,625 @@
+//! Per-pixel canopy decisions: which pixels the canopy's shifts explain better than any other.
+//!
+//! The cell matchers decide a 16 × 16 px window at a time, so a window that touches a leaf takes
+//! the leaf's shift and the canopy is smeared outwards at every leaf edge ("fattening"); the 3×3
+//! median spreads it by one more cell. Here each pixel of the band is decided on its own:
+//!
+//! 1. For every candidate shift `d` of the search, the residual `|A(x, y) − B(x ∓ d, y)|` is
+//!    box-filtered over `(2·radius_x + 1) × (2·radius_y + 1)` pixels (integer sums: the result
+//!    is the same on every CPU level).
+//! 2. `r_c` is the least box residual among the canopy band's shifts, `r_o` the least among the
+//!    search's other shifts (nearer, or the row and ground behind: the search always holds
+//!    them, see [`crate::SearchPlanner::background_factor`]).
+//! 3. The pixel is **canopy** when `r_c + margin < r_o`, **clear** when `r_o + margin < r_c` or
+//!    when no hypothesis explains it (`min(r_c, r_o)` above `occluded` grey levels per pixel: the
+//!    canopy is the nearest layer, so what frame B cannot show is background hidden by a leaf),
+//!    and otherwise **ambiguous**: it takes the state of the cell whose pitch it lies in (the
+//!    cells only say what to do where the pixels cannot tell, such as flat leaf interiors).
+//! 4. Each cell of the canopy map becomes canopy when at least half the pixels of its pitch
+//!    (`pitch_x × pitch_y` around its centre) are canopy.
+//!
+//! Pixels outside the rows the box reaches keep their cell's state. The per-pixel labels are
+//! kept ([`PixelRefiner::labels`]) for `sflm pair --mask`.
+
+use crate::canopy::{CanopyMap, CanopyState};
+use crate::error::Error;
+use crate::green::GreenMask;
+use crate::image::LumaView;
+use crate::params::{Direction, SearchRange};
+use crate::simd::CpuLevel;
+
+/// Sizes and margins of the per-pixel decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelParams {
+    /// Half width of the residual's box, pixels.
+    pub radius_x: usize,
+    /// Half height of the residual's box, pixels.
+    pub radius_y: usize,
+    /// How much better one hypothesis must explain a pixel than the other, mean grey levels per
+    /// pixel of the box.
+    pub margin: f32,
+    /// Mean residual per pixel above which neither hypothesis explains the pixel (occluded
+    /// background), grey levels.
+    pub occluded: f32,
+    /// Radius of the square opening of the canopy pixels (erosion then dilation): canopy
+    /// thinner than `2·open_px + 1` pixels (shoots, wires, stray pixels) is removed; 0: none.
+    pub open_px: usize,
+}
+
+impl Default for PixelParams {
+    /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 14 grey levels, a 5 × 5 opening.
+    fn default() -> Self {
+        Self {
+            radius_x: 2,
+            radius_y: 2,
+            margin: 1.0,
+            occluded: 14.0,
+            open_px: 2,
+        }
+    }
+}
+
+impl PixelParams {
+    /// Checks the ranges: radii `0 ..= 7` (the box sums fit 16 bits), margin and occlusion
+    /// finite and `0 ..= 255`.
+    pub fn validate(&self) -> Result<(), Error> {
+        let check = |name, v: f64, max: f64| {
+            if v.is_finite() && (0.0..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(Error::Parameter {
+                    name,
+                    value: v,
+                    min: 0.0,
+                    max,
+                })
+            }
+        };
+        check("pixel.radius_x", self.radius_x as f64, 7.0)?;
+        check("pixel.radius_y", self.radius_y as f64, 7.0)?;
+        check("pixel.margin", self.margin as f64, 255.0)?;
+        check("pixel.open_px", self.open_px as f64, 32.0)?;
+        check("pixel.occluded", self.occluded as f64, 255.0)
+    }
+
+    fn area(&self) -> u32 {
+        ((2 * self.radius_x + 1) * (2 * self.radius_y + 1)) as u32
+    }
+}
+
+/// What a pixel says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum PixelLabel {
+    /// The canopy's shifts explain it best.
+    Canopy = 255,
+    /// Another shift explains it best, or none does.
+    Clear = 0,
+    /// Not decided by its own residuals: it took its cell's state.
+    FromCell = 128,
+}
+
+/// The per-pixel decision with its buffers (reused from pair to pair).
+#[derive(Debug, Clone, Default)]
+pub struct PixelRefiner {
+    params: PixelParams,
+    /// Least box residual among the canopy's shifts, per pixel of the band.
+    best_c: Vec<u16>,
+    /// Least box residual among the other shifts.
+    best_o: Vec<u16>,
+    /// `2·radius_y + 1` rows of residuals, extended by `radius_x` on each side.
+    ring: Vec<u16>,
+    /// Column sums of the ring.
+    colsum: Vec<u16>,
+    /// One row of box sums over the band.
+    boxed: Vec<u16>,
+    /// The cells' states before the refinement.
+    cells: Vec<CanopyState>,
+    /// Canopy pixels per cell.
+    counts: Vec<u16>,
+    /// Pixels per cell.
+    totals: Vec<u16>,
+    /// Labels over the band, row-major, `band_width × height`.
+    labels: Vec<PixelLabel>,
+    /// The canopy pixels over the band (0 or 1), after the colour test and the opening.
+    bitmap: Vec<u8>,
+    /// The opening's intermediate bitmap.
+    morph: Vec<u8>,
+    band: (usize, usize),
+    height: usize,
+}
+
+impl PixelRefiner {
+    /// A refiner for `params` (checked).
+    pub fn new(params: PixelParams) -> Result<Self, Error> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            ..Self::default()
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &PixelParams {
+        &self.params
+    }
+
+    /// The labels of the last refinement over the band: `(labels, first column, band width,
+    /// height)`, row-major.
+    pub fn labels(&self) -> (&[PixelLabel], usize, usize, usize) {
+        (&self.labels, self.band.0, self.band.1 - self.band.0, self.height)
+    }
+
+    /// Refines `canopy` (the cells of the pair `a`, `b`, matched over `search` in `direction`
+    /// on the band `x0..x1`) pixel by pixel; `canopy_px` is the canopy band's shift range.
+    #[allow(clippy::too_many_arguments)]
+    pub fn refine(
+        &mut self,
+        a: &LumaView<'_>,
+        b: &LumaView<'_>,
+        direction: Direction,
+        (x0, x1): (usize, usize),
+        search: SearchRange,
+        canopy_px: (f64, f64),
+        green: Option<(&GreenMask, &[u8])>,
+        canopy: &mut CanopyMap,
+    ) -> Result<(), Error> {
+        crate::image::check_same_size(a, b)?;
+        if let Some((mask, rgb)) = green {
+            mask.validate()?;
+            let needed = a.width() * a.height() * 3;
+            if rgb.len() < needed {
+                return Err(Error::BufferTooSmall {
+                    len: rgb.len(),
+                    needed,
+                    width: a.width(),
+                    height: a.height(),
+                    stride: a.width() * 3,
+                });
+            }
+        }
+        let (w, h) = (a.width(), a.height());
+        if !(x0 < x1 && x1 <= w) {
+            return Err(Error::Parameter {
+                name: "band",
+                value: x1 as f64,
+                min: (x0 + 1) as f64,
+                max: w as f64,
+            });
+        }
+        let p = self.params;
+        let bw = x1 - x0;
+        self.band = (x0, x1);
+        self.height = h;
+        self.best_c.clear();
+        self.best_c.resize(bw * h, u16::MAX);
+        self.best_o.clear();
+        self.best_o.resize(bw * h, u16::MAX);
+        let (rx, ry) = (p.radius_x, p.radius_y);
+        let ext = bw + 2 * rx;
+        let rows = 2 * ry + 1;
+        self.ring.resize(rows * ext, 0);
+        self.colsum.resize(ext, 0);
+        self.boxed.resize(bw, 0);
+        let (lo, hi) = canopy_px;
+        if h >= rows {
+            let cpu = CpuLevel::detect().clamp_to_supported();
+            for d in search.min_px()..=search.max_px() {
+                let in_canopy = lo <= d as f64 && d as f64 <= hi;
+                let best = if in_canopy { &mut self.best_c } else { &mut self.best_o };
+                let bufs = Bufs {
+                    ring: &mut self.ring,
+                    colsum: &mut self.colsum,
+                    boxed: &mut self.boxed,
+                    best,
+                };
+                residuals(cpu, a, b, direction, x0, bw, d, rx, ry, bufs);
+            }
+        }
+        self.decide(canopy, h, green, a.width());
+        Ok(())
+    }
+
+    /// Labels every pixel from the two least residuals (and its colour, with a green mask) and
+    /// sets each cell from its pitch.
+    fn decide(&mut self, canopy: &mut CanopyMap, h: usize, green: Option<(&GreenMask, &[u8])>, w: usize) {
+        let p = self.params;
+        let area = p.area();
+        let margin = (p.margin * area as f32).round() as u32;
+        let occluded = (p.occluded * area as f32).round() as u32;
+        let (x0, x1) = self.band;
+        let bw = x1 - x0;
+        let g = *canopy.geometry();
+        self.cells.clear();
+        self.cells.extend_from_slice(canopy.states());
+        self.labels.clear();
+        self.labels.resize(bw * h, PixelLabel::FromCell);
+        if g.is_empty() {
+            return;
+        }
+        let cell_of = |v: f32, first: f32, pitch: f32, n: usize| -> usize {
+            let i = ((v - first) / pitch).round();
+            if i <= 0.0 { 0 } else { (i as usize).min(n - 1) }
+        };
+        let ry = p.radius_y;
+        for y in 0..h {
+            let decided = y >= ry && y + ry < h;
+            for i in 0..bw {
+                let k = y * bw + i;
+                let label = if decided {
+                    let (c, o) = (self.best_c[k] as u32, self.best_o[k] as u32);
+                    if c.min(o) > occluded || o + margin < c {
+                        PixelLabel::Clear
+                    } else if c + margin < o {
+                        PixelLabel::Canopy
+                    } else {
+                        PixelLabel::FromCell
+                    }
+                } else {
+                    PixelLabel::FromCell
+                };
+                self.labels[k] = label;
+            }
+        }
+        // The canopy bitmap: the label, an undecided pixel taking its cell's state, green.
+        self.bitmap.clear();
+        self.bitmap.resize(bw * h, 0);
+        for y in 0..h {
+            let row = cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows);
+            for i in 0..bw {
+                let col = cell_of((x0 + i) as f32 + 0.5, g.first_x_px, g.pitch_x_px, g.cols);
+                let mut canopy_px = match self.labels[y * bw + i] {
+                    PixelLabel::Canopy => true,
+                    PixelLabel::Clear => false,
+                    PixelLabel::FromCell => self.cells[row * g.cols + col] == CanopyState::Canopy,
+                };
+                if let Some((mask, rgb)) = green
+                    && canopy_px
+                {
+                    let at = 3 * (y * w + x0 + i);
+                    canopy_px = mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]);
+                }
+                self.bitmap[y * bw + i] = u8::from(canopy_px);
+            }
+        }
+        if p.open_px > 0 {
+            open(&mut self.bitmap, &mut self.morph, bw, h, p.open_px);
+        }
+        // Each cell from the pixels of its pitch.
+        let cells = g.len();
+        self.counts.clear();
+        self.counts.resize(cells, 0);
+        self.totals.clear();
+        self.totals.resize(cells, 0);
+        let (hx, hy) = (g.pitch_x_px / 2.0, g.pitch_y_px / 2.0);
+        for y in 0..h {
+            let yc = y as f32 + 0.5;
+            let row = cell_of(yc, g.first_y_px, g.pitch_y_px, g.rows);
+            let cy = g.first_y_px + row as f32 * g.pitch_y_px;
+            if (yc - cy).abs() > hy {
+                continue;
+            }
+            for i in 0..bw {
+                let xc = (x0 + i) as f32 + 0.5;
+                let col = cell_of(xc, g.first_x_px, g.pitch_x_px, g.cols);
+                let cx = g.first_x_px + col as f32 * g.pitch_x_px;
+                if (xc - cx).abs() > hx {
+                    continue;
+                }
+                let c = row * g.cols + col;
+                self.counts[c] += u16::from(self.bitmap[y * bw + i]);
+                self.totals[c] += 1;
+            }
+        }
+        let (counts, totals) = (&self.counts, &self.totals);
+        canopy.set_states(|c, old| {
+            if totals[c] == 0 {
+                old
+            } else if 2 * counts[c] >= totals[c] {
+                CanopyState::Canopy
+            } else if old == CanopyState::Unknown && counts[c] == 0 {
+                CanopyState::Unknown
+            } else {
+                CanopyState::Clear
+            }
+        });
+    }
+}
+
+/// Morphological opening of a 0/1 bitmap `w × h` by a `(2r + 1)²` square (separable; at the
+/// borders over the pixels that exist, so the edges of the band are not eroded).
+fn open(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize) {
+    tmp.clear();
+    tmp.resize(w * h, 0);
+    // Erosion: min along rows into tmp, then along columns back into bitmap; dilation the same
+    // with max.
+    for pass in [false, true] {
+        let f = |x: u8, y: u8| if pass { x.max(y) } else { x.min(y) };
+        for y in 0..h {
+            let (src, dst) = (&bitmap[y * w..(y + 1) * w], &mut tmp[y * w..(y + 1) * w]);
+            for x in 0..w {
+                let (lo, hi) = (x.saturating_sub(r), (x + r + 1).min(w));
+                dst[x] = src[lo..hi].iter().copied().fold(src[x], f);
+            }
+        }
+        for y in 0..h {
+            let (lo, hi) = (y.saturating_sub(r), (y + r + 1).min(h));
+            let row = y * w;
+            for x in 0..w {
+                let mut v = tmp[row + x];
+                for yy in lo..hi {
+                    v = f(v, tmp[yy * w + x]);
+                }
+                bitmap[row + x] = v;
+            }
+        }
+    }
+}
+
+/// The buffers of one shift's pass.
+struct Bufs<'a> {
+    ring: &'a mut [u16],
+    colsum: &'a mut [u16],
+    boxed: &'a mut [u16],
+    best: &'a mut [u16],
+}
+
+/// One shift `d`: box residuals of every pixel of the band, folded into `best` by minimum.
+#[allow(clippy::too_many_arguments)]
+fn residuals(
+    cpu: CpuLevel,
+    a: &LumaView<'_>,
+    b: &LumaView<'_>,
+    direction: Direction,
+    x0: usize,
+    bw: usize,
+    d: usize,
+    rx: usize,
+    ry: usize,
+    bufs: Bufs<'_>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if cpu.has_avx2() {
+        // SAFETY: AVX2 is present (the level is clamped to what the CPU supports).
+        unsafe { residuals_avx2(a, b, direction, x0, bw, d, rx, ry, bufs) };
+        return;
+    }
+    let _ = cpu;
+    residuals_generic(a, b, direction, x0, bw, d, rx, ry, bufs);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn residuals_avx2(
+    a: &LumaView<'_>,
+    b: &LumaView<'_>,
+    direction: Direction,
+    x0: usize,
+    bw: usize,
+    d: usize,
+    rx: usize,
+    ry: usize,
+    bufs: Bufs<'_>,
+) {
+    residuals_generic(a, b, direction, x0, bw, d, rx, ry, bufs)
+}
+
+/// The specification (and, compiled with AVX2 enabled, the AVX2 version: integer arithmetic
+/// only, so every level gives the same sums).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn residuals_generic(
+    a: &LumaView<'_>,
+    b: &LumaView<'_>,
+    direction: Direction,
+    x0: usize,
+    bw: usize,
+    d: usize,
+    rx: usize,
+    ry: usize,
+    bufs: Bufs<'_>,
+) {
+    let (w, h) = (a.width() as isize, a.height());
+    let ext = bw + 2 * rx;
+    let rows = 2 * ry + 1;
+    let Bufs {
+        ring,
+        colsum,
+        boxed,
+        best,
+    } = bufs;
+    colsum.fill(0);
+    // Column of A read by slot j: x0 − rx + j (clamped); of B: that minus (leftward) or plus d.
+    let xa0 = x0 as isize - rx as isize;
+    let off = match direction {
+        Direction::Leftward => -(d as isize),
+        Direction::Rightward => d as isize,
+    };
+    // The slots whose A and B columns are both inside the frame (the fast, contiguous part).
+    let j_lo = (0isize.max(-xa0).max(-xa0 - off)).min(ext as isize) as usize;
+    let j_hi = ((w - xa0).min(w - xa0 - off).max(j_lo as isize) as usize).min(ext);
+    let clamp = |x: isize| x.clamp(0, w - 1) as usize;
+    for y in 0..h {
+        let slot = y % rows;
+        {
+            let (ra, rb) = (a.row(y), b.row(y));
+            let r = &mut ring[slot * ext..(slot + 1) * ext];
+            // Out with the row leaving the box, in with the new one.
+            if y >= rows {
+                for (s, &old) in colsum.iter_mut().zip(r.iter()) {
+                    *s -= old;
+                }
+            }
+            for (j, v) in r.iter_mut().enumerate().take(j_lo) {
+                let xa = xa0 + j as isize;
+                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
+            }
+            let (sa, sb) = (
+                (xa0 + j_lo as isize) as usize,
+                (xa0 + off + j_lo as isize) as usize,
+            );
+            let n = j_hi - j_lo;
+            for ((v, &pa), &pb) in r[j_lo..j_hi].iter_mut().zip(&ra[sa..sa + n]).zip(&rb[sb..sb + n]) {
+                *v = pa.abs_diff(pb) as u16;
+            }
+            for (j, v) in r.iter_mut().enumerate().skip(j_hi) {
+                let xa = xa0 + j as isize;
+                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
+            }
+            for (s, &v) in colsum.iter_mut().zip(r.iter()) {
+                *s += v;
+            }
+        }
+        if y + 1 < rows {
+            continue;
+        }
+        // Box centred on row y − ry: the horizontal sums over 2·rx + 1 column sums.
+        let yc = y - ry;
+        boxed.copy_from_slice(&colsum[..bw]);
+        for k in 1..=2 * rx {
+            for (o, &s) in boxed.iter_mut().zip(&colsum[k..k + bw]) {
+                *o += s;
+            }
+        }
+        let out = &mut best[yc * bw..(yc + 1) * bw];
+        for (o, &s) in out.iter_mut().zip(boxed.iter()) {
+            *o = (*o).min(s);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::canopy::{CanopyThreshold, InvalidPolicy};
+    use crate::shiftmap::{CellStatus, GridGeometry, ShiftMap};
+
+    fn texture(x: i64, y: i64, salt: u64) -> u8 {
+        let mut z = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt;
+        z ^= z >> 29;
+        z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        (z >> 56) as u8
+    }
+
+    /// A near square (shift 20) over a far background (shift 6), leftward: A(x) = B(x − d).
+    fn pair(w: usize, h: usize, square: (usize, usize, usize, usize)) -> (Vec<u8>, Vec<u8>) {
+        let (sx0, sx1, sy0, sy1) = square;
+        let mut a = vec![0; w * h];
+        let mut b = vec![0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let near_a = (sx0..sx1).contains(&x) && (sy0..sy1).contains(&y);
+                a[y * w + x] = if near_a {
+                    texture(x as i64, y as i64, 1)
+                } else {
+                    texture(x as i64, y as i64, 2)
+                };
+                // B at x shows what A shows at x + d.
+                let xn = x as i64 + 20;
+                let near_b = (sx0 as i64..sx1 as i64).contains(&xn) && (sy0..sy1).contains(&y);
+                b[y * w + x] = if near_b {
+                    texture(xn, y as i64, 1)
+                } else {
+                    texture(x as i64 + 6, y as i64, 2)
+                };
+            }
+        }
+        (a, b)
+    }
+
+    fn coarse_map(w: usize, h: usize, x0: usize, state: CanopyState) -> CanopyMap {
+        let g = GridGeometry {
+            cols: (w - x0 - 16) / 4 + 1,
+            rows: (h - 16) / 4 + 1,
+            first_x_px: x0 as f32 + 8.0,
+            first_y_px: 8.0,
+            pitch_x_px: 4.0,
+            pitch_y_px: 4.0,
+            footprint_w_px: 16.0,
+            footprint_h_px: 16.0,
+        };
+        let shift = if state == CanopyState::Canopy { 20.0 } else { 6.0 };
+        let n = g.len();
+        let shifts = ShiftMap::from_parts(g, vec![shift; n], vec![0.0; n], vec![CellStatus::Valid; n]).unwrap();
+        let mut map = CanopyMap::new();
+        map.update(&shifts, 1.0, 1.0, CanopyThreshold::new(1.0 / 25.0, 1.0 / 15.0).unwrap(), InvalidPolicy::Clear);
+        map
+    }
+
+    #[test]
+    fn pixels_undo_the_cells_fattening_at_a_textured_background() {
+        let (w, h) = (120, 64);
+        let (a, b) = pair(w, h, (60, 90, 20, 44));
+        let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+        // Every cell claims canopy (the worst fattening); the pixels must cut it to the square.
+        let mut map = coarse_map(w, h, 30, CanopyState::Canopy);
+        assert_eq!(map.canopy_fraction(), 1.0);
+        let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+        let search = SearchRange::new(0, 28).unwrap();
+        r.refine(&va, &vb, Direction::Leftward, (30, w), search, (15.0, 25.0), None, &mut map)
+            .unwrap();
+        let g = *map.geometry();
+        let mut wrong = 0;
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let (cx, cy) = g.centre(col, row);
+                let inside = (60.0..90.0).contains(&cx) && (20.0..44.0).contains(&cy);
+                wrong += usize::from((map.state(col, row) == CanopyState::Canopy) != inside);
+            }
+        }
+        // Only cells at the square's edges may go either way.
+        assert!(wrong <= 2 * (g.cols / 3 + g.rows / 2), "{wrong} cells wrong of {}", g.len());
+        let (labels, lx0, lw, _) = r.labels();
+        assert_eq!((lx0, lw), (30, 90));
+        assert_eq!(labels[30 * lw + (75 - 30)], PixelLabel::Canopy);
+        assert_eq!(labels[30 * lw + (40 - 30)], PixelLabel::Clear);
+    }
+
+    #[test]
+    fn every_cpu_level_gives_the_same_residuals() {
+        let (w, h) = (100, 40);
+        let (a, b) = pair(w, h, (50, 80, 10, 30));
+        let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+        let run = |cpu| {
+            let (bw, rx, ry) = (70, 2, 1);
+            let mut ring = vec![0; (2 * ry + 1) * (bw + 2 * rx)];
+            let mut colsum = vec![0; bw + 2 * rx];
+            let mut boxed = vec![0; bw];
+            let mut best = vec![u16::MAX; bw * h];
+            for d in [0, 5, 20, 29] {
+                for dir in [Direction::Leftward, Direction::Rightward] {
+                    let bufs = Bufs {
+                        ring: &mut ring,
+                        colsum: &mut colsum,
+                        boxed: &mut boxed,
+                        best: &mut best,
+                    };
+                    residuals(cpu, &va, &vb, dir, 30, bw, d, rx, ry, bufs);
+                }
+            }
+            best
+        };
+        let reference = run(CpuLevel::Scalar);
+        for cpu in CpuLevel::all_supported() {
+            assert_eq!(run(cpu), reference, "{cpu:?}");
+        }
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let e = PixelRefiner::new(PixelParams {
+            radius_x: 9,
+            ..PixelParams::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("pixel.radius_x"), "{e}");
+        let e = PixelParams {
+            margin: f32::NAN,
+            ..PixelParams::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.to_string().contains("pixel.margin"), "{e}");
+    }
+}
