@@ -1356,7 +1356,15 @@ mod tests {
     fn the_delay_line_opens_where_the_canopy_starts() {
         let mut wall = Wall::new(80, 1.0);
         wall.canopy_from_m = 1.5;
-        let config = config(&wall);
+        let mut config = config(&wall);
+        // The wall switches texture at once when the camera passes a position, so the two
+        // frames of a pair show different walls there: the per-pixel decision (which needs the
+        // canopy in both) would see it one frame late. These tests are about the valves' timing,
+        // so they match with the cells alone.
+        config.sflm = SflmProfile {
+            band_width_px: config.sflm.band_width_px,
+            ..SflmProfile::full()
+        };
         let (offset, margin) = (config.delay.offset_m, config.decision.margin_before_m);
         let latency_m = config.delay.open_latency_s * 1.0;
         let (c, log) = run_steps(&mut wall, config, 1.0);
@@ -1477,7 +1485,13 @@ mod tests {
         wall.canopy_from_m = 1.6;
         wall.canopy_to_m = 2.2;
         wall.trajectory = Some(truth.clone());
-        let config = config(&wall);
+        let mut config = config(&wall);
+        // The wall switches texture at once when the camera passes a position (see
+        // `the_delay_line_opens_where_the_canopy_starts`): the cells alone.
+        config.sflm = SflmProfile {
+            band_width_px: config.sflm.band_width_px,
+            ..SflmProfile::full()
+        };
         let (offset, lat_on, lat_off) = (
             config.delay.offset_m,
             config.delay.open_latency_s,
@@ -1790,7 +1804,10 @@ mod tests {
         cfg.proportional = Some(Proportional::new(0.0, 100.0).unwrap());
         // The paper's profile: its strips straddling the canopy's edge give nozzle 2 a partial
         // leaf fraction (the refinements of the default profile measure that edge sharper).
-        cfg.sflm.refine = SflmProfile::paper().refine;
+        cfg.sflm = SflmProfile {
+            band_width_px: cfg.sflm.band_width_px,
+            ..SflmProfile::paper()
+        };
         let mut c = Controller::new(cfg).unwrap();
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
         let mut log = Vec::new();

@@ -24,6 +24,12 @@ pub struct CanopyEstimator {
     shifts: ShiftMap,
     canopy: CanopyMap,
     green: Vec<bool>,
+    /// Frame B moved and scaled onto frame A's rows and exposure (with `stabilise_px`).
+    stable_b: Vec<u8>,
+    profile_a: Vec<u32>,
+    profile_b: Vec<u32>,
+    /// The last pair's vertical offset (rows of B per row of A) and gain in 1/64.
+    correction: (i32, u32),
 }
 
 impl CanopyEstimator {
@@ -31,7 +37,8 @@ impl CanopyEstimator {
     /// `direction`.
     pub fn new(profile: SflmProfile, direction: Direction) -> Result<Self, Error> {
         let config = MatchConfig {
-            search: SearchRange::default(),
+            // Each pair gives its own search; this one fits any frame (for `grid`).
+            search: SearchRange::new(0, 0)?,
             direction,
             band: profile.band(),
             refine: profile.refine,
@@ -49,6 +56,10 @@ impl CanopyEstimator {
             shifts: ShiftMap::new(),
             canopy: CanopyMap::new(),
             green: Vec::new(),
+            stable_b: Vec::new(),
+            profile_a: Vec::new(),
+            profile_b: Vec::new(),
+            correction: (0, 64),
         })
     }
 
@@ -74,10 +85,74 @@ impl CanopyEstimator {
     }
 
     /// Matches the cells of `a` against `b` over `search` (the shift map, [`Self::shifts`]).
+    ///
+    /// With [`SflmProfile::stabilise_px`], frame B is first moved by the vertical offset and
+    /// scaled by the gain that best align its row profile with A's over the band (a bounce or
+    /// pitch of the mount, an exposure change), and [`Self::classify`] reads that frame B.
     pub fn match_pair(&mut self, a: &LumaView<'_>, b: &LumaView<'_>, search: SearchRange) -> Result<&ShiftMap, Error> {
         self.matcher.set_search(search);
-        self.matcher.match_pair(a, b, &mut self.shifts)?;
+        crate::image::check_same_size(a, b)?;
+        if let Some(max_dy) = self.profile.stabilise_px {
+            let band = self.matcher.config().band.resolve(a.width())?;
+            self.correction = self.stabilise(a, b, band, max_dy);
+            let b = LumaView::new(&self.stable_b, a.width(), a.height())?;
+            self.matcher.match_pair(a, &b, &mut self.shifts)?;
+        } else {
+            self.matcher.match_pair(a, b, &mut self.shifts)?;
+        }
         Ok(&self.shifts)
+    }
+
+    /// The vertical offset (frame B's row `y + dy` shows what frame A's row `y` shows) and the
+    /// gain (in 1/64) applied to frame B of the last pair; `(0, 64)` without stabilisation.
+    pub fn correction(&self) -> (i32, u32) {
+        self.correction
+    }
+
+    /// Fills `stable_b` with frame B aligned on A: the offset `dy` in `−max_dy ..= max_dy` and
+    /// the gain that minimise the difference of the band's row means (integers throughout).
+    fn stabilise(&mut self, a: &LumaView<'_>, b: &LumaView<'_>, (x0, x1): (usize, usize), max_dy: usize) -> (i32, u32) {
+        let (w, h) = (a.width(), a.height());
+        let row_sums = |v: &LumaView<'_>, out: &mut Vec<u32>| {
+            out.clear();
+            out.extend((0..h).map(|y| v.row(y)[x0..x1].iter().map(|&p| p as u32).sum::<u32>()));
+        };
+        row_sums(a, &mut self.profile_a);
+        row_sums(b, &mut self.profile_b);
+        let max_dy = max_dy.min(h / 4) as i32;
+        let (pa, pb) = (&self.profile_a, &self.profile_b);
+        // Rows of A that every offset can compare.
+        let (y0, y1) = (max_dy as usize, h - max_dy as usize);
+        let mut best = (u64::MAX, 0i32, 64u32);
+        for dy in -max_dy..=max_dy {
+            let at = |y: usize| pb[(y as i32 + dy) as usize] as u64;
+            let (sa, sb): (u64, u64) = (y0..y1).fold((0, 0), |(sa, sb), y| (sa + pa[y] as u64, sb + at(y)));
+            // Gain in 1/64, within ±25 %.
+            let gain = if sb == 0 {
+                64
+            } else {
+                ((64 * sa + sb / 2) / sb).clamp(48, 80)
+            };
+            let cost: u64 = (y0..y1).map(|y| (64 * pa[y] as u64).abs_diff(gain * at(y))).sum();
+            // Ties to the smallest |dy|, then to 0 before positive.
+            if cost < best.0 || (cost == best.0 && dy.abs() < best.1.abs()) {
+                best = (cost, dy, gain as u32);
+            }
+        }
+        let (_, dy, gain) = best;
+        self.stable_b.resize(w * h, 0);
+        for y in 0..h {
+            let src = b.row((y as i32 + dy).clamp(0, h as i32 - 1) as usize);
+            let dst = &mut self.stable_b[y * w..(y + 1) * w];
+            if gain == 64 {
+                dst.copy_from_slice(&src[..w]);
+            } else {
+                for (d, &s) in dst.iter_mut().zip(src) {
+                    *d = ((s as u32 * gain + 32) >> 6).min(255) as u8;
+                }
+            }
+        }
+        (dy, gain)
     }
 
     /// The canopy map of the last matched pair (`a`, `b` again) for the canopy band
@@ -108,12 +183,26 @@ impl CanopyEstimator {
             }
             (None, _) => None,
         };
+        let b = if self.profile.stabilise_px.is_some() {
+            &LumaView::new(&self.stable_b, a.width(), a.height())?
+        } else {
+            b
+        };
         if let Some(r) = &mut self.refiner {
             // Depth and colour pixel by pixel; the cells follow their pixels.
             let config = self.matcher.config();
             let band = config.band.resolve(a.width())?;
             let canopy_px = threshold.shift_band_px(focal_px, baseline_m);
-            r.refine(a, b, config.direction, band, config.search, canopy_px, green, &mut self.canopy)?;
+            r.refine(
+                a,
+                b,
+                config.direction,
+                band,
+                config.search,
+                canopy_px,
+                green,
+                &mut self.canopy,
+            )?;
         } else if let Some((mask, rgb)) = green {
             mask.cells(rgb, a.width(), a.height(), self.canopy.geometry(), &mut self.green)?;
             self.canopy.apply_green(&self.green);

@@ -52,6 +52,7 @@
 mod block;
 mod canopy;
 mod error;
+mod estimator;
 pub mod geometry;
 mod green;
 mod image;
@@ -59,7 +60,6 @@ mod kernels;
 mod median;
 mod params;
 mod pixel;
-mod estimator;
 mod profile;
 mod projection;
 mod select;
@@ -71,6 +71,7 @@ mod strips;
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
 pub use error::{Error, ParseError};
+pub use estimator::CanopyEstimator;
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};
 pub use green::GreenMask;
 pub use image::{LumaView, MAX_DIMENSION_PX};
@@ -78,7 +79,6 @@ pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
 };
-pub use estimator::CanopyEstimator;
 pub use pixel::{PixelLabel, PixelParams, PixelRefiner};
 pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};

@@ -44,17 +44,23 @@ pub struct PixelParams {
     /// Radius of the square opening of the canopy pixels (erosion then dilation): canopy
     /// thinner than `2·open_px + 1` pixels (shoots, wires, stray pixels) is removed; 0: none.
     pub open_px: usize,
+    /// Least texture (mean `|A(x + 1) − A(x)|` over the box, grey levels) of a pixel that takes
+    /// its cell's state when its residuals cannot tell; below it the pixel is clear, as an
+    /// unmeasured cell is (a flat backdrop, the sky; the cells' windows smear leaves over them).
+    pub min_texture: f32,
 }
 
 impl Default for PixelParams {
-    /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 14 grey levels, a 5 × 5 opening.
+    /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 24 grey levels, a 5 × 5 opening,
+    /// texture at least 1 grey level.
     fn default() -> Self {
         Self {
             radius_x: 2,
             radius_y: 2,
             margin: 1.0,
-            occluded: 14.0,
+            occluded: 24.0,
             open_px: 2,
+            min_texture: 1.0,
         }
     }
 }
@@ -79,6 +85,7 @@ impl PixelParams {
         check("pixel.radius_y", self.radius_y as f64, 7.0)?;
         check("pixel.margin", self.margin as f64, 255.0)?;
         check("pixel.open_px", self.open_px as f64, 32.0)?;
+        check("pixel.min_texture", self.min_texture as f64, 255.0)?;
         check("pixel.occluded", self.occluded as f64, 255.0)
     }
 
@@ -125,6 +132,8 @@ pub struct PixelRefiner {
     bitmap: Vec<u8>,
     /// The opening's intermediate bitmap.
     morph: Vec<u8>,
+    /// Integral image of frame A's horizontal gradient over the band.
+    integral: Vec<u32>,
     band: (usize, usize),
     height: usize,
 }
@@ -216,8 +225,31 @@ impl PixelRefiner {
                 residuals(cpu, a, b, direction, x0, bw, d, rx, ry, bufs);
             }
         }
+        self.texture(a, x0, bw);
         self.decide(canopy, h, green, a.width());
         Ok(())
+    }
+
+    /// The integral image of `|A(x + 1, y) − A(x, y)|` over the band (one column and row of
+    /// zeros in front), for each box's texture.
+    fn texture(&mut self, a: &LumaView<'_>, x0: usize, bw: usize) {
+        let (w, h) = (a.width(), a.height());
+        let stride = bw + 1;
+        self.integral.clear();
+        self.integral.resize(stride * (h + 1), 0);
+        for y in 0..h {
+            let row = a.row(y);
+            let mut run = 0u32;
+            for i in 0..bw {
+                let x = x0 + i;
+                run += if x + 1 < w {
+                    row[x].abs_diff(row[x + 1]) as u32
+                } else {
+                    0
+                };
+                self.integral[(y + 1) * stride + i + 1] = self.integral[y * stride + i + 1] + run;
+            }
+        }
     }
 
     /// Labels every pixel from the two least residuals (and its colour, with a green mask) and
@@ -241,7 +273,16 @@ impl PixelRefiner {
             let i = ((v - first) / pitch).round();
             if i <= 0.0 { 0 } else { (i as usize).min(n - 1) }
         };
-        let ry = p.radius_y;
+        let (rx, ry) = (p.radius_x, p.radius_y);
+        let min_texture = (p.min_texture * area as f32).round() as u32;
+        let stride = bw + 1;
+        let integral = &self.integral;
+        let textured = |i: usize, y: usize| {
+            let (i0, i1) = (i.saturating_sub(rx), (i + rx + 1).min(bw));
+            let (y0, y1) = (y.saturating_sub(ry), (y + ry + 1).min(h));
+            let at = |yy: usize, ii: usize| integral[yy * stride + ii];
+            at(y1, i1) + at(y0, i0) - at(y0, i1) - at(y1, i0) >= min_texture
+        };
         for y in 0..h {
             let decided = y >= ry && y + ry < h;
             for i in 0..bw {
@@ -252,8 +293,10 @@ impl PixelRefiner {
                         PixelLabel::Clear
                     } else if c + margin < o {
                         PixelLabel::Canopy
-                    } else {
+                    } else if textured(i, y) {
                         PixelLabel::FromCell
+                    } else {
+                        PixelLabel::Clear
                     }
                 } else {
                     PixelLabel::FromCell
@@ -455,10 +498,7 @@ fn residuals_generic(
                 let xa = xa0 + j as isize;
                 *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
             }
-            let (sa, sb) = (
-                (xa0 + j_lo as isize) as usize,
-                (xa0 + off + j_lo as isize) as usize,
-            );
+            let (sa, sb) = ((xa0 + j_lo as isize) as usize, (xa0 + off + j_lo as isize) as usize);
             let n = j_hi - j_lo;
             for ((v, &pa), &pb) in r[j_lo..j_hi].iter_mut().zip(&ra[sa..sa + n]).zip(&rb[sb..sb + n]) {
                 *v = pa.abs_diff(pb) as u16;
@@ -496,7 +536,8 @@ mod tests {
     use crate::shiftmap::{CellStatus, GridGeometry, ShiftMap};
 
     fn texture(x: i64, y: i64, salt: u64) -> u8 {
-        let mut z = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt;
+        let mut z =
+            (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt;
         z ^= z >> 29;
         z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
         (z >> 56) as u8
@@ -543,7 +584,13 @@ mod tests {
         let n = g.len();
         let shifts = ShiftMap::from_parts(g, vec![shift; n], vec![0.0; n], vec![CellStatus::Valid; n]).unwrap();
         let mut map = CanopyMap::new();
-        map.update(&shifts, 1.0, 1.0, CanopyThreshold::new(1.0 / 25.0, 1.0 / 15.0).unwrap(), InvalidPolicy::Clear);
+        map.update(
+            &shifts,
+            1.0,
+            1.0,
+            CanopyThreshold::new(1.0 / 25.0, 1.0 / 15.0).unwrap(),
+            InvalidPolicy::Clear,
+        );
         map
     }
 
@@ -557,8 +604,17 @@ mod tests {
         assert_eq!(map.canopy_fraction(), 1.0);
         let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
         let search = SearchRange::new(0, 28).unwrap();
-        r.refine(&va, &vb, Direction::Leftward, (30, w), search, (15.0, 25.0), None, &mut map)
-            .unwrap();
+        r.refine(
+            &va,
+            &vb,
+            Direction::Leftward,
+            (30, w),
+            search,
+            (15.0, 25.0),
+            None,
+            &mut map,
+        )
+        .unwrap();
         let g = *map.geometry();
         let mut wrong = 0;
         for row in 0..g.rows {
@@ -569,7 +625,11 @@ mod tests {
             }
         }
         // Only cells at the square's edges may go either way.
-        assert!(wrong <= 2 * (g.cols / 3 + g.rows / 2), "{wrong} cells wrong of {}", g.len());
+        assert!(
+            wrong <= 2 * (g.cols / 3 + g.rows / 2),
+            "{wrong} cells wrong of {}",
+            g.len()
+        );
         let (labels, lx0, lw, _) = r.labels();
         assert_eq!((lx0, lw), (30, 90));
         assert_eq!(labels[30 * lw + (75 - 30)], PixelLabel::Canopy);

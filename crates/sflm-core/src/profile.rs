@@ -37,6 +37,10 @@ pub struct SflmProfile {
     /// Decide the canopy pixel by pixel ([`crate::PixelRefiner`]) where the cells only say
     /// what to do where the pixels cannot tell; `None`: the cells alone.
     pub pixel: Option<PixelParams>,
+    /// Align frame B on frame A before matching: the vertical offset (up to this many rows)
+    /// and the gain that best match the band's row profiles (a bounce or pitch of the mount,
+    /// an exposure change); `None`: the frames as they are.
+    pub stabilise_px: Option<usize>,
 }
 
 impl Default for SflmProfile {
@@ -64,6 +68,7 @@ impl SflmProfile {
             green: None,
             background_factor: None,
             pixel: None,
+            stabilise_px: None,
         }
     }
 
@@ -74,6 +79,7 @@ impl SflmProfile {
         Self {
             background_factor: Some(1e6),
             pixel: Some(PixelParams::default()),
+            stabilise_px: Some(4),
             ..Self::paper()
         }
     }
