@@ -2,7 +2,9 @@
 //!
 //! For each speed it renders a recording of the preset at that constant speed (into
 //! `--out/recordings/` or a temporary directory), runs the four systems of `sflm-eval` on it and
-//! compares each with the simulator's exact wall ground truth. It prints Table 1 with the
+//! compares each with the simulator's exact wall ground truth, the IR barrier and the LIDAR
+//! under `--protocol` (`paper`, the default: each sample stands for its cell of the sensor's
+//! grid; `footprint`: for its physical spot only). It prints Table 1 with the
 //! paper's figures beside ours and, with `--out`, writes `table.csv`, `table.md`, one
 //! error-coloured wall map per system and speed (`maps/{system}_{speed}mps.png`, the paper's
 //! Fig. 10 colours) and `accuracy_vs_speed.png`.
@@ -19,7 +21,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use sflm_core::{Confidence, GreenMask};
 use sflm_eval::bench::{self, BenchOptions};
 use sflm_eval::report::{self, TableRow};
-use sflm_eval::{Recording, SflmOptions};
+use sflm_eval::{Protocol, Recording, SflmOptions};
 use sflm_sim::{MotionProfile, PRESETS, SimConfig, write_recording};
 
 // Declared here rather than in `main.rs`: `spray` is a subcommand of `eval`.
@@ -73,6 +75,17 @@ pub struct EvalArgs {
     /// Skip the paper-style ground truth (panorama + segmentation).
     #[arg(long)]
     pub no_paper_truth: bool,
+    /// What area of the wall an IR or LIDAR sample stands for: `paper` (its cell of the
+    /// sensor's grid — an IR receiver's share of the wall height × the travel between samples, a
+    /// LIDAR beam's cell of the scan × the travel between revolutions — as Table 1's resolutions
+    /// read) or `footprint` (its physical spot: the 3 cm IR spot, the LIDAR's 1° cone).
+    #[arg(long, default_value = "paper", value_parser = parse_protocol, value_name = "paper|footprint")]
+    pub protocol: Protocol,
+}
+
+/// Parses `paper` or `footprint`.
+pub fn parse_protocol(s: &str) -> Result<Protocol, String> {
+    Protocol::from_name(s.trim()).ok_or_else(|| format!("invalid protocol {s:?} (expected paper or footprint)"))
 }
 
 /// SfLM's profile from the flags: the paper's, plus what `--full`, `--subpixel`,
@@ -141,6 +154,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let options = BenchOptions {
         sflm: sflm_options(args),
         paper_truth: !args.no_paper_truth,
+        protocol: args.protocol,
     };
     let mut rows: Vec<TableRow> = Vec::new();
     let mut notes = String::new();
@@ -224,4 +238,28 @@ fn sim_config(preset: &str, speed: f64, seed: u64) -> Result<SimConfig> {
     c.validate()
         .with_context(|| format!("the {preset} preset at {speed} m/s is not a valid scene"))?;
     Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::{Args, Command, FromArgMatches};
+
+    use super::*;
+
+    fn parse(argv: &[&str]) -> Result<EvalArgs, clap::Error> {
+        let m = EvalArgs::augment_args(Command::new("eval")).try_get_matches_from(argv)?;
+        EvalArgs::from_arg_matches(&m)
+    }
+
+    #[test]
+    fn the_protocol_is_the_papers_unless_asked() {
+        assert_eq!(parse(&["eval"]).unwrap().protocol, Protocol::Paper);
+        let footprint = parse(&["eval", "--protocol", "footprint"]).unwrap();
+        assert_eq!(footprint.protocol, Protocol::Footprint);
+        let e = parse(&["eval", "--protocol", "spot"]).unwrap_err().to_string();
+        assert!(
+            e.contains("invalid protocol \"spot\" (expected paper or footprint)"),
+            "{e}"
+        );
+    }
 }

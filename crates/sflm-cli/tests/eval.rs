@@ -20,18 +20,20 @@ fn eval_writes_the_table_maps_and_plot() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next(),
-        Some("system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc")
+        Some("system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc,protocol")
     );
     let systems: Vec<&str> = lines.map(|l| l.split(',').next().unwrap()).collect();
     assert_eq!(systems, ["ir", "lidar", "rgbd", "sflm", "ir", "lidar", "rgbd", "sflm"]);
     for line in csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!(f.len(), 11, "{line}");
-        for rate in &f[8..] {
+        assert_eq!(f.len(), 12, "{line}");
+        for rate in &f[8..11] {
             let v: f64 = rate.parse().unwrap();
             assert!((0.0..=1.0).contains(&v), "{line}");
         }
+        assert_eq!(f[11], "paper", "the paper's protocol by default: {line}");
     }
+    assert!(r.stdout.contains("\nProtocol paper: "), "{}", r.stdout);
     let md = fs::read_to_string(out.join("table.md")).unwrap();
     assert!(md.starts_with("| system | speed (m/s) |"), "{md}");
     for system in ["ir", "lidar", "rgbd", "sflm", "paper_truth"] {

@@ -9,7 +9,7 @@
 use crate::recording::Recording;
 use crate::report::{System, TableRow};
 use crate::systems::{
-    self, SflmOptions, SflmStats, SystemError, SystemMap, evaluation_geometry, exact_truth, paper_truth,
+    self, Protocol, SflmOptions, SflmStats, SystemError, SystemMap, evaluation_geometry, exact_truth, paper_truth,
 };
 use crate::{Confusion, WallMap};
 
@@ -21,14 +21,17 @@ pub struct BenchOptions {
     /// Also build the paper's ground truth (panorama + segmentation) and compare it with the
     /// exact one.
     pub paper_truth: bool,
+    /// What area of the wall an IR or LIDAR sample stands for.
+    pub protocol: Protocol,
 }
 
 impl Default for BenchOptions {
-    /// The paper's SfLM profile, paper-style ground truth on.
+    /// The paper's SfLM profile, paper-style ground truth on, the paper's protocol.
     fn default() -> Self {
         Self {
             sflm: SflmOptions::paper(),
             paper_truth: true,
+            protocol: Protocol::Paper,
         }
     }
 }
@@ -67,8 +70,8 @@ pub fn evaluate(
     let (sflm, others): (Camera, Others) = std::thread::scope(|scope| {
         let sflm = scope.spawn(|| systems::sflm_map(rec, geometry, &options.sflm, progress));
         let others = (|| {
-            let ir = systems::ir_map(rec, geometry)?;
-            let lidar = systems::lidar_map(rec, geometry)?;
+            let ir = systems::ir_map(rec, geometry, options.protocol)?;
+            let lidar = systems::lidar_map(rec, geometry, options.protocol)?;
             let rgbd = systems::rgbd_map(rec, geometry, progress)?;
             let paper = if options.paper_truth {
                 Some(paper_truth(rec, geometry, progress)?.0)
@@ -101,6 +104,7 @@ pub fn evaluate(
             vertical_res: m.vertical_res,
             horizontal_res_per_m: m.horizontal_res_per_m,
             counts: m.map.compare(&truth)?,
+            protocol: options.protocol,
         });
         maps.push((system, m.map));
     }

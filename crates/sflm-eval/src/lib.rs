@@ -19,8 +19,9 @@
 //!   [`report::PAPER_TABLE`], the Fig. 10 error map and the accuracy-against-speed plot.
 //! * [`recording`] — [`Recording::open`]: a recording directory (meta, trajectory, frames,
 //!   sensor files, ground truth).
-//! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall (footprint model
-//!   in its docs), and the paper-style ground truth.
+//! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall, and the
+//!   paper-style ground truth; [`Protocol`]: what area an IR or LIDAR sample stands for (its
+//!   cell of the sensor's grid, as the paper's resolutions read, or its physical footprint).
 //! * [`mod@bench`] — one pass evaluated into Table 1 rows ([`evaluate`]).
 //! * [`spray`] — spray accuracy (§4.4): the controller on a simulated pass against the truth
 //!   at each nozzle and an oracle ([`spray::run_pass`]: missed canopy, wasted spray, savings,
@@ -30,7 +31,7 @@
 //!
 //! ```
 //! use sflm_eval::report::{self, System, TableRow};
-//! use sflm_eval::{WallGeometry, WallMap};
+//! use sflm_eval::{Protocol, WallGeometry, WallMap};
 //!
 //! // A 2 m × 1.5 m wall at 1 cm per pixel, leaves in its lower half.
 //! let wall = WallGeometry::covering(0.0, 2.0, 0.0, 1.5, 0.01)?;
@@ -42,7 +43,14 @@
 //! let counts = seen.compare(&truth)?;
 //! assert_eq!(counts.tpr(), Some(0.5));
 //! assert_eq!(counts.fpr(), Some(0.0));
-//! let row = TableRow { system: System::Ir, speed_mps: 0.6, vertical_res: 4.0, horizontal_res_per_m: 60.0, counts };
+//! let row = TableRow {
+//!     system: System::Ir,
+//!     speed_mps: 0.6,
+//!     vertical_res: 4.0,
+//!     horizontal_res_per_m: 60.0,
+//!     counts,
+//!     protocol: Protocol::default(), // the paper's
+//! };
 //! assert!(report::csv_string(&[row]).starts_with("system,speed_mps,"));
 //! let errors = report::error_map(&seen, &truth)?; // grey / white / red / blue
 //! assert_eq!(errors.dimensions(), (200, 150));
@@ -67,4 +75,4 @@ pub use panorama::{Panorama, PanoramaBuilder, PanoramaParams};
 pub use recording::{Recording, RecordingError};
 pub use report::{System, TableRow};
 pub use segment::{SegmentParams, segment_leaves};
-pub use systems::{SflmOptions, SystemError, SystemMap};
+pub use systems::{Protocol, SflmOptions, SystemError, SystemMap};

@@ -12,6 +12,7 @@ use image::{ImageFormat, Rgb, RgbImage};
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
+use crate::systems::Protocol;
 use crate::{Confusion, EvalError, WallMap};
 
 /// The four leaf detectors of the paper's bench (§3.2–3.5).
@@ -79,10 +80,13 @@ pub struct TableRow {
     pub horizontal_res_per_m: f64,
     /// Confusion counts against the ground truth.
     pub counts: Confusion,
+    /// What area of the wall an IR or LIDAR sample stood for (RGB-D and SfLM are mapped the
+    /// same under both).
+    pub protocol: Protocol,
 }
 
 /// Header of `table.csv`.
-pub const CSV_HEADER: &str = "system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc";
+pub const CSV_HEADER: &str = "system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc,protocol";
 
 /// `table.csv`: [`CSV_HEADER`], then one line per row; rates as fractions 0..1 with 6 decimals,
 /// an empty field for an undefined rate (see [`Confusion`]); speeds and resolutions in Rust's
@@ -95,7 +99,7 @@ pub fn csv_string(rows: &[TableRow]) -> String {
         let c = r.counts;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
             r.system.as_str(),
             r.speed_mps,
             r.vertical_res,
@@ -106,7 +110,8 @@ pub fn csv_string(rows: &[TableRow]) -> String {
             c.fn_,
             rate(c.tpr()),
             rate(c.fpr()),
-            rate(c.accuracy())
+            rate(c.accuracy()),
+            r.protocol.as_str()
         );
     }
     s
@@ -201,7 +206,8 @@ pub fn paper_row(system: System, speed_mps: f64) -> Option<&'static PaperRow> {
 }
 
 /// Table 1 in Markdown: our figures, then the paper's beside them (— where the paper has no
-/// measurement at that speed). Rates in percent with one decimal.
+/// measurement at that speed), and below the table the protocol the rows were mapped under
+/// ([`Protocol::description`]). Rates in percent with one decimal.
 pub fn markdown(rows: &[TableRow]) -> String {
     let mut s = String::from(
         "| system | speed (m/s) | vertical res | horizontal res (/m) | TPR | FPR | ACC \
@@ -237,6 +243,11 @@ pub fn markdown(rows: &[TableRow]) -> String {
         "\nPaper columns: Table 1 of the paper (laboratory bench, 0.1 and 0.6 m/s); \
          rates are pixels of the wall map at about 1 cm per pixel.\n",
     );
+    for p in Protocol::ALL {
+        if rows.iter().any(|r| r.protocol == p) {
+            let _ = writeln!(s, "Protocol {}: {}.", p.as_str(), p.description());
+        }
+    }
     s
 }
 
@@ -462,6 +473,7 @@ mod tests {
                         tn: 900 - loss / 2,
                         fn_: 200 + loss,
                     },
+                    protocol: Protocol::Paper,
                 });
             }
         }
@@ -477,12 +489,13 @@ mod tests {
             vertical_res: 160.0,
             horizontal_res_per_m: 100.0,
             counts: Confusion::default(),
+            protocol: Protocol::Footprint,
         });
         let csv = csv_string(&rows);
         let mut lines = csv.lines();
         assert_eq!(
             lines.next(),
-            Some("system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc")
+            Some("system,speed_mps,vertical_res,horizontal_res_per_m,tp,fp,tn,fn,tpr,fpr,acc,protocol")
         );
         let header: Vec<&str> = CSV_HEADER.split(',').collect();
         let col = |name| header.iter().position(|&h| h == name).unwrap();
@@ -505,6 +518,7 @@ mod tests {
                 fn_: n("fn"),
             };
             assert_eq!(c, r.counts);
+            assert_eq!(Protocol::from_name(f[col("protocol")]), Some(r.protocol));
             for (name, want) in [("tpr", c.tpr()), ("fpr", c.fpr()), ("acc", c.accuracy())] {
                 let got = f[col(name)];
                 match want {
@@ -536,6 +550,11 @@ mod tests {
         // Ours: IR at 0.1 m/s is tp 800 fn 200 → 80.0 %.
         let line = md.lines().find(|l| l.starts_with("| IR barrier | 0.1 ")).unwrap();
         assert!(line.contains("| 80.0% |"), "{line}");
+        assert!(
+            md.contains("\nProtocol paper: each IR and LIDAR sample covers its cell"),
+            "{md}"
+        );
+        assert!(!md.contains("Protocol footprint"), "only the rows' protocol: {md}");
         let columns = md.lines().next().unwrap().matches('|').count();
         assert!(
             md.lines()

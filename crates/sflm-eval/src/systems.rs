@@ -2,7 +2,31 @@
 //!
 //! Every system's measurements are placed on the wall by the cart position of
 //! `trajectory.csv` (the paper's "reference positions defined by the cart position"), each
-//! measurement covering its *footprint*, and binarised by the paper's rule for that system.
+//! measurement covering an area of the wall set by the [`Protocol`], and binarised by the
+//! paper's rule for that system.
+//!
+//! # Two protocols for the IR barrier and the LIDAR
+//!
+//! The paper (§3.1) gives each IR or LIDAR sample "a suitable size of the light beam
+//! intercepting the vineyard plan" without saying which, and reports resolutions in the sensor's
+//! own grid (Table 1: IR 4 points × 350 lines/m, LIDAR 80 points × 50 lines/m). Its IR figures
+//! (83 % TPR from four receivers) are out of reach of four 3 cm spots on a 1.5 m wall, so the
+//! bench offers both readings:
+//!
+//! * [`Protocol::Paper`] (the default): each sample stands for **its cell of the sensor's grid**.
+//!   IR: receiver `i`'s cell is its share of the wall height band — from the midpoint to the
+//!   receiver below to the midpoint to the one above, the lowest and highest reaching the band's
+//!   edges (a quarter of the band each for the default four receivers at the centres of equal
+//!   bands) — times the distance travelled between its samples (from the midpoint to the
+//!   previous sample's position to the midpoint to the next one's; the first and last mirrored).
+//!   LIDAR: beam `b` (angle `b · 360° / samples_per_rev`) covers the wall height between the
+//!   midpoints of its and its neighbour beams' crossings of the wall mid-plane
+//!   (`height = scanner height + D·tan θ`), times the distance travelled between revolutions
+//!   (the same beam's previous and next samples, midpoints as for the IR). A return in the
+//!   double threshold is a leaf over its whole cell; any other sample is "no leaf" over it.
+//! * [`Protocol::Footprint`]: each sample covers only its physical footprint, below.
+//!
+//! RGB-D pixels and SfLM cells already stand for their pitch: both protocols map them the same.
 //!
 //! # Footprint model
 //!
@@ -78,6 +102,49 @@ pub enum SystemError {
         /// What is missing or wrong.
         what: String,
     },
+}
+
+/// What area of the wall one IR or LIDAR sample stands for (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Protocol {
+    /// Each sample covers its cell of the sensor's own grid (Table 1's resolution columns).
+    #[default]
+    Paper,
+    /// Each sample covers its physical footprint: the IR spot, the LIDAR's 1° cone.
+    Footprint,
+}
+
+impl Protocol {
+    /// Both protocols, the default first.
+    pub const ALL: [Protocol; 2] = [Protocol::Paper, Protocol::Footprint];
+
+    /// The name on the command line and in `table.csv`: `paper`, `footprint`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Protocol::Paper => "paper",
+            Protocol::Footprint => "footprint",
+        }
+    }
+
+    /// The protocol called `name` ([`Protocol::as_str`]), if any.
+    pub fn from_name(name: &str) -> Option<Protocol> {
+        Protocol::ALL.into_iter().find(|p| p.as_str() == name)
+    }
+
+    /// One sentence saying what a sample covers under this protocol.
+    pub fn description(self) -> &'static str {
+        match self {
+            Protocol::Paper => {
+                "each IR and LIDAR sample covers its cell of the sensor's grid (IR: the receiver's share of \
+                 the wall height × the travel between samples; LIDAR: the wall height between its neighbour \
+                 beams' midpoints × the travel between revolutions)"
+            }
+            Protocol::Footprint => {
+                "each IR and LIDAR sample covers its physical footprint only (IR: the beam's spot; LIDAR: the \
+                 cone of the 1° scan resolution at its range)"
+            }
+        }
+    }
 }
 
 /// One system's map of the pass and its resolutions.
@@ -245,8 +312,52 @@ fn travel_m(rec: &Recording) -> f64 {
     }
 }
 
-/// The IR barrier's map (footprint model in the module docs).
-pub fn ir_map(rec: &Recording, geometry: WallGeometry) -> Result<SystemMap, SystemError> {
+/// The cells of positions `xs` along the row under [`Protocol::Paper`]: from the midpoint to
+/// the previous position to the midpoint to the next, the first and last mirrored; a lone
+/// position gets `lone_m` centred on it.
+fn travel_cells(xs: &[f64], lone_m: f64) -> Vec<(f64, f64)> {
+    let n = xs.len();
+    (0..n)
+        .map(|k| {
+            let x = xs[k];
+            let lo = match (k.checked_sub(1), xs.get(k + 1)) {
+                (Some(p), _) => 0.5 * (xs[p] + x),
+                (None, Some(&next)) => x - 0.5 * (next - x),
+                (None, None) => x - 0.5 * lone_m,
+            };
+            let hi = match (xs.get(k + 1), k.checked_sub(1)) {
+                (Some(&next), _) => 0.5 * (x + next),
+                (None, Some(p)) => x + 0.5 * (x - xs[p]),
+                (None, None) => x + 0.5 * lone_m,
+            };
+            (lo, hi)
+        })
+        .collect()
+}
+
+/// The IR receivers' vertical cells under [`Protocol::Paper`], in the order of `heights_m`:
+/// from the midpoint to the receiver below to the midpoint to the one above, the lowest from
+/// the band's bottom `lo` and the highest to its top `hi` (or from and to the receiver itself
+/// if it lies outside the band).
+fn receiver_cells(heights_m: &[f64], (lo, hi): (f64, f64)) -> Vec<(f64, f64)> {
+    let mut sorted: Vec<f64> = heights_m.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    heights_m
+        .iter()
+        .map(|&h| {
+            let i = sorted.partition_point(|&v| v < h);
+            let below = sorted[..i].last().map_or(lo.min(h), |&b| 0.5 * (b + h));
+            let above = sorted
+                .get(i + 1..)
+                .and_then(|s| s.first())
+                .map_or(hi.max(h), |&a| 0.5 * (h + a));
+            (below, above)
+        })
+        .collect()
+}
+
+/// The IR barrier's map under `protocol` (see the module docs).
+pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
     let Some(ir) = rec.meta().ir.clone() else {
         return Err(RecordingError::Absent {
             path: rec.dir().join("meta.json"),
@@ -255,21 +366,35 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry) -> Result<SystemMap, Syst
         .into());
     };
     let samples = rec.ir_samples()?;
-    let side = ir.spot_m * std::f64::consts::PI.sqrt() / 2.0;
-    let mut votes = Votes::new(geometry);
-    for s in &samples {
-        for (&h, &blocked) in ir.heights_m.iter().zip(&s.blocked) {
-            votes.add_rect(
-                s.x_m - side / 2.0,
-                s.x_m + side / 2.0,
-                h - side / 2.0,
-                h + side / 2.0,
-                blocked,
-            );
-        }
-    }
     let (lo, hi) = band_of(&geometry);
     let travel = travel_m(rec);
+    let mut votes = Votes::new(geometry);
+    match protocol {
+        Protocol::Footprint => {
+            let side = ir.spot_m * std::f64::consts::PI.sqrt() / 2.0;
+            for s in &samples {
+                for (&h, &blocked) in ir.heights_m.iter().zip(&s.blocked) {
+                    votes.add_rect(
+                        s.x_m - side / 2.0,
+                        s.x_m + side / 2.0,
+                        h - side / 2.0,
+                        h + side / 2.0,
+                        blocked,
+                    );
+                }
+            }
+        }
+        Protocol::Paper => {
+            let rows = receiver_cells(&ir.heights_m, (lo, hi));
+            let xs: Vec<f64> = samples.iter().map(|s| s.x_m).collect();
+            let columns = travel_cells(&xs, travel.max(0.0) / samples.len().max(1) as f64);
+            for (s, &(x0, x1)) in samples.iter().zip(&columns) {
+                for (&(y0, y1), &blocked) in rows.iter().zip(&s.blocked) {
+                    votes.add_rect(x0, x1, y0, y1, blocked);
+                }
+            }
+        }
+    }
     Ok(SystemMap {
         map: votes.to_map(),
         vertical_res: ir.heights_m.iter().filter(|&&h| (lo..=hi).contains(&h)).count() as f64,
@@ -281,8 +406,8 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry) -> Result<SystemMap, Syst
     })
 }
 
-/// The LIDAR's map (footprint model in the module docs).
-pub fn lidar_map(rec: &Recording, geometry: WallGeometry) -> Result<SystemMap, SystemError> {
+/// The LIDAR's map under `protocol` (see the module docs).
+pub fn lidar_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
     let Some(lidar) = rec.meta().lidar else {
         return Err(RecordingError::Absent {
             path: rec.dir().join("meta.json"),
@@ -302,21 +427,63 @@ pub fn lidar_map(rec: &Recording, geometry: WallGeometry) -> Result<SystemMap, S
     // Paper §3.3: "a cone with an aperture equal to the scanning resolution".
     let aperture = (360.0 / lidar.samples_per_rev as f64).to_radians();
     let mut votes = Votes::new(geometry);
-    for s in &samples {
-        let (sin, cos) = s.angle_deg.to_radians().sin_cos();
-        if cos <= 0.05 {
-            continue;
+    match protocol {
+        Protocol::Footprint => {
+            for s in &samples {
+                let (sin, cos) = s.angle_deg.to_radians().sin_cos();
+                if cos <= 0.05 {
+                    continue;
+                }
+                let x = s.x_m + px;
+                let z = s.range_m * cos;
+                let (r, h, leaf) = if s.range_m > 0.0 && (near..=far).contains(&z) {
+                    (s.range_m, py + s.range_m * sin, true)
+                } else {
+                    let r = plane_z / cos;
+                    (r, py + r * sin, false)
+                };
+                let (w, hh) = (r * aperture, r * aperture / cos);
+                votes.add_rect(x - w / 2.0, x + w / 2.0, h - hh / 2.0, h + hh / 2.0, leaf);
+            }
         }
-        let x = s.x_m + px;
-        let z = s.range_m * cos;
-        let (r, h, leaf) = if s.range_m > 0.0 && (near..=far).contains(&z) {
-            (s.range_m, py + s.range_m * sin, true)
-        } else {
-            let r = plane_z / cos;
-            (r, py + r * sin, false)
-        };
-        let (w, hh) = (r * aperture, r * aperture / cos);
-        votes.add_rect(x - w / 2.0, x + w / 2.0, h - hh / 2.0, h + hh / 2.0, leaf);
+        Protocol::Paper => {
+            let spr = lidar.samples_per_rev;
+            // Each sample's beam on the scan's grid, and each beam's samples in time order.
+            let mut beams: Vec<Vec<usize>> = vec![Vec::new(); spr];
+            for (i, s) in samples.iter().enumerate() {
+                let b = (s.angle_deg.rem_euclid(360.0) / 360.0 * spr as f64).round() as usize % spr;
+                beams[b].push(i);
+            }
+            // Where beam `b` crosses the wall mid-plane, if it looks at the wall.
+            let crossing = |b: i64| {
+                let (sin, cos) = (aperture * b as f64).sin_cos();
+                (cos > 0.05).then(|| py + plane_z * sin / cos)
+            };
+            let travel = travel_m(rec);
+            let revolutions = samples.len().div_ceil(spr).max(1);
+            for (b, members) in beams.iter().enumerate() {
+                let Some(h) = crossing(b as i64) else {
+                    continue;
+                };
+                // The wall height between the midpoints to the neighbour beams' crossings; a
+                // neighbour that looks away from the wall mirrors the other one.
+                let (below, above) = (crossing(b as i64 - 1), crossing(b as i64 + 1));
+                let (y0, y1) = match (below, above) {
+                    (Some(d), Some(u)) => (0.5 * (d + h), 0.5 * (h + u)),
+                    (Some(d), None) => (0.5 * (d + h), h + 0.5 * (h - d)),
+                    (None, Some(u)) => (h - 0.5 * (u - h), 0.5 * (h + u)),
+                    (None, None) => continue,
+                };
+                let cos = (aperture * b as f64).cos();
+                let xs: Vec<f64> = members.iter().map(|&i| samples[i].x_m + px).collect();
+                let columns = travel_cells(&xs, travel.max(0.0) / revolutions as f64);
+                for (&i, &(x0, x1)) in members.iter().zip(&columns) {
+                    let s = &samples[i];
+                    let leaf = s.range_m > 0.0 && (near..=far).contains(&(s.range_m * cos));
+                    votes.add_rect(x0, x1, y0.min(y1), y0.max(y1), leaf);
+                }
+            }
+        }
     }
     let (lo, hi) = band_of(&geometry);
     let vertical = (0..lidar.samples_per_rev)
@@ -732,7 +899,18 @@ mod recording_tests {
     /// A 2-frame recording (meta of `recording::tests`) with a wall map whose cells are leaf
     /// for heights 0.45..1.05 m, and the given sensor files.
     fn recording(dir: &Path, ir_csv: &str, lidar_csv: &str) -> Recording {
-        fs::write(dir.join("meta.json"), meta_json(2)).unwrap();
+        recording_with(dir, &meta_json(2), ir_csv, lidar_csv)
+    }
+
+    /// [`recording`] with four IR receivers at the centres of the quarters of the evaluated
+    /// band 0.3..1.4 m (0.275 m each), as the simulator places them by default.
+    fn four_receivers(dir: &Path, ir_csv: &str) -> Recording {
+        let meta = meta_json(2).replace("[0.5,1.0]", "[0.4375,0.7125,0.9875,1.2625]");
+        recording_with(dir, &meta, ir_csv, "t_s,x_m,angle_deg,range_m\n")
+    }
+
+    fn recording_with(dir: &Path, meta: &str, ir_csv: &str, lidar_csv: &str) -> Recording {
+        fs::write(dir.join("meta.json"), meta).unwrap();
         fs::write(
             dir.join("trajectory.csv"),
             "t_s,x_m,speed_mps,encoder_ticks\n0,0,0.5,0\n1.0,0.5,0.5,100\n",
@@ -768,15 +946,27 @@ mod recording_tests {
         let rec = recording(tmp.path(), "t_s,x_m,r1,r2\n", "t_s,x_m,angle_deg,range_m\n");
         let g = evaluation_geometry(&rec).unwrap();
         let truth = exact_truth(&rec, g).unwrap();
-        for m in [ir_map(&rec, g).unwrap(), lidar_map(&rec, g).unwrap()] {
-            let c = m.map.compare(&truth).unwrap();
-            assert_eq!(c.tpr(), Some(0.0));
-            assert_eq!(c.fpr(), Some(0.0));
+        for p in Protocol::ALL {
+            for m in [ir_map(&rec, g, p).unwrap(), lidar_map(&rec, g, p).unwrap()] {
+                let c = m.map.compare(&truth).unwrap();
+                assert_eq!(c.tpr(), Some(0.0));
+                assert_eq!(c.fpr(), Some(0.0));
+            }
         }
     }
 
     #[test]
-    fn ir_samples_cover_their_spot_at_the_receiver_height() {
+    fn the_default_protocol_is_the_papers() {
+        assert_eq!(Protocol::default(), Protocol::Paper);
+        assert_eq!(crate::BenchOptions::default().protocol, Protocol::Paper);
+        for p in Protocol::ALL {
+            assert_eq!(Protocol::from_name(p.as_str()), Some(p));
+        }
+        assert_eq!(Protocol::from_name("spot"), None);
+    }
+
+    #[test]
+    fn ir_footprint_samples_cover_their_spot_at_the_receiver_height() {
         let tmp = tempfile::tempdir().unwrap();
         // Receivers at 0.5 and 1.0 m; one sample at x = 0.2: r1 blocked, r2 free.
         let rec = recording(
@@ -785,7 +975,7 @@ mod recording_tests {
             "t_s,x_m,angle_deg,range_m\n",
         );
         let g = evaluation_geometry(&rec).unwrap();
-        let m = ir_map(&rec, g).unwrap();
+        let m = ir_map(&rec, g, Protocol::Footprint).unwrap();
         // Spot 3 cm: a 2.66 cm square over 0.1867..0.2133 m: 2×2 cells more than half covered.
         assert_eq!(m.map.leaf_count(), 4);
         let (c, r) = g.pixel_at_m(0.2, 0.5).unwrap();
@@ -796,6 +986,70 @@ mod recording_tests {
         assert_eq!(m.horizontal_res_per_m, 2.0, "1 sample over 0.5 m");
     }
 
+    /// Four receivers, samples at x = 0.1, 0.2, 0.3, 0.4 m with only the lowest line blocked.
+    const FOUR_SAMPLES: &str =
+        "t_s,x_m,r1,r2,r3,r4\n0.2,0.1,1,0,0,0\n0.4,0.2,1,0,0,0\n0.6,0.3,1,0,0,0\n0.8,0.4,1,0,0,0\n";
+
+    #[test]
+    fn ir_paper_samples_cover_their_receivers_quarter_of_the_height() {
+        let tmp = tempfile::tempdir().unwrap();
+        let rec = four_receivers(tmp.path(), FOUR_SAMPLES);
+        let g = evaluation_geometry(&rec).unwrap();
+        let m = ir_map(&rec, g, Protocol::Paper).unwrap();
+        // Receiver 1's cell: the lowest quarter of the band, 0.300..0.575 m; the samples' cells
+        // run from midpoint to midpoint, the ends mirrored: 0.05..0.45 m. 40 columns × 27 rows
+        // (the row 0.57..0.58 m is half leaf, half receiver 2's free cell: a tie, no leaf).
+        assert_eq!(m.map.leaf_count(), 40 * 27);
+        for row in 0..g.height_px {
+            for col in 0..g.width_px {
+                let (x, y) = g.centre_m(col, row);
+                let inside = (0.05..0.45).contains(&x) && (0.3..0.57).contains(&y);
+                assert_eq!(m.map.get(col, row), inside, "cell at x {x:.3} m, height {y:.3} m");
+            }
+        }
+        assert_eq!(
+            (m.vertical_res, m.horizontal_res_per_m),
+            (4.0, 8.0),
+            "the same resolutions"
+        );
+        // The free lines cover their quarters too: receiver 2 at 0.7125 m, no leaf.
+        let (c, r) = g.pixel_at_m(0.2, 0.7125).unwrap();
+        assert!(!m.map.get(c, r));
+    }
+
+    #[test]
+    fn ir_footprint_covers_the_spots_only_where_the_paper_protocol_covers_the_cells() {
+        let tmp = tempfile::tempdir().unwrap();
+        let rec = four_receivers(tmp.path(), FOUR_SAMPLES);
+        let g = evaluation_geometry(&rec).unwrap();
+        let m = ir_map(&rec, g, Protocol::Footprint).unwrap();
+        // Four 2.7 cm squares centred on (x_k, 0.4375 m): a few cells each, nothing else.
+        assert!((4..=4 * 9).contains(&m.map.leaf_count()), "{}", m.map.leaf_count());
+        for row in 0..g.height_px {
+            for col in 0..g.width_px {
+                let (x, y) = g.centre_m(col, row);
+                let near_spot =
+                    [0.1, 0.2, 0.3, 0.4].iter().any(|&xk| (x - xk).abs() < 0.02) && (y - 0.4375).abs() < 0.02;
+                assert!(!m.map.get(col, row) || near_spot, "leaf at x {x:.3} m, height {y:.3} m");
+            }
+        }
+        let paper = ir_map(&rec, g, Protocol::Paper).unwrap();
+        assert!(paper.map.leaf_count() > 20 * m.map.leaf_count());
+    }
+
+    #[test]
+    fn receiver_cells_split_the_band_at_the_midpoints() {
+        let cells = receiver_cells(&[1.0, 0.5, 1.5], (0.25, 2.0));
+        assert_eq!(cells, vec![(0.75, 1.25), (0.25, 0.75), (1.25, 2.0)]);
+        // A receiver outside the band keeps its own height as the outer edge.
+        assert_eq!(receiver_cells(&[0.1], (0.25, 2.0)), vec![(0.1, 2.0)]);
+        assert_eq!(
+            travel_cells(&[0.0, 0.25, 0.75], 1.0),
+            vec![(-0.125, 0.125), (0.125, 0.5), (0.5, 1.0)]
+        );
+        assert_eq!(travel_cells(&[2.0], 0.5), vec![(1.75, 2.25)]);
+    }
+
     #[test]
     fn lidar_returns_are_binarised_by_the_double_threshold() {
         let tmp = tempfile::tempdir().unwrap();
@@ -803,7 +1057,7 @@ mod recording_tests {
         let lidar = "t_s,x_m,angle_deg,range_m\n0,0.1,0.0,1.0\n0,0.3,0.0,2.0\n0,0.4,20.0,0\n";
         let rec = recording(tmp.path(), "t_s,x_m,r1,r2\n", lidar);
         let g = evaluation_geometry(&rec).unwrap();
-        let m = lidar_map(&rec, g).unwrap();
+        let m = lidar_map(&rec, g, Protocol::Footprint).unwrap();
         let (c, r) = g.pixel_at_m(0.1, 1.0).unwrap();
         assert!(m.map.get(c, r), "a return at 1.0 m is a leaf");
         // 1° at 1 m: 1.7 cm, 2×2 cells at most.
@@ -812,5 +1066,37 @@ mod recording_tests {
         // elevations from -35° to +21.8°: -34° ..= 21°, 56 samples.
         assert_eq!(m.vertical_res, 56.0);
         assert!((m.horizontal_res_per_m - 10.0).abs() < 1e-9, "5 Hz over 1 s and 0.5 m");
+    }
+
+    #[test]
+    fn lidar_paper_returns_cover_their_beam_cell_between_revolutions() {
+        let tmp = tempfile::tempdir().unwrap();
+        // Beam 0 (towards the wall, crossing the 1.0 m plane at the scanner's 1.0 m height) on
+        // two revolutions, 0.2 m apart: a return at 1.0 m (leaf), then one at 2.0 m (beyond).
+        let lidar = "t_s,x_m,angle_deg,range_m\n0,0.1,0.0,1.0\n0.2,0.3,0.0,2.0\n";
+        let rec = recording(tmp.path(), "t_s,x_m,r1,r2\n", lidar);
+        let g = evaluation_geometry(&rec).unwrap();
+        let m = lidar_map(&rec, g, Protocol::Paper).unwrap();
+        // Its cell: heights between the midpoints to beams ±1° (1 ± tan 1° / 2 = 0.9913 ..
+        // 1.0087 m: two rows of cells, each 87 % covered) × 0.0 .. 0.2 m (the first
+        // revolution's cell, mirrored at the start): 20 columns.
+        assert_eq!(m.map.leaf_count(), 2 * 20);
+        for row in 0..g.height_px {
+            for col in 0..g.width_px {
+                let (x, y) = g.centre_m(col, row);
+                let inside = x < 0.2 && (y - 1.0).abs() < 0.01;
+                assert_eq!(m.map.get(col, row), inside, "cell at x {x:.3} m, height {y:.3} m");
+            }
+        }
+        let f = lidar_map(&rec, g, Protocol::Footprint).unwrap();
+        assert!(
+            (1..=4).contains(&f.map.leaf_count()),
+            "the 1° spot only: {}",
+            f.map.leaf_count()
+        );
+        assert_eq!(
+            (m.vertical_res, m.horizontal_res_per_m),
+            (f.vertical_res, f.horizontal_res_per_m)
+        );
     }
 }

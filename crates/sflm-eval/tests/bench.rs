@@ -5,7 +5,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use sflm_eval::bench::{self, BenchOptions};
 use sflm_eval::report::System;
-use sflm_eval::{Recording, SflmOptions};
+use sflm_eval::systems::{self, evaluation_geometry, exact_truth};
+use sflm_eval::{Protocol, Recording, SflmOptions};
 use sflm_sim::{MotionProfile, SimConfig, write_recording};
 
 fn lab_pass(dir: &std::path::Path, speed_mps: f64) -> Recording {
@@ -23,6 +24,7 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
     let options = BenchOptions {
         sflm: SflmOptions::paper(),
         paper_truth: true,
+        protocol: Protocol::Footprint,
     };
     let done = AtomicUsize::new(0);
     let pass = bench::evaluate(&rec, &options, &|n| {
@@ -52,6 +54,24 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
     assert!(tpr(System::Rgbd) > 0.85, "RGB-D TPR {}", tpr(System::Rgbd));
     assert!(tpr(System::Sflm) > 0.85, "SfLM TPR {}", tpr(System::Sflm));
     assert!(tpr(System::Ir) < 0.2, "4 spots of 3 cm cannot cover a 1.5 m wall");
+    // The paper's protocol: each IR sample stands for its receiver's quarter of the wall height
+    // and the LIDAR's for its cell of the scan grid, so both cover the whole band.
+    let geometry = evaluation_geometry(&rec).unwrap();
+    let truth = exact_truth(&rec, geometry).unwrap();
+    for (system, paper) in [
+        (System::Ir, systems::ir_map(&rec, geometry, Protocol::Paper).unwrap()),
+        (
+            System::Lidar,
+            systems::lidar_map(&rec, geometry, Protocol::Paper).unwrap(),
+        ),
+    ] {
+        let c = paper.map.compare(&truth).unwrap();
+        assert!(
+            c.tpr().unwrap() > 0.3 && c.tpr().unwrap() > tpr(system),
+            "{}: {c:?}",
+            system.as_str()
+        );
+    }
     let (_, paper) = pass.paper_truth.unwrap();
     assert!(paper.accuracy().unwrap() > 0.85, "paper-style truth {paper:?}");
     assert!(pass.sflm.pairs > 0);
@@ -70,6 +90,7 @@ fn green_mask_removes_false_positives_over_the_backdrop() {
                 ..SflmOptions::paper()
             },
             paper_truth: false,
+            ..BenchOptions::default()
         };
         let pass = bench::evaluate(&rec, &options, &|_| {}).unwrap();
         pass.rows.iter().find(|r| r.system == System::Sflm).unwrap().counts
