@@ -5,7 +5,10 @@
 //! directory (the simulator's format, speed from its `trajectory.csv`). Every parameter can
 //! also come from `--config sprayer.toml` (flags win). It prints a live line of nozzle states
 //! when standard error is a terminal, warnings for skipped frames and the fail-safe, and at the
-//! end each nozzle's and the whole boom's product savings against continuous spraying.
+//! end each nozzle's and the whole boom's product savings against continuous spraying. When the
+//! input has a truth (the simulated pass, a recording with its wall map) the end table puts
+//! beside them the missed canopy of what the valves were sent and the saving of an oracle that
+//! knows where the leaves are (`sflm_eval::spray::against_truth`, as `sflm eval spray`).
 //!
 //! Nothing recorded is lost: the nozzle log and the events log are written line by line, and Ctrl-C, a truncated stream or a source error still write them and the report.
 
@@ -42,7 +45,7 @@ use crate::signals;
 use crate::sources::{RecordingFrames, Rotated};
 use crate::speed::{self, SpeedSetup, SpeedUri, Taps, parse_speed_source};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
-use sflm_eval::spray::SimFrames;
+use sflm_eval::spray::{self, CommandLog, SimFrames, TrueMotion, TruthScores, ZoneTruth};
 
 /// Arguments of `sflm run`.
 #[derive(Debug, Args)]
@@ -273,6 +276,18 @@ struct Setup {
     fps: f64,
     /// File name of each frame (image directories), for the masks and overlays.
     names: Option<Vec<String>>,
+    /// Where the truth of the input is, if it has one.
+    truth: TruthSource,
+}
+
+/// Where the truth the run is scored against comes from.
+enum TruthSource {
+    /// The simulated pass: its wall map is rendered from the same configuration at the end.
+    Sim(Box<SimConfig>),
+    /// A recording directory: its `gt_wall.png` and `trajectory.csv`.
+    Recording(PathBuf),
+    /// Footage: nothing knows where its leaves are.
+    None(&'static str),
 }
 
 /// The built-in default: `june`, 20 m at 2 m/s, 15 fps.
@@ -317,6 +332,7 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Setup> {
         heights_m: Some(config.canopy_heights_m()),
         fps: config.camera.fps,
         names: None,
+        truth: TruthSource::Sim(Box::new(config)),
     })
 }
 
@@ -349,6 +365,7 @@ fn recording(dir: &Path) -> Result<Setup> {
         heights_m: meta.truth.as_ref().map(|t| (t.canopy_bottom_m, t.canopy_top_m)),
         fps: c.fps,
         names: None,
+        truth: TruthSource::Recording(dir.to_path_buf()),
         frames: Box::new(RecordingFrames {
             rec,
             next: 0,
@@ -419,6 +436,13 @@ fn footage(input: &str, args: &RunArgs, file: &SprayerFile, clock: Clock) -> Res
     };
     let direction = flag_or_key(args.direction, file.camera.direction.as_deref(), "camera.direction")?
         .unwrap_or(Direction::Rightward);
+    let kind = if input.starts_with("v4l2:") {
+        "a camera"
+    } else if names.is_some() {
+        "an image directory"
+    } else {
+        "a Y4M stream"
+    };
     Ok(Setup {
         what: format!("{what}, {fps} fps"),
         frames,
@@ -430,6 +454,7 @@ fn footage(input: &str, args: &RunArgs, file: &SprayerFile, clock: Clock) -> Res
         heights_m: None,
         fps,
         names,
+        truth: TruthSource::None(kind),
     })
 }
 
@@ -489,6 +514,8 @@ struct Outputs {
     sent: Vec<f32>,
     /// Open time and distance of what the valves were sent.
     stats: SprayStats,
+    /// Every change of what the valves were sent, for the score against the truth.
+    commands: CommandLog,
     /// The as-applied map, if asked.
     applied: Option<(PathBuf, AppliedMap)>,
     /// The fusion's events and fixes, and where optical readings go.
@@ -736,6 +763,7 @@ impl Outputs {
             bank: OutputBank::new(nozzles, sinks, output_fail_safe),
             sent: vec![0.0; nozzles],
             stats: SprayStats::new(nozzles),
+            commands: CommandLog::new(nozzles),
             applied: args.applied.clone().zip(applied),
             taps: None,
             optical: None,
@@ -845,6 +873,7 @@ impl Outputs {
             map.push(step.t_s, step.odometer_m, &self.sent);
         }
         self.stats.record(step.t_s, step.odometer_m, &self.sent);
+        self.commands.record(step.t_s, &self.sent);
         self.timeline.push(step.t_s, step.odometer_m, &self.sent);
         if let Err(e) = self.pictures.frame(step) {
             self.pictures_lost += 1;
@@ -961,6 +990,7 @@ impl Outputs {
         }
         self.sent.fill(0.0);
         self.stats.record(t_s, odometer_m, &self.sent);
+        self.commands.record(t_s, &self.sent);
         self.timeline.push(t_s, odometer_m, &self.sent);
         if let Some((_, map)) = self.applied.as_mut() {
             map.push(t_s, odometer_m, &self.sent);
@@ -1296,11 +1326,13 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     let elapsed_s = started.elapsed().as_secs_f64();
     let latency = percentiles(&mut out.latencies_us);
     let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
+    let truth = against_truth(&setup, &file, controller.config(), &out.commands, out.last.0, nozzles);
     let report = Report {
         args,
         setup: &setup,
         controller: &controller,
         stats: &out.stats,
+        truth: &truth,
         outputs: &outputs,
         output_fail_safes: out.bank.episodes(),
         records_lost: out.nozzle_log.as_ref().map_or(0, |r| r.lost) + out.events.as_ref().map_or(0, |r| r.lost),
@@ -1548,6 +1580,105 @@ fn zone_heights(setup: &Setup, file: &SprayerFile, nozzles: usize) -> Vec<Option
     }
 }
 
+/// The run against its input's truth, or why there is none.
+enum Truth {
+    /// What the valves were sent and the oracle, scored on the truth.
+    Scored {
+        /// Where the truth came from.
+        source: &'static str,
+        /// The scores.
+        scores: TruthScores,
+    },
+    /// No truth, or one that could not be read: the sentence to print.
+    Unavailable(String),
+}
+
+/// Scores what the valves were sent (`commands`, each taking effect a valve latency later at
+/// its nozzle's wall position on the true motion) against the input's truth, beside the oracle
+/// (`sflm_eval::spray::against_truth`, as `sflm eval spray` does), over the wall from the
+/// lead-in to where the nozzles were at the last step (`last_t_s`).
+fn against_truth(
+    setup: &Setup,
+    file: &SprayerFile,
+    config: &ControllerConfig,
+    commands: &CommandLog,
+    last_t_s: f64,
+    nozzles: usize,
+) -> Truth {
+    let no_truth = |why: String| Truth::Unavailable(format!("no truth for this input ({why})"));
+    let layout = match (heights_of(setup, file), file.nozzles.rows.is_none()) {
+        (Some((bottom_m, top_m)), true) => ZoneLayout {
+            nozzles,
+            bottom_m,
+            top_m,
+        },
+        (_, false) => {
+            return no_truth("the nozzle zones are image rows (nozzles.rows), not heights on the wall".into());
+        }
+        (None, true) => match &setup.truth {
+            TruthSource::None(kind) => return no_truth(format!("{kind}: nothing knows where its leaves are")),
+            _ => return no_truth("the recording gives no canopy heights (meta.json → truth is null)".into()),
+        },
+    };
+    let read = || -> Result<Option<(&'static str, ZoneTruth, TrueMotion)>> {
+        Ok(match &setup.truth {
+            TruthSource::None(_) => None,
+            TruthSource::Sim(config) => Some((
+                "the simulator's wall map of the pass",
+                spray::sim_truth(config, &layout).context("the simulator's wall map")?,
+                TrueMotion::new(&config.motion, config.length_m, config.seed),
+            )),
+            TruthSource::Recording(dir) => {
+                let rec = Recording::open(dir).with_context(|| format!("opening {}", dir.display()))?;
+                if rec.meta().truth.is_none() {
+                    return Ok(None);
+                }
+                let wall = rec.gt_wall().context("the recording's wall map")?;
+                let points: Vec<(f64, f64)> = rec.trajectory().iter().map(|p| (p.t_s, p.x_m)).collect();
+                Some((
+                    "the recording's wall map (gt_wall.png)",
+                    ZoneTruth::from_wall(&wall, &layout).context("the recording's wall map")?,
+                    TrueMotion::from_points(&points).context("the recording's trajectory.csv")?,
+                ))
+            }
+        })
+    };
+    let scored = read().and_then(|found| {
+        let Some((source, truth, motion)) = found else {
+            return Ok(None);
+        };
+        let applied = commands.applied(&config.delay, &motion)?;
+        let first_m = motion.extent_m().0;
+        let stretch = spray::scored_stretch(
+            first_m,
+            motion.odometer_at(last_t_s),
+            config.delay.offset_m,
+            spray::LEAD_IN_M,
+        );
+        let scores = spray::against_truth(&truth, config.decision, &applied, stretch)?;
+        Ok(Some((source, scores)))
+    });
+    match scored {
+        Ok(Some((source, scores))) => Truth::Scored { source, scores },
+        Ok(None) => match &setup.truth {
+            TruthSource::None(kind) => no_truth(format!("{kind}: nothing knows where its leaves are")),
+            _ => no_truth("the recording has no wall map: meta.json → truth is null".into()),
+        },
+        Err(e) => Truth::Unavailable(format!("the truth could not be read: {e:#}")),
+    }
+}
+
+/// A fraction as a percentage with one decimal, `—` when undefined.
+fn pct_or_dash(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{:.1} %", 100.0 * v))
+}
+
+/// A missed-canopy fraction as a percentage with two decimals (the target is 2 %, and what a
+/// good run misses is a few hundredths of it), `—` when undefined.
+fn missed_pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{:.2} %", 100.0 * v))
+}
+
 /// The end of a run: the table and `summary.json`.
 struct Report<'a> {
     args: &'a RunArgs,
@@ -1555,6 +1686,8 @@ struct Report<'a> {
     controller: &'a Controller,
     /// What the valves were sent.
     stats: &'a SprayStats,
+    /// What the valves were sent against the truth, beside the oracle.
+    truth: &'a Truth,
     outputs: &'a [OutputReport],
     output_fail_safes: u64,
     records_lost: u64,
@@ -1631,9 +1764,22 @@ impl Report<'_> {
                 "latency from frame arrival to nozzle commands: median {median:.0} µs, p99 {p99:.0} µs"
             );
         }
-        let _ = writeln!(out, "nozzle   open_m   open_s   saving_by_distance   saving_by_time");
+        let scores = match self.truth {
+            Truth::Scored { scores, .. } => Some(scores),
+            Truth::Unavailable(_) => None,
+        };
+        let _ = write!(out, "nozzle   open_m   open_s   saving_by_distance   saving_by_time");
+        let _ = writeln!(
+            out,
+            "{}",
+            if scores.is_some() {
+                "   missed_canopy   oracle_saving"
+            } else {
+                ""
+            }
+        );
         for (i, n) in stats.nozzles().iter().enumerate().rev() {
-            let _ = writeln!(
+            let _ = write!(
                 out,
                 "{:>6} {:8.2} {:8.2} {:>18.1} % {:>14.1} %",
                 i + 1,
@@ -1642,6 +1788,12 @@ impl Report<'_> {
                 100.0 * stats.saving_by_distance(i),
                 100.0 * stats.saving_by_time(i)
             );
+            if let Some(s) = scores {
+                let missed = s.applied.nozzles.get(i).and_then(|n| n.missed());
+                let oracle = s.oracle.nozzles.get(i).and_then(|n| n.saving());
+                let _ = write!(out, " {:>15} {:>15}", pct_or_dash(missed), pct_or_dash(oracle));
+            }
+            out.push('\n');
         }
         let _ = writeln!(
             out,
@@ -1649,6 +1801,53 @@ impl Report<'_> {
             100.0 * stats.overall_by_distance(),
             100.0 * stats.overall_by_time()
         );
+        match self.truth {
+            Truth::Scored { source, scores } => {
+                let (a, o) = (scores.applied.overall(), scores.oracle.overall());
+                let (x0, x1) = scores.stretch_m;
+                let _ = writeln!(
+                    out,
+                    "against the truth ({source}, wall {x0:.2}..{x1:.2} m at the nozzles): saving {}, missed canopy {} of the leaf area",
+                    pct_or_dash(a.saving()),
+                    missed_pct(a.missed())
+                );
+                let _ = writeln!(
+                    out,
+                    "oracle (the same rule on the true leaf fraction of each zone, perfect timing): saving {}, missed canopy {} of the leaf area",
+                    pct_or_dash(o.saving()),
+                    missed_pct(o.missed())
+                );
+                let leafless = scores.leafless();
+                if !leafless.is_empty() {
+                    let points = |s: &spray::SprayScore| {
+                        let total: f64 = s.nozzles.iter().map(|n| n.length_m).sum();
+                        let closed: f64 = leafless
+                            .iter()
+                            .filter_map(|&i| s.nozzles.get(i))
+                            .map(|n| n.length_m - n.open_m)
+                            .sum();
+                        if total > 0.0 { 100.0 * closed / total } else { 0.0 }
+                    };
+                    let names: Vec<String> = leafless.iter().map(|i| (i + 1).to_string()).collect();
+                    let _ = writeln!(
+                        out,
+                        "{} {}: {:.1} points of this run's saving and {:.1} of the oracle's come from {}",
+                        if leafless.len() == 1 {
+                            "no leaf in the zone of nozzle"
+                        } else {
+                            "no leaf in the zones of nozzles"
+                        },
+                        names.join(", "),
+                        points(&scores.applied),
+                        points(&scores.oracle),
+                        if leafless.len() == 1 { "it" } else { "them" }
+                    );
+                }
+            }
+            Truth::Unavailable(why) => {
+                let _ = writeln!(out, "against the truth: {why}");
+            }
+        }
         out
     }
 
@@ -1661,15 +1860,49 @@ impl Report<'_> {
             .iter()
             .enumerate()
             .map(|(i, n)| {
+                let scored = |f: &dyn Fn(&TruthScores) -> Option<f64>| match self.truth {
+                    Truth::Scored { scores, .. } => f(scores),
+                    Truth::Unavailable(_) => None,
+                };
                 serde_json::json!({
                     "nozzle": i + 1,
                     "open_m": n.open_m,
                     "open_s": n.open_s,
                     "saving_by_distance": stats.saving_by_distance(i),
                     "saving_by_time": stats.saving_by_time(i),
+                    "missed_canopy": scored(&|s| s.applied.nozzles.get(i).and_then(|n| n.missed())),
+                    "oracle_saving": scored(&|s| s.oracle.nozzles.get(i).and_then(|n| n.saving())),
                 })
             })
             .collect();
+        let (truth, missed, oracle_saving) = match self.truth {
+            Truth::Scored { source, scores } => {
+                let (a, o) = (scores.applied.overall(), scores.oracle.overall());
+                let side = |s: &spray::NozzleScore| {
+                    serde_json::json!({
+                        "saving": s.saving(),
+                        "missed_canopy": s.missed(),
+                        "wasted": s.wasted(),
+                        "open_m": s.open_m,
+                        "leaf_m2": s.leaf_m2,
+                        "missed_m2": s.missed_m2,
+                    })
+                };
+                (
+                    serde_json::json!({
+                        "available": true,
+                        "source": source,
+                        "stretch_m": [scores.stretch_m.0, scores.stretch_m.1],
+                        "run": side(&a),
+                        "oracle": side(&o),
+                        "leafless_nozzles": scores.leafless().iter().map(|i| i + 1).collect::<Vec<_>>(),
+                    }),
+                    a.missed(),
+                    o.saving(),
+                )
+            }
+            Truth::Unavailable(why) => (serde_json::json!({ "available": false, "note": why }), None, None),
+        };
         let config = self.controller.config();
         let outputs: Vec<serde_json::Value> = self
             .outputs
@@ -1725,8 +1958,11 @@ impl Report<'_> {
             "overall": {
                 "saving_by_distance": stats.overall_by_distance(),
                 "saving_by_time": stats.overall_by_time(),
+                "missed_canopy": missed,
+                "oracle_saving": oracle_saving,
             },
             "per_nozzle": per_nozzle,
+            "truth": truth,
         });
         // Safety: what stopped the run, every fail-safe episode, and what the records lost.
         let safety = serde_json::json!({

@@ -29,6 +29,78 @@ fn default_run_prints_savings_and_exits_0() {
     assert!(!r.stderr.contains("frame "), "{}", r.stderr);
 }
 
+/// The default run's headline saving includes nozzle 10, above the June canopy, which never
+/// opens: the end table and summary.json put the missed canopy and the oracle's saving beside
+/// it, the same figures `sflm eval spray` gives on the same pass.
+#[test]
+fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_own() {
+    let dir = TempDir::new().unwrap();
+    let report = dir.path().join("report");
+    let r = run(&["run", "--report", report.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stdout.contains("saving_by_time   missed_canopy   oracle_saving"),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout.contains(
+            "against the truth (the simulator's wall map of the pass, wall 0.50..19.50 m at the nozzles): saving "
+        ),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout.contains("\noracle (the same rule on the true leaf fraction"),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout.contains("no leaf in the zone of nozzle 10: 10.0 points"),
+        "{}",
+        r.stdout
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let overall = &summary["overall"];
+    let (own, missed, oracle) = (
+        overall["saving_by_distance"].as_f64().unwrap(),
+        overall["missed_canopy"].as_f64().unwrap(),
+        overall["oracle_saving"].as_f64().unwrap(),
+    );
+    assert!((0.0..0.02).contains(&missed), "the 2 % target: {missed}");
+    assert!((0.1..0.5).contains(&oracle) && (0.05..0.5).contains(&own), "{overall}");
+    let truth = &summary["truth"];
+    assert_eq!(truth["available"], true);
+    assert_eq!(truth["leafless_nozzles"], serde_json::json!([10]));
+    let (run_saving, oracle_missed) = (
+        truth["run"]["saving"].as_f64().unwrap(),
+        truth["oracle"]["missed_canopy"].as_f64().unwrap(),
+    );
+    assert!(oracle > run_saving && oracle_missed < 0.02, "{truth}");
+    let nozzles = summary["per_nozzle"].as_array().unwrap();
+    assert_eq!(nozzles[9]["oracle_saving"], 1.0, "nozzle 10 never needs to open");
+    assert!(nozzles[9]["missed_canopy"].is_null(), "no leaf to miss");
+    for n in nozzles {
+        for key in ["oracle_saving", "missed_canopy"] {
+            assert!(
+                n[key].is_null() || (0.0..=1.0).contains(&n[key].as_f64().unwrap()),
+                "{n}"
+            );
+        }
+    }
+    // `sflm eval spray`'s defaults are the same pass, controller and stretch.
+    let spray = dir.path().join("spray");
+    let r = run(&["eval", "spray", "--out", spray.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let eval: serde_json::Value = serde_json::from_str(&fs::read_to_string(spray.join("spray.json")).unwrap()).unwrap();
+    assert_eq!(eval["stretch_m"], truth["stretch_m"]);
+    let close = |a: &serde_json::Value, b: f64| (a.as_f64().unwrap() - b).abs() < 1e-9;
+    assert!(close(&eval["oracle"]["overall"]["saving"], oracle), "{eval}");
+    assert!(close(&eval["sflm"]["overall"]["saving"], run_saving), "{eval}");
+    assert!(close(&eval["sflm"]["overall"]["missed"], missed), "{eval}");
+}
+
 #[test]
 fn nozzle_log_has_the_contract_header_and_one_row_per_frame() {
     let dir = TempDir::new().unwrap();
@@ -94,6 +166,14 @@ fn a_recording_plays_with_its_trajectory() {
     ]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(r.stdout.contains("recording"), "{}", r.stdout);
+    // A recording of `sflm simulate` has its wall map: the run is scored against it.
+    assert!(
+        r.stdout
+            .contains("against the truth (the recording's wall map (gt_wall.png), wall 0.50.."),
+        "{}",
+        r.stdout
+    );
+    assert!(r.stdout.contains("missed_canopy   oracle_saving"), "{}", r.stdout);
     let text = fs::read_to_string(&csv).unwrap();
     let frames = fs::read_dir(rec.join("frames")).unwrap().count();
     let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
@@ -331,6 +411,12 @@ fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
     let r = run(&args);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(r.stdout.contains("images"), "{}", r.stdout);
+    assert!(
+        r.stdout
+            .contains("against the truth: no truth for this input (an image directory"),
+        "{}",
+        r.stdout
+    );
     let n = fs::read_dir(&frames).unwrap().count();
     // A mask and an overlay per frame, under the frame's name, the frame's size.
     for k in [0, n / 2, n - 1] {
@@ -386,6 +472,17 @@ fn y4m_plays_from_a_file_and_from_standard_input() {
     args.extend(common);
     let r = run(&args);
     assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stdout
+            .contains("against the truth: no truth for this input (a Y4M stream"),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        !r.stdout.contains("oracle_saving"),
+        "no oracle column without a truth: {}",
+        r.stdout
+    );
     let from_file = fs::read_to_string(&csv).unwrap();
     // The same stream on standard input gives the same nozzle log.
     let csv2 = dir.path().join("b.csv");

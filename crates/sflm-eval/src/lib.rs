@@ -25,7 +25,8 @@
 //! * [`mod@bench`] — one pass evaluated into Table 1 rows ([`evaluate`]).
 //! * [`spray`] — spray accuracy (§4.4): the controller on a simulated pass against the truth
 //!   at each nozzle and an oracle ([`spray::run_pass`]: missed canopy, wasted spray, savings,
-//!   alignment of the valves' edges).
+//!   alignment of the valves' edges); [`spray::against_truth`], the same score for any pass's
+//!   valve schedule (what `sflm run` reports when its input has a truth).
 //!
 //! # Example
 //!

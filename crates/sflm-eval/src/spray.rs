@@ -21,6 +21,10 @@
 //! comparison bench scores against), cut into the nozzle zones' height bands — the
 //! [`ZoneLayout`] over the preset's canopy heights that `sflm run` uses.
 //!
+//! [`against_truth`] scores any pass's applied schedule beside the oracle over a stretch
+//! ([`scored_stretch`]); `sflm run` calls it on what its valves were sent when its input has a
+//! truth (the simulated pass, a recording with `gt_wall.png`).
+//!
 //! [`score`] integrates along the wall, per nozzle: **missed canopy** = leaf area passed with
 //! the valve closed / leaf area; **wasted** = distance open over a truth column with no leaf /
 //! distance open; **saving** = 1 − distance open / distance (continuous spraying is every
@@ -667,15 +671,15 @@ pub fn footprint_oracle(
     WallSchedule::from_plan(n, &out)
 }
 
-/// The true motion: odometer at any instant, from the profile integrated on a fine grid.
+/// The true motion: odometer at any instant, interpolated linearly between known positions
+/// (the profile integrated on a fine grid, or a recording's trajectory).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrueMotion {
-    t0_s: f64,
-    dt_s: f64,
+    t_s: Vec<f64>,
     x_m: Vec<f64>,
 }
 
-/// Rate of [`TrueMotion`]'s grid: linear interpolation between its samples is within
+/// Rate of [`TrueMotion::new`]'s grid: linear interpolation between its samples is within
 /// `a·dt²/8` (0.1 µm at 3 m/s²) of the profile.
 pub const TRUE_MOTION_HZ: f64 = 2000.0;
 
@@ -684,27 +688,51 @@ impl TrueMotion {
     pub fn new(profile: &MotionProfile, length_m: f64, seed: u64) -> Self {
         let samples = profile.trajectory(length_m, TRUE_MOTION_HZ, 1.0, seed);
         Self {
-            t0_s: 0.0,
-            dt_s: 1.0 / TRUE_MOTION_HZ,
+            t_s: (0..samples.len()).map(|i| i as f64 / TRUE_MOTION_HZ).collect(),
             x_m: samples.iter().map(|s| s.x_m).collect(),
         }
     }
 
+    /// The motion through `(t_s, x_m)` points in time order (a recording's `trajectory.csv`):
+    /// exact at the points, linear between them (within `a·dt²/8` of the true motion for frames
+    /// `dt` apart).
+    pub fn from_points(points: &[(f64, f64)]) -> Result<Self, SprayError> {
+        check("trajectory_points", points.len() as f64, 1.0, f64::MAX)?;
+        let mut last_t = f64::NEG_INFINITY;
+        for &(t, x) in points {
+            check("t_s", t, last_t.max(-1e9), 1e9)?;
+            check("x_m", x, -1e6, 1e6)?;
+            last_t = t;
+        }
+        Ok(Self {
+            t_s: points.iter().map(|p| p.0).collect(),
+            x_m: points.iter().map(|p| p.1).collect(),
+        })
+    }
+
     /// Odometer at `t_s`, held at the ends of the pass.
     pub fn odometer_at(&self, t_s: f64) -> f64 {
-        let Some(&last) = self.x_m.last() else {
+        let (Some(&first), Some(&last)) = (self.x_m.first(), self.x_m.last()) else {
             return 0.0;
         };
-        let u = (t_s - self.t0_s) / self.dt_s;
-        if u.is_nan() || u <= 0.0 {
-            return self.x_m[0];
+        let i = self.t_s.partition_point(|&t| t <= t_s);
+        if t_s.is_nan() || i == 0 {
+            return first;
         }
-        let i = u.floor() as usize;
-        if i + 1 >= self.x_m.len() {
+        if i >= self.t_s.len() {
             return last;
         }
-        let w = u - i as f64;
-        self.x_m[i] + w * (self.x_m[i + 1] - self.x_m[i])
+        let (t0, t1) = (self.t_s[i - 1], self.t_s[i]);
+        let w = if t1 > t0 { (t_s - t0) / (t1 - t0) } else { 1.0 };
+        self.x_m[i - 1] + w * (self.x_m[i] - self.x_m[i - 1])
+    }
+
+    /// The first and last positions, metres.
+    pub fn extent_m(&self) -> (f64, f64) {
+        (
+            self.x_m.first().copied().unwrap_or(0.0),
+            self.x_m.last().copied().unwrap_or(0.0),
+        )
     }
 }
 
@@ -765,6 +793,61 @@ impl CommandLog {
     }
 }
 
+/// The lead-in of a scored stretch, metres: the first frames fill the controller's ring before
+/// it decides anything ([`SprayOptions::lead_in_m`]'s default).
+pub const LEAD_IN_M: f64 = 0.5;
+
+/// The wall stretch a pass is scored over: from `lead_in_m` past the camera's first position
+/// `first_m` to where the nozzles, `offset_m` behind the camera, are at its last position
+/// `last_m` (an empty stretch at the start if the pass is shorter than that).
+pub fn scored_stretch(first_m: f64, last_m: f64, offset_m: f64, lead_in_m: f64) -> (f64, f64) {
+    let a = first_m + lead_in_m;
+    (a, (last_m - offset_m).max(a))
+}
+
+/// A valve schedule scored against the truth, beside the oracle's score on the same stretch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthScores {
+    /// The scored wall stretch, metres.
+    pub stretch_m: (f64, f64),
+    /// The schedule's score.
+    pub applied: SprayScore,
+    /// What the oracle sprayed ([`oracle`], warm from the truth's start).
+    pub oracle_schedule: WallSchedule,
+    /// The oracle's score.
+    pub oracle: SprayScore,
+}
+
+impl TruthScores {
+    /// The nozzles (index 0 for nozzle 1) whose zone holds no leaf over the stretch.
+    pub fn leafless(&self) -> Vec<usize> {
+        (self.oracle.nozzles.iter().enumerate())
+            .filter(|(_, n)| n.leaf_m2 == 0.0)
+            .map(|(i, _)| i)
+            .collect()
+    }
+}
+
+/// Scores `applied` (what the valves did along the wall) against `truth` over `stretch_m`,
+/// beside the oracle: `decision` on the true fractions with perfect timing, its hysteresis
+/// started where the truth starts so that it is warm at the stretch. What `sflm eval spray` and
+/// `sflm run` report.
+pub fn against_truth(
+    truth: &ZoneTruth,
+    decision: DecisionConfig,
+    applied: &WallSchedule,
+    stretch_m: (f64, f64),
+) -> Result<TruthScores, SprayError> {
+    let (a, b) = stretch_m;
+    let oracle_schedule = oracle(truth, decision, truth.extent_m().0.min(a), b)?;
+    Ok(TruthScores {
+        stretch_m,
+        applied: score(truth, applied, a, b)?,
+        oracle: score(truth, &oracle_schedule, a, b)?,
+        oracle_schedule,
+    })
+}
+
 /// What [`run_pass`] simulates and how the controller runs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SprayOptions {
@@ -810,7 +893,7 @@ impl Default for SprayOptions {
             green_mask: false,
             paper: false,
             slice: false,
-            lead_in_m: 0.5,
+            lead_in_m: LEAD_IN_M,
         }
     }
 }
@@ -952,6 +1035,14 @@ pub fn truth_wall(config: &SimConfig, dir: &Path) -> Result<WallMap, SprayError>
     Ok(Recording::open(dir)?.gt_wall()?)
 }
 
+/// The true leaf fraction of `layout`'s zones along the simulated pass `config` describes:
+/// [`truth_wall`] (in a temporary directory) cut by [`ZoneTruth::from_wall`].
+pub fn sim_truth(config: &SimConfig, layout: &ZoneLayout) -> Result<ZoneTruth, SprayError> {
+    let tmp = tempfile::tempdir().map_err(SprayError::Io)?;
+    let wall = truth_wall(config, tmp.path())?;
+    ZoneTruth::from_wall(&wall, layout)
+}
+
 /// Renders the pass `options` describes, runs the controller over it and scores it;
 /// `progress(done, total)` after every frame.
 pub fn run_pass(
@@ -1045,18 +1136,12 @@ pub fn run_pass(
     let motion = TrueMotion::new(&config.motion, config.length_m, config.seed);
     let last = trajectory.last().copied();
     let travelled_m = last.map_or(0.0, |s| s.x_m);
-    let stretch_m = (
-        options.lead_in_m,
-        (travelled_m - cc.delay.offset_m).max(options.lead_in_m),
-    );
-    let tmp = tempfile::tempdir().map_err(SprayError::Io)?;
-    let wall = truth_wall(&config, tmp.path())?;
-    let truth = ZoneTruth::from_wall(&wall, &layout)?;
+    let stretch_m = scored_stretch(0.0, travelled_m, cc.delay.offset_m, options.lead_in_m);
+    let truth = sim_truth(&config, &layout)?;
 
     let applied = log.applied(&cc.delay, &motion)?;
     let planned = WallSchedule::from_plan(nozzles, &plan)?;
-    // The oracle's hysteresis starts where the truth does, so it is warm at the stretch.
-    let oracle_plan = oracle(&truth, cc.decision, truth.extent_m().0, stretch_m.1)?;
+    let scores = against_truth(&truth, cc.decision, &applied, stretch_m)?;
     let band_width_m = cc.sflm.band_width_px as f64 * config.scene.wall_distance_m / intrinsics.focal_px;
     let footprint = footprint_oracle(&truth, cc.decision, &matched_m, 0.5 * band_width_m)?;
     let (a, b) = stretch_m;
@@ -1071,14 +1156,14 @@ pub fn run_pass(
         max_speed_mps: trajectory.iter().map(|s| s.speed_mps).fold(0.0, f64::max),
         counters: controller.counters(),
         bands_m: (0..nozzles).map(|n| truth.band_m(n)).collect(),
-        sflm: score(&truth, &applied, a, b)?,
+        sflm: scores.applied,
         sflm_planned: score(&truth, &planned, a, b)?,
-        oracle_score: score(&truth, &oracle_plan, a, b)?,
+        oracle_score: scores.oracle,
         alignment: align(&planned, &applied, a, b)?,
-        oracle_alignment: align(&oracle_plan, &oracle_plan, a, b)?,
+        oracle_alignment: align(&scores.oracle_schedule, &scores.oracle_schedule, a, b)?,
         applied,
         planned,
-        oracle: oracle_plan,
+        oracle: scores.oracle_schedule,
         config: cc,
     })
 }
@@ -1429,6 +1514,45 @@ mod tests {
             "{x:?}"
         );
         assert_eq!(a.edges(1).len(), 1);
+    }
+
+    #[test]
+    fn a_recorded_trajectory_is_interpolated_between_its_frames() {
+        let m = TrueMotion::from_points(&[(0.0, 0.0), (0.1, 0.2), (0.2, 0.5)]).unwrap();
+        assert_eq!(m.odometer_at(-1.0), 0.0);
+        assert!((m.odometer_at(0.05) - 0.1).abs() < 1e-12);
+        assert!((m.odometer_at(0.15) - 0.35).abs() < 1e-12);
+        assert_eq!(m.odometer_at(0.2), 0.5);
+        assert_eq!(m.odometer_at(5.0), 0.5);
+        assert_eq!(m.extent_m(), (0.0, 0.5));
+        assert!(TrueMotion::from_points(&[]).is_err());
+        assert!(
+            TrueMotion::from_points(&[(0.1, 0.0), (0.0, 0.1)]).is_err(),
+            "time goes forward"
+        );
+    }
+
+    #[test]
+    fn against_truth_scores_a_schedule_beside_the_oracle() {
+        let truth = truth();
+        let stretch = scored_stretch(0.0, 3.5, 0.5, LEAD_IN_M);
+        assert_eq!(stretch, (0.5, 3.0));
+        // Open over the second half of the leaves only.
+        let mut applied = WallSchedule::closed(1);
+        applied.push(0, 1.5, 1.0).unwrap();
+        applied.push(0, 2.0, 0.0).unwrap();
+        let s = against_truth(&truth, DecisionConfig::default(), &applied, stretch).unwrap();
+        assert!((s.applied.overall().missed().unwrap() - 0.5).abs() < 1e-9, "{s:?}");
+        assert!((s.applied.overall().saving().unwrap() - (1.0 - 0.5 / 2.5)).abs() < 1e-9);
+        let o = s.oracle.overall();
+        assert_eq!(o.missed(), Some(0.0));
+        // The oracle opens 5 cm before the first leaf column and closes 5 cm after the last.
+        assert!((o.saving().unwrap() - (1.0 - 1.1 / 2.5)).abs() < 1e-9, "{o:?}");
+        assert!(s.leafless().is_empty());
+        let bare = ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![vec![0.0; 300]]).unwrap();
+        let s = against_truth(&bare, DecisionConfig::default(), &applied, stretch).unwrap();
+        assert_eq!(s.leafless(), vec![0]);
+        assert_eq!(s.applied.overall().missed(), None, "no leaf, nothing to miss");
     }
 
     #[test]
