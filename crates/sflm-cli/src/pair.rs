@@ -1,18 +1,23 @@
-//! `sflm pair A B`: the shift grid between two image files.
+//! `sflm pair A B`: the shift grid between two image files, and optionally the canopy mask the
+//! controller would act on for that pair (`--canopy-shifts MIN..MAX --mask FILE`).
 
+use std::fmt;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
+use image::GrayImage;
 use sflm_core::{
-    Band, BlockMatcher, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_STRIP_HEIGHT, MatchConfig, Matcher,
-    ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
+    Band, BlockMatcher, BlockParams, CanopyMap, CanopyThreshold, Confidence, Direction, InvalidPolicy, MAX_BLOCK,
+    MAX_STRIP_HEIGHT, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
 };
 
 use crate::frames::{Frame, load_pair};
+use crate::overlay::{MASK_CANOPY, MASK_UNKNOWN, mask_image};
 use crate::render;
 
 /// Which matcher measures the shifts.
@@ -101,6 +106,109 @@ fn parse_uniqueness(s: &str) -> Result<f32, String> {
     }
 }
 
+/// `--canopy-shifts MIN..MAX`: the shifts that are canopy, pixels, both ends included.
+///
+/// The pair has no focal length or baseline, so the canopy band is given as shifts (`f·b / far
+/// ..= f·b / near`) rather than distances.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShiftBand {
+    /// Smallest shift that is canopy (the far edge of the band), `>= 0`.
+    pub min_px: f64,
+    /// Largest shift that is canopy (the near edge), `>= min_px` and `> 0`.
+    pub max_px: f64,
+}
+
+impl fmt::Display for ShiftBand {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}..{}", self.min_px, self.max_px)
+    }
+}
+
+impl FromStr for ShiftBand {
+    type Err = String;
+
+    /// `MIN..MAX` with `0 <= MIN <= MAX`, `MAX > 0`, both finite; fractions allowed (`20.5..60`).
+    fn from_str(s: &str) -> Result<Self, String> {
+        const EXPECTED: &str = "expected MIN..MAX in pixels, 0 <= MIN <= MAX, e.g. 20.5..60";
+        let Some((a, b)) = s.split_once("..") else {
+            return Err(format!("invalid shift band {s:?} ({EXPECTED})"));
+        };
+        let parse = |t: &str| -> Result<f64, String> {
+            match t.trim().parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                Ok(_) => Err(format!("invalid shift band {s:?} ({t:?} is not finite; {EXPECTED})")),
+                Err(_) => Err(format!("invalid shift band {s:?} ({t:?} is not a number; {EXPECTED})")),
+            }
+        };
+        let (min_px, max_px) = (parse(a)?, parse(b)?);
+        if min_px < 0.0 {
+            return Err(format!(
+                "invalid shift band {s:?} (MIN {min_px} is negative; {EXPECTED})"
+            ));
+        }
+        if min_px > max_px {
+            return Err(format!(
+                "invalid shift band {s:?} (MIN {min_px} > MAX {max_px}; {EXPECTED})"
+            ));
+        }
+        if max_px == 0.0 {
+            // The core never counts a zero shift (a point at infinity) as canopy.
+            return Err(format!(
+                "invalid shift band {s:?} (MAX must be > 0: a zero shift is a point at infinity, never canopy)"
+            ));
+        }
+        Ok(Self { min_px, max_px })
+    }
+}
+
+impl ShiftBand {
+    /// The band as the core's distance test: `(focal_px, baseline_m, threshold)` such that
+    /// [`CanopyMap::update`] keeps exactly the shifts `s > 0` with `min_px <= s <= max_px`.
+    ///
+    /// With `f·b = max_px` and `near = 1 m` the upper edge `f·b / near` is `max_px` exactly. The
+    /// lower edge `f·b / far` is `min_px` up to rounding, so `far` is stepped (an ulp at a time)
+    /// to the nearest value whose edge is at or just below `min_px`: no f32 shift lies between
+    /// the two. The core needs `far > near`, which `MIN == MAX` meets with `far` one ulp above
+    /// 1; `MIN == 0` takes the largest finite `far`, whose edge lies below every positive f32
+    /// (for `MAX` up to 1e260, beyond any shift a frame can hold).
+    fn threshold(&self) -> (f64, f64, CanopyThreshold) {
+        let (focal_px, baseline_m, near_m) = (self.max_px, 1.0, 1.0);
+        let lower = |far: f64| focal_px * baseline_m / far;
+        let mut far_m = (self.max_px / self.min_px).clamp(f64::next_up(near_m), f64::MAX);
+        // The quotient is within an ulp or two of the answer: a few steps either way suffice.
+        for _ in 0..8 {
+            if lower(far_m) > self.min_px && far_m < f64::MAX {
+                far_m = far_m.next_up();
+            } else if far_m.next_down() > near_m && lower(far_m.next_down()) <= self.min_px {
+                far_m = far_m.next_down();
+            } else {
+                break;
+            }
+        }
+        let threshold = CanopyThreshold::new(near_m, far_m).expect("1 < far_m <= f64::MAX by construction");
+        (focal_px, baseline_m, threshold)
+    }
+}
+
+/// `--canopy-shifts` (clap names the flag before the message).
+fn parse_shift_band(s: &str) -> Result<ShiftBand, String> {
+    s.parse()
+}
+
+/// The per-pixel canopy mask of frame A (`width × height`) for the shifts in `band`:
+/// 255 canopy, 0 not canopy (an invalid cell is not canopy, [`InvalidPolicy::Clear`]), 128 not
+/// analysed. Each cell stands for its pitch tile around its centre, the outermost cells also for
+/// the footprint's overhang: the same picture as `sflm run --mask-out` (see `overlay.rs`).
+///
+/// Takes the shift map rather than a canopy map so that a finer per-pixel map can replace the
+/// cell grid here without touching the callers.
+pub fn canopy_mask(shifts: &ShiftMap, band: ShiftBand, width: usize, height: usize) -> GrayImage {
+    let (focal_px, baseline_m, threshold) = band.threshold();
+    let mut canopy = CanopyMap::new();
+    canopy.update(shifts, focal_px, baseline_m, threshold, InvalidPolicy::Clear);
+    mask_image(&canopy, width, height)
+}
+
 /// Arguments of `sflm pair`.
 #[derive(Debug, Clone, Args)]
 #[command(
@@ -179,6 +287,14 @@ pub struct PairArgs {
     /// Also write a picture of the shift map over frame A.
     #[arg(long, value_name = "FILE")]
     pub png: Option<PathBuf>,
+    /// Shifts that are canopy, px, both ends included (fractions allowed: 20.5..60); prints the
+    /// canopy share of the analysed pixels on standard error. A zero shift is never canopy.
+    #[arg(long, value_name = "MIN..MAX", value_parser = parse_shift_band, allow_hyphen_values = true)]
+    pub canopy_shifts: Option<ShiftBand>,
+    /// Write the canopy mask for --canopy-shifts: 8-bit grey PNG of frame A's size, 255 canopy,
+    /// 0 not canopy (invalid cells too), 128 not analysed.
+    #[arg(long, value_name = "FILE.png", requires = "canopy_shifts")]
+    pub mask: Option<PathBuf>,
     /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error
     /// (with N > 1, after matching it untimed for a quarter of a second, so the processor has
     /// clocked up and the caches are warm).
@@ -329,6 +445,33 @@ pub fn run(args: &PairArgs) -> Result<()> {
     if let Some(path) = &args.png {
         write_png(args, &a, &map, path)?;
     }
+    if let Some(band) = args.canopy_shifts {
+        write_mask(band, args.mask.as_deref(), &a, &map)?;
+    }
+    Ok(())
+}
+
+/// The canopy mask of `--canopy-shifts`: its share on standard error, the PNG to `path` if given.
+fn write_mask(band: ShiftBand, path: Option<&Path>, a: &Frame, map: &ShiftMap) -> Result<()> {
+    let mask = canopy_mask(map, band, a.width, a.height);
+    let analysed = mask.as_raw().iter().filter(|&&v| v != MASK_UNKNOWN).count();
+    let canopy = mask.as_raw().iter().filter(|&&v| v == MASK_CANOPY).count();
+    let share = if analysed == 0 {
+        "n/a".to_string()
+    } else {
+        format!("{:.1} %", 100.0 * canopy as f64 / analysed as f64)
+    };
+    let wrote = match path {
+        Some(path) => {
+            mask.save_with_format(path, image::ImageFormat::Png)
+                .with_context(|| format!("cannot write mask file '{}'", path.display()))?;
+            format!("; wrote '{}'", path.display())
+        }
+        None => String::new(),
+    };
+    note(format_args!(
+        "canopy shifts {band} px: {canopy} of {analysed} analysed pixels canopy ({share}){wrote}"
+    ));
     Ok(())
 }
 
@@ -437,5 +580,75 @@ mod tests {
     fn median_of_an_even_count_is_the_mean_of_the_middle_two() {
         assert_eq!(median_and_min(&mut [3.0, 1.0, 2.0]), (2.0, 1.0));
         assert_eq!(median_and_min(&mut [4.0, 1.0, 3.0, 2.0]), (2.5, 1.0));
+    }
+
+    #[test]
+    fn shift_bands_parse_with_fractions_and_refuse_what_is_not_a_band() {
+        assert_eq!(
+            "20.5..60".parse::<ShiftBand>(),
+            Ok(ShiftBand {
+                min_px: 20.5,
+                max_px: 60.0
+            })
+        );
+        assert!("0..0.5".parse::<ShiftBand>().is_ok());
+        assert!("7..7".parse::<ShiftBand>().is_ok());
+        for (bad, why) in [
+            ("60..20", "MIN 60 > MAX 20"),
+            ("-1..20", "negative"),
+            ("nan..20", "not finite"),
+            ("0..inf", "not finite"),
+            ("a..20", "not a number"),
+            ("20", "expected MIN..MAX"),
+            ("0..0", "MAX must be > 0"),
+        ] {
+            let err = bad.parse::<ShiftBand>().unwrap_err();
+            assert!(err.contains(why), "{bad}: {err}");
+        }
+    }
+
+    /// The reference, as simple as possible: what `--canopy-shifts` promises.
+    fn in_band(s: f32, band: ShiftBand) -> bool {
+        s > 0.0 && band.min_px <= s as f64 && s as f64 <= band.max_px
+    }
+
+    #[test]
+    fn canopy_map_of_a_shift_band_keeps_exactly_the_shifts_in_it() {
+        let bands = [
+            (20.5, 60.0),
+            (0.0, 63.0),
+            (7.0, 7.0),
+            (0.1, 0.3),
+            (1.0 / 3.0, 100.0 / 3.0),
+            (24.0, 24.000001),
+            (5e-46, 1e-45),
+            (1e-300, 1e200),
+        ];
+        let mut canopy = CanopyMap::new();
+        for (min_px, max_px) in bands {
+            let band = ShiftBand { min_px, max_px };
+            let mut shifts = vec![0.0f32, -0.0, 1e-45, f32::MAX, f32::NAN, -1.0, 30.0];
+            for edge in [min_px, max_px] {
+                let r = edge as f32;
+                shifts.extend([r.next_down(), r, r.next_up(), r.next_up().next_up()]);
+            }
+            let n = shifts.len();
+            let geometry = sflm_core::GridGeometry {
+                cols: n,
+                rows: 1,
+                ..Default::default()
+            };
+            let statuses = vec![sflm_core::CellStatus::Valid; n];
+            let map = ShiftMap::from_parts(geometry, shifts.clone(), vec![0.0; n], statuses).unwrap();
+            let (focal_px, baseline_m, threshold) = band.threshold();
+            canopy.update(&map, focal_px, baseline_m, threshold, InvalidPolicy::Clear);
+            for (&s, &state) in shifts.iter().zip(canopy.states()) {
+                assert_eq!(
+                    state == sflm_core::CanopyState::Canopy,
+                    in_band(s, band),
+                    "{band}: shift {s:e}"
+                );
+            }
+        }
     }
 }
