@@ -3,6 +3,7 @@
 //! flags' errors. One function per case, named after what it guards.
 
 mod common;
+#[allow(dead_code)] // this binary uses only the demo scene
 mod scene;
 
 use std::path::{Path, PathBuf};
