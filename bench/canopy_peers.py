@@ -476,6 +476,9 @@ def main() -> int:
     except BenchError as e:
         print(f"error: sflm failed: {e}", file=sys.stderr)
         return 1
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
     rev = subprocess.run(
         ["git", "-C", str(REPO_ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
     ).stdout.strip()
@@ -489,8 +492,6 @@ def main() -> int:
     print(text, end="")
     if args.out:
         args.out.write_text(text)
-    if tmp is not None:
-        tmp.cleanup()
     return 0
 
 
