@@ -264,7 +264,9 @@ def sim_cases(sflm: Path, workdir: Path) -> list[Case]:
             band = (focal * baseline / zmax, focal * baseline / zmin)
             # Near: a leaf of the near row, at canopy depth (mm rounding: half a mm of slack).
             near = leaf & (z_m >= zmin - 5e-4) & (z_m <= zmax + 5e-4)
-            max_shift = int(np.ceil(np.nanmax(truth)))
+            # The whole canopy band is searched, as the controller would, even where the
+            # frame's nearest leaf is farther than the scene's.
+            max_shift = int(np.ceil(max(np.nanmax(truth), band[1])))
             pairs.append(
                 Frames(
                     a=a, b=b, truth_px=truth, near=near, near_known=np.ones_like(near),
