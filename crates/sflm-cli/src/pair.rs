@@ -12,8 +12,9 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use image::GrayImage;
 use sflm_core::{
-    Band, BlockMatcher, BlockParams, CanopyMap, CanopyThreshold, Confidence, Direction, InvalidPolicy, MAX_BLOCK,
-    MAX_STRIP_HEIGHT, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
+    Band, BlockMatcher, BlockParams, CanopyEstimator, CanopyMap, CanopyThreshold, Confidence, Direction, InvalidPolicy,
+    MAX_BLOCK, MAX_STRIP_HEIGHT, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange,
+    SflmProfile, ShiftMap,
 };
 
 use crate::frames::{Frame, load_pair};
@@ -271,9 +272,14 @@ pub struct PairArgs {
     /// No 3x3 median over the valid cells.
     #[arg(long)]
     pub no_median: bool,
-    /// The paper's exact profile: --no-subpixel --no-confidence (integer argmin, then the median).
-    #[arg(long, conflicts_with_all = ["min_texture", "uniqueness"])]
+    /// The paper's exact profile: --no-subpixel --no-confidence, cells only (integer argmin,
+    /// then the median).
+    #[arg(long, conflicts_with_all = ["min_texture", "uniqueness", "full"])]
     pub paper: bool,
+    /// The cells with every refinement of the core (sub-pixel, texture and uniqueness tests),
+    /// cells only: the default before the per-pixel decision.
+    #[arg(long)]
+    pub full: bool,
     /// Least texture of a valid cell, grey levels per pixel [default: 1 projection, 3 block].
     #[arg(long, value_name = "F", value_parser = parse_min_texture, allow_hyphen_values = true)]
     pub min_texture: Option<f32>,
@@ -312,11 +318,32 @@ impl PairArgs {
             min_texture: self.min_texture.unwrap_or(defaults.min_texture),
             max_uniqueness_ratio: self.uniqueness.unwrap_or(defaults.max_uniqueness_ratio),
         };
+        // The default profile's cells are the paper's: integer argmin, every cell kept (the
+        // per-pixel decision refuses what they cannot tell, see `SflmProfile::standard`).
+        let cells_refined = self.full || (self.mode == Mode::Block && !self.paper);
+        let tested = self.min_texture.is_some() || self.uniqueness.is_some();
         Refinements {
-            subpixel: !(self.no_subpixel || self.paper),
-            confidence: (!(self.no_confidence || self.paper)).then_some(confidence),
+            subpixel: cells_refined && !self.no_subpixel,
+            confidence: ((cells_refined || tested) && !self.no_confidence).then_some(confidence),
             median: !self.no_median,
         }
+    }
+
+    /// The profile of the default (projection, neither `--paper` nor `--full`): the controller's
+    /// [`SflmProfile::standard`] with the sizes and band of the flags.
+    fn standard(&self) -> Option<SflmProfile> {
+        (self.mode == Mode::Projection && !self.paper && !self.full).then(|| SflmProfile {
+            projection: ProjectionParams {
+                strip_height: self.strip_height,
+                strip_stride: self.strip_stride,
+                window: self.window,
+                window_stride: self.window_stride,
+            },
+            band_width_px: self.band_width,
+            band_x0_px: self.band_x,
+            refine: self.refinements(),
+            ..SflmProfile::standard()
+        })
     }
 
     fn config(&self) -> MatchConfig {
@@ -410,22 +437,43 @@ pub fn run(args: &PairArgs) -> Result<()> {
     let (view_a, view_b) = (a.view()?, b.view()?);
 
     let mut map = ShiftMap::new();
+    let mut estimator = args
+        .standard()
+        .map(|p| CanopyEstimator::new(p, args.direction.into()))
+        .transpose()
+        .context("invalid profile")?;
+    // One pass: the shifts (the default profile: frame B aligned on A first), and with
+    // `--canopy-shifts` the canopy map the controller would act on.
+    let band = args.canopy_shifts;
+    let mut once = |map: &mut ShiftMap| -> Result<()> {
+        match &mut estimator {
+            Some(e) => {
+                e.match_pair(&view_a, &view_b, args.search).context("matching failed")?;
+                if let Some(band) = band {
+                    let (focal_px, baseline_m, threshold) = band.threshold();
+                    e.classify(&view_a, &view_b, focal_px, baseline_m, threshold, None)
+                        .context("canopy map failed")?;
+                }
+            }
+            None => matcher.match_pair(&view_a, &view_b, map).context("matching failed")?,
+        }
+        Ok(())
+    };
     if args.repeat > 1 {
         // Warm-up: a processor that was idle takes tens of milliseconds to reach its clock.
         let start = Instant::now();
         while start.elapsed() < WARM_UP {
-            matcher
-                .match_pair(&view_a, &view_b, &mut map)
-                .context("matching failed")?;
+            once(&mut map)?;
         }
     }
     let mut times_us = Vec::with_capacity(args.repeat);
     for _ in 0..args.repeat {
         let start = Instant::now();
-        matcher
-            .match_pair(&view_a, &view_b, &mut map)
-            .context("matching failed")?;
+        once(&mut map)?;
         times_us.push(start.elapsed().as_secs_f64() * 1e6);
+    }
+    if let Some(e) = &estimator {
+        map = e.shifts().clone();
     }
     if args.repeat > 1 {
         let (median, min) = median_and_min(&mut times_us);
@@ -446,14 +494,17 @@ pub fn run(args: &PairArgs) -> Result<()> {
         write_png(args, &a, &map, path)?;
     }
     if let Some(band) = args.canopy_shifts {
-        write_mask(band, args.mask.as_deref(), &a, &map)?;
+        let mask = match &estimator {
+            Some(e) => mask_image(e.canopy(), a.width, a.height),
+            None => canopy_mask(&map, band, a.width, a.height),
+        };
+        write_mask(band, mask, args.mask.as_deref())?;
     }
     Ok(())
 }
 
 /// The canopy mask of `--canopy-shifts`: its share on standard error, the PNG to `path` if given.
-fn write_mask(band: ShiftBand, path: Option<&Path>, a: &Frame, map: &ShiftMap) -> Result<()> {
-    let mask = canopy_mask(map, band, a.width, a.height);
+fn write_mask(band: ShiftBand, mask: GrayImage, path: Option<&Path>) -> Result<()> {
     let analysed = mask.as_raw().iter().filter(|&&v| v != MASK_UNKNOWN).count();
     let canopy = mask.as_raw().iter().filter(|&&v| v == MASK_CANOPY).count();
     let share = if analysed == 0 {

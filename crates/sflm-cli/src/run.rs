@@ -78,8 +78,9 @@ pub struct RunArgs {
     /// each cell, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
-    /// Match with the paper's profile (§3.5: integer shifts, every cell kept) instead of the
-    /// default, the same sizes with sub-pixel shifts and the texture and uniqueness tests.
+    /// Match with the paper's profile (§3.5: integer shifts, every cell kept, the cells alone)
+    /// instead of the default: the same sizes, frame B aligned on A, a search that always holds
+    /// the background's shifts, and the canopy decided pixel by pixel.
     #[arg(long)]
     pub paper: bool,
     /// Decide on the slice of the band that looks at the wall travelled since the last frame
@@ -1182,15 +1183,20 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     config.delay.offset_m = args.nozzle_offset.or(n.offset_m).unwrap_or(config.delay.offset_m);
     config.delay.open_latency_s = n.open_latency_s.unwrap_or(config.delay.open_latency_s);
     config.delay.close_latency_s = n.close_latency_s.unwrap_or(config.delay.close_latency_s);
-    let paper = args.paper
-        || match file.matcher.profile.as_deref() {
-            None | Some("full") => false,
-            Some("paper") => true,
-            Some(other) => bail!("invalid matcher.profile = {other:?} (expected full or paper)"),
-        };
-    if paper {
-        config.sflm = SflmProfile::paper();
-    }
+    let profile = if args.paper {
+        "paper"
+    } else {
+        match file.matcher.profile.as_deref() {
+            None | Some("standard") => "standard",
+            Some(p @ ("full" | "paper")) => p,
+            Some(other) => bail!("invalid matcher.profile = {other:?} (expected standard, full or paper)"),
+        }
+    };
+    config.sflm = match profile {
+        "paper" => SflmProfile::paper(),
+        "full" => SflmProfile::full(),
+        _ => SflmProfile::standard(),
+    };
     config.sflm.green = settings.green_mask.then(GreenMask::default);
     config.slice = args.slice || file.decision.slice.unwrap_or(false);
     if let Some(w) = file.matcher.band_width_px {
@@ -1941,7 +1947,7 @@ impl Report<'_> {
             "canopy_auto": self.auto_canopy,
             "canopy_tracked": self.controller.canopy_tracked(),
             "green_mask": self.green_mask,
-            "paper_profile": config.sflm.refine == SflmProfile::paper().refine,
+            "paper_profile": config.sflm == SflmProfile { band_width_px: config.sflm.band_width_px, green: None, ..SflmProfile::paper() },
             "slice": config.slice,
             "proportional": config.proportional.is_some(),
             "fail_safe": config.fail_safe.as_str(),

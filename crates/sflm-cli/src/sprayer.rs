@@ -131,7 +131,7 @@ pub struct MatcherSection {
     pub band_width_px: Option<usize>,
     /// AND the canopy map with an excess-green mask.
     pub green_mask: Option<bool>,
-    /// `full` (the default) or `paper`.
+    /// `standard` (the default), `full` or `paper`.
     pub profile: Option<String>,
 }
 

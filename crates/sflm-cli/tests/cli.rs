@@ -194,7 +194,8 @@ fn check_demo_shifts(csv: &str, footprint_px: (f64, f64), margin_px: f64, min_ce
 
 #[test]
 fn demo_pair_reads_leaves_and_background_in_projection_mode() {
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png"]);
+    // The cells with their confidence tests (`--full`), which refuse the flat sky.
+    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--full"]);
     // Footprint 16×16; the median reads neighbours one pitch (4 px) away, plus a pixel of slack.
     check_demo_shifts(&r.stdout, (16.0, 16.0), 5.0, 300);
 }
@@ -732,6 +733,34 @@ fn rightward_pair_reads_its_shift_with_direction_rightward() {
 }
 
 #[test]
+fn the_default_profile_keeps_every_cell_with_integer_shifts_and_decides_canopy_per_pixel() {
+    let dir = TempDir::new().unwrap();
+    let mask = dir.path().join("mask.png");
+    let r = succeeds(&[
+        "pair",
+        "examples/pair/a.png",
+        "examples/pair/b.png",
+        "--canopy-shifts",
+        "20..30",
+        "--mask",
+        mask.to_str().unwrap(),
+    ]);
+    let rows = parse_csv(&r.stdout);
+    assert!(rows.iter().all(|r| r.valid && r.shift.fract() == 0.0));
+    // The flat sky matches every shift: its cells take the search's first shift, never the
+    // leaves', and the per-pixel decision calls it clear.
+    let m = image::open(&mask).unwrap().to_luma8();
+    assert_eq!(
+        m.get_pixel(10, 300)[0],
+        128,
+        "the columns left of the band are not analysed"
+    );
+    let in_band = m.pixels().filter(|p| p[0] != 128).count();
+    let canopy = m.pixels().filter(|p| p[0] == 255).count();
+    assert!(canopy > 0 && canopy < in_band, "{canopy} of {in_band}");
+}
+
+#[test]
 fn paper_profile_keeps_every_cell_with_integer_shifts() {
     let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--paper"]);
     let rows = parse_csv(&r.stdout);
@@ -744,7 +773,13 @@ fn paper_profile_keeps_every_cell_with_integer_shifts() {
 
 #[test]
 fn no_subpixel_gives_integer_shifts_and_keeps_the_confidence_test() {
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--no-subpixel"]);
+    let r = succeeds(&[
+        "pair",
+        "examples/pair/a.png",
+        "examples/pair/b.png",
+        "--full",
+        "--no-subpixel",
+    ]);
     let rows = parse_csv(&r.stdout);
     assert!(rows.iter().all(|r| r.shift.fract() == 0.0));
     assert!(rows.iter().any(|r| !r.valid), "the sky stays invalid");
@@ -753,7 +788,11 @@ fn no_subpixel_gives_integer_shifts_and_keeps_the_confidence_test() {
 #[test]
 fn confidence_thresholds_change_what_is_valid() {
     let count = |extra: &[&str]| {
-        let args = [&["pair", "examples/pair/a.png", "examples/pair/b.png"][..], extra].concat();
+        let args = [
+            &["pair", "examples/pair/a.png", "examples/pair/b.png", "--full"][..],
+            extra,
+        ]
+        .concat();
         parse_csv(&succeeds(&args).stdout).iter().filter(|r| r.valid).count()
     };
     let (default, strict, none) = (

@@ -100,25 +100,37 @@ fn check_band(mask: &[u8], rows: &[(f64, f64, bool)]) {
 
 #[test]
 fn canopy_mask_is_255_on_the_near_layer_0_on_the_far_and_128_outside_the_band() {
-    let dir = TempDir::new().unwrap();
-    let (mask, rows) = demo_mask(&dir, &["--canopy-shifts", "20..30"]);
-    assert!(mask.iter().all(|&v| v == 0 || v == 128 || v == 255), "only 0, 128, 255");
-    check_band(&mask, &rows);
-    for (truth, want) in [(Truth::Leaf, 255), (Truth::Background, 0)] {
-        let (cells, right) = layer_counts(&mask, &rows, truth, want);
-        assert!(cells >= 300, "{truth:?}: only {cells} cells");
-        assert!(
-            right * 100 >= cells * 97,
-            "{truth:?}: only {right} of {cells} read {want}"
-        );
+    // The default profile (the canopy decided pixel by pixel) and the cells alone (`--full`).
+    for profile in [&[][..], &["--full"][..]] {
+        let dir = TempDir::new().unwrap();
+        let (mask, rows) = demo_mask(&dir, &[&["--canopy-shifts", "20..30"][..], profile].concat());
+        assert!(mask.iter().all(|&v| v == 0 || v == 128 || v == 255), "only 0, 128, 255");
+        check_band(&mask, &rows);
+        for (truth, want) in [(Truth::Leaf, 255), (Truth::Background, 0)] {
+            let (cells, right) = layer_counts(&mask, &rows, truth, want);
+            assert!(cells >= 300, "{truth:?}: only {cells} cells");
+            assert!(
+                right * 100 >= cells * 97,
+                "{profile:?} {truth:?}: only {right} of {cells} read {want}"
+            );
+        }
+        let (cells, right) = layer_counts(&mask, &rows, Truth::Sky, 0);
+        if profile.is_empty() {
+            // The sky is flat: its pixels are clear (too little texture to take a cell's
+            // state), but for the few cells at the leaves' edges.
+            assert!(
+                cells >= 300 && right * 100 >= cells * 99,
+                "sky: {right} of {cells} read 0"
+            );
+        } else {
+            // The sky has no texture: its cells are invalid, and an invalid cell is not canopy.
+            assert!(cells >= 300 && right == cells, "sky: {right} of {cells} read 0");
+            assert!(
+                rows.iter().filter(|r| r.1 < 60.0).all(|r| !r.2),
+                "sky cells are invalid"
+            );
+        }
     }
-    // The sky has no texture: its cells are invalid, and an invalid cell is not canopy.
-    let (cells, right) = layer_counts(&mask, &rows, Truth::Sky, 0);
-    assert!(cells >= 300 && right == cells, "sky: {right} of {cells} read 0");
-    assert!(
-        rows.iter().filter(|r| r.1 < 60.0).all(|r| !r.2),
-        "sky cells are invalid"
-    );
 }
 
 #[test]

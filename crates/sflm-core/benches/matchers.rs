@@ -9,8 +9,9 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sflm_core::{
-    Band, BlockMatcher, BlockParams, CanopyMap, CanopyThreshold, Confidence, CpuLevel, Direction, InvalidPolicy,
-    LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange, ShiftMap,
+    Band, BlockMatcher, BlockParams, CanopyEstimator, CanopyMap, CanopyThreshold, Confidence, CpuLevel, Direction,
+    InvalidPolicy, LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange,
+    SflmProfile, ShiftMap,
 };
 
 /// A seeded pair: a near layer (shift 30 px) over a far layer (shift 8 px), both of smooth
@@ -166,5 +167,33 @@ fn block(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, projection, block);
+/// The whole default profile (`SflmProfile::standard`: frame B aligned, cells, canopy band,
+/// per-pixel decision) on a 480×640 portrait pair, against the paper's profile through the same
+/// estimator, at the search of 15 fps and 1 m/s (0..63) and of 3 m/s (0..107: a canopy at
+/// 1.2–1.85 m, f = 560 px, the background's shifts included).
+fn estimator(c: &mut Criterion) {
+    let (w, h) = (480, 640);
+    let (a, b) = pair(w, h, 11);
+    let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+    let mut group = c.benchmark_group("estimator");
+    group.throughput(Throughput::Elements(1));
+    let threshold = CanopyThreshold::new(1.2, 1.85).unwrap();
+    for (name, profile) in [("standard", SflmProfile::standard()), ("paper", SflmProfile::paper())] {
+        for (max, baseline_m) in [(63, 0.0667), (107, 0.2)] {
+            let mut e = CanopyEstimator::new(profile, Direction::Leftward).unwrap();
+            let search = SearchRange::new(0, max).unwrap();
+            group.bench_function(BenchmarkId::new(name, format!("480x640_band200_0..{max}")), |bench| {
+                bench.iter(|| {
+                    e.match_pair(&va, &vb, search).unwrap();
+                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None)
+                        .unwrap()
+                        .canopy_fraction()
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, projection, block, estimator);
 criterion_main!(benches);

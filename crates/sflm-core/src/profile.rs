@@ -13,8 +13,10 @@ use crate::pixel::PixelParams;
 pub struct SflmProfile {
     /// Strip and window sizes (paper: 16/4, 16/4).
     pub projection: ProjectionParams,
-    /// Width of the centred band, pixels (paper: 200).
+    /// Width of the band, pixels (paper: 200).
     pub band_width_px: usize,
+    /// First column of the band; `None`: centred (the paper).
+    pub band_x0_px: Option<usize>,
     /// Refinements after the argmin.
     pub refine: Refinements,
     /// Widening of the canopy's shift range by the planner, fraction.
@@ -59,6 +61,7 @@ impl SflmProfile {
         Self {
             projection: ProjectionParams::default(),
             band_width_px: 200,
+            band_x0_px: None,
             refine: Refinements::paper(),
             margin: 0.15,
             min_shift_px: 16.0,
@@ -93,10 +96,10 @@ impl SflmProfile {
         }
     }
 
-    /// The centred band.
+    /// The band (centred unless [`SflmProfile::band_x0_px`] is set).
     pub fn band(&self) -> Band {
         Band {
-            x0_px: None,
+            x0_px: self.band_x0_px,
             width_px: self.band_width_px,
         }
     }

@@ -68,8 +68,8 @@ use std::collections::BTreeMap;
 
 use image::{GrayImage, RgbImage};
 use sflm_core::{
-    Band, CanopyEstimator, CanopyState, CanopyThreshold, Confidence, LumaView, MatchConfig, Matcher, ProjectionMatcher,
-    Refinements, SearchPlanner, SearchRange, ShiftMap,
+    Band, CanopyEstimator, CanopyState, CanopyThreshold, Confidence, LumaView, MatchConfig, Refinements, SearchPlanner,
+    SearchRange,
 };
 use thiserror::Error;
 
@@ -653,7 +653,6 @@ pub fn sflm_map(
     let meta = rec.meta();
     let pin = Pinhole::of(rec);
     let (w, h) = (meta.camera.width_px, meta.camera.height_px);
-    let band = options.band();
     let direction = meta.scene.direction;
     let core = |frame_a, frame_b| {
         move |source| SystemError::Core {
