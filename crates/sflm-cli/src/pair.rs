@@ -451,7 +451,7 @@ pub fn run(args: &PairArgs) -> Result<()> {
                 e.match_pair(&view_a, &view_b, args.search).context("matching failed")?;
                 if let Some(band) = band {
                     let (focal_px, baseline_m, threshold) = band.threshold();
-                    e.classify(&view_a, &view_b, focal_px, baseline_m, threshold, None)
+                    e.classify(&view_a, &view_b, focal_px, baseline_m, threshold, None, None)
                         .context("canopy map failed")?;
                 }
             }

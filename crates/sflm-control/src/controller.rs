@@ -380,6 +380,9 @@ pub struct LoopCounters {
 #[derive(Debug, Clone, Default)]
 struct Slot {
     luma: Vec<u8>,
+    /// The frame's colours, kept only when a frame is decided after newer ones arrived
+    /// ([`SflmProfile::both_sides`]) and the green mask reads them.
+    rgb: Vec<u8>,
     odometer_m: f64,
 }
 
@@ -472,9 +475,14 @@ impl Controller {
         // The older frame is read at x − d (leftward) or x + d (rightward), d <= room_px; the
         // per-pixel decision reads its boxes' half width beyond the band on both sides.
         let pad = config.sflm.pixel.map_or(0, |p| p.radius_x);
-        let luma_cols = match direction {
-            Direction::Leftward => (x0 - room_px.min(x0), (x1 + pad).min(w)),
-            Direction::Rightward => (x0.saturating_sub(pad), (x1 + room_px + pad).min(w)),
+        let luma_cols = if config.sflm.both_sides {
+            // The newer frame is read on the other side.
+            (x0.saturating_sub(room_px + pad), (x1 + room_px + pad).min(w))
+        } else {
+            match direction {
+                Direction::Leftward => (x0 - room_px.min(x0), (x1 + pad).min(w)),
+                Direction::Rightward => (x0.saturating_sub(pad), (x1 + room_px + pad).min(w)),
+            }
         };
         let grid = estimator.grid(w, h).map_err(core)?;
         // Every zone must hold cells of the map: check once, here, rather than at every frame.
@@ -500,9 +508,15 @@ impl Controller {
             .map_err(control)?;
         let decider = Decider::new(config.decision, nozzles).map_err(control)?;
         let delay = DelayLine::new(config.delay, nozzles).map_err(control)?;
-        let ring = (0..=config.sflm.max_gap)
+        // With `both_sides` frame k − n is decided at frame k, against k − 2n and k.
+        let (slots, keep_rgb) = match config.sflm.both_sides {
+            true => (2 * config.sflm.max_gap + 1, config.sflm.green.is_some()),
+            false => (config.sflm.max_gap + 1, false),
+        };
+        let ring = (0..slots)
             .map(|_| Slot {
                 luma: vec![0; w * h],
+                rgb: if keep_rgb { vec![0; 3 * w * h] } else { Vec::new() },
                 odometer_m: 0.0,
             })
             .collect();
@@ -515,8 +529,9 @@ impl Controller {
                 .match_pair(&view, &view, SearchRange::new(0, room_px.max(1)).map_err(core)?)
                 .map_err(core)?;
             let rgb = config.sflm.green.map(|_| vec![0; 3 * w * h]);
+            let other = config.sflm.both_sides.then_some((&view, 1.0));
             estimator
-                .classify(&view, &view, 1.0, 1.0, config.canopy, rgb.as_deref())
+                .classify(&view, &view, 1.0, 1.0, config.canopy, rgb.as_deref(), other)
                 .map_err(core)?;
         }
         Ok(Self {
@@ -674,20 +689,34 @@ impl Controller {
         self.last_seen = Some(k);
         self.counters.frames += 1;
         self.ring[head].odometer_m = speed.odometer_m;
+        if !self.ring[head].rgb.is_empty() {
+            self.ring[head].rgb.copy_from_slice(&frame.rgb[..3 * w * h]);
+        }
         self.pushed += 1;
 
         let mut gap_frames = None;
         let mut matched_baseline_m = None;
+        let both = self.config.sflm.both_sides;
         if !moving {
             self.counters.below_min_speed += 1;
         } else if let Some(interval_s) = self.interval_s {
             match self.planner.plan(speed.speed_mps, interval_s) {
-                Ok(plan) if plan.gap_frames < self.pushed => {
-                    let older = (head + cap - plan.gap_frames) % cap;
-                    let baseline_m = speed.odometer_m - self.ring[older].odometer_m;
-                    if baseline_m > 0.0 {
-                        let a = LumaView::new(&self.ring[head].luma, w, h).map_err(core)?;
+                Ok(plan) if plan.gap_frames * (1 + usize::from(both)) < self.pushed => {
+                    // Frame A is the newest, or with `both_sides` the frame a gap before it
+                    // (between an older frame B and the newest).
+                    let g = plan.gap_frames;
+                    let mid = if both { (head + cap - g) % cap } else { head };
+                    let older = (mid + cap - g) % cap;
+                    let position_m = self.ring[mid].odometer_m;
+                    let baseline_m = position_m - self.ring[older].odometer_m;
+                    let newer_m = speed.odometer_m - position_m;
+                    // With `both_sides` a longer gap puts frame A before the last one decided:
+                    // nothing new to decide (decisions go forwards along the row).
+                    let forwards = self.decided_m.is_none_or(|d| position_m > d);
+                    if baseline_m > 0.0 && (!both || newer_m > 0.0) && forwards {
+                        let a = LumaView::new(&self.ring[mid].luma, w, h).map_err(core)?;
                         let b = LumaView::new(&self.ring[older].luma, w, h).map_err(core)?;
+                        let newest = LumaView::new(&self.ring[head].luma, w, h).map_err(core)?;
                         let shifts = self.estimator.match_pair(&a, &b, plan.search).map_err(core)?;
                         let focal_px = self.config.intrinsics.focal_px;
                         if let Some(t) = &mut self.tracker
@@ -696,25 +725,24 @@ impl Controller {
                             self.band = band;
                             self.planner = self.config.sflm.planner(focal_px, band, self.room_px);
                         }
+                        let rgb = if both { &self.ring[mid].rgb[..] } else { frame.rgb };
+                        let other = both.then_some((&newest, newer_m));
                         self.estimator
-                            .classify(&a, &b, focal_px, baseline_m, self.band, Some(frame.rgb))
+                            .classify(&a, &b, focal_px, baseline_m, self.band, Some(rgb), other)
                             .map_err(core)?;
-                        let cols = self
-                            .config
-                            .slice
-                            .then(|| self.slice_columns(speed.odometer_m, focal_px));
+                        let cols = self.config.slice.then(|| self.slice_columns(position_m, focal_px));
                         let canopy = self.estimator.canopy();
                         match cols {
                             Some(cols) => self.config.zones.leaf_fractions_in(canopy, cols, &mut self.fractions),
                             None => self.config.zones.leaf_fractions(canopy, &mut self.fractions),
                         }
                         .map_err(control)?;
-                        self.decided_m = Some(speed.odometer_m);
+                        self.decided_m = Some(position_m);
                         self.plan.clear();
                         self.decider
-                            .update(speed.odometer_m, &self.fractions, &mut self.plan)
+                            .update(position_m, &self.fractions, &mut self.plan)
                             .map_err(control)?;
-                        self.plan_duties(speed.odometer_m);
+                        self.plan_duties(position_m);
                         for t in &self.plan {
                             self.delay.plan(*t).map_err(control)?;
                         }
@@ -1338,7 +1366,8 @@ mod tests {
         let (c, log) = run(&mut wall, config, 1.0);
         let counters = c.counters();
         assert_eq!(counters.frames, 60);
-        assert!(counters.matched >= 55, "{counters:?}");
+        // The first two gaps of frames have no frame on both sides of them yet.
+        assert!(counters.matched >= 52, "{counters:?}");
         // After the nozzles have passed the offset, nozzles 3 and 4 (upper) open, 1 and 2 not.
         let last = log.last().unwrap();
         assert_eq!(last, &vec![0.0, 0.0, 1.0, 1.0], "{log:?}");

@@ -185,7 +185,7 @@ fn estimator(c: &mut Criterion) {
             group.bench_function(BenchmarkId::new(name, format!("480x640_band200_0..{max}")), |bench| {
                 bench.iter(|| {
                     e.match_pair(&va, &vb, search).unwrap();
-                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None)
+                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None, None)
                         .unwrap()
                         .canopy_fraction()
                 })

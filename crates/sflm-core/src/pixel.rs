@@ -48,11 +48,14 @@ pub struct PixelParams {
     /// its cell's state when its residuals cannot tell; below it the pixel is clear, as an
     /// unmeasured cell is (a flat backdrop, the sky; the cells' windows smear leaves over them).
     pub min_texture: f32,
+    /// Radius of the square closing that lets a flat pixel be canopy (see
+    /// [`PixelLabel::Flat`]); 0: flat pixels are clear.
+    pub close_px: usize,
 }
 
 impl Default for PixelParams {
     /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 24 grey levels, a 5 × 5 opening,
-    /// texture at least 1 grey level.
+    /// texture at least 1 grey level, flat pixels closed over by 13 × 13.
     fn default() -> Self {
         Self {
             radius_x: 2,
@@ -61,6 +64,7 @@ impl Default for PixelParams {
             occluded: 24.0,
             open_px: 2,
             min_texture: 1.0,
+            close_px: 6,
         }
     }
 }
@@ -86,6 +90,7 @@ impl PixelParams {
         check("pixel.margin", self.margin as f64, 255.0)?;
         check("pixel.open_px", self.open_px as f64, 32.0)?;
         check("pixel.min_texture", self.min_texture as f64, 255.0)?;
+        check("pixel.close_px", self.close_px as f64, 32.0)?;
         check("pixel.occluded", self.occluded as f64, 255.0)
     }
 
@@ -104,6 +109,9 @@ pub enum PixelLabel {
     Clear = 0,
     /// Not decided by its own residuals: it took its cell's state.
     FromCell = 128,
+    /// Too little texture to be decided: canopy only where its cell is and the canopy closes
+    /// over it (a smooth leaf's interior, not a flat backdrop beside a leaf).
+    Flat = 64,
 }
 
 /// The per-pixel decision with its buffers (reused from pair to pair).
@@ -132,6 +140,8 @@ pub struct PixelRefiner {
     bitmap: Vec<u8>,
     /// The opening's intermediate bitmap.
     morph: Vec<u8>,
+    /// The closing of the canopy pixels.
+    closed: Vec<u8>,
     /// Integral image of frame A's horizontal gradient over the band.
     integral: Vec<u32>,
     band: (usize, usize),
@@ -170,10 +180,14 @@ impl PixelRefiner {
         (x0, x1): (usize, usize),
         search: SearchRange,
         canopy_px: (f64, f64),
+        other: Option<(&LumaView<'_>, (f64, f64))>,
         green: Option<(&GreenMask, &[u8])>,
         canopy: &mut CanopyMap,
     ) -> Result<(), Error> {
         crate::image::check_same_size(a, b)?;
+        if let Some((o, _)) = other {
+            crate::image::check_same_size(a, o)?;
+        }
         if let Some((mask, rgb)) = green {
             mask.validate()?;
             let needed = a.width() * a.height() * 3;
@@ -210,19 +224,27 @@ impl PixelRefiner {
         self.ring.resize(rows * ext, 0);
         self.colsum.resize(ext, 0);
         self.boxed.resize(bw, 0);
-        let (lo, hi) = canopy_px;
         if h >= rows {
             let cpu = CpuLevel::detect().clamp_to_supported();
-            for d in search.min_px()..=search.max_px() {
-                let in_canopy = lo <= d as f64 && d as f64 <= hi;
-                let best = if in_canopy { &mut self.best_c } else { &mut self.best_o };
-                let bufs = Bufs {
-                    ring: &mut self.ring,
-                    colsum: &mut self.colsum,
-                    boxed: &mut self.boxed,
-                    best,
-                };
-                residuals(cpu, a, b, direction, x0, bw, d, rx, ry, bufs);
+            // Frame B, then the frame on A's other side (content moving the other way): each
+            // hypothesis keeps the better of the two, so what one hides the other shows.
+            let reverse = match direction {
+                Direction::Leftward => Direction::Rightward,
+                Direction::Rightward => Direction::Leftward,
+            };
+            let sides = std::iter::once((b, direction, canopy_px)).chain(other.map(|(o, c)| (o, reverse, c)));
+            for (view, dir, (lo, hi)) in sides {
+                for d in search.min_px()..=search.max_px() {
+                    let in_canopy = lo <= d as f64 && d as f64 <= hi;
+                    let best = if in_canopy { &mut self.best_c } else { &mut self.best_o };
+                    let bufs = Bufs {
+                        ring: &mut self.ring,
+                        colsum: &mut self.colsum,
+                        boxed: &mut self.boxed,
+                        best,
+                    };
+                    residuals(cpu, a, view, dir, x0, bw, d, rx, ry, bufs);
+                }
             }
         }
         self.texture(a, x0, bw);
@@ -296,7 +318,7 @@ impl PixelRefiner {
                     } else if textured(i, y) {
                         PixelLabel::FromCell
                     } else {
-                        PixelLabel::Clear
+                        PixelLabel::Flat
                     }
                 } else {
                     PixelLabel::FromCell
@@ -311,22 +333,41 @@ impl PixelRefiner {
             let row = cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows);
             for i in 0..bw {
                 let col = cell_of((x0 + i) as f32 + 0.5, g.first_x_px, g.pitch_x_px, g.cols);
-                let mut canopy_px = match self.labels[y * bw + i] {
+                let cell = self.cells[row * g.cols + col] == CanopyState::Canopy;
+                let canopy_px = match self.labels[y * bw + i] {
                     PixelLabel::Canopy => true,
-                    PixelLabel::Clear => false,
-                    PixelLabel::FromCell => self.cells[row * g.cols + col] == CanopyState::Canopy,
+                    PixelLabel::Clear | PixelLabel::Flat => false,
+                    PixelLabel::FromCell => cell,
                 };
+                // Bit 1: the pixel's cell is canopy (for the flat pixels below).
+                self.bitmap[y * bw + i] = u8::from(canopy_px) | (u8::from(cell) << 1);
+            }
+        }
+        // Flat pixels: canopy where the closing of the canopy covers them and their cell is.
+        if p.close_px > 0 {
+            self.closed.clear();
+            self.closed.extend(self.bitmap.iter().map(|&v| v & 1));
+            morph(&mut self.closed, &mut self.morph, bw, h, p.close_px, true);
+            for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
+                if l == PixelLabel::Flat && *v & 2 != 0 && c != 0 {
+                    *v |= 1;
+                }
+            }
+        }
+        for y in 0..h {
+            for i in 0..bw {
+                let v = &mut self.bitmap[y * bw + i];
+                *v &= 1;
                 if let Some((mask, rgb)) = green
-                    && canopy_px
+                    && *v != 0
                 {
                     let at = 3 * (y * w + x0 + i);
-                    canopy_px = mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]);
+                    *v = u8::from(mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]));
                 }
-                self.bitmap[y * bw + i] = u8::from(canopy_px);
             }
         }
         if p.open_px > 0 {
-            open(&mut self.bitmap, &mut self.morph, bw, h, p.open_px);
+            morph(&mut self.bitmap, &mut self.morph, bw, h, p.open_px, false);
         }
         // Each cell from the pixels of its pitch.
         let cells = g.len();
@@ -369,14 +410,14 @@ impl PixelRefiner {
     }
 }
 
-/// Morphological opening of a 0/1 bitmap `w × h` by a `(2r + 1)²` square (separable; at the
-/// borders over the pixels that exist, so the edges of the band are not eroded).
-fn open(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize) {
+/// Morphological opening (`closing` false: erosion, then dilation) or closing (dilation, then
+/// erosion) of a 0/1 bitmap `w × h` by a `(2r + 1)²` square (separable; at the borders over the
+/// pixels that exist, so the edges of the band are not eroded).
+fn morph(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize, closing: bool) {
     tmp.clear();
     tmp.resize(w * h, 0);
-    // Erosion: min along rows into tmp, then along columns back into bitmap; dilation the same
-    // with max.
-    for pass in [false, true] {
+    // Each pass: min (or max) along rows into tmp, then along columns back into bitmap.
+    for pass in [closing, !closing] {
         let f = |x: u8, y: u8| if pass { x.max(y) } else { x.min(y) };
         for y in 0..h {
             let (src, dst) = (&bitmap[y * w..(y + 1) * w], &mut tmp[y * w..(y + 1) * w]);

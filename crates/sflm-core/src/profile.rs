@@ -43,6 +43,10 @@ pub struct SflmProfile {
     /// and the gain that best match the band's row profiles (a bounce or pitch of the mount,
     /// an exposure change); `None`: the frames as they are.
     pub stabilise_px: Option<usize>,
+    /// Decide each pixel from the pairs on both sides of its frame (the frame before and the
+    /// frame after, at the same gap): what a leaf hides on one side is seen on the other. Live,
+    /// a frame is then decided one gap late.
+    pub both_sides: bool,
 }
 
 impl Default for SflmProfile {
@@ -72,6 +76,7 @@ impl SflmProfile {
             background_factor: None,
             pixel: None,
             stabilise_px: None,
+            both_sides: false,
         }
     }
 
@@ -83,6 +88,7 @@ impl SflmProfile {
             background_factor: Some(1e6),
             pixel: Some(PixelParams::default()),
             stabilise_px: Some(4),
+            both_sides: true,
             ..Self::paper()
         }
     }

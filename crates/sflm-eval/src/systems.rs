@@ -702,11 +702,20 @@ pub fn sflm_map(
     stats.skipped = n - owners.len();
     for &(k, gap) in &owners {
         let plan = planner.plan(traj[k].speed_mps, interval_s).map_err(core(k, k + gap))?;
-        cache.retain(|&i, _| i >= k);
+        // With `both_sides`, frame k − gap too (when the pass has it).
+        let before = (options.both_sides && k >= gap).then(|| k - gap);
+        cache.retain(|&i, _| i >= before.unwrap_or(k));
         load(k, &mut cache)?;
         load(k + gap, &mut cache)?;
+        if let Some(i) = before {
+            load(i, &mut cache)?;
+        }
         let (Some((a, rgb)), Some((b, _))) = (cache.get(&k), cache.get(&(k + gap))) else {
             continue;
+        };
+        let other = match before.and_then(|i| cache.get(&i)) {
+            Some((o, _)) => Some(LumaView::new(o, w, h).map_err(core(k, k - gap))?),
+            None => None,
         };
         let a = LumaView::new(a, w, h).map_err(core(k, k + gap))?;
         let b = LumaView::new(b, w, h).map_err(core(k, k + gap))?;
@@ -714,7 +723,15 @@ pub fn sflm_map(
         let baseline = traj[k + gap].x_m - traj[k].x_m;
         let rgb = rgb.as_ref().map(|r| r.as_raw().as_slice());
         let canopy = estimator
-            .classify(&a, &b, meta.camera.focal_px, baseline, threshold, rgb)
+            .classify(
+                &a,
+                &b,
+                meta.camera.focal_px,
+                baseline,
+                threshold,
+                rgb,
+                other.as_ref().map(|o| (o, traj[k].x_m - traj[k - gap].x_m)),
+            )
             .map_err(core(k, k + gap))?;
         stats.pairs += 1;
         stats.max_gap = stats.max_gap.max(gap);
