@@ -14,6 +14,7 @@ use crate::pixel::{PixelLabel, PixelRefiner};
 use crate::profile::SflmProfile;
 use crate::projection::ProjectionMatcher;
 use crate::shiftmap::{GridGeometry, ShiftMap};
+use crate::simd::CpuLevel;
 
 /// The matcher, the per-pixel refiner and the maps of one stream of pairs (buffers reused).
 #[derive(Debug, Clone)]
@@ -38,16 +39,26 @@ impl CanopyEstimator {
     /// An estimator for `profile`, matching frame A against frame B whose content moved in
     /// `direction`.
     pub fn new(profile: SflmProfile, direction: Direction) -> Result<Self, Error> {
+        Self::with_cpu(profile, direction, CpuLevel::detect())
+    }
+
+    /// [`CanopyEstimator::new`] with the kernels of `cpu` (the maps do not depend on it: the
+    /// equivalence tests compare every level).
+    pub fn with_cpu(profile: SflmProfile, direction: Direction, cpu: CpuLevel) -> Result<Self, Error> {
         let config = MatchConfig {
             // Each pair gives its own search; this one fits any frame (for `grid`).
             search: SearchRange::new(0, 0)?,
             direction,
             band: profile.band(),
             refine: profile.refine,
+            cpu,
             ..MatchConfig::default()
         };
         let matcher = ProjectionMatcher::new(profile.projection, config)?;
-        let refiner = profile.pixel.map(PixelRefiner::new).transpose()?;
+        let mut refiner = profile.pixel.map(PixelRefiner::new).transpose()?;
+        if let Some(r) = &mut refiner {
+            r.set_cpu(cpu);
+        }
         if let Some(g) = &profile.green {
             g.validate()?;
         }
@@ -266,4 +277,96 @@ fn stabilise(
         }
     }
     (dy, gain)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::canopy::CanopyState;
+
+    /// Leaves (shift 24) over a row behind (shift 8), smooth value noise, a vertical bounce of
+    /// 2 rows and a gain of 1.05 in frame B, and a frame on A's other side.
+    fn frames(w: usize, h: usize) -> (Vec<u8>, Vec<u8>, Vec<u8>) {
+        let noise = |x: i64, y: i64, salt: u64| {
+            let mut z =
+                (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt;
+            z ^= z >> 31;
+            z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            (z >> 56) as i64
+        };
+        let smooth = |x: i64, y: i64, salt: u64| (noise(x / 2, y / 2, salt) + noise(x / 2 + 1, y / 2, salt)) / 2;
+        let leaf = |x: i64, y: i64| ((x / 40) % 3 != 0) && ((y / 30) % 4 != 0);
+        // The scene at time t: content at world column X shows at image column X − t·d.
+        let render = |t: i64, dy: i64, gain: f64| {
+            let mut f = vec![0u8; w * h];
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    let (xn, xf) = (x + 24 * t, x + 8 * t);
+                    let yy = y + dy;
+                    let v = if leaf(xn, yy) {
+                        40 + smooth(xn, yy, 1) * 3 / 4
+                    } else {
+                        20 + smooth(xf, yy, 2) / 2
+                    };
+                    f[y as usize * w + x as usize] = (v as f64 * gain).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            f
+        };
+        (render(0, 0, 1.0), render(1, 2, 1.05), render(-1, 0, 1.0))
+    }
+
+    #[test]
+    fn the_default_profile_gives_the_same_maps_on_every_cpu_level_and_finds_the_leaves() {
+        let (w, h) = (320, 96);
+        let (a, b, o) = frames(w, h);
+        let (va, vb, vo) = (
+            LumaView::new(&a, w, h).unwrap(),
+            LumaView::new(&b, w, h).unwrap(),
+            LumaView::new(&o, w, h).unwrap(),
+        );
+        let profile = SflmProfile {
+            band_width_px: 120,
+            ..SflmProfile::standard()
+        };
+        // Frame B is the earlier frame: its content lies to the left (A(x) = B(x − d)).
+        let run = |cpu| {
+            let mut e = CanopyEstimator::with_cpu(profile, Direction::Leftward, cpu).unwrap();
+            let shifts = e
+                .match_pair(&va, &vb, SearchRange::new(0, 40).unwrap())
+                .unwrap()
+                .clone();
+            let canopy = e
+                .classify(
+                    &va,
+                    &vb,
+                    100.0,
+                    0.24,
+                    CanopyThreshold::new(0.8, 1.2).unwrap(),
+                    None,
+                    Some((&vo, 0.24)),
+                )
+                .unwrap()
+                .clone();
+            (shifts, canopy, e.correction())
+        };
+        let (shifts, canopy, correction) = run(CpuLevel::Scalar);
+        // B row y − 2 shows A row y; B is 5 % brighter: 61/64 ≈ 1 / 1.05.
+        assert_eq!(correction, (-2, 61), "the bounce and the gain are found");
+        for cpu in CpuLevel::all_supported() {
+            let (s, c, k) = run(cpu);
+            assert_eq!((&s, &c, k), (&shifts, &canopy, correction), "{cpu:?}");
+        }
+        // Most cells right: leaf columns canopy, the row behind clear.
+        let g = *canopy.geometry();
+        let mut right = 0;
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let (x, y) = g.centre(col, row);
+                let leaf = ((x as i64 / 40) % 3 != 0) && ((y as i64 / 30) % 4 != 0);
+                right += usize::from((canopy.state(col, row) == CanopyState::Canopy) == leaf);
+            }
+        }
+        assert!(right * 100 >= g.len() * 85, "{right} of {} cells right", g.len());
+    }
 }

@@ -118,6 +118,8 @@ pub enum PixelLabel {
 #[derive(Debug, Clone, Default)]
 pub struct PixelRefiner {
     params: PixelParams,
+    /// The kernels' level (`None`: [`CpuLevel::detect`]).
+    cpu: Option<CpuLevel>,
     /// Least box residual among the canopy's shifts, per pixel of the band.
     best_c: Vec<u16>,
     /// Least box residual among the other shifts.
@@ -142,6 +144,8 @@ pub struct PixelRefiner {
     morph: Vec<u8>,
     /// The closing of the canopy pixels.
     closed: Vec<u8>,
+    /// Each band column's cell column and whether it lies in that cell's pitch.
+    col_of: Vec<(u32, bool)>,
     /// Integral image of frame A's horizontal gradient over the band.
     integral: Vec<u32>,
     band: (usize, usize),
@@ -156,6 +160,11 @@ impl PixelRefiner {
             params,
             ..Self::default()
         })
+    }
+
+    /// Runs the residuals with the kernels of `cpu` (the result does not depend on it).
+    pub fn set_cpu(&mut self, cpu: CpuLevel) {
+        self.cpu = Some(cpu);
     }
 
     /// The parameters.
@@ -214,18 +223,21 @@ impl PixelRefiner {
         let bw = x1 - x0;
         self.band = (x0, x1);
         self.height = h;
+        // Rows padded to whole vectors of 16 lanes (the columns past the band are computed and
+        // never read), so that no loop has a scalar tail.
+        let bwp = padded(bw);
         self.best_c.clear();
-        self.best_c.resize(bw * h, u16::MAX);
+        self.best_c.resize(bwp * h, u16::MAX);
         self.best_o.clear();
-        self.best_o.resize(bw * h, u16::MAX);
+        self.best_o.resize(bwp * h, u16::MAX);
         let (rx, ry) = (p.radius_x, p.radius_y);
-        let ext = bw + 2 * rx;
+        let ext = padded(bwp + 2 * rx);
         let rows = 2 * ry + 1;
         self.ring.resize(rows * ext, 0);
         self.colsum.resize(ext, 0);
-        self.boxed.resize(bw, 0);
+        self.boxed.resize(bwp, 0);
         if h >= rows {
-            let cpu = CpuLevel::detect().clamp_to_supported();
+            let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
             // Frame B, then the frame on A's other side (content moving the other way): each
             // hypothesis keeps the better of the two, so what one hides the other shows.
             let reverse = match direction {
@@ -243,7 +255,7 @@ impl PixelRefiner {
                         boxed: &mut self.boxed,
                         best,
                     };
-                    residuals(cpu, a, view, dir, x0, bw, d, rx, ry, bufs);
+                    residuals(cpu, a, view, dir, x0, bwp, d, rx, ry, bufs);
                 }
             }
         }
@@ -310,7 +322,8 @@ impl PixelRefiner {
             for i in 0..bw {
                 let k = y * bw + i;
                 let label = if decided {
-                    let (c, o) = (self.best_c[k] as u32, self.best_o[k] as u32);
+                    let kp = y * padded(bw) + i;
+                    let (c, o) = (self.best_c[kp] as u32, self.best_o[kp] as u32);
                     if c.min(o) > occluded || o + margin < c {
                         PixelLabel::Clear
                     } else if c + margin < o {
@@ -326,13 +339,22 @@ impl PixelRefiner {
                 self.labels[k] = label;
             }
         }
+        // Each band column's cell column, and whether the column lies in that cell's pitch.
+        let hx = g.pitch_x_px / 2.0;
+        self.col_of.clear();
+        self.col_of.extend((0..bw).map(|i| {
+            let xc = (x0 + i) as f32 + 0.5;
+            let col = cell_of(xc, g.first_x_px, g.pitch_x_px, g.cols);
+            let inside = (xc - (g.first_x_px + col as f32 * g.pitch_x_px)).abs() <= hx;
+            (col as u32, inside)
+        }));
         // The canopy bitmap: the label, an undecided pixel taking its cell's state, green.
         self.bitmap.clear();
         self.bitmap.resize(bw * h, 0);
         for y in 0..h {
             let row = cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows);
             for i in 0..bw {
-                let col = cell_of((x0 + i) as f32 + 0.5, g.first_x_px, g.pitch_x_px, g.cols);
+                let col = self.col_of[i].0 as usize;
                 let cell = self.cells[row * g.cols + col] == CanopyState::Canopy;
                 let canopy_px = match self.labels[y * bw + i] {
                     PixelLabel::Canopy => true,
@@ -375,7 +397,7 @@ impl PixelRefiner {
         self.counts.resize(cells, 0);
         self.totals.clear();
         self.totals.resize(cells, 0);
-        let (hx, hy) = (g.pitch_x_px / 2.0, g.pitch_y_px / 2.0);
+        let hy = g.pitch_y_px / 2.0;
         for y in 0..h {
             let yc = y as f32 + 0.5;
             let row = cell_of(yc, g.first_y_px, g.pitch_y_px, g.rows);
@@ -384,13 +406,11 @@ impl PixelRefiner {
                 continue;
             }
             for i in 0..bw {
-                let xc = (x0 + i) as f32 + 0.5;
-                let col = cell_of(xc, g.first_x_px, g.pitch_x_px, g.cols);
-                let cx = g.first_x_px + col as f32 * g.pitch_x_px;
-                if (xc - cx).abs() > hx {
+                let (col, inside) = self.col_of[i];
+                if !inside {
                     continue;
                 }
-                let c = row * g.cols + col;
+                let c = row * g.cols + col as usize;
                 self.counts[c] += u16::from(self.bitmap[y * bw + i]);
                 self.totals[c] += 1;
             }
@@ -416,28 +436,39 @@ impl PixelRefiner {
 fn morph(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize, closing: bool) {
     tmp.clear();
     tmp.resize(w * h, 0);
-    // Each pass: min (or max) along rows into tmp, then along columns back into bitmap.
-    for pass in [closing, !closing] {
-        let f = |x: u8, y: u8| if pass { x.max(y) } else { x.min(y) };
-        for y in 0..h {
-            let (src, dst) = (&bitmap[y * w..(y + 1) * w], &mut tmp[y * w..(y + 1) * w]);
-            for x in 0..w {
-                let (lo, hi) = (x.saturating_sub(r), (x + r + 1).min(w));
-                dst[x] = src[lo..hi].iter().copied().fold(src[x], f);
+    // Each pass: min (or max) along rows into tmp, then along columns back into bitmap, whole
+    // rows at a time (byte vectors).
+    for dilate in [closing, !closing] {
+        let f = |x: &mut u8, y: u8| *x = if dilate { (*x).max(y) } else { (*x).min(y) };
+        for (src, dst) in bitmap.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+            dst.copy_from_slice(src);
+            for k in 1..=r.min(w - 1) {
+                // dst[x] with src[x + k] and src[x - k], where they exist.
+                for (d, &v) in dst[..w - k].iter_mut().zip(&src[k..]) {
+                    f(d, v);
+                }
+                for (d, &v) in dst[k..].iter_mut().zip(&src[..w - k]) {
+                    f(d, v);
+                }
             }
         }
         for y in 0..h {
             let (lo, hi) = (y.saturating_sub(r), (y + r + 1).min(h));
-            let row = y * w;
-            for x in 0..w {
-                let mut v = tmp[row + x];
-                for yy in lo..hi {
-                    v = f(v, tmp[yy * w + x]);
+            let (dst, rest) = (y * w, &tmp[..]);
+            bitmap[dst..dst + w].copy_from_slice(&rest[y * w..(y + 1) * w]);
+            for yy in lo..hi {
+                let row = &tmp[yy * w..(yy + 1) * w];
+                for (d, &v) in bitmap[dst..dst + w].iter_mut().zip(row) {
+                    f(d, v);
                 }
-                bitmap[row + x] = v;
             }
         }
     }
+}
+
+/// `n` rounded up to a multiple of 16.
+fn padded(n: usize) -> usize {
+    n.div_ceil(16) * 16
 }
 
 /// The buffers of one shift's pass.
@@ -505,8 +536,9 @@ fn residuals_generic(
     bufs: Bufs<'_>,
 ) {
     let (w, h) = (a.width() as isize, a.height());
-    let ext = bw + 2 * rx;
     let rows = 2 * ry + 1;
+    let ext = bufs.colsum.len();
+    debug_assert!(ext >= bw + 2 * rx && bufs.ring.len() == rows * ext);
     let Bufs {
         ring,
         colsum,
@@ -652,6 +684,7 @@ mod tests {
             (30, w),
             search,
             (15.0, 25.0),
+            None,
             None,
             &mut map,
         )
