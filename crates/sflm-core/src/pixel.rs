@@ -55,7 +55,8 @@ pub struct PixelParams {
 
 impl Default for PixelParams {
     /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 24 grey levels, a 5 × 5 opening,
-    /// texture at least 1 grey level, flat pixels closed over by 13 × 13.
+    /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky),
+    /// flat pixels closed over by 13 × 13.
     fn default() -> Self {
         Self {
             radius_x: 2,
@@ -63,7 +64,7 @@ impl Default for PixelParams {
             margin: 1.0,
             occluded: 24.0,
             open_px: 2,
-            min_texture: 1.0,
+            min_texture: 3.0,
             close_px: 6,
         }
     }
@@ -546,6 +547,9 @@ fn residuals_generic(
         best,
     } = bufs;
     colsum.fill(0);
+    // The ring starts at zero, so the first rows need no special case: every row subtracts the
+    // one that leaves the box.
+    ring.fill(0);
     // Column of A read by slot j: x0 − rx + j (clamped); of B: that minus (leftward) or plus d.
     let xa0 = x0 as isize - rx as isize;
     let off = match direction {
@@ -558,46 +562,58 @@ fn residuals_generic(
     let clamp = |x: isize| x.clamp(0, w - 1) as usize;
     for y in 0..h {
         let slot = y % rows;
+        let (ra, rb) = (a.row(y), b.row(y));
+        let r = &mut ring[slot * ext..(slot + 1) * ext];
+        // One pass: the new residual in, the one of the row leaving the box out.
+        let mut update = |j: usize, v: u16| {
+            colsum[j] = colsum[j] + v - r[j];
+            r[j] = v;
+        };
+        for j in (0..j_lo).chain(j_hi..ext) {
+            let xa = xa0 + j as isize;
+            update(j, ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16);
+        }
+        let (sa, sb) = ((xa0 + j_lo as isize) as usize, (xa0 + off + j_lo as isize) as usize);
+        let n = j_hi - j_lo;
+        for (((s, o), &pa), &pb) in colsum[j_lo..j_hi]
+            .iter_mut()
+            .zip(r[j_lo..j_hi].iter_mut())
+            .zip(&ra[sa..sa + n])
+            .zip(&rb[sb..sb + n])
         {
-            let (ra, rb) = (a.row(y), b.row(y));
-            let r = &mut ring[slot * ext..(slot + 1) * ext];
-            // Out with the row leaving the box, in with the new one.
-            if y >= rows {
-                for (s, &old) in colsum.iter_mut().zip(r.iter()) {
-                    *s -= old;
-                }
-            }
-            for (j, v) in r.iter_mut().enumerate().take(j_lo) {
-                let xa = xa0 + j as isize;
-                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
-            }
-            let (sa, sb) = ((xa0 + j_lo as isize) as usize, (xa0 + off + j_lo as isize) as usize);
-            let n = j_hi - j_lo;
-            for ((v, &pa), &pb) in r[j_lo..j_hi].iter_mut().zip(&ra[sa..sa + n]).zip(&rb[sb..sb + n]) {
-                *v = pa.abs_diff(pb) as u16;
-            }
-            for (j, v) in r.iter_mut().enumerate().skip(j_hi) {
-                let xa = xa0 + j as isize;
-                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
-            }
-            for (s, &v) in colsum.iter_mut().zip(r.iter()) {
-                *s += v;
-            }
+            let v = pa.abs_diff(pb) as u16;
+            *s = *s + v - *o;
+            *o = v;
         }
         if y + 1 < rows {
             continue;
         }
-        // Box centred on row y − ry: the horizontal sums over 2·rx + 1 column sums.
+        // Box centred on row y − ry: the horizontal sums over 2·rx + 1 column sums, folded into
+        // the least so far.
         let yc = y - ry;
-        boxed.copy_from_slice(&colsum[..bw]);
-        for k in 1..=2 * rx {
-            for (o, &s) in boxed.iter_mut().zip(&colsum[k..k + bw]) {
-                *o += s;
-            }
-        }
         let out = &mut best[yc * bw..(yc + 1) * bw];
-        for (o, &s) in out.iter_mut().zip(boxed.iter()) {
-            *o = (*o).min(s);
+        if rx == 2 {
+            let (c0, c1, c2, c3, c4) = (
+                &colsum[..bw],
+                &colsum[1..1 + bw],
+                &colsum[2..2 + bw],
+                &colsum[3..3 + bw],
+                &colsum[4..4 + bw],
+            );
+            for x in 0..bw {
+                let v = c0[x] + c1[x] + c2[x] + c3[x] + c4[x];
+                out[x] = out[x].min(v);
+            }
+        } else {
+            boxed.copy_from_slice(&colsum[..bw]);
+            for k in 1..=2 * rx {
+                for (o, &s) in boxed.iter_mut().zip(&colsum[k..k + bw]) {
+                    *o += s;
+                }
+            }
+            for (o, &s) in out.iter_mut().zip(boxed.iter()) {
+                *o = (*o).min(s);
+            }
         }
     }
 }

@@ -81,8 +81,11 @@ impl SflmProfile {
     }
 
     /// The default of `sflm run`, `sflm eval spray` and `sflm pair`: the paper's sizes and
-    /// cells, a search that always holds the background's shifts (down to three times the
-    /// canopy's far distance), and the canopy decided pixel by pixel (5 × 5 residual boxes).
+    /// cells; frame B aligned on frame A first (a vertical offset of up to 4 rows and a gain,
+    /// from the band's row profiles); a search that always reaches shift 0, so the row and the
+    /// ground behind have candidates of their own; and the canopy decided pixel by pixel
+    /// ([`PixelParams::default`]) against the frames on both sides of frame A, the cells
+    /// deciding only where the pixels cannot tell (`docs/RESULTS.md`, canopy maps).
     pub fn standard() -> Self {
         Self {
             background_factor: Some(1e6),
