@@ -29,7 +29,7 @@ What is measured
 All peers run on the same pairs in one run:
 
 1. sflm projection matcher on the portrait pair, with its default refinements
-   and with ``--no-subpixel --no-confidence`` (the paper profile);
+   and with ``--paper`` (the paper profile);
 2. sflm block matcher on the landscape pair, full frame (columns 64..640: every column
    that has a match for all 64 leftward candidates) and default band;
 3. OpenCV ``StereoBM`` (64 disparities, block 15, one thread) on the landscape
@@ -538,7 +538,7 @@ def bench(args: argparse.Namespace, workdir: Path) -> int:
     proj_paper, paper_cells = sflm(
         "sflm projection (paper profile)",
         portrait,
-        ["--mode", "projection", "--no-subpixel", "--no-confidence"],
+        ["--mode", "projection", "--paper"],
         "projection_paper",
     )
     block_full, _ = sflm(
