@@ -181,9 +181,10 @@ pub struct OverlayInput<'a> {
 
 /// The caption of a step: frame, time, odometer, speed, and whether the frame was matched.
 pub fn caption(step: &Step<'_>) -> String {
-    let matched = match step.gap_frames {
-        Some(n) => format!("pair k−{n}"),
-        None => "not matched".into(),
+    let matched = match (step.gap_frames, step.decided_frame) {
+        (Some(n), Some(d)) if d.index != step.index => format!("frame {} decided, pairs ±{n}", d.index),
+        (Some(n), _) => format!("pair k−{n}"),
+        (None, _) => "not matched".into(),
     };
     format!(
         "frame {}   t {:.2} s   {:.2} m   {:.2} m/s   {matched}",

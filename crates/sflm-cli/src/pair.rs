@@ -474,6 +474,13 @@ pub fn run(args: &PairArgs) -> Result<()> {
     }
     if let Some(e) = &estimator {
         map = e.shifts().clone();
+        let (dy, gain) = e.correction();
+        if (dy, gain) != (0, 64) {
+            note(format_args!(
+                "frame B aligned on frame A before matching: moved {dy} rows, gain {:.3}",
+                gain as f64 / 64.0
+            ));
+        }
     }
     if args.repeat > 1 {
         let (median, min) = median_and_min(&mut times_us);

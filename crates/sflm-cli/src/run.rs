@@ -624,14 +624,19 @@ impl Pictures {
             return Ok(());
         };
         let (w, h) = (frame.width_px, frame.height_px);
+        // The canopy belongs to the frame it was decided on (with the default profile the frame
+        // a gap back, decided once the frame after it arrived).
+        let decided = step.decided_frame.filter(|_| step.gap_frames.is_some());
         if let Some(dir) = &self.masks {
-            let path = dir.join(self.name(step.index));
-            let mask = if step.gap_frames.is_some() {
-                mask_image(step.canopy, w, h)
-            } else {
+            let (index, mask) = match decided {
+                Some(d) => (d.index, mask_image(step.canopy, w, h)),
                 // Not matched: nothing analysed.
-                image::GrayImage::from_pixel(w as u32, h as u32, image::Luma([128]))
+                None => (
+                    step.index,
+                    image::GrayImage::from_pixel(w as u32, h as u32, image::Luma([128])),
+                ),
             };
+            let path = dir.join(self.name(index));
             mask.save(&path)
                 .with_context(|| format!("writing the mask {}", path.display()))?;
         }
@@ -647,7 +652,7 @@ impl Pictures {
         });
         let text = caption(step);
         let img = overlay_image(&OverlayInput {
-            rgb: frame.rgb,
+            rgb: decided.map_or(frame.rgb, |d| d.rgb),
             width_px: w,
             height_px: h,
             depth,

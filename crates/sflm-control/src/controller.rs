@@ -343,6 +343,13 @@ pub struct Step<'a> {
     pub fail_safe_changed: bool,
     /// The frame ([`StepKind::Frame`]), for outputs that draw on it.
     pub frame: Option<FrameRef<'a>>,
+    /// The frame the decision of this step was made on (the frame [`Step::canopy`] and
+    /// [`Step::shifts`] belong to), when it matched a pair: this step's frame, or with
+    /// [`SflmProfile::both_sides`] the frame a gap before it.
+    pub decided_frame: Option<FrameRef<'a>>,
+    /// The odometer of [`Step::decided_frame`], metres: where the camera was when it saw what
+    /// was decided.
+    pub decided_m: Option<f64>,
     /// The shift map of the last matched frame (this frame's when `gap_frames` is set).
     pub shifts: &'a ShiftMap,
     /// Its canopy map.
@@ -380,8 +387,11 @@ pub struct LoopCounters {
 #[derive(Debug, Clone, Default)]
 struct Slot {
     luma: Vec<u8>,
+    /// Frame number and time.
+    index: u64,
+    t_s: f64,
     /// The frame's colours, kept only when a frame is decided after newer ones arrived
-    /// ([`SflmProfile::both_sides`]) and the green mask reads them.
+    /// ([`SflmProfile::both_sides`]).
     rgb: Vec<u8>,
     odometer_m: f64,
 }
@@ -433,6 +443,8 @@ pub struct Controller {
     room_px: usize,
     /// Columns `c0..c1` converted to luma.
     luma_cols: (usize, usize),
+    /// The ring slot of the frame decided at this frame, for its step.
+    decided_slot: Option<usize>,
 }
 
 fn reverse(d: Direction) -> Direction {
@@ -510,13 +522,16 @@ impl Controller {
         let delay = DelayLine::new(config.delay, nozzles).map_err(control)?;
         // With `both_sides` frame k − n is decided at frame k, against k − 2n and k.
         let (slots, keep_rgb) = match config.sflm.both_sides {
-            true => (2 * config.sflm.max_gap + 1, config.sflm.green.is_some()),
+            // The colours too: the green mask and the step's decided frame read them.
+            true => (2 * config.sflm.max_gap + 1, true),
             false => (config.sflm.max_gap + 1, false),
         };
         let ring = (0..slots)
             .map(|_| Slot {
                 luma: vec![0; w * h],
                 rgb: if keep_rgb { vec![0; 3 * w * h] } else { Vec::new() },
+                index: 0,
+                t_s: 0.0,
                 odometer_m: 0.0,
             })
             .collect();
@@ -566,6 +581,7 @@ impl Controller {
             tracker,
             room_px,
             luma_cols,
+            decided_slot: None,
             config,
         })
     }
@@ -689,6 +705,8 @@ impl Controller {
         self.last_seen = Some(k);
         self.counters.frames += 1;
         self.ring[head].odometer_m = speed.odometer_m;
+        self.ring[head].index = k;
+        self.ring[head].t_s = frame.t_s;
         if !self.ring[head].rgb.is_empty() {
             self.ring[head].rgb.copy_from_slice(&frame.rgb[..3 * w * h]);
         }
@@ -696,6 +714,7 @@ impl Controller {
 
         let mut gap_frames = None;
         let mut matched_baseline_m = None;
+        let mut decided_slot = None;
         let both = self.config.sflm.both_sides;
         if !moving {
             self.counters.below_min_speed += 1;
@@ -749,6 +768,7 @@ impl Controller {
                         self.counters.matched += 1;
                         gap_frames = Some(plan.gap_frames);
                         matched_baseline_m = Some(baseline_m);
+                        decided_slot = Some(mid);
                     } else {
                         self.counters.no_pair += 1;
                     }
@@ -765,10 +785,15 @@ impl Controller {
         }
         self.bad_in_a_row = 0;
         self.actuate(frame.t_s, speed).map_err(control)?;
+        self.decided_slot = decided_slot;
         let mut step = self.step(StepKind::Frame, k, frame.t_s, speed, false);
         step.gap_frames = gap_frames;
         step.baseline_m = matched_baseline_m;
         step.frame = Some(*frame);
+        if step.decided_m.is_some() && step.decided_frame.is_none() {
+            // The newest frame was decided (its colours are not kept in the ring).
+            step.decided_frame = Some(*frame);
+        }
         Ok(step)
     }
 
@@ -963,6 +988,8 @@ impl Controller {
     /// A step; `changed` also takes the fail-safe changes pending since the last step.
     fn step(&mut self, kind: StepKind, index: u64, t_s: f64, speed: SpeedSample, changed: bool) -> Step<'_> {
         let changed = changed | std::mem::take(&mut self.changed);
+        let (w, h) = (self.config.intrinsics.width_px, self.config.intrinsics.height_px);
+        let decided = self.decided_slot.take().map(|i| &self.ring[i]);
         let reason =
             matches!(kind, StepKind::Skipped | StepKind::NoSpeed | StepKind::Stalled).then_some(self.reason.as_str());
         Step {
@@ -979,6 +1006,14 @@ impl Controller {
             fail_safe: self.speed_fail.or(self.fail_safe),
             fail_safe_changed: changed,
             frame: None,
+            decided_frame: decided.filter(|s| !s.rgb.is_empty()).map(|s| FrameRef {
+                index: s.index,
+                t_s: s.t_s,
+                rgb: &s.rgb,
+                width_px: w,
+                height_px: h,
+            }),
+            decided_m: decided.map(|s| s.odometer_m),
             shifts: self.estimator.shifts(),
             canopy: self.estimator.canopy(),
             canopy_band: self.band,

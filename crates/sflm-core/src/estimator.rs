@@ -251,12 +251,15 @@ fn stabilise(
     for dy in -max_dy..=max_dy {
         let at = |y: usize| pb[(y as i32 + dy) as usize] as u64;
         let (sa, sb): (u64, u64) = (y0..y1).fold((0, 0), |(sa, sb), y| (sa + pa[y] as u64, sb + at(y)));
-        // Gain in 1/64, within ±25 %.
+        // Gain in 1/64, within ±25 %; none within ±4 % (3/64), where the two means differ by what
+        // the views show rather than by exposure (on a rectified stereo pair, correcting a 1.6 %
+        // difference moved the projection matcher's shifts on a third of the cells).
         let gain = if sb == 0 {
             64
         } else {
             ((64 * sa + sb / 2) / sb).clamp(48, 80)
         };
+        let gain = if gain.abs_diff(64) < 3 { 64 } else { gain };
         let cost: u64 = (y0..y1).map(|y| (64 * pa[y] as u64).abs_diff(gain * at(y))).sum();
         // Ties to the smallest |dy|, then to 0 before positive.
         if cost < best.0 || (cost == best.0 && dy.abs() < best.1.abs()) {

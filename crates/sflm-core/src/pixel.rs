@@ -15,8 +15,9 @@
 //!    canopy is the nearest layer, so what frame B cannot show is background hidden by a leaf),
 //!    and otherwise **ambiguous**: it takes the state of the cell whose pitch it lies in (the
 //!    cells only say what to do where the pixels cannot tell, such as flat leaf interiors).
-//! 4. Each cell of the canopy map becomes canopy when at least half the pixels of its pitch
-//!    (`pitch_x × pitch_y` around its centre) are canopy.
+//! 4. Each cell of the canopy map becomes canopy when at least `cell_fraction` (a quarter) of
+//!    the pixels of its pitch (`pitch_x × pitch_y` around its centre) are canopy, after the
+//!    colour test (with a green mask) and a small opening that removes shoots and wires.
 //!
 //! Pixels outside the rows the box reaches keep their cell's state. The per-pixel labels are
 //! kept ([`PixelRefiner::labels`]) for `sflm pair --mask`.
@@ -51,12 +52,16 @@ pub struct PixelParams {
     /// Radius of the square closing that lets a flat pixel be canopy (see
     /// [`PixelLabel::Flat`]); 0: flat pixels are clear.
     pub close_px: usize,
+    /// Least fraction of a cell's pitch that must be canopy for the cell to be canopy.
+    pub cell_fraction: f32,
 }
 
 impl Default for PixelParams {
     /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 24 grey levels, a 5 × 5 opening,
     /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky),
-    /// flat pixels closed over by 13 × 13.
+    /// flat pixels closed over by 13 × 13, a cell canopy when a quarter of its pitch is (the
+    /// decision's thresholds were set on the cells' wider maps: at half, the April pass missed
+    /// 5 % of its canopy at a 15 % threshold, at a quarter 2.1 %).
     fn default() -> Self {
         Self {
             radius_x: 2,
@@ -66,6 +71,7 @@ impl Default for PixelParams {
             open_px: 2,
             min_texture: 3.0,
             close_px: 6,
+            cell_fraction: 0.25,
         }
     }
 }
@@ -92,6 +98,14 @@ impl PixelParams {
         check("pixel.open_px", self.open_px as f64, 32.0)?;
         check("pixel.min_texture", self.min_texture as f64, 255.0)?;
         check("pixel.close_px", self.close_px as f64, 32.0)?;
+        if !(self.cell_fraction.is_finite() && self.cell_fraction > 0.0 && self.cell_fraction <= 1.0) {
+            return Err(Error::Parameter {
+                name: "pixel.cell_fraction",
+                value: self.cell_fraction as f64,
+                min: f64::MIN_POSITIVE,
+                max: 1.0,
+            });
+        }
         check("pixel.occluded", self.occluded as f64, 255.0)
     }
 
@@ -417,10 +431,11 @@ impl PixelRefiner {
             }
         }
         let (counts, totals) = (&self.counts, &self.totals);
+        let need = |total: u16| (p.cell_fraction * total as f32).ceil().max(1.0) as u16;
         canopy.set_states(|c, old| {
             if totals[c] == 0 {
                 old
-            } else if 2 * counts[c] >= totals[c] {
+            } else if counts[c] >= need(totals[c]) {
                 CanopyState::Canopy
             } else if old == CanopyState::Unknown && counts[c] == 0 {
                 CanopyState::Unknown

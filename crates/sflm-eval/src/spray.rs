@@ -1117,12 +1117,15 @@ pub fn run_pass(
         steps += 1;
         log.record(step.t_s, step.states);
         // The controller's decider ran on this step's fractions iff it matched a pair.
+        // Where the decision was made: the decided frame's odometer (with the default profile
+        // a gap before this step's).
+        let decided_m = step.decided_m.unwrap_or(step.odometer_m);
         if step.gap_frames.is_some() {
-            matched_m.push(step.odometer_m);
+            matched_m.push(decided_m);
         }
         if step.gap_frames.is_some()
             && replay.is_none()
-            && let Err(e) = decider.update(step.odometer_m, step.leaf_fractions, &mut plan)
+            && let Err(e) = decider.update(decided_m, step.leaf_fractions, &mut plan)
         {
             replay = Some(e);
         }
