@@ -200,17 +200,20 @@ fn bench_loop(c: &mut Criterion) {
         for _ in 0..2 * FRAMES {
             step(&mut controller, &mut i);
         }
+        // Every frame but the first is matched (the first two with the default profile, which
+        // decides a frame once the next one arrived).
+        let unmatched = if pass.config.sflm.both_sides { 2 } else { 1 };
         let counters = controller.counters();
         assert_eq!(
             counters.matched,
-            counters.frames - 1,
+            counters.frames - unmatched,
             "every frame but the first is matched"
         );
         g.bench_function(BenchmarkId::new("loop", "process"), |b| {
             b.iter(|| step(&mut controller, &mut i))
         });
         let counters = controller.counters();
-        assert_eq!(counters.matched, counters.frames - 1, "{counters:?}");
+        assert_eq!(counters.matched, counters.frames - unmatched, "{counters:?}");
 
         // The peer: the bare matcher on the same frames and configuration.
         let (mut matcher, gap) = peer_matcher(&pass.config);

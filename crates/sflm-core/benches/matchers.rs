@@ -168,9 +168,11 @@ fn block(c: &mut Criterion) {
 }
 
 /// The whole default profile (`SflmProfile::standard`: frame B aligned, cells, canopy band,
-/// per-pixel decision) on a 480×640 portrait pair, against the paper's profile through the same
-/// estimator, at the search of 15 fps and 1 m/s (0..63) and of 3 m/s (0..107: a canopy at
-/// 1.2–1.85 m, f = 560 px, the background's shifts included).
+/// per-pixel decision against the frames on both sides of A) on a 480×640 portrait pair, against
+/// the paper's profile through the same estimator, at the search of 15 fps and 1 m/s (0..63) and
+/// of 3 m/s (0..107: a canopy at 1.2–1.85 m, f = 560 px, the background's shifts included).
+/// `one side` is the default profile with frame B alone (as `sflm pair` runs it). Frame B stands
+/// in for the frame on A's other side: the work does not depend on the content.
 fn estimator(c: &mut Criterion) {
     let (w, h) = (480, 640);
     let (a, b) = pair(w, h, 11);
@@ -178,14 +180,20 @@ fn estimator(c: &mut Criterion) {
     let mut group = c.benchmark_group("estimator");
     group.throughput(Throughput::Elements(1));
     let threshold = CanopyThreshold::new(1.2, 1.85).unwrap();
-    for (name, profile) in [("standard", SflmProfile::standard()), ("paper", SflmProfile::paper())] {
+    let cases = [
+        ("standard", SflmProfile::standard(), true),
+        ("standard_one_side", SflmProfile::standard(), false),
+        ("paper", SflmProfile::paper(), false),
+    ];
+    for (name, profile, both) in cases {
         for (max, baseline_m) in [(63, 0.0667), (107, 0.2)] {
             let mut e = CanopyEstimator::new(profile, Direction::Leftward).unwrap();
             let search = SearchRange::new(0, max).unwrap();
             group.bench_function(BenchmarkId::new(name, format!("480x640_band200_0..{max}")), |bench| {
                 bench.iter(|| {
                     e.match_pair(&va, &vb, search).unwrap();
-                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None, None)
+                    let other = both.then_some((&vb, baseline_m));
+                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None, other)
                         .unwrap()
                         .canopy_fraction()
                 })
