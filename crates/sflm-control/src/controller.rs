@@ -1,16 +1,17 @@
 //! The real-time loop: frames and speed in, nozzle commands out.
 //!
 //! Per frame `k` (see the architecture sketch):
-//! 1. the frame is converted to luma (Rec. 601) into a ring of the last `max_gap + 1` frames;
-//! 2. the [`SearchPlanner`] chooses, at the current speed, the older frame `k − n` to pair with
-//!    and the shifts to search;
-//! 3. the [`ProjectionMatcher`] measures the shifts **from frame `k` to frame `k − n`** (so the
-//!    map lies on the newest frame, whose colours the optional [`GreenMask`](sflm_core::GreenMask) reads; the image
-//!    motion is therefore the reverse of the scene's forward motion);
-//! 4. the [`CanopyMap`] keeps the cells in the canopy band, for the baseline measured by the
-//!    odometer between the two frames, optionally AND-ed with the green mask;
+//! 1. the frame is converted to luma (Rec. 601) into a ring of the last `max_gap + 1` frames
+//!    (`2·max_gap + 1`, and the colours, with [`SflmProfile::both_sides`]);
+//! 2. the [`SearchPlanner`] chooses, at the current speed, the gap `n` and the shifts to search;
+//! 3. the [`CanopyEstimator`] measures the shifts **from frame A to the older frame `A − n`**
+//!    (the image motion is therefore the reverse of the scene's forward motion), A being frame
+//!    `k`, or with `both_sides` frame `k − n`, whose pixels are then decided against both
+//!    `k − 2n` and `k`;
+//! 4. its [`CanopyMap`] keeps what lies in the canopy band, for the baseline measured by the
+//!    odometer between the two frames, optionally with the green mask of frame A's colours;
 //! 5. [`Zones::leaf_fractions`] gives each nozzle's leaf fraction, which the [`Decider`] turns
-//!    into a plan at wall position `odometer(k)` (the centred band looks along the optical axis);
+//!    into a plan at wall position `odometer(A)` (the centred band looks along the optical axis);
 //! 6. the [`DelayLine`] commands each valve when its nozzle reaches that position.
 //!
 //! Below [`ControllerConfig::min_speed_mps`] nothing is matched and every nozzle is closed (a

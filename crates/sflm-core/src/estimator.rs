@@ -52,7 +52,6 @@ impl CanopyEstimator {
             band: profile.band(),
             refine: profile.refine,
             cpu,
-            ..MatchConfig::default()
         };
         let matcher = ProjectionMatcher::new(profile.projection, config)?;
         let mut refiner = profile.pixel.map(PixelRefiner::new).transpose()?;
@@ -137,6 +136,7 @@ impl CanopyEstimator {
     /// needed only with a green mask). `other`, when given, is a frame on A's other side
     /// (content moving the other way) and its baseline to A: the per-pixel decision then takes,
     /// for each hypothesis, the better of the two pairs, so background a leaf hides in B is seen.
+    #[allow(clippy::too_many_arguments)]
     pub fn classify(
         &mut self,
         a: &LumaView<'_>,
@@ -254,11 +254,7 @@ fn stabilise(
         // Gain in 1/64, within ±25 %; none within ±4 % (3/64), where the two means differ by what
         // the views show rather than by exposure (on a rectified stereo pair, correcting a 1.6 %
         // difference moved the projection matcher's shifts on a third of the cells).
-        let gain = if sb == 0 {
-            64
-        } else {
-            ((64 * sa + sb / 2) / sb).clamp(48, 80)
-        };
+        let gain = (64 * sa + sb / 2).checked_div(sb).map_or(64, |g| g.clamp(48, 80));
         let gain = if gain.abs_diff(64) < 3 { 64 } else { gain };
         let cost: u64 = (y0..y1).map(|y| (64 * pa[y] as u64).abs_diff(gain * at(y))).sum();
         // Ties to the smallest |dy|, then to 0 before positive.

@@ -640,9 +640,10 @@ pub struct SflmStats {
     pub max_gap: usize,
 }
 
-/// SfLM's map (footprint model in the module docs): [`ProjectionMatcher`] on frame `k` and
-/// frame `k + gap` (luma), the band centred, search and gap from [`SearchPlanner`] at the
-/// frame's speed, baseline from the trajectory, canopy threshold `scene.canopy_min_m ..=
+/// SfLM's map (footprint model in the module docs): the profile's [`CanopyEstimator`] on frame
+/// `k` and frame `k + gap` (luma; with [`sflm_core::SflmProfile::both_sides`] frame `k − gap`
+/// too), the band centred, search and gap from [`sflm_core::SearchPlanner`] at the frame's
+/// speed, baseline from the trajectory, canopy threshold `scene.canopy_min_m ..=
 /// canopy_max_m`; `progress(1)` after each frame.
 pub fn sflm_map(
     rec: &Recording,
