@@ -608,6 +608,9 @@ struct Pictures {
     depth_range_m: (f64, f64),
     threshold_pct: f64,
     zones: Vec<RowSpan>,
+    /// Frames seen whose mask is not written yet (the default profile decides a frame once the
+    /// next one arrived), with their sizes: written "not analysed" at the end.
+    pending: std::collections::BTreeMap<u64, (usize, usize)>,
 }
 
 impl Pictures {
@@ -636,6 +639,8 @@ impl Pictures {
                     image::GrayImage::from_pixel(w as u32, h as u32, image::Luma([128])),
                 ),
             };
+            self.pending.insert(step.index, (w, h));
+            self.pending.remove(&index);
             let path = dir.join(self.name(index));
             mask.save(&path)
                 .with_context(|| format!("writing the mask {}", path.display()))?;
@@ -690,6 +695,16 @@ impl Pictures {
     }
 
     fn finish(&mut self) -> Result<()> {
+        // The last frames were never decided (no frame after them): "not analysed".
+        if let Some(dir) = &self.masks {
+            for (&k, &(w, h)) in &self.pending {
+                let path = dir.join(self.name(k));
+                image::GrayImage::from_pixel(w as u32, h as u32, image::Luma([128]))
+                    .save(&path)
+                    .with_context(|| format!("writing the mask {}", path.display()))?;
+            }
+            self.pending.clear();
+        }
         if let Some(OverlaySink::Y4m(path, writer)) = self.overlay.as_mut()
             && let Some(w) = writer.take()
         {
@@ -1253,6 +1268,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         depth_range_m: depth_range_m(canopy_m.0, canopy_m.1),
         threshold_pct: settings.threshold_pct,
         zones: controller.zones().spans().to_vec(),
+        pending: Default::default(),
     };
     let stop = signals::install()?;
     install_panic_hook();

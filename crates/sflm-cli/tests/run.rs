@@ -426,8 +426,12 @@ fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
         assert_eq!((mask.width(), mask.height()), (frame.width(), frame.height()));
         let mask = mask.as_luma8().expect("8-bit grey").clone();
         assert!(mask.pixels().all(|p| [0, 128, 255].contains(&p.0[0])));
-        if k > 0 {
+        // The first frame has no pair; the last is never decided (the default profile decides
+        // a frame against the one after it): both "not analysed".
+        if k > 0 && k < n - 1 {
             assert!(mask.pixels().any(|p| p.0[0] == 255), "frame {k} has canopy");
+        } else {
+            assert!(mask.pixels().all(|p| p.0[0] == 128), "frame {k} is not analysed");
         }
         let overlay = image::open(overlays.join(&name)).unwrap();
         assert_eq!((overlay.width(), overlay.height()), (frame.width(), frame.height()));
