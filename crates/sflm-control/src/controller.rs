@@ -1362,6 +1362,16 @@ mod tests {
         c
     }
 
+    /// [`config`] with thresholds above what the canopy's edge gives the zone below it: the wall
+    /// is 96 px tall, so the row of cells along that edge (a quarter of their pitch canopy is
+    /// enough for a cell) is 17 % of the 24-row zone, over the default 15 %.
+    fn config_edge_safe(wall: &Wall) -> ControllerConfig {
+        let mut c = config(wall);
+        c.decision.on_pct = 30.0;
+        c.decision.off_pct = 20.0;
+        c
+    }
+
     /// The states at every frame.
     fn run(wall: &mut Wall, config: ControllerConfig, speed: f64) -> (Controller, Vec<Vec<f32>>) {
         let (c, steps) = run_steps(wall, config, speed);
@@ -1635,7 +1645,7 @@ mod tests {
         for fail_safe in [FailSafe::Closed, FailSafe::Open, FailSafe::Hold] {
             let mut wall = Wall::new(80, 1.0);
             wall.bad = 40..46;
-            let mut config = config(&wall);
+            let mut config = config_edge_safe(&wall);
             config.fail_safe = fail_safe;
             config.max_bad_frames = 3;
             let mut c = Controller::new(config).unwrap();
@@ -1770,7 +1780,7 @@ mod tests {
             (Fault::Small, "8×8 px, expected the camera's"),
         ] {
             let wall = Wall::new(80, 1.0);
-            let mut config = config(&wall);
+            let mut config = config_edge_safe(&wall);
             config.max_bad_frames = 3;
             let mut c = Controller::new(config).unwrap();
             let mut source = Faulty::new(wall, fault, 40..46, 0);
@@ -1810,7 +1820,7 @@ mod tests {
     #[test]
     fn a_stalled_source_closes_the_nozzles_at_once_until_the_next_frame() {
         let wall = Wall::new(80, 1.0);
-        let mut c = Controller::new(config(&wall)).unwrap();
+        let mut c = Controller::new(config_edge_safe(&wall)).unwrap();
         let mut source = Faulty::new(wall, Fault::Stall, 40..41, 3);
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
         let mut log = Vec::new();
@@ -1950,7 +1960,7 @@ mod tests {
     fn no_usable_speed_engages_its_own_fail_safe_until_a_speed_is_back() {
         for action in [FailSafe::Closed, FailSafe::Open, FailSafe::Hold] {
             let mut wall = Wall::new(80, 1.0);
-            let mut cfg = config(&wall);
+            let mut cfg = config_edge_safe(&wall);
             cfg.no_speed = action;
             let mut c = Controller::new(cfg).unwrap();
             let mut speed = Outage {
