@@ -248,7 +248,6 @@ fn stabilise(
     // Rows of A that every offset can compare.
     let (y0, y1) = (max_dy as usize, h - max_dy as usize);
     let mut best = (u64::MAX, 0i32, 64u32);
-    let mut still = (u64::MAX, 64u32);
     for dy in -max_dy..=max_dy {
         let at = |y: usize| pb[(y as i32 + dy) as usize] as u64;
         let (sa, sb): (u64, u64) = (y0..y1).fold((0, 0), |(sa, sb), y| (sa + pa[y] as u64, sb + at(y)));
@@ -258,21 +257,12 @@ fn stabilise(
         let gain = (64 * sa + sb / 2).checked_div(sb).map_or(64, |g| g.clamp(48, 80));
         let gain = if gain.abs_diff(64) < 3 { 64 } else { gain };
         let cost: u64 = (y0..y1).map(|y| (64 * pa[y] as u64).abs_diff(gain * at(y))).sum();
-        if dy == 0 {
-            still = (cost, gain as u32);
-        }
         // Ties to the smallest |dy|, then to 0 before positive.
         if cost < best.0 || (cost == best.0 && dy.abs() < best.1.abs()) {
             best = (cost, dy, gain as u32);
         }
     }
-    // A move must explain the profiles clearly better than none (by a quarter): where the rows
-    // differ by what the views show (content moving sideways), any offset fits about as well.
-    let (_, dy, gain) = if best.1 != 0 && 4 * best.0 > 3 * still.0 {
-        (still.0, 0, still.1)
-    } else {
-        best
-    };
+    let (_, dy, gain) = best;
     out.resize(w * h, 0);
     for y in 0..h {
         let src = b.row((y as i32 + dy).clamp(0, h as i32 - 1) as usize);
