@@ -4,19 +4,8 @@
 # Usage: bench/run_canopy_peers.sh [canopy_peers.py options]   (e.g. --out bench/canopy_peers.md)
 set -euo pipefail
 
-bench_dir="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-repo_root="$(dirname "$bench_dir")"
-venv="$bench_dir/.venv"
-
-if [[ ! -x "$venv/bin/python" ]]; then
-    python3 -m venv "$venv"
-fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    -r "$bench_dir/canopy-requirements.txt"
-
-(cd "$repo_root" && cargo build --release -p sflm-cli)
-target_dir="${CARGO_TARGET_DIR:-target}"
-[[ "$target_dir" = /* ]] || target_dir="$repo_root/$target_dir"
+source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
+bench_setup canopy-requirements.txt
 
 # The Middlebury Aloe pair and its ground truth, from OpenCV's sample data as Debian ships it
 # (opencv-doc, about 96 MB, fetched once). Without apt-get or the package the pair is skipped
@@ -38,5 +27,5 @@ fi
 
 # These OpenBLAS settings slow NumPy down on this machine; drop them for the peers only.
 env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE \
-    "$venv/bin/python" "$bench_dir/canopy_peers.py" --sflm "$target_dir/release/sflm" \
+    "$venv/bin/python" "$bench_dir/canopy_peers.py" --sflm "$sflm" \
     --aloe-dir "$aloe" "$@"

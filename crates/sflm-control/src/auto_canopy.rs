@@ -613,10 +613,7 @@ mod tests {
     /// gap the planner picks at this speed), motion reversed, the paper's band and refinements,
     /// over every shift the band leaves room for up to 64 candidates (no prior on the canopy).
     fn track(pass: &Pass, tracker: &mut CanopyTracker, mut each: impl FnMut(usize, Option<CanopyThreshold>)) {
-        let direction = match pass.direction {
-            Direction::Leftward => Direction::Rightward,
-            Direction::Rightward => Direction::Leftward,
-        };
+        let direction = pass.direction.reversed();
         let config = MatchConfig {
             search: SearchRange::new(0, 63).unwrap(),
             direction,

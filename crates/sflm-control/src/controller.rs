@@ -448,13 +448,6 @@ pub struct Controller {
     decided_slot: Option<usize>,
 }
 
-fn reverse(d: Direction) -> Direction {
-    match d {
-        Direction::Leftward => Direction::Rightward,
-        Direction::Rightward => Direction::Leftward,
-    }
-}
-
 impl Controller {
     /// A controller with every buffer allocated, or the first parameter out of range.
     pub fn new(config: ControllerConfig) -> Result<Self, LoopError> {
@@ -481,7 +474,7 @@ impl Controller {
         }
         let band = config.sflm.band();
         // Frame k is matched against the older frame k − n: content moves the other way.
-        let direction = reverse(config.direction);
+        let direction = config.direction.reversed();
         let mut estimator = CanopyEstimator::new(config.sflm, direction).map_err(core)?;
         let room_px = estimator.room_px(w).map_err(core)?;
         let (x0, x1) = band.resolve(w).map_err(core)?;

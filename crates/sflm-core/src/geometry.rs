@@ -79,7 +79,8 @@ impl Intrinsics {
     }
 }
 
-fn check(name: &'static str, v: f64, min: f64, max: f64) -> Result<(), Error> {
+/// `Ok` when `v` is finite and in `min ..= max`, else the error naming `name` and the range.
+pub(crate) fn check(name: &'static str, v: f64, min: f64, max: f64) -> Result<(), Error> {
     if !(v.is_finite() && v >= min && v <= max) {
         return Err(Error::Parameter {
             name,

@@ -32,6 +32,14 @@ impl Direction {
             Direction::Rightward => "rightward",
         }
     }
+
+    /// The other direction: the motion from frame B back to frame A.
+    pub fn reversed(self) -> Self {
+        match self {
+            Direction::Leftward => Direction::Rightward,
+            Direction::Rightward => Direction::Leftward,
+        }
+    }
 }
 
 impl fmt::Display for Direction {

@@ -24,6 +24,7 @@
 
 use crate::canopy::{CanopyMap, CanopyState};
 use crate::error::Error;
+use crate::geometry::check;
 use crate::green::GreenMask;
 use crate::image::LumaView;
 use crate::params::{Direction, SearchRange};
@@ -80,33 +81,14 @@ impl PixelParams {
     /// Checks the ranges: radii `0 ..= 7` (the box sums fit 16 bits), margin and occlusion
     /// finite and `0 ..= 255`.
     pub fn validate(&self) -> Result<(), Error> {
-        let check = |name, v: f64, max: f64| {
-            if v.is_finite() && (0.0..=max).contains(&v) {
-                Ok(())
-            } else {
-                Err(Error::Parameter {
-                    name,
-                    value: v,
-                    min: 0.0,
-                    max,
-                })
-            }
-        };
-        check("pixel.radius_x", self.radius_x as f64, 7.0)?;
-        check("pixel.radius_y", self.radius_y as f64, 7.0)?;
-        check("pixel.margin", self.margin as f64, 255.0)?;
-        check("pixel.open_px", self.open_px as f64, 32.0)?;
-        check("pixel.min_texture", self.min_texture as f64, 255.0)?;
-        check("pixel.close_px", self.close_px as f64, 32.0)?;
-        if !(self.cell_fraction.is_finite() && self.cell_fraction > 0.0 && self.cell_fraction <= 1.0) {
-            return Err(Error::Parameter {
-                name: "pixel.cell_fraction",
-                value: self.cell_fraction as f64,
-                min: f64::MIN_POSITIVE,
-                max: 1.0,
-            });
-        }
-        check("pixel.occluded", self.occluded as f64, 255.0)
+        check("pixel.radius_x", self.radius_x as f64, 0.0, 7.0)?;
+        check("pixel.radius_y", self.radius_y as f64, 0.0, 7.0)?;
+        check("pixel.margin", self.margin as f64, 0.0, 255.0)?;
+        check("pixel.open_px", self.open_px as f64, 0.0, 32.0)?;
+        check("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
+        check("pixel.close_px", self.close_px as f64, 0.0, 32.0)?;
+        check("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
+        check("pixel.occluded", self.occluded as f64, 0.0, 255.0)
     }
 
     fn area(&self) -> u32 {
@@ -255,10 +237,7 @@ impl PixelRefiner {
             let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
             // Frame B, then the frame on A's other side (content moving the other way): each
             // hypothesis keeps the better of the two, so what one hides the other shows.
-            let reverse = match direction {
-                Direction::Leftward => Direction::Rightward,
-                Direction::Rightward => Direction::Leftward,
-            };
+            let reverse = direction.reversed();
             let sides = std::iter::once((b, direction, canopy_px)).chain(other.map(|(o, c)| (o, reverse, c)));
             for (view, dir, (lo, hi)) in sides {
                 for d in search.min_px()..=search.max_px() {
@@ -270,7 +249,17 @@ impl PixelRefiner {
                         boxed: &mut self.boxed,
                         best,
                     };
-                    residuals(cpu, a, view, dir, x0, bwp, d, rx, ry, bufs);
+                    let pass = Pass {
+                        a,
+                        b: view,
+                        direction: dir,
+                        x0,
+                        bw: bwp,
+                        d,
+                        rx,
+                        ry,
+                    };
+                    residuals(cpu, pass, bufs);
                 }
             }
         }
@@ -495,62 +484,52 @@ struct Bufs<'a> {
     best: &'a mut [u16],
 }
 
-/// One shift `d`: box residuals of every pixel of the band, folded into `best` by minimum.
-#[allow(clippy::too_many_arguments)]
-fn residuals(
-    cpu: CpuLevel,
-    a: &LumaView<'_>,
-    b: &LumaView<'_>,
+/// One shift's pass: frame A against frame B shifted by `d` in `direction`, over the `bw`
+/// (padded) columns of the band from `x0`, boxes of `(2·rx + 1) × (2·ry + 1)`.
+#[derive(Clone, Copy)]
+struct Pass<'a, 'v> {
+    a: &'a LumaView<'v>,
+    b: &'a LumaView<'v>,
     direction: Direction,
     x0: usize,
     bw: usize,
     d: usize,
     rx: usize,
     ry: usize,
-    bufs: Bufs<'_>,
-) {
+}
+
+/// One shift `d`: box residuals of every pixel of the band, folded into `best` by minimum.
+fn residuals(cpu: CpuLevel, pass: Pass<'_, '_>, bufs: Bufs<'_>) {
     #[cfg(target_arch = "x86_64")]
     if cpu.has_avx2() {
         // SAFETY: AVX2 is present (the level is clamped to what the CPU supports).
-        unsafe { residuals_avx2(a, b, direction, x0, bw, d, rx, ry, bufs) };
+        unsafe { residuals_avx2(pass, bufs) };
         return;
     }
     let _ = cpu;
-    residuals_generic(a, b, direction, x0, bw, d, rx, ry, bufs);
+    residuals_generic(pass, bufs);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn residuals_avx2(
-    a: &LumaView<'_>,
-    b: &LumaView<'_>,
-    direction: Direction,
-    x0: usize,
-    bw: usize,
-    d: usize,
-    rx: usize,
-    ry: usize,
-    bufs: Bufs<'_>,
-) {
-    residuals_generic(a, b, direction, x0, bw, d, rx, ry, bufs)
+unsafe fn residuals_avx2(pass: Pass<'_, '_>, bufs: Bufs<'_>) {
+    residuals_generic(pass, bufs)
 }
 
 /// The specification (and, compiled with AVX2 enabled, the AVX2 version: integer arithmetic
 /// only, so every level gives the same sums).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn residuals_generic(
-    a: &LumaView<'_>,
-    b: &LumaView<'_>,
-    direction: Direction,
-    x0: usize,
-    bw: usize,
-    d: usize,
-    rx: usize,
-    ry: usize,
-    bufs: Bufs<'_>,
-) {
+fn residuals_generic(pass: Pass<'_, '_>, bufs: Bufs<'_>) {
+    let Pass {
+        a,
+        b,
+        direction,
+        x0,
+        bw,
+        d,
+        rx,
+        ry,
+    } = pass;
     let (w, h) = (a.width() as isize, a.height());
     let rows = 2 * ry + 1;
     let ext = bufs.colsum.len();
@@ -760,7 +739,17 @@ mod tests {
                         boxed: &mut boxed,
                         best: &mut best,
                     };
-                    residuals(cpu, &va, &vb, dir, 30, bw, d, rx, ry, bufs);
+                    let pass = Pass {
+                        a: &va,
+                        b: &vb,
+                        direction: dir,
+                        x0: 30,
+                        bw,
+                        d,
+                        rx,
+                        ry,
+                    };
+                    residuals(cpu, pass, bufs);
                 }
             }
             best
