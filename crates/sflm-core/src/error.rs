@@ -2,6 +2,8 @@
 
 use thiserror::Error;
 
+use crate::range::{OutOfRange, range_text};
+
 /// Why a configuration, a frame or a pair of frames was refused.
 ///
 /// Every variant names the parameter, the value given and the valid range, so a
@@ -117,11 +119,11 @@ pub enum Error {
 }
 
 /// `min ..= max`, or `>= min` when the range has no useful upper bound.
-fn range_text(min: f64, max: f64) -> String {
-    if max >= 1e15 {
-        format!(">= {min}")
-    } else {
-        format!("{min} ..= {max}")
+
+impl From<OutOfRange> for Error {
+    fn from(e: OutOfRange) -> Self {
+        let OutOfRange { name, value, min, max } = e;
+        Error::Parameter { name, value, min, max }
     }
 }
 

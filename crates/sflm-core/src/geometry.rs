@@ -81,15 +81,7 @@ impl Intrinsics {
 
 /// `Ok` when `v` is finite and in `min ..= max`, else the error naming `name` and the range.
 pub(crate) fn check(name: &'static str, v: f64, min: f64, max: f64) -> Result<(), Error> {
-    if !(v.is_finite() && v >= min && v <= max) {
-        return Err(Error::Parameter {
-            name,
-            value: v,
-            min,
-            max,
-        });
-    }
-    Ok(())
+    Ok(crate::check_range(name, v, min, max)?)
 }
 
 /// Baseline in metres travelled at `speed_mps` over `interval_s`.

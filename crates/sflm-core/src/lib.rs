@@ -49,6 +49,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod bands;
 mod block;
 mod canopy;
 mod error;
@@ -57,17 +58,20 @@ pub mod geometry;
 mod green;
 mod image;
 mod kernels;
+mod luma;
 mod median;
 mod params;
 mod pixel;
 mod profile;
 mod projection;
+mod range;
 mod select;
 mod shiftmap;
 mod simd;
 #[cfg(target_arch = "x86_64")]
 mod strips;
 
+pub use bands::{height_band, height_bands};
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
 pub use error::{Error, ParseError};
@@ -75,6 +79,7 @@ pub use estimator::CanopyEstimator;
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};
 pub use green::GreenMask;
 pub use image::{LumaView, MAX_DIMENSION_PX};
+pub use luma::{luma601, rgb_to_luma};
 pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
@@ -82,6 +87,7 @@ pub use params::{
 pub use pixel::{PixelLabel, PixelParams, PixelRefiner};
 pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};
+pub use range::{OutOfRange, check_range, range_text};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};
 pub use simd::CpuLevel;
 
