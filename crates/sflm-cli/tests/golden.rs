@@ -74,7 +74,10 @@ fn recording_log_is_unchanged(simulate: &[&str], name: &str) {
 
 #[test]
 fn april_recording_nozzle_log_is_unchanged() {
-    recording_log_is_unchanged(&["--preset", "april", "--length", "8", "--seed", "3"], "april_nozzles.csv");
+    recording_log_is_unchanged(
+        &["--preset", "april", "--length", "8", "--seed", "3"],
+        "april_nozzles.csv",
+    );
 }
 
 #[test]
@@ -90,7 +93,16 @@ fn stop_and_go_spray_plan_is_unchanged() {
     let dir = TempDir::new().unwrap();
     sflm(
         dir.path(),
-        &["eval", "spray", "--speed-profile", "stopgo:2,1.5,2,1", "--length", "12", "--out", "spray"],
+        &[
+            "eval",
+            "spray",
+            "--speed-profile",
+            "stopgo:2,1.5,2,1",
+            "--length",
+            "12",
+            "--out",
+            "spray",
+        ],
     );
     check(&dir.path().join("spray/spray.csv"), "stopgo_spray.csv");
     check(&dir.path().join("spray/spray.json"), "stopgo_spray.json");

@@ -118,8 +118,6 @@ pub enum Error {
     },
 }
 
-/// `min ..= max`, or `>= min` when the range has no useful upper bound.
-
 impl From<OutOfRange> for Error {
     fn from(e: OutOfRange) -> Self {
         let OutOfRange { name, value, min, max } = e;
