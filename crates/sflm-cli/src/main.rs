@@ -16,19 +16,12 @@ use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use sflm_cli::{records, speed, sprayer};
 
-mod applied;
 mod eval;
 mod frames;
-mod nozzle_plot;
-mod overlay;
 mod pair;
 mod render;
-mod run;
-mod signals;
 mod simulate;
-mod sources;
 
 /// Command line of `sflm`.
 #[derive(Debug, Parser)]
@@ -54,7 +47,7 @@ enum Command {
     /// Rerun the paper's Table 1 (IR, LIDAR, RGB-D, SfLM) in simulation at any speeds.
     Eval(eval::EvalArgs),
     /// Run the sprayer controller: frames and speed in, nozzle commands and savings out.
-    Run(run::RunArgs),
+    Run(sflm_app::run::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,7 +58,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         // 0, 128 + a stop signal (everything written), or 3: ended, but something was not
         // written or an output failed (the warnings say what).
-        Command::Run(args) => match run::run(args) {
+        Command::Run(args) => match sflm_app::run::run(args).map_err(anyhow::Error::new) {
             Ok(outcome) => return ExitCode::from(outcome.exit_code()),
             Err(e) => Err(e),
         },

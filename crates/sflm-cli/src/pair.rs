@@ -18,8 +18,8 @@ use sflm_core::{
 };
 
 use crate::frames::{Frame, load_pair};
-use crate::overlay::{MASK_CANOPY, MASK_UNKNOWN, mask_image};
 use crate::render;
+use sflm_app::overlay::{MASK_CANOPY, MASK_UNKNOWN, mask_image};
 
 /// Which matcher measures the shifts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

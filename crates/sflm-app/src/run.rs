@@ -23,7 +23,7 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use crate::{Context, Result, bail};
 use clap::Args;
 use sflm_control::{
     AutoCanopyConfig, Clock, Controller, ControllerConfig, FailSafe, FrameSource, FusionEventKind, Mount, OutputBank,
@@ -839,7 +839,7 @@ impl Outputs {
                 ));
                 Ok(())
             }
-            RecordFailure::Stop => Err(anyhow::anyhow!(
+            RecordFailure::Stop => Err(crate::err!(
                 "{what} failed: {e}; stopping the run with the valves closed (safety.record_failure = stop)"
             )),
         }
@@ -1126,7 +1126,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     // simulated pass it is the pass's own speed), else the input's trajectory.
     let mut uris = args.speed_sources.clone();
     for s in file.speed.sources.iter().flatten() {
-        uris.push(parse_speed_source(s).map_err(|e| anyhow::anyhow!("speed.sources in --config: {e}"))?);
+        uris.push(parse_speed_source(s).map_err(|e| crate::err!("speed.sources in --config: {e}"))?);
     }
     if let (Some(v), false) = (speed_flag, input == "sim") {
         uris.insert(0, SpeedUri::Const(v));
@@ -1156,7 +1156,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         .as_ref()
         .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());
     let canopy_file = match file.row.canopy.as_deref() {
-        Some(s) => Some(parse_canopy(s).map_err(anyhow::Error::msg)?),
+        Some(s) => Some(parse_canopy(s).map_err(crate::Error::msg)?),
         None => None,
     };
     let settings = Settings {
@@ -1313,7 +1313,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     let timeout = live_input.then(|| Duration::from_secs_f64(frame_timeout_s));
     let frames = std::mem::replace(&mut setup.frames, Box::new(NoFrames));
     let mut frames = Prefetch::spawn(frames, stop.clone(), timeout).context("starting the frame reader")?;
-    let mut sink_error: Option<anyhow::Error> = None;
+    let mut sink_error: Option<crate::Error> = None;
     // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
     let arrived = std::cell::Cell::new(Instant::now());
     let clock = Instant::now();
@@ -1397,7 +1397,7 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
             let path = dir.join(name);
             if out.timeline.span().is_some()
                 && let Err(e) = timeline_plot(&out.timeline, axis, 900, 480)
-                    .and_then(|img| img.save(&path).map_err(anyhow::Error::from))
+                    .and_then(|img| img.save(&path).map_err(crate::Error::from))
                     .with_context(|| format!("writing {}", path.display()))
             {
                 problems.push(format!("{e:#}"));
@@ -1505,7 +1505,7 @@ where
 {
     match (flag, key) {
         (Some(v), _) => Ok(Some(v)),
-        (None, Some(k)) => k.parse().map(Some).map_err(|e| anyhow::anyhow!("{name}: {e}")),
+        (None, Some(k)) => k.parse().map(Some).map_err(|e| crate::err!("{name}: {e}")),
         (None, None) => Ok(None),
     }
 }

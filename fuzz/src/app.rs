@@ -1,13 +1,13 @@
-//! Harnesses of the parsers in `sflm-cli`'s library: the sprayer configuration file and the
+//! Harnesses of the parsers in `sflm-app`: the sprayer configuration file and the
 //! `--speed-source` URIs.
 //!
-//! Also compiled into `crates/sflm-cli/tests/fuzz_corpus.rs` beside `io.rs` (as the module
+//! Also compiled into `crates/sflm-app/tests/fuzz_corpus.rs` beside `io.rs` (as the module
 //! `crate::io`), which replays the corpus and the regressions through the same functions.
 
 use std::path::Path;
 
-use sflm_cli::speed::{SpeedUri, parse_speed_source};
-use sflm_cli::sprayer::SprayerFile;
+use sflm_app::speed::{SpeedUri, parse_speed_source};
+use sflm_app::sprayer::SprayerFile;
 
 /// `SprayerFile::parse` on the input as text (the product reads the file as UTF-8 and refuses
 /// anything else before parsing); an accepted file must pass its own validator again, and

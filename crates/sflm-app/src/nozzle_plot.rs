@@ -8,7 +8,7 @@
 //! until the next; a duty counts as that fraction of open), so the two can be checked against
 //! each other.
 
-use anyhow::{Context, Result, anyhow, ensure};
+use crate::{Context, Result, ensure};
 use image::RgbImage;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -190,7 +190,7 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -
         );
     }
     sflm_eval::report::ensure_font().context("the shipped font")?;
-    let err = |e: &dyn std::fmt::Display| anyhow!("drawing the nozzle timeline: {e}");
+    let err = |e: &dyn std::fmt::Display| crate::err!("drawing the nozzle timeline: {e}");
     let n = timeline.nozzles().max(1);
     let ((t0, x0), (t1, x1)) = timeline.span().unwrap_or(((0.0, 0.0), (0.0, 0.0)));
     let (start, end) = match axis {
@@ -280,7 +280,7 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -
         }
         root.present().map_err(|e| err(&e))?;
     }
-    RgbImage::from_raw(width, height, buf).ok_or_else(|| anyhow!("plot buffer of the wrong size"))
+    RgbImage::from_raw(width, height, buf).ok_or_else(|| crate::err!("plot buffer of the wrong size"))
 }
 
 #[cfg(test)]

@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::{Context, Result};
 use sflm_control::GeoFix;
 
 /// One nozzle-on segment.

@@ -13,7 +13,7 @@ use std::fs::File;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use crate::{Context, Result};
 
 /// What a run does when a record (nozzle log, events log, masks, overlay, report) cannot be
 /// written: `continue` (the default) keeps spraying with the records incomplete, counted and

@@ -15,14 +15,14 @@
 //! centre row lies in the zone; this picture shows those cells' tiles, so what is drawn inside a
 //! zone is what its percentage was computed from, to within half a pitch at the zone's edges.
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::{Context, Result, bail, ensure};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use sflm_control::{RowSpan, Step};
 use sflm_core::{CanopyMap, CanopyState, CellStatus, GridGeometry, ShiftMap};
 
-use crate::render::turbo_measured;
+use crate::colour::turbo_measured;
 
 /// Mask value of a canopy pixel.
 pub const MASK_CANOPY: u8 = 255;
@@ -454,7 +454,7 @@ pub fn overlay_image(input: &OverlayInput<'_>) -> Result<RgbImage> {
     let mut buf = img.into_raw();
     {
         let root = BitMapBackend::with_buffer(&mut buf, (buf_w, buf_h)).into_drawing_area();
-        let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing the overlay's text: {e}");
+        let err = |e: &dyn std::fmt::Display| crate::err!("drawing the overlay's text: {e}");
         // The caption shrinks until it fits the width.
         let mut size = 15.0 * unit;
         let style = |size: f64| ("sans-serif", size).into_font().color(&WHITE);
@@ -480,7 +480,7 @@ pub fn overlay_image(input: &OverlayInput<'_>) -> Result<RgbImage> {
         }
         root.present().map_err(|e| err(&e))?;
     }
-    RgbImage::from_raw(buf_w, buf_h, buf).ok_or_else(|| anyhow::anyhow!("overlay buffer of the wrong size"))
+    RgbImage::from_raw(buf_w, buf_h, buf).ok_or_else(|| crate::err!("overlay buffer of the wrong size"))
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::{Context, Result, bail};
 use serde::Deserialize;
 use sflm_control::FailSafe;
 use sflm_core::Direction;
@@ -243,7 +243,7 @@ impl SprayerFile {
     /// Parses and checks `text`, read from `path` (for messages).
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let file: SprayerFile = toml::from_str(text)
-            .map_err(|e| anyhow::anyhow!("invalid config {}: {}", path.display(), e.to_string().trim()))?;
+            .map_err(|e| crate::err!("invalid config {}: {}", path.display(), e.to_string().trim()))?;
         file.validate(path)?;
         Ok(file)
     }
@@ -259,7 +259,7 @@ impl SprayerFile {
         }
         if let Some(d) = &c.direction {
             d.parse::<Direction>().map_err(|_| {
-                anyhow::anyhow!(
+                crate::err!(
                     "invalid camera.direction = {d:?} in {} (expected leftward or rightward)",
                     p.display()
                 )
@@ -267,7 +267,7 @@ impl SprayerFile {
         }
         if let Some(r) = &c.portrait {
             r.parse::<Rotation>().map_err(|_| {
-                anyhow::anyhow!(
+                crate::err!(
                     "invalid camera.portrait = {r:?} in {} (expected cw or ccw)",
                     p.display()
                 )
@@ -277,7 +277,7 @@ impl SprayerFile {
         let r = &self.row;
         opt(p, "row.wall_distance_m", r.wall_distance_m, 0.05, 100.0)?;
         if let Some(s) = &r.canopy {
-            parse_canopy(s).map_err(|e| anyhow::anyhow!("row.canopy in {}: {e}", p.display()))?;
+            parse_canopy(s).map_err(|e| crate::err!("row.canopy in {}: {e}", p.display()))?;
         }
         opt(p, "row.canopy_bottom_m", r.canopy_bottom_m, 0.0, 20.0)?;
         opt(p, "row.canopy_top_m", r.canopy_top_m, 0.0, 20.0)?;
@@ -365,7 +365,7 @@ impl SprayerFile {
         opt(p, "safety.max_bad_frames", s.max_bad_frames.map(f64::from), 0.0, 1000.0)?;
         if let Some(f) = &s.fail_safe {
             f.parse::<FailSafe>().map_err(|_| {
-                anyhow::anyhow!(
+                crate::err!(
                     "invalid safety.fail_safe = {f:?} in {} (expected closed, open or hold)",
                     p.display()
                 )
@@ -379,7 +379,7 @@ impl SprayerFile {
         opt(p, "safety.frame_timeout_s", s.frame_timeout_s, 0.05, 10.0)?;
         if let Some(r) = &s.record_failure {
             r.parse::<crate::records::RecordFailure>().map_err(|_| {
-                anyhow::anyhow!(
+                crate::err!(
                     "invalid safety.record_failure = {r:?} in {} (expected continue or stop)",
                     p.display()
                 )
@@ -389,7 +389,7 @@ impl SprayerFile {
         opt(p, "speed.gps_timeout_s", self.speed.gps_timeout_s, 0.2, 10.0)?;
         for (i, uri) in self.speed.sources.iter().flatten().enumerate() {
             crate::speed::parse_speed_source(uri)
-                .map_err(|e| anyhow::anyhow!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
+                .map_err(|e| crate::err!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
         }
         Ok(())
     }

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::mpsc::{Receiver, Sender, channel};
 
-use anyhow::{Context, Result, bail};
+use crate::{Context, Result, bail};
 use sflm_control::{
     Clock, FusionConfig, FusionEvent, GeoFix, SensorConfig, SensorEvent, SensorMessage, SourceError, SpeedFusion,
     SpeedReading, SpeedSample, SpeedSource, TrajectoryPoint, TrajectorySpeed,

@@ -1,0 +1,167 @@
+//! The error of a run: what went wrong in the words a technician reads (the flag, the config
+//! key, the file, the valid range), with the error that caused it underneath
+//! ([`std::error::Error::source`]). Clients print the chain (`sflm` joins it with `: `).
+//!
+//! [`Context`] adds the sentence to any error or `None` the way `anyhow` does in the binary, so
+//! the run's code reads the same; [`bail!`](crate::bail) returns one. The type is the crate's
+//! own (not `anyhow::Error`) so that a library client — a cab monitor, bindings — gets a typed
+//! error that implements [`std::error::Error`].
+
+use std::fmt::Display;
+
+/// Boxed cause of an [`Error`].
+type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// What ended a run or refused its configuration.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}")]
+#[non_exhaustive]
+pub struct Error {
+    what: String,
+    #[source]
+    source: Option<Cause>,
+}
+
+impl Error {
+    /// An error with this sentence and no cause.
+    pub fn msg(what: impl Display) -> Self {
+        Self {
+            what: what.to_string(),
+            source: None,
+        }
+    }
+
+    /// `what`, caused by `source`.
+    pub fn with_source(what: impl Display, source: impl Into<Cause>) -> Self {
+        Self {
+            what: what.to_string(),
+            source: Some(source.into()),
+        }
+    }
+
+    /// The sentences from this error down to the first cause, each once: a sentence that
+    /// already ends with its cause's text (`cannot open: No such file or directory`) is not
+    /// repeated.
+    pub fn chain_text(&self) -> String {
+        let mut text = String::new();
+        let mut next: Option<&(dyn std::error::Error + 'static)> = Some(self);
+        while let Some(e) = next {
+            let part = e.to_string();
+            if !text.ends_with(&part) {
+                if !text.is_empty() {
+                    text.push_str(": ");
+                }
+                text.push_str(&part);
+            }
+            next = e.source();
+        }
+        text
+    }
+}
+
+/// The result of the run's functions.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Adds the sentence that says what was being done to an error (or to `None`).
+pub trait Context<T> {
+    /// The error, under `what`.
+    fn context(self, what: impl Display) -> Result<T>;
+    /// The error, under the sentence `what()` makes (only built on an error).
+    fn with_context<D: Display>(self, what: impl FnOnce() -> D) -> Result<T>;
+}
+
+impl<T, E: Into<Cause>> Context<T> for std::result::Result<T, E> {
+    fn context(self, what: impl Display) -> Result<T> {
+        self.map_err(|e| Error::with_source(what, e))
+    }
+    fn with_context<D: Display>(self, what: impl FnOnce() -> D) -> Result<T> {
+        self.map_err(|e| Error::with_source(what(), e))
+    }
+}
+
+impl<T> Context<T> for Option<T> {
+    fn context(self, what: impl Display) -> Result<T> {
+        self.ok_or_else(|| Error::msg(what))
+    }
+    fn with_context<D: Display>(self, what: impl FnOnce() -> D) -> Result<T> {
+        self.ok_or_else(|| Error::msg(what()))
+    }
+}
+
+/// Errors of the crates a run is made of, passed on with their own sentence.
+macro_rules! from_errors {
+    ($($t:ty),* $(,)?) => {
+        $(impl From<$t> for Error {
+            fn from(e: $t) -> Self {
+                Error { what: e.to_string(), source: Some(Box::new(e)) }
+            }
+        })*
+    };
+}
+
+from_errors!(
+    std::io::Error,
+    sflm_core::Error,
+    sflm_control::Error,
+    sflm_io::Error,
+    sflm_sim::SimError,
+    image::ImageError,
+    serde_json::Error,
+    sflm_io::v4l2::V4l2Error,
+    sflm_eval::spray::SprayError,
+);
+
+impl From<Box<dyn std::error::Error + Send + Sync>> for Error {
+    fn from(e: Box<dyn std::error::Error + Send + Sync>) -> Self {
+        Error {
+            what: e.to_string(),
+            source: None,
+        }
+    }
+}
+
+/// Returns an [`Error`] with the formatted sentence.
+#[macro_export]
+macro_rules! bail {
+    ($($arg:tt)*) => {
+        return Err($crate::Error::msg(format!($($arg)*)))
+    };
+}
+
+/// An [`Error`] with the formatted sentence.
+#[macro_export]
+macro_rules! err {
+    ($($arg:tt)*) => {
+        $crate::Error::msg(format!($($arg)*))
+    };
+}
+
+/// Returns an [`Error`] with the formatted sentence unless `cond` holds.
+#[macro_export]
+macro_rules! ensure {
+    ($cond:expr, $($arg:tt)*) => {
+        if !$cond {
+            $crate::bail!($($arg)*);
+        }
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_chain_names_each_sentence_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file or directory");
+        let e: Result<()> = Err(io).context("cannot open x.toml");
+        assert_eq!(
+            e.unwrap_err().chain_text(),
+            "cannot open x.toml: No such file or directory"
+        );
+        let inner = Error::msg("cannot open: No such file");
+        let outer = Error::with_source("the config", inner);
+        assert_eq!(outer.chain_text(), "the config: cannot open: No such file");
+        let none: Option<u8> = None;
+        assert_eq!(none.context("no frame").unwrap_err().chain_text(), "no frame");
+    }
+}
