@@ -12,14 +12,29 @@ use std::fmt::Display;
 /// Boxed cause of an [`Error`].
 type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
 
-/// What ended a run or refused its configuration.
-#[derive(Debug, thiserror::Error)]
-#[error("{what}")]
+/// What ended a run or refused its configuration. `{}` prints its own sentence, `{:#}` the
+/// whole chain ([`Error::chain_text`]).
+#[derive(Debug)]
 #[non_exhaustive]
 pub struct Error {
     what: String,
-    #[source]
     source: Option<Cause>,
+}
+
+impl std::fmt::Display for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if f.alternate() {
+            f.write_str(&self.chain_text())
+        } else {
+            f.write_str(&self.what)
+        }
+    }
+}
+
+impl std::error::Error for Error {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.source.as_deref().map(|e| e as &(dyn std::error::Error + 'static))
+    }
 }
 
 impl Error {

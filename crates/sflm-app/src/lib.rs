@@ -31,13 +31,21 @@ mod error;
 
 pub mod applied;
 pub mod colour;
+pub mod config;
+pub mod flags;
+pub mod input;
 pub mod nozzle_plot;
+mod outputs;
 pub mod overlay;
+mod pictures;
 pub mod records;
+mod report;
 pub mod run;
+pub mod settings;
 pub mod signals;
 pub mod sources;
 pub mod speed;
 pub mod sprayer;
+mod truth;
 
 pub use error::{Context, Error, Result};

@@ -15,9 +15,7 @@
 //! readings on the run's [`Clock`]; frames from files are put on it when they are first paced,
 //! so live devices need a live camera or `--realtime`.
 
-use std::cell::RefCell;
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::{Context, Result, bail};
@@ -27,6 +25,9 @@ use sflm_control::{
 };
 use sflm_io::encoder::{EncoderConfig, GpioEncoder};
 use sflm_io::{GpsHandle, GpsUri, parse_gps_uri, spawn_gps};
+
+use crate::config::RunConfig;
+use crate::input::Input;
 
 /// A parsed `--speed-source`.
 #[derive(Debug, Clone, PartialEq)]
@@ -127,19 +128,20 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectoryPoint>> {
     Ok(points)
 }
 
-/// What the run's outputs take from the fusion between steps.
-#[derive(Debug, Default)]
-pub struct Taps {
-    /// Switches and rejections, to log.
-    pub events: Vec<FusionEvent>,
-    /// GPS fixes with the odometer at their time, for the as-applied map.
-    pub fixes: Vec<(f64, GeoFix)>,
-    /// Clock time minus frame time (set at the first question): where optical readings go.
-    pub offset_s: Option<f64>,
+/// What the fused speed source tells the run's outputs between steps, on a channel (the
+/// source and the outputs are driven by the same loop, one after the other).
+#[derive(Debug, Clone)]
+pub enum Tap {
+    /// A switch or a rejection, to log.
+    Event(FusionEvent),
+    /// A GPS fix with the odometer at its time, for the as-applied map.
+    Fix(f64, GeoFix),
+    /// Clock time minus frame time (sent at the first question): where optical readings go.
+    Offset(f64),
 }
 
-/// The fused speed source: a [`SpeedFusion`] fed from the devices' channel, sharing its events,
-/// fixes and the optical readings with the run's outputs.
+/// The fused speed source: a [`SpeedFusion`] fed from the devices' channel, passing its events,
+/// fixes and clock offset on to the run's outputs ([`Tap`]).
 #[derive(Debug)]
 pub struct Fused {
     fusion: SpeedFusion,
@@ -150,12 +152,21 @@ pub struct Fused {
     /// Fixes waiting for the odometer at their time: `(clock time, fix)`.
     pending_fixes: Vec<(f64, GeoFix)>,
     gps_latency_s: f64,
-    taps: Rc<RefCell<Taps>>,
+    taps: Sender<Tap>,
 }
 
 impl SpeedSource for Fused {
     fn at(&mut self, t_s: f64) -> Result<SpeedSample, SourceError> {
-        let offset = *self.offset_s.get_or_insert(self.clock.now_s() - t_s);
+        let offset = match self.offset_s {
+            Some(o) => o,
+            None => {
+                let o = self.clock.now_s() - t_s;
+                self.offset_s = Some(o);
+                // The outputs may be gone at the end of a run: nothing to tell then.
+                let _ = self.taps.send(Tap::Offset(o));
+                o
+            }
+        };
         let t = t_s + offset;
         while let Ok(msg) = self.rx.try_recv() {
             if let SensorEvent::Reading(SpeedReading {
@@ -167,17 +178,18 @@ impl SpeedSource for Fused {
             self.fusion.push(msg);
         }
         let sample = self.fusion.at(t);
-        let mut taps = self.taps.borrow_mut();
-        taps.offset_s = Some(offset);
-        taps.events.extend(self.fusion.drain_events());
+        for e in self.fusion.drain_events() {
+            let _ = self.taps.send(Tap::Event(e));
+        }
         if let Ok(s) = &sample {
             // The odometer at a fix's time, from the speed now (fixes are a fraction of a
             // second old).
             let (now, speed) = (t, s.speed_mps);
             let odometer = s.odometer_m;
+            let taps = &self.taps;
             self.pending_fixes.retain(|&(tf, fix)| {
                 if tf <= now {
-                    taps.fixes.push(((odometer - speed * (now - tf)).max(0.0), fix));
+                    let _ = taps.send(Tap::Fix((odometer - speed * (now - tf)).max(0.0), fix));
                     false
                 } else {
                     true
@@ -193,8 +205,8 @@ impl SpeedSource for Fused {
 pub struct SpeedSetup {
     /// What it is, for the report.
     pub what: String,
-    /// Shared with the fused source; empty for a single trajectory.
-    pub taps: Rc<RefCell<Taps>>,
+    /// What the fused source tells the outputs; nothing for a single trajectory.
+    pub taps: Option<Receiver<Tap>>,
     /// `(sensor index, channel)` for `optical`.
     pub optical: Option<(usize, Sender<SensorMessage>)>,
     /// True when a device feeds the fusion.
@@ -223,7 +235,6 @@ pub fn build(
     if uris.is_empty() {
         bail!("no speed source given");
     }
-    let taps = Rc::new(RefCell::new(Taps::default()));
     if let [only] = uris {
         let source: Box<dyn SpeedSource> = match only {
             SpeedUri::Const(v) => Box::new(sflm_control::ConstantSpeed::new(*v, 0.0)?),
@@ -236,13 +247,13 @@ pub fn build(
             SpeedUri::Optical => {
                 bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)")
             }
-            _ => return fused(uris, clock, taps, gps_timeout_s),
+            _ => return fused(uris, clock, gps_timeout_s),
         };
         return Ok((
             source,
             SpeedSetup {
                 what: only.name(),
-                taps,
+                taps: None,
                 optical: None,
                 live: false,
                 _gps: Vec::new(),
@@ -256,16 +267,12 @@ pub fn build(
             u.name()
         );
     }
-    fused(uris, clock, taps, gps_timeout_s)
+    fused(uris, clock, gps_timeout_s)
 }
 
-fn fused(
-    uris: &[SpeedUri],
-    clock: Clock,
-    taps: Rc<RefCell<Taps>>,
-    gps_timeout_s: f64,
-) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
+fn fused(uris: &[SpeedUri], clock: Clock, gps_timeout_s: f64) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     let (tx, rx) = channel();
+    let (taps_tx, taps) = channel();
     let mut sensors = Vec::new();
     let (mut gps, mut encoders, mut optical) = (Vec::new(), Vec::new(), None);
     let mut gps_latency_s = 0.0;
@@ -308,19 +315,47 @@ fn fused(
         offset_s: None,
         pending_fixes: Vec::new(),
         gps_latency_s,
-        taps: taps.clone(),
+        taps: taps_tx,
     });
     Ok((
         source,
         SpeedSetup {
             what,
-            taps,
+            taps: Some(taps),
             optical,
             live: uris.iter().any(SpeedUri::is_device),
             _gps: gps,
             _encoders: encoders,
         },
     ))
+}
+
+/// The run's speed: its sources ([`RunConfig::speed_sources`]), or when it names none the
+/// input's own trajectory. Live devices need a live input (a camera or `--realtime`): files are
+/// otherwise played faster than the devices' clock.
+pub fn wire(config: &RunConfig, input: &mut Input, clock: Clock) -> Result<(Box<dyn SpeedSource>, Option<SpeedSetup>)> {
+    if config.speed_sources.is_empty() {
+        return match input.trajectory.take() {
+            Some(t) => Ok((Box::new(t), None)),
+            None => bail!(
+                "--input {}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)",
+                config.input
+            ),
+        };
+    }
+    let (source, s) = build(
+        &config.speed_sources,
+        input.trajectory.take(),
+        clock,
+        config.gps_timeout_s,
+    )?;
+    if s.live && !config.realtime && !config.input.starts_with("v4l2:") {
+        bail!(
+            "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
+            s.what
+        );
+    }
+    Ok((source, Some(s)))
 }
 
 #[cfg(test)]
@@ -419,18 +454,20 @@ mod tests {
         let line = format!("${body}*{sum:02X}\r\n");
         let start = std::time::Instant::now();
         let mut t = 0.0;
-        loop {
+        let fix = loop {
             sender.send_to(line.as_bytes(), ("127.0.0.1", port)).unwrap();
             std::thread::sleep(std::time::Duration::from_millis(100));
             t += 0.1;
             let s = source.at(t).unwrap();
-            if !setup.taps.borrow().fixes.is_empty() {
+            if let Some(fix) = setup.taps.as_ref().unwrap().try_iter().find_map(|tap| match tap {
+                Tap::Fix(_, fix) => Some(fix),
+                _ => None,
+            }) {
                 assert!(s.speed_mps > 1.0, "{s:?}");
-                break;
+                break fix;
             }
             assert!(start.elapsed().as_secs() < 20, "no fix tapped");
-        }
-        let (_, fix) = setup.taps.borrow().fixes[0];
+        };
         assert!((fix.lat_deg - 43.0).abs() < 1e-9 && (fix.lon_deg - 3.0).abs() < 1e-9);
     }
 }

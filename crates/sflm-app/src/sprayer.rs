@@ -8,6 +8,7 @@
 
 use std::path::Path;
 
+use crate::settings;
 use crate::{Context, Result, bail};
 use serde::Deserialize;
 use sflm_control::FailSafe;
@@ -217,21 +218,6 @@ pub fn parse_canopy(s: &str) -> Result<CanopyBand, String> {
     Ok(CanopyBand::Fixed(a, b))
 }
 
-/// A numeric range check naming the key.
-fn range(file: &Path, key: &str, value: f64, min: f64, max: f64) -> Result<()> {
-    if !(value.is_finite() && value >= min && value <= max) {
-        bail!(
-            "invalid {key} = {value} in {} (expected {min} ..= {max})",
-            file.display()
-        );
-    }
-    Ok(())
-}
-
-fn opt(file: &Path, key: &str, value: Option<f64>, min: f64, max: f64) -> Result<()> {
-    value.map_or(Ok(()), |v| range(file, key, v, min, max))
-}
-
 impl SprayerFile {
     /// Reads, parses and checks `path`.
     pub fn load(path: &Path) -> Result<Self> {
@@ -251,9 +237,9 @@ impl SprayerFile {
     /// Checks every value against its range.
     pub fn validate(&self, p: &Path) -> Result<()> {
         let c = &self.camera;
-        opt(p, "camera.fps", c.fps, 0.1, 1000.0)?;
-        opt(p, "camera.focal_px", c.focal_px, 1.0, 1.0e6)?;
-        opt(p, "camera.hfov_deg", c.hfov_deg, 1.0, 179.0)?;
+        settings::FPS.check(p, c.fps)?;
+        settings::FOCAL_PX.check(p, c.focal_px)?;
+        settings::HFOV_DEG.check(p, c.hfov_deg)?;
         if c.focal_px.is_some() && c.hfov_deg.is_some() {
             bail!("{}: give camera.focal_px or camera.hfov_deg, not both", p.display());
         }
@@ -273,14 +259,14 @@ impl SprayerFile {
                 )
             })?;
         }
-        opt(p, "camera.height_m", c.height_m, 0.0, 20.0)?;
+        settings::CAMERA_HEIGHT_M.check(p, c.height_m)?;
         let r = &self.row;
-        opt(p, "row.wall_distance_m", r.wall_distance_m, 0.05, 100.0)?;
+        settings::WALL_DISTANCE_M.check(p, r.wall_distance_m)?;
         if let Some(s) = &r.canopy {
             parse_canopy(s).map_err(|e| crate::err!("row.canopy in {}: {e}", p.display()))?;
         }
-        opt(p, "row.canopy_bottom_m", r.canopy_bottom_m, 0.0, 20.0)?;
-        opt(p, "row.canopy_top_m", r.canopy_top_m, 0.0, 20.0)?;
+        settings::CANOPY_BOTTOM_M.check(p, r.canopy_bottom_m)?;
+        settings::CANOPY_TOP_M.check(p, r.canopy_top_m)?;
         if let (Some(b), Some(t)) = (r.canopy_bottom_m, r.canopy_top_m)
             && b >= t
         {
@@ -290,24 +276,19 @@ impl SprayerFile {
             );
         }
         let n = &self.nozzles;
-        opt(
-            p,
-            "nozzles.count",
-            n.count.map(|v| v as f64),
-            1.0,
-            sflm_control::MAX_NOZZLES as f64,
-        )?;
-        opt(p, "nozzles.offset_m", n.offset_m, 0.0, 100.0)?;
-        opt(p, "nozzles.open_latency_s", n.open_latency_s, 0.0, 10.0)?;
-        opt(p, "nozzles.close_latency_s", n.close_latency_s, 0.0, 10.0)?;
+        settings::NOZZLES.check(p, n.count.map(|v| v as f64))?;
+        settings::NOZZLE_OFFSET_M.check(p, n.offset_m)?;
+        settings::OPEN_LATENCY_S.check(p, n.open_latency_s)?;
+        settings::CLOSE_LATENCY_S.check(p, n.close_latency_s)?;
         if let Some(rows) = &n.rows {
-            range(
-                p,
-                "nozzles.rows (count)",
-                rows.len() as f64,
-                1.0,
-                sflm_control::MAX_NOZZLES as f64,
-            )?;
+            if !(1..=sflm_control::MAX_NOZZLES).contains(&rows.len()) {
+                bail!(
+                    "invalid nozzles.rows in {}: {} nozzles (expected {})",
+                    p.display(),
+                    rows.len(),
+                    settings::NOZZLES.range_text()
+                );
+            }
             if let Some(count) = n.count
                 && count != rows.len()
             {
@@ -327,8 +308,8 @@ impl SprayerFile {
             }
         }
         let d = &self.decision;
-        opt(p, "decision.threshold_pct", d.threshold_pct, 0.0, 100.0)?;
-        opt(p, "decision.hysteresis_pct", d.hysteresis_pct, 0.0, 100.0)?;
+        settings::THRESHOLD_PCT.check(p, d.threshold_pct)?;
+        settings::HYSTERESIS_PCT.check(p, d.hysteresis_pct)?;
         if let (Some(t), Some(h)) = (d.threshold_pct, d.hysteresis_pct)
             && h > 0.0
             && h >= t
@@ -338,13 +319,13 @@ impl SprayerFile {
                 p.display()
             );
         }
-        opt(p, "decision.min_on_m", d.min_on_m, 0.0, 100.0)?;
-        opt(p, "decision.min_off_m", d.min_off_m, 0.0, 100.0)?;
-        opt(p, "decision.margin_before_m", d.margin_before_m, 0.0, 100.0)?;
-        opt(p, "decision.margin_after_m", d.margin_after_m, 0.0, 100.0)?;
+        settings::MIN_ON_M.check(p, d.min_on_m)?;
+        settings::MIN_OFF_M.check(p, d.min_off_m)?;
+        settings::MARGIN_BEFORE_M.check(p, d.margin_before_m)?;
+        settings::MARGIN_AFTER_M.check(p, d.margin_after_m)?;
         let q = &self.proportional;
-        opt(p, "proportional.zero_pct", q.zero_pct, 0.0, 100.0)?;
-        opt(p, "proportional.full_pct", q.full_pct, 0.0, 100.0)?;
+        settings::ZERO_PCT.check(p, q.zero_pct)?;
+        settings::FULL_PCT.check(p, q.full_pct)?;
         if let (Some(z), Some(f)) = (q.zero_pct, q.full_pct)
             && z >= f
         {
@@ -353,16 +334,10 @@ impl SprayerFile {
                 p.display()
             );
         }
-        opt(
-            p,
-            "matcher.band_width_px",
-            self.matcher.band_width_px.map(|v| v as f64),
-            16.0,
-            16384.0,
-        )?;
+        settings::BAND_WIDTH_PX.check(p, self.matcher.band_width_px.map(|v| v as f64))?;
         let s = &self.safety;
-        opt(p, "safety.min_speed_mps", s.min_speed_mps, 0.0, 100.0)?;
-        opt(p, "safety.max_bad_frames", s.max_bad_frames.map(f64::from), 0.0, 1000.0)?;
+        settings::MIN_SPEED_MPS.check(p, s.min_speed_mps)?;
+        settings::MAX_BAD_FRAMES.check(p, s.max_bad_frames.map(f64::from))?;
         if let Some(f) = &s.fail_safe {
             f.parse::<FailSafe>().map_err(|_| {
                 crate::err!(
@@ -374,9 +349,9 @@ impl SprayerFile {
         if let Some(t) = s.tick_s
             && t != 0.0
         {
-            range(p, "safety.tick_s", t, 0.0005, 1.0)?;
+            settings::TICK_S.check(p, Some(t))?;
         }
-        opt(p, "safety.frame_timeout_s", s.frame_timeout_s, 0.05, 10.0)?;
+        settings::FRAME_TIMEOUT_S.check(p, s.frame_timeout_s)?;
         if let Some(r) = &s.record_failure {
             r.parse::<crate::records::RecordFailure>().map_err(|_| {
                 crate::err!(
@@ -385,8 +360,8 @@ impl SprayerFile {
                 )
             })?;
         }
-        opt(p, "speed.speed_mps", self.speed.speed_mps, 0.0, 10.0)?;
-        opt(p, "speed.gps_timeout_s", self.speed.gps_timeout_s, 0.2, 10.0)?;
+        settings::SPEED_MPS.check(p, self.speed.speed_mps)?;
+        settings::GPS_TIMEOUT_S.check(p, self.speed.gps_timeout_s)?;
         for (i, uri) in self.speed.sources.iter().flatten().enumerate() {
             crate::speed::parse_speed_source(uri)
                 .map_err(|e| crate::err!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
@@ -422,7 +397,7 @@ mod tests {
     #[test]
     fn errors_name_the_key_the_value_and_the_range() {
         let e = parse("[camera]\nfps = 0\n").unwrap_err().to_string();
-        assert_eq!(e, "invalid camera.fps = 0 in sprayer.toml (expected 0.1 ..= 1000)");
+        assert_eq!(e, "invalid camera.fps = 0 in sprayer.toml (expected 0.1 ..= 1000 fps)");
         let e = parse("[nozzles]\ncount = 65\n").unwrap_err().to_string();
         assert!(e.contains("nozzles.count = 65") && e.contains("1 ..= 64"), "{e}");
         let e = parse("[safety]\nfail_safe = \"maybe\"\n").unwrap_err().to_string();

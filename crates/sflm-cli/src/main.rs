@@ -47,7 +47,8 @@ enum Command {
     /// Rerun the paper's Table 1 (IR, LIDAR, RGB-D, SfLM) in simulation at any speeds.
     Eval(eval::EvalArgs),
     /// Run the sprayer controller: frames and speed in, nozzle commands and savings out.
-    Run(sflm_app::run::RunArgs),
+    #[command(after_help = sflm_app::flags::EXAMPLES)]
+    Run(sflm_app::flags::RunArgs),
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,445 @@
+//! A run's configuration, resolved: the flags ([`RunArgs`]) over the `--config` file
+//! ([`SprayerFile`]) over the defaults, each value checked once, into one typed [`RunConfig`].
+//! What only the input knows (its camera, its canopy band, where the camera is mounted) is
+//! merged in by [`RunConfig::controller_config`] once the input is open ([`Input`]).
+//!
+//! This is the project's version of ripgrep's `lowargs → hiargs`: nothing after this module
+//! looks at a flag or a key again.
+
+use std::path::PathBuf;
+
+use sflm_control::{AutoCanopyConfig, ControllerConfig, FailSafe, Mount, Proportional, RowSpan, ZoneLayout, Zones};
+use sflm_core::{CanopyThreshold, Direction, GreenMask, SflmProfile};
+use sflm_io::OutputUri;
+
+use crate::flags::RunArgs;
+use crate::input::Input;
+use crate::records::RecordFailure;
+use crate::speed::{SpeedUri, parse_speed_source};
+use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
+use crate::{Context, Result, bail};
+
+/// The wall distance `--canopy auto` starts from when nothing gives it, metres.
+const DEFAULT_WALL_M: f64 = 1.2;
+
+/// The default hysteresis, points of leaf percentage.
+const DEFAULT_HYSTERESIS_PCT: f64 = 5.0;
+
+/// How long a live input may deliver no frame before the frame fail-safe engages, seconds: 0.5 s
+/// is 7 frames at 15 fps and 1 m of row at 2 m/s — longer than any hiccup of a working camera,
+/// shorter than a valve board's own silence timeout would leave GPIO valves (which have none).
+pub const DEFAULT_FRAME_TIMEOUT_S: f64 = 0.5;
+
+/// The matcher's profile (`--paper`, `matcher.profile`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Profile {
+    /// The default: frame B aligned on A, the background's shifts, the canopy per pixel.
+    Standard,
+    /// The same sizes with sub-pixel shifts and both confidence tests, the cells alone.
+    Full,
+    /// The paper's §3.5: integer shifts, every cell kept.
+    Paper,
+}
+
+impl Profile {
+    fn sflm(self) -> SflmProfile {
+        match self {
+            Profile::Standard => SflmProfile::standard(),
+            Profile::Full => SflmProfile::full(),
+            Profile::Paper => SflmProfile::paper(),
+        }
+    }
+}
+
+/// Everything a run needs to know that the flags and the config file say, resolved and
+/// checked. Options left `None` fall back on what the input says, then on the controller's
+/// defaults ([`ControllerConfig::new`]).
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// `--input`: `sim`, a recording or image directory, a `.y4m` file, `-`, or `v4l2:…`.
+    pub input: String,
+    /// Files are played at their frame rate.
+    pub realtime: bool,
+    /// No live line, no end table.
+    pub quiet: bool,
+    /// Frame rate of the simulated pass or of footage.
+    pub fps: Option<f64>,
+    /// Focal length of footage, pixels.
+    pub focal_px: Option<f64>,
+    /// Field of view of footage, degrees.
+    pub hfov_deg: Option<f64>,
+    /// How the scene moves across the image.
+    pub direction: Option<Direction>,
+    /// The camera lies on its side.
+    pub rotation: Option<Rotation>,
+    /// Height of the camera above the ground, metres.
+    pub camera_height_m: Option<f64>,
+    /// Distance from the camera to the canopy wall, metres.
+    pub wall_distance_m: Option<f64>,
+    /// The canopy's distance band; `None`: the input's.
+    pub canopy: Option<CanopyBand>,
+    /// Bottom of the sprayed height, metres above the ground.
+    pub canopy_bottom_m: Option<f64>,
+    /// Top of the sprayed height, metres above the ground.
+    pub canopy_top_m: Option<f64>,
+    /// Number of nozzles.
+    pub nozzles: usize,
+    /// Explicit image rows per nozzle, `[top_px, bottom_px]` from nozzle 1.
+    pub rows: Option<Vec<[f64; 2]>>,
+    /// Open above this leaf percentage.
+    pub threshold_pct: f64,
+    /// Close this many points below the threshold.
+    pub hysteresis_pct: f64,
+    /// Shortest open interval, metres of wall.
+    pub min_on_m: Option<f64>,
+    /// Shortest closed gap, metres of wall.
+    pub min_off_m: Option<f64>,
+    /// Open this far before the canopy, metres.
+    pub margin_before_m: Option<f64>,
+    /// Close this far after the canopy, metres.
+    pub margin_after_m: Option<f64>,
+    /// Camera-to-nozzle distance, metres.
+    pub nozzle_offset_m: Option<f64>,
+    /// Valve opening latency, seconds.
+    pub open_latency_s: Option<f64>,
+    /// Valve closing latency, seconds.
+    pub close_latency_s: Option<f64>,
+    /// Decide on the slice of the band that looks at the wall travelled since the last frame.
+    pub slice: bool,
+    /// PWM valves: duty from the leaf percentage.
+    pub proportional: Option<Proportional>,
+    /// The matcher's profile.
+    pub profile: Profile,
+    /// AND the canopy with an excess-green mask.
+    pub green_mask: bool,
+    /// Width of the matched band, pixels; `None`: the profile's.
+    pub band_width_px: Option<usize>,
+    /// The simulated pass's speed (`--speed`), m/s.
+    pub speed_mps: Option<f64>,
+    /// Speed sources: `--speed-source`s, then the config's, with `--speed V` first as
+    /// `const:V` for any input but the simulated pass. Empty: the input's trajectory.
+    pub speed_sources: Vec<SpeedUri>,
+    /// A GPS silent this long drops out of the fusion, seconds.
+    pub gps_timeout_s: f64,
+    /// Below this speed every nozzle closes, m/s.
+    pub min_speed_mps: Option<f64>,
+    /// More unusable frames in a row than this engage the fail-safe.
+    pub max_bad_frames: Option<u32>,
+    /// What the nozzles do after too many unusable frames.
+    pub fail_safe: Option<FailSafe>,
+    /// What the nozzles do while no speed is usable.
+    pub no_speed_fail_safe: Option<FailSafe>,
+    /// What the other outputs do while one fails.
+    pub output_fail_safe: FailSafe,
+    /// Valve tick between frames, seconds (0: none).
+    pub tick_s: Option<f64>,
+    /// A live input silent this long engages the frame fail-safe, seconds.
+    pub frame_timeout_s: f64,
+    /// What the run does when a record cannot be written.
+    pub record_failure: RecordFailure,
+    /// Valve outputs.
+    pub outputs: Vec<OutputUri>,
+    /// The nozzle log.
+    pub nozzles_out: Option<PathBuf>,
+    /// Per-frame canopy masks.
+    pub mask_out: Option<PathBuf>,
+    /// Overlays: a directory of PNGs or a `.y4m` file.
+    pub overlay: Option<PathBuf>,
+    /// The report directory.
+    pub report: Option<PathBuf>,
+    /// The as-applied map.
+    pub applied: Option<PathBuf>,
+}
+
+/// A setting from its flag, else from its config key (checked at load: a parse error here names
+/// the key all the same), else `None`.
+fn flag_or_key<T: std::str::FromStr>(flag: Option<T>, key: Option<&str>, name: &str) -> Result<Option<T>>
+where
+    T::Err: std::fmt::Display,
+{
+    match (flag, key) {
+        (Some(v), _) => Ok(Some(v)),
+        (None, Some(k)) => k.parse().map(Some).map_err(|e| crate::err!("{name}: {e}")),
+        (None, None) => Ok(None),
+    }
+}
+
+/// The hysteresis in points: the config's, which must leave the closing point above 0 % (else an
+/// open nozzle never closes), or by default 5 points, at most half the threshold.
+fn hysteresis_pct(threshold_pct: f64, hysteresis_pct: Option<f64>) -> Result<f64> {
+    match hysteresis_pct {
+        None => Ok(DEFAULT_HYSTERESIS_PCT.min(threshold_pct / 2.0)),
+        Some(h) if h == 0.0 || h < threshold_pct => Ok(h),
+        Some(h) => bail!(
+            "invalid decision.hysteresis_pct = {h} with a threshold of {threshold_pct} %: a nozzle would close only below {} %, so an open nozzle would never close (expected 0 <= hysteresis_pct < the threshold)",
+            threshold_pct - h
+        ),
+    }
+}
+
+impl RunConfig {
+    /// Resolves the flags against the `--config` file they name (read and checked here).
+    pub fn resolve(args: &RunArgs) -> Result<Self> {
+        let file = match &args.config {
+            Some(path) => SprayerFile::load(path)?,
+            None => SprayerFile::default(),
+        };
+        Self::from_parts(args, &file)
+    }
+
+    /// Resolves the flags against an already loaded sprayer file.
+    pub fn from_parts(args: &RunArgs, file: &SprayerFile) -> Result<Self> {
+        let input = args.input.clone().unwrap_or_else(|| "sim".to_string());
+        let speed_mps = args.speed.or(file.speed.speed_mps);
+        // Speed: the --speed-source list (and the config's), `--speed V` as `const:V` (for the
+        // simulated pass it is the pass's own speed), else the input's trajectory.
+        let mut speed_sources = args.speed_sources.clone();
+        for s in file.speed.sources.iter().flatten() {
+            speed_sources.push(parse_speed_source(s).map_err(|e| crate::err!("speed.sources in --config: {e}"))?);
+        }
+        if let (Some(v), false) = (speed_mps, input == "sim") {
+            speed_sources.insert(0, SpeedUri::Const(v));
+        }
+        let canopy_file = match file.row.canopy.as_deref() {
+            Some(s) => Some(parse_canopy(s).map_err(crate::Error::msg)?),
+            None => None,
+        };
+        let threshold_pct = args.threshold.or(file.decision.threshold_pct).unwrap_or(15.0);
+        let profile = if args.paper {
+            Profile::Paper
+        } else {
+            match file.matcher.profile.as_deref() {
+                None | Some("standard") => Profile::Standard,
+                Some("full") => Profile::Full,
+                Some("paper") => Profile::Paper,
+                Some(other) => bail!("invalid matcher.profile = {other:?} (expected standard, full or paper)"),
+            }
+        };
+        let p = &file.proportional;
+        let proportional = if args.proportional || p.enabled.unwrap_or(false) {
+            let (zero, full) = (p.zero_pct.unwrap_or(0.0), p.full_pct.unwrap_or(60.0));
+            Some(
+                Proportional::new(zero, full)
+                    .with_context(|| format!("proportional.zero_pct = {zero}, full_pct = {full}"))?,
+            )
+        } else {
+            None
+        };
+        let s = &file.safety;
+        Ok(Self {
+            realtime: args.realtime,
+            quiet: args.quiet,
+            fps: args.fps.or(file.camera.fps),
+            focal_px: args.focal_px.or(file.camera.focal_px),
+            hfov_deg: args.hfov_deg.or(file.camera.hfov_deg),
+            direction: flag_or_key(args.direction, file.camera.direction.as_deref(), "camera.direction")?,
+            rotation: flag_or_key(args.portrait, file.camera.portrait.as_deref(), "camera.portrait")?,
+            camera_height_m: args.camera_height.or(file.camera.height_m),
+            wall_distance_m: args.wall_distance.or(file.row.wall_distance_m),
+            canopy: args.canopy.or(canopy_file),
+            canopy_bottom_m: file.row.canopy_bottom_m,
+            canopy_top_m: file.row.canopy_top_m,
+            nozzles: args.nozzles.or(file.nozzles.count).unwrap_or(10),
+            rows: file.nozzles.rows.clone(),
+            threshold_pct,
+            hysteresis_pct: hysteresis_pct(threshold_pct, file.decision.hysteresis_pct)?,
+            min_on_m: file.decision.min_on_m,
+            min_off_m: file.decision.min_off_m,
+            margin_before_m: file.decision.margin_before_m,
+            margin_after_m: file.decision.margin_after_m,
+            nozzle_offset_m: args.nozzle_offset.or(file.nozzles.offset_m),
+            open_latency_s: file.nozzles.open_latency_s,
+            close_latency_s: file.nozzles.close_latency_s,
+            slice: args.slice || file.decision.slice.unwrap_or(false),
+            proportional,
+            profile,
+            green_mask: args.green_mask || file.matcher.green_mask.unwrap_or(false),
+            band_width_px: file.matcher.band_width_px,
+            speed_mps,
+            speed_sources,
+            gps_timeout_s: args
+                .gps_timeout
+                .or(file.speed.gps_timeout_s)
+                .unwrap_or(sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S),
+            min_speed_mps: s.min_speed_mps,
+            max_bad_frames: args.max_bad_frames.or(s.max_bad_frames),
+            fail_safe: flag_or_key(args.fail_safe, s.fail_safe.as_deref(), "safety.fail_safe")?,
+            no_speed_fail_safe: flag_or_key(
+                args.no_speed_fail_safe,
+                s.no_speed_fail_safe.as_deref(),
+                "safety.no_speed_fail_safe",
+            )?,
+            output_fail_safe: flag_or_key(
+                args.output_fail_safe,
+                s.output_fail_safe.as_deref(),
+                "safety.output_fail_safe",
+            )?
+            .unwrap_or(FailSafe::Closed),
+            tick_s: s.tick_s,
+            frame_timeout_s: args
+                .frame_timeout
+                .or(s.frame_timeout_s)
+                .unwrap_or(DEFAULT_FRAME_TIMEOUT_S),
+            record_failure: flag_or_key(
+                args.record_failure,
+                s.record_failure.as_deref(),
+                "safety.record_failure",
+            )?
+            .unwrap_or_default(),
+            outputs: args.outputs.clone(),
+            nozzles_out: args.nozzles_out.clone(),
+            mask_out: args.mask_out.clone(),
+            overlay: args.overlay.clone(),
+            report: args.report.clone(),
+            applied: args.applied.clone(),
+            input,
+        })
+    }
+
+    /// True for an input that delivers frames at its own pace: a camera, standard input, or
+    /// files played with `--realtime`.
+    pub fn live_input(&self) -> bool {
+        self.input.starts_with("v4l2:") || self.input == "-" || self.realtime
+    }
+
+    /// The canopy band the run starts from: the flag's or the config's, else the input's.
+    pub fn canopy_band(&self, input: &Input) -> Result<CanopyBand> {
+        match (self.canopy, input.canopy) {
+            (Some(band), _) => Ok(band),
+            (None, Some((a, b))) => Ok(CanopyBand::Fixed(a, b)),
+            (None, None) => {
+                bail!("no canopy band: give --canopy MIN..MAX (metres) or --canopy auto (or row.canopy in --config)")
+            }
+        }
+    }
+
+    /// The distance band the canopy is looked for in, metres: a fixed band, or for `auto` 0.6
+    /// ..= 1.6 × the wall distance (the search range must hold the canopy's shifts for the
+    /// tracker to see them), which the tracker then follows.
+    pub fn canopy_m(&self, input: &Input) -> Result<(f64, f64)> {
+        let wall_m = self
+            .wall_distance_m
+            .or(input.mount.map(|m| m.wall_distance_m))
+            .unwrap_or(DEFAULT_WALL_M);
+        Ok(match self.canopy_band(input)? {
+            CanopyBand::Fixed(a, b) => (a, b),
+            CanopyBand::Auto => (0.6 * wall_m, 1.6 * wall_m),
+        })
+    }
+
+    /// The camera's mounting: the flags over the config's keys over the input's own.
+    pub fn mount(&self, input: &Input) -> Option<Mount> {
+        match (self.camera_height_m, self.wall_distance_m, input.mount) {
+            (Some(camera_height_m), Some(wall_distance_m), _) => Some(Mount {
+                camera_height_m,
+                wall_distance_m,
+            }),
+            (c, w, Some(m)) => Some(Mount {
+                camera_height_m: c.unwrap_or(m.camera_height_m),
+                wall_distance_m: w.unwrap_or(m.wall_distance_m),
+            }),
+            _ => None,
+        }
+    }
+
+    /// The height the nozzles cover, metres: the config's keys over the input's own.
+    pub fn heights_m(&self, input: &Input) -> Option<(f64, f64)> {
+        match (self.canopy_bottom_m, self.canopy_top_m, input.heights_m) {
+            (Some(b), Some(t), _) => Some((b, t)),
+            (b, t, Some((sb, st))) => Some((b.unwrap_or(sb), t.unwrap_or(st))),
+            _ => None,
+        }
+    }
+
+    /// The nozzles' zones as heights on the wall, when they come from the geometry (not from
+    /// explicit image rows).
+    pub fn zone_layout(&self, input: &Input) -> Option<ZoneLayout> {
+        match (self.heights_m(input), self.rows.is_none()) {
+            (Some((bottom_m, top_m)), true) => Some(ZoneLayout {
+                nozzles: self.nozzles,
+                bottom_m,
+                top_m,
+            }),
+            _ => None,
+        }
+    }
+
+    /// Each nozzle's height band on the wall, metres, when the zones come from the geometry.
+    pub fn zone_heights(&self, input: &Input) -> Vec<Option<(f64, f64)>> {
+        match self.zone_layout(input) {
+            Some(l) => sflm_core::height_bands(l.bottom_m, l.top_m, l.nozzles)
+                .map(Some)
+                .collect(),
+            None => vec![None; self.nozzles],
+        }
+    }
+
+    /// The nozzle zones: explicit rows from the config, else from the camera geometry, else the
+    /// image height split evenly.
+    fn zones(&self, input: &Input) -> Result<Zones> {
+        let (h, nozzles) = (input.intrinsics.height_px, self.nozzles);
+        if let Some(rows) = &self.rows {
+            if rows.len() != nozzles {
+                bail!(
+                    "nozzles.rows lists {} nozzles but {nozzles} are configured (--nozzles or nozzles.count)",
+                    rows.len()
+                );
+            }
+            let spans: Vec<RowSpan> = rows
+                .iter()
+                .map(|&[top_px, bottom_px]| RowSpan { top_px, bottom_px })
+                .collect();
+            return Zones::from_rows(&spans, h).context("nozzles.rows");
+        }
+        match (self.mount(input), self.zone_layout(input)) {
+            (Some(mount), Some(layout)) => Zones::from_geometry(&input.intrinsics, &mount, &layout)
+                .context("nozzle zones from the camera height, wall distance and canopy heights"),
+            _ => {
+                let step = h as f64 / nozzles as f64;
+                let spans: Vec<RowSpan> = (0..nozzles)
+                    .map(|i| RowSpan {
+                        top_px: h as f64 - (i + 1) as f64 * step,
+                        bottom_px: h as f64 - i as f64 * step,
+                    })
+                    .collect();
+                Zones::from_rows(&spans, h).context("nozzle zones (--nozzles)")
+            }
+        }
+    }
+
+    /// The controller's configuration for `input`.
+    pub fn controller_config(&self, input: &Input) -> Result<ControllerConfig> {
+        let canopy_m = self.canopy_m(input)?;
+        let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1)
+            .with_context(|| format!("invalid canopy band {}..{} m (--canopy)", canopy_m.0, canopy_m.1))?;
+        let zones = self.zones(input)?;
+        let mut config = ControllerConfig::new(input.intrinsics, input.direction, canopy, zones);
+        if self.canopy_band(input)? == CanopyBand::Auto {
+            config.auto_canopy = Some(AutoCanopyConfig::default());
+        }
+        let d = &mut config.decision;
+        d.on_pct = self.threshold_pct;
+        d.off_pct = self.threshold_pct - self.hysteresis_pct;
+        d.min_on_m = self.min_on_m.unwrap_or(d.min_on_m);
+        d.min_off_m = self.min_off_m.unwrap_or(d.min_off_m);
+        d.margin_before_m = self.margin_before_m.unwrap_or(d.margin_before_m);
+        d.margin_after_m = self.margin_after_m.unwrap_or(d.margin_after_m);
+        let l = &mut config.delay;
+        l.offset_m = self.nozzle_offset_m.unwrap_or(l.offset_m);
+        l.open_latency_s = self.open_latency_s.unwrap_or(l.open_latency_s);
+        l.close_latency_s = self.close_latency_s.unwrap_or(l.close_latency_s);
+        config.sflm = self.profile.sflm();
+        config.sflm.green = self.green_mask.then(GreenMask::default);
+        config.slice = self.slice;
+        if let Some(w) = self.band_width_px {
+            config.sflm.band_width_px = w;
+        }
+        config.min_speed_mps = self.min_speed_mps.unwrap_or(config.min_speed_mps);
+        config.max_bad_frames = self.max_bad_frames.unwrap_or(config.max_bad_frames);
+        config.fail_safe = self.fail_safe.unwrap_or(config.fail_safe);
+        config.tick_s = self.tick_s.unwrap_or(config.tick_s);
+        config.no_speed = self.no_speed_fail_safe.unwrap_or(config.no_speed);
+        config.proportional = self.proportional;
+        Ok(config)
+    }
+}

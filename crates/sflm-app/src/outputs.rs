@@ -1,0 +1,507 @@
+//! Everything a step of the run is written to, from what the valves were sent: the valve
+//! outputs through the [`OutputBank`] and its fail-safe, the nozzle log, the events log, the
+//! live line, the pictures, the spray statistics, the command log the truth is scored on, the
+//! as-applied map, and the optical speed fed back into the fusion.
+//!
+//! The order is the safety invariant: the valves are sent first, and everything after records
+//! what they received; a record that fails never changes it ([`RecordFailure`]); at the end,
+//! whatever ended the run, [`Outputs::close`] sends every valve output all-closed.
+
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::fs;
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender};
+use std::time::{Duration, Instant};
+
+use sflm_control::{
+    FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, SensorEvent, SensorMessage, SpeedReading,
+    SprayStats, Step, StepKind, optical_speed,
+};
+use sflm_eval::spray::CommandLog;
+use sflm_io::open_output;
+
+use crate::applied::AppliedMap;
+use crate::config::RunConfig;
+use crate::nozzle_plot::Timeline;
+use crate::pictures::Pictures;
+use crate::records::{Record, RecordFailure, Written};
+use crate::speed::Tap;
+use crate::{Context, Result, bail};
+
+/// Everything a step is written to: the valve outputs (through the [`OutputBank`] and its
+/// fail-safe), the nozzle log, the events log, the live line, the pictures and the report's
+/// statistics — all of them from the states the valves were sent.
+pub(crate) struct Outputs {
+    pub(crate) nozzle_log: Option<Record>,
+    pub(crate) events: Option<Record>,
+    pub(crate) live: bool,
+    pub(crate) last_live: Instant,
+    pub(crate) last_row: Vec<f32>,
+    pub(crate) line: String,
+    /// Processing time of each frame, from its arrival to its nozzle commands, µs.
+    pub(crate) latencies_us: Vec<f32>,
+    /// Where the current status minute's latencies start, and when it started.
+    pub(crate) status_from: (usize, f64),
+    /// Every state change, for the report's plots.
+    pub(crate) timeline: Timeline,
+    pub(crate) pictures: Pictures,
+    pub(crate) bank: OutputBank,
+    /// What the valves were sent at the last step (the commanded states without outputs).
+    pub(crate) sent: Vec<f32>,
+    /// Open time and distance of what the valves were sent.
+    pub(crate) stats: SprayStats,
+    /// Every change of what the valves were sent, for the score against the truth.
+    pub(crate) commands: CommandLog,
+    /// The as-applied map, if asked.
+    pub(crate) applied: Option<(PathBuf, AppliedMap)>,
+    /// The fusion's events and fixes, and where optical readings go.
+    pub(crate) taps: Option<Receiver<Tap>>,
+    /// Clock time minus frame time, once the fusion has been asked: where optical readings go.
+    pub(crate) offset_s: Option<f64>,
+    pub(crate) optical: Option<Optical>,
+    /// Speed events logged, for the report.
+    pub(crate) speed_events: u64,
+    /// What a record that cannot be written does to the run.
+    pub(crate) record_failure: RecordFailure,
+    /// Pictures (masks, overlay frames) that could not be written.
+    pub(crate) pictures_lost: u64,
+    /// The last step: time, frame, odometer, speed (for the closing row).
+    pub(crate) last: (f64, u64, f64, f64),
+}
+
+/// The optical cross-check: the camera's own speed measure sent to the fusion.
+pub(crate) struct Optical {
+    pub(crate) sensor: usize,
+    pub(crate) tx: Sender<SensorMessage>,
+    pub(crate) focal_px: f64,
+    /// `(frame, t_s)` of the last frames, to time a pair.
+    pub(crate) times: VecDeque<(u64, f64)>,
+    pub(crate) scratch: Vec<f32>,
+    pub(crate) sent: u64,
+}
+
+impl Optical {
+    fn step(&mut self, step: &Step<'_>, offset_s: f64) {
+        if step.kind != StepKind::Frame {
+            return;
+        }
+        if self.times.len() == 64 {
+            self.times.pop_front();
+        }
+        self.times.push_back((step.index, step.t_s));
+        let Some(gap) = step.gap_frames else {
+            return;
+        };
+        let older = step.index.saturating_sub(gap as u64);
+        let Some(&(_, t0)) = self.times.iter().find(|(k, _)| *k == older) else {
+            return;
+        };
+        let Some(o) = optical_speed(
+            step.shifts,
+            step.canopy,
+            step.canopy_band,
+            self.focal_px,
+            step.t_s - t0,
+            &mut self.scratch,
+        ) else {
+            return;
+        };
+        let t_s = step.t_s + offset_s;
+        let reading = SpeedReading {
+            t_s,
+            speed_mps: Some(o.speed_mps),
+            odometer_m: None,
+            fix: None,
+        };
+        if self
+            .tx
+            .send(SensorMessage {
+                sensor: self.sensor,
+                t_s,
+                event: SensorEvent::Reading(reading),
+            })
+            .is_ok()
+        {
+            self.sent += 1;
+        }
+    }
+}
+
+/// Seconds of stream time between two status lines in the events log.
+const STATUS_EVERY_S: f64 = 60.0;
+
+impl Outputs {
+    /// Opens the valve outputs `config.outputs` and the records the configuration names.
+    pub(crate) fn new(
+        config: &RunConfig,
+        nozzles: usize,
+        live: bool,
+        pictures: Pictures,
+        applied: Option<AppliedMap>,
+    ) -> Result<Self> {
+        let sinks = config
+            .outputs
+            .iter()
+            .map(|uri| open_output(uri, nozzles).with_context(|| format!("--output {uri}")))
+            .collect::<Result<Vec<_>>>()?;
+        Self::with_sinks(config, nozzles, live, pictures, applied, sinks)
+    }
+
+    /// The same with valve outputs already open (a client's own, or a test's).
+    pub(crate) fn with_sinks(
+        config: &RunConfig,
+        nozzles: usize,
+        live: bool,
+        pictures: Pictures,
+        applied: Option<AppliedMap>,
+        sinks: Vec<Box<dyn NozzleSink + Send>>,
+    ) -> Result<Self> {
+        let (output_fail_safe, record_failure) = (config.output_fail_safe, config.record_failure);
+        let nozzle_log = match &config.nozzles_out {
+            Some(path) => {
+                let mut log = Record::create(path)?;
+                let mut header = String::from("t_s,frame,odometer_m,speed_mps");
+                for n in 1..=nozzles {
+                    let _ = write!(header, ",n{n}");
+                }
+                if let Written::Failed(e) = log.line(&header) {
+                    // A disk already full: the operator hears of it before the pass begins.
+                    let what = format!("writing the nozzle log {}", path.display());
+                    match record_failure {
+                        RecordFailure::Stop => {
+                            bail!("{what} failed: {e} (safety.record_failure = stop: not starting)")
+                        }
+                        RecordFailure::Continue => {
+                            let _ = writeln!(
+                                std::io::stderr(),
+                                "warning: {what} failed: {e}; the run goes on without it (lost rows are counted in the report; safety.record_failure = continue)"
+                            );
+                        }
+                    }
+                }
+                Some(log)
+            }
+            None => None,
+        };
+        let events = match &config.report {
+            Some(dir) => {
+                fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                Some(Record::create(&dir.join("events.log"))?)
+            }
+            None => None,
+        };
+        Ok(Self {
+            nozzle_log,
+            events,
+            live,
+            last_live: Instant::now() - Duration::from_secs(1),
+            last_row: vec![f32::NAN; nozzles],
+            line: String::new(),
+            latencies_us: Vec::with_capacity(1 << 14),
+            status_from: (0, 0.0),
+            timeline: Timeline::new(nozzles),
+            pictures,
+            bank: OutputBank::new(nozzles, sinks, output_fail_safe),
+            sent: vec![0.0; nozzles],
+            stats: SprayStats::new(nozzles),
+            commands: CommandLog::new(nozzles),
+            applied: config.applied.clone().zip(applied),
+            taps: None,
+            offset_s: None,
+            optical: None,
+            speed_events: 0,
+            record_failure,
+            pictures_lost: 0,
+            last: (0.0, 0, 0.0, 0.0),
+        })
+    }
+
+    /// A line of the events log (without the terminal).
+    fn log(&mut self, t_s: f64, text: &str) -> Result<()> {
+        let Some(events) = self.events.as_mut() else {
+            return Ok(());
+        };
+        match events.line(&format!("t={t_s:.3}s {text}")) {
+            Written::Ok | Written::Lost => Ok(()),
+            Written::Failed(e) => {
+                let what = format!("writing {}", events.path().display());
+                self.record_failed(t_s, &what, &e)
+            }
+            Written::Recovered { lost } => {
+                let text = format!("{} works again ({lost} lines lost)", events.path().display());
+                self.warn(&text);
+                Ok(())
+            }
+        }
+    }
+
+    /// A warning: standard error and the events log.
+    fn event(&mut self, t_s: f64, text: &str) -> Result<()> {
+        self.warn(text);
+        self.log(t_s, text)
+    }
+
+    /// A warning on standard error only (never fails: a closed standard error is no reason to
+    /// stop the valves).
+    fn warn(&mut self, text: &str) {
+        let mut err = std::io::stderr().lock();
+        if self.live {
+            let _ = writeln!(err);
+        }
+        let _ = writeln!(err, "warning: {text}");
+    }
+
+    /// A record could not be written: warned about, and the run goes on or stops as configured.
+    fn record_failed(&mut self, t_s: f64, what: &str, e: &dyn std::fmt::Display) -> Result<()> {
+        match self.record_failure {
+            RecordFailure::Continue => {
+                self.warn(&format!(
+                    "{what} failed: {e}; the records are incomplete from t = {t_s:.3} s (lost lines are counted in the report), spraying goes on (safety.record_failure = continue)"
+                ));
+                Ok(())
+            }
+            RecordFailure::Stop => Err(crate::err!(
+                "{what} failed: {e}; stopping the run with the valves closed (safety.record_failure = stop)"
+            )),
+        }
+    }
+
+    /// The fusion's events (logged), fixes (to the as-applied map) and the optical reading.
+    fn speed(&mut self, step: &Step<'_>) -> Result<()> {
+        while let Some(tap) = self.taps.as_ref().and_then(|t| t.try_recv().ok()) {
+            match tap {
+                Tap::Event(e) => {
+                    self.speed_events += 1;
+                    let text = format!("speed: {}", e.text);
+                    match e.kind {
+                        // Every rejected sentence goes to the log file, not to the terminal.
+                        FusionEventKind::DeviceRejected { .. } | FusionEventKind::BadReading { .. } => {
+                            self.log(e.t_s, &text)?
+                        }
+                        _ => self.event(e.t_s, &text)?,
+                    }
+                }
+                Tap::Fix(odometer_m, fix) => {
+                    if let Some((_, map)) = self.applied.as_mut() {
+                        map.push_fix(odometer_m, fix);
+                    }
+                }
+                Tap::Offset(offset_s) => self.offset_s = Some(offset_s),
+            }
+        }
+        if let (Some(o), Some(offset)) = (self.optical.as_mut(), self.offset_s) {
+            o.step(step, offset);
+        }
+        Ok(())
+    }
+
+    /// Everything one step of the loop sends and records: the valves first.
+    pub(crate) fn step(&mut self, step: &Step<'_>) -> Result<()> {
+        self.speed(step)?;
+        // What the valves are sent is what everything below records.
+        if self.bank.is_empty() {
+            self.sent.copy_from_slice(step.states);
+        } else {
+            let sent = self.bank.send(step.t_s, step.states);
+            self.sent.copy_from_slice(sent);
+            let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
+            for e in events {
+                self.event(step.t_s, &e)?;
+            }
+        }
+        self.last = (step.t_s, step.index, step.odometer_m, step.speed_mps);
+        if let Some((_, map)) = self.applied.as_mut() {
+            map.push(step.t_s, step.odometer_m, &self.sent);
+        }
+        self.stats.record(step.t_s, step.odometer_m, &self.sent);
+        self.commands.record(step.t_s, &self.sent);
+        self.timeline.push(step.t_s, step.odometer_m, &self.sent);
+        if let Err(e) = self.pictures.frame(step) {
+            self.pictures_lost += 1;
+            if self.pictures_lost == 1 {
+                self.record_failed(step.t_s, "writing a picture", &format!("{e:#}"))?;
+            }
+        }
+        match step.kind {
+            StepKind::Skipped => {
+                let reason = step.reason.unwrap_or("unusable frame");
+                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))?;
+            }
+            // Logged when they begin (the fail-safe change below), not at every step.
+            StepKind::NoSpeed | StepKind::Stalled | StepKind::Frame | StepKind::Tick => {}
+        }
+        if step.fail_safe_changed {
+            let why = match step.kind {
+                StepKind::NoSpeed => format!("no usable speed ({})", step.reason.unwrap_or("no sensor")),
+                StepKind::Stalled => step.reason.unwrap_or("no frame").to_string(),
+                _ => "too many unusable frames in a row".to_string(),
+            };
+            let text = match step.fail_safe {
+                Some(action) => format!(
+                    "fail-safe engaged: {why} (frame {}): every nozzle {}",
+                    step.index,
+                    match action {
+                        FailSafe::Closed => "closed",
+                        FailSafe::Open => "open",
+                        FailSafe::Hold => "held as it was",
+                    }
+                ),
+                None => format!("fail-safe released at frame {}", step.index),
+            };
+            self.event(step.t_s, &text)?;
+        }
+        let changed = self.sent.iter().zip(&self.last_row).any(|(a, b)| a != b);
+        // A stall repeats the last step's time: a row only when it changed the states.
+        if !matches!(step.kind, StepKind::Tick | StepKind::Stalled) || changed {
+            self.row(step.t_s, step.index, step.odometer_m, step.speed_mps)?;
+        }
+        if self.live && step.kind == StepKind::Frame && self.last_live.elapsed() >= Duration::from_millis(100) {
+            self.last_live = Instant::now();
+            self.line.clear();
+            let _ = write!(
+                self.line,
+                "\rframe {:5}  {:7.2} m  {:4.2} m/s  ",
+                step.index, step.odometer_m, step.speed_mps
+            );
+            // Nozzle N (the highest) first, as on the boom.
+            for &s in self.sent.iter().rev() {
+                self.line.push(match s {
+                    s if s >= 1.0 => '█',
+                    s if s > 0.0 => '▒',
+                    _ => '·',
+                });
+            }
+            let _ = write!(std::io::stderr().lock(), "{}", self.line);
+        }
+        if step.kind == StepKind::Frame && step.t_s - self.status_from.1 >= STATUS_EVERY_S {
+            self.status(step)?;
+        }
+        Ok(())
+    }
+
+    /// A row of the nozzle log with what the valves were sent.
+    fn row(&mut self, t_s: f64, index: u64, odometer_m: f64, speed_mps: f64) -> Result<()> {
+        self.last_row.copy_from_slice(&self.sent);
+        let Some(log) = self.nozzle_log.as_mut() else {
+            return Ok(());
+        };
+        self.line.clear();
+        let _ = write!(self.line, "{t_s:.6},{index},{odometer_m:.6},{speed_mps:.6}");
+        for &s in &self.sent {
+            let _ = write!(self.line, ",{s}");
+        }
+        match log.line(&self.line) {
+            Written::Ok | Written::Lost => Ok(()),
+            Written::Failed(e) => {
+                let what = format!("writing the nozzle log {}", log.path().display());
+                self.record_failed(t_s, &what, &e)
+            }
+            Written::Recovered { lost } => {
+                let text = format!("the nozzle log {} works again ({lost} rows lost)", log.path().display());
+                self.event(t_s, &text)
+            }
+        }
+    }
+
+    /// The status line of the last minute, in the events log: frames, fail-safes and latency.
+    fn status(&mut self, step: &Step<'_>) -> Result<()> {
+        let mut window = self.latencies_us[self.status_from.0..].to_vec();
+        self.status_from = (self.latencies_us.len(), step.t_s);
+        let Some((p50, p99, max)) = percentiles(&mut window) else {
+            return Ok(());
+        };
+        let text = format!(
+            "status: frames={} latency_p50_us={p50:.0} latency_p99_us={p99:.0} latency_max_us={max:.0} (last {} frames) outputs_failing={}",
+            step.index + 1,
+            window.len(),
+            self.bank.reports().filter(|r| r.failing).count()
+        );
+        self.log(step.t_s, &text)
+    }
+
+    /// The end of the run, whatever ended it: every valve output is sent all-closed (a failing
+    /// one retried once more), and the nozzle log's last row says so. Returns whether every
+    /// valve output took it.
+    pub(crate) fn close(&mut self) -> Result<bool> {
+        let (t_s, index, odometer_m, speed_mps) = self.last;
+        let all = self.bank.close_all(t_s);
+        let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
+        for e in events {
+            self.event(t_s, &e)?;
+        }
+        self.sent.fill(0.0);
+        self.stats.record(t_s, odometer_m, &self.sent);
+        self.commands.record(t_s, &self.sent);
+        self.timeline.push(t_s, odometer_m, &self.sent);
+        if let Some((_, map)) = self.applied.as_mut() {
+            map.push(t_s, odometer_m, &self.sent);
+        }
+        self.row(t_s, index, odometer_m, speed_mps)?;
+        if !all {
+            let failing: Vec<String> = self
+                .bank
+                .reports()
+                .filter(|r| r.failing && r.role == OutputRole::Valves)
+                .map(|r| r.name.clone())
+                .collect();
+            self.event(
+                t_s,
+                &format!(
+                    "could not send the all-closed state to {}: its board must close on its heartbeat timeout (docs/VALVES.md)",
+                    failing.join(", ")
+                ),
+            )?;
+        }
+        Ok(all)
+    }
+
+    /// Closes the live line and writes the as-applied map and the overlay's end; what fails is
+    /// warned about and counted, never lost silently.
+    pub(crate) fn finish(&mut self) -> Vec<String> {
+        let mut problems = Vec::new();
+        if self.live {
+            let _ = writeln!(std::io::stderr());
+            self.live = false;
+        }
+        if let Some((path, map)) = self.applied.as_mut() {
+            map.finish();
+            if let Err(e) = map.write(path) {
+                problems.push(format!("{e:#}"));
+            } else if !map.has_gps() {
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "note: {}: {} nozzle-on segments; no GPS source, so no coordinates: positions along the row in metres",
+                    path.display(),
+                    map.segments()
+                );
+            }
+        }
+        if let Err(e) = self.pictures.finish() {
+            problems.push(format!("{e:#}"));
+        }
+        for r in self.nozzle_log.iter().chain(self.events.iter()) {
+            if r.lost > 0 {
+                problems.push(format!("{}: {} lines lost", r.path().display(), r.lost));
+            }
+        }
+        if self.pictures_lost > 0 {
+            problems.push(format!(
+                "{} pictures (masks, overlay frames) not written",
+                self.pictures_lost
+            ));
+        }
+        problems
+    }
+}
+
+/// Median and 99th percentile, µs.
+pub(crate) fn percentiles(values: &mut [f32]) -> Option<(f32, f32, f32)> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f32::total_cmp);
+    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
+    Some((at(0.5), at(0.99), values[values.len() - 1]))
+}

@@ -1,0 +1,95 @@
+//! The run against its input's truth: what the valves were sent, each command taking effect a
+//! valve latency later at its nozzle's wall position on the true motion, scored on the true
+//! leaf fraction of each zone beside an oracle that applies the same rule to the truth (as
+//! `sflm eval spray` does). Footage has no truth; the report says so.
+
+use sflm_control::ControllerConfig;
+use sflm_eval::Recording;
+use sflm_eval::spray::{self, CommandLog, TrueMotion, TruthScores, ZoneTruth};
+
+use crate::config::RunConfig;
+use crate::input::{Input, TruthSource};
+use crate::{Context, Result};
+
+/// The run against its input's truth, or why there is none.
+pub enum Truth {
+    /// What the valves were sent and the oracle, scored on the truth.
+    Scored {
+        /// Where the truth came from.
+        source: &'static str,
+        /// The scores.
+        scores: TruthScores,
+    },
+    /// No truth, or one that could not be read: the sentence to print.
+    Unavailable(String),
+}
+
+/// Scores what the valves were sent (`commands`, each taking effect a valve latency later at
+/// its nozzle's wall position on the true motion) against the input's truth, beside the oracle
+/// (`sflm_eval::spray::against_truth`, as `sflm eval spray` does), over the wall from the
+/// lead-in to where the nozzles were at the last step (`last_t_s`).
+pub(crate) fn against_truth(
+    run: &RunConfig,
+    setup: &Input,
+    config: &ControllerConfig,
+    commands: &CommandLog,
+    last_t_s: f64,
+) -> Truth {
+    let no_truth = |why: String| Truth::Unavailable(format!("no truth for this input ({why})"));
+    let layout = match (run.zone_layout(setup), run.rows.is_none()) {
+        (Some(layout), _) => layout,
+        (None, false) => {
+            return no_truth("the nozzle zones are image rows (nozzles.rows), not heights on the wall".into());
+        }
+        (None, true) => match &setup.truth {
+            TruthSource::None(kind) => return no_truth(format!("{kind}: nothing knows where its leaves are")),
+            _ => return no_truth("the recording gives no canopy heights (meta.json → truth is null)".into()),
+        },
+    };
+    let read = || -> Result<Option<(&'static str, ZoneTruth, TrueMotion)>> {
+        Ok(match &setup.truth {
+            TruthSource::None(_) => None,
+            TruthSource::Sim(config) => Some((
+                "the simulator's wall map of the pass",
+                spray::sim_truth(config, &layout).context("the simulator's wall map")?,
+                TrueMotion::new(&config.motion, config.length_m, config.seed),
+            )),
+            TruthSource::Recording(dir) => {
+                let rec = Recording::open(dir).with_context(|| format!("opening {}", dir.display()))?;
+                if rec.meta().truth.is_none() {
+                    return Ok(None);
+                }
+                let wall = rec.gt_wall().context("the recording's wall map")?;
+                let points: Vec<(f64, f64)> = rec.trajectory().iter().map(|p| (p.t_s, p.x_m)).collect();
+                Some((
+                    "the recording's wall map (gt_wall.png)",
+                    ZoneTruth::from_wall(&wall, &layout).context("the recording's wall map")?,
+                    TrueMotion::from_points(&points).context("the recording's trajectory.csv")?,
+                ))
+            }
+        })
+    };
+    let scored = read().and_then(|found| {
+        let Some((source, truth, motion)) = found else {
+            return Ok(None);
+        };
+        let applied = commands.applied(&config.delay, &motion)?;
+        let first_m = motion.extent_m().0;
+        let stretch = spray::scored_stretch(
+            first_m,
+            motion.odometer_at(last_t_s),
+            config.delay.offset_m,
+            spray::LEAD_IN_M,
+        );
+        let scores = spray::against_truth(&truth, config.decision, &applied, stretch)?;
+        Ok(Some((source, scores)))
+    });
+    match scored {
+        Ok(Some((source, scores))) => Truth::Scored { source, scores },
+        Ok(None) => match &setup.truth {
+            TruthSource::None(kind) => no_truth(format!("{kind}: nothing knows where its leaves are")),
+            _ => no_truth("the recording has no wall map: meta.json → truth is null".into()),
+        },
+        Err(e) => Truth::Unavailable(format!("the truth could not be read: {e:#}")),
+    }
+}
