@@ -40,7 +40,7 @@ Examples:
 ";
 
 /// Arguments of `sflm run`.
-#[derive(Debug, Default, Args)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct RunArgs {
     /// What to play: `sim` (the default: a simulated `june` pass, 20 m at 2 m/s, 15 fps,
     /// rendered in memory), a recording directory (`sflm simulate --out DIR`), a directory of

@@ -11,7 +11,7 @@ use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::fs;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, Sender};
 use std::time::{Duration, Instant};
 
@@ -504,4 +504,234 @@ pub(crate) fn percentiles(values: &mut [f32]) -> Option<(f32, f32, f32)> {
     values.sort_by(f32::total_cmp);
     let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
     Some((at(0.5), at(0.99), values[values.len() - 1]))
+}
+
+#[cfg(test)]
+mod tests {
+    //! The output fail-safe and the records, in process: valve sinks that record what they were
+    //! sent, one that fails for a while, a nozzle log on a file, and steps as the loop makes them.
+
+    use std::sync::{Arc, Mutex};
+
+    use sflm_control::{NozzleSink, SourceError, Step, StepKind};
+    use sflm_core::{CanopyMap, CanopyThreshold, ShiftMap};
+
+    use super::*;
+    use crate::flags::RunArgs;
+    use crate::sprayer::SprayerFile;
+
+    /// What a sink received: `(t_s, states)` per write.
+    type Received = Arc<Mutex<Vec<(f64, Vec<f32>)>>>;
+
+    /// A valve output that takes every state, and fails to write while `t_s` lies in `fails`.
+    struct Valves {
+        name: String,
+        got: Received,
+        fails: std::ops::Range<f64>,
+    }
+
+    impl NozzleSink for Valves {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
+            if self.fails.contains(&t_s) {
+                return Err("board unplugged".into());
+            }
+            self.got.lock().unwrap().push((t_s, states.to_vec()));
+            Ok(())
+        }
+    }
+
+    fn valves(name: &str, fails: std::ops::Range<f64>) -> (Box<dyn NozzleSink + Send>, Received) {
+        let got = Received::default();
+        let sink = Valves {
+            name: name.into(),
+            got: got.clone(),
+            fails,
+        };
+        (Box::new(sink), got)
+    }
+
+    fn no_pictures() -> Pictures {
+        Pictures {
+            masks: None,
+            overlay: None,
+            names: None,
+            fps: 15.0,
+            focal_px: 500.0,
+            depth_range_m: (0.5, 3.0),
+            threshold_pct: 15.0,
+            zones: Vec::new(),
+            pending: Default::default(),
+        }
+    }
+
+    /// Sends `states` as the frame step `k` at `t_s` through `out`.
+    fn frame(out: &mut Outputs, k: u64, t_s: f64, states: &[f32]) -> Result<()> {
+        let (shifts, canopy) = (ShiftMap::new(), CanopyMap::new());
+        out.step(&Step {
+            kind: StepKind::Frame,
+            index: k,
+            t_s,
+            odometer_m: 2.0 * t_s,
+            speed_mps: 2.0,
+            gap_frames: Some(1),
+            baseline_m: Some(0.13),
+            leaf_fractions: &[],
+            states,
+            reason: None,
+            fail_safe: None,
+            fail_safe_changed: false,
+            frame: None,
+            decided_frame: None,
+            decided_m: None,
+            shifts: &shifts,
+            canopy: &canopy,
+            canopy_band: CanopyThreshold::new(1.0, 2.0).unwrap(),
+        })
+    }
+
+    fn config(args: RunArgs) -> RunConfig {
+        RunConfig::from_parts(&args, &SprayerFile::default()).unwrap()
+    }
+
+    #[test]
+    fn a_failing_valve_output_closes_the_others_and_the_log_says_what_they_received() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("nozzles.csv");
+        let config = config(RunArgs {
+            nozzles_out: Some(log.clone()),
+            ..RunArgs::default()
+        });
+        let (good, good_got) = valves("good", f64::INFINITY..f64::INFINITY);
+        let (flaky, _) = valves("flaky", 1.0..2.0);
+        let mut out = Outputs::with_sinks(&config, 2, false, no_pictures(), None, vec![good, flaky]).unwrap();
+        let open = [1.0, 1.0];
+        for k in 0..40u64 {
+            frame(&mut out, k, k as f64 / 10.0, &open).unwrap();
+        }
+        assert!(out.close().unwrap(), "every valve output took the all-closed state");
+        let got = good_got.lock().unwrap();
+        // While the flaky board failed (from t = 1 s until a retry wrote), the good one was
+        // sent the output fail-safe, all closed, in the very step the failure happened (the
+        // last write of each step is what it holds).
+        let during: Vec<_> = got.iter().filter(|(t, _)| (1.0..2.0).contains(t)).collect();
+        assert_eq!(during.len(), 11, "{during:?}");
+        for w in during.windows(2).filter(|w| w[0].0 != w[1].0) {
+            assert_eq!(w[0].1, [0.0, 0.0], "{during:?}");
+        }
+        assert_eq!(during.last().unwrap().1, [0.0, 0.0]);
+        assert!(got.iter().any(|(t, s)| *t < 1.0 && s == &[1.0, 1.0]));
+        assert!(
+            got.iter().any(|(t, s)| *t >= 2.0 && s == &[1.0, 1.0]),
+            "open again once it works"
+        );
+        assert_eq!(got.last().unwrap().1, [0.0, 0.0], "closed at the end");
+        drop(got);
+        let reports: Vec<_> = out.bank.reports().cloned().collect();
+        assert_eq!(reports[1].episodes, 1);
+        assert_eq!(out.bank.episodes(), 1);
+        // The nozzle log holds what the valves were sent, not what the controller commanded.
+        let text = fs::read_to_string(&log).unwrap();
+        let rows: Vec<&str> = text.lines().collect();
+        assert_eq!(rows[0], "t_s,frame,odometer_m,speed_mps,n1,n2");
+        assert!(
+            rows.iter()
+                .any(|r| r.starts_with("1.000000,10,") && r.ends_with(",0,0")),
+            "{text}"
+        );
+        assert!(
+            rows.iter().any(|r| r.starts_with("0.500000,5,") && r.ends_with(",1,1")),
+            "{text}"
+        );
+        assert!(
+            rows.last().unwrap().ends_with(",0,0"),
+            "the last row says all closed: {text}"
+        );
+        // The statistics count what the valves were sent: open 0..1 s and from the recovery on.
+        let open_s = out.stats.nozzles()[0].open_s;
+        assert!(open_s > 1.5 && open_s < 3.0, "{open_s}");
+    }
+
+    #[test]
+    fn a_nozzle_log_that_cannot_be_written_changes_nothing_the_valves_get() {
+        let full = Path::new("/dev/full");
+        if !full.exists() {
+            return;
+        }
+        let config = config(RunArgs {
+            nozzles_out: Some(full.to_path_buf()),
+            ..RunArgs::default()
+        });
+        let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
+        let mut out = Outputs::with_sinks(&config, 1, false, no_pictures(), None, vec![valves_out]).unwrap();
+        for k in 0..10u64 {
+            let s = if k < 5 { [1.0] } else { [0.0] };
+            // `continue` by default: the run goes on.
+            frame(&mut out, k, k as f64 / 10.0, &s).unwrap();
+        }
+        out.close().unwrap();
+        let got = got.lock().unwrap();
+        let states: Vec<f32> = got.iter().map(|(_, s)| s[0]).collect();
+        assert_eq!(&states[..10], &[1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!(out.nozzle_log.as_ref().unwrap().lost > 0);
+        assert!(out.finish().iter().any(|p| p.contains("lines lost")));
+    }
+
+    #[test]
+    fn a_full_disk_before_the_pass_with_record_failure_stop_refuses_to_start() {
+        let full = Path::new("/dev/full");
+        if !full.exists() {
+            return;
+        }
+        let args = RunArgs {
+            nozzles_out: Some(full.to_path_buf()),
+            record_failure: Some(RecordFailure::Stop),
+            ..RunArgs::default()
+        };
+        let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
+        // A disk already full before the pass: refused at the start.
+        let e = Outputs::with_sinks(&config(args), 1, false, no_pictures(), None, vec![valves_out]);
+        assert!(e.is_err_and(|e| e.to_string().contains("not starting")));
+        assert!(got.lock().unwrap().is_empty());
+    }
+
+    #[test]
+    fn the_fusions_taps_reach_the_events_log_and_the_as_applied_map() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config(RunArgs {
+            report: Some(dir.path().join("report")),
+            applied: Some(dir.path().join("applied.geojson")),
+            ..RunArgs::default()
+        });
+        let applied = AppliedMap::new(0.5, vec![Some((0.8, 1.5)), Some((1.5, 2.2))]);
+        let mut out = Outputs::with_sinks(&config, 2, false, no_pictures(), Some(applied), Vec::new()).unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        out.taps = Some(rx);
+        let event = sflm_control::FusionEvent {
+            t_s: 0.25,
+            sensor: Some(0),
+            kind: FusionEventKind::Dropped,
+            text: "gpsd:127.0.0.1:2947 silent for 1.5 s: dropped".into(),
+        };
+        tx.send(Tap::Offset(12.5)).unwrap();
+        tx.send(Tap::Event(event)).unwrap();
+        let fix = sflm_control::GeoFix {
+            lat_deg: 43.0,
+            lon_deg: 3.0,
+            course_deg: Some(90.0),
+        };
+        tx.send(Tap::Fix(0.4, fix)).unwrap();
+        frame(&mut out, 0, 0.3, &[1.0, 0.0]).unwrap();
+        frame(&mut out, 1, 0.4, &[1.0, 0.0]).unwrap();
+        assert_eq!(out.speed_events, 1);
+        assert_eq!(out.offset_s, Some(12.5));
+        out.close().unwrap();
+        assert!(out.finish().is_empty());
+        let log = fs::read_to_string(dir.path().join("report/events.log")).unwrap();
+        assert!(log.contains("t=0.250s speed: gpsd:127.0.0.1:2947 silent"), "{log}");
+        let (_, map) = out.applied.as_ref().unwrap();
+        assert!(map.has_gps());
+    }
 }

@@ -470,4 +470,48 @@ mod tests {
         };
         assert!((fix.lat_deg - 43.0).abs() < 1e-9 && (fix.lon_deg - 3.0).abs() < 1e-9);
     }
+
+    #[test]
+    fn a_run_takes_its_inputs_trajectory_unless_it_names_sources_and_devices_need_a_live_input() {
+        use crate::flags::RunArgs;
+        use crate::sprayer::SprayerFile;
+        let clock = Clock::new();
+        let config = |args: RunArgs| RunConfig::from_parts(&args, &SprayerFile::default()).unwrap();
+        // The simulated pass at --speed 1.5: its own speed, from its trajectory.
+        let c = config(RunArgs {
+            speed: Some(1.5),
+            ..RunArgs::default()
+        });
+        assert!(c.speed_sources.is_empty());
+        let mut input = Input::open(&c, clock).unwrap();
+        let (mut source, setup) = wire(&c, &mut input, clock).unwrap();
+        assert!(setup.is_none() && input.trajectory.is_none());
+        let s = source.at(1.0).unwrap();
+        assert!(
+            (s.speed_mps - 1.5).abs() < 1e-9 && (s.odometer_m - 1.5).abs() < 1e-6,
+            "{s:?}"
+        );
+        // A GPS with files played as fast as possible: refused, it would run on another clock.
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let gps = parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap();
+        let mut args = RunArgs {
+            speed_sources: vec![gps, SpeedUri::Const(1.0)],
+            ..RunArgs::default()
+        };
+        let c = config(RunArgs { ..args.clone() });
+        let mut input = Input::open(&c, clock).unwrap();
+        let e = wire(&c, &mut input, clock).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("need a live camera"), "{e}");
+        // Played in real time it is fused, and the taps go to the outputs.
+        args.realtime = true;
+        let c = config(args);
+        let mut input = Input::open(&c, clock).unwrap();
+        let (_, setup) = wire(&c, &mut input, clock).unwrap();
+        let setup = setup.unwrap();
+        assert!(setup.live && setup.taps.is_some() && setup.what.starts_with("fusion of"));
+    }
 }
