@@ -11,7 +11,7 @@ use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::fs;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender};
 use std::time::{Duration, Instant};
 
@@ -511,6 +511,7 @@ mod tests {
     //! The output fail-safe and the records, in process: valve sinks that record what they were
     //! sent, one that fails for a while, a nozzle log on a file, and steps as the loop makes them.
 
+    use std::path::Path;
     use std::sync::{Arc, Mutex};
 
     use sflm_control::{NozzleSink, SourceError, Step, StepKind};
