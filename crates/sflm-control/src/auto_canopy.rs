@@ -35,9 +35,9 @@
 //!
 //! Every buffer is allocated in [`CanopyTracker::new`]; an update allocates nothing.
 
-use sflm_core::{CanopyThreshold, CellStatus, ShiftMap};
+use sflm_core::{CanopyThreshold, CellStatus, ShiftMap, check_range};
 
-use crate::error::{Error, check};
+use crate::error::Error;
 
 /// Width of a histogram bin in `ln(shift)`: 2 % per bin.
 pub const BIN_WIDTH: f64 = 0.02;
@@ -101,15 +101,15 @@ impl Default for AutoCanopyConfig {
 impl AutoCanopyConfig {
     /// Checks every parameter against its range.
     pub fn validate(&self) -> Result<(), Error> {
-        check("auto_min_share", self.min_share, 1e-6, 1.0)?;
-        check("auto_min_valid", self.min_valid, 1e-6, 1.0)?;
-        check("auto_min_half_width", self.min_half_width, 0.01, 0.9)?;
-        check("auto_max_half_width", self.max_half_width, self.min_half_width, 0.9)?;
-        check("auto_time_constant_frames", self.time_constant_frames, 1.0, 1e4)?;
-        check("auto_max_jump", self.max_jump, 0.01, 10.0)?;
-        check("auto_confirm_frames", self.confirm_frames as f64, 1.0, 1000.0)?;
-        check("auto_warm_up_frames", self.warm_up_frames as f64, 1.0, 1000.0)?;
-        check("auto_max_shift_px", self.max_shift_px, 4.0, 32768.0)?;
+        check_range("auto_min_share", self.min_share, 1e-6, 1.0)?;
+        check_range("auto_min_valid", self.min_valid, 1e-6, 1.0)?;
+        check_range("auto_min_half_width", self.min_half_width, 0.01, 0.9)?;
+        check_range("auto_max_half_width", self.max_half_width, self.min_half_width, 0.9)?;
+        check_range("auto_time_constant_frames", self.time_constant_frames, 1.0, 1e4)?;
+        check_range("auto_max_jump", self.max_jump, 0.01, 10.0)?;
+        check_range("auto_confirm_frames", self.confirm_frames as f64, 1.0, 1000.0)?;
+        check_range("auto_warm_up_frames", self.warm_up_frames as f64, 1.0, 1000.0)?;
+        check_range("auto_max_shift_px", self.max_shift_px, 4.0, 32768.0)?;
         Ok(())
     }
 }

@@ -19,7 +19,9 @@
 //!    `min_off_m` is not made (the nozzle stays open through it), so valves do not chatter.
 //!    Both are metres of wall, not seconds: at a stop nothing expires.
 
-use crate::error::{Error, check};
+use sflm_core::check_range;
+
+use crate::error::Error;
 
 /// The decision parameters; see the [module documentation](self) for the stages.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,12 +62,12 @@ const MAX_LENGTH_M: f64 = 100.0;
 impl DecisionConfig {
     /// Checks every parameter against its range.
     pub fn validate(&self) -> Result<(), Error> {
-        check("on_pct", self.on_pct, 0.0, 100.0)?;
-        check("off_pct", self.off_pct, 0.0, self.on_pct)?;
-        check("min_on_m", self.min_on_m, 0.0, MAX_LENGTH_M)?;
-        check("min_off_m", self.min_off_m, 0.0, MAX_LENGTH_M)?;
-        check("margin_before_m", self.margin_before_m, 0.0, MAX_LENGTH_M)?;
-        check("margin_after_m", self.margin_after_m, 0.0, MAX_LENGTH_M)?;
+        check_range("on_pct", self.on_pct, 0.0, 100.0)?;
+        check_range("off_pct", self.off_pct, 0.0, self.on_pct)?;
+        check_range("min_on_m", self.min_on_m, 0.0, MAX_LENGTH_M)?;
+        check_range("min_off_m", self.min_off_m, 0.0, MAX_LENGTH_M)?;
+        check_range("margin_before_m", self.margin_before_m, 0.0, MAX_LENGTH_M)?;
+        check_range("margin_after_m", self.margin_after_m, 0.0, MAX_LENGTH_M)?;
         Ok(())
     }
 
@@ -110,7 +112,7 @@ impl Decider {
     /// A decider for `nozzles` nozzles, all closed.
     pub fn new(config: DecisionConfig, nozzles: usize) -> Result<Self, Error> {
         config.validate()?;
-        check("nozzles", nozzles as f64, 1.0, crate::MAX_NOZZLES as f64)?;
+        check_range("nozzles", nozzles as f64, 1.0, crate::MAX_NOZZLES as f64)?;
         let closed = NozzleState {
             open: false,
             open_from_m: f64::NEG_INFINITY,
@@ -142,7 +144,7 @@ impl Decider {
     ///
     /// Positions must not decrease (a repeated position, at a stop, is fine).
     pub fn update(&mut self, position_m: f64, fractions: &[f64], out: &mut Vec<Transition>) -> Result<(), Error> {
-        check("wall_position_m", position_m, f64::MIN, f64::MAX)?;
+        check_range("wall_position_m", position_m, f64::MIN, f64::MAX)?;
         if let Some(last) = self.last_position_m
             && position_m < last
         {
@@ -160,7 +162,7 @@ impl Decider {
             });
         }
         for &f in fractions {
-            check("leaf_fraction", f, 0.0, 1.0)?;
+            check_range("leaf_fraction", f, 0.0, 1.0)?;
         }
         self.last_position_m = Some(position_m);
         let c = self.config;
@@ -217,8 +219,8 @@ pub struct Proportional {
 impl Proportional {
     /// A mapping with `0 <= zero_pct < full_pct <= 100`.
     pub fn new(zero_pct: f64, full_pct: f64) -> Result<Self, Error> {
-        check("zero_pct", zero_pct, 0.0, 100.0)?;
-        check("full_pct", full_pct, zero_pct + 1e-9, 100.0)?;
+        check_range("zero_pct", zero_pct, 0.0, 100.0)?;
+        check_range("full_pct", full_pct, zero_pct + 1e-9, 100.0)?;
         Ok(Self { zero_pct, full_pct })
     }
 

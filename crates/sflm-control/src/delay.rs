@@ -24,8 +24,10 @@
 
 use std::collections::VecDeque;
 
+use sflm_core::check_range;
+
 use crate::decision::Transition;
-use crate::error::{Error, check};
+use crate::error::Error;
 
 /// Where the nozzles are and how slowly their valves respond.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,9 +44,9 @@ pub struct DelayConfig {
 impl DelayConfig {
     /// Checks every parameter against its range.
     pub fn validate(&self) -> Result<(), Error> {
-        check("nozzle_offset_m", self.offset_m, 0.0, 100.0)?;
-        check("open_latency_s", self.open_latency_s, 0.0, 10.0)?;
-        check("close_latency_s", self.close_latency_s, 0.0, 10.0)?;
+        check_range("nozzle_offset_m", self.offset_m, 0.0, 100.0)?;
+        check_range("open_latency_s", self.open_latency_s, 0.0, 10.0)?;
+        check_range("close_latency_s", self.close_latency_s, 0.0, 10.0)?;
         Ok(())
     }
 
@@ -78,7 +80,7 @@ impl DelayLine {
     /// A line for `nozzles` nozzles, every valve commanded closed.
     pub fn new(config: DelayConfig, nozzles: usize) -> Result<Self, Error> {
         config.validate()?;
-        check("nozzles", nozzles as f64, 1.0, crate::MAX_NOZZLES as f64)?;
+        check_range("nozzles", nozzles as f64, 1.0, crate::MAX_NOZZLES as f64)?;
         Ok(Self {
             config,
             // A few transitions per metre between camera and nozzle; grows once if needed.
@@ -111,8 +113,8 @@ impl DelayLine {
                 count,
             });
         };
-        check("from_m", t.from_m, f64::MIN, f64::MAX)?;
-        check("nozzle_value", t.value as f64, 0.0, 1.0)?;
+        check_range("from_m", t.from_m, f64::MIN, f64::MAX)?;
+        check_range("nozzle_value", t.value as f64, 0.0, 1.0)?;
         while queue.back().is_some_and(|&(x, _)| x >= t.from_m) {
             queue.pop_back();
         }
@@ -132,8 +134,8 @@ impl DelayLine {
     /// Moves to odometer `odometer_m` at `speed_mps` and returns the value each valve is to be
     /// commanded to now, index 0 for nozzle 1.
     pub fn advance(&mut self, odometer_m: f64, speed_mps: f64) -> Result<&[f32], Error> {
-        check("odometer_m", odometer_m, f64::MIN, f64::MAX)?;
-        check("speed_mps", speed_mps, 0.0, MAX_SPEED_MPS)?;
+        check_range("odometer_m", odometer_m, f64::MIN, f64::MAX)?;
+        check_range("speed_mps", speed_mps, 0.0, MAX_SPEED_MPS)?;
         if let Some(last) = self.odometer_m
             && odometer_m < last
         {

@@ -1,5 +1,6 @@
 //! Errors of the controller: a configuration out of range, or inputs that do not fit it.
 
+use sflm_core::{OutOfRange, range_text};
 use thiserror::Error;
 
 /// Why a configuration or an input of the controller was refused.
@@ -85,27 +86,23 @@ pub enum Error {
     },
 }
 
-/// `min ..= max`, or `>= min` when the range has no useful upper bound.
-fn range_text(min: f64, max: f64) -> String {
-    if max >= 1e15 {
-        format!(">= {min}")
-    } else {
-        format!("{min} ..= {max}")
-    }
-}
-
-/// `Ok` when `value` is finite and in `min ..= max`, else [`Error::Parameter`].
-pub(crate) fn check(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), Error> {
-    if value.is_finite() && value >= min && value <= max {
-        Ok(())
-    } else {
-        Err(Error::Parameter { name, value, min, max })
+impl From<OutOfRange> for Error {
+    /// [`sflm_core::check_range`]'s refusal as the controller's [`Error::Parameter`].
+    fn from(e: OutOfRange) -> Self {
+        let OutOfRange { name, value, min, max } = e;
+        Error::Parameter { name, value, min, max }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sflm_core::check_range;
+
+    /// [`check_range`] as the controller's error.
+    fn check(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), Error> {
+        Ok(check_range(name, value, min, max)?)
+    }
 
     #[test]
     fn messages_name_the_parameter_value_and_range() {

@@ -47,7 +47,9 @@ use std::fmt;
 use std::sync::mpsc::Receiver;
 
 use crate::device::{NoSpeed, SensorEvent, SensorMessage, SpeedReading};
-use crate::error::{Error, check};
+use sflm_core::check_range;
+
+use crate::error::Error;
 use crate::source::{SourceError, SpeedSample, SpeedSource};
 
 /// What a sensor measures, which decides how the fusion uses it.
@@ -182,13 +184,13 @@ impl SensorConfig {
     }
 
     fn validate(&self) -> Result<(), Error> {
-        check("timeout_s", self.timeout_s, 0.01, 60.0)?;
-        check("latency_s", self.latency_s, 0.0, 5.0)?;
-        check("noise_mps", self.noise_mps, 0.001, 10.0)?;
-        check("weight", self.weight, 0.01, 100.0)?;
-        check("scale", self.scale, 0.1, 10.0)?;
+        check_range("timeout_s", self.timeout_s, 0.01, 60.0)?;
+        check_range("latency_s", self.latency_s, 0.0, 5.0)?;
+        check_range("noise_mps", self.noise_mps, 0.001, 10.0)?;
+        check_range("weight", self.weight, 0.01, 100.0)?;
+        check_range("scale", self.scale, 0.1, 10.0)?;
         if let SensorKind::Constant { speed_mps } = self.kind {
-            check("constant speed_mps", speed_mps, 0.0, 100.0)?;
+            check_range("constant speed_mps", speed_mps, 0.0, 100.0)?;
         }
         Ok(())
     }
@@ -254,20 +256,21 @@ impl Default for FusionConfig {
 
 impl FusionConfig {
     fn validate(&self) -> Result<(), Error> {
-        check("tolerance_abs_mps", self.tolerance_abs_mps, 0.0, 10.0)?;
-        check("tolerance_rel", self.tolerance_rel, 0.0, 1.0)?;
-        check("jerk_sigma_mps3", self.jerk_sigma_mps3, 0.001, 100.0)?;
-        check("outvote_s", self.outvote_s, 0.0, 10.0)?;
-        check("restore_s", self.restore_s, 0.0, 10.0)?;
-        check("reset_s", self.reset_s, 0.01, 60.0)?;
-        check("slip_rel", self.slip_rel, 0.0, 1.0)?;
-        check("slip_abs_mps", self.slip_abs_mps, 0.0, 10.0)?;
-        check("slip_confirm_s", self.slip_confirm_s, 0.0, 60.0)?;
-        check("slip_release_s", self.slip_release_s, 0.0, 60.0)?;
-        check("scale_time_s", self.scale_time_s, 1.0, 1e5)?;
-        check("scale_min", self.scale_min, 0.1, 1.0)?;
-        check("scale_max", self.scale_max, 1.0, 10.0)?;
-        check("scale_min_speed_mps", self.scale_min_speed_mps, 0.0, 100.0)
+        check_range("tolerance_abs_mps", self.tolerance_abs_mps, 0.0, 10.0)?;
+        check_range("tolerance_rel", self.tolerance_rel, 0.0, 1.0)?;
+        check_range("jerk_sigma_mps3", self.jerk_sigma_mps3, 0.001, 100.0)?;
+        check_range("outvote_s", self.outvote_s, 0.0, 10.0)?;
+        check_range("restore_s", self.restore_s, 0.0, 10.0)?;
+        check_range("reset_s", self.reset_s, 0.01, 60.0)?;
+        check_range("slip_rel", self.slip_rel, 0.0, 1.0)?;
+        check_range("slip_abs_mps", self.slip_abs_mps, 0.0, 10.0)?;
+        check_range("slip_confirm_s", self.slip_confirm_s, 0.0, 60.0)?;
+        check_range("slip_release_s", self.slip_release_s, 0.0, 60.0)?;
+        check_range("scale_time_s", self.scale_time_s, 1.0, 1e5)?;
+        check_range("scale_min", self.scale_min, 0.1, 1.0)?;
+        check_range("scale_max", self.scale_max, 1.0, 10.0)?;
+        check_range("scale_min_speed_mps", self.scale_min_speed_mps, 0.0, 100.0)?;
+        Ok(())
     }
 }
 
@@ -548,7 +551,7 @@ impl SpeedFusion {
         rx: Option<Receiver<SensorMessage>>,
     ) -> Result<Self, Error> {
         config.validate()?;
-        check("sensors", sensors.len() as f64, 1.0, 64.0)?;
+        check_range("sensors", sensors.len() as f64, 1.0, 64.0)?;
         for s in &sensors {
             s.validate()?;
         }

@@ -5,8 +5,10 @@
 //! on a tractor. A source reports its own failures as a [`SourceError`] (boxed: each backend has
 //! its own error type); the loop wraps them in [`crate::LoopError`] with the frame they concern.
 
+use sflm_core::check_range;
+
 use crate::device::NoSpeed;
-use crate::error::{Error, check};
+use crate::error::Error;
 
 /// A failure of a frame or speed source, in the backend's own error type.
 pub type SourceError = Box<dyn std::error::Error + Send + Sync + 'static>;
@@ -98,8 +100,8 @@ pub struct ConstantSpeed {
 impl ConstantSpeed {
     /// `speed_mps` (`0 ..= 100`) from `start_s` on.
     pub fn new(speed_mps: f64, start_s: f64) -> Result<Self, Error> {
-        check("speed_mps", speed_mps, 0.0, 100.0)?;
-        check("start_s", start_s, f64::MIN, f64::MAX)?;
+        check_range("speed_mps", speed_mps, 0.0, 100.0)?;
+        check_range("start_s", start_s, f64::MIN, f64::MAX)?;
         Ok(Self { speed_mps, start_s })
     }
 }
@@ -137,13 +139,13 @@ pub struct TrajectorySpeed {
 impl TrajectorySpeed {
     /// A trajectory of at least one point, times increasing, positions not decreasing.
     pub fn new(points: Vec<TrajectoryPoint>) -> Result<Self, Error> {
-        check("trajectory_points", points.len() as f64, 1.0, f64::MAX)?;
+        check_range("trajectory_points", points.len() as f64, 1.0, f64::MAX)?;
         for (i, p) in points.iter().enumerate() {
-            check("trajectory_speed_mps", p.speed_mps, 0.0, 100.0)?;
-            check("trajectory_x_m", p.x_m, f64::MIN, f64::MAX)?;
+            check_range("trajectory_speed_mps", p.speed_mps, 0.0, 100.0)?;
+            check_range("trajectory_x_m", p.x_m, f64::MIN, f64::MAX)?;
             if i > 0 {
                 let q = points[i - 1];
-                check("trajectory_t_s", p.t_s, q.t_s + 1e-9, f64::MAX)?;
+                check_range("trajectory_t_s", p.t_s, q.t_s + 1e-9, f64::MAX)?;
                 if p.x_m < q.x_m {
                     return Err(Error::Reversing {
                         what: "trajectory_x_m",
@@ -152,7 +154,7 @@ impl TrajectorySpeed {
                     });
                 }
             } else {
-                check("trajectory_t_s", p.t_s, f64::MIN, f64::MAX)?;
+                check_range("trajectory_t_s", p.t_s, f64::MIN, f64::MAX)?;
             }
         }
         Ok(Self { points, cursor: 0 })

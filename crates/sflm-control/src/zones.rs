@@ -5,9 +5,9 @@
 //! `y = h − (v − cy)·D/f` (metres, up), so the height `y` is on row `v = cy + (h − y)·f/D`.
 //! Pixel row `i` covers `[i, i + 1)`, the convention of [`sflm_core::GridGeometry`].
 
-use sflm_core::{CanopyMap, CanopyState, GridGeometry, Intrinsics};
+use sflm_core::{CanopyMap, CanopyState, GridGeometry, Intrinsics, check_range, height_bands};
 
-use crate::error::{Error, check};
+use crate::error::Error;
 
 /// Number of nozzles when none is given: the paper's prototype (§4.1, "up to ten equally spaced
 /// nozzles along the height of the wall").
@@ -75,20 +75,17 @@ pub struct Zones {
 impl Zones {
     /// Equal heights of the wall, mapped to rows through the pinhole model.
     pub fn from_geometry(intrinsics: &Intrinsics, mount: &Mount, layout: &ZoneLayout) -> Result<Self, Error> {
-        check("nozzles", layout.nozzles as f64, 1.0, MAX_NOZZLES as f64)?;
-        check("camera_height_m", mount.camera_height_m, 0.0, 100.0)?;
-        check("wall_distance_m", mount.wall_distance_m, 0.01, 100.0)?;
-        check("wall_bottom_m", layout.bottom_m, 0.0, 100.0)?;
+        check_range("nozzles", layout.nozzles as f64, 1.0, MAX_NOZZLES as f64)?;
+        check_range("camera_height_m", mount.camera_height_m, 0.0, 100.0)?;
+        check_range("wall_distance_m", mount.wall_distance_m, 0.01, 100.0)?;
+        check_range("wall_bottom_m", layout.bottom_m, 0.0, 100.0)?;
         // The top must lie above the bottom; the range names the bottom as the least value.
-        check("wall_top_m", layout.top_m, layout.bottom_m + 1e-3, 100.0)?;
-        let step_m = (layout.top_m - layout.bottom_m) / layout.nozzles as f64;
-        let spans: Vec<RowSpan> = (0..layout.nozzles)
-            .map(|i| {
-                let low_m = layout.bottom_m + i as f64 * step_m;
-                RowSpan {
-                    top_px: row_of_height(intrinsics, mount, low_m + step_m),
-                    bottom_px: row_of_height(intrinsics, mount, low_m),
-                }
+        check_range("wall_top_m", layout.top_m, layout.bottom_m + 1e-3, 100.0)?;
+        // Equal heights, nozzle 1 the lowest: the one cut of the wall the project uses.
+        let spans: Vec<RowSpan> = height_bands(layout.bottom_m, layout.top_m, layout.nozzles)
+            .map(|(low_m, high_m)| RowSpan {
+                top_px: row_of_height(intrinsics, mount, high_m),
+                bottom_px: row_of_height(intrinsics, mount, low_m),
             })
             .collect();
         Self::clipped(spans, intrinsics.height_px)
@@ -96,10 +93,10 @@ impl Zones {
 
     /// Explicit spans, `spans[0]` for nozzle 1 (the lowest), in an image `height_px` rows high.
     pub fn from_rows(spans: &[RowSpan], height_px: usize) -> Result<Self, Error> {
-        check("nozzles", spans.len() as f64, 1.0, MAX_NOZZLES as f64)?;
+        check_range("nozzles", spans.len() as f64, 1.0, MAX_NOZZLES as f64)?;
         for span in spans {
-            check("zone_top_px", span.top_px, f64::MIN, f64::MAX)?;
-            check("zone_bottom_px", span.bottom_px, span.top_px + 1e-9, f64::MAX)?;
+            check_range("zone_top_px", span.top_px, f64::MIN, f64::MAX)?;
+            check_range("zone_bottom_px", span.bottom_px, span.top_px + 1e-9, f64::MAX)?;
         }
         Self::clipped(spans.to_vec(), height_px)
     }

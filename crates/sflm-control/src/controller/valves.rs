@@ -1,0 +1,160 @@
+//! What the valves are told: the delay line's commands, overridden by the fail-safes and the
+//! minimum-speed rule, and the statistics of what they applied.
+//!
+//! Two fail-safes may be engaged: the frame fail-safe (bad frames in a row, a stalled source),
+//! released by the next good frame, and the no-speed fail-safe, released by the next usable
+//! speed. Each engagement or release is reported once, at the next step given out.
+
+use super::failsafe::FailSafe;
+use crate::decision::Transition;
+use crate::delay::DelayLine;
+use crate::error::Error;
+use crate::source::SpeedSample;
+use crate::stats::SprayStats;
+
+/// The valves' states, clock and fail-safes.
+#[derive(Debug)]
+pub(super) struct Valves {
+    delay: DelayLine,
+    /// What each nozzle applies.
+    states: Vec<f32>,
+    stats: SprayStats,
+    /// Below this speed every nozzle is closed, m/s.
+    min_speed_mps: f64,
+    /// Time of the last step (frame, tick or skip) the valves were advanced to.
+    actuated_s: Option<f64>,
+    /// Speed and odometer then.
+    actuated: SpeedSample,
+    /// The frame fail-safe, while engaged.
+    fail_safe: Option<FailSafe>,
+    /// The no-speed fail-safe, while engaged.
+    speed_fail: Option<FailSafe>,
+    /// A fail-safe engaged or was released since the last step given out.
+    changed: bool,
+}
+
+impl Valves {
+    /// Every nozzle closed, nothing actuated yet.
+    pub(super) fn new(delay: DelayLine, nozzles: usize, min_speed_mps: f64) -> Self {
+        Self {
+            delay,
+            states: vec![0.0; nozzles],
+            stats: SprayStats::new(nozzles),
+            min_speed_mps,
+            actuated_s: None,
+            actuated: SpeedSample {
+                speed_mps: 0.0,
+                odometer_m: 0.0,
+            },
+            fail_safe: None,
+            speed_fail: None,
+            changed: false,
+        }
+    }
+
+    /// What each nozzle applies.
+    pub(super) fn states(&self) -> &[f32] {
+        &self.states
+    }
+
+    /// Open time and distance per nozzle so far.
+    pub(super) fn stats(&self) -> &SprayStats {
+        &self.stats
+    }
+
+    /// Transitions the delay line commanded late.
+    pub(super) fn late_transitions(&self) -> u64 {
+        self.delay.late_transitions()
+    }
+
+    /// The time the valves were last advanced to.
+    pub(super) fn actuated_s(&self) -> Option<f64> {
+        self.actuated_s
+    }
+
+    /// Speed and odometer then.
+    pub(super) fn actuated(&self) -> SpeedSample {
+        self.actuated
+    }
+
+    /// The fail-safe in force, the no-speed one first.
+    pub(super) fn in_force(&self) -> Option<FailSafe> {
+        self.speed_fail.or(self.fail_safe)
+    }
+
+    /// True (once) when a fail-safe engaged or was released since the last call.
+    pub(super) fn take_changed(&mut self) -> bool {
+        std::mem::take(&mut self.changed)
+    }
+
+    /// Plans a transition on the delay line.
+    pub(super) fn plan(&mut self, t: Transition) -> Result<(), Error> {
+        self.delay.plan(t)
+    }
+
+    /// True when the frame fail-safe is engaged.
+    pub(super) fn frame_fail_safe(&self) -> bool {
+        self.fail_safe.is_some()
+    }
+
+    /// Engages the frame fail-safe `action`; the states follow at the next actuation, or at once
+    /// with [`Valves::apply_now`].
+    pub(super) fn engage(&mut self, action: FailSafe) {
+        self.fail_safe = Some(action);
+    }
+
+    /// A good frame: releases the frame fail-safe, if engaged.
+    pub(super) fn release(&mut self) {
+        if self.fail_safe.take().is_some() {
+            self.changed = true;
+        }
+    }
+
+    /// Applies `action` now, without moving the valves' clock (counted from the last time the
+    /// valves were advanced to).
+    pub(super) fn apply_now(&mut self, action: FailSafe) {
+        action.apply(&mut self.states);
+        if let Some(p) = self.actuated_s {
+            self.stats.record(p, self.actuated.odometer_m, &self.states);
+        }
+    }
+
+    /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the
+    /// frame fail-safe when engaged and by the minimum-speed rule; releases the no-speed
+    /// fail-safe; records the statistics.
+    pub(super) fn actuate(&mut self, t_s: f64, speed: SpeedSample) -> Result<(), Error> {
+        let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps)?;
+        // A usable speed again: the no-speed fail-safe is released.
+        if self.speed_fail.take().is_some() {
+            self.changed = true;
+        }
+        let moving = speed.speed_mps >= self.min_speed_mps && speed.speed_mps > 0.0;
+        match (moving, self.fail_safe) {
+            (false, _) => self.states.fill(0.0),
+            (true, None) => self.states.copy_from_slice(commanded),
+            (true, Some(action)) => action.apply(&mut self.states),
+        }
+        self.stats.record(t_s, speed.odometer_m, &self.states);
+        self.actuated_s = Some(t_s);
+        self.actuated = speed;
+        Ok(())
+    }
+
+    /// No usable speed at `t_s`: engages the no-speed fail-safe `action` (true when it engaged
+    /// now), applies it, and moves the valves' clock to `t_s` (not backwards) without moving
+    /// their odometer. Returns the time used.
+    pub(super) fn no_speed(&mut self, t_s: f64, action: FailSafe) -> (f64, bool) {
+        let engaged = self.speed_fail.is_none();
+        if engaged {
+            self.speed_fail = Some(action);
+        }
+        action.apply(&mut self.states);
+        let t_s = match self.actuated_s {
+            Some(p) if t_s.is_nan() || t_s <= p => p,
+            _ => t_s,
+        };
+        self.stats.record(t_s, self.actuated.odometer_m, &self.states);
+        self.actuated_s = Some(t_s);
+        (t_s, engaged)
+    }
+}
