@@ -1,4 +1,5 @@
-//! Regression test: a steady stream of frames allocates nothing on the heap.
+//! Regression test: a steady stream of frames, and the speed fusion's ticks, allocate nothing
+//! on the heap.
 //!
 //! A counting global allocator (a wrapper over [`System`]) counts `alloc`, `alloc_zeroed` and
 //! `realloc` calls made on the current thread while counting is switched on, which it is only
@@ -9,12 +10,18 @@
 //! The scene is synthetic and generated in the test into a buffer allocated once: a textured
 //! leaf plane [`NEAR_M`] away over the upper half of the image, present along the row in
 //! stretches of 0.6 m every 1.5 m, in front of a textured plane [`FAR_M`] away (the row behind).
+//!
+//! The fusion is asked for the speed at every valve tick (2 ms); its ticks are counted around
+//! [`SpeedFusion::push`] and [`SpeedSource::at`] over passes in which sensors drop out, slip,
+//! disagree and come back, so that every event is logged while counting.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use sflm_control::{
-    AutoCanopyConfig, CanopyTracker, Controller, ControllerConfig, FrameRef, RowSpan, SpeedSample, Zones,
+    ActiveSource, AutoCanopyConfig, CanopyTracker, Controller, ControllerConfig, FrameRef, FusionConfig,
+    FusionEventKind, GeoFix, RowSpan, SensorConfig, SensorEvent, SensorMessage, SpeedFusion, SpeedReading, SpeedSample,
+    SpeedSource, Zones,
 };
 use sflm_core::{CanopyThreshold, CellStatus, Direction, GreenMask, GridGeometry, Intrinsics, ShiftMap};
 
@@ -269,6 +276,188 @@ fn the_canopy_tracker_allocates_nothing_per_update() {
     assert!(bands > 190, "{bands}");
     let band = tracker.current().unwrap();
     assert!(((band.near_m * band.far_m).sqrt() - 1.0).abs() < 0.05, "{band:?}");
+}
+
+/// The fusion's tick, seconds: the loop's valve ticks.
+const FUSION_TICK_S: f64 = 0.002;
+/// One pass of the fusion's scenario, seconds; the first pass warms up, the next are counted.
+const PASS_S: f64 = 30.0;
+/// Passes counted after the warm-up pass.
+const PASSES_COUNTED: usize = 2;
+
+/// What the sensors do at `u` seconds into a pass: the true speed, the encoder's factor (slip),
+/// whether the encoder, GPS and optical camera report, and the optical speed.
+struct Scenario {
+    speed_mps: f64,
+    encoder_factor: f64,
+    encoder: bool,
+    gps: bool,
+    optical: Option<f64>,
+}
+
+fn scenario(u: f64) -> Scenario {
+    // A step to 3 m/s that every sensor sees at once (the filter restarts), and back at the
+    // start of the next pass.
+    let speed_mps = if u >= 23.0 { 3.0 } else { 2.0 };
+    // Total silence: encoder, optical and GPS drop out in turn, the constant takes over.
+    let silent = (26.0..28.5).contains(&u);
+    Scenario {
+        speed_mps,
+        // 15 % wheel slip.
+        encoder_factor: if (5.0..8.0).contains(&u) { 1.15 } else { 1.0 },
+        // Lost at 20 s, restored at 22 s (the backend's events), silent in between.
+        encoder: !silent && !(20.0..22.0).contains(&u),
+        // A GPS outage beyond its 1.5 s timeout.
+        gps: !silent && !(10.0..13.0).contains(&u),
+        // The optical estimate disagrees (a wrong canopy distance) for 3 s.
+        optical: (!silent).then_some(if (15.0..18.0).contains(&u) {
+            speed_mps * 1.3
+        } else {
+            speed_mps
+        }),
+    }
+}
+
+fn message(
+    sensor: usize,
+    t_s: f64,
+    speed_mps: Option<f64>,
+    odometer_m: Option<f64>,
+    fix: Option<GeoFix>,
+) -> SensorMessage {
+    SensorMessage {
+        sensor,
+        t_s,
+        event: SensorEvent::Reading(SpeedReading {
+            t_s,
+            speed_mps,
+            odometer_m,
+            fix,
+        }),
+    }
+}
+
+#[test]
+fn the_speed_fusion_allocates_nothing_per_tick_through_dropouts_slip_and_recoveries() {
+    let sensors = vec![
+        SensorConfig::encoder("enc"),
+        SensorConfig::gps("gps"),
+        SensorConfig::optical("cam"),
+        SensorConfig::constant("fallback", 1.0),
+    ];
+    let mut fusion = SpeedFusion::new(FusionConfig::default(), sensors, None).unwrap();
+    // The backend's reasons, made before counting (a device's thread makes them, not the tick).
+    let mut reasons: Vec<String> = (0..=PASSES_COUNTED)
+        .map(|p| format!("gpiochip0 closed (pass {p})"))
+        .collect();
+    let fix = GeoFix {
+        lat_deg: 46.2,
+        lon_deg: 6.1,
+        course_deg: Some(90.0),
+    };
+    let ticks_per_pass = (PASS_S / FUSION_TICK_S).round() as usize;
+    let mut encoder_m = 0.0;
+    let mut allocations = 0;
+    let mut kinds: Vec<FusionEventKind> = Vec::new();
+    let mut active = Vec::new();
+    let mut answered = 0usize;
+    for pass in 0..=PASSES_COUNTED {
+        for k in 0..ticks_per_pass {
+            let u = k as f64 * FUSION_TICK_S;
+            let t = pass as f64 * PASS_S + u;
+            let s = scenario(u);
+            if k > 0 {
+                encoder_m += FUSION_TICK_S * s.speed_mps * s.encoder_factor;
+            }
+            // Encoder at 100 Hz, optical at 15 fps, GPS at 5 Hz (its fix describes 0.1 s ago).
+            let mut messages: [Option<SensorMessage>; 4] = [None, None, None, None];
+            if s.encoder && k % 5 == 0 {
+                messages[0] = Some(message(
+                    0,
+                    t,
+                    Some(s.speed_mps * s.encoder_factor),
+                    Some(encoder_m),
+                    None,
+                ));
+            }
+            if s.gps && k % 100 == 0 {
+                let v = scenario((u - 0.1).max(0.0)).speed_mps;
+                messages[1] = Some(message(1, t, Some(v), None, Some(fix)));
+            }
+            if let Some(v) = s.optical
+                && k % 33 == 0
+            {
+                messages[2] = Some(message(2, t, Some(v), None, None));
+            }
+            if k == (20.0 / FUSION_TICK_S) as usize {
+                let reason = reasons.pop().unwrap();
+                messages[3] = Some(SensorMessage {
+                    sensor: 0,
+                    t_s: t,
+                    event: SensorEvent::Lost { reason },
+                });
+            } else if k == (22.0 / FUSION_TICK_S) as usize {
+                messages[3] = Some(SensorMessage {
+                    sensor: 0,
+                    t_s: t,
+                    event: SensorEvent::Restored,
+                });
+            }
+            let (sample, n) = counted(|| {
+                for m in messages.iter_mut().filter_map(Option::take) {
+                    fusion.push(m);
+                }
+                fusion.at(t).map(|s| s.speed_mps)
+            });
+            // The log is drained outside counting: the caller's copy of it is the caller's.
+            let events = fusion.drain_events();
+            if pass > 0 {
+                allocations += n;
+                answered += usize::from(sample.is_ok());
+                kinds.extend(events.into_iter().map(|e| e.kind));
+                active.push(fusion.active());
+            }
+        }
+    }
+    assert_eq!(allocations, 0, "heap allocations while counting");
+    assert_eq!(answered, PASSES_COUNTED * ticks_per_pass, "every tick has a speed");
+    let seen = |want: &dyn Fn(&FusionEventKind) -> bool| kinds.iter().filter(|k| want(k)).count();
+    for (name, n) in [
+        ("dropped", seen(&|k| *k == FusionEventKind::Dropped)),
+        ("restored", seen(&|k| *k == FusionEventKind::Restored)),
+        ("out-voted", seen(&|k| matches!(k, FusionEventKind::OutVoted { .. }))),
+        ("readmitted", seen(&|k| *k == FusionEventKind::Readmitted)),
+        (
+            "slip begins",
+            seen(&|k| matches!(k, FusionEventKind::SlipBegins { .. })),
+        ),
+        ("slip ends", seen(&|k| *k == FusionEventKind::SlipEnds)),
+        (
+            "reference reset",
+            seen(&|k| matches!(k, FusionEventKind::ReferenceReset { .. })),
+        ),
+        (
+            "active source",
+            seen(&|k| matches!(k, FusionEventKind::ActiveSource { .. })),
+        ),
+        (
+            "device lost",
+            seen(&|k| matches!(k, FusionEventKind::DeviceLost { .. })),
+        ),
+        ("device restored", seen(&|k| *k == FusionEventKind::DeviceRestored)),
+    ] {
+        assert!(
+            n >= PASSES_COUNTED,
+            "{name}: {n} events while counting, want one per pass"
+        );
+    }
+    for source in [
+        ActiveSource::Encoder(0),
+        ActiveSource::Reference,
+        ActiveSource::Constant(3),
+    ] {
+        assert!(active.contains(&source), "the odometer never followed {source:?}");
+    }
 }
 
 #[test]

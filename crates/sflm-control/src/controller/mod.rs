@@ -2,7 +2,7 @@
 //!
 //! Per frame `k` (see the architecture sketch):
 //! 1. the frame is converted to luma (Rec. 601) into a ring of the last `max_gap + 1` frames
-//!    (`2·max_gap + 1`, and the colours, with [`SflmProfile::both_sides`]);
+//!    (`2·max_gap + 1`, and the colours, with [`SflmProfile::both_sides`](sflm_core::SflmProfile::both_sides));
 //! 2. the [`SearchPlanner`] chooses, at the current speed, the gap `n` and the shifts to search;
 //! 3. the [`CanopyEstimator`] measures the shifts **from frame A to the older frame `A − n`**
 //!    (the image motion is therefore the reverse of the scene's forward motion), A being frame
@@ -40,8 +40,9 @@
 //!
 //! * `mod.rs` — the [`Controller`]: set-up, [`Controller::process`] as the pipeline's steps
 //!   (admit, convert, check, push, pair, measure, decide, actuate), the fail-safe entry points
-//!   ([`Controller::skip`], [`Controller::stall`], [`Controller::no_speed`]), the valve ticks and
-//!   the run loop.
+//!   ([`Controller::skip`], [`Controller::stall`], [`Controller::no_speed`]) and the valve
+//!   ticks ([`Controller::tick`]).
+//! * `run.rs` — the run loop over the sources ([`Controller::run`], [`Controller::run_paced`]).
 //! * `config.rs` — [`ControllerConfig`], its defaults and the loop's own range checks.
 //! * `error.rs` — [`LoopError`].
 //! * `failsafe.rs` — [`FailSafe`], what the nozzles do while it is engaged.
@@ -51,13 +52,15 @@
 //! * `valves.rs` — the delay line's commands, the fail-safes and the minimum-speed rule over
 //!   them, the statistics.
 //!
-//! The files below `mod.rs` know nothing of the [`Controller`]: each holds one part it owns.
+//! The files below `mod.rs` know nothing of the [`Controller`], each holding one part it owns,
+//! except `run.rs` and the tests, which extend it from below: nothing in `mod.rs` uses them.
 
 mod config;
 mod decide;
 mod error;
 mod failsafe;
 mod ring;
+mod run;
 mod step;
 mod valves;
 
@@ -80,9 +83,8 @@ use self::valves::Valves;
 use crate::auto_canopy::CanopyTracker;
 use crate::decision::{Decider, Transition};
 use crate::delay::DelayLine;
-use crate::device::NoSpeed;
 use crate::error::Error;
-use crate::source::{BadFrame, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, Stalled};
+use crate::source::{BadFrame, FrameRef, SpeedSample};
 use crate::stats::SprayStats;
 use crate::zones::Zones;
 
@@ -480,7 +482,7 @@ impl Controller {
         step
     }
 
-    /// The source has delivered no frame for `waited_s` ([`Stalled`]): engages the frame
+    /// The source has delivered no frame for `waited_s` ([`Stalled`](crate::Stalled)): engages the frame
     /// fail-safe at once (counted once per stall), without moving the valves' clock, until the
     /// next frame.
     pub fn stall(&mut self, waited_s: f64) -> Step<'_> {
@@ -561,7 +563,7 @@ impl Controller {
         Ok(self.step(StepKind::Skipped, bad.index, t_s, sample, engage, None))
     }
 
-    /// No usable speed at `t_s` (the speed source returned [`NoSpeed`]): engages the no-speed
+    /// No usable speed at `t_s` (the speed source returned [`NoSpeed`](crate::NoSpeed)): engages the no-speed
     /// fail-safe ([`ControllerConfig::no_speed`]) until a speed is usable again; the frame, if
     /// any, is not processed. The statistics count the time now, and the distance travelled
     /// meanwhile, with these states, when a speed is back.
@@ -623,166 +625,6 @@ impl Controller {
             canopy: self.estimator.canopy(),
             canopy_band: self.band,
         }
-    }
-
-    /// Runs the loop to the end of `frames`, calling `on_step` after every step: each frame,
-    /// each skipped frame and each valve tick between frames, in time order.
-    pub fn run(
-        &mut self,
-        frames: &mut dyn FrameSource,
-        speed: &mut dyn SpeedSource,
-        on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
-    ) -> Result<(), LoopError> {
-        self.run_paced(frames, speed, &mut |_| {}, on_step)
-    }
-
-    /// [`Controller::run`], calling `pace(t_s)` before each step at stream time `t_s`: a
-    /// pacer that sleeps until then plays a file as a camera delivers it, and applies the valve
-    /// ticks at their time (the frame is read ahead, processed at its time).
-    pub fn run_paced(
-        &mut self,
-        frames: &mut dyn FrameSource,
-        speed: &mut dyn SpeedSource,
-        pace: &mut dyn FnMut(f64),
-        on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
-    ) -> Result<(), LoopError> {
-        loop {
-            let after = self.last_index;
-            let frame = match frames.next_frame() {
-                Ok(Some(frame)) => frame,
-                Ok(None) => return Ok(()),
-                Err(source) => {
-                    if let Some(stalled) = source.downcast_ref::<Stalled>() {
-                        let step = self.stall(stalled.waited_s);
-                        let index = step.index;
-                        on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
-                        continue;
-                    }
-                    let Some(bad) = source.downcast_ref::<BadFrame>() else {
-                        return Err(LoopError::Frame { after, source });
-                    };
-                    let sample = match bad.t_s {
-                        Some(t) if self.valves.actuated_s().is_none_or(|p| t > p) => {
-                            self.ticks_until(t, speed, pace, on_step)?;
-                            pace(t);
-                            match speed.at(t) {
-                                Ok(sample) => Some(sample),
-                                Err(source) if source.is::<NoSpeed>() => None,
-                                Err(source) => {
-                                    return Err(LoopError::Speed {
-                                        frame: bad.index,
-                                        t_s: t,
-                                        source,
-                                    });
-                                }
-                            }
-                        }
-                        _ => None,
-                    };
-                    let step = self.skip(bad, sample)?;
-                    let index = step.index;
-                    on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
-                    continue;
-                }
-            };
-            if frame.t_s.is_finite() {
-                self.ticks_until(frame.t_s, speed, pace, on_step)?;
-            }
-            pace(frame.t_s);
-            let sample = match speed.at(frame.t_s) {
-                Ok(sample) => sample,
-                Err(source) => match source.downcast_ref::<NoSpeed>() {
-                    Some(no) => {
-                        let step = self.no_speed(frame.t_s, frame.index, &no.reason);
-                        let index = step.index;
-                        on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
-                        continue;
-                    }
-                    None => {
-                        return Err(LoopError::Speed {
-                            frame: frame.index,
-                            t_s: frame.t_s,
-                            source,
-                        });
-                    }
-                },
-            };
-            let step = match self.misfit(&frame) {
-                // A frame of another size among the camera's (a stray file in a directory, a
-                // stream that changes size): skipped like any unusable frame.
-                Some(reason) => {
-                    let bad = BadFrame {
-                        index: frame.index,
-                        t_s: Some(frame.t_s),
-                        reason,
-                    };
-                    self.skip(&bad, Some(sample))?
-                }
-                None => self.process(&frame, sample)?,
-            };
-            let index = step.index;
-            on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
-        }
-    }
-
-    /// Why `frame` does not fit the camera (size, buffer), if it does not.
-    fn misfit(&self, frame: &FrameRef<'_>) -> Option<String> {
-        let (w, h) = (self.config.intrinsics.width_px, self.config.intrinsics.height_px);
-        if (frame.width_px, frame.height_px) != (w, h) {
-            Some(format!(
-                "{}×{} px, expected the camera's {w}×{h} px",
-                frame.width_px, frame.height_px
-            ))
-        } else if frame.rgb.len() < 3 * w * h {
-            Some(format!(
-                "{} bytes, expected at least {} (packed RGB of {w}×{h} px)",
-                frame.rgb.len(),
-                3 * w * h
-            ))
-        } else {
-            None
-        }
-    }
-
-    /// The valve ticks after the last step and before `t_s`.
-    fn ticks_until(
-        &mut self,
-        t_s: f64,
-        speed: &mut dyn SpeedSource,
-        pace: &mut dyn FnMut(f64),
-        on_step: &mut dyn FnMut(&Step<'_>) -> Result<(), SourceError>,
-    ) -> Result<(), LoopError> {
-        let (Some(mut t), tick_s) = (self.valves.actuated_s(), self.config.tick_s) else {
-            return Ok(());
-        };
-        if tick_s <= 0.0 {
-            return Ok(());
-        }
-        // At most one second of ticks per gap: a stream that pauses longer does not flood.
-        let limit = (1.0 / tick_s).ceil() as usize;
-        for _ in 0..limit {
-            t += tick_s;
-            if t >= t_s - 0.25 * tick_s {
-                break;
-            }
-            pace(t);
-            let index = self.last_seen.unwrap_or(0);
-            let step = match speed.at(t) {
-                Ok(sample) => self.tick(t, sample)?,
-                Err(source) => match source.downcast_ref::<NoSpeed>() {
-                    Some(no) => self.no_speed(t, index, &no.reason),
-                    None => {
-                        return Err(LoopError::Speed {
-                            frame: index,
-                            t_s: t,
-                            source,
-                        });
-                    }
-                },
-            };
-            on_step(&step).map_err(|source| LoopError::Sink { frame: index, source })?;
-        }
-        Ok(())
     }
 }
 

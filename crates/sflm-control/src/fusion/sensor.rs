@@ -17,11 +17,11 @@ pub struct SensorCounters {
     pub gated: u64,
     /// Readings dropped (out of order, not finite, negative odometer step).
     pub bad: u64,
-    /// [`SensorEvent::Rejected`] from the backend.
+    /// [`SensorEvent::Rejected`](crate::SensorEvent::Rejected) from the backend.
     pub rejected: u64,
-    /// [`SensorEvent::Lost`].
+    /// [`SensorEvent::Lost`](crate::SensorEvent::Lost).
     pub lost: u64,
-    /// [`SensorEvent::Restored`].
+    /// [`SensorEvent::Restored`](crate::SensorEvent::Restored).
     pub restored: u64,
     /// Times out-voted.
     pub outvoted: u64,
