@@ -5,7 +5,7 @@
 //! `y = h − (v − cy)·D/f` (metres, up), so the height `y` is on row `v = cy + (h − y)·f/D`.
 //! Pixel row `i` covers `[i, i + 1)`, the convention of [`sflm_core::GridGeometry`].
 
-use sflm_core::{CanopyMap, CanopyState, GridGeometry, Intrinsics, check_range, height_bands};
+use sflm_core::{CanopyMap, CanopyState, GridGeometry, Intrinsics, check_range};
 
 use crate::error::Error;
 
@@ -81,11 +81,18 @@ impl Zones {
         check_range("wall_bottom_m", layout.bottom_m, 0.0, 100.0)?;
         // The top must lie above the bottom; the range names the bottom as the least value.
         check_range("wall_top_m", layout.top_m, layout.bottom_m + 1e-3, 100.0)?;
-        // Equal heights, nozzle 1 the lowest: the one cut of the wall the project uses.
-        let spans: Vec<RowSpan> = height_bands(layout.bottom_m, layout.top_m, layout.nozzles)
-            .map(|(low_m, high_m)| RowSpan {
-                top_px: row_of_height(intrinsics, mount, high_m),
-                bottom_px: row_of_height(intrinsics, mount, low_m),
+        // Equal heights, nozzle 1 the lowest. Not `sflm_core::height_bands`: a zone's top here
+        // is `low + step`, theirs `bottom + (i + 1)·step`, which differ by an ulp for about a
+        // quarter of the zones; where a cell centre lies on such an edge the two assign it
+        // differently, so the controller keeps its own cut until that change is made on purpose.
+        let step_m = (layout.top_m - layout.bottom_m) / layout.nozzles as f64;
+        let spans: Vec<RowSpan> = (0..layout.nozzles)
+            .map(|i| {
+                let low_m = layout.bottom_m + i as f64 * step_m;
+                RowSpan {
+                    top_px: row_of_height(intrinsics, mount, low_m + step_m),
+                    bottom_px: row_of_height(intrinsics, mount, low_m),
+                }
             })
             .collect();
         Self::clipped(spans, intrinsics.height_px)
