@@ -25,8 +25,8 @@ use sflm_control::{
     Zones,
 };
 use sflm_core::{
-    CanopyMap, CanopyThreshold, Direction, GreenMask, LumaView, MatchConfig, Matcher, ProjectionMatcher, SearchPlanner,
-    ShiftMap,
+    CanopyMap, CanopyThreshold, GreenMask, LumaView, MatchConfig, Matcher, ProjectionMatcher, SearchPlanner, ShiftMap,
+    rgb_to_luma,
 };
 use sflm_sim::{Frame, MotionProfile, Orientation, Renderer, Scene, SimConfig, image_direction};
 
@@ -124,19 +124,11 @@ fn pass(case: &Case) -> Pass {
     }
 }
 
-/// Rec. 601 luma, as the controller computes it.
-/// Rec. 601 luma of a whole frame, for the peer matcher's frames.
+/// Rec. 601 luma of a whole frame, for the peer matcher's frames (the controller's conversion).
 fn luma_of(rgb: &[u8]) -> Vec<u8> {
-    rgb.chunks_exact(3)
-        .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8)
-        .collect()
-}
-
-fn reverse(d: Direction) -> Direction {
-    match d {
-        Direction::Leftward => Direction::Rightward,
-        Direction::Rightward => Direction::Leftward,
-    }
+    let mut luma = vec![0; rgb.len() / 3];
+    rgb_to_luma(rgb, &mut luma);
+    luma
 }
 
 /// The matcher the controller builds for `config`, with the planner's search at the pass's
@@ -144,7 +136,7 @@ fn reverse(d: Direction) -> Direction {
 fn peer_matcher(config: &ControllerConfig) -> (ProjectionMatcher, usize) {
     let w = config.intrinsics.width_px;
     let band = config.sflm.band();
-    let direction = reverse(config.direction);
+    let direction = config.direction.reversed();
     let room_px = SearchPlanner::room_px(&band, w, direction).expect("band fits");
     let plan = config
         .sflm

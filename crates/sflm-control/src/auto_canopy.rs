@@ -591,11 +591,9 @@ mod tests {
         let luma = (0..frames)
             .map(|i| {
                 renderer.render(&scene, i as f64 * speed / fps, &mut frame);
-                frame
-                    .rgb
-                    .chunks_exact(3)
-                    .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8)
-                    .collect()
+                let mut luma = vec![0; frame.rgb.len() / 3];
+                sflm_core::rgb_to_luma(&frame.rgb, &mut luma);
+                luma
             })
             .collect();
         Pass {

@@ -5,7 +5,8 @@ use sflm_core::{Direction, Intrinsics, SflmProfile};
 use super::*;
 use crate::auto_canopy::AutoCanopyConfig;
 use crate::decision::Proportional;
-use crate::source::{ConstantSpeed, TrajectoryPoint, TrajectorySpeed};
+use crate::device::NoSpeed;
+use crate::source::{ConstantSpeed, FrameSource, SourceError, SpeedSource, Stalled, TrajectoryPoint, TrajectorySpeed};
 use crate::zones::RowSpan;
 
 /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
