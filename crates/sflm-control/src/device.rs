@@ -8,6 +8,8 @@
 
 use std::time::Instant;
 
+// `NoSpeed` lives with the other errors a source returns; re-exported here, where it always was.
+pub use crate::source::NoSpeed;
 use crate::source::SourceError;
 
 /// The monotonic clock shared by the frames and the sensors: seconds since its creation.
@@ -167,18 +169,6 @@ impl<S: NozzleSink + ?Sized> NozzleSink for Box<S> {
     fn reopen(&mut self) -> Result<(), SourceError> {
         (**self).reopen()
     }
-}
-
-/// The error a [`crate::SpeedSource`] returns when no sensor gives a usable speed (all silent
-/// beyond their timeout, or out-voted): the loop applies its fail-safe and goes on, as for a
-/// [`crate::BadFrame`]. Any other error from a speed source ends the loop.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("no usable speed at t = {t_s:.3} s: {reason}")]
-pub struct NoSpeed {
-    /// When the speed was asked.
-    pub t_s: f64,
-    /// Why none was usable.
-    pub reason: String,
 }
 
 #[cfg(test)]

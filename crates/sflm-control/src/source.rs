@@ -7,7 +7,6 @@
 
 use sflm_core::check_range;
 
-use crate::device::NoSpeed;
 use crate::error::Error;
 
 /// A failure of a frame or speed source, in the backend's own error type.
@@ -54,6 +53,18 @@ pub struct BadFrame {
 pub struct Stalled {
     /// How long the source has waited, seconds.
     pub waited_s: f64,
+}
+
+/// The error a [`SpeedSource`] returns when no sensor gives a usable speed (all silent
+/// beyond their timeout, or out-voted): the loop applies its fail-safe and goes on, as for a
+/// [`BadFrame`]. Any other error from a speed source ends the loop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("no usable speed at t = {t_s:.3} s: {reason}")]
+pub struct NoSpeed {
+    /// When the speed was asked.
+    pub t_s: f64,
+    /// Why none was usable.
+    pub reason: String,
 }
 
 /// Where frames come from.
