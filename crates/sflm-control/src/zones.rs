@@ -81,18 +81,14 @@ impl Zones {
         check_range("wall_bottom_m", layout.bottom_m, 0.0, 100.0)?;
         // The top must lie above the bottom; the range names the bottom as the least value.
         check_range("wall_top_m", layout.top_m, layout.bottom_m + 1e-3, 100.0)?;
-        // Equal heights, nozzle 1 the lowest. Not `sflm_core::height_bands`: a zone's top here
-        // is `low + step`, theirs `bottom + (i + 1)·step`, which differ by an ulp for about a
-        // quarter of the zones; where a cell centre lies on such an edge the two assign it
-        // differently, so the controller keeps its own cut until that change is made on purpose.
-        let step_m = (layout.top_m - layout.bottom_m) / layout.nozzles as f64;
-        let spans: Vec<RowSpan> = (0..layout.nozzles)
-            .map(|i| {
-                let low_m = layout.bottom_m + i as f64 * step_m;
-                RowSpan {
-                    top_px: row_of_height(intrinsics, mount, low_m + step_m),
-                    bottom_px: row_of_height(intrinsics, mount, low_m),
-                }
+        // Equal heights, nozzle 1 the lowest, cut as everywhere else (`sflm_core::height_bands`):
+        // a zone's top is exactly the next zone's bottom, so no cell centre on an edge can count
+        // in both (a zone's top computed as `low + step` differed from the next bottom by an ulp
+        // for about a quarter of the zones).
+        let spans: Vec<RowSpan> = sflm_core::height_bands(layout.bottom_m, layout.top_m, layout.nozzles)
+            .map(|(low_m, high_m)| RowSpan {
+                top_px: row_of_height(intrinsics, mount, high_m),
+                bottom_px: row_of_height(intrinsics, mount, low_m),
             })
             .collect();
         Self::clipped(spans, intrinsics.height_px)
@@ -232,6 +228,26 @@ pub fn height_of_row(intrinsics: &Intrinsics, mount: &Mount, row_px: f64) -> f64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn adjacent_zones_from_the_geometry_share_their_edge_exactly() {
+        let k = Intrinsics::new(457.0, 240.0, 320.0, 480, 640).unwrap();
+        let mount = Mount {
+            camera_height_m: 1.25,
+            wall_distance_m: 1.5,
+        };
+        for nozzles in [3, 7, 10, 13, 64] {
+            let layout = ZoneLayout {
+                nozzles,
+                bottom_m: 0.8,
+                top_m: 2.1,
+            };
+            let z = Zones::from_geometry(&k, &mount, &layout).unwrap();
+            for w in z.spans().windows(2) {
+                assert_eq!(w[0].top_px, w[1].bottom_px, "{nozzles} nozzles");
+            }
+        }
+    }
 
     // f = 400 px, cy = 240 px, camera 1.0 m high, wall 1.6 m away: 250 px per metre of wall.
     fn camera() -> (Intrinsics, Mount) {
