@@ -3,16 +3,15 @@
 //! the product it saved against continuous spraying.
 //!
 //! [`Timeline`] keeps, per nozzle, only the changes of its state, so a pass of hours at constant
-//! states holds one entry per nozzle. Its open time and distance follow the rule of
-//! [`sflm_control::SprayStats`] exactly (zero-order hold: the states pushed at one sample hold
-//! until the next; a duty counts as that fraction of open), so the two can be checked against
-//! each other.
+//! states holds one entry per nozzle, beside the run's [`SprayStats`] (open time and distance,
+//! zero-order hold), which it records from the same samples: the savings the plot prints are
+//! the report's.
 
 use crate::{Context, Result, ensure};
 use image::RgbImage;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use sflm_control::NozzleStats;
+use sflm_control::SprayStats;
 
 /// Steps a duty is stored to in the lanes (a PWM valve's resolution is coarser): changes smaller
 /// than `1 / DUTY_STEPS` are not stored, so a proportional duty that wavers by rounding noise does
@@ -50,10 +49,7 @@ pub struct Timeline {
     lanes: Vec<Vec<Change>>,
     first: Option<(f64, f64)>,
     last: Option<(f64, f64)>,
-    held: Vec<f32>,
-    open: Vec<NozzleStats>,
-    total_s: f64,
-    total_m: f64,
+    stats: SprayStats,
 }
 
 fn quantise(v: f32) -> f32 {
@@ -67,37 +63,29 @@ impl Timeline {
             lanes: vec![Vec::new(); nozzles],
             first: None,
             last: None,
-            held: vec![0.0; nozzles],
-            open: vec![NozzleStats::default(); nozzles],
-            total_s: 0.0,
-            total_m: 0.0,
+            stats: SprayStats::new(nozzles),
         }
     }
 
     /// Records that from `t_s` and `odometer_m` on the nozzles apply `states` (index 0 for
-    /// nozzle 1), as [`sflm_control::SprayStats::record`]: times or odometers that go backwards
-    /// add nothing, states are clamped to `0..=1`, a slice of another length is read as far as
-    /// both go. A lane grows only when its (quantised) state changes.
+    /// nozzle 1), into the statistics ([`SprayStats::record`]: times or odometers that go
+    /// backwards add nothing, states are clamped to `0..=1`, a slice of another length is read
+    /// as far as both go) and the lanes, which grow only when a (quantised) state changes.
     pub fn push(&mut self, t_s: f64, odometer_m: f64, states: &[f32]) {
-        if let Some((t0, x0)) = self.last {
-            let dt = (t_s - t0).max(0.0);
-            let dx = (odometer_m - x0).max(0.0);
-            self.total_s += dt;
-            self.total_m += dx;
-            for (n, &s) in self.open.iter_mut().zip(&self.held) {
-                n.open_s += s as f64 * dt;
-                n.open_m += s as f64 * dx;
-            }
-        }
+        self.stats.record(t_s, odometer_m, states);
         self.first.get_or_insert((t_s, odometer_m));
         self.last = Some((t_s, odometer_m));
-        for ((h, lane), &s) in self.held.iter_mut().zip(&mut self.lanes).zip(states) {
-            *h = s.clamp(0.0, 1.0);
-            let value = quantise(*h);
+        for (lane, &s) in self.lanes.iter_mut().zip(states) {
+            let value = quantise(s.clamp(0.0, 1.0));
             if lane.last().is_none_or(|c| c.value != value) {
                 lane.push(Change { t_s, odometer_m, value });
             }
         }
+    }
+
+    /// Open time and distance per nozzle and the savings, of everything pushed.
+    pub fn stats(&self) -> &SprayStats {
+        &self.stats
     }
 
     /// Number of nozzles.
@@ -116,51 +104,20 @@ impl Timeline {
         self.first.zip(self.last)
     }
 
-    // Checked against the controller's statistics in the tests.
-    #[cfg(test)]
-    /// Open time and distance per nozzle, index 0 for nozzle 1.
-    pub fn open(&self) -> &[NozzleStats] {
-        &self.open
-    }
-
-    // Checked against the controller's statistics in the tests.
-    #[cfg(test)]
-    /// Duration of the pass, seconds (time going backwards not counted).
-    pub fn total_s(&self) -> f64 {
-        self.total_s
-    }
-
-    // Checked against the controller's statistics in the tests.
-    #[cfg(test)]
-    /// Distance of the pass, metres.
-    pub fn total_m(&self) -> f64 {
-        self.total_m
-    }
-
-    /// Saving of nozzle index `nozzle` against continuous spraying, `0..=1`, by `axis` (0 before
-    /// anything has passed and for a nozzle that does not exist).
+    /// Saving of nozzle index `nozzle` against continuous spraying, `0..=1`, by `axis`.
     pub fn saving(&self, nozzle: usize, axis: Axis) -> f64 {
-        self.open.get(nozzle).map_or(0.0, |n| match axis {
-            Axis::Time => saving(n.open_s, self.total_s),
-            Axis::Distance => saving(n.open_m, self.total_m),
-        })
+        match axis {
+            Axis::Time => self.stats.saving_by_time(nozzle),
+            Axis::Distance => self.stats.saving_by_distance(nozzle),
+        }
     }
 
     /// Saving of the whole boom by `axis`.
     pub fn overall_saving(&self, axis: Axis) -> f64 {
-        let (open, total): (f64, f64) = match axis {
-            Axis::Time => (self.open.iter().map(|n| n.open_s).sum(), self.total_s),
-            Axis::Distance => (self.open.iter().map(|n| n.open_m).sum(), self.total_m),
-        };
-        saving(open, total * self.open.len() as f64)
-    }
-}
-
-fn saving(open: f64, total: f64) -> f64 {
-    if total > 0.0 {
-        (1.0 - open / total).clamp(0.0, 1.0)
-    } else {
-        0.0
+        match axis {
+            Axis::Time => self.stats.overall_by_time(),
+            Axis::Distance => self.stats.overall_by_distance(),
+        }
     }
 }
 
@@ -286,7 +243,7 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sflm_control::SprayStats;
+    use sflm_control::NozzleStats;
 
     #[test]
     fn constant_states_keep_one_change_per_nozzle() {
@@ -323,13 +280,12 @@ mod tests {
     }
 
     #[test]
-    fn open_time_and_distance_match_a_hand_count_and_spray_stats() {
+    fn open_time_and_distance_match_a_hand_count() {
         let mut t = Timeline::new(2);
-        let mut s = SprayStats::new(2);
         for (t_s, x_m, states) in schedule() {
             t.push(t_s, x_m, &states);
-            s.record(t_s, x_m, &states);
         }
+        let s = t.stats();
         // Nozzle 1: 0–2 m (0–2 s) and 5–6 m (7–8 s): 3 m, 3 s. Nozzle 2: a quarter of 0–4 m
         // (0–6 s): 1 m, 1.5 s.
         let want = [
@@ -342,9 +298,9 @@ mod tests {
                 open_m: 1.0,
             },
         ];
-        assert_eq!(t.open(), &want);
-        assert_eq!(t.open(), s.nozzles());
-        assert_eq!((t.total_s(), t.total_m()), (s.total_s(), s.total_m()));
+        assert_eq!(s.nozzles(), &want);
+        assert_eq!((s.total_s(), s.total_m()), (8.0, 6.0));
+        assert_eq!(t.saving(0, Axis::Distance), 0.5);
         assert_eq!(t.saving(0, Axis::Distance), s.saving_by_distance(0));
         assert_eq!(t.saving(1, Axis::Time), s.saving_by_time(1));
         assert_eq!(t.overall_saving(Axis::Distance), s.overall_by_distance());

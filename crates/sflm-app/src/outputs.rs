@@ -16,8 +16,8 @@ use std::sync::mpsc::{Receiver, Sender};
 use std::time::{Duration, Instant};
 
 use sflm_control::{
-    FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, SensorEvent, SensorMessage, SpeedReading,
-    SprayStats, Step, StepKind, optical_speed,
+    FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, SensorEvent, SensorMessage, SpeedReading, Step,
+    StepKind, optical_speed,
 };
 use sflm_eval::spray::CommandLog;
 use sflm_io::open_output;
@@ -44,14 +44,13 @@ pub(crate) struct Outputs {
     pub(crate) latencies_us: Vec<f32>,
     /// Where the current status minute's latencies start, and when it started.
     pub(crate) status_from: (usize, f64),
-    /// Every state change, for the report's plots.
+    /// Every state change of what the valves were sent, and their open time and distance, for
+    /// the report and its plots.
     pub(crate) timeline: Timeline,
     pub(crate) pictures: Pictures,
     pub(crate) bank: OutputBank,
     /// What the valves were sent at the last step (the commanded states without outputs).
     pub(crate) sent: Vec<f32>,
-    /// Open time and distance of what the valves were sent.
-    pub(crate) stats: SprayStats,
     /// Every change of what the valves were sent, for the score against the truth.
     pub(crate) commands: CommandLog,
     /// The as-applied map, if asked.
@@ -205,7 +204,6 @@ impl Outputs {
             pictures,
             bank: OutputBank::new(nozzles, sinks, output_fail_safe),
             sent: vec![0.0; nozzles],
-            stats: SprayStats::new(nozzles),
             commands: CommandLog::new(nozzles),
             applied: config.applied.clone().zip(applied),
             taps: None,
@@ -315,7 +313,6 @@ impl Outputs {
         if let Some((_, map)) = self.applied.as_mut() {
             map.push(step.t_s, step.odometer_m, &self.sent);
         }
-        self.stats.record(step.t_s, step.odometer_m, &self.sent);
         self.commands.record(step.t_s, &self.sent);
         self.timeline.push(step.t_s, step.odometer_m, &self.sent);
         if let Err(e) = self.pictures.frame(step) {
@@ -432,7 +429,6 @@ impl Outputs {
             self.event(t_s, &e)?;
         }
         self.sent.fill(0.0);
-        self.stats.record(t_s, odometer_m, &self.sent);
         self.commands.record(t_s, &self.sent);
         self.timeline.push(t_s, odometer_m, &self.sent);
         if let Some((_, map)) = self.applied.as_mut() {
@@ -651,7 +647,7 @@ mod tests {
             "the last row says all closed: {text}"
         );
         // The statistics count what the valves were sent: open 0..1 s and from the recovery on.
-        let open_s = out.stats.nozzles()[0].open_s;
+        let open_s = out.timeline.stats().nozzles()[0].open_s;
         assert!(open_s > 1.5 && open_s < 3.0, "{open_s}");
     }
 

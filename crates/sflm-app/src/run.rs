@@ -170,7 +170,7 @@ pub fn run_config(config: &RunConfig) -> Result<Outcome> {
         realtime: config.realtime,
         setup: &input,
         controller: &controller,
-        stats: &out.stats,
+        stats: out.timeline.stats(),
         truth: &truth,
         outputs: &outputs,
         output_fail_safes: out.bank.episodes(),
