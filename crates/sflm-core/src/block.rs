@@ -14,7 +14,8 @@ use crate::median::{MedianScratch, median3x3};
 use crate::params::{BlockParams, MAX_BLOCK, MatchConfig, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
-use crate::{Direction, Error, Matcher, kernels};
+use crate::kernels::{self, TileGeometry, gcd};
+use crate::{Direction, Error, Matcher};
 
 /// Where a block match reads in a frame of a given size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,10 +56,6 @@ struct Scratch {
 /// Candidate lanes rounded up to the byte kernel's width.
 fn padded_lanes(n: usize) -> usize {
     n.div_ceil(32) * 32
-}
-
-fn gcd(a: usize, b: usize) -> usize {
-    if b == 0 { a } else { gcd(b, a % b) }
 }
 
 /// Tile side: the largest divisor of `gcd(block, grid)` whose tile sums fit 16 bits.
@@ -155,6 +152,20 @@ impl Matcher for BlockMatcher {
         let want_texture = config.refine.confidence.is_some();
         let selector = Selector::new(&config, p.block * p.block);
 
+        let g = TileGeometry {
+            t,
+            a_len,
+            b_stride,
+            band,
+            reversed,
+            n,
+            lanes,
+            tiles_x,
+            step,
+            per_block,
+            cols: layout.cols,
+        };
+
         let s = &mut self.scratch;
         s.a_rows.resize(t * a_len, 0);
         s.b_rows.resize(t * b_stride, 0);
@@ -196,32 +207,16 @@ impl Matcher for BlockMatcher {
             }
             kernels::tile_costs(
                 cpu,
+                &g,
                 &s.a_rows,
                 &s.b_rows,
-                t,
-                a_len,
-                b_stride,
-                band,
-                reversed,
-                n,
                 &mut s.tiles[ty * tiles_x * lanes..(ty + 1) * tiles_x * lanes],
             );
         }
 
         s.costs.resize(layout.cols * lanes, 0);
         for row in 0..layout.rows {
-            kernels::block_costs(
-                cpu,
-                &s.tiles,
-                tiles_x,
-                lanes,
-                n,
-                row * step,
-                step,
-                per_block,
-                layout.cols,
-                &mut s.costs,
-            );
+            kernels::block_costs(cpu, &g, &s.tiles, row * step, &mut s.costs);
             for col in 0..layout.cols {
                 let texture = if want_texture {
                     let mut sum = 0;

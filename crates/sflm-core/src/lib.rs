@@ -68,8 +68,6 @@ mod range;
 mod select;
 mod shiftmap;
 mod simd;
-#[cfg(target_arch = "x86_64")]
-mod strips;
 
 pub use bands::{height_band, height_bands};
 pub use block::{BlockLayout, BlockMatcher};

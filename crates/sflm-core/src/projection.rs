@@ -17,7 +17,8 @@ use crate::median::{MedianScratch, median3x3};
 use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
-use crate::{Direction, Error, Matcher, kernels};
+use crate::kernels::{self, ProjectionGeometry, RowBlocks, gcd};
+use crate::{Direction, Error, Matcher};
 
 /// Where a projection match reads in a frame of a given size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -84,13 +85,8 @@ struct Scratch {
     partial: Vec<u16>,
     /// Each window's argmin from the kernel (see `kernels::Best`).
     best: Vec<u64>,
-    /// The AVX-512 path's buffers (see `strips.rs`).
-    #[cfg(target_arch = "x86_64")]
-    strips: crate::strips::StripScratch,
-}
-
-fn gcd(a: usize, b: usize) -> usize {
-    if b == 0 { a } else { gcd(b, a % b) }
+    /// The buffers of the levels that match the whole band at once (AVX-512).
+    batch: kernels::BatchScratch,
 }
 
 /// Candidate lanes rounded up to the SIMD width of the 16-bit kernel.
@@ -194,67 +190,71 @@ impl Matcher for ProjectionMatcher {
         let want_texture = config.refine.confidence.is_some();
         let simd = cpu.has_simd() && self.fits_u16();
 
+        let windows = layout.windows;
+        let g = ProjectionGeometry {
+            band,
+            a_len,
+            b_len,
+            reversed,
+            n,
+            lanes,
+            window: p.window,
+            window_stride: p.window_stride,
+            windows,
+            row_blocks_per_strip: blocks_per_strip,
+            row_block_step: block_step,
+        };
+        let rows_a = RowBlocks {
+            rows: rb,
+            count: n_blocks,
+            x0,
+            x1: x0 + a_len,
+            reversed: false,
+        };
+        let rows_b = RowBlocks {
+            rows: rb,
+            count: n_blocks,
+            x0: bx0,
+            x1: bx1,
+            reversed,
+        };
+
         let s = &mut self.scratch;
         s.blocks_a.resize(n_blocks * a_len, 0);
         s.blocks_b.resize(n_blocks * b_len, 0);
-        kernels::sum_row_blocks(cpu, a, rb, n_blocks, x0, x0 + a_len, false, &mut s.blocks_a);
-        kernels::sum_row_blocks(cpu, b, rb, n_blocks, bx0, bx1, reversed, &mut s.blocks_b);
+        kernels::sum_row_blocks(cpu, a, &rows_a, &mut s.blocks_a);
+        kernels::sum_row_blocks(cpu, b, &rows_b, &mut s.blocks_b);
         s.strip_a.resize(a_len, 0);
         // Vector loads read up to `lanes - n` values past the last real shift: keep them zero.
         s.strip_b.resize(b_len + lanes - n, 0);
         s.strip_b[b_len..].fill(0);
         s.texture_prefix.resize(band + 1, 0);
 
-        let windows = layout.windows;
-        // The AVX-512 path does every strip itself; the loop below is the AVX2 and scalar one.
-        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_labels))]
-        'strips: {
-            #[cfg(target_arch = "x86_64")]
-            if cpu == crate::CpuLevel::Avx512 && simd {
-                // AVX-512: 32 strips at a time, transposed (see `strips.rs`).
-                use crate::strips::{LANES, Output, StripGeometry};
-                let g = StripGeometry {
-                    band,
-                    b_len,
-                    n,
-                    window: p.window,
-                    window_stride: p.window_stride,
-                    windows,
-                    reversed,
-                    row_blocks_per_strip: blocks_per_strip,
-                    row_block_step: block_step,
-                };
-                let o = Output {
-                    min_px: selector.min_px as u32,
-                    n,
-                    pixels: selector.pixels,
-                    subpixel: selector.subpixel,
-                    min_texture_sum: selector.confidence.map(|c| c.min_texture * selector.pixels),
-                    uniqueness: selector
-                        .needs_second()
-                        .then(|| selector.confidence.map(|c| c.max_uniqueness_ratio))
-                        .flatten(),
-                };
-                s.strips.prepare(&g, a_len);
-                for s0 in (0..layout.strips).step_by(LANES) {
-                    let count = (layout.strips - s0).min(LANES);
-                    let mut cells = out.cells_mut(s0 * windows..(s0 + count) * windows);
-                    s.strips
-                        .match_batch(&g, (&s.blocks_a, a_len), &s.blocks_b, s0, count, o, &mut cells);
-                }
-                break 'strips;
-            }
+        // A level that matches the whole band at once (AVX-512) does every strip itself; the
+        // loop below is the per-strip one of the other levels.
+        let batched = simd
+            && kernels::projection_batches(
+                cpu,
+                &g,
+                &selector,
+                &s.blocks_a,
+                &s.blocks_b,
+                layout.strips,
+                &mut s.batch,
+                out,
+            );
+        if !batched {
             for strip in 0..layout.strips {
                 let first = strip * block_step;
                 if strip == 0 || block_step >= blocks_per_strip {
-                    kernels::sum_blocks(cpu, &s.blocks_a, a_len, first, blocks_per_strip, &mut s.strip_a);
-                    kernels::sum_blocks(cpu, &s.blocks_b, b_len, first, blocks_per_strip, &mut s.strip_b);
+                    kernels::sum_blocks(cpu, &rows_a, &s.blocks_a, first, blocks_per_strip, &mut s.strip_a);
+                    kernels::sum_blocks(cpu, &rows_b, &s.blocks_b, first, blocks_per_strip, &mut s.strip_b);
                 } else {
                     // Overlapping strips: add the blocks that enter, subtract those that leave.
                     let add = first - block_step + blocks_per_strip..first + blocks_per_strip;
                     let sub = first - block_step..first;
-                    kernels::slide_blocks(cpu, &s.blocks_a, a_len, add.clone(), sub.clone(), &mut s.strip_a);
-                    kernels::slide_blocks(cpu, &s.blocks_b, b_len, add, sub, &mut s.strip_b);
+                    kernels::slide_blocks(cpu, &rows_a, &s.blocks_a, add.clone(), sub.clone(), &mut s.strip_a);
+                    kernels::slide_blocks(cpu, &rows_b, &s.blocks_b, add, sub, &mut s.strip_b);
                 }
                 s.textures.clear();
                 if want_texture {
@@ -288,14 +288,9 @@ impl Matcher for ProjectionMatcher {
                     s.best.resize(windows, 0);
                     kernels::projection_costs_u16(
                         cpu,
-                        lanes,
+                        &g,
                         &s.strip_a[..band],
                         &s.strip_b,
-                        reversed,
-                        n,
-                        p.window,
-                        p.window_stride,
-                        windows,
                         &mut s.partial,
                         &mut s.costs16,
                         &mut s.best,
@@ -305,16 +300,7 @@ impl Matcher for ProjectionMatcher {
                     kernels::select_strip_u16(cpu, &selector, &mut s.costs16, lanes, &s.textures, &s.best, &mut cells);
                 } else {
                     s.costs32.resize(windows * n, 0);
-                    kernels::projection_costs_scalar(
-                        &s.strip_a[..band],
-                        &s.strip_b,
-                        reversed,
-                        n,
-                        p.window,
-                        p.window_stride,
-                        windows,
-                        &mut s.costs32,
-                    );
+                    kernels::projection_costs_scalar(&g, &s.strip_a[..band], &s.strip_b, &mut s.costs32);
                     for w in 0..windows {
                         cells.set(
                             w,
