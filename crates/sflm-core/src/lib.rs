@@ -22,9 +22,12 @@
 //!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
 //! * [`SflmProfile`] — how SfLM runs along a pass (matcher, band, pairing, green mask), shared
 //!   by the comparison bench and the controller.
-//! * [`CpuLevel`] — the SIMD level (AVX2 or AVX-512 on x86-64, NEON on aarch64), detected
-//!   once; `SFLM_CPU=scalar` forces the scalar kernels, which are the specification, and
-//!   `SFLM_CPU=avx2` keeps an AVX-512 machine on AVX2.
+//! * [`CpuLevel`] — the SIMD level, ordered (`Scalar < Avx2 < Avx512` on x86-64,
+//!   `Scalar < Neon` on aarch64), detected once; `SFLM_CPU=scalar` forces the scalar kernels,
+//!   which are the specification, and `SFLM_CPU=avx2` keeps an AVX-512 machine on AVX2 (a
+//!   level above the detected one is capped at it). [`CpuLevel::from_env`] refuses a value
+//!   that names no level; binaries call it at start. The kernels, by architecture, and the one
+//!   place that picks them from the level are in the private `kernels` module.
 //!
 //! # Example
 //!

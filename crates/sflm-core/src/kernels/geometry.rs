@@ -48,7 +48,11 @@ impl RowBlocks {
 }
 
 /// One band's projection match: the strips, their windows and the candidate shifts.
+///
+/// `a_len`, `b_len` and the row-block fields are read only by the levels that match a whole
+/// band at once (AVX-512): unread on other architectures.
 #[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct ProjectionGeometry {
     /// Samples of frame A's strip that windows cover.
     pub band: usize,
