@@ -10,11 +10,11 @@
 //! candidate shifts of one pixel are adjacent bytes; the SIMD kernel takes 32 at once.
 
 use crate::image::{LumaView, check_same_size};
+use crate::kernels::{self, TileGeometry, gcd};
 use crate::median::{MedianScratch, median3x3};
 use crate::params::{BlockParams, MAX_BLOCK, MatchConfig, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
-use crate::kernels::{self, TileGeometry, gcd};
 use crate::{Direction, Error, Matcher};
 
 /// Where a block match reads in a frame of a given size.

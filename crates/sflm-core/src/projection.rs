@@ -13,11 +13,11 @@
 //! once.
 
 use crate::image::{LumaView, check_same_size};
+use crate::kernels::{self, ProjectionGeometry, RowBlocks, gcd};
 use crate::median::{MedianScratch, median3x3};
 use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
-use crate::kernels::{self, ProjectionGeometry, RowBlocks, gcd};
 use crate::{Direction, Error, Matcher};
 
 /// Where a projection match reads in a frame of a given size.

@@ -257,7 +257,11 @@ mod tests {
             ("avx512", Neon, Neon),
         ];
         for (value, detected, want) in cases {
-            assert_eq!(CpuLevel::resolve(Some(value), detected), Ok(want), "SFLM_CPU={value} on {detected}");
+            assert_eq!(
+                CpuLevel::resolve(Some(value), detected),
+                Ok(want),
+                "SFLM_CPU={value} on {detected}"
+            );
         }
     }
 
@@ -268,7 +272,10 @@ mod tests {
                 let e = CpuLevel::resolve(Some(value), detected).unwrap_err();
                 assert_eq!((e.what, e.input.as_str()), ("SFLM_CPU", value));
                 let text = e.to_string();
-                assert!(text.contains("SFLM_CPU") && text.contains(&format!("{value:?}")), "{text}");
+                assert!(
+                    text.contains("SFLM_CPU") && text.contains(&format!("{value:?}")),
+                    "{text}"
+                );
                 for valid in ["scalar", "avx2", "avx512", "neon"] {
                     assert!(text.contains(valid), "{text}");
                 }

@@ -79,7 +79,15 @@ fn sum_rows(view: &LumaView<'_>, y0: usize, rows: usize, x0: usize, x1: usize, r
 pub(crate) fn sum_row_blocks(view: &LumaView<'_>, g: &RowBlocks, out: &mut [u16]) {
     let len = g.columns();
     for k in 0..g.count {
-        sum_rows(view, k * g.rows, g.rows, g.x0, g.x1, g.reversed, &mut out[k * len..(k + 1) * len]);
+        sum_rows(
+            view,
+            k * g.rows,
+            g.rows,
+            g.x0,
+            g.x1,
+            g.reversed,
+            &mut out[k * len..(k + 1) * len],
+        );
     }
 }
 
@@ -185,7 +193,10 @@ pub(crate) fn select_strip_u16(sel: &Selector, costs: &[u16], lanes: usize, text
     for w in 0..out.len() {
         out.set(
             w,
-            sel.select_scalar(&costs[w * lanes..(w + 1) * lanes], textures.get(w).copied().unwrap_or(0)),
+            sel.select_scalar(
+                &costs[w * lanes..(w + 1) * lanes],
+                textures.get(w).copied().unwrap_or(0),
+            ),
         );
     }
 }

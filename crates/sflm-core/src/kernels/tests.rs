@@ -34,13 +34,13 @@ fn sum_row_blocks_simd_equals_scalar() {
                             // A sentinel past the blocks catches stores out of place.
                             let mut out = vec![0xABCDu16; n_blocks * len + 40];
                             let g = RowBlocks {
-                                    rows: rb,
-                                    count: n_blocks,
-                                    x0,
-                                    x1: x0 + len,
-                                    reversed,
-                                };
-                                sum_row_blocks(cpu, &view, &g, &mut out);
+                                rows: rb,
+                                count: n_blocks,
+                                x0,
+                                x1: x0 + len,
+                                reversed,
+                            };
+                            sum_row_blocks(cpu, &view, &g, &mut out);
                             out
                         };
                         let spec = run(CpuLevel::Scalar);
@@ -100,6 +100,139 @@ fn select_strip_fast_path_equals_finish() {
                         assert_eq!(shifts[w].to_bits(), want.shift_px.to_bits(), "shift, {what}");
                         assert_eq!(cell_costs[w].to_bits(), want.cost.to_bits(), "cost, {what}");
                         assert_eq!(statuses[w], want.status, "status, {what}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The projection costs of one strip at each level against the scalar specification: every
+/// lane's cost and each window's argmin (the first minimum on ties: small values make many),
+/// over bands, windows and candidate counts with odd tails.
+#[test]
+fn projection_costs_u16_simd_equals_scalar() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
+    for (window, window_stride) in [(16, 4), (7, 3), (5, 5), (12, 8), (1, 1)] {
+        for band in [window, 37, 64, 101] {
+            if band < window {
+                continue;
+            }
+            for n in [1usize, 2, 5, 16, 17, 33, 48, 63, 64, 65, 100] {
+                for (reversed, top) in [(false, 4080u16), (true, 4080), (false, 3), (true, 3)] {
+                    let lanes = n.div_ceil(16) * 16;
+                    let windows = (band - window) / window_stride + 1;
+                    let g = ProjectionGeometry {
+                        band,
+                        a_len: band,
+                        b_len: band + n - 1,
+                        reversed,
+                        n,
+                        lanes,
+                        window,
+                        window_stride,
+                        windows,
+                        row_blocks_per_strip: 1,
+                        row_block_step: 1,
+                    };
+                    let a: Vec<u16> = (0..band).map(|_| rng.gen_range(0..=top)).collect();
+                    // Frame B's strip, then the zeros the vector loads read past it.
+                    let mut b: Vec<u16> = (0..band + n - 1).map(|_| rng.gen_range(0..=top)).collect();
+                    b.resize(band + lanes - 1, 0);
+                    let run = |cpu| {
+                        let mut partial = vec![0u16; (g.blocks().n_blocks + 1) * 64];
+                        let mut costs = vec![0u16; windows * lanes];
+                        let mut best = vec![0u64; windows];
+                        projection_costs_u16(cpu, &g, &a, &b, &mut partial, &mut costs, &mut best, true, true);
+                        (costs, best)
+                    };
+                    let (costs, best) = run(CpuLevel::Scalar);
+                    for cpu in simd_levels() {
+                        let what = format!(
+                            "{cpu:?} window {window}/{window_stride} band {band} n {n} reversed {reversed} top {top}"
+                        );
+                        let (c, b) = run(cpu);
+                        assert_eq!(c, costs, "costs, {what}");
+                        if lanes <= 64 {
+                            for w in 0..windows {
+                                assert_eq!(Best::index(b[w]), Best::index(best[w]), "index, {what} window {w}");
+                                assert_eq!(Best::cost(b[w]), Best::cost(best[w]), "cost, {what} window {w}");
+                                if let Some(second) = Best::second(b[w]) {
+                                    assert_eq!(Some(second), Best::second(best[w]), "second, {what} window {w}");
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The block matcher's tile and block costs at each level against the scalar specification,
+/// over tile sides, row lengths and candidate counts with odd tails (the padded lanes of the
+/// tiles are unspecified; the blocks' are `u32::MAX`).
+#[test]
+fn tile_and_block_costs_simd_equal_scalar() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(17);
+    for t in [1, 3, 4, 5, 10, 16] {
+        for tiles_x in [1, 2, 7] {
+            for n in [1usize, 5, 31, 32, 33, 64, 70] {
+                for reversed in [false, true] {
+                    let lanes = n.div_ceil(32) * 32;
+                    let a_len = tiles_x * t;
+                    let band = a_len + rng.gen_range(0..3);
+                    let b_len = band + n - 1;
+                    let b_stride = b_len + lanes - n;
+                    let (per_block, step) = if tiles_x >= 2 { (2, 1) } else { (1, 1) };
+                    let g = TileGeometry {
+                        t,
+                        a_len,
+                        b_stride,
+                        band,
+                        reversed,
+                        n,
+                        lanes,
+                        tiles_x,
+                        step,
+                        per_block,
+                        cols: (tiles_x - per_block) / step + 1,
+                    };
+                    let a_rows: Vec<u8> = (0..t * a_len).map(|_| rng.r#gen()).collect();
+                    let mut b_rows = vec![0u8; t * b_stride];
+                    for r in 0..t {
+                        for v in &mut b_rows[r * b_stride..r * b_stride + b_len] {
+                            *v = rng.r#gen();
+                        }
+                    }
+                    let what = format!("t {t} tiles {tiles_x} n {n} reversed {reversed}");
+                    let tiles = |cpu| {
+                        let mut out = vec![0u16; tiles_x * lanes];
+                        tile_costs(cpu, &g, &a_rows, &b_rows, &mut out);
+                        out
+                    };
+                    let spec = tiles(CpuLevel::Scalar);
+                    for cpu in simd_levels() {
+                        let got = tiles(cpu);
+                        for tc in 0..tiles_x {
+                            assert_eq!(
+                                got[tc * lanes..tc * lanes + n],
+                                spec[tc * lanes..tc * lanes + n],
+                                "{cpu:?} {what} tile {tc}"
+                            );
+                        }
+                    }
+                    // Two rows of tiles, blocks from the second.
+                    let two: Vec<u16> = spec.iter().chain(&spec).map(|&v| v ^ rng.gen_range(0..4)).collect();
+                    let blocks = |cpu| {
+                        let mut costs = vec![7u32; g.cols * lanes];
+                        block_costs(cpu, &g, &two, 2 - per_block, &mut costs);
+                        costs
+                    };
+                    let spec = blocks(CpuLevel::Scalar);
+                    assert!(spec.chunks(lanes).all(|c| c[n..].iter().all(|&v| v == u32::MAX)));
+                    for cpu in simd_levels() {
+                        assert_eq!(blocks(cpu), spec, "{cpu:?} {what} blocks");
                     }
                 }
             }

@@ -441,8 +441,7 @@ pub(in crate::kernels) unsafe fn tile_costs(g: &TileGeometry, a_rows: &[u8], b_r
                     // SAFETY: r < t and i < a_len: inside a_rows (caller's assert).
                     let av = _mm256_set1_epi8(unsafe { *a.add(i) } as i8);
                     // SAFETY: b_index(i) + k0 + 31 <= band + lanes - 2 < b_stride.
-                    let bv =
-                        unsafe { _mm256_loadu_si256(b.add(b_index(i, band, reversed) + k0) as *const __m256i) };
+                    let bv = unsafe { _mm256_loadu_si256(b.add(b_index(i, band, reversed) + k0) as *const __m256i) };
                     let d = _mm256_or_si256(_mm256_subs_epu8(av, bv), _mm256_subs_epu8(bv, av));
                     lo = _mm256_add_epi16(lo, _mm256_unpacklo_epi8(d, zero));
                     hi = _mm256_add_epi16(hi, _mm256_unpackhi_epi8(d, zero));

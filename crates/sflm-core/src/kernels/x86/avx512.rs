@@ -717,8 +717,8 @@ unsafe fn to_cells(
         let mut shift = _mm512_cvtepi32_ps(_mm512_add_epi32(best, min));
         if o.subpixel {
             // Inside the range: best > 0 and best + 1 < n.
-            let inside = _mm512_cmpgt_epi32_mask(best, zero)
-                & _mm512_cmplt_epi32_mask(best, _mm512_set1_epi32(o.n as i32 - 1));
+            let inside =
+                _mm512_cmpgt_epi32_mask(best, zero) & _mm512_cmplt_epi32_mask(best, _mm512_set1_epi32(o.n as i32 - 1));
             let (cm, cp) = (_mm512_cvtepi32_ps(field(2)), _mm512_cvtepi32_ps(field(3)));
             let denom = _mm512_add_ps(_mm512_sub_ps(cm, _mm512_mul_ps(_mm512_set1_ps(2.0), c0f)), cp);
             let curved = inside & _mm512_cmp_ps_mask::<_CMP_GT_OQ>(denom, _mm512_setzero_ps());
@@ -734,10 +734,8 @@ unsafe fn to_cells(
         if let Some(ratio) = o.uniqueness {
             let second = field(4);
             let some = _mm512_cmpneq_epi32_mask(second, _mm512_set1_epi32(0xFFFF));
-            let close = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(
-                c0f,
-                _mm512_mul_ps(_mm512_set1_ps(ratio), _mm512_cvtepi32_ps(second)),
-            );
+            let close =
+                _mm512_cmp_ps_mask::<_CMP_GE_OQ>(c0f, _mm512_mul_ps(_mm512_set1_ps(ratio), _mm512_cvtepi32_ps(second)));
             ambiguous = some & close & !low;
         }
         let status = _mm512_mask_mov_epi32(
