@@ -59,9 +59,11 @@ impl CpuLevel {
     ///
     /// ```
     /// use sflm_core::CpuLevel;
-    /// let level = CpuLevel::from_env()?;
-    /// assert!(level.is_supported());
-    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// match CpuLevel::from_env() {
+    ///     Ok(level) => assert!(level.is_supported() && level == CpuLevel::detect()),
+    ///     // A binary prints this and exits: "invalid SFLM_CPU "sclar" (expected one of …)".
+    ///     Err(e) => assert!(e.to_string().contains("SFLM_CPU")),
+    /// }
     /// ```
     pub fn from_env() -> Result<Self, ParseError> {
         match std::env::var_os(ENV) {
