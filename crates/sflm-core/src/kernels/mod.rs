@@ -3,8 +3,10 @@
 //!
 //! Every function of this module takes the [`CpuLevel`] (clamped by the matcher to what the
 //! CPU supports, cached once by [`CpuLevel::detect`]) and runs the version of that level; no
-//! other module chooses an instruction set for these kernels. The files, by concern (as rav1e's
-//! `src/asm/{x86,aarch64}/`):
+//! other module chooses an instruction set for the matchers' kernels. (The filters after
+//! matching — the 3×3 median, the canopy classification, the per-pixel residuals — keep their
+//! AVX2 twins beside their scalar code in `median.rs`, `canopy.rs` and `pixel.rs`.) The files,
+//! by concern (as rav1e's `src/asm/{x86,aarch64}/`):
 //!
 //! - `geometry.rs` — the sizes each kernel family reads (one type per family, see its table),
 //!   the packed argmin [`Best`] and [`gcd`];
