@@ -33,7 +33,7 @@ pub enum CpuLevel {
     /// x86-64 AVX2.
     Avx2,
     /// x86-64 AVX-512 (F, BW and VL) on top of AVX2: the projection matcher has its own
-    /// kernel (`strips.rs`); every other kernel runs its AVX2 version.
+    /// kernel (`kernels/x86/avx512.rs`); every other kernel runs its AVX2 version.
     Avx512,
     /// AArch64 Advanced SIMD (NEON), as on the Raspberry Pi 4 and Odroid boards of the paper's
     /// prototype.
