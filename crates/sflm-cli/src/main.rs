@@ -53,6 +53,12 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // An SFLM_CPU this build does not know is refused before anything runs (a level above what
+    // the CPU has is capped at it, as the kernels do).
+    if let Err(e) = sflm_core::CpuLevel::from_env() {
+        let _ = writeln!(std::io::stderr(), "error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match &cli.command {
         Command::Pair(args) => pair::run(args),
         Command::Simulate(args) => simulate::run(args),

@@ -850,3 +850,24 @@ fn png_named_jpg_is_decoded_by_its_content() {
     std::fs::copy(&a, &misnamed).unwrap();
     succeeds(&["pair", s(&misnamed), s(&b), "--search", "0..20", "--band-width", "160"]);
 }
+
+#[test]
+fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
+    let out = std::process::Command::new(cargo_bin("sflm"))
+        .current_dir(workspace_root())
+        .env("SFLM_CPU", "sclar")
+        .args(["pair", "examples/pair/a.png", "examples/pair/b.png"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("SFLM_CPU") && stderr.contains("sclar") && stderr.contains("scalar"), "{stderr}");
+    assert!(out.stdout.is_empty());
+    let out = std::process::Command::new(cargo_bin("sflm"))
+        .current_dir(workspace_root())
+        .env("SFLM_CPU", "scalar")
+        .args(["pair", "examples/pair/a.png", "examples/pair/b.png"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+}
