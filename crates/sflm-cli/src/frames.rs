@@ -1,7 +1,9 @@
 //! Image files in, owned 8-bit luma buffers out.
 //!
-//! Colour images are converted with the `image` crate's `to_luma8()` (Rec. 601 weights);
-//! 16-bit images are scaled to 8 bits. Errors name the frame ("frame A") and the file, and tell
+//! Colour images are converted to Rec. 601 luma by `sflm_core::rgb_to_luma`, the conversion
+//! `sflm run` applies to its frames (the `image` crate's `to_luma8()` uses Rec. 709 weights,
+//! which would give `pair` and `run` different depths on the same colour frames); grey images
+//! are used as they are, 16-bit ones scaled to 8 bits. Errors name the frame ("frame A") and the file, and tell
 //! a file that cannot be read from one that cannot be decoded.
 
 use std::fmt;
@@ -37,7 +39,16 @@ impl Frame {
             if let Ok(format) = ImageFormat::from_path(path) {
                 reader.set_format(format);
             }
-            Ok(reader.with_guessed_format()?.decode()?.to_luma8())
+            let img = reader.with_guessed_format()?.decode()?;
+            Ok(match img.color().has_color() {
+                false => img.into_luma8(),
+                true => {
+                    let rgb = img.into_rgb8();
+                    let mut luma = image::GrayImage::new(rgb.width(), rgb.height());
+                    sflm_core::rgb_to_luma(rgb.as_raw(), &mut luma);
+                    luma
+                }
+            })
         };
         // A corrupt JPEG can trip an assertion of image's JPEG decoder (found by fuzzing): an
         // error naming the file, not a crash.
@@ -92,4 +103,33 @@ pub fn load_pair(a: &Path, b: &Path) -> Result<(Frame, Frame)> {
         );
     }
     Ok((a, b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colour_frames_are_rec601_luma_as_the_controller_sees_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("green.png");
+        // Saturated green, where Rec. 601 (149) and Rec. 709 (182) differ most, and a grey.
+        let img = image::RgbImage::from_fn(64, 16, |x, _| {
+            if x < 32 {
+                image::Rgb([0, 255, 0])
+            } else {
+                image::Rgb([90, 90, 90])
+            }
+        });
+        img.save(&path).unwrap();
+        let f = Frame::load(&path, "frame A").unwrap();
+        assert_eq!(f.pixels[0], sflm_core::luma601(0, 255, 0));
+        assert_eq!(f.pixels[0], 149);
+        assert_eq!(f.pixels[40], 90);
+        let grey = dir.path().join("grey.png");
+        image::GrayImage::from_pixel(64, 16, image::Luma([77]))
+            .save(&grey)
+            .unwrap();
+        assert!(Frame::load(&grey, "frame B").unwrap().pixels.iter().all(|&p| p == 77));
+    }
 }

@@ -861,7 +861,10 @@ fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("SFLM_CPU") && stderr.contains("sclar") && stderr.contains("scalar"), "{stderr}");
+    assert!(
+        stderr.contains("SFLM_CPU") && stderr.contains("sclar") && stderr.contains("scalar"),
+        "{stderr}"
+    );
     assert!(out.stdout.is_empty());
     let out = std::process::Command::new(cargo_bin("sflm"))
         .current_dir(workspace_root())
