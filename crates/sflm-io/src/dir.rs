@@ -10,8 +10,9 @@ use std::sync::Once;
 
 use image::{ColorType, ImageDecoder, ImageReader};
 use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
+use sflm_core::check_range;
 
-use crate::error::{Error, check};
+use crate::error::Error;
 use crate::{MAX_PIXELS, MAX_SIDE_PX};
 
 /// The extensions read, compared without regard to case.
@@ -43,7 +44,7 @@ impl ImageDirSource {
     /// until one succeeds to learn [`ImageDirSource::dimensions`]. Errors when `dir` is missing,
     /// is not a directory, holds no image, or none of them decodes.
     pub fn open(dir: impl AsRef<Path>, fps: f64) -> Result<Self, Error> {
-        check("fps", fps, 0.001, 100_000.0, "0.001 ..= 100000")?;
+        check_range("fps", fps, 0.001, 100_000.0)?;
         let dir = dir.as_ref().to_path_buf();
         let io_err = |source| Error::Io {
             what: format!("image directory {}", dir.display()),

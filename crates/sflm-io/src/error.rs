@@ -1,6 +1,9 @@
-//! The crate's error type.
+//! The crate's error type. Range checks are [`sflm_core::check_range`]'s, mapped into
+//! [`Error::Invalid`] (`From<OutOfRange>`), so every crate spells a range the same way.
 
 use std::path::PathBuf;
+
+use sflm_core::{OutOfRange, range_text};
 
 /// Why a source, a writer or a pacer could not be made or could not go on.
 ///
@@ -86,15 +89,17 @@ pub enum Error {
         /// The decoder's name for it (`Rgb32F`).
         found: String,
     },
-    /// A parameter is out of its range.
-    #[error("invalid {name} {value} (expected {expected})")]
+    /// A parameter is out of its range (from [`sflm_core::check_range`]).
+    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
     Invalid {
         /// The parameter.
         name: &'static str,
         /// Its value.
         value: f64,
-        /// The valid range.
-        expected: &'static str,
+        /// The smallest valid value.
+        min: f64,
+        /// The largest valid value.
+        max: f64,
     },
     /// The stream does not begin with the YUV4MPEG2 signature.
     #[error("{what}: not a YUV4MPEG2 stream (expected \"YUV4MPEG2 \" at byte 0, found {found:?})")]
@@ -230,11 +235,33 @@ fn after_frame(after: Option<u64>) -> String {
     }
 }
 
-/// `Ok` if `value` is finite and within `lo ..= hi`.
-pub(crate) fn check(name: &'static str, value: f64, lo: f64, hi: f64, expected: &'static str) -> Result<(), Error> {
-    if value.is_finite() && (lo..=hi).contains(&value) {
-        Ok(())
-    } else {
-        Err(Error::Invalid { name, value, expected })
+impl From<OutOfRange> for Error {
+    fn from(e: OutOfRange) -> Self {
+        let OutOfRange { name, value, min, max } = e;
+        Error::Invalid { name, value, min, max }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A range error names the parameter, its value and the range (`1 ..= 16384`).
+    #[test]
+    fn range_errors_read_as_they_did() {
+        let text = |name, v, min, max| Error::from(sflm_core::check_range(name, v, min, max).unwrap_err()).to_string();
+        assert_eq!(
+            text("fps", 0.0, 0.001, 100_000.0),
+            "invalid fps 0 (expected 0.001 ..= 100000)"
+        );
+        assert_eq!(
+            text("frame_rate_num", 0.0, 1.0, f64::from(u32::MAX)),
+            "invalid frame_rate_num 0 (expected 1 ..= 4294967295)"
+        );
+        assert_eq!(
+            text("width_px", 0.0, 1.0, 16384.0),
+            "invalid width_px 0 (expected 1 ..= 16384)"
+        );
+        assert!(sflm_core::check_range("fps", f64::NAN, 0.001, 100_000.0).is_err());
     }
 }

@@ -78,8 +78,6 @@ mod dir;
 pub mod encoder;
 mod error;
 mod gps;
-pub mod gpsd;
-pub mod nmea;
 pub mod v4l2;
 pub mod valves;
 pub mod y4m;
@@ -89,8 +87,8 @@ pub use dir::{ImageDirSource, catch_decoder_panic, decode_frame_bytes, natural_c
 pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{
-    BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, parse_gps_uri, spawn_gps,
-    spawn_gpsd, spawn_nmea_serial, spawn_nmea_udp,
+    BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, gpsd, nmea, parse_gps_uri,
+    spawn_gps, spawn_gpsd, spawn_nmea_serial, spawn_nmea_udp,
 };
 pub use valves::{OutputError, OutputUri, open_output, parse_output_uri};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};

@@ -1,6 +1,8 @@
 //! The Y4M reader's input: a buffer over the stream that can look ahead without consuming, take
 //! bytes back, and search for the next `FRAME` line (the resynchronisation of
-//! [`super::Y4mSource`]).
+//! [`super::Y4mSource`]), and the bounds of lines and of that search ([`MAX_LINE`],
+//! [`RESYNC_FRAMES`], [`RESYNC_MIN_BYTES`]). It depends on nothing else of the crate, so the
+//! crate's error messages can quote these bounds.
 //!
 //! `std::io::BufReader` can do neither of the first two: its look-ahead is whatever one read
 //! returned, and what it has handed out is gone. A short frame's planes hold the start of the
@@ -10,7 +12,17 @@ use std::io::{self, BufRead, Read};
 
 use memchr::memmem;
 
-use super::MAX_LINE;
+/// The longest header or `FRAME` line accepted, bytes (without its newline); real ones are
+/// under 100.
+pub const MAX_LINE: usize = 4096;
+
+/// Frames of a stream searched at most for a `FRAME` line where one should be: more garbage
+/// than a few frames is a stream that is not Y4M any more (or not from this writer).
+pub const RESYNC_FRAMES: usize = 4;
+
+/// Bytes searched at least for a `FRAME` line where one should be, whatever the frame size:
+/// room for a burst of text (a log written into the pipe) between small frames.
+pub const RESYNC_MIN_BYTES: usize = 1 << 16;
 
 /// Bytes asked of the stream per read, and the buffer's size to begin with.
 pub(super) const CHUNK: usize = 1 << 16;

@@ -8,16 +8,21 @@
 //! or not being reachable, is [`SensorEvent::Lost`]; the backend reconnects with backoff and
 //! sends [`SensorEvent::Restored`] once connected.
 //!
-//! [`GpsdDecoder`] is the part without a socket: bytes in, events out.
+//! [`GpsdDecoder`] is the part without a socket: bytes in, events out; [`spawn_gpsd`] runs the
+//! backend on its thread.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
+use std::sync::mpsc::Sender;
 use std::time::Duration;
 
 use serde::Deserialize;
-use sflm_control::{GeoFix, SensorEvent, SpeedReading};
+use sflm_control::{Clock, GeoFix, SensorEvent, SensorMessage, SpeedReading};
 
-use crate::gps::{Backoff, GpsLimits, Link, POLL, Plausibility, rejected};
+use super::error::GpsError;
+use super::limits::{GpsLimits, Plausibility, rejected};
+use super::runtime::{Backoff, GpsHandle, Link, POLL, link, start};
+use super::uri::{GpsDevice, GpsUri};
 
 /// The command that starts JSON reports.
 pub const WATCH: &str = "?WATCH={\"enable\":true,\"json\":true}\n";
@@ -196,7 +201,32 @@ fn session(stream: &mut TcpStream, limits: GpsLimits, link: &Link) -> Option<Str
     }
 }
 
-pub(crate) fn run(host: &str, port: u16, limits: GpsLimits, link: &Link) {
+/// Starts reading gpsd's reports from `host:port`: see the [module docs](self).
+pub fn spawn_gpsd(
+    host: &str,
+    port: u16,
+    limits: GpsLimits,
+    sensor: usize,
+    clock: Clock,
+    tx: Sender<SensorMessage>,
+) -> Result<GpsHandle, GpsError> {
+    let name = GpsUri {
+        device: GpsDevice::Gpsd {
+            host: host.into(),
+            port,
+        },
+        limits,
+    }
+    .to_string();
+    let host = host.to_string();
+    start(name, None, link(sensor, clock, tx), move |link| {
+        run(&host, port, limits, &link)
+    })
+}
+
+/// The thread's loop: connect, watch and decode until lost, reconnect with backoff, until
+/// stopped.
+fn run(host: &str, port: u16, limits: GpsLimits, link: &Link) {
     let mut backoff = Backoff::new();
     let mut lost = false;
     let what = format!("gpsd at {host}:{port}");

@@ -1,0 +1,60 @@
+//! GPS speed sources (`docs/GPS.md`): NMEA and gpsd decoders with plausibility checks, the URIs
+//! that name a receiver, and the backends (serial port, UDP, gpsd) that run on their own
+//! threads and send [`SensorMessage`]s to the fusion.
+//!
+//! Every reading is stamped with the time it was **received** on the shared [`Clock`]: a GPS
+//! reports the speed of a fix some 0.1–1 s old, and that latency stays visible in the readings
+//! (the fusion leans on GPS for the long-term scale only).
+//!
+//! No cargo feature gates these backends (a serial port and a socket need no extra library), so
+//! this folder has no disabled twin, unlike `valves/gpio`.
+//!
+//! # What each file holds
+//!
+//! * `limits` — [`GpsLimits`] and the plausibility check both decoders apply to a speed.
+//! * [`nmea`] — NMEA 0183 sentences (`RMC`, `VTG`, `GGA`), parsed field by field.
+//! * `nmea_decoder` — [`NmeaDecoder`]: an NMEA byte stream → readings and rejections.
+//! * [`gpsd`] — gpsd's JSON reports: [`gpsd::GpsdDecoder`] and the TCP backend ([`spawn_gpsd`]).
+//! * `uri` — [`parse_gps_uri`] → [`GpsUri`] ([`GpsDevice`], [`BAUD_RATES`]).
+//! * `error` — [`GpsError`], and the schemes it lists ([`GPS_SCHEMES`]).
+//! * `runtime` — what every backend thread shares: its [`GpsHandle`], the link it reports
+//!   through, the retry backoff after a lost device.
+//! * `serial`, `udp` — the NMEA backends ([`spawn_nmea_serial`], [`spawn_nmea_udp`]); this
+//!   file's [`spawn_gps`] starts whichever a [`GpsUri`] names.
+
+use std::sync::mpsc::Sender;
+
+use sflm_control::{Clock, SensorMessage};
+
+mod error;
+pub mod gpsd;
+mod limits;
+pub mod nmea;
+mod nmea_decoder;
+mod runtime;
+mod serial;
+mod udp;
+mod uri;
+
+pub use error::{GPS_SCHEMES, GpsError};
+pub use gpsd::spawn_gpsd;
+pub use limits::GpsLimits;
+pub use nmea_decoder::NmeaDecoder;
+pub use runtime::GpsHandle;
+pub use serial::spawn_nmea_serial;
+pub use udp::spawn_nmea_udp;
+pub use uri::{BAUD_RATES, GpsDevice, GpsUri, parse_gps_uri};
+
+/// Starts the backend `uri` names, sending its events as sensor number `sensor`.
+///
+/// A device that cannot be opened or reached is not an error here: the backend sends
+/// [`SensorEvent::Lost`](sflm_control::SensorEvent::Lost) and retries (0.5 s doubling to 5 s), then [`SensorEvent::Restored`](sflm_control::SensorEvent::Restored).
+/// Errors are what no retry mends: a UDP address that cannot be bound, a thread that cannot be
+/// started.
+pub fn spawn_gps(uri: &GpsUri, sensor: usize, clock: Clock, tx: Sender<SensorMessage>) -> Result<GpsHandle, GpsError> {
+    match &uri.device {
+        GpsDevice::Serial { path, baud } => spawn_nmea_serial(path, *baud, uri.limits, sensor, clock, tx),
+        GpsDevice::Udp { bind } => spawn_nmea_udp(*bind, uri.limits, sensor, clock, tx),
+        GpsDevice::Gpsd { host, port } => spawn_gpsd(host, *port, uri.limits, sensor, clock, tx),
+    }
+}

@@ -1,0 +1,80 @@
+//! The UDP backend: NMEA datagrams on a port (`nmea-udp:0.0.0.0:10110`), one or more sentences
+//! each. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::mpsc::Sender;
+
+use sflm_control::{Clock, SensorEvent, SensorMessage};
+
+use super::error::GpsError;
+use super::limits::GpsLimits;
+use super::nmea_decoder::NmeaDecoder;
+use super::runtime::{Backoff, GpsHandle, POLL, link, start};
+use super::uri::{GpsDevice, GpsUri};
+
+/// The largest datagram read; longer ones are cut by the socket (and their last line then
+/// rejected as truncated).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Starts listening for NMEA datagrams on `bind` (port 0: a free port, see
+/// [`GpsHandle::local_addr`]). Each datagram holds one or more sentences; its end ends its last
+/// line. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
+pub fn spawn_nmea_udp(
+    bind: SocketAddr,
+    limits: GpsLimits,
+    sensor: usize,
+    clock: Clock,
+    tx: Sender<SensorMessage>,
+) -> Result<GpsHandle, GpsError> {
+    let name = GpsUri {
+        device: GpsDevice::Udp { bind },
+        limits,
+    }
+    .to_string();
+    let io = |source| GpsError::Io {
+        what: name.clone(),
+        source,
+    };
+    let socket = UdpSocket::bind(bind).map_err(io)?;
+    socket.set_read_timeout(Some(POLL)).map_err(io)?;
+    let local = socket.local_addr().map_err(io)?;
+    start(name.clone(), Some(local), link(sensor, clock, tx), move |link| {
+        let mut decoder = NmeaDecoder::new(limits);
+        let mut buf = vec![0u8; MAX_DATAGRAM];
+        let mut backoff = Backoff::new();
+        let mut lost = false;
+        while !link.stopped() {
+            match socket.recv(&mut buf) {
+                Ok(n) => {
+                    if std::mem::take(&mut lost) && !link.send(SensorEvent::Restored) {
+                        return;
+                    }
+                    backoff.reset();
+                    let t_s = link.clock.now_s();
+                    let mut alive = true;
+                    decoder.push(&buf[..n], t_s, &mut |e| alive &= link.send(e));
+                    decoder.end_of_input(t_s, &mut |e| alive &= link.send(e));
+                    if !alive {
+                        return;
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    if !std::mem::take(&mut lost) {
+                        decoder.reset();
+                        if !link.send(SensorEvent::Lost {
+                            reason: format!("{name}: {e}"),
+                        }) {
+                            return;
+                        }
+                    }
+                    lost = true;
+                    if !backoff.wait(&link) {
+                        return;
+                    }
+                }
+            }
+        }
+    })
+}
