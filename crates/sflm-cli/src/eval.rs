@@ -110,6 +110,28 @@ fn sflm_options(args: &EvalArgs) -> SflmOptions {
     options
 }
 
+/// SfLM's profile in plot titles, as [`sflm_options`] makes it: `paper`, `full` or `standard`,
+/// with what `--subpixel`, `--confidence` and `--green-mask` add.
+fn profile_name(args: &EvalArgs) -> String {
+    let mut name = String::from(if args.full {
+        "full"
+    } else if args.standard {
+        "standard"
+    } else {
+        "paper"
+    });
+    for (on, what) in [
+        (args.subpixel, " + sub-pixel"),
+        (args.confidence, " + confidence tests"),
+        (args.green_mask, " + green mask"),
+    ] {
+        if on {
+            name.push_str(what);
+        }
+    }
+    name
+}
+
 /// Parses one speed: a finite number of m/s, `> 0` and `<= 10`.
 pub fn parse_speed(s: &str) -> Result<f64, String> {
     let v: f64 = s
@@ -205,11 +227,39 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             let maps = out.join("maps");
             for (system, map) in &pass.maps {
                 let path = maps.join(format!("{}_{}mps.png", system.as_str(), speed_name(speed)));
-                report::save_png(&report::error_map(map, &pass.truth)?, &path)?;
+                report::write_error_map_figure(
+                    &path,
+                    map,
+                    &pass.truth,
+                    &format!(
+                        "{} error map against the exact truth: {} preset at {} m/s, seed {}{}",
+                        system.label(),
+                        args.preset,
+                        speed_name(speed),
+                        args.seed,
+                        match system {
+                            report::System::Sflm => format!(", {} profile", profile_name(args)),
+                            report::System::Ir | report::System::Lidar => {
+                                format!(", {} protocol", args.protocol.as_str())
+                            }
+                            report::System::Rgbd => String::new(),
+                        }
+                    ),
+                )?;
             }
             if let Some((map, _)) = &pass.paper_truth {
                 let path = maps.join(format!("paper_truth_{}mps.png", speed_name(speed)));
-                report::save_png(&report::error_map(map, &pass.truth)?, &path)?;
+                report::write_error_map_figure(
+                    &path,
+                    map,
+                    &pass.truth,
+                    &format!(
+                        "Paper-style ground truth (panorama + segmentation) against the exact one: {} preset at {} m/s, seed {}",
+                        args.preset,
+                        speed_name(speed),
+                        args.seed
+                    ),
+                )?;
             }
         }
         // The nominal speed (the recording's mean equals it to rounding).
@@ -219,7 +269,16 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     print!("{}", report::markdown(&rows));
     print!("\n{notes}");
     if let Some(out) = &args.out {
-        write_outputs(out, &rows)?;
+        write_outputs(
+            out,
+            &rows,
+            &format!(
+                "{} preset, seed {}; SfLM {} profile",
+                args.preset,
+                args.seed,
+                profile_name(args)
+            ),
+        )?;
         println!(
             "wrote table.csv, table.md, maps/ and accuracy_vs_speed.png to {}",
             out.display()
@@ -229,10 +288,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
-fn write_outputs(out: &Path, rows: &[TableRow]) -> Result<()> {
+/// `subject` says what the plot was measured on, under its title.
+fn write_outputs(out: &Path, rows: &[TableRow], subject: &str) -> Result<()> {
     report::write_csv(&out.join("table.csv"), rows)?;
     report::write_markdown(&out.join("table.md"), rows)?;
-    report::write_accuracy_plot(&out.join("accuracy_vs_speed.png"), rows, 900, 600)?;
+    report::write_accuracy_plot(&out.join("accuracy_vs_speed.png"), rows, subject, 900, 600)?;
     Ok(())
 }
 

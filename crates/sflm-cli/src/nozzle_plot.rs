@@ -181,8 +181,10 @@ pub fn lane_colour(value: f32) -> [u8; 3] {
 /// The timeline as a picture, `width × height` pixels: one lane per nozzle, nozzle 1 at the
 /// bottom; filled [`PLOT_OPEN`] where open, a paler shade for a duty, [`PLOT_CLOSED`] where
 /// closed; x the time (s) or the distance (m) since the first sample; each lane labelled on the
-/// left with its number and on the right with its saving by `axis`; the title gives the boom's.
-pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -> Result<RgbImage> {
+/// left with its number and on the right with its saving by `axis`. The title gives the boom's
+/// saving; `subject`, on the line under it, what the pass was (input, preset, speed, profile, as
+/// the caller words it); a legend under that shows the colours of the states the lanes hold.
+pub fn timeline_plot(timeline: &Timeline, axis: Axis, subject: &str, width: u32, height: u32) -> Result<RgbImage> {
     for (name, v) in [("width", width), ("height", height)] {
         ensure!(
             (MIN_PLOT_PX..=MAX_PLOT_PX).contains(&v),
@@ -214,12 +216,63 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -
         let scale = (height.min(width) as f64 / 480.0).clamp(0.6, 4.0);
         let font = |size: f64| ("sans-serif", size).into_font();
         let title = format!(
-            "Nozzles open (filled) along the pass — boom saves {:.0} % by {by}",
+            "Nozzles open along the pass by {by}: the boom saves {:.0} % against continuous spraying",
             100.0 * timeline.overall_saving(axis)
         );
+        let line_px = |v: f64| (v * scale).round() as u32;
+        let (head, body) = root.split_vertically(line_px(30.0) + 2 * line_px(22.0));
+        let (title_area, rest) = head.split_vertically(line_px(30.0));
+        let (subject_area, legend_area) = rest.split_vertically(line_px(22.0));
+        let centre = (width / 2) as i32;
+        draw_fitted(&title_area, &title, 17.0 * scale, centre).map_err(|e| err(&e))?;
+        draw_fitted(&subject_area, subject, 13.0 * scale, centre).map_err(|e| err(&e))?;
+        // The legend: only the states the lanes hold (closed is every lane's ground).
+        let values = || (0..timeline.nozzles()).flat_map(|i| timeline.lane(i).iter().map(|c| c.value));
+        // Each entry: its swatch's colours side by side, and what they mean.
+        let mut entries: Vec<(Vec<[u8; 3]>, &str)> = Vec::new();
+        if values().any(|v| v >= 1.0) {
+            entries.push((vec![PLOT_OPEN], "open"));
+        }
+        if values().any(|v| v > 0.0 && v < 1.0) {
+            let duties = [0.25, 0.5, 0.75].map(lane_colour).to_vec();
+            entries.push((duties, "part open: duty ¼, ½, ¾ (the paler, the less)"));
+        }
+        entries.push((vec![PLOT_CLOSED], "closed"));
+        let swatch = line_px(12.0) as i32;
+        let style = font(12.0 * scale).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
+        let swatch_w = |colours: &[[u8; 3]]| 2 * swatch * colours.len() as i32;
+        let widths: Vec<i32> = entries
+            .iter()
+            .map(|(colours, text)| {
+                let (w, _) = legend_area.estimate_text_size(text, &style).unwrap_or((0, 0));
+                swatch_w(colours) + line_px(6.0) as i32 + w as i32 + line_px(18.0) as i32
+            })
+            .collect();
+        let mut x = centre - widths.iter().sum::<i32>() / 2;
+        let y = line_px(11.0) as i32;
+        for ((colours, text), w) in entries.iter().zip(&widths) {
+            for (k, &[r, g, b]) in colours.iter().enumerate() {
+                let left = x + 2 * swatch * k as i32;
+                let corners = [(left, y - swatch / 2), (left + 2 * swatch, y + swatch / 2)];
+                legend_area
+                    .draw(&Rectangle::new(corners, RGBColor(r, g, b).filled()))
+                    .map_err(|e| err(&e))?;
+            }
+            let corners = [(x, y - swatch / 2), (x + swatch_w(colours), y + swatch / 2)];
+            legend_area
+                .draw(&Rectangle::new(corners, RGBColor(150, 150, 150).stroke_width(1)))
+                .map_err(|e| err(&e))?;
+            legend_area
+                .draw(&Text::new(
+                    *text,
+                    (x + swatch_w(colours) + line_px(6.0) as i32, y),
+                    style.clone(),
+                ))
+                .map_err(|e| err(&e))?;
+            x += w;
+        }
         let right_px = (96.0 * scale) as i32;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, font(18.0 * scale))
+        let mut chart = ChartBuilder::on(&body)
             .margin((10.0 * scale) as u32)
             .margin_right(right_px as u32)
             .x_label_area_size((36.0 * scale) as u32)
@@ -281,6 +334,30 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, width: u32, height: u32) -
         root.present().map_err(|e| err(&e))?;
     }
     RgbImage::from_raw(width, height, buf).ok_or_else(|| anyhow!("plot buffer of the wrong size"))
+}
+
+/// Draws `text` centred at `x` and in the middle of `area`'s height, in `size` px, or smaller
+/// if it would not fit the area's width (a long input path).
+fn draw_fitted<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    text: &str,
+    size: f64,
+    x: i32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let room = area.dim_in_pixel().0 as f64 * 0.96;
+    let mut size = size;
+    while size > 8.0 {
+        let (w, _) = area.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))?;
+        if w as f64 <= room {
+            break;
+        }
+        size *= 0.92;
+    }
+    let style = ("sans-serif", size)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    area.draw(&Text::new(text, (x, area.dim_in_pixel().1 as i32 / 2), style))
 }
 
 #[cfg(test)]
@@ -402,7 +479,7 @@ mod tests {
             let states = [first_half as u8 as f32, !first_half as u8 as f32];
             t.push(k as f64 * 0.05, k as f64 * 0.1, &states);
         }
-        let img = timeline_plot(&t, Axis::Distance, 640, 400).unwrap();
+        let img = timeline_plot(&t, Axis::Distance, "two nozzles, 10 m", 640, 400).unwrap();
         assert_eq!(img.dimensions(), (640, 400));
         let lanes = lanes_of(&img);
         assert_eq!(lanes.len(), 2, "{lanes:?}");
@@ -421,14 +498,14 @@ mod tests {
         let mut d = Timeline::new(1);
         d.push(0.0, 0.0, &[0.5]);
         d.push(1.0, 1.0, &[0.5]);
-        let img = timeline_plot(&d, Axis::Time, 400, 300).unwrap();
+        let img = timeline_plot(&d, Axis::Time, "one nozzle at half duty", 400, 300).unwrap();
         let shade = lane_colour(0.5);
         assert!(shade != PLOT_OPEN && shade != PLOT_CLOSED);
         assert!(img.pixels().filter(|p| p.0 == shade).count() > 1000);
         assert!(img.pixels().all(|p| p.0 != PLOT_OPEN));
-        assert!(timeline_plot(&d, Axis::Time, 100, 300).is_err());
+        assert!(timeline_plot(&d, Axis::Time, "too narrow", 100, 300).is_err());
         assert!(
-            timeline_plot(&Timeline::new(3), Axis::Time, 400, 300).is_ok(),
+            timeline_plot(&Timeline::new(3), Axis::Time, "nothing pushed", 400, 300).is_ok(),
             "nothing pushed"
         );
     }

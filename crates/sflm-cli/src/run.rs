@@ -1396,9 +1396,24 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         for (axis, name) in [(Axis::Distance, "nozzles.png"), (Axis::Time, "nozzles_time.png")] {
             let path = dir.join(name);
             if out.timeline.span().is_some()
-                && let Err(e) = timeline_plot(&out.timeline, axis, 900, 480)
-                    .and_then(|img| img.save(&path).map_err(anyhow::Error::from))
-                    .with_context(|| format!("writing {}", path.display()))
+                && let Err(e) = timeline_plot(
+                    &out.timeline,
+                    axis,
+                    &format!(
+                        "{}; {} profile; speed from {}",
+                        report.setup.what,
+                        if report.args.paper {
+                            "paper"
+                        } else {
+                            file.matcher.profile.as_deref().unwrap_or("standard")
+                        },
+                        report.speed
+                    ),
+                    900,
+                    480,
+                )
+                .and_then(|img| img.save(&path).map_err(anyhow::Error::from))
+                .with_context(|| format!("writing {}", path.display()))
             {
                 problems.push(format!("{e:#}"));
             }

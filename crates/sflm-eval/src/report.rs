@@ -1,5 +1,10 @@
 //! Table 1 and its figures: CSV, Markdown beside the paper's numbers, the error-coloured wall
-//! map (the paper's Fig. 10) and the accuracy-against-speed plot.
+//! map (the paper's Fig. 10, bare or as a figure with its title, axes and legend) and the
+//! accuracy-against-speed plot.
+//!
+//! Every figure says what it shows: its title names the quantity, a line under it the pass
+//! (preset, speed, profile, protocol: the caller's words), and a legend says what each colour
+//! or mark means.
 //!
 //! Text in plots is drawn with DejaVu Sans, shipped in `assets/fonts/` and embedded in the
 //! binary, so plots render the same on a machine without any font installed.
@@ -10,6 +15,7 @@ use std::sync::OnceLock;
 
 use image::{ImageFormat, Rgb, RgbImage};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
 use crate::systems::Protocol;
@@ -284,6 +290,185 @@ pub fn error_map(estimate: &WallMap, truth: &WallMap) -> Result<RgbImage, EvalEr
     Ok(img)
 }
 
+/// What each colour of an error map means, for legends, in the order of [`COLOUR_TP`] ….
+pub const ERROR_MAP_LEGEND: [([u8; 3], &str); 4] = [
+    (COLOUR_TP, "leaf found (true positive)"),
+    (COLOUR_TN, "bare wall left bare (true negative)"),
+    (COLOUR_FP, "leaf where there is none (false positive)"),
+    (COLOUR_FN, "leaf missed or not measured (false negative)"),
+];
+
+/// The narrowest an error map is drawn in [`error_map_figure`], pixels.
+const FIGURE_MAP_MIN_PX: usize = 900;
+/// The widest (and highest) an error map is drawn in [`error_map_figure`], pixels.
+const FIGURE_MAP_MAX_PX: usize = 4000;
+
+/// [`error_map`] as a figure that reads on its own: `title` above it (what the map is of: the
+/// system, the preset, the speed, as the caller words it), the map between axes in metres
+/// (position along the row, height above the ground), and below it a legend: what each colour
+/// means ([`ERROR_MAP_LEGEND`]) and how much of the wall it covers, then the TPR, FPR and
+/// accuracy.
+///
+/// The map is drawn pixel for pixel (nearest neighbour), enlarged by a whole factor when it is
+/// narrower than 900 px and sampled down by one when a side exceeds 4000 px, so its colours stay
+/// exactly [`COLOUR_TP`], [`COLOUR_TN`], [`COLOUR_FP`] and [`COLOUR_FN`].
+pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Result<RgbImage, EvalError> {
+    let map = error_map(estimate, truth)?;
+    let counts = Confusion::compare(estimate, truth)?;
+    let g = estimate.geometry();
+    let (w, h) = (g.width_px, g.height_px);
+    let side = w.max(h);
+    let (up, down) = if side > FIGURE_MAP_MAX_PX {
+        (1, side.div_ceil(FIGURE_MAP_MAX_PX))
+    } else {
+        (FIGURE_MAP_MIN_PX.div_ceil(w).min(FIGURE_MAP_MAX_PX / side).max(1), 1)
+    };
+    let (map_w, map_h) = (w.div_ceil(down) * up, h.div_ceil(down) * up);
+    let scale = (map_w as f64 / 900.0).clamp(1.0, 3.0);
+    let px = |v: f64| (v * scale).round() as u32;
+    let (margin, title_h, x_labels, y_labels, legend_h) = (px(14.0), px(40.0), px(40.0), px(60.0), px(92.0));
+    let width = (y_labels + map_w as u32 + 2 * margin).clamp(MIN_PLOT_PX, MAX_PLOT_PX);
+    let height = (title_h + map_h as u32 + x_labels + legend_h).clamp(MIN_PLOT_PX, MAX_PLOT_PX);
+    ensure_font()?;
+    let plot_err = |e: &dyn std::fmt::Display| EvalError::Plot {
+        what: "error map",
+        message: e.to_string(),
+    };
+    let (x0, y0) = (g.origin_x_m, g.origin_y_m);
+    let (x1, y1) = (x0 + w as f64 * g.resolution_m, y0 + h as f64 * g.resolution_m);
+    let mut buf = vec![255u8; width as usize * height as usize * 3];
+    let (cols, rows) = {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(&e))?;
+        let font = |size: f64| ("sans-serif", size * scale).into_font();
+        let (head, rest) = root.split_vertically(title_h);
+        draw_fitted(
+            &head,
+            title,
+            20.0 * scale,
+            (width / 2) as i32,
+            Pos::new(HPos::Center, VPos::Center),
+        )
+        .map_err(|e| plot_err(&e))?;
+        let (chart_area, legend_area) = rest.split_vertically(map_h as u32 + x_labels);
+        let mut chart = ChartBuilder::on(&chart_area)
+            .margin_left(margin)
+            .margin_right(margin)
+            .x_label_area_size(x_labels)
+            .y_label_area_size(y_labels)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| plot_err(&e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("position along the row (m)")
+            .y_desc("height (m)")
+            .x_label_formatter(&|v| format!("{v:.1}"))
+            .y_label_formatter(&|v| format!("{v:.1}"))
+            .label_style(font(12.0))
+            .axis_desc_style(font(13.0))
+            .draw()
+            .map_err(|e| plot_err(&e))?;
+        let range = chart.plotting_area().get_pixel_range();
+        // The legend: two columns of colour, meaning and share of the wall, then the rates.
+        let total = (counts.tp + counts.tn + counts.fp + counts.fn_).max(1) as f64;
+        let shares = [counts.tp, counts.tn, counts.fp, counts.fn_];
+        let (row_h, swatch) = (px(24.0), px(14.0) as i32);
+        let col_w = (width - 2 * margin) / 2;
+        for (i, ((colour, meaning), n)) in ERROR_MAP_LEGEND.iter().zip(shares).enumerate() {
+            let x = (margin + (i as u32 % 2) * col_w) as i32;
+            let y = (px(10.0) + (i as u32 / 2) * row_h) as i32;
+            let [r, g, b] = *colour;
+            legend_area
+                .draw(&Rectangle::new(
+                    [(x, y), (x + 2 * swatch, y + swatch)],
+                    RGBColor(r, g, b).filled(),
+                ))
+                .map_err(|e| plot_err(&e))?;
+            legend_area
+                .draw(&Rectangle::new(
+                    [(x, y), (x + 2 * swatch, y + swatch)],
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(|e| plot_err(&e))?;
+            let text = format!("{meaning}: {:.1} % of the wall", 100.0 * n as f64 / total);
+            legend_area
+                .draw(&Text::new(
+                    text,
+                    (x + 2 * swatch + px(8.0) as i32, y + swatch / 2),
+                    font(13.0).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+                ))
+                .map_err(|e| plot_err(&e))?;
+        }
+        let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1} %", 100.0 * v));
+        let rates = format!(
+            "TPR {}, FPR {}, accuracy {}",
+            pct(counts.tpr()),
+            pct(counts.fpr()),
+            pct(counts.accuracy())
+        );
+        legend_area
+            .draw(&Text::new(
+                rates,
+                (margin as i32, (px(10.0) + 2 * row_h) as i32 + swatch / 2),
+                font(13.0).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+            ))
+            .map_err(|e| plot_err(&e))?;
+        root.present().map_err(|e| plot_err(&e))?;
+        range
+    };
+    let mut img = RgbImage::from_raw(width, height, buf).ok_or_else(|| EvalError::Plot {
+        what: "error map",
+        message: "plot buffer of the wrong size".into(),
+    })?;
+    // The map itself, pixel for pixel, into the plotting area the axes frame.
+    let (rw, rh) = (
+        (cols.end - cols.start).max(1) as usize,
+        (rows.end - rows.start).max(1) as usize,
+    );
+    for dy in 0..rh {
+        for dx in 0..rw {
+            let (x, y) = (cols.start + dx as i32, rows.start + dy as i32);
+            if x < 0 || y < 0 || x as u32 >= width || y as u32 >= height {
+                continue;
+            }
+            let (mx, my) = ((dx * w / rw).min(w - 1), (dy * h / rh).min(h - 1));
+            img.put_pixel(x as u32, y as u32, *map.get_pixel(mx as u32, my as u32));
+        }
+    }
+    Ok(img)
+}
+
+/// Draws `text` at `at` on `area` in `size` px, smaller if it would not fit the area's width.
+fn draw_fitted<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    text: &str,
+    size: f64,
+    x: i32,
+    pos: Pos,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let room = area.dim_in_pixel().0 as f64 * 0.96;
+    let mut size = size;
+    while size > 8.0 {
+        let (tw, _) = area.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))?;
+        if (tw as f64) <= room {
+            break;
+        }
+        size *= 0.92;
+    }
+    let y = area.dim_in_pixel().1 as i32 / 2;
+    area.draw(&Text::new(
+        text,
+        (x, y),
+        ("sans-serif", size).into_font().color(&BLACK).pos(pos),
+    ))
+}
+
+/// Draws [`error_map_figure`] and saves it as PNG at `path`.
+pub fn write_error_map_figure(path: &Path, estimate: &WallMap, truth: &WallMap, title: &str) -> Result<(), EvalError> {
+    save_png(&error_map_figure(estimate, truth, title)?, path)
+}
+
 /// Saves an RGB image as PNG (whatever the extension of `path`).
 pub fn save_png(image: &RgbImage, path: &Path) -> Result<(), EvalError> {
     image
@@ -320,8 +505,10 @@ pub const MAX_PLOT_PX: u32 = 8192;
 
 /// Accuracy against speed for every system in `rows`, `width × height` pixels: ours as filled
 /// points joined by lines, the paper's Table 1 accuracies as hollow circles of the same colour.
-/// Rows with an undefined accuracy are left out.
-pub fn accuracy_plot(rows: &[TableRow], width: u32, height: u32) -> Result<RgbImage, EvalError> {
+/// Rows with an undefined accuracy are left out. The title says what is plotted; `subject`, on
+/// the line under it, what it was measured on (`lab preset, SfLM paper profile`); the IR and
+/// LIDAR protocol of the rows is added to it.
+pub fn accuracy_plot(rows: &[TableRow], subject: &str, width: u32, height: u32) -> Result<RgbImage, EvalError> {
     for (name, v) in [("plot width_px", width), ("plot height_px", height)] {
         if !(MIN_PLOT_PX..=MAX_PLOT_PX).contains(&v) {
             return Err(EvalError::Parameter {
@@ -369,9 +556,37 @@ pub fn accuracy_plot(rows: &[TableRow], width: u32, height: u32) -> Result<RgbIm
         let scale = (height as f64 / 480.0).clamp(0.6, 4.0);
         // The legend sits in a column of its own right of the chart, so it never hides a point.
         let legend_w = ((150.0 * scale) as u32).min(width / 3);
-        let (plot_area, legend_area) = root.split_horizontally(width - legend_w);
+        let (head, body) = root.split_vertically((64.0 * scale) as u32);
+        let centre = (width / 2) as i32;
+        let (title, line) = head.split_vertically((36.0 * scale) as u32);
+        draw_fitted(
+            &title,
+            "Accuracy against cart speed, four leaf detectors",
+            22.0 * scale,
+            centre,
+            Pos::new(HPos::Center, VPos::Center),
+        )
+        .map_err(|e| plot_err(&e))?;
+        let mut protocols: Vec<&str> = Vec::new();
+        for r in rows {
+            if !protocols.contains(&r.protocol.as_str()) {
+                protocols.push(r.protocol.as_str());
+            }
+        }
+        let subject = match protocols.as_slice() {
+            [] => subject.to_string(),
+            p => format!("{subject}; IR and LIDAR under the {} protocol", p.join(" and ")),
+        };
+        draw_fitted(
+            &line,
+            &subject,
+            15.0 * scale,
+            centre,
+            Pos::new(HPos::Center, VPos::Center),
+        )
+        .map_err(|e| plot_err(&e))?;
+        let (plot_area, legend_area) = body.split_horizontally(width - legend_w);
         let mut chart = ChartBuilder::on(&plot_area)
-            .caption("Accuracy against cart speed", font(22.0 * scale))
             .margin((12.0 * scale) as u32)
             .x_label_area_size((40.0 * scale) as u32)
             .y_label_area_size((52.0 * scale) as u32)
@@ -408,7 +623,7 @@ pub fn accuracy_plot(rows: &[TableRow], width: u32, height: u32) -> Result<RgbIm
                 .map_err(|e| plot_err(&e))?;
         }
         let step = (24.0 * scale) as i32;
-        let top = (60.0 * scale) as i32;
+        let top = (20.0 * scale) as i32;
         let style = font(14.0 * scale).color(&BLACK);
         for (i, system) in System::ALL.into_iter().enumerate() {
             let y = top + i as i32 * step;
@@ -443,8 +658,14 @@ pub fn accuracy_plot(rows: &[TableRow], width: u32, height: u32) -> Result<RgbIm
 }
 
 /// Draws [`accuracy_plot`] and saves it as PNG at `path`.
-pub fn write_accuracy_plot(path: &Path, rows: &[TableRow], width: u32, height: u32) -> Result<(), EvalError> {
-    save_png(&accuracy_plot(rows, width, height)?, path)
+pub fn write_accuracy_plot(
+    path: &Path,
+    rows: &[TableRow],
+    subject: &str,
+    width: u32,
+    height: u32,
+) -> Result<(), EvalError> {
+    save_png(&accuracy_plot(rows, subject, width, height)?, path)
 }
 
 #[cfg(test)]
@@ -601,8 +822,38 @@ mod tests {
     }
 
     #[test]
+    fn error_map_figures_hold_the_map_and_a_legend_of_every_colour() {
+        // A 60 × 20 wall: leaf in the left half of the truth, the estimate shifted 10 px right.
+        let g = WallGeometry::new(60, 20, 1.0, 0.5, 0.01).unwrap();
+        let half = |shift: usize| (0..60 * 20).map(move |i| (shift..30 + shift).contains(&(i % 60)));
+        let truth = WallMap::from_leaves(g, half(0).collect()).unwrap();
+        let est = WallMap::from_leaves(g, half(10).collect()).unwrap();
+        let img = error_map_figure(&est, &truth, "a title").unwrap();
+        // Enlarged to 900 px (15 × 60): each of the four classes covers its share of the map,
+        // and its colour is also in the legend's swatch.
+        assert!(img.width() >= 900 && img.height() > 300, "{:?}", img.dimensions());
+        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+        // A legend swatch is 28 × 14 px at this size.
+        let cell = 15 * 15;
+        for (colour, columns) in [(COLOUR_TP, 20), (COLOUR_FP, 10), (COLOUR_FN, 10)] {
+            let n = count(colour);
+            let want = columns * 20 * cell;
+            assert!(
+                n >= want && n <= want + 28 * 14,
+                "{colour:?}: {n} pixels, {want} in the map"
+            );
+        }
+        assert!(count(COLOUR_TN) > 20 * 20 * cell);
+        let other = WallMap::new(WallGeometry::new(3, 2, 0.0, 0.0, 0.01).unwrap());
+        assert!(matches!(
+            error_map_figure(&other, &truth, "mismatch"),
+            Err(EvalError::GeometryMismatch { .. })
+        ));
+    }
+
+    #[test]
     fn plot_renders_a_non_empty_png_of_the_requested_size() {
-        let img = accuracy_plot(&sample_rows(), 800, 500).unwrap();
+        let img = accuracy_plot(&sample_rows(), "sample rows", 800, 500).unwrap();
         assert_eq!(img.dimensions(), (800, 500));
         let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
         assert!(non_white > 5_000, "{non_white} drawn pixels");
@@ -613,14 +864,14 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("accuracy.png");
-        write_accuracy_plot(&path, &sample_rows(), 640, 400).unwrap();
+        write_accuracy_plot(&path, &sample_rows(), "sample rows", 640, 400).unwrap();
         assert_eq!(image::open(&path).unwrap().to_rgb8().dimensions(), (640, 400));
         assert!(
-            accuracy_plot(&[], 640, 400).is_ok(),
+            accuracy_plot(&[], "no rows", 640, 400).is_ok(),
             "no rows: axes and the paper's points"
         );
         assert!(matches!(
-            accuracy_plot(&sample_rows(), 10, 400),
+            accuracy_plot(&sample_rows(), "sample rows", 10, 400),
             Err(EvalError::Parameter { .. })
         ));
     }
@@ -638,7 +889,14 @@ mod tests {
             return;
         };
         let dir = Path::new(&dir);
-        write_accuracy_plot(&dir.join("accuracy.png"), &sample_rows(), 900, 560).unwrap();
+        write_accuracy_plot(
+            &dir.join("accuracy.png"),
+            &sample_rows(),
+            "sample rows, lab preset, SfLM paper profile",
+            900,
+            560,
+        )
+        .unwrap();
         let g = WallGeometry::covering(0.0, 3.0, 0.0, 1.5, 0.01).unwrap();
         let blob = |cx: f64, cy: f64, r: f64| {
             let mut m = WallMap::new(g);
@@ -654,5 +912,12 @@ mod tests {
         let truth = blob(1.5, 0.8, 0.6);
         let est = blob(1.55, 0.75, 0.6);
         save_png(&error_map(&est, &truth).unwrap(), &dir.join("errors.png")).unwrap();
+        write_error_map_figure(
+            &dir.join("errors_figure.png"),
+            &est,
+            &truth,
+            "SfLM error map: sample blob, 0.6 m/s",
+        )
+        .unwrap();
     }
 }
