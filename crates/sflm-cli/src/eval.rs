@@ -7,7 +7,8 @@
 //! grid; `footprint`: for its physical spot only). It prints Table 1 with the
 //! paper's figures beside ours and, with `--out`, writes `table.csv`, `table.md`, one
 //! error-coloured wall map per system and speed (`maps/{system}_{speed}mps.png`, the paper's
-//! Fig. 10 colours) and `accuracy_vs_speed.png`.
+//! Fig. 10 colours, titled with the preset, speed and profile, with axes in metres and a legend
+//! of the colours) and `accuracy_vs_speed.png`.
 
 use std::fmt::Write as _;
 use std::io::IsTerminal;
