@@ -75,7 +75,8 @@ impl BoardModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::valves::{DEFAULT_HEARTBEAT_S, FrameMode, FrameScheduler};
+    use crate::valves::frame::FrameMode;
+    use crate::valves::link::{DEFAULT_HEARTBEAT_S, FrameScheduler};
 
     /// The loop's 2 ms ticks through a scheduler into the board, the link cut at `cut_s`, one
     /// frame in `lose_every` lost on the way.

@@ -8,7 +8,7 @@ use std::io;
 
 use sflm_control::{NozzleSink, SourceError};
 
-use super::OutputError;
+use super::error::OutputError;
 use super::frame::{MAX_FRAME_NOZZLES, is_on};
 use super::link::check_nozzles;
 

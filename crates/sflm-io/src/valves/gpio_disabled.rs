@@ -3,7 +3,7 @@
 use std::io;
 
 use super::LineOutput;
-use crate::valves::OutputError;
+use crate::valves::error::OutputError;
 
 /// The lines of a GPIO chip: this build has none (no `gpio` feature, or not Linux), so
 /// [`GpioLines::open`] always returns [`OutputError::NoGpio`].

@@ -5,7 +5,7 @@ use std::io;
 use gpiocdev::line::{Value, Values};
 
 use super::LineOutput;
-use crate::valves::OutputError;
+use crate::valves::error::OutputError;
 
 /// Output lines requested from a GPIO chip, set together in one ioctl; released when dropped.
 #[derive(Debug)]

@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use sflm_control::{NozzleSink, SourceError};
 
-use super::OutputError;
 use super::emergency::EmergencyClose;
+use super::error::OutputError;
 use super::frame::{EncodedFrame, FrameMode, MAX_FRAME_NOZZLES, ValveFrame};
 
 /// Every nozzle closed, for any count up to the frame's maximum.

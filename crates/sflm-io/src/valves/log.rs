@@ -8,7 +8,7 @@ use std::io::Write;
 
 use sflm_control::{NozzleSink, OutputRole, SourceError};
 
-use super::OutputError;
+use super::error::OutputError;
 use super::link::check_nozzles;
 
 /// Opens a CSV output's writer again after a failure (a FIFO whose reader came back, a disk

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use sflm_control::NozzleSink;
 
-use super::OutputError;
+use super::error::OutputError;
 use super::frame::{FrameMode, MAX_FRAME_NOZZLES};
 use super::gpio::{GpioLines, GpioSink};
 use super::link::{DEFAULT_HEARTBEAT_S, FrameScheduler, HEARTBEAT_RANGE, SerialSink, UdpSink, check_nozzles};
@@ -16,9 +16,6 @@ use super::log::{CsvSink, TerminalSink};
 
 /// The serial speed by default, baud.
 pub const DEFAULT_BAUD: u32 = 115_200;
-
-/// The forms of output URI, for messages.
-pub const KNOWN_OUTPUTS: &str = "serial:PORT[?baud=N], udp:HOST:PORT, gpio:CHIP:LINE,LINE,…, csv:FILE or terminal";
 
 /// How a frame link (serial, UDP) sends: the frame mode and the heartbeat period.
 #[derive(Debug, Clone, Copy, PartialEq)]
