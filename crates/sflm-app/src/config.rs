@@ -42,6 +42,15 @@ pub enum Profile {
 }
 
 impl Profile {
+    /// Its name, as `matcher.profile` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Standard => "standard",
+            Profile::Full => "full",
+            Profile::Paper => "paper",
+        }
+    }
+
     fn sflm(self) -> SflmProfile {
         match self {
             Profile::Standard => SflmProfile::standard(),

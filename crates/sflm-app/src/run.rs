@@ -202,13 +202,19 @@ pub fn run_config(config: &RunConfig) -> Result<Outcome> {
     };
     // The report before the table: a closed or full standard output must not lose it.
     if let Some(dir) = &config.report {
+        let subject = format!(
+            "{}; {} profile; speed from {}",
+            report.setup.what,
+            config.profile.name(),
+            report.speed
+        );
         if let Err(e) = report.write(dir) {
             problems.push(format!("{e:#}"));
         }
         for (axis, name) in [(Axis::Distance, "nozzles.png"), (Axis::Time, "nozzles_time.png")] {
             let path = dir.join(name);
             if out.timeline.span().is_some()
-                && let Err(e) = timeline_plot(&out.timeline, axis, 900, 480)
+                && let Err(e) = timeline_plot(&out.timeline, axis, &subject, 900, 480)
                     .and_then(|img| img.save(&path).map_err(crate::Error::from))
                     .with_context(|| format!("writing {}", path.display()))
             {
