@@ -5,8 +5,10 @@
 //! # Brief overview
 //!
 //! * [`run::RunArgs`] — the raw settings of a run, as flags give them (every field optional).
-//! * [`run::run`] — resolves them against the `--config` file and the input, opens the input,
-//!   the speed sources and the valve outputs, runs the controller and writes the records.
+//! * [`config::RunConfig`] — the settings resolved: flags over the `--config` file over the
+//!   defaults, each checked against [`settings::SETTINGS`], the one table of ranges.
+//! * [`run::run`] / [`run::run_with`] — open the input, the speed sources and the valve
+//!   outputs, run the controller, write the records; a [`run::Monitor`] sees every step.
 //! * [`sprayer::SprayerFile`] — the sprayer configuration file, every value checked.
 //! * [`speed`] — the `--speed-source` URIs and the speed wiring (one trajectory, or the
 //!   fusion of devices).

@@ -59,8 +59,29 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     run_config(&RunConfig::resolve(args)?)
 }
 
+/// What a client of a run sees as it goes — a cab monitor, a dashboard, a second camera's
+/// supervisor: every step of the loop, after the valves were sent it and it was recorded.
+pub trait Monitor {
+    /// Step `step` is done; `sent` is what the valve outputs received (the controller's states,
+    /// or the output fail-safe's), index 0 for nozzle 1.
+    fn step(&mut self, step: &Step<'_>, sent: &[f32]);
+}
+
+/// A run nobody watches but its records.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoMonitor;
+
+impl Monitor for NoMonitor {
+    fn step(&mut self, _: &Step<'_>, _: &[f32]) {}
+}
+
 /// Runs the resolved configuration `config`.
 pub fn run_config(config: &RunConfig) -> Result<Outcome> {
+    run_with(config, &mut NoMonitor)
+}
+
+/// Runs the resolved configuration `config`, showing every step to `monitor`.
+pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome> {
     let started = Instant::now();
     let clock = Clock::new();
     let mut input = Input::open(config, clock)?;
@@ -154,6 +175,7 @@ pub fn run_config(config: &RunConfig) -> Result<Outcome> {
             sink_error.get_or_insert(e);
             return Err("a record failed".into());
         }
+        monitor.step(step, &out.sent);
         Ok(())
     };
     let result = controller.run_paced(&mut frames, speed_source.as_mut(), &mut pace, &mut on_step);
@@ -275,4 +297,49 @@ fn install_panic_hook() {
             "sflm: internal error; {closed} valve outputs were sent all-closed"
         );
     }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Counts the frames it sees and the steps with a nozzle open.
+    #[derive(Default)]
+    struct Cab {
+        frames: u64,
+        open_steps: u64,
+    }
+
+    impl Monitor for Cab {
+        fn step(&mut self, step: &Step<'_>, sent: &[f32]) {
+            if step.kind == StepKind::Frame {
+                self.frames += 1;
+            }
+            self.open_steps += u64::from(sent.iter().any(|&s| s > 0.0));
+        }
+    }
+
+    #[test]
+    fn the_default_run_as_a_library_writes_the_binarys_golden_nozzle_log_and_shows_every_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("nozzles.csv");
+        let config = RunConfig::resolve(&RunArgs {
+            nozzles_out: Some(log.clone()),
+            quiet: true,
+            ..RunArgs::default()
+        })
+        .unwrap();
+        let mut cab = Cab::default();
+        let outcome = run_with(&config, &mut cab).unwrap();
+        assert_eq!(outcome.exit_code(), 0);
+        assert_eq!(cab.frames, 151, "20 m at 2 m/s, 15 fps");
+        assert!(cab.open_steps > 100);
+        let golden =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sflm-cli/tests/golden/default_nozzles.csv");
+        assert!(
+            std::fs::read(&log).unwrap() == std::fs::read(&golden).unwrap(),
+            "the library's nozzle log differs from sflm run's golden file {}",
+            golden.display()
+        );
+    }
 }
