@@ -4,7 +4,7 @@
 //!
 //! # Brief overview
 //!
-//! * [`run::RunArgs`] — the raw settings of a run, as flags give them (every field optional).
+//! * [`flags::RunArgs`] — the raw settings of a run, as flags give them (every field optional).
 //! * [`config::RunConfig`] — the settings resolved: flags over the `--config` file over the
 //!   defaults, each checked against [`settings::SETTINGS`], the one table of ranges.
 //! * [`run::run`] / [`run::run_with`] — open the input, the speed sources and the valve

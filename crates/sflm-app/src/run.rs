@@ -3,9 +3,9 @@
 //!
 //! [`run`] resolves the flags ([`RunConfig::resolve`]) and calls [`run_config`], which opens the
 //! input ([`Input`]), wires the speed ([`speed::wire`]), builds the controller, opens the valve
-//! outputs and the records ([`Outputs`]) and runs the loop. Frames are read on a thread of their
+//! outputs and the records (`Outputs`) and runs the loop. Frames are read on a thread of their
 //! own, so a stop request is heard while the input blocks and a live input that stalls engages
-//! the frame fail-safe. Every way out of the loop goes through [`Outputs::close`] first: every
+//! the frame fail-safe. Every way out of the loop goes through `Outputs::close` first: every
 //! valve output is sent all-closed, then the records and the report are written.
 
 use std::collections::VecDeque;
