@@ -26,7 +26,7 @@ use crate::overlay::depth_range_m;
 use crate::pictures::{OverlaySink, Pictures};
 use crate::report::Report;
 use crate::sprayer::CanopyBand;
-use crate::truth::against_truth;
+use crate::truth::{Truth, against_truth};
 use crate::{Context, Result, signals, speed};
 
 /// How a run ended that did not end on an error.
@@ -224,8 +224,20 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     };
     // The report before the table: a closed or full standard output must not lose it.
     if let Some(dir) = &config.report {
+        // The oracle beside the headline: what the run saved is read against what it could.
+        let against = match &truth {
+            Truth::Scored { scores, .. } => {
+                let pct = |v: Option<f64>| v.map_or_else(|| "—".to_string(), |v| format!("{:.0} %", 100.0 * v));
+                format!(
+                    "; against the truth: saving {}, oracle {}",
+                    pct(scores.applied.overall().saving()),
+                    pct(scores.oracle.overall().saving())
+                )
+            }
+            Truth::Unavailable(_) => "; no truth for this input".to_string(),
+        };
         let subject = format!(
-            "{}; {} profile; speed from {}",
+            "{}; {} profile; speed from {}{against}",
             report.setup.what,
             config.profile.name(),
             report.speed
