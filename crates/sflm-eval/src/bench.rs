@@ -103,14 +103,14 @@ pub fn evaluate(
             speed_mps: speed,
             vertical_res: m.vertical_res,
             horizontal_res_per_m: m.horizontal_res_per_m,
-            counts: m.map.compare(&truth)?,
+            counts: Confusion::compare(&m.map, &truth)?,
             protocol: options.protocol,
         });
         maps.push((system, m.map));
     }
     let paper_truth = match paper {
         Some(p) => {
-            let c = p.compare(&truth)?;
+            let c = Confusion::compare(&p, &truth)?;
             Some((p, c))
         }
         None => None,

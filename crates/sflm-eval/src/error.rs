@@ -22,6 +22,9 @@ pub enum EvalError {
         /// Largest valid value.
         max: f64,
     },
+    /// A wall map or its geometry was refused (`sflm-sim` owns [`crate::WallMap`]).
+    #[error(transparent)]
+    Sim(#[from] sflm_sim::SimError),
     /// A pixel buffer does not hold `width × height` pixels.
     #[error("{what} buffer holds {len} pixels, but {width}x{height} needs {needed}")]
     BufferSize {

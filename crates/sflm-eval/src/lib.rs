@@ -32,7 +32,7 @@
 //!
 //! ```
 //! use sflm_eval::report::{self, System, TableRow};
-//! use sflm_eval::{Protocol, WallGeometry, WallMap};
+//! use sflm_eval::{Confusion, Protocol, WallGeometry, WallMap};
 //!
 //! // A 2 m × 1.5 m wall at 1 cm per pixel, leaves in its lower half.
 //! let wall = WallGeometry::covering(0.0, 2.0, 0.0, 1.5, 0.01)?;
@@ -41,7 +41,7 @@
 //! // A sensor that saw the leaves of the first metre only.
 //! let mut seen = WallMap::new(wall);
 //! seen.fill_rect_m(0.0, 1.0, 0.0, 0.75, true);
-//! let counts = seen.compare(&truth)?;
+//! let counts = Confusion::compare(&seen, &truth)?;
 //! assert_eq!(counts.tpr(), Some(0.5));
 //! assert_eq!(counts.fpr(), Some(0.0));
 //! let row = TableRow {
@@ -63,7 +63,6 @@ pub mod bench;
 mod error;
 pub mod metrics;
 pub mod panorama;
-pub mod recording;
 pub mod report;
 pub mod segment;
 pub mod spray;
@@ -73,7 +72,7 @@ pub use bench::{BenchOptions, PassReport, evaluate};
 pub use error::EvalError;
 pub use metrics::{Confusion, DEFAULT_RESOLUTION_M, WallGeometry, WallMap};
 pub use panorama::{Panorama, PanoramaBuilder, PanoramaParams};
-pub use recording::{Recording, RecordingError};
+pub use sflm_sim::recording::{self, Recording, RecordingError};
 pub use report::{System, TableRow};
 pub use segment::{SegmentParams, segment_leaves};
 pub use systems::{Protocol, SflmOptions, SystemError, SystemMap};

@@ -104,6 +104,12 @@ pub enum SystemError {
     },
 }
 
+impl From<sflm_sim::SimError> for SystemError {
+    fn from(e: sflm_sim::SimError) -> Self {
+        SystemError::Eval(e.into())
+    }
+}
+
 /// What area of the wall one IR or LIDAR sample stands for (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum Protocol {
@@ -899,9 +905,24 @@ mod recording_tests {
     use std::path::Path;
 
     use super::*;
-    use crate::recording::tests::meta_json;
+    use crate::Confusion;
 
-    /// A 2-frame recording (meta of `recording::tests`) with a wall map whose cells are leaf
+    /// A minimal meta.json (the fixture of `sflm_sim::recording`'s reader tests) of a 40×30 recording with every sensor and the truth.
+    fn meta_json(frames: usize) -> String {
+        format!(
+            r#"{{"format":"sflm-recording","version":1,"preset":"lab","seed":3,"frames":{frames},
+            "camera":{{"focal_px":100.0,"cx":20.0,"cy":15.0,"width":40,"height":30,"fps":10.0}},
+            "extrinsics":{{"position_m":[0.0,1.0,0.0],"image_x_axis":[-1.0,0.0,0.0],"image_y_axis":[0.0,-1.0,0.0]}},
+            "scene":{{"canopy_min_m":0.9,"canopy_max_m":1.1,"direction":"rightward","wall_distance_m":1.0,"wall_thickness_m":0.1}},
+            "sensors":{{"ir_barrier":{{"heights_m":[0.5,1.0],"rate_hz":10.0,"spot_m":0.03}},
+              "lidar":{{"position_m":[0.0,1.0,0.0],"rate_hz":5.0,"samples_per_rev":360,"divergence_deg":1.0}},
+              "rgbd":{{"folder":"rgbd","baseline_m":0.05}}}},
+            "truth":{{"wall_png":"gt_wall.png","x0_m":-0.5,"top_m":1.5,"cell_m":0.01,"width":150,"height":150,
+              "canopy_bottom_m":0.3,"canopy_top_m":1.4}}}}"#
+        )
+    }
+
+    /// A 2-frame recording (meta of `meta_json`) with a wall map whose cells are leaf
     /// for heights 0.45..1.05 m, and the given sensor files.
     fn recording(dir: &Path, ir_csv: &str, lidar_csv: &str) -> Recording {
         recording_with(dir, &meta_json(2), ir_csv, lidar_csv)
@@ -953,7 +974,7 @@ mod recording_tests {
         let truth = exact_truth(&rec, g).unwrap();
         for p in Protocol::ALL {
             for m in [ir_map(&rec, g, p).unwrap(), lidar_map(&rec, g, p).unwrap()] {
-                let c = m.map.compare(&truth).unwrap();
+                let c = Confusion::compare(&m.map, &truth).unwrap();
                 assert_eq!(c.tpr(), Some(0.0));
                 assert_eq!(c.fpr(), Some(0.0));
             }

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use sflm_eval::bench::{self, BenchOptions};
 use sflm_eval::report::System;
 use sflm_eval::systems::{self, evaluation_geometry, exact_truth};
-use sflm_eval::{Protocol, Recording, SflmOptions};
+use sflm_eval::{Confusion, Protocol, Recording, SflmOptions};
 use sflm_sim::{MotionProfile, SimConfig, write_recording};
 
 fn lab_pass(dir: &std::path::Path, speed_mps: f64) -> Recording {
@@ -65,7 +65,7 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
             systems::lidar_map(&rec, geometry, Protocol::Paper).unwrap(),
         ),
     ] {
-        let c = paper.map.compare(&truth).unwrap();
+        let c = Confusion::compare(&paper.map, &truth).unwrap();
         assert!(
             c.tpr().unwrap() > 0.3 && c.tpr().unwrap() > tpr(system),
             "{}: {c:?}",

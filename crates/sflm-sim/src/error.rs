@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use sflm_core::{OutOfRange, check_range};
+
 /// Why a simulation could not be configured or written.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -17,6 +19,20 @@ pub enum SimError {
         min: f64,
         /// Largest valid value.
         max: f64,
+    },
+    /// A pixel buffer does not hold `width × height` pixels.
+    #[error("{what} buffer holds {len} pixels, but {width}x{height} needs {needed}")]
+    BufferSize {
+        /// Which buffer.
+        what: &'static str,
+        /// Pixels in the buffer.
+        len: usize,
+        /// Pixels needed.
+        needed: usize,
+        /// Width in pixels.
+        width: usize,
+        /// Height in pixels.
+        height: usize,
     },
     /// Two parameters contradict each other.
     #[error("invalid {name}: {reason}")]
@@ -70,11 +86,15 @@ pub enum SimError {
     },
 }
 
-/// Checks `min <= value <= max` (and finite), naming the parameter otherwise.
-pub(crate) fn check(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), SimError> {
-    if value.is_finite() && value >= min && value <= max {
-        Ok(())
-    } else {
-        Err(SimError::Parameter { name, value, min, max })
+impl From<OutOfRange> for SimError {
+    fn from(e: OutOfRange) -> Self {
+        let OutOfRange { name, value, min, max } = e;
+        SimError::Parameter { name, value, min, max }
     }
+}
+
+/// Checks `min <= value <= max` (and finite), naming the parameter otherwise
+/// ([`sflm_core::check_range`] in this crate's error).
+pub(crate) fn check(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), SimError> {
+    Ok(check_range(name, value, min, max)?)
 }

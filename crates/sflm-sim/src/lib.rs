@@ -57,9 +57,10 @@ mod error;
 mod gps;
 mod leaf;
 mod motion;
+pub mod pass;
 mod pose;
 mod probe;
-mod record;
+pub mod recording;
 mod render;
 mod rng;
 mod scene;
@@ -74,10 +75,13 @@ pub use config::{
 };
 pub use error::SimError;
 pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
-pub use motion::{MAX_FRAMES, MotionProfile, TrajectorySample};
+pub use motion::{MAX_FRAMES, MotionProfile};
 pub use pose::{BAND_TOLERANCE_PX, Band, CameraPath, Pose};
-pub use record::{FORMAT_VERSION, Summary, write_recording};
+pub use recording::{
+    FORMAT_VERSION, Recording, RecordingError, Summary, TRAJECTORY_HEADER, TrajectorySample, trajectory_points,
+    write_recording,
+};
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};
 pub use sensors::{IrBarrierConfig, LidarConfig, RgbdConfig, SensorsConfig};
-pub use wall::TruthConfig;
+pub use wall::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, TruthConfig, WallGeometry, WallMap, truth_wall};

@@ -1,4 +1,4 @@
-//! Ground truth for the whole pass: the orthographic leaf-wall map in wall coordinates
+//! Drawing the ground truth of a whole pass: the orthographic leaf-wall map in wall coordinates
 //! (`gt_wall.png`) and the leaf fraction of each nozzle zone along the row (`gt_zones.csv`).
 //!
 //! The map looks at the near row along +z, orthographically: a cell is leaf when the first
@@ -9,7 +9,12 @@
 
 use serde::{Deserialize, Serialize};
 
+use sflm_core::{Intrinsics, height_band};
+
+use super::map::{WallGeometry, WallMap};
+use crate::config::SimConfig;
 use crate::error::{SimError, check};
+use crate::motion::MotionProfile;
 use crate::render::{PolygonScratch, Target, fill_polygon};
 use crate::scene::{Material, Scene};
 
@@ -48,9 +53,10 @@ impl TruthConfig {
     }
 }
 
-/// The leaf-wall map: `width × height` cells, row 0 at the top (`top_m`), column 0 at `x0_m`.
+/// The leaf-wall map as drawn: `width × height` cells, row 0 at the top (`top_m`), column 0 at
+/// `x0_m`; the 8-bit mask `gt_wall.png` holds and the edges `meta.json → truth` names.
 #[derive(Debug, Clone)]
-pub(crate) struct WallMap {
+pub(crate) struct Raster {
     pub x0_m: f64,
     pub top_m: f64,
     pub cell_m: f64,
@@ -64,7 +70,7 @@ pub(crate) struct WallMap {
 /// 2.5 m is 2.5·10⁷).
 const MAX_CELLS: usize = 30_000_000;
 
-impl WallMap {
+impl Raster {
     /// The map of `scene`'s near row over `x0_m..x1_m` and heights `0..top_m`.
     pub(crate) fn draw(scene: &Scene, x0_m: f64, x1_m: f64, top_m: f64, cell_m: f64) -> Result<Self, SimError> {
         let width = ((x1_m - x0_m) / cell_m).ceil().max(1.0) as usize;
@@ -143,6 +149,19 @@ impl WallMap {
         })
     }
 
+    /// The map as the recording reader returns it (`gt_wall.png` in the geometry of
+    /// `meta.json → truth`): the same cells, the bottom edge `top_m − height · cell_m`.
+    pub(crate) fn to_map(&self) -> Result<WallMap, SimError> {
+        let geometry = WallGeometry::new(
+            self.width,
+            self.height,
+            self.x0_m,
+            self.top_m - self.height as f64 * self.cell_m,
+            self.cell_m,
+        )?;
+        WallMap::from_leaves(geometry, self.mask.iter().map(|&v| v >= 128).collect())
+    }
+
     /// `gt_zones.csv`: header `x_m,z1,…,zN` (z1 the lowest zone), one row per `step_m` bin
     /// along the map, each value the fraction of the zone's cells in the bin that are leaf.
     pub(crate) fn zones_csv(&self, canopy: (f64, f64), zones: usize, step_m: f64) -> String {
@@ -152,11 +171,10 @@ impl WallMap {
         }
         out.push('\n');
         let per_bin = ((step_m / self.cell_m).round() as usize).max(1);
-        let zone_h = (canopy.1 - canopy.0) / zones as f64;
         // Rows of each zone: cells whose centre height lies in [bottom, top).
         let rows: Vec<Vec<usize>> = (0..zones)
             .map(|z| {
-                let (b, t) = (canopy.0 + z as f64 * zone_h, canopy.0 + (z + 1) as f64 * zone_h);
+                let (b, t) = height_band(canopy.0, canopy.1, zones, z);
                 (0..self.height)
                     .filter(|&j| {
                         let y = self.top_m - (j as f64 + 0.5) * self.cell_m;
@@ -187,10 +205,50 @@ impl WallMap {
     }
 }
 
+/// The truth of a pass: the map of `scene`'s near row over every wall point the camera sees,
+/// the image's width at the wall's mid-plane beyond both ends of the travel (the camera from
+/// `x = 0` to `last_x_m`), from the ground to 10 cm above the canopy, rounded up to 10 cm.
+pub(crate) fn pass_raster(config: &SimConfig, k: &Intrinsics, scene: &Scene, last_x_m: f64) -> Result<Raster, SimError> {
+    let d = config.scene.wall_distance_m;
+    let view = (k.cx_px.max(k.width_px as f64 - 1.0 - k.cx_px) * d / k.focal_px * 100.0).ceil() / 100.0;
+    let canopy_h = config.canopy_heights_m();
+    let wall_top_m = ((canopy_h.1 + 0.1) * 10.0).ceil() / 10.0;
+    Raster::draw(scene, -view, last_x_m + view, wall_top_m, config.truth.wall_cell_m)
+}
+
+/// The simulator's exact wall map of the pass `config` describes, in memory: the map a
+/// recording of `config` holds as `gt_wall.png`, read back as [`crate::recording::Recording::gt_wall`]
+/// reads it.
+///
+/// The scene depends on the camera, the scene and the seed only; the map covers the travel of a
+/// copy of `config` that moves at a constant speed in a few steps to the pass's end (so that a
+/// stop-and-go profile and a constant one give the same map), and the camera's view beyond both
+/// ends.
+pub fn truth_wall(config: &SimConfig) -> Result<WallMap, SimError> {
+    let mut c = config.clone();
+    // Frames at 0, L/n, …, L: the last frame at the pass's end, so the map covers it.
+    let steps = (c.length_m / 40.0).ceil().max(2.0);
+    c.camera.fps = 1.0;
+    c.camera.exposure_s = c.camera.exposure_s.min(1.0);
+    c.camera.readout_s = c.camera.readout_s.min(1.0);
+    c.motion = MotionProfile::Constant {
+        speed_mps: c.length_m / steps,
+    };
+    c.sensors.ir.enabled = false;
+    c.sensors.lidar.enabled = false;
+    c.sensors.rgbd.enabled = false;
+    c.truth.enabled = true;
+    c.validate()?;
+    let k = c.camera.intrinsics()?;
+    let scene = Scene::generate(&c)?;
+    let samples = c.motion.trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
+    let last_x_m = samples.last().map_or(0.0, |s| s.x_m);
+    pass_raster(&c, &k, &scene, last_x_m)?.to_map()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::SimConfig;
 
     #[test]
     fn a_placed_leaf_lands_on_the_wall_map_at_its_position_and_size() {
@@ -198,7 +256,7 @@ mod tests {
         let mut scene = Scene::empty(&c).unwrap();
         // Tip up: the blade spans x ∈ 1 ± 0.075·(0.75 reach) and y up to 1.3 + 0.1.
         scene.add_leaf([1.0, 1.3, 1.5], 0.1, std::f64::consts::FRAC_PI_2, true);
-        let m = WallMap::draw(&scene, 0.0, 2.0, 2.0, 0.01).unwrap();
+        let m = Raster::draw(&scene, 0.0, 2.0, 2.0, 0.01).unwrap();
         assert_eq!((m.width, m.height), (200, 200));
         let at = |x: f64, y: f64| m.mask[((2.0 - y) / 0.01) as usize * m.width + (x / 0.01) as usize];
         assert_eq!(at(1.0, 1.35), 255);

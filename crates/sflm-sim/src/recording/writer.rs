@@ -1,5 +1,5 @@
-//! The recording directory (`ARCHITECTURE.md`, documented field by field in
-//! `docs/RECORDING.md`).
+//! The recording writer: a simulated pass rendered frame by frame into the directory of
+//! `docs/RECORDING.md`.
 
 use std::fs;
 use std::io::BufWriter;
@@ -10,6 +10,7 @@ use image::{ImageBuffer, Luma, Rgb};
 use serde_json::json;
 use sflm_core::Direction;
 
+use super::trajectory;
 use crate::camera::{apply_effects, frame_gain};
 use crate::config::{Shutter, SimConfig};
 use crate::error::SimError;
@@ -18,7 +19,7 @@ use crate::pose::{Band, CameraPath};
 use crate::render::{Frame, Renderer, image_direction};
 use crate::scene::Scene;
 use crate::sensors::{Track, ir_barrier, ir_heights, lidar, rgbd_depth};
-use crate::wall::WallMap;
+use crate::wall::pass_raster;
 
 /// Version of the recording layout written to `meta.json`.
 pub const FORMAT_VERSION: u32 = 1;
@@ -179,13 +180,7 @@ pub fn write_recording(
         progress(i + 1, samples.len());
     }
     let p = out.join("trajectory.csv");
-    let mut csv = String::from("t_s,x_m,speed_mps,encoder_ticks\n");
-    for s in &samples {
-        csv.push_str(&format!(
-            "{:.6},{:.6},{:.6},{}\n",
-            s.t_s, s.x_m, s.speed_mps, s.encoder_ticks
-        ));
-    }
+    let csv = trajectory::to_csv(&samples);
     fs::write(&p, csv).map_err(io(&p))?;
     if has_gain {
         let p = out.join("frames_gain.csv");
@@ -215,16 +210,10 @@ pub fn write_recording(
         );
         fs::write(&p, text).map_err(io(&p))?;
     }
-    // The wall map spans every wall point the pass sees: the image's width at the wall's
-    // mid-plane beyond both ends.
-    let d = config.scene.wall_distance_m;
-    let view = (k.cx_px.max(k.width_px as f64 - 1.0 - k.cx_px) * d / k.focal_px * 100.0).ceil() / 100.0;
     let canopy_h = config.canopy_heights_m();
-    let wall_top_m = ((canopy_h.1 + 0.1) * 10.0).ceil() / 10.0;
     let truth = &config.truth;
     let wall = if truth.enabled {
-        let x1 = last.map_or(0.0, |s| s.x_m) + view;
-        let m = WallMap::draw(&scene, -view, x1, wall_top_m, truth.wall_cell_m)?;
+        let m = pass_raster(config, &k, &scene, last.map_or(0.0, |s| s.x_m))?;
         let p = out.join("gt_wall.png");
         write_png(
             &p,

@@ -1,0 +1,423 @@
+//! The recording reader: the directory layout of `docs/RECORDING.md` (format version 1).
+//!
+//! [`Recording::open`] reads and checks `meta.json` and `trajectory.csv`; frames, RGB-D depth
+//! images and the sensor files are read on demand. The rest of sflm reads recordings only
+//! through this type.
+//!
+//! Only the keys the bench uses are read; unknown keys are ignored, so a later writer may add
+//! some. A sensor whose `meta.json` entry is `null` is reported as absent (`None`), not as an
+//! error, until its data is asked for.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
+
+use super::error::RecordingError;
+use super::meta::{Meta, parse_meta};
+use super::trajectory::{self, TrajectorySample};
+use crate::wall::WallMap;
+
+/// One row of `ir_barrier.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IrSample {
+    /// Time, seconds.
+    pub t_s: f64,
+    /// Vehicle position, metres.
+    pub x_m: f64,
+    /// Per receiver (order of [`IrMeta::heights_m`](super::IrMeta::heights_m)): true when the line of sight is blocked.
+    pub blocked: Vec<bool>,
+}
+
+/// One row of `lidar.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LidarSample {
+    /// Time, seconds.
+    pub t_s: f64,
+    /// Vehicle position, metres.
+    pub x_m: f64,
+    /// Beam angle, degrees: 0 towards the wall (+z), 90 up.
+    pub angle_deg: f64,
+    /// Range, metres; 0 = no valid return.
+    pub range_m: f64,
+}
+
+/// An open recording directory.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    dir: PathBuf,
+    meta: Meta,
+    trajectory: Vec<TrajectorySample>,
+}
+
+/// A CSV file split into rows of numbers, with its header checked.
+fn read_csv(path: &Path, header_prefix: &[&str]) -> Result<(Vec<String>, Vec<Vec<f64>>), RecordingError> {
+    let text = fs::read_to_string(path).map_err(|source| RecordingError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap_or("")
+        .trim()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    if header.len() < header_prefix.len() || header.iter().zip(header_prefix).any(|(a, b)| a != b) {
+        return Err(RecordingError::Csv {
+            path: path.to_path_buf(),
+            line: 1,
+            message: format!(
+                "header {:?}, expected it to start with {}",
+                header.join(","),
+                header_prefix.join(",")
+            ),
+        });
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != header.len() {
+            return Err(RecordingError::Csv {
+                path: path.to_path_buf(),
+                line: i + 2,
+                message: format!("{} fields, expected {} (as the header)", fields.len(), header.len()),
+            });
+        }
+        let mut row = Vec::with_capacity(fields.len());
+        for (name, f) in header.iter().zip(&fields) {
+            match f.trim().parse::<f64>() {
+                Ok(x) if x.is_finite() => row.push(x),
+                _ => {
+                    return Err(RecordingError::Csv {
+                        path: path.to_path_buf(),
+                        line: i + 2,
+                        message: format!("column {name}: {f:?} is not a finite number"),
+                    });
+                }
+            }
+        }
+        rows.push(row);
+    }
+    Ok((header, rows))
+}
+
+impl Recording {
+    /// Opens the recording in `dir`: reads and checks `meta.json` and `trajectory.csv` (one row
+    /// per frame, times and positions non-decreasing).
+    pub fn open(dir: impl AsRef<Path>) -> Result<Self, RecordingError> {
+        let dir = dir.as_ref().to_path_buf();
+        let meta_path = dir.join("meta.json");
+        let text = fs::read_to_string(&meta_path).map_err(|source| RecordingError::Io {
+            path: meta_path.clone(),
+            source,
+        })?;
+        let meta = parse_meta(&meta_path, &text)?;
+        let traj_path = dir.join("trajectory.csv");
+        let (header, rows) = read_csv(&traj_path, &["t_s", "x_m", "speed_mps"])?;
+        if rows.len() != meta.frames {
+            return Err(RecordingError::Csv {
+                path: traj_path,
+                line: rows.len() + 1,
+                message: format!("{} rows, but meta.json says {} frames", rows.len(), meta.frames),
+            });
+        }
+        let trajectory = trajectory::from_rows(&traj_path, &header, &rows)?;
+        Ok(Self { dir, meta, trajectory })
+    }
+
+    /// The recording's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The keys of `meta.json`.
+    pub fn meta(&self) -> &Meta {
+        &self.meta
+    }
+
+    /// One pose per frame.
+    pub fn trajectory(&self) -> &[TrajectorySample] {
+        &self.trajectory
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.meta.frames
+    }
+
+    fn frame_path(&self, folder: &str, index: usize) -> Result<PathBuf, RecordingError> {
+        if index >= self.meta.frames {
+            return Err(RecordingError::FrameIndex {
+                index,
+                frames: self.meta.frames,
+            });
+        }
+        Ok(self.dir.join(folder).join(format!("{index:05}.png")))
+    }
+
+    fn check_size(&self, path: &Path, w: u32, h: u32) -> Result<(), RecordingError> {
+        let (ew, eh) = (self.meta.camera.width_px as u32, self.meta.camera.height_px as u32);
+        if (w, h) != (ew, eh) {
+            return Err(RecordingError::ImageSize {
+                path: path.to_path_buf(),
+                width: w,
+                height: h,
+                expected_width: ew,
+                expected_height: eh,
+            });
+        }
+        Ok(())
+    }
+
+    fn decode(path: &Path) -> Result<image::DynamicImage, RecordingError> {
+        image::open(path).map_err(|source| match source {
+            image::ImageError::IoError(source) => RecordingError::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            source => RecordingError::Image {
+                path: path.to_path_buf(),
+                source,
+            },
+        })
+    }
+
+    /// Frame `index` (`frames/{index:05}.png`), RGB.
+    pub fn frame(&self, index: usize) -> Result<RgbImage, RecordingError> {
+        let path = self.frame_path("frames", index)?;
+        let img = Self::decode(&path)?.into_rgb8();
+        self.check_size(&path, img.width(), img.height())?;
+        Ok(img)
+    }
+
+    /// The RGB-D depth of frame `index` (`rgbd/{index:05}.png`), millimetres, 0 = no value.
+    pub fn rgbd_depth(&self, index: usize) -> Result<ImageBuffer<Luma<u16>, Vec<u16>>, RecordingError> {
+        let Some(rgbd) = &self.meta.rgbd else {
+            return Err(self.absent("sensors.rgbd"));
+        };
+        let path = self.frame_path(&rgbd.folder, index)?;
+        let img = Self::decode(&path)?;
+        if !matches!(img.color(), image::ColorType::L16) {
+            return Err(RecordingError::BadValue {
+                path,
+                key: "pixel type".into(),
+                value: format!("{:?}", img.color()),
+                expected: "16-bit grey (L16), millimetres".into(),
+            });
+        }
+        let img = img.into_luma16();
+        self.check_size(&path, img.width(), img.height())?;
+        Ok(img)
+    }
+
+    fn absent(&self, key: &'static str) -> RecordingError {
+        RecordingError::Absent {
+            path: self.dir.join("meta.json"),
+            key,
+        }
+    }
+
+    /// The IR barrier's samples (`ir_barrier.csv`), one column per receiver of
+    /// [`IrMeta::heights_m`](super::IrMeta::heights_m).
+    pub fn ir_samples(&self) -> Result<Vec<IrSample>, RecordingError> {
+        let Some(ir) = &self.meta.ir else {
+            return Err(self.absent("sensors.ir_barrier"));
+        };
+        let path = self.dir.join("ir_barrier.csv");
+        let (header, rows) = read_csv(&path, &["t_s", "x_m"])?;
+        if header.len() != 2 + ir.heights_m.len() {
+            return Err(RecordingError::Csv {
+                path,
+                line: 1,
+                message: format!(
+                    "{} receiver columns, but meta.json → sensors.ir_barrier.heights_m has {}",
+                    header.len() - 2,
+                    ir.heights_m.len()
+                ),
+            });
+        }
+        let mut out = Vec::with_capacity(rows.len());
+        for (i, r) in rows.into_iter().enumerate() {
+            let mut blocked = Vec::with_capacity(r.len() - 2);
+            for (name, &v) in header[2..].iter().zip(&r[2..]) {
+                if v != 0.0 && v != 1.0 {
+                    return Err(RecordingError::Csv {
+                        path,
+                        line: i + 2,
+                        message: format!("column {name}: {v} is neither 0 (free) nor 1 (blocked)"),
+                    });
+                }
+                blocked.push(v == 1.0);
+            }
+            out.push(IrSample {
+                t_s: r[0],
+                x_m: r[1],
+                blocked,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The LIDAR's samples (`lidar.csv`).
+    pub fn lidar_samples(&self) -> Result<Vec<LidarSample>, RecordingError> {
+        if self.meta.lidar.is_none() {
+            return Err(self.absent("sensors.lidar"));
+        }
+        let path = self.dir.join("lidar.csv");
+        let (header, rows) = read_csv(&path, &["t_s", "x_m", "angle_deg", "range_m"])?;
+        if header.len() != 4 {
+            return Err(RecordingError::Csv {
+                path,
+                line: 1,
+                message: format!("{} columns, expected 4 (t_s,x_m,angle_deg,range_m)", header.len()),
+            });
+        }
+        let mut out = Vec::with_capacity(rows.len());
+        for (i, r) in rows.into_iter().enumerate() {
+            if r[3] < 0.0 {
+                return Err(RecordingError::Csv {
+                    path,
+                    line: i + 2,
+                    message: format!("range_m {} is negative (expected >= 0; 0 = no return)", r[3]),
+                });
+            }
+            out.push(LidarSample {
+                t_s: r[0],
+                x_m: r[1],
+                angle_deg: r[2],
+                range_m: r[3],
+            });
+        }
+        Ok(out)
+    }
+
+    /// The exact wall ground truth (`gt_wall.png`, 255 leaf), in the geometry of
+    /// `meta.json → truth`.
+    pub fn gt_wall(&self) -> Result<WallMap, RecordingError> {
+        let Some(truth) = &self.meta.truth else {
+            return Err(self.absent("truth"));
+        };
+        let path = self.dir.join(&truth.wall_png);
+        let img: GrayImage = Self::decode(&path)?.into_luma8();
+        if (img.width() as usize, img.height() as usize) != (truth.width, truth.height) {
+            return Err(RecordingError::ImageSize {
+                path,
+                width: img.width(),
+                height: img.height(),
+                expected_width: truth.width as u32,
+                expected_height: truth.height as u32,
+            });
+        }
+        let bad = |e: crate::SimError| RecordingError::BadValue {
+            path: self.dir.join("meta.json"),
+            key: "truth".into(),
+            value: e.to_string(),
+            expected: "a valid wall geometry".into(),
+        };
+        let geometry = truth.geometry().map_err(bad)?;
+        WallMap::from_gray(geometry, &img).map_err(bad)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sflm_core::Direction;
+
+    /// A minimal meta.json of a 40×30 recording with every sensor and the truth.
+    fn meta_json(frames: usize) -> String {
+        format!(
+            r#"{{"format":"sflm-recording","version":1,"preset":"lab","seed":3,"frames":{frames},
+            "camera":{{"focal_px":100.0,"cx":20.0,"cy":15.0,"width":40,"height":30,"fps":10.0}},
+            "extrinsics":{{"position_m":[0.0,1.0,0.0],"image_x_axis":[-1.0,0.0,0.0],"image_y_axis":[0.0,-1.0,0.0]}},
+            "scene":{{"canopy_min_m":0.9,"canopy_max_m":1.1,"direction":"rightward","wall_distance_m":1.0,"wall_thickness_m":0.1}},
+            "sensors":{{"ir_barrier":{{"heights_m":[0.5,1.0],"rate_hz":10.0,"spot_m":0.03}},
+              "lidar":{{"position_m":[0.0,1.0,0.0],"rate_hz":5.0,"samples_per_rev":360,"divergence_deg":1.0}},
+              "rgbd":{{"folder":"rgbd","baseline_m":0.05}}}},
+            "truth":{{"wall_png":"gt_wall.png","x0_m":-0.5,"top_m":1.5,"cell_m":0.01,"width":150,"height":150,
+              "canopy_bottom_m":0.3,"canopy_top_m":1.4}}}}"#
+        )
+    }
+
+    fn write(dir: &Path, name: &str, text: &str) {
+        fs::write(dir.join(name), text).unwrap();
+    }
+
+    fn minimal(dir: &Path) {
+        write(dir, "meta.json", &meta_json(2));
+        write(
+            dir,
+            "trajectory.csv",
+            "t_s,x_m,speed_mps,encoder_ticks\n0,0,0.5,0\n0.1,0.05,0.5,100\n",
+        );
+    }
+
+    #[test]
+    fn opens_a_minimal_recording() {
+        let tmp = tempfile::tempdir().unwrap();
+        minimal(tmp.path());
+        let rec = Recording::open(tmp.path()).unwrap();
+        assert_eq!(rec.frames(), 2);
+        assert_eq!(rec.meta().scene.direction, Direction::Rightward);
+        assert_eq!(rec.meta().camera.image_x_sign, -1.0);
+        assert_eq!(rec.trajectory()[1].x_m, 0.05);
+        assert_eq!(rec.meta().ir.as_ref().unwrap().heights_m, vec![0.5, 1.0]);
+        write(tmp.path(), "ir_barrier.csv", "t_s,x_m,r1,r2\n0,0,1,0\n");
+        assert_eq!(rec.ir_samples().unwrap()[0].blocked, vec![true, false]);
+        write(tmp.path(), "lidar.csv", "t_s,x_m,angle_deg,range_m\n0,0,0.0,1.0\n");
+        assert_eq!(rec.lidar_samples().unwrap()[0].range_m, 1.0);
+    }
+
+    #[test]
+    fn errors_name_the_file_and_the_fault() {
+        let tmp = tempfile::tempdir().unwrap();
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("meta.json"), "{err}");
+        write(
+            tmp.path(),
+            "meta.json",
+            &meta_json(2).replace("\"focal_px\":100.0", "\"focal_px\":-1"),
+        );
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("camera.focal_px") && err.contains("-1"), "{err}");
+        write(
+            tmp.path(),
+            "meta.json",
+            &meta_json(2).replace("\"fps\":10.0", "\"frame_rate\":10.0"),
+        );
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("missing key camera.fps"), "{err}");
+        minimal(tmp.path());
+        write(
+            tmp.path(),
+            "trajectory.csv",
+            "t_s,x_m,speed_mps,encoder_ticks\n0,0,0.5,0\n0.1,abc,0.5,1\n",
+        );
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("trajectory.csv line 3") && err.contains("x_m"), "{err}");
+        write(
+            tmp.path(),
+            "trajectory.csv",
+            "t_s,x_m,speed_mps,encoder_ticks\n0,0,0.5,0\n",
+        );
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("1 rows, but meta.json says 2 frames"), "{err}");
+        minimal(tmp.path());
+        let rec = Recording::open(tmp.path()).unwrap();
+        write(tmp.path(), "ir_barrier.csv", "t_s,x_m,r1,r2\n0,0,2,0\n");
+        let err = rec.ir_samples().unwrap_err().to_string();
+        assert!(err.contains("ir_barrier.csv line 2") && err.contains("r1"), "{err}");
+        let err = rec.frame(5).unwrap_err().to_string();
+        assert!(err.contains("frame 5 does not exist"), "{err}");
+        let err = rec.frame(0).unwrap_err().to_string();
+        assert!(err.contains("00000.png"), "{err}");
+        let err = rec.gt_wall().unwrap_err().to_string();
+        assert!(err.contains("gt_wall.png"), "{err}");
+    }
+}
