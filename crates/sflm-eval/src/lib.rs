@@ -72,7 +72,7 @@ pub use bench::{BenchOptions, PassReport, evaluate};
 pub use error::EvalError;
 pub use metrics::{Confusion, DEFAULT_RESOLUTION_M, WallGeometry, WallMap};
 pub use panorama::{Panorama, PanoramaBuilder, PanoramaParams};
-pub use sflm_sim::recording::{self, Recording, RecordingError};
 pub use report::{System, TableRow};
 pub use segment::{SegmentParams, segment_leaves};
+pub use sflm_sim::recording::{self, Recording, RecordingError};
 pub use systems::{Protocol, SflmOptions, SystemError, SystemMap};

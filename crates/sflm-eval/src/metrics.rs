@@ -184,10 +184,15 @@ mod tests {
     fn geometries_must_match() {
         let a = WallMap::new(geom(4, 3));
         let b = WallMap::new(geom(3, 4));
-        assert!(matches!(Confusion::compare(&a, &b), Err(EvalError::GeometryMismatch { .. })));
+        assert!(matches!(
+            Confusion::compare(&a, &b),
+            Err(EvalError::GeometryMismatch { .. })
+        ));
         let shifted = WallMap::new(WallGeometry::new(4, 3, 0.05, 0.0, 0.01).unwrap());
-        assert!(matches!(Confusion::compare(&a, &shifted), Err(EvalError::GeometryMismatch { .. })));
+        assert!(matches!(
+            Confusion::compare(&a, &shifted),
+            Err(EvalError::GeometryMismatch { .. })
+        ));
         assert!(WallMap::from_leaves(geom(2, 2), vec![false; 3]).is_err());
     }
-
 }

@@ -364,7 +364,7 @@ fn receiver_cells(heights_m: &[f64], (lo, hi): (f64, f64)) -> Vec<(f64, f64)> {
 
 /// The IR barrier's map under `protocol` (see the module docs).
 pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
-    let Some(ir) = rec.meta().ir.clone() else {
+    let Some(ir) = rec.meta().sensors.ir_barrier.clone() else {
         return Err(RecordingError::Absent {
             path: rec.dir().join("meta.json"),
             key: "sensors.ir_barrier",
@@ -414,7 +414,7 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Re
 
 /// The LIDAR's map under `protocol` (see the module docs).
 pub fn lidar_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
-    let Some(lidar) = rec.meta().lidar else {
+    let Some(lidar) = rec.meta().sensors.lidar.clone() else {
         return Err(RecordingError::Absent {
             path: rec.dir().join("meta.json"),
             key: "sensors.lidar",

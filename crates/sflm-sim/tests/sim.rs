@@ -899,3 +899,28 @@ fn new_camera_parameters_are_validated_naming_key_and_range() {
     c.camera.readout_s = 0.5;
     c.validate().unwrap();
 }
+
+#[test]
+fn the_truth_in_memory_is_the_recordings_gt_wall_and_its_meta_reads_back() {
+    let mut c = small("june");
+    c.length_m = 2.0;
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(&c, dir.path(), &mut |_, _| {}).unwrap();
+    let rec = sflm_sim::Recording::open(dir.path()).unwrap();
+    // The writer's pass covers the same wall as truth_wall's few-step copy of it.
+    let from_file = rec.gt_wall().unwrap();
+    let in_memory = sflm_sim::truth_wall(&c).unwrap();
+    assert_eq!(in_memory, from_file);
+    assert!(in_memory.leaf_count() > 0);
+    let m = rec.meta();
+    assert_eq!(
+        (m.camera.width_px, m.camera.height_px, m.frames),
+        (160, 120, rec.trajectory().len())
+    );
+    assert_eq!(m.camera.position_m, [0.0, c.camera.height_m, 0.0]);
+    let t = rec.trajectory();
+    let written = c
+        .motion
+        .trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
+    assert_eq!(t.last().unwrap().encoder_ticks, written.last().unwrap().encoder_ticks);
+}

@@ -12,8 +12,7 @@ use sflm_sim::pass::SimPass;
 use sflm_sim::{MotionProfile, SimConfig};
 
 use super::{
-    CommandLog, LEAD_IN_M, SprayError, SprayScore, WallSchedule, ZoneTruth, against_truth, check, score,
-    scored_stretch,
+    CommandLog, LEAD_IN_M, SprayError, SprayScore, WallSchedule, ZoneTruth, against_truth, check, score, scored_stretch,
 };
 
 /// How far the applied edges fell from the planned ones.
@@ -336,7 +335,6 @@ mod tests {
             .collect();
         ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![f]).unwrap()
     }
-
 
     #[test]
     fn the_oracle_opens_at_the_canopy_with_its_margins_and_aligns_with_itself_exactly() {

@@ -127,7 +127,6 @@ impl WallSchedule {
     }
 }
 
-
 /// The true motion: odometer at any instant, interpolated linearly between known positions
 /// (the profile integrated on a fine grid, or a recording's trajectory).
 #[derive(Debug, Clone, PartialEq)]

@@ -238,7 +238,6 @@ mod tests {
         ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![f]).unwrap()
     }
 
-
     #[test]
     fn an_always_open_nozzle_misses_nothing_and_saves_nothing() {
         let s = score(&truth(), &WallSchedule::open(1), 0.0, 3.0).unwrap().overall();

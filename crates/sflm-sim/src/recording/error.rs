@@ -95,4 +95,3 @@ pub enum RecordingError {
         key: &'static str,
     },
 }
-

@@ -17,7 +17,10 @@ mod trajectory;
 mod writer;
 
 pub use error::RecordingError;
-pub use meta::{CameraMeta, IrMeta, LidarMeta, Meta, RgbdMeta, SceneMeta, TruthMeta};
+pub use meta::{
+    CameraMeta, EncoderMeta, Extrinsics, FORMAT, GainMeta, GpsMeta, IrMeta, LidarMeta, Meta, RgbdMeta, SceneMeta,
+    SensorsMeta, TruthMeta, Units, VibrationMeta,
+};
 pub use reader::{IrSample, LidarSample, Recording};
 pub use trajectory::{TRAJECTORY_HEADER, TrajectorySample, trajectory_points};
 pub use writer::{FORMAT_VERSION, Summary, write_recording};

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 
 use super::error::RecordingError;
-use super::meta::{Meta, parse_meta};
+use super::meta::Meta;
 use super::trajectory::{self, TrajectorySample};
 use crate::wall::WallMap;
 
@@ -117,7 +117,7 @@ impl Recording {
             path: meta_path.clone(),
             source,
         })?;
-        let meta = parse_meta(&meta_path, &text)?;
+        let meta = Meta::read(&meta_path, &text)?;
         let traj_path = dir.join("trajectory.csv");
         let (header, rows) = read_csv(&traj_path, &["t_s", "x_m", "speed_mps"])?;
         if rows.len() != meta.frames {
@@ -198,7 +198,7 @@ impl Recording {
 
     /// The RGB-D depth of frame `index` (`rgbd/{index:05}.png`), millimetres, 0 = no value.
     pub fn rgbd_depth(&self, index: usize) -> Result<ImageBuffer<Luma<u16>, Vec<u16>>, RecordingError> {
-        let Some(rgbd) = &self.meta.rgbd else {
+        let Some(rgbd) = &self.meta.sensors.rgbd else {
             return Err(self.absent("sensors.rgbd"));
         };
         let path = self.frame_path(&rgbd.folder, index)?;
@@ -226,7 +226,7 @@ impl Recording {
     /// The IR barrier's samples (`ir_barrier.csv`), one column per receiver of
     /// [`IrMeta::heights_m`](super::IrMeta::heights_m).
     pub fn ir_samples(&self) -> Result<Vec<IrSample>, RecordingError> {
-        let Some(ir) = &self.meta.ir else {
+        let Some(ir) = &self.meta.sensors.ir_barrier else {
             return Err(self.absent("sensors.ir_barrier"));
         };
         let path = self.dir.join("ir_barrier.csv");
@@ -266,7 +266,7 @@ impl Recording {
 
     /// The LIDAR's samples (`lidar.csv`).
     pub fn lidar_samples(&self) -> Result<Vec<LidarSample>, RecordingError> {
-        if self.meta.lidar.is_none() {
+        if self.meta.sensors.lidar.is_none() {
             return Err(self.absent("sensors.lidar"));
         }
         let path = self.dir.join("lidar.csv");
@@ -367,7 +367,10 @@ mod tests {
         assert_eq!(rec.meta().scene.direction, Direction::Rightward);
         assert_eq!(rec.meta().camera.image_x_sign, -1.0);
         assert_eq!(rec.trajectory()[1].x_m, 0.05);
-        assert_eq!(rec.meta().ir.as_ref().unwrap().heights_m, vec![0.5, 1.0]);
+        assert_eq!(
+            rec.meta().sensors.ir_barrier.as_ref().unwrap().heights_m,
+            vec![0.5, 1.0]
+        );
         write(tmp.path(), "ir_barrier.csv", "t_s,x_m,r1,r2\n0,0,1,0\n");
         assert_eq!(rec.ir_samples().unwrap()[0].blocked, vec![true, false]);
         write(tmp.path(), "lidar.csv", "t_s,x_m,angle_deg,range_m\n0,0,0.0,1.0\n");
@@ -419,5 +422,25 @@ mod tests {
         assert!(err.contains("00000.png"), "{err}");
         let err = rec.gt_wall().unwrap_err().to_string();
         assert!(err.contains("gt_wall.png"), "{err}");
+    }
+
+    #[test]
+    fn a_wrong_type_names_its_key_and_unknown_keys_are_ignored() {
+        let tmp = tempfile::tempdir().unwrap();
+        minimal(tmp.path());
+        for (from, to, key) in [
+            ("\"focal_px\":100.0", "\"focal_px\":\"abc\"", "camera.focal_px"),
+            ("\"spot_m\":0.03", "\"spot_m\":[1]", "sensors.ir_barrier.spot_m"),
+            ("\"direction\":\"rightward\"", "\"direction\":\"up\"", "scene.direction"),
+            ("\"frames\":2", "\"frames\":-2", "frames"),
+            ("\"cell_m\":0.01,", "", "truth.cell_m"),
+        ] {
+            write(tmp.path(), "meta.json", &meta_json(2).replace(from, to));
+            let err = Recording::open(tmp.path()).unwrap_err().to_string();
+            assert!(err.contains("meta.json") && err.contains(key), "{key}: {err}");
+        }
+        let extra = meta_json(2).replace("\"seed\":3,", "\"seed\":3,\"later_key\":{\"a\":1},");
+        write(tmp.path(), "meta.json", &extra);
+        assert_eq!(Recording::open(tmp.path()).unwrap().meta().seed, 3);
     }
 }

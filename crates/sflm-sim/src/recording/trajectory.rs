@@ -54,7 +54,11 @@ pub(crate) fn to_csv(samples: &[TrajectorySample]) -> String {
 /// The samples of `trajectory.csv`'s rows (`header` its columns, starting `t_s,x_m,speed_mps`):
 /// times and positions must not decrease, speeds not be negative. `encoder_ticks` is 0 when
 /// the file has no such column (a hand-made recording).
-pub(crate) fn from_rows(path: &Path, header: &[String], rows: &[Vec<f64>]) -> Result<Vec<TrajectorySample>, RecordingError> {
+pub(crate) fn from_rows(
+    path: &Path,
+    header: &[String],
+    rows: &[Vec<f64>],
+) -> Result<Vec<TrajectorySample>, RecordingError> {
     let ticks = header.iter().position(|h| h == "encoder_ticks");
     let mut trajectory: Vec<TrajectorySample> = Vec::with_capacity(rows.len());
     for (i, r) in rows.iter().enumerate() {

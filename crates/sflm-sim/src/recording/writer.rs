@@ -7,9 +7,12 @@ use std::path::Path;
 
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ImageBuffer, Luma, Rgb};
-use serde_json::json;
 use sflm_core::Direction;
 
+use super::meta::{
+    CameraMeta, EncoderMeta, Extrinsics, FORMAT, GainMeta, GpsMeta, IrMeta, LidarMeta, Meta, RgbdMeta, SceneMeta,
+    SensorsMeta, TruthMeta, Units, VibrationMeta,
+};
 use super::trajectory;
 use crate::camera::{apply_effects, frame_gain};
 use crate::config::{Shutter, SimConfig};
@@ -221,20 +224,20 @@ pub fn write_recording(
         )?;
         let p = out.join("gt_zones.csv");
         fs::write(&p, m.zones_csv(canopy_h, truth.zones, truth.zone_step_m)).map_err(io(&p))?;
-        Some(json!({
-            "wall_png": "gt_wall.png",
-            "zones_csv": "gt_zones.csv",
-            "x0_m": m.x0_m,
-            "top_m": m.top_m,
-            "cell_m": m.cell_m,
-            "width": m.width,
-            "height": m.height,
-            "wall_cover": m.mask.iter().filter(|&&v| v != 0).count() as f64 / m.mask.len().max(1) as f64,
-            "zones": truth.zones,
-            "zone_step_m": truth.zone_step_m,
-            "canopy_bottom_m": canopy_h.0,
-            "canopy_top_m": canopy_h.1,
-        }))
+        Some(TruthMeta {
+            canopy_bottom_m: canopy_h.0,
+            canopy_top_m: canopy_h.1,
+            cell_m: m.cell_m,
+            height: m.height,
+            top_m: m.top_m,
+            wall_cover: Some(m.mask.iter().filter(|&&v| v != 0).count() as f64 / m.mask.len().max(1) as f64),
+            wall_png: "gt_wall.png".into(),
+            width: m.width,
+            x0_m: m.x0_m,
+            zone_step_m: Some(truth.zone_step_m),
+            zones: Some(truth.zones),
+            zones_csv: Some("gt_zones.csv".into()),
+        })
     } else {
         None
     };
@@ -253,111 +256,119 @@ pub fn write_recording(
         leaves: scene.leaf_count(),
         mean_leaf_fraction: leaf_sum / samples.len().max(1) as f64,
     };
-    let meta = json!({
-        "format": "sflm-recording",
-        "version": FORMAT_VERSION,
-        "source": "sflm-sim",
-        "preset": config.preset,
-        "seed": config.seed,
-        "units": { "length": "m", "time": "s", "speed": "m/s", "depth_png": "mm", "pixel": "px" },
-        "frames": samples.len(),
-        "camera": {
-            "focal_px": k.focal_px,
-            "cx": k.cx_px,
-            "cy": k.cy_px,
-            "width": k.width_px,
-            "height": k.height_px,
-            "fps": config.camera.fps,
-            "orientation": config.camera.orientation,
-            "shutter": config.camera.shutter,
-            "readout_s": (config.camera.shutter == Shutter::Rolling).then_some(config.camera.readout_s),
-            "readout_axis": (config.camera.shutter == Shutter::Rolling).then_some(
-                if k.is_portrait() { "columns" } else { "rows" }
-            ),
-            "gain": has_gain.then(|| json!({
-                "file": "frames_gain.csv",
-                "gain_sigma": config.camera.gain_sigma,
-                "flicker_amplitude": config.camera.flicker_amplitude,
-                "flicker_hz": config.camera.flicker_hz,
-            })),
-            "exposure_s": config.camera.exposure_s,
-            "motion_blur": config.camera.motion_blur,
-            "noise_sigma": config.camera.noise_sigma,
-            "vignetting": config.camera.vignetting,
+    let rolling = config.camera.shutter == Shutter::Rolling;
+    let camera = &config.camera;
+    let meta = Meta {
+        camera: CameraMeta {
+            cx_px: k.cx_px,
+            cy_px: k.cy_px,
+            exposure_s: Some(camera.exposure_s),
+            focal_px: k.focal_px,
+            fps: camera.fps,
+            gain: has_gain.then(|| GainMeta {
+                file: "frames_gain.csv".into(),
+                flicker_amplitude: camera.flicker_amplitude,
+                flicker_hz: camera.flicker_hz,
+                gain_sigma: camera.gain_sigma,
+            }),
+            height_px: k.height_px,
+            motion_blur: Some(camera.motion_blur),
+            noise_sigma: Some(camera.noise_sigma),
+            orientation: Some(camera.orientation),
+            readout_axis: rolling.then(|| if k.is_portrait() { "columns" } else { "rows" }.to_string()),
+            readout_s: rolling.then_some(camera.readout_s),
+            shutter: Some(camera.shutter),
+            vignetting: Some(camera.vignetting),
+            width_px: k.width_px,
+            position_m: [0.0, camera.height_m, 0.0],
+            image_x_sign: -1.0,
+            image_y_sign: -1.0,
         },
-        "extrinsics": {
-            "position_m": [0.0, config.camera.height_m, 0.0],
-            "optical_axis": [0.0, 0.0, 1.0],
-            "image_x_axis": [-1.0, 0.0, 0.0],
-            "image_y_axis": [0.0, -1.0, 0.0],
-            "travel_axis": [1.0, 0.0, 0.0],
+        config: serde_json::to_value(config).map_err(|source| SimError::Json {
+            path: out.join("meta.json"),
+            source,
+        })?,
+        encoder: Some(EncoderMeta {
+            ticks_per_m: config.encoder.ticks_per_m,
+        }),
+        extrinsics: Extrinsics {
+            image_x_axis: [-1.0, 0.0, 0.0],
+            image_y_axis: [0.0, -1.0, 0.0],
+            optical_axis: [0.0, 0.0, 1.0],
+            position_m: [0.0, camera.height_m, 0.0],
+            travel_axis: [1.0, 0.0, 0.0],
         },
-        "vibration": vibration.then(|| json!({
-            "file": "poses.csv",
-            "bounce_m": config.vibration.bounce_m,
-            "bounce_hz": config.vibration.bounce_hz,
-            "bounce_phase_rad": path.bounce_phase_rad,
-            "pitch_deg": config.vibration.pitch_deg,
-            "pitch_hz": config.vibration.pitch_hz,
-            "pitch_phase_rad": path.pitch_phase_rad,
-        })),
-        "scene": {
-            "canopy_min_m": canopy.0,
-            "canopy_max_m": canopy.1,
-            "direction": direction.as_str(),
-            "wall_distance_m": config.scene.wall_distance_m,
-            "wall_thickness_m": config.scene.wall_thickness_m,
-            "leaves": scene.leaf_count(),
-            "mean_leaf_fraction": summary.mean_leaf_fraction,
+        format: FORMAT.into(),
+        frames: samples.len(),
+        gps: Some(GpsMeta {
+            file: "gps.nmea".into(),
+            heading_deg: config.gps.heading_deg,
+            latency_s: config.gps.latency_s,
+            origin_lat_deg: config.gps.origin_lat_deg,
+            origin_lon_deg: config.gps.origin_lon_deg,
+            position_sigma_m: config.gps.position_sigma_m,
+            rate_hz: config.gps.rate_hz,
+            sentences: vec!["RMC".into(), "VTG".into()],
+            speed_sigma_mps: config.gps.speed_sigma_mps,
+        }),
+        preset: config.preset.clone(),
+        scene: SceneMeta {
+            canopy_max_m: canopy.1,
+            canopy_min_m: canopy.0,
+            direction,
+            leaves: Some(scene.leaf_count()),
+            mean_leaf_fraction: Some(summary.mean_leaf_fraction),
+            wall_distance_m: config.scene.wall_distance_m,
+            wall_thickness_m: config.scene.wall_thickness_m,
         },
-        "encoder": { "ticks_per_m": config.encoder.ticks_per_m },
-        "truth": wall,
-        "sensors": {
-            "ir_barrier": sensors.ir.enabled.then(|| json!({
-                "file": "ir_barrier.csv",
-                "heights_m": ir_heights_m,
-                "source_z_m": canopy.0 - sensors.ir.clearance_m,
-                "receiver_z_m": canopy.1 + sensors.ir.clearance_m,
-                "rate_hz": sensors.ir.rate_hz,
-                "pulses": sensors.ir.pulses,
-                "train_s": sensors.ir.train_s,
-                "pause_s": sensors.ir.pause_s,
-                "carrier_hz": sensors.ir.carrier_hz,
-                "spot_m": sensors.ir.spot_m,
-            })),
-            "lidar": sensors.lidar.enabled.then(|| json!({
-                "file": "lidar.csv",
-                "position_m": [0.0, lidar_height_m, 0.0],
-                "rate_hz": sensors.lidar.rate_hz,
-                "samples_per_rev": sensors.lidar.samples_per_rev,
-                "range_sigma_m": sensors.lidar.range_sigma_m,
-                "min_range_m": sensors.lidar.min_range_m,
-                "max_range_m": sensors.lidar.max_range_m,
-                "divergence_deg": sensors.lidar.divergence_deg,
-            })),
-            "rgbd": sensors.rgbd.enabled.then(|| json!({
-                "folder": "rgbd",
-                "baseline_m": sensors.rgbd.baseline_m,
-                "right_imager_offset_m": [sensors.rgbd.baseline_m, 0.0, 0.0],
-                "disparity_sigma_px": sensors.rgbd.disparity_sigma_px,
-                "min_range_m": sensors.rgbd.min_range_m,
-                "max_range_m": sensors.rgbd.max_range_m,
-                "depth_png": "mm",
-            })),
+        seed: config.seed,
+        sensors: SensorsMeta {
+            ir_barrier: sensors.ir.enabled.then(|| IrMeta {
+                carrier_hz: Some(sensors.ir.carrier_hz),
+                file: "ir_barrier.csv".into(),
+                heights_m: ir_heights_m.clone(),
+                pause_s: Some(sensors.ir.pause_s),
+                pulses: Some(sensors.ir.pulses),
+                rate_hz: sensors.ir.rate_hz,
+                receiver_z_m: Some(canopy.1 + sensors.ir.clearance_m),
+                source_z_m: Some(canopy.0 - sensors.ir.clearance_m),
+                spot_m: sensors.ir.spot_m,
+                train_s: Some(sensors.ir.train_s),
+            }),
+            lidar: sensors.lidar.enabled.then(|| LidarMeta {
+                divergence_deg: sensors.lidar.divergence_deg,
+                file: "lidar.csv".into(),
+                max_range_m: Some(sensors.lidar.max_range_m),
+                min_range_m: Some(sensors.lidar.min_range_m),
+                position_m: [0.0, lidar_height_m, 0.0],
+                range_sigma_m: Some(sensors.lidar.range_sigma_m),
+                rate_hz: sensors.lidar.rate_hz,
+                samples_per_rev: sensors.lidar.samples_per_rev,
+            }),
+            rgbd: sensors.rgbd.enabled.then(|| RgbdMeta {
+                baseline_m: sensors.rgbd.baseline_m,
+                depth_png: Some("mm".into()),
+                disparity_sigma_px: Some(sensors.rgbd.disparity_sigma_px),
+                folder: "rgbd".into(),
+                max_range_m: Some(sensors.rgbd.max_range_m),
+                min_range_m: Some(sensors.rgbd.min_range_m),
+                right_imager_offset_m: Some([sensors.rgbd.baseline_m, 0.0, 0.0]),
+            }),
         },
-        "gps": {
-            "file": "gps.nmea",
-            "sentences": ["RMC", "VTG"],
-            "rate_hz": config.gps.rate_hz,
-            "latency_s": config.gps.latency_s,
-            "position_sigma_m": config.gps.position_sigma_m,
-            "speed_sigma_mps": config.gps.speed_sigma_mps,
-            "origin_lat_deg": config.gps.origin_lat_deg,
-            "origin_lon_deg": config.gps.origin_lon_deg,
-            "heading_deg": config.gps.heading_deg,
-        },
-        "config": config,
-    });
+        source: Some("sflm-sim".into()),
+        truth: wall,
+        units: Some(Units::default()),
+        version: FORMAT_VERSION,
+        vibration: vibration.then(|| VibrationMeta {
+            bounce_hz: config.vibration.bounce_hz,
+            bounce_m: config.vibration.bounce_m,
+            bounce_phase_rad: path.bounce_phase_rad,
+            file: "poses.csv".into(),
+            pitch_deg: config.vibration.pitch_deg,
+            pitch_hz: config.vibration.pitch_hz,
+            pitch_phase_rad: path.pitch_phase_rad,
+        }),
+    };
     let p = out.join("meta.json");
     let text = serde_json::to_string_pretty(&meta).map_err(|source| SimError::Json {
         path: p.clone(),

@@ -208,7 +208,12 @@ impl Raster {
 /// The truth of a pass: the map of `scene`'s near row over every wall point the camera sees,
 /// the image's width at the wall's mid-plane beyond both ends of the travel (the camera from
 /// `x = 0` to `last_x_m`), from the ground to 10 cm above the canopy, rounded up to 10 cm.
-pub(crate) fn pass_raster(config: &SimConfig, k: &Intrinsics, scene: &Scene, last_x_m: f64) -> Result<Raster, SimError> {
+pub(crate) fn pass_raster(
+    config: &SimConfig,
+    k: &Intrinsics,
+    scene: &Scene,
+    last_x_m: f64,
+) -> Result<Raster, SimError> {
     let d = config.scene.wall_distance_m;
     let view = (k.cx_px.max(k.width_px as f64 - 1.0 - k.cx_px) * d / k.focal_px * 100.0).ceil() / 100.0;
     let canopy_h = config.canopy_heights_m();
@@ -241,7 +246,9 @@ pub fn truth_wall(config: &SimConfig) -> Result<WallMap, SimError> {
     c.validate()?;
     let k = c.camera.intrinsics()?;
     let scene = Scene::generate(&c)?;
-    let samples = c.motion.trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
+    let samples = c
+        .motion
+        .trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
     let last_x_m = samples.last().map_or(0.0, |s| s.x_m);
     pass_raster(&c, &k, &scene, last_x_m)?.to_map()
 }

@@ -304,7 +304,6 @@ impl WallMap {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
