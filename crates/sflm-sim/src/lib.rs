@@ -70,8 +70,8 @@ mod wall;
 
 pub use camera::{apply_effects, frame_gain};
 pub use config::{
-    Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, Shutter,
-    SimConfig, VibrationConfig,
+    Backdrop, CameraConfig, EncoderConfig, FieldLayout, IrBarrierConfig, LabLayout, Layout, LidarConfig, Orientation,
+    PRESETS, RgbdConfig, SceneConfig, SensorsConfig, Shutter, SimConfig, TruthConfig, VibrationConfig,
 };
 pub use error::SimError;
 pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
@@ -83,5 +83,4 @@ pub use recording::{
 };
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};
-pub use sensors::{IrBarrierConfig, LidarConfig, RgbdConfig, SensorsConfig};
-pub use wall::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, TruthConfig, WallGeometry, WallMap, truth_wall};
+pub use wall::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, WallGeometry, WallMap, truth_wall};

@@ -7,7 +7,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{SimError, check};
-use crate::recording::TrajectorySample;
 use crate::rng::Rng;
 
 /// Integration sub-steps per frame interval (midpoint rule): the trajectory's error against
@@ -57,6 +56,19 @@ pub enum MotionProfile {
         /// Period of the main speed oscillation, s.
         period_s: f64,
     },
+}
+
+/// One frame's pose and odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectorySample {
+    /// Exposure time, seconds from the start.
+    pub t_s: f64,
+    /// Camera position along the row, metres.
+    pub x_m: f64,
+    /// True speed, m/s.
+    pub speed_mps: f64,
+    /// Wheel-encoder count: `floor(x_m · ticks_per_m)`.
+    pub encoder_ticks: i64,
 }
 
 impl MotionProfile {

@@ -6,8 +6,7 @@ use std::ops::Range;
 use sflm_core::Intrinsics;
 
 use crate::config::{Orientation, Shutter, SimConfig, VibrationConfig};
-use crate::motion::MotionProfile;
-use crate::recording::TrajectorySample;
+use crate::motion::{MotionProfile, TrajectorySample};
 use crate::rng::Rng;
 
 /// Largest image motion, pixels, between the first and the last line of one band of a rolling

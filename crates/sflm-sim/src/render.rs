@@ -12,11 +12,9 @@ use sflm_core::{Direction, Intrinsics};
 
 use crate::pose::{Band, Pose};
 use crate::rng::{LineNoise, floor_i32, hash2, value_noise};
-use crate::scene::{Background, Material, Scene, V3, dot, normalize, scale};
+use crate::scene::{Background, Material, Scene, V3, dot, scale};
 use crate::texture::LeafTexture;
 
-/// Direction of the light (towards the sun): high, behind the camera, from ahead.
-const SUN: V3 = [0.30, 0.78, -0.55];
 /// Nearest z rendered, metres: primitives closer than this are dropped.
 const NEAR_Z_M: f32 = 0.02;
 
@@ -602,39 +600,6 @@ pub(crate) fn fill_polygon(t: Target<'_>, ring: &[[f32; 2]], plane: [f32; 3], id
                 *pid = if nearer { id } else { *pid };
                 z += plane[0];
             }
-        }
-    }
-}
-
-/// Front- and back-lit colour of a surface (the light is fixed, so per surface).
-pub(crate) fn lighting(material: Material, colour: V3, normal: V3, shade: f32) -> (V3, V3) {
-    let sun = normalize(SUN);
-    let d = dot(normal, sun);
-    match material {
-        Material::Leaf => {
-            // Seen from the side the normal points to; the sun on the same side lights it,
-            // from the other side it shines through (yellower, dimmer).
-            let lit = |d: f32| {
-                if d >= 0.0 {
-                    scale(colour, shade * (0.45 + 0.75 * d))
-                } else {
-                    let t = 0.45 + 0.35 * -d;
-                    [
-                        colour[0] * 1.25 * shade * t,
-                        colour[1] * 1.15 * shade * t,
-                        colour[2] * 0.7 * shade * t,
-                    ]
-                }
-            };
-            let front = lit(d);
-            // The underside is paler and greyer.
-            let b = lit(-d);
-            let back = [b[0] * 0.8 + 0.05, b[1] * 0.8 + 0.07, b[2] * 0.8 + 0.05];
-            (front, back)
-        }
-        _ => {
-            let l = 0.55 + 0.45 * d.abs();
-            (scale(colour, l), scale(colour, l))
         }
     }
 }

@@ -289,7 +289,7 @@ impl Scene {
     }
 
     fn push(&mut self, mut s: Surface, layer: usize) {
-        (s.front, s.back) = crate::render::lighting(s.material, s.colour, s.normal, s.shade);
+        (s.front, s.back) = lighting(s.material, s.colour, s.normal, s.shade);
         let l = &mut self.layers[layer];
         let hx = (s.e1[0].abs() + s.e2[0].abs()) as f64;
         let hz = s.e1[2].abs() + s.e2[2].abs();
@@ -599,5 +599,40 @@ fn poisson(rng: &mut Rng, mean: f64) -> usize {
             return k;
         }
         k += 1;
+    }
+}
+/// Direction of the light (towards the sun): high, behind the camera, from ahead.
+const SUN: V3 = [0.30, 0.78, -0.55];
+
+/// Front- and back-lit colour of a surface (the light is fixed, so per surface).
+fn lighting(material: Material, colour: V3, normal: V3, shade: f32) -> (V3, V3) {
+    let sun = normalize(SUN);
+    let d = dot(normal, sun);
+    match material {
+        Material::Leaf => {
+            // Seen from the side the normal points to; the sun on the same side lights it,
+            // from the other side it shines through (yellower, dimmer).
+            let lit = |d: f32| {
+                if d >= 0.0 {
+                    scale(colour, shade * (0.45 + 0.75 * d))
+                } else {
+                    let t = 0.45 + 0.35 * -d;
+                    [
+                        colour[0] * 1.25 * shade * t,
+                        colour[1] * 1.15 * shade * t,
+                        colour[2] * 0.7 * shade * t,
+                    ]
+                }
+            };
+            let front = lit(d);
+            // The underside is paler and greyer.
+            let b = lit(-d);
+            let back = [b[0] * 0.8 + 0.05, b[1] * 0.8 + 0.07, b[2] * 0.8 + 0.05];
+            (front, back)
+        }
+        _ => {
+            let l = 0.55 + 0.45 * d.abs();
+            (scale(colour, l), scale(colour, l))
+        }
     }
 }

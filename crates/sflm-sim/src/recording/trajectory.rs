@@ -1,5 +1,5 @@
 //! `trajectory.csv`: one [`TrajectorySample`] per frame, the one trajectory type of a pass —
-//! what the motion profile samples, what the writer writes, what the reader returns, and (as
+//! what the motion profile samples (defined beside it, in `crate::motion`), what the writer writes, what the reader returns, and (as
 //! [`TrajectorySample::point`]) what the controller's speed source reads.
 
 use std::fmt::Write as _;
@@ -8,22 +8,10 @@ use std::path::Path;
 use sflm_control::TrajectoryPoint;
 
 use super::error::RecordingError;
+pub use crate::motion::TrajectorySample;
 
 /// Header of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "t_s,x_m,speed_mps,encoder_ticks";
-
-/// One frame's pose and odometry.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrajectorySample {
-    /// Exposure time, seconds from the start.
-    pub t_s: f64,
-    /// Camera position along the row, metres.
-    pub x_m: f64,
-    /// True speed, m/s.
-    pub speed_mps: f64,
-    /// Wheel-encoder count: `floor(x_m · ticks_per_m)`.
-    pub encoder_ticks: i64,
-}
 
 impl TrajectorySample {
     /// The sample as the controller's speed source reads it (time, odometer, speed).

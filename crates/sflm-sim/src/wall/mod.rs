@@ -3,12 +3,12 @@
 //!
 //! * `map.rs` — [`WallGeometry`] (size, origin, resolution) and [`WallMap`] (binary leaf map,
 //!   with [`WallMap::fill_rect_m`] for sample footprints).
-//! * `draw.rs` — [`TruthConfig`], the orthographic drawing of the near row
+//! * `draw.rs` — the orthographic drawing of the near row
 //!   (`gt_wall.png`, `gt_zones.csv`) and [`truth_wall`], the same map in memory.
 
 mod draw;
 mod map;
 
 pub(crate) use draw::pass_raster;
-pub use draw::{TruthConfig, truth_wall};
+pub use draw::truth_wall;
 pub use map::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, WallGeometry, WallMap};

@@ -2,6 +2,13 @@
 //!
 //! Every field has a unit suffix and lives under the TOML table it is written in, so an error
 //! can name it as `camera.fps` or `scene.wall_distance_m`.
+//!
+//! * `mod.rs` — [`SimConfig`] and the camera, scene, layout, vibration and encoder tables.
+//! * `sensors.rs` — [`SensorsConfig`]: the IR barrier, LIDAR and RGB-D parameters.
+//! * `truth.rs` — [`TruthConfig`]: the wall map's cell and the nozzle zones of `gt_zones.csv`.
+//!
+//! The parameters live apart from what uses them (the sensors' sampling, the truth's
+//! drawing, the scene), so that this module depends on none of those.
 
 use serde::{Deserialize, Serialize};
 use sflm_core::Intrinsics;
@@ -9,8 +16,12 @@ use sflm_core::Intrinsics;
 use crate::error::{SimError, check};
 use crate::gps::GpsConfig;
 use crate::motion::MotionProfile;
-use crate::sensors::SensorsConfig;
-use crate::wall::TruthConfig;
+
+mod sensors;
+mod truth;
+
+pub use sensors::{IrBarrierConfig, LidarConfig, RgbdConfig, SensorsConfig};
+pub use truth::TruthConfig;
 
 /// The preset names, in growth order, then the bench.
 pub const PRESETS: [&str; 4] = ["april", "may", "june", "lab"];
