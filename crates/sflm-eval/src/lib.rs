@@ -4,7 +4,8 @@
 //! Everything is compared in *wall coordinates*: x along the row in the direction of travel,
 //! height above the ground, 1 cm per pixel by default (the paper's maps, §4). The sensors are
 //! simulated by `sflm-sim`; this crate reads its recordings only through the documented format
-//! (`docs/RECORDING.md`), so a real recording in the same layout is evaluated the same way.
+//! (`docs/RECORDING.md`, `sflm-sim`'s reader), so a real recording in the same layout is
+//! evaluated the same way.
 //!
 //! # Brief overview
 //!
@@ -18,7 +19,8 @@
 //! * [`report`] — `table.csv` ([`report::CSV_HEADER`]), the Markdown table beside the paper's
 //!   [`report::PAPER_TABLE`], the Fig. 10 error map and the accuracy-against-speed plot.
 //! * [`recording`] — [`Recording::open`]: a recording directory (meta, trajectory, frames,
-//!   sensor files, ground truth).
+//!   sensor files, ground truth); `sflm_sim::recording`, re-exported. [`WallMap`] and
+//!   [`WallGeometry`] are `sflm-sim`'s too (the simulator draws the truth).
 //! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall, and the
 //!   paper-style ground truth; [`Protocol`]: what area an IR or LIDAR sample stands for (its
 //!   cell of the sensor's grid, as the paper's resolutions read, or its physical footprint).
@@ -26,7 +28,8 @@
 //! * [`spray`] — spray accuracy (§4.4): the controller on a simulated pass against the truth
 //!   at each nozzle and an oracle ([`spray::run_pass`]: missed canopy, wasted spray, savings,
 //!   alignment of the valves' edges); [`spray::against_truth`], the same score for any pass's
-//!   valve schedule (what `sflm run` reports when its input has a truth).
+//!   valve schedule (what `sflm run` reports when its input has a truth), lives in
+//!   `sflm_sim::pass` with the simulated pass as a frame source and is re-exported.
 //!
 //! # Example
 //!

@@ -28,8 +28,15 @@
 //!   (§3.4).
 //! * [`TruthConfig`] — the pass's ground truth: the orthographic leaf-wall map and the
 //!   per-nozzle-zone leaf fraction along the row.
-//! * [`write_recording`] — the recording directory of `ARCHITECTURE.md` (documented field by
-//!   field in `docs/RECORDING.md`), returning a [`Summary`].
+//! * [`recording`] — the recording directory of `ARCHITECTURE.md` (documented field by field
+//!   in `docs/RECORDING.md`): [`write_recording`] (returning a [`Summary`]) and
+//!   [`Recording::open`], sharing one typed [`recording::Meta`] and one [`TrajectorySample`].
+//! * [`WallMap`] / [`WallGeometry`] — leaf maps in wall coordinates; [`truth_wall`], the exact
+//!   wall map of a pass in memory (what `gt_wall.png` holds).
+//! * [`pass`] — the simulated pass as the controller's input ([`pass::SimPass`],
+//!   [`pass::SimFrames`], a `sflm_control::FrameSource`) and its valves scored against the
+//!   truth ([`pass::ZoneTruth`], [`pass::against_truth`]): what `sflm run` needs of a simulated
+//!   pass or a recording, without the evaluation bench.
 //!
 //! Frames: world x along the row (direction of travel), y up, z from the camera towards the
 //! canopy; the camera looks along +z, so the static scene moves **rightward** in the image.

@@ -5,21 +5,21 @@
 //! and scores three things along the wall, each a [`WallSchedule`] (per nozzle, the state it
 //! applies from each wall position on):
 //!
-//! * **applied** — what the valves did: every command a [`Step`] gives takes effect one valve
+//! * **applied** — what the valves did: every command a [`Step`](sflm_control::Step) gives takes effect one valve
 //!   latency later (`DelayConfig::open_latency_s` / `close_latency_s`), and the nozzle's wall
 //!   position at that instant is taken on the **true** trajectory (`x(t) − offset_m`). States
 //!   are piecewise constant between consecutive steps, so the score follows whatever sequence of
 //!   steps the loop gives (frames, or sub-frame ticks between them).
 //! * **planned** — where the same controller's decisions put each edge: the controller's own
-//!   [`Decider`] rerun on the leaf fractions of its matched steps, with the rule of
+//!   [`Decider`](sflm_control::Decider) rerun on the leaf fractions of its matched steps, with the rule of
 //!   [`sflm_control::DelayLine::plan`] (a transition replaces what was planned at or after it).
 //!   Applied against planned isolates the delay line ([`align`]).
 //! * **oracle** — the same decision rule (threshold, hysteresis, margins, minimum lengths) on the
 //!   *true* fractions, sampled at every truth column, with perfect timing ([`oracle`]).
 //!
-//! The truth ([`ZoneTruth`]) is the simulator's exact wall map (`gt_wall.png`, the one the
-//! comparison bench scores against), cut into the nozzle zones' height bands — the
-//! [`ZoneLayout`] over the preset's canopy heights that `sflm run` uses.
+//! The truth ([`ZoneTruth`]) is the simulator's exact wall map ([`truth_wall`], the one the
+//! comparison bench scores against as `gt_wall.png`), cut into the nozzle zones' height bands — the
+//! [`ZoneLayout`](sflm_control::ZoneLayout) over the preset's canopy heights that `sflm run` uses.
 //!
 //! [`against_truth`] scores any pass's applied schedule beside the oracle over a stretch
 //! ([`scored_stretch`]); `sflm run` calls it on what its valves were sent when its input has a

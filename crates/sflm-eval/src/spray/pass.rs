@@ -96,7 +96,7 @@ pub fn align(planned: &WallSchedule, applied: &WallSchedule, from_m: f64, to_m: 
 
 /// An oracle that sees what the camera's band sees: at each of `positions_m` (the
 /// controller's matched frames) `decision` is applied to the true fraction averaged over
-/// `position ± half_width_m`, with perfect timing. Against [`oracle`] it tells how much of the
+/// `position ± half_width_m`, with perfect timing. Against [`oracle`](super::oracle) it tells how much of the
 /// controller's spray comes from the band's footprint and sampling rather than from its
 /// canopy detection.
 pub fn footprint_oracle(

@@ -101,7 +101,7 @@ fn open_length(edges: &[Edge], cursor: &mut usize, a: f64, b: f64) -> f64 {
 }
 
 /// Scores `schedule` against `truth` over the wall stretch `from_m ..< to_m` (see the
-/// [module documentation](self)); outside the truth's extent the wall counts as leafless.
+/// [module documentation](crate::pass)); outside the truth's extent the wall counts as leafless.
 pub fn score(truth: &ZoneTruth, schedule: &WallSchedule, from_m: f64, to_m: f64) -> Result<SprayScore, TruthError> {
     if schedule.len() != truth.nozzles() {
         return Err(TruthError::Nozzles {
@@ -172,7 +172,7 @@ pub fn oracle(truth: &ZoneTruth, decision: DecisionConfig, from_m: f64, to_m: f6
 }
 
 /// The lead-in of a scored stretch, metres: the first frames fill the controller's ring before
-/// it decides anything ([`SprayOptions::lead_in_m`]'s default).
+/// it decides anything (the default of `sflm-eval`'s `SprayOptions::lead_in_m`).
 pub const LEAD_IN_M: f64 = 0.5;
 
 /// The wall stretch a pass is scored over: from `lead_in_m` past the camera's first position
