@@ -924,3 +924,28 @@ fn the_truth_in_memory_is_the_recordings_gt_wall_and_its_meta_reads_back() {
         .trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
     assert_eq!(t.last().unwrap().encoder_ticks, written.last().unwrap().encoder_ticks);
 }
+
+/// `truth_wall` once wrote a three-frame recording and read `gt_wall.png` back (through the
+/// JSON of `meta.json → truth`); the map in memory must be that map, cell for cell and to the
+/// last bit of its geometry, or the scores `sflm run` prints would move.
+#[test]
+fn truth_wall_is_the_map_its_three_frame_recording_held() {
+    for preset in sflm_sim::PRESETS {
+        let mut c = SimConfig::preset(preset).unwrap();
+        c.length_m = 20.0;
+        c.motion = MotionProfile::Constant { speed_mps: 2.0 };
+        let mut three = c.clone();
+        three.camera.fps = 1.0;
+        three.camera.exposure_s = three.camera.exposure_s.min(1.0);
+        three.camera.readout_s = three.camera.readout_s.min(1.0);
+        three.motion = MotionProfile::Constant { speed_mps: 10.0 };
+        three.sensors.ir.enabled = false;
+        three.sensors.lidar.enabled = false;
+        three.sensors.rgbd.enabled = false;
+        three.truth.enabled = true;
+        let dir = tempfile::tempdir().unwrap();
+        write_recording(&three, dir.path(), &mut |_, _| {}).unwrap();
+        let read = sflm_sim::Recording::open(dir.path()).unwrap().gt_wall().unwrap();
+        assert_eq!(sflm_sim::truth_wall(&c).unwrap(), read, "{preset}");
+    }
+}
