@@ -99,3 +99,10 @@ pub enum EvalError {
         message: String,
     },
 }
+
+impl From<sflm_core::OutOfRange> for EvalError {
+    fn from(e: sflm_core::OutOfRange) -> Self {
+        let sflm_core::OutOfRange { name, value, min, max } = e;
+        EvalError::Parameter { name, value, min, max }
+    }
+}

@@ -26,7 +26,10 @@
 //!   (0 for the first pair) and is counted in [`Panorama::fallback_pairs`].
 
 use image::RgbImage;
-use sflm_core::{Band, Direction, LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, ShiftMap};
+use sflm_core::{
+    Band, Direction, LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, ShiftMap, check_range,
+    luma601,
+};
 
 use crate::EvalError;
 
@@ -120,14 +123,7 @@ pub struct PanoramaBuilder {
 impl PanoramaBuilder {
     /// A builder for `params`; the matcher's sizes are checked here, the rest on the first frame.
     pub fn new(params: PanoramaParams) -> Result<Self, EvalError> {
-        if !(params.near_tolerance.is_finite() && (0.0..=1.0).contains(&params.near_tolerance)) {
-            return Err(EvalError::Parameter {
-                name: "near_tolerance",
-                value: params.near_tolerance,
-                min: 0.0,
-                max: 1.0,
-            });
-        }
+        check_range("near_tolerance", params.near_tolerance, 0.0, 1.0)?;
         let matching = MatchConfig {
             direction: Direction::Leftward,
             ..params.matching
@@ -292,7 +288,7 @@ impl PanoramaBuilder {
                 let sx = if mirror { w - 1 - x } else { x };
                 let s = &src[(y * w + sx) * 3..(y * w + sx) * 3 + 3];
                 self.cur[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(s);
-                self.cur_luma[y * w + x] = ((77 * s[0] as u32 + 150 * s[1] as u32 + 29 * s[2] as u32 + 128) >> 8) as u8;
+                self.cur_luma[y * w + x] = luma601(s[0], s[1], s[2]);
             }
         }
         Ok(())

@@ -18,6 +18,7 @@
 //!   scaling applies.
 
 use image::{GrayImage, Rgb, RgbImage};
+use sflm_core::check_range;
 
 use crate::EvalError;
 
@@ -69,22 +70,10 @@ impl SegmentParams {
                 max: MAX_KSIZE as f64,
             });
         }
-        let check = |name, v: f64, min: f64, max: f64| {
-            if v.is_finite() && (min..=max).contains(&v) {
-                Ok(())
-            } else {
-                Err(EvalError::Parameter {
-                    name,
-                    value: v,
-                    min,
-                    max,
-                })
-            }
-        };
-        check("blur_sigma_px", self.blur_sigma_px, 0.01, 100.0)?;
-        check("hue_min_deg", self.hue_min_deg, 0.0, 360.0)?;
-        check("hue_max_deg", self.hue_max_deg, self.hue_min_deg, 360.0)?;
-        check("saturation_min", self.saturation_min, 0.0, 1.0)
+        check_range("blur_sigma_px", self.blur_sigma_px, 0.01, 100.0)?;
+        check_range("hue_min_deg", self.hue_min_deg, 0.0, 360.0)?;
+        check_range("hue_max_deg", self.hue_max_deg, self.hue_min_deg, 360.0)?;
+        Ok(check_range("saturation_min", self.saturation_min, 0.0, 1.0)?)
     }
 
     /// True when a colour is backdrop: `hue_min < H < hue_max` and `S > saturation_min`.

@@ -12,6 +12,8 @@ use std::fmt;
 
 use image::GrayImage;
 
+use sflm_core::check_range;
+
 use crate::error::SimError;
 
 /// Resolution of the paper's wall maps: about 1 cm per pixel (§4).
@@ -51,33 +53,12 @@ impl WallGeometry {
         resolution_m: f64,
     ) -> Result<Self, SimError> {
         for (name, v) in [("width_px", width_px), ("height_px", height_px)] {
-            if !(1..=MAX_WALL_PX).contains(&v) {
-                return Err(SimError::Parameter {
-                    name,
-                    value: v as f64,
-                    min: 1.0,
-                    max: MAX_WALL_PX as f64,
-                });
-            }
+            check_range(name, v as f64, 1.0, MAX_WALL_PX as f64)?;
         }
         for (name, v) in [("origin_x_m", origin_x_m), ("origin_y_m", origin_y_m)] {
-            if !v.is_finite() {
-                return Err(SimError::Parameter {
-                    name,
-                    value: v,
-                    min: f64::MIN,
-                    max: f64::MAX,
-                });
-            }
+            check_range(name, v, f64::MIN, f64::MAX)?;
         }
-        if !(resolution_m.is_finite() && (1e-4..=1.0).contains(&resolution_m)) {
-            return Err(SimError::Parameter {
-                name: "resolution_m",
-                value: resolution_m,
-                min: 1e-4,
-                max: 1.0,
-            });
-        }
+        check_range("resolution_m", resolution_m, 1e-4, 1.0)?;
         Ok(Self {
             width_px,
             height_px,
@@ -92,18 +73,7 @@ impl WallGeometry {
     pub fn covering(x0_m: f64, x1_m: f64, y0_m: f64, y1_m: f64, resolution_m: f64) -> Result<Self, SimError> {
         let cols = ((x1_m - x0_m) / resolution_m).ceil();
         let rows = ((y1_m - y0_m) / resolution_m).ceil();
-        let size = |name, v: f64| {
-            if v.is_finite() && (1.0..=MAX_WALL_PX as f64).contains(&v) {
-                Ok(v as usize)
-            } else {
-                Err(SimError::Parameter {
-                    name,
-                    value: v,
-                    min: 1.0,
-                    max: MAX_WALL_PX as f64,
-                })
-            }
-        };
+        let size = |name, v: f64| check_range(name, v, 1.0, MAX_WALL_PX as f64).map(|()| v as usize);
         Self::new(
             size("width_px", cols)?,
             size("height_px", rows)?,
