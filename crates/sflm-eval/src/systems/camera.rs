@@ -16,12 +16,19 @@ use crate::recording::Recording;
 /// The pinhole from frame pixels (centres at integers) to the wall mid-plane.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Pinhole {
+    /// Focal length, pixels.
     pub(super) f: f64,
+    /// Principal point x, pixels.
     pub(super) cx: f64,
+    /// Principal point y, pixels.
     pub(super) cy: f64,
+    /// World x of image +x (±1).
     pub(super) sx: f64,
+    /// World y of image +y (±1).
     pub(super) sy: f64,
+    /// Camera height, metres.
     pub(super) cam_y: f64,
+    /// Camera to the wall mid-plane, metres.
     pub(super) d: f64,
 }
 
