@@ -28,8 +28,15 @@
 //!   (§3.4).
 //! * [`TruthConfig`] — the pass's ground truth: the orthographic leaf-wall map and the
 //!   per-nozzle-zone leaf fraction along the row.
-//! * [`write_recording`] — the recording directory of `ARCHITECTURE.md` (documented field by
-//!   field in `docs/RECORDING.md`), returning a [`Summary`].
+//! * [`recording`] — the recording directory of `ARCHITECTURE.md` (documented field by field
+//!   in `docs/RECORDING.md`): [`write_recording`] (returning a [`Summary`]) and
+//!   [`Recording::open`], sharing one typed [`recording::Meta`] and one [`TrajectorySample`].
+//! * [`WallMap`] / [`WallGeometry`] — leaf maps in wall coordinates; [`truth_wall`], the exact
+//!   wall map of a pass in memory (what `gt_wall.png` holds).
+//! * [`pass`] — the simulated pass as the controller's input ([`pass::SimPass`],
+//!   [`pass::SimFrames`], a `sflm_control::FrameSource`) and its valves scored against the
+//!   truth ([`pass::ZoneTruth`], [`pass::against_truth`]): what `sflm run` needs of a simulated
+//!   pass or a recording, without the evaluation bench.
 //!
 //! Frames: world x along the row (direction of travel), y up, z from the camera towards the
 //! canopy; the camera looks along +z, so the static scene moves **rightward** in the image.
@@ -57,9 +64,10 @@ mod error;
 mod gps;
 mod leaf;
 mod motion;
+pub mod pass;
 mod pose;
 mod probe;
-mod record;
+pub mod recording;
 mod render;
 mod rng;
 mod scene;
@@ -69,15 +77,17 @@ mod wall;
 
 pub use camera::{apply_effects, frame_gain};
 pub use config::{
-    Backdrop, CameraConfig, EncoderConfig, FieldLayout, LabLayout, Layout, Orientation, PRESETS, SceneConfig, Shutter,
-    SimConfig, VibrationConfig,
+    Backdrop, CameraConfig, EncoderConfig, FieldLayout, IrBarrierConfig, LabLayout, Layout, LidarConfig, Orientation,
+    PRESETS, RgbdConfig, SceneConfig, SensorsConfig, Shutter, SimConfig, TruthConfig, VibrationConfig,
 };
 pub use error::SimError;
 pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
-pub use motion::{MAX_FRAMES, MotionProfile, TrajectorySample};
+pub use motion::{MAX_FRAMES, MotionProfile};
 pub use pose::{BAND_TOLERANCE_PX, Band, CameraPath, Pose};
-pub use record::{FORMAT_VERSION, Summary, write_recording};
+pub use recording::{
+    FORMAT_VERSION, Recording, RecordingError, Summary, TRAJECTORY_HEADER, TrajectorySample, trajectory_points,
+    write_recording,
+};
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};
-pub use sensors::{IrBarrierConfig, LidarConfig, RgbdConfig, SensorsConfig};
-pub use wall::TruthConfig;
+pub use wall::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, WallGeometry, WallMap, truth_wall};
