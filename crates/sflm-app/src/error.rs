@@ -123,7 +123,8 @@ from_errors!(
     image::ImageError,
     serde_json::Error,
     sflm_io::v4l2::V4l2Error,
-    sflm_eval::spray::SprayError,
+    sflm_sim::pass::TruthError,
+    sflm_sim::RecordingError,
 );
 
 impl From<Box<dyn std::error::Error + Send + Sync>> for Error {

@@ -8,11 +8,10 @@ use std::path::{Path, PathBuf};
 use sflm_control::Clock;
 use sflm_control::{FrameSource, Mount, SourceError, TrajectoryPoint, TrajectorySpeed};
 use sflm_core::{Direction, Intrinsics};
-use sflm_eval::Recording;
-use sflm_eval::spray::SimFrames;
 use sflm_io::v4l2::{V4l2Source, V4l2Uri};
 use sflm_io::{ImageDirSource, Y4mSource};
-use sflm_sim::{MotionProfile, Renderer, Scene, SimConfig, image_direction};
+use sflm_sim::pass::SimPass;
+use sflm_sim::{MotionProfile, Recording, SimConfig};
 
 use crate::config::RunConfig;
 use crate::sources::{RecordingFrames, Rotated};
@@ -116,38 +115,23 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Input> {
     }
     config.motion = MotionProfile::Constant { speed_mps };
     config.validate().context("simulation parameters")?;
-    let intrinsics = config.camera.intrinsics().context("camera")?;
-    let scene = Scene::generate(&config).context("generating the scene")?;
-    let trajectory = config.motion.trajectory(
-        config.length_m,
-        config.camera.fps,
-        config.encoder.ticks_per_m,
-        config.seed,
-    );
-    let points = sflm_eval::spray::trajectory_points(&trajectory);
-    let canopy = scene.canopy_band_m();
+    let pass = SimPass::new(config).context("generating the scene")?;
+    let intrinsics = pass.intrinsics;
     Ok(Input {
         what: format!(
             "simulated june pass, {} m at {speed_mps} m/s, {} fps",
-            config.length_m, config.camera.fps
+            pass.config.length_m, pass.config.camera.fps
         ),
-        trajectory: Some(TrajectorySpeed::new(points)?),
-        frames: Box::new(SimFrames::new(
-            std::borrow::Cow::Owned(scene),
-            Renderer::new(intrinsics, config.camera.height_m),
-            trajectory,
-        )),
-        direction: image_direction(&intrinsics),
+        trajectory: Some(pass.speed()?),
+        direction: pass.direction(),
         intrinsics,
-        canopy: Some(canopy.unwrap_or((config.scene.wall_distance_m * 0.8, config.scene.wall_distance_m * 1.2))),
-        mount: Some(Mount {
-            camera_height_m: config.camera.height_m,
-            wall_distance_m: config.scene.wall_distance_m,
-        }),
-        heights_m: Some(config.canopy_heights_m()),
-        fps: config.camera.fps,
+        canopy: Some(pass.canopy_m),
+        mount: Some(pass.mount()),
+        heights_m: Some(pass.config.canopy_heights_m()),
+        fps: pass.config.camera.fps,
         names: None,
-        truth: TruthSource::Sim(Box::new(config)),
+        truth: TruthSource::Sim(Box::new(pass.config.clone())),
+        frames: Box::new(pass.into_frames()),
     })
 }
 

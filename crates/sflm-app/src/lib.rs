@@ -32,7 +32,6 @@
 mod error;
 
 pub mod applied;
-pub mod colour;
 pub mod config;
 pub mod flags;
 pub mod input;

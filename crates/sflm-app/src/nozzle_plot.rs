@@ -148,7 +148,7 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, subject: &str, width: u32,
             "invalid plot {name} {v} px (expected {MIN_PLOT_PX} ..= {MAX_PLOT_PX})"
         );
     }
-    sflm_eval::report::ensure_font().context("the shipped font")?;
+    sflm_plot::ensure_font().context("the shipped font")?;
     let err = |e: &dyn std::fmt::Display| crate::err!("drawing the nozzle timeline: {e}");
     let n = timeline.nozzles().max(1);
     let ((t0, x0), (t1, x1)) = timeline.span().unwrap_or(((0.0, 0.0), (0.0, 0.0)));

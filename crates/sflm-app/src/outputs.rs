@@ -19,8 +19,8 @@ use sflm_control::{
     FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, SensorEvent, SensorMessage, SpeedReading, Step,
     StepKind, optical_speed,
 };
-use sflm_eval::spray::CommandLog;
 use sflm_io::open_output;
+use sflm_sim::pass::CommandLog;
 
 use crate::applied::AppliedMap;
 use crate::config::RunConfig;

@@ -22,7 +22,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use sflm_control::{RowSpan, Step};
 use sflm_core::{CanopyMap, CanopyState, CellStatus, GridGeometry, ShiftMap};
 
-use crate::colour::turbo_measured;
+use sflm_plot::colour::turbo_measured;
 
 /// Mask value of a canopy pixel.
 pub const MASK_CANOPY: u8 = 255;
@@ -326,7 +326,7 @@ pub fn overlay_image(input: &OverlayInput<'_>) -> Result<RgbImage> {
             input.fractions.len()
         );
     }
-    sflm_eval::report::ensure_font().context("the shipped font")?;
+    sflm_plot::ensure_font().context("the shipped font")?;
     let mut img = RgbImage::from_fn(w as u32, h as u32, |x, y| {
         let i = 3 * (y as usize * w + x as usize);
         Rgb(std::array::from_fn(|k| scale(input.rgb[i + k], FRAME_GAIN)))

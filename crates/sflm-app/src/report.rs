@@ -8,7 +8,7 @@ use std::path::Path;
 
 use sflm_control::{Controller, OutputReport, SprayStats};
 use sflm_core::SflmProfile;
-use sflm_eval::spray::{self, TruthScores};
+use sflm_sim::pass::{self as spray, TruthScores};
 
 use crate::input::Input;
 use crate::records::RecordFailure;

@@ -1,9 +1,9 @@
 //! The frame sources of `sflm run` that live in the command: a recording directory, and the
 //! portrait rotation every source can go through. The
-//! simulated pass is `sflm_eval::spray::SimFrames`.
+//! simulated pass is `sflm_sim::pass::SimFrames`.
 
 use sflm_control::{FrameRef, FrameSource, SourceError};
-use sflm_eval::Recording;
+use sflm_sim::Recording;
 
 use crate::sprayer::Rotation;
 

@@ -91,41 +91,12 @@ pub fn parse_speed_source(s: &str) -> Result<SpeedUri, String> {
     }
 }
 
-/// Reads a trajectory CSV: a header naming `t_s`, `x_m` and `speed_mps` (any order, other
-/// columns ignored), then one row per sample.
+/// Reads a trajectory CSV (`csv:FILE`) through the recording format's reader
+/// (`sflm_sim::read_trajectory`): a header naming `t_s`, `x_m` and `speed_mps` in any order,
+/// then one row per sample.
 pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectoryPoint>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read the trajectory {}", path.display()))?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let Some((_, header)) = lines.next() else {
-        bail!("{}: empty (expected a header t_s,x_m,speed_mps)", path.display());
-    };
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let col = |name: &str| {
-        cols.iter()
-            .position(|c| *c == name)
-            .with_context(|| format!("{}: the header {header:?} has no column {name}", path.display()))
-    };
-    let (it, ix, iv) = (col("t_s")?, col("x_m")?, col("speed_mps")?);
-    let mut points = Vec::new();
-    for (n, line) in lines {
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let get = |i: usize, name: &str| -> Result<f64> {
-            f.get(i)
-                .and_then(|v| v.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .with_context(|| format!("{} line {}: bad or missing {name} in {line:?}", path.display(), n + 1))
-        };
-        points.push(TrajectoryPoint {
-            t_s: get(it, "t_s")?,
-            x_m: get(ix, "x_m")?,
-            speed_mps: get(iv, "speed_mps")?,
-        });
-    }
-    if points.is_empty() {
-        bail!("{}: no samples after the header", path.display());
-    }
-    Ok(points)
+    let samples = sflm_sim::read_trajectory(path).with_context(|| format!("the trajectory {}", path.display()))?;
+    Ok(sflm_sim::trajectory_points(&samples))
 }
 
 /// What the fused speed source tells the run's outputs between steps, on a channel (the
@@ -401,14 +372,14 @@ mod tests {
         assert_eq!(t.len(), 2);
         assert_eq!((t[1].t_s, t[1].x_m, t[1].speed_mps), (0.5, 0.5, 1.0));
         std::fs::write(&p, "t_s,x_m\n0,0\n").unwrap();
-        assert!(
-            read_trajectory(&p)
-                .unwrap_err()
-                .to_string()
-                .contains("no column speed_mps")
-        );
+        let e = format!("{:#}", read_trajectory(&p).unwrap_err());
+        assert!(e.contains("t.csv") && e.contains("no column speed_mps"), "{e}");
         std::fs::write(&p, "t_s,x_m,speed_mps\n0,zero,1\n").unwrap();
-        assert!(format!("{:#}", read_trajectory(&p).unwrap_err()).contains("line 2: bad or missing x_m"));
+        let e = format!("{:#}", read_trajectory(&p).unwrap_err());
+        assert!(e.contains("line 2") && e.contains("x_m"), "{e}");
+        std::fs::write(&p, "t_s,x_m,speed_mps\n").unwrap();
+        let e = format!("{:#}", read_trajectory(&p).unwrap_err());
+        assert!(e.contains("no samples"), "{e}");
     }
 
     #[test]

@@ -4,8 +4,8 @@
 //! `sflm eval spray` does). Footage has no truth; the report says so.
 
 use sflm_control::ControllerConfig;
-use sflm_eval::Recording;
-use sflm_eval::spray::{self, CommandLog, TrueMotion, TruthScores, ZoneTruth};
+use sflm_sim::Recording;
+use sflm_sim::pass::{self as spray, CommandLog, TrueMotion, TruthScores, ZoneTruth};
 
 use crate::config::RunConfig;
 use crate::input::{Input, TruthSource};

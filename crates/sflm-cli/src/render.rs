@@ -10,7 +10,7 @@
 use image::{Rgb, RgbImage};
 use sflm_core::{SearchRange, ShiftMap};
 
-use sflm_app::colour::{TURBO_SPAN, turbo};
+use sflm_plot::colour::{TURBO_SPAN, turbo};
 
 use crate::frames::Frame;
 

@@ -85,8 +85,8 @@ pub use gps::{GpsConfig, MPS_PER_KNOT, checksum};
 pub use motion::{MAX_FRAMES, MotionProfile};
 pub use pose::{BAND_TOLERANCE_PX, Band, CameraPath, Pose};
 pub use recording::{
-    FORMAT_VERSION, Recording, RecordingError, Summary, TRAJECTORY_HEADER, TrajectorySample, trajectory_points,
-    write_recording,
+    FORMAT_VERSION, Recording, RecordingError, Summary, TRAJECTORY_HEADER, TrajectorySample, read_trajectory,
+    trajectory_points, write_recording,
 };
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};

@@ -14,12 +14,10 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::sync::OnceLock;
 
 use image::{ImageFormat, RgbImage};
 use plotters::prelude::*;
 use plotters::style::text_anchor::Pos;
-use plotters::style::{FontStyle, register_font};
 
 use crate::systems::Protocol;
 use crate::{Confusion, EvalError};
@@ -283,23 +281,13 @@ pub fn save_png(image: &RgbImage, path: &Path) -> Result<(), EvalError> {
         })
 }
 
-/// The shipped font (DejaVu Sans; licence beside it in `assets/fonts/`).
-static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
-
-/// Registers the shipped font as plotters' `sans-serif`, once per process.
-///
-/// Every plot drawn with plotters' `("sans-serif", size)` font calls this first (the binary's
-/// overlays and nozzle timeline too), so all of them use the shipped font.
+/// Registers the shipped font as plotters' `sans-serif` (`sflm_plot::ensure_font`), as
+/// every plot does before it draws text.
 pub fn ensure_font() -> Result<(), EvalError> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    if *REGISTERED.get_or_init(|| register_font("sans-serif", FontStyle::Normal, FONT).is_ok()) {
-        Ok(())
-    } else {
-        Err(EvalError::Plot {
-            what: "font",
-            message: "the shipped DejaVuSans.ttf does not parse".into(),
-        })
-    }
+    sflm_plot::ensure_font().map_err(|e| EvalError::Plot {
+        what: "font",
+        message: e.to_string(),
+    })
 }
 
 /// Smallest plot side accepted, pixels.

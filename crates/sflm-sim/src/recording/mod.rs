@@ -22,5 +22,5 @@ pub use meta::{
     SensorsMeta, TruthMeta, Units, VibrationMeta,
 };
 pub use reader::{IrSample, LidarSample, Recording};
-pub use trajectory::{TRAJECTORY_HEADER, TrajectorySample, trajectory_points};
+pub use trajectory::{TRAJECTORY_HEADER, TrajectorySample, read_trajectory, trajectory_points};
 pub use writer::{FORMAT_VERSION, Summary, write_recording};

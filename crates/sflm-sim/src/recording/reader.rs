@@ -51,7 +51,7 @@ pub struct Recording {
 }
 
 /// A CSV file split into rows of numbers, with its header checked.
-fn read_csv(path: &Path, header_prefix: &[&str]) -> Result<(Vec<String>, Vec<Vec<f64>>), RecordingError> {
+pub(crate) fn read_csv(path: &Path, header_prefix: &[&str]) -> Result<(Vec<String>, Vec<Vec<f64>>), RecordingError> {
     let text = fs::read_to_string(path).map_err(|source| RecordingError::Io {
         path: path.to_path_buf(),
         source,

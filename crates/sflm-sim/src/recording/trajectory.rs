@@ -39,21 +39,48 @@ pub(crate) fn to_csv(samples: &[TrajectorySample]) -> String {
     csv
 }
 
-/// The samples of `trajectory.csv`'s rows (`header` its columns, starting `t_s,x_m,speed_mps`):
-/// times and positions must not decrease, speeds not be negative. `encoder_ticks` is 0 when
-/// the file has no such column (a hand-made recording).
+/// Reads a trajectory CSV that need not belong to a recording (`sflm run --speed-source
+/// csv:FILE`): a header naming `t_s`, `x_m` and `speed_mps` in any order (other columns
+/// ignored, `encoder_ticks` read if present), then one row per sample, checked as a
+/// recording's `trajectory.csv` is.
+pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectorySample>, RecordingError> {
+    let (header, rows) = super::reader::read_csv(path, &[])?;
+    if rows.is_empty() {
+        return Err(RecordingError::Csv {
+            path: path.to_path_buf(),
+            line: 2,
+            message: "no samples after the header".into(),
+        });
+    }
+    from_rows(path, &header, &rows)
+}
+
+/// The samples of `trajectory.csv`'s rows, the columns found by name in `header` (a recording's
+/// starts `t_s,x_m,speed_mps`): times and positions must not decrease, speeds not be negative.
+/// `encoder_ticks` is 0 when the file has no such column (a hand-made recording).
 pub(crate) fn from_rows(
     path: &Path,
     header: &[String],
     rows: &[Vec<f64>],
 ) -> Result<Vec<TrajectorySample>, RecordingError> {
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| RecordingError::Csv {
+                path: path.to_path_buf(),
+                line: 1,
+                message: format!("the header {:?} has no column {name}", header.join(",")),
+            })
+    };
+    let (it, ix, iv) = (column("t_s")?, column("x_m")?, column("speed_mps")?);
     let ticks = header.iter().position(|h| h == "encoder_ticks");
     let mut trajectory: Vec<TrajectorySample> = Vec::with_capacity(rows.len());
     for (i, r) in rows.iter().enumerate() {
         let sample = TrajectorySample {
-            t_s: r[0],
-            x_m: r[1],
-            speed_mps: r[2],
+            t_s: r[it],
+            x_m: r[ix],
+            speed_mps: r[iv],
             encoder_ticks: ticks.map_or(0, |c| r[c] as i64),
         };
         if let Some(prev) = trajectory.last()
