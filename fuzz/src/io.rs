@@ -39,6 +39,41 @@ fn check_reading(e: &SensorEvent, limits: &GpsLimits) {
     }
 }
 
+/// `run` on the input in one piece and in two (cut at [`cut`]), which must give the same; what
+/// it gave.
+fn same_in_two_pieces<T: PartialEq + std::fmt::Debug>(data: &[u8], run: impl Fn(&[&[u8]]) -> T) -> T {
+    let whole = run(&[data]);
+    let (a, b) = data.split_at(cut(data));
+    assert_eq!(whole, run(&[a, b]), "cut at {}", a.len());
+    whole
+}
+
+/// A GPS decoder's `push`: bytes received at a time, events out.
+type Push<D> = fn(&mut D, &[u8], f64, &mut dyn FnMut(SensorEvent));
+/// A GPS decoder's `end_of_input`.
+type End<D> = fn(&mut D, f64, &mut dyn FnMut(SensorEvent));
+
+/// A GPS decoder made by `new` fed the input in one piece and in two (each piece `push`ed at
+/// 1 s, then `end` if the decoder has one): the same events either way, every reading
+/// plausible under the default limits.
+fn check_gps_decoder<D>(data: &[u8], new: fn(GpsLimits) -> D, push: Push<D>, end: Option<End<D>>) {
+    let limits = GpsLimits::default();
+    let run = |pieces: &[&[u8]]| {
+        let mut decoder = new(limits);
+        let mut events = Vec::new();
+        for piece in pieces {
+            push(&mut decoder, piece, 1.0, &mut |e| events.push(e));
+        }
+        if let Some(end) = end {
+            end(&mut decoder, 1.0, &mut |e| events.push(e));
+        }
+        events
+    };
+    for e in &same_in_two_pieces(data, run) {
+        check_reading(e, &limits);
+    }
+}
+
 /// `nmea::parse` on every line and on the whole input; `NmeaDecoder` on the input in one piece
 /// and in two, which must give the same events.
 pub fn nmea(data: &[u8]) {
@@ -60,41 +95,12 @@ pub fn nmea(data: &[u8]) {
             Ok(_) | Err(_) => {}
         }
     }
-    let limits = GpsLimits::default();
-    let run = |pieces: &[&[u8]]| {
-        let mut decoder = NmeaDecoder::new(limits);
-        let mut events = Vec::new();
-        for piece in pieces {
-            decoder.push(piece, 1.0, &mut |e| events.push(e));
-        }
-        decoder.end_of_input(1.0, &mut |e| events.push(e));
-        events
-    };
-    let whole = run(&[data]);
-    let (a, b) = data.split_at(cut(data));
-    assert_eq!(whole, run(&[a, b]), "cut at {}", a.len());
-    for e in &whole {
-        check_reading(e, &limits);
-    }
+    check_gps_decoder(data, NmeaDecoder::new, NmeaDecoder::push, Some(NmeaDecoder::end_of_input));
 }
 
 /// `GpsdDecoder` on the input in one piece and in two, which must give the same events.
 pub fn gpsd(data: &[u8]) {
-    let limits = GpsLimits::default();
-    let run = |pieces: &[&[u8]]| {
-        let mut decoder = GpsdDecoder::new(limits);
-        let mut events = Vec::new();
-        for piece in pieces {
-            decoder.push(piece, 1.0, &mut |e| events.push(e));
-        }
-        events
-    };
-    let whole = run(&[data]);
-    let (a, b) = data.split_at(cut(data));
-    assert_eq!(whole, run(&[a, b]), "cut at {}", a.len());
-    for e in &whole {
-        check_reading(e, &limits);
-    }
+    check_gps_decoder(data, GpsdDecoder::new, GpsdDecoder::push, None);
 }
 
 /// `Y4mSource::new` over the input, then `next_frame` until the end, an error that ends the
@@ -155,10 +161,7 @@ pub fn valves(data: &[u8]) {
             decoder.frames(),
         )
     };
-    let whole = run(&[data]);
-    let (a, b) = data.split_at(cut(data));
-    assert_eq!(whole, run(&[a, b]), "cut at {}", a.len());
-    let (frames, skipped, _, pending, count) = whole;
+    let (frames, skipped, _, pending, count) = same_in_two_pieces(data, run);
     assert_eq!(count, frames.len() as u64);
     assert!(pending < MAX_FRAME_LEN);
     let mut framed = 0;

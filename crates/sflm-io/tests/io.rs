@@ -5,57 +5,11 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 use proptest::prelude::*;
-use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
+use sflm_control::FrameSource;
 use sflm_io::{Colorspace, Error, FrameRate, ImageDirSource, Y4mHeader, Y4mSource, Y4mWriter};
 
-/// What a source delivered on one call.
-#[derive(Debug, Clone, PartialEq)]
-enum Event {
-    Frame {
-        index: u64,
-        t_s: f64,
-        size: (usize, usize),
-        rgb: Vec<u8>,
-    },
-    Bad(BadFrame),
-    Fatal(String),
-}
-
-fn event(r: Result<Option<FrameRef<'_>>, SourceError>) -> Option<Event> {
-    match r {
-        Ok(Some(f)) => Some(Event::Frame {
-            index: f.index,
-            t_s: f.t_s,
-            size: (f.width_px, f.height_px),
-            rgb: f.rgb[..3 * f.width_px * f.height_px].to_vec(),
-        }),
-        Ok(None) => None,
-        Err(e) => Some(match e.downcast::<BadFrame>() {
-            Ok(b) => Event::Bad(*b),
-            Err(e) => Event::Fatal(e.to_string()),
-        }),
-    }
-}
-
-/// Every event up to the end or a fatal error (at most `max`), then checks that the source
-/// stays at its end.
-fn drain(source: &mut impl FrameSource, max: usize) -> Vec<Event> {
-    let mut events = Vec::new();
-    for _ in 0..max {
-        match event(source.next_frame()) {
-            None => {
-                assert_eq!(event(source.next_frame()), None, "a source at its end stays there");
-                return events;
-            }
-            Some(e @ Event::Fatal(_)) => {
-                events.push(e);
-                return events;
-            }
-            Some(e) => events.push(e),
-        }
-    }
-    panic!("no end after {max} calls: {events:?}");
-}
+mod support;
+use support::{Event, Lcg, drain, event};
 
 fn frames(events: &[Event]) -> Vec<&[u8]> {
     events
@@ -65,19 +19,6 @@ fn frames(events: &[Event]) -> Vec<&[u8]> {
             _ => None,
         })
         .collect()
-}
-
-/// A small deterministic generator, so that the tests that are not proptests are reproducible.
-struct Lcg(u64);
-
-impl Lcg {
-    fn byte(&mut self) -> u8 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 56) as u8
-    }
 }
 
 /// A `w × h` RGB frame whose colour is constant over blocks of `bw × bh` pixels.

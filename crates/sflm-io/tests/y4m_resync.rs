@@ -8,9 +8,12 @@ use std::io::{self, Cursor, Read};
 use std::rc::Rc;
 
 use proptest::prelude::*;
-use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
+use sflm_control::FrameSource;
 use sflm_io::y4m::{RESYNC_FRAMES, RESYNC_MIN_BYTES};
 use sflm_io::{Colorspace, Y4mSource};
+
+mod support;
+use support::{Event, Lcg, drain};
 
 /// Every stream here is written at this rate, so frame `k` is due at `k / FPS`.
 const FPS: f64 = 10.0;
@@ -19,72 +22,8 @@ const FPS: f64 = 10.0;
 /// the reader's buffer (64 KiB) and the look-ahead over one `FRAME` line (4 KiB) bring.
 const READ_BEYOND_LIMIT: u64 = 1 << 17;
 
-/// What a source delivered on one call.
-#[derive(Debug, Clone, PartialEq)]
-enum Event {
-    Frame { index: u64, t_s: f64, rgb: Vec<u8> },
-    Bad(BadFrame),
-    Fatal(String),
-}
-
-fn event(r: Result<Option<FrameRef<'_>>, SourceError>) -> Option<Event> {
-    match r {
-        Ok(Some(f)) => Some(Event::Frame {
-            index: f.index,
-            t_s: f.t_s,
-            rgb: f.rgb[..3 * f.width_px * f.height_px].to_vec(),
-        }),
-        Ok(None) => None,
-        Err(e) => Some(match e.downcast::<BadFrame>() {
-            Ok(b) => Event::Bad(*b),
-            Err(e) => Event::Fatal(e.to_string()),
-        }),
-    }
-}
-
-/// Every event up to the end or a fatal error (at most `max`), then checks that the source
-/// stays at its end.
-fn drain(source: &mut impl FrameSource, max: usize) -> Vec<Event> {
-    let mut events = Vec::new();
-    for _ in 0..max {
-        match event(source.next_frame()) {
-            None => {
-                assert_eq!(event(source.next_frame()), None, "a source at its end stays there");
-                return events;
-            }
-            Some(e @ Event::Fatal(_)) => {
-                events.push(e);
-                return events;
-            }
-            Some(e) => events.push(e),
-        }
-    }
-    panic!("no end after {max} calls: {events:?}");
-}
-
 fn source(bytes: Vec<u8>) -> Y4mSource<Cursor<Vec<u8>>> {
     Y4mSource::new(Cursor::new(bytes), "damaged".into()).unwrap()
-}
-
-/// A small deterministic generator, so that the tests that are not proptests are reproducible.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 >> 33
-    }
-
-    fn byte(&mut self) -> u8 {
-        (self.next() >> 23) as u8
-    }
-
-    fn bytes(&mut self, n: usize) -> Vec<u8> {
-        (0..n).map(|_| self.byte()).collect()
-    }
 }
 
 /// Whether `b` holds a `FRAME` marker (`FRAME` then a space or a newline).
@@ -164,7 +103,7 @@ fn random_stream(w: usize, h: usize, cs: Colorspace, n: usize, line: &[u8], seed
 #[track_caller]
 fn assert_frame(e: &Event, k: usize, rgb: &[u8], context: &str) {
     match e {
-        Event::Frame { index, t_s, rgb: got } => {
+        Event::Frame { index, t_s, rgb: got, .. } => {
             assert_eq!((*index, *t_s), (k as u64, k as f64 / FPS), "{context}: frame {k}");
             assert!(got == rgb, "{context}: frame {k} delivered with other pixels");
         }
@@ -704,7 +643,7 @@ fn check_damaged(s: &Stream, damages: &[Damage], bytes: Vec<u8>) -> Vec<(u64, Op
     let mut last: Option<u64> = None;
     for e in &events {
         match e {
-            Event::Frame { index, t_s, rgb } => {
+            Event::Frame { index, t_s, rgb, .. } => {
                 assert!(
                     last.is_none_or(|l| *index > l),
                     "index {index} after {last:?}: {events:?}"

@@ -4,12 +4,42 @@
 //! odometer and speed); these write only the changes, which is what a valve board would have
 //! been told, for a bench without hardware.
 
+use std::fmt::Write as _;
 use std::io::Write;
 
 use sflm_control::{NozzleSink, OutputRole, SourceError};
 
 use super::error::OutputError;
 use super::link::check_nozzles;
+
+/// What both sinks do with a call's `states` (already checked to be `last`'s count): nothing if
+/// they are the `last` written; else the line `format` puts in the cleared buffer `line`, written
+/// to `out` and flushed (an error names `output`), and the states remembered as `last`.
+fn write_change(
+    out: &mut impl Write,
+    output: &str,
+    last: &mut Option<Vec<f32>>,
+    line: &mut String,
+    states: &[f32],
+    format: impl FnOnce(&mut String),
+) -> Result<(), OutputError> {
+    if last.as_deref() == Some(states) {
+        return Ok(());
+    }
+    line.clear();
+    format(line);
+    writeln!(out, "{line}")
+        .and_then(|()| out.flush())
+        .map_err(|source| OutputError::Write {
+            output: output.to_string(),
+            source,
+        })?;
+    match last {
+        Some(l) => l.copy_from_slice(states),
+        None => *last = Some(states.to_vec()),
+    }
+    Ok(())
+}
 
 /// Opens a CSV output's writer again after a failure (a FIFO whose reader came back, a disk
 /// with room again): appends, never truncates.
@@ -98,25 +128,12 @@ impl<W: Write> NozzleSink for CsvSink<W> {
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         OutputError::check_state_count(&self.name, states, self.nozzles)?;
-        if self.last.as_deref() == Some(states) {
-            return Ok(());
-        }
-        use std::fmt::Write as _;
-        self.line.clear();
-        let _ = write!(self.line, "{t_s:.4}");
-        for s in states {
-            let _ = write!(self.line, ",{s}");
-        }
-        writeln!(self.out, "{}", self.line)
-            .and_then(|()| self.out.flush())
-            .map_err(|source| OutputError::Write {
-                output: self.name.clone(),
-                source,
-            })?;
-        match &mut self.last {
-            Some(l) => l.copy_from_slice(states),
-            None => self.last = Some(states.to_vec()),
-        }
+        write_change(&mut self.out, &self.name, &mut self.last, &mut self.line, states, |line| {
+            let _ = write!(line, "{t_s:.4}");
+            for s in states {
+                let _ = write!(line, ",{s}");
+            }
+        })?;
         Ok(())
     }
 }
@@ -178,24 +195,11 @@ impl<W: Write> NozzleSink for TerminalSink<W> {
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         OutputError::check_state_count("terminal", states, self.nozzles)?;
-        if self.last.as_deref() == Some(states) {
-            return Ok(());
-        }
-        use std::fmt::Write as _;
-        self.line.clear();
-        let _ = write!(self.line, "t={t_s:8.3}s |");
-        self.line.extend(states.iter().map(|&s| state_char(s)));
-        self.line.push('|');
-        writeln!(self.out, "{}", self.line)
-            .and_then(|()| self.out.flush())
-            .map_err(|source| OutputError::Write {
-                output: "terminal".into(),
-                source,
-            })?;
-        match &mut self.last {
-            Some(l) => l.copy_from_slice(states),
-            None => self.last = Some(states.to_vec()),
-        }
+        write_change(&mut self.out, "terminal", &mut self.last, &mut self.line, states, |line| {
+            let _ = write!(line, "t={t_s:8.3}s |");
+            line.extend(states.iter().map(|&s| state_char(s)));
+            line.push('|');
+        })?;
         Ok(())
     }
 }
