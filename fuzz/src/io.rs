@@ -95,7 +95,12 @@ pub fn nmea(data: &[u8]) {
             Ok(_) | Err(_) => {}
         }
     }
-    check_gps_decoder(data, NmeaDecoder::new, NmeaDecoder::push, Some(NmeaDecoder::end_of_input));
+    check_gps_decoder(
+        data,
+        NmeaDecoder::new,
+        NmeaDecoder::push,
+        Some(NmeaDecoder::end_of_input),
+    );
 }
 
 /// `GpsdDecoder` on the input in one piece and in two, which must give the same events.

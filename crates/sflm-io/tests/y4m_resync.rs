@@ -8,7 +8,6 @@ use std::io::{self, Cursor, Read};
 use std::rc::Rc;
 
 use proptest::prelude::*;
-use sflm_control::FrameSource;
 use sflm_io::y4m::{RESYNC_FRAMES, RESYNC_MIN_BYTES};
 use sflm_io::{Colorspace, Y4mSource};
 
@@ -103,7 +102,9 @@ fn random_stream(w: usize, h: usize, cs: Colorspace, n: usize, line: &[u8], seed
 #[track_caller]
 fn assert_frame(e: &Event, k: usize, rgb: &[u8], context: &str) {
     match e {
-        Event::Frame { index, t_s, rgb: got, .. } => {
+        Event::Frame {
+            index, t_s, rgb: got, ..
+        } => {
             assert_eq!((*index, *t_s), (k as u64, k as f64 / FPS), "{context}: frame {k}");
             assert!(got == rgb, "{context}: frame {k} delivered with other pixels");
         }

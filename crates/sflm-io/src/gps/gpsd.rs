@@ -21,8 +21,8 @@ use sflm_control::{Clock, GeoFix, SensorEvent, SensorMessage, SpeedReading};
 
 use super::error::GpsError;
 use super::limits::{GpsLimits, Plausibility, rejected};
-use super::runtime::{Backoff, GpsHandle, Link, POLL, link, start};
-use super::uri::{GpsDevice, GpsUri};
+use super::runtime::{Backoff, GpsHandle, Link, POLL, named_link, start};
+use super::uri::GpsDevice;
 
 /// The command that starts JSON reports.
 pub const WATCH: &str = "?WATCH={\"enable\":true,\"json\":true}\n";
@@ -210,18 +210,18 @@ pub fn spawn_gpsd(
     clock: Clock,
     tx: Sender<SensorMessage>,
 ) -> Result<GpsHandle, GpsError> {
-    let name = GpsUri {
-        device: GpsDevice::Gpsd {
+    let (name, link) = named_link(
+        GpsDevice::Gpsd {
             host: host.into(),
             port,
         },
         limits,
-    }
-    .to_string();
+        sensor,
+        clock,
+        tx,
+    );
     let host = host.to_string();
-    start(name, None, link(sensor, clock, tx), move |link| {
-        run(&host, port, limits, &link)
-    })
+    start(name, None, link, move |link| run(&host, port, limits, &link))
 }
 
 /// The thread's loop: connect, watch and decode until lost, reconnect with backoff, until

@@ -9,8 +9,8 @@ use sflm_control::{Clock, SensorEvent, SensorMessage};
 use super::error::GpsError;
 use super::limits::GpsLimits;
 use super::nmea_decoder::NmeaDecoder;
-use super::runtime::{Backoff, GpsHandle, Link, POLL, link, start};
-use super::uri::{GpsDevice, GpsUri};
+use super::runtime::{Backoff, GpsHandle, Link, POLL, named_link, start};
+use super::uri::GpsDevice;
 
 /// Starts reading NMEA from the serial port `path` at `baud`.
 ///
@@ -25,18 +25,18 @@ pub fn spawn_nmea_serial(
     clock: Clock,
     tx: Sender<SensorMessage>,
 ) -> Result<GpsHandle, GpsError> {
-    let name = GpsUri {
-        device: GpsDevice::Serial {
+    let (name, link) = named_link(
+        GpsDevice::Serial {
             path: path.into(),
             baud,
         },
         limits,
-    }
-    .to_string();
+        sensor,
+        clock,
+        tx,
+    );
     let path = path.to_string();
-    start(name, None, link(sensor, clock, tx), move |link| {
-        run(&path, baud, limits, &link)
-    })
+    start(name, None, link, move |link| run(&path, baud, limits, &link))
 }
 
 /// The thread's loop: open, read and decode until lost, retry with backoff, until stopped.

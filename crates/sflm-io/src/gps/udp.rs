@@ -9,8 +9,8 @@ use sflm_control::{Clock, SensorEvent, SensorMessage};
 use super::error::GpsError;
 use super::limits::GpsLimits;
 use super::nmea_decoder::NmeaDecoder;
-use super::runtime::{Backoff, GpsHandle, POLL, link, start};
-use super::uri::{GpsDevice, GpsUri};
+use super::runtime::{Backoff, GpsHandle, POLL, named_link, start};
+use super::uri::GpsDevice;
 
 /// The largest datagram read; longer ones are cut by the socket (and their last line then
 /// rejected as truncated).
@@ -26,11 +26,7 @@ pub fn spawn_nmea_udp(
     clock: Clock,
     tx: Sender<SensorMessage>,
 ) -> Result<GpsHandle, GpsError> {
-    let name = GpsUri {
-        device: GpsDevice::Udp { bind },
-        limits,
-    }
-    .to_string();
+    let (name, link) = named_link(GpsDevice::Udp { bind }, limits, sensor, clock, tx);
     let io = |source| GpsError::Io {
         what: name.clone(),
         source,
@@ -38,7 +34,7 @@ pub fn spawn_nmea_udp(
     let socket = UdpSocket::bind(bind).map_err(io)?;
     socket.set_read_timeout(Some(POLL)).map_err(io)?;
     let local = socket.local_addr().map_err(io)?;
-    start(name.clone(), Some(local), link(sensor, clock, tx), move |link| {
+    start(name.clone(), Some(local), link, move |link| {
         let mut decoder = NmeaDecoder::new(limits);
         let mut buf = vec![0u8; MAX_DATAGRAM];
         let mut backoff = Backoff::new();

@@ -1,5 +1,6 @@
 //! Valve boards on a link: frames on every change of states and as a heartbeat, over a serial
-//! port or UDP.
+//! port or UDP. One [`LinkSink`] does the scheduling, resending and closing for both; a [`Wire`]
+//! (the port or the socket) only sends bytes and opens itself again.
 
 use std::io::{self, Write};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -143,65 +144,65 @@ pub(crate) fn check_nozzles(output: &str, nozzles: usize) -> Result<(), OutputEr
     }
 }
 
-/// Frames over a serial port (a USB relay board, a microcontroller on a UART): 8 data bits, no
-/// parity, 1 stop bit, no flow control.
-///
-/// At 115200 baud a frame of 8 nozzles (7 bytes) takes 0.6 ms on the wire, 64 duties (70 bytes)
-/// 6 ms; a write returns once the bytes are in the driver's buffer.
+/// What a [`LinkSink`] sends its frames over: a serial port ([`SerialWire`]) or a UDP socket
+/// ([`UdpWire`]). The sink does the rest the same way for both: the schedule, resending after a
+/// failed send, the emergency closer, the all-closed frame when dropped.
+pub trait Wire: Send + Sized + 'static {
+    /// The sink's type name in `Debug` output.
+    const SINK: &'static str;
+
+    /// Sends one whole frame; an error, or a frame not sent whole, fails the send.
+    fn send(&mut self, frame: &[u8]) -> io::Result<()>;
+
+    /// A second handle on the same port or socket, for the emergency closer (none if the system
+    /// cannot clone it).
+    fn try_clone(&self) -> Option<Self>;
+
+    /// Opens the device again (a USB adapter unplugged and plugged back, an interface that went
+    /// down and came back); `name` names the output in errors.
+    fn reopen(&self, name: &str) -> Result<Self, OutputError>;
+}
+
+/// A valve board on a link: a [`FrameScheduler`]'s frames over a [`Wire`]. [`SerialSink`] and
+/// [`UdpSink`] are the two there are.
 ///
 /// It sends an all-closed frame when it is dropped, and keeps an [`EmergencyClose`] that sends
 /// one from a panic hook.
-pub struct SerialSink {
+pub struct LinkSink<W: Wire> {
     name: String,
-    path: String,
-    baud: u32,
-    port: Box<dyn serialport::SerialPort>,
+    wire: W,
     scheduler: FrameScheduler,
     emergency: Option<EmergencyClose>,
 }
 
-impl std::fmt::Debug for SerialSink {
+impl<W: Wire> std::fmt::Debug for LinkSink<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SerialSink")
+        f.debug_struct(W::SINK)
             .field("name", &self.name)
             .field("scheduler", &self.scheduler)
             .finish_non_exhaustive()
     }
 }
 
-impl SerialSink {
-    /// Opens `path` (`/dev/ttyUSB0`, `COM3`) at `baud` for `scheduler`'s frames.
-    pub fn open(path: &str, baud: u32, scheduler: FrameScheduler) -> Result<Self, OutputError> {
-        let name = format!("serial:{path}");
-        let port = Self::open_port(&name, path, baud)?;
+impl<W: Wire> LinkSink<W> {
+    /// A sink named `name` (`serial:PATH`, `udp:ADDR`) over `wire`, armed.
+    fn new(name: String, wire: W, scheduler: FrameScheduler) -> Self {
         let mut sink = Self {
             name,
-            path: path.to_string(),
-            baud,
-            port,
+            wire,
             scheduler,
             emergency: None,
         };
         sink.arm();
-        Ok(sink)
+        sink
     }
 
-    fn open_port(name: &str, path: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, OutputError> {
-        serialport::new(path, baud)
-            .timeout(SERIAL_WRITE_TIMEOUT)
-            .open()
-            .map_err(|e| OutputError::Open {
-                output: name.to_string(),
-                source: e.into(),
-            })
-    }
-
-    /// Registers the emergency closer on a clone of the port (none if it cannot be cloned).
+    /// Registers the emergency closer on a clone of the wire (none if it cannot be cloned).
     fn arm(&mut self) {
         self.emergency = None;
-        if let (Ok(mut port), Some(frame)) = (self.port.try_clone(), self.scheduler.closed_frame()) {
+        if let (Some(mut wire), Some(frame)) = (self.wire.try_clone(), self.scheduler.closed_frame()) {
             self.emergency = Some(EmergencyClose::register(move || {
-                let _ = port.write_all(&frame);
+                let _ = wire.send(&frame);
             }));
         }
     }
@@ -212,7 +213,7 @@ impl SerialSink {
     }
 }
 
-impl NozzleSink for SerialSink {
+impl<W: Wire> NozzleSink for LinkSink<W> {
     fn name(&self) -> &str {
         &self.name
     }
@@ -221,10 +222,10 @@ impl NozzleSink for SerialSink {
         self.scheduler.resend();
     }
 
-    /// Opens the port again at the same path (a USB adapter unplugged and plugged back).
+    /// Opens the port again at the same path, or binds a new local socket.
     fn reopen(&mut self) -> Result<(), SourceError> {
         self.emergency = None;
-        self.port = Self::open_port(&self.name, &self.path, self.baud)?;
+        self.wire = self.wire.reopen(&self.name)?;
         self.arm();
         self.scheduler.resend();
         Ok(())
@@ -234,8 +235,7 @@ impl NozzleSink for SerialSink {
         let Some(frame) = self.scheduler.poll(&self.name, t_s, states)? else {
             return Ok(());
         };
-        // No flush: it waits for the bytes to leave the wire (tcdrain).
-        self.port.write_all(&frame).map_err(|source| {
+        self.wire.send(&frame).map_err(|source| {
             self.scheduler.resend();
             OutputError::Write {
                 output: self.name.clone(),
@@ -246,12 +246,87 @@ impl NozzleSink for SerialSink {
     }
 }
 
-impl Drop for SerialSink {
+impl<W: Wire> Drop for LinkSink<W> {
     fn drop(&mut self) {
         // Best effort: the orderly exit has sent all-closed already; one more frame is harmless.
         if let Some(frame) = self.scheduler.poll_closed(&self.name) {
-            let _ = self.port.write_all(&frame);
+            let _ = self.wire.send(&frame);
         }
+    }
+}
+
+/// Frames over a serial port (a USB relay board, a microcontroller on a UART): 8 data bits, no
+/// parity, 1 stop bit, no flow control.
+///
+/// At 115200 baud a frame of 8 nozzles (7 bytes) takes 0.6 ms on the wire, 64 duties (70 bytes)
+/// 6 ms; a write returns once the bytes are in the driver's buffer.
+///
+/// It sends an all-closed frame when it is dropped, and keeps an [`EmergencyClose`] that sends
+/// one from a panic hook.
+pub type SerialSink = LinkSink<SerialWire>;
+
+/// A serial port and what opens it again: the [`Wire`] of a [`SerialSink`].
+pub struct SerialWire {
+    path: String,
+    baud: u32,
+    port: Box<dyn serialport::SerialPort>,
+}
+
+impl std::fmt::Debug for SerialWire {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SerialWire")
+            .field("path", &self.path)
+            .field("baud", &self.baud)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SerialWire {
+    /// Opens `path` at `baud`, writes waiting at most [`SERIAL_WRITE_TIMEOUT`].
+    fn open(name: &str, path: &str, baud: u32) -> Result<Self, OutputError> {
+        let port = serialport::new(path, baud)
+            .timeout(SERIAL_WRITE_TIMEOUT)
+            .open()
+            .map_err(|e| OutputError::Open {
+                output: name.to_string(),
+                source: e.into(),
+            })?;
+        Ok(Self {
+            path: path.to_string(),
+            baud,
+            port,
+        })
+    }
+}
+
+impl Wire for SerialWire {
+    const SINK: &'static str = "SerialSink";
+
+    fn send(&mut self, frame: &[u8]) -> io::Result<()> {
+        // No flush: it waits for the bytes to leave the wire (tcdrain).
+        self.port.write_all(frame)
+    }
+
+    fn try_clone(&self) -> Option<Self> {
+        let port = self.port.try_clone().ok()?;
+        Some(Self {
+            path: self.path.clone(),
+            baud: self.baud,
+            port,
+        })
+    }
+
+    fn reopen(&self, name: &str) -> Result<Self, OutputError> {
+        Self::open(name, &self.path, self.baud)
+    }
+}
+
+impl SerialSink {
+    /// Opens `path` (`/dev/ttyUSB0`, `COM3`) at `baud` for `scheduler`'s frames.
+    pub fn open(path: &str, baud: u32, scheduler: FrameScheduler) -> Result<Self, OutputError> {
+        let name = format!("serial:{path}");
+        let wire = SerialWire::open(&name, path, baud)?;
+        Ok(Self::new(name, wire, scheduler))
     }
 }
 
@@ -263,13 +338,57 @@ impl Drop for SerialSink {
 ///
 /// It sends an all-closed frame when it is dropped, and keeps an [`EmergencyClose`] that sends
 /// one from a panic hook.
+pub type UdpSink = LinkSink<UdpWire>;
+
+/// A local socket and the board's address: the [`Wire`] of a [`UdpSink`].
 #[derive(Debug)]
-pub struct UdpSink {
-    name: String,
+pub struct UdpWire {
     socket: UdpSocket,
     target: SocketAddr,
-    scheduler: FrameScheduler,
-    emergency: Option<EmergencyClose>,
+}
+
+impl UdpWire {
+    /// An ephemeral local port of `target`'s address family.
+    fn bind(name: &str, target: SocketAddr) -> Result<Self, OutputError> {
+        let local: SocketAddr = if target.is_ipv4() {
+            ([0, 0, 0, 0], 0).into()
+        } else {
+            ([0u16; 8], 0).into()
+        };
+        let socket = UdpSocket::bind(local).map_err(|source| OutputError::Open {
+            output: name.to_string(),
+            source,
+        })?;
+        Ok(Self { socket, target })
+    }
+}
+
+impl Wire for UdpWire {
+    const SINK: &'static str = "UdpSink";
+
+    fn send(&mut self, frame: &[u8]) -> io::Result<()> {
+        match self.socket.send_to(frame, self.target) {
+            Ok(n) if n == frame.len() => Ok(()),
+            Ok(n) => Err(io::Error::new(
+                io::ErrorKind::WriteZero,
+                format!("sent {n} of the frame's {} bytes", frame.len()),
+            )),
+            Err(e) => Err(e),
+        }
+    }
+
+    fn try_clone(&self) -> Option<Self> {
+        let socket = self.socket.try_clone().ok()?;
+        Some(Self {
+            socket,
+            target: self.target,
+        })
+    }
+
+    /// Binds a new local socket (after an interface went down and came back).
+    fn reopen(&self, name: &str) -> Result<Self, OutputError> {
+        Self::bind(name, self.target)
+    }
 }
 
 impl UdpSink {
@@ -287,105 +406,12 @@ impl UdpSink {
                 "the name resolves to no address",
             ))
         })?;
-        let socket = Self::bind(&name, target)?;
-        let mut sink = Self {
-            name,
-            socket,
-            target,
-            scheduler,
-            emergency: None,
-        };
-        sink.arm();
-        Ok(sink)
-    }
-
-    /// An ephemeral local port of `target`'s address family.
-    fn bind(name: &str, target: SocketAddr) -> Result<UdpSocket, OutputError> {
-        let local: SocketAddr = if target.is_ipv4() {
-            ([0, 0, 0, 0], 0).into()
-        } else {
-            ([0u16; 8], 0).into()
-        };
-        UdpSocket::bind(local).map_err(|source| OutputError::Open {
-            output: name.to_string(),
-            source,
-        })
-    }
-
-    /// Registers the emergency closer on a clone of the socket.
-    fn arm(&mut self) {
-        self.emergency = None;
-        if let (Ok(socket), Some(frame)) = (self.socket.try_clone(), self.scheduler.closed_frame()) {
-            let target = self.target;
-            self.emergency = Some(EmergencyClose::register(move || {
-                let _ = socket.send_to(&frame, target);
-            }));
-        }
+        let wire = UdpWire::bind(&name, target)?;
+        Ok(Self::new(name, wire, scheduler))
     }
 
     /// Where the datagrams go.
     pub fn target(&self) -> SocketAddr {
-        self.target
-    }
-
-    /// The schedule of frames.
-    pub fn scheduler(&self) -> &FrameScheduler {
-        &self.scheduler
-    }
-}
-
-impl NozzleSink for UdpSink {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn force_next(&mut self) {
-        self.scheduler.resend();
-    }
-
-    /// Binds a new local socket (after an interface went down and came back).
-    fn reopen(&mut self) -> Result<(), SourceError> {
-        self.emergency = None;
-        self.socket = Self::bind(&self.name, self.target)?;
-        self.arm();
-        self.scheduler.resend();
-        Ok(())
-    }
-
-    fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
-        let Some(frame) = self.scheduler.poll(&self.name, t_s, states)? else {
-            return Ok(());
-        };
-        match self.socket.send_to(&frame, self.target) {
-            Ok(n) if n == frame.len() => Ok(()),
-            Ok(n) => {
-                self.scheduler.resend();
-                Err(OutputError::Write {
-                    output: self.name.clone(),
-                    source: io::Error::new(
-                        io::ErrorKind::WriteZero,
-                        format!("sent {n} of the frame's {} bytes", frame.len()),
-                    ),
-                }
-                .into())
-            }
-            Err(source) => {
-                self.scheduler.resend();
-                Err(OutputError::Write {
-                    output: self.name.clone(),
-                    source,
-                }
-                .into())
-            }
-        }
-    }
-}
-
-impl Drop for UdpSink {
-    fn drop(&mut self) {
-        // Best effort, as for the serial sink.
-        if let Some(frame) = self.scheduler.poll_closed(&self.name) {
-            let _ = self.socket.send_to(&frame, self.target);
-        }
+        self.wire.target
     }
 }

@@ -128,12 +128,19 @@ impl<W: Write> NozzleSink for CsvSink<W> {
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         OutputError::check_state_count(&self.name, states, self.nozzles)?;
-        write_change(&mut self.out, &self.name, &mut self.last, &mut self.line, states, |line| {
-            let _ = write!(line, "{t_s:.4}");
-            for s in states {
-                let _ = write!(line, ",{s}");
-            }
-        })?;
+        write_change(
+            &mut self.out,
+            &self.name,
+            &mut self.last,
+            &mut self.line,
+            states,
+            |line| {
+                let _ = write!(line, "{t_s:.4}");
+                for s in states {
+                    let _ = write!(line, ",{s}");
+                }
+            },
+        )?;
         Ok(())
     }
 }
@@ -195,11 +202,18 @@ impl<W: Write> NozzleSink for TerminalSink<W> {
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
         OutputError::check_state_count("terminal", states, self.nozzles)?;
-        write_change(&mut self.out, "terminal", &mut self.last, &mut self.line, states, |line| {
-            let _ = write!(line, "t={t_s:8.3}s |");
-            line.extend(states.iter().map(|&s| state_char(s)));
-            line.push('|');
-        })?;
+        write_change(
+            &mut self.out,
+            "terminal",
+            &mut self.last,
+            &mut self.line,
+            states,
+            |line| {
+                let _ = write!(line, "t={t_s:8.3}s |");
+                line.extend(states.iter().map(|&s| state_char(s)));
+                line.push('|');
+            },
+        )?;
         Ok(())
     }
 }

@@ -11,7 +11,7 @@
 //!   as a heartbeat every [`DEFAULT_HEARTBEAT_S`] of the loop's `t_s`; a board should close its
 //!   valves after [`BOARD_TIMEOUT_HEARTBEATS`] silent periods.
 //! * [`SerialSink`] (`serial:/dev/ttyUSB0?baud=115200`) and [`UdpSink`] (`udp:HOST:PORT`) send
-//!   the scheduler's frames.
+//!   the scheduler's frames: each a [`LinkSink`] over its [`Wire`] ([`SerialWire`], [`UdpWire`]).
 //! * [`GpioSink`] (`gpio:gpiochip0:5,6,13`) — one line per nozzle, on at a state of 0.5 or
 //!   more ([`is_on`]), over any [`LineOutput`]; [`GpioLines`] are a chip's lines with the `gpio`
 //!   feature, and without it an error saying how to rebuild.
@@ -66,7 +66,8 @@ pub use frame::{
 };
 pub use gpio::{GPIO_SUPPORTED, GpioLines, GpioSink, LineOutput};
 pub use link::{
-    BOARD_TIMEOUT_HEARTBEATS, DEFAULT_HEARTBEAT_S, FrameScheduler, SERIAL_WRITE_TIMEOUT, SerialSink, UdpSink,
+    BOARD_TIMEOUT_HEARTBEATS, DEFAULT_HEARTBEAT_S, FrameScheduler, LinkSink, SERIAL_WRITE_TIMEOUT, SerialSink,
+    SerialWire, UdpSink, UdpWire, Wire,
 };
 pub use log::{CsvSink, Reopen, TerminalSink};
 pub use uri::{DEFAULT_BAUD, LinkOptions, OutputUri, open_output, parse_output_uri};
