@@ -25,8 +25,7 @@
 //!   boards on change and as a heartbeat, GPIO lines (feature `gpio`), [`parse_output_uri`] →
 //!   [`OutputUri`] → [`open_output`]; [`OutputError`] (`docs/VALVES.md`).
 //! * GPS speed sources (`docs/GPS.md`): [`parse_gps_uri`] reads `nmea-serial:/dev/ttyUSB0?baud=4800`,
-//!   `nmea-udp:0.0.0.0:10110` or `gpsd:127.0.0.1:2947` into a [`GpsUri`]; [`spawn_gps`] (or
-//!   [`spawn_nmea_serial`], [`spawn_nmea_udp`], [`spawn_gpsd`]) runs the backend on a thread sending
+//!   `nmea-udp:0.0.0.0:10110` or `gpsd:127.0.0.1:2947` into a [`GpsUri`]; [`spawn_gps`] runs the backend it names on a thread sending
 //!   [`sflm_control::SensorMessage`]s, until its [`GpsHandle`] is stopped or dropped; a lost device
 //!   is retried with backoff. [`NmeaDecoder`] turns NMEA bytes into readings (m/s) and counted
 //!   rejections ([`nmea`] parses the sentences, [`GpsLimits`] bounds the acceleration),
@@ -88,7 +87,7 @@ pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{
     BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, gpsd, nmea, parse_gps_uri,
-    spawn_gps, spawn_gpsd, spawn_nmea_serial, spawn_nmea_udp,
+    spawn_gps,
 };
 pub use valves::{OutputError, OutputUri, open_output, parse_output_uri};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};

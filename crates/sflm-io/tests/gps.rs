@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use proptest::prelude::*;
 use sflm_control::{Clock, SensorEvent, SensorMessage, SpeedReading};
 use sflm_io::nmea::{self, MPS_PER_KNOT};
-use sflm_io::{GpsDevice, GpsLimits, NmeaDecoder, parse_gps_uri, spawn_nmea_udp};
+use sflm_io::{GpsDevice, GpsLimits, GpsUri, NmeaDecoder, parse_gps_uri, spawn_gps};
 use sflm_sim::{MotionProfile, SimConfig, checksum, write_recording};
 
 /// How long to wait for an event before failing: generous, as the machine may be loaded.
@@ -402,6 +402,14 @@ fn the_simulator_log_decodes_to_its_speeds() {
     assert!(got.len() > 20);
 }
 
+/// The URI of `device` with the default limits.
+fn gps(device: GpsDevice) -> GpsUri {
+    GpsUri {
+        device,
+        limits: GpsLimits::default(),
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // UDP.
 
@@ -411,9 +419,10 @@ fn udp_datagrams_of_one_or_several_sentences_give_readings() {
     let log = sim_log(dir.path());
     let want = log_speeds(&log);
     let (tx, rx) = channel();
-    let handle = spawn_nmea_udp(
-        "127.0.0.1:0".parse().unwrap(),
-        GpsLimits::default(),
+    let handle = spawn_gps(
+        &gps(GpsDevice::Udp {
+            bind: "127.0.0.1:0".parse().unwrap(),
+        }),
         3,
         Clock::new(),
         tx,
@@ -466,7 +475,6 @@ fn udp_datagrams_of_one_or_several_sentences_give_readings() {
 mod serial {
     use super::*;
     use serialport::{SerialPort, TTYPort};
-    use sflm_io::spawn_nmea_serial;
     use std::io::Write;
     use std::process::{Child, Command, Stdio};
 
@@ -475,7 +483,16 @@ mod serial {
         let (mut master, slave) = TTYPort::pair().expect("a pseudo-terminal pair");
         let path = slave.name().expect("the pty's slave has a path");
         let (tx, rx) = channel();
-        let handle = spawn_nmea_serial(&path, 4800, GpsLimits::default(), 0, Clock::new(), tx).unwrap();
+        let handle = spawn_gps(
+            &gps(GpsDevice::Serial {
+                path: path.clone(),
+                baud: 4800,
+            }),
+            0,
+            Clock::new(),
+            tx,
+        )
+        .unwrap();
         // Until the backend has opened the port, what is written may be read by nobody: send
         // a fix until the first reading comes.
         let end = Instant::now() + PATIENCE;
@@ -587,7 +604,16 @@ mod serial {
         wait_for(&gps);
         wait_for(&dir.path().join("feed"));
         let (tx, rx) = channel();
-        let handle = spawn_nmea_serial(gps.to_str().unwrap(), 9600, GpsLimits::default(), 1, Clock::new(), tx).unwrap();
+        let handle = spawn_gps(
+            &super::gps(GpsDevice::Serial {
+                path: gps.to_str().unwrap().into(),
+                baud: 9600,
+            }),
+            1,
+            Clock::new(),
+            tx,
+        )
+        .unwrap();
         feed_until(&dir.path().join("feed"), &rx, "reading", 0.0, |e| speed(e).is_some());
         drop(first);
         let seen = until(&rx, "Lost", |e| matches!(e, SensorEvent::Lost { .. }));
@@ -616,7 +642,6 @@ mod serial {
 #[cfg(unix)]
 mod gpsd {
     use super::*;
-    use sflm_io::spawn_gpsd;
     use std::net::{TcpListener, TcpStream};
     use std::process::{Child, Command, Stdio};
 
@@ -698,7 +723,16 @@ mod gpsd {
         let port = free_port();
         let mut fake = GpsFake::start(&path, port);
         let (tx, rx) = channel();
-        let handle = spawn_gpsd("127.0.0.1", port, GpsLimits::default(), 2, Clock::new(), tx).unwrap();
+        let handle = spawn_gps(
+            &super::gps(GpsDevice::Gpsd {
+                host: "127.0.0.1".into(),
+                port,
+            }),
+            2,
+            Clock::new(),
+            tx,
+        )
+        .unwrap();
         let mut got = Vec::new();
         let mut others = Vec::new();
         while got.len() < 8 {

@@ -13,16 +13,14 @@
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
-use std::sync::mpsc::Sender;
 use std::time::Duration;
 
 use serde::Deserialize;
-use sflm_control::{Clock, GeoFix, SensorEvent, SensorMessage, SpeedReading};
+use sflm_control::{GeoFix, SensorEvent, SpeedReading};
 
 use super::error::GpsError;
 use super::limits::{GpsLimits, Plausibility, rejected};
-use super::runtime::{Backoff, GpsHandle, Link, POLL, named_link, start};
-use super::uri::GpsDevice;
+use super::runtime::{Backoff, GpsHandle, Link, POLL, start};
 
 /// The command that starts JSON reports.
 pub const WATCH: &str = "?WATCH={\"enable\":true,\"json\":true}\n";
@@ -201,25 +199,9 @@ fn session(stream: &mut TcpStream, limits: GpsLimits, link: &Link) -> Option<Str
     }
 }
 
-/// Starts reading gpsd's reports from `host:port`: see the [module docs](self).
-pub fn spawn_gpsd(
-    host: &str,
-    port: u16,
-    limits: GpsLimits,
-    sensor: usize,
-    clock: Clock,
-    tx: Sender<SensorMessage>,
-) -> Result<GpsHandle, GpsError> {
-    let (name, link) = named_link(
-        GpsDevice::Gpsd {
-            host: host.into(),
-            port,
-        },
-        limits,
-        sensor,
-        clock,
-        tx,
-    );
+/// Starts reading gpsd's reports from `host:port` on `link` (named `name`): see the
+/// [module docs](self).
+pub(super) fn spawn(name: String, link: Link, host: &str, port: u16, limits: GpsLimits) -> Result<GpsHandle, GpsError> {
     let host = host.to_string();
     start(name, None, link, move |link| run(&host, port, limits, &link))
 }

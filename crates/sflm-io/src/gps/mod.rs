@@ -14,12 +14,12 @@
 //! * `limits` — [`GpsLimits`] and the plausibility check both decoders apply to a speed.
 //! * [`nmea`] — NMEA 0183 sentences (`RMC`, `VTG`, `GGA`), parsed field by field.
 //! * `nmea_decoder` — [`NmeaDecoder`]: an NMEA byte stream → readings and rejections.
-//! * [`gpsd`] — gpsd's JSON reports: [`gpsd::GpsdDecoder`] and the TCP backend ([`spawn_gpsd`]).
+//! * [`gpsd`] — gpsd's JSON reports: [`gpsd::GpsdDecoder`] and the TCP backend.
 //! * `uri` — [`parse_gps_uri`] → [`GpsUri`] ([`GpsDevice`], [`BAUD_RATES`]).
 //! * `error` — [`GpsError`], and the schemes it lists ([`GPS_SCHEMES`]).
 //! * `runtime` — what every backend thread shares: its [`GpsHandle`], the link it reports
 //!   through, the retry backoff after a lost device.
-//! * `serial`, `udp` — the NMEA backends ([`spawn_nmea_serial`], [`spawn_nmea_udp`]); this
+//! * `serial`, `udp` — the NMEA backends; this
 //!   file's [`spawn_gps`] starts whichever a [`GpsUri`] names.
 
 use std::sync::mpsc::Sender;
@@ -37,12 +37,9 @@ mod udp;
 mod uri;
 
 pub use error::{GPS_SCHEMES, GpsError};
-pub use gpsd::spawn_gpsd;
 pub use limits::GpsLimits;
 pub use nmea_decoder::NmeaDecoder;
 pub use runtime::GpsHandle;
-pub use serial::spawn_nmea_serial;
-pub use udp::spawn_nmea_udp;
 pub use uri::{BAUD_RATES, GpsDevice, GpsUri, parse_gps_uri};
 
 /// Starts the backend `uri` names, sending its events as sensor number `sensor`.
@@ -52,9 +49,10 @@ pub use uri::{BAUD_RATES, GpsDevice, GpsUri, parse_gps_uri};
 /// Errors are what no retry mends: a UDP address that cannot be bound, a thread that cannot be
 /// started.
 pub fn spawn_gps(uri: &GpsUri, sensor: usize, clock: Clock, tx: Sender<SensorMessage>) -> Result<GpsHandle, GpsError> {
+    let (name, link) = runtime::named_link(uri.device.clone(), uri.limits, sensor, clock, tx);
     match &uri.device {
-        GpsDevice::Serial { path, baud } => spawn_nmea_serial(path, *baud, uri.limits, sensor, clock, tx),
-        GpsDevice::Udp { bind } => spawn_nmea_udp(*bind, uri.limits, sensor, clock, tx),
-        GpsDevice::Gpsd { host, port } => spawn_gpsd(host, *port, uri.limits, sensor, clock, tx),
+        GpsDevice::Serial { path, baud } => serial::spawn(name, link, path, *baud, uri.limits),
+        GpsDevice::Udp { bind } => udp::spawn(name, link, *bind, uri.limits),
+        GpsDevice::Gpsd { host, port } => gpsd::spawn(name, link, host, *port, uri.limits),
     }
 }

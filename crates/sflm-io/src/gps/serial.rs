@@ -2,39 +2,20 @@
 //! again with backoff when it cannot be opened or is lost (a USB receiver unplugged).
 
 use std::io::{ErrorKind, Read};
-use std::sync::mpsc::Sender;
 
-use sflm_control::{Clock, SensorEvent, SensorMessage};
+use sflm_control::SensorEvent;
 
 use super::error::GpsError;
 use super::limits::GpsLimits;
 use super::nmea_decoder::NmeaDecoder;
-use super::runtime::{Backoff, GpsHandle, Link, POLL, named_link, start};
-use super::uri::GpsDevice;
+use super::runtime::{Backoff, GpsHandle, Link, POLL, start};
 
-/// Starts reading NMEA from the serial port `path` at `baud`.
+/// Starts reading NMEA from the serial port `path` at `baud` on `link` (named `name`).
 ///
 /// A port that cannot be opened, or fails or hangs up while read (a USB receiver unplugged),
 /// is [`SensorEvent::Lost`]; the port is opened again with backoff, and
 /// [`SensorEvent::Restored`] follows once it opens.
-pub fn spawn_nmea_serial(
-    path: &str,
-    baud: u32,
-    limits: GpsLimits,
-    sensor: usize,
-    clock: Clock,
-    tx: Sender<SensorMessage>,
-) -> Result<GpsHandle, GpsError> {
-    let (name, link) = named_link(
-        GpsDevice::Serial {
-            path: path.into(),
-            baud,
-        },
-        limits,
-        sensor,
-        clock,
-        tx,
-    );
+pub(super) fn spawn(name: String, link: Link, path: &str, baud: u32, limits: GpsLimits) -> Result<GpsHandle, GpsError> {
     let path = path.to_string();
     start(name, None, link, move |link| run(&path, baud, limits, &link))
 }

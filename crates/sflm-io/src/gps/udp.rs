@@ -2,31 +2,22 @@
 //! each. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::mpsc::Sender;
 
-use sflm_control::{Clock, SensorEvent, SensorMessage};
+use sflm_control::SensorEvent;
 
 use super::error::GpsError;
 use super::limits::GpsLimits;
 use super::nmea_decoder::NmeaDecoder;
-use super::runtime::{Backoff, GpsHandle, POLL, named_link, start};
-use super::uri::GpsDevice;
+use super::runtime::{Backoff, GpsHandle, Link, POLL, start};
 
 /// The largest datagram read; longer ones are cut by the socket (and their last line then
 /// rejected as truncated).
 const MAX_DATAGRAM: usize = 65_536;
 
-/// Starts listening for NMEA datagrams on `bind` (port 0: a free port, see
+/// Starts listening for NMEA datagrams on `bind` on `link` (named `name`; port 0: a free port, see
 /// [`GpsHandle::local_addr`]). Each datagram holds one or more sentences; its end ends its last
 /// line. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
-pub fn spawn_nmea_udp(
-    bind: SocketAddr,
-    limits: GpsLimits,
-    sensor: usize,
-    clock: Clock,
-    tx: Sender<SensorMessage>,
-) -> Result<GpsHandle, GpsError> {
-    let (name, link) = named_link(GpsDevice::Udp { bind }, limits, sensor, clock, tx);
+pub(super) fn spawn(name: String, link: Link, bind: SocketAddr, limits: GpsLimits) -> Result<GpsHandle, GpsError> {
     let io = |source| GpsError::Io {
         what: name.clone(),
         source,
