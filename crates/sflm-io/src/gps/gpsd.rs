@@ -8,7 +8,7 @@
 //! or not being reachable, is [`SensorEvent::Lost`]; the backend reconnects with backoff and
 //! sends [`SensorEvent::Restored`] once connected.
 //!
-//! [`GpsdDecoder`] is the part without a socket: bytes in, events out; [`spawn_gpsd`] runs the
+//! [`GpsdDecoder`] is the part without a socket: bytes in, events out; `spawn` (through [`super::spawn_gps`]) runs the
 //! backend on its thread.
 
 use std::io::{ErrorKind, Read, Write};
