@@ -1,14 +1,14 @@
 //! Integration tests of the `sflm` binary: one binary, one function per case, named after what
-//! it guards. No input may make the binary panic: every run goes through [`run`], which checks.
+//! it guards. No input may make the binary panic: every run goes through [`Sflm`], which checks.
 
 mod common;
 mod scene;
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
-use assert_cmd::cargo::cargo_bin;
-use common::{Run, run_in};
+use common::Sflm;
 use scene::{Motion, Pair, Scene, Truth};
 use tempfile::TempDir;
 
@@ -22,27 +22,26 @@ fn demo_dir() -> PathBuf {
     workspace_root().join("examples/pair")
 }
 
-fn run(args: &[&str]) -> Run {
-    run_in(&workspace_root(), args)
+/// `sflm WORDS`, run in the workspace root.
+fn sflm(words: &str) -> Sflm {
+    Sflm::new(words).in_dir(&workspace_root())
 }
 
-/// Runs `sflm ARGS`, expects exit code `code`, returns standard error.
-fn fails(args: &[&str], code: i32) -> String {
-    let r = run(args);
-    assert_eq!(
-        r.code, code,
-        "sflm {args:?}: expected exit {code}, stderr:\n{}",
-        r.stderr
-    );
+/// `sflm pair A B`.
+fn pair(a: impl AsRef<OsStr>, b: impl AsRef<OsStr>) -> Sflm {
+    sflm("pair").arg(a).arg(b)
+}
+
+/// `sflm pair` on the demo pair shipped with the project.
+fn demo() -> Sflm {
+    pair("examples/pair/a.png", "examples/pair/b.png")
+}
+
+/// Runs `cmd`, expects exit code `code` and nothing on standard output, returns standard error.
+fn fails(cmd: Sflm, code: i32) -> String {
+    let r = cmd.fails(code);
     assert!(r.stdout.is_empty(), "a failed run printed on stdout:\n{}", r.stdout);
     r.stderr
-}
-
-/// Runs `sflm ARGS`, expects success, returns the run.
-fn succeeds(args: &[&str]) -> Run {
-    let r = run(args);
-    assert_eq!(r.code, 0, "sflm {args:?} failed:\n{}", r.stderr);
-    r
 }
 
 fn save_grey(path: &Path, width: usize, height: usize, pixels: &[u8]) {
@@ -50,10 +49,6 @@ fn save_grey(path: &Path, width: usize, height: usize, pixels: &[u8]) {
         .expect("buffer matches size")
         .save(path)
         .expect("test image written");
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("temp paths are UTF-8")
 }
 
 /// A 320×96 pair of one texture moving `shift_px` in `motion`, written into `dir`.
@@ -195,14 +190,14 @@ fn check_demo_shifts(csv: &str, footprint_px: (f64, f64), margin_px: f64, min_ce
 #[test]
 fn demo_pair_reads_leaves_and_background_in_projection_mode() {
     // The cells with their confidence tests (`--full`), which refuse the flat sky.
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--full"]);
+    let r = demo().words("--full").ok();
     // Footprint 16×16; the median reads neighbours one pitch (4 px) away, plus a pixel of slack.
     check_demo_shifts(&r.stdout, (16.0, 16.0), 5.0, 300);
 }
 
 #[test]
 fn demo_pair_reads_leaves_and_background_in_block_mode() {
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--mode", "block"]);
+    let r = demo().words("--mode block").ok();
     // Footprint 20×20, neighbours 10 px away.
     check_demo_shifts(&r.stdout, (20.0, 20.0), 11.0, 25);
 }
@@ -212,13 +207,13 @@ fn demo_pair_reads_leaves_and_background_in_block_mode() {
 
 #[test]
 fn missing_frame_a_is_named_and_exits_1() {
-    let err = fails(&["pair", "no/such/a.png", "examples/pair/b.png"], 1);
+    let err = fails(pair("no/such/a.png", "examples/pair/b.png"), 1);
     assert!(err.starts_with("error: cannot read frame A 'no/such/a.png'"), "{err}");
 }
 
 #[test]
 fn missing_frame_b_is_named_and_exits_1() {
-    let err = fails(&["pair", "examples/pair/a.png", "missing.png"], 1);
+    let err = fails(pair("examples/pair/a.png", "missing.png"), 1);
     assert!(err.starts_with("error: cannot read frame B 'missing.png'"), "{err}");
 }
 
@@ -227,7 +222,7 @@ fn corrupt_file_is_named_as_undecodable() {
     let dir = TempDir::new().unwrap();
     let bad = dir.path().join("garbage.png");
     std::fs::write(&bad, b"this is not a png at all \x00\x01\x02").unwrap();
-    let err = fails(&["pair", "examples/pair/a.png", s(&bad)], 1);
+    let err = fails(pair("examples/pair/a.png", &bad), 1);
     assert!(
         err.contains(&format!("cannot decode frame B '{}'", bad.display())),
         "{err}"
@@ -239,7 +234,7 @@ fn a_jpeg_the_decoder_panics_on_is_named_as_undecodable() {
     // Found by fuzzing the image directory's decoder: it trips an assertion of image's JPEG
     // decoder, which `sflm pair` catches too (exit 1 with the message, not a crash's 101).
     let crash = "fuzz/regressions/image/crash-jpeg-zune-upsampler-avx2-assert-scratch-space";
-    let err = fails(&["pair", crash, "examples/pair/b.png"], 1);
+    let err = fails(pair(crash, "examples/pair/b.png"), 1);
     assert!(
         err.contains(&format!("cannot decode frame A '{crash}'")) && err.contains("corrupt image"),
         "{err}"
@@ -252,7 +247,7 @@ fn truncated_png_is_named_as_undecodable() {
     let bytes = std::fs::read(demo_dir().join("a.png")).unwrap();
     let cut = dir.path().join("cut.png");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let err = fails(&["pair", s(&cut), "examples/pair/b.png"], 1);
+    let err = fails(pair(&cut, "examples/pair/b.png"), 1);
     assert!(
         err.contains(&format!("cannot decode frame A '{}'", cut.display())),
         "{err}"
@@ -264,7 +259,7 @@ fn empty_file_is_named_as_undecodable() {
     let dir = TempDir::new().unwrap();
     let empty = dir.path().join("empty.png");
     std::fs::write(&empty, b"").unwrap();
-    let err = fails(&["pair", s(&empty), s(&empty)], 1);
+    let err = fails(pair(&empty, &empty), 1);
     assert!(err.contains("cannot decode frame A"), "{err}");
 }
 
@@ -273,7 +268,7 @@ fn frames_of_different_sizes_name_both_files_and_sizes() {
     let dir = TempDir::new().unwrap();
     let b = dir.path().join("landscape.png");
     save_grey(&b, 640, 480, &vec![128; 640 * 480]);
-    let err = fails(&["pair", "examples/pair/a.png", s(&b)], 1);
+    let err = fails(pair("examples/pair/a.png", &b), 1);
     let expected = format!(
         "frame A 'examples/pair/a.png' is 480x640 but frame B '{}' is 640x480",
         b.display()
@@ -286,7 +281,7 @@ fn frame_smaller_than_a_strip_gives_the_valid_range() {
     let dir = TempDir::new().unwrap();
     let tiny = dir.path().join("tiny.png");
     save_grey(&tiny, 1, 1, &[7]);
-    let err = fails(&["pair", s(&tiny), s(&tiny)], 1);
+    let err = fails(pair(&tiny, &tiny), 1);
     assert!(err.contains("--strip-height 16 does not fit 1 px tall frames"), "{err}");
     assert!(err.contains("expected 1 ..= 1"), "{err}");
 }
@@ -299,7 +294,7 @@ fn search_too_wide_for_the_band_gives_the_largest_shift_that_fits() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
     // Centred 200 px band in 320 px: starts at column 60, so shifts up to 60 fit leftward.
-    let err = fails(&["pair", s(&a), s(&b), "--search", "0..63"], 1);
+    let err = fails(pair(&a, &b).words("--search 0..63"), 1);
     assert!(
         err.contains("--search 0..63 --direction leftward with --band-width 200 does not fit 320 px wide frames"),
         "{err}"
@@ -311,7 +306,7 @@ fn search_too_wide_for_the_band_gives_the_largest_shift_that_fits() {
 fn band_wider_than_the_frame_gives_the_valid_range() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let err = fails(&["pair", s(&a), s(&b), "--band-width", "400"], 1);
+    let err = fails(pair(&a, &b).words("--band-width 400"), 1);
     assert!(
         err.contains("--band-width 400 does not fit 320 px wide frames"),
         "{err}"
@@ -323,20 +318,7 @@ fn band_wider_than_the_frame_gives_the_valid_range() {
 fn band_starting_outside_the_frame_gives_the_valid_range() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let err = fails(
-        &[
-            "pair",
-            s(&a),
-            s(&b),
-            "--band-x",
-            "200",
-            "--band-width",
-            "160",
-            "--search",
-            "0..20",
-        ],
-        1,
-    );
+    let err = fails(pair(&a, &b).words("--band-x 200 --band-width 160 --search 0..20"), 1);
     assert!(
         err.contains("--band-x 200 --band-width 160 does not fit 320 px wide frames"),
         "{err}"
@@ -348,20 +330,7 @@ fn band_starting_outside_the_frame_gives_the_valid_range() {
 fn window_larger_than_the_band_is_refused() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let err = fails(
-        &[
-            "pair",
-            s(&a),
-            s(&b),
-            "--search",
-            "0..20",
-            "--band-width",
-            "64",
-            "--window",
-            "65",
-        ],
-        1,
-    );
+    let err = fails(pair(&a, &b).words("--search 0..20 --band-width 64 --window 65"), 1);
     assert!(
         err.contains("--window 65 is larger than the band (--band-width 64)"),
         "{err}"
@@ -373,20 +342,10 @@ fn window_larger_than_the_band_is_refused() {
 fn block_larger_than_the_band_is_refused() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let args = [
-        "pair",
-        s(&a),
-        s(&b),
-        "--mode",
-        "block",
-        "--search",
-        "0..20",
-        "--band-width",
-        "32",
-        "--block",
-        "40",
-    ];
-    let err = fails(&args, 1);
+    let err = fails(
+        pair(&a, &b).words("--mode block --search 0..20 --band-width 32 --block 40"),
+        1,
+    );
     assert!(
         err.contains("--block 40 does not fit the band (--band-width 32)"),
         "{err}"
@@ -408,7 +367,7 @@ fn zero_for_any_size_flag_is_a_usage_error_naming_the_flag() {
         "--band-width",
         "--repeat",
     ] {
-        let err = fails(&["pair", "examples/pair/a.png", "examples/pair/b.png", flag, "0"], 2);
+        let err = fails(demo().flag(flag, "0"), 2);
         assert!(
             err.contains(flag) && err.contains("expected a whole number"),
             "{flag}: {err}"
@@ -418,53 +377,23 @@ fn zero_for_any_size_flag_is_a_usage_error_naming_the_flag() {
 
 #[test]
 fn strip_taller_than_the_column_sums_allow_is_a_usage_error() {
-    let err = fails(
-        &[
-            "pair",
-            "examples/pair/a.png",
-            "examples/pair/b.png",
-            "--strip-height",
-            "129",
-        ],
-        2,
-    );
+    let err = fails(demo().words("--strip-height 129"), 2);
     assert!(err.contains("--strip-height") && err.contains("1 ..= 128"), "{err}");
 }
 
 #[test]
 fn malformed_search_range_is_a_usage_error() {
     for bad in ["5..4", "abc", "-1..4", "10", "0..5000"] {
-        let err = fails(
-            &["pair", "examples/pair/a.png", "examples/pair/b.png", "--search", bad],
-            2,
-        );
+        let err = fails(demo().flag("--search", bad), 2);
         assert!(err.contains("--search"), "{bad}: {err}");
     }
 }
 
 #[test]
 fn unknown_mode_or_direction_is_a_usage_error() {
-    let err = fails(
-        &[
-            "pair",
-            "examples/pair/a.png",
-            "examples/pair/b.png",
-            "--mode",
-            "optical-flow",
-        ],
-        2,
-    );
+    let err = fails(demo().words("--mode optical-flow"), 2);
     assert!(err.contains("projection") && err.contains("block"), "{err}");
-    let err = fails(
-        &[
-            "pair",
-            "examples/pair/a.png",
-            "examples/pair/b.png",
-            "--direction",
-            "up",
-        ],
-        2,
-    );
+    let err = fails(demo().words("--direction up"), 2);
     assert!(err.contains("leftward") && err.contains("rightward"), "{err}");
 }
 
@@ -476,43 +405,23 @@ fn confidence_thresholds_out_of_range_are_usage_errors() {
         ("--uniqueness", "1.5"),
         ("--uniqueness", "x"),
     ] {
-        let err = fails(&["pair", "examples/pair/a.png", "examples/pair/b.png", flag, bad], 2);
+        let err = fails(demo().flag(flag, bad), 2);
         assert!(err.contains(flag), "{flag} {bad}: {err}");
     }
 }
 
 #[test]
 fn thresholds_without_the_confidence_test_are_a_usage_error() {
-    let err = fails(
-        &[
-            "pair",
-            "examples/pair/a.png",
-            "examples/pair/b.png",
-            "--paper",
-            "--min-texture",
-            "2",
-        ],
-        2,
-    );
+    let err = fails(demo().words("--paper --min-texture 2"), 2);
     assert!(err.contains("--paper") && err.contains("--min-texture"), "{err}");
-    fails(
-        &[
-            "pair",
-            "examples/pair/a.png",
-            "examples/pair/b.png",
-            "--no-confidence",
-            "--uniqueness",
-            "0.8",
-        ],
-        2,
-    );
+    fails(demo().words("--no-confidence --uniqueness 0.8"), 2);
 }
 
 #[test]
 fn missing_arguments_are_a_usage_error() {
-    fails(&[], 2);
-    fails(&["pair"], 2);
-    fails(&["pair", "examples/pair/a.png"], 2);
+    fails(sflm(""), 2);
+    fails(sflm("pair"), 2);
+    fails(sflm("pair examples/pair/a.png"), 2);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -522,7 +431,7 @@ fn missing_arguments_are_a_usage_error() {
 fn csv_has_header_one_row_per_cell_in_row_major_order() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let r = succeeds(&["pair", s(&a), s(&b), "--search", "0..20", "--band-width", "160"]);
+    let r = pair(&a, &b).words("--search 0..20 --band-width 160").ok();
     assert!(
         r.stdout.starts_with("x,y,shift,cost,valid\n"),
         "{}",
@@ -553,19 +462,9 @@ fn csv_has_header_one_row_per_cell_in_row_major_order() {
 fn half_pixel_centres_print_one_decimal() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let r = succeeds(&[
-        "pair",
-        s(&a),
-        s(&b),
-        "--search",
-        "0..20",
-        "--band-width",
-        "160",
-        "--window",
-        "15",
-        "--strip-height",
-        "15",
-    ]);
+    let r = pair(&a, &b)
+        .words("--search 0..20 --band-width 160 --window 15 --strip-height 15")
+        .ok();
     let first = r.stdout.lines().nth(1).unwrap();
     assert!(first.starts_with("87.5,7.5,"), "{first}");
 }
@@ -575,14 +474,14 @@ fn csv_to_a_file_matches_stdout_and_prints_a_summary() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
     let csv = dir.path().join("shifts.csv");
-    let common = ["pair", s(&a), s(&b), "--search", "0..20", "--band-width", "160"];
-    let to_stdout = succeeds(&common);
+    let small = pair(&a, &b).words("--search 0..20 --band-width 160");
+    let to_stdout = small.clone().ok();
     assert!(
         to_stdout.stderr.is_empty(),
         "no summary when the CSV goes to stdout: {}",
         to_stdout.stderr
     );
-    let to_file = succeeds(&[&common[..], &["--csv", s(&csv)]].concat());
+    let to_file = small.flag("--csv", &csv).ok();
     assert!(to_file.stdout.is_empty());
     assert_eq!(std::fs::read_to_string(&csv).unwrap(), to_stdout.stdout);
     let rows = parse_csv(&to_stdout.stdout);
@@ -602,7 +501,7 @@ fn csv_to_an_unwritable_path_is_an_error_naming_it() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
     let csv = dir.path().join("no/such/dir/out.csv");
-    let err = fails(&["pair", s(&a), s(&b), "--search", "0..20", "--csv", s(&csv)], 1);
+    let err = fails(pair(&a, &b).words("--search 0..20").flag("--csv", &csv), 1);
     assert!(
         err.contains(&format!("cannot create CSV file '{}'", csv.display())),
         "{err}"
@@ -611,13 +510,7 @@ fn csv_to_an_unwritable_path_is_an_error_naming_it() {
 
 #[test]
 fn closed_stdout_is_an_error_not_a_panic() {
-    let mut child = std::process::Command::new(cargo_bin!("sflm"))
-        .current_dir(workspace_root())
-        .args(["pair", "examples/pair/a.png", "examples/pair/b.png"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("sflm starts");
+    let mut child = demo().command().stdout(Stdio::piped()).spawn().expect("sflm starts");
     // Close the reading end before sflm writes: the demo CSV is far larger than a pipe buffer.
     drop(child.stdout.take());
     let out = child.wait_with_output().expect("sflm ends");
@@ -631,7 +524,7 @@ fn closed_stdout_is_an_error_not_a_panic() {
 fn png_is_the_size_of_frame_a_and_its_legend_is_printed() {
     let dir = TempDir::new().unwrap();
     let png = dir.path().join("map.png");
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--png", s(&png)]);
+    let r = demo().flag("--png", &png).ok();
     let img = image::open(&png).expect("a valid PNG");
     assert_eq!((img.width(), img.height()), (480, 640));
     assert_eq!(img.color(), image::ColorType::Rgb8);
@@ -647,16 +540,10 @@ fn png_is_the_size_of_frame_a_and_its_legend_is_printed() {
 fn png_to_an_unwritable_path_is_an_error_naming_it() {
     let dir = TempDir::new().unwrap();
     let png = dir.path().join("no/such/dir/map.png");
-    let err = run(&[
-        "pair",
-        "examples/pair/a.png",
-        "examples/pair/b.png",
-        "--png",
-        s(&png),
-        "--csv",
-        s(&dir.path().join("x.csv")),
-    ]);
-    assert_eq!(err.code, 1);
+    let err = demo()
+        .flag("--png", &png)
+        .flag("--csv", dir.path().join("x.csv"))
+        .fails(1);
     assert!(
         err.stderr
             .contains(&format!("cannot write PNG file '{}'", png.display())),
@@ -669,15 +556,7 @@ fn png_to_an_unwritable_path_is_an_error_naming_it() {
 fn repeat_prints_one_timing_line_in_the_exact_format() {
     let dir = TempDir::new().unwrap();
     let csv = dir.path().join("out.csv");
-    let r = succeeds(&[
-        "pair",
-        "examples/pair/a.png",
-        "examples/pair/b.png",
-        "--repeat",
-        "3",
-        "--csv",
-        s(&csv),
-    ]);
+    let r = demo().words("--repeat 3").flag("--csv", &csv).ok();
     let timing: Vec<&str> = r.stderr.lines().filter(|l| l.starts_with("pair_time_us")).collect();
     assert_eq!(timing.len(), 1, "{}", r.stderr);
     let rest = timing[0].strip_prefix("pair_time_us median=").expect("median first");
@@ -693,7 +572,7 @@ fn repeat_prints_one_timing_line_in_the_exact_format() {
     }
     assert!(min.parse::<f64>().unwrap() <= median.parse::<f64>().unwrap());
     // The CSV is written once.
-    let once = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png"]);
+    let once = demo().ok();
     assert_eq!(std::fs::read_to_string(&csv).unwrap(), once.stdout);
 }
 
@@ -701,7 +580,7 @@ fn repeat_prints_one_timing_line_in_the_exact_format() {
 fn no_timing_line_without_repeat() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
-    let r = succeeds(&["pair", s(&a), s(&b), "--search", "0..20", "--band-width", "160"]);
+    let r = pair(&a, &b).words("--search 0..20 --band-width 160").ok();
     assert!(!r.stderr.contains("pair_time_us"), "{}", r.stderr);
 }
 
@@ -712,8 +591,8 @@ fn no_timing_line_without_repeat() {
 fn rightward_pair_reads_its_shift_with_direction_rightward() {
     let dir = TempDir::new().unwrap();
     let (a, b) = small_pair(&dir, Motion::Rightward, 9);
-    let common = ["pair", s(&a), s(&b), "--search", "0..20", "--band-width", "160"];
-    let rows = parse_csv(&succeeds(&[&common[..], &["--direction", "rightward"]].concat()).stdout);
+    let small = pair(&a, &b).words("--search 0..20 --band-width 160");
+    let rows = parse_csv(&small.clone().words("--direction rightward").ok().stdout);
     let valid: Vec<&Row> = rows.iter().filter(|r| r.valid).collect();
     assert!(
         valid.len() * 10 >= rows.len() * 9,
@@ -723,7 +602,7 @@ fn rightward_pair_reads_its_shift_with_direction_rightward() {
     );
     assert!(valid.iter().all(|r| (r.shift - 9.0).abs() <= 0.5), "{valid:?}");
     // The same pair read leftward finds no such shift.
-    let wrong = parse_csv(&succeeds(&common).stdout);
+    let wrong = parse_csv(&small.ok().stdout);
     let right = wrong.iter().filter(|r| r.valid && (r.shift - 9.0).abs() <= 0.5).count();
     assert!(
         right * 10 < wrong.len(),
@@ -736,15 +615,7 @@ fn rightward_pair_reads_its_shift_with_direction_rightward() {
 fn the_default_profile_keeps_every_cell_with_integer_shifts_and_decides_canopy_per_pixel() {
     let dir = TempDir::new().unwrap();
     let mask = dir.path().join("mask.png");
-    let r = succeeds(&[
-        "pair",
-        "examples/pair/a.png",
-        "examples/pair/b.png",
-        "--canopy-shifts",
-        "20..30",
-        "--mask",
-        mask.to_str().unwrap(),
-    ]);
+    let r = demo().words("--canopy-shifts 20..30").flag("--mask", &mask).ok();
     let rows = parse_csv(&r.stdout);
     assert!(rows.iter().all(|r| r.valid && r.shift.fract() == 0.0));
     // The flat sky matches every shift: its cells take the search's first shift, never the
@@ -762,7 +633,7 @@ fn the_default_profile_keeps_every_cell_with_integer_shifts_and_decides_canopy_p
 
 #[test]
 fn paper_profile_keeps_every_cell_with_integer_shifts() {
-    let r = succeeds(&["pair", "examples/pair/a.png", "examples/pair/b.png", "--paper"]);
+    let r = demo().words("--paper").ok();
     let rows = parse_csv(&r.stdout);
     assert!(rows.iter().all(|r| r.valid), "--paper keeps every cell");
     assert!(
@@ -773,13 +644,7 @@ fn paper_profile_keeps_every_cell_with_integer_shifts() {
 
 #[test]
 fn no_subpixel_gives_integer_shifts_and_keeps_the_confidence_test() {
-    let r = succeeds(&[
-        "pair",
-        "examples/pair/a.png",
-        "examples/pair/b.png",
-        "--full",
-        "--no-subpixel",
-    ]);
+    let r = demo().words("--full --no-subpixel").ok();
     let rows = parse_csv(&r.stdout);
     assert!(rows.iter().all(|r| r.shift.fract() == 0.0));
     assert!(rows.iter().any(|r| !r.valid), "the sky stays invalid");
@@ -787,19 +652,11 @@ fn no_subpixel_gives_integer_shifts_and_keeps_the_confidence_test() {
 
 #[test]
 fn confidence_thresholds_change_what_is_valid() {
-    let count = |extra: &[&str]| {
-        let args = [
-            &["pair", "examples/pair/a.png", "examples/pair/b.png", "--full"][..],
-            extra,
-        ]
-        .concat();
-        parse_csv(&succeeds(&args).stdout).iter().filter(|r| r.valid).count()
+    let count = |extra: &str| {
+        let rows = parse_csv(&demo().words("--full").words(extra).ok().stdout);
+        rows.iter().filter(|r| r.valid).count()
     };
-    let (default, strict, none) = (
-        count(&[]),
-        count(&["--min-texture", "1000"]),
-        count(&["--no-confidence"]),
-    );
+    let (default, strict, none) = (count(""), count("--min-texture 1000"), count("--no-confidence"));
     assert_eq!(strict, 0);
     assert!(default < none, "{default} < {none}");
 }
@@ -808,9 +665,9 @@ fn confidence_thresholds_change_what_is_valid() {
 fn colour_frames_are_converted_to_luma() {
     let dir = TempDir::new().unwrap();
     let scene = Scene::plain(320, 96, Motion::Leftward, 9, 7);
-    let pair = scene.render();
+    let frames = scene.render();
     let mut paths = Vec::new();
-    for (name, grey) in [("a.png", &pair.a), ("b.png", &pair.b)] {
+    for (name, grey) in [("a.png", &frames.a), ("b.png", &frames.b)] {
         // Equal channels: Rec. 601 luma gives the grey back exactly.
         let rgb: Vec<u8> = grey.iter().flat_map(|&g| [g, g, g]).collect();
         let path = dir.path().join(name);
@@ -819,9 +676,9 @@ fn colour_frames_are_converted_to_luma() {
     }
     let grey_dir = TempDir::new().unwrap();
     let (ga, gb) = small_pair(&grey_dir, Motion::Leftward, 9);
-    let flags = ["--search", "0..20", "--band-width", "160"];
-    let colour = succeeds(&[&["pair", s(&paths[0]), s(&paths[1])][..], &flags].concat());
-    let grey = succeeds(&[&["pair", s(&ga), s(&gb)][..], &flags].concat());
+    let flags = "--search 0..20 --band-width 160";
+    let colour = pair(&paths[0], &paths[1]).words(flags).ok();
+    let grey = pair(&ga, &gb).words(flags).ok();
     assert_eq!(colour.stdout, grey.stdout);
 }
 
@@ -829,11 +686,11 @@ fn colour_frames_are_converted_to_luma() {
 fn jpeg_frames_are_read() {
     let dir = TempDir::new().unwrap();
     let scene = Scene::plain(320, 96, Motion::Leftward, 9, 7);
-    let pair = scene.render();
+    let frames = scene.render();
     let (a, b) = (dir.path().join("a.jpg"), dir.path().join("b.jpg"));
-    save_grey(&a, 320, 96, &pair.a);
-    save_grey(&b, 320, 96, &pair.b);
-    let rows = parse_csv(&succeeds(&["pair", s(&a), s(&b), "--search", "0..20", "--band-width", "160"]).stdout);
+    save_grey(&a, 320, 96, &frames.a);
+    save_grey(&b, 320, 96, &frames.b);
+    let rows = parse_csv(&pair(&a, &b).words("--search 0..20 --band-width 160").ok().stdout);
     let right = rows.iter().filter(|r| r.valid && (r.shift - 9.0).abs() <= 0.5).count();
     assert!(
         right * 10 >= rows.len() * 8,
@@ -848,15 +705,15 @@ fn png_named_jpg_is_decoded_by_its_content() {
     let (a, b) = small_pair(&dir, Motion::Leftward, 9);
     let misnamed = dir.path().join("really-a-png.jpg");
     std::fs::copy(&a, &misnamed).unwrap();
-    succeeds(&["pair", s(&misnamed), s(&b), "--search", "0..20", "--band-width", "160"]);
+    pair(&misnamed, &b).words("--search 0..20 --band-width 160").ok();
 }
 
 #[test]
 fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
-    let out = std::process::Command::new(cargo_bin("sflm"))
-        .current_dir(workspace_root())
+    let out = demo()
+        .command()
         .env("SFLM_CPU", "sclar")
-        .args(["pair", "examples/pair/a.png", "examples/pair/b.png"])
+        .stdout(Stdio::piped())
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -866,11 +723,6 @@ fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
         "{stderr}"
     );
     assert!(out.stdout.is_empty());
-    let out = std::process::Command::new(cargo_bin("sflm"))
-        .current_dir(workspace_root())
-        .env("SFLM_CPU", "scalar")
-        .args(["pair", "examples/pair/a.png", "examples/pair/b.png"])
-        .output()
-        .unwrap();
+    let out = demo().command().env("SFLM_CPU", "scalar").output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
 }

@@ -12,7 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{recording, run, y4m_of};
+use common::{Sflm, json, logged_masks, recording, run, summary, y4m_of, y4m_sizes};
 use sflm_io::valves::{StreamDecoder, ValveFrame};
 use tempfile::TempDir;
 
@@ -102,32 +102,6 @@ impl Drop for Board {
     }
 }
 
-fn sflm() -> Command {
-    Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-}
-
-fn summary(report: &Path) -> serde_json::Value {
-    serde_json::from_str(&fs::read_to_string(report.join("summary.json")).expect("summary.json written")).unwrap()
-}
-
-/// The nozzle log's states as masks, nozzle 1 in bit 0, repeats removed.
-fn logged_masks(csv: &Path) -> Vec<u64> {
-    let mut masks: Vec<u64> = fs::read_to_string(csv)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .skip(4)
-                .enumerate()
-                .map(|(i, v)| u64::from(v == "1") << i)
-                .sum()
-        })
-        .collect();
-    masks.dedup();
-    masks
-}
-
 fn sent_masks(frames: &[(Instant, ValveFrame)]) -> Vec<u64> {
     let mut masks: Vec<u64> = frames.iter().map(|(_, f)| f.mask_bits().unwrap()).collect();
     masks.dedup();
@@ -148,21 +122,12 @@ fn a_failing_log_output_never_makes_the_valves_chatter() {
     let board = Board::plug(dir.path(), "board");
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
     // `--output terminal` on a standard output whose reader has gone (`| head -c1`).
-    let mut child = sflm()
-        .args([
-            "run",
-            "-q",
-            "--output",
-            "terminal",
-            "--output",
-            &board.uri(),
-            "--nozzles-out",
-        ])
-        .arg(&csv)
-        .arg("--report")
-        .arg(&report)
+    let mut child = Sflm::new("run -q --output terminal")
+        .flag("--output", board.uri())
+        .nozzles_out(&csv)
+        .report(&report)
+        .command()
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     drop(child.stdout.take());
@@ -197,8 +162,7 @@ fn every_exit_path_sends_the_valves_all_closed() {
     // The end of the input.
     {
         let board = Board::plug(dir.path(), "end");
-        let r = run(&["run", "-q", "--output", &board.uri()]);
-        assert_eq!(r.code, 0, "{}", r.stderr);
+        Sflm::new("run -q").flag("--output", board.uri()).ok();
         board.wait_quiet(Duration::from_millis(300));
         let frames = board.frames();
         assert!(
@@ -216,15 +180,11 @@ fn every_exit_path_sends_the_valves_all_closed() {
         let board = Board::plug(dir.path(), name);
         let report = dir.path().join(format!("r-{name}"));
         let applied = dir.path().join(format!("applied-{name}.geojson"));
-        let child = sflm()
-            .args(["run", "-q", "--realtime", "--output", &board.uri(), "--report"])
-            .arg(&report)
-            .arg("--applied")
-            .arg(&applied)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let child = Sflm::new("run -q --realtime")
+            .flag("--output", board.uri())
+            .report(&report)
+            .flag("--applied", &applied)
+            .spawn();
         // Once the nozzles are open (the canopy starts a metre into the pass).
         let start = Instant::now();
         while !board.frames().iter().any(|(_, f)| f.mask_bits() != Some(0)) {
@@ -239,7 +199,7 @@ fn every_exit_path_sends_the_valves_all_closed() {
         board.wait_quiet(Duration::from_millis(300));
         assert_eq!(board.frames().last().unwrap().1.mask_bits(), Some(0), "SIG{name}");
         assert_eq!(summary(&report)["stopped_by"], format!("SIG{name}"));
-        let map: serde_json::Value = serde_json::from_str(&fs::read_to_string(&applied).unwrap()).unwrap();
+        let map = json(&applied);
         assert!(!map["features"].as_array().unwrap().is_empty(), "SIG{name}: {map}");
     }
 }
@@ -248,9 +208,9 @@ fn every_exit_path_sends_the_valves_all_closed() {
 fn after_sigkill_the_heartbeat_stops_so_a_board_closes_within_its_timeout() {
     let dir = TempDir::new().unwrap();
     let board = Board::plug(dir.path(), "kill");
-    let mut child = sflm()
-        .args(["run", "-q", "--realtime", "--output", &board.uri()])
-        .stdout(Stdio::null())
+    let mut child = Sflm::new("run -q --realtime")
+        .flag("--output", board.uri())
+        .command()
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -285,24 +245,13 @@ fn a_speed_trajectory_shorter_than_the_footage_engages_the_no_speed_fail_safe() 
     fs::write(&half, lines[..lines.len() / 2].join("\n") + "\n").unwrap();
     let end_t: f64 = lines[lines.len() / 2 - 1].split(',').next().unwrap().parse().unwrap();
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
-    let r = run(&[
-        "run",
-        "--input",
-        rec.join("frames").to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &focal.to_string(),
-        "--canopy",
-        &band,
-        "--speed-source",
-        &format!("csv:{}", half.display()),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run")
+        .footage(&rec.join("frames"), focal, &band)
+        .without("--speed")
+        .flag("--speed-source", format!("csv:{}", half.display()))
+        .nozzles_out(&csv)
+        .report(&report)
+        .ok();
     assert!(
         r.stderr
             .contains("fail-safe engaged: no usable speed (the trajectory ends at t ="),
@@ -342,18 +291,13 @@ fn a_log_fifo_whose_reader_quits_leaves_the_valves_alone() {
         let _ = f.read(&mut buf);
     });
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
-    let out = sflm()
-        .args(["run", "-q", "--realtime", "--output"])
-        .arg(format!("csv:{}", fifo.display()))
-        .args(["--output", &board.uri(), "--nozzles-out"])
-        .arg(&csv)
-        .arg("--report")
-        .arg(&report)
-        .output()
-        .unwrap();
+    Sflm::new("run -q --realtime")
+        .flag("--output", format!("csv:{}", fifo.display()))
+        .flag("--output", board.uri())
+        .nozzles_out(&csv)
+        .report(&report)
+        .fails(3);
     reader.join().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(3), "{stderr}");
     board.wait_quiet(Duration::from_millis(300));
     // The serial valves followed the controller to the end: the log output's failure closed
     // nothing.
@@ -372,15 +316,11 @@ fn an_unplugged_board_is_reopened_when_it_comes_back_on_the_same_path() {
     let dir = TempDir::new().unwrap();
     let mut board = Board::plug(dir.path(), "usb");
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
-    let child = sflm()
-        .args(["run", "-q", "--realtime", "--output", &board.uri(), "--nozzles-out"])
-        .arg(&csv)
-        .arg("--report")
-        .arg(&report)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = Sflm::new("run -q --realtime")
+        .flag("--output", board.uri())
+        .nozzles_out(&csv)
+        .report(&report)
+        .spawn();
     board.wait_for(15);
     board.unplug();
     std::thread::sleep(Duration::from_millis(1500));
@@ -418,17 +358,11 @@ fn a_full_disk_under_the_nozzle_log_degrades_the_records_and_spraying_goes_on() 
     let dir = TempDir::new().unwrap();
     let board = Board::plug(dir.path(), "disk");
     let report = dir.path().join("r");
-    let r = run(&[
-        "run",
-        "-q",
-        "--output",
-        &board.uri(),
-        "--nozzles-out",
-        "/dev/full",
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 3, "{}", r.stderr);
+    let r = Sflm::new("run -q")
+        .flag("--output", board.uri())
+        .words("--nozzles-out /dev/full")
+        .report(&report)
+        .fails(3);
     assert!(r.stderr.contains("No space left on device"), "{}", r.stderr);
     let s = summary(&report);
     assert_eq!(s["frames"], 151, "the whole pass ran");
@@ -449,8 +383,7 @@ fn a_closed_or_full_standard_output_does_not_lose_the_report() {
     let dir = TempDir::new().unwrap();
     for how in ["/dev/full", "closed pipe"] {
         let report = dir.path().join(how.replace('/', "_"));
-        let mut command = sflm();
-        command.args(["run", "--report"]).arg(&report).stderr(Stdio::piped());
+        let mut command = Sflm::new("run").report(&report).command();
         let out = if how == "/dev/full" {
             command.stdout(fs::File::create("/dev/full").unwrap()).output().unwrap()
         } else {
@@ -473,26 +406,9 @@ fn a_closed_or_full_standard_output_does_not_lose_the_report() {
 fn a_stop_signal_is_heard_while_the_run_waits_for_frames() {
     let dir = TempDir::new().unwrap();
     let report = dir.path().join("r");
-    let mut child = sflm()
-        .args([
-            "run",
-            "-q",
-            "--input",
-            "-",
-            "--focal-px",
-            "560",
-            "--speed",
-            "2",
-            "--canopy",
-            "1..2",
-            "--report",
-        ])
-        .arg(&report)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = Sflm::new("run -q --input - --focal-px 560 --speed 2 --canopy 1..2")
+        .report(&report)
+        .spawn_fed();
     // A header, then nothing: the pipe stays open.
     let mut stdin = child.stdin.take().unwrap();
     std::io::Write::write_all(&mut stdin, b"YUV4MPEG2 W640 H480 F15:1 C444\n").unwrap();
@@ -512,32 +428,14 @@ fn a_stream_that_stalls_engages_the_fail_safe_until_frames_come_again() {
     let dir = TempDir::new().unwrap();
     let (rec, focal, band) = recording(dir.path(), "3");
     let bytes = y4m_of(&rec);
-    let header = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
     let n = fs::read_dir(rec.join("frames")).unwrap().count();
-    let frame = (bytes.len() - header) / n;
+    let (header, frame) = y4m_sizes(&bytes, n);
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
-    let mut child = sflm()
-        .args([
-            "run",
-            "-q",
-            "--input",
-            "-",
-            "--focal-px",
-            &focal.to_string(),
-            "--speed",
-            "1.5",
-            "--canopy",
-            &band,
-        ])
-        .arg("--nozzles-out")
-        .arg(&csv)
-        .arg("--report")
-        .arg(&report)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = Sflm::new("run -q")
+        .stream(focal, &band)
+        .nozzles_out(&csv)
+        .report(&report)
+        .spawn_fed();
     let mut stdin = child.stdin.take().unwrap();
     let split = header + frame * (n / 2);
     stdin.write_all(&bytes[..split]).unwrap();
@@ -582,23 +480,7 @@ fn a_hysteresis_that_would_keep_a_nozzle_open_is_refused() {
 fn errors_name_frames_and_os_errors_once() {
     use std::io::Write as _;
     // A 1×1 camera: the message names the frame size and what the matcher needs.
-    let mut child = sflm()
-        .args([
-            "run",
-            "--input",
-            "-",
-            "--focal-px",
-            "560",
-            "--speed",
-            "2",
-            "--canopy",
-            "1..2",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = Sflm::new("run --input - --focal-px 560 --speed 2 --canopy 1..2").spawn_fed();
     let mut stdin = child.stdin.take().unwrap();
     stdin.write_all(b"YUV4MPEG2 W1 H1 F15:1 C444\nFRAME\n\0\0\0").unwrap();
     drop(stdin);
@@ -639,27 +521,12 @@ fn a_jpeg_that_crashes_the_decoder_is_a_skipped_frame_and_closes_no_valve() {
     fs::copy(&crash, frames.join("00005.jpg")).unwrap();
     let board = Board::plug(dir.path(), "jpeg");
     let (csv, report) = (dir.path().join("n.csv"), dir.path().join("r"));
-    let r = run(&[
-        "run",
-        "-q",
-        "--input",
-        frames.to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &focal.to_string(),
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-        "--output",
-        &board.uri(),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run -q")
+        .footage(&frames, focal, &band)
+        .flag("--output", board.uri())
+        .nozzles_out(&csv)
+        .report(&report)
+        .ok();
     assert!(r.stderr.contains("frame 5 skipped"), "{}", r.stderr);
     assert!(!r.stderr.contains("internal error"), "{}", r.stderr);
     assert_eq!(summary(&report)["frames_skipped"], 1);

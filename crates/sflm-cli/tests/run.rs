@@ -5,7 +5,7 @@ mod common;
 
 use std::fs;
 
-use common::{recording, run, y4m_of};
+use common::{Sflm, json, logged_masks, recording, run, y4m_of, y4m_sizes};
 use tempfile::TempDir;
 
 #[test]
@@ -36,8 +36,7 @@ fn default_run_prints_savings_and_exits_0() {
 fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_own() {
     let dir = TempDir::new().unwrap();
     let report = dir.path().join("report");
-    let r = run(&["run", "--report", report.to_str().unwrap()]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run").report(&report).ok();
     assert!(
         r.stdout.contains("saving_by_time   missed_canopy   oracle_saving"),
         "{}",
@@ -60,8 +59,7 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
         "{}",
         r.stdout
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     let overall = &summary["overall"];
     let (own, missed, oracle) = (
         overall["saving_by_distance"].as_f64().unwrap(),
@@ -91,9 +89,8 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     }
     // `sflm eval spray`'s defaults are the same pass, controller and stretch.
     let spray = dir.path().join("spray");
-    let r = run(&["eval", "spray", "--out", spray.to_str().unwrap()]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    let eval: serde_json::Value = serde_json::from_str(&fs::read_to_string(spray.join("spray.json")).unwrap()).unwrap();
+    Sflm::new("eval spray").flag("--out", &spray).ok();
+    let eval = json(&spray.join("spray.json"));
     assert_eq!(eval["stretch_m"], truth["stretch_m"]);
     let close = |a: &serde_json::Value, b: f64| (a.as_f64().unwrap() - b).abs() < 1e-9;
     assert!(close(&eval["oracle"]["overall"]["saving"], oracle), "{eval}");
@@ -106,25 +103,15 @@ fn nozzle_log_has_the_contract_header_and_one_row_per_frame() {
     let dir = TempDir::new().unwrap();
     let csv = dir.path().join("nozzles.csv");
     let report = dir.path().join("report");
-    let r = run(&[
-        "run",
-        "--nozzles",
-        "4",
-        "--threshold",
-        "20",
-        "--green-mask",
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    Sflm::new("run --nozzles 4 --threshold 20 --green-mask")
+        .nozzles_out(&csv)
+        .report(&report)
+        .ok();
     let text = fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("t_s,frame,odometer_m,speed_mps,n1,n2,n3,n4"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     // A row per frame, and a row per valve tick between frames where a state changed (same
     // frame number, later time, different states).
     let frames = frame_numbers(&rows);
@@ -157,14 +144,7 @@ fn a_recording_plays_with_its_trajectory() {
     let dir = TempDir::new().unwrap();
     let (rec, _, _) = recording(dir.path(), "2");
     let csv = dir.path().join("n.csv");
-    let r = run(&[
-        "run",
-        "--input",
-        rec.to_str().unwrap(),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run").flag("--input", &rec).nozzles_out(&csv).ok();
     assert!(r.stdout.contains("recording"), "{}", r.stdout);
     // A recording of `sflm simulate` has its wall map: the run is scored against it.
     assert!(
@@ -227,13 +207,11 @@ fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
     let csv = dir.path().join("nozzles.csv");
     let report = dir.path().join("report");
     // The default pass, paced at its frame rate: 10 s of stream, interrupted after about 2.
-    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-        .args(["run", "--realtime", "--nozzles-out"])
-        .arg(&csv)
-        .arg("--report")
-        .arg(&report)
+    let child = Sflm::new("run --realtime")
+        .nozzles_out(&csv)
+        .report(&report)
+        .command()
         .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     // Wait until the log has rows (the scene is generated first), then interrupt.
@@ -263,8 +241,7 @@ fn ctrl_c_stops_cleanly_and_writes_the_logs_and_the_report() {
     assert!(text.ends_with('\n'));
     assert!(text.lines().all(|l| l.split(',').count() == 14), "{text}");
     assert!(text.lines().last().unwrap().ends_with(",0,0,0,0,0,0,0,0,0,0"), "{text}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     assert_eq!(summary["interrupted"], true);
     assert_eq!(summary["stopped_by"], "SIGINT");
     let frames = summary["frames"].as_u64().unwrap();
@@ -292,37 +269,21 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
     )
     .unwrap();
     let report = dir.path().join("r");
-    let cfg = config.to_str().unwrap();
-    let r = run(&["run", "--config", cfg, "--report", report.to_str().unwrap()]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let with_config = Sflm::new("run").flag("--config", &config);
+    let r = with_config.clone().report(&report).ok();
     assert!(r.stdout.contains("4 nozzles, threshold 30 %"), "{}", r.stdout);
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     assert_eq!(summary["nozzle_offset_m"], 0.8);
     assert_eq!(summary["fail_safe"], "open");
     assert_eq!(summary["paper_profile"], true);
-    let r = run(&[
-        "run",
-        "--config",
-        cfg,
-        "--nozzles",
-        "6",
-        "--fail-safe",
-        "hold",
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = with_config.words("--nozzles 6 --fail-safe hold").report(&report).ok();
     assert!(r.stdout.contains("6 nozzles, threshold 30 %"), "{}", r.stdout);
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     assert_eq!(summary["fail_safe"], "hold");
     // Without the file: the default profile, the paper's sizes with the refinements; the
     // decisions on the band's slice that looks at the wall travelled.
-    let r = run(&["run", "--nozzles", "4", "--slice", "--report", report.to_str().unwrap()]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    Sflm::new("run --nozzles 4 --slice").report(&report).ok();
+    let summary = common::summary(&report);
     assert_eq!(summary["paper_profile"], false);
     assert_eq!(summary["slice"], true);
 }
@@ -364,20 +325,12 @@ fn missing_frames_of_a_recording_are_skipped_and_counted() {
         fs::write(rec.join(format!("frames/{k:05}.png")), b"not a png").unwrap();
     }
     let report = dir.path().join("r");
-    let r = run(&[
-        "run",
-        "--input",
-        rec.to_str().unwrap(),
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run").flag("--input", &rec).report(&report).ok();
     assert!(r.stderr.contains("warning: frame 10 skipped"), "{}", r.stderr);
     assert!(r.stderr.contains("warning: frame 22 skipped"), "{}", r.stderr);
     assert!(r.stderr.contains("fail-safe engaged"), "{}", r.stderr);
     assert!(r.stderr.contains("fail-safe released at frame 26"), "{}", r.stderr);
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     assert_eq!(summary["frames_skipped"], 7);
     assert_eq!(summary["fail_safes"], 1);
     let events = fs::read_to_string(report.join("events.log")).unwrap();
@@ -390,26 +343,11 @@ fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
     let (rec, focal, band) = recording(dir.path(), "3");
     let frames = rec.join("frames");
     let (masks, overlays) = (dir.path().join("masks"), dir.path().join("overlays"));
-    let f = focal.to_string();
-    let args = [
-        "run",
-        "--input",
-        frames.to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-        "--mask-out",
-        masks.to_str().unwrap(),
-        "--overlay",
-        overlays.to_str().unwrap(),
-    ];
-    let r = run(&args);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let footage = Sflm::new("run")
+        .footage(&frames, focal, &band)
+        .flag("--mask-out", &masks)
+        .flag("--overlay", &overlays);
+    let r = footage.clone().ok();
     assert!(r.stdout.contains("images"), "{}", r.stdout);
     assert!(
         r.stdout
@@ -443,16 +381,10 @@ fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
         ("--focal-px", "--focal-px or --hfov-deg"),
         ("--speed", "give --speed"),
     ] {
-        let i = args.iter().position(|a| *a == drop).unwrap();
-        let fewer: Vec<&str> = args
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i && *j != i + 1)
-            .map(|(_, a)| *a)
-            .collect();
-        let r = run(&fewer);
-        assert_eq!(r.code, 1, "{fewer:?}");
-        assert!(r.stderr.contains(want), "{fewer:?}: {}", r.stderr);
+        let fewer = footage.without(drop);
+        let args = fewer.args().join(" ");
+        let r = fewer.fails(1);
+        assert!(r.stderr.contains(want), "{args}: {}", r.stderr);
     }
 }
 
@@ -463,19 +395,12 @@ fn y4m_plays_from_a_file_and_from_standard_input() {
     let bytes = y4m_of(&rec);
     let file = dir.path().join("pass.y4m");
     fs::write(&file, &bytes).unwrap();
-    let f = focal.to_string();
     let csv = dir.path().join("a.csv");
-    let common = ["--focal-px", &f, "--speed", "1.5", "--canopy", &band];
-    let mut args = vec![
-        "run",
-        "--input",
-        file.to_str().unwrap(),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-    ];
-    args.extend(common);
-    let r = run(&args);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run")
+        .flag("--input", &file)
+        .nozzles_out(&csv)
+        .camera(focal, &band)
+        .ok();
     assert!(
         r.stdout
             .contains("against the truth: no truth for this input (a Y4M stream"),
@@ -490,12 +415,11 @@ fn y4m_plays_from_a_file_and_from_standard_input() {
     let from_file = fs::read_to_string(&csv).unwrap();
     // The same stream on standard input gives the same nozzle log.
     let csv2 = dir.path().join("b.csv");
-    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
-    cmd.args(["run", "--input", "-", "--nozzles-out", csv2.to_str().unwrap()])
-        .args(common)
-        .write_stdin(bytes.clone());
-    let out = cmd.output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    Sflm::new("run")
+        .stream(focal, &band)
+        .nozzles_out(&csv2)
+        .stdin(bytes.clone())
+        .ok();
     assert_eq!(fs::read_to_string(&csv2).unwrap(), from_file);
     let n = fs::read_dir(rec.join("frames")).unwrap().count();
     let rows: Vec<Vec<&str>> = from_file.lines().skip(1).map(|l| l.split(',').collect()).collect();
@@ -509,35 +433,20 @@ fn a_y4m_stream_cut_off_mid_frame_ends_cleanly_with_the_report() {
     let bytes = y4m_of(&rec);
     let n = fs::read_dir(rec.join("frames")).unwrap().count();
     // Cut in the middle of the last frame.
-    let frame_bytes = (bytes.len() - bytes.iter().position(|&b| b == b'\n').unwrap() - 1) / n;
+    let (_, frame_bytes) = y4m_sizes(&bytes, n);
     let cut = &bytes[..bytes.len() - frame_bytes / 2];
     let report = dir.path().join("r");
-    let f = focal.to_string();
-    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
-    cmd.args([
-        "run",
-        "--input",
-        "-",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-        "--report",
-    ])
-    .arg(&report)
-    .write_stdin(cut.to_vec());
-    let out = cmd.output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let r = Sflm::new("run")
+        .stream(focal, &band)
+        .report(&report)
+        .stdin(cut.to_vec())
+        .ok();
     assert!(
-        stderr.contains(&format!("warning: frame {} skipped", n - 1)),
-        "{stderr}"
+        r.stderr.contains(&format!("warning: frame {} skipped", n - 1)),
+        "{}",
+        r.stderr
     );
-    assert!(!stderr.contains("panicked"));
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     assert_eq!(summary["frames"].as_u64().unwrap() as usize, n - 1);
     assert_eq!(summary["frames_skipped"], 1);
     assert!(report.join("nozzles.png").is_file() && report.join("events.log").is_file());
@@ -549,8 +458,7 @@ fn a_y4m_stream_with_a_frame_cut_short_and_garbage_in_it_runs_to_its_end() {
     let (rec, focal, band) = recording(dir.path(), "2");
     let whole = y4m_of(&rec);
     let n = fs::read_dir(rec.join("frames")).unwrap().count();
-    let header_len = whole.iter().position(|&b| b == b'\n').unwrap() + 1;
-    let frame_len = (whole.len() - header_len) / n;
+    let (header_len, frame_len) = y4m_sizes(&whole, n);
     // Frame 3 loses 1000 bytes of its planes; a line of text lands before frame 6.
     let mut bytes = whole.clone();
     let garbage = b"[warning] something else wrote into the pipe\n";
@@ -559,27 +467,14 @@ fn a_y4m_stream_with_a_frame_cut_short_and_garbage_in_it_runs_to_its_end() {
     let from = header_len + 3 * frame_len + 500;
     bytes.drain(from..from + 1000);
     let (report, csv) = (dir.path().join("r"), dir.path().join("n.csv"));
-    let f = focal.to_string();
-    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
-    cmd.args([
-        "run",
-        "--input",
-        "-",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-    ])
-    .arg("--report")
-    .arg(&report)
-    .arg("--nozzles-out")
-    .arg(&csv)
-    .write_stdin(bytes);
-    let out = cmd.output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stream = Sflm::new("run").stream(focal, &band);
+    let stderr = stream
+        .clone()
+        .report(&report)
+        .nozzles_out(&csv)
+        .stdin(bytes)
+        .ok()
+        .stderr;
     assert!(
         stderr.contains("warning: frame 3 skipped") && stderr.contains("the frame is short"),
         "{stderr}"
@@ -589,29 +484,13 @@ fn a_y4m_stream_with_a_frame_cut_short_and_garbage_in_it_runs_to_its_end() {
         "{stderr}"
     );
     assert!(!stderr.contains("Some(") && !stderr.contains("panicked"), "{stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     // Every frame but the short one; the garbage is reported as a skip of its own.
     assert_eq!(summary["frames"].as_u64().unwrap() as usize, n - 1);
     assert_eq!(summary["frames_skipped"], 2);
     // The frames after the damage are at their own times, as in the whole stream.
     let clean = dir.path().join("clean.csv");
-    let mut cmd = assert_cmd::cargo::cargo_bin_cmd!("sflm");
-    cmd.args([
-        "run",
-        "--input",
-        "-",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-    ])
-    .arg("--nozzles-out")
-    .arg(&clean)
-    .write_stdin(whole);
-    assert!(cmd.output().unwrap().status.success());
+    stream.nozzles_out(&clean).stdin(whole).ok();
     let frame_times = |p: &std::path::Path| -> Vec<(u64, String)> {
         let text = fs::read_to_string(p).unwrap();
         let mut firsts: Vec<(u64, String)> = Vec::new();
@@ -637,33 +516,18 @@ fn a_frame_of_another_size_mid_stream_is_skipped_naming_both_sizes_and_the_run_g
     small.save(frames.join("00005.png")).unwrap();
     let report = dir.path().join("r");
     let csv = dir.path().join("n.csv");
-    let f = focal.to_string();
-    let r = run(&[
-        "run",
-        "--input",
-        frames.to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        &band,
-        "--report",
-        report.to_str().unwrap(),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = Sflm::new("run")
+        .footage(&frames, focal, &band)
+        .report(&report)
+        .nozzles_out(&csv)
+        .ok();
     assert!(
         r.stderr
             .contains("frame 5 skipped: 320×240 px, expected the camera's 640×480 px"),
         "{}",
         r.stderr
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     let frames = fs::read_dir(&frames).unwrap().count() as u64;
     assert_eq!(summary["frames"].as_u64(), Some(frames - 1));
     assert_eq!(summary["frames_skipped"], 1);
@@ -686,17 +550,10 @@ fn the_overlay_can_be_a_y4m_video_and_proportional_mode_logs_duties() {
     let dir = TempDir::new().unwrap();
     let video = dir.path().join("overlay.y4m");
     let csv = dir.path().join("n.csv");
-    let r = run(&[
-        "run",
-        "--speed",
-        "4",
-        "--proportional",
-        "--overlay",
-        video.to_str().unwrap(),
-        "--nozzles-out",
-        csv.to_str().unwrap(),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    Sflm::new("run --speed 4 --proportional")
+        .flag("--overlay", &video)
+        .nozzles_out(&csv)
+        .ok();
     let bytes = fs::read(&video).unwrap();
     assert!(bytes.starts_with(b"YUV4MPEG2 W640 H480 F15:1"), "{:?}", &bytes[..40]);
     // 20 m at 4 m/s and 15 fps: 76 frames.
@@ -726,11 +583,10 @@ fn canopy_auto_finds_the_band_of_a_recording_and_of_footage() {
         (a.parse().unwrap(), b.parse().unwrap())
     };
     let report = dir.path().join("r");
-    let summary = |args: &[&str]| -> serde_json::Value {
-        let r = run(args);
-        assert_eq!(r.code, 0, "{}", r.stderr);
+    let summary = |run: Sflm| -> serde_json::Value {
+        let r = run.report(&report).ok();
         assert!(r.stdout.contains("canopy auto, tracked at"), "{}", r.stdout);
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap()
+        common::summary(&report)
     };
     let within = |s: &serde_json::Value| {
         assert_eq!(s["canopy_tracked"], true, "{s}");
@@ -740,36 +596,10 @@ fn canopy_auto_finds_the_band_of_a_recording_and_of_footage() {
             "{n}..{f} against {near}..{far}"
         );
     };
-    let r = report.to_str().unwrap();
-    within(&summary(&[
-        "run",
-        "--input",
-        rec.to_str().unwrap(),
-        "--canopy",
-        "auto",
-        "--report",
-        r,
-    ]));
+    within(&summary(Sflm::new("run").flag("--input", &rec).words("--canopy auto")));
     // Footage: no meta.json, the wall distance roughly known (1.5 m in the simulation).
-    let frames = rec.join("frames");
-    let f = focal.to_string();
-    within(&summary(&[
-        "run",
-        "--input",
-        frames.to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &f,
-        "--speed",
-        "1.5",
-        "--canopy",
-        "auto",
-        "--wall-distance",
-        "1.4",
-        "--report",
-        r,
-    ]));
+    let footage = Sflm::new("run").footage(&rec.join("frames"), focal, "auto");
+    within(&summary(footage.words("--wall-distance 1.4")));
 }
 
 #[test]
@@ -780,30 +610,18 @@ fn what_a_stalled_stream_gave_is_on_disk_before_it_ends() {
     let bytes = y4m_of(&rec);
     let n = fs::read_dir(rec.join("frames")).unwrap().count();
     let (csv, events) = (dir.path().join("n.csv"), dir.path().join("r/events.log"));
-    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-        .args([
-            "run",
-            "--input",
-            "-",
-            "--focal-px",
-            &focal.to_string(),
-            "--speed",
-            "1.5",
-            "--canopy",
-            &band,
-        ])
-        .arg("--nozzles-out")
-        .arg(&csv)
-        .arg("--report")
-        .arg(dir.path().join("r"))
+    let mut child = Sflm::new("run")
+        .stream(focal, &band)
+        .nozzles_out(&csv)
+        .report(&dir.path().join("r"))
+        .command()
         .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
     // Every frame sent, and half a frame more: the stream stalls mid-frame, the pipe open.
     let mut stdin = child.stdin.take().unwrap();
-    let frame = (bytes.len() - bytes.iter().position(|&b| b == b'\n').unwrap() - 1) / n;
+    let (_, frame) = y4m_sizes(&bytes, n);
     stdin.write_all(&bytes).unwrap();
     stdin
         .write_all(&bytes[bytes.len() - frame..bytes.len() - frame / 2])
@@ -852,32 +670,17 @@ fn valve_frames_go_out_over_udp_and_an_output_failure_engages_its_fail_safe() {
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let uri = format!("udp:{}", socket.local_addr().unwrap());
     let csv = dir.path().join("n.csv");
-    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-        .args(["run", "--nozzles", "4", "--output", &uri, "--nozzles-out"])
-        .arg(&csv)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = Sflm::new("run --nozzles 4")
+        .flag("--output", &uri)
+        .nozzles_out(&csv)
+        .spawn();
     let frames = receive_frames(&socket);
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // The masks sent, in order and without repeats, are the nozzle log's states.
     let mut sent: Vec<u64> = frames.iter().map(|f| f.mask_bits().unwrap()).collect();
     sent.dedup();
-    let text = fs::read_to_string(&csv).unwrap();
-    let mut logged: Vec<u64> = text
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .skip(4)
-                .enumerate()
-                .map(|(i, v)| ((v == "1") as u64) << i)
-                .sum()
-        })
-        .collect();
-    logged.dedup();
+    let logged = logged_masks(&csv);
     assert!(logged.len() >= 2, "the pass opens nozzles: {logged:?}");
     assert_eq!(sent, logged);
     // Heartbeats: far more frames than changes (100 ms over a 10 s pass), sequence numbers
@@ -900,23 +703,11 @@ fn valve_frames_go_out_over_udp_and_an_output_failure_engages_its_fail_safe() {
     }
     let report = dir.path().join("r");
     let serial = format!("serial:{}", pty.display());
-    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-        .args([
-            "run",
-            "--realtime",
-            "--nozzles",
-            "4",
-            "--output",
-            &uri,
-            "--output",
-            &serial,
-            "--report",
-        ])
-        .arg(&report)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = Sflm::new("run --realtime --nozzles 4")
+        .flag("--output", &uri)
+        .flag("--output", &serial)
+        .report(&report)
+        .spawn();
     let events = report.join("events.log");
     // Once frames flow, unplug the board.
     socket
@@ -967,15 +758,13 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
         .port();
     let (applied, report) = (dir.path().join("applied.geojson"), dir.path().join("r"));
     // The simulated pass at 4 m/s (5 s), paced: its speed from a GPS and from the camera.
-    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("sflm"))
-        .args(["run", "--speed", "4", "--realtime", "--speed-source"])
-        .arg(format!("nmea-udp:127.0.0.1:{port}"))
-        .args(["--speed-source", "optical", "--applied"])
-        .arg(&applied)
-        .arg("--report")
-        .arg(&report)
+    let mut child = Sflm::new("run --speed 4 --realtime")
+        .flag("--speed-source", format!("nmea-udp:127.0.0.1:{port}"))
+        .words("--speed-source optical")
+        .flag("--applied", &applied)
+        .report(&report)
+        .command()
         .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     // A GPS driving east at 4 m/s (7.775 knots) along 43° N, 10 fixes a second.
@@ -1000,8 +789,7 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
     assert!(out.status.success(), "{stderr}");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("speed from fusion of nmea-udp"), "{stdout}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&report);
     let events = fs::read_to_string(report.join("events.log")).unwrap();
     assert!(
         summary["optical_readings"].as_u64().unwrap() > 20,
@@ -1012,7 +800,7 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
     let total_m = summary["total_m"].as_f64().unwrap();
     assert!((15.0..21.0).contains(&total_m), "{total_m} m");
     // Every segment is a line along 43° N, east of 3° E, in the pass's 20 m.
-    let map: serde_json::Value = serde_json::from_str(&fs::read_to_string(&applied).unwrap()).unwrap();
+    let map = json(&applied);
     assert!(map["sflm"]["positions"].as_str().unwrap().starts_with("WGS 84"));
     let features = map["features"].as_array().unwrap();
     assert!(!features.is_empty());
@@ -1032,35 +820,20 @@ fn a_gps_over_udp_is_fused_with_the_optical_speed_and_places_the_as_applied_map(
 fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
     let dir = TempDir::new().unwrap();
     let (rec, focal, band) = recording(dir.path(), "3");
-    let frames = rec.join("frames");
-    let traj = rec.join("trajectory.csv");
-    let f = focal.to_string();
     let report = dir.path().join("r");
-    let base = [
-        "run",
-        "--input",
-        frames.to_str().unwrap(),
-        "--fps",
-        "15",
-        "--focal-px",
-        &f,
-        "--canopy",
-        &band,
-    ];
-    let total = |extra: &[&str]| -> serde_json::Value {
-        let mut args: Vec<&str> = base.to_vec();
-        args.extend_from_slice(extra);
-        args.extend(["--report", report.to_str().unwrap()]);
-        let r = run(&args);
-        assert_eq!(r.code, 0, "{args:?}: {}", r.stderr);
-        serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap()
+    // The speed from the source alone.
+    let base = Sflm::new("run")
+        .footage(&rec.join("frames"), focal, &band)
+        .without("--speed");
+    let total = |source: &str| -> serde_json::Value {
+        base.clone().flag("--speed-source", source).report(&report).ok();
+        common::summary(&report)
     };
-    let csv = format!("csv:{}", traj.display());
-    let s = total(&["--speed-source", &csv]);
+    let s = total(&format!("csv:{}", rec.join("trajectory.csv").display()));
     assert!(s["speed_source"].as_str().unwrap().starts_with("csv:"), "{s}");
     // The recording's 3 m at 1.5 m/s, its first frame at 0 m.
     assert!((s["total_m"].as_f64().unwrap() - 3.0).abs() < 0.11, "{s}");
-    let c = total(&["--speed-source", "const:1.5"]);
+    let c = total("const:1.5");
     assert_eq!(c["speed_source"], "const:1.5");
     assert!((c["total_m"].as_f64().unwrap() - s["total_m"].as_f64().unwrap()).abs() < 1e-6);
     // Bad URIs are usage errors naming the scheme and what is expected.
@@ -1070,17 +843,11 @@ fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
         ("gpsd:", "gpsd"),
         ("encoder:gpiochip0:17", "ticks_per_m"),
     ] {
-        let mut args: Vec<&str> = base.to_vec();
-        args.extend(["--speed-source", uri]);
-        let r = run(&args);
-        assert_eq!(r.code, 2, "{uri}");
+        let r = base.clone().flag("--speed-source", uri).fails(2);
         assert!(r.stderr.contains(want), "{uri}: {}", r.stderr);
     }
     // A device without a live camera or --realtime would run faster than its clock.
-    let mut args: Vec<&str> = base.to_vec();
-    args.extend(["--speed-source", "nmea-udp:127.0.0.1:0"]);
-    let r = run(&args);
-    assert_eq!(r.code, 1);
+    let r = base.clone().words("--speed-source nmea-udp:127.0.0.1:0").fails(1);
     assert!(
         r.stderr.contains("need a live camera (--input v4l2:…) or --realtime"),
         "{}",
@@ -1092,43 +859,25 @@ fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
 fn the_mounting_flags_place_the_zones_as_the_config_keys_do() {
     let dir = TempDir::new().unwrap();
     let (rec, focal, band) = recording(dir.path(), "3");
-    let frames = rec.join("frames");
-    let f = focal.to_string();
     let report = dir.path().join("r");
-    let per_nozzle = |extra: &[&str], config: &str| -> serde_json::Value {
+    let per_nozzle = |extra: &str, config: &str| -> serde_json::Value {
         let cfg = dir.path().join("sprayer.toml");
         fs::write(&cfg, config).unwrap();
-        let mut args = vec![
-            "run",
-            "--input",
-            frames.to_str().unwrap(),
-            "--fps",
-            "15",
-            "--focal-px",
-            &f,
-            "--speed",
-            "1.5",
-            "--canopy",
-            &band,
-            "--config",
-            cfg.to_str().unwrap(),
-            "--report",
-            report.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let r = run(&args);
-        assert_eq!(r.code, 0, "{args:?}: {}", r.stderr);
-        let s: serde_json::Value =
-            serde_json::from_str(&fs::read_to_string(report.join("summary.json")).unwrap()).unwrap();
-        s["per_nozzle"].clone()
+        Sflm::new("run")
+            .footage(&rec.join("frames"), focal, &band)
+            .flag("--config", &cfg)
+            .report(&report)
+            .words(extra)
+            .ok();
+        common::summary(&report)["per_nozzle"].clone()
     };
     let heights = "[row]\ncanopy_bottom_m = 0.8\ncanopy_top_m = 2.1\n";
     let by_keys = per_nozzle(
-        &[],
+        "",
         &format!("[camera]\nheight_m = 1.25\n{heights}wall_distance_m = 1.5\n"),
     );
-    let by_flags = per_nozzle(&["--camera-height", "1.25", "--wall-distance", "1.5"], heights);
-    let without = per_nozzle(&[], heights);
+    let by_flags = per_nozzle("--camera-height 1.25 --wall-distance 1.5", heights);
+    let without = per_nozzle("", heights);
     assert_eq!(by_flags, by_keys);
     // Without the mounting the zones split the image height instead: another spray.
     assert_ne!(without, by_keys);

@@ -129,16 +129,20 @@ fn one_frame_of_travel_m(top_mps: f64, fps: f64) -> f64 {
 /// stop rule's closing, add a few millimetres to the frame quantisation.
 const COMPENSATION_M: f64 = 0.003;
 
+/// The pass both stop-and-go tests drive: April, 12 m, at 2 m/s and 1.5 m/s², going 1 s and
+/// stopping 1 s in turn.
+const STOP_AND_GO: &[&str] = &[
+    "--preset",
+    "april",
+    "--length",
+    "12",
+    "--speed-profile",
+    "stopgo:2,1.5,1,1",
+];
+
 #[test]
 fn stop_and_go_keeps_every_valve_edge_within_one_frame_of_travel_of_the_plan() {
-    let (_, json) = spray(&[
-        "--preset",
-        "april",
-        "--length",
-        "12",
-        "--speed-profile",
-        "stopgo:2,1.5,1,1",
-    ]);
+    let (_, json) = spray(STOP_AND_GO);
     let a = &json["alignment"];
     let max_m = a["max_m"].as_f64().unwrap();
     assert!(a["edges"].as_u64().unwrap() >= 5, "{a}");
@@ -154,14 +158,7 @@ fn stop_and_go_keeps_every_valve_edge_within_one_frame_of_travel_of_the_plan() {
 /// not only at frames (13 cm apart at 2 m/s and 15 fps).
 #[test]
 fn stop_and_go_keeps_every_valve_edge_within_1cm_of_the_plan() {
-    let (_, json) = spray(&[
-        "--preset",
-        "april",
-        "--length",
-        "12",
-        "--speed-profile",
-        "stopgo:2,1.5,1,1",
-    ]);
+    let (_, json) = spray(STOP_AND_GO);
     let max_m = json["alignment"]["max_m"].as_f64().unwrap();
     assert!(
         max_m <= 0.01,
