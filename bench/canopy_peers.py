@@ -51,6 +51,8 @@ import numpy as np
 import skimage
 import skimage.data
 
+from frame_size import FrameSize
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TIMING_RE = re.compile(r"pair_time_us median=(\S+) min=(\S+)")
 
@@ -82,7 +84,7 @@ class BenchError(Exception):
 
 
 @dataclass
-class Frames:
+class Frames(FrameSize):
     """One pair of grey frames and its truth, in frame A's pixels."""
 
     a: np.ndarray  # uint8, H x W
@@ -97,14 +99,6 @@ class Frames:
     band_px: tuple[float, float]  # shifts that are "near", both ends included
     # Score the truth's own shifts too (the simulator, where "near" is not defined by them).
     oracle: bool = False
-
-    @property
-    def height(self) -> int:
-        return self.a.shape[0]
-
-    @property
-    def width(self) -> int:
-        return self.a.shape[1]
 
 
 @dataclass

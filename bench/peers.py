@@ -64,6 +64,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from frame_size import FrameSize
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 # Scene.
@@ -101,21 +103,13 @@ class BenchError(Exception):
 
 
 @dataclass(eq=False)
-class Pair:
+class Pair(FrameSize):
     name: str
     a: np.ndarray  # uint8, (height, width)
     b: np.ndarray
     truth: np.ndarray  # true shift of each pixel of A
     path_a: Path
     path_b: Path
-
-    @property
-    def height(self) -> int:
-        return self.a.shape[0]
-
-    @property
-    def width(self) -> int:
-        return self.a.shape[1]
 
     @property
     def label(self) -> str:

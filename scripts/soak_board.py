@@ -21,7 +21,6 @@ library only.
 """
 
 import argparse
-import json
 import os
 import select
 import signal
@@ -29,6 +28,8 @@ import socket
 import termios
 import time
 import tty
+
+from soak_common import Every, write_atomically, write_json
 
 START = 0xA5
 MAX_NOZZLES = 64
@@ -252,10 +253,7 @@ def main():
     board = Board(f"{args.kind}:{args.where}", args.timeout_ms, changes)
 
     def save():
-        tmp = args.stats + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(board.stats(), f, indent=1)
-        os.replace(tmp, args.stats)
+        write_json(args.stats, board.stats(), indent=1)
 
     if args.kind == "serial":
         fd = os.open(args.where, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
@@ -272,13 +270,11 @@ def main():
         sock.setblocking(False)
         fd = sock.fileno()
         if args.port_file:
-            with open(args.port_file + ".tmp", "w") as f:
-                f.write(str(sock.getsockname()[1]))
-            os.replace(args.port_file + ".tmp", args.port_file)
+            write_atomically(args.port_file, str(sock.getsockname()[1]))
         read = lambda: sock.recv(4096)
 
     save()
-    last_save = time.monotonic()
+    saving = Every(1.0, since=time.monotonic())
     hung_up = False
     while not stop:
         try:
@@ -315,10 +311,8 @@ def main():
                             board.frame(data, t)
                         else:
                             board.reject(why)
-        now = time.monotonic()
-        if now - last_save >= 1.0:
+        if saving.due(time.monotonic()):
             save()
-            last_save = now
     save()
 
 

@@ -16,12 +16,13 @@ Standard library only.
 
 import argparse
 import csv
-import json
 import os
 import re
 import signal
 import sys
 import time
+
+from soak_common import read_json
 
 STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
 STATUS_KEYS = ("frames", "matched", "skipped", "fail_safes", "latency_p50_us", "latency_p99_us", "latency_max_us",
@@ -42,14 +43,6 @@ def parse_status(line):
             except ValueError:
                 d[k] = v
     return d
-
-
-def read_json(path):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
 
 
 def main():

@@ -14,13 +14,13 @@ Standard library only.
 
 import argparse
 import datetime
-import json
 import math
-import os
 import signal
 import socket
 import sys
 import time
+
+from soak_common import Every, write_json
 
 EARTH_R_M = 6_371_008.8
 KNOT_MPS = 1852.0 / 3600.0
@@ -103,13 +103,10 @@ def main():
 
     def save():
         if args.stats:
-            tmp = args.stats + ".tmp"
-            with open(tmp, "w") as f:
-                json.dump(state, f)
-            os.replace(tmp, args.stats)
+            write_json(args.stats, state)
 
     start = time.monotonic()
-    last_save = start
+    saving = Every(1.0, since=start)
     k = 0
     while not stop:
         due = start + k * period
@@ -127,9 +124,8 @@ def main():
             state["send_errors"] += 1
             state["last_error"] = str(e)
         k += 1
-        if now - last_save >= 1.0:
+        if saving.due(now):
             save()
-            last_save = now
     save()
 
 

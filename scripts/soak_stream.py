@@ -14,11 +14,12 @@ sent and how late the writes were. Needs Pillow (PNG decoding); standard library
 """
 
 import argparse
-import json
 import os
 import signal
 import sys
 import time
+
+from soak_common import Every, write_json
 
 # BT.601 limited range, the coefficients of crates/sflm-io/src/yuv.rs.
 KR, KB = 0.299, 0.114
@@ -98,19 +99,15 @@ def main():
              "error": None, "late_frames": 0, "late_list": [], "max_late_ms": 0.0, "started_unix": None, "elapsed_s": 0.0}
 
     def save():
-        if not args.progress:
-            return
-        tmp = args.progress + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(state, f)
-        os.replace(tmp, args.progress)
+        if args.progress:
+            write_json(args.progress, state)
 
     period = 1.0 / args.fps
     try:
         write_all(fd, header)
         start = time.monotonic()
         state["started_unix"] = time.time()
-        last_save = start
+        saving = Every(1.0, since=start)
         for k in range(args.frames):
             if stopping:
                 state["error"] = "stopped by a signal"
@@ -132,10 +129,9 @@ def main():
             write_all(fd, payloads[k % len(payloads)])
             state["frames_sent"] = k + 1
             now = time.monotonic()
-            if now - last_save >= 1.0:
+            if saving.due(now):
                 state["elapsed_s"] = now - start
                 save()
-                last_save = now
         state["elapsed_s"] = time.monotonic() - start
     except BrokenPipeError:
         state["error"] = "the reader closed the pipe (sflm exited?)"

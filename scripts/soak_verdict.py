@@ -11,20 +11,13 @@ from the top of scripts/soak, which says why each is what it is. Standard librar
 
 import argparse
 import csv
-import json
 import os
 import re
 import statistics
 
+from soak_common import read_json
+
 STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
-
-
-def read_json(path):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
 
 
 def num(v):
