@@ -1,5 +1,6 @@
 //! Integration tests of `sflm run`: one function per case, named after what it guards.
-//! No input may make the binary panic: every run goes through [`run`], which checks.
+//! No input may make the binary panic: every run to its end goes through [`run`] or [`Sflm`],
+//! which check.
 
 mod common;
 

@@ -156,7 +156,7 @@ impl Sflm {
         self.args.iter().map(String::as_str).collect()
     }
 
-    /// Runs it to its end in the current directory and checks it did not panic.
+    /// Runs it to its end and checks it did not panic.
     pub fn output(self) -> Run {
         let args = self.args();
         let mut cmd = cargo_bin_cmd!("sflm");
