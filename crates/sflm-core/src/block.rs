@@ -11,7 +11,7 @@
 
 use crate::image::{LumaView, check_same_size};
 use crate::kernels::{self, TileGeometry, gcd};
-use crate::median::{MedianScratch, median3x3};
+use crate::median::{MedianScratch, median_map};
 use crate::params::{BlockParams, MAX_BLOCK, MatchConfig, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
@@ -53,11 +53,6 @@ struct Scratch {
     costs: Vec<u32>,
 }
 
-/// Candidate lanes rounded up to the byte kernel's width.
-fn padded_lanes(n: usize) -> usize {
-    n.div_ceil(32) * 32
-}
-
 /// Tile side: the largest divisor of `gcd(block, grid)` whose tile sums fit 16 bits.
 fn tile_side(block: usize, grid: usize) -> usize {
     let g = gcd(block, grid);
@@ -69,9 +64,7 @@ impl BlockMatcher {
     pub fn new(params: BlockParams, config: MatchConfig) -> Result<Self, Error> {
         check_param("block", params.block, 1, MAX_BLOCK)?;
         check_param("grid", params.grid, 1, usize::MAX)?;
-        if let Some(c) = config.refine.confidence {
-            c.validate()?;
-        }
+        config.validate()?;
         Ok(Self {
             params,
             config,
@@ -103,18 +96,14 @@ impl BlockMatcher {
 
 impl Matcher for BlockMatcher {
     fn grid(&self, width: usize, height: usize) -> Result<GridGeometry, Error> {
-        let l = self.layout(width, height)?;
-        let p = &self.params;
-        Ok(GridGeometry {
-            cols: l.cols,
-            rows: l.rows,
-            first_x_px: l.band.0 as f32 + p.block as f32 / 2.0,
-            first_y_px: p.block as f32 / 2.0,
-            pitch_x_px: p.grid as f32,
-            pitch_y_px: p.grid as f32,
-            footprint_w_px: p.block as f32,
-            footprint_h_px: p.block as f32,
-        })
+        let (l, p) = (self.layout(width, height)?, &self.params);
+        Ok(GridGeometry::regular(
+            l.cols,
+            l.rows,
+            l.band.0,
+            (p.block, p.block),
+            (p.grid, p.grid),
+        ))
     }
 
     fn config(&self) -> &MatchConfig {
@@ -129,42 +118,38 @@ impl Matcher for BlockMatcher {
         check_same_size(a, b)?;
         let (width, height) = (a.width(), a.height());
         let layout = self.layout(width, height)?;
-        let geometry = self.grid(width, height)?;
-        out.reset(geometry);
+        out.reset(self.grid(width, height)?);
 
         let p = self.params;
         let config = self.config;
         let (x0, x1) = layout.band;
-        let band = x1 - x0;
-        let n = config.search.len();
-        let lanes = padded_lanes(n);
-        let t = tile_side(p.block, p.grid);
-        let per_block = p.block / t;
-        let step = p.grid / t;
-        let tiles_x = (layout.cols - 1) * step + per_block;
-        let tiles_y = (layout.rows - 1) * step + per_block;
-        let a_len = tiles_x * t;
         let (bx0, bx1) = layout.b_cols;
         let b_len = bx1 - bx0;
-        let b_stride = b_len + lanes - n;
+        let t = tile_side(p.block, p.grid);
         let reversed = config.direction == Direction::Leftward;
-        let cpu = config.cpu.clamp_to_supported();
-        let want_texture = config.refine.confidence.is_some();
-        let selector = Selector::new(&config, p.block * p.block);
-
-        let g = TileGeometry {
+        let g = TileGeometry::new(
             t,
+            p.block / t,
+            p.grid / t,
+            layout.cols,
+            x1 - x0,
+            config.search.len(),
+            reversed,
+        );
+        debug_assert_eq!(b_len, g.band + g.n - 1, "frame B's columns: the band and the search");
+        let TileGeometry {
             a_len,
             b_stride,
-            band,
-            reversed,
-            n,
             lanes,
             tiles_x,
             step,
             per_block,
-            cols: layout.cols,
-        };
+            ..
+        } = g;
+        let tiles_y = (layout.rows - 1) * step + per_block;
+        let cpu = config.cpu.clamp_to_supported();
+        let want_texture = config.refine.confidence.is_some();
+        let selector = Selector::new(&config, p.block * p.block);
 
         let s = &mut self.scratch;
         s.a_rows.resize(t * a_len, 0);
@@ -235,8 +220,7 @@ impl Matcher for BlockMatcher {
             }
         }
         if config.refine.median {
-            let (shifts, statuses) = out.shifts_mut_with_statuses();
-            median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
+            median_map(out, &mut self.median, cpu);
         }
         Ok(())
     }

@@ -11,6 +11,7 @@
 //! [`CanopyMap::apply_green`]: crate::CanopyMap::apply_green
 
 use crate::Error;
+use crate::range::check_range;
 use crate::shiftmap::GridGeometry;
 
 /// Thresholds of the green mask.
@@ -35,23 +36,8 @@ impl Default for GreenMask {
 impl GreenMask {
     /// Checks the thresholds.
     pub fn validate(&self) -> Result<(), Error> {
-        if !(-510..=510).contains(&self.min_excess_green) {
-            return Err(Error::Parameter {
-                name: "min_excess_green",
-                value: self.min_excess_green as f64,
-                min: -510.0,
-                max: 510.0,
-            });
-        }
-        if !(self.min_fraction.is_finite() && (0.0..=1.0).contains(&self.min_fraction)) {
-            return Err(Error::Parameter {
-                name: "min_fraction",
-                value: self.min_fraction as f64,
-                min: 0.0,
-                max: 1.0,
-            });
-        }
-        Ok(())
+        check_range("min_excess_green", self.min_excess_green as f64, -510.0, 510.0)?;
+        Ok(check_range("min_fraction", self.min_fraction as f64, 0.0, 1.0)?)
     }
 
     /// True when the pixel `(r, g, b)` is green.
@@ -81,26 +67,21 @@ impl GreenMask {
             });
         }
         out.clear();
-        // The pitch around a centre, in whole pixels, clipped to the frame.
-        let span = |c: f32, pitch: f32, len: usize| {
-            let lo = (c - pitch / 2.0).round().max(0.0) as usize;
-            let hi = ((c + pitch / 2.0).round().max(0.0) as usize).min(len);
-            (lo.min(hi), hi)
-        };
         if grid.cols > MAX_COLS {
-            return self.cells_by_cell(rgb, width, height, grid, out);
+            self.cells_by_cell(rgb, width, height, grid, out);
+            return Ok(());
         }
         // Row by row over each row of cells: every frame row is read once, left to right,
         // into per-column counts (the frame arrives cold in cache; cell by cell it was read in
         // 12-byte pieces).
         let mut xs = [(0usize, 0usize); MAX_COLS];
         for (col, x) in xs[..grid.cols].iter_mut().enumerate() {
-            *x = span(grid.centre(col, 0).0, grid.pitch_x_px, width);
+            *x = pitch_span(grid.centre(col, 0).0, grid.pitch_x_px, width);
         }
         let mut counts = [0u32; MAX_COLS];
         let t = self.min_excess_green;
         for row in 0..grid.rows {
-            let (y0, y1) = span(grid.centre(0, row).1, grid.pitch_y_px, height);
+            let (y0, y1) = pitch_span(grid.centre(0, row).1, grid.pitch_y_px, height);
             let counts = &mut counts[..grid.cols];
             counts.fill(0);
             for y in y0..y1 {
@@ -122,26 +103,13 @@ impl GreenMask {
 
     /// [`GreenMask::cells`] cell by cell, the specification (and the path for grids wider than
     /// [`MAX_COLS`]); `rgb` is checked by the caller.
-    fn cells_by_cell(
-        &self,
-        rgb: &[u8],
-        width: usize,
-        height: usize,
-        grid: &GridGeometry,
-        out: &mut Vec<bool>,
-    ) -> Result<(), Error> {
+    fn cells_by_cell(&self, rgb: &[u8], width: usize, height: usize, grid: &GridGeometry, out: &mut Vec<bool>) {
         out.clear();
         for row in 0..grid.rows {
             for col in 0..grid.cols {
                 let (cx, cy) = grid.centre(col, row);
-                // The pitch around the centre, in whole pixels, clipped to the frame.
-                let span = |c: f32, pitch: f32, len: usize| {
-                    let lo = (c - pitch / 2.0).round().max(0.0) as usize;
-                    let hi = ((c + pitch / 2.0).round().max(0.0) as usize).min(len);
-                    (lo.min(hi), hi)
-                };
-                let (x0, x1) = span(cx, grid.pitch_x_px, width);
-                let (y0, y1) = span(cy, grid.pitch_y_px, height);
+                let (x0, x1) = pitch_span(cx, grid.pitch_x_px, width);
+                let (y0, y1) = pitch_span(cy, grid.pitch_y_px, height);
                 let mut green = 0usize;
                 for y in y0..y1 {
                     let line = &rgb[(y * width + x0) * 3..(y * width + x1) * 3];
@@ -151,8 +119,14 @@ impl GreenMask {
                 out.push(total > 0 && green as f32 >= self.min_fraction * total as f32);
             }
         }
-        Ok(())
     }
+}
+
+/// The pitch around a cell centre `c`, in whole pixels `lo..hi`, clipped to `0..len`.
+fn pitch_span(c: f32, pitch: f32, len: usize) -> (usize, usize) {
+    let lo = (c - pitch / 2.0).round().max(0.0) as usize;
+    let hi = ((c + pitch / 2.0).round().max(0.0) as usize).min(len);
+    (lo.min(hi), hi)
 }
 
 /// Widest grid the row-by-row path of [`GreenMask::cells`] takes, cells.
@@ -178,16 +152,7 @@ mod tests {
         let rgb: Vec<u8> = (0..w * h)
             .flat_map(|i| if i % w < 8 { [60u8, 140, 40] } else { [200, 60, 200] })
             .collect();
-        let grid = GridGeometry {
-            cols: 4,
-            rows: 2,
-            first_x_px: 2.0,
-            first_y_px: 2.0,
-            pitch_x_px: 4.0,
-            pitch_y_px: 4.0,
-            footprint_w_px: 4.0,
-            footprint_h_px: 4.0,
-        };
+        let grid = GridGeometry::regular(4, 2, 0, (4, 4), (4, 4));
         let mut out = Vec::new();
         GreenMask::default().cells(&rgb, w, h, &grid, &mut out).unwrap();
         assert_eq!(out, [true, true, false, false, true, true, false, false]);
@@ -233,7 +198,7 @@ mod tests {
             let m = GreenMask { min_excess_green: t, min_fraction: 0.5 };
             let (mut fast, mut spec) = (Vec::new(), Vec::new());
             m.cells(&rgb, w, h, &grid, &mut fast).unwrap();
-            m.cells_by_cell(&rgb, w, h, &grid, &mut spec).unwrap();
+            m.cells_by_cell(&rgb, w, h, &grid, &mut spec);
             proptest::prop_assert_eq!(fast, spec);
         }
     }

@@ -25,7 +25,7 @@
 //! nine values (Paeth's median network is the same computation). Two output rows are done at
 //! once: they share two of their three triple rows, so some minima and maxima too.
 
-use crate::shiftmap::CellStatus;
+use crate::shiftmap::{CellStatus, ShiftMap};
 use crate::simd::CpuLevel;
 
 /// Reusable buffers of the median.
@@ -104,6 +104,13 @@ const NETWORK9: [(usize, usize); 25] = network9!(as_array!());
 /// The median network as a table (for the 0-1 tests).
 #[cfg(test)]
 const MEDIAN9: [(usize, usize); 19] = median9!(as_array!());
+
+/// Applies the median in place to a matcher's map: its shifts over its grid, its statuses.
+pub(crate) fn median_map(map: &mut ShiftMap, scratch: &mut MedianScratch, cpu: CpuLevel) {
+    let grid = *map.geometry();
+    let (shifts, statuses) = map.shifts_mut_with_statuses();
+    median3x3(shifts, statuses, grid.cols, grid.rows, scratch, cpu);
+}
 
 /// Applies the median in place to the shifts of a `cols × rows` grid.
 pub(crate) fn median3x3(

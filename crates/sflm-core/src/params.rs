@@ -5,6 +5,7 @@ use std::str::FromStr;
 
 use crate::Error;
 use crate::error::ParseError;
+use crate::range::check_range;
 use crate::simd::CpuLevel;
 
 /// Most candidate shifts one search may hold.
@@ -196,20 +197,13 @@ pub struct Confidence {
 impl Confidence {
     /// Checks both thresholds: `min_texture >= 0`, `0 <= max_uniqueness_ratio <= 1`.
     pub fn validate(&self) -> Result<(), Error> {
-        let check = |name, v: f32, max: f32| {
-            if v.is_finite() && (0.0..=max).contains(&v) {
-                Ok(())
-            } else {
-                Err(Error::Parameter {
-                    name,
-                    value: v as f64,
-                    min: 0.0,
-                    max: max as f64,
-                })
-            }
-        };
-        check("min_texture", self.min_texture, f32::MAX)?;
-        check("max_uniqueness_ratio", self.max_uniqueness_ratio, 1.0)
+        check_range("min_texture", self.min_texture as f64, 0.0, f32::MAX as f64)?;
+        Ok(check_range(
+            "max_uniqueness_ratio",
+            self.max_uniqueness_ratio as f64,
+            0.0,
+            1.0,
+        )?)
     }
 
     /// Defaults for the projection matcher: its samples are column sums, so sensor noise is
@@ -334,6 +328,16 @@ impl Default for MatchConfig {
             band: Band::default(),
             refine: Refinements::paper(),
             cpu: CpuLevel::detect(),
+        }
+    }
+}
+
+impl MatchConfig {
+    /// Checks what the matchers cannot check later: the confidence thresholds, when given.
+    pub(crate) fn validate(&self) -> Result<(), Error> {
+        match self.refine.confidence {
+            Some(c) => c.validate(),
+            None => Ok(()),
         }
     }
 }

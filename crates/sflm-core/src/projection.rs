@@ -14,7 +14,7 @@
 
 use crate::image::{LumaView, check_same_size};
 use crate::kernels::{self, ProjectionGeometry, RowBlocks, gcd};
-use crate::median::{MedianScratch, median3x3};
+use crate::median::{MedianScratch, median_map};
 use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
@@ -102,9 +102,7 @@ impl ProjectionMatcher {
         check_param("strip_stride", params.strip_stride, 1, usize::MAX)?;
         check_param("window", params.window, 1, usize::MAX)?;
         check_param("window_stride", params.window_stride, 1, usize::MAX)?;
-        if let Some(c) = config.refine.confidence {
-            c.validate()?;
-        }
+        config.validate()?;
         Ok(Self {
             params,
             config,
@@ -141,18 +139,9 @@ impl ProjectionMatcher {
 
 impl Matcher for ProjectionMatcher {
     fn grid(&self, width: usize, height: usize) -> Result<GridGeometry, Error> {
-        let l = self.layout(width, height)?;
-        let p = &self.params;
-        Ok(GridGeometry {
-            cols: l.windows,
-            rows: l.strips,
-            first_x_px: l.band.0 as f32 + p.window as f32 / 2.0,
-            first_y_px: p.strip_height as f32 / 2.0,
-            pitch_x_px: p.window_stride as f32,
-            pitch_y_px: p.strip_stride as f32,
-            footprint_w_px: p.window as f32,
-            footprint_h_px: p.strip_height as f32,
-        })
+        let (l, p) = (self.layout(width, height)?, &self.params);
+        let (footprint, pitch) = ((p.window, p.strip_height), (p.window_stride, p.strip_stride));
+        Ok(GridGeometry::regular(l.windows, l.strips, l.band.0, footprint, pitch))
     }
 
     fn config(&self) -> &MatchConfig {
@@ -167,8 +156,7 @@ impl Matcher for ProjectionMatcher {
         check_same_size(a, b)?;
         let (width, height) = (a.width(), a.height());
         let layout = self.layout(width, height)?;
-        let geometry = self.grid(width, height)?;
-        out.reset(geometry);
+        out.reset(self.grid(width, height)?);
 
         let p = self.params;
         let config = self.config;
@@ -312,8 +300,7 @@ impl Matcher for ProjectionMatcher {
             }
         }
         if config.refine.median {
-            let (shifts, statuses) = out.shifts_mut_with_statuses();
-            median3x3(shifts, statuses, geometry.cols, geometry.rows, &mut self.median, cpu);
+            median_map(out, &mut self.median, cpu);
         }
         Ok(())
     }

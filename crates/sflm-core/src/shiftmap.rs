@@ -27,6 +27,37 @@ pub struct GridGeometry {
 }
 
 impl GridGeometry {
+    /// The grid of both matchers: `cols × rows` cells whose `footprint_px = (w, h)` rectangles
+    /// start at column `x0_px`, row 0, and repeat every `pitch_px = (x, y)` pixels; each cell's
+    /// centre is the centre of its footprint.
+    ///
+    /// ```
+    /// use sflm_core::GridGeometry;
+    /// // The paper's projection grid: 16 × 16 px windows every 4 px, from column 100.
+    /// let g = GridGeometry::regular(3, 2, 100, (16, 16), (4, 4));
+    /// assert_eq!(g.centre(0, 0), (108.0, 8.0));
+    /// assert_eq!(g.centre(2, 1), (116.0, 12.0));
+    /// ```
+    pub fn regular(
+        cols: usize,
+        rows: usize,
+        x0_px: usize,
+        footprint_px: (usize, usize),
+        pitch_px: (usize, usize),
+    ) -> Self {
+        let (w, h) = footprint_px;
+        Self {
+            cols,
+            rows,
+            first_x_px: x0_px as f32 + w as f32 / 2.0,
+            first_y_px: h as f32 / 2.0,
+            pitch_x_px: pitch_px.0 as f32,
+            pitch_y_px: pitch_px.1 as f32,
+            footprint_w_px: w as f32,
+            footprint_h_px: h as f32,
+        }
+    }
+
     /// Number of cells.
     pub fn len(&self) -> usize {
         self.cols * self.rows

@@ -246,77 +246,100 @@ mod reference {
         pub cost: u64,
     }
 
-    /// The paper's SfLM by its definition: per strip and window, column sums from the pixels,
-    /// every candidate's 1-D MAE, first argmin.
-    pub fn projection(a: &[u8], b: &[u8], w: usize, h: usize, p: ProjectionParams, c: &MatchConfig) -> Vec<Raw> {
+    /// Column of frame B that column `x` of frame A meets at candidate `d`.
+    fn b_col(x: usize, d: usize, direction: Direction) -> usize {
+        match direction {
+            Direction::Leftward => x - d,
+            _ => x + d,
+        }
+    }
+
+    /// Origins `(x, y)` of the cells, row by row: `cell = (w, h)` px every `pitch` px over the
+    /// band, from row 0.
+    fn cells(w: usize, h: usize, c: &MatchConfig, cell: (usize, usize), pitch: (usize, usize)) -> Vec<(usize, usize)> {
         let (x0, x1) = c.band.resolve(w).unwrap();
         let mut out = Vec::new();
         let mut y0 = 0;
-        while y0 + p.strip_height <= h {
+        while y0 + cell.1 <= h {
             let mut q = x0;
-            while q + p.window <= x1 {
-                let col_sum =
-                    |img: &[u8], x: usize| -> i64 { (y0..y0 + p.strip_height).map(|y| img[y * w + x] as i64).sum() };
-                let mut best = (usize::MAX, u64::MAX);
-                for d in c.search.min_px()..=c.search.max_px() {
-                    let cost: u64 = (q..q + p.window)
-                        .map(|x| {
-                            let bx = match c.direction {
-                                Direction::Leftward => x - d,
-                                _ => x + d,
-                            };
-                            (col_sum(a, x) - col_sum(b, bx)).unsigned_abs()
-                        })
-                        .sum();
-                    if cost < best.1 {
-                        best = (d, cost);
-                    }
-                }
-                out.push(Raw {
-                    shift: best.0,
-                    cost: best.1,
-                });
-                q += p.window_stride;
+            while q + cell.0 <= x1 {
+                out.push((q, y0));
+                q += pitch.0;
             }
-            y0 += p.strip_stride;
+            y0 += pitch.1;
         }
         out
     }
 
+    /// The first candidate of least `cost(d)`.
+    fn first_argmin(c: &MatchConfig, cost: impl Fn(usize) -> u64) -> Raw {
+        let mut best = (usize::MAX, u64::MAX);
+        for d in c.search.min_px()..=c.search.max_px() {
+            let cost = cost(d);
+            if cost < best.1 {
+                best = (d, cost);
+            }
+        }
+        Raw {
+            shift: best.0,
+            cost: best.1,
+        }
+    }
+
+    /// The paper's SfLM by its definition: per strip and window, column sums from the pixels,
+    /// every candidate's 1-D MAE, first argmin.
+    pub fn projection(a: &[u8], b: &[u8], w: usize, h: usize, p: ProjectionParams, c: &MatchConfig) -> Vec<Raw> {
+        let windows = cells(w, h, c, (p.window, p.strip_height), (p.window_stride, p.strip_stride));
+        windows
+            .into_iter()
+            .map(|(q, y0)| {
+                let col_sum =
+                    |img: &[u8], x: usize| -> i64 { (y0..y0 + p.strip_height).map(|y| img[y * w + x] as i64).sum() };
+                first_argmin(c, |d| {
+                    (q..q + p.window)
+                        .map(|x| (col_sum(a, x) - col_sum(b, b_col(x, d, c.direction))).unsigned_abs())
+                        .sum()
+                })
+            })
+            .collect()
+    }
+
     /// The 2-D block matcher by its definition.
     pub fn block(a: &[u8], b: &[u8], w: usize, h: usize, p: BlockParams, c: &MatchConfig) -> Vec<Raw> {
-        let (x0, x1) = c.band.resolve(w).unwrap();
-        let mut out = Vec::new();
-        let mut y0 = 0;
-        while y0 + p.block <= h {
-            let mut q = x0;
-            while q + p.block <= x1 {
-                let mut best = (usize::MAX, u64::MAX);
-                for d in c.search.min_px()..=c.search.max_px() {
+        let blocks = cells(w, h, c, (p.block, p.block), (p.grid, p.grid));
+        blocks
+            .into_iter()
+            .map(|(q, y0)| {
+                first_argmin(c, |d| {
                     let mut cost = 0u64;
                     for y in y0..y0 + p.block {
                         for x in q..q + p.block {
-                            let bx = match c.direction {
-                                Direction::Leftward => x - d,
-                                _ => x + d,
-                            };
-                            cost += a[y * w + x].abs_diff(b[y * w + bx]) as u64;
+                            cost += a[y * w + x].abs_diff(b[y * w + b_col(x, d, c.direction)]) as u64;
                         }
                     }
-                    if cost < best.1 {
-                        best = (d, cost);
-                    }
-                }
-                out.push(Raw {
-                    shift: best.0,
-                    cost: best.1,
-                });
-                q += p.grid;
-            }
-            y0 += p.grid;
-        }
-        out
+                    cost
+                })
+            })
+            .collect()
     }
+}
+
+/// `m`'s map of `(a, b)` is the reference's `want`: as many cells, the same shifts, and costs
+/// the reference's sums over the `area` pixels of a cell.
+fn equals_reference(
+    m: &mut dyn Matcher,
+    (a, b): (&[u8], &[u8]),
+    (w, h): (usize, usize),
+    want: &[reference::Raw],
+    area: usize,
+) -> Result<(), TestCaseError> {
+    let map = run(m, a, b, w, h).unwrap();
+    prop_assert_eq!(map.len(), want.len());
+    for (got, want) in map.iter().zip(want) {
+        prop_assert_eq!(got.shift_px, want.shift as f32);
+        prop_assert_eq!(got.cost, want.cost as f32 / area as f32);
+    }
+    Ok(())
 }
 
 fn random_pair(w: usize, h: usize, seed: u64) -> (Vec<u8>, Vec<u8>) {
@@ -354,14 +377,9 @@ proptest! {
         let p = ProjectionParams { strip_height, strip_stride, window, window_stride };
         for cpu in cpus() {
             let c = config((min, min + n - 1), direction, band, Refinements::none(), cpu);
-            let mut m = ProjectionMatcher::new(p, c).unwrap();
-            let map = run(&mut m, &a, &b, w, h).unwrap();
             let want = reference::projection(&a, &b, w, h, p, &c);
-            prop_assert_eq!(map.len(), want.len());
-            for (got, want) in map.iter().zip(&want) {
-                prop_assert_eq!(got.shift_px, want.shift as f32);
-                prop_assert_eq!(got.cost, want.cost as f32 / (strip_height * window) as f32);
-            }
+            let mut m = ProjectionMatcher::new(p, c).unwrap();
+            equals_reference(&mut m, (&a, &b), (w, h), &want, strip_height * window)?;
         }
     }
 
@@ -383,14 +401,9 @@ proptest! {
         let p = BlockParams { block, grid };
         for cpu in cpus() {
             let c = config((min, min + n - 1), direction, band, Refinements::none(), cpu);
-            let mut m = BlockMatcher::new(p, c).unwrap();
-            let map = run(&mut m, &a, &b, w, h).unwrap();
             let want = reference::block(&a, &b, w, h, p, &c);
-            prop_assert_eq!(map.len(), want.len());
-            for (got, want) in map.iter().zip(&want) {
-                prop_assert_eq!(got.shift_px, want.shift as f32);
-                prop_assert_eq!(got.cost, want.cost as f32 / (block * block) as f32);
-            }
+            let mut m = BlockMatcher::new(p, c).unwrap();
+            equals_reference(&mut m, (&a, &b), (w, h), &want, block * block)?;
         }
     }
 }
@@ -430,6 +443,47 @@ mod simd_equivalence {
         (75, 0, 100, 6),
     ];
 
+    /// The SIMD levels of this CPU, or `None` (said on stderr) when it has none to compare.
+    fn simd_levels() -> Option<Vec<CpuLevel>> {
+        let levels = CpuLevel::all_supported()[1..].to_vec();
+        if levels.is_empty() {
+            eprintln!("no SIMD level on this CPU: nothing to compare");
+            return None;
+        }
+        Some(levels)
+    }
+
+    /// Every level of `levels` gives the scalar level's map, bit for bit; a failure names the
+    /// level and `what`.
+    fn assert_levels_agree(levels: &[CpuLevel], run_at: impl Fn(CpuLevel) -> ShiftMap, what: std::fmt::Arguments<'_>) {
+        let scalar = run_at(CpuLevel::Scalar);
+        for &simd in levels {
+            assert!(maps_equal(&scalar, &run_at(simd)), "{simd:?} {what}");
+        }
+    }
+
+    /// Projection sizes by name: strip height and stride, window and window stride.
+    fn strips(strip_height: usize, strip_stride: usize, window: usize, window_stride: usize) -> ProjectionParams {
+        ProjectionParams {
+            strip_height,
+            strip_stride,
+            window,
+            window_stride,
+        }
+    }
+
+    /// Only the confidence tests, with these thresholds.
+    fn confidence_only(min_texture: f32, max_uniqueness_ratio: f32) -> Refinements {
+        Refinements {
+            subpixel: false,
+            confidence: Some(Confidence {
+                min_texture,
+                max_uniqueness_ratio,
+            }),
+            median: false,
+        }
+    }
+
     fn maps_equal(a: &ShiftMap, b: &ShiftMap) -> bool {
         a.geometry() == b.geometry()
             && a.iter().zip(b.iter()).all(|(x, y)| {
@@ -441,29 +495,13 @@ mod simd_equivalence {
 
     #[test]
     fn projection_simd_equals_scalar() {
-        let levels = &CpuLevel::all_supported()[1..];
-        if levels.is_empty() {
-            eprintln!("no SIMD level on this CPU: nothing to compare");
+        let Some(levels) = simd_levels() else {
             return;
-        }
+        };
         for &(band, min, n, seed) in CASES {
             for direction in [Direction::Leftward, Direction::Rightward] {
                 for refine in [Refinements::none(), Refinements::paper(), improved()] {
-                    for params in [
-                        ProjectionParams::default(),
-                        ProjectionParams {
-                            strip_height: 9,
-                            strip_stride: 3,
-                            window: 11,
-                            window_stride: 5,
-                        },
-                        ProjectionParams {
-                            strip_height: 16,
-                            strip_stride: 16,
-                            window: 16,
-                            window_stride: 16,
-                        },
-                    ] {
+                    for params in [ProjectionParams::default(), strips(9, 3, 11, 5), strips(16, 16, 16, 16)] {
                         let (w, h) = (band + 2 * (min + n) + 7, 77);
                         let (a, b) = shifted_pair(w, h, (min + n / 2) as f32 + 0.4, direction, seed);
                         let run_at = |cpu| {
@@ -474,13 +512,8 @@ mod simd_equivalence {
                             .unwrap();
                             run(&mut m, &a, &b, w, h).unwrap()
                         };
-                        let scalar = run_at(CpuLevel::Scalar);
-                        for &simd in levels {
-                            assert!(
-                                maps_equal(&scalar, &run_at(simd)),
-                                "{simd:?} {band} {min} {n} {direction:?} {params:?} {refine:?}"
-                            );
-                        }
+                        let what = format_args!("{band} {min} {n} {direction:?} {params:?} {refine:?}");
+                        assert_levels_agree(&levels, run_at, what);
                     }
                 }
             }
@@ -494,31 +527,14 @@ mod simd_equivalence {
     /// specification).
     #[test]
     fn projection_simd_equals_scalar_across_strip_batches() {
-        let levels = &CpuLevel::all_supported()[1..];
-        if levels.is_empty() {
-            eprintln!("no SIMD level on this CPU: nothing to compare");
+        let Some(levels) = simd_levels() else {
             return;
-        }
+        };
         let params = [
             ProjectionParams::default(),
-            ProjectionParams {
-                strip_height: 12,
-                strip_stride: 4,
-                window: 8,
-                window_stride: 2,
-            },
-            ProjectionParams {
-                strip_height: 5,
-                strip_stride: 1,
-                window: 16,
-                window_stride: 16,
-            },
-            ProjectionParams {
-                strip_height: 16,
-                strip_stride: 24,
-                window: 16,
-                window_stride: 4,
-            },
+            strips(12, 4, 8, 2),
+            strips(5, 1, 16, 16),
+            strips(16, 24, 16, 4),
         ];
         let mut rng = Pcg64::seed_from_u64(77);
         for (i, &h) in [16, 139, 140, 144, 301].iter().enumerate() {
@@ -536,32 +552,11 @@ mod simd_equivalence {
                             if p.strip_height > h {
                                 continue;
                             }
-                            let texture_only = Refinements {
-                                subpixel: false,
-                                confidence: Some(Confidence {
-                                    min_texture: 1.5,
-                                    max_uniqueness_ratio: 1.0,
-                                }),
-                                median: false,
-                            };
+                            let texture_only = confidence_only(1.5, 1.0);
                             // Thresholds in the thick of the low-contrast pairs' values, so that a
                             // texture or a second-best cost off by one term flips cells.
-                            let texture_near = Refinements {
-                                subpixel: false,
-                                confidence: Some(Confidence {
-                                    min_texture: 0.3,
-                                    max_uniqueness_ratio: 1.0,
-                                }),
-                                median: false,
-                            };
-                            let uniqueness_only = Refinements {
-                                subpixel: false,
-                                confidence: Some(Confidence {
-                                    min_texture: 0.0,
-                                    max_uniqueness_ratio: 0.97,
-                                }),
-                                median: false,
-                            };
+                            let texture_near = confidence_only(0.3, 1.0);
+                            let uniqueness_only = confidence_only(0.0, 0.97);
                             let subpixel_only = Refinements {
                                 subpixel: true,
                                 confidence: None,
@@ -581,13 +576,9 @@ mod simd_equivalence {
                                     let c = config((min, min + n - 1), direction, band, refine, cpu);
                                     run(&mut ProjectionMatcher::new(p, c).unwrap(), &a, &b, w, h).unwrap()
                                 };
-                                let scalar = run_at(CpuLevel::Scalar);
-                                for &simd in levels {
-                                    assert!(
-                                        maps_equal(&scalar, &run_at(simd)),
-                                        "{simd:?} h {h} band {band} {min}+{n} {direction:?} {p:?} low {low_contrast}"
-                                    );
-                                }
+                                let what =
+                                    format_args!("h {h} band {band} {min}+{n} {direction:?} {p:?} low {low_contrast}");
+                                assert_levels_agree(&levels, run_at, what);
                             }
                         }
                     }
@@ -598,11 +589,9 @@ mod simd_equivalence {
 
     #[test]
     fn block_simd_equals_scalar() {
-        let levels = &CpuLevel::all_supported()[1..];
-        if levels.is_empty() {
-            eprintln!("no SIMD level on this CPU: nothing to compare");
+        let Some(levels) = simd_levels() else {
             return;
-        }
+        };
         for &(band, min, n, seed) in CASES {
             for direction in [Direction::Leftward, Direction::Rightward] {
                 for refine in [Refinements::none(), improved()] {
@@ -622,13 +611,11 @@ mod simd_equivalence {
                                     .unwrap();
                             run(&mut m, &a, &b, w, h).unwrap()
                         };
-                        let scalar = run_at(CpuLevel::Scalar);
-                        for &simd in levels {
-                            assert!(
-                                maps_equal(&scalar, &run_at(simd)),
-                                "{simd:?} {band} {min} {n} {direction:?} {params:?}"
-                            );
-                        }
+                        assert_levels_agree(
+                            &levels,
+                            run_at,
+                            format_args!("{band} {min} {n} {direction:?} {params:?}"),
+                        );
                     }
                 }
             }

@@ -151,6 +151,30 @@ pub(crate) struct TileGeometry {
     pub cols: usize,
 }
 
+impl TileGeometry {
+    /// The tiles of `cols` blocks of `per_block × per_block` tiles of side `t`, one every
+    /// `step` tiles, over a band of `band` columns searched over `n` candidates (`reversed`
+    /// for leftward motion): frame B's rows hold `band + n - 1` pixels (the search's columns,
+    /// `crate::params::b_columns`), padded to the candidates rounded up to 32 lanes.
+    pub fn new(t: usize, per_block: usize, step: usize, cols: usize, band: usize, n: usize, reversed: bool) -> Self {
+        let lanes = n.div_ceil(32) * 32;
+        let tiles_x = (cols - 1) * step + per_block;
+        Self {
+            t,
+            a_len: tiles_x * t,
+            b_stride: band + n - 1 + lanes - n,
+            band,
+            reversed,
+            n,
+            lanes,
+            tiles_x,
+            step,
+            per_block,
+            cols,
+        }
+    }
+}
+
 /// A window's argmin from the kernel, packed in a `u64`: bits 0–15 the best cost, 16–31 its
 /// candidate index, 32–47 the best non-adjacent cost (`u16::MAX` when there is none) and bit 48
 /// set when that second cost was computed.

@@ -179,25 +179,13 @@ fn tile_and_block_costs_simd_equal_scalar() {
         for tiles_x in [1, 2, 7] {
             for n in [1usize, 5, 31, 32, 33, 64, 70] {
                 for reversed in [false, true] {
-                    let lanes = n.div_ceil(32) * 32;
-                    let a_len = tiles_x * t;
-                    let band = a_len + rng.gen_range(0..3);
-                    let b_len = band + n - 1;
-                    let b_stride = b_len + lanes - n;
+                    let band = tiles_x * t + rng.gen_range(0..3);
                     let (per_block, step) = if tiles_x >= 2 { (2, 1) } else { (1, 1) };
-                    let g = TileGeometry {
-                        t,
-                        a_len,
-                        b_stride,
-                        band,
-                        reversed,
-                        n,
-                        lanes,
-                        tiles_x,
-                        step,
-                        per_block,
-                        cols: (tiles_x - per_block) / step + 1,
-                    };
+                    let cols = (tiles_x - per_block) / step + 1;
+                    let g = TileGeometry::new(t, per_block, step, cols, band, n, reversed);
+                    let (lanes, a_len, b_stride, b_len) = (g.lanes, g.a_len, g.b_stride, band + n - 1);
+                    assert_eq!((g.tiles_x, a_len, lanes), (tiles_x, tiles_x * t, n.div_ceil(32) * 32));
+                    assert_eq!(b_stride, b_len + lanes - n);
                     let a_rows: Vec<u8> = (0..t * a_len).map(|_| rng.r#gen()).collect();
                     let mut b_rows = vec![0u8; t * b_stride];
                     for r in 0..t {
