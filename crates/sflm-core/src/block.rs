@@ -12,7 +12,7 @@
 use crate::image::{LumaView, check_same_size};
 use crate::kernels::{self, TileGeometry, gcd};
 use crate::median::{MedianScratch, median_map};
-use crate::params::{BlockParams, MAX_BLOCK, MatchConfig, SearchRange, b_columns, check_param};
+use crate::params::{BlockParams, MAX_BLOCK, MatchConfig, SearchRange, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
 use crate::{Direction, Error, Matcher};
@@ -82,13 +82,11 @@ impl BlockMatcher {
     pub fn layout(&self, width: usize, height: usize) -> Result<BlockLayout, Error> {
         let p = &self.params;
         check_param("block", p.block, 1, height)?;
-        let (x0, x1) = self.config.band.resolve(width)?;
-        check_param("block", p.block, 1, x1 - x0)?;
-        let b_cols = b_columns(x0, x1, width, self.config.search, self.config.direction, 0)?;
+        let (band, b_cols) = self.config.columns(width, "block", p.block)?;
         Ok(BlockLayout {
-            band: (x0, x1),
+            band,
             b_cols,
-            cols: (x1 - x0 - p.block) / p.grid + 1,
+            cols: (band.1 - band.0 - p.block) / p.grid + 1,
             rows: (height - p.block) / p.grid + 1,
         })
     }

@@ -340,6 +340,20 @@ impl MatchConfig {
             None => Ok(()),
         }
     }
+
+    /// The band's columns in a frame `width` px wide and the columns of frame B its search
+    /// reads, once the band is checked to hold a cell `footprint_px` wide (named `name`).
+    pub(crate) fn columns(
+        &self,
+        width: usize,
+        name: &'static str,
+        footprint_px: usize,
+    ) -> Result<((usize, usize), (usize, usize)), Error> {
+        let (x0, x1) = self.band.resolve(width)?;
+        check_param(name, footprint_px, 1, x1 - x0)?;
+        let b_cols = b_columns(x0, x1, width, self.search, self.direction, 0)?;
+        Ok(((x0, x1), b_cols))
+    }
 }
 
 pub(crate) fn check_param(name: &'static str, value: usize, min: usize, max: usize) -> Result<(), Error> {

@@ -15,7 +15,7 @@
 use crate::image::{LumaView, check_same_size};
 use crate::kernels::{self, ProjectionGeometry, RowBlocks, gcd};
 use crate::median::{MedianScratch, median_map};
-use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, b_columns, check_param};
+use crate::params::{MAX_STRIP_HEIGHT, MatchConfig, ProjectionParams, SearchRange, check_param};
 use crate::select::Selector;
 use crate::shiftmap::{GridGeometry, ShiftMap};
 use crate::{Direction, Error, Matcher};
@@ -120,14 +120,12 @@ impl ProjectionMatcher {
     pub fn layout(&self, width: usize, height: usize) -> Result<ProjectionLayout, Error> {
         let p = &self.params;
         check_param("strip_height", p.strip_height, 1, height)?;
-        let (x0, x1) = self.config.band.resolve(width)?;
-        check_param("window", p.window, 1, x1 - x0)?;
-        let b_cols = b_columns(x0, x1, width, self.config.search, self.config.direction, 0)?;
+        let (band, b_cols) = self.config.columns(width, "window", p.window)?;
         Ok(ProjectionLayout {
-            band: (x0, x1),
+            band,
             b_cols,
             strips: (height - p.strip_height) / p.strip_stride + 1,
-            windows: (x1 - x0 - p.window) / p.window_stride + 1,
+            windows: (band.1 - band.0 - p.window) / p.window_stride + 1,
         })
     }
 
