@@ -378,16 +378,8 @@ mod tests {
     /// A `cols × rows` map with the given shifts, row-major, every cell valid unless negative.
     fn map(shifts: &[f32], cols: usize) -> ShiftMap {
         let rows = shifts.len() / cols;
-        let geometry = GridGeometry {
-            cols,
-            rows,
-            first_x_px: 8.0,
-            first_y_px: 8.0,
-            pitch_x_px: 4.0,
-            pitch_y_px: 4.0,
-            footprint_w_px: 16.0,
-            footprint_h_px: 16.0,
-        };
+        // The paper's projection grid: 16-px windows and strips every 4 px.
+        let geometry = GridGeometry::regular(cols, rows, 0, (16, 16), (4, 4));
         let statuses = shifts
             .iter()
             .map(|&s| {

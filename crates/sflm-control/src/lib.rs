@@ -77,6 +77,8 @@ pub mod outputs;
 pub mod prefetch;
 pub mod source;
 pub mod stats;
+#[doc(hidden)]
+pub mod test_support;
 pub mod zones;
 
 pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};

@@ -341,44 +341,45 @@ mod tests {
 
     fn grid(cols: usize, rows: usize) -> GridGeometry {
         // Cells centred at y = 5, 15, 25, …: 10-px pitch.
-        GridGeometry {
-            cols,
-            rows,
-            first_x_px: 5.0,
-            first_y_px: 5.0,
-            pitch_x_px: 10.0,
-            pitch_y_px: 10.0,
-            footprint_w_px: 10.0,
-            footprint_h_px: 10.0,
-        }
+        GridGeometry::regular(cols, rows, 0, (10, 10), (10, 10))
     }
 
-    #[test]
-    fn fractions_through_a_canopy_map_made_from_shifts() {
-        use sflm_core::{CanopyMap, CanopyThreshold, CellStatus, InvalidPolicy, ShiftMap};
-        // f·b = 100 px·m, canopy 1..2 m = shifts 50..100 px. Top row near (canopy), bottom far.
-        let shifts = vec![75.0, 75.0, 10.0, 10.0];
-        let statuses = vec![CellStatus::Valid; 4];
-        let map = ShiftMap::from_parts(grid(2, 2), shifts, vec![0.0; 4], statuses).unwrap();
+    /// Zones of `(top_px, bottom_px)` spans, nozzle 1 first, on an image `height_px` rows tall.
+    fn zones(spans: &[(f64, f64)], height_px: usize) -> Zones {
+        let spans: Vec<RowSpan> = spans
+            .iter()
+            .map(|&(top_px, bottom_px)| RowSpan { top_px, bottom_px })
+            .collect();
+        Zones::from_rows(&spans, height_px).unwrap()
+    }
+
+    /// The canopy map of valid `shifts` on a grid `cols` wide: f·b = 100 px·m, canopy 1..2 m,
+    /// so shifts 50..100 px are canopy.
+    fn canopy_of(shifts: &[f32], cols: usize) -> CanopyMap {
+        use sflm_core::{CanopyThreshold, CellStatus, InvalidPolicy, ShiftMap};
+        let n = shifts.len();
+        let map = ShiftMap::from_parts(
+            grid(cols, n / cols),
+            shifts.to_vec(),
+            vec![0.0; n],
+            vec![CellStatus::Valid; n],
+        );
         let mut canopy = CanopyMap::new();
         canopy.update(
-            &map,
+            &map.unwrap(),
             500.0,
             0.2,
             CanopyThreshold::new(1.0, 2.0).unwrap(),
             InvalidPolicy::Clear,
         );
-        let spans = [
-            RowSpan {
-                top_px: 10.0,
-                bottom_px: 20.0,
-            },
-            RowSpan {
-                top_px: 0.0,
-                bottom_px: 10.0,
-            },
-        ];
-        let z = Zones::from_rows(&spans, 20).unwrap();
+        canopy
+    }
+
+    #[test]
+    fn fractions_through_a_canopy_map_made_from_shifts() {
+        // Top row near (canopy), bottom far.
+        let canopy = canopy_of(&[75.0, 75.0, 10.0, 10.0], 2);
+        let z = zones(&[(10.0, 20.0), (0.0, 10.0)], 20);
         let mut out = [0.0; 2];
         z.leaf_fractions(&canopy, &mut out).unwrap();
         assert_eq!(
@@ -390,26 +391,9 @@ mod tests {
 
     #[test]
     fn fractions_in_a_slice_of_columns_count_those_columns_only() {
-        use sflm_core::{CanopyMap, CanopyThreshold, CellStatus, InvalidPolicy, ShiftMap};
         // 4 columns, 1 row: canopy in columns 0 and 1 (shift 75 px), far in 2 and 3.
-        let shifts = vec![75.0, 75.0, 10.0, 10.0];
-        let map = ShiftMap::from_parts(grid(4, 1), shifts, vec![0.0; 4], vec![CellStatus::Valid; 4]).unwrap();
-        let mut canopy = CanopyMap::new();
-        canopy.update(
-            &map,
-            500.0,
-            0.2,
-            CanopyThreshold::new(1.0, 2.0).unwrap(),
-            InvalidPolicy::Clear,
-        );
-        let z = Zones::from_rows(
-            &[RowSpan {
-                top_px: 0.0,
-                bottom_px: 10.0,
-            }],
-            10,
-        )
-        .unwrap();
+        let canopy = canopy_of(&[75.0, 75.0, 10.0, 10.0], 4);
+        let z = zones(&[(0.0, 10.0)], 10);
         let mut out = [0.0];
         for (cols, want) in [(0..4, 0.5), (0..2, 1.0), (1..3, 0.5), (2..4, 0.0), (3..9, 0.0)] {
             z.leaf_fractions_in(&canopy, cols.clone(), &mut out).unwrap();
@@ -431,29 +415,12 @@ mod tests {
             C, U, o, o,
         ];
         // Nozzle 1 (lowest) rows 20..40 (cell rows 2, 3); nozzle 2 rows 0..20 (cell rows 0, 1).
-        let spans = [
-            RowSpan {
-                top_px: 20.0,
-                bottom_px: 40.0,
-            },
-            RowSpan {
-                top_px: 0.0,
-                bottom_px: 20.0,
-            },
-        ];
-        let z = Zones::from_rows(&spans, 40).unwrap();
+        let z = zones(&[(20.0, 40.0), (0.0, 20.0)], 40);
         let mut out = [0.0; 2];
         z.leaf_fractions_of(&grid(4, 4), &states, &mut out).unwrap();
         assert_eq!(out, [1.0 / 8.0, 5.0 / 8.0]);
         // A span boundary on a centre belongs to the span below it (top_px inclusive).
-        let z = Zones::from_rows(
-            &[RowSpan {
-                top_px: 15.0,
-                bottom_px: 25.0,
-            }],
-            40,
-        )
-        .unwrap();
+        let z = zones(&[(15.0, 25.0)], 40);
         let mut one = [0.0];
         z.leaf_fractions_of(&grid(4, 4), &states, &mut one).unwrap();
         assert_eq!(one, [0.25]);
@@ -461,14 +428,7 @@ mod tests {
 
     #[test]
     fn a_zone_without_cells_and_wrong_lengths_are_errors() {
-        let z = Zones::from_rows(
-            &[RowSpan {
-                top_px: 6.0,
-                bottom_px: 14.0,
-            }],
-            40,
-        )
-        .unwrap();
+        let z = zones(&[(6.0, 14.0)], 40);
         let states = [CanopyState::Canopy; 4];
         let mut out = [0.0];
         assert!(matches!(

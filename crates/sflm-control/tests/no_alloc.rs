@@ -18,6 +18,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+use sflm_control::test_support::texture;
 use sflm_control::{
     ActiveSource, AutoCanopyConfig, CanopyTracker, Controller, ControllerConfig, FrameRef, FusionConfig,
     FusionEventKind, GeoFix, RowSpan, SensorConfig, SensorEvent, SensorMessage, SpeedFusion, SpeedReading, SpeedSample,
@@ -93,21 +94,6 @@ const NOZZLES: usize = 10;
 const WARM_UP: u64 = 300;
 /// Frames counted.
 const COUNTED: u64 = 300;
-
-/// Value noise along x (1-unit cells, linear interpolation), hashed per 4-row band and plane.
-fn texture(x: f64, y: usize, salt: u64) -> u8 {
-    let cell = x.floor() as i64;
-    let h = |c: i64| {
-        let mut v = (c as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ ((y / 4) as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
-            ^ salt;
-        v ^= v >> 29;
-        v = v.wrapping_mul(0x94D0_49BB_1331_11EB);
-        (v >> 56) as f64
-    };
-    let t = x - cell as f64;
-    (h(cell) * (1.0 - t) + h(cell + 1) * t) as u8
-}
 
 /// Leaves on the near plane at wall position `x_m`: 0.6 m of leaves every 1.5 m.
 fn leafy(x_m: f64) -> bool {
@@ -243,16 +229,8 @@ fn a_warmed_up_controller_with_the_green_mask_allocates_nothing_per_frame() {
 fn the_canopy_tracker_allocates_nothing_per_update() {
     // Two planes, f·b = 60 px·m: the wall at 1.5 m (40 px) on 60 % of the cells, the row
     // behind at 4 m (15 px) on the rest; a second map with the wall at 1.0 m for the jumps.
-    let grid = GridGeometry {
-        cols: 50,
-        rows: 120,
-        first_x_px: 8.0,
-        first_y_px: 8.0,
-        pitch_x_px: 4.0,
-        pitch_y_px: 4.0,
-        footprint_w_px: 16.0,
-        footprint_h_px: 16.0,
-    };
+    // The paper's projection grid: 16-px windows and strips every 4 px.
+    let grid = GridGeometry::regular(50, 120, 0, (16, 16), (4, 4));
     let maps: Vec<ShiftMap> = [40.0f32, 60.0]
         .iter()
         .map(|&near| {

@@ -7,6 +7,7 @@ use crate::auto_canopy::AutoCanopyConfig;
 use crate::decision::Proportional;
 use crate::device::NoSpeed;
 use crate::source::{ConstantSpeed, FrameSource, SourceError, SpeedSource, Stalled, TrajectoryPoint, TrajectorySpeed};
+use crate::test_support::texture;
 use crate::zones::RowSpan;
 
 /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
@@ -33,21 +34,6 @@ struct Wall {
 const F_PX: f64 = 200.0;
 const NEAR_M: f64 = 1.0;
 const FAR_M: f64 = 4.0;
-
-fn texture(x: f64, y: usize, salt: u64) -> u8 {
-    // Value noise along x (1-px cells, linear interpolation), hashed per row band.
-    let cell = x.floor() as i64;
-    let h = |c: i64| {
-        let mut v = (c as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ ((y / 4) as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
-            ^ salt;
-        v ^= v >> 29;
-        v = v.wrapping_mul(0x94D0_49BB_1331_11EB);
-        (v >> 56) as f64
-    };
-    let t = x - cell as f64;
-    (h(cell) * (1.0 - t) + h(cell + 1) * t) as u8
-}
 
 impl Wall {
     fn new(frames: u64, speed_mps: f64) -> Self {
@@ -155,27 +141,63 @@ fn config_edge_safe(wall: &Wall) -> ControllerConfig {
     c
 }
 
+/// What the tests read of a [`Step`], owned.
+#[derive(Debug, Clone)]
+struct Logged {
+    kind: StepKind,
+    index: u64,
+    t_s: f64,
+    odometer_m: f64,
+    /// The step matched a pair (`gap_frames` is set).
+    matched: bool,
+    leaf_fractions: Vec<f64>,
+    states: Vec<f32>,
+    reason: Option<String>,
+    fail_safe: Option<FailSafe>,
+    fail_safe_changed: bool,
+}
+
+/// Runs `c` over `frames` at `speed`, logging every step.
+fn log_run(
+    c: &mut Controller,
+    frames: &mut dyn FrameSource,
+    speed: &mut dyn SpeedSource,
+) -> Result<Vec<Logged>, LoopError> {
+    let mut log = Vec::new();
+    c.run(frames, speed, &mut |s| {
+        log.push(Logged {
+            kind: s.kind,
+            index: s.index,
+            t_s: s.t_s,
+            odometer_m: s.odometer_m,
+            matched: s.gap_frames.is_some(),
+            leaf_fractions: s.leaf_fractions.to_vec(),
+            states: s.states.to_vec(),
+            reason: s.reason.map(String::from),
+            fail_safe: s.fail_safe,
+            fail_safe_changed: s.fail_safe_changed,
+        });
+        Ok(())
+    })?;
+    Ok(log)
+}
+
 /// The states at every frame.
 fn run(wall: &mut Wall, config: ControllerConfig, speed: f64) -> (Controller, Vec<Vec<f32>>) {
     let (c, steps) = run_steps(wall, config, speed);
     let log = steps
         .into_iter()
-        .filter(|s| s.0 == StepKind::Frame)
-        .map(|s| s.2)
+        .filter(|s| s.kind == StepKind::Frame)
+        .map(|s| s.states)
         .collect();
     (c, log)
 }
 
-/// Kind, odometer and states at every step (frames and ticks).
-fn run_steps(wall: &mut Wall, config: ControllerConfig, speed: f64) -> (Controller, Vec<(StepKind, f64, Vec<f32>)>) {
+/// Every step (frames and ticks) of a run at a constant `speed`.
+fn run_steps(wall: &mut Wall, config: ControllerConfig, speed: f64) -> (Controller, Vec<Logged>) {
     let mut c = Controller::new(config).unwrap();
     let mut speed = ConstantSpeed::new(speed, 0.0).unwrap();
-    let mut log = Vec::new();
-    c.run(wall, &mut speed, &mut |s| {
-        log.push((s.kind, s.odometer_m, s.states.to_vec()));
-        Ok(())
-    })
-    .unwrap();
+    let log = log_run(&mut c, wall, &mut speed).unwrap();
     (c, log)
 }
 
@@ -222,11 +244,11 @@ fn the_delay_line_opens_where_the_canopy_starts() {
     let (offset, margin) = (config.delay.offset_m, config.decision.margin_before_m);
     let latency_m = config.delay.open_latency_s * 1.0;
     let (c, log) = run_steps(&mut wall, config, 1.0);
-    let first_open = log.iter().find(|s| s.2[3] > 0.0).expect("nozzle 4 opens");
+    let first_open = log.iter().find(|s| s.states[3] > 0.0).expect("nozzle 4 opens");
     // The nozzles face the odometer minus the offset. The canopy is seen at the first frame
     // past it (5 cm apart at 1 m/s and 20 fps); the valve is commanded at the tick (2 mm
     // apart) its latency ahead of that.
-    let wall_m = first_open.1 - offset;
+    let wall_m = first_open.odometer_m - offset;
     let want = 1.5 - margin - latency_m;
     assert!(
         wall_m >= want - 0.002 - 1e-9 && wall_m <= want + 0.05 + 0.002,
@@ -234,7 +256,7 @@ fn the_delay_line_opens_where_the_canopy_starts() {
     );
     // Ticks between frames 50 ms apart, every 2 ms: 24 per gap.
     assert_eq!(c.counters().ticks, 79 * 24);
-    assert!(log.iter().any(|s| s.0 == StepKind::Tick && s.2[3] > 0.0));
+    assert!(log.iter().any(|s| s.kind == StepKind::Tick && s.states[3] > 0.0));
 }
 
 #[test]
@@ -354,28 +376,15 @@ fn the_valves_open_and_close_where_planned_through_a_stop_and_go() {
     let decision = config.decision;
     let mut c = Controller::new(config).unwrap();
     let mut speed = TrajectorySpeed::new(points).unwrap();
-    let mut steps = Vec::new();
-    c.run(&mut wall, &mut speed, &mut |s| {
-        steps.push((
-            s.kind,
-            s.t_s,
-            s.odometer_m,
-            s.leaf_fractions[3],
-            s.states[3],
-            s.gap_frames.is_some(),
-            s.leaf_fractions.to_vec(),
-        ));
-        Ok(())
-    })
-    .unwrap();
+    let steps = log_run(&mut c, &mut wall, &mut speed).unwrap();
     // Where the plan puts the edges: the same decision on the fractions of the matched
     // frames, each transition replacing what was planned at or after it.
     let mut decider = Decider::new(decision, 4).unwrap();
     let mut plan: Vec<(f64, f32)> = Vec::new();
     let mut out = Vec::new();
-    for s in steps.iter().filter(|s| s.0 == StepKind::Frame && s.5) {
+    for s in steps.iter().filter(|s| s.kind == StepKind::Frame && s.matched) {
         out.clear();
-        decider.update(s.2, &s.6, &mut out).unwrap();
+        decider.update(s.odometer_m, &s.leaf_fractions, &mut out).unwrap();
         for t in out.iter().filter(|t| t.nozzle == 3) {
             while plan.last().is_some_and(|p| p.0 >= t.from_m) {
                 plan.pop();
@@ -388,19 +397,17 @@ fn the_valves_open_and_close_where_planned_through_a_stop_and_go() {
     assert_eq!(plan.len(), 2, "one open interval: {plan:?}");
     let (plan_on, plan_off) = (plan[0].0, plan[1].0);
     // Where the valve really opened and closed: the wall the nozzles faced a latency after
-    // the command, on the true trajectory.
-    // Where the valve really opened and closed: the wall the nozzles faced a latency after
     // the command, on the true trajectory. Below the minimum speed (the stop) every nozzle
     // closes; the plan resumes where it was when the sprayer moves again.
     let mut truth = truth;
     let edges: Vec<_> = steps
         .windows(2)
-        .filter(|w| (w[0].4 > 0.0) != (w[1].4 > 0.0))
+        .filter(|w| (w[0].states[3] > 0.0) != (w[1].states[3] > 0.0))
         .map(|w| w[1].clone())
         .collect();
     let (on, off) = (&edges[0], &edges[edges.len() - 1]);
-    let opened_m = truth.at(on.1 + lat_on).unwrap().odometer_m - offset;
-    let closed_m = truth.at(off.1 + lat_off).unwrap().odometer_m - offset;
+    let opened_m = truth.at(on.t_s + lat_on).unwrap().odometer_m - offset;
+    let closed_m = truth.at(off.t_s + lat_off).unwrap().odometer_m - offset;
     // Braking and accelerating at 1 m/s² between ticks 2 ms apart: within 2 mm.
     assert!(
         (opened_m - plan_on).abs() < 0.002,
@@ -412,11 +419,11 @@ fn the_valves_open_and_close_where_planned_through_a_stop_and_go() {
     );
     // The opening fell while braking, the closing while accelerating away, and in between
     // the nozzle closed for the stop only.
-    assert!(on.1 > 2.5 && on.1 < 3.5, "opened at t = {} s", on.1);
-    assert!(off.1 > 4.5 && off.1 < 5.5, "closed at t = {} s", off.1);
+    assert!(on.t_s > 2.5 && on.t_s < 3.5, "opened at t = {} s", on.t_s);
+    assert!(off.t_s > 4.5 && off.t_s < 5.5, "closed at t = {} s", off.t_s);
     assert_eq!(edges.len(), 4, "{edges:?}");
     // Speed falls below 0.1 m/s at 3.4 s and climbs above it at 4.6 s.
-    assert!(edges[1].1 >= 3.4 && edges[2].1 <= 4.61, "{edges:?}");
+    assert!(edges[1].t_s >= 3.4 && edges[2].t_s <= 4.61, "{edges:?}");
 }
 
 #[test]
@@ -429,36 +436,31 @@ fn more_bad_frames_in_a_row_than_allowed_engage_the_fail_safe() {
         config.max_bad_frames = 3;
         let mut c = Controller::new(config).unwrap();
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
-        let mut log = Vec::new();
-        c.run(&mut wall, &mut speed, &mut |s| {
-            log.push((
-                s.kind,
-                s.index,
-                s.states.to_vec(),
-                s.fail_safe,
-                s.fail_safe_changed,
-                s.reason.map(String::from),
-            ));
-            Ok(())
-        })
-        .unwrap();
+        let log = log_run(&mut c, &mut wall, &mut speed).unwrap();
         let counters = c.counters();
         assert_eq!(counters.bad_frames, 6);
         assert_eq!(counters.fail_safes, 1);
         assert_eq!(counters.frames, 74);
-        let skipped: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Skipped).collect();
+        let skipped: Vec<_> = log.iter().filter(|s| s.kind == StepKind::Skipped).collect();
         assert_eq!(skipped.len(), 6);
-        assert_eq!(skipped[0].5.as_deref(), Some("frame40.png is corrupt"));
+        assert_eq!(skipped[0].reason.as_deref(), Some("frame40.png is corrupt"));
         // Frames 40, 41, 42 are tolerated; the 4th in a row (43) engages it.
-        assert!(skipped[..3].iter().all(|s| s.3.is_none() && !s.4));
-        assert!(skipped[3].4 && skipped[3].3 == Some(fail_safe), "{fail_safe:?}");
-        let before = log.iter().rev().find(|s| s.1 == 39).unwrap().2.clone();
+        assert!(
+            skipped[..3]
+                .iter()
+                .all(|s| s.fail_safe.is_none() && !s.fail_safe_changed)
+        );
+        assert!(
+            skipped[3].fail_safe_changed && skipped[3].fail_safe == Some(fail_safe),
+            "{fail_safe:?}"
+        );
+        let before = log.iter().rev().find(|s| s.index == 39).unwrap().states.clone();
         assert_eq!(
             before,
             vec![0.0, 0.0, 1.0, 1.0],
             "the upper nozzles open before the outage"
         );
-        let during: Vec<_> = log.iter().filter(|s| s.3.is_some()).collect();
+        let during: Vec<_> = log.iter().filter(|s| s.fail_safe.is_some()).collect();
         assert!(!during.is_empty());
         for s in &during {
             let want = match fail_safe {
@@ -466,11 +468,11 @@ fn more_bad_frames_in_a_row_than_allowed_engage_the_fail_safe() {
                 FailSafe::Open => vec![1.0; 4],
                 FailSafe::Hold => before.clone(),
             };
-            assert_eq!(s.2, want, "{fail_safe:?}");
+            assert_eq!(s.states, want, "{fail_safe:?}");
         }
         // The next good frame releases it.
-        let release = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 46).unwrap();
-        assert!(release.4 && release.3.is_none());
+        let release = log.iter().find(|s| s.kind == StepKind::Frame && s.index == 46).unwrap();
+        assert!(release.fail_safe_changed && release.fail_safe.is_none());
     }
 }
 
@@ -564,35 +566,25 @@ fn frozen_black_blown_out_and_odd_sized_frames_are_skipped_and_engage_the_fail_s
         let mut c = Controller::new(config).unwrap();
         let mut source = Faulty::new(wall, fault, 40..46, 0);
         let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
-        let mut log = Vec::new();
-        c.run(&mut source, &mut speed, &mut |s| {
-            log.push((
-                s.kind,
-                s.index,
-                s.states.to_vec(),
-                s.fail_safe,
-                s.reason.map(String::from),
-            ));
-            Ok(())
-        })
-        .unwrap_or_else(|e| panic!("{fault:?}: the run must go on: {e}"));
+        let log =
+            log_run(&mut c, &mut source, &mut speed).unwrap_or_else(|e| panic!("{fault:?}: the run must go on: {e}"));
         let counters = c.counters();
         assert_eq!((counters.bad_frames, counters.fail_safes), (6, 1), "{fault:?}");
-        let skipped: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Skipped).collect();
+        let skipped: Vec<_> = log.iter().filter(|s| s.kind == StepKind::Skipped).collect();
         assert_eq!(skipped.len(), 6, "{fault:?}");
         assert!(
-            skipped[0].4.as_deref().unwrap().contains(word),
+            skipped[0].reason.as_deref().unwrap().contains(word),
             "{fault:?}: {:?}",
-            skipped[0].4
+            skipped[0].reason
         );
         // The 4th in a row closes every nozzle; the next good frame releases the fail-safe.
-        assert_eq!(skipped[3].3, Some(FailSafe::Closed), "{fault:?}");
-        assert!(skipped[3..].iter().all(|s| s.2 == [0.0; 4]), "{fault:?}");
-        let after = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 46).unwrap();
-        assert_eq!(after.3, None, "{fault:?}");
+        assert_eq!(skipped[3].fail_safe, Some(FailSafe::Closed), "{fault:?}");
+        assert!(skipped[3..].iter().all(|s| s.states == [0.0; 4]), "{fault:?}");
+        let after = log.iter().find(|s| s.kind == StepKind::Frame && s.index == 46).unwrap();
+        assert_eq!(after.fail_safe, None, "{fault:?}");
         // The upper nozzles open again once the pairs are whole (the skipped frames were
         // never pushed into the ring, so frame 46 pairs with frames before 40).
-        assert_eq!(log.last().unwrap().2, [0.0, 0.0, 1.0, 1.0], "{fault:?}");
+        assert_eq!(log.last().unwrap().states, [0.0, 0.0, 1.0, 1.0], "{fault:?}");
     }
 }
 
@@ -602,31 +594,30 @@ fn a_stalled_source_closes_the_nozzles_at_once_until_the_next_frame() {
     let mut c = Controller::new(config_edge_safe(&wall)).unwrap();
     let mut source = Faulty::new(wall, Fault::Stall, 40..41, 3);
     let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
-    let mut log = Vec::new();
-    c.run(&mut source, &mut speed, &mut |s| {
-        log.push((
-            s.kind,
-            s.index,
-            s.t_s,
-            s.states.to_vec(),
-            s.fail_safe,
-            s.fail_safe_changed,
-        ));
-        Ok(())
-    })
-    .unwrap();
-    let stalls: Vec<_> = log.iter().filter(|s| s.0 == StepKind::Stalled).collect();
+    let log = log_run(&mut c, &mut source, &mut speed).unwrap();
+    let stalls: Vec<_> = log.iter().filter(|s| s.kind == StepKind::Stalled).collect();
     assert_eq!(stalls.len(), 3);
-    let before = log.iter().rev().find(|s| s.0 == StepKind::Frame && s.1 == 39).unwrap();
-    assert_eq!(before.3, [0.0, 0.0, 1.0, 1.0]);
+    let before = log
+        .iter()
+        .rev()
+        .find(|s| s.kind == StepKind::Frame && s.index == 39)
+        .unwrap();
+    assert_eq!(before.states, [0.0, 0.0, 1.0, 1.0]);
     // The first timeout engages it (once), with the valves' clock where it was.
-    assert!(stalls[0].5 && stalls[0].4 == Some(FailSafe::Closed));
-    assert!(stalls.iter().all(|s| s.3 == [0.0; 4] && s.2 <= 39.0 / 15.0 + 0.01));
-    assert!(!stalls[1].5 && !stalls[2].5);
+    assert!(stalls[0].fail_safe_changed && stalls[0].fail_safe == Some(FailSafe::Closed));
+    assert!(
+        stalls
+            .iter()
+            .all(|s| s.states == [0.0; 4] && s.t_s <= 39.0 / 15.0 + 0.01)
+    );
+    assert!(!stalls[1].fail_safe_changed && !stalls[2].fail_safe_changed);
     let counters = c.counters();
     assert_eq!((counters.stalls, counters.fail_safes, counters.bad_frames), (1, 1, 0));
-    let next = log.iter().find(|s| s.0 == StepKind::Frame && s.1 == 40).unwrap();
-    assert!(next.5 && next.4.is_none(), "released by the next frame");
+    let next = log.iter().find(|s| s.kind == StepKind::Frame && s.index == 40).unwrap();
+    assert!(
+        next.fail_safe_changed && next.fail_safe.is_none(),
+        "released by the next frame"
+    );
 }
 
 #[test]
@@ -664,17 +655,11 @@ fn proportional_mode_gives_duties_from_the_leaf_fraction() {
     };
     let mut c = Controller::new(cfg).unwrap();
     let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
-    let mut log = Vec::new();
-    c.run(&mut wall, &mut speed, &mut |s| {
-        if s.kind == StepKind::Frame {
-            log.push((s.leaf_fractions.to_vec(), s.states.to_vec()));
-        }
-        Ok(())
-    })
-    .unwrap();
+    let log = log_run(&mut c, &mut wall, &mut speed).unwrap();
     // The wall does not change along the row: the duty applied at the end is the one the
     // leaf fraction gives, in 5 % steps.
-    let (fractions, states) = log.last().unwrap();
+    let last = log.iter().rev().find(|s| s.kind == StepKind::Frame).unwrap();
+    let (fractions, states) = (&last.leaf_fractions, &last.states);
     for (n, (&f, &d)) in fractions.iter().zip(states).enumerate() {
         assert_eq!(d * 20.0, (d * 20.0).round(), "nozzle {}: {d}", n + 1);
         // Between the thresholds (10 and 15 %) the hysteresis decides.
@@ -701,12 +686,7 @@ fn auto_canopy_finds_the_near_plane_and_the_same_nozzles_open() {
     let mut c = Controller::new(cfg).unwrap();
     assert!(!c.canopy_tracked());
     let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
-    let mut last = Vec::new();
-    c.run(&mut wall, &mut speed, &mut |s| {
-        last = s.states.to_vec();
-        Ok(())
-    })
-    .unwrap();
+    let log = log_run(&mut c, &mut wall, &mut speed).unwrap();
     assert!(c.canopy_tracked());
     let band = c.canopy_band();
     assert!(band.near_m < NEAR_M && band.far_m > NEAR_M, "{band:?}");
@@ -714,7 +694,7 @@ fn auto_canopy_finds_the_near_plane_and_the_same_nozzles_open() {
         band.near_m > 0.6 && band.far_m < 1.6,
         "narrower than the start: {band:?}"
     );
-    assert_eq!(last, vec![0.0, 0.0, 1.0, 1.0]);
+    assert_eq!(log.last().unwrap().states, vec![0.0, 0.0, 1.0, 1.0]);
 }
 
 /// A constant speed with an outage: [`NoSpeed`] for `t` in `outage`.
@@ -746,42 +726,33 @@ fn no_usable_speed_engages_its_own_fail_safe_until_a_speed_is_back() {
             inner: ConstantSpeed::new(1.0, 0.0).unwrap(),
             outage: 2.0..2.5,
         };
-        let mut log = Vec::new();
-        c.run(&mut wall, &mut speed, &mut |s| {
-            log.push((
-                s.kind,
-                s.t_s,
-                s.states.to_vec(),
-                s.fail_safe,
-                s.fail_safe_changed,
-                s.reason.map(String::from),
-            ));
-            Ok(())
-        })
-        .unwrap();
+        let log = log_run(&mut c, &mut wall, &mut speed).unwrap();
         let counters = c.counters();
         assert_eq!(counters.fail_safes, 1, "{action:?}");
         // Frames 40 ..= 49 (2.0 ..< 2.5 s) and the ticks between them.
-        let during: Vec<_> = log.iter().filter(|s| s.0 == StepKind::NoSpeed).collect();
+        let during: Vec<_> = log.iter().filter(|s| s.kind == StepKind::NoSpeed).collect();
         assert_eq!(counters.no_speed as usize, during.len());
         assert!(
-            during.len() > 10 && during.iter().all(|s| (2.0..2.5).contains(&s.1)),
+            during.len() > 10 && during.iter().all(|s| (2.0..2.5).contains(&s.t_s)),
             "{action:?}"
         );
         assert_eq!(counters.frames, 70, "the 10 frames without a speed are not processed");
-        assert!(during[0].4 && during[0].3 == Some(action));
-        assert_eq!(during[0].5.as_deref(), Some("every sensor silent"));
-        let before = log.iter().rev().find(|s| s.1 < 2.0).unwrap().2.clone();
+        assert!(during[0].fail_safe_changed && during[0].fail_safe == Some(action));
+        assert_eq!(during[0].reason.as_deref(), Some("every sensor silent"));
+        let before = log.iter().rev().find(|s| s.t_s < 2.0).unwrap().states.clone();
         assert_eq!(before, vec![0.0, 0.0, 1.0, 1.0]);
         let want = match action {
             FailSafe::Closed => vec![0.0; 4],
             FailSafe::Open => vec![1.0; 4],
             FailSafe::Hold => before.clone(),
         };
-        assert!(during.iter().all(|s| s.2 == want && s.3 == Some(action)), "{action:?}");
+        assert!(
+            during.iter().all(|s| s.states == want && s.fail_safe == Some(action)),
+            "{action:?}"
+        );
         // The first step with a speed releases it.
-        let after = log.iter().find(|s| s.1 >= 2.5).unwrap();
-        assert!(after.4 && after.3.is_none(), "{after:?}");
+        let after = log.iter().find(|s| s.t_s >= 2.5).unwrap();
+        assert!(after.fail_safe_changed && after.fail_safe.is_none(), "{after:?}");
         // The distance travelled through the outage is learnt when the speed is back and
         // counted with the fail-safe's states: the whole 3.95 m pass is there.
         assert!((c.stats().total_m() - 3.95).abs() < 1e-6, "{}", c.stats().total_m());
