@@ -332,6 +332,9 @@ impl Default for MatchConfig {
     }
 }
 
+/// Columns `x0..x1` of a frame.
+pub(crate) type Columns = (usize, usize);
+
 impl MatchConfig {
     /// Checks what the matchers cannot check later: the confidence thresholds, when given.
     pub(crate) fn validate(&self) -> Result<(), Error> {
@@ -348,7 +351,7 @@ impl MatchConfig {
         width: usize,
         name: &'static str,
         footprint_px: usize,
-    ) -> Result<((usize, usize), (usize, usize)), Error> {
+    ) -> Result<(Columns, Columns), Error> {
         let (x0, x1) = self.band.resolve(width)?;
         check_param(name, footprint_px, 1, x1 - x0)?;
         let b_cols = b_columns(x0, x1, width, self.search, self.direction, 0)?;
