@@ -25,20 +25,6 @@ pub enum EvalError {
     /// A wall map or its geometry was refused (`sflm-sim` owns [`crate::WallMap`]).
     #[error(transparent)]
     Sim(#[from] sflm_sim::SimError),
-    /// A pixel buffer does not hold `width × height` pixels.
-    #[error("{what} buffer holds {len} pixels, but {width}x{height} needs {needed}")]
-    BufferSize {
-        /// Which buffer.
-        what: &'static str,
-        /// Pixels in the buffer.
-        len: usize,
-        /// Pixels needed.
-        needed: usize,
-        /// Width in pixels.
-        width: usize,
-        /// Height in pixels.
-        height: usize,
-    },
     /// Two wall maps compared with each other do not cover the same wall with the same pixels.
     #[error(
         "wall maps differ in geometry: estimate is {estimate}, ground truth is {truth} (both must have the same size, origin and resolution)"

@@ -482,15 +482,22 @@ mod tests {
         worst
     }
 
-    #[test]
-    fn fractional_pass_placed_by_given_displacement_is_within_one_grey_level() {
-        let (fw, h, n, step) = (96usize, 40usize, 25usize, 2.5f64);
+    /// A pass of `n` frames of `fw`×`h` cut from a [`smooth`] pattern every `step` px: the
+    /// pattern, its width and the frames.
+    fn fractional_pass(fw: usize, h: usize, n: usize, step: f64) -> (Vec<[f64; 3]>, usize, Vec<RgbImage>) {
         let pw = fw + (step * n as f64) as usize + 2;
         let pattern = smooth(pw as u32, h as u32);
+        let frames = (0..n).map(|i| crop(&pattern, pw, h, fw, i as f64 * step)).collect();
+        (pattern, pw, frames)
+    }
+
+    #[test]
+    fn fractional_pass_placed_by_given_displacement_is_within_one_grey_level() {
+        let (fw, n, step) = (96, 25, 2.5);
+        let (pattern, pw, frames) = fractional_pass(fw, 40, n, step);
         let mut b = PanoramaBuilder::new(params(Direction::Leftward, 20)).unwrap();
-        for i in 0..n {
-            b.push_displaced(&crop(&pattern, pw, h, fw, i as f64 * step), step)
-                .unwrap();
+        for f in &frames {
+            b.push_displaced(f, step).unwrap();
         }
         let p = b.finish().unwrap();
         let cols = fw + (step * (n - 1) as f64) as usize;
@@ -502,14 +509,13 @@ mod tests {
 
     #[test]
     fn fractional_pass_measured_with_subpixel_lands_near_the_pattern() {
-        let (fw, h, n, step) = (96usize, 48usize, 25usize, 2.5f64);
-        let pw = fw + (step * n as f64) as usize + 2;
-        let pattern = smooth(pw as u32, h as u32);
+        let (n, step) = (25, 2.5);
+        let (_, _, frames) = fractional_pass(96, 48, n, step);
         let mut config = params(Direction::Leftward, 20);
         config.matching.refine.subpixel = true;
         let mut b = PanoramaBuilder::new(config).unwrap();
-        for i in 0..n {
-            b.push(&crop(&pattern, pw, h, fw, i as f64 * step)).unwrap();
+        for f in &frames {
+            b.push(f).unwrap();
         }
         let p = b.finish().unwrap();
         for (i, m) in p.measured_px.iter().enumerate().skip(1) {
@@ -525,12 +531,11 @@ mod tests {
         // The paper's integer matcher on a 2.5 px pass: each pair measures 2 or 3 px, so the
         // placement drifts by up to half a pixel per pair (here it rounds up: 57 px for 47.5).
         // Use the sub-pixel refinement, or the encoder, for panoramas of slow passes.
-        let (fw, h, n, step) = (96usize, 48usize, 20usize, 2.5f64);
-        let pw = fw + (step * n as f64) as usize + 2;
-        let pattern = smooth(pw as u32, h as u32);
+        let (n, step) = (20, 2.5);
+        let (_, _, frames) = fractional_pass(96, 48, n, step);
         let mut b = PanoramaBuilder::new(params(Direction::Leftward, 20)).unwrap();
-        for i in 0..n {
-            let d = b.push(&crop(&pattern, pw, h, fw, i as f64 * step)).unwrap();
+        for (i, f) in frames.iter().enumerate() {
+            let d = b.push(f).unwrap();
             assert!(i == 0 || (2.0..=3.0).contains(&d), "pair {i}: {d}");
         }
         let p = b.finish().unwrap();

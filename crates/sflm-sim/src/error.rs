@@ -2,14 +2,14 @@
 
 use std::path::PathBuf;
 
-use sflm_core::{OutOfRange, check_range};
+use sflm_core::{OutOfRange, check_range, range_text};
 
 /// Why a simulation could not be configured or written.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SimError {
     /// A parameter lies outside its valid range.
-    #[error("invalid {name} {value} (expected >= {min}, <= {max})")]
+    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
     Parameter {
         /// The parameter, as spelled in the TOML config (`camera.fps`).
         name: &'static str,

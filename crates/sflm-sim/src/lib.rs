@@ -72,6 +72,8 @@ mod render;
 mod rng;
 mod scene;
 mod sensors;
+#[doc(hidden)]
+pub mod testing;
 mod texture;
 mod wall;
 

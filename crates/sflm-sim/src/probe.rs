@@ -22,22 +22,13 @@ impl Scene {
     pub(crate) fn cast(&self, origin: [f64; 3], dir: [f64; 3], max_t_m: f64) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         let mut limit = max_t_m;
-        // Ground and backdrop first: they bound the search.
-        if dir[1] < 0.0 && origin[1] > 0.0 {
-            let t = -origin[1] / dir[1];
-            if t > 0.0 && t <= limit {
-                limit = t;
-                best = Some(Hit {
-                    t_m: t,
-                    material: None,
-                    near_leaf: false,
-                });
-            }
-        }
-        if let Background::Lab { backdrop_z, .. } = self.background
-            && dir[2] > 0.0
-        {
-            let t = (backdrop_z as f64 - origin[2]) / dir[2];
+        // Ground and backdrop first (in that order): they bound the search.
+        let ground_t = (dir[1] < 0.0 && origin[1] > 0.0).then(|| -origin[1] / dir[1]);
+        let backdrop_t = match self.background {
+            Background::Lab { backdrop_z, .. } if dir[2] > 0.0 => Some((backdrop_z as f64 - origin[2]) / dir[2]),
+            _ => None,
+        };
+        for t in [ground_t, backdrop_t].into_iter().flatten() {
             if t > 0.0 && t <= limit {
                 limit = t;
                 best = Some(Hit {

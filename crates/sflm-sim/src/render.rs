@@ -739,23 +739,6 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
-    /// The reference, as simple as possible: a pixel centre is inside when a ray to +x
-    /// crosses the boundary an odd number of times (the same half-open conventions).
-    fn inside(ring: &[[f32; 2]], x: f32, y: f32) -> bool {
-        let mut odd = false;
-        for (i, &a) in ring.iter().enumerate() {
-            let b = ring[(i + 1) % ring.len()];
-            let (top, bottom) = if a[1] < b[1] { (a, b) } else { (b, a) };
-            if top[1] <= y && y < bottom[1] {
-                let xc = top[0] + (y - top[1]) * (bottom[0] - top[0]) / (bottom[1] - top[1]);
-                if xc <= x {
-                    odd = !odd;
-                }
-            }
-        }
-        odd
-    }
-
     fn fill(ring: &[[f32; 2]], plane: [f32; 3], id: u32, iz: &mut [f32], ids: &mut [u32], w: usize, h: usize) {
         let t = Target {
             inv_z: iz,
@@ -767,6 +750,8 @@ mod tests {
         fill_polygon(t, ring, plane, id, &mut PolygonScratch::default());
     }
 
+    /// The reference is [`point_in_ring`], the ray casters' even–odd test (as simple as
+    /// possible, one edge at a time): the rasteriser must agree with it on every pixel centre.
     #[test]
     fn polygon_fill_matches_a_point_in_polygon_reference() {
         let (w, h) = (37, 29);
@@ -793,7 +778,7 @@ mod tests {
                 for x in 0..w {
                     assert_eq!(
                         ids[y * w + x] == 1,
-                        inside(&ring, x as f32, y as f32),
+                        point_in_ring(&ring, x as f32, y as f32),
                         "case {case}, pixel ({x}, {y}), ring {ring:?}"
                     );
                 }

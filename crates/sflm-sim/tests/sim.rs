@@ -261,7 +261,7 @@ fn bad_parameters_name_the_parameter_and_its_range() {
     c.motion = MotionProfile::Constant { speed_mps: -1.0 };
     let (name, text) = param_name(c.validate().unwrap_err());
     assert_eq!(name, "motion.speed_mps");
-    assert_eq!(text, "invalid motion.speed_mps -1 (expected >= 0.001, <= 50)");
+    assert_eq!(text, "invalid motion.speed_mps -1 (expected 0.001 ..= 50)");
 
     let mut c = SimConfig::preset("june").unwrap();
     c.camera.fps = 0.0;
@@ -272,14 +272,14 @@ fn bad_parameters_name_the_parameter_and_its_range() {
     c.camera.height_m = 4.0;
     let (name, text) = param_name(c.validate().unwrap_err());
     assert_eq!(name, "camera.height_m");
-    assert!(text.contains("expected >= ") && text.contains("<= 2.88"), "{text}");
+    assert!(text.contains("(expected 0.05 ..= 2.88"), "{text}");
 
     // 1.5 m/s at 15 fps covers 0.1 m between frames.
     let mut c = SimConfig::preset("june").unwrap();
     c.length_m = 0.05;
     let (name, text) = param_name(c.validate().unwrap_err());
     assert_eq!(name, "length_m");
-    assert!(text.contains("expected >= 0.1"), "{text}");
+    assert!(text.contains("(expected 0.1"), "{text}");
 
     let mut c = SimConfig::preset("lab").unwrap();
     c.camera.width_px = 4;
@@ -878,7 +878,7 @@ fn new_camera_parameters_are_validated_naming_key_and_range() {
         edit(&mut c);
         let (name, msg) = param_name(c.validate().unwrap_err());
         assert_eq!(name, key, "{msg}");
-        assert!(msg.contains("expected >="), "{msg}");
+        assert!(msg.contains("(expected ") && msg.contains(" ..= "), "{msg}");
     };
     check(
         &|c| {

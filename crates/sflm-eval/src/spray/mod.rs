@@ -77,35 +77,17 @@ pub use output::{CSV_HEADER, csv_string, table, to_json};
 pub use pass::{Alignment, MATCH_WINDOW_M, SprayOptions, SprayReport, align, footprint_oracle, run_pass};
 
 /// Why a spray evaluation could not run.
+///
+/// A parameter out of range and two inputs of different nozzle counts are the truth's own
+/// refusals ([`TruthError::Parameter`], [`TruthError::Nozzles`]), carried by [`SprayError::Truth`]
+/// with their message as is.
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum SprayError {
-    /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {min} ..= {max})")]
-    Parameter {
-        /// The parameter's name (`length_m`, `nozzle`, `x_m`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
-    /// Two inputs disagree (two schedules of different nozzle counts…).
-    #[error("{what} holds {got} nozzles, expected {expected}")]
-    Nozzles {
-        /// Which input.
-        what: &'static str,
-        /// Nozzles it holds.
-        got: usize,
-        /// Nozzles expected.
-        expected: usize,
-    },
     /// The simulator refused the scene.
     #[error("the simulator refused the pass")]
     Sim(#[from] SimError),
-    /// A schedule, the truth or a score was refused.
+    /// A schedule, the truth, a score or a parameter was refused.
     #[error(transparent)]
     Truth(#[from] TruthError),
     /// The controller refused its configuration or an input.
@@ -118,8 +100,7 @@ pub enum SprayError {
 
 impl From<OutOfRange> for SprayError {
     fn from(e: OutOfRange) -> Self {
-        let OutOfRange { name, value, min, max } = e;
-        SprayError::Parameter { name, value, min, max }
+        SprayError::Truth(e.into())
     }
 }
 

@@ -155,19 +155,21 @@ pub fn table(report: &SprayReport) -> String {
         out,
         "nozzle  zone (m)      | SfLM missed %  wasted %  saving % | oracle missed %  wasted %  saving %"
     );
-    let rows = report
-        .sflm
-        .nozzles
-        .iter()
-        .zip(&report.oracle_score.nozzles)
+    // One line a nozzle, the top one first, then the whole boom (the zone column blank).
+    let overall = (report.sflm.overall(), report.oracle_score.overall());
+    let rows = (report.sflm.nozzles.iter().copied())
+        .zip(report.oracle_score.nozzles.iter().copied())
         .enumerate()
-        .rev();
-    for (i, (s, o)) in rows {
-        let (b, t) = report.bands_m.get(i).copied().unwrap_or_default();
+        .rev()
+        .map(|(i, scores)| {
+            let (b, t) = report.bands_m.get(i).copied().unwrap_or_default();
+            (format!("{:>6}  {b:.2}..{t:.2}    ", i + 1), scores)
+        })
+        .chain(std::iter::once(("   all                ".to_string(), overall)));
+    for (zone, (s, o)) in rows {
         let _ = writeln!(
             out,
-            "{:>6}  {b:.2}..{t:.2}    | {:>13} {:>9} {:>9} | {:>15} {:>9} {:>9}",
-            i + 1,
+            "{zone}| {:>13} {:>9} {:>9} | {:>15} {:>9} {:>9}",
             pct(s.missed()),
             pct(s.wasted()),
             pct(s.saving()),
@@ -176,17 +178,6 @@ pub fn table(report: &SprayReport) -> String {
             pct(o.saving())
         );
     }
-    let (s, o) = (report.sflm.overall(), report.oracle_score.overall());
-    let _ = writeln!(
-        out,
-        "   all                | {:>13} {:>9} {:>9} | {:>15} {:>9} {:>9}",
-        pct(s.missed()),
-        pct(s.wasted()),
-        pct(s.saving()),
-        pct(o.missed()),
-        pct(o.wasted()),
-        pct(o.saving())
-    );
     let f = report.footprint_score.overall();
     let _ = writeln!(
         out,

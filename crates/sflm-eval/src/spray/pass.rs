@@ -12,7 +12,8 @@ use sflm_sim::pass::SimPass;
 use sflm_sim::{MotionProfile, SimConfig};
 
 use super::{
-    CommandLog, LEAD_IN_M, SprayError, SprayScore, WallSchedule, ZoneTruth, against_truth, check, score, scored_stretch,
+    CommandLog, LEAD_IN_M, SprayError, SprayScore, TruthError, WallSchedule, ZoneTruth, against_truth, check, score,
+    scored_stretch,
 };
 
 /// How far the applied edges fell from the planned ones.
@@ -37,11 +38,11 @@ pub const MATCH_WINDOW_M: f64 = 0.5;
 /// kind (opening: to a value above 0; closing: to 0) on the same nozzle.
 pub fn align(planned: &WallSchedule, applied: &WallSchedule, from_m: f64, to_m: f64) -> Result<Alignment, SprayError> {
     if planned.len() != applied.len() {
-        return Err(SprayError::Nozzles {
+        return Err(SprayError::Truth(TruthError::Nozzles {
             what: "applied schedule",
             got: applied.len(),
             expected: planned.len(),
-        });
+        }));
     }
     let mut errors = Vec::new();
     let mut unmatched = 0;
@@ -234,11 +235,13 @@ pub fn run_pass(
     let (config, intrinsics, trajectory) = (&pass.config, pass.intrinsics, &pass.trajectory);
     let mut speed = pass.speed()?;
     let canopy_m = pass.canopy_m;
-    let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1).map_err(|_| SprayError::Parameter {
-        name: "canopy_min_m",
-        value: canopy_m.0,
-        min: 0.0,
-        max: canopy_m.1,
+    let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1).map_err(|_| {
+        SprayError::Truth(TruthError::Parameter {
+            name: "canopy_min_m",
+            value: canopy_m.0,
+            min: 0.0,
+            max: canopy_m.1,
+        })
     })?;
     let (bottom_m, top_m) = config.canopy_heights_m();
     let layout = ZoneLayout {
@@ -327,14 +330,7 @@ pub fn run_pass(
 mod tests {
     use super::*;
     use sflm_sim::pass::oracle;
-
-    /// One nozzle, 10 cm tall, 1 cm columns over 0 ..< 3 m: half-leaf on 1.00 ..< 2.00 m.
-    fn truth() -> ZoneTruth {
-        let f = (0..300)
-            .map(|c| if (100..200).contains(&c) { 0.5 } else { 0.0 })
-            .collect();
-        ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![f]).unwrap()
-    }
+    use sflm_sim::testing::half_leaf_truth as truth;
 
     #[test]
     fn the_oracle_opens_at_the_canopy_with_its_margins_and_aligns_with_itself_exactly() {

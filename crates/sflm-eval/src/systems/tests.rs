@@ -10,21 +10,7 @@ use super::wall::travel_cells;
 use super::*;
 use crate::Confusion;
 use crate::recording::Recording;
-
-/// A minimal meta.json (the fixture of `sflm_sim::recording`'s reader tests) of a 40×30 recording with every sensor and the truth.
-fn meta_json(frames: usize) -> String {
-    format!(
-        r#"{{"format":"sflm-recording","version":1,"preset":"lab","seed":3,"frames":{frames},
-        "camera":{{"focal_px":100.0,"cx":20.0,"cy":15.0,"width":40,"height":30,"fps":10.0}},
-        "extrinsics":{{"position_m":[0.0,1.0,0.0],"image_x_axis":[-1.0,0.0,0.0],"image_y_axis":[0.0,-1.0,0.0]}},
-        "scene":{{"canopy_min_m":0.9,"canopy_max_m":1.1,"direction":"rightward","wall_distance_m":1.0,"wall_thickness_m":0.1}},
-        "sensors":{{"ir_barrier":{{"heights_m":[0.5,1.0],"rate_hz":10.0,"spot_m":0.03}},
-          "lidar":{{"position_m":[0.0,1.0,0.0],"rate_hz":5.0,"samples_per_rev":360,"divergence_deg":1.0}},
-          "rgbd":{{"folder":"rgbd","baseline_m":0.05}}}},
-        "truth":{{"wall_png":"gt_wall.png","x0_m":-0.5,"top_m":1.5,"cell_m":0.01,"width":150,"height":150,
-          "canopy_bottom_m":0.3,"canopy_top_m":1.4}}}}"#
-    )
-}
+use sflm_sim::testing::meta_json;
 
 /// A 2-frame recording (meta of `meta_json`) with a wall map whose cells are leaf
 /// for heights 0.45..1.05 m, and the given sensor files.

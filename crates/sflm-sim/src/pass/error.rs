@@ -12,7 +12,7 @@ pub enum TruthError {
     /// A numeric parameter is outside its valid range.
     #[error("invalid {name} {value} (expected {min} ..= {max})")]
     Parameter {
-        /// The parameter's name (`nozzle`, `x_m`, `leaf_fraction`…).
+        /// The parameter's name (`nozzle`, `x_m`, `leaf_fraction`; `length_m` of `sflm eval spray`…).
         name: &'static str,
         /// The value given.
         value: f64,
@@ -21,7 +21,7 @@ pub enum TruthError {
         /// Largest valid value.
         max: f64,
     },
-    /// Two inputs disagree (a truth and a schedule of different nozzle counts…).
+    /// Two inputs disagree (a truth and a schedule, or two schedules, of different nozzle counts…).
     #[error("{what} holds {got} nozzles, expected {expected}")]
     Nozzles {
         /// Which input.

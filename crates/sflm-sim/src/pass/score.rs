@@ -229,14 +229,7 @@ pub fn against_truth(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// One nozzle, 10 cm tall, 1 cm columns over 0 ..< 3 m: half-leaf on 1.00 ..< 2.00 m.
-    fn truth() -> ZoneTruth {
-        let f = (0..300)
-            .map(|c| if (100..200).contains(&c) { 0.5 } else { 0.0 })
-            .collect();
-        ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![f]).unwrap()
-    }
+    use crate::testing::half_leaf_truth as truth;
 
     #[test]
     fn an_always_open_nozzle_misses_nothing_and_saves_nothing() {

@@ -277,15 +277,7 @@ impl WallMap {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn geom(w: usize, h: usize) -> WallGeometry {
-        WallGeometry::new(w, h, 0.0, 0.0, DEFAULT_RESOLUTION_M).unwrap()
-    }
-
-    fn map(w: usize, h: usize, rows: &[&str]) -> WallMap {
-        let leaves = rows.iter().flat_map(|r| r.bytes().map(|b| b == b'#')).collect();
-        WallMap::from_leaves(geom(w, h), leaves).unwrap()
-    }
+    use crate::testing::{geometry as geom, wall_map as map};
 
     #[test]
     fn bad_geometry_is_refused_with_its_name() {
