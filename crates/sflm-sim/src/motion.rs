@@ -119,16 +119,7 @@ impl MotionProfile {
                 cruise_mps,
                 accel_mps2,
                 decel_mps2,
-            } => {
-                let p = Trapezoid::new(cruise_mps, accel_mps2, decel_mps2, length_m);
-                if t_s < p.t_accel {
-                    accel_mps2 * t_s
-                } else if t_s < p.t_accel + p.t_cruise {
-                    p.peak
-                } else {
-                    (p.peak - decel_mps2 * (t_s - p.t_accel - p.t_cruise)).max(0.0)
-                }
-            }
+            } => Trapezoid::new(cruise_mps, accel_mps2, decel_mps2, length_m).speed_at(t_s),
             MotionProfile::StopAndGo {
                 speed_mps,
                 accel_mps2,
@@ -174,10 +165,7 @@ impl MotionProfile {
                 cruise_mps,
                 accel_mps2,
                 decel_mps2,
-            } => {
-                let p = Trapezoid::new(cruise_mps, accel_mps2, decel_mps2, length_m);
-                Some(p.t_accel + p.t_cruise + p.t_decel)
-            }
+            } => Some(Trapezoid::new(cruise_mps, accel_mps2, decel_mps2, length_m).duration_s()),
             _ => None,
         }
     }
@@ -230,6 +218,8 @@ impl MotionProfile {
 /// Accelerate–cruise–decelerate over a known length.
 #[derive(Debug, Clone, Copy)]
 struct Trapezoid {
+    accel: f64,
+    decel: f64,
     peak: f64,
     t_accel: f64,
     t_cruise: f64,
@@ -242,11 +232,29 @@ impl Trapezoid {
         let peak = cruise.min((length / k).sqrt());
         let ramps = peak * peak * k;
         Self {
+            accel,
+            decel,
             peak,
             t_accel: peak / accel,
             t_cruise: (length - ramps).max(0.0) / peak,
             t_decel: peak / decel,
         }
+    }
+
+    /// The speed at `t_s` (`t_s >= 0`): up the ramp, at the peak, down the ramp, then at rest.
+    fn speed_at(&self, t_s: f64) -> f64 {
+        if t_s < self.t_accel {
+            self.accel * t_s
+        } else if t_s < self.t_accel + self.t_cruise {
+            self.peak
+        } else {
+            (self.peak - self.decel * (t_s - self.t_accel - self.t_cruise)).max(0.0)
+        }
+    }
+
+    /// When the vehicle comes to rest at the end of the pass.
+    fn duration_s(&self) -> f64 {
+        self.t_accel + self.t_cruise + self.t_decel
     }
 }
 
