@@ -500,10 +500,9 @@ impl SimulateArgs {
         match &e {
             SimError::Parameter { name, value, min, max } => match self.given_flag(name) {
                 Some(flag) => anyhow::anyhow!(
-                    "invalid {flag} {} (expected >= {}, <= {}; config key {name})",
+                    "invalid {flag} {} (expected {}; config key {name})",
                     num(*value),
-                    num(*min),
-                    num(*max)
+                    sflm_core::range_text(*min, *max)
                 ),
                 None => anyhow::anyhow!("{e} (set in the preset or the scene file)"),
             },

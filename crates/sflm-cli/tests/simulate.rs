@@ -38,7 +38,7 @@ fn assert_rejected(args: &[&str], flag: &str) {
     assert!(r.stderr.starts_with("error: "), "{}", r.stderr);
     assert!(r.stderr.contains(flag), "{args:?} should name {flag}: {}", r.stderr);
     assert!(
-        r.stderr.contains("expected >="),
+        r.stderr.contains("(expected ") && r.stderr.contains(" ..= "),
         "{args:?} should give the range: {}",
         r.stderr
     );
