@@ -394,7 +394,7 @@ impl PairArgs {
         use sflm_core::Error as E;
         let band = self.band_flags();
         match err {
-            E::Parameter { name: "band_width", .. } | E::BandOutsideFrame { .. } => {
+            E::Parameter(sflm_core::OutOfRange { name: "band_width", .. }) | E::BandOutsideFrame { .. } => {
                 format!("{band} does not fit {width} px wide frames")
             }
             E::SearchOutsideFrame { .. } => format!(
@@ -402,18 +402,18 @@ impl PairArgs {
                 self.search,
                 Direction::from(self.direction)
             ),
-            E::Parameter {
+            E::Parameter(sflm_core::OutOfRange {
                 name: "strip_height", ..
-            } => {
+            }) => {
                 format!(
                     "--strip-height {} does not fit {height} px tall frames",
                     self.strip_height
                 )
             }
-            E::Parameter { name: "window", .. } => {
+            E::Parameter(sflm_core::OutOfRange { name: "window", .. }) => {
                 format!("--window {} is larger than the band ({band})", self.window)
             }
-            E::Parameter { name: "block", .. } => format!(
+            E::Parameter(sflm_core::OutOfRange { name: "block", .. }) => format!(
                 "--block {} does not fit the band ({band}) of {width}x{height} frames",
                 self.block
             ),

@@ -498,7 +498,7 @@ impl SimulateArgs {
     /// A validation error, naming the flag when the user set the value with one.
     fn explain(&self, e: SimError) -> anyhow::Error {
         match &e {
-            SimError::Parameter { name, value, min, max } => match self.given_flag(name) {
+            SimError::Parameter(sflm_core::OutOfRange { name, value, min, max }) => match self.given_flag(name) {
                 Some(flag) => anyhow::anyhow!(
                     "invalid {flag} {} (expected {}; config key {name})",
                     num(*value),

@@ -515,10 +515,10 @@ mod tests {
         let d = AutoCanopyConfig::default();
         assert!(matches!(
             bad(AutoCanopyConfig { min_share: 0.0, ..d }),
-            Error::Parameter {
+            Error::Parameter(sflm_core::OutOfRange {
                 name: "auto_min_share",
                 ..
-            }
+            })
         ));
         assert_eq!(
             bad(AutoCanopyConfig {

@@ -375,17 +375,17 @@ mod tests {
         assert!(matches!(d.update(0.0, &[0.1], &mut out), Err(Error::Length { .. })));
         assert!(matches!(
             d.update(0.0, &[0.1, f64::NAN], &mut out),
-            Err(Error::Parameter {
+            Err(Error::Parameter(sflm_core::OutOfRange {
                 name: "leaf_fraction",
                 ..
-            })
+            }))
         ));
         assert!(matches!(
             d.update(0.0, &[0.1, 1.5], &mut out),
-            Err(Error::Parameter {
+            Err(Error::Parameter(sflm_core::OutOfRange {
                 name: "leaf_fraction",
                 ..
-            })
+            }))
         ));
         let bad = DecisionConfig {
             off_pct: 20.0,
@@ -393,7 +393,7 @@ mod tests {
         };
         assert!(matches!(
             Decider::new(bad, 1),
-            Err(Error::Parameter { name: "off_pct", .. })
+            Err(Error::Parameter(sflm_core::OutOfRange { name: "off_pct", .. }))
         ));
         assert!(Decider::new(bare(), 0).is_err());
         assert!(

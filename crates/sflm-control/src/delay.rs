@@ -450,10 +450,10 @@ mod tests {
         };
         assert!(matches!(
             DelayLine::new(bad, 1),
-            Err(Error::Parameter {
+            Err(Error::Parameter(sflm_core::OutOfRange {
                 name: "open_latency_s",
                 ..
-            })
+            }))
         ));
         assert!(DelayLine::new(CONFIG, 0).is_err());
     }

@@ -1,6 +1,5 @@
 //! Errors of the controller: a configuration out of range, or inputs that do not fit it.
 
-use sflm_core::{OutOfRange, range_text};
 use thiserror::Error;
 
 /// Why a configuration or an input of the controller was refused.
@@ -11,17 +10,8 @@ use thiserror::Error;
 #[non_exhaustive]
 pub enum Error {
     /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
-    Parameter {
-        /// The parameter's name as the user knows it (`on_pct`, `min_on_m`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
+    #[error(transparent)]
+    Parameter(#[from] sflm_core::OutOfRange),
     /// A nozzle zone lies entirely outside the image.
     #[error(
         "nozzle {nozzle} covers image rows {top_px} ..< {bottom_px}, outside the image (rows 0 ..< {height_px}); \
@@ -84,14 +74,6 @@ pub enum Error {
         /// The position given.
         to_m: f64,
     },
-}
-
-impl From<OutOfRange> for Error {
-    /// [`sflm_core::check_range`]'s refusal as the controller's [`Error::Parameter`].
-    fn from(e: OutOfRange) -> Self {
-        let OutOfRange { name, value, min, max } = e;
-        Error::Parameter { name, value, min, max }
-    }
 }
 
 #[cfg(test)]

@@ -314,11 +314,11 @@ mod tests {
                 nozzles: 0,
                 ..ZoneLayout::new(0.4, 1.4)
             }),
-            Error::Parameter { name: "nozzles", .. }
+            Error::Parameter(sflm_core::OutOfRange { name: "nozzles", .. })
         ));
         assert!(matches!(
             bad(ZoneLayout::new(1.4, 0.4)),
-            Error::Parameter { name: "wall_top_m", .. }
+            Error::Parameter(sflm_core::OutOfRange { name: "wall_top_m", .. })
         ));
         let m0 = Mount {
             wall_distance_m: 0.0,
@@ -331,10 +331,10 @@ mod tests {
         };
         assert!(matches!(
             Zones::from_rows(&[reversed], 480),
-            Err(Error::Parameter {
+            Err(Error::Parameter(sflm_core::OutOfRange {
                 name: "zone_bottom_px",
                 ..
-            })
+            }))
         ));
         assert!(Zones::from_rows(&[], 480).is_err());
     }

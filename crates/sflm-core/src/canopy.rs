@@ -17,20 +17,20 @@ impl CanopyThreshold {
     /// A band `near_m ..= far_m`, with `0 < near_m < far_m`.
     pub fn new(near_m: f64, far_m: f64) -> Result<Self, Error> {
         if !(near_m.is_finite() && near_m > 0.0) {
-            return Err(Error::Parameter {
+            return Err(Error::Parameter(crate::OutOfRange {
                 name: "canopy_near_m",
                 value: near_m,
                 min: f64::MIN_POSITIVE,
                 max: far_m,
-            });
+            }));
         }
         if !(far_m.is_finite() && far_m > near_m) {
-            return Err(Error::Parameter {
+            return Err(Error::Parameter(crate::OutOfRange {
                 name: "canopy_far_m",
                 value: far_m,
                 min: near_m,
                 max: f64::MAX,
-            });
+            }));
         }
         Ok(Self { near_m, far_m })
     }

@@ -2,7 +2,7 @@
 
 use thiserror::Error;
 
-use crate::range::{OutOfRange, range_text};
+use crate::range::OutOfRange;
 
 /// Why a configuration, a frame or a pair of frames was refused.
 ///
@@ -50,17 +50,8 @@ pub enum Error {
         b_height: usize,
     },
     /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
-    Parameter {
-        /// The parameter's name as the user knows it (`window`, `strip_stride`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
+    #[error(transparent)]
+    Parameter(#[from] OutOfRange),
     /// The search range is empty or reversed.
     #[error("invalid search range {min}..{max} (expected MIN <= MAX, both >= 0, at most {max_candidates} candidates)")]
     SearchRange {
@@ -118,13 +109,6 @@ pub enum Error {
     },
 }
 
-impl From<OutOfRange> for Error {
-    fn from(e: OutOfRange) -> Self {
-        let OutOfRange { name, value, min, max } = e;
-        Error::Parameter { name, value, min, max }
-    }
-}
-
 /// A value given as text (a command-line flag, a file) that does not parse.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 #[error("invalid {what} {input:?} ({expected})")]
@@ -143,19 +127,19 @@ mod tests {
 
     #[test]
     fn open_ranges_read_as_lower_bounds() {
-        let e = Error::Parameter {
+        let e = Error::Parameter(crate::OutOfRange {
             name: "strip_stride",
             value: 0.0,
             min: 1.0,
             max: usize::MAX as f64,
-        };
+        });
         assert_eq!(e.to_string(), "invalid strip_stride 0 (expected >= 1)");
-        let e = Error::Parameter {
+        let e = Error::Parameter(crate::OutOfRange {
             name: "window",
             value: 300.0,
             min: 1.0,
             max: 200.0,
-        };
+        });
         assert_eq!(e.to_string(), "invalid window 300 (expected 1 ..= 200)");
     }
 }

@@ -162,12 +162,12 @@ impl Band {
     /// The band's columns `x0..x1` in a frame `width` pixels wide.
     pub fn resolve(&self, width: usize) -> Result<(usize, usize), Error> {
         if self.width_px == 0 || self.width_px > width {
-            return Err(Error::Parameter {
+            return Err(Error::Parameter(crate::OutOfRange {
                 name: "band_width",
                 value: self.width_px as f64,
                 min: 1.0,
                 max: width as f64,
-            });
+            }));
         }
         let max_x0 = width - self.width_px;
         let x0 = self.x0_px.unwrap_or(max_x0 / 2);
@@ -361,12 +361,12 @@ impl MatchConfig {
 
 pub(crate) fn check_param(name: &'static str, value: usize, min: usize, max: usize) -> Result<(), Error> {
     if value < min || value > max {
-        return Err(Error::Parameter {
+        return Err(Error::Parameter(crate::OutOfRange {
             name,
             value: value as f64,
             min: min as f64,
             max: max as f64,
-        });
+        }));
     }
     Ok(())
 }
@@ -449,7 +449,7 @@ mod tests {
                 width_px: 0
             }
             .resolve(480),
-            Err(Error::Parameter { .. })
+            Err(Error::Parameter(crate::OutOfRange { .. }))
         ));
         assert!(matches!(
             Band {
@@ -457,7 +457,7 @@ mod tests {
                 width_px: 481
             }
             .resolve(480),
-            Err(Error::Parameter { .. })
+            Err(Error::Parameter(crate::OutOfRange { .. }))
         ));
     }
 

@@ -209,12 +209,12 @@ impl PixelRefiner {
         }
         let (w, h) = (a.width(), a.height());
         if !(x0 < x1 && x1 <= w) {
-            return Err(Error::Parameter {
+            return Err(Error::Parameter(crate::OutOfRange {
                 name: "band",
                 value: x1 as f64,
                 min: (x0 + 1) as f64,
                 max: w as f64,
-            });
+            }));
         }
         let p = self.params;
         let bw = x1 - x0;

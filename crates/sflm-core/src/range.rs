@@ -1,8 +1,9 @@
 //! The one range check of the project: a numeric parameter is finite and within `min ..= max`.
 //!
-//! Every crate's error enum has a `Parameter { name, value, min, max }` variant and converts an
-//! [`OutOfRange`] into it (`From`), so a check reads `check_range("fps", fps, 1.0, 120.0)?` in
-//! any crate and every message spells the range the same way ([`range_text`]).
+//! Every crate's error enum wraps it in a `Parameter(OutOfRange)` variant (`#[from]`,
+//! `#[error(transparent)]`), so a check reads `check_range("fps", fps, 1.0, 120.0)?` in any
+//! crate, a caller matches `Error::Parameter(OutOfRange { name, .. })` whatever the crate, and
+//! every message spells the range the same way ([`range_text`]).
 
 use thiserror::Error;
 

@@ -161,12 +161,12 @@ impl ShiftMap {
             ("statuses", statuses.len()),
         ] {
             if len != n {
-                return Err(crate::Error::Parameter {
+                return Err(crate::Error::Parameter(crate::OutOfRange {
                     name: what,
                     value: len as f64,
                     min: n as f64,
                     max: n as f64,
-                });
+                }));
             }
         }
         Ok(Self {

@@ -667,7 +667,7 @@ mod errors {
             assert!(
                 matches!(
                     ProjectionMatcher::new(p, MatchConfig::default()),
-                    Err(Error::Parameter { .. })
+                    Err(Error::Parameter(sflm_core::OutOfRange { .. }))
                 ),
                 "{p:?}"
             );
@@ -680,7 +680,7 @@ mod errors {
         let m = ProjectionMatcher::new(p, MatchConfig::default()).unwrap();
         assert!(matches!(
             m.layout(480, 640),
-            Err(Error::Parameter { name: "window", .. })
+            Err(Error::Parameter(sflm_core::OutOfRange { name: "window", .. }))
         ));
         assert!(BlockMatcher::new(BlockParams { block: 0, grid: 10 }, MatchConfig::default()).is_err());
         assert!(BlockMatcher::new(BlockParams { block: 20, grid: 0 }, MatchConfig::default()).is_err());

@@ -11,17 +11,8 @@ use thiserror::Error;
 #[non_exhaustive]
 pub enum EvalError {
     /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {min} ..= {max})")]
-    Parameter {
-        /// The parameter's name (`resolution_m`, `width_px`, `displacement_px`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
+    #[error(transparent)]
+    Parameter(#[from] sflm_core::OutOfRange),
     /// A wall map or its geometry was refused (`sflm-sim` owns [`crate::WallMap`]).
     #[error(transparent)]
     Sim(#[from] sflm_sim::SimError),
@@ -84,11 +75,4 @@ pub enum EvalError {
         /// The plotting library's message.
         message: String,
     },
-}
-
-impl From<sflm_core::OutOfRange> for EvalError {
-    fn from(e: sflm_core::OutOfRange) -> Self {
-        let sflm_core::OutOfRange { name, value, min, max } = e;
-        EvalError::Parameter { name, value, min, max }
-    }
 }

@@ -192,12 +192,12 @@ impl PanoramaBuilder {
     /// frame leaves a gap (black columns, counted in [`Panorama::gap_columns`]).
     pub fn push_displaced(&mut self, frame: &RgbImage, displacement_px: f64) -> Result<(), EvalError> {
         if !(displacement_px.is_finite() && displacement_px.abs() <= MAX_DISPLACEMENT_PX) {
-            return Err(EvalError::Parameter {
+            return Err(EvalError::Parameter(sflm_core::OutOfRange {
                 name: "displacement_px",
                 value: displacement_px,
                 min: -MAX_DISPLACEMENT_PX,
                 max: MAX_DISPLACEMENT_PX,
-            });
+            }));
         }
         self.load(frame)?;
         let d = if self.positions.is_empty() {
@@ -253,12 +253,12 @@ impl PanoramaBuilder {
             }
             let seam = self.params.seam_px.unwrap_or(w / 2);
             if seam >= w {
-                return Err(EvalError::Parameter {
+                return Err(EvalError::Parameter(sflm_core::OutOfRange {
                     name: "seam_px",
                     value: seam as f64,
                     min: 0.0,
                     max: (w - 1) as f64,
-                });
+                }));
             }
             // Refuse a matcher that cannot work on these frames now, not at the second frame.
             self.matcher
@@ -592,10 +592,10 @@ mod tests {
         assert!(
             matches!(
                 e,
-                EvalError::Parameter {
+                EvalError::Parameter(sflm_core::OutOfRange {
                     name: "displacement_px",
                     ..
-                }
+                })
             ),
             "{e}"
         );

@@ -63,12 +63,12 @@ impl SegmentParams {
     /// `0 <= hue_min_deg < hue_max_deg <= 360`, `0 <= saturation_min <= 1`.
     pub fn validate(&self) -> Result<(), EvalError> {
         if self.blur_ksize.is_multiple_of(2) || !(1..=MAX_KSIZE).contains(&self.blur_ksize) {
-            return Err(EvalError::Parameter {
+            return Err(EvalError::Parameter(sflm_core::OutOfRange {
                 name: "blur_ksize (odd)",
                 value: self.blur_ksize as f64,
                 min: 1.0,
                 max: MAX_KSIZE as f64,
-            });
+            }));
         }
         check_range("blur_sigma_px", self.blur_sigma_px, 0.01, 100.0)?;
         check_range("hue_min_deg", self.hue_min_deg, 0.0, 360.0)?;
@@ -331,10 +331,10 @@ mod tests {
         };
         assert!(matches!(
             bad.validate(),
-            Err(EvalError::Parameter {
+            Err(EvalError::Parameter(sflm_core::OutOfRange {
                 name: "hue_max_deg",
                 ..
-            })
+            }))
         ));
         assert!(gaussian_blur(&field(2, 2, [0; 3]), 3, f64::NAN).is_err());
         let no_blur = SegmentParams {

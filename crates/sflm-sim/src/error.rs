@@ -2,24 +2,15 @@
 
 use std::path::PathBuf;
 
-use sflm_core::{OutOfRange, check_range, range_text};
+use sflm_core::check_range;
 
 /// Why a simulation could not be configured or written.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SimError {
     /// A parameter lies outside its valid range.
-    #[error("invalid {name} {value} (expected {})", range_text(*min, *max))]
-    Parameter {
-        /// The parameter, as spelled in the TOML config (`camera.fps`).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
+    #[error(transparent)]
+    Parameter(#[from] sflm_core::OutOfRange),
     /// A pixel buffer does not hold `width × height` pixels.
     #[error("{what} buffer holds {len} pixels, but {width}x{height} needs {needed}")]
     BufferSize {
@@ -84,13 +75,6 @@ pub enum SimError {
         #[source]
         source: serde_json::Error,
     },
-}
-
-impl From<OutOfRange> for SimError {
-    fn from(e: OutOfRange) -> Self {
-        let OutOfRange { name, value, min, max } = e;
-        SimError::Parameter { name, value, min, max }
-    }
 }
 
 /// Checks `min <= value <= max` (and finite), naming the parameter otherwise

@@ -250,7 +250,7 @@ fn trajectory_integrates_the_speed_profile() {
 fn param_name(e: SimError) -> (&'static str, String) {
     let text = e.to_string();
     match e {
-        SimError::Parameter { name, .. } => (name, text),
+        SimError::Parameter(sflm_core::OutOfRange { name, .. }) => (name, text),
         other => panic!("expected a parameter error, got {other}"),
     }
 }

@@ -17,12 +17,12 @@ use crate::EvalError;
 pub fn accuracy_plot(rows: &[TableRow], subject: &str, width: u32, height: u32) -> Result<RgbImage, EvalError> {
     for (name, v) in [("plot width_px", width), ("plot height_px", height)] {
         if !(MIN_PLOT_PX..=MAX_PLOT_PX).contains(&v) {
-            return Err(EvalError::Parameter {
+            return Err(EvalError::Parameter(sflm_core::OutOfRange {
                 name,
                 value: v as f64,
                 min: MIN_PLOT_PX as f64,
                 max: MAX_PLOT_PX as f64,
-            });
+            }));
         }
     }
     ensure_font()?;

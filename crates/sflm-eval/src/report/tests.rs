@@ -202,7 +202,7 @@ fn plot_renders_a_non_empty_png_of_the_requested_size() {
     );
     assert!(matches!(
         accuracy_plot(&sample_rows(), "sample rows", 10, 400),
-        Err(EvalError::Parameter { .. })
+        Err(EvalError::Parameter(sflm_core::OutOfRange { .. }))
     ));
 }
 

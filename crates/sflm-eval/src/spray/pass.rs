@@ -236,12 +236,12 @@ pub fn run_pass(
     let mut speed = pass.speed()?;
     let canopy_m = pass.canopy_m;
     let canopy = CanopyThreshold::new(canopy_m.0, canopy_m.1).map_err(|_| {
-        SprayError::Truth(TruthError::Parameter {
+        SprayError::Truth(TruthError::Parameter(sflm_core::OutOfRange {
             name: "canopy_min_m",
             value: canopy_m.0,
             min: 0.0,
             max: canopy_m.1,
-        })
+        }))
     })?;
     let (bottom_m, top_m) = config.canopy_heights_m();
     let layout = ZoneLayout {

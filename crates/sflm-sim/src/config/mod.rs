@@ -216,11 +216,13 @@ impl CameraConfig {
         let cy = self.cy_px.unwrap_or(h / 2.0);
         check("camera.cx_px", cx, 0.0, w)?;
         check("camera.cy_px", cy, 0.0, h)?;
-        let k = Intrinsics::new(focal, cx, cy, self.width_px, self.height_px).map_err(|_| SimError::Parameter {
-            name: "camera.focal_px",
-            value: focal,
-            min: 1.0,
-            max: 1.0e5,
+        let k = Intrinsics::new(focal, cx, cy, self.width_px, self.height_px).map_err(|_| {
+            SimError::Parameter(sflm_core::OutOfRange {
+                name: "camera.focal_px",
+                value: focal,
+                min: 1.0,
+                max: 1.0e5,
+            })
         })?;
         Ok(match self.orientation {
             Orientation::Landscape => k,
@@ -520,12 +522,12 @@ impl SimConfig {
         // At least one frame interval of travel, or there is no pair of frames to match.
         let one_frame_m = self.motion.distance_at(1.0 / c.fps, self.seed);
         if self.length_m < one_frame_m {
-            return Err(SimError::Parameter {
+            return Err(SimError::Parameter(sflm_core::OutOfRange {
                 name: "length_m",
                 value: self.length_m,
                 min: one_frame_m,
                 max: 10_000.0,
-            });
+            }));
         }
         let s = &self.scene;
         check("scene.wall_distance_m", s.wall_distance_m, 0.2, 20.0)?;
@@ -591,12 +593,12 @@ impl SimConfig {
         let below = (k.height_px as f64 - 1.0 - k.cy_px) * d / k.focal_px;
         let (min, max) = (bottom - above, top + below);
         if !(c.height_m > min && c.height_m < max) {
-            return Err(SimError::Parameter {
+            return Err(SimError::Parameter(sflm_core::OutOfRange {
                 name: "camera.height_m",
                 value: c.height_m,
                 min: min.max(0.05),
                 max,
-            });
+            }));
         }
         Ok(())
     }

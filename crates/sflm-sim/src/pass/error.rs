@@ -1,6 +1,5 @@
 //! Why a pass could not be scored against the truth.
 
-use sflm_core::OutOfRange;
 use thiserror::Error;
 
 use crate::error::SimError;
@@ -10,17 +9,8 @@ use crate::error::SimError;
 #[non_exhaustive]
 pub enum TruthError {
     /// A numeric parameter is outside its valid range.
-    #[error("invalid {name} {value} (expected {min} ..= {max})")]
-    Parameter {
-        /// The parameter's name (`nozzle`, `x_m`, `leaf_fraction`; `length_m` of `sflm eval spray`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// Smallest valid value.
-        min: f64,
-        /// Largest valid value.
-        max: f64,
-    },
+    #[error(transparent)]
+    Parameter(#[from] sflm_core::OutOfRange),
     /// Two inputs disagree (a truth and a schedule, or two schedules, of different nozzle counts…).
     #[error("{what} holds {got} nozzles, expected {expected}")]
     Nozzles {
@@ -55,13 +45,6 @@ pub enum TruthError {
     /// The controller refused its configuration or an input.
     #[error("the controller")]
     Control(#[from] sflm_control::Error),
-}
-
-impl From<OutOfRange> for TruthError {
-    fn from(e: OutOfRange) -> Self {
-        let OutOfRange { name, value, min, max } = e;
-        TruthError::Parameter { name, value, min, max }
-    }
 }
 
 /// [`sflm_core::check_range`] in this module's error.

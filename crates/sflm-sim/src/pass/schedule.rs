@@ -48,21 +48,24 @@ impl WallSchedule {
     /// the state is dropped.
     pub fn push(&mut self, nozzle: usize, x_m: f64, value: f32) -> Result<(), TruthError> {
         let count = self.nozzles.len();
-        let edges = self.nozzles.get_mut(nozzle).ok_or(TruthError::Parameter {
-            name: "nozzle",
-            value: nozzle as f64 + 1.0,
-            min: 1.0,
-            max: count as f64,
-        })?;
+        let edges = self
+            .nozzles
+            .get_mut(nozzle)
+            .ok_or(TruthError::Parameter(sflm_core::OutOfRange {
+                name: "nozzle",
+                value: nozzle as f64 + 1.0,
+                min: 1.0,
+                max: count as f64,
+            }))?;
         check("nozzle_value", value as f64, 0.0, 1.0)?;
         let last_x = edges.last().map_or(f64::NEG_INFINITY, |e| e.x_m);
         if x_m.is_nan() || x_m < last_x {
-            return Err(TruthError::Parameter {
+            return Err(TruthError::Parameter(sflm_core::OutOfRange {
                 name: "x_m",
                 value: x_m,
                 min: last_x,
                 max: f64::INFINITY,
-            });
+            }));
         }
         if edges.last().is_some_and(|e| e.x_m == x_m) {
             edges.pop();
@@ -80,12 +83,14 @@ impl WallSchedule {
     pub fn from_plan(nozzles: usize, transitions: &[Transition]) -> Result<Self, TruthError> {
         let mut kept: Vec<Vec<Edge>> = vec![Vec::new(); nozzles];
         for t in transitions {
-            let edges = kept.get_mut(t.nozzle).ok_or(TruthError::Parameter {
-                name: "nozzle",
-                value: t.nozzle as f64 + 1.0,
-                min: 1.0,
-                max: nozzles as f64,
-            })?;
+            let edges = kept
+                .get_mut(t.nozzle)
+                .ok_or(TruthError::Parameter(sflm_core::OutOfRange {
+                    name: "nozzle",
+                    value: t.nozzle as f64 + 1.0,
+                    min: 1.0,
+                    max: nozzles as f64,
+                }))?;
             while edges.last().is_some_and(|e| e.x_m >= t.from_m) {
                 edges.pop();
             }

@@ -292,13 +292,16 @@ mod tests {
         s.push(0, 1.0, 1.0).unwrap();
         assert!(matches!(
             s.push(0, 0.5, 0.0),
-            Err(TruthError::Parameter { name: "x_m", .. })
+            Err(TruthError::Parameter(sflm_core::OutOfRange { name: "x_m", .. }))
         ));
         assert!(matches!(
             s.push(1, 2.0, 0.0),
-            Err(TruthError::Parameter { name: "nozzle", .. })
+            Err(TruthError::Parameter(sflm_core::OutOfRange { name: "nozzle", .. }))
         ));
-        assert!(matches!(s.push(0, 2.0, 1.5), Err(TruthError::Parameter { .. })));
+        assert!(matches!(
+            s.push(0, 2.0, 1.5),
+            Err(TruthError::Parameter(sflm_core::OutOfRange { .. }))
+        ));
         assert!(matches!(
             score(&truth(), &WallSchedule::open(2), 0.0, 1.0),
             Err(TruthError::Nozzles {

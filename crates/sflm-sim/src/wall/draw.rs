@@ -39,12 +39,12 @@ impl Raster {
         let width = ((x1_m - x0_m) / cell_m).ceil().max(1.0) as usize;
         let height = (top_m / cell_m).ceil().max(1.0) as usize;
         if width.saturating_mul(height) > MAX_CELLS {
-            return Err(SimError::Parameter {
+            return Err(SimError::Parameter(sflm_core::OutOfRange {
                 name: "truth.wall_cell_m",
                 value: cell_m,
                 min: ((x1_m - x0_m) * top_m / MAX_CELLS as f64).sqrt(),
                 max: 0.5,
-            });
+            }));
         }
         let mut depth = vec![f32::NEG_INFINITY; width * height];
         let mut ids = vec![u32::MAX; width * height];

@@ -285,7 +285,7 @@ mod tests {
         assert!(e.to_string().contains("resolution_m 0"), "{e}");
         assert!(matches!(
             WallGeometry::new(0, 10, 0.0, 0.0, 0.01),
-            Err(SimError::Parameter { name: "width_px", .. })
+            Err(SimError::Parameter(sflm_core::OutOfRange { name: "width_px", .. }))
         ));
         assert!(WallGeometry::new(1, 1, f64::NAN, 0.0, 0.01).is_err());
         assert!(WallGeometry::covering(0.0, -1.0, 0.0, 1.0, 0.01).is_err());
