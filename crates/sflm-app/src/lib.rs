@@ -43,6 +43,7 @@ pub mod records;
 mod report;
 pub mod run;
 pub mod settings;
+pub mod setup;
 pub mod signals;
 pub mod sources;
 pub mod speed;

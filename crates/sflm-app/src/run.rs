@@ -2,7 +2,7 @@
 //! the report written whatever ends it.
 //!
 //! [`run`] resolves the flags ([`RunConfig::resolve`]) and calls [`run_config`], which opens the
-//! input ([`Input`]), wires the speed ([`speed::wire`]), builds the controller, opens the valve
+//! input ([`Input`]), wires the speed ([`setup::speed_source`]), builds the controller, opens the valve
 //! outputs and the records (`Outputs`) and runs the loop. Frames are read on a thread of their
 //! own, so a stop request is heard while the input blocks and a live input that stalls engages
 //! the frame fail-safe. Every way out of the loop goes through `Outputs::close` first: every
@@ -27,7 +27,7 @@ use crate::pictures::{OverlaySink, Pictures};
 use crate::report::Report;
 use crate::sprayer::CanopyBand;
 use crate::truth::{Truth, against_truth};
-use crate::{Context, Result, signals, speed};
+use crate::{Context, Result, setup, signals};
 
 /// How a run ended that did not end on an error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,7 +85,7 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     let started = Instant::now();
     let clock = Clock::new();
     let mut input = Input::open(config, clock)?;
-    let (mut speed_source, speed_setup) = speed::wire(config, &mut input, clock)?;
+    let (mut speed_source, speed_setup) = setup::speed_source(config, &mut input, clock)?;
     let speed_what = speed_setup
         .as_ref()
         .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());

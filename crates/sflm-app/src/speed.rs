@@ -26,9 +26,6 @@ use sflm_control::{
 use sflm_io::encoder::{EncoderConfig, GpioEncoder};
 use sflm_io::{GpsHandle, GpsUri, parse_gps_uri, spawn_gps};
 
-use crate::config::RunConfig;
-use crate::input::Input;
-
 /// A parsed `--speed-source`.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SpeedUri {
@@ -301,34 +298,6 @@ fn fused(uris: &[SpeedUri], clock: Clock, gps_timeout_s: f64) -> Result<(Box<dyn
     ))
 }
 
-/// The run's speed: its sources ([`RunConfig::speed_sources`]), or when it names none the
-/// input's own trajectory. Live devices need a live input (a camera or `--realtime`): files are
-/// otherwise played faster than the devices' clock.
-pub fn wire(config: &RunConfig, input: &mut Input, clock: Clock) -> Result<(Box<dyn SpeedSource>, Option<SpeedSetup>)> {
-    if config.speed_sources.is_empty() {
-        return match input.trajectory.take() {
-            Some(t) => Ok((Box::new(t), None)),
-            None => bail!(
-                "--input {}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)",
-                config.input
-            ),
-        };
-    }
-    let (source, s) = build(
-        &config.speed_sources,
-        input.trajectory.take(),
-        clock,
-        config.gps_timeout_s,
-    )?;
-    if s.live && !config.realtime && !config.input.starts_with("v4l2:") {
-        bail!(
-            "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
-            s.what
-        );
-    }
-    Ok((source, Some(s)))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -440,49 +409,5 @@ mod tests {
             assert!(start.elapsed().as_secs() < 20, "no fix tapped");
         };
         assert!((fix.lat_deg - 43.0).abs() < 1e-9 && (fix.lon_deg - 3.0).abs() < 1e-9);
-    }
-
-    #[test]
-    fn a_run_takes_its_inputs_trajectory_unless_it_names_sources_and_devices_need_a_live_input() {
-        use crate::flags::RunArgs;
-        use crate::sprayer::SprayerFile;
-        let clock = Clock::new();
-        let config = |args: RunArgs| RunConfig::from_parts(&args, &SprayerFile::default()).unwrap();
-        // The simulated pass at --speed 1.5: its own speed, from its trajectory.
-        let c = config(RunArgs {
-            speed: Some(1.5),
-            ..RunArgs::default()
-        });
-        assert!(c.speed_sources.is_empty());
-        let mut input = Input::open(&c, clock).unwrap();
-        let (mut source, setup) = wire(&c, &mut input, clock).unwrap();
-        assert!(setup.is_none() && input.trajectory.is_none());
-        let s = source.at(1.0).unwrap();
-        assert!(
-            (s.speed_mps - 1.5).abs() < 1e-9 && (s.odometer_m - 1.5).abs() < 1e-6,
-            "{s:?}"
-        );
-        // A GPS with files played as fast as possible: refused, it would run on another clock.
-        let port = std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let gps = parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap();
-        let mut args = RunArgs {
-            speed_sources: vec![gps, SpeedUri::Const(1.0)],
-            ..RunArgs::default()
-        };
-        let c = config(RunArgs { ..args.clone() });
-        let mut input = Input::open(&c, clock).unwrap();
-        let e = wire(&c, &mut input, clock).map(|_| ()).unwrap_err().to_string();
-        assert!(e.contains("need a live camera"), "{e}");
-        // Played in real time it is fused, and the taps go to the outputs.
-        args.realtime = true;
-        let c = config(args);
-        let mut input = Input::open(&c, clock).unwrap();
-        let (_, setup) = wire(&c, &mut input, clock).unwrap();
-        let setup = setup.unwrap();
-        assert!(setup.live && setup.taps.is_some() && setup.what.starts_with("fusion of"));
     }
 }

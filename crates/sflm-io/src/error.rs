@@ -188,10 +188,8 @@ pub enum Error {
     /// Where a frame should start there is something else, and no `FRAME` line follows it
     /// within the most bytes searched ([`crate::y4m::Y4mSource::resync_limit`]).
     #[error(
-        "{what}: bad frame marker at byte {offset} {} (expected \"FRAME\", found {found:?}); no FRAME marker in the next {limit} bytes (searched at most: {} frames of this stream, at least {} bytes)",
-        after_frame(*.after),
-        crate::y4m::RESYNC_FRAMES,
-        crate::y4m::RESYNC_MIN_BYTES
+        "{what}: bad frame marker at byte {offset} {} (expected \"FRAME\", found {found:?}); no FRAME marker in the next {limit} bytes (searched at most: {resync_frames} frames of this stream, at least {resync_min_bytes} bytes)",
+        after_frame(*.after)
     )]
     NoFrameMarker {
         /// The stream.
@@ -204,6 +202,10 @@ pub enum Error {
         found: String,
         /// Bytes searched.
         limit: u64,
+        /// The search's bound in frames of this stream.
+        resync_frames: usize,
+        /// The search's bound in bytes, at least.
+        resync_min_bytes: usize,
     },
     /// The stream has no frame rate and none was given.
     #[error("{what}: no frame rate (the header has no F tag; give one with set_fps)")]

@@ -385,6 +385,8 @@ impl<R: Read> Y4mSource<R> {
                     after: self.last,
                     found,
                     limit,
+                    resync_frames: RESYNC_FRAMES,
+                    resync_min_bytes: RESYNC_MIN_BYTES,
                 });
             }
         };

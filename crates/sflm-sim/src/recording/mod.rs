@@ -10,6 +10,7 @@
 //! * `writer.rs` — [`write_recording`], returning a [`Summary`].
 //! * `error.rs` — [`RecordingError`]: every error names the file and what is wrong with it.
 
+mod csv;
 mod error;
 mod meta;
 mod reader;

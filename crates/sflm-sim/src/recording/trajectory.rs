@@ -44,7 +44,7 @@ pub(crate) fn to_csv(samples: &[TrajectorySample]) -> String {
 /// ignored, `encoder_ticks` read if present), then one row per sample, checked as a
 /// recording's `trajectory.csv` is.
 pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectorySample>, RecordingError> {
-    let (header, rows) = super::reader::read_csv(path, &[])?;
+    let (header, rows) = super::csv::read_csv(path, &[])?;
     if rows.is_empty() {
         return Err(RecordingError::Csv {
             path: path.to_path_buf(),
