@@ -213,6 +213,22 @@ mod tests {
     }
 
     #[test]
+    fn the_worked_examples_parse() {
+        // Continuation lines joined; the part after `| ` is the command.
+        let text = EXAMPLES.replace("\\\n", " ");
+        let mut seen = 0;
+        for line in text.lines().map(str::trim).filter(|l| l.contains("sflm run")) {
+            let command = &line[line.find("sflm run").unwrap()..];
+            let words: Vec<&str> = command.split_whitespace().skip(2).collect();
+            let cmd = RunArgs::augment_args(clap::Command::new("run").no_binary_name(true));
+            cmd.try_get_matches_from(&words)
+                .unwrap_or_else(|e| panic!("{command}: {e}"));
+            seen += 1;
+        }
+        assert_eq!(seen, 6);
+    }
+
+    #[test]
     fn every_option_has_a_heading() {
         let cmd = RunArgs::augment_args(clap::Command::new("run"));
         for a in cmd.get_arguments() {
