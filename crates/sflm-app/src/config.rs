@@ -59,7 +59,7 @@ impl Profile {
 
 /// Everything a run needs to know that the flags and the config file say, resolved and
 /// checked. Options left `None` fall back on what the input says, then on the controller's
-/// defaults ([`ControllerConfig::new`]).
+/// defaults ([`sflm_control::ControllerConfig::new`]).
 #[derive(Debug, Clone)]
 pub struct RunConfig {
     /// `--input`: `sim`, a recording or image directory, a `.y4m` file, `-`, or `v4l2:…`.
