@@ -1,6 +1,6 @@
-//! The frame sources of `sflm run` that live in the command: a recording directory, and the
-//! portrait rotation every source can go through. The
-//! simulated pass is `sflm_sim::pass::SimFrames`.
+//! The frame sources a run adds to the devices' and the simulator's: a recording directory's
+//! frames, and the portrait rotation every source can go through. (The simulated pass is
+//! `sflm_sim::pass::SimFrames`; files, streams and cameras are `sflm-io`'s.)
 
 use sflm_control::{FrameRef, FrameSource, SourceError};
 use sflm_sim::Recording;

@@ -3,8 +3,8 @@
 //! overrides the defaults (and what a recording's `meta.json` says).
 //!
 //! Unknown sections and keys are refused (a typo must not fall back to a default silently), and
-//! every value is checked against its range; errors name the file, the key, the value and the
-//! valid range.
+//! every value is checked against its range (the numeric ones against [`crate::settings`], the
+//! table the flags use too); errors name the file, the key, the value and the valid range.
 
 use std::path::Path;
 
