@@ -68,6 +68,8 @@ pub(crate) struct Outputs {
     pub(crate) pictures_lost: u64,
     /// The last step: time, frame, odometer, speed (for the closing row).
     pub(crate) last: (f64, u64, f64, f64),
+    /// Warnings since the run's monitor last took them.
+    pub(crate) warnings: Vec<String>,
 }
 
 /// The optical cross-check: the camera's own speed measure sent to the fusion.
@@ -212,6 +214,7 @@ impl Outputs {
             speed_events: 0,
             record_failure,
             pictures_lost: 0,
+            warnings: Vec::new(),
             last: (0.0, 0, 0.0, 0.0),
         })
     }
@@ -249,6 +252,7 @@ impl Outputs {
             let _ = writeln!(err);
         }
         let _ = writeln!(err, "warning: {text}");
+        self.warnings.push(text.to_string());
     }
 
     /// A record could not be written: warned about, and the run goes on or stops as configured.
@@ -628,6 +632,13 @@ mod tests {
         drop(got);
         let reports: Vec<_> = out.bank.reports().cloned().collect();
         assert_eq!(reports[1].episodes, 1);
+        // What a monitor is told, as standard error is.
+        assert!(
+            out.warnings[0].starts_with("output flaky (valves) failed: board unplugged"),
+            "{:?}",
+            out.warnings
+        );
+        assert!(out.warnings[1].contains("works again"), "{:?}", out.warnings);
         assert_eq!(out.bank.episodes(), 1);
         // The nozzle log holds what the valves were sent, not what the controller commanded.
         let text = fs::read_to_string(&log).unwrap();

@@ -65,6 +65,14 @@ pub trait Monitor {
     /// Step `step` is done; `sent` is what the valve outputs received (the controller's states,
     /// or the output fail-safe's), index 0 for nozzle 1.
     fn step(&mut self, step: &Step<'_>, sent: &[f32]);
+
+    /// A warning the run also writes to standard error and, when it has one, to the events log
+    /// (a skipped frame, a fail-safe engaged or released, an output failing or back).
+    fn warning(&mut self, _text: &str) {}
+
+    /// The run has ended and every valve output was sent all-closed; `all_took_it` is false
+    /// when a valve output did not (its board must close on its heartbeat timeout).
+    fn closed(&mut self, _all_took_it: bool) {}
 }
 
 /// A run nobody watches but its records.
@@ -176,12 +184,19 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
             return Err("a record failed".into());
         }
         monitor.step(step, &out.sent);
+        for w in out.warnings.drain(..) {
+            monitor.warning(&w);
+        }
         Ok(())
     };
     let result = controller.run_paced(&mut frames, speed_source.as_mut(), &mut pace, &mut on_step);
     let signal = signals::received();
     // Every way out of the loop ends here: the valves first, then the records.
     let closed = out.close();
+    for w in out.warnings.drain(..) {
+        monitor.warning(&w);
+    }
+    monitor.closed(matches!(closed, Ok(true)));
     let mut problems = out.finish();
     // A source error still leaves the logs and the report written, then reports the error.
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -315,11 +330,13 @@ fn install_panic_hook() {
 mod tests {
     use super::*;
 
-    /// Counts the frames it sees and the steps with a nozzle open.
+    /// Counts the frames it sees and the steps with a nozzle open, and hears the end.
     #[derive(Default)]
     struct Cab {
         frames: u64,
         open_steps: u64,
+        warnings: Vec<String>,
+        closed: Option<bool>,
     }
 
     impl Monitor for Cab {
@@ -328,6 +345,13 @@ mod tests {
                 self.frames += 1;
             }
             self.open_steps += u64::from(sent.iter().any(|&s| s > 0.0));
+        }
+        fn warning(&mut self, text: &str) {
+            self.warnings.push(text.to_string());
+        }
+        fn closed(&mut self, all_took_it: bool) {
+            assert!(self.closed.is_none(), "closed once");
+            self.closed = Some(all_took_it);
         }
     }
 
@@ -346,6 +370,8 @@ mod tests {
         assert_eq!(outcome.exit_code(), 0);
         assert_eq!(cab.frames, 151, "20 m at 2 m/s, 15 fps");
         assert!(cab.open_steps > 100);
+        assert_eq!(cab.closed, Some(true));
+        assert!(cab.warnings.is_empty(), "{:?}", cab.warnings);
         let golden =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sflm-cli/tests/golden/default_nozzles.csv");
         assert!(
