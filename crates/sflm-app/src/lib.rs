@@ -40,7 +40,7 @@ mod outputs;
 pub mod overlay;
 mod pictures;
 pub mod records;
-mod report;
+pub mod report;
 pub mod run;
 pub mod settings;
 pub mod setup;

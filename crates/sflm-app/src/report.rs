@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use std::fs;
 use std::path::Path;
 
+use serde::{Deserialize, Serialize};
 use sflm_control::{Controller, OutputReport, SprayStats};
 use sflm_core::SflmProfile;
 use sflm_sim::pass::{self as spray, TruthScores};
@@ -202,134 +203,336 @@ impl Report<'_> {
     /// `summary.json` into `dir`.
     pub(crate) fn write(&self, dir: &Path) -> Result<()> {
         fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let stats = self.stats;
-        let counters = self.controller.counters();
-        let per_nozzle: Vec<serde_json::Value> = stats
-            .nozzles()
-            .iter()
-            .enumerate()
-            .map(|(i, n)| {
-                let scored = |f: &dyn Fn(&TruthScores) -> Option<f64>| match self.truth {
-                    Truth::Scored { scores, .. } => f(scores),
-                    Truth::Unavailable(_) => None,
-                };
-                serde_json::json!({
-                    "nozzle": i + 1,
-                    "open_m": n.open_m,
-                    "open_s": n.open_s,
-                    "saving_by_distance": stats.saving_by_distance(i),
-                    "saving_by_time": stats.saving_by_time(i),
-                    "missed_canopy": scored(&|s| s.applied.nozzles.get(i).and_then(|n| n.missed())),
-                    "oracle_saving": scored(&|s| s.oracle.nozzles.get(i).and_then(|n| n.saving())),
-                })
-            })
-            .collect();
-        let (truth, missed, oracle_saving) = match self.truth {
-            Truth::Scored { source, scores } => {
-                let (a, o) = (scores.applied.overall(), scores.oracle.overall());
-                let side = |s: &spray::NozzleScore| {
-                    serde_json::json!({
-                        "saving": s.saving(),
-                        "missed_canopy": s.missed(),
-                        "wasted": s.wasted(),
-                        "open_m": s.open_m,
-                        "leaf_m2": s.leaf_m2,
-                        "missed_m2": s.missed_m2,
-                    })
-                };
-                (
-                    serde_json::json!({
-                        "available": true,
-                        "source": source,
-                        "stretch_m": [scores.stretch_m.0, scores.stretch_m.1],
-                        "run": side(&a),
-                        "oracle": side(&o),
-                        "leafless_nozzles": scores.leafless().iter().map(|i| i + 1).collect::<Vec<_>>(),
-                    }),
-                    a.missed(),
-                    o.saving(),
-                )
-            }
-            Truth::Unavailable(why) => (serde_json::json!({ "available": false, "note": why }), None, None),
-        };
-        let config = self.controller.config();
-        let outputs: Vec<serde_json::Value> = self
-            .outputs
-            .iter()
-            .map(|o| {
-                serde_json::json!({
-                    "name": o.name,
-                    "role": o.role.as_str(),
-                    "episodes": o.episodes,
-                    "errors": o.errors,
-                    "retries": o.retries,
-                    "failing_s": o.failing_s,
-                    "failing_at_end": o.failing,
-                })
-            })
-            .collect();
-        let mut summary = serde_json::json!({
-            "input": self.setup.what,
-            "speed_source": self.speed,
-            "speed_events": self.speed_events,
-            "optical_readings": self.optical_readings,
-            "frames_no_speed": counters.no_speed,
-            "frames": counters.frames,
-            "frames_matched": counters.matched,
-            "frames_below_min_speed": counters.below_min_speed,
-            "frames_unpaired": counters.no_pair,
-            "frames_no_overlap": counters.no_overlap,
-            "frames_skipped": counters.bad_frames,
-            "fail_safes": counters.fail_safes + self.output_fail_safes,
-            "ticks": counters.ticks,
-            "late_transitions": self.controller.late_transitions(),
-            "nozzles": self.nozzles,
-            "threshold_pct": self.threshold_pct,
-            "canopy_min_m": self.controller.canopy_band().near_m,
-            "canopy_max_m": self.controller.canopy_band().far_m,
-            "canopy_auto": self.auto_canopy,
-            "canopy_tracked": self.controller.canopy_tracked(),
-            "green_mask": self.green_mask,
-            "paper_profile": config.sflm == SflmProfile { band_width_px: config.sflm.band_width_px, green: None, ..SflmProfile::paper() },
-            "slice": config.slice,
-            "proportional": config.proportional.is_some(),
-            "fail_safe": config.fail_safe.as_str(),
-            "nozzle_offset_m": config.delay.offset_m,
-            "realtime": self.realtime,
-            "interrupted": self.interrupted,
-            "error": self.error,
-            "latency_us": self.latency_us.map(|(median, p99, max)| serde_json::json!({
-                "median": median, "p99": p99, "max": max,
-            })),
-            "wall_time_s": self.elapsed_s,
-            "total_m": stats.total_m(),
-            "total_s": stats.total_s(),
-            "overall": {
-                "saving_by_distance": stats.overall_by_distance(),
-                "saving_by_time": stats.overall_by_time(),
-                "missed_canopy": missed,
-                "oracle_saving": oracle_saving,
-            },
-            "per_nozzle": per_nozzle,
-            "truth": truth,
-        });
-        // Safety: what stopped the run, every fail-safe episode, and what the records lost.
-        let safety = serde_json::json!({
-            "stopped_by": self.stopped_by,
-            "stalls": counters.stalls,
-            "fail_safes_frames_and_speed": counters.fail_safes,
-            "fail_safes_outputs": self.output_fail_safes,
-            "outputs": outputs,
-            "records_lines_lost": self.records_lost,
-            "pictures_lost": self.pictures_lost,
-            "record_failure": self.record_failure.as_str(),
-        });
-        if let (Some(map), serde_json::Value::Object(extra)) = (summary.as_object_mut(), safety) {
-            map.extend(extra);
-        }
         let path = dir.join("summary.json");
-        let text = serde_json::to_string_pretty(&summary).context("summary.json")?;
+        let text = serde_json::to_string_pretty(&self.summary()).context("summary.json")?;
         fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
         Ok(())
     }
+
+    /// The figures of `summary.json`.
+    pub(crate) fn summary(&self) -> Summary {
+        let stats = self.stats;
+        let counters = self.controller.counters();
+        let scored = |f: &dyn Fn(&TruthScores) -> Option<f64>| match self.truth {
+            Truth::Scored { scores, .. } => f(scores),
+            Truth::Unavailable(_) => None,
+        };
+        let per_nozzle = stats
+            .nozzles()
+            .iter()
+            .enumerate()
+            .map(|(i, n)| NozzleSummary {
+                missed_canopy: scored(&|s| s.applied.nozzles.get(i).and_then(|n| n.missed())),
+                nozzle: i + 1,
+                open_m: n.open_m,
+                open_s: n.open_s,
+                oracle_saving: scored(&|s| s.oracle.nozzles.get(i).and_then(|n| n.saving())),
+                saving_by_distance: stats.saving_by_distance(i),
+                saving_by_time: stats.saving_by_time(i),
+            })
+            .collect();
+        let truth = match self.truth {
+            Truth::Scored { source, scores } => {
+                let side = |s: &spray::NozzleScore| SideSummary {
+                    leaf_m2: s.leaf_m2,
+                    missed_canopy: s.missed(),
+                    missed_m2: s.missed_m2,
+                    open_m: s.open_m,
+                    saving: s.saving(),
+                    wasted: s.wasted(),
+                };
+                TruthSummary {
+                    available: true,
+                    leafless_nozzles: Some(scores.leafless().iter().map(|i| i + 1).collect()),
+                    note: None,
+                    oracle: Some(side(&scores.oracle.overall())),
+                    run: Some(side(&scores.applied.overall())),
+                    source: Some(source.to_string()),
+                    stretch_m: Some([scores.stretch_m.0, scores.stretch_m.1]),
+                }
+            }
+            Truth::Unavailable(why) => TruthSummary {
+                available: false,
+                leafless_nozzles: None,
+                note: Some(why.clone()),
+                oracle: None,
+                run: None,
+                source: None,
+                stretch_m: None,
+            },
+        };
+        let config = self.controller.config();
+        let paper = SflmProfile {
+            band_width_px: config.sflm.band_width_px,
+            green: None,
+            ..SflmProfile::paper()
+        };
+        Summary {
+            canopy_auto: self.auto_canopy,
+            canopy_max_m: self.controller.canopy_band().far_m,
+            canopy_min_m: self.controller.canopy_band().near_m,
+            canopy_tracked: self.controller.canopy_tracked(),
+            error: self.error.clone(),
+            fail_safe: config.fail_safe.as_str().to_string(),
+            fail_safes: counters.fail_safes + self.output_fail_safes,
+            fail_safes_frames_and_speed: counters.fail_safes,
+            fail_safes_outputs: self.output_fail_safes,
+            frames: counters.frames,
+            frames_below_min_speed: counters.below_min_speed,
+            frames_matched: counters.matched,
+            frames_no_overlap: counters.no_overlap,
+            frames_no_speed: counters.no_speed,
+            frames_skipped: counters.bad_frames,
+            frames_unpaired: counters.no_pair,
+            green_mask: self.green_mask,
+            input: self.setup.what.clone(),
+            interrupted: self.interrupted,
+            late_transitions: self.controller.late_transitions(),
+            latency_us: self.latency_us.map(|(median, p99, max)| LatencySummary {
+                max: f64::from(max),
+                median: f64::from(median),
+                p99: f64::from(p99),
+            }),
+            nozzle_offset_m: config.delay.offset_m,
+            nozzles: self.nozzles,
+            optical_readings: self.optical_readings,
+            outputs: self
+                .outputs
+                .iter()
+                .map(|o| OutputSummary {
+                    episodes: o.episodes,
+                    errors: o.errors,
+                    failing_at_end: o.failing,
+                    failing_s: o.failing_s,
+                    name: o.name.clone(),
+                    retries: o.retries,
+                    role: o.role.as_str().to_string(),
+                })
+                .collect(),
+            overall: OverallSummary {
+                missed_canopy: scored(&|s| s.applied.overall().missed()),
+                oracle_saving: scored(&|s| s.oracle.overall().saving()),
+                saving_by_distance: stats.overall_by_distance(),
+                saving_by_time: stats.overall_by_time(),
+            },
+            paper_profile: config.sflm == paper,
+            per_nozzle,
+            pictures_lost: self.pictures_lost,
+            proportional: config.proportional.is_some(),
+            realtime: self.realtime,
+            record_failure: self.record_failure.as_str().to_string(),
+            records_lines_lost: self.records_lost,
+            slice: config.slice,
+            speed_events: self.speed_events,
+            speed_source: self.speed.clone(),
+            stalls: counters.stalls,
+            stopped_by: self.stopped_by.clone(),
+            threshold_pct: self.threshold_pct,
+            ticks: counters.ticks,
+            total_m: stats.total_m(),
+            total_s: stats.total_s(),
+            truth,
+            wall_time_s: self.elapsed_s,
+        }
+    }
+}
+
+/// `summary.json`: what a run did, written by `--report DIR` (`docs/ARCHITECTURE.md`,
+/// "Contracts"). One type for the writer and for any client that reads the file back; the
+/// fields are in the file's order (alphabetical).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct Summary {
+    /// The canopy band was `auto`.
+    pub canopy_auto: bool,
+    /// The band's far edge at the end, metres.
+    pub canopy_max_m: f64,
+    /// The band's near edge at the end, metres.
+    pub canopy_min_m: f64,
+    /// `auto` found the canopy.
+    pub canopy_tracked: bool,
+    /// The error that ended the run, if one did.
+    pub error: Option<String>,
+    /// What the nozzles did under the frame fail-safe.
+    pub fail_safe: String,
+    /// Fail-safe episodes: frames, speed and outputs.
+    pub fail_safes: u64,
+    /// Fail-safe episodes of frames and speed.
+    pub fail_safes_frames_and_speed: u64,
+    /// Output fail-safe episodes.
+    pub fail_safes_outputs: u64,
+    /// Frames read.
+    pub frames: u64,
+    /// Frames below the minimum speed.
+    pub frames_below_min_speed: u64,
+    /// Frames matched.
+    pub frames_matched: u64,
+    /// Frames too fast for the overlap.
+    pub frames_no_overlap: u64,
+    /// Frames without a usable speed.
+    pub frames_no_speed: u64,
+    /// Frames skipped as unusable.
+    pub frames_skipped: u64,
+    /// Frames with no frame to pair with.
+    pub frames_unpaired: u64,
+    /// The green mask was on.
+    pub green_mask: bool,
+    /// What the input was.
+    pub input: String,
+    /// A stop signal ended the run.
+    pub interrupted: bool,
+    /// Valve transitions applied later than planned.
+    pub late_transitions: u64,
+    /// Frame-to-command latency, µs.
+    pub latency_us: Option<LatencySummary>,
+    /// Camera-to-nozzle distance, metres.
+    pub nozzle_offset_m: f64,
+    /// Number of nozzles.
+    pub nozzles: usize,
+    /// Optical speed readings sent to the fusion.
+    pub optical_readings: u64,
+    /// Every output and its failures.
+    pub outputs: Vec<OutputSummary>,
+    /// The boom's savings.
+    pub overall: OverallSummary,
+    /// The paper's matcher profile was used.
+    pub paper_profile: bool,
+    /// Each nozzle, nozzle 1 first.
+    pub per_nozzle: Vec<NozzleSummary>,
+    /// Masks and overlay frames not written.
+    pub pictures_lost: u64,
+    /// Proportional (PWM) mode.
+    pub proportional: bool,
+    /// Files were played at their frame rate.
+    pub realtime: bool,
+    /// What a record that fails does: `continue` or `stop`.
+    pub record_failure: String,
+    /// Lines of the nozzle and events logs lost.
+    pub records_lines_lost: u64,
+    /// Decisions on the slice of the band.
+    pub slice: bool,
+    /// Speed events logged.
+    pub speed_events: u64,
+    /// Where the speed came from.
+    pub speed_source: String,
+    /// Live inputs that stalled.
+    pub stalls: u64,
+    /// What ended the run.
+    pub stopped_by: String,
+    /// The opening threshold, percent.
+    pub threshold_pct: f64,
+    /// Valve ticks between frames.
+    pub ticks: u64,
+    /// Distance travelled, metres.
+    pub total_m: f64,
+    /// Duration, seconds.
+    pub total_s: f64,
+    /// The run against the input's truth.
+    pub truth: TruthSummary,
+    /// Wall-clock time of the run, seconds.
+    pub wall_time_s: f64,
+}
+
+/// Latency percentiles, µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    /// Largest.
+    pub max: f64,
+    /// Median.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+}
+
+/// One valve or log output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutputSummary {
+    /// Failure episodes.
+    pub episodes: u64,
+    /// Failed writes and reopens.
+    pub errors: u64,
+    /// Still failing at the end.
+    pub failing_at_end: bool,
+    /// Time spent failing, seconds.
+    pub failing_s: f64,
+    /// The output (`serial:/dev/ttyUSB0`).
+    pub name: String,
+    /// Retries.
+    pub retries: u64,
+    /// `valves` or `log`.
+    pub role: String,
+}
+
+/// The whole boom.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OverallSummary {
+    /// Leaf area passed with the valve closed, of the leaf area, when the input has a truth.
+    pub missed_canopy: Option<f64>,
+    /// The oracle's saving, when the input has a truth.
+    pub oracle_saving: Option<f64>,
+    /// Saving against continuous spraying, by distance.
+    pub saving_by_distance: f64,
+    /// Saving against continuous spraying, by time.
+    pub saving_by_time: f64,
+}
+
+/// One nozzle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NozzleSummary {
+    /// Its missed canopy, when the input has a truth.
+    pub missed_canopy: Option<f64>,
+    /// Its number, 1 the lowest.
+    pub nozzle: usize,
+    /// Metres open.
+    pub open_m: f64,
+    /// Seconds open.
+    pub open_s: f64,
+    /// The oracle's saving on it, when the input has a truth.
+    pub oracle_saving: Option<f64>,
+    /// Saving by distance.
+    pub saving_by_distance: f64,
+    /// Saving by time.
+    pub saving_by_time: f64,
+}
+
+/// The run against its input's truth: `available` with the scores, or not with the reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthSummary {
+    /// Whether there was a truth.
+    pub available: bool,
+    /// Nozzles whose zone holds no leaf.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leafless_nozzles: Option<Vec<usize>>,
+    /// Why there is none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+    /// The oracle's figures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<SideSummary>,
+    /// The run's figures, from what the valves were sent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run: Option<SideSummary>,
+    /// Where the truth came from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// The scored stretch of wall, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stretch_m: Option<[f64; 2]>,
+}
+
+/// The run's or the oracle's figures against the truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SideSummary {
+    /// Leaf area in the scored stretch, m².
+    pub leaf_m2: f64,
+    /// Missed canopy, of the leaf area.
+    pub missed_canopy: Option<f64>,
+    /// Leaf area missed, m².
+    pub missed_m2: f64,
+    /// Metres open.
+    pub open_m: f64,
+    /// Saving against continuous spraying.
+    pub saving: Option<f64>,
+    /// Spray on no leaf, of the spray.
+    pub wasted: Option<f64>,
 }

@@ -361,6 +361,7 @@ mod tests {
         let log = dir.path().join("nozzles.csv");
         let config = RunConfig::resolve(&RunArgs {
             nozzles_out: Some(log.clone()),
+            report: Some(dir.path().join("report")),
             quiet: true,
             ..RunArgs::default()
         })
@@ -372,6 +373,20 @@ mod tests {
         assert!(cab.open_steps > 100);
         assert_eq!(cab.closed, Some(true));
         assert!(cab.warnings.is_empty(), "{:?}", cab.warnings);
+        // summary.json reads back into the type that wrote it.
+        let text = std::fs::read_to_string(dir.path().join("report/summary.json")).unwrap();
+        let summary: crate::report::Summary = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            (summary.frames, summary.nozzles, summary.per_nozzle.len()),
+            (151, 10, 10)
+        );
+        assert!(summary.truth.available && summary.truth.note.is_none());
+        let (saving, oracle) = (
+            summary.overall.saving_by_distance,
+            summary.overall.oracle_saving.unwrap(),
+        );
+        assert!(saving > 0.15 && oracle > saving, "{saving} {oracle}");
+        assert_eq!(summary.stopped_by, "the end of the input");
         let golden =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sflm-cli/tests/golden/default_nozzles.csv");
         assert!(
