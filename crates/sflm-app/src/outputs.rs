@@ -135,30 +135,25 @@ const STATUS_EVERY_S: f64 = 60.0;
 
 impl Outputs {
     /// Opens the valve outputs `config.outputs` and the records the configuration names.
-    pub(crate) fn new(
-        config: &RunConfig,
-        nozzles: usize,
-        live: bool,
-        pictures: Pictures,
-        applied: Option<AppliedMap>,
-    ) -> Result<Self> {
+    pub(crate) fn new(config: &RunConfig, live: bool, pictures: Pictures, applied: Option<AppliedMap>) -> Result<Self> {
+        let nozzles = config.nozzles;
         let sinks = config
             .outputs
             .iter()
             .map(|uri| open_output(uri, nozzles).with_context(|| format!("--output {uri}")))
             .collect::<Result<Vec<_>>>()?;
-        Self::with_sinks(config, nozzles, live, pictures, applied, sinks)
+        Self::with_sinks(config, live, pictures, applied, sinks)
     }
 
     /// The same with valve outputs already open (a client's own, or a test's).
     pub(crate) fn with_sinks(
         config: &RunConfig,
-        nozzles: usize,
         live: bool,
         pictures: Pictures,
         applied: Option<AppliedMap>,
         sinks: Vec<Box<dyn NozzleSink + Send>>,
     ) -> Result<Self> {
+        let nozzles = config.nozzles;
         let (output_fail_safe, record_failure) = (config.output_fail_safe, config.record_failure);
         let nozzle_log = match &config.nozzles_out {
             Some(path) => {
@@ -603,11 +598,12 @@ mod tests {
         let log = dir.path().join("nozzles.csv");
         let config = config(RunArgs {
             nozzles_out: Some(log.clone()),
+            nozzles: Some(2),
             ..RunArgs::default()
         });
         let (good, good_got) = valves("good", f64::INFINITY..f64::INFINITY);
         let (flaky, _) = valves("flaky", 1.0..2.0);
-        let mut out = Outputs::with_sinks(&config, 2, false, no_pictures(), None, vec![good, flaky]).unwrap();
+        let mut out = Outputs::with_sinks(&config, false, no_pictures(), None, vec![good, flaky]).unwrap();
         let open = [1.0, 1.0];
         for k in 0..40u64 {
             frame(&mut out, k, k as f64 / 10.0, &open).unwrap();
@@ -670,10 +666,11 @@ mod tests {
         }
         let config = config(RunArgs {
             nozzles_out: Some(full.to_path_buf()),
+            nozzles: Some(1),
             ..RunArgs::default()
         });
         let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
-        let mut out = Outputs::with_sinks(&config, 1, false, no_pictures(), None, vec![valves_out]).unwrap();
+        let mut out = Outputs::with_sinks(&config, false, no_pictures(), None, vec![valves_out]).unwrap();
         for k in 0..10u64 {
             let s = if k < 5 { [1.0] } else { [0.0] };
             // `continue` by default: the run goes on.
@@ -695,12 +692,13 @@ mod tests {
         }
         let args = RunArgs {
             nozzles_out: Some(full.to_path_buf()),
+            nozzles: Some(1),
             record_failure: Some(RecordFailure::Stop),
             ..RunArgs::default()
         };
         let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
         // A disk already full before the pass: refused at the start.
-        let e = Outputs::with_sinks(&config(args), 1, false, no_pictures(), None, vec![valves_out]);
+        let e = Outputs::with_sinks(&config(args), false, no_pictures(), None, vec![valves_out]);
         assert!(e.is_err_and(|e| e.to_string().contains("not starting")));
         assert!(got.lock().unwrap().is_empty());
     }
@@ -711,10 +709,11 @@ mod tests {
         let config = config(RunArgs {
             report: Some(dir.path().join("report")),
             applied: Some(dir.path().join("applied.geojson")),
+            nozzles: Some(2),
             ..RunArgs::default()
         });
         let applied = AppliedMap::new(0.5, vec![Some((0.8, 1.5)), Some((1.5, 2.2))]);
-        let mut out = Outputs::with_sinks(&config, 2, false, no_pictures(), Some(applied), Vec::new()).unwrap();
+        let mut out = Outputs::with_sinks(&config, false, no_pictures(), Some(applied), Vec::new()).unwrap();
         let (tx, rx) = std::sync::mpsc::channel();
         out.taps = Some(rx);
         let event = sflm_control::FusionEvent {

@@ -11,25 +11,20 @@ use sflm_control::{Controller, OutputReport, SprayStats};
 use sflm_core::SflmProfile;
 use sflm_sim::pass::{self as spray, TruthScores};
 
+use crate::config::RunConfig;
 use crate::input::Input;
-use crate::records::RecordFailure;
 use crate::truth::Truth;
 use crate::{Context, Result};
 
-/// A fraction as a percentage with one decimal, `—` when undefined.
-fn pct_or_dash(v: Option<f64>) -> String {
-    v.map_or_else(|| "—".to_string(), |v| format!("{:.1} %", 100.0 * v))
-}
-
-/// A missed-canopy fraction as a percentage with two decimals (the target is 2 %, and what a
-/// good run misses is a few hundredths of it), `—` when undefined.
-fn missed_pct(v: Option<f64>) -> String {
-    v.map_or_else(|| "—".to_string(), |v| format!("{:.2} %", 100.0 * v))
+/// A fraction as a percentage with `decimals` decimals, `—` when undefined. Savings take one;
+/// missed canopy two (the target is 2 %, and what a good run misses is a few hundredths of it).
+fn pct(v: Option<f64>, decimals: usize) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{:.*} %", decimals, 100.0 * v))
 }
 
 /// The end of a run: the table and `summary.json`.
 pub(crate) struct Report<'a> {
-    pub(crate) realtime: bool,
+    pub(crate) config: &'a RunConfig,
     pub(crate) setup: &'a Input,
     pub(crate) controller: &'a Controller,
     /// What the valves were sent.
@@ -40,16 +35,12 @@ pub(crate) struct Report<'a> {
     pub(crate) output_fail_safes: u64,
     pub(crate) records_lost: u64,
     pub(crate) pictures_lost: u64,
-    pub(crate) record_failure: RecordFailure,
     pub(crate) stopped_by: String,
-    pub(crate) nozzles: usize,
-    pub(crate) threshold_pct: f64,
     pub(crate) canopy_m: (f64, f64),
     pub(crate) auto_canopy: bool,
     pub(crate) speed: String,
     pub(crate) speed_events: u64,
     pub(crate) optical_readings: u64,
-    pub(crate) green_mask: bool,
     pub(crate) elapsed_s: f64,
     pub(crate) latency_us: Option<(f32, f32, f32)>,
     pub(crate) interrupted: bool,
@@ -70,6 +61,26 @@ impl Report<'_> {
         }
     }
 
+    /// What the nozzle timelines show, under their title: the input, the profile, the speed
+    /// source, and beside the headline's saving the truth's and the oracle's, when there is a
+    /// truth (what the run saved is read against what it could).
+    pub(crate) fn plot_subject(&self) -> String {
+        let against = match self.truth {
+            Truth::Scored { scores, .. } => format!(
+                "; against the truth: saving {}, oracle {}",
+                pct(scores.applied.overall().saving(), 0),
+                pct(scores.oracle.overall().saving(), 0)
+            ),
+            Truth::Unavailable(_) => "; no truth for this input".to_string(),
+        };
+        format!(
+            "{}; {} profile; speed from {}{against}",
+            self.setup.what,
+            self.config.profile.name(),
+            self.speed
+        )
+    }
+
     /// The end table and headline, as printed.
     pub(crate) fn text(&self) -> String {
         let stats = self.stats;
@@ -88,8 +99,8 @@ impl Report<'_> {
             counters.bad_frames,
             stats.total_m(),
             stats.total_s(),
-            self.nozzles,
-            self.threshold_pct,
+            self.config.nozzles,
+            self.config.threshold_pct,
             self.canopy_text(),
             self.elapsed_s
         );
@@ -140,7 +151,7 @@ impl Report<'_> {
             if let Some(s) = scores {
                 let missed = s.applied.nozzles.get(i).and_then(|n| n.missed());
                 let oracle = s.oracle.nozzles.get(i).and_then(|n| n.saving());
-                let _ = write!(out, " {:>15} {:>15}", pct_or_dash(missed), pct_or_dash(oracle));
+                let _ = write!(out, " {:>15} {:>15}", pct(missed, 1), pct(oracle, 1));
             }
             out.push('\n');
         }
@@ -157,14 +168,14 @@ impl Report<'_> {
                 let _ = writeln!(
                     out,
                     "against the truth ({source}, wall {x0:.2}..{x1:.2} m at the nozzles): saving {}, missed canopy {} of the leaf area",
-                    pct_or_dash(a.saving()),
-                    missed_pct(a.missed())
+                    pct(a.saving(), 1),
+                    pct(a.missed(), 2)
                 );
                 let _ = writeln!(
                     out,
                     "oracle (the same rule on the true leaf fraction of each zone, perfect timing): saving {}, missed canopy {} of the leaf area",
-                    pct_or_dash(o.saving()),
-                    missed_pct(o.missed())
+                    pct(o.saving(), 1),
+                    pct(o.missed(), 2)
                 );
                 let leafless = scores.leafless();
                 if !leafless.is_empty() {
@@ -284,7 +295,7 @@ impl Report<'_> {
             frames_no_speed: counters.no_speed,
             frames_skipped: counters.bad_frames,
             frames_unpaired: counters.no_pair,
-            green_mask: self.green_mask,
+            green_mask: self.config.green_mask,
             input: self.setup.what.clone(),
             interrupted: self.interrupted,
             late_transitions: self.controller.late_transitions(),
@@ -294,7 +305,7 @@ impl Report<'_> {
                 p99: f64::from(p99),
             }),
             nozzle_offset_m: config.delay.offset_m,
-            nozzles: self.nozzles,
+            nozzles: self.config.nozzles,
             optical_readings: self.optical_readings,
             outputs: self
                 .outputs
@@ -319,15 +330,15 @@ impl Report<'_> {
             per_nozzle,
             pictures_lost: self.pictures_lost,
             proportional: config.proportional.is_some(),
-            realtime: self.realtime,
-            record_failure: self.record_failure.as_str().to_string(),
+            realtime: self.config.realtime,
+            record_failure: self.config.record_failure.as_str().to_string(),
             records_lines_lost: self.records_lost,
             slice: config.slice,
             speed_events: self.speed_events,
             speed_source: self.speed.clone(),
             stalls: counters.stalls,
             stopped_by: self.stopped_by.clone(),
-            threshold_pct: self.threshold_pct,
+            threshold_pct: self.config.threshold_pct,
             ticks: counters.ticks,
             total_m: stats.total_m(),
             total_s: stats.total_s(),

@@ -26,7 +26,7 @@ use crate::overlay::depth_range_m;
 use crate::pictures::{OverlaySink, Pictures};
 use crate::report::Report;
 use crate::sprayer::CanopyBand;
-use crate::truth::{Truth, against_truth};
+use crate::truth::against_truth;
 use crate::{Context, Result, setup, signals};
 
 /// How a run ended that did not end on an error.
@@ -93,14 +93,13 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     let started = Instant::now();
     let clock = Clock::new();
     let mut input = Input::open(config, clock)?;
-    let (mut speed_source, speed_setup) = setup::speed_source(config, &mut input, clock)?;
+    let (mut speed_source, mut speed_setup) = setup::speed_source(config, &mut input, clock)?;
     let speed_what = speed_setup
         .as_ref()
         .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());
     let canopy_m = config.canopy_m(&input)?;
     let auto_canopy = config.canopy_band(&input)? == CanopyBand::Auto;
     let mut controller = Controller::new(config.controller_config(&input)?).context("controller configuration")?;
-    let nozzles = config.nozzles;
 
     for dir in [&config.mask_out, &config.overlay].into_iter().flatten() {
         if dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m")) {
@@ -132,8 +131,7 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
         .applied
         .as_ref()
         .map(|_| AppliedMap::new(controller.config().delay.offset_m, config.zone_heights(&input)));
-    let mut out = Outputs::new(config, nozzles, live, pictures, applied)?;
-    let mut speed_setup = speed_setup;
+    let mut out = Outputs::new(config, live, pictures, applied)?;
     if let Some(s) = speed_setup.as_mut() {
         out.taps = s.taps.take();
         out.optical = s.optical.clone().map(|(sensor, tx)| Optical {
@@ -204,7 +202,7 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
     let truth = against_truth(config, &input, controller.config(), &out.commands, out.last.0);
     let report = Report {
-        realtime: config.realtime,
+        config,
         setup: &input,
         controller: &controller,
         stats: out.timeline.stats(),
@@ -213,15 +211,11 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
         output_fail_safes: out.bank.episodes(),
         records_lost: out.nozzle_log.as_ref().map_or(0, |r| r.lost) + out.events.as_ref().map_or(0, |r| r.lost),
         pictures_lost: out.pictures_lost,
-        record_failure: config.record_failure,
-        nozzles,
-        threshold_pct: config.threshold_pct,
         canopy_m,
         auto_canopy,
         speed: speed_what,
         speed_events: out.speed_events,
         optical_readings: out.optical.as_ref().map_or(0, |o| o.sent),
-        green_mask: config.green_mask,
         elapsed_s,
         latency_us: latency,
         stopped_by: match (&result, signal, &sink_error) {
@@ -239,24 +233,7 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     };
     // The report before the table: a closed or full standard output must not lose it.
     if let Some(dir) = &config.report {
-        // The oracle beside the headline: what the run saved is read against what it could.
-        let against = match &truth {
-            Truth::Scored { scores, .. } => {
-                let pct = |v: Option<f64>| v.map_or_else(|| "—".to_string(), |v| format!("{:.0} %", 100.0 * v));
-                format!(
-                    "; against the truth: saving {}, oracle {}",
-                    pct(scores.applied.overall().saving()),
-                    pct(scores.oracle.overall().saving())
-                )
-            }
-            Truth::Unavailable(_) => "; no truth for this input".to_string(),
-        };
-        let subject = format!(
-            "{}; {} profile; speed from {}{against}",
-            report.setup.what,
-            config.profile.name(),
-            report.speed
-        );
+        let subject = report.plot_subject();
         if let Err(e) = report.write(dir) {
             problems.push(format!("{e:#}"));
         }
