@@ -3,10 +3,10 @@
 //! controller needs to know of it — its camera, its canopy band and mounting when it knows
 //! them, its trajectory and its truth when it has them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use sflm_control::Clock;
-use sflm_control::{FrameSource, Mount, SourceError, TrajectoryPoint, TrajectorySpeed};
+use sflm_control::{FrameSource, Mount, SourceError, TrajectorySpeed};
 use sflm_core::{Direction, Intrinsics};
 use sflm_io::v4l2::{V4l2Source, V4l2Uri};
 use sflm_io::{ImageDirSource, Y4mSource};
@@ -98,8 +98,9 @@ impl std::fmt::Debug for Input {
 pub enum TruthSource {
     /// The simulated pass: its wall map is rendered from the same configuration at the end.
     Sim(Box<SimConfig>),
-    /// A recording directory: its `gt_wall.png` and `trajectory.csv`.
-    Recording(PathBuf),
+    /// A recording, as it was opened (its `meta.json` and `trajectory.csv` in memory): its
+    /// `gt_wall.png` is read at the end.
+    Recording(Box<Recording>),
     /// Footage: nothing knows where its leaves are.
     None(&'static str),
 }
@@ -142,15 +143,7 @@ fn recording(dir: &Path) -> Result<Input> {
     let c = &meta.camera;
     let intrinsics = Intrinsics::new(c.focal_px, c.cx_px, c.cy_px, c.width_px, c.height_px)
         .context("the recording's camera (meta.json → camera)")?;
-    let points: Vec<TrajectoryPoint> = rec
-        .trajectory()
-        .iter()
-        .map(|p| TrajectoryPoint {
-            t_s: p.t_s,
-            x_m: p.x_m,
-            speed_mps: p.speed_mps,
-        })
-        .collect();
+    let points = sflm_sim::trajectory_points(rec.trajectory());
     Ok(Input {
         what: format!("recording {} ({} frames)", dir.display(), rec.frames()),
         trajectory: Some(TrajectorySpeed::new(points).context("the recording's trajectory.csv")?),
@@ -164,7 +157,7 @@ fn recording(dir: &Path) -> Result<Input> {
         heights_m: meta.truth.as_ref().map(|t| (t.canopy_bottom_m, t.canopy_top_m)),
         fps: c.fps,
         names: None,
-        truth: TruthSource::Recording(dir.to_path_buf()),
+        truth: TruthSource::Recording(Box::new(rec.clone())),
         frames: Box::new(RecordingFrames {
             rec,
             next: 0,

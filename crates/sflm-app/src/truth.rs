@@ -4,7 +4,6 @@
 //! `sflm eval spray` does). Footage has no truth; the report says so.
 
 use sflm_control::ControllerConfig;
-use sflm_sim::Recording;
 use sflm_sim::pass::{self as spray, CommandLog, TrueMotion, TruthScores, ZoneTruth};
 
 use crate::config::RunConfig;
@@ -54,8 +53,7 @@ pub(crate) fn against_truth(
                 spray::sim_truth(config, &layout).context("the simulator's wall map")?,
                 TrueMotion::new(&config.motion, config.length_m, config.seed),
             )),
-            TruthSource::Recording(dir) => {
-                let rec = Recording::open(dir).with_context(|| format!("opening {}", dir.display()))?;
+            TruthSource::Recording(rec) => {
                 if rec.meta().truth.is_none() {
                     return Ok(None);
                 }
