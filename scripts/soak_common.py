@@ -6,6 +6,7 @@ this directory. Standard library only.
 """
 
 import json
+import re
 import os
 
 
@@ -45,3 +46,24 @@ class Every:
             self.last = now
             return True
         return False
+
+
+# The events log's status line: `t=60.000s status: frames=900 latency_p50_us=575 ...`.
+STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
+
+
+def parse_status(line):
+    """The `key=value` fields of a status line and its time `t`, numbers as floats; None for
+    any other line (anything without `=`, e.g. `(last 900 frames)`, is left out)."""
+    m = STATUS.match(line.strip())
+    if not m:
+        return None
+    d = {"t": float(m.group("t"))}
+    for kv in m.group("rest").split():
+        k, _, v = kv.partition("=")
+        if k and v:
+            try:
+                d[k] = float(v)
+            except ValueError:
+                d[k] = v
+    return d

@@ -17,32 +17,15 @@ Standard library only.
 import argparse
 import csv
 import os
-import re
 import signal
 import sys
 import time
 
-from soak_common import read_json
+from soak_common import parse_status, read_json
 
-STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
 STATUS_KEYS = ("frames", "matched", "skipped", "fail_safes", "latency_p50_us", "latency_p99_us", "latency_max_us",
                "outputs_failing")
 BOARD_KEYS = (("frames", "frames"), ("crc_errors", "crc"), ("max_gap_ms", "max_gap_ms"), ("timeouts", "timeouts"))
-
-
-def parse_status(line):
-    m = STATUS.match(line.strip())
-    if not m:
-        return None
-    d = {"t": float(m.group("t"))}
-    for kv in m.group("rest").split():
-        k, _, v = kv.partition("=")
-        if k and v:
-            try:
-                d[k] = float(v)
-            except ValueError:
-                d[k] = v
-    return d
 
 
 def main():

@@ -15,10 +15,7 @@ import os
 import re
 import statistics
 
-from soak_common import read_json
-
-STATUS = re.compile(r"^t=(?P<t>[0-9.]+)s status: (?P<rest>.*)$")
-
+from soak_common import parse_status, read_json
 
 def num(v):
     try:
@@ -28,23 +25,11 @@ def num(v):
 
 
 def status_lines(path):
-    out = []
     try:
         with open(path, errors="replace") as f:
-            for line in f:
-                m = STATUS.match(line.strip())
-                if not m:
-                    continue
-                d = {"t": float(m.group("t"))}
-                # key=value fields; anything else, e.g. "(last 900 frames)", is left out.
-                for kv in m.group("rest").split():
-                    k, eq, v = kv.partition("=")
-                    if eq and k and v:
-                        d[k] = num(v) if num(v) is not None else v
-                out.append(d)
+            return [d for d in map(parse_status, f) if d is not None]
     except OSError:
-        pass
-    return out
+        return []
 
 
 def slope(xs, ys):

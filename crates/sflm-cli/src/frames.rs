@@ -40,14 +40,13 @@ impl Frame {
                 reader.set_format(format);
             }
             let img = reader.with_guessed_format()?.decode()?;
-            Ok(match img.color().has_color() {
-                false => img.into_luma8(),
-                true => {
-                    let rgb = img.into_rgb8();
-                    let mut luma = image::GrayImage::new(rgb.width(), rgb.height());
-                    sflm_core::rgb_to_luma(rgb.as_raw(), &mut luma);
-                    luma
-                }
+            Ok(if img.color().has_color() {
+                let rgb = img.into_rgb8();
+                let mut luma = image::GrayImage::new(rgb.width(), rgb.height());
+                sflm_core::rgb_to_luma(rgb.as_raw(), &mut luma);
+                luma
+            } else {
+                img.into_luma8()
             })
         };
         // A corrupt JPEG can trip an assertion of image's JPEG decoder (found by fuzzing): an

@@ -10,7 +10,7 @@
 use image::{Rgb, RgbImage};
 use sflm_core::{SearchRange, ShiftMap};
 
-use sflm_plot::colour::{TURBO_SPAN, turbo};
+use sflm_plot::colour::{TURBO_SPAN, turbo, turbo_measured};
 
 use crate::frames::Frame;
 
@@ -85,7 +85,7 @@ fn draw_colour_bar(img: &mut RgbImage) {
     }
     for x in 0..w {
         let t = if w > 1 { x as f32 / (w - 1) as f32 } else { 0.5 };
-        let c = turbo(TURBO_SPAN.0 + t * (TURBO_SPAN.1 - TURBO_SPAN.0));
+        let c = turbo_measured(t);
         for y in h - bar..h {
             img.put_pixel(x as u32, y as u32, Rgb(c));
         }

@@ -9,7 +9,7 @@ mod common;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use common::run_in;
+use common::Sflm;
 use tempfile::TempDir;
 
 fn golden_dir() -> PathBuf {
@@ -49,26 +49,21 @@ fn check(produced: &Path, name: &str) {
     }
 }
 
-/// Runs `sflm ARGS` in `dir` and expects success.
-fn sflm(dir: &Path, args: &[&str]) {
-    let r = run_in(dir, args);
-    assert_eq!(r.code, 0, "sflm {args:?} failed:\n{}", r.stderr);
-}
-
 #[test]
 fn default_pass_nozzle_log_is_unchanged() {
     let dir = TempDir::new().unwrap();
-    sflm(dir.path(), &["run", "--nozzles-out", "nozzles.csv"]);
+    Sflm::new("run --nozzles-out nozzles.csv").in_dir(dir.path()).ok();
     check(&dir.path().join("nozzles.csv"), "default_nozzles.csv");
 }
 
 /// Records a pass with `sflm simulate ARGS`, runs the controller on it and checks its log.
 fn recording_log_is_unchanged(simulate: &[&str], name: &str) {
     let dir = TempDir::new().unwrap();
-    let mut args = vec!["simulate", "--out", "rec"];
-    args.extend_from_slice(simulate);
-    sflm(dir.path(), &args);
-    sflm(dir.path(), &["run", "--input", "rec", "--nozzles-out", "nozzles.csv"]);
+    let sim = simulate.iter().fold(Sflm::new("simulate --out rec"), |s, a| s.arg(a));
+    sim.in_dir(dir.path()).ok();
+    Sflm::new("run --input rec --nozzles-out nozzles.csv")
+        .in_dir(dir.path())
+        .ok();
     check(&dir.path().join("nozzles.csv"), name);
 }
 
@@ -91,19 +86,9 @@ fn june_recording_at_3_mps_nozzle_log_is_unchanged() {
 #[test]
 fn stop_and_go_spray_plan_is_unchanged() {
     let dir = TempDir::new().unwrap();
-    sflm(
-        dir.path(),
-        &[
-            "eval",
-            "spray",
-            "--speed-profile",
-            "stopgo:2,1.5,2,1",
-            "--length",
-            "12",
-            "--out",
-            "spray",
-        ],
-    );
+    Sflm::new("eval spray --speed-profile stopgo:2,1.5,2,1 --length 12 --out spray")
+        .in_dir(dir.path())
+        .ok();
     check(&dir.path().join("spray/spray.csv"), "stopgo_spray.csv");
     check(&dir.path().join("spray/spray.json"), "stopgo_spray.json");
 }

@@ -72,7 +72,7 @@ fn simulate_writes_the_recording_layout_and_a_summary_line() {
     ] {
         assert!(out.join(f).is_file(), "{f}");
     }
-    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
+    let meta = common::json(&out.join("meta.json"));
     assert_eq!(meta["seed"], 4);
     assert_eq!(meta["camera"]["width"], 160);
     assert_eq!(meta["camera"]["fps"], 15.0);
@@ -110,7 +110,7 @@ fn flags_override_the_scene_file_which_overrides_the_preset() {
         ],
     ));
     assert_eq!(r.code, 0, "{}", r.stderr);
-    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
+    let meta = common::json(&out.join("meta.json"));
     assert_eq!(meta["preset"], "may");
     assert_eq!(meta["seed"], 9);
     assert_eq!(meta["camera"]["fps"], 10.0);
@@ -159,7 +159,7 @@ fn the_example_scene_file_is_the_june_preset_and_runs() {
     let scene = example_scene();
     let r = run(&small(out.to_str().unwrap(), &["--config", scene.to_str().unwrap()]));
     assert_eq!(r.code, 0, "{}", r.stderr);
-    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
+    let meta = common::json(&out.join("meta.json"));
     assert_eq!(meta["preset"], "june");
 }
 
@@ -284,7 +284,7 @@ fn shutter_vibration_and_flicker_flags_reach_the_recording() {
         ],
     ));
     assert_eq!(r.code, 0, "{}", r.stderr);
-    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
+    let meta = common::json(&out.join("meta.json"));
     assert_eq!(meta["camera"]["shutter"], "rolling");
     assert_eq!(meta["camera"]["readout_s"], 0.03);
     assert_eq!(meta["camera"]["readout_axis"], "rows");
@@ -298,7 +298,7 @@ fn shutter_vibration_and_flicker_flags_reach_the_recording() {
     let r = run(&small(plain.to_str().unwrap(), &[]));
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(!plain.join("poses.csv").exists() && !plain.join("frames_gain.csv").exists());
-    let meta: serde_json::Value = serde_json::from_str(&fs::read_to_string(plain.join("meta.json")).unwrap()).unwrap();
+    let meta = common::json(&plain.join("meta.json"));
     assert_eq!(meta["camera"]["shutter"], "global");
     assert!(meta["vibration"].is_null());
 }

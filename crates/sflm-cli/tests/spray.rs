@@ -17,7 +17,7 @@ fn spray(args: &[&str]) -> (String, serde_json::Value) {
     all.extend_from_slice(&["--out", out.to_str().unwrap()]);
     let r = run(&all);
     assert_eq!(r.code, 0, "sflm {all:?} failed:\n{}", r.stderr);
-    let json: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("spray.json")).unwrap()).unwrap();
+    let json = common::json(&out.join("spray.json"));
     let csv = fs::read_to_string(out.join("spray.csv")).unwrap();
     assert!(csv.starts_with(sflm_eval::spray::CSV_HEADER), "{csv}");
     (r.stdout, json)

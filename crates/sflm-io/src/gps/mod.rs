@@ -49,7 +49,7 @@ pub use uri::{BAUD_RATES, GpsDevice, GpsUri, parse_gps_uri};
 /// Errors are what no retry mends: a UDP address that cannot be bound, a thread that cannot be
 /// started.
 pub fn spawn_gps(uri: &GpsUri, sensor: usize, clock: Clock, tx: Sender<SensorMessage>) -> Result<GpsHandle, GpsError> {
-    let (name, link) = runtime::named_link(uri.device.clone(), uri.limits, sensor, clock, tx);
+    let (name, link) = (uri.to_string(), runtime::Link::new(sensor, clock, tx));
     match &uri.device {
         GpsDevice::Serial { path, baud } => serial::spawn(name, link, path, *baud, uri.limits),
         GpsDevice::Udp { bind } => udp::spawn(name, link, *bind, uri.limits),

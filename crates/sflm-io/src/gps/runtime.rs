@@ -12,8 +12,6 @@ use std::time::Duration;
 use sflm_control::{Clock, SensorEvent, SensorMessage};
 
 use super::error::GpsError;
-use super::limits::GpsLimits;
-use super::uri::{GpsDevice, GpsUri};
 
 /// How long a blocking read waits before the thread looks at its stop flag.
 pub(super) const POLL: Duration = Duration::from_millis(100);
@@ -149,22 +147,16 @@ pub(super) fn start(
     })
 }
 
-/// What every backend starts from: its name — the URI of `device` with `limits`, as
-/// [`GpsUri`] writes it back — and a link for sensor number `sensor`, not stopped yet.
-pub(super) fn named_link(
-    device: GpsDevice,
-    limits: GpsLimits,
-    sensor: usize,
-    clock: Clock,
-    tx: Sender<SensorMessage>,
-) -> (String, Link) {
-    let link = Link {
-        sensor,
-        clock,
-        tx,
-        stop: Arc::new(AtomicBool::new(false)),
-    };
-    (GpsUri { device, limits }.to_string(), link)
+impl Link {
+    /// A link for sensor number `sensor`, not stopped yet.
+    pub(super) fn new(sensor: usize, clock: Clock, tx: Sender<SensorMessage>) -> Self {
+        Self {
+            sensor,
+            clock,
+            tx,
+            stop: Arc::new(AtomicBool::new(false)),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,8 +1,7 @@
 //! The Y4M reader's input: a buffer over the stream that can look ahead without consuming, take
 //! bytes back, and search for the next `FRAME` line (the resynchronisation of
 //! [`super::Y4mSource`]), and the bounds of lines and of that search ([`MAX_LINE`],
-//! [`RESYNC_FRAMES`], [`RESYNC_MIN_BYTES`]). It depends on nothing else of the crate, so the
-//! crate's error messages can quote these bounds.
+//! [`RESYNC_FRAMES`], [`RESYNC_MIN_BYTES`]). It depends on nothing else of the crate.
 //!
 //! `std::io::BufReader` can do neither of the first two: its look-ahead is whatever one read
 //! returned, and what it has handed out is gone. A short frame's planes hold the start of the
