@@ -5,6 +5,7 @@
 //! (along the optical axis) shift by `d = f·b / Z` pixels, `f` the focal length in pixels. The
 //! baseline between frames `k − n` and `k` is `b = v·n·Δt`.
 
+use crate::check_range;
 use crate::params::{Band, Direction, SearchRange};
 use crate::{Error, MAX_CANDIDATES};
 
@@ -30,11 +31,11 @@ pub struct Intrinsics {
 impl Intrinsics {
     /// Intrinsics from a focal length and principal point.
     pub fn new(focal_px: f64, cx_px: f64, cy_px: f64, width_px: usize, height_px: usize) -> Result<Self, Error> {
-        check("focal_px", focal_px, 1.0, 1.0e6)?;
-        check("width_px", width_px as f64, 1.0, crate::MAX_DIMENSION_PX as f64)?;
-        check("height_px", height_px as f64, 1.0, crate::MAX_DIMENSION_PX as f64)?;
-        check("cx_px", cx_px, 0.0, width_px as f64)?;
-        check("cy_px", cy_px, 0.0, height_px as f64)?;
+        check_range("focal_px", focal_px, 1.0, 1.0e6)?;
+        check_range("width_px", width_px as f64, 1.0, crate::MAX_DIMENSION_PX as f64)?;
+        check_range("height_px", height_px as f64, 1.0, crate::MAX_DIMENSION_PX as f64)?;
+        check_range("cx_px", cx_px, 0.0, width_px as f64)?;
+        check_range("cy_px", cy_px, 0.0, height_px as f64)?;
         Ok(Self {
             focal_px,
             cx_px,
@@ -46,7 +47,7 @@ impl Intrinsics {
 
     /// Intrinsics from the horizontal field of view, principal point at the image centre.
     pub fn from_hfov(hfov_deg: f64, width_px: usize, height_px: usize) -> Result<Self, Error> {
-        check("hfov_deg", hfov_deg, 1.0, 179.0)?;
+        check_range("hfov_deg", hfov_deg, 1.0, 179.0)?;
         let focal = width_px as f64 / 2.0 / (hfov_deg.to_radians() / 2.0).tan();
         Self::new(
             focal,
@@ -77,11 +78,6 @@ impl Intrinsics {
     pub fn hfov_deg(&self) -> f64 {
         2.0 * (self.width_px as f64 / 2.0 / self.focal_px).atan().to_degrees()
     }
-}
-
-/// `Ok` when `v` is finite and in `min ..= max`, else the error naming `name` and the range.
-pub(crate) fn check(name: &'static str, v: f64, min: f64, max: f64) -> Result<(), Error> {
-    Ok(crate::check_range(name, v, min, max)?)
 }
 
 /// Baseline in metres travelled at `speed_mps` over `interval_s`.
@@ -167,13 +163,13 @@ impl SearchPlanner {
 
     /// The plan at `speed_mps` with frames `interval_s` apart.
     pub fn plan(&self, speed_mps: f64, interval_s: f64) -> Result<SearchPlan, Error> {
-        check("speed_mps", speed_mps, 1e-6, 100.0)?;
-        check("frame_interval_s", interval_s, 1e-6, 10.0)?;
-        check("canopy_near_m", self.canopy_near_m, 1e-3, self.canopy_far_m)?;
-        check("canopy_far_m", self.canopy_far_m, self.canopy_near_m, 1e6)?;
-        check("margin", self.margin, 0.0, 0.9)?;
-        check("candidates", self.candidates as f64, 1.0, MAX_CANDIDATES as f64)?;
-        check("max_gap", self.max_gap as f64, 1.0, 1000.0)?;
+        check_range("speed_mps", speed_mps, 1e-6, 100.0)?;
+        check_range("frame_interval_s", interval_s, 1e-6, 10.0)?;
+        check_range("canopy_near_m", self.canopy_near_m, 1e-3, self.canopy_far_m)?;
+        check_range("canopy_far_m", self.canopy_far_m, self.canopy_near_m, 1e6)?;
+        check_range("margin", self.margin, 0.0, 0.9)?;
+        check_range("candidates", self.candidates as f64, 1.0, MAX_CANDIDATES as f64)?;
+        check_range("max_gap", self.max_gap as f64, 1.0, 1000.0)?;
         let far_shift = |gap: usize| {
             shift_px(
                 self.focal_px,
@@ -192,7 +188,7 @@ impl SearchPlanner {
         let mut need_lo = (lo * (1.0 - self.margin)).floor().max(0.0) as usize;
         let mut candidates = self.candidates;
         if let Some(k) = self.background_factor {
-            check("background_factor", k, 1.0, 1e6)?;
+            check_range("background_factor", k, 1.0, 1e6)?;
             need_lo = need_lo.min((lo / k).floor() as usize);
         }
         let need_hi = (hi * (1.0 + self.margin)).ceil() as usize;

@@ -23,8 +23,8 @@
 //! kept ([`PixelRefiner::labels`]) for `sflm pair --mask`.
 
 use crate::canopy::{CanopyMap, CanopyState};
+use crate::check_range;
 use crate::error::Error;
-use crate::geometry::check;
 use crate::green::GreenMask;
 use crate::image::LumaView;
 use crate::params::{Direction, SearchRange};
@@ -81,14 +81,14 @@ impl PixelParams {
     /// Checks the ranges: radii `0 ..= 7` (the box sums fit 16 bits), margin and occlusion
     /// finite and `0 ..= 255`.
     pub fn validate(&self) -> Result<(), Error> {
-        check("pixel.radius_x", self.radius_x as f64, 0.0, 7.0)?;
-        check("pixel.radius_y", self.radius_y as f64, 0.0, 7.0)?;
-        check("pixel.margin", self.margin as f64, 0.0, 255.0)?;
-        check("pixel.open_px", self.open_px as f64, 0.0, 32.0)?;
-        check("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
-        check("pixel.close_px", self.close_px as f64, 0.0, 32.0)?;
-        check("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
-        check("pixel.occluded", self.occluded as f64, 0.0, 255.0)
+        check_range("pixel.radius_x", self.radius_x as f64, 0.0, 7.0)?;
+        check_range("pixel.radius_y", self.radius_y as f64, 0.0, 7.0)?;
+        check_range("pixel.margin", self.margin as f64, 0.0, 255.0)?;
+        check_range("pixel.open_px", self.open_px as f64, 0.0, 32.0)?;
+        check_range("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
+        check_range("pixel.close_px", self.close_px as f64, 0.0, 32.0)?;
+        check_range("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
+        Ok(check_range("pixel.occluded", self.occluded as f64, 0.0, 255.0)?)
     }
 
     fn area(&self) -> u32 {
@@ -653,16 +653,7 @@ mod tests {
     }
 
     fn coarse_map(w: usize, h: usize, x0: usize, state: CanopyState) -> CanopyMap {
-        let g = GridGeometry {
-            cols: (w - x0 - 16) / 4 + 1,
-            rows: (h - 16) / 4 + 1,
-            first_x_px: x0 as f32 + 8.0,
-            first_y_px: 8.0,
-            pitch_x_px: 4.0,
-            pitch_y_px: 4.0,
-            footprint_w_px: 16.0,
-            footprint_h_px: 16.0,
-        };
+        let g = GridGeometry::regular((w - x0 - 16) / 4 + 1, (h - 16) / 4 + 1, x0, (16, 16), (4, 4));
         let shift = if state == CanopyState::Canopy { 20.0 } else { 6.0 };
         let n = g.len();
         let shifts = ShiftMap::from_parts(g, vec![shift; n], vec![0.0; n], vec![CellStatus::Valid; n]).unwrap();

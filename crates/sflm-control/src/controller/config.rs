@@ -105,10 +105,4 @@ impl ControllerConfig {
         }
         Ok(())
     }
-
-    /// True at a speed the nozzles may spray at: at least [`ControllerConfig::min_speed_mps`],
-    /// and forwards.
-    pub(super) fn moving(&self, speed_mps: f64) -> bool {
-        speed_mps >= self.min_speed_mps && speed_mps > 0.0
-    }
 }

@@ -246,7 +246,7 @@ impl Controller {
     /// Processes one frame with the speed at its time.
     pub fn process<'s>(&'s mut self, frame: &FrameRef<'s>, speed: SpeedSample) -> Result<Step<'s>, LoopError> {
         self.admit(frame, speed)?;
-        let moving = self.config.moving(speed.speed_mps);
+        let moving = self.valves.moving(speed.speed_mps);
         let head = self.ring.convert(frame.rgb);
         if let Some(reason) = self.ring.unusable(head, moving) {
             // Not pushed: the next frame pairs with the frames before this one.

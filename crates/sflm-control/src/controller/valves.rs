@@ -122,13 +122,18 @@ impl Valves {
     /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the
     /// frame fail-safe when engaged and by the minimum-speed rule; releases the no-speed
     /// fail-safe; records the statistics.
+    /// True at a speed the nozzles may spray at: at least the minimum speed, and forwards.
+    pub(super) fn moving(&self, speed_mps: f64) -> bool {
+        speed_mps >= self.min_speed_mps && speed_mps > 0.0
+    }
+
     pub(super) fn actuate(&mut self, t_s: f64, speed: SpeedSample) -> Result<(), Error> {
+        let moving = self.moving(speed.speed_mps);
         let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps)?;
         // A usable speed again: the no-speed fail-safe is released.
         if self.speed_fail.take().is_some() {
             self.changed = true;
         }
-        let moving = speed.speed_mps >= self.min_speed_mps && speed.speed_mps > 0.0;
         match (moving, self.fail_safe) {
             (false, _) => self.states.fill(0.0),
             (true, None) => self.states.copy_from_slice(commanded),

@@ -32,6 +32,11 @@ impl SensorKind {
     pub(super) fn is_absolute(self) -> bool {
         matches!(self, SensorKind::Gps | SensorKind::Optical)
     }
+
+    /// A constant speed: the last resort, never voted on or timed out.
+    pub(super) fn is_constant(self) -> bool {
+        matches!(self, SensorKind::Constant { .. })
+    }
 }
 
 impl fmt::Display for SensorKind {

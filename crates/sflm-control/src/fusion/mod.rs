@@ -191,7 +191,7 @@ impl SpeedFusion {
         let Some(s) = self.sensors.get_mut(i) else {
             return;
         };
-        if let SensorKind::Constant { .. } = s.config.kind {
+        if s.config.kind.is_constant() {
             return;
         }
         let t = msg.t_s;
@@ -268,7 +268,7 @@ impl SpeedFusion {
             .sensors
             .iter()
             .enumerate()
-            .any(|(j, o)| j != i && o.usable() && !matches!(o.config.kind, SensorKind::Constant { .. }));
+            .any(|(j, o)| j != i && o.usable() && !o.config.kind.is_constant());
         if !pass && !voters {
             self.reference.reset(tm, z, rn);
             self.log(t_msg, Some(i), FusionEventKind::ReferenceReset { speed_mps: z });
@@ -314,7 +314,7 @@ impl SpeedFusion {
         let abs_fresh = self.sensors.iter().any(|o| o.config.kind.is_absolute() && o.usable());
         for i in 0..self.sensors.len() {
             let s = &self.sensors[i];
-            if let SensorKind::Constant { .. } = s.config.kind {
+            if s.config.kind.is_constant() {
                 continue;
             }
             let fresh = !s.lost && s.last.is_some_and(|(t0, _, _)| t_s - t0 <= s.config.timeout_s);
@@ -456,7 +456,7 @@ impl SpeedFusion {
         if self.reference.is_some() && best(&|s| s.config.kind.is_absolute() && s.usable()).is_some() {
             return ActiveSource::Reference;
         }
-        match best(&|s| matches!(s.config.kind, SensorKind::Constant { .. })) {
+        match best(&|s| s.config.kind.is_constant()) {
             Some(i) => ActiveSource::Constant(i),
             None => ActiveSource::None,
         }

@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 
-use super::config::{FusionConfig, SCALE_PRIOR, SensorConfig, SensorKind};
+use super::config::{FusionConfig, SCALE_PRIOR, SensorConfig};
 
 /// Per-sensor counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -99,7 +99,7 @@ impl SensorState {
     /// `scale_min ..= scale_max` and weighs [`SCALE_PRIOR`] in its least squares.
     pub(super) fn new(config: SensorConfig, fusion: &FusionConfig) -> Self {
         Self {
-            fresh: matches!(config.kind, SensorKind::Constant { .. }),
+            fresh: config.kind.is_constant(),
             counters: SensorCounters::default(),
             last: None,
             lost: false,
@@ -134,7 +134,7 @@ impl SensorState {
 
     /// A constant speed, which takes no readings.
     pub(super) fn is_constant(&self) -> bool {
-        matches!(self.config.kind, SensorKind::Constant { .. })
+        self.config.kind.is_constant()
     }
 
     /// Keeps an encoder's raw odometer `odo` at `t_s` for the pairs with absolute readings,

@@ -162,7 +162,7 @@ impl TileGeometry {
         Self {
             t,
             a_len: tiles_x * t,
-            b_stride: band + n - 1 + lanes - n,
+            b_stride: band + lanes - 1,
             band,
             reversed,
             n,

@@ -78,21 +78,22 @@ pub(crate) fn projection_costs_u16(
     assert!(band == g.band && lanes.is_multiple_of(16) && lanes >= n && lanes - n < 16);
     assert!(b.len() >= band + lanes - 1 && costs.len() >= windows * lanes && best.len() >= windows);
     assert!((windows - 1) * g.window_stride + g.window <= band);
-    let partial_needed = (g.blocks().n_blocks + 1) * 64;
     match cpu {
         #[cfg(target_arch = "aarch64")]
         CpuLevel::Neon => {
-            assert!(partial.len() >= partial_needed);
+            let blocks = g.blocks();
+            assert!(partial.len() >= (blocks.n_blocks + 1) * 64);
             // SAFETY: NEON is present (`cpu` is clamped to what the CPU supports) and the
             // asserts above bound every load and store the kernel makes.
-            unsafe { neon::projection_costs(a, b, &g.blocks(), partial, costs, best, keep_costs, want_second) }
+            unsafe { neon::projection_costs(a, b, &blocks, partial, costs, best, keep_costs, want_second) }
         }
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 | CpuLevel::Avx512 => {
-            assert!(partial.len() >= partial_needed);
+            let blocks = g.blocks();
+            assert!(partial.len() >= (blocks.n_blocks + 1) * 64);
             // SAFETY: AVX2 is present (`cpu` is clamped to what the CPU supports) and the
             // asserts above bound every load and store the kernel makes.
-            unsafe { avx2::projection_costs(a, b, &g.blocks(), partial, costs, best, keep_costs, want_second) }
+            unsafe { avx2::projection_costs(a, b, &blocks, partial, costs, best, keep_costs, want_second) }
         }
         _ => scalar::projection_costs_u16(g, a, b, costs, best, want_second),
     }

@@ -5,14 +5,18 @@ use super::*;
 use crate::shiftmap::CellStatus;
 use rand::{Rng, SeedableRng};
 
-/// The SIMD levels of this CPU, each compared with the scalar specification below.
-fn simd_levels() -> Vec<CpuLevel> {
-    let levels: Vec<_> = CpuLevel::all_supported().into_iter().filter(|l| l.has_simd()).collect();
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        assert!(levels.contains(&CpuLevel::Avx2));
-    }
-    levels
+/// The SIMD levels of this CPU, each compared with the scalar specification below (found once:
+/// the tests ask in their innermost loops).
+fn simd_levels() -> &'static [CpuLevel] {
+    static LEVELS: std::sync::OnceLock<Vec<CpuLevel>> = std::sync::OnceLock::new();
+    LEVELS.get_or_init(|| {
+        let levels: Vec<_> = CpuLevel::all_supported().into_iter().filter(|l| l.has_simd()).collect();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(levels.contains(&CpuLevel::Avx2));
+        }
+        levels
+    })
 }
 
 #[test]
@@ -45,7 +49,7 @@ fn sum_row_blocks_simd_equals_scalar() {
                         };
                         let spec = run(CpuLevel::Scalar);
                         assert!(spec[n_blocks * len..].iter().all(|&v| v == 0xABCD));
-                        for cpu in simd_levels() {
+                        for &cpu in simd_levels() {
                             assert_eq!(run(cpu), spec, "{cpu:?} len {len} x0 {x0} rb {rb} reversed {reversed}");
                         }
                     }
@@ -84,7 +88,7 @@ fn select_strip_fast_path_equals_finish() {
                         Best::pack(rng.gen_range(0..n), cost, second)
                     })
                     .collect();
-                for cpu in std::iter::once(CpuLevel::Scalar).chain(simd_levels()) {
+                for cpu in std::iter::once(CpuLevel::Scalar).chain(simd_levels().iter().copied()) {
                     let mut costs = vec![0u16; windows * lanes];
                     let (mut shifts, mut cell_costs) = (vec![f32::NAN; windows], vec![f32::NAN; windows]);
                     let mut statuses = vec![CellStatus::Ambiguous; windows];
@@ -147,7 +151,7 @@ fn projection_costs_u16_simd_equals_scalar() {
                         (costs, best)
                     };
                     let (costs, best) = run(CpuLevel::Scalar);
-                    for cpu in simd_levels() {
+                    for &cpu in simd_levels() {
                         let what = format!(
                             "{cpu:?} window {window}/{window_stride} band {band} n {n} reversed {reversed} top {top}"
                         );
@@ -200,7 +204,7 @@ fn tile_and_block_costs_simd_equal_scalar() {
                         out
                     };
                     let spec = tiles(CpuLevel::Scalar);
-                    for cpu in simd_levels() {
+                    for &cpu in simd_levels() {
                         let got = tiles(cpu);
                         for tc in 0..tiles_x {
                             assert_eq!(
@@ -219,7 +223,7 @@ fn tile_and_block_costs_simd_equal_scalar() {
                     };
                     let spec = blocks(CpuLevel::Scalar);
                     assert!(spec.chunks(lanes).all(|c| c[n..].iter().all(|&v| v == u32::MAX)));
-                    for cpu in simd_levels() {
+                    for &cpu in simd_levels() {
                         assert_eq!(blocks(cpu), spec, "{cpu:?} {what} blocks");
                     }
                 }

@@ -553,7 +553,7 @@ pub(in crate::kernels) unsafe fn select_strip_u16(
     }
 }
 
-/// See [`select_u16`].
+/// One cell from its 16-lane-padded costs: the AVX2 twin of `Selector::select_scalar`.
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(in crate::kernels) unsafe fn select_u16(sel: &Selector, costs: &mut [u16], texture_sum: u32) -> Cell {
