@@ -121,10 +121,8 @@ impl Timeline {
     }
 }
 
-/// Smallest plot side accepted, pixels.
-pub const MIN_PLOT_PX: u32 = 200;
-/// Largest plot side accepted, pixels.
-pub const MAX_PLOT_PX: u32 = 8192;
+use sflm_plot::draw_fitted;
+pub use sflm_plot::{MAX_PLOT_PX, MIN_PLOT_PX};
 
 /// Colour of a lane at `value` (0 closed … 1 open).
 pub fn lane_colour(value: f32) -> [u8; 3] {
@@ -291,30 +289,6 @@ pub fn timeline_plot(timeline: &Timeline, axis: Axis, subject: &str, width: u32,
         root.present().map_err(|e| err(&e))?;
     }
     RgbImage::from_raw(width, height, buf).ok_or_else(|| crate::err!("plot buffer of the wrong size"))
-}
-
-/// Draws `text` centred at `x` and in the middle of `area`'s height, in `size` px, or smaller
-/// if it would not fit the area's width (a long input path).
-fn draw_fitted<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    text: &str,
-    size: f64,
-    x: i32,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let room = area.dim_in_pixel().0 as f64 * 0.96;
-    let mut size = size;
-    while size > 8.0 {
-        let (w, _) = area.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))?;
-        if w as f64 <= room {
-            break;
-        }
-        size *= 0.92;
-    }
-    let style = ("sans-serif", size)
-        .into_font()
-        .color(&BLACK)
-        .pos(Pos::new(HPos::Center, VPos::Center));
-    area.draw(&Text::new(text, (x, area.dim_in_pixel().1 as i32 / 2), style))
 }
 
 #[cfg(test)]

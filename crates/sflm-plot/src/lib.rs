@@ -7,6 +7,8 @@
 //! * [`ensure_font`] — registers the shipped DejaVu Sans (`assets/fonts/`, embedded in the
 //!   binary) as plotters' `sans-serif`, once per process: no system font is needed.
 //! * [`colour`] — the Turbo colour map and the part of it used for measurements.
+//! * [`draw_fitted`] — a title or subtitle line, made smaller until it fits; [`MIN_PLOT_PX`] and
+//!   [`MAX_PLOT_PX`], the plot sides every plot accepts.
 //!
 //! # Example
 //!
@@ -19,6 +21,9 @@
 
 use std::sync::OnceLock;
 
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
 pub mod colour;
@@ -41,4 +46,33 @@ pub fn ensure_font() -> Result<(), FontError> {
     } else {
         Err(FontError)
     }
+}
+
+/// Smallest plot side accepted, pixels.
+pub const MIN_PLOT_PX: u32 = 200;
+/// Largest plot side accepted, pixels.
+pub const MAX_PLOT_PX: u32 = 8192;
+
+/// Draws `text` centred at `x` and in the middle of `area`'s height, in `size` px, or smaller
+/// (down to 8 px) if it would not fit 96 % of the area's width (a long input path).
+pub fn draw_fitted<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    text: &str,
+    size: f64,
+    x: i32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let room = area.dim_in_pixel().0 as f64 * 0.96;
+    let mut size = size;
+    while size > 8.0 {
+        let (w, _) = area.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))?;
+        if w as f64 <= room {
+            break;
+        }
+        size *= 0.92;
+    }
+    let style = ("sans-serif", size)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    area.draw(&Text::new(text, (x, area.dim_in_pixel().1 as i32 / 2), style))
 }

@@ -7,7 +7,9 @@ use image::{Rgb, RgbImage};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::{MAX_PLOT_PX, MIN_PLOT_PX, draw_fitted, ensure_font, save_png};
+use sflm_plot::draw_fitted;
+
+use super::{MAX_PLOT_PX, MIN_PLOT_PX, ensure_font, save_png};
 use crate::{Confusion, EvalError, WallMap};
 
 /// Error-map colour of a true positive (leaf found): mid grey, as the paper's Fig. 10.
@@ -90,14 +92,7 @@ pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Res
         root.fill(&WHITE).map_err(|e| plot_err(&e))?;
         let font = |size: f64| ("sans-serif", size * scale).into_font();
         let (head, rest) = root.split_vertically(title_h);
-        draw_fitted(
-            &head,
-            title,
-            20.0 * scale,
-            (width / 2) as i32,
-            Pos::new(HPos::Center, VPos::Center),
-        )
-        .map_err(|e| plot_err(&e))?;
+        draw_fitted(&head, title, 20.0 * scale, (width / 2) as i32).map_err(|e| plot_err(&e))?;
         let (chart_area, legend_area) = rest.split_vertically(map_h as u32 + x_labels);
         let mut chart = ChartBuilder::on(&chart_area)
             .margin_left(margin)
@@ -119,7 +114,7 @@ pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Res
             .map_err(|e| plot_err(&e))?;
         let range = chart.plotting_area().get_pixel_range();
         // The legend: two columns of colour, meaning and share of the wall, then the rates.
-        let total = (counts.tp + counts.tn + counts.fp + counts.fn_).max(1) as f64;
+        let total = counts.total().max(1) as f64;
         let shares = [counts.tp, counts.tn, counts.fp, counts.fn_];
         let (row_h, swatch) = (px(24.0), px(14.0) as i32);
         let col_w = (width - 2 * margin) / 2;

@@ -17,7 +17,6 @@ use std::path::Path;
 
 use image::{ImageFormat, RgbImage};
 use plotters::prelude::*;
-use plotters::style::text_anchor::Pos;
 
 use crate::systems::Protocol;
 use crate::{Confusion, EvalError};
@@ -290,35 +289,7 @@ pub fn ensure_font() -> Result<(), EvalError> {
     })
 }
 
-/// Smallest plot side accepted, pixels.
-pub const MIN_PLOT_PX: u32 = 200;
-/// Largest plot side accepted, pixels.
-pub const MAX_PLOT_PX: u32 = 8192;
-
-/// Draws `text` at `at` on `area` in `size` px, smaller if it would not fit the area's width.
-fn draw_fitted<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    text: &str,
-    size: f64,
-    x: i32,
-    pos: Pos,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let room = area.dim_in_pixel().0 as f64 * 0.96;
-    let mut size = size;
-    while size > 8.0 {
-        let (tw, _) = area.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))?;
-        if (tw as f64) <= room {
-            break;
-        }
-        size *= 0.92;
-    }
-    let y = area.dim_in_pixel().1 as i32 / 2;
-    area.draw(&Text::new(
-        text,
-        (x, y),
-        ("sans-serif", size).into_font().color(&BLACK).pos(pos),
-    ))
-}
+pub use sflm_plot::{MAX_PLOT_PX, MIN_PLOT_PX};
 
 #[cfg(test)]
 mod tests;

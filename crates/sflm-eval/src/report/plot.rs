@@ -4,9 +4,10 @@ use std::path::Path;
 
 use image::RgbImage;
 use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::{MAX_PLOT_PX, MIN_PLOT_PX, PAPER_TABLE, System, TableRow, draw_fitted, ensure_font, save_png};
+use sflm_plot::draw_fitted;
+
+use super::{MAX_PLOT_PX, MIN_PLOT_PX, PAPER_TABLE, System, TableRow, ensure_font, save_png};
 use crate::EvalError;
 
 /// Accuracy against speed for every system in `rows`, `width × height` pixels: ours as filled
@@ -70,7 +71,6 @@ pub fn accuracy_plot(rows: &[TableRow], subject: &str, width: u32, height: u32) 
             "Accuracy against cart speed, four leaf detectors",
             22.0 * scale,
             centre,
-            Pos::new(HPos::Center, VPos::Center),
         )
         .map_err(|e| plot_err(&e))?;
         let mut protocols: Vec<&str> = Vec::new();
@@ -83,14 +83,7 @@ pub fn accuracy_plot(rows: &[TableRow], subject: &str, width: u32, height: u32) 
             [] => subject.to_string(),
             p => format!("{subject}; IR and LIDAR under the {} protocol", p.join(" and ")),
         };
-        draw_fitted(
-            &line,
-            &subject,
-            15.0 * scale,
-            centre,
-            Pos::new(HPos::Center, VPos::Center),
-        )
-        .map_err(|e| plot_err(&e))?;
+        draw_fitted(&line, &subject, 15.0 * scale, centre).map_err(|e| plot_err(&e))?;
         let (plot_area, legend_area) = body.split_horizontally(width - legend_w);
         let mut chart = ChartBuilder::on(&plot_area)
             .margin((12.0 * scale) as u32)

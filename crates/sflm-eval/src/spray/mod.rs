@@ -17,7 +17,7 @@
 //! * **oracle** — the same decision rule (threshold, hysteresis, margins, minimum lengths) on the
 //!   *true* fractions, sampled at every truth column, with perfect timing ([`oracle`]).
 //!
-//! The truth ([`ZoneTruth`]) is the simulator's exact wall map ([`truth_wall`], the one the
+//! The truth ([`ZoneTruth`]) is the simulator's exact wall map ([`sflm_sim::truth_wall`], the one the
 //! comparison bench scores against as `gt_wall.png`), cut into the nozzle zones' height bands — the
 //! [`ZoneLayout`](sflm_control::ZoneLayout) over the preset's canopy heights that `sflm run` uses.
 //!
@@ -51,9 +51,10 @@
 //!
 //! # Files
 //!
-//! The pass as the controller's input and the scoring against the truth ([`SimFrames`],
-//! [`WallSchedule`], [`ZoneTruth`], [`score`], [`oracle`], [`against_truth`]…) live in
-//! [`sflm_sim::pass`], so that `sflm run` needs no evaluation crate; they are re-exported here.
+//! The pass as the controller's input and the scoring against the truth
+//! ([`sflm_sim::pass::SimFrames`], [`WallSchedule`], [`ZoneTruth`], [`score`], [`oracle`],
+//! [`against_truth`]…) live in [`sflm_sim::pass`], so that `sflm run` needs no evaluation crate;
+//! what this module's own types and functions take is re-exported here.
 //!
 //! * `pass.rs` — [`run_pass`] ([`SprayOptions`] → [`SprayReport`]), the planned schedule,
 //!   [`footprint_oracle`] and [`align`].
@@ -67,10 +68,9 @@ use sflm_control::LoopError;
 use sflm_core::OutOfRange;
 use sflm_sim::SimError;
 pub use sflm_sim::pass::{
-    CommandLog, Edge, LEAD_IN_M, NozzleScore, SimFrames, SprayScore, TRUE_MOTION_HZ, TrueMotion, TruthError,
-    TruthScores, WallSchedule, ZoneTruth, against_truth, oracle, score, scored_stretch, sim_truth,
+    CommandLog, LEAD_IN_M, NozzleScore, SprayScore, TruthError, WallSchedule, ZoneTruth, against_truth, oracle, score,
+    scored_stretch,
 };
-pub use sflm_sim::{trajectory_points, truth_wall};
 use thiserror::Error;
 
 pub use output::{CSV_HEADER, csv_string, table, to_json};

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use image::RgbImage;
-use sflm_core::{CanopyEstimator, CanopyState, CanopyThreshold, LumaView, luma601};
+use sflm_core::{CanopyEstimator, CanopyState, CanopyThreshold, LumaView};
 
 use super::votes::Votes;
 use super::wall::band_of;
@@ -131,12 +131,6 @@ pub fn rgbd_map(
 /// by default; the bench scores invalid cells as no leaf).
 pub type SflmOptions = sflm_core::SflmProfile;
 
-/// Rec. 601 luma ([`sflm_core::luma601`]), as the panorama builder computes it.
-fn luma(img: &RgbImage, out: &mut Vec<u8>) {
-    out.clear();
-    out.extend(img.pixels().map(|p| luma601(p[0], p[1], p[2])));
-}
-
 /// Counters of an SfLM run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SflmStats {
@@ -186,8 +180,8 @@ pub fn sflm_map(
     let load = |k: usize, cache: &mut BTreeMap<usize, Decoded>| -> Result<(), SystemError> {
         if let std::collections::btree_map::Entry::Vacant(slot) = cache.entry(k) {
             let rgb = rec.frame(k)?;
-            let mut buf = Vec::new();
-            luma(&rgb, &mut buf);
+            let mut buf = vec![0; rgb.as_raw().len() / 3];
+            sflm_core::rgb_to_luma(rgb.as_raw(), &mut buf);
             slot.insert((buf, options.green.is_some().then_some(rgb)));
         }
         Ok(())

@@ -16,7 +16,7 @@ use crate::error::SimError;
 use crate::recording::{TrajectorySample, trajectory_points};
 use crate::render::{Renderer, image_direction};
 use crate::scene::Scene;
-use crate::wall::truth_wall;
+use crate::wall::{pass_truth, truth_wall};
 
 /// A simulated pass, ready to drive the controller: the scene, one trajectory sample per frame
 /// and what the controller is told about the camera and the canopy.
@@ -93,9 +93,10 @@ impl SimPass {
         TrueMotion::new(&self.config.motion, self.config.length_m, self.config.seed)
     }
 
-    /// The true leaf fraction of `layout`'s zones along the pass ([`sim_truth`]).
+    /// The true leaf fraction of `layout`'s zones along the pass ([`sim_truth`], on this pass's
+    /// own scene rather than a second one generated from the configuration).
     pub fn truth(&self, layout: &ZoneLayout) -> Result<ZoneTruth, TruthError> {
-        sim_truth(&self.config, layout)
+        ZoneTruth::from_wall(&pass_truth(&self.config, &self.intrinsics, &self.scene)?, layout)
     }
 
     fn renderer(&self) -> Renderer {

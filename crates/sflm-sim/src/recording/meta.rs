@@ -329,9 +329,9 @@ pub struct RgbdMeta {
 /// `meta.json → truth`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TruthMeta {
-    /// Upper edge of the canopy band, metres.
+    /// Lower edge of the canopy band, metres above the ground.
     pub canopy_bottom_m: f64,
-    /// Lower edge of the canopy band, metres.
+    /// Upper edge of the canopy band, metres above the ground.
     pub canopy_top_m: f64,
     /// Cell size, metres.
     pub cell_m: f64,
@@ -547,7 +547,7 @@ impl Meta {
             path: path.to_path_buf(),
             source,
         })?;
-        let mut meta: Meta = serde_json::from_value(root.clone()).map_err(|e| locate(path, &root, &e))?;
+        let mut meta = Meta::deserialize(&root).map_err(|e| locate(path, &root, &e))?;
         meta.check(path)?;
         let x = &meta.extrinsics;
         meta.camera.position_m = x.position_m;

@@ -196,10 +196,12 @@ pub fn write_recording(
     let last = samples.last().copied();
     let p = out.join("gps.nmea");
     let duration = last.map_or(0.0, |s| s.t_s);
+    let travelled_m = last.map_or(0.0, |s| s.x_m);
+    let canopy_h = config.canopy_heights_m();
     let text = nmea(&config.gps, &config.motion, config.length_m, duration, config.seed);
     fs::write(&p, text).map_err(io(&p))?;
     let track = Track::new(&config.motion, config.length_m, duration, config.seed);
-    let ir_heights_m = ir_heights(&sensors.ir, config.canopy_heights_m());
+    let ir_heights_m = ir_heights(&sensors.ir, canopy_h);
     if sensors.ir.enabled {
         let p = out.join("ir_barrier.csv");
         let text = ir_barrier(
@@ -213,10 +215,9 @@ pub fn write_recording(
         );
         fs::write(&p, text).map_err(io(&p))?;
     }
-    let canopy_h = config.canopy_heights_m();
     let truth = &config.truth;
     let wall = if truth.enabled {
-        let m = pass_raster(config, &k, &scene, last.map_or(0.0, |s| s.x_m))?;
+        let m = pass_raster(config, &k, &scene, travelled_m)?;
         let p = out.join("gt_wall.png");
         write_png(
             &p,
@@ -249,8 +250,8 @@ pub fn write_recording(
     }
     let summary = Summary {
         frames: samples.len(),
-        duration_s: last.map_or(0.0, |s| s.t_s),
-        travelled_m: last.map_or(0.0, |s| s.x_m),
+        duration_s: duration,
+        travelled_m,
         direction,
         canopy_band_m: canopy,
         leaves: scene.leaf_count(),

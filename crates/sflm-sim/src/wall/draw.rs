@@ -193,8 +193,19 @@ pub(crate) fn pass_raster(
 /// stop-and-go profile and a constant one give the same map), and the camera's view beyond both
 /// ends.
 pub fn truth_wall(config: &SimConfig) -> Result<WallMap, SimError> {
+    let c = truth_pass(config)?;
+    raster_truth(&c, &c.camera.intrinsics()?, &Scene::generate(&c)?)
+}
+
+/// [`truth_wall`] of `config`'s pass whose camera `k` and scene `scene` are already built.
+pub(crate) fn pass_truth(config: &SimConfig, k: &Intrinsics, scene: &Scene) -> Result<WallMap, SimError> {
+    raster_truth(&truth_pass(config)?, k, scene)
+}
+
+/// The copy of `config` the truth is drawn along, validated: frames at 0, L/n, …, L (the last
+/// at the pass's end, so the map covers it), at a constant speed, no sensors.
+fn truth_pass(config: &SimConfig) -> Result<SimConfig, SimError> {
     let mut c = config.clone();
-    // Frames at 0, L/n, …, L: the last frame at the pass's end, so the map covers it.
     let steps = (c.length_m / 40.0).ceil().max(2.0);
     c.camera.fps = 1.0;
     c.camera.exposure_s = c.camera.exposure_s.min(1.0);
@@ -207,13 +218,16 @@ pub fn truth_wall(config: &SimConfig) -> Result<WallMap, SimError> {
     c.sensors.rgbd.enabled = false;
     c.truth.enabled = true;
     c.validate()?;
-    let k = c.camera.intrinsics()?;
-    let scene = Scene::generate(&c)?;
+    Ok(c)
+}
+
+/// The wall map of the truth pass `c` over `scene`.
+fn raster_truth(c: &SimConfig, k: &Intrinsics, scene: &Scene) -> Result<WallMap, SimError> {
     let samples = c
         .motion
         .trajectory(c.length_m, c.camera.fps, c.encoder.ticks_per_m, c.seed);
     let last_x_m = samples.last().map_or(0.0, |s| s.x_m);
-    pass_raster(&c, &k, &scene, last_x_m)?.to_map()
+    pass_raster(c, k, scene, last_x_m)?.to_map()
 }
 
 #[cfg(test)]

@@ -9,6 +9,6 @@
 mod draw;
 mod map;
 
-pub(crate) use draw::pass_raster;
 pub use draw::truth_wall;
+pub(crate) use draw::{pass_raster, pass_truth};
 pub use map::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, WallGeometry, WallMap};
