@@ -118,6 +118,8 @@ pub struct RunConfig {
     pub profile: Profile,
     /// AND the canopy with an excess-green mask.
     pub green_mask: bool,
+    /// The per-pixel vegetation index (off: depth alone).
+    pub colour: bool,
     /// Width of the matched band, pixels; `None`: the profile's.
     pub band_width_px: Option<usize>,
     /// The simulated pass's speed (`--speed`), m/s.
@@ -260,6 +262,7 @@ impl RunConfig {
             proportional,
             profile,
             green_mask: args.green_mask || file.matcher.green_mask.unwrap_or(false),
+            colour: !args.no_colour && file.matcher.colour.unwrap_or(true),
             band_width_px: file.matcher.band_width_px,
             speed_mps,
             speed_sources,

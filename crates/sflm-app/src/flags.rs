@@ -91,6 +91,10 @@ pub struct RunArgs {
     /// each cell, paper §4.1).
     #[arg(help_heading = "Canopy", long)]
     pub green_mask: bool,
+    /// Decide the canopy on depth alone, without the per-pixel vegetation index (a monochrome
+    /// or near-infrared camera, or leaves that are not green: autumn colours, red varieties).
+    #[arg(help_heading = "Canopy", long, visible_alias = "no-color")]
+    pub no_colour: bool,
     /// Match with the paper's profile (§3.5: integer shifts, every cell kept, the cells alone)
     /// instead of the default: the same sizes, frame B aligned on A, a search that always holds
     /// the background's shifts, and the canopy decided pixel by pixel.

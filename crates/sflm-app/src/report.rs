@@ -283,6 +283,7 @@ impl Report<'_> {
             canopy_max_m: self.controller.canopy_band().far_m,
             canopy_min_m: self.controller.canopy_band().near_m,
             canopy_tracked: self.controller.canopy_tracked(),
+            colour: config.sflm.pixel.is_some_and(|p| p.vegetation.is_some()),
             error: self.error.clone(),
             fail_safe: config.fail_safe.as_str().to_string(),
             fail_safes: counters.fail_safes + self.output_fail_safes,
@@ -362,6 +363,9 @@ pub struct Summary {
     pub canopy_min_m: f64,
     /// `auto` found the canopy.
     pub canopy_tracked: bool,
+    /// The per-pixel vegetation index told leaves from wood (off: depth alone, `--no-colour`,
+    /// or a profile without per-pixel decisions).
+    pub colour: bool,
     /// The error that ended the run, if one did.
     pub error: Option<String>,
     /// What the nozzles did under the frame fail-safe.

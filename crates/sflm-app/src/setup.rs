@@ -147,6 +147,9 @@ impl RunConfig {
         l.close_latency_s = self.close_latency_s.unwrap_or(l.close_latency_s);
         config.sflm = self.profile.sflm();
         config.sflm.green = self.green_mask.then(GreenMask::default);
+        if !self.colour {
+            config.sflm = config.sflm.without_colour();
+        }
         config.slice = self.slice;
         if let Some(w) = self.band_width_px {
             config.sflm.band_width_px = w;

@@ -132,6 +132,8 @@ pub struct MatcherSection {
     pub band_width_px: Option<usize>,
     /// AND the canopy map with an excess-green mask.
     pub green_mask: Option<bool>,
+    /// Tell leaves from wood by the per-pixel vegetation index (default true).
+    pub colour: Option<bool>,
     /// `standard` (the default), `full` or `paper`.
     pub profile: Option<String>,
 }

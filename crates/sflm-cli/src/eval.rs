@@ -74,6 +74,10 @@ pub struct EvalArgs {
     /// of each cell's pitch, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
+    /// With `--standard`: depth alone, no per-pixel vegetation index (as `sflm run
+    /// --no-colour`).
+    #[arg(long, visible_alias = "no-color", requires = "standard")]
+    pub no_colour: bool,
     /// Read recordings already in `--out/recordings/` instead of rendering them again.
     #[arg(long, requires = "out")]
     pub reuse: bool,
@@ -108,6 +112,9 @@ fn sflm_options(args: &EvalArgs) -> SflmOptions {
         options.refine.confidence = Some(Confidence::PROJECTION);
     }
     options.green = args.green_mask.then(GreenMask::default);
+    if args.no_colour {
+        options = options.without_colour();
+    }
     options
 }
 
@@ -125,6 +132,7 @@ fn profile_name(args: &EvalArgs) -> String {
         (args.subpixel, " + sub-pixel"),
         (args.confidence, " + confidence tests"),
         (args.green_mask, " + green mask"),
+        (args.no_colour, ", depth alone"),
     ] {
         if on {
             name.push_str(what);
@@ -213,6 +221,17 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             pass.sflm.max_gap,
             pass.sflm.skipped
         );
+        if let Some(c) = &pass.sflm.pixels {
+            let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1}%", 100.0 * v));
+            let _ = writeln!(
+                notes,
+                "{} m/s: SfLM's canopy pixels over the band against each frame's leaf truth (gt/): TPR {}, FPR {}, accuracy {}",
+                speed_name(speed),
+                pct(c.tpr()),
+                pct(c.fpr()),
+                pct(c.accuracy())
+            );
+        }
         if let Some((_, c)) = &pass.paper_truth {
             let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1}%", 100.0 * v));
             let _ = writeln!(

@@ -27,13 +27,16 @@ pub struct Frame {
     pub height: usize,
     /// `height` rows of `width` pixels, no padding.
     pub pixels: Vec<u8>,
+    /// The packed RGB of a colour image (the per-pixel vegetation index reads it); `None` for a
+    /// grey one.
+    pub rgb: Option<Vec<u8>>,
 }
 
 impl Frame {
     /// Reads and decodes `path` (PNG or JPEG) to luma; `label` names the frame in errors.
     pub fn load(path: &Path, label: &'static str) -> Result<Frame> {
         let bytes = std::fs::read(path).with_context(|| format!("cannot read {label} '{}'", path.display()))?;
-        let decode = || -> Result<image::GrayImage> {
+        let decode = || -> Result<(image::GrayImage, Option<Vec<u8>>)> {
             let mut reader = ImageReader::new(Cursor::new(&bytes[..]));
             // The extension is the fallback; the file's magic bytes win when they are known.
             if let Ok(format) = ImageFormat::from_path(path) {
@@ -44,16 +47,16 @@ impl Frame {
                 let rgb = img.into_rgb8();
                 let mut luma = image::GrayImage::new(rgb.width(), rgb.height());
                 sflm_core::rgb_to_luma(rgb.as_raw(), &mut luma);
-                luma
+                (luma, Some(rgb.into_raw()))
             } else {
-                img.into_luma8()
+                (img.into_luma8(), None)
             })
         };
         // A corrupt JPEG can trip an assertion of image's JPEG decoder (found by fuzzing): an
         // error naming the file, not a crash.
         let contained = sflm_io::catch_decoder_panic(decode)
             .unwrap_or_else(|reason| Err(anyhow::anyhow!("corrupt image: the decoder failed on it ({reason})")));
-        let luma = contained.with_context(|| {
+        let (luma, rgb) = contained.with_context(|| {
             format!(
                 "cannot decode {label} '{}' (expected a PNG or JPEG image)",
                 path.display()
@@ -66,6 +69,7 @@ impl Frame {
             width,
             height,
             pixels: luma.into_raw(),
+            rgb,
         };
         // Refuse sizes the core cannot take now, with the file's name, rather than later.
         frame.view()?;

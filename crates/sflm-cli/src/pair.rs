@@ -19,7 +19,7 @@ use sflm_core::{
 
 use crate::frames::{Frame, load_pair};
 use crate::render;
-use sflm_app::overlay::{MASK_CANOPY, MASK_UNKNOWN, mask_image};
+use sflm_app::overlay::{MASK_CANOPY, MASK_CLEAR, MASK_UNKNOWN, mask_image};
 
 /// Which matcher measures the shifts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -298,9 +298,14 @@ pub struct PairArgs {
     #[arg(long, value_name = "MIN..MAX", value_parser = parse_shift_band, allow_hyphen_values = true)]
     pub canopy_shifts: Option<ShiftBand>,
     /// Write the canopy mask for --canopy-shifts: 8-bit grey PNG of frame A's size, 255 canopy,
-    /// 0 not canopy (invalid cells too), 128 not analysed.
+    /// 0 not canopy (invalid cells too), 128 not analysed; with the default profile decided pixel
+    /// by pixel (depth, and on a colour frame A the vegetation index).
     #[arg(long, value_name = "FILE.png", requires = "canopy_shifts")]
     pub mask: Option<PathBuf>,
+    /// With --canopy-shifts and the default profile: decide on depth alone, without the
+    /// per-pixel vegetation index of a colour frame A (as `sflm run --no-colour`).
+    #[arg(long, visible_alias = "no-color")]
+    pub no_colour: bool,
     /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error
     /// (with N > 1, after matching it untimed for a quarter of a second, so the processor has
     /// clocked up and the caches are warm).
@@ -439,6 +444,7 @@ pub fn run(args: &PairArgs) -> Result<()> {
     let mut map = ShiftMap::new();
     let mut estimator = args
         .standard()
+        .map(|p| if args.no_colour { p.without_colour() } else { p })
         .map(|p| CanopyEstimator::new(p, args.direction.into()))
         .transpose()
         .context("invalid profile")?;
@@ -451,7 +457,8 @@ pub fn run(args: &PairArgs) -> Result<()> {
                 e.match_pair(&view_a, &view_b, args.search).context("matching failed")?;
                 if let Some(band) = band {
                     let (focal_px, baseline_m, threshold) = band.threshold();
-                    e.classify(&view_a, &view_b, focal_px, baseline_m, threshold, None, None)
+                    let rgb = a.rgb.as_deref();
+                    e.classify(&view_a, &view_b, focal_px, baseline_m, threshold, rgb, None)
                         .context("canopy map failed")?;
                 }
             }
@@ -502,12 +509,33 @@ pub fn run(args: &PairArgs) -> Result<()> {
     }
     if let Some(band) = args.canopy_shifts {
         let mask = match &estimator {
-            Some(e) => mask_image(e.canopy(), a.width, a.height),
+            Some(e) => pixel_mask(e, a.width, a.height),
             None => canopy_mask(&map, band, a.width, a.height),
         };
         write_mask(band, mask, args.mask.as_deref())?;
     }
     Ok(())
+}
+
+/// The canopy mask of the default profile: its canopy pixels (depth, colour and opening) where
+/// the cells analyse the frame, the cells' states elsewhere.
+fn pixel_mask(e: &CanopyEstimator, width: usize, height: usize) -> GrayImage {
+    let mut mask = mask_image(e.canopy(), width, height);
+    if let (Some(pixels), Some((_, x0, bw, h))) = (e.canopy_pixels(), e.labels()) {
+        for y in 0..h.min(height) {
+            for i in 0..bw.min(width.saturating_sub(x0)) {
+                let m = mask.get_pixel_mut((x0 + i) as u32, y as u32);
+                if m.0[0] != MASK_UNKNOWN {
+                    m.0[0] = if pixels[y * bw + i] != 0 {
+                        MASK_CANOPY
+                    } else {
+                        MASK_CLEAR
+                    };
+                }
+            }
+        }
+    }
+    mask
 }
 
 /// The canopy mask of `--canopy-shifts`: its share on standard error, the PNG to `path` if given.

@@ -54,6 +54,9 @@ pub struct SprayArgs {
     /// each cell, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
+    /// Depth alone: no per-pixel vegetation index (as `sflm run --no-colour`).
+    #[arg(long, visible_alias = "no-color")]
+    pub no_colour: bool,
     /// Match with the paper's profile (§3.5: integer shifts, no texture or uniqueness test)
     /// instead of `sflm run`'s default (the same sizes with sub-pixel shifts and both tests).
     #[arg(long)]
@@ -254,6 +257,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         nozzles: args.nozzles,
         threshold_pct: args.threshold,
         green_mask: args.green_mask,
+        no_colour: args.no_colour,
         paper: args.paper,
         slice: args.slice,
         lead_in_m: args.lead_in,
@@ -297,12 +301,15 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         args.fps,
         args.nozzles,
         args.threshold,
-        match (args.green_mask, args.paper) {
-            (false, false) => "",
-            (true, false) => ", green mask",
-            (false, true) => ", paper profile",
-            (true, true) => ", paper profile, green mask",
-        }
+        [
+            (args.paper, ", paper profile"),
+            (args.green_mask, ", green mask"),
+            (args.no_colour && !args.paper, ", depth alone (no colour)"),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .map(|(_, what)| *what)
+        .collect::<String>()
     );
     let _ = writeln!(
         out,
@@ -329,6 +336,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         json["speed_profile"] = profile_name(&args.speed_profile).into();
         json["fps"] = args.fps.into();
         json["green_mask"] = args.green_mask.into();
+        json["colour"] = (!args.no_colour && !args.paper).into();
         json["paper_profile"] = args.paper.into();
         json["slice"] = args.slice.into();
         let p = dir.join("spray.json");

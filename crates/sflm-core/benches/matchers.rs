@@ -65,6 +65,74 @@ fn pair(w: usize, h: usize, seed: u64) -> (Vec<u8>, Vec<u8>) {
     (a, b)
 }
 
+/// A seeded leafy pair for the whole estimator: leaves (discs of radius 8–28 px covering about
+/// half the frame, shift 30 px) over a far layer (shift 8 px), both of smooth noise, sensor noise
+/// on each frame, and frame A's colours (the leaves green, the rest brown-grey). The per-pixel
+/// decision's work depends on how much leaf edge the band holds: the discs give about as much as
+/// the simulated passes. `A(x) = B(x − d)`.
+fn leafy_pair(w: usize, h: usize, seed: u64) -> (Vec<u8>, Vec<u8>, Vec<u8>) {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let tw = w + 64;
+    let mut leaf = vec![false; tw * h];
+    while leaf.iter().filter(|&&l| l).count() * 2 < tw * h {
+        let (cx, cy) = (rng.gen_range(0..tw) as i64, rng.gen_range(0..h) as i64);
+        let r = rng.gen_range(8..=28i64);
+        for y in (cy - r).max(0)..(cy + r + 1).min(h as i64) {
+            for x in (cx - r).max(0)..(cx + r + 1).min(tw as i64) {
+                if (x - cx).pow(2) + (y - cy).pow(2) <= r * r {
+                    leaf[y as usize * tw + x as usize] = true;
+                }
+            }
+        }
+    }
+    let noise = |rng: &mut Pcg64| -> Vec<f32> {
+        let raw: Vec<f32> = (0..tw * h).map(|_| rng.r#gen::<f32>() * 255.0).collect();
+        let mut t = raw.clone();
+        for y in 1..h - 1 {
+            for x in 1..tw - 1 {
+                t[y * tw + x] = (raw[y * tw + x - 1]
+                    + raw[y * tw + x]
+                    + raw[y * tw + x + 1]
+                    + raw[(y - 1) * tw + x]
+                    + raw[(y + 1) * tw + x])
+                    / 5.0;
+            }
+        }
+        t
+    };
+    let (near, far) = (noise(&mut rng), noise(&mut rng));
+    let (mut a, mut b, mut rgb) = (vec![0u8; w * h], vec![0u8; w * h], vec![0u8; 3 * w * h]);
+    for y in 0..h {
+        for x in 0..w {
+            let bx = x + 32;
+            let bv = if leaf[y * tw + bx] {
+                near[y * tw + bx]
+            } else {
+                far[y * tw + bx]
+            };
+            b[y * w + x] = (bv + rng.gen_range(-2.0..2.0)).clamp(0.0, 255.0) as u8;
+            let an = bx - 30;
+            let is_leaf = leaf[y * tw + an];
+            let av = if is_leaf {
+                near[y * tw + an]
+            } else {
+                far[y * tw + bx - 8]
+            };
+            let v = (av + rng.gen_range(-2.0..2.0)).clamp(0.0, 255.0);
+            a[y * w + x] = v as u8;
+            let px = if is_leaf {
+                [v * 0.45, v, v * 0.35]
+            } else {
+                [v, v * 0.8, v * 0.6]
+            };
+            for (k, c) in px.into_iter().enumerate() {
+                rgb[3 * (y * w + x) + k] = c as u8;
+            }
+        }
+    }
+    (a, b, rgb)
+}
+
 struct Case {
     name: &'static str,
     width: usize,
@@ -171,11 +239,12 @@ fn block(c: &mut Criterion) {
 /// per-pixel decision against the frames on both sides of A) on a 480×640 portrait pair, against
 /// the paper's profile through the same estimator, at the search of 15 fps and 1 m/s (0..63) and
 /// of 3 m/s (0..107: a canopy at 1.2–1.85 m, f = 560 px, the background's shifts included).
-/// `one side` is the default profile with frame B alone (as `sflm pair` runs it). Frame B stands
-/// in for the frame on A's other side: the work does not depend on the content.
+/// `one side` is the default profile with frame B alone (as `sflm pair` runs it), `depth_only`
+/// the default without the vegetation index (`--no-colour`). Frame B stands in for the frame on
+/// A's other side. The pair is [`leafy_pair`]'s: the per-pixel work depends on the leaf edges.
 fn estimator(c: &mut Criterion) {
     let (w, h) = (480, 640);
-    let (a, b) = pair(w, h, 11);
+    let (a, b, rgb) = leafy_pair(w, h, 11);
     let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
     let mut group = c.benchmark_group("estimator");
     group.throughput(Throughput::Elements(1));
@@ -183,6 +252,7 @@ fn estimator(c: &mut Criterion) {
     let cases = [
         ("standard", SflmProfile::standard(), true),
         ("standard_one_side", SflmProfile::standard(), false),
+        ("standard_depth_only", SflmProfile::standard().without_colour(), true),
         ("paper", SflmProfile::paper(), false),
     ];
     for (name, profile, both) in cases {
@@ -193,7 +263,7 @@ fn estimator(c: &mut Criterion) {
                 bench.iter(|| {
                     e.match_pair(&va, &vb, search).unwrap();
                     let other = both.then_some((&vb, baseline_m));
-                    e.classify(&va, &vb, 560.0, baseline_m, threshold, None, other)
+                    e.classify(&va, &vb, 560.0, baseline_m, threshold, Some(&rgb), other)
                         .unwrap()
                         .canopy_fraction()
                 })

@@ -10,7 +10,7 @@ use crate::error::Error;
 use crate::geometry::SearchPlanner;
 use crate::image::LumaView;
 use crate::params::{Direction, MatchConfig, SearchRange};
-use crate::pixel::{PixelLabel, PixelRefiner};
+use crate::pixel::{PixelLabel, PixelRefiner, PixelStats};
 use crate::profile::SflmProfile;
 use crate::projection::ProjectionMatcher;
 use crate::shiftmap::{GridGeometry, ShiftMap};
@@ -132,8 +132,9 @@ impl CanopyEstimator {
 
     /// The canopy map of the last matched pair (`a`, `b` again) for the canopy band
     /// `threshold` at a baseline `baseline_m`: the cells in the band, refined pixel by pixel
-    /// when the profile says so, then AND-ed with the green mask of `rgb` (frame A's packed RGB,
-    /// needed only with a green mask). `other`, when given, is a frame on A's other side
+    /// when the profile says so (depth and the vegetation index of `rgb`, frame A's packed RGB;
+    /// without it depth alone), then AND-ed with the green mask of `rgb` (needed with a green
+    /// mask). `other`, when given, is a frame on A's other side
     /// (content moving the other way) and its baseline to A: the per-pixel decision then takes,
     /// for each hypothesis, the better of the two pairs, so background a leaf hides in B is seen.
     #[allow(clippy::too_many_arguments)]
@@ -197,7 +198,9 @@ impl CanopyEstimator {
                 config.search,
                 canopy_px,
                 other.as_ref().map(|(o, c)| (o, *c)),
-                green,
+                rgb,
+                self.profile.green.as_ref(),
+                &self.shifts,
                 &mut self.canopy,
             )?;
         } else if let Some((mask, rgb)) = green {
@@ -221,6 +224,17 @@ impl CanopyEstimator {
     /// the profile decides pixels.
     pub fn labels(&self) -> Option<(&[PixelLabel], usize, usize, usize)> {
         self.refiner.as_ref().map(|r| r.labels())
+    }
+
+    /// The canopy pixels of the last pair over the band, laid out as [`Self::labels`] (see
+    /// [`PixelRefiner::canopy_pixels`]), when the profile decides pixels.
+    pub fn canopy_pixels(&self) -> Option<&[u8]> {
+        self.refiner.as_ref().map(|r| r.canopy_pixels())
+    }
+
+    /// The per-pixel decision's counters of the last pair, when the profile decides pixels.
+    pub fn pixel_stats(&self) -> Option<&PixelStats> {
+        self.refiner.as_ref().map(|r| r.stats())
     }
 }
 

@@ -71,6 +71,7 @@ mod range;
 mod select;
 mod shiftmap;
 mod simd;
+mod vegetation;
 
 pub use bands::{height_band, height_bands};
 pub use block::{BlockLayout, BlockMatcher};
@@ -85,12 +86,13 @@ pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
 };
-pub use pixel::{PixelLabel, PixelParams, PixelRefiner};
+pub use pixel::{PixelLabel, PixelParams, PixelRefiner, PixelStats};
 pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};
 pub use range::{OutOfRange, check_range, range_text};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};
 pub use simd::CpuLevel;
+pub use vegetation::{VegetationIndex, VegetationStats};
 
 /// A seeded generator of `u64`s, for reproducible unit tests.
 #[cfg(test)]

@@ -1,26 +1,40 @@
-//! Per-pixel canopy decisions: which pixels the canopy's shifts explain better than any other.
+//! Per-pixel canopy decisions: which pixels the canopy's shifts explain better than any other,
+//! and which of those are leaves rather than wood.
 //!
 //! The cell matchers decide a 16 × 16 px window at a time, so a window that touches a leaf takes
-//! the leaf's shift and the canopy is smeared outwards at every leaf edge ("fattening"); the 3×3
-//! median spreads it by one more cell. Here each pixel of the band is decided on its own:
+//! the leaf's shift and the canopy is smeared outwards at every leaf edge ("fattening"). Here
+//! each pixel of the band is decided on its own, where that can change the answer:
 //!
-//! 1. For every candidate shift `d` of the search, the residual `|A(x, y) − B(x ∓ d, y)|` is
-//!    box-filtered over `(2·radius_x + 1) × (2·radius_y + 1)` pixels (integer sums: the result
-//!    is the same on every CPU level).
-//! 2. `r_c` is the least box residual among the canopy band's shifts, `r_o` the least among the
-//!    search's other shifts (nearer, or the row and ground behind: the search always holds
-//!    them, see [`crate::SearchPlanner::background_factor`]).
-//! 3. The pixel is **canopy** when `r_c + margin < r_o`, **clear** when `r_o + margin < r_c` or
-//!    when no hypothesis explains it (`min(r_c, r_o)` above `occluded` grey levels per pixel: the
-//!    canopy is the nearest layer, so what frame B cannot show is background hidden by a leaf),
-//!    and otherwise **ambiguous**: it takes the state of the cell whose pitch it lies in (the
-//!    cells only say what to do where the pixels cannot tell, such as flat leaf interiors).
-//! 4. Each cell of the canopy map becomes canopy when at least `cell_fraction` (a quarter) of
-//!    the pixels of its pitch (`pitch_x × pitch_y` around its centre) are canopy, after the
-//!    colour test (with a green mask) and a small opening that removes shoots and wires.
+//! 1. **Tiles.** The band is cut into tiles of 8 rows × 16 columns. A tile where every cell
+//!    whose window reaches it says the same (all canopy, or none) keeps the cells' decision:
+//!    the interior of a leaf or of a gap. Only the others, along the canopy's edges (about a
+//!    third to a half of the band on the simulated passes), are decided pixel by pixel.
+//! 2. **Candidates.** In such a tile the residual `|A(x, y) − B(x ∓ d, y)|` is box-filtered over
+//!    `(2·radius_x + 1) × (2·radius_y + 1)` pixels (integer sums: every CPU level gives the same)
+//!    for a few candidate shifts `d` only: the shifts of the cells that reach the tile (one of
+//!    them is the pixel's own layer), every `coarse_step_px`-th shift of the search (the row and
+//!    ground behind), and the middle of the canopy band — about 15 instead of the search's
+//!    64–108. On the simulated passes this gives the same final map as every shift, to within
+//!    0.3 points of accuracy.
+//! 3. **Decision.** `r_c` is the least box residual among the candidates in the canopy band,
+//!    `r_o` the least among the others. The pixel is **canopy** when `r_c + margin < r_o`,
+//!    **clear** when `r_o + margin < r_c` or when no hypothesis explains it (`min(r_c, r_o)`
+//!    above `occluded` grey levels per pixel: the canopy is the nearest layer, so what frame B
+//!    cannot show is background hidden by a leaf); otherwise, or with too little texture to
+//!    tell (`min_texture`), it takes its cell's state.
+//! 4. **The other side** of frame A (the frame as far after it as B is before, when the caller
+//!    has it) is read only for the tiles where B leaves a pixel unexplained or against the
+//!    canopy while its colour says leaf: a leaf that a nearer leaf hides in B is seen in the
+//!    other frame. Each hypothesis then keeps the better of the two pairs.
+//! 5. **Colour** ([`VegetationIndex`]): a pixel is canopy only if its normalised excess green
+//!    reaches the frame's threshold (Otsu's method on the pixels of the canopy cells).
+//! 6. A square **opening** (`open_px`) removes what is thinner than `2·open_px + 1` pixels:
+//!    shoots, wires, tendrils, stray pixels. Each cell of the canopy map then becomes canopy when
+//!    at least `cell_fraction` (half) of the pixels of its pitch (`pitch_x × pitch_y` around its
+//!    centre) are canopy, so the cells' leaf fraction is the pixels' own.
 //!
-//! Pixels outside the rows the box reaches keep their cell's state. The per-pixel labels are
-//! kept ([`PixelRefiner::labels`]) for `sflm pair --mask`.
+//! Pixels in the rows the box cannot reach keep their cell's state. The per-pixel labels and the
+//! final canopy pixels are kept ([`PixelRefiner::labels`], [`PixelRefiner::canopy_pixels`]).
 
 use crate::canopy::{CanopyMap, CanopyState};
 use crate::check_range;
@@ -28,7 +42,19 @@ use crate::error::Error;
 use crate::green::GreenMask;
 use crate::image::LumaView;
 use crate::params::{Direction, SearchRange};
+use crate::shiftmap::{CellStatus, ShiftMap};
 use crate::simd::CpuLevel;
+use crate::vegetation::{BINS, VegetationIndex, VegetationStats};
+
+/// Rows of a tile.
+pub const TILE_ROWS: usize = 8;
+/// Columns of a tile (one vector of 16 × `u16`).
+pub const TILE_COLS: usize = 16;
+/// Largest box radius (the box sums of 8-bit residuals then fit 16 bits: 15 · 15 · 255).
+const MAX_RADIUS: usize = 7;
+/// Columns of residuals one tile row reads: the tile and the box's reach on both sides, rounded
+/// up to 32 (two vectors of 16, one of 32).
+const SPAN: usize = 32;
 
 /// Sizes and margins of the per-pixel decision.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,48 +72,52 @@ pub struct PixelParams {
     /// Radius of the square opening of the canopy pixels (erosion then dilation): canopy
     /// thinner than `2·open_px + 1` pixels (shoots, wires, stray pixels) is removed; 0: none.
     pub open_px: usize,
-    /// Least texture (mean `|A(x + 1) − A(x)|` over the box, grey levels) of a pixel that takes
-    /// its cell's state when its residuals cannot tell; below it the pixel is clear, as an
-    /// unmeasured cell is (a flat backdrop, the sky; the cells' windows smear leaves over them).
+    /// Least texture (mean `|A(x + 1) − A(x)|` over the box, grey levels) of a pixel decided by
+    /// its residuals; below it the pixel takes its cell's state (a smooth leaf, a flat sky).
     pub min_texture: f32,
-    /// Radius of the square closing that lets a flat pixel be canopy (see
-    /// [`PixelLabel::Flat`]); 0: flat pixels are clear.
-    pub close_px: usize,
     /// Least fraction of a cell's pitch that must be canopy for the cell to be canopy.
     pub cell_fraction: f32,
+    /// Besides the cells' own shifts, every `coarse_step_px`-th shift of the search is a
+    /// candidate of the tiles decided pixel by pixel.
+    pub coarse_step_px: usize,
+    /// The colour test; `None`: depth alone (a monochrome or near-infrared camera).
+    pub vegetation: Option<VegetationIndex>,
 }
 
 impl Default for PixelParams {
-    /// 5 × 5 boxes, a margin of 1 grey level, occlusion above 24 grey levels, a 5 × 5 opening,
-    /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky),
-    /// flat pixels closed over by 13 × 13, a cell canopy when a quarter of its pitch is (the
-    /// decision's thresholds were set on the cells' wider maps: at half, the April pass missed
-    /// 5 % of its canopy at a 15 % threshold, at a quarter 2.1 %).
+    /// 5 × 5 boxes, no margin (the better hypothesis wins), occlusion above 24 grey levels,
+    /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky), a
+    /// 5 × 5 opening (the simulated shoots are 2–4 px wide at 1.5 m), a cell canopy when half
+    /// its pitch is, every 8th shift a candidate, the colour test on.
     fn default() -> Self {
         Self {
             radius_x: 2,
             radius_y: 2,
-            margin: 1.0,
+            margin: 0.0,
             occluded: 24.0,
             open_px: 2,
             min_texture: 3.0,
-            close_px: 6,
-            cell_fraction: 0.25,
+            cell_fraction: 0.5,
+            coarse_step_px: 8,
+            vegetation: Some(VegetationIndex::default()),
         }
     }
 }
 
 impl PixelParams {
-    /// Checks the ranges: radii `0 ..= 7` (the box sums fit 16 bits), margin and occlusion
-    /// finite and `0 ..= 255`.
+    /// Checks the ranges: radii `0 ..= 7` (the box sums fit 16 bits), margin, occlusion and
+    /// texture `0 ..= 255`, opening `0 ..= 32`, cell fraction `(0, 1]`, coarse step `1 ..= 255`.
     pub fn validate(&self) -> Result<(), Error> {
-        check_range("pixel.radius_x", self.radius_x as f64, 0.0, 7.0)?;
-        check_range("pixel.radius_y", self.radius_y as f64, 0.0, 7.0)?;
+        check_range("pixel.radius_x", self.radius_x as f64, 0.0, MAX_RADIUS as f64)?;
+        check_range("pixel.radius_y", self.radius_y as f64, 0.0, MAX_RADIUS as f64)?;
         check_range("pixel.margin", self.margin as f64, 0.0, 255.0)?;
         check_range("pixel.open_px", self.open_px as f64, 0.0, 32.0)?;
         check_range("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
-        check_range("pixel.close_px", self.close_px as f64, 0.0, 32.0)?;
         check_range("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
+        check_range("pixel.coarse_step_px", self.coarse_step_px as f64, 1.0, 255.0)?;
+        if let Some(v) = &self.vegetation {
+            v.validate()?;
+        }
         Ok(check_range("pixel.occluded", self.occluded as f64, 0.0, 255.0)?)
     }
 
@@ -96,7 +126,7 @@ impl PixelParams {
     }
 }
 
-/// What a pixel says.
+/// What decided a pixel's depth.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum PixelLabel {
@@ -104,11 +134,26 @@ pub enum PixelLabel {
     Canopy = 255,
     /// Another shift explains it best, or none does.
     Clear = 0,
-    /// Not decided by its own residuals: it took its cell's state.
+    /// Its tile's cells agree, or the box does not fit: it took its cell's state.
     FromCell = 128,
-    /// Too little texture to be decided: canopy only where its cell is and the canopy closes
-    /// over it (a smooth leaf's interior, not a flat backdrop beside a leaf).
+    /// Its residuals could not tell (too little texture, or within the margin): it took its
+    /// cell's state.
     Flat = 64,
+}
+
+/// Counters of the last refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PixelStats {
+    /// Tiles of the band.
+    pub tiles: usize,
+    /// Tiles decided pixel by pixel.
+    pub active_tiles: usize,
+    /// Of those, the tiles that read the frame on A's other side too.
+    pub other_side_tiles: usize,
+    /// Box residuals computed, in tile passes (one candidate over one tile).
+    pub tile_passes: usize,
+    /// The colour test.
+    pub vegetation: VegetationStats,
 }
 
 /// The per-pixel decision with its buffers (reused from pair to pair).
@@ -117,16 +162,6 @@ pub struct PixelRefiner {
     params: PixelParams,
     /// The kernels' level (`None`: [`CpuLevel::detect`]).
     cpu: Option<CpuLevel>,
-    /// Least box residual among the canopy's shifts, per pixel of the band.
-    best_c: Vec<u16>,
-    /// Least box residual among the other shifts.
-    best_o: Vec<u16>,
-    /// `2·radius_y + 1` rows of residuals, extended by `radius_x` on each side.
-    ring: Vec<u16>,
-    /// Column sums of the ring.
-    colsum: Vec<u16>,
-    /// One row of box sums over the band.
-    boxed: Vec<u16>,
     /// The cells' states before the refinement.
     cells: Vec<CanopyState>,
     /// Canopy pixels per cell.
@@ -135,18 +170,56 @@ pub struct PixelRefiner {
     totals: Vec<u16>,
     /// Labels over the band, row-major, `band_width × height`.
     labels: Vec<PixelLabel>,
-    /// The canopy pixels over the band (0 or 1), after the colour test and the opening.
+    /// The depth's verdict per pixel (0 or 1), then the canopy pixels after the colour test
+    /// and the opening.
     bitmap: Vec<u8>,
     /// The opening's intermediate bitmap.
     morph: Vec<u8>,
-    /// The closing of the canopy pixels.
-    closed: Vec<u8>,
-    /// Each band column's cell column and whether it lies in that cell's pitch.
+    /// The vegetation bin of each pixel of the band.
+    veg: Vec<u16>,
+    /// The histogram of the bins of the canopy cells' pixels.
+    hist: Vec<u32>,
+    /// Each band column's cell column, and whether it lies in that cell's pitch.
     col_of: Vec<(u32, bool)>,
-    /// Integral image of frame A's horizontal gradient over the band.
-    integral: Vec<u32>,
+    /// Each row's cell row, and whether it lies in that cell's pitch.
+    row_of: Vec<(u32, bool)>,
+    /// Each cell's shift rounded to a whole pixel (`u32::MAX`: no measurement).
+    cell_shift: Vec<u32>,
+    /// The candidate shifts of a tile, and of the other side.
+    cands: Vec<usize>,
+    cands_other: Vec<usize>,
+    /// Per shift of the search, the last tile that took it (deduplication without clearing).
+    stamp: Vec<u32>,
     band: (usize, usize),
     height: usize,
+    stats: PixelStats,
+}
+
+/// The two least box residuals of a tile's pixels: among the canopy's candidates, and the others.
+type TileBest = [[u16; TILE_COLS]; TILE_ROWS];
+
+/// One side of frame A: the frame, the direction its content moved from A, the canopy band's
+/// shifts and the search.
+#[derive(Clone, Copy)]
+struct Side<'a, 'v> {
+    view: &'a LumaView<'v>,
+    direction: Direction,
+    canopy_px: (f64, f64),
+    search: (usize, usize),
+}
+
+impl Side<'_, '_> {
+    fn in_canopy(&self, d: usize) -> bool {
+        self.canopy_px.0 <= d as f64 && d as f64 <= self.canopy_px.1
+    }
+
+    /// Column offset of B's pixel for A's at shift `d`.
+    fn offset(&self, d: usize) -> isize {
+        match self.direction {
+            Direction::Leftward => -(d as isize),
+            Direction::Rightward => d as isize,
+        }
+    }
 }
 
 impl PixelRefiner {
@@ -155,6 +228,7 @@ impl PixelRefiner {
         params.validate()?;
         Ok(Self {
             params,
+            hist: vec![0; BINS],
             ..Self::default()
         })
     }
@@ -175,8 +249,21 @@ impl PixelRefiner {
         (&self.labels, self.band.0, self.band.1 - self.band.0, self.height)
     }
 
-    /// Refines `canopy` (the cells of the pair `a`, `b`, matched over `search` in `direction`
-    /// on the band `x0..x1`) pixel by pixel; `canopy_px` is the canopy band's shift range.
+    /// The canopy pixels of the last refinement over the band (1 canopy, 0 not), row-major, as
+    /// [`PixelRefiner::labels`] lays them out: depth, colour and opening together.
+    pub fn canopy_pixels(&self) -> &[u8] {
+        &self.bitmap
+    }
+
+    /// The counters of the last refinement.
+    pub fn stats(&self) -> &PixelStats {
+        &self.stats
+    }
+
+    /// Refines `canopy` (the cells of `shifts`, the pair `a`, `b` matched over `search` in
+    /// `direction` on the band `x0..x1`) pixel by pixel; `canopy_px` is the canopy band's shift
+    /// range. `other` is the frame on A's other side with its canopy band's shifts, `rgb` frame
+    /// A's packed RGB (the colour test reads it), `green` a fixed green mask on top.
     #[allow(clippy::too_many_arguments)]
     pub fn refine(
         &mut self,
@@ -187,15 +274,19 @@ impl PixelRefiner {
         search: SearchRange,
         canopy_px: (f64, f64),
         other: Option<(&LumaView<'_>, (f64, f64))>,
-        green: Option<(&GreenMask, &[u8])>,
+        rgb: Option<&[u8]>,
+        green: Option<&GreenMask>,
+        shifts: &ShiftMap,
         canopy: &mut CanopyMap,
     ) -> Result<(), Error> {
         crate::image::check_same_size(a, b)?;
         if let Some((o, _)) = other {
             crate::image::check_same_size(a, o)?;
         }
-        if let Some((mask, rgb)) = green {
+        if let Some(mask) = green {
             mask.validate()?;
+        }
+        if let Some(rgb) = rgb {
             let needed = a.width() * a.height() * 3;
             if rgb.len() < needed {
                 return Err(Error::BufferTooSmall {
@@ -216,211 +307,320 @@ impl PixelRefiner {
                 max: w as f64,
             }));
         }
-        let p = self.params;
+        let g = *canopy.geometry();
+        if shifts.geometry() != &g {
+            return Err(Error::Parameter(crate::OutOfRange {
+                name: "shift map cells",
+                value: shifts.len() as f64,
+                min: g.len() as f64,
+                max: g.len() as f64,
+            }));
+        }
         let bw = x1 - x0;
         self.band = (x0, x1);
         self.height = h;
-        // Rows padded to whole vectors of 16 lanes (the columns past the band are computed and
-        // never read), so that no loop has a scalar tail.
-        let bwp = padded(bw);
-        self.best_c.clear();
-        self.best_c.resize(bwp * h, u16::MAX);
-        self.best_o.clear();
-        self.best_o.resize(bwp * h, u16::MAX);
-        let (rx, ry) = (p.radius_x, p.radius_y);
-        let ext = padded(bwp + 2 * rx);
-        let rows = 2 * ry + 1;
-        self.ring.resize(rows * ext, 0);
-        self.colsum.resize(ext, 0);
-        self.boxed.resize(bwp, 0);
-        if h >= rows {
-            let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
-            // Frame B, then the frame on A's other side (content moving the other way): each
-            // hypothesis keeps the better of the two, so what one hides the other shows.
-            let reverse = direction.reversed();
-            let sides = std::iter::once((b, direction, canopy_px)).chain(other.map(|(o, c)| (o, reverse, c)));
-            for (view, dir, (lo, hi)) in sides {
-                for d in search.min_px()..=search.max_px() {
-                    let in_canopy = lo <= d as f64 && d as f64 <= hi;
-                    let best = if in_canopy { &mut self.best_c } else { &mut self.best_o };
-                    let bufs = Bufs {
-                        ring: &mut self.ring,
-                        colsum: &mut self.colsum,
-                        boxed: &mut self.boxed,
-                        best,
-                    };
-                    let pass = Pass {
-                        a,
-                        b: view,
-                        direction: dir,
-                        x0,
-                        bw: bwp,
-                        d,
-                        rx,
-                        ry,
-                    };
-                    residuals(cpu, pass, bufs);
-                }
-            }
-        }
-        self.texture(a, x0, bw);
-        self.decide(canopy, h, green, a.width());
-        Ok(())
-    }
-
-    /// The integral image of `|A(x + 1, y) − A(x, y)|` over the band (one column and row of
-    /// zeros in front), for each box's texture.
-    fn texture(&mut self, a: &LumaView<'_>, x0: usize, bw: usize) {
-        let (w, h) = (a.width(), a.height());
-        let stride = bw + 1;
-        self.integral.clear();
-        self.integral.resize(stride * (h + 1), 0);
-        for y in 0..h {
-            let row = a.row(y);
-            let mut run = 0u32;
-            for i in 0..bw {
-                let x = x0 + i;
-                run += if x + 1 < w {
-                    row[x].abs_diff(row[x + 1]) as u32
-                } else {
-                    0
-                };
-                self.integral[(y + 1) * stride + i + 1] = self.integral[y * stride + i + 1] + run;
-            }
-        }
-    }
-
-    /// Labels every pixel from the two least residuals (and its colour, with a green mask) and
-    /// sets each cell from its pitch.
-    fn decide(&mut self, canopy: &mut CanopyMap, h: usize, green: Option<(&GreenMask, &[u8])>, w: usize) {
-        let p = self.params;
-        let area = p.area();
-        let margin = (p.margin * area as f32).round() as u32;
-        let occluded = (p.occluded * area as f32).round() as u32;
-        let (x0, x1) = self.band;
-        let bw = x1 - x0;
-        let g = *canopy.geometry();
+        self.stats = PixelStats::default();
         self.cells.clear();
         self.cells.extend_from_slice(canopy.states());
         self.labels.clear();
         self.labels.resize(bw * h, PixelLabel::FromCell);
-        if g.is_empty() {
-            return;
-        }
-        let cell_of = |v: f32, first: f32, pitch: f32, n: usize| -> usize {
-            let i = ((v - first) / pitch).round();
-            if i <= 0.0 { 0 } else { (i as usize).min(n - 1) }
-        };
-        let (rx, ry) = (p.radius_x, p.radius_y);
-        let min_texture = (p.min_texture * area as f32).round() as u32;
-        let stride = bw + 1;
-        let integral = &self.integral;
-        let textured = |i: usize, y: usize| {
-            let (i0, i1) = (i.saturating_sub(rx), (i + rx + 1).min(bw));
-            let (y0, y1) = (y.saturating_sub(ry), (y + ry + 1).min(h));
-            let at = |yy: usize, ii: usize| integral[yy * stride + ii];
-            at(y1, i1) + at(y0, i0) - at(y0, i1) - at(y1, i0) >= min_texture
-        };
-        for y in 0..h {
-            let decided = y >= ry && y + ry < h;
-            for i in 0..bw {
-                let k = y * bw + i;
-                let label = if decided {
-                    let kp = y * padded(bw) + i;
-                    let (c, o) = (self.best_c[kp] as u32, self.best_o[kp] as u32);
-                    if c.min(o) > occluded || o + margin < c {
-                        PixelLabel::Clear
-                    } else if c + margin < o {
-                        PixelLabel::Canopy
-                    } else if textured(i, y) {
-                        PixelLabel::FromCell
-                    } else {
-                        PixelLabel::Flat
-                    }
-                } else {
-                    PixelLabel::FromCell
-                };
-                self.labels[k] = label;
-            }
-        }
-        // Each band column's cell column, and whether the column lies in that cell's pitch.
-        let hx = g.pitch_x_px / 2.0;
-        self.col_of.clear();
-        self.col_of.extend((0..bw).map(|i| {
-            let xc = (x0 + i) as f32 + 0.5;
-            let col = cell_of(xc, g.first_x_px, g.pitch_x_px, g.cols);
-            let inside = (xc - (g.first_x_px + col as f32 * g.pitch_x_px)).abs() <= hx;
-            (col as u32, inside)
-        }));
-        // The canopy bitmap: the label, an undecided pixel taking its cell's state, green.
         self.bitmap.clear();
         self.bitmap.resize(bw * h, 0);
-        for y in 0..h {
-            let row = cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows);
-            for i in 0..bw {
-                let col = self.col_of[i].0 as usize;
-                let cell = self.cells[row * g.cols + col] == CanopyState::Canopy;
-                let canopy_px = match self.labels[y * bw + i] {
-                    PixelLabel::Canopy => true,
-                    PixelLabel::Clear | PixelLabel::Flat => false,
-                    PixelLabel::FromCell => cell,
+        if g.is_empty() {
+            return Ok(());
+        }
+        self.cell_lookup(x0, bw, h, &g);
+        self.cell_shift.clear();
+        self.cell_shift
+            .extend(shifts.shifts().iter().zip(shifts.statuses()).map(|(&s, &st)| {
+                if st == CellStatus::Valid && s.is_finite() && s >= 0.0 {
+                    s.round().min(u32::MAX as f32 - 1.0) as u32
+                } else {
+                    u32::MAX
+                }
+            }));
+        let threshold = self.colour(rgb, x0, bw, h, w, g.cols);
+        let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
+        let main = Side {
+            view: b,
+            direction,
+            canopy_px,
+            search: (search.min_px(), search.max_px()),
+        };
+        // The other side's shifts are B's scaled by the ratio of the baselines (the canopy
+        // band's shifts give it), its search the same scaled.
+        let other = other.map(|(o, c)| {
+            let ratio = (c.0 + c.1) / (canopy_px.0 + canopy_px.1).max(f64::MIN_POSITIVE);
+            let scale = |d: usize| (d as f64 * ratio).round() as usize;
+            (
+                Side {
+                    view: o,
+                    direction: direction.reversed(),
+                    canopy_px: c,
+                    search: (scale(search.min_px()), scale(search.max_px())),
+                },
+                ratio,
+            )
+        });
+        let ntiles = (bw.div_ceil(TILE_COLS), h.div_ceil(TILE_ROWS));
+        self.stats.tiles = ntiles.0 * ntiles.1;
+        let span = main.search.1.max(other.map_or(0, |(s, _)| s.search.1)) + 1;
+        self.stamp.clear();
+        self.stamp.resize(span, u32::MAX);
+        for ty in 0..ntiles.1 {
+            for tx in 0..ntiles.0 {
+                let tile = Tile {
+                    y0: ty * TILE_ROWS,
+                    rows: TILE_ROWS.min(h - ty * TILE_ROWS),
+                    i0: tx * TILE_COLS,
+                    cols: TILE_COLS.min(bw - tx * TILE_COLS),
                 };
-                // Bit 1: the pixel's cell is canopy (for the flat pixels below).
-                self.bitmap[y * bw + i] = u8::from(canopy_px) | (u8::from(cell) << 1);
+                let id = (ty * ntiles.0 + tx) as u32;
+                self.tile(cpu, a, main, other, &tile, id, threshold, &g);
             }
         }
-        // Flat pixels: canopy where the closing of the canopy covers them and their cell is.
-        if p.close_px > 0 {
-            self.closed.clear();
-            self.closed.extend(self.bitmap.iter().map(|&v| v & 1));
-            morph(&mut self.closed, &mut self.morph, bw, h, p.close_px, true);
-            for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
-                if l == PixelLabel::Flat && *v & 2 != 0 && c != 0 {
-                    *v |= 1;
-                }
-            }
-        }
+        // Colour: the frame's vegetation threshold, and the fixed green mask on top.
         for y in 0..h {
             for i in 0..bw {
-                let v = &mut self.bitmap[y * bw + i];
-                *v &= 1;
-                if let Some((mask, rgb)) = green
-                    && *v != 0
-                {
+                let k = y * bw + i;
+                if self.bitmap[k] == 0 {
+                    continue;
+                }
+                let mut keep = threshold.is_none_or(|t| self.veg[k] >= t);
+                if let (Some(mask), Some(rgb)) = (green, rgb) {
                     let at = 3 * (y * w + x0 + i);
-                    *v = u8::from(mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]));
+                    keep &= mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]);
+                }
+                self.bitmap[k] = u8::from(keep);
+            }
+        }
+        if self.params.open_px > 0 {
+            morph(&mut self.bitmap, &mut self.morph, bw, h, self.params.open_px, false);
+        }
+        self.set_cells(canopy, bw, h);
+        Ok(())
+    }
+
+    /// Each band column's and row's cell, and whether it lies in that cell's pitch.
+    fn cell_lookup(&mut self, x0: usize, bw: usize, h: usize, g: &crate::GridGeometry) {
+        let cell_of = |v: f32, first: f32, pitch: f32, n: usize| -> (u32, bool) {
+            let i = ((v - first) / pitch).round();
+            let i = if i <= 0.0 { 0 } else { (i as usize).min(n - 1) };
+            let inside = (v - (first + i as f32 * pitch)).abs() <= pitch / 2.0;
+            (i as u32, inside)
+        };
+        self.col_of.clear();
+        self.col_of
+            .extend((0..bw).map(|i| cell_of((x0 + i) as f32 + 0.5, g.first_x_px, g.pitch_x_px, g.cols)));
+        self.row_of.clear();
+        self.row_of
+            .extend((0..h).map(|y| cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows)));
+    }
+
+    /// Whether the cell of band pixel `(i, y)` is canopy.
+    fn cell_canopy(&self, i: usize, y: usize, cols: usize) -> bool {
+        let c = self.row_of[y].0 as usize * cols + self.col_of[i].0 as usize;
+        self.cells[c] == CanopyState::Canopy
+    }
+
+    /// The vegetation bin of every band pixel and the frame's threshold bin (`None`: no colour
+    /// test, by the parameters, for want of colours, or on a frame without chroma).
+    fn colour(&mut self, rgb: Option<&[u8]>, x0: usize, bw: usize, h: usize, w: usize, cols: usize) -> Option<u16> {
+        let (Some(v), Some(rgb)) = (self.params.vegetation, rgb) else {
+            return None;
+        };
+        self.veg.clear();
+        self.veg.resize(bw * h, 0);
+        self.hist.clear();
+        self.hist.resize(BINS, 0);
+        for y in 0..h {
+            let row = &rgb[3 * (y * w + x0)..3 * (y * w + x0 + bw)];
+            let out = &mut self.veg[y * bw..(y + 1) * bw];
+            bins(row, out);
+            for i in 0..bw {
+                if self.cell_canopy(i, y, cols) {
+                    self.hist[self.veg[y * bw + i] as usize] += 1;
                 }
             }
         }
-        if p.open_px > 0 {
-            morph(&mut self.bitmap, &mut self.morph, bw, h, p.open_px, false);
+        let hist: &[u32; BINS] = self.hist.as_slice().try_into().expect("BINS bins");
+        let (bin, stats) = v.threshold_bin(hist);
+        self.stats.vegetation = stats;
+        bin
+    }
+
+    /// Decides the pixels of one tile into `labels` and the depth bitmap.
+    #[allow(clippy::too_many_arguments)]
+    fn tile(
+        &mut self,
+        cpu: CpuLevel,
+        a: &LumaView<'_>,
+        main: Side<'_, '_>,
+        other: Option<(Side<'_, '_>, f64)>,
+        t: &Tile,
+        id: u32,
+        threshold: Option<u16>,
+        g: &crate::GridGeometry,
+    ) {
+        let p = self.params;
+        let (x0, x1) = self.band;
+        let bw = x1 - x0;
+        let h = self.height;
+        // The cells whose windows reach the tile: centres within half a footprint of it.
+        let span = |lo: f32, hi: f32, first: f32, pitch: f32, n: usize| -> Option<(usize, usize)> {
+            let a = ((lo - first) / pitch).ceil().max(0.0) as usize;
+            let b = ((hi - first) / pitch).floor();
+            if b < 0.0 || a >= n {
+                return None;
+            }
+            Some((a, (b as usize).min(n - 1)))
+        };
+        let tx = (x0 + t.i0) as f32;
+        let ty = t.y0 as f32;
+        let (reach_x, reach_y) = (g.footprint_w_px / 2.0, g.footprint_h_px / 2.0);
+        let cols = span(
+            tx - reach_x,
+            tx + t.cols as f32 + reach_x,
+            g.first_x_px,
+            g.pitch_x_px,
+            g.cols,
+        );
+        let rows = span(
+            ty - reach_y,
+            ty + t.rows as f32 + reach_y,
+            g.first_y_px,
+            g.pitch_y_px,
+            g.rows,
+        );
+        let (mut any_canopy, mut any_clear) = (false, false);
+        self.cands.clear();
+        let (smin, smax) = main.search;
+        if let (Some((c0, c1)), Some((r0, r1))) = (cols, rows) {
+            for r in r0..=r1 {
+                for c in c0..=c1 {
+                    let k = r * g.cols + c;
+                    let canopy = self.cells[k] == CanopyState::Canopy;
+                    any_canopy |= canopy;
+                    any_clear |= !canopy;
+                    let d = self.cell_shift[k];
+                    if d != u32::MAX {
+                        push(&mut self.cands, &mut self.stamp, d as usize, (smin, smax), id);
+                    }
+                }
+            }
         }
-        // Each cell from the pixels of its pitch.
+        // Rows whose box fits in the frame.
+        let (ry, rx) = (p.radius_y, p.radius_x);
+        let y_lo = t.y0.max(ry);
+        let y_hi = (t.y0 + t.rows).min(h.saturating_sub(ry));
+        for y in t.y0..t.y0 + t.rows {
+            for i in t.i0..t.i0 + t.cols {
+                self.bitmap[y * bw + i] = u8::from(self.cell_canopy(i, y, g.cols));
+            }
+        }
+        if !(any_canopy && any_clear) || y_lo >= y_hi {
+            return;
+        }
+        self.stats.active_tiles += 1;
+        // The band's middle and every coarse step of the search.
+        let mid = ((main.canopy_px.0 + main.canopy_px.1) / 2.0).round().max(0.0) as usize;
+        push(&mut self.cands, &mut self.stamp, mid, (smin, smax), id);
+        for d in (smin..=smax).step_by(p.coarse_step_px) {
+            push(&mut self.cands, &mut self.stamp, d, (smin, smax), id);
+        }
+        let area = p.area();
+        let margin = (p.margin * area as f32).round() as u32;
+        let occluded = (p.occluded * area as f32).round() as u32;
+        let min_texture = (p.min_texture * area as f32).round() as u16;
+        let region = TileRegion {
+            x: x0 + t.i0,
+            y0: y_lo,
+            rows: y_hi - y_lo,
+            rx,
+            ry,
+        };
+        // Texture: the box sum of |A(x) − A(x + 1)|, the same kernel against A itself.
+        let mut texture = [[u16::MAX; TILE_COLS]; TILE_ROWS];
+        tile_box(cpu, a, a, 1, &region, &mut texture);
+        let mut best_c = [[u16::MAX; TILE_COLS]; TILE_ROWS];
+        let mut best_o = [[u16::MAX; TILE_COLS]; TILE_ROWS];
+        let passes = |side: &Side<'_, '_>, cands: &[usize], best_c: &mut TileBest, best_o: &mut TileBest| {
+            for &d in cands {
+                let best = if side.in_canopy(d) { &mut *best_c } else { &mut *best_o };
+                tile_box(cpu, a, side.view, side.offset(d), &region, best);
+            }
+            cands.len()
+        };
+        self.stats.tile_passes += 1 + passes(&main, &self.cands, &mut best_c, &mut best_o);
+        let veg_ok = |k: usize, veg: &[u16]| threshold.is_none_or(|th| veg[k] >= th);
+        let mut need_other = false;
+        for r in 0..region.rows {
+            let y = y_lo + r;
+            for c in 0..t.cols {
+                let i = t.i0 + c;
+                let k = y * bw + i;
+                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], margin, occluded, min_texture);
+                self.labels[k] = label;
+                if let Some(canopy) = canopy {
+                    self.bitmap[k] = u8::from(canopy);
+                    need_other |= !canopy && veg_ok(k, &self.veg);
+                }
+            }
+        }
+        let Some((side, ratio)) = other.filter(|_| need_other) else {
+            return;
+        };
+        self.stats.other_side_tiles += 1;
+        // B's candidates scaled to the other side's baseline, and its own coarse steps.
+        self.cands_other.clear();
+        let (omin, omax) = side.search;
+        let id = id | 0x8000_0000;
+        for j in 0..self.cands.len() {
+            let d = (self.cands[j] as f64 * ratio).round() as usize;
+            push(&mut self.cands_other, &mut self.stamp, d, (omin, omax), id);
+        }
+        for d in (omin..=omax).step_by(p.coarse_step_px) {
+            push(&mut self.cands_other, &mut self.stamp, d, (omin, omax), id);
+        }
+        self.stats.tile_passes += passes(&side, &self.cands_other, &mut best_c, &mut best_o);
+        for r in 0..region.rows {
+            let y = y_lo + r;
+            for c in 0..t.cols {
+                let k = y * bw + t.i0 + c;
+                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], margin, occluded, min_texture);
+                self.labels[k] = label;
+                if let Some(canopy) = canopy {
+                    self.bitmap[k] = u8::from(canopy);
+                }
+            }
+        }
+    }
+
+    /// Each cell of `canopy` from the canopy pixels of its pitch.
+    fn set_cells(&mut self, canopy: &mut CanopyMap, bw: usize, h: usize) {
+        let g = *canopy.geometry();
         let cells = g.len();
         self.counts.clear();
         self.counts.resize(cells, 0);
         self.totals.clear();
         self.totals.resize(cells, 0);
-        let hy = g.pitch_y_px / 2.0;
         for y in 0..h {
-            let yc = y as f32 + 0.5;
-            let row = cell_of(yc, g.first_y_px, g.pitch_y_px, g.rows);
-            let cy = g.first_y_px + row as f32 * g.pitch_y_px;
-            if (yc - cy).abs() > hy {
+            let (row, inside) = self.row_of[y];
+            if !inside {
                 continue;
             }
-            for i in 0..bw {
-                let (col, inside) = self.col_of[i];
-                if !inside {
-                    continue;
+            let base = row as usize * g.cols;
+            for (i, &(col, inside)) in self.col_of.iter().enumerate() {
+                if inside {
+                    let c = base + col as usize;
+                    self.counts[c] += u16::from(self.bitmap[y * bw + i]);
+                    self.totals[c] += 1;
                 }
-                let c = row * g.cols + col as usize;
-                self.counts[c] += u16::from(self.bitmap[y * bw + i]);
-                self.totals[c] += 1;
             }
         }
         let (counts, totals) = (&self.counts, &self.totals);
-        let need = |total: u16| (p.cell_fraction * total as f32).ceil().max(1.0) as u16;
+        let fraction = self.params.cell_fraction;
+        let need = |total: u16| (fraction * total as f32).ceil().max(1.0) as u16;
         canopy.set_states(|c, old| {
             if totals[c] == 0 {
                 old
@@ -432,6 +632,140 @@ impl PixelRefiner {
                 CanopyState::Clear
             }
         });
+    }
+}
+
+/// A tile of the band: rows `y0 .. y0 + rows`, band columns `i0 .. i0 + cols`.
+struct Tile {
+    y0: usize,
+    rows: usize,
+    i0: usize,
+    cols: usize,
+}
+
+/// Adds shift `d` to `cands` once per tile `id`, if it lies in the search `lo ..= hi`.
+fn push(cands: &mut Vec<usize>, stamp: &mut [u32], d: usize, (lo, hi): (usize, usize), id: u32) {
+    if (lo..=hi).contains(&d) && d < stamp.len() && stamp[d] != id {
+        stamp[d] = id;
+        cands.push(d);
+    }
+}
+
+/// A pixel's depth from its two least residuals and its texture (box sums): the label, and
+/// `Some(canopy)` when the residuals decide it (`None`: it keeps its cell's state).
+#[inline]
+fn decide(c: u16, o: u16, texture: u16, margin: u32, occluded: u32, min_texture: u16) -> (PixelLabel, Option<bool>) {
+    let (c, o) = (c as u32, o as u32);
+    if texture < min_texture {
+        (PixelLabel::Flat, None)
+    } else if c.min(o) > occluded || o + margin < c {
+        (PixelLabel::Clear, Some(false))
+    } else if c + margin < o {
+        (PixelLabel::Canopy, Some(true))
+    } else {
+        (PixelLabel::Flat, None)
+    }
+}
+
+/// The vegetation bins of a row of packed RGB.
+fn bins(rgb: &[u8], out: &mut [u16]) {
+    for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+        *o = VegetationIndex::bin(p[0], p[1], p[2]);
+    }
+}
+
+/// The pixels of a tile whose box residuals are computed: frame columns `x .. x + 16`, rows
+/// `y0 .. y0 + rows` (all with the box inside the frame's rows), boxes `(2·rx + 1) × (2·ry + 1)`.
+struct TileRegion {
+    x: usize,
+    y0: usize,
+    rows: usize,
+    rx: usize,
+    ry: usize,
+}
+
+/// Box residuals `Σ |A(x, y) − B(x + off, y)|` of a tile's pixels (columns clamped to the
+/// frame), folded into `best` by minimum.
+fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if cpu == CpuLevel::Avx512 {
+            // SAFETY: the level is clamped to what the CPU supports: AVX-512 BW is present.
+            unsafe { tile_box_avx512(a, b, off, t, best) };
+            return;
+        }
+        if cpu.has_avx2() {
+            // SAFETY: AVX2 is present (the level is clamped to what the CPU supports).
+            unsafe { tile_box_avx2(a, b, off, t, best) };
+            return;
+        }
+    }
+    let _ = cpu;
+    tile_box_generic(a, b, off, t, best);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tile_box_avx2(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    tile_box_generic(a, b, off, t, best)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw")]
+unsafe fn tile_box_avx512(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    tile_box_generic(a, b, off, t, best)
+}
+
+/// The specification, and compiled with AVX2 or AVX-512 enabled (NEON on aarch64, where it is
+/// the baseline) its vector versions: integer arithmetic on fixed-size rows of 32 residuals, so
+/// every level gives the same sums.
+#[inline(always)]
+fn tile_box_generic(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    let w = a.width() as isize;
+    let (rx, ry) = (t.rx, t.ry);
+    let xa0 = t.x as isize - rx as isize;
+    let xb0 = xa0 + off;
+    // Both rows' 32 columns inside the frame: straight loads; else each column clamped.
+    let fast = xa0 >= 0 && xa0 + SPAN as isize <= w && xb0 >= 0 && xb0 + SPAN as isize <= w;
+    let taps = 2 * ry + 1;
+    let mut ring = [[0u16; SPAN]; 2 * MAX_RADIUS + 1];
+    let mut colsum = [0u16; SPAN];
+    for k in 0..t.rows + 2 * ry {
+        let y = t.y0 + k - ry;
+        let (ra, rb) = (a.row(y), b.row(y));
+        let mut d = [0u16; SPAN];
+        if fast {
+            let sa: &[u8; SPAN] = ra[xa0 as usize..xa0 as usize + SPAN].try_into().expect("32 columns");
+            let sb: &[u8; SPAN] = rb[xb0 as usize..xb0 as usize + SPAN].try_into().expect("32 columns");
+            for j in 0..SPAN {
+                d[j] = sa[j].abs_diff(sb[j]) as u16;
+            }
+        } else {
+            let clamp = |x: isize| x.clamp(0, w - 1) as usize;
+            for (j, v) in d.iter_mut().enumerate() {
+                let xa = xa0 + j as isize;
+                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
+            }
+        }
+        // The new row in, the one leaving the box out (the ring starts at zero).
+        let slot = &mut ring[k % taps];
+        for j in 0..SPAN {
+            colsum[j] = colsum[j] + d[j] - slot[j];
+        }
+        *slot = d;
+        if k + 1 < taps {
+            continue;
+        }
+        let out = &mut best[k + 1 - taps];
+        let mut sum = [0u16; TILE_COLS];
+        for tap in 0..=2 * rx {
+            for c in 0..TILE_COLS {
+                sum[c] += colsum[c + tap];
+            }
+        }
+        for c in 0..TILE_COLS {
+            out[c] = out[c].min(sum[c]);
+        }
     }
 }
 
@@ -470,148 +804,6 @@ fn morph(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize, clo
         }
     }
 }
-
-/// `n` rounded up to a multiple of 16.
-fn padded(n: usize) -> usize {
-    n.div_ceil(16) * 16
-}
-
-/// The buffers of one shift's pass.
-struct Bufs<'a> {
-    ring: &'a mut [u16],
-    colsum: &'a mut [u16],
-    boxed: &'a mut [u16],
-    best: &'a mut [u16],
-}
-
-/// One shift's pass: frame A against frame B shifted by `d` in `direction`, over the `bw`
-/// (padded) columns of the band from `x0`, boxes of `(2·rx + 1) × (2·ry + 1)`.
-#[derive(Clone, Copy)]
-struct Pass<'a, 'v> {
-    a: &'a LumaView<'v>,
-    b: &'a LumaView<'v>,
-    direction: Direction,
-    x0: usize,
-    bw: usize,
-    d: usize,
-    rx: usize,
-    ry: usize,
-}
-
-/// One shift `d`: box residuals of every pixel of the band, folded into `best` by minimum.
-fn residuals(cpu: CpuLevel, pass: Pass<'_, '_>, bufs: Bufs<'_>) {
-    #[cfg(target_arch = "x86_64")]
-    if cpu.has_avx2() {
-        // SAFETY: AVX2 is present (the level is clamped to what the CPU supports).
-        unsafe { residuals_avx2(pass, bufs) };
-        return;
-    }
-    let _ = cpu;
-    residuals_generic(pass, bufs);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn residuals_avx2(pass: Pass<'_, '_>, bufs: Bufs<'_>) {
-    residuals_generic(pass, bufs)
-}
-
-/// The specification (and, compiled with AVX2 enabled, the AVX2 version: integer arithmetic
-/// only, so every level gives the same sums).
-#[inline(always)]
-fn residuals_generic(pass: Pass<'_, '_>, bufs: Bufs<'_>) {
-    let Pass {
-        a,
-        b,
-        direction,
-        x0,
-        bw,
-        d,
-        rx,
-        ry,
-    } = pass;
-    let (w, h) = (a.width() as isize, a.height());
-    let rows = 2 * ry + 1;
-    let ext = bufs.colsum.len();
-    debug_assert!(ext >= bw + 2 * rx && bufs.ring.len() == rows * ext);
-    let Bufs {
-        ring,
-        colsum,
-        boxed,
-        best,
-    } = bufs;
-    colsum.fill(0);
-    // The ring starts at zero, so the first rows need no special case: every row subtracts the
-    // one that leaves the box.
-    ring.fill(0);
-    // Column of A read by slot j: x0 − rx + j (clamped); of B: that minus (leftward) or plus d.
-    let xa0 = x0 as isize - rx as isize;
-    let off = match direction {
-        Direction::Leftward => -(d as isize),
-        Direction::Rightward => d as isize,
-    };
-    // The slots whose A and B columns are both inside the frame (the fast, contiguous part).
-    let j_lo = (0isize.max(-xa0).max(-xa0 - off)).min(ext as isize) as usize;
-    let j_hi = ((w - xa0).min(w - xa0 - off).max(j_lo as isize) as usize).min(ext);
-    let clamp = |x: isize| x.clamp(0, w - 1) as usize;
-    for y in 0..h {
-        let slot = y % rows;
-        let (ra, rb) = (a.row(y), b.row(y));
-        let r = &mut ring[slot * ext..(slot + 1) * ext];
-        // One pass: the new residual in, the one of the row leaving the box out.
-        let mut update = |j: usize, v: u16| {
-            colsum[j] = colsum[j] + v - r[j];
-            r[j] = v;
-        };
-        for j in (0..j_lo).chain(j_hi..ext) {
-            let xa = xa0 + j as isize;
-            update(j, ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16);
-        }
-        let (sa, sb) = ((xa0 + j_lo as isize) as usize, (xa0 + off + j_lo as isize) as usize);
-        let n = j_hi - j_lo;
-        for (((s, o), &pa), &pb) in colsum[j_lo..j_hi]
-            .iter_mut()
-            .zip(r[j_lo..j_hi].iter_mut())
-            .zip(&ra[sa..sa + n])
-            .zip(&rb[sb..sb + n])
-        {
-            let v = pa.abs_diff(pb) as u16;
-            *s = *s + v - *o;
-            *o = v;
-        }
-        if y + 1 < rows {
-            continue;
-        }
-        // Box centred on row y − ry: the horizontal sums over 2·rx + 1 column sums, folded into
-        // the least so far.
-        let yc = y - ry;
-        let out = &mut best[yc * bw..(yc + 1) * bw];
-        if rx == 2 {
-            let (c0, c1, c2, c3, c4) = (
-                &colsum[..bw],
-                &colsum[1..1 + bw],
-                &colsum[2..2 + bw],
-                &colsum[3..3 + bw],
-                &colsum[4..4 + bw],
-            );
-            for x in 0..bw {
-                let v = c0[x] + c1[x] + c2[x] + c3[x] + c4[x];
-                out[x] = out[x].min(v);
-            }
-        } else {
-            boxed.copy_from_slice(&colsum[..bw]);
-            for k in 1..=2 * rx {
-                for (o, &s) in boxed.iter_mut().zip(&colsum[k..k + bw]) {
-                    *o += s;
-                }
-            }
-            for (o, &s) in out.iter_mut().zip(boxed.iter()) {
-                *o = (*o).min(s);
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -652,11 +844,22 @@ mod tests {
         (a, b)
     }
 
-    fn coarse_map(w: usize, h: usize, x0: usize, state: CanopyState) -> CanopyMap {
+    /// The cells of the paper's grid from column `x0`: shift 20 (canopy) where the cell's
+    /// window touches `square` (the cells' fattening), 6 elsewhere.
+    fn fattened(w: usize, h: usize, x0: usize, square: (usize, usize, usize, usize)) -> (ShiftMap, CanopyMap) {
         let g = GridGeometry::regular((w - x0 - 16) / 4 + 1, (h - 16) / 4 + 1, x0, (16, 16), (4, 4));
-        let shift = if state == CanopyState::Canopy { 20.0 } else { 6.0 };
+        let (sx0, sx1, sy0, sy1) = square;
+        let mut shifts = Vec::new();
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let (cx, cy) = g.centre(col, row);
+                let touches =
+                    cx + 8.0 > sx0 as f32 && cx - 8.0 < sx1 as f32 && cy + 8.0 > sy0 as f32 && cy - 8.0 < sy1 as f32;
+                shifts.push(if touches { 20.0 } else { 6.0 });
+            }
+        }
         let n = g.len();
-        let shifts = ShiftMap::from_parts(g, vec![shift; n], vec![0.0; n], vec![CellStatus::Valid; n]).unwrap();
+        let shifts = ShiftMap::from_parts(g, shifts, vec![0.0; n], vec![CellStatus::Valid; n]).unwrap();
         let mut map = CanopyMap::new();
         map.update(
             &shifts,
@@ -665,17 +868,31 @@ mod tests {
             CanopyThreshold::new(1.0 / 25.0, 1.0 / 15.0).unwrap(),
             InvalidPolicy::Clear,
         );
-        map
+        (shifts, map)
+    }
+
+    fn wrong_cells(map: &CanopyMap, square: (usize, usize, usize, usize)) -> usize {
+        let g = *map.geometry();
+        let (sx0, sx1, sy0, sy1) = square;
+        let mut wrong = 0;
+        for row in 0..g.rows {
+            for col in 0..g.cols {
+                let (cx, cy) = g.centre(col, row);
+                let inside = (sx0 as f32..sx1 as f32).contains(&cx) && (sy0 as f32..sy1 as f32).contains(&cy);
+                wrong += usize::from((map.state(col, row) == CanopyState::Canopy) != inside);
+            }
+        }
+        wrong
     }
 
     #[test]
     fn pixels_undo_the_cells_fattening_at_a_textured_background() {
         let (w, h) = (120, 64);
-        let (a, b) = pair(w, h, (60, 90, 20, 44));
+        let square = (60, 90, 20, 44);
+        let (a, b) = pair(w, h, square);
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
-        // Every cell claims canopy (the worst fattening); the pixels must cut it to the square.
-        let mut map = coarse_map(w, h, 30, CanopyState::Canopy);
-        assert_eq!(map.canopy_fraction(), 1.0);
+        let (shifts, mut map) = fattened(w, h, 30, square);
+        let before = wrong_cells(&map, square);
         let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
         let search = SearchRange::new(0, 28).unwrap();
         r.refine(
@@ -687,67 +904,173 @@ mod tests {
             (15.0, 25.0),
             None,
             None,
+            None,
+            &shifts,
             &mut map,
         )
         .unwrap();
+        let after = wrong_cells(&map, square);
         let g = *map.geometry();
-        let mut wrong = 0;
-        for row in 0..g.rows {
-            for col in 0..g.cols {
-                let (cx, cy) = g.centre(col, row);
-                let inside = (60.0..90.0).contains(&cx) && (20.0..44.0).contains(&cy);
-                wrong += usize::from((map.state(col, row) == CanopyState::Canopy) != inside);
-            }
-        }
         // Only cells at the square's edges may go either way.
         assert!(
-            wrong <= 2 * (g.cols / 3 + g.rows / 2),
-            "{wrong} cells wrong of {}",
+            after <= (g.cols / 3 + g.rows / 2),
+            "{after} cells wrong of {} ({before} before)",
             g.len()
         );
+        assert!(after * 4 < before, "{after} wrong after, {before} before");
         let (labels, lx0, lw, _) = r.labels();
         assert_eq!((lx0, lw), (30, 90));
-        assert_eq!(labels[30 * lw + (75 - 30)], PixelLabel::Canopy);
-        assert_eq!(labels[30 * lw + (40 - 30)], PixelLabel::Clear);
+        // Just outside the square's left edge (fattened cells): decided clear; inside its edge:
+        // canopy (decided, or kept from cells that all agree).
+        assert_eq!(labels[30 * lw + (56 - 30)], PixelLabel::Clear);
+        assert_ne!(labels[30 * lw + (63 - 30)], PixelLabel::Clear);
+        assert_eq!(r.canopy_pixels()[30 * lw + (63 - 30)], 1);
+        assert_eq!(r.canopy_pixels()[30 * lw + (56 - 30)], 0);
+        assert!(r.stats().active_tiles > 0 && r.stats().active_tiles < r.stats().tiles);
     }
 
     #[test]
-    fn every_cpu_level_gives_the_same_residuals() {
-        let (w, h) = (100, 40);
-        let (a, b) = pair(w, h, (50, 80, 10, 30));
+    fn colour_keeps_the_leaf_and_drops_the_wood_at_the_same_depth() {
+        // Two near squares at canopy depth: a green one (a leaf) and a brown one (a trunk).
+        let (w, h) = (160, 64);
+        let leaf = (50, 80, 16, 48);
+        let (a, b) = pair(w, h, leaf);
+        // The same scene's colours: the leaf green, everything else brown-grey; the right half of
+        // the square set apart as wood.
+        let mut rgb = vec![0u8; 3 * w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let v = a[y * w + x];
+                let green = (50..65).contains(&x) && (16..48).contains(&y);
+                let px = if green {
+                    [v / 3, v, v / 3]
+                } else {
+                    [v, (v as u32 * 3 / 4) as u8, v / 2]
+                };
+                rgb[3 * (y * w + x)..3 * (y * w + x) + 3].copy_from_slice(&px);
+            }
+        }
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
-        let run = |cpu| {
-            let (bw, rx, ry) = (70, 2, 1);
-            let mut ring = vec![0; (2 * ry + 1) * (bw + 2 * rx)];
-            let mut colsum = vec![0; bw + 2 * rx];
-            let mut boxed = vec![0; bw];
-            let mut best = vec![u16::MAX; bw * h];
-            for d in [0, 5, 20, 29] {
-                for dir in [Direction::Leftward, Direction::Rightward] {
-                    let bufs = Bufs {
-                        ring: &mut ring,
-                        colsum: &mut colsum,
-                        boxed: &mut boxed,
-                        best: &mut best,
-                    };
-                    let pass = Pass {
-                        a: &va,
-                        b: &vb,
-                        direction: dir,
-                        x0: 30,
-                        bw,
-                        d,
-                        rx,
-                        ry,
-                    };
-                    residuals(cpu, pass, bufs);
+        let (shifts, mut map) = fattened(w, h, 30, leaf);
+        let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+        r.refine(
+            &va,
+            &vb,
+            Direction::Leftward,
+            (30, w),
+            SearchRange::new(0, 28).unwrap(),
+            (15.0, 25.0),
+            None,
+            Some(&rgb),
+            None,
+            &shifts,
+            &mut map,
+        )
+        .unwrap();
+        let t = r.stats().vegetation.threshold.expect("a colour frame");
+        assert!((0.05..=0.25).contains(&t), "{t}");
+        let px = r.canopy_pixels();
+        let bw = w - 30;
+        let at = |x: usize, y: usize| px[y * bw + x - 30];
+        assert_eq!(at(57, 32), 1, "the green leaf stays");
+        assert_eq!(at(72, 32), 0, "the brown wood at the same depth goes");
+        // A grey frame has no colour: the test is skipped, the depth alone decides.
+        let grey: Vec<u8> = a.iter().flat_map(|&v| [v, v, v]).collect();
+        let (shifts, mut map) = fattened(w, h, 30, leaf);
+        r.refine(
+            &va,
+            &vb,
+            Direction::Leftward,
+            (30, w),
+            SearchRange::new(0, 28).unwrap(),
+            (15.0, 25.0),
+            None,
+            Some(&grey),
+            None,
+            &shifts,
+            &mut map,
+        )
+        .unwrap();
+        assert_eq!(r.stats().vegetation.threshold, None);
+        assert_eq!(r.canopy_pixels()[32 * bw + 72 - 30], 1);
+    }
+
+    /// The box residual of pixel `(x, y)` at offset `off`, as simply as it can be written.
+    fn naive_box(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, x: usize, y: usize, rx: usize, ry: usize) -> u16 {
+        let w = a.width() as isize;
+        let mut s = 0u32;
+        for yy in y - ry..=y + ry {
+            for xx in x as isize - rx as isize..=x as isize + rx as isize {
+                let pa = a.row(yy)[xx.clamp(0, w - 1) as usize];
+                let pb = b.row(yy)[(xx + off).clamp(0, w - 1) as usize];
+                s += pa.abs_diff(pb) as u32;
+            }
+        }
+        s as u16
+    }
+
+    #[test]
+    fn every_cpu_level_gives_the_naive_box_residuals() {
+        let (w, h) = (77, 40);
+        let (a, b) = pair(w, h, (30, 60, 10, 30));
+        let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+        for cpu in CpuLevel::all_supported() {
+            for (rx, ry) in [(2, 2), (0, 0), (1, 3), (7, 7)] {
+                // Tiles at the left edge, inside, at the right edge (clamped columns), and
+                // offsets both ways.
+                for x in [0usize, 5, 30, 61] {
+                    for off in [-29isize, -6, 0, 1, 13] {
+                        let y0 = ry + 1;
+                        let rows = TILE_ROWS.min(h - ry - y0);
+                        let t = TileRegion { x, y0, rows, rx, ry };
+                        let mut best = [[u16::MAX; TILE_COLS]; TILE_ROWS];
+                        tile_box(cpu, &va, &vb, off, &t, &mut best);
+                        for r in 0..rows {
+                            for c in 0..TILE_COLS {
+                                let xc = (x + c).min(w - 1);
+                                if x + c >= w {
+                                    continue;
+                                }
+                                let want = naive_box(&va, &vb, off, xc, y0 + r, rx, ry);
+                                assert_eq!(best[r][c], want, "{cpu:?} r {rx},{ry} x {x} off {off} at {r},{c}");
+                            }
+                        }
+                    }
                 }
             }
-            best
+        }
+    }
+
+    #[test]
+    fn the_maps_do_not_depend_on_the_cpu_level() {
+        let (w, h) = (150, 70);
+        let square = (60, 95, 14, 50);
+        let (a, b) = pair(w, h, square);
+        let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+        let run = |cpu| {
+            let (shifts, mut map) = fattened(w, h, 30, square);
+            let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+            r.set_cpu(cpu);
+            let other = (&vb, (15.0, 25.0));
+            r.refine(
+                &va,
+                &vb,
+                Direction::Leftward,
+                (30, w),
+                SearchRange::new(0, 28).unwrap(),
+                (15.0, 25.0),
+                Some(other),
+                None,
+                None,
+                &shifts,
+                &mut map,
+            )
+            .unwrap();
+            (map, r.canopy_pixels().to_vec(), r.labels().0.to_vec())
         };
         let reference = run(CpuLevel::Scalar);
         for cpu in CpuLevel::all_supported() {
-            assert_eq!(run(cpu), reference, "{cpu:?}");
+            assert!(run(cpu) == reference, "{cpu:?}");
         }
     }
 
@@ -766,5 +1089,12 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(e.to_string().contains("pixel.margin"), "{e}");
+        let e = PixelParams {
+            coarse_step_px: 0,
+            ..PixelParams::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.to_string().contains("pixel.coarse_step_px"), "{e}");
     }
 }

@@ -84,8 +84,9 @@ impl SflmProfile {
     /// cells; frame B aligned on frame A first (a vertical offset of up to 4 rows and a gain,
     /// from the band's row profiles); a search that always reaches shift 0, so the row and the
     /// ground behind have candidates of their own; and the canopy decided pixel by pixel
-    /// ([`PixelParams::default`]) against the frames on both sides of frame A, the cells
-    /// deciding only where the pixels cannot tell (`docs/RESULTS.md`, canopy maps).
+    /// ([`PixelParams::default`]: depth and the vegetation index together) against the frames
+    /// on both sides of frame A, the cells deciding only where the pixels cannot tell
+    /// (`docs/RESULTS.md`, canopy maps).
     pub fn standard() -> Self {
         Self {
             background_factor: Some(1e6),
@@ -103,6 +104,21 @@ impl SflmProfile {
             refine: Refinements::full(Confidence::PROJECTION),
             ..Self::paper()
         }
+    }
+
+    /// Whether the profile reads frame A's colours (a green mask, or the per-pixel vegetation
+    /// index): the caller must then pass them to [`crate::CanopyEstimator::classify`].
+    pub fn reads_colour(&self) -> bool {
+        self.green.is_some() || self.pixel.is_some_and(|p| p.vegetation.is_some())
+    }
+
+    /// The profile with depth alone, for a monochrome or near-infrared camera: no per-pixel
+    /// vegetation index (a green mask, if set, stays).
+    pub fn without_colour(mut self) -> Self {
+        if let Some(p) = &mut self.pixel {
+            p.vegetation = None;
+        }
+        self
     }
 
     /// The band (centred unless [`SflmProfile::band_x0_px`] is set).

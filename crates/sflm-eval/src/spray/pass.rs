@@ -140,6 +140,8 @@ pub struct SprayOptions {
     pub threshold_pct: f64,
     /// AND the canopy map with the green mask.
     pub green_mask: bool,
+    /// Depth alone: no per-pixel vegetation index ([`sflm_core::SflmProfile::without_colour`]).
+    pub no_colour: bool,
     /// Match with the paper's profile (integer shifts, no texture or uniqueness test) instead
     /// of the controller's default, [`sflm_core::SflmProfile::full`].
     pub paper: bool,
@@ -164,6 +166,7 @@ impl Default for SprayOptions {
             nozzles: 10,
             threshold_pct: 15.0,
             green_mask: false,
+            no_colour: false,
             paper: false,
             slice: false,
             lead_in_m: LEAD_IN_M,
@@ -257,6 +260,9 @@ pub fn run_pass(
         cc.sflm = sflm_core::SflmProfile::paper();
     }
     cc.sflm.green = options.green_mask.then(GreenMask::default);
+    if options.no_colour {
+        cc.sflm = cc.sflm.without_colour();
+    }
     cc.slice = options.slice;
     let mut controller = Controller::new(cc.clone())?;
 

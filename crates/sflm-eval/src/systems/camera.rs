@@ -11,6 +11,7 @@ use super::votes::Votes;
 use super::wall::band_of;
 use super::{SystemError, SystemMap};
 use crate::WallGeometry;
+use crate::metrics::Confusion;
 use crate::recording::Recording;
 
 /// The pinhole from frame pixels (centres at integers) to the wall mid-plane.
@@ -141,6 +142,9 @@ pub struct SflmStats {
     pub skipped: usize,
     /// Largest frame gap used.
     pub max_gap: usize,
+    /// The per-pixel canopy (depth, colour and opening) of each matched frame A over the band,
+    /// against the frame's leaf truth (`gt/`), when the profile decides pixels.
+    pub pixels: Option<Confusion>,
 }
 
 /// SfLM's map (footprint model in the module docs): the profile's [`CanopyEstimator`] on frame
@@ -174,7 +178,7 @@ pub fn sflm_map(
     let interval_s = 1.0 / meta.camera.fps;
     let traj = rec.trajectory();
     let n = rec.frames();
-    // Each frame is decoded once: its luma, and its colours too when the green mask reads them.
+    // Each frame is decoded once: its luma, and its colours too when the profile reads them.
     type Decoded = (Vec<u8>, Option<RgbImage>);
     let mut cache: BTreeMap<usize, Decoded> = BTreeMap::new();
     let load = |k: usize, cache: &mut BTreeMap<usize, Decoded>| -> Result<(), SystemError> {
@@ -182,7 +186,7 @@ pub fn sflm_map(
             let rgb = rec.frame(k)?;
             let mut buf = vec![0; rgb.as_raw().len() / 3];
             sflm_core::rgb_to_luma(rgb.as_raw(), &mut buf);
-            slot.insert((buf, options.green.is_some().then_some(rgb)));
+            slot.insert((buf, options.reads_colour().then_some(rgb)));
         }
         Ok(())
     };
@@ -226,7 +230,7 @@ pub fn sflm_map(
         estimator.match_pair(&a, &b, plan.search).map_err(core(k, k + gap))?;
         let baseline = traj[k + gap].x_m - traj[k].x_m;
         let rgb = rgb.as_ref().map(|r| r.as_raw().as_slice());
-        let canopy = estimator
+        estimator
             .classify(
                 &a,
                 &b,
@@ -237,6 +241,22 @@ pub fn sflm_map(
                 other.as_ref().map(|o| (o, traj[k].x_m - traj[k - gap].x_m)),
             )
             .map_err(core(k, k + gap))?;
+        if let (Some(px), Some((_, x0, bw, _))) = (estimator.canopy_pixels(), estimator.labels()) {
+            let truth = rec.leaf_mask(k)?;
+            let c = stats.pixels.get_or_insert_with(Confusion::default);
+            for (y, row) in px.chunks_exact(bw).enumerate() {
+                for (i, &p) in row.iter().enumerate() {
+                    let leaf = truth.get_pixel((x0 + i) as u32, y as u32).0[0] >= 128;
+                    match (p != 0, leaf) {
+                        (true, true) => c.tp += 1,
+                        (true, false) => c.fp += 1,
+                        (false, false) => c.tn += 1,
+                        (false, true) => c.fn_ += 1,
+                    }
+                }
+            }
+        }
+        let canopy = estimator.canopy();
         stats.pairs += 1;
         stats.max_gap = stats.max_gap.max(gap);
         // Frames that are not paired leave their strip to the paired neighbours.

@@ -140,6 +140,15 @@ impl Recording {
         Ok(img)
     }
 
+    /// The leaf truth of frame `index` (`gt/{index:05}.png`): 255 where the pixel sees a leaf of
+    /// the near row, 0 elsewhere.
+    pub fn leaf_mask(&self, index: usize) -> Result<image::GrayImage, RecordingError> {
+        let path = self.frame_path("gt", index)?;
+        let img = Self::decode(&path)?.into_luma8();
+        self.check_size(&path, img.width(), img.height())?;
+        Ok(img)
+    }
+
     /// The RGB-D depth of frame `index` (`rgbd/{index:05}.png`), millimetres, 0 = no value.
     pub fn rgbd_depth(&self, index: usize) -> Result<ImageBuffer<Luma<u16>, Vec<u16>>, RecordingError> {
         let Some(rgbd) = &self.meta.sensors.rgbd else {
