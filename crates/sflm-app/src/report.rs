@@ -1,6 +1,6 @@
 //! The end of a run: the table each nozzle's savings are printed in, the headline with the
-//! truth and the oracle beside it, and `summary.json` with the same figures, the counters and
-//! every safety episode.
+//! truth, the oracle and the depth oracle beside it, and `summary.json` with the same figures,
+//! the counters and every safety episode.
 
 use std::fmt::Write as _;
 use std::fs;
@@ -62,14 +62,17 @@ impl Report<'_> {
     }
 
     /// What the nozzle timelines show, under their title: the input, the profile, the speed
-    /// source, and beside the headline's saving the truth's and the oracle's, when there is a
+    /// source, and beside the headline's saving the truth's and the oracles', when there is a
     /// truth (what the run saved is read against what it could).
     pub(crate) fn plot_subject(&self) -> String {
         let against = match self.truth {
             Truth::Scored { scores, .. } => format!(
-                "; against the truth: saving {}, oracle {}",
+                "; against the truth: saving {}, oracle {}{}",
                 pct(scores.applied.overall().saving(), 0),
-                pct(scores.oracle.overall().saving(), 0)
+                pct(scores.oracle.overall().saving(), 0),
+                (scores.depth_oracle.as_ref())
+                    .map(|d| format!(", depth oracle {}", pct(d.overall().saving(), 0)))
+                    .unwrap_or_default()
             ),
             Truth::Unavailable(_) => "; no truth for this input".to_string(),
         };
@@ -162,7 +165,11 @@ impl Report<'_> {
             100.0 * stats.overall_by_time()
         );
         match self.truth {
-            Truth::Scored { source, scores } => {
+            Truth::Scored {
+                source,
+                scores,
+                no_depth,
+            } => {
                 let (a, o) = (scores.applied.overall(), scores.oracle.overall());
                 let (x0, x1) = scores.stretch_m;
                 let _ = writeln!(
@@ -177,6 +184,21 @@ impl Report<'_> {
                     pct(o.saving(), 1),
                     pct(o.missed(), 2)
                 );
+                match (&scores.depth_oracle, no_depth) {
+                    (Some(d), _) => {
+                        let d = d.overall();
+                        let _ = writeln!(
+                            out,
+                            "depth oracle (the same rule on everything at canopy depth, perfect timing): saving {}, missed canopy {} of the leaf area",
+                            pct(d.saving(), 1),
+                            pct(d.missed(), 2)
+                        );
+                    }
+                    (None, why) => {
+                        let why = why.as_deref().unwrap_or("no depth map");
+                        let _ = writeln!(out, "depth oracle: unavailable ({why})");
+                    }
+                }
                 let leafless = scores.leafless();
                 if !leafless.is_empty() {
                     let points = |s: &spray::SprayScore| {
@@ -233,6 +255,11 @@ impl Report<'_> {
             .iter()
             .enumerate()
             .map(|(i, n)| NozzleSummary {
+                depth_oracle_saving: scored(&|s| {
+                    (s.depth_oracle.as_ref())
+                        .and_then(|d| d.nozzles.get(i))
+                        .and_then(|n| n.saving())
+                }),
                 missed_canopy: scored(&|s| s.applied.nozzles.get(i).and_then(|n| n.missed())),
                 nozzle: i + 1,
                 open_m: n.open_m,
@@ -243,7 +270,11 @@ impl Report<'_> {
             })
             .collect();
         let truth = match self.truth {
-            Truth::Scored { source, scores } => {
+            Truth::Scored {
+                source,
+                scores,
+                no_depth,
+            } => {
                 let side = |s: &spray::NozzleScore| SideSummary {
                     leaf_m2: s.leaf_m2,
                     missed_canopy: s.missed(),
@@ -254,6 +285,8 @@ impl Report<'_> {
                 };
                 TruthSummary {
                     available: true,
+                    depth_oracle: scores.depth_oracle.as_ref().map(|d| side(&d.overall())),
+                    depth_oracle_note: no_depth.clone(),
                     leafless_nozzles: Some(scores.leafless().iter().map(|i| i + 1).collect()),
                     note: None,
                     oracle: Some(side(&scores.oracle.overall())),
@@ -264,6 +297,8 @@ impl Report<'_> {
             }
             Truth::Unavailable(why) => TruthSummary {
                 available: false,
+                depth_oracle: None,
+                depth_oracle_note: None,
                 leafless_nozzles: None,
                 note: Some(why.clone()),
                 oracle: None,
@@ -321,6 +356,7 @@ impl Report<'_> {
                 })
                 .collect(),
             overall: OverallSummary {
+                depth_oracle_saving: scored(&|s| s.depth_oracle.as_ref().and_then(|d| d.overall().saving())),
                 missed_canopy: scored(&|s| s.applied.overall().missed()),
                 oracle_saving: scored(&|s| s.oracle.overall().saving()),
                 saving_by_distance: stats.overall_by_distance(),
@@ -477,6 +513,10 @@ pub struct OutputSummary {
 /// The whole boom.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OverallSummary {
+    /// The depth oracle's saving, when the input has a truth with a depth map (absent in a
+    /// file written before it was).
+    #[serde(default)]
+    pub depth_oracle_saving: Option<f64>,
     /// Leaf area passed with the valve closed, of the leaf area, when the input has a truth.
     pub missed_canopy: Option<f64>,
     /// The oracle's saving, when the input has a truth.
@@ -490,6 +530,9 @@ pub struct OverallSummary {
 /// One nozzle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NozzleSummary {
+    /// The depth oracle's saving on it, when the input has a truth with a depth map.
+    #[serde(default)]
+    pub depth_oracle_saving: Option<f64>,
     /// Its missed canopy, when the input has a truth.
     pub missed_canopy: Option<f64>,
     /// Its number, 1 the lowest.
@@ -511,6 +554,12 @@ pub struct NozzleSummary {
 pub struct TruthSummary {
     /// Whether there was a truth.
     pub available: bool,
+    /// The depth oracle's figures (against the leaf truth), when there was a depth map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_oracle: Option<SideSummary>,
+    /// Why there is no depth oracle, when there is a truth without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_oracle_note: Option<String>,
     /// Nozzles whose zone holds no leaf.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub leafless_nozzles: Option<Vec<usize>>,
@@ -531,7 +580,7 @@ pub struct TruthSummary {
     pub stretch_m: Option<[f64; 2]>,
 }
 
-/// The run's or the oracle's figures against the truth.
+/// The run's, the oracle's or the depth oracle's figures against the truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SideSummary {
     /// Leaf area in the scored stretch, m².

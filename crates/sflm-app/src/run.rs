@@ -358,11 +358,14 @@ mod tests {
             (151, 10, 10)
         );
         assert!(summary.truth.available && summary.truth.note.is_none());
-        let (saving, oracle) = (
+        let (saving, oracle, depth) = (
             summary.overall.saving_by_distance,
             summary.overall.oracle_saving.unwrap(),
+            summary.overall.depth_oracle_saving.unwrap(),
         );
         assert!(saving > 0.15 && oracle > saving, "{saving} {oracle}");
+        assert!((0.0..oracle).contains(&depth), "{depth} {oracle}");
+        assert!(summary.truth.depth_oracle.is_some() && summary.truth.depth_oracle_note.is_none());
         assert_eq!(summary.stopped_by, "the end of the input");
         let golden =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../sflm-cli/tests/golden/default_nozzles.csv");

@@ -1,32 +1,47 @@
 //! The run against its input's truth: what the valves were sent, each command taking effect a
 //! valve latency later at its nozzle's wall position on the true motion, scored on the true
 //! leaf fraction of each zone beside an oracle that applies the same rule to the truth (as
-//! `sflm eval spray` does). Footage has no truth; the report says so.
+//! `sflm eval spray` does), and a depth oracle that applies it to everything at canopy depth
+//! (the depth map of the same cells, thresholded on the controller's band). Footage has no
+//! truth; the report says so. A recording written before it carried a depth map
+//! (`gt_depth_wall.png`) is scored without the depth oracle, and the report says why.
 
 use sflm_control::ControllerConfig;
 use sflm_sim::pass::{self as spray, CommandLog, TrueMotion, TruthScores, ZoneTruth};
 
 use crate::config::RunConfig;
 use crate::input::{Input, TruthSource};
+use crate::sprayer::CanopyBand;
 use crate::{Context, Result};
 
 /// The run against its input's truth, or why there is none.
 pub enum Truth {
-    /// What the valves were sent and the oracle, scored on the truth.
+    /// What the valves were sent and the oracles, scored on the truth.
     Scored {
         /// Where the truth came from.
         source: &'static str,
         /// The scores.
         scores: TruthScores,
+        /// Why there is no depth oracle, when there is none.
+        no_depth: Option<String>,
     },
     /// No truth, or one that could not be read: the sentence to print.
     Unavailable(String),
 }
 
+/// The band the depth oracle thresholds, metres: the controller's fixed band, or under
+/// `--canopy auto` (whose start band is a search range, not a canopy) the input's own band.
+fn depth_band(run: &RunConfig, setup: &Input) -> Option<(f64, f64)> {
+    match run.canopy_band(setup).ok()? {
+        CanopyBand::Fixed(a, b) => Some((a, b)),
+        CanopyBand::Auto => setup.canopy,
+    }
+}
+
 /// Scores what the valves were sent (`commands`, each taking effect a valve latency later at
 /// its nozzle's wall position on the true motion) against the input's truth, beside the oracle
-/// (`sflm_eval::spray::against_truth`, as `sflm eval spray` does), over the wall from the
-/// lead-in to where the nozzles were at the last step (`last_t_s`).
+/// and the depth oracle (`sflm_sim::pass::against_truth`, as `sflm eval spray` does), over the
+/// wall from the lead-in to where the nozzles were at the last step (`last_t_s`).
 pub(crate) fn against_truth(
     run: &RunConfig,
     setup: &Input,
@@ -45,30 +60,49 @@ pub(crate) fn against_truth(
             _ => return no_truth("the recording gives no canopy heights (meta.json → truth is null)".into()),
         },
     };
-    let read = || -> Result<Option<(&'static str, ZoneTruth, TrueMotion)>> {
+    let band = depth_band(run, setup);
+    let no_band = || "no canopy band to threshold the depth map on".to_string();
+    // The depth truth, or why there is none (never an error of the run).
+    type Depth = std::result::Result<ZoneTruth, String>;
+    let read = || -> Result<Option<(&'static str, ZoneTruth, Depth, TrueMotion)>> {
         Ok(match &setup.truth {
             TruthSource::None(_) => None,
-            TruthSource::Sim(config) => Some((
-                "the simulator's wall map of the pass",
-                spray::sim_truth(config, &layout).context("the simulator's wall map")?,
-                TrueMotion::new(&config.motion, config.length_m, config.seed),
-            )),
+            TruthSource::Sim(config) => {
+                let band = band.with_context(no_band)?;
+                let (truth, depth) = spray::sim_truths(config, &layout, band).context("the simulator's wall map")?;
+                Some((
+                    "the simulator's wall map of the pass",
+                    truth,
+                    Ok(depth),
+                    TrueMotion::new(&config.motion, config.length_m, config.seed),
+                ))
+            }
             TruthSource::Recording(rec) => {
                 if rec.meta().truth.is_none() {
                     return Ok(None);
                 }
                 let wall = rec.gt_wall().context("the recording's wall map")?;
+                let depth = match (rec.gt_depth_wall().context("the recording's depth map"), band) {
+                    (Ok(Some(d)), Some(band)) => ZoneTruth::from_depth(&d, band, &layout)
+                        .map_err(|e| format!("the recording's gt_depth_wall.png: {e}")),
+                    (Ok(Some(_)), None) => Err(no_band()),
+                    (Ok(None), _) => {
+                        Err("the recording has no depth map: meta.json → truth.depth_wall_png is absent".into())
+                    }
+                    (Err(e), _) => Err(format!("{e:#}")),
+                };
                 let points: Vec<(f64, f64)> = rec.trajectory().iter().map(|p| (p.t_s, p.x_m)).collect();
                 Some((
                     "the recording's wall map (gt_wall.png)",
                     ZoneTruth::from_wall(&wall, &layout).context("the recording's wall map")?,
+                    depth,
                     TrueMotion::from_points(&points).context("the recording's trajectory.csv")?,
                 ))
             }
         })
     };
     let scored = read().and_then(|found| {
-        let Some((source, truth, motion)) = found else {
+        let Some((source, truth, depth, motion)) = found else {
             return Ok(None);
         };
         let applied = commands.applied(&config.delay, &motion)?;
@@ -79,11 +113,15 @@ pub(crate) fn against_truth(
             config.delay.offset_m,
             spray::LEAD_IN_M,
         );
-        let scores = spray::against_truth(&truth, config.decision, &applied, stretch)?;
-        Ok(Some((source, scores)))
+        let scores = spray::against_truth(&truth, depth.as_ref().ok(), config.decision, &applied, stretch)?;
+        Ok(Some((source, scores, depth.err())))
     });
     match scored {
-        Ok(Some((source, scores))) => Truth::Scored { source, scores },
+        Ok(Some((source, scores, no_depth))) => Truth::Scored {
+            source,
+            scores,
+            no_depth,
+        },
         Ok(None) => match &setup.truth {
             TruthSource::None(kind) => no_truth(format!("{kind}: nothing knows where its leaves are")),
             _ => no_truth("the recording has no wall map: meta.json → truth is null".into()),

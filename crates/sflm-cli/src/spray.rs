@@ -2,9 +2,10 @@
 //! pass, each nozzle's spray at its own position against the true leaf fraction of its zone,
 //! beside an oracle that knows the truth (`sflm_eval::spray`).
 //!
-//! Prints a table per nozzle (missed canopy, wasted spray, saving; SfLM and oracle), the boom,
-//! the alignment of the valves' edges against the controller's plan, and the issue's targets;
-//! with `--out DIR` writes `spray.json` and `spray.csv`.
+//! Prints a table per nozzle (missed canopy, wasted spray, saving; SfLM, the oracle and the
+//! depth oracle), the boom, the alignment of the valves' edges against the controller's plan,
+//! the issue's targets and how SfLM's gap to the oracle splits between its depth map and leaf
+//! against wood; with `--out DIR` writes `spray.json` and `spray.csv`.
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write as _};
@@ -219,6 +220,18 @@ fn targets(report: &SprayReport, preset: &str) -> String {
             100.0 * b,
             100.0 * (a - b),
             verdict(gap <= TARGET_SAVING_GAP)
+        );
+    }
+    let d = report.depth_oracle_score.overall();
+    if let (Some(a), Some(b), Some(c)) = (s.saving(), o.saving(), d.saving()) {
+        let _ = writeln!(
+            out,
+            "SfLM's {:+.1} points against the oracle are {:+.1} of its depth map (against the depth oracle's \
+             {:.1} %) and {:+.1} of leaf against wood at canopy depth (the depth oracle against the oracle)",
+            100.0 * (a - b),
+            100.0 * (a - c),
+            100.0 * c,
+            100.0 * (c - b)
         );
     }
     let paper = match preset {

@@ -60,15 +60,42 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
         "{}",
         r.stdout
     );
+    let line = |start: &str| {
+        let l = r.stdout.lines().find(|l| l.starts_with(start));
+        l.unwrap_or_else(|| panic!("no line {start:?} in\n{}", r.stdout)).to_string()
+    };
+    // "…: saving X %, missed canopy Y % of the leaf area" → (X, Y), percent.
+    let figures = |l: &str| -> (f64, f64) {
+        let number = |after: &str| {
+            let rest = &l[l.find(after).unwrap_or_else(|| panic!("{after:?} in {l:?}")) + after.len()..];
+            rest.split(' ').next().unwrap().parse::<f64>().unwrap()
+        };
+        (number(": saving "), number("missed canopy "))
+    };
+    let printed_oracle = figures(&line("oracle (the same rule on the true leaf fraction"));
+    let printed_depth = figures(&line(
+        "depth oracle (the same rule on everything at canopy depth, perfect timing): saving ",
+    ));
     let summary = common::summary(&report);
     let overall = &summary["overall"];
-    let (own, missed, oracle) = (
+    let (own, missed, oracle, depth) = (
         overall["saving_by_distance"].as_f64().unwrap(),
         overall["missed_canopy"].as_f64().unwrap(),
         overall["oracle_saving"].as_f64().unwrap(),
+        overall["depth_oracle_saving"].as_f64().unwrap(),
     );
     assert!((0.0..0.02).contains(&missed), "the 2 % target: {missed}");
     assert!((0.1..0.5).contains(&oracle) && (0.05..0.5).contains(&own), "{overall}");
+    // Everything at canopy depth holds every leaf and some wood: the depth oracle sprays more
+    // than the leaf oracle, and misses no more.
+    assert!((0.0..oracle).contains(&depth), "{overall}");
+    let depth_side = &summary["truth"]["depth_oracle"];
+    assert!(depth_side["missed_canopy"].as_f64().unwrap() <= summary["truth"]["oracle"]["missed_canopy"].as_f64().unwrap());
+    assert!(summary["truth"]["depth_oracle_note"].is_null(), "{}", summary["truth"]);
+    // The printed figures are the summary's, to their last printed digit.
+    let near = |printed: f64, v: f64, digit: f64| (printed - 100.0 * v).abs() <= digit / 2.0 + 1e-9;
+    assert!(near(printed_oracle.0, oracle, 0.1) && near(printed_depth.0, depth, 0.1), "{}", r.stdout);
+    assert!(near(printed_depth.1, depth_side["missed_canopy"].as_f64().unwrap(), 0.01), "{}", r.stdout);
     let truth = &summary["truth"];
     assert_eq!(truth["available"], true);
     assert_eq!(truth["leafless_nozzles"], serde_json::json!([10]));
@@ -81,7 +108,7 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     assert_eq!(nozzles[9]["oracle_saving"], 1.0, "nozzle 10 never needs to open");
     assert!(nozzles[9]["missed_canopy"].is_null(), "no leaf to miss");
     for n in nozzles {
-        for key in ["oracle_saving", "missed_canopy"] {
+        for key in ["oracle_saving", "depth_oracle_saving", "missed_canopy"] {
             assert!(
                 n[key].is_null() || (0.0..=1.0).contains(&n[key].as_f64().unwrap()),
                 "{n}"
@@ -95,6 +122,7 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     assert_eq!(eval["stretch_m"], truth["stretch_m"]);
     let close = |a: &serde_json::Value, b: f64| (a.as_f64().unwrap() - b).abs() < 1e-9;
     assert!(close(&eval["oracle"]["overall"]["saving"], oracle), "{eval}");
+    assert!(close(&eval["depth_oracle"]["overall"]["saving"], depth), "{eval}");
     assert!(close(&eval["sflm"]["overall"]["saving"], run_saving), "{eval}");
     assert!(close(&eval["sflm"]["overall"]["missed"], missed), "{eval}");
 }
@@ -155,10 +183,51 @@ fn a_recording_plays_with_its_trajectory() {
         r.stdout
     );
     assert!(r.stdout.contains("missed_canopy   oracle_saving"), "{}", r.stdout);
+    // …and beside the oracles: its depth map (gt_depth_wall.png) gives the depth oracle.
+    assert!(
+        r.stdout
+            .contains("\ndepth oracle (the same rule on everything at canopy depth, perfect timing): saving "),
+        "{}",
+        r.stdout
+    );
     let text = fs::read_to_string(&csv).unwrap();
     let frames = fs::read_dir(rec.join("frames")).unwrap().count();
     let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
     assert_eq!(frame_numbers(&rows).len(), frames);
+}
+
+/// A recording written before `sflm simulate` drew the depth map (no `truth.depth_wall_png`,
+/// no `gt_depth_wall.png`) is scored against its leaves as before; the depth oracle is said to
+/// be unavailable, which is no error.
+#[test]
+fn a_recording_without_a_depth_map_is_scored_without_the_depth_oracle() {
+    let dir = TempDir::new().unwrap();
+    let (rec, _, _) = recording(dir.path(), "2");
+    let mut meta = json(&rec.join("meta.json"));
+    meta["truth"].as_object_mut().unwrap().remove("depth_wall_png").unwrap();
+    fs::write(rec.join("meta.json"), serde_json::to_string_pretty(&meta).unwrap()).unwrap();
+    fs::remove_file(rec.join("gt_depth_wall.png")).unwrap();
+    let report = dir.path().join("report");
+    let r = Sflm::new("run").flag("--input", &rec).report(&report).ok();
+    assert!(r.stdout.contains("\noracle (the same rule on the true leaf fraction"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains(
+            "\ndepth oracle: unavailable (the recording has no depth map: meta.json → truth.depth_wall_png is absent)"
+        ),
+        "{}",
+        r.stdout
+    );
+    let summary = common::summary(&report);
+    assert!(summary["overall"]["oracle_saving"].is_f64(), "{}", summary["overall"]);
+    assert!(summary["overall"]["depth_oracle_saving"].is_null(), "{}", summary["overall"]);
+    assert!(summary["truth"]["depth_oracle"].is_null());
+    assert!(
+        summary["truth"]["depth_oracle_note"]
+            .as_str()
+            .is_some_and(|n| n.contains("no depth map")),
+        "{}",
+        summary["truth"]
+    );
 }
 
 /// The frame numbers of a nozzle log's rows, each once, in order.

@@ -92,4 +92,4 @@ pub use recording::{
 };
 pub use render::{Frame, Renderer, image_direction};
 pub use scene::{Material, Scene};
-pub use wall::{DEFAULT_RESOLUTION_M, MAX_WALL_PX, WallGeometry, WallMap, truth_wall};
+pub use wall::{DEFAULT_RESOLUTION_M, DepthWall, MAX_WALL_PX, WallGeometry, WallMap, truth_wall, truth_walls};

@@ -210,6 +210,16 @@ impl Scene {
         self.finish();
     }
 
+    /// Adds a rectangle of `material` facing the camera to the near row, `half_m` (half its
+    /// width, half its height) about `centre_m`: wood or a wire beside [`Scene::add_leaf`]'s
+    /// leaves, for tests.
+    #[cfg(test)]
+    pub(crate) fn add_quad(&mut self, material: Material, centre_m: [f64; 3], half_m: (f32, f32)) {
+        let (e1, e2) = ([half_m.0, 0.0, 0.0], [0.0, half_m.1, 0.0]);
+        self.push_quad(material, centre_m, e1, e2, [0.40, 0.36, 0.30], 0, 0);
+        self.finish();
+    }
+
     /// Number of leaves in the scene (both rows).
     pub fn leaf_count(&self) -> usize {
         self.leaves

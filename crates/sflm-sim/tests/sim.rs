@@ -909,9 +909,18 @@ fn the_truth_in_memory_is_the_recordings_gt_wall_and_its_meta_reads_back() {
     let rec = sflm_sim::Recording::open(dir.path()).unwrap();
     // The writer's pass covers the same wall as truth_wall's few-step copy of it.
     let from_file = rec.gt_wall().unwrap();
-    let in_memory = sflm_sim::truth_wall(&c).unwrap();
+    let (in_memory, depth) = sflm_sim::truth_walls(&c).unwrap();
     assert_eq!(in_memory, from_file);
     assert!(in_memory.leaf_count() > 0);
+    // The depth map too (gt_depth_wall.png); at canopy depth it holds every leaf, and more.
+    assert_eq!(rec.gt_depth_wall().unwrap().as_ref(), Some(&depth));
+    let band = rec.meta().scene.canopy_min_m..=rec.meta().scene.canopy_max_m;
+    let at_canopy = depth.in_band(*band.start(), *band.end()).unwrap();
+    assert!(
+        (in_memory.leaves().iter().zip(at_canopy.leaves())).all(|(&leaf, &seen)| seen || !leaf),
+        "a leaf cell outside the canopy band"
+    );
+    assert!(at_canopy.leaf_count() > in_memory.leaf_count());
     let m = rec.meta();
     assert_eq!(
         (m.camera.width_px, m.camera.height_px, m.frames),

@@ -16,6 +16,11 @@
 //!   Applied against planned isolates the delay line ([`align`]).
 //! * **oracle** — the same decision rule (threshold, hysteresis, margins, minimum lengths) on the
 //!   *true* fractions, sampled at every truth column, with perfect timing ([`oracle`]).
+//! * **depth oracle** — the same rule with perfect timing on what a perfect depth sensor sees
+//!   in the controller's canopy band (every surface at canopy depth: leaves, shoots, trunks,
+//!   cordons, wires, posts; [`ZoneTruth::from_depth`]), scored against the leaf truth
+//!   ([`scored_oracle`]). SfLM against it is what the depth map costs; it against the oracle is
+//!   what leaf against wood at canopy depth costs.
 //!
 //! The truth ([`ZoneTruth`]) is the simulator's exact wall map ([`sflm_sim::truth_wall`], the one the
 //! comparison bench scores against as `gt_wall.png`), cut into the nozzle zones' height bands — the
@@ -69,7 +74,7 @@ use sflm_core::OutOfRange;
 use sflm_sim::SimError;
 pub use sflm_sim::pass::{
     CommandLog, LEAD_IN_M, NozzleScore, SprayScore, TruthError, WallSchedule, ZoneTruth, against_truth, oracle, score,
-    scored_stretch,
+    scored_oracle, scored_stretch,
 };
 use thiserror::Error;
 

@@ -17,8 +17,8 @@ pub const CSV_HEADER: &str =
     "controller,nozzle,bottom_m,top_m,length_m,open_m,wasted_m,leaf_m2,missed_m2,missed_pct,wasted_pct,saving_pct";
 
 /// The scores as CSV ([`CSV_HEADER`]): one row per controller (`sflm`, `sflm_planned`,
-/// `oracle`, `footprint_oracle`) and nozzle (1 the lowest), then `all` for the boom; an undefined percentage is
-/// empty.
+/// `oracle`, `footprint_oracle`, `depth_oracle`) and nozzle (1 the lowest), then `all` for the
+/// boom; an undefined percentage is empty.
 pub fn csv_string(report: &SprayReport) -> String {
     let mut out = String::from(CSV_HEADER);
     out.push('\n');
@@ -28,6 +28,7 @@ pub fn csv_string(report: &SprayReport) -> String {
         ("sflm_planned", &report.sflm_planned),
         ("oracle", &report.oracle_score),
         ("footprint_oracle", &report.footprint_score),
+        ("depth_oracle", &report.depth_oracle_score),
     ] {
         let all = s.overall();
         let (lo, hi) = (
@@ -101,7 +102,7 @@ fn schedule_json(s: &WallSchedule) -> serde_json::Value {
 }
 
 /// The report as JSON: the pass, the scores (fractions `0 ..= 1`, `null` when undefined), the
-/// alignments (metres) and the three schedules (per nozzle, `[x_m, value]` edges).
+/// alignments (metres) and the four schedules (per nozzle, `[x_m, value]` edges).
 pub fn to_json(report: &SprayReport) -> serde_json::Value {
     let c = &report.config;
     serde_json::json!({
@@ -109,6 +110,7 @@ pub fn to_json(report: &SprayReport) -> serde_json::Value {
             "applied": schedule_json(&report.applied),
             "planned": schedule_json(&report.planned),
             "oracle": schedule_json(&report.oracle),
+            "depth_oracle": schedule_json(&report.depth_oracle),
         },
         "stretch_m": [report.stretch_m.0, report.stretch_m.1],
         "frames": report.frames,
@@ -140,6 +142,7 @@ pub fn to_json(report: &SprayReport) -> serde_json::Value {
         "sflm": score_json(&report.sflm),
         "sflm_planned": score_json(&report.sflm_planned),
         "oracle": score_json(&report.oracle_score),
+        "depth_oracle": score_json(&report.depth_oracle_score),
         "band_width_m": report.band_width_m,
         "footprint_oracle": score_json(&report.footprint_score),
         "alignment": alignment_json(&report.alignment),
@@ -148,17 +151,25 @@ pub fn to_json(report: &SprayReport) -> serde_json::Value {
 }
 
 /// The report as a text table: per nozzle (the highest first, as on the boom) missed, wasted
-/// and saving for SfLM and the oracle, the boom, and the alignment of the valves' edges.
+/// and saving for SfLM, the oracle and the depth oracle, the boom, and the alignment of the
+/// valves' edges.
 pub fn table(report: &SprayReport) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "nozzle  zone (m)      | SfLM missed %  wasted %  saving % | oracle missed %  wasted %  saving %"
+        "nozzle  zone (m)      | SfLM missed %  wasted %  saving % | oracle missed %  wasted %  saving % \
+         | depth oracle missed %  wasted %  saving %"
     );
     // One line a nozzle, the top one first, then the whole boom (the zone column blank).
-    let overall = (report.sflm.overall(), report.oracle_score.overall());
+    let overall = [
+        report.sflm.overall(),
+        report.oracle_score.overall(),
+        report.depth_oracle_score.overall(),
+    ];
     let rows = (report.sflm.nozzles.iter().copied())
         .zip(report.oracle_score.nozzles.iter().copied())
+        .zip(report.depth_oracle_score.nozzles.iter().copied())
+        .map(|((s, o), d)| [s, o, d])
         .enumerate()
         .rev()
         .map(|(i, scores)| {
@@ -166,16 +177,19 @@ pub fn table(report: &SprayReport) -> String {
             (format!("{:>6}  {b:.2}..{t:.2}    ", i + 1), scores)
         })
         .chain(std::iter::once(("   all                ".to_string(), overall)));
-    for (zone, (s, o)) in rows {
+    for (zone, [s, o, d]) in rows {
         let _ = writeln!(
             out,
-            "{zone}| {:>13} {:>9} {:>9} | {:>15} {:>9} {:>9}",
+            "{zone}| {:>13} {:>9} {:>9} | {:>15} {:>9} {:>9} | {:>21} {:>9} {:>9}",
             pct(s.missed()),
             pct(s.wasted()),
             pct(s.saving()),
             pct(o.missed()),
             pct(o.wasted()),
-            pct(o.saving())
+            pct(o.saving()),
+            pct(d.missed()),
+            pct(d.wasted()),
+            pct(d.saving())
         );
     }
     let f = report.footprint_score.overall();

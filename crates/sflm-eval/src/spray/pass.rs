@@ -1,7 +1,7 @@
 //! One simulated pass evaluated for spray accuracy: [`run_pass`] renders it in memory
 //! ([`sflm_sim::pass::SimPass`]), drives [`sflm_control::Controller`] over it and scores the
-//! applied, planned and oracle schedules against the truth; [`footprint_oracle`] and [`align`]
-//! tell where the controller's errors come from.
+//! applied, planned, oracle and depth-oracle schedules against the truth; [`footprint_oracle`]
+//! and [`align`] tell where the controller's errors come from.
 
 use sflm_control::{
     Controller, ControllerConfig, Decider, DecisionConfig, LoopCounters, SourceError, Step, Transition, ZoneLayout,
@@ -13,7 +13,7 @@ use sflm_sim::{MotionProfile, SimConfig};
 
 use super::{
     CommandLog, LEAD_IN_M, SprayError, SprayScore, TruthError, WallSchedule, ZoneTruth, against_truth, check, score,
-    scored_stretch,
+    scored_oracle, scored_stretch,
 };
 
 /// How far the applied edges fell from the planned ones.
@@ -198,12 +198,16 @@ pub struct SprayReport {
     pub planned: WallSchedule,
     /// What the oracle sprayed.
     pub oracle: WallSchedule,
+    /// What the depth oracle sprayed (the rule on everything at canopy depth).
+    pub depth_oracle: WallSchedule,
     /// The SfLM controller's score (applied).
     pub sflm: SprayScore,
     /// The score of the controller's plan with perfect timing.
     pub sflm_planned: SprayScore,
     /// The oracle's score.
     pub oracle_score: SprayScore,
+    /// The depth oracle's score, against the leaf truth.
+    pub depth_oracle_score: SprayScore,
     /// Width of the camera band on the wall, metres (`band_width_px · wall distance / focal`).
     pub band_width_m: f64,
     /// The score of [`footprint_oracle`] over the band at the controller's matched frames.
@@ -295,11 +299,12 @@ pub fn run_pass(
     let last = trajectory.last().copied();
     let travelled_m = last.map_or(0.0, |s| s.x_m);
     let stretch_m = scored_stretch(0.0, travelled_m, cc.delay.offset_m, options.lead_in_m);
-    let truth = pass.truth(&layout)?;
+    let (truth, depth) = pass.truths(&layout)?;
 
     let applied = log.applied(&cc.delay, &motion)?;
     let planned = WallSchedule::from_plan(nozzles, &plan)?;
-    let scores = against_truth(&truth, cc.decision, &applied, stretch_m)?;
+    let scores = against_truth(&truth, None, cc.decision, &applied, stretch_m)?;
+    let (depth_oracle, depth_oracle_score) = scored_oracle(&truth, &depth, cc.decision, stretch_m)?;
     let band_width_m = cc.sflm.band_width_px as f64 * config.scene.wall_distance_m / intrinsics.focal_px;
     let footprint = footprint_oracle(&truth, cc.decision, &matched_m, 0.5 * band_width_m)?;
     let (a, b) = stretch_m;
@@ -322,6 +327,8 @@ pub fn run_pass(
         applied,
         planned,
         oracle: scores.oracle_schedule,
+        depth_oracle,
+        depth_oracle_score,
         config: cc,
     })
 }

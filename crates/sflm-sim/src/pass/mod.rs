@@ -12,9 +12,11 @@
 //!   every command takes effect one valve latency later, at the nozzle's wall position on the
 //!   true trajectory ([`CommandLog::applied`]).
 //! * `truth.rs` — [`ZoneTruth`], the true leaf fraction of every nozzle zone along the wall,
-//!   cut out of a wall map.
+//!   cut out of a wall map (or, for the depth oracle, the fraction at canopy depth, cut out of
+//!   a depth map).
 //! * `score.rs` — [`score`] (missed canopy, wasted spray, saving), the [`oracle`], and
-//!   [`against_truth`], a schedule scored beside the oracle over a [`scored_stretch`].
+//!   [`against_truth`], a schedule scored beside the oracle and the depth oracle over a
+//!   [`scored_stretch`].
 //! * `error.rs` — [`TruthError`].
 //!
 //! # Example
@@ -46,6 +48,8 @@ mod truth;
 pub use error::TruthError;
 pub use frames::SimFrames;
 pub use schedule::{CommandLog, Edge, TRUE_MOTION_HZ, TrueMotion, WallSchedule};
-pub use score::{LEAD_IN_M, NozzleScore, SprayScore, TruthScores, against_truth, oracle, score, scored_stretch};
-pub use setup::{SimPass, sim_truth};
+pub use score::{
+    LEAD_IN_M, NozzleScore, SprayScore, TruthScores, against_truth, oracle, score, scored_oracle, scored_stretch,
+};
+pub use setup::{SimPass, sim_truths};
 pub use truth::ZoneTruth;

@@ -4,6 +4,12 @@
 //! every nozzle open over the whole stretch). A duty between 0 and 1 counts as that fraction
 //! open. Beside it, the [`oracle`]: the same decision rule on the true fractions with perfect
 //! timing; [`against_truth`] gives both, what `sflm run` and `sflm eval spray` report.
+//!
+//! And the **depth oracle**: the same rule, with perfect timing, on what a perfect depth sensor
+//! sees in the canopy band ([`ZoneTruth::from_depth`]: leaves, but also the shoots, trunks,
+//! cordons, wires and posts at canopy depth), scored against the *leaf* truth like everything
+//! else. The controller against it is what its depth map costs; it against the oracle is what
+//! telling leaf from wood at canopy depth would save.
 
 use sflm_control::{Decider, DecisionConfig};
 
@@ -183,7 +189,8 @@ pub fn scored_stretch(first_m: f64, last_m: f64, offset_m: f64, lead_in_m: f64) 
     (a, (last_m - offset_m).max(a))
 }
 
-/// A valve schedule scored against the truth, beside the oracle's score on the same stretch.
+/// A valve schedule scored against the truth, beside the oracle's score on the same stretch
+/// and, when there is a depth truth, the depth oracle's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TruthScores {
     /// The scored wall stretch, metres.
@@ -194,6 +201,11 @@ pub struct TruthScores {
     pub oracle_schedule: WallSchedule,
     /// The oracle's score.
     pub oracle: SprayScore,
+    /// What the depth oracle sprayed ([`oracle`] on the depth truth, warm from its start), when
+    /// a depth truth was given.
+    pub depth_oracle_schedule: Option<WallSchedule>,
+    /// The depth oracle's score against the leaf truth.
+    pub depth_oracle: Option<SprayScore>,
 }
 
 impl TruthScores {
@@ -208,22 +220,47 @@ impl TruthScores {
 
 /// Scores `applied` (what the valves did along the wall) against `truth` over `stretch_m`,
 /// beside the oracle: `decision` on the true fractions with perfect timing, its hysteresis
-/// started where the truth starts so that it is warm at the stretch. What `sflm eval spray` and
-/// `sflm run` report.
+/// started where the truth starts so that it is warm at the stretch; and, given `depth` (the
+/// zones of the depth map in the canopy band, [`ZoneTruth::from_depth`]), the depth oracle:
+/// the same on `depth`, scored against `truth`. What `sflm eval spray` and `sflm run` report.
 pub fn against_truth(
     truth: &ZoneTruth,
+    depth: Option<&ZoneTruth>,
     decision: DecisionConfig,
     applied: &WallSchedule,
     stretch_m: (f64, f64),
 ) -> Result<TruthScores, TruthError> {
-    let (a, b) = stretch_m;
-    let oracle_schedule = oracle(truth, decision, truth.extent_m().0.min(a), b)?;
+    let (oracle_schedule, oracle) = scored_oracle(truth, truth, decision, stretch_m)?;
+    let (depth_oracle_schedule, depth_oracle) = match depth {
+        Some(d) => {
+            let (schedule, score) = scored_oracle(truth, d, decision, stretch_m)?;
+            (Some(schedule), Some(score))
+        }
+        None => (None, None),
+    };
     Ok(TruthScores {
         stretch_m,
-        applied: score(truth, applied, a, b)?,
-        oracle: score(truth, &oracle_schedule, a, b)?,
+        applied: score(truth, applied, stretch_m.0, stretch_m.1)?,
+        oracle,
         oracle_schedule,
+        depth_oracle,
+        depth_oracle_schedule,
     })
+}
+
+/// The [`oracle`] of `decision` on `decided_on` (the leaf truth, or the depth truth for the
+/// depth oracle), its hysteresis started where that truth starts so that it is warm at
+/// `stretch_m`, and its score against the leaf `truth` over `stretch_m`.
+pub fn scored_oracle(
+    truth: &ZoneTruth,
+    decided_on: &ZoneTruth,
+    decision: DecisionConfig,
+    stretch_m: (f64, f64),
+) -> Result<(WallSchedule, SprayScore), TruthError> {
+    let (a, b) = stretch_m;
+    let schedule = oracle(decided_on, decision, decided_on.extent_m().0.min(a), b)?;
+    let score = score(truth, &schedule, a, b)?;
+    Ok((schedule, score))
 }
 
 #[cfg(test)]
@@ -272,7 +309,7 @@ mod tests {
         let mut applied = WallSchedule::closed(1);
         applied.push(0, 1.5, 1.0).unwrap();
         applied.push(0, 2.0, 0.0).unwrap();
-        let s = against_truth(&truth, DecisionConfig::default(), &applied, stretch).unwrap();
+        let s = against_truth(&truth, None, DecisionConfig::default(), &applied, stretch).unwrap();
         assert!((s.applied.overall().missed().unwrap() - 0.5).abs() < 1e-9, "{s:?}");
         assert!((s.applied.overall().saving().unwrap() - (1.0 - 0.5 / 2.5)).abs() < 1e-9);
         let o = s.oracle.overall();
@@ -280,10 +317,44 @@ mod tests {
         // The oracle opens 5 cm before the first leaf column and closes 5 cm after the last.
         assert!((o.saving().unwrap() - (1.0 - 1.1 / 2.5)).abs() < 1e-9, "{o:?}");
         assert!(s.leafless().is_empty());
+        assert_eq!(
+            (&s.depth_oracle, &s.depth_oracle_schedule),
+            (&None, &None),
+            "no depth truth given"
+        );
         let bare = ZoneTruth::from_fractions(0.0, 0.01, vec![(1.0, 1.1)], vec![vec![0.0; 300]]).unwrap();
-        let s = against_truth(&bare, DecisionConfig::default(), &applied, stretch).unwrap();
+        let s = against_truth(&bare, None, DecisionConfig::default(), &applied, stretch).unwrap();
         assert_eq!(s.leafless(), vec![0]);
         assert_eq!(s.applied.overall().missed(), None, "no leaf, nothing to miss");
+    }
+
+    #[test]
+    fn the_depth_oracle_sprays_the_wood_at_canopy_depth_and_is_scored_on_the_leaves() {
+        let truth = truth();
+        // What a depth sensor sees: the leaves on 1.00 ..< 2.00 m, and a 10 cm post filling
+        // the zone at 2.50 ..< 2.60 m.
+        let mut depth: Vec<f64> = (0..300).map(|c| truth.fraction(0, c as f64 * 0.01 + 0.005)).collect();
+        depth[250..260].fill(1.0);
+        let depth = ZoneTruth::from_fractions(0.0, 0.01, vec![truth.band_m(0)], vec![depth]).unwrap();
+        let s = against_truth(
+            &truth,
+            Some(&depth),
+            DecisionConfig::default(),
+            &WallSchedule::closed(1),
+            (0.5, 3.0),
+        )
+        .unwrap();
+        let (o, d) = (s.oracle.overall(), s.depth_oracle.as_ref().unwrap().overall());
+        // The post costs its 10 cm, the margins either side and the minimum opening.
+        assert!(
+            d.saving().unwrap() < o.saving().unwrap() - 0.1 / 2.5,
+            "{d:?} against {o:?}"
+        );
+        assert!(d.saving().unwrap() >= 0.0);
+        // Against the leaves the spray on the post is waste, and no leaf is missed.
+        assert_eq!(d.missed(), Some(0.0));
+        assert!(d.wasted_m > o.wasted_m + 0.1 - 1e-9, "{d:?}");
+        assert_eq!(d.leaf_m2, o.leaf_m2);
     }
 
     #[test]

@@ -2,12 +2,16 @@
 //! zone along the wall, one value per truth column — the simulator's exact wall map
 //! ([`crate::truth_wall`], the one the comparison bench scores against, or a recording's
 //! `gt_wall.png`) cut into the zones' height bands ([`sflm_core::height_band`]).
+//!
+//! The same cut of the depth map ([`ZoneTruth::from_depth`]: the cells whose nearest surface,
+//! leaf or not, lies in the canopy band) is what a perfect depth sensor would give the decision
+//! rule: the depth oracle's input.
 
 use sflm_control::ZoneLayout;
 use sflm_core::height_band;
 
 use super::error::{TruthError, check};
-use crate::wall::WallMap;
+use crate::wall::{DepthWall, WallMap};
 
 /// The true leaf fraction of every nozzle zone along the wall, one value per truth column.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +64,13 @@ impl ZoneTruth {
             bands_m,
             fractions,
         })
+    }
+
+    /// The zones of `layout` cut out of the cells of `depth` whose nearest surface lies within
+    /// the canopy band `band_m` (near, far; metres, [`DepthWall::in_band`]): per column, the
+    /// fraction of the zone a perfect depth sensor would call canopy, whatever the surface is.
+    pub fn from_depth(depth: &DepthWall, band_m: (f64, f64), layout: &ZoneLayout) -> Result<Self, TruthError> {
+        Self::from_wall(&depth.in_band(band_m.0, band_m.1)?, layout)
     }
 
     /// A truth given column by column: column `c` of every nozzle covers

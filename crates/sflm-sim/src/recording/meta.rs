@@ -335,6 +335,10 @@ pub struct TruthMeta {
     pub canopy_top_m: f64,
     /// Cell size, metres.
     pub cell_m: f64,
+    /// File of the depth map (nearest surface, 16-bit millimetres) on the wall map's cells,
+    /// relative to the recording; absent in recordings written before it was.
+    #[serde(default)]
+    pub depth_wall_png: Option<String>,
     /// Rows.
     pub height: usize,
     /// Height of row 0's top edge, metres.

@@ -15,9 +15,9 @@ use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 
 use super::csv::read_csv;
 use super::error::RecordingError;
-use super::meta::Meta;
+use super::meta::{Meta, TruthMeta};
 use super::trajectory::{self, TrajectorySample};
-use crate::wall::WallMap;
+use crate::wall::{DepthWall, WallGeometry, WallMap};
 
 /// One row of `ir_barrier.csv`.
 #[derive(Debug, Clone, PartialEq)]
@@ -146,18 +146,23 @@ impl Recording {
             return Err(self.absent("sensors.rgbd"));
         };
         let path = self.frame_path(&rgbd.folder, index)?;
-        let img = Self::decode(&path)?;
+        let img = Self::decode_mm(&path)?;
+        self.check_size(&path, img.width(), img.height())?;
+        Ok(img)
+    }
+
+    /// A 16-bit grey image of millimetres; any other pixel type is refused.
+    fn decode_mm(path: &Path) -> Result<ImageBuffer<Luma<u16>, Vec<u16>>, RecordingError> {
+        let img = Self::decode(path)?;
         if !matches!(img.color(), image::ColorType::L16) {
             return Err(RecordingError::BadValue {
-                path,
+                path: path.to_path_buf(),
                 key: "pixel type".into(),
                 value: format!("{:?}", img.color()),
                 expected: "16-bit grey (L16), millimetres".into(),
             });
         }
-        let img = img.into_luma16();
-        self.check_size(&path, img.width(), img.height())?;
-        Ok(img)
+        Ok(img.into_luma16())
     }
 
     fn absent(&self, key: &'static str) -> RecordingError {
@@ -244,28 +249,60 @@ impl Recording {
     /// The exact wall ground truth (`gt_wall.png`, 255 leaf), in the geometry of
     /// `meta.json → truth`.
     pub fn gt_wall(&self) -> Result<WallMap, RecordingError> {
-        let Some(truth) = &self.meta.truth else {
-            return Err(self.absent("truth"));
-        };
+        let truth = self.truth()?;
         let path = self.dir.join(&truth.wall_png);
         let img: GrayImage = Self::decode(&path)?.into_luma8();
-        if (img.width() as usize, img.height() as usize) != (truth.width, truth.height) {
+        let geometry = self.truth_geometry(truth, path, img.width(), img.height())?;
+        WallMap::from_gray(geometry, &img).map_err(|e| self.bad_truth(e))
+    }
+
+    /// The depth of the nearest surface on the wall map's cells (`gt_depth_wall.png`, 16-bit
+    /// millimetres, 0 nothing), in the geometry of `meta.json → truth`; `None` for a recording
+    /// written before it was (`truth.depth_wall_png` absent).
+    pub fn gt_depth_wall(&self) -> Result<Option<DepthWall>, RecordingError> {
+        let truth = self.truth()?;
+        let Some(file) = &truth.depth_wall_png else {
+            return Ok(None);
+        };
+        let path = self.dir.join(file);
+        let img = Self::decode_mm(&path)?;
+        let geometry = self.truth_geometry(truth, path, img.width(), img.height())?;
+        DepthWall::from_gray16(geometry, &img)
+            .map(Some)
+            .map_err(|e| self.bad_truth(e))
+    }
+
+    fn truth(&self) -> Result<&TruthMeta, RecordingError> {
+        self.meta.truth.as_ref().ok_or_else(|| self.absent("truth"))
+    }
+
+    /// The geometry of `meta.json → truth`, once the image at `path` is found to be its size.
+    fn truth_geometry(
+        &self,
+        truth: &TruthMeta,
+        path: PathBuf,
+        width: u32,
+        height: u32,
+    ) -> Result<WallGeometry, RecordingError> {
+        if (width as usize, height as usize) != (truth.width, truth.height) {
             return Err(RecordingError::ImageSize {
                 path,
-                width: img.width(),
-                height: img.height(),
+                width,
+                height,
                 expected_width: truth.width as u32,
                 expected_height: truth.height as u32,
             });
         }
-        let bad = |e: crate::SimError| RecordingError::BadValue {
+        truth.geometry().map_err(|e| self.bad_truth(e))
+    }
+
+    fn bad_truth(&self, e: crate::SimError) -> RecordingError {
+        RecordingError::BadValue {
             path: self.dir.join("meta.json"),
             key: "truth".into(),
             value: e.to_string(),
             expected: "a valid wall geometry".into(),
-        };
-        let geometry = truth.geometry().map_err(bad)?;
-        WallMap::from_gray(geometry, &img).map_err(bad)
+        }
     }
 }
 
@@ -352,6 +389,26 @@ mod tests {
         assert!(err.contains("00000.png"), "{err}");
         let err = rec.gt_wall().unwrap_err().to_string();
         assert!(err.contains("gt_wall.png"), "{err}");
+        // A recording from before the depth map has none, which is no error.
+        assert_eq!(rec.gt_depth_wall().unwrap(), None);
+        let meta = meta_json(2).replace(r#""wall_png""#, r#""depth_wall_png":"gt_depth_wall.png","wall_png""#);
+        write(tmp.path(), "meta.json", &meta);
+        let rec = Recording::open(tmp.path()).unwrap();
+        let err = rec.gt_depth_wall().unwrap_err().to_string();
+        assert!(err.contains("gt_depth_wall.png"), "{err}");
+        // An 8-bit map is not depth.
+        GrayImage::new(150, 150).save(tmp.path().join("gt_depth_wall.png")).unwrap();
+        let err = rec.gt_depth_wall().unwrap_err().to_string();
+        assert!(err.contains("16-bit grey"), "{err}");
+        ImageBuffer::<Luma<u16>, _>::from_pixel(150, 149, Luma([1000u16]))
+            .save(tmp.path().join("gt_depth_wall.png"))
+            .unwrap();
+        assert!(matches!(rec.gt_depth_wall(), Err(RecordingError::ImageSize { height: 149, .. })));
+        ImageBuffer::<Luma<u16>, _>::from_pixel(150, 150, Luma([1000u16]))
+            .save(tmp.path().join("gt_depth_wall.png"))
+            .unwrap();
+        let depth = rec.gt_depth_wall().unwrap().unwrap();
+        assert_eq!(depth.in_band(0.9, 1.1).unwrap().leaf_count(), 150 * 150);
     }
 
     #[test]

@@ -223,12 +223,18 @@ pub fn write_recording(
             &p,
             ImageBuffer::<Luma<u8>, _>::from_raw(m.width as u32, m.height as u32, &m.mask[..]),
         )?;
+        let p = out.join("gt_depth_wall.png");
+        write_png(
+            &p,
+            ImageBuffer::<Luma<u16>, _>::from_raw(m.width as u32, m.height as u32, &m.depth_mm[..]),
+        )?;
         let p = out.join("gt_zones.csv");
         fs::write(&p, m.zones_csv(canopy_h, truth.zones, truth.zone_step_m)).map_err(io(&p))?;
         Some(TruthMeta {
             canopy_bottom_m: canopy_h.0,
             canopy_top_m: canopy_h.1,
             cell_m: m.cell_m,
+            depth_wall_png: Some("gt_depth_wall.png".into()),
             height: m.height,
             top_m: m.top_m,
             wall_cover: Some(m.mask.iter().filter(|&&v| v != 0).count() as f64 / m.mask.len().max(1) as f64),

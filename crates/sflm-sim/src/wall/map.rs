@@ -10,7 +10,7 @@
 
 use std::fmt;
 
-use image::GrayImage;
+use image::{GrayImage, ImageBuffer, Luma};
 
 use sflm_core::check_range;
 
@@ -274,6 +274,76 @@ impl WallMap {
     }
 }
 
+/// What a perfect depth sensor looking along +z sees on the wall: at every cell of a
+/// [`WallGeometry`], the distance (z) of the nearest surface, whatever it is (leaf, shoot,
+/// trunk, cordon, wire, post, the next row, the lab's backdrop), in millimetres; 0 where the ray
+/// meets nothing.
+///
+/// Millimetres, as the RGB-D frames store depth, so that the recording's `gt_depth_wall.png`
+/// (16-bit grey) and the map in memory are the same numbers. [`DepthWall::in_band`] turns it
+/// into the wall map a depth threshold gives: the depth oracle of `sflm run` and `sflm eval
+/// spray` is the decision rule on that map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthWall {
+    geometry: WallGeometry,
+    depth_mm: Vec<u16>,
+}
+
+impl DepthWall {
+    /// A depth map from row-major millimetres, `geometry.len()` of them (0: nothing seen).
+    pub fn new(geometry: WallGeometry, depth_mm: Vec<u16>) -> Result<Self, SimError> {
+        if depth_mm.len() != geometry.len() {
+            return Err(SimError::BufferSize {
+                what: "depth wall",
+                len: depth_mm.len(),
+                needed: geometry.len(),
+                width: geometry.width_px,
+                height: geometry.height_px,
+            });
+        }
+        Ok(Self { geometry, depth_mm })
+    }
+
+    /// A depth map from a 16-bit grey image of the same size, millimetres.
+    pub fn from_gray16(geometry: WallGeometry, image: &ImageBuffer<Luma<u16>, Vec<u16>>) -> Result<Self, SimError> {
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        if (w, h) != (geometry.width_px, geometry.height_px) {
+            return Err(SimError::BufferSize {
+                what: "depth wall image",
+                len: w * h,
+                needed: geometry.len(),
+                width: geometry.width_px,
+                height: geometry.height_px,
+            });
+        }
+        Self::new(geometry, image.as_raw().clone())
+    }
+
+    /// The geometry.
+    pub fn geometry(&self) -> &WallGeometry {
+        &self.geometry
+    }
+
+    /// Every cell's depth, millimetres, row-major, row 0 at the top (0: nothing seen).
+    pub fn depth_mm(&self) -> &[u16] {
+        &self.depth_mm
+    }
+
+    /// The wall map of the cells whose nearest surface lies within `near_m ..= far_m`: what a
+    /// double depth threshold on a perfect depth sensor marks as canopy. The band must satisfy
+    /// `0.001 <= near_m <= far_m <= 65.535` (the largest depth a millimetre `u16` holds); it is
+    /// taken in whole millimetres rounded outwards, so that a surface the band holds is not lost
+    /// to the rounding of its depth.
+    pub fn in_band(&self, near_m: f64, far_m: f64) -> Result<WallMap, SimError> {
+        const MAX_M: f64 = u16::MAX as f64 / 1000.0;
+        check_range("near_m", near_m, 1e-3, MAX_M)?;
+        check_range("far_m", far_m, near_m, MAX_M)?;
+        let band_mm = (near_m * 1000.0).floor() as u16..=(far_m * 1000.0).ceil() as u16;
+        let on = self.depth_mm.iter().map(|d| band_mm.contains(d)).collect();
+        WallMap::from_leaves(self.geometry, on)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,5 +401,21 @@ mod tests {
     #[test]
     fn buffers_of_the_wrong_size_are_refused() {
         assert!(WallMap::from_leaves(geom(2, 2), vec![false; 3]).is_err());
+        assert!(DepthWall::new(geom(2, 2), vec![0; 5]).is_err());
+    }
+
+    #[test]
+    fn a_depth_wall_in_a_band_marks_the_cells_whose_nearest_surface_lies_in_it() {
+        // Nothing, in front of the band, its two edges, behind it.
+        let d = DepthWall::new(geom(5, 1), vec![0, 899, 900, 1100, 1101]).unwrap();
+        let m = d.in_band(0.9, 1.1).unwrap();
+        assert_eq!(m.leaves(), &[false, false, true, true, false]);
+        let image = ImageBuffer::<Luma<u16>, _>::from_raw(5, 1, d.depth_mm().to_vec()).unwrap();
+        assert_eq!(DepthWall::from_gray16(*d.geometry(), &image).unwrap(), d);
+        assert!(DepthWall::from_gray16(geom(4, 1), &image).is_err());
+        assert!(matches!(
+            d.in_band(1.2, 1.1),
+            Err(SimError::Parameter(sflm_core::OutOfRange { name: "far_m", .. }))
+        ));
     }
 }
