@@ -7,6 +7,7 @@
 //! (`gt_depth_wall.png`) is scored without the depth oracle, and the report says why.
 
 use sflm_control::ControllerConfig;
+use sflm_sim::DepthWall;
 use sflm_sim::pass::{self as spray, CommandLog, TrueMotion, TruthScores, ZoneTruth};
 
 use crate::config::RunConfig;
@@ -61,19 +62,23 @@ pub(crate) fn against_truth(
         },
     };
     let band = depth_band(run, setup);
-    let no_band = || "no canopy band to threshold the depth map on".to_string();
-    // The depth truth, or why there is none (never an error of the run).
+    // The depth oracle's truth from the depth map `file` holds, or why there is none (never an
+    // error of the run: the leaf truth is scored without it).
     type Depth = std::result::Result<ZoneTruth, String>;
+    let depth_truth = |depth: &DepthWall, file: &str| -> Depth {
+        let band = band.ok_or_else(|| format!("no canopy band to threshold {file} on"))?;
+        ZoneTruth::from_depth(depth, band, &layout).map_err(|e| format!("{file}: {e}"))
+    };
     let read = || -> Result<Option<(&'static str, ZoneTruth, Depth, TrueMotion)>> {
         Ok(match &setup.truth {
             TruthSource::None(_) => None,
             TruthSource::Sim(config) => {
-                let band = band.with_context(no_band)?;
-                let (truth, depth) = spray::sim_truths(config, &layout, band).context("the simulator's wall map")?;
+                // Both maps drawn together, on one scene.
+                let (wall, depth) = sflm_sim::truth_walls(config).context("the simulator's wall map")?;
                 Some((
                     "the simulator's wall map of the pass",
-                    truth,
-                    Ok(depth),
+                    ZoneTruth::from_wall(&wall, &layout).context("the simulator's wall map")?,
+                    depth_truth(&depth, "the simulator's depth map"),
                     TrueMotion::new(&config.motion, config.length_m, config.seed),
                 ))
             }
@@ -82,14 +87,12 @@ pub(crate) fn against_truth(
                     return Ok(None);
                 }
                 let wall = rec.gt_wall().context("the recording's wall map")?;
-                let depth = match (rec.gt_depth_wall().context("the recording's depth map"), band) {
-                    (Ok(Some(d)), Some(band)) => ZoneTruth::from_depth(&d, band, &layout)
-                        .map_err(|e| format!("the recording's gt_depth_wall.png: {e}")),
-                    (Ok(Some(_)), None) => Err(no_band()),
-                    (Ok(None), _) => {
+                let depth = match rec.gt_depth_wall() {
+                    Ok(Some(d)) => depth_truth(&d, "the recording's depth map (gt_depth_wall.png)"),
+                    Ok(None) => {
                         Err("the recording has no depth map: meta.json → truth.depth_wall_png is absent".into())
                     }
-                    (Err(e), _) => Err(format!("{e:#}")),
+                    Err(e) => Err(format!("the recording's depth map: {e}")),
                 };
                 let points: Vec<(f64, f64)> = rec.trajectory().iter().map(|p| (p.t_s, p.x_m)).collect();
                 Some((

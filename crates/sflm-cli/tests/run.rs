@@ -62,7 +62,8 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     );
     let line = |start: &str| {
         let l = r.stdout.lines().find(|l| l.starts_with(start));
-        l.unwrap_or_else(|| panic!("no line {start:?} in\n{}", r.stdout)).to_string()
+        l.unwrap_or_else(|| panic!("no line {start:?} in\n{}", r.stdout))
+            .to_string()
     };
     // "…: saving X %, missed canopy Y % of the leaf area" → (X, Y), percent.
     let figures = |l: &str| -> (f64, f64) {
@@ -90,12 +91,22 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     // than the leaf oracle, and misses no more.
     assert!((0.0..oracle).contains(&depth), "{overall}");
     let depth_side = &summary["truth"]["depth_oracle"];
-    assert!(depth_side["missed_canopy"].as_f64().unwrap() <= summary["truth"]["oracle"]["missed_canopy"].as_f64().unwrap());
+    assert!(
+        depth_side["missed_canopy"].as_f64().unwrap() <= summary["truth"]["oracle"]["missed_canopy"].as_f64().unwrap()
+    );
     assert!(summary["truth"]["depth_oracle_note"].is_null(), "{}", summary["truth"]);
     // The printed figures are the summary's, to their last printed digit.
     let near = |printed: f64, v: f64, digit: f64| (printed - 100.0 * v).abs() <= digit / 2.0 + 1e-9;
-    assert!(near(printed_oracle.0, oracle, 0.1) && near(printed_depth.0, depth, 0.1), "{}", r.stdout);
-    assert!(near(printed_depth.1, depth_side["missed_canopy"].as_f64().unwrap(), 0.01), "{}", r.stdout);
+    assert!(
+        near(printed_oracle.0, oracle, 0.1) && near(printed_depth.0, depth, 0.1),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        near(printed_depth.1, depth_side["missed_canopy"].as_f64().unwrap(), 0.01),
+        "{}",
+        r.stdout
+    );
     let truth = &summary["truth"];
     assert_eq!(truth["available"], true);
     assert_eq!(truth["leafless_nozzles"], serde_json::json!([10]));
@@ -209,7 +220,11 @@ fn a_recording_without_a_depth_map_is_scored_without_the_depth_oracle() {
     fs::remove_file(rec.join("gt_depth_wall.png")).unwrap();
     let report = dir.path().join("report");
     let r = Sflm::new("run").flag("--input", &rec).report(&report).ok();
-    assert!(r.stdout.contains("\noracle (the same rule on the true leaf fraction"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("\noracle (the same rule on the true leaf fraction"),
+        "{}",
+        r.stdout
+    );
     assert!(
         r.stdout.contains(
             "\ndepth oracle: unavailable (the recording has no depth map: meta.json → truth.depth_wall_png is absent)"
@@ -219,7 +234,11 @@ fn a_recording_without_a_depth_map_is_scored_without_the_depth_oracle() {
     );
     let summary = common::summary(&report);
     assert!(summary["overall"]["oracle_saving"].is_f64(), "{}", summary["overall"]);
-    assert!(summary["overall"]["depth_oracle_saving"].is_null(), "{}", summary["overall"]);
+    assert!(
+        summary["overall"]["depth_oracle_saving"].is_null(),
+        "{}",
+        summary["overall"]
+    );
     assert!(summary["truth"]["depth_oracle"].is_null());
     assert!(
         summary["truth"]["depth_oracle_note"]

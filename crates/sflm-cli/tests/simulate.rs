@@ -66,6 +66,7 @@ fn simulate_writes_the_recording_layout_and_a_summary_line() {
         "lidar.csv",
         "rgbd/00003.png",
         "gt_wall.png",
+        "gt_depth_wall.png",
         "gt_zones.csv",
         "frames/00003.png",
         "depth/00000.png",

@@ -32,10 +32,13 @@
 //!   in `docs/RECORDING.md`): [`write_recording`] (returning a [`Summary`]) and
 //!   [`Recording::open`], sharing one typed [`recording::Meta`] and one [`TrajectorySample`].
 //! * [`WallMap`] / [`WallGeometry`] — leaf maps in wall coordinates; [`truth_wall`], the exact
-//!   wall map of a pass in memory (what `gt_wall.png` holds).
+//!   wall map of a pass in memory (what `gt_wall.png` holds); [`DepthWall`], the nearest
+//!   surface's depth on the same cells (`gt_depth_wall.png`; [`truth_walls`] draws both), the
+//!   depth oracle's input.
 //! * [`pass`] — the simulated pass as the controller's input ([`pass::SimPass`],
 //!   [`pass::SimFrames`], a `sflm_control::FrameSource`) and its valves scored against the
-//!   truth ([`pass::ZoneTruth`], [`pass::against_truth`]): what `sflm run` needs of a simulated
+//!   truth ([`pass::ZoneTruth`], [`pass::against_truth`] with the oracle and the depth
+//!   oracle): what `sflm run` needs of a simulated
 //!   pass or a recording, without the evaluation bench.
 //!
 //! Frames: world x along the row (direction of travel), y up, z from the camera towards the

@@ -55,8 +55,9 @@ fn same_seed_gives_a_byte_identical_recording() {
     let (fa, fb) = (files(a.path()), files(b.path()));
     assert_eq!(
         fa.len(),
-        4 * s.frames + 7,
-        "frames, gt, depth, rgbd, meta.json, trajectory.csv, gps.nmea, ir_barrier.csv, lidar.csv, gt_wall.png, gt_zones.csv"
+        4 * s.frames + 8,
+        "frames, gt, depth, rgbd, meta.json, trajectory.csv, gps.nmea, ir_barrier.csv, lidar.csv, gt_wall.png, \
+         gt_depth_wall.png, gt_zones.csv"
     );
     assert!(fa == fb, "same seed, different bytes");
     c.seed += 1;

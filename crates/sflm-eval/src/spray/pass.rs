@@ -303,6 +303,7 @@ pub fn run_pass(
 
     let applied = log.applied(&cc.delay, &motion)?;
     let planned = WallSchedule::from_plan(nozzles, &plan)?;
+    // The depth oracle scored here rather than by against_truth, whose Option it would unwrap.
     let scores = against_truth(&truth, None, cc.decision, &applied, stretch_m)?;
     let (depth_oracle, depth_oracle_score) = scored_oracle(&truth, &depth, cc.decision, stretch_m)?;
     let band_width_m = cc.sflm.band_width_px as f64 * config.scene.wall_distance_m / intrinsics.focal_px;

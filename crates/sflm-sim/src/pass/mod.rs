@@ -51,5 +51,5 @@ pub use schedule::{CommandLog, Edge, TRUE_MOTION_HZ, TrueMotion, WallSchedule};
 pub use score::{
     LEAD_IN_M, NozzleScore, SprayScore, TruthScores, against_truth, oracle, score, scored_oracle, scored_stretch,
 };
-pub use setup::{SimPass, sim_truths};
+pub use setup::SimPass;
 pub use truth::ZoneTruth;

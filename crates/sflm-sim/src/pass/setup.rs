@@ -16,7 +16,7 @@ use crate::error::SimError;
 use crate::recording::{TrajectorySample, trajectory_points};
 use crate::render::{Renderer, image_direction};
 use crate::scene::Scene;
-use crate::wall::{DepthWall, WallMap, pass_truth, truth_walls};
+use crate::wall::pass_truth;
 
 /// A simulated pass, ready to drive the controller: the scene, one trajectory sample per frame
 /// and what the controller is told about the camera and the canopy.
@@ -93,40 +93,20 @@ impl SimPass {
         TrueMotion::new(&self.config.motion, self.config.length_m, self.config.seed)
     }
 
-    /// The true leaf fraction of `layout`'s zones along the pass, and the fraction at canopy
-    /// depth (this pass's [`SimPass::canopy_m`]) whatever the surface: [`sim_truths`], on this
-    /// pass's own scene rather than a second one generated from the configuration.
+    /// The true leaf fraction of `layout`'s zones along the pass ([`ZoneTruth::from_wall`] of
+    /// [`crate::truth_wall`]), and the fraction at canopy depth, this pass's
+    /// [`SimPass::canopy_m`], whatever the surface ([`ZoneTruth::from_depth`] of
+    /// [`crate::truth_walls`]' depth map, the depth oracle's input): both drawn on this pass's
+    /// own scene rather than a second one generated from the configuration.
     pub fn truths(&self, layout: &ZoneLayout) -> Result<(ZoneTruth, ZoneTruth), TruthError> {
         let (leaf, depth) = pass_truth(&self.config, &self.intrinsics, &self.scene)?;
-        zone_truths(&leaf, &depth, self.canopy_m, layout)
+        Ok((
+            ZoneTruth::from_wall(&leaf, layout)?,
+            ZoneTruth::from_depth(&depth, self.canopy_m, layout)?,
+        ))
     }
 
     fn renderer(&self) -> Renderer {
         Renderer::new(self.intrinsics, self.config.camera.height_m)
     }
-}
-
-/// The true leaf fraction of `layout`'s zones along the simulated pass `config` describes, and
-/// the fraction whose nearest surface lies in the canopy band `canopy_m` (near, far; metres):
-/// [`truth_walls`] (in memory, one scene for both) cut by [`ZoneTruth::from_wall`] and
-/// [`ZoneTruth::from_depth`].
-pub fn sim_truths(
-    config: &SimConfig,
-    layout: &ZoneLayout,
-    canopy_m: (f64, f64),
-) -> Result<(ZoneTruth, ZoneTruth), TruthError> {
-    let (leaf, depth) = truth_walls(config)?;
-    zone_truths(&leaf, &depth, canopy_m, layout)
-}
-
-fn zone_truths(
-    leaf: &WallMap,
-    depth: &DepthWall,
-    canopy_m: (f64, f64),
-    layout: &ZoneLayout,
-) -> Result<(ZoneTruth, ZoneTruth), TruthError> {
-    Ok((
-        ZoneTruth::from_wall(leaf, layout)?,
-        ZoneTruth::from_depth(depth, canopy_m, layout)?,
-    ))
 }

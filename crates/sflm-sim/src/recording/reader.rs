@@ -397,13 +397,18 @@ mod tests {
         let err = rec.gt_depth_wall().unwrap_err().to_string();
         assert!(err.contains("gt_depth_wall.png"), "{err}");
         // An 8-bit map is not depth.
-        GrayImage::new(150, 150).save(tmp.path().join("gt_depth_wall.png")).unwrap();
+        GrayImage::new(150, 150)
+            .save(tmp.path().join("gt_depth_wall.png"))
+            .unwrap();
         let err = rec.gt_depth_wall().unwrap_err().to_string();
         assert!(err.contains("16-bit grey"), "{err}");
         ImageBuffer::<Luma<u16>, _>::from_pixel(150, 149, Luma([1000u16]))
             .save(tmp.path().join("gt_depth_wall.png"))
             .unwrap();
-        assert!(matches!(rec.gt_depth_wall(), Err(RecordingError::ImageSize { height: 149, .. })));
+        assert!(matches!(
+            rec.gt_depth_wall(),
+            Err(RecordingError::ImageSize { height: 149, .. })
+        ));
         ImageBuffer::<Luma<u16>, _>::from_pixel(150, 150, Luma([1000u16]))
             .save(tmp.path().join("gt_depth_wall.png"))
             .unwrap();

@@ -331,14 +331,14 @@ impl DepthWall {
 
     /// The wall map of the cells whose nearest surface lies within `near_m ..= far_m`: what a
     /// double depth threshold on a perfect depth sensor marks as canopy. The band must satisfy
-    /// `0.001 <= near_m <= far_m <= 65.535` (the largest depth a millimetre `u16` holds); it is
-    /// taken in whole millimetres rounded outwards, so that a surface the band holds is not lost
-    /// to the rounding of its depth.
+    /// `0 <= near_m <= far_m`, both finite; it is taken in whole millimetres rounded outwards,
+    /// so that a surface the band holds is not lost to the rounding of its depth (a cell that
+    /// sees nothing, 0, is never in it; one beyond 65.535 m is stored as 65.535 m).
     pub fn in_band(&self, near_m: f64, far_m: f64) -> Result<WallMap, SimError> {
-        const MAX_M: f64 = u16::MAX as f64 / 1000.0;
-        check_range("near_m", near_m, 1e-3, MAX_M)?;
-        check_range("far_m", far_m, near_m, MAX_M)?;
-        let band_mm = (near_m * 1000.0).floor() as u16..=(far_m * 1000.0).ceil() as u16;
+        check_range("near_m", near_m, 0.0, f64::MAX)?;
+        check_range("far_m", far_m, near_m, f64::MAX)?;
+        let mm = |m: f64| m.clamp(0.0, u16::MAX as f64) as u16;
+        let band_mm = mm((near_m * 1000.0).floor()).max(1)..=mm((far_m * 1000.0).ceil());
         let on = self.depth_mm.iter().map(|d| band_mm.contains(d)).collect();
         WallMap::from_leaves(self.geometry, on)
     }
@@ -417,5 +417,16 @@ mod tests {
             d.in_band(1.2, 1.1),
             Err(SimError::Parameter(sflm_core::OutOfRange { name: "far_m", .. }))
         ));
+        assert!(matches!(
+            d.in_band(f64::NAN, 1.1),
+            Err(SimError::Parameter(sflm_core::OutOfRange { name: "near_m", .. }))
+        ));
+        // A band from 0 never holds "nothing"; one past the millimetres' range holds their end.
+        assert_eq!(
+            d.in_band(0.0, 0.95).unwrap().leaves(),
+            &[false, true, true, false, false]
+        );
+        let far = DepthWall::new(geom(2, 1), vec![0, u16::MAX]).unwrap();
+        assert_eq!(far.in_band(60.0, 100.0).unwrap().leaves(), &[false, true]);
     }
 }
