@@ -132,14 +132,17 @@ impl Report<'_> {
             Truth::Unavailable(_) => None,
         };
         let _ = write!(out, "nozzle   open_m   open_s   saving_by_distance   saving_by_time");
+        // The depth oracle's column when there is one (a recording without a depth map has not).
+        let depth = scores.and_then(|s| s.depth_oracle.as_ref());
         let _ = writeln!(
             out,
-            "{}",
+            "{}{}",
             if scores.is_some() {
                 "   missed_canopy   oracle_saving"
             } else {
                 ""
-            }
+            },
+            if depth.is_some() { "   depth_oracle_saving" } else { "" }
         );
         for (i, n) in stats.nozzles().iter().enumerate().rev() {
             let _ = write!(
@@ -155,6 +158,9 @@ impl Report<'_> {
                 let missed = s.applied.nozzles.get(i).and_then(|n| n.missed());
                 let oracle = s.oracle.nozzles.get(i).and_then(|n| n.saving());
                 let _ = write!(out, " {:>15} {:>15}", pct(missed, 1), pct(oracle, 1));
+            }
+            if let Some(d) = depth {
+                let _ = write!(out, " {:>21}", pct(d.nozzles.get(i).and_then(|n| n.saving()), 1));
             }
             out.push('\n');
         }

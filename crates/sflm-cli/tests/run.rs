@@ -39,7 +39,8 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     let report = dir.path().join("report");
     let r = Sflm::new("run").report(&report).ok();
     assert!(
-        r.stdout.contains("saving_by_time   missed_canopy   oracle_saving"),
+        r.stdout
+            .contains("saving_by_time   missed_canopy   oracle_saving   depth_oracle_saving\n"),
         "{}",
         r.stdout
     );
@@ -117,6 +118,11 @@ fn the_default_run_prints_the_oracles_saving_and_the_missed_canopy_beside_its_ow
     assert!(oracle > run_saving && oracle_missed < 0.02, "{truth}");
     let nozzles = summary["per_nozzle"].as_array().unwrap();
     assert_eq!(nozzles[9]["oracle_saving"], 1.0, "nozzle 10 never needs to open");
+    // Nozzle 9's row ends with its depth oracle's saving, the summary's.
+    let row = line("     9 ");
+    let last = row.trim_end().trim_end_matches('%').split_whitespace().last().unwrap();
+    let n9 = nozzles[8]["depth_oracle_saving"].as_f64().unwrap();
+    assert!(near(last.parse().unwrap(), n9, 0.1), "{row} against {n9}");
     assert!(nozzles[9]["missed_canopy"].is_null(), "no leaf to miss");
     for n in nozzles {
         for key in ["oracle_saving", "depth_oracle_saving", "missed_canopy"] {
@@ -214,12 +220,28 @@ fn a_recording_plays_with_its_trajectory() {
 fn a_recording_without_a_depth_map_is_scored_without_the_depth_oracle() {
     let dir = TempDir::new().unwrap();
     let (rec, _, _) = recording(dir.path(), "2");
+    // A depth map that cannot be read is said so, and the leaves are scored without it.
+    image::GrayImage::new(4, 4).save(rec.join("gt_depth_wall.png")).unwrap();
+    let r = Sflm::new("run").flag("--input", &rec).ok();
+    let note = "\ndepth oracle: unavailable (the recording's depth map: ";
+    assert!(
+        r.stdout.contains(note) && r.stdout.contains("16-bit grey"),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout.contains("\noracle (the same rule on the true leaf fraction"),
+        "{}",
+        r.stdout
+    );
+    // One from before the depth map: neither the file nor its key.
     let mut meta = json(&rec.join("meta.json"));
     meta["truth"].as_object_mut().unwrap().remove("depth_wall_png").unwrap();
     fs::write(rec.join("meta.json"), serde_json::to_string_pretty(&meta).unwrap()).unwrap();
     fs::remove_file(rec.join("gt_depth_wall.png")).unwrap();
     let report = dir.path().join("report");
     let r = Sflm::new("run").flag("--input", &rec).report(&report).ok();
+    assert!(!r.stdout.contains("depth_oracle_saving"), "no column: {}", r.stdout);
     assert!(
         r.stdout.contains("\noracle (the same rule on the true leaf fraction"),
         "{}",

@@ -20,6 +20,7 @@ fn spray(args: &[&str]) -> (String, serde_json::Value) {
     let json = common::json(&out.join("spray.json"));
     let csv = fs::read_to_string(out.join("spray.csv")).unwrap();
     assert!(csv.starts_with(sflm_eval::spray::CSV_HEADER), "{csv}");
+    assert!(csv.contains("\ndepth_oracle,all,"), "{csv}");
     (r.stdout, json)
 }
 
@@ -43,6 +44,8 @@ fn default_run_prints_one_row_per_nozzle_the_boom_and_the_targets() {
         "target saving within 5 points of the oracle",
         "valve edges against the controller's plan",
         "the paper expected an overall saving of 29 % (June)",
+        "| depth oracle missed %  wasted %  saving %",
+        "of its depth map (against the depth oracle's ",
     ] {
         assert!(r.stdout.contains(want), "{want:?} not in\n{}", r.stdout);
     }
@@ -64,12 +67,23 @@ fn every_speed_profile_runs_on_a_short_pass_and_writes_its_metrics() {
         assert!(stdout.contains(&format!("--speed-profile {profile}")), "{stdout}");
         assert_eq!(json["speed_profile"], profile);
         assert_eq!(json["sflm"]["nozzles"].as_array().map(Vec::len), Some(4));
-        for who in ["sflm", "sflm_planned", "oracle", "footprint_oracle"] {
+        for who in ["sflm", "sflm_planned", "oracle", "footprint_oracle", "depth_oracle"] {
             for key in ["missed", "wasted", "saving"] {
                 let v = overall(&json, who, key);
                 assert!((0.0..=1.0).contains(&v), "{profile}: {who}.{key} = {v}");
             }
         }
+        // The depth oracle sees every leaf and some wood at canopy depth: it sprays at least
+        // as long as the oracle, whose leaf area it is scored on.
+        assert!(
+            overall(&json, "depth_oracle", "saving") <= overall(&json, "oracle", "saving") + 1e-9,
+            "{profile}"
+        );
+        assert_eq!(
+            json["depth_oracle"]["overall"]["leaf_m2"],
+            json["oracle"]["overall"]["leaf_m2"]
+        );
+        assert_eq!(json["schedules"]["depth_oracle"].as_array().map(Vec::len), Some(4));
         // The oracle sprays what it plans.
         assert_eq!(json["oracle_alignment"]["max_m"].as_f64(), Some(0.0), "{profile}");
         assert!(
