@@ -4,8 +4,9 @@
 //!
 //! Prints a table per nozzle (missed canopy, wasted spray, saving; SfLM, the oracle and the
 //! depth oracle), the boom, the alignment of the valves' edges against the controller's plan,
-//! the issue's targets and how SfLM's gap to the oracle splits between its depth map and leaf
-//! against wood; with `--out DIR` writes `spray.json` and `spray.csv`.
+//! the issue's targets and how SfLM's gap to the oracle splits between its depth map and
+//! timing (SfLM against the depth oracle) and leaf against wood at canopy depth (the depth
+//! oracle against the oracle); with `--out DIR` writes `spray.json` and `spray.csv`.
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write as _};
@@ -226,7 +227,7 @@ fn targets(report: &SprayReport, preset: &str) -> String {
     if let (Some(a), Some(b), Some(c)) = (s.saving(), o.saving(), d.saving()) {
         let _ = writeln!(
             out,
-            "SfLM's {:+.1} points against the oracle are {:+.1} of its depth map (against the depth oracle's \
+            "SfLM's {:+.1} points against the oracle are {:+.1} of its depth map and timing (against the depth oracle's \
              {:.1} %) and {:+.1} of leaf against wood at canopy depth (the depth oracle against the oracle)",
             100.0 * (a - b),
             100.0 * (a - c),

@@ -45,7 +45,7 @@ fn default_run_prints_one_row_per_nozzle_the_boom_and_the_targets() {
         "valve edges against the controller's plan",
         "the paper expected an overall saving of 29 % (June)",
         "| depth oracle missed %  wasted %  saving %",
-        "of its depth map (against the depth oracle's ",
+        "of its depth map and timing (against the depth oracle's ",
     ] {
         assert!(r.stdout.contains(want), "{want:?} not in\n{}", r.stdout);
     }

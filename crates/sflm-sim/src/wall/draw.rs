@@ -39,8 +39,8 @@ pub(crate) struct Raster {
     pub depth_mm: Vec<u16>,
 }
 
-/// Cells of a map at most this many, 8 bytes each while drawing (a 1 km pass at 1 cm and
-/// 2.5 m is 2.5·10⁷).
+/// Cells of a map at most this many, 11 bytes each while drawing: depth and id, the leaf mask
+/// and the millimetres (a 1 km pass at 1 cm and 2.5 m is 2.5·10⁷).
 const MAX_CELLS: usize = 30_000_000;
 
 impl Raster {
@@ -64,7 +64,7 @@ impl Raster {
         let to_uv = |x: f64, y: f64| [((x - x0_m) / cell_m - 0.5) as f32, ((top_m - y) / cell_m - 0.5) as f32];
         // The near row first: its nearest surfaces make the leaf mask. The other layers lie
         // behind it, so drawing them on into the same buffers only fills the near row's gaps.
-        let mut mask = Vec::new();
+        let mut mask = vec![0; width * height];
         for (index, layer) in scene.layers.iter().enumerate() {
             let lo = layer.keys.partition_point(|&x| x < x0_m - layer.half_extent);
             let hi = layer.keys.partition_point(|&x| x <= x1_m + layer.half_extent);
