@@ -16,7 +16,7 @@ use crate::error::SimError;
 use crate::recording::{TrajectorySample, trajectory_points};
 use crate::render::{Renderer, image_direction};
 use crate::scene::Scene;
-use crate::wall::{pass_truth, truth_wall};
+use crate::wall::pass_truth;
 
 /// A simulated pass, ready to drive the controller: the scene, one trajectory sample per frame
 /// and what the controller is told about the camera and the canopy.
@@ -93,19 +93,20 @@ impl SimPass {
         TrueMotion::new(&self.config.motion, self.config.length_m, self.config.seed)
     }
 
-    /// The true leaf fraction of `layout`'s zones along the pass ([`sim_truth`], on this pass's
-    /// own scene rather than a second one generated from the configuration).
-    pub fn truth(&self, layout: &ZoneLayout) -> Result<ZoneTruth, TruthError> {
-        ZoneTruth::from_wall(&pass_truth(&self.config, &self.intrinsics, &self.scene)?, layout)
+    /// The true leaf fraction of `layout`'s zones along the pass ([`ZoneTruth::from_wall`] of
+    /// [`crate::truth_wall`]), and the fraction at canopy depth, this pass's
+    /// [`SimPass::canopy_m`], whatever the surface ([`ZoneTruth::from_depth`] of
+    /// [`crate::truth_walls`]' depth map, the depth oracle's input): both drawn on this pass's
+    /// own scene rather than a second one generated from the configuration.
+    pub fn truths(&self, layout: &ZoneLayout) -> Result<(ZoneTruth, ZoneTruth), TruthError> {
+        let (leaf, depth) = pass_truth(&self.config, &self.intrinsics, &self.scene)?;
+        Ok((
+            ZoneTruth::from_wall(&leaf, layout)?,
+            ZoneTruth::from_depth(&depth, self.canopy_m, layout)?,
+        ))
     }
 
     fn renderer(&self) -> Renderer {
         Renderer::new(self.intrinsics, self.config.camera.height_m)
     }
-}
-
-/// The true leaf fraction of `layout`'s zones along the simulated pass `config` describes:
-/// [`truth_wall`] (in memory) cut by [`ZoneTruth::from_wall`].
-pub fn sim_truth(config: &SimConfig, layout: &ZoneLayout) -> Result<ZoneTruth, TruthError> {
-    ZoneTruth::from_wall(&truth_wall(config)?, layout)
 }
