@@ -11,11 +11,11 @@
 //!    third to a half of the band on the simulated passes), are decided pixel by pixel.
 //! 2. **Candidates.** In such a tile the residual `|A(x, y) − B(x ∓ d, y)|` is box-filtered over
 //!    `(2·radius_x + 1) × (2·radius_y + 1)` pixels (integer sums: every CPU level gives the same)
-//!    for a few candidate shifts `d` only: the shifts of the cells that reach the tile (one of
-//!    them is the pixel's own layer), every `coarse_step_px`-th shift of the search (the row and
-//!    ground behind), and the middle of the canopy band — about 15 instead of the search's
-//!    64–108. On the simulated passes this gives the same final map as every shift, to within
-//!    0.3 points of accuracy.
+//!    for a few candidate shifts `d` only: the shifts of the cells within `candidate_reach_px`
+//!    (4 px) of the tile (one of them is the pixel's own layer), every `coarse_step_px`-th (16th)
+//!    shift of the search (the row and ground behind), and the middle of the canopy band — about
+//!    ten to fifteen instead of the search's 64–108. On the simulated passes every 8th shift, or
+//!    the cells half a window further, change the accuracy by 0.1–0.3 points.
 //! 3. **Decision.** `r_c` is the least box residual among the candidates in the canopy band,
 //!    `r_o` the least among the others. The pixel is **canopy** when `r_c + margin < r_o`,
 //!    **clear** when `r_o + margin < r_c` or when no hypothesis explains it (`min(r_c, r_o)`
@@ -80,6 +80,10 @@ pub struct PixelParams {
     /// Besides the cells' own shifts, every `coarse_step_px`-th shift of the search is a
     /// candidate of the tiles decided pixel by pixel.
     pub coarse_step_px: usize,
+    /// The cells whose centres lie within this many pixels of a tile offer their shifts as its
+    /// candidates (the cells that decide whether the tile is decided pixel by pixel reach half a
+    /// window further).
+    pub candidate_reach_px: f32,
     /// The colour test; `None`: depth alone (a monochrome or near-infrared camera).
     pub vegetation: Option<VegetationIndex>,
 }
@@ -88,7 +92,8 @@ impl Default for PixelParams {
     /// 5 × 5 boxes, no margin (the better hypothesis wins), occlusion above 24 grey levels,
     /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky), a
     /// 5 × 5 opening (the simulated shoots are 2–4 px wide at 1.5 m), a cell canopy when half
-    /// its pitch is, every 8th shift a candidate, the colour test on.
+    /// its pitch is, the shifts of the cells within 4 px and every 16th shift candidates, the
+    /// colour test on.
     fn default() -> Self {
         Self {
             radius_x: 2,
@@ -98,7 +103,8 @@ impl Default for PixelParams {
             open_px: 2,
             min_texture: 3.0,
             cell_fraction: 0.5,
-            coarse_step_px: 8,
+            coarse_step_px: 16,
+            candidate_reach_px: 4.0,
             vegetation: Some(VegetationIndex::default()),
         }
     }
@@ -115,6 +121,7 @@ impl PixelParams {
         check_range("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
         check_range("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
         check_range("pixel.coarse_step_px", self.coarse_step_px as f64, 1.0, 255.0)?;
+        check_range("pixel.candidate_reach_px", self.candidate_reach_px as f64, 0.0, 64.0)?;
         if let Some(v) = &self.vegetation {
             v.validate()?;
         }
@@ -478,6 +485,7 @@ impl PixelRefiner {
         let tx = (x0 + t.i0) as f32;
         let ty = t.y0 as f32;
         let (reach_x, reach_y) = (g.footprint_w_px / 2.0, g.footprint_h_px / 2.0);
+        let creach = p.candidate_reach_px;
         let cols = span(
             tx - reach_x,
             tx + t.cols as f32 + reach_x,
@@ -503,7 +511,15 @@ impl PixelRefiner {
                     any_canopy |= canopy;
                     any_clear |= !canopy;
                     let d = self.cell_shift[k];
-                    if d != u32::MAX {
+                    let (cx, cy) = (
+                        g.first_x_px + c as f32 * g.pitch_x_px,
+                        g.first_y_px + r as f32 * g.pitch_y_px,
+                    );
+                    let near = cx >= tx - creach
+                        && cx <= tx + t.cols as f32 + creach
+                        && cy >= ty - creach
+                        && cy <= ty + t.rows as f32 + creach;
+                    if d != u32::MAX && near {
                         push(&mut self.cands, &mut self.stamp, d as usize, (smin, smax), id);
                     }
                 }
@@ -521,17 +537,7 @@ impl PixelRefiner {
         if !(any_canopy && any_clear) || y_lo >= y_hi {
             return;
         }
-        self.stats.active_tiles += 1;
-        // The band's middle and every coarse step of the search.
-        let mid = ((main.canopy_px.0 + main.canopy_px.1) / 2.0).round().max(0.0) as usize;
-        push(&mut self.cands, &mut self.stamp, mid, (smin, smax), id);
-        for d in (smin..=smax).step_by(p.coarse_step_px) {
-            push(&mut self.cands, &mut self.stamp, d, (smin, smax), id);
-        }
         let area = p.area();
-        let margin = (p.margin * area as f32).round() as u32;
-        let occluded = (p.occluded * area as f32).round() as u32;
-        let min_texture = (p.min_texture * area as f32).round() as u16;
         let region = TileRegion {
             x: x0 + t.i0,
             y0: y_lo,
@@ -539,6 +545,16 @@ impl PixelRefiner {
             rx,
             ry,
         };
+        self.stats.active_tiles += 1;
+        // The band's middle and every coarse step of the search.
+        let mid = ((main.canopy_px.0 + main.canopy_px.1) / 2.0).round().max(0.0) as usize;
+        push(&mut self.cands, &mut self.stamp, mid, (smin, smax), id);
+        for d in (smin..=smax).step_by(p.coarse_step_px) {
+            push(&mut self.cands, &mut self.stamp, d, (smin, smax), id);
+        }
+        let margin = (p.margin * area as f32).round() as u32;
+        let occluded = (p.occluded * area as f32).round() as u32;
+        let min_texture = (p.min_texture * area as f32).round() as u16;
         // Texture: the box sum of |A(x) − A(x + 1)|, the same kernel against A itself.
         let mut texture = [[u16::MAX; TILE_COLS]; TILE_ROWS];
         tile_box(cpu, a, a, 1, &region, &mut texture);
@@ -721,8 +737,23 @@ unsafe fn tile_box_avx512(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &Ti
 /// every level gives the same sums.
 #[inline(always)]
 fn tile_box_generic(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    // The box's width a constant: the horizontal sums unrolled over whole vectors.
+    match t.rx {
+        0 => tile_box_rx::<0>(a, b, off, t, best),
+        1 => tile_box_rx::<1>(a, b, off, t, best),
+        2 => tile_box_rx::<2>(a, b, off, t, best),
+        3 => tile_box_rx::<3>(a, b, off, t, best),
+        4 => tile_box_rx::<4>(a, b, off, t, best),
+        5 => tile_box_rx::<5>(a, b, off, t, best),
+        6 => tile_box_rx::<6>(a, b, off, t, best),
+        _ => tile_box_rx::<MAX_RADIUS>(a, b, off, t, best),
+    }
+}
+
+#[inline(always)]
+fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
     let w = a.width() as isize;
-    let (rx, ry) = (t.rx, t.ry);
+    let (rx, ry) = (RX, t.ry);
     let xa0 = t.x as isize - rx as isize;
     let xb0 = xa0 + off;
     // Both rows' 32 columns inside the frame: straight loads; else each column clamped.
@@ -730,37 +761,39 @@ fn tile_box_generic(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegi
     let taps = 2 * ry + 1;
     let mut ring = [[0u16; SPAN]; 2 * MAX_RADIUS + 1];
     let mut colsum = [0u16; SPAN];
+    let mut slot = 0;
     for k in 0..t.rows + 2 * ry {
         let y = t.y0 + k - ry;
         let (ra, rb) = (a.row(y), b.row(y));
-        let mut d = [0u16; SPAN];
+        // The new row in, the one leaving the box out (the ring starts at zero).
+        let old = &mut ring[slot];
         if fast {
             let sa: &[u8; SPAN] = ra[xa0 as usize..xa0 as usize + SPAN].try_into().expect("32 columns");
             let sb: &[u8; SPAN] = rb[xb0 as usize..xb0 as usize + SPAN].try_into().expect("32 columns");
             for j in 0..SPAN {
-                d[j] = sa[j].abs_diff(sb[j]) as u16;
+                let d = sa[j].abs_diff(sb[j]) as u16;
+                colsum[j] = colsum[j].wrapping_add(d).wrapping_sub(old[j]);
+                old[j] = d;
             }
         } else {
             let clamp = |x: isize| x.clamp(0, w - 1) as usize;
-            for (j, v) in d.iter_mut().enumerate() {
+            for j in 0..SPAN {
                 let xa = xa0 + j as isize;
-                *v = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
+                let d = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
+                colsum[j] = colsum[j].wrapping_add(d).wrapping_sub(old[j]);
+                old[j] = d;
             }
         }
-        // The new row in, the one leaving the box out (the ring starts at zero).
-        let slot = &mut ring[k % taps];
-        for j in 0..SPAN {
-            colsum[j] = colsum[j] + d[j] - slot[j];
-        }
-        *slot = d;
+        slot = if slot + 1 == taps { 0 } else { slot + 1 };
         if k + 1 < taps {
             continue;
         }
         let out = &mut best[k + 1 - taps];
-        let mut sum = [0u16; TILE_COLS];
-        for tap in 0..=2 * rx {
+        let mut sum: [u16; TILE_COLS] = colsum[..TILE_COLS].try_into().expect("16 columns");
+        for tap in 1..=2 * rx {
+            let s: &[u16; TILE_COLS] = colsum[tap..tap + TILE_COLS].try_into().expect("16 columns");
             for c in 0..TILE_COLS {
-                sum[c] += colsum[c + tap];
+                sum[c] = sum[c].wrapping_add(s[c]);
             }
         }
         for c in 0..TILE_COLS {

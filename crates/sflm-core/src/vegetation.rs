@@ -43,14 +43,16 @@ pub struct VegetationIndex {
 }
 
 impl Default for VegetationIndex {
-    /// Threshold between 0.05 and 0.25, Otsu's method from 64 pixels on. 0.05–0.25: the range
-    /// usually quoted for normalised excess green on vegetation against soil and wood (a grey
-    /// or brown surface reads about 0, a leaf 0.3–0.8); the upper bound keeps a pale leaf when
-    /// Otsu splits a band of leaves only.
+    /// Threshold between 0.05 and 0.35, Otsu's method from 64 pixels on. A grey or brown
+    /// surface reads about 0, a sunlit leaf 0.3–0.8; the lower bound keeps grey and brown out
+    /// when the band holds no wood to split from, the upper bound keeps most leaves when Otsu
+    /// splits a band of leaves only. The upper bound was chosen on the simulator's presets (0.25
+    /// let its green shoots, 0.28–0.30, through on the June pass; 0.35 and 0.40 gave the same
+    /// accuracy), so a paler real variety may need it lower.
     fn default() -> Self {
         Self {
             min_index: 0.05,
-            max_index: 0.25,
+            max_index: 0.35,
             min_pixels: 64,
         }
     }
@@ -180,16 +182,16 @@ mod tests {
         }
         let (bin, stats) = v.threshold_bin(&h);
         let t = VegetationIndex::index_of_bin(bin.unwrap());
-        assert!((0.05..=0.25).contains(&t), "{t}");
+        assert!((0.05..=0.35).contains(&t), "{t}");
         assert_eq!(stats.pixels, 800);
-        // Leaves only, spread 0.35..0.75: Otsu would cut them in half; the bound keeps them.
+        // Leaves only, spread 0.4..0.8: Otsu would cut them in half; the bound keeps them.
         let mut h = [0u32; BINS];
-        for b in 173..224 {
+        for b in 180..231 {
             h[b] = 10;
         }
         let (bin, _) = v.threshold_bin(&h);
-        assert_eq!(bin, Some(bin_at_least(0.25)));
-        assert!(bin.unwrap() < 173);
+        assert_eq!(bin, Some(bin_at_least(0.35)));
+        assert!(bin.unwrap() < 180);
     }
 
     #[test]
