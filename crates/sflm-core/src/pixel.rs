@@ -21,7 +21,8 @@
 //!    **clear** when `r_o + margin < r_c` or when no hypothesis explains it (`min(r_c, r_o)`
 //!    above `occluded` grey levels per pixel: the canopy is the nearest layer, so what frame B
 //!    cannot show is background hidden by a leaf); otherwise, or with too little texture to
-//!    tell (`min_texture`), it takes its cell's state.
+//!    tell (`min_texture`), it is canopy only where the 13 × 13 closing of the decided canopy
+//!    covers it (`flat_close_px`: a smooth patch inside a leaf, not the flat sky beside it).
 //! 4. **The other side** of frame A (the frame as far after it as B is before, when the caller
 //!    has it) is read only for the tiles where B leaves a pixel unexplained or against the
 //!    canopy while its colour says leaf: a leaf that a nearer leaf hides in B is seen in the
@@ -75,6 +76,10 @@ pub struct PixelParams {
     /// Least texture (mean `|A(x + 1) − A(x)|` over the box, grey levels) of a pixel decided by
     /// its residuals; below it the pixel takes its cell's state (a smooth leaf, a flat sky).
     pub min_texture: f32,
+    /// A pixel of a decided tile that its residuals cannot tell (too little texture, or a tie)
+    /// is canopy only where the square closing of radius `flat_close_px` of the decided canopy
+    /// covers it; 0: it takes its cell's state.
+    pub flat_close_px: usize,
     /// Least fraction of a cell's pitch that must be canopy for the cell to be canopy.
     pub cell_fraction: f32,
     /// Besides the cells' own shifts, every `coarse_step_px`-th shift of the search is a
@@ -102,6 +107,7 @@ impl Default for PixelParams {
             occluded: 24.0,
             open_px: 2,
             min_texture: 3.0,
+            flat_close_px: 6,
             cell_fraction: 0.5,
             coarse_step_px: 16,
             candidate_reach_px: 4.0,
@@ -118,6 +124,7 @@ impl PixelParams {
         check_range("pixel.radius_y", self.radius_y as f64, 0.0, MAX_RADIUS as f64)?;
         check_range("pixel.margin", self.margin as f64, 0.0, 255.0)?;
         check_range("pixel.open_px", self.open_px as f64, 0.0, 32.0)?;
+        check_range("pixel.flat_close_px", self.flat_close_px as f64, 0.0, 32.0)?;
         check_range("pixel.min_texture", self.min_texture as f64, 0.0, 255.0)?;
         check_range("pixel.cell_fraction", self.cell_fraction as f64, f64::MIN_POSITIVE, 1.0)?;
         check_range("pixel.coarse_step_px", self.coarse_step_px as f64, 1.0, 255.0)?;
@@ -182,6 +189,8 @@ pub struct PixelRefiner {
     bitmap: Vec<u8>,
     /// The opening's intermediate bitmap.
     morph: Vec<u8>,
+    /// The closing of the decided canopy, for the flat pixels.
+    closed: Vec<u8>,
     /// The vegetation bin of each pixel of the band.
     veg: Vec<u16>,
     /// The histogram of the bins of the canopy cells' pixels.
@@ -384,6 +393,21 @@ impl PixelRefiner {
                 };
                 let id = (ty * ntiles.0 + tx) as u32;
                 self.tile(cpu, a, main, other, &tile, id, threshold, &g);
+            }
+        }
+        // Flat pixels of the decided tiles: canopy only where the decided canopy closes over
+        // them (a smooth patch inside a leaf, not the flat sky beside it).
+        let r = self.params.flat_close_px;
+        if r > 0 && self.labels.contains(&PixelLabel::Flat) {
+            self.closed.clear();
+            let labelled = self.bitmap.iter().zip(&self.labels);
+            self.closed
+                .extend(labelled.map(|(&v, &l)| if l == PixelLabel::Flat { 0 } else { v }));
+            morph(&mut self.closed, &mut self.morph, bw, h, r, true);
+            for (k, &l) in self.labels.iter().enumerate() {
+                if l == PixelLabel::Flat {
+                    self.bitmap[k] = self.closed[k];
+                }
             }
         }
         // Colour: the frame's vegetation threshold, and the fixed green mask on top.
