@@ -168,13 +168,18 @@ pub fn yuyv_to_rgb(
     y.resize(width * height, 0);
     cb.resize(width / 2 * height, 0);
     cr.resize(width / 2 * height, 0);
-    for r in 0..height {
-        let line = &yuyv[r * stride..r * stride + row];
-        for (i, q) in line.chunks_exact(4).enumerate() {
-            y[r * width + 2 * i] = q[0];
-            y[r * width + 2 * i + 1] = q[2];
-            cb[r * width / 2 + i] = q[1];
-            cr[r * width / 2 + i] = q[3];
+    // Row by row, each `Y0 Cb Y1 Cr` quadruple to its three planes: no index arithmetic in the
+    // loop, which LLVM vectorises (NEON `ld4`), as it does the conversion after it.
+    if width == 0 {
+        rgb.clear();
+        return Ok(());
+    }
+    let planes = y.chunks_exact_mut(width).zip(cb.chunks_exact_mut(width / 2).zip(cr.chunks_exact_mut(width / 2)));
+    for (line, (y, (cb, cr))) in yuyv.chunks(stride).zip(planes) {
+        let quads = line[..row].as_chunks::<4>().0;
+        for (((&[y0, u, y1, v], y), cb), cr) in quads.iter().zip(y.as_chunks_mut::<2>().0).zip(cb).zip(cr) {
+            *y = [y0, y1];
+            (*cb, *cr) = (u, v);
         }
     }
     rgb.resize(3 * width * height, 0);
@@ -431,6 +436,29 @@ mod tests {
         yuyv_to_rgb(&padded, 4, 2, 12, &mut planes, &mut rgb2).unwrap();
         assert_eq!(rgb2, rgb);
         assert!(yuyv_to_rgb(&yuyv[..10], 4, 2, 8, &mut planes, &mut rgb).is_err());
+    }
+
+    #[test]
+    fn yuyv_converts_as_the_reference_does_at_odd_heights_and_padded_strides() {
+        let mut state = 7;
+        for (width, height, stride) in [(640, 480, 1280), (2, 1, 4), (514, 3, 1030), (6, 5, 20)] {
+            let yuyv = crate::yuv::tests::noise(stride * height, &mut state);
+            let (mut planes, mut rgb) = (Default::default(), Vec::new());
+            yuyv_to_rgb(&yuyv, width, height, stride, &mut planes, &mut rgb).unwrap();
+            // The planes by index, then the reference conversion.
+            let (mut y, mut cb, mut cr) = (vec![0; width * height], vec![0; width / 2 * height], vec![0; width / 2 * height]);
+            for r in 0..height {
+                for i in 0..width / 2 {
+                    let q = &yuyv[r * stride + 4 * i..][..4];
+                    (y[r * width + 2 * i], y[r * width + 2 * i + 1]) = (q[0], q[2]);
+                    (cb[r * width / 2 + i], cr[r * width / 2 + i]) = (q[1], q[3]);
+                }
+            }
+            let mut reference = vec![0; 3 * width * height];
+            let chroma = crate::yuv::Chroma::Sub { sx: 1, sy: 0 };
+            crate::yuv::tests::to_rgb_reference(&y, &cb, &cr, width, height, chroma, &mut reference);
+            assert!(rgb == reference, "{width}×{height}, stride {stride}");
+        }
     }
 
     #[cfg(not(feature = "v4l2"))]
