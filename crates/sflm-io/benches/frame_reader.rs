@@ -1,12 +1,12 @@
 //! Criterion bench of the frame reader's colour conversion on seeded 640 × 480 planes.
 //!
-//! `cargo bench -p sflm-io --bench frame_reader` — one group, one entry per row of [`CASES`],
-//! each one frame per iteration:
+//! `cargo bench -p sflm-io --bench frame_reader` — one group, one entry per row of [`CASES`]
+//! and CPU level this machine has (`scalar`, the specification, then the SIMD levels: the last
+//! is what runs by default), each one frame per iteration:
 //! * `y4m_<colour space>` — [`Y4mSource::next_frame`] over an endless in-memory stream of the
 //!   same frame: the `FRAME` line, the planes' copy out of the input buffer, the search of the
-//!   planes for a `FRAME` marker and the conversion to packed RGB, which is most of it;
-//! * `yuyv` — [`yuyv_to_rgb`], a V4L2 camera's 4:2:2 frame split into planes and converted the
-//!   same way.
+//!   planes for a `FRAME` marker and the conversion to packed RGB;
+//! * `yuyv` — [`yuyv_to_rgb`], a V4L2 camera's packed 4:2:2 frame converted the same way.
 
 use std::io::{self, Read};
 
@@ -14,6 +14,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sflm_control::FrameSource;
+use sflm_core::CpuLevel;
 use sflm_io::v4l2::yuyv_to_rgb;
 use sflm_io::{Colorspace, Y4mSource};
 
@@ -104,23 +105,27 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("frame_reader");
     group.throughput(Throughput::Elements((WIDTH_PX * HEIGHT_PX) as u64));
     for case in CASES {
-        let mut rng = Pcg64::seed_from_u64(SEED);
-        match case.input {
-            Input::Y4m(colorspace) => {
-                let mut source = Y4mSource::new(Endless::new(colorspace, &mut rng), case.name.to_owned()).unwrap();
-                group.bench_function(BenchmarkId::from_parameter(case.name), |b| {
-                    b.iter(|| source.next_frame().unwrap().unwrap().rgb[0])
-                });
-            }
-            Input::Yuyv => {
-                let yuyv = noise(2 * WIDTH_PX * HEIGHT_PX, &mut rng);
-                let (mut planes, mut rgb) = (Default::default(), Vec::new());
-                group.bench_function(BenchmarkId::from_parameter(case.name), |b| {
-                    b.iter(|| {
-                        yuyv_to_rgb(&yuyv, WIDTH_PX, HEIGHT_PX, 2 * WIDTH_PX, &mut planes, &mut rgb).unwrap();
-                        rgb[0]
-                    })
-                });
+        for cpu in CpuLevel::all_supported() {
+            // The same seeded frame at every level.
+            let mut rng = Pcg64::seed_from_u64(SEED);
+            let id = BenchmarkId::new(case.name, cpu.as_str());
+            match case.input {
+                Input::Y4m(colorspace) => {
+                    let stream = Endless::new(colorspace, &mut rng);
+                    let mut source = Y4mSource::new(stream, case.name.to_owned()).unwrap();
+                    source.set_cpu(cpu);
+                    group.bench_function(id, |b| b.iter(|| source.next_frame().unwrap().unwrap().rgb[0]));
+                }
+                Input::Yuyv => {
+                    let yuyv = noise(2 * WIDTH_PX * HEIGHT_PX, &mut rng);
+                    let mut rgb = Vec::new();
+                    group.bench_function(id, |b| {
+                        b.iter(|| {
+                            yuyv_to_rgb(&yuyv, WIDTH_PX, HEIGHT_PX, 2 * WIDTH_PX, cpu, &mut rgb).unwrap();
+                            rgb[0]
+                        })
+                    });
+                }
             }
         }
     }

@@ -15,7 +15,9 @@
 
 use std::path::PathBuf;
 
-use crate::yuv::{Chroma, to_rgb};
+use sflm_core::CpuLevel;
+
+use crate::yuv;
 
 /// Pixel formats asked of the driver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -146,13 +148,15 @@ impl V4l2Uri {
 }
 
 /// Converts one packed YUYV frame (`2 × width × height` bytes, rows `stride` bytes apart) to
-/// packed RGB, through planes held in `planes` (reused). `width` must be even.
+/// packed RGB in `rgb` (resized), with the kernels of `cpu` (`CpuLevel::detect()` for the
+/// machine's best; [`CpuLevel::Scalar`] for the specification: every level gives the same bytes).
+/// `width` must be even.
 pub fn yuyv_to_rgb(
     yuyv: &[u8],
     width: usize,
     height: usize,
     stride: usize,
-    planes: &mut [Vec<u8>; 3],
+    cpu: CpuLevel,
     rgb: &mut Vec<u8>,
 ) -> Result<(), String> {
     let row = 2 * width;
@@ -164,26 +168,8 @@ pub fn yuyv_to_rgb(
             yuyv.len()
         ));
     }
-    let [y, cb, cr] = planes;
-    y.resize(width * height, 0);
-    cb.resize(width / 2 * height, 0);
-    cr.resize(width / 2 * height, 0);
-    // Row by row, each `Y0 Cb Y1 Cr` quadruple to its three planes: no index arithmetic in the
-    // loop, which LLVM vectorises (NEON `ld4`), as it does the conversion after it.
-    if width == 0 {
-        rgb.clear();
-        return Ok(());
-    }
-    let planes = y.chunks_exact_mut(width).zip(cb.chunks_exact_mut(width / 2).zip(cr.chunks_exact_mut(width / 2)));
-    for (line, (y, (cb, cr))) in yuyv.chunks(stride).zip(planes) {
-        let quads = line[..row].as_chunks::<4>().0;
-        for (((&[y0, u, y1, v], y), cb), cr) in quads.iter().zip(y.as_chunks_mut::<2>().0).zip(cb).zip(cr) {
-            *y = [y0, y1];
-            (*cb, *cr) = (u, v);
-        }
-    }
     rgb.resize(3 * width * height, 0);
-    to_rgb(y, cb, cr, width, height, Chroma::Sub { sx: 1, sy: 0 }, rgb);
+    yuv::yuyv_to_rgb(yuyv, width, height, stride, cpu, rgb);
     Ok(())
 }
 
@@ -197,6 +183,8 @@ mod capture {
     use v4l::io::traits::CaptureStream;
     use v4l::video::Capture;
     use v4l::{Device, FourCC, Fraction};
+
+    use sflm_core::CpuLevel;
 
     use super::{PixelFormat, V4l2Error, V4l2Uri, yuyv_to_rgb};
 
@@ -212,7 +200,10 @@ mod capture {
         width: usize,
         height: usize,
         next: u64,
-        planes: [Vec<u8>; 3],
+        /// The YUYV conversion's kernels ([`CpuLevel::detect`]).
+        cpu: CpuLevel,
+        /// An MJPG frame's decoded samples (a grey camera's), before RGB.
+        raw: Vec<u8>,
         rgb: Vec<u8>,
     }
 
@@ -268,7 +259,8 @@ mod capture {
                 width: got.width as usize,
                 height: got.height as usize,
                 next: 0,
-                planes: Default::default(),
+                cpu: CpuLevel::detect(),
+                raw: Vec::new(),
                 rgb: Vec::new(),
             })
         }
@@ -305,21 +297,13 @@ mod capture {
             let data = &data[..used];
             match self.uri.format {
                 PixelFormat::Yuyv => {
-                    yuyv_to_rgb(
-                        data,
-                        self.width,
-                        self.height,
-                        self.stride,
-                        &mut self.planes,
-                        &mut self.rgb,
-                    )
+                    yuyv_to_rgb(data, self.width, self.height, self.stride, self.cpu, &mut self.rgb)
                     .map_err(|e| bad(t_s, format!("{}: {e}", self.name)))?;
                 }
                 PixelFormat::Mjpg => {
                     // The image directory's decoding, fuzzed (`fuzz/`): a corrupt frame from the
-                    // camera is a bad frame, even where the JPEG decoder itself panics on it. The
-                    // YUYV planes are idle here; the first holds a grey camera's samples.
-                    let (w, h) = crate::decode_frame_bytes(data, &self.name, &mut self.planes[0], &mut self.rgb)
+                    // camera is a bad frame, even where the JPEG decoder itself panics on it.
+                    let (w, h) = crate::decode_frame_bytes(data, &self.name, &mut self.raw, &mut self.rgb)
                         .map_err(|e| bad(t_s, format!("MJPG frame from {e}")))?;
                     if (w, h) != (self.width, self.height) {
                         return Err(bad(t_s, format!("{}: MJPG frame is {w}×{h}", self.name)));
@@ -418,8 +402,8 @@ mod tests {
             16, 128, 235, 128, 16, 128, 235, 128, // row 0
             81, 90, 81, 240, 126, 128, 126, 128, // row 1: BT.601 red, then mid grey
         ];
-        let (mut planes, mut rgb) = (Default::default(), Vec::new());
-        yuyv_to_rgb(&yuyv, 4, 2, 8, &mut planes, &mut rgb).unwrap();
+        let mut rgb = Vec::new();
+        yuyv_to_rgb(&yuyv, 4, 2, 8, CpuLevel::detect(), &mut rgb).unwrap();
         assert_eq!(&rgb[..12], &[0, 0, 0, 255, 255, 255, 0, 0, 0, 255, 255, 255]);
         let red = &rgb[12..15];
         assert!(red[0] > 240 && red[1] < 10 && red[2] < 10, "{red:?}");
@@ -433,19 +417,18 @@ mod tests {
         padded.extend([0; 4]);
         padded.extend(&yuyv[8..]);
         let mut rgb2 = Vec::new();
-        yuyv_to_rgb(&padded, 4, 2, 12, &mut planes, &mut rgb2).unwrap();
+        yuyv_to_rgb(&padded, 4, 2, 12, CpuLevel::detect(), &mut rgb2).unwrap();
         assert_eq!(rgb2, rgb);
-        assert!(yuyv_to_rgb(&yuyv[..10], 4, 2, 8, &mut planes, &mut rgb).is_err());
+        assert!(yuyv_to_rgb(&yuyv[..10], 4, 2, 8, CpuLevel::detect(), &mut rgb).is_err());
+        assert!(yuyv_to_rgb(&yuyv[..6], 3, 2, 6, CpuLevel::detect(), &mut rgb).is_err());
     }
 
     #[test]
-    fn yuyv_converts_as_the_reference_does_at_odd_heights_and_padded_strides() {
+    fn yuyv_converts_as_its_planes_do_in_the_y4m_reader_at_every_level() {
         let mut state = 7;
         for (width, height, stride) in [(640, 480, 1280), (2, 1, 4), (514, 3, 1030), (6, 5, 20)] {
             let yuyv = crate::yuv::tests::noise(stride * height, &mut state);
-            let (mut planes, mut rgb) = (Default::default(), Vec::new());
-            yuyv_to_rgb(&yuyv, width, height, stride, &mut planes, &mut rgb).unwrap();
-            // The planes by index, then the reference conversion.
+            // The 4:2:2 planes by index, converted by the Y4M reader's specification.
             let (mut y, mut cb, mut cr) = (vec![0; width * height], vec![0; width / 2 * height], vec![0; width / 2 * height]);
             for r in 0..height {
                 for i in 0..width / 2 {
@@ -454,10 +437,14 @@ mod tests {
                     (cb[r * width / 2 + i], cr[r * width / 2 + i]) = (q[1], q[3]);
                 }
             }
-            let mut reference = vec![0; 3 * width * height];
+            let mut planar = vec![0; 3 * width * height];
             let chroma = crate::yuv::Chroma::Sub { sx: 1, sy: 0 };
-            crate::yuv::tests::to_rgb_reference(&y, &cb, &cr, width, height, chroma, &mut reference);
-            assert!(rgb == reference, "{width}×{height}, stride {stride}");
+            crate::yuv::to_rgb_scalar(&y, &cb, &cr, width, height, chroma, &mut planar);
+            for level in CpuLevel::all_supported() {
+                let mut rgb = Vec::new();
+                yuyv_to_rgb(&yuyv, width, height, stride, level, &mut rgb).unwrap();
+                assert!(rgb == planar, "{level:?}: {width}×{height}, stride {stride}");
+            }
         }
     }
 

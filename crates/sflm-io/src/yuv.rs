@@ -6,6 +6,8 @@
 //! Fixed point with 16 fraction bits; the coefficients come from the BT.601 luma weights
 //! `Kr = 0.299`, `Kb = 0.114` (`Kg = 1 − Kr − Kb`), the 219 levels of luma and 224 of chroma.
 
+use sflm_core::CpuLevel;
+
 /// BT.601 red weight.
 const KR: f64 = 0.299;
 /// BT.601 blue weight.
@@ -60,26 +62,124 @@ impl Chroma {
     }
 }
 
+/// `v` clamped to `0 ..= 255`: the specification's rounding to a sample.
 #[inline]
 fn clamp_u8(v: i32) -> u8 {
     v.clamp(0, 255) as u8
 }
 
-/// Pixels per block of a subsampled row: its chroma is spread to one sample per pixel in two
-/// arrays on the stack, which the 4:4:4 kernel then reads. A multiple of every horizontal
-/// subsampling factor (blocks start on a chroma sample); 256 is 2 × 256 bytes of stack and
+/// `clamp_u8(v >> 16)`, through 16 bits: `v >> 16` always fits (see the bounds below), and a
+/// 16-bit clamp to a byte is one saturating narrowing instruction on NEON (`sqxtun`) and x86
+/// (`packuswb`), where a 32-bit clamp takes a minimum, a maximum and two narrowings.
+#[inline(always)]
+fn narrow(v: i32) -> u8 {
+    ((v >> 16) as i16).clamp(0, 255) as u8
+}
+
+// The sums `narrow` is given stay within `i32` and their `>> 16` within `i16` for every sample
+// triple: the extremes of each channel are at Y' = 0 or 255 with its chroma at 0 or 255.
+const _: () = {
+    let (y_max, y_min) = (D_Y * (255 - 16) + ONE_HALF, D_Y * -16 + ONE_HALF);
+    let extremes = [
+        y_max + D_R_CR * 127,
+        y_min - D_R_CR * 128,
+        y_max + (D_G_CB + D_G_CR) * 128,
+        y_min - (D_G_CB + D_G_CR) * 127,
+        y_max + D_B_CB * 127,
+        y_min - D_B_CB * 128,
+    ];
+    let mut i = 0;
+    while i < extremes.len() {
+        assert!(extremes[i] >> 16 <= i16::MAX as i32 && extremes[i] >> 16 >= i16::MIN as i32);
+        i += 1;
+    }
+};
+
+/// One pixel, in the kernels: the specification's arithmetic, rounded by [`narrow`].
+#[inline(always)]
+fn pixel(l: u8, u: u8, v: u8) -> [u8; 3] {
+    let l = D_Y * (i32::from(l) - 16) + ONE_HALF;
+    let u = i32::from(u) - 128;
+    let v = i32::from(v) - 128;
+    [
+        narrow(l + D_R_CR * v),
+        narrow(l - D_G_CB * u - D_G_CR * v),
+        narrow(l + D_B_CB * u),
+    ]
+}
+
+/// Pixels per block of a subsampled or YUYV row: its chroma is spread to one sample per pixel
+/// in arrays on the stack, which the 4:4:4 kernel then reads. A multiple of every horizontal
+/// subsampling factor (blocks start on a chroma sample); 256 is 3 × 256 bytes of stack and
 /// leaves the blocks' overhead at a few instructions per 256 pixels.
 const BLOCK: usize = 256;
 
 /// Converts planes `y` (`width × height`), `cb`, `cr` (the chroma plane size of `chroma`) to
-/// packed RGB in `rgb` (`3 × width × height`).
+/// packed RGB in `rgb` (`3 × width × height`), with the kernels of `cpu`.
 ///
-/// Row by row, each through a kernel with no index arithmetic and no bounds check inside its
-/// pixel loop, which LLVM vectorises (NEON: four pixels per 32-bit lane group, the output
-/// interleaved by `st3`; SSE2 on x86-64): about 7 aarch64 instructions per pixel for 4:4:4,
-/// against 47 for the per-pixel indexed loop this replaced (`docs/PERFORMANCE.md`). The
-/// arithmetic per pixel is unchanged, so is every output byte (`to_rgb_reference` in the tests).
-pub(crate) fn to_rgb(y: &[u8], cb: &[u8], cr: &[u8], width: usize, height: usize, chroma: Chroma, rgb: &mut [u8]) {
+/// [`CpuLevel::Scalar`] runs the specification, [`to_rgb_scalar`]: one pixel at a time, its
+/// chroma sample found by index. Every other level runs the row kernels (`kernels!`), which
+/// give the same bytes (the arithmetic per pixel is the same, to the rounding: see [`narrow`];
+/// tested over every sample triple) and which LLVM vectorises: baseline NEON on aarch64 (16
+/// pixels a step, the output interleaved by `st3`: under 5 instructions per 4:4:4 pixel against
+/// the specification's 47), AVX2 or AVX-512 (`F`, `BW`, `VL`) on x86-64, as the level says.
+pub(crate) fn to_rgb(
+    y: &[u8],
+    cb: &[u8],
+    cr: &[u8],
+    width: usize,
+    height: usize,
+    chroma: Chroma,
+    cpu: CpuLevel,
+    rgb: &mut [u8],
+) {
+    match cpu.clamp_to_supported() {
+        CpuLevel::Scalar => to_rgb_scalar(y, cb, cr, width, height, chroma, rgb),
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: `clamp_to_supported` checked that this CPU has AVX2.
+            unsafe { avx2::planes(y, cb, cr, width, height, chroma, rgb) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: `clamp_to_supported` checked that this CPU has AVX2, AVX-512 F, BW and VL.
+            unsafe { avx512::planes(y, cb, cr, width, height, chroma, rgb) }
+        }
+        _ => portable::planes(y, cb, cr, width, height, chroma, rgb),
+    }
+}
+
+/// Converts one packed YUYV (`Y0 Cb Y1 Cr`, 4:2:2) frame, rows `stride` bytes apart, each
+/// holding at least `2 × width` bytes, to packed RGB in `rgb` (`3 × width × height`), with the
+/// kernels of `cpu` as [`to_rgb`]; `width` is even.
+pub(crate) fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, stride: usize, cpu: CpuLevel, rgb: &mut [u8]) {
+    match cpu.clamp_to_supported() {
+        CpuLevel::Scalar => yuyv_to_rgb_scalar(yuyv, width, height, stride, rgb),
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: `clamp_to_supported` checked that this CPU has AVX2.
+            unsafe { avx2::yuyv(yuyv, width, height, stride, rgb) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: `clamp_to_supported` checked that this CPU has AVX2, AVX-512 F, BW and VL.
+            unsafe { avx512::yuyv(yuyv, width, height, stride, rgb) }
+        }
+        _ => portable::yuyv(yuyv, width, height, stride, rgb),
+    }
+}
+
+/// The specification of [`to_rgb`], as the conversion was first written: one pixel at a time,
+/// its chroma sample found by index, 16.16 fixed point rounded by [`clamp_u8`].
+pub(crate) fn to_rgb_scalar(
+    y: &[u8],
+    cb: &[u8],
+    cr: &[u8],
+    width: usize,
+    height: usize,
+    chroma: Chroma,
+    rgb: &mut [u8],
+) {
     if width == 0 {
         return;
     }
@@ -87,7 +187,10 @@ pub(crate) fn to_rgb(y: &[u8], cb: &[u8], cr: &[u8], width: usize, height: usize
     match chroma {
         Chroma::None => {
             for (out, luma) in rows {
-                row_mono(luma, out.as_chunks_mut::<3>().0);
+                for (px, &l) in out.chunks_exact_mut(3).zip(luma) {
+                    let g = clamp_u8((D_Y * (i32::from(l) - 16) + ONE_HALF) >> 16);
+                    px.copy_from_slice(&[g, g, g]);
+                }
             }
         }
         Chroma::Sub { sx, sy } => {
@@ -95,73 +198,183 @@ pub(crate) fn to_rgb(y: &[u8], cb: &[u8], cr: &[u8], width: usize, height: usize
             for (row, (out, luma)) in rows.enumerate() {
                 let c0 = (row >> sy) * cw;
                 let (cb_row, cr_row) = (&cb[c0..c0 + cw], &cr[c0..c0 + cw]);
-                let out = out.as_chunks_mut::<3>().0;
-                if sx == 0 {
-                    run_444(luma, cb_row, cr_row, out);
-                } else {
-                    row_subsampled(luma, cb_row, cr_row, sx, out);
+                for (x, (px, &l)) in out.chunks_exact_mut(3).zip(luma).enumerate() {
+                    let l = D_Y * (i32::from(l) - 16) + ONE_HALF;
+                    let u = i32::from(cb_row[x >> sx]) - 128;
+                    let v = i32::from(cr_row[x >> sx]) - 128;
+                    px[0] = clamp_u8((l + D_R_CR * v) >> 16);
+                    px[1] = clamp_u8((l - D_G_CB * u - D_G_CR * v) >> 16);
+                    px[2] = clamp_u8((l + D_B_CB * u) >> 16);
                 }
             }
         }
     }
 }
 
-/// One row of grey: `Y'` alone, `R = G = B`.
-fn row_mono(luma: &[u8], out: &mut [[u8; 3]]) {
-    for (px, &l) in out.iter_mut().zip(luma) {
-        let g = clamp_u8((D_Y * (i32::from(l) - 16) + ONE_HALF) >> 16);
-        *px = [g, g, g];
+/// The specification of [`yuyv_to_rgb`]: each pixel's samples found by index in its row (`Y'`
+/// at byte `2x`, `Cb` and `Cr` at bytes 1 and 3 of its pair's quadruple), then
+/// [`to_rgb_scalar`]'s arithmetic.
+pub(crate) fn yuyv_to_rgb_scalar(yuyv: &[u8], width: usize, height: usize, stride: usize, rgb: &mut [u8]) {
+    if width == 0 {
+        return;
+    }
+    for (row, out) in rgb.chunks_exact_mut(3 * width).take(height).enumerate() {
+        let line = &yuyv[row * stride..];
+        for (x, px) in out.chunks_exact_mut(3).enumerate() {
+            let l = D_Y * (i32::from(line[2 * x]) - 16) + ONE_HALF;
+            let u = i32::from(line[4 * (x / 2) + 1]) - 128;
+            let v = i32::from(line[4 * (x / 2) + 3]) - 128;
+            px[0] = clamp_u8((l + D_R_CR * v) >> 16);
+            px[1] = clamp_u8((l - D_G_CB * u - D_G_CR * v) >> 16);
+            px[2] = clamp_u8((l + D_B_CB * u) >> 16);
+        }
     }
 }
 
-/// Pixels of one sample each of `luma`, `cb` and `cr` to `out`, as many as the shortest holds:
-/// the kernel every chroma format goes through.
-#[inline(always)]
-fn run_444(luma: &[u8], cb: &[u8], cr: &[u8], out: &mut [[u8; 3]]) {
-    for (((px, &l), &u), &v) in out.iter_mut().zip(luma).zip(cb).zip(cr) {
-        let l = D_Y * (i32::from(l) - 16) + ONE_HALF;
-        let u = i32::from(u) - 128;
-        let v = i32::from(v) - 128;
-        *px = [
-            clamp_u8((l + D_R_CR * v) >> 16),
-            clamp_u8((l - D_G_CB * u - D_G_CR * v) >> 16),
-            clamp_u8((l + D_B_CB * u) >> 16),
-        ];
-    }
+/// The row kernels, once per instruction set: the same source compiled with the target
+/// features given (none: the architecture's baseline, which on aarch64 includes NEON).
+///
+/// Row by row, each through a loop with no index arithmetic and no bounds check inside it, so
+/// that LLVM vectorises it. Subsampled and YUYV rows are converted in blocks of [`BLOCK`]
+/// pixels whose chroma is first spread to one sample per pixel: every pixel then goes through
+/// the one 4:4:4 loop, whose output interleaving LLVM vectorises where a pair of pixels per
+/// chroma sample (six output bytes per step) it does not.
+macro_rules! kernels {
+    ($(#[$feature:meta])*) => {
+        use super::{BLOCK, Chroma, pixel};
+
+        /// [`super::to_rgb`]'s row kernels.
+        $(#[$feature])*
+        pub(super) fn planes(
+            y: &[u8],
+            cb: &[u8],
+            cr: &[u8],
+            width: usize,
+            height: usize,
+            chroma: Chroma,
+            rgb: &mut [u8],
+        ) {
+            if width == 0 {
+                return;
+            }
+            let rows = rgb.chunks_exact_mut(3 * width).zip(y.chunks_exact(width)).take(height);
+            match chroma {
+                Chroma::None => {
+                    for (out, luma) in rows {
+                        row_mono(luma, out.as_chunks_mut::<3>().0);
+                    }
+                }
+                Chroma::Sub { sx, sy } => {
+                    let (cw, _) = chroma.plane(width, height);
+                    for (row, (out, luma)) in rows.enumerate() {
+                        let c0 = (row >> sy) * cw;
+                        let (cb_row, cr_row) = (&cb[c0..c0 + cw], &cr[c0..c0 + cw]);
+                        let out = out.as_chunks_mut::<3>().0;
+                        if sx == 0 {
+                            run_444(luma, cb_row, cr_row, out);
+                        } else {
+                            row_subsampled(luma, cb_row, cr_row, sx, out);
+                        }
+                    }
+                }
+            }
+        }
+
+        /// [`super::yuyv_to_rgb`]'s row kernel: block by block, each `Y0 Cb Y1 Cr` quadruple
+        /// to two luma samples and its chroma twice, then [`run_444`].
+        $(#[$feature])*
+        pub(super) fn yuyv(yuyv: &[u8], width: usize, height: usize, stride: usize, rgb: &mut [u8]) {
+            if width == 0 {
+                return;
+            }
+            let (mut y, mut u, mut v) = ([0u8; BLOCK], [0u8; BLOCK], [0u8; BLOCK]);
+            for (line, out) in yuyv.chunks(stride).zip(rgb.chunks_exact_mut(3 * width).take(height)) {
+                let quads = line[..2 * width].as_chunks::<4>().0;
+                for (quads, out) in quads.chunks(BLOCK / 2).zip(out.as_chunks_mut::<3>().0.chunks_mut(BLOCK)) {
+                    let n = out.len();
+                    let pairs = y.as_chunks_mut::<2>().0.iter_mut().zip(u.as_chunks_mut::<2>().0).zip(v.as_chunks_mut::<2>().0);
+                    for (((y, u), v), &[y0, cb, y1, cr]) in pairs.zip(quads) {
+                        (*y, *u, *v) = ([y0, y1], [cb, cb], [cr, cr]);
+                    }
+                    run_444(&y[..n], &u[..n], &v[..n], out);
+                }
+            }
+        }
+
+        /// One row of grey: `Y'` alone, `R = G = B`.
+        $(#[$feature])*
+        #[inline]
+        fn row_mono(luma: &[u8], out: &mut [[u8; 3]]) {
+            for (px, &l) in out.iter_mut().zip(luma) {
+                let [g, _, _] = pixel(l, 128, 128);
+                *px = [g, g, g];
+            }
+        }
+
+        /// Pixels of one sample each of `luma`, `cb` and `cr` to `out`, as many as the shortest
+        /// holds: the loop every chroma format goes through.
+        $(#[$feature])*
+        #[inline]
+        fn run_444(luma: &[u8], cb: &[u8], cr: &[u8], out: &mut [[u8; 3]]) {
+            for (((px, &l), &u), &v) in out.iter_mut().zip(luma).zip(cb).zip(cr) {
+                *px = pixel(l, u, v);
+            }
+        }
+
+        /// One row whose chroma is shared by `2^sx` pixels (`sx ≥ 1`): block by block, the
+        /// chroma spread to one sample per pixel, then [`run_444`].
+        $(#[$feature])*
+        #[inline]
+        fn row_subsampled(luma: &[u8], cb: &[u8], cr: &[u8], sx: u32, out: &mut [[u8; 3]]) {
+            let (mut u, mut v) = ([0u8; BLOCK], [0u8; BLOCK]);
+            let per_block = BLOCK >> sx;
+            let blocks = luma.chunks(BLOCK).zip(out.chunks_mut(BLOCK));
+            for ((l, o), (cb, cr)) in blocks.zip(cb.chunks(per_block).zip(cr.chunks(per_block))) {
+                let (u, v) = (&mut u[..l.len()], &mut v[..l.len()]);
+                spread(cb, sx, u);
+                spread(cr, sx, v);
+                run_444(l, u, v, o);
+            }
+        }
+
+        /// `dst[i] = src[i >> sx]` for every `i` of `dst` (`src` long enough: `dst.len()`
+        /// rounded up to `2^sx`, divided by it). Halving, every Y4M and V4L2 subsampled
+        /// format's, has its own loop, which LLVM vectorises.
+        $(#[$feature])*
+        #[inline]
+        fn spread(src: &[u8], sx: u32, dst: &mut [u8]) {
+            if sx == 1 {
+                let (pairs, tail) = dst.as_chunks_mut::<2>();
+                for (d, &s) in pairs.iter_mut().zip(src) {
+                    *d = [s, s];
+                }
+                if let (Some(t), Some(&s)) = (tail.first_mut(), src.get(pairs.len())) {
+                    *t = s;
+                }
+            } else {
+                for (d, &s) in dst.chunks_mut(1 << sx).zip(src) {
+                    d.fill(s);
+                }
+            }
+        }
+    };
 }
 
-/// One row whose chroma is shared by `2^sx` pixels (`sx ≥ 1`): block by block, the chroma
-/// spread to one sample per pixel, then [`run_444`].
-fn row_subsampled(luma: &[u8], cb: &[u8], cr: &[u8], sx: u32, out: &mut [[u8; 3]]) {
-    let (mut u, mut v) = ([0u8; BLOCK], [0u8; BLOCK]);
-    let per_block = BLOCK >> sx;
-    let blocks = luma.chunks(BLOCK).zip(out.chunks_mut(BLOCK));
-    for ((l, o), (cb, cr)) in blocks.zip(cb.chunks(per_block).zip(cr.chunks(per_block))) {
-        let (u, v) = (&mut u[..l.len()], &mut v[..l.len()]);
-        spread(cb, sx, u);
-        spread(cr, sx, v);
-        run_444(l, u, v, o);
-    }
+/// The kernels for the architecture's baseline (NEON on aarch64, SSE2 on x86-64).
+mod portable {
+    kernels!();
 }
 
-/// `dst[i] = src[i >> sx]` for every `i` of `dst` (`src` long enough: `dst.len()` rounded up to
-/// `2^sx`, divided by it). Halving, every Y4M and V4L2 subsampled format's, has its own loop,
-/// which LLVM vectorises.
-#[inline(always)]
-fn spread(src: &[u8], sx: u32, dst: &mut [u8]) {
-    if sx == 1 {
-        let (pairs, tail) = dst.as_chunks_mut::<2>();
-        for (d, &s) in pairs.iter_mut().zip(src) {
-            *d = [s, s];
-        }
-        if let (Some(t), Some(&s)) = (tail.first_mut(), src.get(pairs.len())) {
-            *t = s;
-        }
-    } else {
-        for (d, &s) in dst.chunks_mut(1 << sx).zip(src) {
-            d.fill(s);
-        }
-    }
+/// The kernels compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    kernels!(#[target_feature(enable = "avx2")]);
+}
+
+/// The kernels compiled for AVX-512 (F, BW, VL): 64-byte vectors and their narrowing.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    kernels!(#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]);
 }
 
 /// Converts packed RGB (`3 × width × height`) to planes: `y` gets `width × height` samples,
@@ -216,45 +429,6 @@ pub(crate) mod tests {
 
     use super::*;
 
-    /// The conversion as it was first written, the specification [`to_rgb`] must match byte
-    /// for byte: one pixel at a time, its chroma sample found by index.
-    pub(crate) fn to_rgb_reference(
-        y: &[u8],
-        cb: &[u8],
-        cr: &[u8],
-        width: usize,
-        height: usize,
-        chroma: Chroma,
-        rgb: &mut [u8],
-    ) {
-        let rows = rgb.chunks_exact_mut(3 * width).zip(y.chunks_exact(width)).take(height);
-        match chroma {
-            Chroma::None => {
-                for (out, luma) in rows {
-                    for (px, &l) in out.chunks_exact_mut(3).zip(luma) {
-                        let g = clamp_u8((D_Y * (i32::from(l) - 16) + ONE_HALF) >> 16);
-                        px.copy_from_slice(&[g, g, g]);
-                    }
-                }
-            }
-            Chroma::Sub { sx, sy } => {
-                let (cw, _) = chroma.plane(width, height);
-                for (row, (out, luma)) in rows.enumerate() {
-                    let c0 = (row >> sy) * cw;
-                    let (cb_row, cr_row) = (&cb[c0..c0 + cw], &cr[c0..c0 + cw]);
-                    for (x, (px, &l)) in out.chunks_exact_mut(3).zip(luma).enumerate() {
-                        let l = D_Y * (i32::from(l) - 16) + ONE_HALF;
-                        let u = i32::from(cb_row[x >> sx]) - 128;
-                        let v = i32::from(cr_row[x >> sx]) - 128;
-                        px[0] = clamp_u8((l + D_R_CR * v) >> 16);
-                        px[1] = clamp_u8((l - D_G_CB * u - D_G_CR * v) >> 16);
-                        px[2] = clamp_u8((l + D_B_CB * u) >> 16);
-                    }
-                }
-            }
-        }
-    }
-
     /// Every chroma layout the readers use (mono, 4:4:4, 4:2:2, 4:2:0), and 4:1:1, which none
     /// does, for the general spreading.
     const LAYOUTS: [Chroma; 5] = [
@@ -278,27 +452,66 @@ pub(crate) mod tests {
             .collect()
     }
 
-    /// Both conversions of the same planes; panics with the first pixel that differs.
+    /// Every kernel to check against the specification: the baseline build (what aarch64 runs
+    /// at [`CpuLevel::Neon`]; on x86-64 no level runs it, but it is checked all the same), then
+    /// [`to_rgb`] at every SIMD level this CPU has.
+    fn kernels() -> Vec<(String, Option<CpuLevel>)> {
+        let levels = CpuLevel::all_supported().into_iter().filter(|&l| l != CpuLevel::Scalar);
+        std::iter::once(("baseline".to_owned(), None))
+            .chain(levels.map(|l| (l.as_str().to_owned(), Some(l))))
+            .collect()
+    }
+
+    /// The first byte of `fast` that differs from `spec`, as `(x, y, channel)` of a frame
+    /// `width` pixels wide, and the two values.
+    fn first_difference(fast: &[u8], spec: &[u8], width: usize) -> Option<String> {
+        let i = (0..fast.len()).find(|&i| fast[i] != spec[i])?;
+        let px = i / 3;
+        Some(format!(
+            "pixel ({}, {}) channel {}: {} against the specification's {}",
+            px % width,
+            px / width,
+            i % 3,
+            fast[i],
+            spec[i]
+        ))
+    }
+
+    /// Every kernel's conversion of the same planes against the specification's; panics with
+    /// the first pixel that differs.
     fn assert_same(y: &[u8], cb: &[u8], cr: &[u8], width: usize, height: usize, chroma: Chroma) {
-        let mut fast = vec![0u8; 3 * width * height];
-        let mut reference = vec![1u8; 3 * width * height];
-        to_rgb(y, cb, cr, width, height, chroma, &mut fast);
-        to_rgb_reference(y, cb, cr, width, height, chroma, &mut reference);
-        if let Some(i) = (0..fast.len()).find(|&i| fast[i] != reference[i]) {
-            let px = i / 3;
-            panic!(
-                "{chroma:?} {width}×{height}: pixel ({}, {}) channel {}: {} against the reference's {}",
-                px % width,
-                px / width,
-                i % 3,
-                fast[i],
-                reference[i]
-            );
+        let mut spec = vec![1u8; 3 * width * height];
+        to_rgb_scalar(y, cb, cr, width, height, chroma, &mut spec);
+        for (name, level) in kernels() {
+            let mut fast = vec![0u8; 3 * width * height];
+            match level {
+                None => portable::planes(y, cb, cr, width, height, chroma, &mut fast),
+                Some(level) => to_rgb(y, cb, cr, width, height, chroma, level, &mut fast),
+            }
+            if let Some(d) = first_difference(&fast, &spec, width) {
+                panic!("{name}, {chroma:?} {width}×{height}: {d}");
+            }
+        }
+    }
+
+    /// The same for a YUYV frame.
+    fn assert_same_yuyv(yuyv: &[u8], width: usize, height: usize, stride: usize) {
+        let mut spec = vec![1u8; 3 * width * height];
+        yuyv_to_rgb_scalar(yuyv, width, height, stride, &mut spec);
+        for (name, level) in kernels() {
+            let mut fast = vec![0u8; 3 * width * height];
+            match level {
+                None => portable::yuyv(yuyv, width, height, stride, &mut fast),
+                Some(level) => yuyv_to_rgb(yuyv, width, height, stride, level, &mut fast),
+            }
+            if let Some(d) = first_difference(&fast, &spec, width) {
+                panic!("{name}, YUYV {width}×{height} stride {stride}: {d}");
+            }
         }
     }
 
     #[test]
-    fn every_sample_triple_converts_as_the_reference_does() {
+    fn every_sample_triple_converts_as_the_specification_does() {
         // 4:4:4 frames of 256 × 256 pixels, Y' along x and Cr along y, one per Cb: all 2^24
         // triples, so every clamp and rounding boundary is crossed.
         let luma: Vec<u8> = (0..256 * 256).map(|i| i as u8).collect();
@@ -311,21 +524,38 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_seeded_640_by_480_frame_converts_as_the_reference_does() {
+    fn every_yuyv_sample_triple_converts_as_the_specification_does() {
+        // Rows of 256 quadruples (512 pixels): Y0 = Y1 along the row with Cr, one row per Cb,
+        // 256 rows per frame; each quadruple's two pixels are the same triple, all 2^24 of them.
+        let (width, height) = (512, 256);
+        let mut yuyv = vec![0u8; 2 * width * height];
+        for cr in 0..=255u8 {
+            for (cb, row) in yuyv.chunks_exact_mut(2 * width).enumerate() {
+                for (l, q) in row.chunks_exact_mut(4).enumerate() {
+                    q.copy_from_slice(&[l as u8, cb as u8, l as u8, cr]);
+                }
+            }
+            assert_same_yuyv(&yuyv, width, height, 2 * width);
+        }
+    }
+
+    #[test]
+    fn a_seeded_640_by_480_frame_converts_as_the_specification_does() {
         let mut state = 0x9e37_79b9_7f4a_7c15;
+        let (w, h) = (640, 480);
         for chroma in LAYOUTS {
-            let (w, h) = (640, 480);
             let (cw, ch) = chroma.plane(w, h);
             let (y, cb, cr) = (noise(w * h, &mut state), noise(cw * ch, &mut state), noise(cw * ch, &mut state));
             assert_same(&y, &cb, &cr, w, h, chroma);
         }
+        assert_same_yuyv(&noise(2 * w * h, &mut state), w, h, 2 * w);
     }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(256))]
 
         #[test]
-        fn random_planes_of_any_size_convert_as_the_reference_does(
+        fn random_planes_of_any_size_convert_as_the_specification_does(
             layout in 0..LAYOUTS.len(),
             // Up to three blocks, so that odd tails within a block and blocks after the first
             // are both met.
@@ -338,6 +568,22 @@ pub(crate) mod tests {
             let mut state = seed | 1;
             let (y, cb, cr) = (noise(width * height, &mut state), noise(cw * ch, &mut state), noise(cw * ch, &mut state));
             assert_same(&y, &cb, &cr, width, height, chroma);
+        }
+
+        #[test]
+        fn random_yuyv_frames_of_any_size_and_stride_convert_as_the_specification_does(
+            pairs in 1usize..=3 * BLOCK / 2 + 3,
+            height in 1usize..=5,
+            // Driver padding: up to 13 bytes after each row, the last row's included or not.
+            padding in 0usize..=13,
+            last_padded in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let width = 2 * pairs;
+            let stride = 2 * width + padding;
+            let len = stride * height - if last_padded { 0 } else { padding };
+            let mut state = seed | 1;
+            assert_same_yuyv(&noise(len, &mut state), width, height, stride);
         }
     }
 
@@ -373,9 +619,11 @@ pub(crate) mod tests {
         assert_eq!(y, [16, 235, 126]);
         assert_eq!(u, [128; 3]);
         assert_eq!(v, [128; 3]);
-        let mut rgb = [0u8; 9];
-        to_rgb(&y, &u, &v, 3, 1, c, &mut rgb);
-        assert_eq!(rgb, [0, 0, 0, 255, 255, 255, 128, 128, 128]);
+        for level in CpuLevel::all_supported() {
+            let mut rgb = [0u8; 9];
+            to_rgb(&y, &u, &v, 3, 1, c, level, &mut rgb);
+            assert_eq!(rgb, [0, 0, 0, 255, 255, 255, 128, 128, 128], "{level:?}");
+        }
         // Pure red is Cr = 240, pure blue Cb = 240.
         from_rgb(&[255, 0, 0, 0, 0, 255], 2, 1, c, &mut y, &mut u, &mut v);
         assert_eq!((v[0], u[1]), (240, 240));

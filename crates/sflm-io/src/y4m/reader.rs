@@ -7,7 +7,7 @@ use std::io::{self, BufRead, Read, Stdin};
 use std::path::Path;
 
 use sflm_control::{BadFrame, FrameRef, FrameSource, SourceError};
-use sflm_core::check_range;
+use sflm_core::{CpuLevel, check_range};
 
 use super::header::{FrameRate, MAGIC, Y4mHeader, lossy};
 use super::scan::{self, FrameLine, Input, MARKER_LEN, MAX_LINE, RESYNC_FRAMES, RESYNC_MIN_BYTES, Skip};
@@ -70,6 +70,8 @@ pub struct Y4mSource<R: Read> {
     /// The planes of the frame being read: `yuv[..got]`; the length beyond is initialised room.
     yuv: Vec<u8>,
     rgb: Vec<u8>,
+    /// The colour conversion's kernels.
+    cpu: CpuLevel,
     /// The index the next `FRAME` line gets.
     index: u64,
     /// Bytes consumed from the start of the stream: the offset of the next byte looked at.
@@ -170,6 +172,7 @@ impl<R: Read> Y4mSource<R> {
             fps: None,
             yuv: Vec::new(),
             rgb: Vec::new(),
+            cpu: CpuLevel::detect(),
             index: 0,
             anchor: (offset, 0),
             line_len: MARKER_LEN,
@@ -200,6 +203,13 @@ impl<R: Read> Y4mSource<R> {
         check_range("fps", fps, 0.001, 100_000.0)?;
         self.fps = Some(fps);
         Ok(())
+    }
+
+    /// Converts the frames to RGB with the kernels of `cpu` (by default [`CpuLevel::detect`]:
+    /// the best this machine has, as `SFLM_CPU` lowers it); [`CpuLevel::Scalar`] runs the
+    /// specification. Every level gives the same bytes.
+    pub fn set_cpu(&mut self, cpu: CpuLevel) {
+        self.cpu = cpu;
     }
 
     /// The stream's name in errors.
@@ -511,7 +521,7 @@ impl<R: Read> FrameSource for Y4mSource<R> {
         let (luma, chroma) = self.yuv[..self.header.frame_bytes()].split_at(w * h);
         let (cb, cr) = chroma.split_at(cw * ch);
         self.rgb.resize(3 * w * h, 0);
-        yuv::to_rgb(luma, cb, cr, w, h, colorspace.chroma(), &mut self.rgb);
+        yuv::to_rgb(luma, cb, cr, w, h, colorspace.chroma(), self.cpu, &mut self.rgb);
         Ok(Some(FrameRef {
             index,
             t_s: index as f64 / fps,
