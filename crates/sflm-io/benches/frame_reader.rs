@@ -76,7 +76,10 @@ struct Endless {
 
 impl Endless {
     fn new(colorspace: Colorspace, rng: &mut Pcg64) -> Self {
-        let header = format!("YUV4MPEG2 W{WIDTH_PX} H{HEIGHT_PX} F15:1 Ip A1:1 C{}\n", colorspace.tag());
+        let header = format!(
+            "YUV4MPEG2 W{WIDTH_PX} H{HEIGHT_PX} F15:1 Ip A1:1 C{}\n",
+            colorspace.tag()
+        );
         let mut frame = b"FRAME\n".to_vec();
         frame.extend(noise(colorspace.frame_bytes(WIDTH_PX, HEIGHT_PX), rng));
         Self {

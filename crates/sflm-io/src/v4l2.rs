@@ -298,7 +298,7 @@ mod capture {
             match self.uri.format {
                 PixelFormat::Yuyv => {
                     yuyv_to_rgb(data, self.width, self.height, self.stride, self.cpu, &mut self.rgb)
-                    .map_err(|e| bad(t_s, format!("{}: {e}", self.name)))?;
+                        .map_err(|e| bad(t_s, format!("{}: {e}", self.name)))?;
                 }
                 PixelFormat::Mjpg => {
                     // The image directory's decoding, fuzzed (`fuzz/`): a corrupt frame from the
@@ -429,7 +429,11 @@ mod tests {
         for (width, height, stride) in [(640, 480, 1280), (2, 1, 4), (514, 3, 1030), (6, 5, 20)] {
             let yuyv = crate::yuv::tests::noise(stride * height, &mut state);
             // The 4:2:2 planes by index, converted by the Y4M reader's specification.
-            let (mut y, mut cb, mut cr) = (vec![0; width * height], vec![0; width / 2 * height], vec![0; width / 2 * height]);
+            let (mut y, mut cb, mut cr) = (
+                vec![0; width * height],
+                vec![0; width / 2 * height],
+                vec![0; width / 2 * height],
+            );
             for r in 0..height {
                 for i in 0..width / 2 {
                     let q = &yuyv[r * stride + 4 * i..][..4];
@@ -439,7 +443,15 @@ mod tests {
             }
             let mut planar = vec![0; 3 * width * height];
             let chroma = crate::yuv::Chroma::Sub { sx: 1, sy: 0 };
-            crate::yuv::to_rgb_scalar(&y, &cb, &cr, width, height, chroma, &mut planar);
+            let planes = crate::yuv::Planes {
+                y: &y,
+                cb: &cb,
+                cr: &cr,
+                width,
+                height,
+                chroma,
+            };
+            crate::yuv::to_rgb_scalar(planes, &mut planar);
             for level in CpuLevel::all_supported() {
                 let mut rgb = Vec::new();
                 yuyv_to_rgb(&yuyv, width, height, stride, level, &mut rgb).unwrap();

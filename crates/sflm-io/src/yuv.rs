@@ -62,6 +62,18 @@ impl Chroma {
     }
 }
 
+/// One frame's planes, as a Y4M frame holds them: `y` of `width × height` samples, `cb` and
+/// `cr` of the chroma plane size of `chroma` (empty without chroma).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Planes<'a> {
+    pub(crate) y: &'a [u8],
+    pub(crate) cb: &'a [u8],
+    pub(crate) cr: &'a [u8],
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    pub(crate) chroma: Chroma,
+}
+
 /// `v` clamped to `0 ..= 255`: the specification's rounding to a sample.
 #[inline]
 fn clamp_u8(v: i32) -> u8 {
@@ -95,17 +107,19 @@ const _: () = {
     }
 };
 
-/// One pixel, in the kernels: the specification's arithmetic, rounded by [`narrow`].
+/// One pixel, in the kernels: the specification's arithmetic, rounded by [`narrow`], into `px`.
+///
+/// Written through `px` rather than returned: a returned `[u8; 3]` is packed into an integer
+/// before the loop vectoriser sees it, which then stores it a byte at a time (10.9 aarch64
+/// instructions per pixel instead of 4.8).
 #[inline(always)]
-fn pixel(l: u8, u: u8, v: u8) -> [u8; 3] {
+fn pixel(l: u8, u: u8, v: u8, px: &mut [u8; 3]) {
     let l = D_Y * (i32::from(l) - 16) + ONE_HALF;
     let u = i32::from(u) - 128;
     let v = i32::from(v) - 128;
-    [
-        narrow(l + D_R_CR * v),
-        narrow(l - D_G_CB * u - D_G_CR * v),
-        narrow(l + D_B_CB * u),
-    ]
+    px[0] = narrow(l + D_R_CR * v);
+    px[1] = narrow(l - D_G_CB * u - D_G_CR * v);
+    px[2] = narrow(l + D_B_CB * u);
 }
 
 /// Pixels per block of a subsampled or YUYV row: its chroma is spread to one sample per pixel
@@ -114,8 +128,7 @@ fn pixel(l: u8, u: u8, v: u8) -> [u8; 3] {
 /// leaves the blocks' overhead at a few instructions per 256 pixels.
 const BLOCK: usize = 256;
 
-/// Converts planes `y` (`width × height`), `cb`, `cr` (the chroma plane size of `chroma`) to
-/// packed RGB in `rgb` (`3 × width × height`), with the kernels of `cpu`.
+/// Converts `planes` to packed RGB in `rgb` (`3 × width × height`), with the kernels of `cpu`.
 ///
 /// [`CpuLevel::Scalar`] runs the specification, [`to_rgb_scalar`]: one pixel at a time, its
 /// chroma sample found by index. Every other level runs the row kernels (`kernels!`), which
@@ -123,29 +136,20 @@ const BLOCK: usize = 256;
 /// tested over every sample triple) and which LLVM vectorises: baseline NEON on aarch64 (16
 /// pixels a step, the output interleaved by `st3`: under 5 instructions per 4:4:4 pixel against
 /// the specification's 47), AVX2 or AVX-512 (`F`, `BW`, `VL`) on x86-64, as the level says.
-pub(crate) fn to_rgb(
-    y: &[u8],
-    cb: &[u8],
-    cr: &[u8],
-    width: usize,
-    height: usize,
-    chroma: Chroma,
-    cpu: CpuLevel,
-    rgb: &mut [u8],
-) {
+pub(crate) fn to_rgb(planes: Planes<'_>, cpu: CpuLevel, rgb: &mut [u8]) {
     match cpu.clamp_to_supported() {
-        CpuLevel::Scalar => to_rgb_scalar(y, cb, cr, width, height, chroma, rgb),
+        CpuLevel::Scalar => to_rgb_scalar(planes, rgb),
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 => {
             // SAFETY: `clamp_to_supported` checked that this CPU has AVX2.
-            unsafe { avx2::planes(y, cb, cr, width, height, chroma, rgb) }
+            unsafe { avx2::planes(planes, rgb) }
         }
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx512 => {
             // SAFETY: `clamp_to_supported` checked that this CPU has AVX2, AVX-512 F, BW and VL.
-            unsafe { avx512::planes(y, cb, cr, width, height, chroma, rgb) }
+            unsafe { avx512::planes(planes, rgb) }
         }
-        _ => portable::planes(y, cb, cr, width, height, chroma, rgb),
+        _ => portable::planes(planes, rgb),
     }
 }
 
@@ -171,15 +175,15 @@ pub(crate) fn yuyv_to_rgb(yuyv: &[u8], width: usize, height: usize, stride: usiz
 
 /// The specification of [`to_rgb`], as the conversion was first written: one pixel at a time,
 /// its chroma sample found by index, 16.16 fixed point rounded by [`clamp_u8`].
-pub(crate) fn to_rgb_scalar(
-    y: &[u8],
-    cb: &[u8],
-    cr: &[u8],
-    width: usize,
-    height: usize,
-    chroma: Chroma,
-    rgb: &mut [u8],
-) {
+pub(crate) fn to_rgb_scalar(planes: Planes<'_>, rgb: &mut [u8]) {
+    let Planes {
+        y,
+        cb,
+        cr,
+        width,
+        height,
+        chroma,
+    } = planes;
     if width == 0 {
         return;
     }
@@ -241,19 +245,19 @@ pub(crate) fn yuyv_to_rgb_scalar(yuyv: &[u8], width: usize, height: usize, strid
 /// chroma sample (six output bytes per step) it does not.
 macro_rules! kernels {
     ($(#[$feature:meta])*) => {
-        use super::{BLOCK, Chroma, pixel};
+        use super::{BLOCK, Chroma, D_Y, ONE_HALF, Planes, narrow, pixel};
 
         /// [`super::to_rgb`]'s row kernels.
         $(#[$feature])*
-        pub(super) fn planes(
-            y: &[u8],
-            cb: &[u8],
-            cr: &[u8],
-            width: usize,
-            height: usize,
-            chroma: Chroma,
-            rgb: &mut [u8],
-        ) {
+        pub(super) fn planes(planes: Planes<'_>, rgb: &mut [u8]) {
+            let Planes {
+                y,
+                cb,
+                cr,
+                width,
+                height,
+                chroma,
+            } = planes;
             if width == 0 {
                 return;
             }
@@ -306,7 +310,7 @@ macro_rules! kernels {
         #[inline]
         fn row_mono(luma: &[u8], out: &mut [[u8; 3]]) {
             for (px, &l) in out.iter_mut().zip(luma) {
-                let [g, _, _] = pixel(l, 128, 128);
+                let g = narrow(D_Y * (i32::from(l) - 16) + ONE_HALF);
                 *px = [g, g, g];
             }
         }
@@ -317,7 +321,7 @@ macro_rules! kernels {
         #[inline]
         fn run_444(luma: &[u8], cb: &[u8], cr: &[u8], out: &mut [[u8; 3]]) {
             for (((px, &l), &u), &v) in out.iter_mut().zip(luma).zip(cb).zip(cr) {
-                *px = pixel(l, u, v);
+                pixel(l, u, v, px);
             }
         }
 
@@ -480,13 +484,21 @@ pub(crate) mod tests {
     /// Every kernel's conversion of the same planes against the specification's; panics with
     /// the first pixel that differs.
     fn assert_same(y: &[u8], cb: &[u8], cr: &[u8], width: usize, height: usize, chroma: Chroma) {
+        let planes = Planes {
+            y,
+            cb,
+            cr,
+            width,
+            height,
+            chroma,
+        };
         let mut spec = vec![1u8; 3 * width * height];
-        to_rgb_scalar(y, cb, cr, width, height, chroma, &mut spec);
+        to_rgb_scalar(planes, &mut spec);
         for (name, level) in kernels() {
             let mut fast = vec![0u8; 3 * width * height];
             match level {
-                None => portable::planes(y, cb, cr, width, height, chroma, &mut fast),
-                Some(level) => to_rgb(y, cb, cr, width, height, chroma, level, &mut fast),
+                None => portable::planes(planes, &mut fast),
+                Some(level) => to_rgb(planes, level, &mut fast),
             }
             if let Some(d) = first_difference(&fast, &spec, width) {
                 panic!("{name}, {chroma:?} {width}×{height}: {d}");
@@ -545,7 +557,11 @@ pub(crate) mod tests {
         let (w, h) = (640, 480);
         for chroma in LAYOUTS {
             let (cw, ch) = chroma.plane(w, h);
-            let (y, cb, cr) = (noise(w * h, &mut state), noise(cw * ch, &mut state), noise(cw * ch, &mut state));
+            let (y, cb, cr) = (
+                noise(w * h, &mut state),
+                noise(cw * ch, &mut state),
+                noise(cw * ch, &mut state),
+            );
             assert_same(&y, &cb, &cr, w, h, chroma);
         }
         assert_same_yuyv(&noise(2 * w * h, &mut state), w, h, 2 * w);
@@ -621,7 +637,15 @@ pub(crate) mod tests {
         assert_eq!(v, [128; 3]);
         for level in CpuLevel::all_supported() {
             let mut rgb = [0u8; 9];
-            to_rgb(&y, &u, &v, 3, 1, c, level, &mut rgb);
+            let planes = Planes {
+                y: &y,
+                cb: &u,
+                cr: &v,
+                width: 3,
+                height: 1,
+                chroma: c,
+            };
+            to_rgb(planes, level, &mut rgb);
             assert_eq!(rgb, [0, 0, 0, 255, 255, 255, 128, 128, 128], "{level:?}");
         }
         // Pure red is Cr = 240, pure blue Cb = 240.

@@ -521,7 +521,15 @@ impl<R: Read> FrameSource for Y4mSource<R> {
         let (luma, chroma) = self.yuv[..self.header.frame_bytes()].split_at(w * h);
         let (cb, cr) = chroma.split_at(cw * ch);
         self.rgb.resize(3 * w * h, 0);
-        yuv::to_rgb(luma, cb, cr, w, h, colorspace.chroma(), self.cpu, &mut self.rgb);
+        let planes = yuv::Planes {
+            y: luma,
+            cb,
+            cr,
+            width: w,
+            height: h,
+            chroma: colorspace.chroma(),
+        };
+        yuv::to_rgb(planes, self.cpu, &mut self.rgb);
         Ok(Some(FrameRef {
             index,
             t_s: index as f64 / fps,
