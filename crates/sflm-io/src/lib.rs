@@ -38,6 +38,9 @@
 //! an RGB input by default, in 16-bit fixed point. A round trip RGB → Y'CbCr → RGB is within 2
 //! levels per channel where the chroma is not subsampled away. Chroma siting (`420jpeg`,
 //! `420paldv`, `420mpeg2`, `420`) is ignored: each chroma sample covers its 2 × 2 pixels.
+//! Y'CbCr → RGB (Y4M and V4L2 YUYV frames) runs vectorised kernels chosen by
+//! [`sflm_core::CpuLevel`] (NEON, AVX2, AVX-512), which give the same bytes as the per-pixel
+//! specification that `SFLM_CPU=scalar` or [`Y4mSource::set_cpu`] selects.
 //!
 //! # Limits
 //!

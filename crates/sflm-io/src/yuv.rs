@@ -134,8 +134,9 @@ const BLOCK: usize = 256;
 /// chroma sample found by index. Every other level runs the row kernels (`kernels!`), which
 /// give the same bytes (the arithmetic per pixel is the same, to the rounding: see [`narrow`];
 /// tested over every sample triple) and which LLVM vectorises: baseline NEON on aarch64 (16
-/// pixels a step, the output interleaved by `st3`: under 5 instructions per 4:4:4 pixel against
-/// the specification's 47), AVX2 or AVX-512 (`F`, `BW`, `VL`) on x86-64, as the level says.
+/// pixels a step in 76 instructions, the output interleaved by `st3`, where the specification
+/// takes 47 a pixel), AVX2 or AVX-512 (`F`, `BW`, `VL`) on x86-64, as the level says
+/// (`docs/PERFORMANCE.md`, "Frame reader").
 pub(crate) fn to_rgb(planes: Planes<'_>, cpu: CpuLevel, rgb: &mut [u8]) {
     match cpu.clamp_to_supported() {
         CpuLevel::Scalar => to_rgb_scalar(planes, rgb),
