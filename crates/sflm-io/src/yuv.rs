@@ -132,8 +132,8 @@ const BLOCK: usize = 256;
 ///
 /// [`CpuLevel::Scalar`] runs the specification, [`to_rgb_scalar`]: one pixel at a time, its
 /// chroma sample found by index. Every other level runs the row kernels (`kernels!`), which
-/// give the same bytes (the arithmetic per pixel is the same, to the rounding: see [`narrow`];
-/// tested over every sample triple) and which LLVM vectorises: baseline NEON on aarch64 (16
+/// give the same bytes (the same arithmetic per pixel, and [`narrow`] rounds as [`clamp_u8`]
+/// does; tested over every sample triple) and which LLVM vectorises: baseline NEON on aarch64 (16
 /// pixels a step in 76 instructions, the output interleaved by `st3`, where the specification
 /// takes 47 a pixel), AVX2 or AVX-512 (`F`, `BW`, `VL`) on x86-64, as the level says
 /// (`docs/PERFORMANCE.md`, "Frame reader").
