@@ -59,10 +59,11 @@ TIMING_RE = re.compile(r"pair_time_us median=(\S+) min=(\S+)")
 # Metric 1: an estimate within this many pixels of the truth is right.
 TOLERANCE_PX = 3.0
 # The sflm profiles compared: the default (frame B aligned, the background's shifts, the canopy
-# decided pixel by pixel), the cells with every refinement (`--full`), the paper's (§3.5), the
-# prototype's 2-D block matcher (§4.1).
+# decided pixel by pixel, depth and colour), the same on depth alone (`--no-colour`), the cells
+# with every refinement (`--full`), the paper's (§3.5), the prototype's 2-D block matcher (§4.1).
 SFLM_PROFILES = [
     ("sflm default", []),
+    ("sflm default --no-colour", ["--no-colour"]),
     ("sflm full", ["--full"]),
     ("sflm paper", ["--paper"]),
     ("sflm block", ["--mode", "block"]),

@@ -203,9 +203,6 @@ impl CanopyEstimator {
                 &self.shifts,
                 &mut self.canopy,
             )?;
-            if std::env::var_os("SFLM_DEBUG_PIXELS").is_some() {
-                eprintln!("DEBUG {:?}", r.stats());
-            }
         } else if let Some((mask, rgb)) = green {
             mask.cells(rgb, a.width(), a.height(), self.canopy.geometry(), &mut self.green)?;
             self.canopy.apply_green(&self.green);

@@ -31,8 +31,10 @@
 //!    reaches the frame's threshold (Otsu's method on the pixels of the canopy cells).
 //! 6. A square **opening** (`open_px`) removes what is thinner than `2·open_px + 1` pixels:
 //!    shoots, wires, tendrils, stray pixels. Each cell of the canopy map then becomes canopy when
-//!    at least `cell_fraction` (half) of the pixels of its pitch (`pitch_x × pitch_y` around its
-//!    centre) are canopy, so the cells' leaf fraction is the pixels' own.
+//!    at least `cell_fraction` (a quarter) of the pixels of its pitch (`pitch_x × pitch_y` around
+//!    its centre) are canopy: at half, the small leaves at the top of the simulated April wall
+//!    fell below the nozzles' threshold and 8 % of its leaf area went unsprayed (3.8 % at a
+//!    quarter).
 //!
 //! Pixels in the rows the box cannot reach keep their cell's state. The per-pixel labels and the
 //! final canopy pixels are kept ([`PixelRefiner::labels`], [`PixelRefiner::canopy_pixels`]).
@@ -96,7 +98,7 @@ pub struct PixelParams {
 impl Default for PixelParams {
     /// 5 × 5 boxes, no margin (the better hypothesis wins), occlusion above 24 grey levels,
     /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky), a
-    /// 5 × 5 opening (the simulated shoots are 2–4 px wide at 1.5 m), a cell canopy when half
+    /// 5 × 5 opening (the simulated shoots are 2–4 px wide at 1.5 m), a cell canopy when a quarter of
     /// its pitch is, the shifts of the cells within 4 px and every 16th shift candidates, the
     /// colour test on.
     fn default() -> Self {
@@ -108,7 +110,7 @@ impl Default for PixelParams {
             open_px: 2,
             min_texture: 3.0,
             flat_close_px: 6,
-            cell_fraction: 0.5,
+            cell_fraction: 0.25,
             coarse_step_px: 16,
             candidate_reach_px: 4.0,
             vegetation: Some(VegetationIndex::default()),
