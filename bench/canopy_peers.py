@@ -100,6 +100,9 @@ class Frames(FrameSize):
     band_px: tuple[float, float]  # shifts that are "near", both ends included
     # Score the truth's own shifts too (the simulator, where "near" is not defined by them).
     oracle: bool = False
+    # Frame A in colour (BGR, H x W x 3), given to sflm (its vegetation index reads it); OpenCV
+    # matches the grey frames.
+    a_colour: np.ndarray | None = None
 
 
 @dataclass
@@ -175,11 +178,14 @@ def half_disparity(disp: np.ndarray) -> np.ndarray:
     return blocks.mean(axis=(1, 3)) / 2.0  # NaN propagates
 
 
-def stereo_frames(left: np.ndarray, right: np.ndarray, disp: np.ndarray, t_px: float) -> Frames:
+def stereo_frames(
+    left: np.ndarray, right: np.ndarray, disp: np.ndarray, t_px: float, colour: np.ndarray | None
+) -> Frames:
     """A real rectified pair: A = left, B = right, truth = left disparity (NaN unknown)."""
     known = np.isfinite(disp)
     max_shift = int(np.ceil(np.nanmax(disp)))
     return Frames(
+        a_colour=colour,
         a=left,
         b=right,
         truth_px=disp,
@@ -195,27 +201,31 @@ def real_cases(aloe_dir: Path, notes: list[str]) -> list[Case]:
     sources = []
     left, right, disp = skimage.data.stereo_motorcycle()
     disp = np.where(np.isfinite(disp) & (disp > 0), disp, np.nan).astype(np.float64)
-    sources.append(("motorcycle", grey(left), grey(right), disp))
+    sources.append(("motorcycle", grey(left), grey(right), disp, cv2.cvtColor(left, cv2.COLOR_RGB2BGR)))
     names = [aloe_dir / n for n in ("aloeL.jpg", "aloeR.jpg", "aloeGT.png")]
     if all(p.is_file() for p in names):
         left = cv2.imread(str(names[0]), cv2.IMREAD_GRAYSCALE)
         right = cv2.imread(str(names[1]), cv2.IMREAD_GRAYSCALE)
         gt = cv2.imread(str(names[2]), cv2.IMREAD_UNCHANGED).astype(np.float64)
         # Middlebury 2006 at full size: the grey level is the disparity, 0 unknown.
-        sources.append(("aloe", left, right, np.where(gt > 0, gt, np.nan)))
+        colour = cv2.imread(str(names[0]), cv2.IMREAD_COLOR)
+        sources.append(("aloe", left, right, np.where(gt > 0, gt, np.nan), colour))
     else:
         notes.append(
             f"Aloe skipped: {aloe_dir} lacks aloeL.jpg/aloeR.jpg/aloeGT.png "
             "(run_canopy_peers.sh extracts them from Debian's opencv-doc)."
         )
     cases = []
-    for name, left, right, disp in sources:
+    for name, left, right, disp, colour in sources:
         t_px = otsu(disp[np.isfinite(disp)])
-        for size, (l_img, r_img, d, t, how) in (
-            ("", (left, right, disp, t_px, "Otsu split of the GT")),
-            ("half ", (half(left), half(right), half_disparity(disp), t_px / 2.0, "the full-size split / 2")),
+        for size, (l_img, r_img, d, t, how, c_img) in (
+            ("", (left, right, disp, t_px, "Otsu split of the GT", colour)),
+            (
+                "half ",
+                (half(left), half(right), half_disparity(disp), t_px / 2.0, "the full-size split / 2", half(colour)),
+            ),
         ):
-            fr = stereo_frames(l_img, r_img, d, t)
+            fr = stereo_frames(l_img, r_img, d, t, c_img)
             m = fr.max_shift_px
             note = (
                 f"GT disparity >= {t:.1f} px ({how}); `--search 0..{m} --canopy-shifts {t:.1f}..{m}`, "
@@ -253,6 +263,7 @@ def sim_cases(sflm: Path, workdir: Path) -> list[Case]:
         for k in starts:
             name_a, name_b = f"{k:05}.png", f"{k + gap:05}.png"
             a = cv2.imread(str(rec / "frames" / name_a), cv2.IMREAD_GRAYSCALE)
+            a_colour = cv2.imread(str(rec / "frames" / name_a), cv2.IMREAD_COLOR)
             b = cv2.imread(str(rec / "frames" / name_b), cv2.IMREAD_GRAYSCALE)
             leaf = cv2.imread(str(rec / "gt" / name_a), cv2.IMREAD_GRAYSCALE) == 255
             z_m = cv2.imread(str(rec / "depth" / name_a), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
@@ -266,7 +277,7 @@ def sim_cases(sflm: Path, workdir: Path) -> list[Case]:
             max_shift = int(np.ceil(max(np.nanmax(truth), band[1])))
             pairs.append(
                 Frames(
-                    a=a, b=b, truth_px=truth, near=near, near_known=np.ones_like(near),
+                    a=a, a_colour=a_colour, b=b, truth_px=truth, near=near, near_known=np.ones_like(near),
                     direction=direction, max_shift_px=max_shift, band_px=band, oracle=True,
                 )  # fmt: skip
             )
@@ -371,7 +382,8 @@ def score_case(case: Case, sflm: Path, workdir: Path) -> dict[str, Tally]:
         stem = workdir / (re.sub(r"[^a-z0-9]+", "-", case.name.lower()) + f"-{i}")
         masks, lo_hi = {}, fr.band_px
         frames = (stem.with_name(stem.name + "-a.png"), stem.with_name(stem.name + "-b.png"))
-        for path, img in zip(frames, (fr.a, fr.b)):
+        a_img = fr.a if fr.a_colour is None else fr.a_colour
+        for path, img in zip(frames, (a_img, fr.b)):
             if not cv2.imwrite(str(path), img):
                 raise BenchError(f"cannot write {path}")
         for label, options in SFLM_PROFILES:
