@@ -1,5 +1,6 @@
 //! `sflm pair A B`: the shift grid between two image files, and optionally the canopy mask the
-//! controller would act on for that pair (`--canopy-shifts MIN..MAX --mask FILE`).
+//! controller would act on for that pair (`--canopy-shifts MIN..MAX --mask FILE`), and the shift
+//! of every pixel (`--disparity FILE`, [`sflm_core::DisparityMatcher`]).
 
 use std::fmt;
 use std::fs::File;
@@ -12,9 +13,9 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use image::GrayImage;
 use sflm_core::{
-    Band, BlockMatcher, BlockParams, CanopyEstimator, CanopyMap, CanopyThreshold, Confidence, Direction, InvalidPolicy,
-    MAX_BLOCK, MAX_STRIP_HEIGHT, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange,
-    SflmProfile, ShiftMap,
+    Band, BlockMatcher, BlockParams, CanopyEstimator, CanopyMap, CanopyThreshold, Confidence, Direction,
+    DisparityMatcher, DisparityParams, InvalidPolicy, LumaView, MAX_BLOCK, MAX_STRIP_HEIGHT, MatchConfig, Matcher,
+    ProjectionMatcher, ProjectionParams, Refinements, SearchRange, SflmProfile, ShiftMap,
 };
 
 use crate::frames::{Frame, load_pair};
@@ -301,6 +302,15 @@ pub struct PairArgs {
     /// 0 not canopy (invalid cells too), 128 not analysed.
     #[arg(long, value_name = "FILE.png", requires = "canopy_shifts")]
     pub mask: Option<PathBuf>,
+    /// Also write the shift of every pixel of frame A, searched over every shift of --search
+    /// (x-Sobel prefilter, 9x9 box of absolute differences, texture and uniqueness tests,
+    /// sub-pixel parabola): 16-bit grey PNG of frame A's size, value = shift x 256, 0 = not
+    /// measured (the KITTI disparity convention; a measured shift below 1/512 px is written 1).
+    /// Measured are the columns whose every candidate lies in frame B (leftward: MAX.., rightward:
+    /// ..width-MAX); --search MAX at most 255. With --repeat N, prints `disparity_time_us
+    /// median=… min=…` too.
+    #[arg(long, value_name = "FILE.png")]
+    pub disparity: Option<PathBuf>,
     /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error
     /// (with N > 1, after matching it untimed for a quarter of a second, so the processor has
     /// clocked up and the caches are warm).
@@ -459,19 +469,7 @@ pub fn run(args: &PairArgs) -> Result<()> {
         }
         Ok(())
     };
-    if args.repeat > 1 {
-        // Warm-up: a processor that was idle takes tens of milliseconds to reach its clock.
-        let start = Instant::now();
-        while start.elapsed() < WARM_UP {
-            once(&mut map)?;
-        }
-    }
-    let mut times_us = Vec::with_capacity(args.repeat);
-    for _ in 0..args.repeat {
-        let start = Instant::now();
-        once(&mut map)?;
-        times_us.push(start.elapsed().as_secs_f64() * 1e6);
-    }
+    let mut times_us = timed(args.repeat, || once(&mut map))?;
     if let Some(e) = &estimator {
         map = e.shifts().clone();
         let (dy, gain) = e.correction();
@@ -485,6 +483,9 @@ pub fn run(args: &PairArgs) -> Result<()> {
     if args.repeat > 1 {
         let (median, min) = median_and_min(&mut times_us);
         note(format_args!("pair_time_us median={median:.1} min={min:.1}"));
+    }
+    if let Some(path) = &args.disparity {
+        write_disparity(args, &view_a, &view_b, path)?;
     }
 
     match &args.csv {
@@ -508,6 +509,74 @@ pub fn run(args: &PairArgs) -> Result<()> {
         write_mask(band, mask, args.mask.as_deref())?;
     }
     Ok(())
+}
+
+/// Runs `once` `repeat` times and returns each run's time, µs; with `repeat > 1` after running
+/// it untimed for [`WARM_UP`] (a processor that was idle takes tens of milliseconds to reach its
+/// clock).
+fn timed(repeat: usize, mut once: impl FnMut() -> Result<()>) -> Result<Vec<f64>> {
+    if repeat > 1 {
+        let start = Instant::now();
+        while start.elapsed() < WARM_UP {
+            once()?;
+        }
+    }
+    let mut times_us = Vec::with_capacity(repeat);
+    for _ in 0..repeat {
+        let start = Instant::now();
+        once()?;
+        times_us.push(start.elapsed().as_secs_f64() * 1e6);
+    }
+    Ok(times_us)
+}
+
+/// Largest shift `--disparity` writes: KITTI's `shift × 256` must fit 16 bits.
+const KITTI_MAX_SEARCH_PX: usize = 255;
+
+/// `--disparity`: the shift of every pixel (timed like the cells with `--repeat`), as a KITTI
+/// disparity PNG.
+fn write_disparity(args: &PairArgs, a: &LumaView<'_>, b: &LumaView<'_>, path: &Path) -> Result<()> {
+    if args.search.max_px() > KITTI_MAX_SEARCH_PX {
+        anyhow::bail!(
+            "--disparity writes shift x 256 in 16 bits: --search {} must end at {KITTI_MAX_SEARCH_PX} or below",
+            args.search
+        );
+    }
+    let mut matcher = DisparityMatcher::new(DisparityParams::default()).context("invalid disparity parameters")?;
+    let direction = Direction::from(args.direction);
+    let mut times_us = timed(args.repeat, || {
+        matcher
+            .compute(a, b, args.search, direction)
+            .with_context(|| format!("--disparity with --search {}", args.search))
+    })?;
+    if args.repeat > 1 {
+        let (median, min) = median_and_min(&mut times_us);
+        note(format_args!("disparity_time_us median={median:.1} min={min:.1}"));
+    }
+    let values: Vec<u16> = matcher.shifts().iter().map(|&s| kitti(s)).collect();
+    let (measured, pixels) = (values.iter().filter(|&&v| v != 0).count(), values.len());
+    let picture = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(a.width() as u32, a.height() as u32, values)
+        .context("disparity picture of frame A's size")?;
+    picture
+        .save_with_format(path, image::ImageFormat::Png)
+        .with_context(|| format!("cannot write disparity file '{}'", path.display()))?;
+    note(format_args!(
+        "disparity: {measured} of {} pixels measured ({:.1} %); wrote '{}' (16-bit, shift x 256, 0 not measured)",
+        pixels,
+        100.0 * measured as f64 / pixels as f64,
+        path.display()
+    ));
+    Ok(())
+}
+
+/// A shift in KITTI's 16-bit disparity units: `round(shift × 256)`, 0 for not measured (`NaN`),
+/// a measured shift that would round to 0 written 1 so that it stays measured.
+fn kitti(shift_px: f32) -> u16 {
+    if shift_px.is_nan() {
+        0
+    } else {
+        (shift_px as f64 * 256.0).round().clamp(1.0, u16::MAX as f64) as u16
+    }
 }
 
 /// The canopy mask of `--canopy-shifts`: its share on standard error, the PNG to `path` if given.
@@ -632,6 +701,15 @@ mod tests {
         assert_eq!(coordinate(10.0), "10");
         assert_eq!(coordinate(0.0), "0");
         assert_eq!(coordinate(100.004), "100");
+    }
+
+    #[test]
+    fn kitti_values_are_shift_times_256_and_zero_only_when_not_measured() {
+        assert_eq!(kitti(f32::NAN), 0);
+        assert_eq!(kitti(0.0), 1);
+        assert_eq!(kitti(1.0), 256);
+        assert_eq!(kitti(12.25), 3136);
+        assert_eq!(kitti(300.0), u16::MAX);
     }
 
     #[test]

@@ -20,6 +20,9 @@
 //!   follows the speed: shift range, frame gap at low speed, overlap check.
 //! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells,
 //!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
+//! * [`DisparityMatcher`] — a shift per pixel rather than per cell, over every candidate of the
+//!   search (box-filtered SAD of the x-Sobel prefiltered frames, as OpenCV's `StereoBM`), for
+//!   offline depth maps (`sflm pair --disparity`) and per-pixel comparison with stereo matchers.
 //! * [`SflmProfile`] — how SfLM runs along a pass (matcher, band, pairing, green mask), shared
 //!   by the comparison bench and the controller.
 //! * [`CpuLevel`] — the SIMD level, ordered (`Scalar < Avx2 < Avx512` on x86-64,
@@ -55,6 +58,7 @@
 mod bands;
 mod block;
 mod canopy;
+mod disparity;
 mod error;
 mod estimator;
 pub mod geometry;
@@ -75,6 +79,7 @@ mod simd;
 pub use bands::{height_band, height_bands};
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
+pub use disparity::{DisparityMatcher, DisparityParams};
 pub use error::{Error, ParseError};
 pub use estimator::CanopyEstimator;
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};

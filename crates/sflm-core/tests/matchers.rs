@@ -686,3 +686,247 @@ mod errors {
         assert!(BlockMatcher::new(BlockParams { block: 20, grid: 0 }, MatchConfig::default()).is_err());
     }
 }
+
+/// The per-pixel disparity: known shifts, the exhaustive reference, every CPU level.
+mod disparity {
+    use super::*;
+    use sflm_core::{DisparityMatcher, DisparityParams};
+
+    /// Shifts of `a` to `b` at `cpu` (`NaN`: not measured).
+    fn shifts(
+        p: DisparityParams,
+        cpu: CpuLevel,
+        (a, b): (&[u8], &[u8]),
+        (w, h): (usize, usize),
+        search: SearchRange,
+        direction: Direction,
+    ) -> Vec<f32> {
+        let mut m = DisparityMatcher::new(p).unwrap();
+        m.set_cpu(cpu);
+        m.compute(
+            &LumaView::new(a, w, h).unwrap(),
+            &LumaView::new(b, w, h).unwrap(),
+            search,
+            direction,
+        )
+        .unwrap();
+        assert_eq!((m.width(), m.height()), (w, h));
+        m.shifts().to_vec()
+    }
+
+    /// Same bits, `NaN` equal to `NaN`.
+    fn same(a: &[f32], b: &[f32]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// The reference, written to be as simple as possible: every pixel, every shift, every
+    /// sample of the box, straight from the definition in `disparity.rs`'s module doc.
+    fn reference(
+        p: DisparityParams,
+        (a, b): (&[u8], &[u8]),
+        (w, h): (usize, usize),
+        search: SearchRange,
+        direction: Direction,
+    ) -> Vec<f32> {
+        let cap = p.prefilter_cap as i64;
+        let at = |img: &[u8], x: i64, y: i64| {
+            img[(y.clamp(0, h as i64 - 1) as usize) * w + x.clamp(0, w as i64 - 1) as usize] as i64
+        };
+        // x-Sobel, clipped and offset, edges repeated; then the filtered frame's edges repeated.
+        let filtered = |img: &[u8], x: i64, y: i64| {
+            let (x, y) = (x.clamp(0, w as i64 - 1), y.clamp(0, h as i64 - 1));
+            let mut g = 0;
+            for (dy, k) in [(-1, 1), (0, 2), (1, 1)] {
+                g += k * (at(img, x + 1, y + dy) - at(img, x - 1, y + dy));
+            }
+            g.clamp(-cap, cap) + cap
+        };
+        let (rx, ry) = (p.radius_x as i64, p.radius_y as i64);
+        let sign = if direction == Direction::Leftward { -1 } else { 1 };
+        let measured = DisparityMatcher::measured_columns(w, search, direction);
+        let mut out = vec![f32::NAN; w * h];
+        for y in 0..h as i64 {
+            for x in measured.clone() {
+                let x = x as i64;
+                let costs: Vec<i64> = (search.min_px()..=search.max_px())
+                    .map(|d| {
+                        let mut sum = 0;
+                        for j in -ry..=ry {
+                            for i in -rx..=rx {
+                                let fb = filtered(b, x + i + sign * d as i64, y + j);
+                                sum += (filtered(a, x + i, y + j) - fb).abs();
+                            }
+                        }
+                        sum
+                    })
+                    .collect();
+                let mut best = 0;
+                for (k, &c) in costs.iter().enumerate() {
+                    if c < costs[best] {
+                        best = k;
+                    }
+                }
+                let c0 = costs[best] as f32;
+                let mut shift = (search.min_px() + best) as f32;
+                if p.subpixel && best > 0 && best + 1 < costs.len() {
+                    let (cm, cp) = (costs[best - 1] as f32, costs[best + 1] as f32);
+                    let denom = cm - 2.0 * c0 + cp;
+                    if denom > 0.0 {
+                        shift += (0.5 * (cm - cp) / denom).clamp(-0.5, 0.5);
+                    }
+                }
+                if let Some(conf) = p.confidence {
+                    let mut texture = 0;
+                    for j in -ry..=ry {
+                        for i in -rx..=rx {
+                            texture += (filtered(a, x + i, y + j) - cap).abs();
+                        }
+                    }
+                    let area = ((2 * rx + 1) * (2 * ry + 1)) as f32;
+                    let second = (0..costs.len())
+                        .filter(|k| k.abs_diff(best) >= 2)
+                        .map(|k| costs[k])
+                        .min();
+                    if (texture as f32) < conf.min_texture * area
+                        || (conf.max_uniqueness_ratio < 1.0
+                            && second.is_some_and(|s| c0 >= conf.max_uniqueness_ratio * s as f32))
+                    {
+                        continue;
+                    }
+                }
+                out[y as usize * w + x as usize] = shift;
+            }
+        }
+        out
+    }
+
+    fn params(radius_x: usize, radius_y: usize, tests: bool) -> DisparityParams {
+        DisparityParams {
+            radius_x,
+            radius_y,
+            confidence: tests.then(|| DisparityParams::default().confidence.unwrap()),
+            ..DisparityParams::default()
+        }
+    }
+
+    #[test]
+    fn an_integer_shift_of_a_random_texture_is_found_at_every_pixel() {
+        let (w, h) = (101, 37);
+        for direction in [Direction::Leftward, Direction::Rightward] {
+            for (shift, seed) in [(0usize, 1), (7, 2), (23, 3), (40, 4)] {
+                let (a, b) = shifted_pair(w, h, shift as f32, direction, seed);
+                let search = SearchRange::new(0, 47).unwrap();
+                let measured = DisparityMatcher::measured_columns(w, search, direction);
+                // Without the parabola the shift itself; with it (the default) within half a
+                // pixel, the parabola through SAD costs being biased towards the lower neighbour.
+                let integer = DisparityParams {
+                    subpixel: false,
+                    ..DisparityParams::default()
+                };
+                for (p, cpu) in [integer, DisparityParams::default()]
+                    .into_iter()
+                    .flat_map(|p| cpus().into_iter().map(move |c| (p, c)))
+                {
+                    let got = shifts(p, cpu, (&a, &b), (w, h), search, direction);
+                    for y in 0..h {
+                        for x in 0..w {
+                            let s = got[y * w + x];
+                            if measured.contains(&x) {
+                                let ok = if p.subpixel {
+                                    (s - shift as f32).abs() < 0.5
+                                } else {
+                                    s == shift as f32
+                                };
+                                // Within a box of the frame's edge the box repeats frame A's edge
+                                // column, which has no match in B: not asserted there.
+                                let edge = x <= p.radius_x || x + p.radius_x + 1 >= w;
+                                assert!(ok || edge, "{cpu:?} {direction:?} shift {shift} at ({x}, {y}): {s}");
+                            } else {
+                                assert!(s.is_nan(), "{cpu:?} {direction:?} ({x}, {y}) is not measurable");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_flat_frame_is_not_measured() {
+        let (w, h) = (64, 20);
+        let flat = vec![128u8; w * h];
+        let search = SearchRange::new(0, 15).unwrap();
+        let got = shifts(
+            DisparityParams::default(),
+            CpuLevel::detect(),
+            (&flat, &flat),
+            (w, h),
+            search,
+            Direction::Leftward,
+        );
+        assert!(got.iter().all(|s| s.is_nan()));
+    }
+
+    /// Odd sizes and candidate counts on both sides of the 16- and 32-lane vectors.
+    const CASES: &[(usize, usize, usize, usize, usize, usize, u64)] = &[
+        // (width, height, search min, candidates, radius x, radius y, seed)
+        (97, 23, 0, 61, 4, 4, 1),
+        (61, 9, 3, 1, 0, 0, 2),
+        (45, 17, 0, 31, 7, 7, 3),
+        (83, 13, 5, 33, 2, 5, 4),
+        (150, 11, 0, 97, 3, 1, 5),
+        (40, 31, 2, 17, 1, 3, 6),
+    ];
+
+    #[test]
+    fn every_cpu_level_gives_the_scalar_shifts() {
+        for &(w, h, min, n, rx, ry, seed) in CASES {
+            let search = SearchRange::new(min, min + n - 1).unwrap();
+            for direction in [Direction::Leftward, Direction::Rightward] {
+                // A textured pair with its true shift inside the search, and noise (ties).
+                let (a, b) = shifted_pair(w, h, (min + n / 2) as f32, direction, seed);
+                let (na, nb) = random_pair(w, h, seed);
+                for (a, b) in [(&a, &b), (&na, &nb)] {
+                    for tests in [false, true] {
+                        let p = params(rx, ry, tests);
+                        let scalar = shifts(p, CpuLevel::Scalar, (a, b), (w, h), search, direction);
+                        for cpu in cpus() {
+                            let got = shifts(p, cpu, (a, b), (w, h), search, direction);
+                            assert!(same(&scalar, &got), "{cpu:?} {direction:?} {w}x{h} {search} r{rx}x{ry}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+        /// On random frames (uncorrelated: the hardest case for ties), every level gives exactly
+        /// the exhaustive reference's shifts, tests and parabola included.
+        #[test]
+        fn disparity_matches_the_reference(
+            seed in any::<u64>(),
+            w in 20usize..70,
+            h in 1usize..14,
+            min in 0usize..6,
+            n in 1usize..40,
+            rx in 0usize..5,
+            ry in 0usize..5,
+            tests in any::<bool>(),
+            subpixel in any::<bool>(),
+            direction in arb_direction(),
+        ) {
+            let max = (min + n - 1).min(w - 1);
+            let search = SearchRange::new(min.min(max), max).unwrap();
+            let (a, b) = random_pair(w, h, seed);
+            let p = DisparityParams { subpixel, ..params(rx, ry, tests) };
+            let want = reference(p, (&a, &b), (w, h), search, direction);
+            for cpu in cpus() {
+                let got = shifts(p, cpu, (&a, &b), (w, h), search, direction);
+                prop_assert!(same(&want, &got), "{:?}", cpu);
+            }
+        }
+    }
+}

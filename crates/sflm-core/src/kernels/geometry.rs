@@ -10,6 +10,7 @@
 //! | projection costs | [`ProjectionGeometry`] (→ [`WindowBlocks`]) | `projection_costs_scalar`, `projection_costs_u16`, `projection_batches` |
 //! | tile and block costs (block matcher) | [`TileGeometry`] | `tile_costs`, `block_costs` |
 //! | selection | `crate::select::Selector` | `select_strip_u16`, `select_u32` |
+//! | per-pixel disparity | [`DisparityGeometry`] | `disparity_columns`, `disparity_boxes`, `disparity_picks` |
 
 /// Greatest common divisor: the row blocks of the projection matcher's strips, the sample
 /// blocks of its windows, the block matcher's tiles.
@@ -209,5 +210,36 @@ impl Best {
             let s = (v >> 32) as u16;
             (s != u16::MAX).then_some(s)
         })
+    }
+}
+
+/// One row of the per-pixel disparity (`crate::disparity`): `columns` column sums of
+/// `lanes` candidate shifts each (the first `n` real, the rest padding), boxed `2·radius_x + 1`
+/// columns at a time into `pixels()` boxes of `lanes` costs.
+///
+/// Column `i` reads frame A's sample `a[i]` and frame B's candidates `r[columns - 1 - i ..][..lanes]`
+/// (B is stored so that the candidate shifts of one column are adjacent and increasing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct DisparityGeometry {
+    /// Real candidate shifts.
+    pub n: usize,
+    /// Candidates per column and box, padded to a multiple of 32 (the widest vector, AVX-512's
+    /// 32 × 16 bits), the same at every level.
+    pub lanes: usize,
+    /// Column sums per row.
+    pub columns: usize,
+    /// Half width of the box.
+    pub radius_x: usize,
+}
+
+impl DisparityGeometry {
+    /// Boxes per row: the columns less the box's overhang on both sides.
+    pub fn pixels(&self) -> usize {
+        self.columns - 2 * self.radius_x
+    }
+
+    /// Values of frame B's row that the column sums read.
+    pub fn b_len(&self) -> usize {
+        self.columns - 1 + self.lanes
     }
 }

@@ -15,8 +15,9 @@
 //!   the AVX-512 level runs these too, except the projection costs below;
 //! - `x86/avx512.rs` — AVX-512: the projection matcher's strips 32 at a time, transposed, a
 //!   whole band per call ([`projection_batches`]) whenever the costs fit 16 bits;
-//! - `aarch64/neon.rs` — NEON: the projection and tile costs (the other families run the scalar
-//!   code on aarch64);
+//! - `aarch64/neon.rs` — NEON: the projection and tile costs and the per-pixel disparity's
+//!   argmins (the other families run the scalar code on aarch64, which LLVM vectorises for
+//!   NEON, the baseline there);
 //! - `tests.rs` — unit tests of each SIMD level against the scalar one.
 //!
 //! Every SIMD function has a scalar twin that defines its result: the unit tests here and the
@@ -34,7 +35,7 @@ mod x86;
 #[cfg(test)]
 mod tests;
 
-pub(crate) use geometry::{Best, ProjectionGeometry, RowBlocks, TileGeometry, gcd};
+pub(crate) use geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, gcd};
 
 use crate::image::LumaView;
 use crate::select::Selector;
@@ -327,5 +328,94 @@ pub(crate) fn select_u32(cpu: CpuLevel, sel: &Selector, costs: &mut [u32], textu
             unsafe { avx2::select_u32(sel, costs, texture_sum) }
         }
         _ => sel.select_scalar(costs, texture_sum),
+    }
+}
+
+/// Moves the per-pixel disparity's column sums down one row (see `scalar::disparity_columns`):
+/// `add` and `sub` are (frame A's samples, frame B's row), `g.columns` and `g.b_len()` values.
+///
+/// # Panics
+/// If the buffers are shorter than the layout needs (a bug in the caller, never input).
+pub(crate) fn disparity_columns(
+    cpu: CpuLevel,
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    assert!(g.lanes.is_multiple_of(32) && g.n <= g.lanes && cols.len() >= g.columns * g.lanes);
+    for (a, r) in std::iter::once(add).chain(sub) {
+        assert!(a.len() >= g.columns && r.len() >= g.b_len());
+    }
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW are present; the function only compiles safe code for them.
+            unsafe { avx512::disparity_columns(g, add, sub, cols) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the function only compiles safe code for it.
+            unsafe { avx2::disparity_columns(g, add, sub, cols) }
+        }
+        _ => scalar::disparity_columns(g, add, sub, cols),
+    }
+}
+
+/// One row of the per-pixel disparity's box costs from its column sums (see
+/// `scalar::disparity_boxes`), `g.pixels()` boxes of `g.lanes` costs.
+///
+/// # Panics
+/// If the buffers are shorter than the layout needs (a bug in the caller, never input).
+pub(crate) fn disparity_boxes(cpu: CpuLevel, g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    assert!(g.columns > 2 * g.radius_x && cols.len() >= g.columns * g.lanes && costs.len() >= g.pixels() * g.lanes);
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW are present; the function only compiles safe code for them.
+            unsafe { avx512::disparity_boxes(g, cols, costs) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the function only compiles safe code for it.
+            unsafe { avx2::disparity_boxes(g, cols, costs) }
+        }
+        _ => scalar::disparity_boxes(g, cols, costs),
+    }
+}
+
+/// Each box's argmin, packed as [`Best`] (with the best non-adjacent cost when `want_second`),
+/// from one row of box costs; `pad` holds `g.lanes` values, 0 for the `g.n` real candidates and
+/// `u16::MAX` for the padding (see `scalar::disparity_picks`).
+///
+/// # Panics
+/// If the buffers are shorter than the layout needs (a bug in the caller, never input).
+pub(crate) fn disparity_picks(
+    cpu: CpuLevel,
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
+    assert!(g.n >= 1 && g.n <= g.lanes && g.lanes.is_multiple_of(32) && pad.len() >= g.lanes);
+    assert!(costs.len() >= g.pixels() * g.lanes && best.len() >= g.pixels());
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW are present; the asserts bound every load and store.
+            unsafe { avx512::disparity_picks(g, costs, pad, want_second, best) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the asserts bound every load and store.
+            unsafe { avx2::disparity_picks(g, costs, pad, want_second, best) }
+        }
+        #[cfg(target_arch = "aarch64")]
+        CpuLevel::Neon => {
+            // SAFETY: NEON is present; the asserts bound every load and store.
+            unsafe { neon::disparity_picks(g, costs, pad, want_second, best) }
+        }
+        _ => scalar::disparity_picks(g, costs, want_second, best),
     }
 }

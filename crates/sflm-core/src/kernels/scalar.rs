@@ -4,7 +4,7 @@
 //! compile them again with AVX2 enabled (`x86/avx2.rs`): integer sums in the same order, so the
 //! same results at every level.
 
-use super::geometry::{Best, ProjectionGeometry, RowBlocks, TileGeometry, b_index};
+use super::geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, b_index};
 use crate::image::LumaView;
 use crate::select::Selector;
 use crate::shiftmap::{CellStatus, CellsMut};
@@ -198,5 +198,72 @@ pub(crate) fn select_strip_u16(sel: &Selector, costs: &[u16], lanes: usize, text
                 textures.get(w).copied().unwrap_or(0),
             ),
         );
+    }
+}
+
+/// Column sums of the per-pixel disparity, moved down one row: adds row `add` (frame A's
+/// samples, frame B's row), subtracts row `sub` when given;
+/// `cols[i * lanes + k] += |a[i] − r[columns − 1 − i + k]|` in wrapping 16-bit arithmetic (the
+/// true sums fit 16 bits, so wrapping gives them exactly in any order). Written so that LLVM
+/// vectorises the candidate loop; the SIMD levels compile this same code for their vectors.
+#[inline(always)]
+pub(crate) fn disparity_columns(
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    let (lanes, columns) = (g.lanes, g.columns);
+    for (i, col) in cols.chunks_exact_mut(lanes).take(columns).enumerate() {
+        let off = columns - 1 - i;
+        let (a, r) = (add.0[i], &add.1[off..off + lanes]);
+        match sub {
+            Some((sa, sr)) => {
+                let (s, q) = (sa[i], &sr[off..off + lanes]);
+                for ((c, &x), &y) in col.iter_mut().zip(r).zip(q) {
+                    *c = c.wrapping_add(a.abs_diff(x)).wrapping_sub(s.abs_diff(y));
+                }
+            }
+            None => {
+                for (c, &x) in col.iter_mut().zip(r) {
+                    *c = c.wrapping_add(a.abs_diff(x));
+                }
+            }
+        }
+    }
+}
+
+/// Box costs of one row: `costs[p * lanes + k] = Σ_{i = p}^{p + 2·radius_x} cols[i * lanes + k]`
+/// for every box `p < g.pixels()`, each from the one before (wrapping 16-bit sums). Compiled
+/// again by the SIMD levels, as [`disparity_columns`].
+#[inline(always)]
+pub(crate) fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    let (lanes, width) = (g.lanes, 2 * g.radius_x + 1);
+    let first = &mut costs[..lanes];
+    first.fill(0);
+    for col in cols[..width * lanes].chunks_exact(lanes) {
+        for (c, &v) in first.iter_mut().zip(col) {
+            *c = c.wrapping_add(v);
+        }
+    }
+    for p in 1..g.pixels() {
+        let (done, rest) = costs.split_at_mut(p * lanes);
+        let (prev, out) = (&done[(p - 1) * lanes..], &mut rest[..lanes]);
+        let enter = &cols[(p + width - 1) * lanes..][..lanes];
+        let leave = &cols[(p - 1) * lanes..][..lanes];
+        for (((o, &c), &e), &l) in out.iter_mut().zip(prev).zip(enter).zip(leave) {
+            *o = c.wrapping_add(e).wrapping_sub(l);
+        }
+    }
+}
+
+/// Each box's argmin (the first minimum), packed as [`Best`] with the least cost two or more
+/// candidates away from it when `want_second`; only the first `g.n` lanes of each box count.
+pub(crate) fn disparity_picks(g: &DisparityGeometry, costs: &[u16], want_second: bool, best: &mut [u64]) {
+    for (p, out) in best[..g.pixels()].iter_mut().enumerate() {
+        let costs = &costs[p * g.lanes..][..g.n];
+        let (index, cost) = crate::select::argmin(costs);
+        let second = want_second.then(|| crate::select::second_non_adjacent(costs, index));
+        *out = Best::pack(index, cost, second);
     }
 }

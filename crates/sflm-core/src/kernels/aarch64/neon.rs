@@ -7,7 +7,7 @@
 
 use std::arch::aarch64::*;
 
-use crate::kernels::geometry::{Best, TileGeometry, WindowBlocks, b_index};
+use crate::kernels::geometry::{Best, DisparityGeometry, TileGeometry, WindowBlocks, b_index};
 
 const LANE: [u16; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
 
@@ -175,5 +175,58 @@ pub(in crate::kernels) unsafe fn tile_costs(g: &TileGeometry, a_rows: &[u8], b_r
                 vst1q_u16(dst.add(8), hi);
             }
         }
+    }
+}
+
+/// See `scalar::disparity_picks` and the AVX2 twin: 8 candidates per vector, the minimum by
+/// `uminv`, its first lane by a bit scan of the compare narrowed to bytes (8 bits per lane).
+#[target_feature(enable = "neon")]
+pub(in crate::kernels) unsafe fn disparity_picks(
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
+    let (lanes, pixels) = (g.lanes, g.pixels());
+    assert!(lanes.is_multiple_of(8) && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
+    const LANE: [u16; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
+    // SAFETY: LANE holds 8 values.
+    let lane = unsafe { vld1q_u16(LANE.as_ptr()) };
+    let one = vdupq_n_u16(1);
+    for (p, out) in best[..pixels].iter_mut().enumerate() {
+        // SAFETY: box p's lanes lie inside `costs` and `pad` holds `lanes` values (asserted).
+        let load = |j: usize| unsafe {
+            vorrq_u16(
+                vld1q_u16(costs.as_ptr().add(p * lanes + j)),
+                vld1q_u16(pad.as_ptr().add(j)),
+            )
+        };
+        let mut m = vdupq_n_u16(u16::MAX);
+        for j in (0..lanes).step_by(8) {
+            m = vminq_u16(m, load(j));
+        }
+        let cost = vminvq_u16(m);
+        let vb = vdupq_n_u16(cost);
+        let mut index = 0;
+        for j in (0..lanes).step_by(8) {
+            let mask = vget_lane_u64::<0>(vreinterpret_u64_u8(vshrn_n_u16::<4>(vceqq_u16(load(j), vb))));
+            if mask != 0 {
+                index = j + mask.trailing_zeros() as usize / 8;
+                break;
+            }
+        }
+        let second = want_second.then(|| {
+            let vi = vdupq_n_u16(index as u16);
+            let mut m = vdupq_n_u16(u16::MAX);
+            for j in (0..lanes).step_by(8) {
+                let l = vaddq_u16(lane, vdupq_n_u16(j as u16));
+                let near = vcleq_u16(vabdq_u16(l, vi), one);
+                m = vminq_u16(m, vorrq_u16(load(j), near));
+            }
+            let second = vminvq_u16(m);
+            (second != u16::MAX).then_some(second)
+        });
+        *out = Best::pack(index, cost, second);
     }
 }

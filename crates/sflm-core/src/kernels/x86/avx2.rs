@@ -8,7 +8,7 @@
 use std::arch::x86_64::*;
 
 use crate::image::LumaView;
-use crate::kernels::geometry::{Best, RowBlocks, TileGeometry, WindowBlocks, b_index};
+use crate::kernels::geometry::{Best, DisparityGeometry, RowBlocks, TileGeometry, WindowBlocks, b_index};
 use crate::kernels::scalar;
 use crate::select::Selector;
 use crate::shiftmap::{Cell, CellsMut};
@@ -649,4 +649,75 @@ fn second_by_masking<T: crate::select::Cost>(
     }
     // Real costs are always below PAD (the kernels' fit checks), so PAD means "none".
     if m == T::PAD { None } else { Some(m) }
+}
+
+/// See `scalar::disparity_columns`: the generic code, compiled for AVX2.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_columns(
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    scalar::disparity_columns(g, add, sub, cols)
+}
+
+/// See `scalar::disparity_boxes`: the generic code, compiled for AVX2.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    scalar::disparity_boxes(g, cols, costs)
+}
+
+/// See `scalar::disparity_picks`: 16 candidates per vector, padded lanes raised to `u16::MAX`
+/// by `pad` (`g.lanes` values: 0 for a real candidate, `u16::MAX` for padding); the minimum by
+/// `phminposuw`, its first lane by a bit scan of the compare's byte mask, the best non-adjacent
+/// cost by a second minimum with the best and its neighbours masked.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_picks(
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
+    let (lanes, pixels) = (g.lanes, g.pixels());
+    assert!(lanes.is_multiple_of(16) && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
+    let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let two = _mm256_set1_epi16(2);
+    let reduce =
+        |m: __m256i| _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)));
+    for (p, out) in best[..pixels].iter_mut().enumerate() {
+        // SAFETY: box p's lanes lie inside `costs` and `pad` holds `lanes` values (asserted).
+        let load = |j: usize| unsafe {
+            let c = _mm256_loadu_si256(costs.as_ptr().add(p * lanes + j) as *const __m256i);
+            _mm256_or_si256(c, _mm256_loadu_si256(pad.as_ptr().add(j) as *const __m256i))
+        };
+        let mut m = _mm256_set1_epi16(-1);
+        for j in (0..lanes).step_by(16) {
+            m = _mm256_min_epu16(m, load(j));
+        }
+        let pos = reduce(m);
+        let cost = _mm_cvtsi128_si32(pos) as u16;
+        let vb = _mm256_broadcastw_epi16(pos);
+        let mut index = 0;
+        for j in (0..lanes).step_by(16) {
+            let mask = _mm256_movemask_epi8(_mm256_cmpeq_epi16(load(j), vb)) as u32;
+            if mask != 0 {
+                index = j + mask.trailing_zeros() as usize / 2;
+                break;
+            }
+        }
+        let second = want_second.then(|| {
+            let vi = _mm256_set1_epi16(index as i16);
+            let mut m = _mm256_set1_epi16(-1);
+            for j in (0..lanes).step_by(16) {
+                let l = _mm256_add_epi16(lane, _mm256_set1_epi16(j as i16));
+                let near = _mm256_cmpgt_epi16(two, _mm256_abs_epi16(_mm256_sub_epi16(l, vi)));
+                m = _mm256_min_epu16(m, _mm256_or_si256(load(j), near));
+            }
+            let second = _mm_cvtsi128_si32(reduce(m)) as u16;
+            (second != u16::MAX).then_some(second)
+        });
+        *out = Best::pack(index, cost, second);
+    }
 }
