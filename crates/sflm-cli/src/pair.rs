@@ -303,12 +303,13 @@ pub struct PairArgs {
     #[arg(long, value_name = "FILE.png", requires = "canopy_shifts")]
     pub mask: Option<PathBuf>,
     /// Also write the shift of every pixel of frame A, searched over every shift of --search
-    /// (x-Sobel prefilter, 9x9 box of absolute differences, texture and uniqueness tests,
+    /// (x-Sobel prefilter, 11x11 box of absolute differences, texture and uniqueness tests,
     /// sub-pixel parabola): 16-bit grey PNG of frame A's size, value = shift x 256, 0 = not
     /// measured (the KITTI disparity convention; a measured shift below 1/512 px is written 1).
     /// Measured are the columns whose every candidate lies in frame B (leftward: MAX.., rightward:
-    /// ..width-MAX); --search MAX at most 255. With --repeat N, prints `disparity_time_us
-    /// median=… min=…` too.
+    /// ..width-MAX); --search MAX at most 255. For a rectified stereo pair give the left image as
+    /// A, the right one as B and keep --direction leftward: the shift is then the left view's
+    /// disparity. With --repeat N, prints `disparity_time_us median=… min=…` too.
     #[arg(long, value_name = "FILE.png")]
     pub disparity: Option<PathBuf>,
     /// Match the loaded pair N times and print `pair_time_us median=… min=…` on standard error

@@ -3,15 +3,16 @@
 //! `cargo bench -p sflm-core --bench matchers` — one group per matcher, one entry per row of the
 //! configuration tables below, each at every CPU level this machine has (`scalar` is the
 //! specification, the SIMD level is what runs by default). Each iteration is one whole pair:
-//! projection or blocks, argmin, refinements, 3×3 median and the canopy threshold.
+//! projection or blocks, argmin, refinements, 3×3 median and the canopy threshold; for the
+//! per-pixel disparity, prefilter, every shift of every pixel, tests and sub-pixel.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sflm_core::{
     Band, BlockMatcher, BlockParams, CanopyEstimator, CanopyMap, CanopyThreshold, Confidence, CpuLevel, Direction,
-    InvalidPolicy, LumaView, MatchConfig, Matcher, ProjectionMatcher, ProjectionParams, Refinements, SearchRange,
-    SflmProfile, ShiftMap,
+    DisparityMatcher, DisparityParams, InvalidPolicy, LumaView, MatchConfig, Matcher, ProjectionMatcher,
+    ProjectionParams, Refinements, SearchRange, SflmProfile, ShiftMap,
 };
 
 /// A seeded pair: a near layer (shift 30 px) over a far layer (shift 8 px), both of smooth
@@ -203,5 +204,37 @@ fn estimator(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, projection, block, estimator);
+/// The per-pixel disparity (`sflm pair --disparity`, default parameters) at the size of the
+/// Middlebury motorcycle pair that the peer bench scores (741×500, its true shifts 0..60) and
+/// at 640×480 over 0..63 and 0..127, leftward and rightward.
+const DISPARITY: &[(usize, usize, usize, Direction)] = &[
+    (741, 500, 60, Direction::Leftward),
+    (640, 480, 63, Direction::Leftward),
+    (640, 480, 63, Direction::Rightward),
+    (640, 480, 127, Direction::Leftward),
+];
+
+fn disparity(c: &mut Criterion) {
+    let mut group = c.benchmark_group("disparity");
+    group.throughput(Throughput::Elements(1));
+    for &(w, h, max, direction) in DISPARITY {
+        let (a, b) = pair(w, h, 5);
+        let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
+        let search = SearchRange::new(0, max).unwrap();
+        for cpu in levels() {
+            let mut m = DisparityMatcher::new(DisparityParams::default()).unwrap();
+            m.set_cpu(cpu);
+            let name = format!("{w}x{h}_0..{max}_{}", direction.as_str());
+            group.bench_function(BenchmarkId::new(name, cpu.as_str()), |bench| {
+                bench.iter(|| {
+                    m.compute(&va, &vb, search, direction).unwrap();
+                    std::hint::black_box(m.shifts()[w * h / 2])
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, projection, block, estimator, disparity);
 criterion_main!(benches);

@@ -24,9 +24,11 @@
 //! A pixel is measured when every candidate's match lies in frame B: under leftward motion
 //! (`A(x) = B(x − d)`) the columns `max_px .. width`, under rightward motion `0 .. width −
 //! max_px`. Others are not measured (`NaN`), as are the pixels the tests refuse. No left–right
-//! consistency check: it only refuses pixels (occlusions, which the tests mostly refuse already),
-//! and on the Middlebury motorcycle pair it cost more pixels within 3 px of the truth than the
-//! wrong ones it removed (see `docs/RESULTS.md`, "Real stereo pairs").
+//! consistency check: on the Middlebury motorcycle pair one (frame B matched back to frame A,
+//! a pixel kept where the two shifts agree within 1 px) halved the wrong pixels but took the
+//! valid share of the pixels with known truth from 88 % to 79 %, and 4.7 points of those within
+//! 3 px of the truth with them; a depth map is wanted dense (see `docs/RESULTS.md`, "Per-pixel
+//! disparity").
 //!
 //! The work is done a row at a time, as `StereoBM` does: per row, the column sums of every
 //! candidate are moved down by one row (the row that enters added, the one that leaves
@@ -67,21 +69,23 @@ pub struct DisparityParams {
 }
 
 impl Default for DisparityParams {
-    /// 9 × 9 boxes, `StereoBM`'s prefilter cap of 31, sub-pixel, a texture of at least 2 grey
-    /// levels and the cells' uniqueness ratio of 0.9 (the best at least 10 % below any shift two
-    /// or more away, `StereoSGBM`'s `uniquenessRatio=10` as the bench runs it). Chosen on the
-    /// Middlebury motorcycle pair at full size: 9 × 9 kept 84.4 % of the pixels with known truth
-    /// within 3 px, 7 × 7 81 %, 11 × 11 85.3 % with fatter edges; a texture of 3 lost 1.6 points,
-    /// of 1 gained 0.3.
+    /// 11 × 11 boxes, `StereoBM`'s prefilter cap of 31, sub-pixel, a texture of at least 1 grey
+    /// level and a uniqueness ratio of 0.94 (the best at least 6 % below any shift two or more
+    /// away). Chosen on the Middlebury motorcycle pair at full size (741 × 500, search 0..60),
+    /// as shares of the pixels with known truth, within 3 px / valid / wrong among the valid:
+    /// these defaults 79.8 / 87.4 / 8.8 %; 9 × 9 with a texture of 2 and a ratio of 0.9
+    /// 77.7 / 84.2 / 7.7 %; 13 × 13 with 2 and 0.95 80.0 / 88.0 / 9.1 %; no tests 80.5 / 92.1 /
+    /// 12.6 %. The ratio is what holds the map dense (85 % of those pixels valid or more): each
+    /// 0.01 below 0.94 refuses about 0.7 % more of them, a third of which were right.
     fn default() -> Self {
         Self {
-            radius_x: 4,
-            radius_y: 4,
+            radius_x: 5,
+            radius_y: 5,
             prefilter_cap: 31,
             subpixel: true,
             confidence: Some(Confidence {
-                min_texture: 2.0,
-                max_uniqueness_ratio: 0.9,
+                min_texture: 1.0,
+                max_uniqueness_ratio: 0.94,
             }),
         }
     }
@@ -258,9 +262,11 @@ impl DisparityMatcher {
         for y in 0..h {
             prefilter_row(a, y, mirror, cap, &mut self.row);
             let out = &mut self.a[y * a_len..(y + 1) * a_len];
-            for (xp, v) in out.iter_mut().enumerate() {
-                *v = self.row[xp.saturating_sub(rx).min(w - 1)];
-            }
+            let (left, rest) = out.split_at_mut(rx);
+            let (inner, right) = rest.split_at_mut(w);
+            inner.copy_from_slice(&self.row[..w]);
+            left.fill(self.row[0]);
+            right.fill(self.row[w - 1]);
             prefilter_row(b, y, mirror, cap, &mut self.row);
             let out = &mut self.b[y * b_len..(y + 1) * b_len];
             fill_b(&self.row, w, rx, min, out);
@@ -329,30 +335,69 @@ impl DisparityMatcher {
 
 /// Row `y` of `view` prefiltered (mirrored when `mirror`) into `out` (`width` values): the
 /// 3 × 3 x-Sobel `[−1 0 1; −2 0 2; −1 0 1]`, edges repeated, clipped to `±cap`, plus `cap`.
+///
+/// The mirrored row is the plain one reversed and negated about `cap` (the x-Sobel of a mirrored
+/// frame is the negated x-Sobel mirrored, and the clip is symmetric), so that the loop over the
+/// inner columns reads plain slices, which LLVM vectorises.
 fn prefilter_row(view: &LumaView<'_>, y: usize, mirror: bool, cap: u16, out: &mut [u16]) {
     let (w, h) = (view.width(), view.height());
-    let rows = [view.row(y.saturating_sub(1)), view.row(y), view.row((y + 1).min(h - 1))];
-    let at = |row: &[u8], x: usize| row[if mirror { w - 1 - x } else { x }] as i32;
-    let cap = cap as i32;
-    for (x, o) in out[..w].iter_mut().enumerate() {
-        let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
-        let g: i32 = rows
-            .iter()
-            .zip([1, 2, 1])
-            .map(|(row, k)| k * (at(row, r) - at(row, l)))
-            .sum();
-        *o = (g.clamp(-cap, cap) + cap) as u16;
+    let (up, mid, down) = (view.row(y.saturating_sub(1)), view.row(y), view.row((y + 1).min(h - 1)));
+    let out = &mut out[..w];
+    let cap_i = cap as i16;
+    // The Sobel sum fits i16: at most 4 · 255.
+    let sobel = |l: usize, r: usize| {
+        let d = |row: &[u8]| row[r] as i16 - row[l] as i16;
+        ((d(up) + 2 * d(mid) + d(down)).clamp(-cap_i, cap_i) + cap_i) as u16
+    };
+    if w == 1 {
+        out[0] = cap;
+    } else {
+        out[0] = sobel(0, 1);
+        out[w - 1] = sobel(w - 2, w - 1);
+        let ((ul, ur), (ml, mr), (dl, dr)) = (
+            (&up[..w - 2], &up[2..]),
+            (&mid[..w - 2], &mid[2..]),
+            (&down[..w - 2], &down[2..]),
+        );
+        for (i, o) in out[1..w - 1].iter_mut().enumerate() {
+            let d = |l: &[u8], r: &[u8]| r[i] as i16 - l[i] as i16;
+            let g = d(ul, ur) + 2 * d(ml, mr) + d(dl, dr);
+            *o = (g.clamp(-cap_i, cap_i) + cap_i) as u16;
+        }
+    }
+    if mirror {
+        out.reverse();
+        for v in out.iter_mut() {
+            *v = 2 * cap - *v;
+        }
     }
 }
 
 /// Frame B's prefiltered row laid out for the kernels: `out[t] = row[clamp(w − 1 + rx − min −
 /// t)]`, so that column `c` of frame A finds candidate `k` (shift `min + k`, B's column
 /// `c − min − k`) at `out[w − 1 + rx − c + k]`, the candidates of a column adjacent.
+///
+/// In three runs (the plain loop's clamp per value kept it scalar): the last column repeated,
+/// the row reversed, the first column repeated.
 fn fill_b(row: &[u16], w: usize, rx: usize, min: usize, out: &mut [u16]) {
-    let top = (w - 1 + rx) as isize - min as isize;
-    for (t, v) in out.iter_mut().enumerate() {
-        *v = row[(top - t as isize).clamp(0, w as isize - 1) as usize];
+    if w == 1 {
+        out.fill(row[0]);
+        return;
     }
+    // `min <= w − 1`, so `top >= rx`.
+    let top = w - 1 + rx - min;
+    // `t < right`: `top − t >= w − 1`.
+    let right = (top + 2).saturating_sub(w).min(out.len());
+    let (edge, rest) = out.split_at_mut(right);
+    edge.fill(row[w - 1]);
+    // From column `top − right` (`w − 2` when `right > 0`) down to 0.
+    let first = top - right;
+    let m = (first + 1).min(rest.len());
+    let (middle, left) = rest.split_at_mut(m);
+    for (v, &r) in middle.iter_mut().zip(row[..=first].iter().rev()) {
+        *v = r;
+    }
+    left.fill(row[0]);
 }
 
 #[cfg(test)]

@@ -14,7 +14,8 @@
 //! - `x86/avx2.rs` — AVX2: 16 candidate shifts per vector (32 for the block matcher's bytes);
 //!   the AVX-512 level runs these too, except the projection costs below;
 //! - `x86/avx512.rs` — AVX-512: the projection matcher's strips 32 at a time, transposed, a
-//!   whole band per call ([`projection_batches`]) whenever the costs fit 16 bits;
+//!   whole band per call ([`projection_batches`]) whenever the costs fit 16 bits; the per-pixel
+//!   disparity's column and box sums (the scalar code compiled for 32-lane vectors);
 //! - `aarch64/neon.rs` — NEON: the projection and tile costs and the per-pixel disparity's
 //!   argmins (the other families run the scalar code on aarch64, which LLVM vectorises for
 //!   NEON, the baseline there);
@@ -401,14 +402,11 @@ pub(crate) fn disparity_picks(
     assert!(g.n >= 1 && g.n <= g.lanes && g.lanes.is_multiple_of(32) && pad.len() >= g.lanes);
     assert!(costs.len() >= g.pixels() * g.lanes && best.len() >= g.pixels());
     match cpu {
+        // The AVX2 kernel at the AVX-512 level too: one written with 32-lane vectors and mask
+        // registers took twice as long on the AMD EPYC of docs/PERFORMANCE.md.
         #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx512 => {
-            // SAFETY: AVX-512 F/BW are present; the asserts bound every load and store.
-            unsafe { avx512::disparity_picks(g, costs, pad, want_second, best) }
-        }
-        #[cfg(target_arch = "x86_64")]
-        CpuLevel::Avx2 => {
-            // SAFETY: AVX2 is present; the asserts bound every load and store.
+        CpuLevel::Avx512 | CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present (AVX-512 implies it); the asserts bound every load and store.
             unsafe { avx2::disparity_picks(g, costs, pad, want_second, best) }
         }
         #[cfg(target_arch = "aarch64")]

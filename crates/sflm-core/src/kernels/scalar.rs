@@ -201,11 +201,16 @@ pub(crate) fn select_strip_u16(sel: &Selector, costs: &[u16], lanes: usize, text
     }
 }
 
+/// Candidates per step of the per-pixel disparity's loops: the widest vector (AVX-512's 32 × 16
+/// bits). Written as fixed-size arrays so that LLVM turns each step into whole vectors at every
+/// level; `DisparityGeometry::lanes` is a multiple.
+const STEP: usize = 32;
+
 /// Column sums of the per-pixel disparity, moved down one row: adds row `add` (frame A's
 /// samples, frame B's row), subtracts row `sub` when given;
 /// `cols[i * lanes + k] += |a[i] − r[columns − 1 − i + k]|` in wrapping 16-bit arithmetic (the
-/// true sums fit 16 bits, so wrapping gives them exactly in any order). Written so that LLVM
-/// vectorises the candidate loop; the SIMD levels compile this same code for their vectors.
+/// true sums fit 16 bits, so wrapping gives them exactly in any order). The SIMD levels compile
+/// this same code for their vectors.
 #[inline(always)]
 pub(crate) fn disparity_columns(
     g: &DisparityGeometry,
@@ -214,19 +219,31 @@ pub(crate) fn disparity_columns(
     cols: &mut [u16],
 ) {
     let (lanes, columns) = (g.lanes, g.columns);
-    for (i, col) in cols.chunks_exact_mut(lanes).take(columns).enumerate() {
-        let off = columns - 1 - i;
-        let (a, r) = (add.0[i], &add.1[off..off + lanes]);
-        match sub {
-            Some((sa, sr)) => {
-                let (s, q) = (sa[i], &sr[off..off + lanes]);
-                for ((c, &x), &y) in col.iter_mut().zip(r).zip(q) {
-                    *c = c.wrapping_add(a.abs_diff(x)).wrapping_sub(s.abs_diff(y));
+    let cols = cols[..columns * lanes].chunks_exact_mut(lanes);
+    // Frame B's candidates for column i, a step at a time.
+    fn steps(r: &[u16], from: usize, lanes: usize) -> std::slice::Iter<'_, [u16; STEP]> {
+        r[from..][..lanes].as_chunks::<STEP>().0.iter()
+    }
+    let candidates = |r, i: usize| steps(r, columns - 1 - i, lanes);
+    match sub {
+        Some((sa, sr)) => {
+            for (i, col) in cols.enumerate() {
+                let (x, s) = (add.0[i], sa[i]);
+                let steps = col.as_chunks_mut::<STEP>().0.iter_mut();
+                for ((c, r), q) in steps.zip(candidates(add.1, i)).zip(candidates(sr, i)) {
+                    for k in 0..STEP {
+                        c[k] = c[k].wrapping_add(x.abs_diff(r[k])).wrapping_sub(s.abs_diff(q[k]));
+                    }
                 }
             }
-            None => {
-                for (c, &x) in col.iter_mut().zip(r) {
-                    *c = c.wrapping_add(a.abs_diff(x));
+        }
+        None => {
+            for (i, col) in cols.enumerate() {
+                let x = add.0[i];
+                for (c, r) in col.as_chunks_mut::<STEP>().0.iter_mut().zip(candidates(add.1, i)) {
+                    for k in 0..STEP {
+                        c[k] = c[k].wrapping_add(x.abs_diff(r[k]));
+                    }
                 }
             }
         }
@@ -234,25 +251,31 @@ pub(crate) fn disparity_columns(
 }
 
 /// Box costs of one row: `costs[p * lanes + k] = Σ_{i = p}^{p + 2·radius_x} cols[i * lanes + k]`
-/// for every box `p < g.pixels()`, each from the one before (wrapping 16-bit sums). Compiled
-/// again by the SIMD levels, as [`disparity_columns`].
+/// for every box `p < g.pixels()`, each from the one before (wrapping 16-bit sums), a step of
+/// candidates at a time so that the running sum stays in registers. Compiled again by the SIMD
+/// levels, as [`disparity_columns`].
 #[inline(always)]
 pub(crate) fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
-    let (lanes, width) = (g.lanes, 2 * g.radius_x + 1);
-    let first = &mut costs[..lanes];
-    first.fill(0);
-    for col in cols[..width * lanes].chunks_exact(lanes) {
-        for (c, &v) in first.iter_mut().zip(col) {
-            *c = c.wrapping_add(v);
+    let (lanes, width, pixels) = (g.lanes, 2 * g.radius_x + 1, g.pixels());
+    let (cols, costs) = (&cols[..g.columns * lanes], &mut costs[..pixels * lanes]);
+    for j in (0..lanes).step_by(STEP) {
+        let step = |col: &[u16]| -> [u16; STEP] { col[j..j + STEP].try_into().expect("a whole step") };
+        let mut sum = [0u16; STEP];
+        for col in cols.chunks_exact(lanes).take(width) {
+            let v = step(col);
+            for k in 0..STEP {
+                sum[k] = sum[k].wrapping_add(v[k]);
+            }
         }
-    }
-    for p in 1..g.pixels() {
-        let (done, rest) = costs.split_at_mut(p * lanes);
-        let (prev, out) = (&done[(p - 1) * lanes..], &mut rest[..lanes]);
-        let enter = &cols[(p + width - 1) * lanes..][..lanes];
-        let leave = &cols[(p - 1) * lanes..][..lanes];
-        for (((o, &c), &e), &l) in out.iter_mut().zip(prev).zip(enter).zip(leave) {
-            *o = c.wrapping_add(e).wrapping_sub(l);
+        costs[j..j + STEP].copy_from_slice(&sum);
+        let enter = cols.chunks_exact(lanes).skip(width);
+        let leave = cols.chunks_exact(lanes);
+        for ((out, e), l) in costs.chunks_exact_mut(lanes).skip(1).zip(enter).zip(leave) {
+            let (e, l) = (step(e), step(l));
+            for k in 0..STEP {
+                sum[k] = sum[k].wrapping_add(e[k]).wrapping_sub(l[k]);
+            }
+            out[j..j + STEP].copy_from_slice(&sum);
         }
     }
 }

@@ -670,8 +670,9 @@ pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[
 
 /// See `scalar::disparity_picks`: 16 candidates per vector, padded lanes raised to `u16::MAX`
 /// by `pad` (`g.lanes` values: 0 for a real candidate, `u16::MAX` for padding); the minimum by
-/// `phminposuw`, its first lane by a bit scan of the compare's byte mask, the best non-adjacent
-/// cost by a second minimum with the best and its neighbours masked.
+/// `phminposuw`, its first lane by a bit scan of the compare's byte mask (without a branch on
+/// which vector holds it, which would be mispredicted), the best non-adjacent cost by a second
+/// minimum with the best and its neighbours masked.
 #[target_feature(enable = "avx2")]
 pub(in crate::kernels) unsafe fn disparity_picks(
     g: &DisparityGeometry,
@@ -683,41 +684,61 @@ pub(in crate::kernels) unsafe fn disparity_picks(
     let (lanes, pixels) = (g.lanes, g.pixels());
     assert!(lanes.is_multiple_of(16) && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
     let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    let two = _mm256_set1_epi16(2);
-    let reduce =
-        |m: __m256i| _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)));
+    let (two, all) = (_mm256_set1_epi16(2), _mm256_set1_epi16(-1));
     for (p, out) in best[..pixels].iter_mut().enumerate() {
-        // SAFETY: box p's lanes lie inside `costs` and `pad` holds `lanes` values (asserted).
-        let load = |j: usize| unsafe {
-            let c = _mm256_loadu_si256(costs.as_ptr().add(p * lanes + j) as *const __m256i);
-            _mm256_or_si256(c, _mm256_loadu_si256(pad.as_ptr().add(j) as *const __m256i))
-        };
-        let mut m = _mm256_set1_epi16(-1);
+        let row = &costs[p * lanes..][..lanes];
+        let mut m = all;
         for j in (0..lanes).step_by(16) {
-            m = _mm256_min_epu16(m, load(j));
+            // SAFETY: `j + 16 <= lanes`, the length of `row` and at most that of `pad`.
+            m = _mm256_min_epu16(m, unsafe { padded_load(row, pad, j) });
         }
-        let pos = reduce(m);
+        let pos = min_epu16(m);
         let cost = _mm_cvtsi128_si32(pos) as u16;
         let vb = _mm256_broadcastw_epi16(pos);
-        let mut index = 0;
+        let mut index = usize::MAX;
         for j in (0..lanes).step_by(16) {
-            let mask = _mm256_movemask_epi8(_mm256_cmpeq_epi16(load(j), vb)) as u32;
-            if mask != 0 {
-                index = j + mask.trailing_zeros() as usize / 2;
-                break;
-            }
+            // SAFETY: as above.
+            let eq = _mm256_cmpeq_epi16(unsafe { padded_load(row, pad, j) }, vb);
+            let lane = (_mm256_movemask_epi8(eq) as u32 as u64 | 1 << 32).trailing_zeros() as usize / 2;
+            index = index.min(if lane < 16 { j + lane } else { usize::MAX });
         }
-        let second = want_second.then(|| {
+        // Not `bool::then`: a closure is not compiled with the function's target features.
+        let second = if want_second {
             let vi = _mm256_set1_epi16(index as i16);
-            let mut m = _mm256_set1_epi16(-1);
+            let mut m = all;
             for j in (0..lanes).step_by(16) {
                 let l = _mm256_add_epi16(lane, _mm256_set1_epi16(j as i16));
                 let near = _mm256_cmpgt_epi16(two, _mm256_abs_epi16(_mm256_sub_epi16(l, vi)));
-                m = _mm256_min_epu16(m, _mm256_or_si256(load(j), near));
+                // SAFETY: as above.
+                m = _mm256_min_epu16(m, _mm256_or_si256(unsafe { padded_load(row, pad, j) }, near));
             }
-            let second = _mm_cvtsi128_si32(reduce(m)) as u16;
-            (second != u16::MAX).then_some(second)
-        });
+            let second = _mm_cvtsi128_si32(min_epu16(m)) as u16;
+            Some((second != u16::MAX).then_some(second))
+        } else {
+            None
+        };
         *out = Best::pack(index, cost, second);
     }
+}
+
+/// Lanes `j ..` of `row`, each OR-ed with `pad`'s.
+///
+/// # Safety
+/// `j + 16` must be at most the length of `row` and of `pad`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn padded_load(row: &[u16], pad: &[u16], j: usize) -> __m256i {
+    debug_assert!(j + 16 <= row.len() && j + 16 <= pad.len());
+    // SAFETY: the caller keeps both reads of 16 values inside their slices.
+    unsafe {
+        let c = _mm256_loadu_si256(row.as_ptr().add(j) as *const __m256i);
+        _mm256_or_si256(c, _mm256_loadu_si256(pad.as_ptr().add(j) as *const __m256i))
+    }
+}
+
+/// `phminposuw` of the 16 lanes: the least in lane 0, its first lane in lane 1.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn min_epu16(m: __m256i) -> __m128i {
+    _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)))
 }

@@ -28,7 +28,7 @@
 
 use std::arch::x86_64::*;
 
-use crate::kernels::geometry::{Best, DisparityGeometry, ProjectionGeometry, WindowBlocks, gcd};
+use crate::kernels::geometry::{DisparityGeometry, ProjectionGeometry, WindowBlocks, gcd};
 use crate::kernels::scalar;
 use crate::select::Selector;
 use crate::shiftmap::{CellStatus, CellsMut};
@@ -769,61 +769,4 @@ pub(in crate::kernels) unsafe fn disparity_columns(
 #[target_feature(enable = "avx512f,avx512bw")]
 pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
     scalar::disparity_boxes(g, cols, costs)
-}
-
-/// See `scalar::disparity_picks` and the AVX2 twin: 32 candidates per vector, the first lane
-/// equal to the minimum from a compare into a mask register.
-#[target_feature(enable = "avx512f,avx512bw")]
-pub(in crate::kernels) unsafe fn disparity_picks(
-    g: &DisparityGeometry,
-    costs: &[u16],
-    pad: &[u16],
-    want_second: bool,
-    best: &mut [u64],
-) {
-    let (lanes, pixels) = (g.lanes, g.pixels());
-    assert!(lanes.is_multiple_of(32) && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
-    let lane = _mm512_set_epi16(
-        31, 30, 29, 28, 27, 26, 25, 24, 23, 22, 21, 20, 19, 18, 17, 16, 15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2,
-        1, 0,
-    );
-    let two = _mm512_set1_epi16(2);
-    let reduce = |m: __m512i| {
-        let m = _mm256_min_epu16(_mm512_castsi512_si256(m), _mm512_extracti64x4_epi64(m, 1));
-        _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)))
-    };
-    for (p, out) in best[..pixels].iter_mut().enumerate() {
-        // SAFETY: box p's lanes lie inside `costs` and `pad` holds `lanes` values (asserted).
-        let load = |j: usize| unsafe {
-            let c = _mm512_loadu_si512(costs.as_ptr().add(p * lanes + j) as *const _);
-            _mm512_or_si512(c, _mm512_loadu_si512(pad.as_ptr().add(j) as *const _))
-        };
-        let mut m = _mm512_set1_epi16(-1);
-        for j in (0..lanes).step_by(32) {
-            m = _mm512_min_epu16(m, load(j));
-        }
-        let pos = reduce(m);
-        let cost = _mm_cvtsi128_si32(pos) as u16;
-        let vb = _mm512_set1_epi16(cost as i16);
-        let mut index = 0;
-        for j in (0..lanes).step_by(32) {
-            let mask = _mm512_cmpeq_epi16_mask(load(j), vb);
-            if mask != 0 {
-                index = j + mask.trailing_zeros() as usize;
-                break;
-            }
-        }
-        let second = want_second.then(|| {
-            let vi = _mm512_set1_epi16(index as i16);
-            let mut m = _mm512_set1_epi16(-1);
-            for j in (0..lanes).step_by(32) {
-                let l = _mm512_add_epi16(lane, _mm512_set1_epi16(j as i16));
-                let near = _mm512_cmplt_epi16_mask(_mm512_abs_epi16(_mm512_sub_epi16(l, vi)), two);
-                m = _mm512_min_epu16(m, _mm512_mask_mov_epi16(load(j), near, _mm512_set1_epi16(-1)));
-            }
-            let second = _mm_cvtsi128_si32(reduce(m)) as u16;
-            (second != u16::MAX).then_some(second)
-        });
-        *out = Best::pack(index, cost, second);
-    }
 }
