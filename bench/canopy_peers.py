@@ -30,6 +30,10 @@ Metrics
    the pixels every sflm profile analyses (its mask is not 128) with a valid truth. sflm's mask
    is ``sflm pair --canopy-shifts LO..HI --mask``; OpenCV's is ``LO <= disparity <= HI``, an
    invalid disparity being "not near", as an invalid sflm cell is.
+3. Per-pixel disparity, real pairs: ``sflm pair --disparity`` (a shift per pixel, written as a
+   KITTI 16-bit PNG) against the same OpenCV matchers, every pixel with a valid truth scored as
+   in 1, and timed in rounds (each method in turn, so that a busy machine weighs on all alike):
+   sflm's own ``disparity_time_us`` (the computation alone), OpenCV's ``compute`` call.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ from frame_size import FrameSize
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TIMING_RE = re.compile(r"pair_time_us median=(\S+) min=(\S+)")
+DISPARITY_TIMING_RE = re.compile(r"disparity_time_us median=(\S+) min=(\S+)")
 
 # Metric 1: an estimate within this many pixels of the truth is right.
 TOLERANCE_PX = 3.0
@@ -77,6 +82,11 @@ SIM_LENGTH_M = 4.0
 # at which the canopy's far edge shifts at least 8 px.
 MIN_FAR_SHIFT_PX = 8.0
 MAX_GAP = 8
+# Metric 3: rounds of each method in turn, each round DISPARITY_REPEAT timed calls (sflm's
+# `--repeat`, after its own warm-up; OpenCV's after one untimed call).
+DISPARITY_ROUNDS = 3
+DISPARITY_REPEAT = 10
+DISPARITY_METHODS = ["sflm --disparity", "OpenCV SGBM", "OpenCV BM"]
 
 
 class BenchError(Exception):
@@ -135,6 +145,25 @@ class Tally:
         self.fp += int((pred & ~truth).sum())
         self.tn += int((~pred & ~truth).sum())
         self.fn += int((~pred & truth).sum())
+
+
+@dataclass
+class DisparityTally:
+    """Metric 3 for one method on one pair: counts over the pixels with a valid truth, and
+    each round's median and min time."""
+
+    scored: int = 0
+    right: int = 0
+    valid: int = 0
+    medians_ms: list[float] = field(default_factory=list)
+    mins_ms: list[float] = field(default_factory=list)
+
+    def add(self, disp: np.ndarray, truth: np.ndarray) -> None:
+        known = np.isfinite(truth)
+        est, ok = disp[known], np.isfinite(disp[known])
+        self.scored += int(known.sum())
+        self.valid += int(ok.sum())
+        self.right += int((ok & (np.abs(np.nan_to_num(est) - truth[known]) <= TOLERANCE_PX)).sum())
 
 
 def pct(num: int, den: int) -> str:
@@ -360,6 +389,83 @@ def run_opencv(name: str, fr: Frames) -> tuple[np.ndarray, float]:
     return disp, ms
 
 
+def run_sflm_disparity(sflm: Path, fr: Frames, frames: tuple[Path, Path], stem: Path) -> tuple[np.ndarray, float, float]:
+    """``sflm pair --disparity``: the shift of each pixel of A (NaN not measured), and the
+    median and min of its ``--repeat`` timed computations, ms."""
+    path = stem.with_suffix(".disparity.png")
+    path.unlink(missing_ok=True)
+    cmd = [
+        str(sflm), "pair", str(frames[0]), str(frames[1]),
+        "--search", f"0..{fr.max_shift_px}", "--direction", fr.direction,
+        "--disparity", str(path), "--csv", str(stem.with_suffix(".cells.csv")),
+        "--repeat", str(DISPARITY_REPEAT),
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise BenchError(f"{' '.join(cmd)}\nexited with {proc.returncode}:\n{proc.stderr}")
+    timing = DISPARITY_TIMING_RE.findall(proc.stderr)
+    if len(timing) != 1:
+        raise BenchError(f"{' '.join(cmd)}\nprinted no disparity_time_us line:\n{proc.stderr}")
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+    if raw is None or raw.shape != fr.a.shape or raw.dtype != np.uint16:
+        raise BenchError(f"{' '.join(cmd)}\nwrote no {fr.width}x{fr.height} 16-bit disparity at {path}")
+    # KITTI: shift x 256, 0 not measured.
+    disp = np.where(raw > 0, raw / 256.0, np.nan)
+    return disp, float(timing[0][0]) / 1000.0, float(timing[0][1]) / 1000.0
+
+
+def time_opencv(name: str, fr: Frames) -> tuple[np.ndarray, float, float]:
+    """``run_opencv`` DISPARITY_REPEAT times after one untimed call: the disparity, the median and
+    min time, ms."""
+    disp, _ = run_opencv(name, fr)
+    times = [run_opencv(name, fr)[1] for _ in range(DISPARITY_REPEAT)]
+    return disp, statistics.median(times), min(times)
+
+
+def disparity_case(case: Case, sflm: Path, workdir: Path) -> dict[str, DisparityTally]:
+    """Metric 3 on a real pair: every method scored once, timed over DISPARITY_ROUNDS rounds."""
+    (fr,) = case.pairs
+    stem = workdir / (re.sub(r"[^a-z0-9]+", "-", case.name.lower()) + "-disparity")
+    frames = (stem.with_name(stem.name + "-a.png"), stem.with_name(stem.name + "-b.png"))
+    for path, img in zip(frames, (fr.a, fr.b)):
+        if not cv2.imwrite(str(path), img):
+            raise BenchError(f"cannot write {path}")
+    tallies = {name: DisparityTally() for name in DISPARITY_METHODS}
+    for round_ in range(DISPARITY_ROUNDS):
+        for name, t in tallies.items():
+            if name.startswith("sflm"):
+                disp, median, least = run_sflm_disparity(sflm, fr, frames, stem)
+            else:
+                disp, median, least = time_opencv(name, fr)
+            if round_ == 0:
+                t.add(disp, fr.truth_px)
+            t.medians_ms.append(median)
+            t.mins_ms.append(least)
+    return tallies
+
+
+def disparity_report(cases: list[Case], results: list[dict[str, DisparityTally]]) -> list[str]:
+    out = [
+        "",
+        f"### Per-pixel disparity: within {TOLERANCE_PX:g} px of the ground truth, every pixel with a valid truth",
+        "",
+        f"Time: {DISPARITY_ROUNDS} rounds of each method in turn, {DISPARITY_REPEAT} timed calls each; the median",
+        "of the rounds' medians and the least time. sflm: `disparity_time_us` of `sflm pair A B --search 0..MAX",
+        f"--disparity D.png --repeat {DISPARITY_REPEAT}` (the computation: prefilter, costs, tests, sub-pixel; not the",
+        "decoding or the PNG). OpenCV: `time.perf_counter` around `compute` (one thread).",
+        "",
+        "| pair | method | pixels | within 3 px % | valid % | wrong of valid % | time ms | min ms |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for case, tallies in zip(cases, results):
+        for label, t in tallies.items():
+            out.append(
+                f"| {case.name} | {label} | {t.scored} | {pct(t.right, t.scored)} | {pct(t.valid, t.scored)} "
+                f"| {pct(t.valid - t.right, t.valid)} | {statistics.median(t.medians_ms):.1f} | {min(t.mins_ms):.1f} |"
+            )
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # The run
 
@@ -403,8 +509,19 @@ def score_case(case: Case, sflm: Path, workdir: Path) -> dict[str, Tally]:
     return tallies
 
 
-def report(cases: list[Case], results: list[dict[str, Tally]], header: list[str], notes: list[str]) -> str:
+def report(
+    cases: list[Case],
+    results: list[dict[str, Tally]],
+    disparity: list[str],
+    header: list[str],
+    notes: list[str],
+) -> str:
     out = list(header)
+    if not results:
+        out += disparity
+        if notes:
+            out += ["", "Notes:", ""] + [f"- {n}" for n in notes]
+        return "\n".join(out) + "\n"
     out += [
         "",
         f"### Shifts: within {TOLERANCE_PX:g} px of the ground truth",
@@ -440,6 +557,7 @@ def report(cases: list[Case], results: list[dict[str, Tally]], header: list[str]
             )
     out += ["", "What is near in each pair:", ""]
     out += [f"- {case.name}: {case.threshold_note}" for case in cases]
+    out += disparity
     if notes:
         out += ["", "Notes:", ""] + [f"- {n}" for n in notes]
     return "\n".join(out) + "\n"
@@ -452,6 +570,9 @@ def main() -> int:
     ap.add_argument("--workdir", type=Path, help="keep the PNGs, CSVs, masks and recordings here")
     ap.add_argument("--out", type=Path, help="also write the report there as Markdown")
     ap.add_argument("--no-sim", action="store_true", help="skip the simulator's pairs")
+    ap.add_argument(
+        "--disparity-only", action="store_true", help="only the per-pixel disparity table (real pairs)"
+    )
     args = ap.parse_args()
     if not args.sflm.is_file():
         print(f"error: no sflm binary at {args.sflm}", file=sys.stderr)
@@ -467,10 +588,12 @@ def main() -> int:
     start = time.perf_counter()
     notes: list[str] = []
     try:
-        cases = real_cases(args.aloe_dir, notes)
-        if not args.no_sim:
-            cases += sim_cases(args.sflm, workdir)
-        results = [score_case(c, args.sflm, workdir) for c in cases]
+        real = real_cases(args.aloe_dir, notes)
+        cases, results = [], []
+        if not args.disparity_only:
+            cases = real + ([] if args.no_sim else sim_cases(args.sflm, workdir))
+            results = [score_case(c, args.sflm, workdir) for c in cases]
+        disparity = disparity_report(real, [disparity_case(c, args.sflm, workdir) for c in real])
     except BenchError as e:
         print(f"error: sflm failed: {e}", file=sys.stderr)
         return 1
@@ -486,7 +609,7 @@ def main() -> int:
         f"sflm {rev or '?'}, OpenCV {cv2.__version__} (one thread), scikit-image {skimage.__version__}, "
         f"NumPy {np.__version__}; {time.perf_counter() - start:.0f} s.",
     ]
-    text = report(cases, results, header, notes)
+    text = report(cases, results, disparity, header, notes)
     print(text, end="")
     if args.out:
         args.out.write_text(text)

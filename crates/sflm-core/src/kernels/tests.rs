@@ -231,3 +231,79 @@ fn tile_and_block_costs_simd_equal_scalar() {
         }
     }
 }
+
+/// The per-pixel disparity's column sums, box sums and argmins at each level against the scalar
+/// specification, over candidate counts on both sides of each vector width and of the 256 lanes
+/// up to which the AVX2 argmins are unrolled, box widths and row lengths with odd tails.
+#[test]
+fn disparity_kernels_simd_equal_scalar() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(23);
+    for n in [1usize, 2, 15, 16, 17, 31, 32, 33, 61, 64, 65, 100, 255, 256, 257, 300] {
+        for radius_x in [0, 1, 4, 7] {
+            let lanes = n.div_ceil(32) * 32;
+            let columns = 2 * radius_x + 1 + rng.gen_range(0..40);
+            let g = DisparityGeometry {
+                n,
+                lanes,
+                columns,
+                radius_x,
+            };
+            let what = format!("n {n} radius {radius_x} columns {columns}");
+            // Column sums: a first row added, then a row in and a row out, from random sums
+            // (the wrapping arithmetic is exact whatever the start).
+            let row = |rng: &mut rand_pcg::Pcg64| {
+                let a: Vec<u16> = (0..columns).map(|_| rng.gen_range(0..127)).collect();
+                let b: Vec<u16> = (0..g.b_len()).map(|_| rng.gen_range(0..127)).collect();
+                (a, b)
+            };
+            let (add, sub) = (row(&mut rng), row(&mut rng));
+            let start: Vec<u16> = (0..columns * lanes).map(|_| rng.r#gen()).collect();
+            let columns_at = |cpu| {
+                let mut cols = start.clone();
+                disparity_columns(cpu, &g, (&add.0, &add.1), None, &mut cols);
+                let first = cols.clone();
+                disparity_columns(cpu, &g, (&sub.0, &sub.1), Some((&add.0, &add.1)), &mut cols);
+                (first, cols)
+            };
+            let spec = columns_at(CpuLevel::Scalar);
+            let mut only_sub = start.clone();
+            disparity_columns(CpuLevel::Scalar, &g, (&sub.0, &sub.1), None, &mut only_sub);
+            assert_eq!(spec.1, only_sub, "{what}: the row added first is taken away again");
+            for &cpu in simd_levels() {
+                assert_eq!(columns_at(cpu), spec, "{cpu:?} {what} columns");
+            }
+            // Box sums of random column sums (small, so that ties are common).
+            let cols: Vec<u16> = (0..columns * lanes).map(|_| rng.gen_range(0..300)).collect();
+            let boxes_at = |cpu| {
+                // A sentinel past the boxes catches stores out of place.
+                let mut costs = vec![0xABCDu16; (g.pixels() + 1) * lanes];
+                disparity_boxes(cpu, &g, &cols, &mut costs);
+                costs
+            };
+            let boxes = boxes_at(CpuLevel::Scalar);
+            assert!(boxes[g.pixels() * lanes..].iter().all(|&v| v == 0xABCD));
+            for &cpu in simd_levels() {
+                assert_eq!(boxes_at(cpu), boxes, "{cpu:?} {what} boxes");
+            }
+            // Argmins: padded lanes hold anything (here the smallest values), `pad` hides them.
+            let mut costs = boxes.clone();
+            for (k, v) in costs.iter_mut().enumerate() {
+                if k % lanes >= n {
+                    *v = 0;
+                }
+            }
+            let pad: Vec<u16> = (0..lanes).map(|k| if k < n { 0 } else { u16::MAX }).collect();
+            for want_second in [false, true] {
+                let picks_at = |cpu| {
+                    let mut best = vec![0u64; g.pixels()];
+                    disparity_picks(cpu, &g, &costs, &pad, want_second, &mut best);
+                    best
+                };
+                let spec = picks_at(CpuLevel::Scalar);
+                for &cpu in simd_levels() {
+                    assert_eq!(picks_at(cpu), spec, "{cpu:?} {what} picks, second {want_second}");
+                }
+            }
+        }
+    }
+}

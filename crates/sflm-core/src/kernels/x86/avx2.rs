@@ -672,7 +672,9 @@ pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[
 /// by `pad` (`g.lanes` values: 0 for a real candidate, `u16::MAX` for padding); the minimum by
 /// `phminposuw`, its first lane by a bit scan of the compare's byte mask (without a branch on
 /// which vector holds it, which would be mispredicted), the best non-adjacent cost by a second
-/// minimum with the best and its neighbours masked.
+/// minimum with the best and its neighbours masked. Each box's costs are loaded once, into
+/// registers: the function is compiled for each count of vectors up to 256 candidates (the
+/// scalar code beyond).
 #[target_feature(enable = "avx2")]
 pub(in crate::kernels) unsafe fn disparity_picks(
     g: &DisparityGeometry,
@@ -681,36 +683,87 @@ pub(in crate::kernels) unsafe fn disparity_picks(
     want_second: bool,
     best: &mut [u64],
 ) {
+    // SAFETY (every arm): AVX2 is present, as this function's.
+    unsafe {
+        match g.lanes / 16 {
+            2 => picks::<2>(g, costs, pad, want_second, best),
+            4 => picks::<4>(g, costs, pad, want_second, best),
+            6 => picks::<6>(g, costs, pad, want_second, best),
+            8 => picks::<8>(g, costs, pad, want_second, best),
+            10 => picks::<10>(g, costs, pad, want_second, best),
+            12 => picks::<12>(g, costs, pad, want_second, best),
+            14 => picks::<14>(g, costs, pad, want_second, best),
+            16 => picks::<16>(g, costs, pad, want_second, best),
+            _ => scalar::disparity_picks(g, costs, want_second, best),
+        }
+    }
+}
+
+/// [`disparity_picks`] for boxes of `V` vectors (`16·V` lanes).
+#[target_feature(enable = "avx2")]
+unsafe fn picks<const V: usize>(
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
     let (lanes, pixels) = (g.lanes, g.pixels());
-    assert!(lanes.is_multiple_of(16) && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
-    let lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    assert!(lanes == 16 * V && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
     let (two, all) = (_mm256_set1_epi16(2), _mm256_set1_epi16(-1));
-    for (p, out) in best[..pixels].iter_mut().enumerate() {
-        let row = &costs[p * lanes..][..lanes];
-        let mut m = all;
-        for j in (0..lanes).step_by(16) {
-            // SAFETY: `j + 16 <= lanes`, the length of `row` and at most that of `pad`.
-            m = _mm256_min_epu16(m, unsafe { padded_load(row, pad, j) });
+    let (mut pads, mut lane) = ([all; V], [all; V]);
+    for v in 0..V {
+        // SAFETY: `16·v + 16 <= lanes <= pad.len()`.
+        pads[v] = unsafe { _mm256_loadu_si256(pad.as_ptr().add(16 * v) as *const __m256i) };
+        let j = (16 * v) as i16;
+        lane[v] = _mm256_setr_epi16(
+            j,
+            j + 1,
+            j + 2,
+            j + 3,
+            j + 4,
+            j + 5,
+            j + 6,
+            j + 7,
+            j + 8,
+            j + 9,
+            j + 10,
+            j + 11,
+            j + 12,
+            j + 13,
+            j + 14,
+            j + 15,
+        );
+    }
+    for (row, out) in costs.chunks_exact(lanes).zip(&mut best[..pixels]) {
+        let mut c = [all; V];
+        for v in 0..V {
+            // SAFETY: `16·v + 16 <= lanes`, the length of `row`.
+            c[v] = _mm256_or_si256(
+                unsafe { _mm256_loadu_si256(row.as_ptr().add(16 * v) as *const __m256i) },
+                pads[v],
+            );
+        }
+        let mut m = c[0];
+        for &c in &c[1..] {
+            m = _mm256_min_epu16(m, c);
         }
         let pos = min_epu16(m);
         let cost = _mm_cvtsi128_si32(pos) as u16;
         let vb = _mm256_broadcastw_epi16(pos);
         let mut index = usize::MAX;
-        for j in (0..lanes).step_by(16) {
-            // SAFETY: as above.
-            let eq = _mm256_cmpeq_epi16(unsafe { padded_load(row, pad, j) }, vb);
+        for (v, &c) in c.iter().enumerate() {
+            let eq = _mm256_cmpeq_epi16(c, vb);
             let lane = (_mm256_movemask_epi8(eq) as u32 as u64 | 1 << 32).trailing_zeros() as usize / 2;
-            index = index.min(if lane < 16 { j + lane } else { usize::MAX });
+            index = index.min(if lane < 16 { 16 * v + lane } else { usize::MAX });
         }
         // Not `bool::then`: a closure is not compiled with the function's target features.
         let second = if want_second {
             let vi = _mm256_set1_epi16(index as i16);
             let mut m = all;
-            for j in (0..lanes).step_by(16) {
-                let l = _mm256_add_epi16(lane, _mm256_set1_epi16(j as i16));
+            for (&c, &l) in c.iter().zip(&lane) {
                 let near = _mm256_cmpgt_epi16(two, _mm256_abs_epi16(_mm256_sub_epi16(l, vi)));
-                // SAFETY: as above.
-                m = _mm256_min_epu16(m, _mm256_or_si256(unsafe { padded_load(row, pad, j) }, near));
+                m = _mm256_min_epu16(m, _mm256_or_si256(c, near));
             }
             let second = _mm_cvtsi128_si32(min_epu16(m)) as u16;
             Some((second != u16::MAX).then_some(second))
@@ -718,21 +771,6 @@ pub(in crate::kernels) unsafe fn disparity_picks(
             None
         };
         *out = Best::pack(index, cost, second);
-    }
-}
-
-/// Lanes `j ..` of `row`, each OR-ed with `pad`'s.
-///
-/// # Safety
-/// `j + 16` must be at most the length of `row` and of `pad`.
-#[inline]
-#[target_feature(enable = "avx2")]
-unsafe fn padded_load(row: &[u16], pad: &[u16], j: usize) -> __m256i {
-    debug_assert!(j + 16 <= row.len() && j + 16 <= pad.len());
-    // SAFETY: the caller keeps both reads of 16 values inside their slices.
-    unsafe {
-        let c = _mm256_loadu_si256(row.as_ptr().add(j) as *const __m256i);
-        _mm256_or_si256(c, _mm256_loadu_si256(pad.as_ptr().add(j) as *const __m256i))
     }
 }
 
