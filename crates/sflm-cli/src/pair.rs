@@ -438,6 +438,12 @@ const WARM_UP: Duration = Duration::from_millis(250);
 
 /// Runs `sflm pair`.
 pub fn run(args: &PairArgs) -> Result<()> {
+    if args.disparity.is_some() && args.search.max_px() > KITTI_MAX_SEARCH_PX {
+        anyhow::bail!(
+            "--disparity writes shift x 256 in 16 bits: --search {} must end at {KITTI_MAX_SEARCH_PX} or below",
+            args.search
+        );
+    }
     let (a, b) = load_pair(&args.a, &args.b)?;
     let mut matcher = args.matcher()?;
     let (width, height) = (a.width, a.height);
@@ -535,14 +541,8 @@ fn timed(repeat: usize, mut once: impl FnMut() -> Result<()>) -> Result<Vec<f64>
 const KITTI_MAX_SEARCH_PX: usize = 255;
 
 /// `--disparity`: the shift of every pixel (timed like the cells with `--repeat`), as a KITTI
-/// disparity PNG.
+/// disparity PNG (`run` has checked that `--search` ends at [`KITTI_MAX_SEARCH_PX`] or below).
 fn write_disparity(args: &PairArgs, a: &LumaView<'_>, b: &LumaView<'_>, path: &Path) -> Result<()> {
-    if args.search.max_px() > KITTI_MAX_SEARCH_PX {
-        anyhow::bail!(
-            "--disparity writes shift x 256 in 16 bits: --search {} must end at {KITTI_MAX_SEARCH_PX} or below",
-            args.search
-        );
-    }
     let mut matcher = DisparityMatcher::new(DisparityParams::default()).context("invalid disparity parameters")?;
     let direction = Direction::from(args.direction);
     let mut times_us = timed(args.repeat, || {

@@ -726,3 +726,117 @@ fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
     let out = demo().command().env("SFLM_CPU", "scalar").output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// Reads a `--disparity` PNG: 16-bit grey, returned as shifts (`None`: 0, not measured).
+fn read_disparity(path: &Path) -> (usize, usize, Vec<Option<f64>>) {
+    let img = image::open(path).expect("a valid PNG");
+    assert_eq!(img.color(), image::ColorType::L16, "16-bit grey");
+    let img = img.into_luma16();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let shifts = img
+        .as_raw()
+        .iter()
+        .map(|&v| (v != 0).then(|| v as f64 / 256.0))
+        .collect();
+    (w, h, shifts)
+}
+
+#[test]
+fn disparity_png_holds_each_pixels_shift_times_256_and_zero_where_not_measured() {
+    for (motion, measured) in [(Motion::Leftward, 31..320), (Motion::Rightward, 0..320 - 31)] {
+        let dir = TempDir::new().unwrap();
+        let (a, b) = small_pair(&dir, motion, 12);
+        let png = dir.path().join("disparity.png");
+        let r = pair(&a, &b)
+            .words("--search 0..31")
+            .words(if motion == Motion::Leftward {
+                "--direction leftward"
+            } else {
+                "--direction rightward"
+            })
+            .flag("--disparity", &png)
+            .flag("--csv", dir.path().join("cells.csv"))
+            .ok();
+        let (w, h, shifts) = read_disparity(&png);
+        assert_eq!((w, h), (320, 96));
+        let mut near = 0;
+        for y in 0..h {
+            for x in 0..w {
+                let s = shifts[y * w + x];
+                if !measured.contains(&x) {
+                    assert_eq!(s, None, "{motion:?} ({x}, {y}) has no match for every candidate");
+                } else if s.is_some_and(|s| (s - 12.0).abs() < 0.5) {
+                    near += 1;
+                }
+            }
+        }
+        // Within the box of the frame's edges the box leaves the texture: not every pixel.
+        let share = near as f64 / (measured.len() * h) as f64;
+        assert!(
+            share > 0.95,
+            "{motion:?}: {share} of the measured pixels within 0.5 px of 12"
+        );
+        assert!(
+            r.stderr.contains("pixels measured") && r.stderr.contains(&format!("wrote '{}'", png.display())),
+            "{}",
+            r.stderr
+        );
+    }
+}
+
+#[test]
+fn disparity_search_beyond_what_16_bits_hold_is_refused() {
+    let dir = TempDir::new().unwrap();
+    let (a, b) = small_pair(&dir, Motion::Leftward, 12);
+    let err = pair(&a, &b)
+        .words("--search 0..256 --band-width 60")
+        .flag("--disparity", dir.path().join("d.png"))
+        .flag("--csv", dir.path().join("cells.csv"))
+        .fails(1);
+    assert!(
+        err.stderr.contains("--search 0..256 must end at 255 or below"),
+        "{}",
+        err.stderr
+    );
+}
+
+#[test]
+fn disparity_to_an_unwritable_path_is_an_error_naming_it() {
+    let dir = TempDir::new().unwrap();
+    let (a, b) = small_pair(&dir, Motion::Leftward, 12);
+    let png = dir.path().join("no/such/dir/d.png");
+    let err = pair(&a, &b)
+        .words("--search 0..31")
+        .flag("--disparity", &png)
+        .flag("--csv", dir.path().join("cells.csv"))
+        .fails(1);
+    assert!(
+        err.stderr
+            .contains(&format!("cannot write disparity file '{}'", png.display())),
+        "{}",
+        err.stderr
+    );
+}
+
+#[test]
+fn repeat_times_the_disparity_too() {
+    let dir = TempDir::new().unwrap();
+    let (a, b) = small_pair(&dir, Motion::Leftward, 12);
+    let r = pair(&a, &b)
+        .words("--search 0..31 --repeat 3")
+        .flag("--disparity", dir.path().join("d.png"))
+        .flag("--csv", dir.path().join("cells.csv"))
+        .ok();
+    let lines: Vec<&str> = r
+        .stderr
+        .lines()
+        .filter(|l| l.starts_with("disparity_time_us median="))
+        .collect();
+    assert_eq!(lines.len(), 1, "{}", r.stderr);
+    let once = pair(&a, &b)
+        .words("--search 0..31")
+        .flag("--disparity", dir.path().join("d1.png"))
+        .flag("--csv", dir.path().join("cells1.csv"))
+        .ok();
+    assert!(!once.stderr.contains("disparity_time_us"), "{}", once.stderr);
+}

@@ -683,7 +683,7 @@ pub(in crate::kernels) unsafe fn disparity_picks(
     want_second: bool,
     best: &mut [u64],
 ) {
-    // SAFETY (every arm): AVX2 is present, as this function's.
+    // SAFETY: every arm needs AVX2 alone, as this function does.
     unsafe {
         match g.lanes / 16 {
             2 => picks::<2>(g, costs, pad, want_second, best),
