@@ -4,7 +4,7 @@
 //! compile them again with AVX2 enabled (`x86/avx2.rs`): integer sums in the same order, so the
 //! same results at every level.
 
-use super::geometry::{Best, ProjectionGeometry, RowBlocks, TileGeometry, b_index};
+use super::geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, b_index};
 use crate::image::LumaView;
 use crate::select::Selector;
 use crate::shiftmap::{CellStatus, CellsMut};
@@ -198,5 +198,95 @@ pub(crate) fn select_strip_u16(sel: &Selector, costs: &[u16], lanes: usize, text
                 textures.get(w).copied().unwrap_or(0),
             ),
         );
+    }
+}
+
+/// Candidates per step of the per-pixel disparity's loops: the widest vector (AVX-512's 32 × 16
+/// bits). Written as fixed-size arrays so that LLVM turns each step into whole vectors at every
+/// level; `DisparityGeometry::lanes` is a multiple.
+const STEP: usize = 32;
+
+/// Column sums of the per-pixel disparity, moved down one row: adds row `add` (frame A's
+/// samples, frame B's row), subtracts row `sub` when given;
+/// `cols[i * lanes + k] += |a[i] − r[columns − 1 − i + k]|` in wrapping 16-bit arithmetic (the
+/// true sums fit 16 bits, so wrapping gives them exactly in any order). The SIMD levels compile
+/// this same code for their vectors.
+#[inline(always)]
+pub(crate) fn disparity_columns(
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    let (lanes, columns) = (g.lanes, g.columns);
+    let cols = cols[..columns * lanes].chunks_exact_mut(lanes);
+    // Frame B's candidates for column i, a step at a time.
+    fn steps(r: &[u16], from: usize, lanes: usize) -> std::slice::Iter<'_, [u16; STEP]> {
+        r[from..][..lanes].as_chunks::<STEP>().0.iter()
+    }
+    let candidates = |r, i: usize| steps(r, columns - 1 - i, lanes);
+    match sub {
+        Some((sa, sr)) => {
+            for (i, col) in cols.enumerate() {
+                let (x, s) = (add.0[i], sa[i]);
+                let steps = col.as_chunks_mut::<STEP>().0.iter_mut();
+                for ((c, r), q) in steps.zip(candidates(add.1, i)).zip(candidates(sr, i)) {
+                    for k in 0..STEP {
+                        c[k] = c[k].wrapping_add(x.abs_diff(r[k])).wrapping_sub(s.abs_diff(q[k]));
+                    }
+                }
+            }
+        }
+        None => {
+            for (i, col) in cols.enumerate() {
+                let x = add.0[i];
+                for (c, r) in col.as_chunks_mut::<STEP>().0.iter_mut().zip(candidates(add.1, i)) {
+                    for k in 0..STEP {
+                        c[k] = c[k].wrapping_add(x.abs_diff(r[k]));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Box costs of one row: `costs[p * lanes + k] = Σ_{i = p}^{p + 2·radius_x} cols[i * lanes + k]`
+/// for every box `p < g.pixels()`, each from the one before (wrapping 16-bit sums), a step of
+/// candidates at a time so that the running sum stays in registers. Compiled again by the SIMD
+/// levels, as [`disparity_columns`].
+#[inline(always)]
+pub(crate) fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    let (lanes, width, pixels) = (g.lanes, 2 * g.radius_x + 1, g.pixels());
+    let (cols, costs) = (&cols[..g.columns * lanes], &mut costs[..pixels * lanes]);
+    for j in (0..lanes).step_by(STEP) {
+        let step = |col: &[u16]| -> [u16; STEP] { col[j..j + STEP].try_into().expect("a whole step") };
+        let mut sum = [0u16; STEP];
+        for col in cols.chunks_exact(lanes).take(width) {
+            let v = step(col);
+            for k in 0..STEP {
+                sum[k] = sum[k].wrapping_add(v[k]);
+            }
+        }
+        costs[j..j + STEP].copy_from_slice(&sum);
+        let enter = cols.chunks_exact(lanes).skip(width);
+        let leave = cols.chunks_exact(lanes);
+        for ((out, e), l) in costs.chunks_exact_mut(lanes).skip(1).zip(enter).zip(leave) {
+            let (e, l) = (step(e), step(l));
+            for k in 0..STEP {
+                sum[k] = sum[k].wrapping_add(e[k]).wrapping_sub(l[k]);
+            }
+            out[j..j + STEP].copy_from_slice(&sum);
+        }
+    }
+}
+
+/// Each box's argmin (the first minimum), packed as [`Best`] with the least cost two or more
+/// candidates away from it when `want_second`; only the first `g.n` lanes of each box count.
+pub(crate) fn disparity_picks(g: &DisparityGeometry, costs: &[u16], want_second: bool, best: &mut [u64]) {
+    for (p, out) in best[..g.pixels()].iter_mut().enumerate() {
+        let costs = &costs[p * g.lanes..][..g.n];
+        let (index, cost) = crate::select::argmin(costs);
+        let second = want_second.then(|| crate::select::second_non_adjacent(costs, index));
+        *out = Best::pack(index, cost, second);
     }
 }
