@@ -1087,14 +1087,13 @@ mod tests {
                         let t = TileRegion { x, y0, rows, rx, ry };
                         let mut best = [[u16::MAX; TILE_COLS]; TILE_ROWS];
                         tile_box(cpu, &va, &vb, off, &t, &mut best);
-                        for r in 0..rows {
-                            for c in 0..TILE_COLS {
-                                let xc = (x + c).min(w - 1);
+                        for (r, row) in best.iter().enumerate().take(rows) {
+                            for (c, &got) in row.iter().enumerate() {
                                 if x + c >= w {
                                     continue;
                                 }
-                                let want = naive_box(&va, &vb, off, xc, y0 + r, rx, ry);
-                                assert_eq!(best[r][c], want, "{cpu:?} r {rx},{ry} x {x} off {off} at {r},{c}");
+                                let want = naive_box(&va, &vb, off, x + c, y0 + r, rx, ry);
+                                assert_eq!(got, want, "{cpu:?} r {rx},{ry} x {x} off {off} at {r},{c}");
                             }
                         }
                     }

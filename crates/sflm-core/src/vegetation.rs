@@ -189,8 +189,8 @@ mod tests {
         assert_eq!(stats.pixels, 800);
         // Leaves only, spread 0.4..0.8: Otsu would cut them in half; the bound keeps them.
         let mut h = [0u32; BINS];
-        for b in 180..231 {
-            h[b] = 10;
+        for v in &mut h[180..231] {
+            *v = 10;
         }
         let (bin, _) = v.threshold_bin(&h);
         assert_eq!(bin, Some(bin_at_least(0.35)));
