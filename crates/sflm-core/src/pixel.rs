@@ -106,10 +106,7 @@ impl Default for PixelParams {
             radius_x: 2,
             radius_y: 2,
             margin: 0.0,
-            occluded: std::env::var("SFLM_T_OCC")
-                .ok()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(24.0),
+            occluded: 24.0,
             open_px: 2,
             min_texture: 3.0,
             flat_close_px: 6,

@@ -52,10 +52,7 @@ impl Default for VegetationIndex {
     fn default() -> Self {
         Self {
             min_index: 0.05,
-            max_index: std::env::var("SFLM_T_VMAX")
-                .ok()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(0.35),
+            max_index: 0.35,
             min_pixels: 64,
         }
     }
