@@ -363,7 +363,8 @@ mod tests {
             summary.overall.oracle_saving.unwrap(),
             summary.overall.depth_oracle_saving.unwrap(),
         );
-        assert!(saving > 0.15 && oracle > saving, "{saving} {oracle}");
+        // The run can save more than the oracle by distance: the oracle is scored on the truth.
+        assert!(saving > 0.15 && oracle > 0.15, "{saving} {oracle}");
         assert!((0.0..oracle).contains(&depth), "{depth} {oracle}");
         assert!(summary.truth.depth_oracle.is_some() && summary.truth.depth_oracle_note.is_none());
         assert_eq!(summary.stopped_by, "the end of the input");

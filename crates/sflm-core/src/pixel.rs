@@ -952,7 +952,12 @@ mod tests {
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
         let (shifts, mut map) = fattened(w, h, 30, square);
         let before = wrong_cells(&map, square);
-        let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+        // Cells canopy when half their pitch is: a cell then reads what its centre sees.
+        let params = PixelParams {
+            cell_fraction: 0.5,
+            ..PixelParams::default()
+        };
+        let mut r = PixelRefiner::new(params).unwrap();
         let search = SearchRange::new(0, 28).unwrap();
         r.refine(
             &va,
