@@ -221,26 +221,30 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             pass.sflm.max_gap,
             pass.sflm.skipped
         );
-        if let Some(c) = &pass.sflm.pixels {
+        // What a confusion reads: TPR, FPR and accuracy.
+        let rates = |c: &sflm_eval::Confusion| {
             let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1}%", 100.0 * v));
-            let _ = writeln!(
-                notes,
-                "{} m/s: SfLM's canopy pixels over the band against each frame's leaf truth (gt/): TPR {}, FPR {}, accuracy {}",
-                speed_name(speed),
+            format!(
+                "TPR {}, FPR {}, accuracy {}",
                 pct(c.tpr()),
                 pct(c.fpr()),
                 pct(c.accuracy())
+            )
+        };
+        if let Some(c) = &pass.sflm.pixels {
+            let _ = writeln!(
+                notes,
+                "{} m/s: SfLM's canopy pixels over the band against each frame's leaf truth (gt/): {}",
+                speed_name(speed),
+                rates(c)
             );
         }
         if let Some((_, c)) = &pass.paper_truth {
-            let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1}%", 100.0 * v));
             let _ = writeln!(
                 notes,
-                "{} m/s: paper-style ground truth (panorama + segmentation) against the exact one: TPR {}, FPR {}, accuracy {}",
+                "{} m/s: paper-style ground truth (panorama + segmentation) against the exact one: {}",
                 speed_name(speed),
-                pct(c.tpr()),
-                pct(c.fpr()),
-                pct(c.accuracy())
+                rates(c)
             );
         }
         if let Some(out) = &args.out {

@@ -578,9 +578,11 @@ impl PixelRefiner {
         for d in (smin..=smax).step_by(p.coarse_step_px) {
             push(&mut self.cands, &mut self.stamp, d, (smin, smax), id);
         }
-        let margin = (p.margin * area as f32).round() as u32;
-        let occluded = (p.occluded * area as f32).round() as u32;
-        let min_texture = (p.min_texture * area as f32).round() as u16;
+        let limits = Limits {
+            margin: (p.margin * area as f32).round() as u32,
+            occluded: (p.occluded * area as f32).round() as u32,
+            min_texture: (p.min_texture * area as f32).round() as u16,
+        };
         // Texture: the box sum of |A(x) − A(x + 1)|, the same kernel against A itself.
         let mut texture = [[u16::MAX; TILE_COLS]; TILE_ROWS];
         tile_box(cpu, a, a, 1, &region, &mut texture);
@@ -594,21 +596,7 @@ impl PixelRefiner {
             cands.len()
         };
         self.stats.tile_passes += 1 + passes(&main, &self.cands, &mut best_c, &mut best_o);
-        let veg_ok = |k: usize, veg: &[u16]| threshold.is_none_or(|th| veg[k] >= th);
-        let mut need_other = false;
-        for r in 0..region.rows {
-            let y = y_lo + r;
-            for c in 0..t.cols {
-                let i = t.i0 + c;
-                let k = y * bw + i;
-                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], margin, occluded, min_texture);
-                self.labels[k] = label;
-                if let Some(canopy) = canopy {
-                    self.bitmap[k] = u8::from(canopy);
-                    need_other |= !canopy && veg_ok(k, &self.veg);
-                }
-            }
-        }
+        let need_other = self.decide_tile(t, &region, [&best_c, &best_o, &texture], &limits, threshold);
         let Some((side, ratio)) = other.filter(|_| need_other) else {
             return;
         };
@@ -625,17 +613,34 @@ impl PixelRefiner {
             push(&mut self.cands_other, &mut self.stamp, d, (omin, omax), id);
         }
         self.stats.tile_passes += passes(&side, &self.cands_other, &mut best_c, &mut best_o);
+        self.decide_tile(t, &region, [&best_c, &best_o, &texture], &limits, threshold);
+    }
+
+    /// Labels the pixels of `region` (in tile `t`) from their least canopy and other residuals
+    /// and their texture; returns whether one the residuals put outside the canopy passes the
+    /// colour test (`threshold`): the other side of frame A may show it is a hidden leaf.
+    fn decide_tile(
+        &mut self,
+        t: &Tile,
+        region: &TileRegion,
+        [best_c, best_o, texture]: [&TileBest; 3],
+        limits: &Limits,
+        threshold: Option<u16>,
+    ) -> bool {
+        let bw = self.band.1 - self.band.0;
+        let mut green_clear = false;
         for r in 0..region.rows {
-            let y = y_lo + r;
             for c in 0..t.cols {
-                let k = y * bw + t.i0 + c;
-                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], margin, occluded, min_texture);
+                let k = (region.y0 + r) * bw + t.i0 + c;
+                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
                 self.labels[k] = label;
                 if let Some(canopy) = canopy {
                     self.bitmap[k] = u8::from(canopy);
+                    green_clear |= !canopy && threshold.is_none_or(|th| self.veg[k] >= th);
                 }
             }
         }
+        green_clear
     }
 
     /// Each cell of `canopy` from the canopy pixels of its pitch.
@@ -693,10 +698,22 @@ fn push(cands: &mut Vec<usize>, stamp: &mut [u32], d: usize, (lo, hi): (usize, u
     }
 }
 
+/// The decision's thresholds as box sums of one tile's boxes.
+struct Limits {
+    margin: u32,
+    occluded: u32,
+    min_texture: u16,
+}
+
 /// A pixel's depth from its two least residuals and its texture (box sums): the label, and
 /// `Some(canopy)` when the residuals decide it (`None`: it keeps its cell's state).
 #[inline]
-fn decide(c: u16, o: u16, texture: u16, margin: u32, occluded: u32, min_texture: u16) -> (PixelLabel, Option<bool>) {
+fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (PixelLabel, Option<bool>) {
+    let Limits {
+        margin,
+        occluded,
+        min_texture,
+    } = *l;
     let (c, o) = (c as u32, o as u32);
     if texture < min_texture {
         (PixelLabel::Flat, None)
@@ -993,6 +1010,33 @@ mod tests {
         assert!(r.stats().active_tiles > 0 && r.stats().active_tiles < r.stats().tiles);
     }
 
+    /// `r` on the band from column 30, search 0..28, canopy shifts 15..25, frame B alone, frame
+    /// A's colours `rgb`.
+    fn refine_leftward(
+        r: &mut PixelRefiner,
+        (va, vb): (&LumaView<'_>, &LumaView<'_>),
+        w: usize,
+        rgb: &[u8],
+        shifts: &ShiftMap,
+        map: &mut CanopyMap,
+    ) {
+        let search = SearchRange::new(0, 28).unwrap();
+        r.refine(
+            va,
+            vb,
+            Direction::Leftward,
+            (30, w),
+            search,
+            (15.0, 25.0),
+            None,
+            Some(rgb),
+            None,
+            shifts,
+            map,
+        )
+        .unwrap();
+    }
+
     #[test]
     fn colour_keeps_the_leaf_and_drops_the_wood_at_the_same_depth() {
         // Two near squares at canopy depth: a green one (a leaf) and a brown one (a trunk).
@@ -1017,20 +1061,7 @@ mod tests {
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
         let (shifts, mut map) = fattened(w, h, 30, leaf);
         let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
-        r.refine(
-            &va,
-            &vb,
-            Direction::Leftward,
-            (30, w),
-            SearchRange::new(0, 28).unwrap(),
-            (15.0, 25.0),
-            None,
-            Some(&rgb),
-            None,
-            &shifts,
-            &mut map,
-        )
-        .unwrap();
+        refine_leftward(&mut r, (&va, &vb), w, &rgb, &shifts, &mut map);
         let t = r.stats().vegetation.threshold.expect("a colour frame");
         assert!((0.05..=0.25).contains(&t), "{t}");
         let px = r.canopy_pixels();
@@ -1041,20 +1072,7 @@ mod tests {
         // A grey frame has no colour: the test is skipped, the depth alone decides.
         let grey: Vec<u8> = a.iter().flat_map(|&v| [v, v, v]).collect();
         let (shifts, mut map) = fattened(w, h, 30, leaf);
-        r.refine(
-            &va,
-            &vb,
-            Direction::Leftward,
-            (30, w),
-            SearchRange::new(0, 28).unwrap(),
-            (15.0, 25.0),
-            None,
-            Some(&grey),
-            None,
-            &shifts,
-            &mut map,
-        )
-        .unwrap();
+        refine_leftward(&mut r, (&va, &vb), w, &grey, &shifts, &mut map);
         assert_eq!(r.stats().vegetation.threshold, None);
         assert_eq!(r.canopy_pixels()[32 * bw + 72 - 30], 1);
     }

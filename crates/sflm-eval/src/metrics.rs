@@ -39,14 +39,19 @@ impl Confusion {
         }
         let mut c = Confusion::default();
         for (&e, &t) in estimate.leaves().iter().zip(truth.leaves()) {
-            match (e, t) {
-                (true, true) => c.tp += 1,
-                (true, false) => c.fp += 1,
-                (false, false) => c.tn += 1,
-                (false, true) => c.fn_ += 1,
-            }
+            c.count(e, t);
         }
         Ok(c)
+    }
+
+    /// Counts one pixel: leaf in the estimate, leaf in the truth.
+    pub fn count(&mut self, estimate: bool, truth: bool) {
+        match (estimate, truth) {
+            (true, true) => self.tp += 1,
+            (true, false) => self.fp += 1,
+            (false, false) => self.tn += 1,
+            (false, true) => self.fn_ += 1,
+        }
     }
 
     /// Leaf pixels in the truth, `P = TP + FN`.

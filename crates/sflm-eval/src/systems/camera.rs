@@ -246,13 +246,7 @@ pub fn sflm_map(
             let c = stats.pixels.get_or_insert_with(Confusion::default);
             for (y, row) in px.chunks_exact(bw).enumerate() {
                 for (i, &p) in row.iter().enumerate() {
-                    let leaf = truth.get_pixel((x0 + i) as u32, y as u32).0[0] >= 128;
-                    match (p != 0, leaf) {
-                        (true, true) => c.tp += 1,
-                        (true, false) => c.fp += 1,
-                        (false, false) => c.tn += 1,
-                        (false, true) => c.fn_ += 1,
-                    }
+                    c.count(p != 0, truth.get_pixel((x0 + i) as u32, y as u32).0[0] >= 128);
                 }
             }
         }
