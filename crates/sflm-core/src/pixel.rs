@@ -189,14 +189,18 @@ pub struct PixelRefiner {
     /// The depth's verdict per pixel (0 or 1), then the canopy pixels after the colour test
     /// and the opening.
     bitmap: Vec<u8>,
-    /// The opening's intermediate bitmap.
-    morph: Vec<u8>,
+    /// The morphology's rows, packed 64 pixels to a word.
+    words: Vec<u64>,
+    /// Whether a pixel of the last refinement was labelled flat (its residuals could not tell).
+    any_flat: bool,
     /// The closing of the decided canopy, for the flat pixels.
     closed: Vec<u8>,
     /// The vegetation bin of each pixel of the band.
     veg: Vec<u16>,
     /// The histogram of the bins of the canopy cells' pixels.
     hist: Vec<u32>,
+    /// Canopy pixels per band column over the rows of one cell row.
+    colsum: Vec<u16>,
     /// Each band column's cell column, and whether it lies in that cell's pitch.
     col_of: Vec<(u32, bool)>,
     /// Each row's cell row, and whether it lies in that cell's pitch.
@@ -344,6 +348,7 @@ impl PixelRefiner {
         self.labels.resize(bw * h, PixelLabel::FromCell);
         self.bitmap.clear();
         self.bitmap.resize(bw * h, 0);
+        self.any_flat = false;
         if g.is_empty() {
             return Ok(());
         }
@@ -357,7 +362,8 @@ impl PixelRefiner {
                     u32::MAX
                 }
             }));
-        let threshold = self.colour(rgb, x0, bw, h, w, g.cols);
+        self.fill_from_cells(bw, h, g.cols);
+        let threshold = self.colour(rgb, x0, bw, h, w);
         let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
         let main = Side {
             view: b,
@@ -400,35 +406,36 @@ impl PixelRefiner {
         // Flat pixels of the decided tiles: canopy only where the decided canopy closes over
         // them (a smooth patch inside a leaf, not the flat sky beside it).
         let r = self.params.flat_close_px;
-        if r > 0 && self.labels.contains(&PixelLabel::Flat) {
+        if r > 0 && self.any_flat {
             self.closed.clear();
             let labelled = self.bitmap.iter().zip(&self.labels);
             self.closed
                 .extend(labelled.map(|(&v, &l)| if l == PixelLabel::Flat { 0 } else { v }));
-            morph(&mut self.closed, &mut self.morph, bw, h, r, true);
-            for (k, &l) in self.labels.iter().enumerate() {
+            morph(&mut self.closed, &mut self.words, bw, h, r, true);
+            for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
                 if l == PixelLabel::Flat {
-                    self.bitmap[k] = self.closed[k];
+                    *v = c;
                 }
             }
         }
         // Colour: the frame's vegetation threshold, and the fixed green mask on top.
-        for y in 0..h {
-            for i in 0..bw {
-                let k = y * bw + i;
-                if self.bitmap[k] == 0 {
-                    continue;
+        if let Some(t) = threshold {
+            for (v, &bin) in self.bitmap.iter_mut().zip(&self.veg) {
+                *v &= u8::from(bin >= t);
+            }
+        }
+        if let (Some(mask), Some(rgb)) = (green, rgb) {
+            for y in 0..h {
+                let row = &rgb[3 * (y * w + x0)..3 * (y * w + x0 + bw)];
+                for (v, p) in self.bitmap[y * bw..(y + 1) * bw].iter_mut().zip(row.chunks_exact(3)) {
+                    if *v != 0 && !mask.is_green(p[0], p[1], p[2]) {
+                        *v = 0;
+                    }
                 }
-                let mut keep = threshold.is_none_or(|t| self.veg[k] >= t);
-                if let (Some(mask), Some(rgb)) = (green, rgb) {
-                    let at = 3 * (y * w + x0 + i);
-                    keep &= mask.is_green(rgb[at], rgb[at + 1], rgb[at + 2]);
-                }
-                self.bitmap[k] = u8::from(keep);
             }
         }
         if self.params.open_px > 0 {
-            morph(&mut self.bitmap, &mut self.morph, bw, h, self.params.open_px, false);
+            morph(&mut self.bitmap, &mut self.words, bw, h, self.params.open_px, false);
         }
         self.set_cells(canopy, bw, h);
         Ok(())
@@ -450,15 +457,25 @@ impl PixelRefiner {
             .extend((0..h).map(|y| cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows)));
     }
 
-    /// Whether the cell of band pixel `(i, y)` is canopy.
-    fn cell_canopy(&self, i: usize, y: usize, cols: usize) -> bool {
-        let c = self.row_of[y].0 as usize * cols + self.col_of[i].0 as usize;
-        self.cells[c] == CanopyState::Canopy
+    /// Each band pixel's depth bitmap from its cell's state (1 canopy): what the pixels keep
+    /// where the tiles' residuals do not decide them. Rows of one cell row are copies.
+    fn fill_from_cells(&mut self, bw: usize, h: usize, cols: usize) {
+        for y in 0..h {
+            let row = self.row_of[y].0;
+            if y > 0 && self.row_of[y - 1].0 == row {
+                self.bitmap.copy_within((y - 1) * bw..y * bw, y * bw);
+                continue;
+            }
+            let cells = &self.cells[row as usize * cols..(row as usize + 1) * cols];
+            for (v, &(col, _)) in self.bitmap[y * bw..(y + 1) * bw].iter_mut().zip(&self.col_of) {
+                *v = u8::from(cells[col as usize] == CanopyState::Canopy);
+            }
+        }
     }
 
     /// The vegetation bin of every band pixel and the frame's threshold bin (`None`: no colour
     /// test, by the parameters, for want of colours, or on a frame without chroma).
-    fn colour(&mut self, rgb: Option<&[u8]>, x0: usize, bw: usize, h: usize, w: usize, cols: usize) -> Option<u16> {
+    fn colour(&mut self, rgb: Option<&[u8]>, x0: usize, bw: usize, h: usize, w: usize) -> Option<u16> {
         let (Some(v), Some(rgb)) = (self.params.vegetation, rgb) else {
             return None;
         };
@@ -470,10 +487,9 @@ impl PixelRefiner {
             let row = &rgb[3 * (y * w + x0)..3 * (y * w + x0 + bw)];
             let out = &mut self.veg[y * bw..(y + 1) * bw];
             bins(row, out);
-            for i in 0..bw {
-                if self.cell_canopy(i, y, cols) {
-                    self.hist[self.veg[y * bw + i] as usize] += 1;
-                }
+            // The pixels of canopy cells: the depth bitmap still holds the cells' states.
+            for (&bin, &cell) in out.iter().zip(&self.bitmap[y * bw..(y + 1) * bw]) {
+                self.hist[bin as usize] += u32::from(cell);
             }
         }
         let hist: &[u32; BINS] = self.hist.as_slice().try_into().expect("BINS bins");
@@ -496,8 +512,7 @@ impl PixelRefiner {
         g: &crate::GridGeometry,
     ) {
         let p = self.params;
-        let (x0, x1) = self.band;
-        let bw = x1 - x0;
+        let x0 = self.band.0;
         let h = self.height;
         // The cells whose windows reach the tile: centres within half a footprint of it.
         let span = |lo: f32, hi: f32, first: f32, pitch: f32, n: usize| -> Option<(usize, usize)> {
@@ -555,11 +570,6 @@ impl PixelRefiner {
         let (ry, rx) = (p.radius_y, p.radius_x);
         let y_lo = t.y0.max(ry);
         let y_hi = (t.y0 + t.rows).min(h.saturating_sub(ry));
-        for y in t.y0..t.y0 + t.rows {
-            for i in t.i0..t.i0 + t.cols {
-                self.bitmap[y * bw + i] = u8::from(self.cell_canopy(i, y, g.cols));
-            }
-        }
         if !(any_canopy && any_clear) || y_lo >= y_hi {
             return;
         }
@@ -628,18 +638,36 @@ impl PixelRefiner {
         threshold: Option<u16>,
     ) -> bool {
         let bw = self.band.1 - self.band.0;
+        let (n, th) = (t.cols, threshold.unwrap_or(0));
         let mut green_clear = false;
+        let mut flat = false;
         for r in 0..region.rows {
-            for c in 0..t.cols {
-                let k = (region.y0 + r) * bw + t.i0 + c;
-                let (label, canopy) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
-                self.labels[k] = label;
-                if let Some(canopy) = canopy {
-                    self.bitmap[k] = u8::from(canopy);
-                    green_clear |= !canopy && threshold.is_none_or(|th| self.veg[k] >= th);
-                }
+            let k = (region.y0 + r) * bw + t.i0;
+            let (mut canopy, mut clear) = ([false; TILE_COLS], [false; TILE_COLS]);
+            for c in 0..TILE_COLS {
+                (canopy[c], clear[c]) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
             }
+            let labels = &mut self.labels[k..k + n];
+            let bits = &mut self.bitmap[k..k + n];
+            for c in 0..n {
+                labels[c] = if canopy[c] {
+                    PixelLabel::Canopy
+                } else if clear[c] {
+                    PixelLabel::Clear
+                } else {
+                    PixelLabel::Flat
+                };
+                bits[c] = if canopy[c] { 1 } else if clear[c] { 0 } else { bits[c] };
+                flat |= !canopy[c] && !clear[c];
+            }
+            green_clear |= match self.veg.get(k..k + n) {
+                Some(veg) if threshold.is_some() => (0..n).any(|c| clear[c] && veg[c] >= th),
+                _ => clear[..n].contains(&true),
+            };
         }
+        // Set by a first decision that the other side may revise: at worst a closing that
+        // changes nothing.
+        self.any_flat |= flat;
         green_clear
     }
 
@@ -651,17 +679,31 @@ impl PixelRefiner {
         self.counts.resize(cells, 0);
         self.totals.clear();
         self.totals.resize(cells, 0);
-        for y in 0..h {
+        // The rows in one cell's pitch follow each other: their columns are summed first, then
+        // each cell takes the sum over the columns of its pitch.
+        let mut y = 0;
+        while y < h {
             let (row, inside) = self.row_of[y];
             if !inside {
+                y += 1;
                 continue;
             }
+            self.colsum.clear();
+            self.colsum.resize(bw, 0);
+            let mut rows = 0;
+            while y < h && self.row_of[y] == (row, true) {
+                for (s, &v) in self.colsum.iter_mut().zip(&self.bitmap[y * bw..(y + 1) * bw]) {
+                    *s += u16::from(v);
+                }
+                rows += 1;
+                y += 1;
+            }
             let base = row as usize * g.cols;
-            for (i, &(col, inside)) in self.col_of.iter().enumerate() {
+            for (&s, &(col, inside)) in self.colsum.iter().zip(&self.col_of) {
                 if inside {
                     let c = base + col as usize;
-                    self.counts[c] += u16::from(self.bitmap[y * bw + i]);
-                    self.totals[c] += 1;
+                    self.counts[c] += s;
+                    self.totals[c] += rows;
                 }
             }
         }
@@ -705,31 +747,25 @@ struct Limits {
     min_texture: u16,
 }
 
-/// A pixel's depth from its two least residuals and its texture (box sums): the label, and
-/// `Some(canopy)` when the residuals decide it (`None`: it keeps its cell's state).
-#[inline]
-fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (PixelLabel, Option<bool>) {
-    let Limits {
-        margin,
-        occluded,
-        min_texture,
-    } = *l;
+/// A pixel's depth from its two least residuals and its texture (box sums): `(canopy, clear)`,
+/// neither when the residuals cannot tell (too little texture, or a tie): it then keeps its
+/// cell's state, or the closing's. Branch-free, so that a tile row is decided in vectors.
+#[inline(always)]
+fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (bool, bool) {
     let (c, o) = (c as u32, o as u32);
-    if texture < min_texture {
-        (PixelLabel::Flat, None)
-    } else if c.min(o) > occluded || o + margin < c {
-        (PixelLabel::Clear, Some(false))
-    } else if c + margin < o {
-        (PixelLabel::Canopy, Some(true))
-    } else {
-        (PixelLabel::Flat, None)
-    }
+    let textured = texture >= l.min_texture;
+    let clear = textured & ((c.min(o) > l.occluded) | (o + l.margin < c));
+    let canopy = textured & !clear & (c + l.margin < o);
+    (canopy, clear)
 }
 
 /// The vegetation bins of a row of packed RGB.
 fn bins(rgb: &[u8], out: &mut [u16]) {
+    // [`VegetationIndex::bin`] without its branch, so that the row is vectorised: a black pixel
+    // has g = 0, and 0 / 1 is its bin 0.
     for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
-        *o = VegetationIndex::bin(p[0], p[1], p[2]);
+        let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
+        *o = ((384 * g) as f32 / (r + g + b).max(1) as f32) as u16;
     }
 }
 
@@ -796,44 +832,55 @@ fn tile_box_generic(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegi
 #[inline(always)]
 fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
     let w = a.width() as isize;
-    let (rx, ry) = (RX, t.ry);
-    let xa0 = t.x as isize - rx as isize;
+    let ry = t.ry;
+    let xa0 = t.x as isize - RX as isize;
     let xb0 = xa0 + off;
-    // Both rows' 32 columns inside the frame: straight loads; else each column clamped.
-    let fast = xa0 >= 0 && xa0 + SPAN as isize <= w && xb0 >= 0 && xb0 + SPAN as isize <= w;
     let taps = 2 * ry + 1;
-    let mut ring = [[0u16; SPAN]; 2 * MAX_RADIUS + 1];
-    let mut colsum = [0u16; SPAN];
-    let mut slot = 0;
-    for k in 0..t.rows + 2 * ry {
+    let n = t.rows + 2 * ry;
+    // The residual rows, 8 bits each: the tile's rows and the box's reach above and below.
+    let mut diff = [[0u8; SPAN]; TILE_ROWS + 2 * MAX_RADIUS];
+    let diff = &mut diff[..n];
+    // Both rows' 32 columns inside the frame: straight loads; else each column clamped into a
+    // copy (one loop for both, so that it is vectorised).
+    let fast = xa0 >= 0 && xa0 + SPAN as isize <= w && xb0 >= 0 && xb0 + SPAN as isize <= w;
+    let clamp = |x: isize| x.clamp(0, w - 1) as usize;
+    let (mut ca, mut cb) = ([0u8; SPAN], [0u8; SPAN]);
+    for (k, d) in diff.iter_mut().enumerate() {
         let y = t.y0 + k - ry;
         let (ra, rb) = (a.row(y), b.row(y));
-        // The new row in, the one leaving the box out (the ring starts at zero).
-        let old = &mut ring[slot];
-        if fast {
-            let sa: &[u8; SPAN] = ra[xa0 as usize..xa0 as usize + SPAN].try_into().expect("32 columns");
-            let sb: &[u8; SPAN] = rb[xb0 as usize..xb0 as usize + SPAN].try_into().expect("32 columns");
-            for j in 0..SPAN {
-                let d = sa[j].abs_diff(sb[j]) as u16;
-                colsum[j] = colsum[j].wrapping_add(d).wrapping_sub(old[j]);
-                old[j] = d;
-            }
+        let (sa, sb): (&[u8; SPAN], &[u8; SPAN]) = if fast {
+            let (xa, xb) = (xa0 as usize, xb0 as usize);
+            (
+                ra[xa..xa + SPAN].try_into().expect("32 columns"),
+                rb[xb..xb + SPAN].try_into().expect("32 columns"),
+            )
         } else {
-            let clamp = |x: isize| x.clamp(0, w - 1) as usize;
             for j in 0..SPAN {
                 let xa = xa0 + j as isize;
-                let d = ra[clamp(xa)].abs_diff(rb[clamp(xa + off)]) as u16;
-                colsum[j] = colsum[j].wrapping_add(d).wrapping_sub(old[j]);
-                old[j] = d;
+                (ca[j], cb[j]) = (ra[clamp(xa)], rb[clamp(xa + off)]);
+            }
+            (&ca, &cb)
+        };
+        for j in 0..SPAN {
+            d[j] = sa[j].abs_diff(sb[j]);
+        }
+    }
+    // The box's column sums slide down the rows: the new row in, the one leaving out.
+    let mut colsum = [0u16; SPAN];
+    for d in &diff[..taps] {
+        for j in 0..SPAN {
+            colsum[j] += d[j] as u16;
+        }
+    }
+    for (r, out) in best[..t.rows].iter_mut().enumerate() {
+        if r > 0 {
+            let (gone, new) = (&diff[r - 1], &diff[r - 1 + taps]);
+            for j in 0..SPAN {
+                colsum[j] = colsum[j].wrapping_add(new[j] as u16).wrapping_sub(gone[j] as u16);
             }
         }
-        slot = if slot + 1 == taps { 0 } else { slot + 1 };
-        if k + 1 < taps {
-            continue;
-        }
-        let out = &mut best[k + 1 - taps];
         let mut sum: [u16; TILE_COLS] = colsum[..TILE_COLS].try_into().expect("16 columns");
-        for tap in 1..=2 * rx {
+        for tap in 1..=2 * RX {
             let s: &[u16; TILE_COLS] = colsum[tap..tap + TILE_COLS].try_into().expect("16 columns");
             for c in 0..TILE_COLS {
                 sum[c] = sum[c].wrapping_add(s[c]);
@@ -847,39 +894,99 @@ fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, 
 
 /// Morphological opening (`closing` false: erosion, then dilation) or closing (dilation, then
 /// erosion) of a 0/1 bitmap `w × h` by a `(2r + 1)²` square (separable; at the borders over the
-/// pixels that exist, so the edges of the band are not eroded).
-fn morph(bitmap: &mut [u8], tmp: &mut Vec<u8>, w: usize, h: usize, r: usize, closing: bool) {
-    tmp.clear();
-    tmp.resize(w * h, 0);
-    // Each pass: min (or max) along rows into tmp, then along columns back into bitmap, whole
-    // rows at a time (byte vectors).
+/// pixels that exist, so the edges of the band are not eroded). The rows are packed 64 pixels
+/// to a word in `words`: a shift of a word moves 64 pixels at once.
+fn morph(bitmap: &mut [u8], words: &mut Vec<u64>, w: usize, h: usize, r: usize, closing: bool) {
+    let nw = w.div_ceil(64);
+    words.clear();
+    words.resize(2 * nw * h, 0);
+    let (packed, tmp) = words.split_at_mut(nw * h);
+    for (src, dst) in bitmap.chunks_exact(w).zip(packed.chunks_exact_mut(nw)) {
+        pack_row(src, dst);
+    }
     for dilate in [closing, !closing] {
-        let f = |x: &mut u8, y: u8| *x = if dilate { (*x).max(y) } else { (*x).min(y) };
-        for (src, dst) in bitmap.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        // Beyond the band: what changes nothing (0 for a dilation, 1 for an erosion).
+        let fill = if dilate { 0 } else { u64::MAX };
+        let op = |x: u64, y: u64| if dilate { x | y } else { x & y };
+        let pad = if w % 64 == 0 { 0 } else { u64::MAX << (w % 64) };
+        for (src, dst) in packed.chunks_exact_mut(nw).zip(tmp.chunks_exact_mut(nw)) {
+            src[nw - 1] = if dilate { src[nw - 1] & !pad } else { src[nw - 1] | pad };
             dst.copy_from_slice(src);
-            for k in 1..=r.min(w - 1) {
-                // dst[x] with src[x + k] and src[x - k], where they exist.
-                for (d, &v) in dst[..w - k].iter_mut().zip(&src[k..]) {
-                    f(d, v);
-                }
-                for (d, &v) in dst[k..].iter_mut().zip(&src[..w - k]) {
-                    f(d, v);
+            for k in 1..=r {
+                for j in 0..nw {
+                    let next = src.get(j + 1).copied().unwrap_or(fill);
+                    let prev = if j > 0 { src[j - 1] } else { fill };
+                    // Pixel x with x + k, and with x − k.
+                    let ahead = (src[j] >> k) | (next << (64 - k));
+                    let behind = (src[j] << k) | (prev >> (64 - k));
+                    dst[j] = op(dst[j], op(ahead, behind));
                 }
             }
         }
         for y in 0..h {
             let (lo, hi) = (y.saturating_sub(r), (y + r + 1).min(h));
-            let (dst, rest) = (y * w, &tmp[..]);
-            bitmap[dst..dst + w].copy_from_slice(&rest[y * w..(y + 1) * w]);
-            for yy in lo..hi {
-                let row = &tmp[yy * w..(yy + 1) * w];
-                for (d, &v) in bitmap[dst..dst + w].iter_mut().zip(row) {
-                    f(d, v);
+            let dst = &mut packed[y * nw..(y + 1) * nw];
+            dst.copy_from_slice(&tmp[lo * nw..(lo + 1) * nw]);
+            for yy in lo + 1..hi {
+                for (d, &v) in dst.iter_mut().zip(&tmp[yy * nw..(yy + 1) * nw]) {
+                    *d = op(*d, v);
                 }
             }
         }
     }
+    for (src, dst) in packed.chunks_exact(nw).zip(bitmap.chunks_exact_mut(w)) {
+        unpack_row(src, dst);
+    }
 }
+
+/// Packs a row of 0/1 bytes into words, pixel `x` at bit `x % 64` of word `x / 64`.
+fn pack_row(src: &[u8], dst: &mut [u64]) {
+    for (word, chunk) in dst.iter_mut().zip(src.chunks(64)) {
+        let mut v = 0u64;
+        let mut eights = chunk.chunks_exact(8);
+        for (n, e) in eights.by_ref().enumerate() {
+            // Eight bytes of 0 or 1 to eight bits: byte i lands on bit 56 + i, and no two
+            // products meet above bit 55.
+            let x = u64::from_le_bytes(e.try_into().expect("8 bytes"));
+            v |= (x.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * n);
+        }
+        let done = chunk.len() - eights.remainder().len();
+        for (i, &b) in eights.remainder().iter().enumerate() {
+            v |= u64::from(b) << (done + i);
+        }
+        *word = v;
+    }
+}
+
+/// Eight bits to eight bytes of 0 or 1 (byte i is bit i).
+const SPREAD: [u64; 256] = {
+    let mut t = [0u64; 256];
+    let mut v = 0;
+    while v < 256 {
+        let mut i = 0;
+        while i < 8 {
+            t[v] |= (((v >> i) & 1) as u64) << (8 * i);
+            i += 1;
+        }
+        v += 1;
+    }
+    t
+};
+
+/// Unpacks words into a row of 0/1 bytes ([`pack_row`]'s layout).
+fn unpack_row(src: &[u64], dst: &mut [u8]) {
+    for (&word, chunk) in src.iter().zip(dst.chunks_mut(64)) {
+        let done = chunk.len() / 8 * 8;
+        let mut eights = chunk.chunks_exact_mut(8);
+        for (n, e) in eights.by_ref().enumerate() {
+            e.copy_from_slice(&SPREAD[((word >> (8 * n)) & 0xFF) as usize].to_le_bytes());
+        }
+        for (i, b) in eights.into_remainder().iter_mut().enumerate() {
+            *b = ((word >> (done + i)) & 1) as u8;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1152,6 +1259,72 @@ mod tests {
         let reference = run(CpuLevel::Scalar);
         for cpu in CpuLevel::all_supported() {
             assert!(run(cpu) == reference, "{cpu:?}");
+        }
+    }
+
+    /// The specification of [`morph`]: each pixel the minimum (erosion) or maximum (dilation)
+    /// of the pixels of its square that exist.
+    fn naive_morph(bitmap: &[u8], w: usize, h: usize, r: usize, closing: bool) -> Vec<u8> {
+        let mut cur = bitmap.to_vec();
+        for dilate in [closing, !closing] {
+            let prev = cur.clone();
+            for y in 0..h {
+                for x in 0..w {
+                    let mut v = prev[y * w + x];
+                    for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                        for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                            let p = prev[yy * w + xx];
+                            v = if dilate { v.max(p) } else { v.min(p) };
+                        }
+                    }
+                    cur[y * w + x] = v;
+                }
+            }
+        }
+        cur
+    }
+
+    #[test]
+    fn packed_morphology_is_the_naive_square_at_every_width() {
+        let mut words = Vec::new();
+        for w in [1, 7, 8, 63, 64, 65, 130, 200] {
+            for r in [0, 1, 2, 6, 9] {
+                for closing in [false, true] {
+                    let h = 23;
+                    let bitmap: Vec<u8> = (0..w * h)
+                        .map(|k| u8::from(texture((k % w) as i64, (k / w) as i64, 7 + r as u64) < 150))
+                        .collect();
+                    let mut got = bitmap.clone();
+                    morph(&mut got, &mut words, w, h, r, closing);
+                    assert_eq!(got, naive_morph(&bitmap, w, h, r, closing), "w {w} r {r} closing {closing}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn packing_keeps_every_pattern_of_eight_pixels() {
+        for v in 0..256u32 {
+            let row: Vec<u8> = (0..72).map(|i| ((v >> (i % 8)) & 1) as u8 ^ u8::from(i >= 64)).collect();
+            let mut words = [0u64; 2];
+            pack_row(&row, &mut words);
+            let mut back = vec![9u8; 72];
+            unpack_row(&words, &mut back);
+            assert_eq!(back, row, "pattern {v:08b}");
+        }
+    }
+
+    #[test]
+    fn row_bins_are_the_vegetation_index_bins() {
+        let mut out = [0u16; 256];
+        for r in 0..=255u8 {
+            for g in 0..=255u8 {
+                let row: Vec<u8> = (0..=255u8).flat_map(|b| [r, g, b]).collect();
+                bins(&row, &mut out);
+                for b in 0..=255u8 {
+                    assert_eq!(out[b as usize], VegetationIndex::bin(r, g, b), "rgb {r} {g} {b}");
+                }
+            }
         }
     }
 
