@@ -205,6 +205,9 @@ pub struct PixelRefiner {
     col_of: Vec<(u32, bool)>,
     /// Each row's cell row, and whether it lies in that cell's pitch.
     row_of: Vec<(u32, bool)>,
+    /// The table of sums of the canopy cells: `sat[r·(cols + 1) + c]` counts those of rows
+    /// `..r` and columns `..c`.
+    sat: Vec<u32>,
     /// Each cell's shift rounded to a whole pixel (`u32::MAX`: no measurement).
     cell_shift: Vec<u32>,
     /// The candidate shifts of a tile, and of the other side.
@@ -353,6 +356,15 @@ impl PixelRefiner {
             return Ok(());
         }
         self.cell_lookup(x0, bw, h, &g);
+        self.sat.clear();
+        self.sat.resize((g.rows + 1) * (g.cols + 1), 0);
+        for r in 0..g.rows {
+            let mut run = 0;
+            for c in 0..g.cols {
+                run += u32::from(self.cells[r * g.cols + c] == CanopyState::Canopy);
+                self.sat[(r + 1) * (g.cols + 1) + c + 1] = self.sat[r * (g.cols + 1) + c + 1] + run;
+            }
+        }
         self.cell_shift.clear();
         self.cell_shift
             .extend(shifts.shifts().iter().zip(shifts.statuses()).map(|(&s, &st)| {
@@ -413,9 +425,7 @@ impl PixelRefiner {
                 .extend(labelled.map(|(&v, &l)| if l == PixelLabel::Flat { 0 } else { v }));
             morph(&mut self.closed, &mut self.words, bw, h, r, true);
             for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
-                if l == PixelLabel::Flat {
-                    *v = c;
-                }
+                *v = if l == PixelLabel::Flat { c } else { *v };
             }
         }
         // Colour: the frame's vegetation threshold, and the fixed green mask on top.
@@ -541,37 +551,38 @@ impl PixelRefiner {
             g.pitch_y_px,
             g.rows,
         );
-        let (mut any_canopy, mut any_clear) = (false, false);
-        self.cands.clear();
-        let (smin, smax) = main.search;
-        if let (Some((c0, c1)), Some((r0, r1))) = (cols, rows) {
-            for r in r0..=r1 {
-                for c in c0..=c1 {
-                    let k = r * g.cols + c;
-                    let canopy = self.cells[k] == CanopyState::Canopy;
-                    any_canopy |= canopy;
-                    any_clear |= !canopy;
-                    let d = self.cell_shift[k];
-                    let (cx, cy) = (
-                        g.first_x_px + c as f32 * g.pitch_x_px,
-                        g.first_y_px + r as f32 * g.pitch_y_px,
-                    );
-                    let near = cx >= tx - creach
-                        && cx <= tx + t.cols as f32 + creach
-                        && cy >= ty - creach
-                        && cy <= ty + t.rows as f32 + creach;
-                    if d != u32::MAX && near {
-                        push(&mut self.cands, &mut self.stamp, d as usize, (smin, smax), id);
-                    }
-                }
-            }
-        }
         // Rows whose box fits in the frame.
         let (ry, rx) = (p.radius_y, p.radius_x);
         let y_lo = t.y0.max(ry);
         let y_hi = (t.y0 + t.rows).min(h.saturating_sub(ry));
-        if !(any_canopy && any_clear) || y_lo >= y_hi {
+        let (Some((c0, c1)), Some((r0, r1))) = (cols, rows) else {
             return;
+        };
+        // Canopy cells among those reaching the tile, from the table of sums.
+        let sat = |r: usize, c: usize| self.sat[r * (g.cols + 1) + c];
+        let canopy_cells = sat(r1 + 1, c1 + 1) + sat(r0, c0) - sat(r0, c1 + 1) - sat(r1 + 1, c0);
+        let reaching = ((r1 - r0 + 1) * (c1 - c0 + 1)) as u32;
+        if canopy_cells == 0 || canopy_cells == reaching || y_lo >= y_hi {
+            return;
+        }
+        // The candidates: the shifts of the cells near the tile.
+        self.cands.clear();
+        let (smin, smax) = main.search;
+        let near_x = |c: usize| {
+            let cx = g.first_x_px + c as f32 * g.pitch_x_px;
+            cx >= tx - creach && cx <= tx + t.cols as f32 + creach
+        };
+        let near_y = |r: usize| {
+            let cy = g.first_y_px + r as f32 * g.pitch_y_px;
+            cy >= ty - creach && cy <= ty + t.rows as f32 + creach
+        };
+        for r in (r0..=r1).filter(|&r| near_y(r)) {
+            for c in (c0..=c1).filter(|&c| near_x(c)) {
+                let d = self.cell_shift[r * g.cols + c];
+                if d != u32::MAX {
+                    push(&mut self.cands, &mut self.stamp, d as usize, (smin, smax), id);
+                }
+            }
         }
         let area = p.area();
         let region = TileRegion {
@@ -894,68 +905,95 @@ fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, 
 
 /// Morphological opening (`closing` false: erosion, then dilation) or closing (dilation, then
 /// erosion) of a 0/1 bitmap `w × h` by a `(2r + 1)²` square (separable; at the borders over the
-/// pixels that exist, so the edges of the band are not eroded). The rows are packed 64 pixels
-/// to a word in `words`: a shift of a word moves 64 pixels at once.
+/// pixels that exist, so the edges of the band are not eroded). The bitmap is packed 64 pixels
+/// to a word, column of words by column of words (`words[j·h + y]` holds pixels
+/// `64j .. 64j + 64` of row `y`): a shift of a word moves 64 pixels, and every pass runs down
+/// a column of words, in vectors.
 fn morph(bitmap: &mut [u8], words: &mut Vec<u64>, w: usize, h: usize, r: usize, closing: bool) {
     let nw = w.div_ceil(64);
     words.clear();
-    words.resize(2 * nw * h, 0);
-    let (packed, tmp) = words.split_at_mut(nw * h);
-    for (src, dst) in bitmap.chunks_exact(w).zip(packed.chunks_exact_mut(nw)) {
-        pack_row(src, dst);
-    }
-    for dilate in [closing, !closing] {
-        // Beyond the band: what changes nothing (0 for a dilation, 1 for an erosion).
-        let fill = if dilate { 0 } else { u64::MAX };
-        let op = |x: u64, y: u64| if dilate { x | y } else { x & y };
-        let pad = if w % 64 == 0 { 0 } else { u64::MAX << (w % 64) };
-        for (src, dst) in packed.chunks_exact_mut(nw).zip(tmp.chunks_exact_mut(nw)) {
-            src[nw - 1] = if dilate { src[nw - 1] & !pad } else { src[nw - 1] | pad };
-            dst.copy_from_slice(src);
-            for k in 1..=r {
-                for j in 0..nw {
-                    let next = src.get(j + 1).copied().unwrap_or(fill);
-                    let prev = if j > 0 { src[j - 1] } else { fill };
-                    // Pixel x with x + k, and with x − k.
-                    let ahead = (src[j] >> k) | (next << (64 - k));
-                    let behind = (src[j] << k) | (prev >> (64 - k));
-                    dst[j] = op(dst[j], op(ahead, behind));
-                }
-            }
-        }
-        for y in 0..h {
-            let (lo, hi) = (y.saturating_sub(r), (y + r + 1).min(h));
-            let dst = &mut packed[y * nw..(y + 1) * nw];
-            dst.copy_from_slice(&tmp[lo * nw..(lo + 1) * nw]);
-            for yy in lo + 1..hi {
-                for (d, &v) in dst.iter_mut().zip(&tmp[yy * nw..(yy + 1) * nw]) {
-                    *d = op(*d, v);
-                }
-            }
+    words.resize(2 * nw * h + h, 0);
+    let (cur, rest) = words.split_at_mut(nw * h);
+    let (tmp, fill) = rest.split_at_mut(nw * h);
+    for (y, src) in bitmap.chunks_exact(w).enumerate() {
+        for (j, chunk) in src.chunks(64).enumerate() {
+            cur[j * h + y] = pack64(chunk);
         }
     }
-    for (src, dst) in packed.chunks_exact(nw).zip(bitmap.chunks_exact_mut(w)) {
-        unpack_row(src, dst);
+    if closing {
+        morph_pass::<true>(cur, tmp, fill, w, h, r);
+        morph_pass::<false>(cur, tmp, fill, w, h, r);
+    } else {
+        morph_pass::<false>(cur, tmp, fill, w, h, r);
+        morph_pass::<true>(cur, tmp, fill, w, h, r);
+    }
+    for (y, dst) in bitmap.chunks_exact_mut(w).enumerate() {
+        for (j, chunk) in dst.chunks_mut(64).enumerate() {
+            unpack64(cur[j * h + y], chunk);
+        }
     }
 }
 
-/// Packs a row of 0/1 bytes into words, pixel `x` at bit `x % 64` of word `x / 64`.
-fn pack_row(src: &[u8], dst: &mut [u64]) {
-    for (word, chunk) in dst.iter_mut().zip(src.chunks(64)) {
-        let mut v = 0u64;
-        let mut eights = chunk.chunks_exact(8);
-        for (n, e) in eights.by_ref().enumerate() {
-            // Eight bytes of 0 or 1 to eight bits: byte i lands on bit 56 + i, and no two
-            // products meet above bit 55.
-            let x = u64::from_le_bytes(e.try_into().expect("8 bytes"));
-            v |= (x.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * n);
+/// One dilation (`DILATE`) or erosion of [`morph`]'s packed bitmap `cur`, through `tmp`; `fill`
+/// is a column of scratch words.
+fn morph_pass<const DILATE: bool>(cur: &mut [u64], tmp: &mut [u64], fill: &mut [u64], w: usize, h: usize, r: usize) {
+    let op = |x: u64, y: u64| if DILATE { x | y } else { x & y };
+    let nw = w.div_ceil(64);
+    // Beyond the band: what changes nothing (0 for a dilation, 1 for an erosion).
+    fill.fill(if DILATE { 0 } else { u64::MAX });
+    if w % 64 != 0 {
+        let pad = u64::MAX << (w % 64);
+        for v in &mut cur[(nw - 1) * h..] {
+            *v = if DILATE { *v & !pad } else { *v | pad };
         }
-        let done = chunk.len() - eights.remainder().len();
-        for (i, &b) in eights.remainder().iter().enumerate() {
-            v |= u64::from(b) << (done + i);
-        }
-        *word = v;
     }
+    // Along the rows: pixel x with x ± k, k = 1 ..= r, carried across the words.
+    tmp.copy_from_slice(cur);
+    for k in 1..=r.min(63) {
+        for j in 0..nw {
+            let col = &cur[j * h..(j + 1) * h];
+            let next = if j + 1 < nw { &cur[(j + 1) * h..(j + 2) * h] } else { &*fill };
+            let prev = if j > 0 { &cur[(j - 1) * h..j * h] } else { &*fill };
+            let out = &mut tmp[j * h..(j + 1) * h];
+            for y in 0..h {
+                let ahead = (col[y] >> k) | (next[y] << (64 - k));
+                let behind = (col[y] << k) | (prev[y] >> (64 - k));
+                out[y] = op(out[y], op(ahead, behind));
+            }
+        }
+    }
+    // Down the columns: row y with the rows y − r ..= y + r that exist.
+    for j in 0..nw {
+        let col = &tmp[j * h..(j + 1) * h];
+        let out = &mut cur[j * h..(j + 1) * h];
+        out.copy_from_slice(col);
+        for dy in 1..=r.min(h.saturating_sub(1)) {
+            for (o, &v) in out[..h - dy].iter_mut().zip(&col[dy..]) {
+                *o = op(*o, v);
+            }
+            for (o, &v) in out[dy..].iter_mut().zip(&col[..h - dy]) {
+                *o = op(*o, v);
+            }
+        }
+    }
+}
+
+/// Packs up to 64 bytes of 0 or 1 into a word, byte `i` at bit `i`.
+#[inline]
+fn pack64(chunk: &[u8]) -> u64 {
+    let mut v = 0u64;
+    let mut eights = chunk.chunks_exact(8);
+    for (n, e) in eights.by_ref().enumerate() {
+        // Eight bytes of 0 or 1 to eight bits: byte i lands on bit 56 + i, and no two
+        // products meet above bit 55.
+        let x = u64::from_le_bytes(e.try_into().expect("8 bytes"));
+        v |= (x.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * n);
+    }
+    let done = chunk.len() - eights.remainder().len();
+    for (i, &b) in eights.remainder().iter().enumerate() {
+        v |= u64::from(b) << (done + i);
+    }
+    v
 }
 
 /// Eight bits to eight bytes of 0 or 1 (byte i is bit i).
@@ -973,17 +1011,16 @@ const SPREAD: [u64; 256] = {
     t
 };
 
-/// Unpacks words into a row of 0/1 bytes ([`pack_row`]'s layout).
-fn unpack_row(src: &[u64], dst: &mut [u8]) {
-    for (&word, chunk) in src.iter().zip(dst.chunks_mut(64)) {
-        let done = chunk.len() / 8 * 8;
-        let mut eights = chunk.chunks_exact_mut(8);
-        for (n, e) in eights.by_ref().enumerate() {
-            e.copy_from_slice(&SPREAD[((word >> (8 * n)) & 0xFF) as usize].to_le_bytes());
-        }
-        for (i, b) in eights.into_remainder().iter_mut().enumerate() {
-            *b = ((word >> (done + i)) & 1) as u8;
-        }
+/// Unpacks a word into up to 64 bytes of 0 or 1 ([`pack64`]'s layout).
+#[inline]
+fn unpack64(word: u64, chunk: &mut [u8]) {
+    let done = chunk.len() / 8 * 8;
+    let mut eights = chunk.chunks_exact_mut(8);
+    for (n, e) in eights.by_ref().enumerate() {
+        e.copy_from_slice(&SPREAD[((word >> (8 * n)) & 0xFF) as usize].to_le_bytes());
+    }
+    for (i, b) in eights.into_remainder().iter_mut().enumerate() {
+        *b = ((word >> (done + i)) & 1) as u8;
     }
 }
 
@@ -1306,10 +1343,10 @@ mod tests {
     fn packing_keeps_every_pattern_of_eight_pixels() {
         for v in 0..256u32 {
             let row: Vec<u8> = (0..72).map(|i| ((v >> (i % 8)) & 1) as u8 ^ u8::from(i >= 64)).collect();
-            let mut words = [0u64; 2];
-            pack_row(&row, &mut words);
+            let words = [pack64(&row[..64]), pack64(&row[64..])];
             let mut back = vec![9u8; 72];
-            unpack_row(&words, &mut back);
+            unpack64(words[0], &mut back[..64]);
+            unpack64(words[1], &mut back[64..]);
             assert_eq!(back, row, "pattern {v:08b}");
         }
     }
