@@ -89,8 +89,8 @@ pub use dir::{ImageDirSource, catch_decoder_panic, decode_frame_bytes, natural_c
 pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{
-    BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, gpsd, nmea, parse_gps_uri,
-    spawn_gps,
+    BAUD_RATES, GPS_SCHEMES, GpsDevice, GpsError, GpsHandle, GpsLimits, GpsUri, NmeaDecoder, UdpSender, gpsd, nmea,
+    parse_gps_uri, spawn_gps,
 };
 pub use valves::{OutputError, OutputUri, open_output, parse_output_uri};
 pub use y4m::{Colorspace, FrameRate, Y4mHeader, Y4mSource, Y4mWriter};

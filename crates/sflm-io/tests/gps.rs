@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use proptest::prelude::*;
 use sflm_control::{Clock, SensorEvent, SensorMessage, SpeedReading};
 use sflm_io::nmea::{self, MPS_PER_KNOT};
-use sflm_io::{GpsDevice, GpsLimits, GpsUri, NmeaDecoder, parse_gps_uri, spawn_gps};
+use sflm_io::{GpsDevice, GpsLimits, GpsUri, NmeaDecoder, UdpSender, parse_gps_uri, spawn_gps};
 use sflm_sim::{MotionProfile, SimConfig, checksum, write_recording};
 
 /// How long to wait for an event before failing: generous, as the machine may be loaded.
@@ -230,13 +230,15 @@ fn gps_uris_parse_and_their_errors_name_what_is_wrong() {
     assert_eq!(
         ok("nmea-udp:127.0.0.1:10110").device,
         GpsDevice::Udp {
-            bind: "127.0.0.1:10110".parse().unwrap()
+            bind: "127.0.0.1:10110".parse().unwrap(),
+            from: UdpSender::First,
         }
     );
     assert_eq!(
         ok("nmea-udp:[::]:10110").device,
         GpsDevice::Udp {
-            bind: "[::]:10110".parse().unwrap()
+            bind: "[::]:10110".parse().unwrap(),
+            from: UdpSender::First,
         }
     );
     assert_eq!(
@@ -258,6 +260,40 @@ fn gps_uris_parse_and_their_errors_name_what_is_wrong() {
         "nmea-serial:/dev/ttyUSB0?baud=9600"
     );
     assert_eq!(ok("gpsd:[::1]:2947").to_string(), "gpsd:[::1]:2947");
+    // `from=`: one sender's address and port, or any port of one host.
+    for (uri, from) in [
+        ("nmea-udp:0.0.0.0:10110", UdpSender::First),
+        (
+            "nmea-udp:0.0.0.0:10110?from=192.168.1.20:4001",
+            UdpSender::Addr("192.168.1.20:4001".parse().unwrap()),
+        ),
+        (
+            "nmea-udp:0.0.0.0:10110?from=192.168.1.20",
+            UdpSender::Host("192.168.1.20".parse().unwrap()),
+        ),
+        (
+            "nmea-udp:[::]:10110?from=[fe80::1]:4001",
+            UdpSender::Addr("[fe80::1]:4001".parse().unwrap()),
+        ),
+        (
+            "nmea-udp:[::]:10110?from=[fe80::1]",
+            UdpSender::Host("fe80::1".parse().unwrap()),
+        ),
+    ] {
+        let u = ok(uri);
+        assert_eq!(
+            u.device,
+            GpsDevice::Udp {
+                bind: match u.device {
+                    GpsDevice::Udp { bind, .. } => bind,
+                    _ => unreachable!(),
+                },
+                from
+            },
+            "{uri}"
+        );
+        assert_eq!(u.to_string(), uri);
+    }
     let err = |s: &str| {
         parse_gps_uri(s)
             .map(|u| panic!("{s} parsed as {u:?}"))
@@ -303,6 +339,18 @@ fn gps_uris_parse_and_their_errors_name_what_is_wrong() {
         (
             "gpsd:localhost:2947?max_accel",
             "invalid parameter \"max_accel\" (expected name=value)",
+        ),
+        (
+            "nmea-udp:0.0.0.0:10110?from=gps.local",
+            "invalid from \"gps.local\" (expected the sender's IP address, with or without its port",
+        ),
+        (
+            "gpsd:localhost:2947?from=127.0.0.1",
+            "unknown parameter \"from\" (expected max_accel)",
+        ),
+        (
+            "nmea-udp:0.0.0.0:10110?baud=4800",
+            "unknown parameter \"baud\" (expected from, max_accel)",
         ),
     ] {
         let e = err(uri);
@@ -422,6 +470,7 @@ fn udp_datagrams_of_one_or_several_sentences_give_readings() {
     let handle = spawn_gps(
         &gps(GpsDevice::Udp {
             bind: "127.0.0.1:0".parse().unwrap(),
+            from: UdpSender::First,
         }),
         3,
         Clock::new(),
@@ -466,6 +515,122 @@ fn udp_datagrams_of_one_or_several_sentences_give_readings() {
     assert_eq!(rejected.len(), 1, "{rejected:?}");
     assert!(rejected[0].contains("bad checksum"), "{rejected:?}");
     handle.stop();
+}
+
+/// A UDP source on a free loopback port taking datagrams from `from`, as sensor 0.
+fn udp_source(from: UdpSender) -> (sflm_io::GpsHandle, std::net::SocketAddr, Receiver<SensorMessage>) {
+    let (tx, rx) = channel();
+    let uri = gps(GpsDevice::Udp {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        from,
+    });
+    let handle = spawn_gps(&uri, 0, Clock::new(), tx).unwrap();
+    let to = handle.local_addr().unwrap();
+    (handle, to, rx)
+}
+
+/// The hostile test's second sender: two programs on the same port at 2.0 and 2.4 m/s. The
+/// first one heard is the source; every datagram of the other is refused, named and counted
+/// by the fusion, and the reference never moves off 2.0 m/s.
+#[test]
+fn udp_source_refuses_a_second_sender() {
+    use sflm_control::{FusionConfig, SensorConfig, SpeedFusion};
+    let (handle, to, rx) = udp_source(UdpSender::First);
+    let (real, spoofer) = (
+        UdpSocket::bind("127.0.0.1:0").unwrap(),
+        UdpSocket::bind("127.0.0.1:0").unwrap(),
+    );
+    let spoofer_addr = spoofer.local_addr().unwrap();
+    let mut fusion = SpeedFusion::new(FusionConfig::default(), vec![SensorConfig::gps("udp")], None).unwrap();
+    real.send_to(rmc(0.0, 2.0).as_bytes(), to).unwrap();
+    let first = rx.recv_timeout(PATIENCE).expect("the first sender's reading");
+    assert_eq!(speed(&first.event), Some(knots_mps(2.0)), "{first:?}");
+    fusion.push(first);
+    const FIXES: usize = 20;
+    for k in 1..=FIXES {
+        real.send_to(rmc(k as f64 * 0.1, 2.0).as_bytes(), to).unwrap();
+        spoofer.send_to(rmc(k as f64 * 0.1 + 0.05, 2.4).as_bytes(), to).unwrap();
+    }
+    let (mut readings, mut refused) = (1, 0);
+    while readings <= FIXES || refused < FIXES {
+        let m = rx
+            .recv_timeout(PATIENCE)
+            .unwrap_or_else(|e| panic!("{readings} readings, {refused} refused: {e}"));
+        match &m.event {
+            SensorEvent::Reading(_) => {
+                assert_eq!(speed(&m.event), Some(knots_mps(2.0)), "only the first sender's speeds");
+                readings += 1;
+            }
+            SensorEvent::Rejected { reason } => {
+                let want = format!(
+                    "datagram from {spoofer_addr} refused: this source takes its first sender {} only",
+                    real.local_addr().unwrap()
+                );
+                assert_eq!(reason, &want);
+                refused += 1;
+            }
+            e => panic!("{e:?}"),
+        }
+        fusion.push(m);
+    }
+    handle.stop();
+    assert_eq!((readings, refused), (FIXES + 1, FIXES));
+    let mut flips = 0;
+    let mut last = None;
+    for k in 0..=40 {
+        use sflm_control::SpeedSource;
+        let v = fusion.at(k as f64 * 0.05).map(|s| s.speed_mps).unwrap_or(f64::NAN);
+        if last.is_some_and(|l: f64| (l - v).abs() > 0.2) {
+            flips += 1;
+        }
+        last = Some(v);
+    }
+    assert_eq!(flips, 0);
+    assert_eq!(fusion.counters(0).unwrap().rejected, FIXES as u64);
+    let refusals = fusion
+        .drain_events()
+        .iter()
+        .filter(|e| e.text.contains("refused"))
+        .count();
+    assert_eq!(refusals, FIXES);
+}
+
+/// `from=IP:PORT`: only that sender is taken, even when another one is heard first; `from=IP`
+/// takes any port of that host (an IPv4 sender on an IPv6 socket included).
+#[test]
+fn udp_source_pinned_to_from_address() {
+    let (allowed, other) = (
+        UdpSocket::bind("127.0.0.1:0").unwrap(),
+        UdpSocket::bind("127.0.0.1:0").unwrap(),
+    );
+    let allowed_addr = allowed.local_addr().unwrap();
+    let (handle, to, rx) = udp_source(UdpSender::Addr(allowed_addr));
+    other.send_to(rmc(0.0, 3.0).as_bytes(), to).unwrap();
+    let e = next(&rx, "the refusal of the other sender");
+    assert!(
+        reason(&e).contains(&format!("refused: this source takes {allowed_addr} only")),
+        "{e:?}"
+    );
+    allowed.send_to(rmc(0.1, 2.0).as_bytes(), to).unwrap();
+    other.send_to(rmc(0.2, 3.0).as_bytes(), to).unwrap();
+    allowed.send_to(rmc(0.3, 2.0).as_bytes(), to).unwrap();
+    let n = std::cell::Cell::new(0);
+    let seen = until(&rx, "two readings", |e| {
+        n.set(n.get() + usize::from(speed(e).is_some()));
+        n.get() == 2
+    });
+    let speeds: Vec<f64> = seen.iter().filter_map(speed).collect();
+    assert_eq!(speeds, [knots_mps(2.0); 2], "{seen:?}");
+    assert_eq!(seen.iter().filter(|e| is_rejected(e)).count(), 1, "{seen:?}");
+    handle.stop();
+    // Any port of the host.
+    let host = UdpSender::Host("127.0.0.1".parse().unwrap());
+    assert!(host.accepts(None, "127.0.0.1:4001".parse().unwrap()));
+    assert!(host.accepts(None, "[::ffff:127.0.0.1]:5000".parse().unwrap()));
+    assert!(!host.accepts(None, "127.0.0.2:4001".parse().unwrap()));
+    let first = UdpSender::First;
+    assert!(first.accepts(None, "10.0.0.1:4001".parse().unwrap()));
+    assert!(!first.accepts(Some("10.0.0.1:4001".parse().unwrap()), "10.0.0.1:4002".parse().unwrap()));
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@
 //! * [`nmea`] — NMEA 0183 sentences (`RMC`, `VTG`, `GGA`), parsed field by field.
 //! * `nmea_decoder` — [`NmeaDecoder`]: an NMEA byte stream → readings and rejections.
 //! * [`gpsd`] — gpsd's JSON reports: [`gpsd::GpsdDecoder`] and the TCP backend.
-//! * `uri` — [`parse_gps_uri`] → [`GpsUri`] ([`GpsDevice`], [`BAUD_RATES`]).
+//! * `uri` — [`parse_gps_uri`] → [`GpsUri`] ([`GpsDevice`], [`UdpSender`], [`BAUD_RATES`]).
 //! * `error` — [`GpsError`], and the schemes it lists ([`GPS_SCHEMES`]).
 //! * `runtime` — what every backend thread shares: its [`GpsHandle`], the link it reports
 //!   through, the retry backoff after a lost device.
@@ -40,7 +40,7 @@ pub use error::{GPS_SCHEMES, GpsError};
 pub use limits::GpsLimits;
 pub use nmea_decoder::NmeaDecoder;
 pub use runtime::GpsHandle;
-pub use uri::{BAUD_RATES, GpsDevice, GpsUri, parse_gps_uri};
+pub use uri::{BAUD_RATES, GpsDevice, GpsUri, UdpSender, parse_gps_uri};
 
 /// Starts the backend `uri` names, sending its events as sensor number `sensor`.
 ///
@@ -52,7 +52,7 @@ pub fn spawn_gps(uri: &GpsUri, sensor: usize, clock: Clock, tx: Sender<SensorMes
     let (name, link) = (uri.to_string(), runtime::Link::new(sensor, clock, tx));
     match &uri.device {
         GpsDevice::Serial { path, baud } => serial::spawn(name, link, path, *baud, uri.limits),
-        GpsDevice::Udp { bind } => udp::spawn(name, link, *bind, uri.limits),
+        GpsDevice::Udp { bind, from } => udp::spawn(name, link, *bind, *from, uri.limits),
         GpsDevice::Gpsd { host, port } => gpsd::spawn(name, link, host, *port, uri.limits),
     }
 }

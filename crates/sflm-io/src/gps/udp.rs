@@ -1,5 +1,6 @@
 //! The UDP backend: NMEA datagrams on a port (`nmea-udp:0.0.0.0:10110`), one or more sentences
-//! each. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
+//! each, from one sender only ([`UdpSender`]: the first heard, or `from=`). A UDP source has no
+//! connection to lose: a silent sender is the fusion's timeout.
 
 use std::net::{SocketAddr, UdpSocket};
 
@@ -9,6 +10,7 @@ use super::error::GpsError;
 use super::limits::GpsLimits;
 use super::nmea_decoder::NmeaDecoder;
 use super::runtime::{Backoff, GpsHandle, Link, POLL, start};
+use super::uri::UdpSender;
 
 /// The largest datagram read; longer ones are cut by the socket (and their last line then
 /// rejected as truncated).
@@ -17,7 +19,18 @@ const MAX_DATAGRAM: usize = 65_536;
 /// Starts listening for NMEA datagrams on `bind` on `link` (named `name`; port 0: a free port, see
 /// [`GpsHandle::local_addr`]). Each datagram holds one or more sentences; its end ends its last
 /// line. A UDP source has no connection to lose: a silent sender is the fusion's timeout.
-pub(super) fn spawn(name: String, link: Link, bind: SocketAddr, limits: GpsLimits) -> Result<GpsHandle, GpsError> {
+///
+/// Only `from`'s datagrams are decoded ([`UdpSender::First`]: the first datagram's sender, by
+/// address and port, for the rest of the run); every other datagram is refused unread, one
+/// [`SensorEvent::Rejected`] naming its sender, so a second sender on the port can neither mix
+/// its speeds into the readings nor break the decoder's partial line.
+pub(super) fn spawn(
+    name: String,
+    link: Link,
+    bind: SocketAddr,
+    from: UdpSender,
+    limits: GpsLimits,
+) -> Result<GpsHandle, GpsError> {
     let io = |source| GpsError::Io {
         what: name.clone(),
         source,
@@ -30,9 +43,21 @@ pub(super) fn spawn(name: String, link: Link, bind: SocketAddr, limits: GpsLimit
         let mut buf = vec![0u8; MAX_DATAGRAM];
         let mut backoff = Backoff::new();
         let mut lost = false;
+        let mut pinned: Option<SocketAddr> = None;
         while !link.stopped() {
-            match socket.recv(&mut buf) {
-                Ok(n) => {
+            match socket.recv_from(&mut buf) {
+                Ok((_, peer)) if !from.accepts(pinned, peer) => {
+                    let taken = pinned
+                        .filter(|_| from == UdpSender::First)
+                        .map_or(from.to_string(), |p| format!("its first sender {p}"));
+                    if !link.send(SensorEvent::Rejected {
+                        reason: format!("datagram from {peer} refused: this source takes {taken} only"),
+                    }) {
+                        return;
+                    }
+                }
+                Ok((n, peer)) => {
+                    pinned.get_or_insert(peer);
                     if std::mem::take(&mut lost) && !link.send(SensorEvent::Restored) {
                         return;
                     }

@@ -1,5 +1,5 @@
-//! GPS URIs: `nmea-serial:PATH[?baud=N]`, `nmea-udp:IP:PORT`, `gpsd:HOST:PORT` parsed into a
-//! [`GpsUri`] (the device and its [`GpsLimits`]) and written back for messages.
+//! GPS URIs: `nmea-serial:PATH[?baud=N]`, `nmea-udp:IP:PORT[?from=IP[:PORT]]`, `gpsd:HOST:PORT`
+//! parsed into a [`GpsUri`] (the device and its [`GpsLimits`]) and written back for messages.
 
 use std::fmt;
 use std::net::{IpAddr, SocketAddr};
@@ -27,6 +27,8 @@ pub enum GpsDevice {
     Udp {
         /// The address to listen on (port 0: any free one, see [`GpsHandle::local_addr`](super::GpsHandle::local_addr)).
         bind: SocketAddr,
+        /// The one sender whose datagrams are taken (`from=`); the others are refused.
+        from: UdpSender,
     },
     /// A gpsd daemon's JSON reports (`gpsd:127.0.0.1:2947`).
     Gpsd {
@@ -35,6 +37,47 @@ pub enum GpsDevice {
         /// Its TCP port (gpsd's is 2947).
         port: u16,
     },
+}
+
+/// Which sender a UDP source takes its datagrams from: one only, so that a second program on
+/// the same port (a spoofer, a forgotten replay) cannot mix its speeds in. Datagrams from any
+/// other sender are refused, each a [`SensorEvent::Rejected`](sflm_control::SensorEvent::Rejected)
+/// naming both addresses (counted by the fusion as every rejected input is).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum UdpSender {
+    /// The first sender heard, by address and port (no `from=`): the source is pinned to it for
+    /// the whole run, so a receiver that restarts from another port is refused too.
+    #[default]
+    First,
+    /// This address and port only (`from=192.168.1.20:4001`).
+    Addr(SocketAddr),
+    /// Any port of this host (`from=192.168.1.20`): a sender that restarts from another port
+    /// is still taken, and so is any other program on that host.
+    Host(IpAddr),
+}
+
+impl UdpSender {
+    /// Whether a datagram from `peer` is taken; `pinned` is the first sender, once heard.
+    pub fn accepts(&self, pinned: Option<SocketAddr>, peer: SocketAddr) -> bool {
+        let same_ip = |a: IpAddr, b: IpAddr| a.to_canonical() == b.to_canonical();
+        let same = |a: SocketAddr, b: SocketAddr| same_ip(a.ip(), b.ip()) && a.port() == b.port();
+        match *self {
+            UdpSender::First => pinned.is_none_or(|p| same(p, peer)),
+            UdpSender::Addr(a) => same(a, peer),
+            UdpSender::Host(ip) => same_ip(ip, peer.ip()),
+        }
+    }
+}
+
+impl fmt::Display for UdpSender {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            UdpSender::First => f.write_str("the first sender"),
+            UdpSender::Addr(a) => write!(f, "{a}"),
+            UdpSender::Host(IpAddr::V6(ip)) => write!(f, "[{ip}]"),
+            UdpSender::Host(ip) => write!(f, "{ip}"),
+        }
+    }
 }
 
 /// A parsed GPS URI: the device and the plausibility limits.
@@ -50,7 +93,11 @@ impl fmt::Display for GpsUri {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match &self.device {
             GpsDevice::Serial { path, baud } => write!(f, "nmea-serial:{path}?baud={baud}"),
-            GpsDevice::Udp { bind } => write!(f, "nmea-udp:{bind}"),
+            GpsDevice::Udp {
+                bind,
+                from: UdpSender::First,
+            } => write!(f, "nmea-udp:{bind}"),
+            GpsDevice::Udp { bind, from } => write!(f, "nmea-udp:{bind}?from={from}"),
             GpsDevice::Gpsd { host, port } if host.contains(':') => write!(f, "gpsd:[{host}]:{port}"),
             GpsDevice::Gpsd { host, port } => write!(f, "gpsd:{host}:{port}"),
         }
@@ -61,9 +108,15 @@ const SERIAL_EXAMPLE: &str = "nmea-serial:/dev/ttyUSB0?baud=4800";
 const UDP_EXAMPLE: &str = "nmea-udp:0.0.0.0:10110";
 const GPSD_EXAMPLE: &str = "gpsd:127.0.0.1:2947";
 const MAX_ACCEL_EXPECTED: &str = "m/s², 0.1 ..= 100";
+const FROM_EXPECTED: &str = "the sender's IP address, with or without its port: 192.168.1.20 or 192.168.1.20:4001";
 
-/// Parses `nmea-serial:PATH[?baud=N]`, `nmea-udp:IP:PORT` or `gpsd:HOST:PORT` (IPv6 in
-/// brackets; an optional `//` after the scheme), each with an optional `max_accel=M` (m/s²).
+/// Parses `nmea-serial:PATH[?baud=N]`, `nmea-udp:IP:PORT[?from=IP[:PORT]]` or `gpsd:HOST:PORT`
+/// (IPv6 in brackets; an optional `//` after the scheme), each with an optional `max_accel=M`
+/// (m/s²).
+///
+/// Keys: `baud` (serial only, one of [`BAUD_RATES`], default 4800); `max_accel` (every scheme,
+/// [`GpsLimits::max_accel_mps2`]); `from` (UDP only, [`UdpSender`]): the one sender taken,
+/// `IP:PORT` or any port of `IP`; without it, the first sender heard.
 ///
 /// ```
 /// use sflm_io::{GpsDevice, parse_gps_uri};
@@ -73,6 +126,8 @@ const MAX_ACCEL_EXPECTED: &str = "m/s², 0.1 ..= 100";
 /// assert_eq!(uri.limits.max_accel_mps2, 3.0);
 /// let err = parse_gps_uri("nmea-serial:/dev/ttyUSB0?baud=1234").unwrap_err().to_string();
 /// assert!(err.contains("invalid baud \"1234\" (expected one of 1200, 2400, 4800"), "{err}");
+/// let uri = parse_gps_uri("nmea-udp:0.0.0.0:10110?from=192.168.1.20:4001")?;
+/// assert_eq!(uri.to_string(), "nmea-udp:0.0.0.0:10110?from=192.168.1.20:4001");
 /// # Ok::<(), sflm_io::GpsError>(())
 /// ```
 pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
@@ -87,7 +142,7 @@ pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
     let (target, query) = rest.split_once('?').unwrap_or((rest, ""));
     let (params, example) = match scheme {
         "nmea-serial" => ("baud, max_accel", SERIAL_EXAMPLE),
-        "nmea-udp" => ("max_accel", UDP_EXAMPLE),
+        "nmea-udp" => ("from, max_accel", UDP_EXAMPLE),
         "gpsd" => ("max_accel", GPSD_EXAMPLE),
         _ => {
             return Err(GpsError::UnknownScheme {
@@ -98,6 +153,7 @@ pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
     };
     let mut limits = GpsLimits::default();
     let mut baud = 4800;
+    let mut from = UdpSender::First;
     for pair in query.split('&').filter(|p| !p.is_empty()) {
         let Some((name, value)) = pair.split_once('=') else {
             return Err(GpsError::BadValue {
@@ -120,6 +176,19 @@ pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
                     .ok()
                     .filter(|b| BAUD_RATES.contains(b))
                     .ok_or_else(|| bad(BAUD_EXPECTED))?;
+            }
+            "from" if scheme == "nmea-udp" => {
+                let host = value
+                    .strip_prefix('[')
+                    .and_then(|h| h.strip_suffix(']'))
+                    .unwrap_or(value);
+                from = if let Ok(a) = value.parse::<SocketAddr>() {
+                    UdpSender::Addr(a)
+                } else if let Ok(ip) = host.parse::<IpAddr>() {
+                    UdpSender::Host(ip)
+                } else {
+                    return Err(bad(FROM_EXPECTED));
+                };
             }
             "max_accel" => {
                 limits.max_accel_mps2 = value
@@ -182,6 +251,7 @@ pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
             })?;
             GpsDevice::Udp {
                 bind: SocketAddr::new(ip, port),
+                from,
             }
         }
     };
