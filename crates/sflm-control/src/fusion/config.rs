@@ -1,6 +1,6 @@
 //! What the fusion is told: each sensor's [`SensorKind`] and [`SensorConfig`] (timeouts,
-//! latency, noise, trust, a starting scale), and the [`FusionConfig`] rules (gate, out-voting,
-//! reset, slip, scale), with their defaults and range checks.
+//! latency, noise, trust, a starting scale), and the [`FusionConfig`] rules (acceleration bound,
+//! gate, out-voting, reset, slip, scale), with their defaults and range checks.
 
 use std::fmt;
 
@@ -157,9 +157,26 @@ impl SensorConfig {
     }
 }
 
+/// The acceleration bound by default, m/s²: [`FusionConfig::max_accel_mps2`].
+pub const DEFAULT_MAX_ACCEL_MPS2: f64 = 2.0;
+
 /// The fusion's rules; [`Default`] gives values for a tractor at 0.5–4 m/s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FusionConfig {
+    /// The fastest change of speed a reading may show, m/s² (`0.1 ..= 20`; default
+    /// [`DEFAULT_MAX_ACCEL_MPS2`], 2; `speed.max_accel_mps2` in the sprayer file).
+    ///
+    /// A tractor pulling a sprayer through a vineyard speeds up at 0.3–1 m/s² and slows at
+    /// 0.5–1.5 m/s² at a row's end; 2 m/s² lets all of that through with room, while a speed
+    /// moved faster than that (a spoofed or failing receiver) is refused. The speeds reachable from the accepted readings at this bound are a band
+    /// (narrowed by every accepted reading ± its noise margin, widened at the bound between
+    /// them). A GPS or optical reading outside it is never taken: its sensor is refused until
+    /// a reading of it lies in the band as last confirmed again (no widening for the time
+    /// since), or reads a standstill once a standstill is reachable; alone, that is the
+    /// no-speed fail-safe. Encoders are not judged (see the [module](super) docs). An
+    /// emergency stop (2–4 m/s²) is beyond the bound: the fail-safe then holds for the stop
+    /// (about the speed / 2 m/s²) and releases at the standstill — the side to err on.
+    pub max_accel_mps2: f64,
     /// Absolute part of the gate, m/s (`0 ..= 10`; default 0.08).
     pub tolerance_abs_mps: f64,
     /// Relative part of the gate (`0 ..= 1`; default 0.05).
@@ -197,6 +214,7 @@ pub struct FusionConfig {
 impl Default for FusionConfig {
     fn default() -> Self {
         Self {
+            max_accel_mps2: DEFAULT_MAX_ACCEL_MPS2,
             tolerance_abs_mps: 0.08,
             tolerance_rel: 0.05,
             jerk_sigma_mps3: 0.02,
@@ -217,6 +235,7 @@ impl Default for FusionConfig {
 
 impl FusionConfig {
     pub(super) fn validate(&self) -> Result<(), Error> {
+        check_range("max_accel_mps2", self.max_accel_mps2, 0.1, 20.0)?;
         check_range("tolerance_abs_mps", self.tolerance_abs_mps, 0.0, 10.0)?;
         check_range("tolerance_rel", self.tolerance_rel, 0.0, 1.0)?;
         check_range("jerk_sigma_mps3", self.jerk_sigma_mps3, 0.001, 100.0)?;

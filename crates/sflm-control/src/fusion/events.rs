@@ -61,6 +61,23 @@ pub enum FusionEventKind {
         /// The new reference, m/s.
         speed_mps: f64,
     },
+    /// A reading beyond the acceleration bound: outside the speeds reachable from the accepted
+    /// readings. The sensor is refused until it agrees again ([`FusionEventKind::BackWithinBound`]).
+    BeyondBound {
+        /// The reading, m/s.
+        speed_mps: f64,
+        /// The lowest speed reachable at its time, m/s.
+        lo_mps: f64,
+        /// The highest, m/s.
+        hi_mps: f64,
+        /// The bound, m/s².
+        max_accel_mps2: f64,
+    },
+    /// A sensor refused by the bound agrees again (or reads a reachable standstill).
+    BackWithinBound {
+        /// The reading, m/s.
+        speed_mps: f64,
+    },
     /// The backend refused input ([`SensorEvent::Rejected`](crate::SensorEvent::Rejected)).
     DeviceRejected {
         /// The backend's reason.
@@ -161,6 +178,18 @@ fn text(t_s: f64, sensor: Option<usize>, kind: &FusionEventKind, who: &dyn Fn(us
         }
         FusionEventKind::ReferenceReset { speed_mps } => {
             format!("disagreed with by every sensor: the reference restarts at {speed_mps:.2} m/s")
+        }
+        FusionEventKind::BeyondBound {
+            speed_mps,
+            lo_mps,
+            hi_mps,
+            max_accel_mps2,
+        } => format!(
+            "reads {speed_mps:.2} m/s, beyond what {max_accel_mps2} m/s² allows since the accepted readings \
+             ({lo_mps:.2} ..= {hi_mps:.2} m/s): refused until it agrees again"
+        ),
+        FusionEventKind::BackWithinBound { speed_mps } => {
+            format!("agrees again at {speed_mps:.2} m/s: no longer refused by the acceleration bound")
         }
         FusionEventKind::DeviceRejected { reason } => format!("input rejected: {reason}"),
         FusionEventKind::DeviceLost { reason } => format!("device lost: {reason}"),

@@ -12,10 +12,23 @@
 //!   `tolerance_abs_mps + tolerance_rel · v̂ + 2 √P` of the filter's prediction `v̂` (variance
 //!   `P`): the filter *is* the recent history the sensors are voted against, so with three
 //!   sensors the two that agree keep the filter where they are and out-vote the third, and with
-//!   two the one consistent with the history wins. A sensor whose readings keep failing for
+//!   two the one consistent with the history wins; a reading the acceleration bound refuses
+//!   (below) fails the gate. A sensor whose readings keep failing for
 //!   [`FusionConfig::outvote_s`] is out-voted (an event) and comes back after passing for
 //!   [`FusionConfig::restore_s`]. If every fresh sensor fails for [`FusionConfig::reset_s`] the
-//!   filter restarts at their weighted median ([`SensorConfig::weight`]).
+//!   filter restarts at the weighted median ([`SensorConfig::weight`]) of those the bound does
+//!   not refuse, if the bound admits it; a lone sensor restarts it at once at its own reading,
+//!   if the bound admits that.
+//! * **Acceleration bound.** The speeds reachable from the accepted readings at
+//!   [`FusionConfig::max_accel_mps2`] are a band: every accepted reading narrows it to itself ±
+//!   its margin (the gate's tolerance plus two [`SensorConfig::noise_mps`]), and it widens at
+//!   the bound between readings, so small steps cannot add up to a faster ramp. A GPS or
+//!   optical reading outside it is never taken, by the gate or by a restart: its sensor is
+//!   refused (an event, [`SensorCounters::beyond_bound`]) until one of its readings lies in
+//!   the band as last confirmed again (no widening for the time since), or reads a standstill
+//!   once one is reachable (an emergency stop). Alone, that is the no-speed fail-safe. An
+//!   encoder is not judged (it counts the wheel; its steps are slip or a stop), but its
+//!   accepted readings narrow the band.
 //! * **Odometer.** While an encoder is usable (fresh, not failing, not out-voted, not slipping)
 //!   the odometer advances by its own increments times its scale: encoders win on short-term
 //!   accuracy. Otherwise it integrates the reference speed. It never decreases, and the speed
@@ -48,6 +61,7 @@
 //!   the odometer's source, and [`SpeedSource::at`], the tick path (every 2 ms in the loop,
 //!   allocation-free once warmed up: `tests/no_alloc.rs`).
 //! * `config.rs` — [`SensorKind`], [`SensorConfig`], [`FusionConfig`] and their checks.
+//! * `bound.rs` — the acceleration bound's band of reachable speeds, and a reading's margin.
 //! * `events.rs` — [`ActiveSource`], [`FusionEventKind`], [`FusionEvent`] and the log.
 //! * `kalman.rs` — the reference filter.
 //! * `sensor.rs` — [`SensorCounters`], [`SensorStatus`] and each sensor's state: freshness,
@@ -55,6 +69,7 @@
 //!
 //! The files below `mod.rs` know nothing of [`SpeedFusion`].
 
+mod bound;
 mod config;
 mod events;
 mod kalman;
@@ -68,10 +83,13 @@ use std::sync::mpsc::Receiver;
 
 use sflm_core::check_range;
 
-pub use self::config::{DEFAULT_GPS_TIMEOUT_S, FusionConfig, SCALE_PRIOR, SensorConfig, SensorKind};
+pub use self::config::{
+    DEFAULT_GPS_TIMEOUT_S, DEFAULT_MAX_ACCEL_MPS2, FusionConfig, SCALE_PRIOR, SensorConfig, SensorKind,
+};
 pub use self::events::{ActiveSource, FusionEvent, FusionEventKind};
 pub use self::sensor::{SensorCounters, SensorStatus};
 
+use self::bound::Envelope;
 use self::events::EventLog;
 use self::kalman::SpeedFilter;
 use self::sensor::SensorState;
@@ -82,6 +100,11 @@ use crate::source::{SourceError, SpeedSample, SpeedSource};
 /// Events the log holds between two drains before it grows (it keeps its room when drained):
 /// a caller that drains at every tick, as the loop's speed source does, never makes it grow.
 const EVENTS_RESERVED: usize = 256;
+
+/// A reading at or below this speed, m/s, is a standstill (a GPS at rest reads up to about
+/// 0.1 m/s of noise): a sensor refused by the acceleration bound comes back at a standstill
+/// once one is reachable, so an emergency stop beyond the bound ends the fail-safe.
+const STANDSTILL_MPS: f64 = 0.1;
 
 /// One speed and a non-decreasing odometer from several sensors; see the [module](self) docs.
 ///
@@ -115,6 +138,9 @@ pub struct SpeedFusion {
     last: Option<(f64, f64, f64)>,
     /// Since when every fresh sensor fails the gate.
     all_failing_since: Option<f64>,
+    /// The speeds reachable under the acceleration bound since the accepted readings; `None`
+    /// before the first.
+    envelope: Option<Envelope>,
 }
 
 impl SpeedFusion {
@@ -143,6 +169,7 @@ impl SpeedFusion {
             votes,
             last: None,
             all_failing_since: None,
+            envelope: None,
         })
     }
 
@@ -214,6 +241,54 @@ impl SpeedFusion {
         }
     }
 
+    /// The band of reachable speeds narrowed by a reading `z` (margin `m`) the filter took.
+    fn narrow(&mut self, t_s: f64, z: f64, m: f64) {
+        let a = self.config.max_accel_mps2;
+        match &mut self.envelope {
+            Some(e) => e.narrow(t_s, a, z, m),
+            None => self.envelope = Some(Envelope::new(t_s, z, m)),
+        }
+    }
+
+    /// Whether sensor `i`'s reading `z` (margin `m`) of the time `tm` is refused by the
+    /// acceleration bound: it is refused from a reading outside the reachable band until one
+    /// lies in the band as last confirmed again, or reads a standstill that is reachable.
+    ///
+    /// An encoder is not judged: it counts the wheel itself and no one outside the machine can
+    /// feed it; its jumps are slip (the slip test) or a stop (its speed falls to zero between
+    /// ticks), which the bound would turn into false alarms. Its accepted readings narrow the
+    /// band all the same.
+    fn beyond_bound(&mut self, i: usize, t_msg: f64, tm: f64, z: f64, m: f64) -> bool {
+        if self.sensors[i].config.kind == SensorKind::Encoder {
+            return false;
+        }
+        let a = self.config.max_accel_mps2;
+        let within = self.envelope.is_none_or(|e| e.admits(tm, a, z, m));
+        let s = &mut self.sensors[i];
+        if s.beyond_bound {
+            let back = self.envelope.is_none_or(|e| e.holds(z, m)) || (z <= STANDSTILL_MPS && within);
+            if back {
+                s.beyond_bound = false;
+                self.log(t_msg, Some(i), FusionEventKind::BackWithinBound { speed_mps: z });
+            }
+        } else if !within {
+            s.beyond_bound = true;
+            s.counters.beyond_bound += 1;
+            let (lo_mps, hi_mps) = self.envelope.map_or((z, z), |e| e.reach(tm, a));
+            self.log(
+                t_msg,
+                Some(i),
+                FusionEventKind::BeyondBound {
+                    speed_mps: z,
+                    lo_mps,
+                    hi_mps,
+                    max_accel_mps2: a,
+                },
+            );
+        }
+        self.sensors[i].beyond_bound
+    }
+
     fn bad(&mut self, i: usize, t_s: f64, reason: String) {
         self.sensors[i].counters.bad += 1;
         self.log(t_s, Some(i), FusionEventKind::BadReading { reason });
@@ -258,22 +333,30 @@ impl SpeedFusion {
         let z = v * s.scale;
         let (kind, noise) = (s.config.kind, s.config.noise_mps);
         let rn = noise * noise;
-        let pass = match self.reference.predict(tm, q) {
-            None => true,
-            Some((vh, p)) => (z - vh).abs() <= cfg.tolerance_abs_mps + cfg.tolerance_rel * vh.abs() + 2.0 * p.sqrt(),
-        };
+        let m = bound::margin(&cfg, z, noise);
+        // A reading beyond the acceleration bound is never taken, by the gate or a restart.
+        let refused = self.beyond_bound(i, t_msg, tm, z, m);
+        let pass = !refused
+            && match self.reference.predict(tm, q) {
+                None => true,
+                Some((vh, p)) => {
+                    (z - vh).abs() <= cfg.tolerance_abs_mps + cfg.tolerance_rel * vh.abs() + 2.0 * p.sqrt()
+                }
+            };
         // Out-voting needs a voter: with no other sensor fresh and agreeing, the filter is
-        // what lags (a lone sensor, or every other one out), so it restarts at this reading.
+        // what lags (a lone sensor, or every other one out), so it restarts at this reading —
+        // which the bound has admitted as reachable.
         let voters = self
             .sensors
             .iter()
             .enumerate()
             .any(|(j, o)| j != i && o.usable() && !o.config.kind.is_constant());
-        if !pass && !voters {
+        if !pass && !voters && !refused {
             self.reference.reset(tm, z, rn);
+            self.narrow(tm, z, m);
             self.log(t_msg, Some(i), FusionEventKind::ReferenceReset { speed_mps: z });
         }
-        let pass = pass || !voters;
+        let pass = !refused && (pass || !voters);
         let s = &mut self.sensors[i];
         if pass {
             s.failing_since = None;
@@ -281,6 +364,7 @@ impl SpeedFusion {
             if !s.outvoted && !s.slipping {
                 s.counters.accepted += 1;
                 self.reference.update(tm, z, rn, q);
+                self.narrow(tm, z, m);
                 if kind.is_absolute() {
                     self.compare(tm, z);
                 }
@@ -400,8 +484,8 @@ impl SpeedFusion {
     /// at the sensors' weighted median. Allocates nothing: it runs at every tick.
     fn reset_if_all_failing(&mut self, t_s: f64) {
         let cfg = self.config;
-        // The sensors that vote: fresh, not constant, with a speed.
-        let votes = |s: &SensorState| s.fresh && !s.is_constant() && s.speed_scaled().is_some();
+        // The sensors that vote: fresh, not constant, with a speed, not refused by the bound.
+        let votes = |s: &SensorState| s.fresh && !s.is_constant() && s.speed_scaled().is_some() && !s.beyond_bound;
         let all_failing = self.sensors.iter().any(votes)
             && self
                 .sensors
@@ -424,13 +508,24 @@ impl SpeedFusion {
                 .filter_map(|s| s.speed_scaled().map(|v| (v, s.config.weight))),
         );
         let v = weighted_median(&mut self.votes);
-        let r = self
-            .sensors
-            .iter()
-            .filter(|s| votes(s))
-            .map(|s| s.config.noise_mps.powi(2))
-            .fold(f64::INFINITY, f64::min);
+        let noise = |fold: fn(f64, f64) -> f64, from: f64| {
+            self.sensors
+                .iter()
+                .filter(|s| votes(s))
+                .map(|s| s.config.noise_mps)
+                .fold(from, fold)
+        };
+        let (r, m) = (
+            noise(f64::min, f64::INFINITY).powi(2),
+            bound::margin(&cfg, v, noise(f64::max, 0.0)),
+        );
+        // The restart respects the bound too (its voters each passed it; their median can lie
+        // a margin further only in a split vote): else it waits, failing.
+        if self.envelope.is_some_and(|e| !e.admits(t_s, cfg.max_accel_mps2, v, m)) {
+            return;
+        }
         self.reference.reset(t_s, v, r);
+        self.narrow(t_s, v, m);
         for s in self.sensors.iter_mut().filter(|s| votes(s)) {
             s.failing_since = None;
             s.passing_since = Some(t_s);
@@ -469,6 +564,8 @@ impl SpeedFusion {
                 "no reading yet"
             } else if !s.fresh {
                 "silent beyond its timeout or lost"
+            } else if s.beyond_bound {
+                "refused: a reading beyond the acceleration bound, not back in agreement"
             } else if s.slipping {
                 "slipping"
             } else if s.outvoted {

@@ -27,6 +27,8 @@ pub struct SensorCounters {
     pub outvoted: u64,
     /// Slips begun.
     pub slips: u64,
+    /// Times refused for a reading beyond the acceleration bound.
+    pub beyond_bound: u64,
 }
 
 /// What the fusion knows of one sensor now.
@@ -38,6 +40,8 @@ pub struct SensorStatus {
     pub outvoted: bool,
     /// An encoder in slip.
     pub slipping: bool,
+    /// Refused since a reading beyond the acceleration bound, until it agrees again.
+    pub beyond_bound: bool,
     /// Its last reading failed the gate.
     pub failing: bool,
     /// An encoder's scale (1 for other kinds).
@@ -59,6 +63,8 @@ pub(super) struct SensorState {
     pub(super) passing_since: Option<f64>,
     pub(super) outvoted: bool,
     pub(super) slipping: bool,
+    /// A reading beyond the acceleration bound, and none back in agreement since.
+    pub(super) beyond_bound: bool,
     /// Since when an encoder runs faster than the absolute sensors.
     pub(super) excess_since: Option<f64>,
     /// Since when an encoder agrees with the absolute sensors.
@@ -92,7 +98,7 @@ impl SensorState {
     }
 
     pub(super) fn usable(&self) -> bool {
-        self.fresh && !self.outvoted && !self.slipping && self.failing_since.is_none()
+        self.fresh && !self.outvoted && !self.slipping && !self.beyond_bound && self.failing_since.is_none()
     }
 
     /// A sensor as configured, nothing read yet; an encoder's starting scale is bounded to
@@ -107,6 +113,7 @@ impl SensorState {
             passing_since: None,
             outvoted: false,
             slipping: false,
+            beyond_bound: false,
             excess_since: None,
             agree_since: None,
             recent: VecDeque::new(),
@@ -126,6 +133,7 @@ impl SensorState {
             fresh: self.fresh,
             outvoted: self.outvoted,
             slipping: self.slipping,
+            beyond_bound: self.beyond_bound,
             failing: self.failing_since.is_some(),
             scale: self.scale,
             last_speed_mps: self.speed_scaled(),

@@ -278,21 +278,237 @@ fn bad_readings_are_dropped_and_counted() {
 fn when_every_sensor_disagrees_with_the_filter_it_restarts() {
     let mut f = fusion(vec![SensorConfig::encoder("enc"), SensorConfig::gps("gps")]);
     f.sensors[1].config.latency_s = 0.0;
-    // Both jump together to 3 m/s: a real change the filter does not allow at once.
-    drive(
-        &mut f,
-        4.0,
-        &|t| if t < 1.0 { 1.0 } else { 3.0 },
-        &|t| if t < 1.0 { 1.0 } else { 3.0 },
-        |_, _, _| {},
-    );
+    // Both step to 3 m/s together: beyond the bound, so the GPS is refused; the encoder, which
+    // the bound does not judge (it counts the wheel), is then alone and restarts the filter at
+    // its next reading; the GPS agrees again. No speed only for the tick in between.
+    let (v, mut none) = (|t: f64| if t < 1.0 { 1.0 } else { 3.0 }, Vec::new());
+    let (mut enc, mut k) = (0.0, 0);
+    while k as f64 * 0.01 <= 4.0 + 1e-9 {
+        let t = k as f64 * 0.01;
+        if k > 0 {
+            enc += 0.01 * v(t - 0.005);
+        }
+        f.push(reading(0, t, Some(v(t)), Some(enc)));
+        if k % 20 == 0 {
+            f.push(reading(1, t, Some(v(t)), None));
+        }
+        if f.at(t).is_err() {
+            none.push(t);
+        }
+        k += 1;
+    }
     let ev = kinds(&mut f);
     assert!(
         ev.iter().any(|e| matches!(e.1, FusionEventKind::ReferenceReset { .. })),
         "{ev:?}"
     );
+    assert!(
+        ev.iter()
+            .any(|e| e == &(Some(1), FusionEventKind::BackWithinBound { speed_mps: 3.0 })),
+        "{ev:?}"
+    );
+    assert_eq!(none, [1.0]);
     assert_eq!(f.active(), ActiveSource::Encoder(0));
     assert!((f.reference_mps().unwrap() - 3.0).abs() < 0.05);
+}
+
+/// A deterministic noise in `-a ..= a` for reading `k`.
+fn noise(k: u64, a: f64) -> f64 {
+    let x = k
+        .wrapping_mul(6_364_136_223_846_793_005)
+        .wrapping_add(1_442_695_040_888_963_407)
+        >> 11;
+    (x as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * a
+}
+
+/// A lone GPS (no latency, `hz` readings a second) saying `said(t)`, asked every 20 ms up to
+/// `t_end`: each answer (`None` for no speed) with its time.
+fn lone_gps(
+    cfg: FusionConfig,
+    hz: f64,
+    t_end: f64,
+    said: &dyn Fn(f64) -> f64,
+) -> (SpeedFusion, Vec<(f64, Option<SpeedSample>)>) {
+    let mut gps = SensorConfig::gps("gps");
+    gps.latency_s = 0.0;
+    let mut f = SpeedFusion::new(cfg, vec![gps], None).unwrap();
+    let (mut next, mut k, mut out) = (0.0, 0, Vec::new());
+    let mut n = 0;
+    while (k as f64) * 0.02 <= t_end + 1e-9 {
+        let t = k as f64 * 0.02;
+        while next <= t + 1e-9 {
+            f.push(reading(0, next, Some(said(next)), None));
+            n += 1;
+            next = n as f64 / hz;
+        }
+        out.push((t, f.at(t).ok()));
+        k += 1;
+    }
+    (f, out)
+}
+
+#[test]
+fn lone_gps_jump_beyond_the_acceleration_bound_is_never_adopted() {
+    // The hostile test: a lone GPS at 2 m/s jumps to a plausible 8 m/s and stays there for
+    // 20 s, then comes back to 2 m/s.
+    let said = |t: f64| if (5.0..25.0).contains(&t) { 8.0 } else { 2.0 };
+    let (mut f, out) = lone_gps(FusionConfig::default(), 5.0, 28.0, &said);
+    for (t, s) in &out {
+        match s {
+            Some(s) => {
+                assert!(s.speed_mps < 2.3, "t {t}: {s:?}");
+                assert!(s.odometer_m <= 2.0 * t + 0.3, "t {t}: {s:?}");
+            }
+            // No speed from the first reading beyond the bound, until well after it is back.
+            None => assert!((5.0..25.8).contains(t), "t {t}"),
+        }
+        if (5.0..25.0).contains(t) {
+            assert!(s.is_none(), "t {t}: {s:?} adopted");
+        }
+    }
+    assert!(out.iter().any(|(t, s)| *t > 26.0 && s.is_some()), "back at 2 m/s");
+    assert!(f.reference_mps().unwrap() < 2.3);
+    assert_eq!(f.counters(0).unwrap().beyond_bound, 1);
+    let ev = kinds(&mut f);
+    assert!(
+        !ev.iter()
+            .any(|e| matches!(e.1, FusionEventKind::ReferenceReset { speed_mps } if speed_mps > 2.5)),
+        "{ev:?}"
+    );
+    assert!(
+        ev.iter().any(|e| matches!(
+            e.1,
+            FusionEventKind::BeyondBound {
+                speed_mps: 8.0,
+                max_accel_mps2: 2.0,
+                ..
+            }
+        )),
+        "{ev:?}"
+    );
+    assert!(
+        ev.iter()
+            .any(|e| e.1 == FusionEventKind::BackWithinBound { speed_mps: 2.0 }),
+        "{ev:?}"
+    );
+}
+
+#[test]
+fn real_acceleration_within_the_bound_is_followed() {
+    // From a standstill: 0.5 m/s² to 3 m/s, then 1.5 m/s² down to 1 m/s and 1.5 m/s² up to
+    // 3 m/s again, each with ±0.04 m/s of noise on a 5 Hz GPS: followed throughout, no
+    // fail-safe, nothing refused.
+    let v = |t: f64| match t {
+        t if t < 2.0 => 0.0,
+        t if t < 8.0 => 0.5 * (t - 2.0),
+        t if t < 10.0 => 3.0,
+        t if t < 10.0 + 4.0 / 3.0 => 3.0 - 1.5 * (t - 10.0),
+        t if t < 13.0 => 1.0,
+        t if t < 13.0 + 4.0 / 3.0 => 1.0 + 1.5 * (t - 13.0),
+        _ => 3.0,
+    };
+    let said = |t: f64| (v(t) + noise((t * 5.0).round() as u64, 0.04)).max(0.0);
+    let (mut f, out) = lone_gps(FusionConfig::default(), 5.0, 18.0, &said);
+    let mut distance = 0.0;
+    for w in out.windows(2) {
+        let (t, s) = (w[1].0, w[1].1.unwrap_or_else(|| panic!("no speed at {}", w[1].0)));
+        distance += 0.5 * (v(w[0].0) + v(t)) * 0.02;
+        // The filter's own lag (and overshoot) where the acceleration changes, which its gate
+        // restarts: up to about 0.35 m/s on a lone 5 Hz GPS.
+        assert!((s.speed_mps - v(t)).abs() < 0.4, "t {t}: {s:?} against {}", v(t));
+        assert!(
+            (s.odometer_m - distance).abs() < 0.05 * distance + 0.2,
+            "t {t}: {s:?} against {distance}"
+        );
+    }
+    assert_eq!(f.counters(0).unwrap().beyond_bound, 0);
+    let ev = kinds(&mut f);
+    assert!(
+        !ev.iter().any(|e| matches!(e.1, FusionEventKind::BeyondBound { .. })),
+        "{ev:?}"
+    );
+}
+
+#[test]
+fn every_sensor_jumping_beyond_the_bound_is_never_adopted() {
+    // A GPS and the camera, both fed from outside the machine, jump together from 2 to 8 m/s
+    // for 10 s: neither out-votes the other and no restart takes their median.
+    let mut gps = SensorConfig::gps("gps");
+    gps.latency_s = 0.0;
+    let mut f = fusion(vec![gps, SensorConfig::optical("cam")]);
+    let v = |t: f64| if (3.0..13.0).contains(&t) { 8.0 } else { 2.0 };
+    for k in 0..=800 {
+        let t = k as f64 * 0.02;
+        if k % 10 == 0 {
+            f.push(reading(0, t, Some(v(t)), None));
+        }
+        if k % 4 == 0 {
+            f.push(reading(1, t, Some(v(t)), None));
+        }
+        let s = f.at(t);
+        // The camera's last 2 m/s reading carries until its first 8 m/s one (every 80 ms).
+        if (3.1..13.0).contains(&t) {
+            assert!(s.is_err(), "t {t}: {s:?} adopted");
+        } else if t < 3.0 || t > 14.0 {
+            assert!(
+                s.as_ref().is_ok_and(|s| (s.speed_mps - 2.0).abs() < 0.1),
+                "t {t}: {s:?}"
+            );
+        }
+    }
+    assert_eq!(
+        (f.counters(0).unwrap().beyond_bound, f.counters(1).unwrap().beyond_bound),
+        (1, 1)
+    );
+    let ev = kinds(&mut f);
+    assert!(
+        !ev.iter()
+            .any(|e| matches!(e.1, FusionEventKind::ReferenceReset { speed_mps } if speed_mps > 2.5)),
+        "{ev:?}"
+    );
+}
+
+#[test]
+fn a_ramp_faster_than_the_bound_is_refused_however_fine_its_steps() {
+    // 6 m/s² from 2 m/s in steps of 10 ms (0.06 m/s each, well inside one reading's margin of
+    // 0.28 m/s): the band of reachable speeds moves at 2 m/s² only, so the ramp is refused
+    // once it leads the band by its margin (the band's own half-width is one more: 0.56 m/s of
+    // lead, reached after 0.15 s) and never adopted.
+    let said = |t: f64| if t < 2.0 { 2.0 } else { (2.0 + 6.0 * (t - 2.0)).min(8.0) };
+    let (f, out) = lone_gps(FusionConfig::default(), 100.0, 6.0, &said);
+    let first_none = out.iter().find(|(_, s)| s.is_none()).map(|(t, _)| *t).expect("refused");
+    assert!((2.14..2.18).contains(&first_none), "{first_none}");
+    assert!(out.iter().filter(|(t, _)| *t >= first_none).all(|(_, s)| s.is_none()));
+    // What was admitted is followed (2 m/s + 0.15 s at the bound + the lead), nothing more.
+    assert!(f.reference_mps().unwrap() < 2.9, "{:?}", f.reference_mps());
+}
+
+#[test]
+fn a_stop_beyond_the_bound_ends_the_fail_safe_at_the_standstill() {
+    // An emergency stop at 4 m/s² from 3 m/s: refused (no speed) from the first reading
+    // beyond the bound until a standstill is reachable at 2 m/s² (1.5 s after the last
+    // accepted reading); then a gentle start is followed.
+    let v = |t: f64| match t {
+        t if t < 3.0 => 3.0,
+        t if t < 3.75 => 3.0 - 4.0 * (t - 3.0),
+        t if t < 6.0 => 0.0,
+        t => (0.5 * (t - 6.0)).min(2.0),
+    };
+    let (mut f, out) = lone_gps(FusionConfig::default(), 5.0, 12.0, &v);
+    let none: Vec<f64> = out.iter().filter(|(_, s)| s.is_none()).map(|(t, _)| *t).collect();
+    let (first, last) = (none[0], none[none.len() - 1]);
+    assert!(
+        (3.0..3.5).contains(&first) && (4.5..5.5).contains(&last),
+        "{first} {last}"
+    );
+    let (t, s) = out.last().unwrap();
+    assert!((s.unwrap().speed_mps - v(*t)).abs() < 0.2, "{s:?}");
+    let ev = kinds(&mut f);
+    assert!(
+        ev.iter()
+            .any(|e| e.1 == FusionEventKind::BackWithinBound { speed_mps: 0.0 }),
+        "{ev:?}"
+    );
 }
 
 #[test]
@@ -348,4 +564,10 @@ fn configurations_out_of_range_are_refused_by_name() {
         ..FusionConfig::default()
     };
     assert!(SpeedFusion::new(c, vec![SensorConfig::gps("g")], None).is_err());
+    let c = FusionConfig {
+        max_accel_mps2: 0.0,
+        ..FusionConfig::default()
+    };
+    let e = SpeedFusion::new(c, vec![SensorConfig::gps("g")], None).unwrap_err();
+    assert_eq!(e.to_string(), "invalid max_accel_mps2 0 (expected 0.1 ..= 20)");
 }
