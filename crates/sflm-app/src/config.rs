@@ -129,6 +129,8 @@ pub struct RunConfig {
     pub speed_sources: Vec<SpeedUri>,
     /// A GPS silent this long drops out of the fusion, seconds.
     pub gps_timeout_s: f64,
+    /// The fusion's acceleration bound, m/s² (`speed.max_accel_mps2`).
+    pub max_accel_mps2: f64,
     /// Below this speed every nozzle closes, m/s.
     pub min_speed_mps: Option<f64>,
     /// More unusable frames in a row than this engage the fail-safe.
@@ -270,6 +272,10 @@ impl RunConfig {
                 .gps_timeout
                 .or(file.speed.gps_timeout_s)
                 .unwrap_or(sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S),
+            max_accel_mps2: file
+                .speed
+                .max_accel_mps2
+                .unwrap_or(sflm_control::fusion::DEFAULT_MAX_ACCEL_MPS2),
             min_speed_mps: s.min_speed_mps,
             max_bad_frames: args.max_bad_frames.or(s.max_bad_frames),
             fail_safe: flag_or_key(args.fail_safe, s.fail_safe.as_deref(), "safety.fail_safe")?,

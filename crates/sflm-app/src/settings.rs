@@ -200,6 +200,8 @@ pub const FRAME_TIMEOUT_S: Setting = flag(
 pub const SPEED_MPS: Setting = flag("speed.speed_mps", "--speed", "speed", 0.0, 10.0, "m/s");
 /// `--gps-timeout`, `speed.gps_timeout_s`.
 pub const GPS_TIMEOUT_S: Setting = flag("speed.gps_timeout_s", "--gps-timeout", "GPS timeout", 0.2, 10.0, "s");
+/// `speed.max_accel_mps2`: the fusion's acceleration bound.
+pub const MAX_ACCEL_MPS2: Setting = key("speed.max_accel_mps2", "acceleration bound", 0.1, 20.0, "m/s²");
 
 /// Every numeric setting, in the order of the config file's sections.
 pub const SETTINGS: &[Setting] = &[
@@ -229,6 +231,7 @@ pub const SETTINGS: &[Setting] = &[
     FRAME_TIMEOUT_S,
     SPEED_MPS,
     GPS_TIMEOUT_S,
+    MAX_ACCEL_MPS2,
 ];
 
 #[cfg(test)]

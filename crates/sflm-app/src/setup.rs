@@ -186,6 +186,7 @@ pub fn speed_source(
         input.trajectory.take(),
         clock,
         config.gps_timeout_s,
+        config.max_accel_mps2,
     )?;
     if s.live && !config.realtime && !config.input.starts_with("v4l2:") {
         bail!(

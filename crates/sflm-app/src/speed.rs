@@ -193,12 +193,13 @@ impl std::fmt::Debug for SpeedSetup {
 
 /// Builds the speed source from the `--speed-source`s (at least one); `input` is the input's
 /// own trajectory (`sim`), if it has one; a GPS drops out of the fusion after `gps_timeout_s`
-/// of silence.
+/// of silence; the fusion bounds the readings' acceleration at `max_accel_mps2`.
 pub fn build(
     uris: &[SpeedUri],
     input: Option<TrajectorySpeed>,
     clock: Clock,
     gps_timeout_s: f64,
+    max_accel_mps2: f64,
 ) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     if uris.is_empty() {
         bail!("no speed source given");
@@ -215,7 +216,7 @@ pub fn build(
             SpeedUri::Optical => {
                 bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)")
             }
-            _ => return fused(uris, clock, gps_timeout_s),
+            _ => return fused(uris, clock, gps_timeout_s, max_accel_mps2),
         };
         return Ok((
             source,
@@ -235,10 +236,15 @@ pub fn build(
             u.name()
         );
     }
-    fused(uris, clock, gps_timeout_s)
+    fused(uris, clock, gps_timeout_s, max_accel_mps2)
 }
 
-fn fused(uris: &[SpeedUri], clock: Clock, gps_timeout_s: f64) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
+fn fused(
+    uris: &[SpeedUri],
+    clock: Clock,
+    gps_timeout_s: f64,
+    max_accel_mps2: f64,
+) -> Result<(Box<dyn SpeedSource>, SpeedSetup)> {
     let (tx, rx) = channel();
     let (taps_tx, taps) = channel();
     let mut sensors = Vec::new();
@@ -271,7 +277,11 @@ fn fused(uris: &[SpeedUri], clock: Clock, gps_timeout_s: f64) -> Result<(Box<dyn
     if uris.iter().all(|u| matches!(u, SpeedUri::Optical)) {
         bail!("--speed-source optical is a cross-check: give another speed source too (it needs the odometer)");
     }
-    let fusion = SpeedFusion::new(FusionConfig::default(), sensors, None).context("speed fusion")?;
+    let config = FusionConfig {
+        max_accel_mps2,
+        ..FusionConfig::default()
+    };
+    let fusion = SpeedFusion::new(config, sensors, None).context("speed fusion")?;
     let what = format!(
         "fusion of {}",
         uris.iter().map(SpeedUri::name).collect::<Vec<_>>().join(", ")
@@ -354,7 +364,7 @@ mod tests {
     #[test]
     fn optical_alone_and_a_trajectory_fused_are_refused() {
         let clock = Clock::new();
-        let err = |uris: &[SpeedUri], input: Option<TrajectorySpeed>| match build(uris, input, clock, 1.5) {
+        let err = |uris: &[SpeedUri], input: Option<TrajectorySpeed>| match build(uris, input, clock, 1.5, 2.0) {
             Ok(_) => panic!("{uris:?} accepted"),
             Err(e) => e.to_string(),
         };
@@ -385,7 +395,14 @@ mod tests {
             parse_speed_source(&format!("nmea-udp:127.0.0.1:{port}")).unwrap(),
             SpeedUri::Const(1.0),
         ];
-        let (mut source, setup) = build(&uris, None, clock, sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S).unwrap();
+        let (mut source, setup) = build(
+            &uris,
+            None,
+            clock,
+            sflm_control::fusion::DEFAULT_GPS_TIMEOUT_S,
+            sflm_control::fusion::DEFAULT_MAX_ACCEL_MPS2,
+        )
+        .unwrap();
         assert!(setup.live && setup.what.starts_with("fusion of nmea-udp"));
         let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         // 3.0 knots = 1.543 m/s, a valid RMC with its checksum.

@@ -170,6 +170,8 @@ pub struct SpeedSection {
     pub sources: Option<Vec<String>>,
     /// A GPS silent this long drops out of the fusion, seconds.
     pub gps_timeout_s: Option<f64>,
+    /// The fusion's acceleration bound, m/s².
+    pub max_accel_mps2: Option<f64>,
 }
 
 /// Portrait mounting: which way the frames are turned.
@@ -364,6 +366,7 @@ impl SprayerFile {
         }
         settings::SPEED_MPS.check(p, self.speed.speed_mps)?;
         settings::GPS_TIMEOUT_S.check(p, self.speed.gps_timeout_s)?;
+        settings::MAX_ACCEL_MPS2.check(p, self.speed.max_accel_mps2)?;
         for (i, uri) in self.speed.sources.iter().flatten().enumerate() {
             crate::speed::parse_speed_source(uri)
                 .map_err(|e| crate::err!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
@@ -427,6 +430,11 @@ mod tests {
         let e = parse("[speed]\ngps_timeout_s = 60\n").unwrap_err().to_string();
         assert!(
             e.contains("speed.gps_timeout_s = 60") && e.contains("0.2 ..= 10"),
+            "{e}"
+        );
+        let e = parse("[speed]\nmax_accel_mps2 = 0\n").unwrap_err().to_string();
+        assert!(
+            e.contains("speed.max_accel_mps2 = 0") && e.contains("0.1 ..= 20"),
             "{e}"
         );
     }
