@@ -498,7 +498,7 @@ fn a_stop_beyond_the_bound_ends_the_fail_safe_at_the_standstill() {
     let none: Vec<f64> = out.iter().filter(|(_, s)| s.is_none()).map(|(t, _)| *t).collect();
     let (first, last) = (none[0], none[none.len() - 1]);
     assert!(
-        (3.0..3.5).contains(&first) && (4.5..5.5).contains(&last),
+        (3.3..3.5).contains(&first) && (4.7..5.0).contains(&last),
         "{first} {last}"
     );
     let (t, s) = out.last().unwrap();
