@@ -517,6 +517,53 @@ fn udp_datagrams_of_one_or_several_sentences_give_readings() {
     handle.stop();
 }
 
+/// The hostile test's lone GPS, through the decoder into the fusion: 2 m/s, then a plausible
+/// 8 m/s for 5 s. The decoder's own check (5 m/s²) passes the 8 m/s after about 1.1 s; the
+/// fusion's bound (2 m/s²) never takes it: no speed from then on, and the odometer never runs
+/// faster than 2 m/s.
+#[test]
+fn a_lone_gps_jump_through_the_decoder_is_never_adopted_by_the_fusion() {
+    use sflm_control::{FusionConfig, SensorConfig, SpeedFusion, SpeedSource};
+    let mut decoder = NmeaDecoder::new(GpsLimits::default());
+    let mut fusion = SpeedFusion::new(FusionConfig::default(), vec![SensorConfig::gps("gps")], None).unwrap();
+    let (mut passed_on, mut odometer, mut none_from) = (Vec::new(), 0.0, None);
+    for k in 0..500 {
+        let t = k as f64 * 0.02;
+        if k % 10 == 0 {
+            let v = if t < 5.0 { 2.0 } else { 8.0 };
+            decoder.push(rmc(t, v).as_bytes(), t, &mut |event| {
+                if speed(&event).is_some_and(|s| s > 5.0) {
+                    passed_on.push(t);
+                }
+                fusion.push(SensorMessage {
+                    sensor: 0,
+                    t_s: t,
+                    event,
+                });
+            });
+        }
+        match fusion.at(t) {
+            Ok(s) => {
+                assert!(none_from.is_none(), "t {t}: {s:?} after the fail-safe");
+                assert!(s.speed_mps < 2.3, "t {t}: {s:?}");
+                odometer = s.odometer_m;
+            }
+            Err(_) if t > 1.0 => {
+                none_from.get_or_insert(t);
+            }
+            Err(_) => {}
+        }
+    }
+    // The decoder did pass the jump on, the fusion refused it at once, and held.
+    assert!(
+        passed_on.first().is_some_and(|&t| (5.9..6.5).contains(&t)),
+        "{passed_on:?}"
+    );
+    assert_eq!(none_from, passed_on.first().copied());
+    assert!(odometer <= 2.0 * 6.5, "{odometer} m");
+    assert_eq!(fusion.counters(0).unwrap().beyond_bound, 1);
+}
+
 /// A UDP source on a free loopback port taking datagrams from `from`, as sensor 0.
 fn udp_source(from: UdpSender) -> (sflm_io::GpsHandle, std::net::SocketAddr, Receiver<SensorMessage>) {
     let (tx, rx) = channel();
