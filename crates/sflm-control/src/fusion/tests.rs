@@ -449,7 +449,7 @@ fn every_sensor_jumping_beyond_the_bound_is_never_adopted() {
         // The camera's last 2 m/s reading carries until its first 8 m/s one (every 80 ms).
         if (3.1..13.0).contains(&t) {
             assert!(s.is_err(), "t {t}: {s:?} adopted");
-        } else if t < 3.0 || t > 14.0 {
+        } else if !(3.0..=14.0).contains(&t) {
             assert!(
                 s.as_ref().is_ok_and(|s| (s.speed_mps - 2.0).abs() < 0.1),
                 "t {t}: {s:?}"
