@@ -130,6 +130,15 @@ impl Decider {
         &self.config
     }
 
+    /// Replaces the configuration (an operator's new threshold), checked as
+    /// [`Decider::new`] checks it; on a refusal nothing changes. The nozzles keep their state:
+    /// the next samples are compared with the new thresholds, and the plan already made stands.
+    pub fn set_config(&mut self, config: DecisionConfig) -> Result<(), Error> {
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     /// True when nozzle index `nozzle`'s zone is above threshold at the last sample (the
     /// hysteresis state, before margins and minimum lengths).
     ///

@@ -23,6 +23,10 @@
 //!   speed of a [`SpeedSource`] ([`ConstantSpeed`], [`TrajectorySpeed`]), matches, maps the
 //!   canopy, decides and delays; closes every nozzle below a minimum speed; [`LoopError`] says
 //!   why it stopped.
+//! * [`Command`] — the operator's commands to the running loop (master off / auto / all-on,
+//!   forced nozzles, threshold, canopy band, a mark), checked and applied by
+//!   [`Controller::apply`] at the next valve tick, from any thread through a bounded
+//!   [`command_queue`] ([`CommandSender`], [`CommandQueue`]).
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
 //! * [`SpeedFusion`] — one speed and odometer from encoders, GPS, the optical estimate and a
 //!   constant ([`SensorConfig`], [`FusionConfig`]): gating against a reference filter, slip,
@@ -82,7 +86,10 @@ pub mod test_support;
 pub mod zones;
 
 pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
-pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
+pub use controller::{
+    Applied, Command, CommandError, CommandQueue, CommandSender, Controller, ControllerConfig, FailSafe, LoopCounters,
+    LoopError, Master, NozzleMode, OverrideState, Step, StepKind, command_queue,
+};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, OutputRole, SensorEvent, SensorMessage, SpeedReading};

@@ -8,6 +8,11 @@
 //! `1 − open_s / total_s` and by distance `1 − open_m / total_m`. Product per metre of row is
 //! what a grower pays for, so the saving by distance is the headline; the two differ when the
 //! speed varies (at a stop the time grows and the distance does not).
+//!
+//! What the nozzles sprayed while an operator's override decided their state (master all-on, a
+//! nozzle forced on: [`SprayStats::record_overridden`]) is also counted apart
+//! ([`SprayStats::under_override`]), so a report can say how much of the product the plan did
+//! not choose.
 
 /// Open time and distance of one nozzle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -27,6 +32,10 @@ pub struct SprayStats {
     /// `(t_s, odometer_m)` of the last sample, and the states then in force.
     last: Option<(f64, f64)>,
     held: Vec<f32>,
+    /// Open time and distance while an override decided the nozzle's state.
+    overridden: Vec<NozzleStats>,
+    /// Per nozzle, an override decides the state held since the last sample.
+    held_overridden: Vec<bool>,
 }
 
 impl SprayStats {
@@ -38,6 +47,8 @@ impl SprayStats {
             total_m: 0.0,
             last: None,
             held: vec![0.0; nozzles],
+            overridden: vec![NozzleStats::default(); nozzles],
+            held_overridden: vec![false; nozzles],
         }
     }
 
@@ -45,20 +56,48 @@ impl SprayStats {
     /// nozzle 1). Times or odometers that go backwards add nothing; a `states` slice of another
     /// length is read as far as both go.
     pub fn record(&mut self, t_s: f64, odometer_m: f64, states: &[f32]) {
+        self.record_overridden(t_s, odometer_m, states, &[]);
+    }
+
+    /// [`SprayStats::record`], where `overridden[n]` says that an operator's override, not the
+    /// plan, decided nozzle `n`'s state (a nozzle beyond the slice: not overridden).
+    pub fn record_overridden(&mut self, t_s: f64, odometer_m: f64, states: &[f32], overridden: &[bool]) {
         if let Some((t0, x0)) = self.last {
             let dt = (t_s - t0).max(0.0);
             let dx = (odometer_m - x0).max(0.0);
             self.total_s += dt;
             self.total_m += dx;
-            for (n, &s) in self.nozzles.iter_mut().zip(&self.held) {
+            let held = self.held.iter().zip(&self.held_overridden);
+            for ((n, o), (&s, &by_override)) in self.nozzles.iter_mut().zip(&mut self.overridden).zip(held) {
                 n.open_s += s as f64 * dt;
                 n.open_m += s as f64 * dx;
+                if by_override {
+                    o.open_s += s as f64 * dt;
+                    o.open_m += s as f64 * dx;
+                }
             }
         }
         self.last = Some((t_s, odometer_m));
         for (h, &s) in self.held.iter_mut().zip(states) {
             *h = s.clamp(0.0, 1.0);
         }
+        for (i, h) in self.held_overridden.iter_mut().enumerate() {
+            *h = overridden.get(i).copied().unwrap_or(false);
+        }
+    }
+
+    /// Per nozzle, the open time and distance while an operator's override decided its state
+    /// (part of [`SprayStats::nozzles`]).
+    pub fn under_override(&self) -> &[NozzleStats] {
+        &self.overridden
+    }
+
+    /// The whole boom's open time and distance under override, summed over the nozzles.
+    pub fn total_under_override(&self) -> NozzleStats {
+        self.overridden.iter().fold(NozzleStats::default(), |a, n| NozzleStats {
+            open_s: a.open_s + n.open_s,
+            open_m: a.open_m + n.open_m,
+        })
     }
 
     /// Per nozzle, index 0 for nozzle 1.
@@ -154,5 +193,23 @@ mod tests {
         assert_eq!(s.saving_by_time(0), 0.75);
         assert_eq!(s.saving_by_distance(0), 0.75);
         assert_eq!(s.saving_by_time(7), 0.0);
+    }
+
+    #[test]
+    fn spray_under_override_is_counted_apart_and_within_the_total() {
+        let mut s = SprayStats::new(2);
+        // 0–1 s over 2 m: nozzle 1 opened by the plan, nozzle 2 by an override; 1–2 s over
+        // 1 m: nozzle 1 opened by an override, nozzle 2 closed by one.
+        s.record_overridden(0.0, 0.0, &[1.0, 1.0], &[false, true]);
+        s.record_overridden(1.0, 2.0, &[1.0, 0.0], &[true, true]);
+        s.record(2.0, 3.0, &[0.0, 0.0]);
+        let o = s.under_override();
+        assert_eq!((o[0].open_s, o[0].open_m), (1.0, 1.0));
+        assert_eq!((o[1].open_s, o[1].open_m), (1.0, 2.0));
+        assert_eq!(s.total_under_override().open_m, 3.0);
+        assert_eq!(s.nozzles()[0].open_m, 3.0);
+        // Back to the plan: nothing more under override.
+        s.record(3.0, 4.0, &[1.0, 1.0]);
+        assert_eq!(s.total_under_override().open_m, 3.0);
     }
 }

@@ -55,10 +55,12 @@
 //! The files below `mod.rs` know nothing of the [`Controller`], each holding one part it owns,
 //! except `run.rs` and the tests, which extend it from below: nothing in `mod.rs` uses them.
 
+mod command;
 mod config;
 mod decide;
 mod error;
 mod failsafe;
+mod overrides;
 mod ring;
 mod run;
 mod step;
@@ -72,9 +74,14 @@ use sflm_core::{
     check_range,
 };
 
+pub use self::command::{
+    Applied, Command, CommandError, CommandQueue, CommandSender, MAX_LOGGED, MAX_MARK_CHARS, MAX_QUEUE,
+    command_queue,
+};
 pub use self::config::ControllerConfig;
 pub use self::error::LoopError;
 pub use self::failsafe::FailSafe;
+pub use self::overrides::{Master, NozzleMode, OverrideState};
 pub use self::step::{LoopCounters, Step, StepKind};
 
 use self::decide::{plan_duties, slice_columns};
@@ -113,8 +120,14 @@ pub struct Controller {
     band: CanopyThreshold,
     /// The odometer of the last decision.
     decided_m: Option<f64>,
+    /// The band's tracker: it follows the band while [`ControllerConfig::auto_canopy`] is set,
+    /// and is kept, paused, while an operator's fixed band is in force.
     tracker: Option<CanopyTracker>,
     room_px: usize,
+    /// The operator's commands applied, the first [`MAX_LOGGED`].
+    commands: Vec<command::Applied>,
+    /// Commands applied beyond those.
+    commands_unlogged: u64,
 }
 
 impl Controller {
@@ -154,11 +167,7 @@ impl Controller {
             g.validate().map_err(core)?;
         }
         let planner = config.sflm.planner(config.intrinsics.focal_px, config.canopy, room_px);
-        // Validates the planner's own parameters once.
-        planner.plan(1.0, 0.1).map(|_| ()).or_else(|e| match e {
-            sflm_core::Error::InsufficientOverlap { .. } => Ok(()),
-            e => Err(core(e)),
-        })?;
+        check_planner(&planner).map_err(core)?;
         let tracker = config
             .auto_canopy
             .map(CanopyTracker::new)
@@ -193,6 +202,8 @@ impl Controller {
             decided_m: None,
             tracker,
             room_px,
+            commands: Vec::new(),
+            commands_unlogged: 0,
             config,
         })
     }
@@ -230,7 +241,7 @@ impl Controller {
 
     /// True once `--canopy auto`'s tracker gives the band.
     pub fn canopy_tracked(&self) -> bool {
-        self.tracker.as_ref().is_some_and(|t| t.current().is_some())
+        self.config.auto_canopy.is_some() && self.tracker.as_ref().is_some_and(|t| t.current().is_some())
     }
 
     /// The shift map of the last matched frame (on that frame, shifts towards the older one).
@@ -400,7 +411,8 @@ impl Controller {
         let b = self.ring.view(pair.b, h).map_err(core)?;
         let newest = self.ring.view(pair.newest, h).map_err(core)?;
         let shifts = self.estimator.match_pair(&a, &b, search).map_err(core)?;
-        if let Some(t) = &mut self.tracker
+        if self.config.auto_canopy.is_some()
+            && let Some(t) = &mut self.tracker
             && let Some(band) = t.update(shifts, focal_px, pair.baseline_m)
         {
             self.band = band;
@@ -595,6 +607,7 @@ impl Controller {
         decided: Option<usize>,
     ) -> Step<'_> {
         let changed = changed | self.valves.take_changed();
+        let overrides_changed = self.valves.take_overrides_changed();
         let (w, h) = (self.config.intrinsics.width_px, self.config.intrinsics.height_px);
         let decided = decided.map(|i| self.ring.slot(i));
         let reason =
@@ -612,6 +625,7 @@ impl Controller {
             reason,
             fail_safe: self.valves.in_force(),
             fail_safe_changed: changed,
+            overrides: self.valves.override_state(overrides_changed),
             frame: None,
             decided_frame: decided.filter(|s| !s.rgb.is_empty()).map(|s| FrameRef {
                 index: s.index,
@@ -625,6 +639,16 @@ impl Controller {
             canopy: self.estimator.canopy(),
             canopy_band: self.band,
         }
+    }
+}
+
+/// The search planner's own parameters in range (at a speed and frame interval it plans for:
+/// a band the overlap cannot hold there is not a parameter out of range). [`Controller::new`]
+/// and a canopy band command check the planner this way.
+fn check_planner(planner: &SearchPlanner) -> Result<(), sflm_core::Error> {
+    match planner.plan(1.0, 0.1) {
+        Ok(_) | Err(sflm_core::Error::InsufficientOverlap { .. }) => Ok(()),
+        Err(e) => Err(e),
     }
 }
 

@@ -4,6 +4,7 @@
 use sflm_core::{CanopyMap, CanopyThreshold, ShiftMap};
 
 use super::failsafe::FailSafe;
+use super::overrides::OverrideState;
 use crate::source::FrameRef;
 
 /// What a step of the loop was.
@@ -43,8 +44,8 @@ pub struct Step<'a> {
     pub baseline_m: Option<f64>,
     /// Leaf fraction of each zone at the last matched frame, index 0 for nozzle 1.
     pub leaf_fractions: &'a [f64],
-    /// What each nozzle applies from now on (after the delay line, the fail-safe and the
-    /// minimum-speed rule).
+    /// What each nozzle applies from now on (after the delay line, the operator's overrides,
+    /// the fail-safe and the minimum-speed rule).
     pub states: &'a [f32],
     /// Why the frame was skipped ([`StepKind::Skipped`]) or no speed was usable
     /// ([`StepKind::NoSpeed`]).
@@ -53,6 +54,10 @@ pub struct Step<'a> {
     pub fail_safe: Option<FailSafe>,
     /// The fail-safe engaged or was released at this step.
     pub fail_safe_changed: bool,
+    /// The operator's overrides in force (master switch, forced nozzles: see
+    /// [`Controller::apply`](crate::Controller::apply)), whether one was held back at this step,
+    /// and whether a command changed them since the last step.
+    pub overrides: OverrideState<'a>,
     /// The frame ([`StepKind::Frame`]), for outputs that draw on it.
     pub frame: Option<FrameRef<'a>>,
     /// The frame the decision of this step was made on (the frame [`Step::canopy`] and
@@ -93,4 +98,8 @@ pub struct LoopCounters {
     pub stalls: u64,
     /// Valve ticks between frames.
     pub ticks: u64,
+    /// Operator's commands applied ([`Controller::apply`](crate::Controller::apply)).
+    pub commands: u64,
+    /// Operator's commands refused (out of range, too long).
+    pub refused_commands: u64,
 }

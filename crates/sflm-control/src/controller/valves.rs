@@ -1,11 +1,13 @@
-//! What the valves are told: the delay line's commands, overridden by the fail-safes and the
-//! minimum-speed rule, and the statistics of what they applied.
+//! What the valves are told: the delay line's commands, overridden by the operator's overrides
+//! (master switch, forced nozzles: [`Overrides`]), the fail-safes and the minimum-speed rule,
+//! and the statistics of what they applied.
 //!
 //! Two fail-safes may be engaged: the frame fail-safe (bad frames in a row, a stalled source),
 //! released by the next good frame, and the no-speed fail-safe, released by the next usable
 //! speed. Each engagement or release is reported once, at the next step given out.
 
 use super::failsafe::FailSafe;
+use super::overrides::{Master, NozzleMode, OverrideState, Overrides};
 use crate::decision::Transition;
 use crate::delay::DelayLine;
 use crate::error::Error;
@@ -31,6 +33,14 @@ pub(super) struct Valves {
     speed_fail: Option<FailSafe>,
     /// A fail-safe engaged or was released since the last step given out.
     changed: bool,
+    /// The operator's master switch and forced nozzles.
+    overrides: Overrides,
+    /// Per nozzle, an override decided its state at the last actuation.
+    overridden: Vec<bool>,
+    /// An opening override was held back (minimum speed, fail-safe) at the last actuation.
+    held_back: bool,
+    /// The overrides changed since the last step given out.
+    overrides_changed: bool,
 }
 
 impl Valves {
@@ -49,6 +59,10 @@ impl Valves {
             fail_safe: None,
             speed_fail: None,
             changed: false,
+            overrides: Overrides::new(nozzles),
+            overridden: vec![false; nozzles],
+            held_back: false,
+            overrides_changed: false,
         }
     }
 
@@ -87,6 +101,40 @@ impl Valves {
         std::mem::take(&mut self.changed)
     }
 
+    /// Sets the master switch from the next actuation on; returns the previous one.
+    pub(super) fn set_master(&mut self, master: Master) -> Master {
+        self.overrides_changed = true;
+        std::mem::replace(&mut self.overrides.master, master)
+    }
+
+    /// Sets nozzle index `nozzle`'s forcing from the next actuation on; returns the previous
+    /// one, or `None` when there is no such nozzle.
+    pub(super) fn set_nozzle(&mut self, nozzle: usize, mode: NozzleMode) -> Option<NozzleMode> {
+        let slot = self.overrides.nozzles.get_mut(nozzle)?;
+        self.overrides_changed = true;
+        Some(std::mem::replace(slot, mode))
+    }
+
+    /// True (once) when a command changed the overrides since the last call.
+    pub(super) fn take_overrides_changed(&mut self) -> bool {
+        std::mem::take(&mut self.overrides_changed)
+    }
+
+    /// The overrides in force, `changed` as [`Valves::take_overrides_changed`] said.
+    pub(super) fn override_state(&self, changed: bool) -> OverrideState<'_> {
+        OverrideState {
+            master: self.overrides.master,
+            nozzles: &self.overrides.nozzles,
+            held_back: self.held_back,
+            changed,
+        }
+    }
+
+    /// Each nozzle's forcing.
+    pub(super) fn nozzle_modes(&self) -> &[NozzleMode] {
+        &self.overrides.nozzles
+    }
+
     /// Plans a transition on the delay line.
     pub(super) fn plan(&mut self, t: Transition) -> Result<(), Error> {
         self.delay.plan(t)
@@ -113,20 +161,29 @@ impl Valves {
     /// Applies `action` now, without moving the valves' clock (counted from the last time the
     /// valves were advanced to).
     pub(super) fn apply_now(&mut self, action: FailSafe) {
-        action.apply(&mut self.states);
+        self.fail_safe_states(action);
         if let Some(p) = self.actuated_s {
-            self.stats.record(p, self.actuated.odometer_m, &self.states);
+            self.stats
+                .record_overridden(p, self.actuated.odometer_m, &self.states, &self.overridden);
         }
     }
 
-    /// Advances the valves to `t_s` and `speed`: the delay line's commands, overridden by the
-    /// frame fail-safe when engaged and by the minimum-speed rule; releases the no-speed
-    /// fail-safe; records the statistics.
+    /// Sets the states to the fail-safe `action`, closed further by the closing overrides.
+    fn fail_safe_states(&mut self, action: FailSafe) {
+        action.apply(&mut self.states);
+        self.overrides.apply(&mut self.states, false, &mut self.overridden);
+        self.held_back = self.overrides.opens();
+    }
+
     /// True at a speed the nozzles may spray at: at least the minimum speed, and forwards.
     pub(super) fn moving(&self, speed_mps: f64) -> bool {
         speed_mps >= self.min_speed_mps && speed_mps > 0.0
     }
 
+    /// Advances the valves to `t_s` and `speed`: the delay line's commands, then the operator's
+    /// overrides; the frame fail-safe instead when engaged (closed further by the closing
+    /// overrides); every nozzle closed below the minimum speed. Releases the no-speed
+    /// fail-safe; records the statistics.
     pub(super) fn actuate(&mut self, t_s: f64, speed: SpeedSample) -> Result<(), Error> {
         let moving = self.moving(speed.speed_mps);
         let commanded = self.delay.advance(speed.odometer_m, speed.speed_mps)?;
@@ -135,11 +192,21 @@ impl Valves {
             self.changed = true;
         }
         match (moving, self.fail_safe) {
-            (false, _) => self.states.fill(0.0),
-            (true, None) => self.states.copy_from_slice(commanded),
-            (true, Some(action)) => action.apply(&mut self.states),
+            (false, _) => {
+                // A standing sprayer does not spray, all-on and forced nozzles included.
+                self.states.fill(0.0);
+                self.overridden.fill(false);
+                self.held_back = self.overrides.opens();
+            }
+            (true, None) => {
+                self.states.copy_from_slice(commanded);
+                self.overrides.apply(&mut self.states, true, &mut self.overridden);
+                self.held_back = false;
+            }
+            (true, Some(action)) => self.fail_safe_states(action),
         }
-        self.stats.record(t_s, speed.odometer_m, &self.states);
+        self.stats
+            .record_overridden(t_s, speed.odometer_m, &self.states, &self.overridden);
         self.actuated_s = Some(t_s);
         self.actuated = speed;
         Ok(())
@@ -153,12 +220,13 @@ impl Valves {
         if engaged {
             self.speed_fail = Some(action);
         }
-        action.apply(&mut self.states);
+        self.fail_safe_states(action);
         let t_s = match self.actuated_s {
             Some(p) if t_s.is_nan() || t_s <= p => p,
             _ => t_s,
         };
-        self.stats.record(t_s, self.actuated.odometer_m, &self.states);
+        self.stats
+            .record_overridden(t_s, self.actuated.odometer_m, &self.states, &self.overridden);
         self.actuated_s = Some(t_s);
         (t_s, engaged)
     }
