@@ -10,6 +10,8 @@ use crate::source::{ConstantSpeed, FrameSource, SourceError, SpeedSource, Stalle
 use crate::test_support::texture;
 use crate::zones::RowSpan;
 
+mod commands;
+
 /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
 /// sees a textured plane `NEAR_M` away (canopy), the lower half one `FAR_M` away (the row
 /// behind); content moves rightward as the camera travels at `speed_mps`.
