@@ -5,7 +5,8 @@
 //! `realloc` calls made on the current thread while counting is switched on, which it is only
 //! around [`Controller::process`]. The controller is warmed up first (the ring filled, nozzles
 //! opened and closed, the speed over its whole range, a slow-down below the minimum speed), then
-//! [`COUNTED`] more frames, with nozzle transitions and speed changes, must allocate nothing.
+//! [`COUNTED`] more frames, with nozzle transitions and speed changes, must allocate nothing;
+//! so must the loop's look at its command queue before each step, when nothing was sent.
 //!
 //! The scene is synthetic and generated in the test into a buffer allocated once: a textured
 //! leaf plane [`NEAR_M`] away over the upper half of the image, present along the row in
@@ -20,9 +21,9 @@ use std::cell::Cell;
 
 use sflm_control::test_support::texture;
 use sflm_control::{
-    ActiveSource, AutoCanopyConfig, CanopyTracker, Controller, ControllerConfig, FrameRef, FusionConfig,
+    ActiveSource, AutoCanopyConfig, CanopyTracker, Command, Controller, ControllerConfig, FrameRef, FusionConfig,
     FusionEventKind, GeoFix, RowSpan, SensorConfig, SensorEvent, SensorMessage, SpeedFusion, SpeedReading, SpeedSample,
-    SpeedSource, Zones,
+    SpeedSource, Zones, command_queue,
 };
 use sflm_core::{CanopyThreshold, CellStatus, Direction, GreenMask, GridGeometry, Intrinsics, ShiftMap};
 
@@ -147,9 +148,13 @@ fn config(green: bool) -> ControllerConfig {
 const TICKS: usize = 8;
 
 /// Warms a controller up, then counts the allocations of [`COUNTED`] frames and the valve
-/// ticks between them.
+/// ticks between them, each step after a drain of the (empty) command queue.
 fn steady_state_allocations(green: bool) -> u64 {
     let mut controller = Controller::new(config(green)).unwrap();
+    let (commands, queue) = command_queue(16).unwrap();
+    // A command in the warm-up: what it allocates (the log) is allocated by then.
+    commands.send(Command::Master(sflm_control::Master::Auto)).unwrap();
+    let mut refused = false;
     let mut rgb = vec![0u8; WIDTH * HEIGHT * 3];
     let mut odometer_m = 0.0;
     let (mut total, mut opened, mut closed) = (0u64, 0usize, 0usize);
@@ -189,9 +194,12 @@ fn steady_state_allocations(green: bool) -> u64 {
                         speed_mps: v,
                         odometer_m: previous_odometer_m + f * (odometer_m - previous_odometer_m),
                     };
-                    controller.tick((k as f64 - 1.0 + f) / FPS, sample).unwrap();
+                    let t_s = (k as f64 - 1.0 + f) / FPS;
+                    controller.drain_commands(&queue, t_s, &mut |r| refused |= r.is_err());
+                    controller.tick(t_s, sample).unwrap();
                 }
             }
+            controller.drain_commands(&queue, frame.t_s, &mut |r| refused |= r.is_err());
             let step = controller.process(&frame, speed).unwrap();
             let mut s = [0.0f32; NOZZLES];
             s.copy_from_slice(step.states);
@@ -206,6 +214,7 @@ fn steady_state_allocations(green: bool) -> u64 {
         }
         previous = states;
     }
+    assert!(!refused && controller.counters().commands == 1);
     let matched = controller.counters().matched - matched_at_start;
     assert!(matched >= 100, "only {matched} frames matched while counting");
     assert!(
