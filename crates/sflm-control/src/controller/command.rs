@@ -1,11 +1,12 @@
 //! The command channel: what an operator (a cab switch, a phone page) tells the running
 //! controller — the master switch, a nozzle's forcing, the threshold, the canopy band, a mark —
 //! range-checked, applied at the next valve tick, and described for the events log and the
-//! report.
+//! report. This file holds the commands, their outcomes and the queue; `apply.rs` applies them
+//! to the [`Controller`](crate::Controller).
 //!
-//! **Applying.** [`Controller::apply`] checks a [`Command`] with the checks the configuration
-//! itself goes through ([`DecisionConfig::validate`], [`CanopyThreshold::new`] and the search
-//! planner's ranges as [`Controller::new`] checks them, the nozzle count), changes nothing when
+//! **Applying.** [`Controller::apply`](crate::Controller::apply) checks a [`Command`] with the checks the configuration
+//! itself goes through ([`DecisionConfig::validate`](crate::DecisionConfig::validate), [`CanopyThreshold::new`](sflm_core::CanopyThreshold::new) and the search
+//! planner's ranges as [`Controller::new`](crate::Controller::new) checks them, the nozzle count), changes nothing when
 //! it refuses ([`CommandError`], naming the parameter and the valid range), and otherwise
 //! returns an [`Applied`] whose [`Display`](fmt::Display) is the line to log: the time, the
 //! odometer, the command and the setting it replaced. The master switch and the nozzles'
@@ -18,7 +19,7 @@
 //!
 //! **From another thread.** [`command_queue`] gives a [`CommandSender`] (cloneable, for any
 //! thread) and the [`CommandQueue`] the loop owns. Sending never blocks: a full queue refuses
-//! the command ([`CommandError::QueueFull`]). The loop calls [`Controller::drain_commands`]
+//! the command ([`CommandError::QueueFull`]). The loop calls [`Controller::drain_commands`](crate::Controller::drain_commands)
 //! before each valve tick (and each frame): it applies at most the queue's capacity of commands,
 //! so a flood of commands cannot hold up a tick, and hands each outcome to the caller for the
 //! events log.
@@ -26,21 +27,17 @@
 use std::fmt;
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 
-use sflm_core::CanopyThreshold;
 use thiserror::Error;
 
-use super::Controller;
 use super::overrides::{Master, NozzleMode};
-use crate::auto_canopy::CanopyTracker;
-use crate::decision::DecisionConfig;
 use crate::error::Error;
 
 /// Longest mark, characters.
 pub const MAX_MARK_CHARS: usize = 200;
 /// Largest capacity of a [`command_queue`].
 pub const MAX_QUEUE: usize = 4096;
-/// Commands the controller keeps for the report ([`Controller::commands`]); later ones are
-/// counted ([`Controller::commands_unlogged`]) and still applied.
+/// Commands the controller keeps for the report ([`Controller::commands`](crate::Controller::commands)); later ones are
+/// counted ([`Controller::commands_unlogged`](crate::Controller::commands_unlogged)) and still applied.
 pub const MAX_LOGGED: usize = 10_000;
 
 /// What an operator tells the running controller.
@@ -56,7 +53,7 @@ pub enum Command {
         /// Force on, force off, or back to auto.
         mode: NozzleMode,
     },
-    /// The decision threshold, percent of the zone's leaf area ([`DecisionConfig::on_pct`]).
+    /// The decision threshold, percent of the zone's leaf area ([`DecisionConfig::on_pct`](crate::DecisionConfig::on_pct)).
     Threshold {
         /// A closed nozzle opens above this, `0 ..= 100`.
         on_pct: f64,
@@ -72,7 +69,7 @@ pub enum Command {
         /// Farthest distance that is still canopy.
         far_m: f64,
     },
-    /// The canopy band tracked from the shifts ([`CanopyTracker`]), starting from the band in
+    /// The canopy band tracked from the shifts ([`CanopyTracker`](crate::CanopyTracker)), starting from the band in
     /// force until the tracker is confident; with the configuration's tracker settings, or
     /// the defaults when the run started with a fixed band.
     CanopyAuto,
@@ -94,13 +91,13 @@ impl Command {
     }
 
     /// The value it sets, as the log writes it.
-    fn value(&self) -> Value<'_> {
+    pub(super) fn value(&self) -> Value<'_> {
         Value(self)
     }
 }
 
 /// The value part of a command: `off`, `force-on`, `20 % (closes below 15 %)`, `0.8–1.6 m`.
-struct Value<'a>(&'a Command);
+pub(super) struct Value<'a>(&'a Command);
 
 impl fmt::Display for Value<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -280,12 +277,12 @@ pub enum CommandError {
 
 impl CommandError {
     /// A refusal of `command` by the controller's check `reason`.
-    fn refused(command: &'static str) -> impl Fn(Error) -> Self {
+    pub(super) fn refused(command: &'static str) -> impl Fn(Error) -> Self {
         move |reason| CommandError::Refused { command, reason }
     }
 
     /// A refusal of `command` by the core's check `reason` (a range, when it is one).
-    fn core(command: &'static str) -> impl Fn(sflm_core::Error) -> Self {
+    pub(super) fn core(command: &'static str) -> impl Fn(sflm_core::Error) -> Self {
         move |reason| match reason {
             sflm_core::Error::Parameter(range) => CommandError::Refused {
                 command,
@@ -297,7 +294,7 @@ impl CommandError {
 }
 
 /// A bounded queue of commands for the loop: the sender for other threads, the queue the
-/// loop drains ([`Controller::drain_commands`]); `capacity` in `1 ..= MAX_QUEUE`.
+/// loop drains ([`Controller::drain_commands`](crate::Controller::drain_commands)); `capacity` in `1 ..= MAX_QUEUE`.
 pub fn command_queue(capacity: usize) -> Result<(CommandSender, CommandQueue), CommandError> {
     if !(1..=MAX_QUEUE).contains(&capacity) {
         return Err(CommandError::Capacity {
@@ -337,7 +334,7 @@ pub struct CommandQueue {
 }
 
 impl CommandQueue {
-    /// The most commands it holds, and the most one [`Controller::drain_commands`] applies.
+    /// The most commands it holds, and the most one [`Controller::drain_commands`](crate::Controller::drain_commands) applies.
     pub fn capacity(&self) -> usize {
         self.capacity
     }
@@ -348,148 +345,8 @@ impl CommandQueue {
     }
 }
 
-impl Controller {
-    /// Checks `command` and applies it at stream time `t_s` (the valve tick about to run):
-    /// what it changed, for the events log, or why it was refused, with nothing changed.
-    /// Overrides take effect at the next actuation of the valves; see the
-    /// [module documentation](self).
-    pub fn apply(&mut self, command: Command, t_s: f64) -> Result<Applied, CommandError> {
-        match self.apply_checked(command, t_s) {
-            Ok(applied) => {
-                self.counters.commands += 1;
-                match self.commands.len() < MAX_LOGGED {
-                    true => self.commands.push(applied.clone()),
-                    false => self.commands_unlogged += 1,
-                }
-                Ok(applied)
-            }
-            Err(e) => {
-                self.counters.refused_commands += 1;
-                Err(e)
-            }
-        }
-    }
-
-    /// Applies the commands waiting in `queue` at `t_s`, at most its capacity (those sent
-    /// meanwhile wait for the next call), calling `outcome` with each one's result in the
-    /// order sent; returns how many were taken. Call it before each valve tick and frame.
-    pub fn drain_commands(
-        &mut self,
-        queue: &CommandQueue,
-        t_s: f64,
-        outcome: &mut dyn FnMut(Result<Applied, CommandError>),
-    ) -> usize {
-        let mut taken = 0;
-        while taken < queue.capacity
-            && let Some(command) = queue.try_next()
-        {
-            taken += 1;
-            outcome(self.apply(command, t_s));
-        }
-        taken
-    }
-
-    /// The commands applied so far, in order (the first [`MAX_LOGGED`]), for the report.
-    pub fn commands(&self) -> &[Applied] {
-        &self.commands
-    }
-
-    /// Commands applied beyond the [`MAX_LOGGED`] kept.
-    pub fn commands_unlogged(&self) -> u64 {
-        self.commands_unlogged
-    }
-
-    /// The operator's overrides in force ([`OverrideState::changed`](super::OverrideState) false).
-    pub fn overrides(&self) -> super::OverrideState<'_> {
-        self.valves.override_state(false)
-    }
-
-    fn apply_checked(&mut self, command: Command, t_s: f64) -> Result<Applied, CommandError> {
-        let name = command.name();
-        let (command, was) = match command {
-            Command::Master(m) => {
-                let was = self.valves.set_master(m);
-                (command, Some(Command::Master(was)))
-            }
-            Command::Nozzle { nozzle, mode } => {
-                let count = self.valves.nozzle_modes().len();
-                let refused = CommandError::refused(name)(Error::Nozzle { nozzle, count });
-                let index = nozzle.checked_sub(1).ok_or(refused.clone())?;
-                let was = self.valves.set_nozzle(index, mode).ok_or(refused)?;
-                (command, Some(Command::Nozzle { nozzle, mode: was }))
-            }
-            Command::Threshold { on_pct, off_pct } => {
-                let d = *self.decider.config();
-                let off_pct = off_pct.unwrap_or((on_pct - (d.on_pct - d.off_pct)).max(0.0));
-                let new = DecisionConfig { on_pct, off_pct, ..d };
-                self.decider.set_config(new).map_err(CommandError::refused(name))?;
-                self.config.decision = new;
-                let command = Command::Threshold {
-                    on_pct,
-                    off_pct: Some(off_pct),
-                };
-                let was = Command::Threshold {
-                    on_pct: d.on_pct,
-                    off_pct: Some(d.off_pct),
-                };
-                (command, Some(was))
-            }
-            Command::CanopyBand { near_m, far_m } => {
-                let band = CanopyThreshold::new(near_m, far_m).map_err(CommandError::core(name))?;
-                let planner = self.config.sflm.planner(self.config.intrinsics.focal_px, band, self.room_px);
-                super::check_planner(&planner).map_err(CommandError::core(name))?;
-                let was = self.band_setting();
-                self.band = band;
-                self.planner = planner;
-                self.config.canopy = band;
-                // The tracker is kept, paused, for a later `canopy auto`.
-                self.config.auto_canopy = None;
-                (command, Some(was))
-            }
-            Command::CanopyAuto => {
-                let was = self.band_setting();
-                match &mut self.tracker {
-                    Some(t) if self.config.auto_canopy.is_none() => {
-                        // What it tracked before the fixed band is stale.
-                        t.reset();
-                        self.config.auto_canopy = Some(*t.config());
-                    }
-                    Some(_) => {}
-                    None => {
-                        let config = crate::AutoCanopyConfig::default();
-                        self.tracker = Some(CanopyTracker::new(config).map_err(CommandError::refused(name))?);
-                        self.config.auto_canopy = Some(config);
-                    }
-                }
-                (command, Some(was))
-            }
-            Command::Mark(text) => {
-                check_mark(&text)?;
-                (Command::Mark(text), None)
-            }
-        };
-        Ok(Applied {
-            t_s,
-            odometer_m: self.valves.actuated().odometer_m,
-            command,
-            was,
-        })
-    }
-
-    /// The canopy band setting in force, as a command would set it.
-    fn band_setting(&self) -> Command {
-        match self.config.auto_canopy {
-            Some(_) => Command::CanopyAuto,
-            None => Command::CanopyBand {
-                near_m: self.band.near_m,
-                far_m: self.band.far_m,
-            },
-        }
-    }
-}
-
 /// A mark is one line of at most [`MAX_MARK_CHARS`] characters, not blank.
-fn check_mark(text: &str) -> Result<(), CommandError> {
+pub(super) fn check_mark(text: &str) -> Result<(), CommandError> {
     let chars = text.chars().count();
     if chars > MAX_MARK_CHARS {
         return Err(CommandError::MarkTooLong {

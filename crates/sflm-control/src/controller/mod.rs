@@ -31,6 +31,19 @@
 //! engages the [`FailSafe`] (every nozzle closed, open, or held) until the next good frame.
 //! Any other source error stops the loop.
 //!
+//! **The operator's commands.** [`Controller::apply`] takes a [`Command`] — master off / auto /
+//! all-on, a nozzle forced on / off / back to auto, the threshold, the canopy band (fixed, or
+//! tracked again), a mark — checks it with the configuration's own checks, and applies it from
+//! the next actuation of the valves (the next tick or frame): the master switch and the forced
+//! nozzles override the delay line's states after the plan and before the outputs. An override
+//! may always close and never opens against a safety rule: below the minimum speed every nozzle
+//! is closed, master all-on included (a standing sprayer must not spray), and while a fail-safe
+//! is engaged only master off and forced-off nozzles act on its states. Each [`Step`] says
+//! which overrides are in force ([`Step::overrides`]), and the statistics count the spray under
+//! them apart ([`SprayStats::under_override`]). Other threads send through a bounded
+//! [`command_queue`] that the run loop drains before each step ([`Controller::drain_commands`]);
+//! a full queue refuses a command rather than block its sender.
+//!
 //! **Proportional mode.** With [`ControllerConfig::proportional`], the decider's open intervals
 //! carry a duty from the zone's leaf fraction, in 5 % steps, revised as the fraction changes.
 //!
@@ -43,18 +56,25 @@
 //!   ([`Controller::skip`], [`Controller::stall`], [`Controller::no_speed`]) and the valve
 //!   ticks ([`Controller::tick`]).
 //! * `run.rs` — the run loop over the sources ([`Controller::run`], [`Controller::run_paced`]).
+//! * `command.rs` — the operator's [`Command`]s, their outcome ([`Applied`], [`CommandError`])
+//!   and the [`command_queue`]; `apply.rs` applies them ([`Controller::apply`],
+//!   [`Controller::drain_commands`]).
+//! * `overrides.rs` — [`Master`], [`NozzleMode`] and the rule of how they meet the plan, the
+//!   fail-safes and the minimum-speed rule.
 //! * `config.rs` — [`ControllerConfig`], its defaults and the loop's own range checks.
 //! * `error.rs` — [`LoopError`].
 //! * `failsafe.rs` — [`FailSafe`], what the nozzles do while it is engaged.
 //! * `step.rs` — [`Step`], [`StepKind`], [`LoopCounters`]: what each step gives out.
 //! * `ring.rs` — the ring of luma frames (conversion, frozen/black/blown-out checks) and pairs.
 //! * `decide.rs` — the slice of the band decided and the proportional duties.
-//! * `valves.rs` — the delay line's commands, the fail-safes and the minimum-speed rule over
-//!   them, the statistics.
+//! * `valves.rs` — the delay line's commands, the overrides, the fail-safes and the
+//!   minimum-speed rule over them, the statistics.
 //!
 //! The files below `mod.rs` know nothing of the [`Controller`], each holding one part it owns,
-//! except `run.rs` and the tests, which extend it from below: nothing in `mod.rs` uses them.
+//! except `run.rs`, `apply.rs` and the tests, which extend it from below: nothing in `mod.rs`
+//! uses them.
 
+mod apply;
 mod command;
 mod config;
 mod decide;
@@ -75,8 +95,7 @@ use sflm_core::{
 };
 
 pub use self::command::{
-    Applied, Command, CommandError, CommandQueue, CommandSender, MAX_LOGGED, MAX_MARK_CHARS, MAX_QUEUE,
-    command_queue,
+    Applied, Command, CommandError, CommandQueue, CommandSender, MAX_LOGGED, MAX_MARK_CHARS, MAX_QUEUE, command_queue,
 };
 pub use self::config::ControllerConfig;
 pub use self::error::LoopError;

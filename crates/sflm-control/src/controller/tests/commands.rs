@@ -102,13 +102,19 @@ fn master_off_closes_every_nozzle_at_the_next_tick_whatever_the_plan() {
     assert_eq!(before.states, UPPER, "the plan opens the upper nozzles");
     // The very step the command came before (a tick) closes everything, and so on while off.
     let first = first_at(&rows, 1.51);
-    assert_eq!((first.kind, first.changed, first.master), (StepKind::Tick, true, Master::Off));
+    assert_eq!(
+        (first.kind, first.changed, first.master),
+        (StepKind::Tick, true, Master::Off)
+    );
     let off: Vec<_> = rows.iter().filter(|r| (1.51..2.51).contains(&r.t_s)).collect();
     assert!(off.len() > 400 && off.iter().all(|r| r.states == [0.0; 4] && r.active));
     assert!(off[1..].iter().all(|r| !r.changed), "changed once, at the first step");
     // Back to auto: the plan, kept up while off, is back at once.
     let back = first_at(&rows, 2.51);
-    assert_eq!((back.states.as_slice(), back.active, back.changed), (&UPPER[..], false, true));
+    assert_eq!(
+        (back.states.as_slice(), back.active, back.changed),
+        (&UPPER[..], false, true)
+    );
     assert_eq!(rows.last().unwrap().states, UPPER);
     assert_eq!(c.counters().commands, 2);
 }
@@ -127,11 +133,15 @@ fn master_all_on_opens_every_nozzle_but_not_below_the_minimum_speed() {
     // Standing (and crawling below the minimum speed): nothing sprays, and the step says the
     // switch is held back.
     for v in [0.0, 0.05] {
-        let s = row(&c.tick(0.004 + v, SpeedSample {
-            speed_mps: v,
-            odometer_m: 0.002,
-        })
-        .unwrap());
+        let s = row(&c
+            .tick(
+                0.004 + v,
+                SpeedSample {
+                    speed_mps: v,
+                    odometer_m: 0.002,
+                },
+            )
+            .unwrap());
         assert_eq!((s.states, s.held_back, s.master), (vec![0.0; 4], true, Master::AllOn));
     }
     let s = row(&c.tick(0.1, at(1.0, 0.1)).unwrap());
@@ -156,7 +166,10 @@ fn the_fail_safes_win_over_master_all_on_and_master_off_wins_over_an_open_fail_s
     // A stalled camera closes everything at once (the default fail-safe), and at the ticks
     // after it until a frame comes.
     let s = row(&c.stall(0.6));
-    assert_eq!((s.states, s.fail_safe, s.held_back), (vec![0.0; 4], Some(FailSafe::Closed), true));
+    assert_eq!(
+        (s.states, s.fail_safe, s.held_back),
+        (vec![0.0; 4], Some(FailSafe::Closed), true)
+    );
     assert_eq!(c.tick(0.004, at(1.0, 0.004)).unwrap().states, [0.0; 4]);
     // No usable speed: its fail-safe closes them too.
     let s = row(&c.no_speed(0.006, 0, "every sensor silent"));
@@ -203,10 +216,19 @@ fn nozzles_forced_on_and_off_override_the_plan_and_auto_gives_it_back() {
     });
     assert_eq!(rows.iter().rev().find(|r| r.t_s < 1.5).unwrap().states, UPPER);
     let forced: Vec<_> = rows.iter().filter(|r| (1.5..2.0).contains(&r.t_s)).collect();
-    assert!(forced.iter().all(|r| r.states == [1.0, 0.0, 1.0, 0.0]), "{:?}", forced[0]);
+    assert!(
+        forced.iter().all(|r| r.states == [1.0, 0.0, 1.0, 0.0]),
+        "{:?}",
+        forced[0]
+    );
     assert_eq!(
         forced[0].nozzles,
-        [NozzleMode::ForceOn, NozzleMode::Auto, NozzleMode::Auto, NozzleMode::ForceOff]
+        [
+            NozzleMode::ForceOn,
+            NozzleMode::Auto,
+            NozzleMode::Auto,
+            NozzleMode::ForceOff
+        ]
     );
     let one_back: Vec<_> = rows.iter().filter(|r| (2.0..2.5).contains(&r.t_s)).collect();
     assert!(one_back.iter().all(|r| r.states == [0.0, 0.0, 1.0, 0.0]));
@@ -294,9 +316,18 @@ fn an_out_of_range_threshold_is_refused_naming_the_parameter_and_range_and_chang
     let before = c.config().decision;
     let threshold = |on_pct, off_pct| Command::Threshold { on_pct, off_pct };
     let cases = [
-        (threshold(120.0, None), "threshold refused: invalid on_pct 120 (expected 0 ..= 100)"),
-        (threshold(-1.0, None), "threshold refused: invalid on_pct -1 (expected 0 ..= 100)"),
-        (threshold(f64::NAN, None), "threshold refused: invalid on_pct NaN (expected 0 ..= 100)"),
+        (
+            threshold(120.0, None),
+            "threshold refused: invalid on_pct 120 (expected 0 ..= 100)",
+        ),
+        (
+            threshold(-1.0, None),
+            "threshold refused: invalid on_pct -1 (expected 0 ..= 100)",
+        ),
+        (
+            threshold(f64::NAN, None),
+            "threshold refused: invalid on_pct NaN (expected 0 ..= 100)",
+        ),
         (
             threshold(20.0, Some(30.0)),
             "threshold refused: invalid off_pct 30 (expected 0 ..= 20)",
@@ -305,7 +336,13 @@ fn an_out_of_range_threshold_is_refused_naming_the_parameter_and_range_and_chang
     for (command, message) in cases {
         let e = c.apply(command, 1.0).unwrap_err();
         assert_eq!(e.to_string(), message);
-        assert!(matches!(e, CommandError::Refused { command: "threshold", .. }));
+        assert!(matches!(
+            e,
+            CommandError::Refused {
+                command: "threshold",
+                ..
+            }
+        ));
     }
     assert_eq!(c.config().decision, before);
     let counters = c.counters();
@@ -320,10 +357,19 @@ fn a_fixed_canopy_band_is_set_at_once_and_one_out_of_range_is_refused() {
     let band = |near_m, far_m| Command::CanopyBand { near_m, far_m };
     let configured = c.canopy_band();
     for (command, message) in [
-        (band(0.5, 0.3), "canopy band refused: invalid canopy_far_m 0.3 (expected >= 0.5)"),
+        (
+            band(0.5, 0.3),
+            "canopy band refused: invalid canopy_far_m 0.3 (expected >= 0.5)",
+        ),
         // Positive, but nearer than the search planner plans for: refused as the configuration is.
-        (band(0.0005, 2.0), "canopy band refused: invalid canopy_near_m 0.0005 (expected 0.001 ..= 2)"),
-        (band(1.0, f64::INFINITY), "canopy band refused: invalid canopy_far_m inf (expected >= 1)"),
+        (
+            band(0.0005, 2.0),
+            "canopy band refused: invalid canopy_near_m 0.0005 (expected 0.001 ..= 2)",
+        ),
+        (
+            band(1.0, f64::INFINITY),
+            "canopy band refused: invalid canopy_far_m inf (expected >= 1)",
+        ),
     ] {
         assert_eq!(c.apply(command, 0.0).unwrap_err().to_string(), message);
     }
@@ -372,9 +418,17 @@ fn canopy_auto_tracks_again_after_a_fixed_band_stopped_it() {
         }
     });
     let tracked_before = rows.iter().rev().find(|r| r.t_s < 1.0).unwrap().band;
-    assert_ne!(tracked_before, CanopyThreshold::new(0.6, 1.6).unwrap(), "tracked by 1 s");
+    assert_ne!(
+        tracked_before,
+        CanopyThreshold::new(0.6, 1.6).unwrap(),
+        "tracked by 1 s"
+    );
     // The fixed band holds while the tracker is paused.
-    assert!(rows.iter().filter(|r| (1.0..2.0).contains(&r.t_s)).all(|r| r.band == fixed));
+    assert!(
+        rows.iter()
+            .filter(|r| (1.0..2.0).contains(&r.t_s))
+            .all(|r| r.band == fixed)
+    );
     // Then tracking starts again, from a fresh warm-up, and finds the near plane.
     assert!(c.canopy_tracked());
     let band = c.canopy_band();
@@ -393,7 +447,9 @@ fn a_mark_is_recorded_and_a_too_long_or_multi_line_mark_refused() {
     let wall = Wall::new(1, 1.0);
     let mut c = Controller::new(config(&wall)).unwrap();
     c.tick(1.0, at(2.0, 1.0)).unwrap();
-    let a = c.apply(Command::Mark("row 12 starts — missing vine".into()), 1.25).unwrap();
+    let a = c
+        .apply(Command::Mark("row 12 starts — missing vine".into()), 1.25)
+        .unwrap();
     assert_eq!(a.to_string(), "1.250 s, 2.00 m: mark \"row 12 starts — missing vine\"");
     assert_eq!(c.commands(), [a]);
     let long = "é".repeat(MAX_MARK_CHARS + 1);
@@ -410,7 +466,10 @@ fn a_mark_is_recorded_and_a_too_long_or_multi_line_mark_refused() {
         e.to_string(),
         "mark refused: control character '\\n' at character 3 (a mark is one line of text)"
     );
-    assert_eq!(c.apply(Command::Mark("  ".into()), 1.5).unwrap_err(), CommandError::MarkEmpty);
+    assert_eq!(
+        c.apply(Command::Mark("  ".into()), 1.5).unwrap_err(),
+        CommandError::MarkEmpty
+    );
     assert_eq!(c.commands().len(), 2);
     assert_eq!(c.counters().refused_commands, 3);
 }
@@ -514,7 +573,15 @@ fn commands_read_from_their_text_form_and_print_back_to_it() {
         "master on".parse::<Command>().unwrap_err().to_string(),
         "invalid command \"master on\" (expected master off, auto or all-on)"
     );
-    for bad in ["", "spray", "nozzle x on", "threshold", "canopy 1", "mark", "threshold ten"] {
+    for bad in [
+        "",
+        "spray",
+        "nozzle x on",
+        "threshold",
+        "canopy 1",
+        "mark",
+        "threshold ten",
+    ] {
         assert!(bad.parse::<Command>().is_err(), "{bad:?}");
     }
     assert_eq!(
