@@ -79,6 +79,15 @@ pub struct OverrideState<'a> {
 }
 
 impl OverrideState<'_> {
+    /// No override: master auto, no nozzle forced (for a [`Step`](crate::Step) made outside
+    /// the controller, as in tests of outputs).
+    pub const NONE: OverrideState<'static> = OverrideState {
+        master: Master::Auto,
+        nozzles: &[],
+        held_back: false,
+        changed: false,
+    };
+
     /// True when the master switch is not auto or a nozzle is forced.
     pub fn active(&self) -> bool {
         self.master != Master::Auto || self.nozzles.iter().any(|&m| m != NozzleMode::Auto)
@@ -101,19 +110,39 @@ impl Overrides {
         }
     }
 
-    /// True when some override would open a nozzle.
-    pub(super) fn opens(&self) -> bool {
-        self.master != Master::Off && (self.master == Master::AllOn || self.nozzles.contains(&NozzleMode::ForceOn))
+    /// True when an opening override would open nozzle index `n` (master is not off, the
+    /// nozzle is forced on, or master is all-on and the nozzle is not forced off).
+    fn would_open(&self, n: usize) -> bool {
+        match (self.master, self.nozzles[n]) {
+            (Master::Off, _) | (_, NozzleMode::ForceOff) => false,
+            (_, NozzleMode::ForceOn) | (Master::AllOn, NozzleMode::Auto) => true,
+            (Master::Auto, NozzleMode::Auto) => false,
+        }
+    }
+
+    /// True when an opening override would open a nozzle that `states` (what a safety rule
+    /// left) does not hold fully open.
+    pub(super) fn held_back(&self, states: &[f32]) -> bool {
+        states
+            .iter()
+            .take(self.nozzles.len())
+            .enumerate()
+            .any(|(n, &s)| s < 1.0 && self.would_open(n))
     }
 
     /// Applies the overrides to `states` (the plan's, or a fail-safe's): the opening ones only
     /// with `may_open`. `overridden[n]` is set when an override decided nozzle `n`'s state.
     pub(super) fn apply(&self, states: &mut [f32], may_open: bool, overridden: &mut [bool]) {
-        for ((s, &mode), o) in states.iter_mut().zip(&self.nozzles).zip(overridden.iter_mut()) {
-            let value = match (self.master, mode) {
-                (Master::Off, _) | (_, NozzleMode::ForceOff) => Some(0.0),
-                (_, NozzleMode::ForceOn) | (Master::AllOn, NozzleMode::Auto) if may_open => Some(1.0),
-                _ => None,
+        for (n, (s, o)) in states
+            .iter_mut()
+            .zip(overridden.iter_mut())
+            .enumerate()
+            .take(self.nozzles.len())
+        {
+            let closes = self.master == Master::Off || self.nozzles[n] == NozzleMode::ForceOff;
+            let value = match closes {
+                true => Some(0.0),
+                false => (may_open && self.would_open(n)).then_some(1.0),
             };
             *o = value.is_some();
             if let Some(v) = value {
@@ -159,8 +188,10 @@ mod tests {
         o.master = Master::AllOn;
         o.nozzles[1] = NozzleMode::ForceOff;
         assert_eq!(over(&o, &[0.0, 1.0], false), (vec![0.0, 0.0], vec![false, true]));
-        assert!(o.opens());
+        assert!(o.held_back(&[0.0, 0.0]));
+        // An open fail-safe already opens what all-on would: nothing is held back.
+        assert!(!o.held_back(&[1.0, 0.0]));
         o.master = Master::Off;
-        assert!(!o.opens());
+        assert!(!o.held_back(&[0.0, 0.0]));
     }
 }

@@ -172,7 +172,7 @@ impl Valves {
     fn fail_safe_states(&mut self, action: FailSafe) {
         action.apply(&mut self.states);
         self.overrides.apply(&mut self.states, false, &mut self.overridden);
-        self.held_back = self.overrides.opens();
+        self.held_back = self.overrides.held_back(&self.states);
     }
 
     /// True at a speed the nozzles may spray at: at least the minimum speed, and forwards.
@@ -196,7 +196,7 @@ impl Valves {
                 // A standing sprayer does not spray, all-on and forced nozzles included.
                 self.states.fill(0.0);
                 self.overridden.fill(false);
-                self.held_back = self.overrides.opens();
+                self.held_back = self.overrides.held_back(&self.states);
             }
             (true, None) => {
                 self.states.copy_from_slice(commanded);
