@@ -2,11 +2,11 @@
 //! controller — the master switch, a nozzle's forcing, the threshold, the canopy band, a mark —
 //! range-checked, applied at the next valve tick, and described for the events log and the
 //! report. This file holds the commands, their outcomes and the queue; `apply.rs` applies them
-//! to the [`Controller`](crate::Controller).
+//! to the [`Controller`].
 //!
-//! **Applying.** [`Controller::apply`](crate::Controller::apply) checks a [`Command`] with the checks the configuration
-//! itself goes through ([`DecisionConfig::validate`](crate::DecisionConfig::validate), [`CanopyThreshold::new`](sflm_core::CanopyThreshold::new) and the search
-//! planner's ranges as [`Controller::new`](crate::Controller::new) checks them, the nozzle count), changes nothing when
+//! **Applying.** [`Controller::apply`] checks a [`Command`] with the checks the configuration
+//! itself goes through ([`DecisionConfig::validate`], [`CanopyThreshold::new`] and the search
+//! planner's ranges as [`Controller::new`] checks them, the nozzle count), changes nothing when
 //! it refuses ([`CommandError`], naming the parameter and the valid range), and otherwise
 //! returns an [`Applied`] whose [`Display`](fmt::Display) is the line to log: the time, the
 //! odometer, the command and the setting it replaced. The master switch and the nozzles'
@@ -19,10 +19,17 @@
 //!
 //! **From another thread.** [`command_queue`] gives a [`CommandSender`] (cloneable, for any
 //! thread) and the [`CommandQueue`] the loop owns. Sending never blocks: a full queue refuses
-//! the command ([`CommandError::QueueFull`]). The loop calls [`Controller::drain_commands`](crate::Controller::drain_commands)
-//! before each valve tick (and each frame): it applies at most the queue's capacity of commands,
-//! so a flood of commands cannot hold up a tick, and hands each outcome to the caller for the
-//! events log.
+//! the command ([`CommandError::QueueFull`]). The loop calls [`Controller::drain_commands`]
+//! before each valve tick (and each frame): it applies at most the queue's capacity of
+//! commands, so a flood of commands cannot hold up a tick, and hands each outcome to the caller
+//! for the events log.
+//!
+//! [`Controller`]: crate::Controller
+//! [`Controller::apply`]: crate::Controller::apply
+//! [`Controller::new`]: crate::Controller::new
+//! [`Controller::drain_commands`]: crate::Controller::drain_commands
+//! [`DecisionConfig::validate`]: crate::DecisionConfig::validate
+//! [`CanopyThreshold::new`]: sflm_core::CanopyThreshold::new
 
 use std::fmt;
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
@@ -36,8 +43,9 @@ use crate::error::Error;
 pub const MAX_MARK_CHARS: usize = 200;
 /// Largest capacity of a [`command_queue`].
 pub const MAX_QUEUE: usize = 4096;
-/// Commands the controller keeps for the report ([`Controller::commands`](crate::Controller::commands)); later ones are
-/// counted ([`Controller::commands_unlogged`](crate::Controller::commands_unlogged)) and still applied.
+/// Commands the controller keeps for the report
+/// ([`Controller::commands`](crate::Controller::commands)); later ones are counted
+/// ([`Controller::commands_unlogged`](crate::Controller::commands_unlogged)) and still applied.
 pub const MAX_LOGGED: usize = 10_000;
 
 /// What an operator tells the running controller.
@@ -53,7 +61,8 @@ pub enum Command {
         /// Force on, force off, or back to auto.
         mode: NozzleMode,
     },
-    /// The decision threshold, percent of the zone's leaf area ([`DecisionConfig::on_pct`](crate::DecisionConfig::on_pct)).
+    /// The decision threshold, percent of the zone's leaf area
+    /// ([`DecisionConfig::on_pct`](crate::DecisionConfig::on_pct)).
     Threshold {
         /// A closed nozzle opens above this, `0 ..= 100`.
         on_pct: f64,
@@ -334,7 +343,8 @@ pub struct CommandQueue {
 }
 
 impl CommandQueue {
-    /// The most commands it holds, and the most one [`Controller::drain_commands`](crate::Controller::drain_commands) applies.
+    /// The most commands it holds, and the most one
+    /// [`Controller::drain_commands`](crate::Controller::drain_commands) applies.
     pub fn capacity(&self) -> usize {
         self.capacity
     }
