@@ -31,6 +31,19 @@
 //! engages the [`FailSafe`] (every nozzle closed, open, or held) until the next good frame.
 //! Any other source error stops the loop.
 //!
+//! **The operator's commands.** [`Controller::apply`] takes a [`Command`] — master off / auto /
+//! all-on, a nozzle forced on / off / back to auto, the threshold, the canopy band (fixed, or
+//! tracked again), a mark — checks it with the configuration's own checks, and applies it from
+//! the next actuation of the valves (the next tick or frame): the master switch and the forced
+//! nozzles override the delay line's states after the plan and before the outputs. An override
+//! may always close and never opens against a safety rule: below the minimum speed every nozzle
+//! is closed, master all-on included (a standing sprayer must not spray), and while a fail-safe
+//! is engaged only master off and forced-off nozzles act on its states. Each [`Step`] says
+//! which overrides are in force ([`Step::overrides`]), and the statistics count the spray under
+//! them apart ([`SprayStats::under_override`]). Other threads send through a bounded
+//! [`command_queue`] that the run loop drains before each step ([`Controller::drain_commands`]);
+//! a full queue refuses a command rather than block its sender.
+//!
 //! **Proportional mode.** With [`ControllerConfig::proportional`], the decider's open intervals
 //! carry a duty from the zone's leaf fraction, in 5 % steps, revised as the fraction changes.
 //!
@@ -43,22 +56,31 @@
 //!   ([`Controller::skip`], [`Controller::stall`], [`Controller::no_speed`]) and the valve
 //!   ticks ([`Controller::tick`]).
 //! * `run.rs` — the run loop over the sources ([`Controller::run`], [`Controller::run_paced`]).
+//! * `command.rs` — the operator's [`Command`]s, their outcome ([`Applied`], [`CommandError`])
+//!   and the [`command_queue`]; `apply.rs` applies them ([`Controller::apply`],
+//!   [`Controller::drain_commands`]).
+//! * `overrides.rs` — [`Master`], [`NozzleMode`] and the rule of how they meet the plan, the
+//!   fail-safes and the minimum-speed rule.
 //! * `config.rs` — [`ControllerConfig`], its defaults and the loop's own range checks.
 //! * `error.rs` — [`LoopError`].
 //! * `failsafe.rs` — [`FailSafe`], what the nozzles do while it is engaged.
 //! * `step.rs` — [`Step`], [`StepKind`], [`LoopCounters`]: what each step gives out.
 //! * `ring.rs` — the ring of luma frames (conversion, frozen/black/blown-out checks) and pairs.
 //! * `decide.rs` — the slice of the band decided and the proportional duties.
-//! * `valves.rs` — the delay line's commands, the fail-safes and the minimum-speed rule over
-//!   them, the statistics.
+//! * `valves.rs` — the delay line's commands, the overrides, the fail-safes and the
+//!   minimum-speed rule over them, the statistics.
 //!
 //! The files below `mod.rs` know nothing of the [`Controller`], each holding one part it owns,
-//! except `run.rs` and the tests, which extend it from below: nothing in `mod.rs` uses them.
+//! except `run.rs`, `apply.rs` and the tests, which extend it from below: nothing in `mod.rs`
+//! uses them.
 
+mod apply;
+mod command;
 mod config;
 mod decide;
 mod error;
 mod failsafe;
+mod overrides;
 mod ring;
 mod run;
 mod step;
@@ -72,9 +94,13 @@ use sflm_core::{
     check_range,
 };
 
+pub use self::command::{
+    Applied, Command, CommandError, CommandQueue, CommandSender, MAX_LOGGED, MAX_MARK_CHARS, MAX_QUEUE, command_queue,
+};
 pub use self::config::ControllerConfig;
 pub use self::error::LoopError;
 pub use self::failsafe::FailSafe;
+pub use self::overrides::{Master, NozzleMode, OverrideState};
 pub use self::step::{LoopCounters, Step, StepKind};
 
 use self::decide::{plan_duties, slice_columns};
@@ -113,8 +139,14 @@ pub struct Controller {
     band: CanopyThreshold,
     /// The odometer of the last decision.
     decided_m: Option<f64>,
+    /// The band's tracker: it follows the band while [`ControllerConfig::auto_canopy`] is set,
+    /// and is kept, paused, while an operator's fixed band is in force.
     tracker: Option<CanopyTracker>,
     room_px: usize,
+    /// The operator's commands applied, the first [`MAX_LOGGED`].
+    commands: Vec<command::Applied>,
+    /// Commands applied beyond those.
+    commands_unlogged: u64,
 }
 
 impl Controller {
@@ -154,11 +186,7 @@ impl Controller {
             g.validate().map_err(core)?;
         }
         let planner = config.sflm.planner(config.intrinsics.focal_px, config.canopy, room_px);
-        // Validates the planner's own parameters once.
-        planner.plan(1.0, 0.1).map(|_| ()).or_else(|e| match e {
-            sflm_core::Error::InsufficientOverlap { .. } => Ok(()),
-            e => Err(core(e)),
-        })?;
+        check_planner(&planner).map_err(core)?;
         let tracker = config
             .auto_canopy
             .map(CanopyTracker::new)
@@ -193,6 +221,8 @@ impl Controller {
             decided_m: None,
             tracker,
             room_px,
+            commands: Vec::new(),
+            commands_unlogged: 0,
             config,
         })
     }
@@ -230,7 +260,7 @@ impl Controller {
 
     /// True once `--canopy auto`'s tracker gives the band.
     pub fn canopy_tracked(&self) -> bool {
-        self.tracker.as_ref().is_some_and(|t| t.current().is_some())
+        self.config.auto_canopy.is_some() && self.tracker.as_ref().is_some_and(|t| t.current().is_some())
     }
 
     /// The shift map of the last matched frame (on that frame, shifts towards the older one).
@@ -400,7 +430,8 @@ impl Controller {
         let b = self.ring.view(pair.b, h).map_err(core)?;
         let newest = self.ring.view(pair.newest, h).map_err(core)?;
         let shifts = self.estimator.match_pair(&a, &b, search).map_err(core)?;
-        if let Some(t) = &mut self.tracker
+        if self.config.auto_canopy.is_some()
+            && let Some(t) = &mut self.tracker
             && let Some(band) = t.update(shifts, focal_px, pair.baseline_m)
         {
             self.band = band;
@@ -595,6 +626,7 @@ impl Controller {
         decided: Option<usize>,
     ) -> Step<'_> {
         let changed = changed | self.valves.take_changed();
+        let overrides_changed = self.valves.take_overrides_changed();
         let (w, h) = (self.config.intrinsics.width_px, self.config.intrinsics.height_px);
         let decided = decided.map(|i| self.ring.slot(i));
         let reason =
@@ -612,6 +644,7 @@ impl Controller {
             reason,
             fail_safe: self.valves.in_force(),
             fail_safe_changed: changed,
+            overrides: self.valves.override_state(overrides_changed),
             frame: None,
             decided_frame: decided.filter(|s| !s.rgb.is_empty()).map(|s| FrameRef {
                 index: s.index,
@@ -625,6 +658,16 @@ impl Controller {
             canopy: self.estimator.canopy(),
             canopy_band: self.band,
         }
+    }
+}
+
+/// The search planner's own parameters in range (at a speed and frame interval it plans for:
+/// a band the overlap cannot hold there is not a parameter out of range). [`Controller::new`]
+/// and a canopy band command check the planner this way.
+fn check_planner(planner: &SearchPlanner) -> Result<(), sflm_core::Error> {
+    match planner.plan(1.0, 0.1) {
+        Ok(_) | Err(sflm_core::Error::InsufficientOverlap { .. }) => Ok(()),
+        Err(e) => Err(e),
     }
 }
 
