@@ -585,6 +585,7 @@ mod tests {
             shifts: &shifts,
             canopy: &canopy,
             canopy_band: CanopyThreshold::new(1.0, 2.0).unwrap(),
+            overrides: sflm_control::OverrideState::NONE,
         })
     }
 
