@@ -76,7 +76,6 @@ impl<'a> LumaView<'a> {
         self.stride
     }
 
-    #[cfg(target_arch = "x86_64")]
     /// Rows `y0 .. y0 + rows` as one slice (`stride` bytes apart, the last one `width` long).
     ///
     /// # Panics

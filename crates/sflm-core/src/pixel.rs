@@ -425,7 +425,8 @@ impl PixelRefiner {
                 .extend(labelled.map(|(&v, &l)| if l == PixelLabel::Flat { 0 } else { v }));
             morph(&mut self.closed, &mut self.words, bw, h, r, true);
             for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
-                *v = if l == PixelLabel::Flat { c } else { *v };
+                let flat = 0u8.wrapping_sub(u8::from(l as u8 == PixelLabel::Flat as u8));
+                *v = (*v & !flat) | (c & flat);
             }
         }
         // Colour: the frame's vegetation threshold, and the fixed green mask on top.
@@ -498,8 +499,11 @@ impl PixelRefiner {
             let out = &mut self.veg[y * bw..(y + 1) * bw];
             bins(row, out);
             // The pixels of canopy cells: the depth bitmap still holds the cells' states.
+            let hist: &mut [u32; BINS] = (&mut self.hist[..]).try_into().expect("BINS bins");
             for (&bin, &cell) in out.iter().zip(&self.bitmap[y * bw..(y + 1) * bw]) {
-                self.hist[bin as usize] += u32::from(cell);
+                if cell != 0 {
+                    hist[(bin as usize).min(BINS - 1)] += 1;
+                }
             }
         }
         let hist: &[u32; BINS] = self.hist.as_slice().try_into().expect("BINS bins");
@@ -658,9 +662,10 @@ impl PixelRefiner {
             for c in 0..TILE_COLS {
                 (canopy[c], clear[c]) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
             }
-            let labels = &mut self.labels[k..k + n];
-            let bits = &mut self.bitmap[k..k + n];
-            for c in 0..n {
+            let mut bits = [0u8; TILE_COLS];
+            bits[..n].copy_from_slice(&self.bitmap[k..k + n]);
+            let mut labels = [PixelLabel::Flat; TILE_COLS];
+            for c in 0..TILE_COLS {
                 labels[c] = if canopy[c] {
                     PixelLabel::Canopy
                 } else if clear[c] {
@@ -668,9 +673,11 @@ impl PixelRefiner {
                 } else {
                     PixelLabel::Flat
                 };
-                bits[c] = if canopy[c] { 1 } else if clear[c] { 0 } else { bits[c] };
-                flat |= !canopy[c] && !clear[c];
+                bits[c] = (bits[c] | u8::from(canopy[c])) & u8::from(!clear[c]);
+                flat |= !canopy[c] & !clear[c] & (c < n);
             }
+            self.labels[k..k + n].copy_from_slice(&labels[..n]);
+            self.bitmap[k..k + n].copy_from_slice(&bits[..n]);
             green_clear |= match self.veg.get(k..k + n) {
                 Some(veg) if threshold.is_some() => (0..n).any(|c| clear[c] && veg[c] >= th),
                 _ => clear[..n].contains(&true),
@@ -806,8 +813,44 @@ fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &T
             return;
         }
     }
+    #[cfg(target_arch = "aarch64")]
+    if cpu == CpuLevel::Neon && tile_box_neon(a, b, off, t, best) {
+        return;
+    }
     let _ = cpu;
     tile_box_generic(a, b, off, t, best);
+}
+
+/// [`tile_box`] by the NEON kernel, when the tile's 32 columns lie inside both frames (false:
+/// nothing done, the generic code clamps the columns).
+#[cfg(target_arch = "aarch64")]
+fn tile_box_neon(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) -> bool {
+    let w = a.width() as isize;
+    let xa = t.x as isize - t.rx as isize;
+    let xb = xa + off;
+    if !(xa >= 0 && xa + SPAN as isize <= w && xb >= 0 && xb + SPAN as isize <= w) {
+        return false;
+    }
+    let n = t.rows + 2 * t.ry;
+    let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
+    let (ra, rb) = (&ra[xa as usize..], &rb[xb as usize..]);
+    let (sa, sb) = (a.stride(), b.stride());
+    // SAFETY: NEON is the aarch64 baseline; the rows hold (n − 1)·stride + 32 bytes from the
+    // first column (the columns are inside the frame), n <= 8 + 14, rows <= 8 (the kernel
+    // asserts it).
+    unsafe {
+        match t.rx {
+            0 => crate::kernels::tile_box_neon::<0>(ra, sa, rb, sb, t.rows, t.ry, best),
+            1 => crate::kernels::tile_box_neon::<1>(ra, sa, rb, sb, t.rows, t.ry, best),
+            2 => crate::kernels::tile_box_neon::<2>(ra, sa, rb, sb, t.rows, t.ry, best),
+            3 => crate::kernels::tile_box_neon::<3>(ra, sa, rb, sb, t.rows, t.ry, best),
+            4 => crate::kernels::tile_box_neon::<4>(ra, sa, rb, sb, t.rows, t.ry, best),
+            5 => crate::kernels::tile_box_neon::<5>(ra, sa, rb, sb, t.rows, t.ry, best),
+            6 => crate::kernels::tile_box_neon::<6>(ra, sa, rb, sb, t.rows, t.ry, best),
+            _ => crate::kernels::tile_box_neon::<7>(ra, sa, rb, sb, t.rows, t.ry, best),
+        }
+    }
+    true
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -856,16 +899,19 @@ fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, 
     let fast = xa0 >= 0 && xa0 + SPAN as isize <= w && xb0 >= 0 && xb0 + SPAN as isize <= w;
     let clamp = |x: isize| x.clamp(0, w - 1) as usize;
     let (mut ca, mut cb) = ([0u8; SPAN], [0u8; SPAN]);
+    // The rows as one slice each, so that a row is an offset rather than a look-up.
+    let (block_a, block_b) = (a.rows(t.y0 - ry, n), b.rows(t.y0 - ry, n));
+    let (stride_a, stride_b) = (a.stride(), b.stride());
     for (k, d) in diff.iter_mut().enumerate() {
-        let y = t.y0 + k - ry;
-        let (ra, rb) = (a.row(y), b.row(y));
         let (sa, sb): (&[u8; SPAN], &[u8; SPAN]) = if fast {
-            let (xa, xb) = (xa0 as usize, xb0 as usize);
+            let (xa, xb) = (k * stride_a + xa0 as usize, k * stride_b + xb0 as usize);
             (
-                ra[xa..xa + SPAN].try_into().expect("32 columns"),
-                rb[xb..xb + SPAN].try_into().expect("32 columns"),
+                block_a[xa..xa + SPAN].try_into().expect("32 columns"),
+                block_b[xb..xb + SPAN].try_into().expect("32 columns"),
             )
         } else {
+            let y = t.y0 + k - ry;
+            let (ra, rb) = (a.row(y), b.row(y));
             for j in 0..SPAN {
                 let xa = xa0 + j as isize;
                 (ca[j], cb[j]) = (ra[clamp(xa)], rb[clamp(xa + off)]);

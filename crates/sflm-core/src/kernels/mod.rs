@@ -36,6 +36,8 @@ mod x86;
 #[cfg(test)]
 mod tests;
 
+#[cfg(target_arch = "aarch64")]
+pub(crate) use aarch64::neon::tile_box as tile_box_neon;
 pub(crate) use geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, gcd};
 
 use crate::image::LumaView;

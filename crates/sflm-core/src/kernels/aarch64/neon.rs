@@ -230,3 +230,94 @@ pub(in crate::kernels) unsafe fn disparity_picks(
         *out = Best::pack(index, cost, second);
     }
 }
+
+/// Window `T` (columns `T .. T + 8` of the 32 in `c`) of four vectors of 16-bit sums.
+#[target_feature(enable = "neon")]
+#[inline]
+fn window<const T: usize>(c: &[uint16x8_t; 4], first: usize) -> uint16x8_t {
+    // T and first are constants once the caller's loops are unrolled: one `ext` each.
+    let (a, b) = (c[first + T / 8], c[(first + T / 8 + 1).min(3)]);
+    match T % 8 {
+        0 => a,
+        1 => vextq_u16::<1>(a, b),
+        2 => vextq_u16::<2>(a, b),
+        3 => vextq_u16::<3>(a, b),
+        4 => vextq_u16::<4>(a, b),
+        5 => vextq_u16::<5>(a, b),
+        6 => vextq_u16::<6>(a, b),
+        _ => vextq_u16::<7>(a, b),
+    }
+}
+
+/// The NEON twin of `pixel::tile_box` on a tile whose 32 columns lie inside both frames: the
+/// residual rows by `vabd`, their column sums slid down the rows (`vaddw`, `vsubw`), the
+/// `2·RX + 1` horizontal taps by `ext` on the sums in registers, folded into `best` by minimum.
+///
+/// `a` and `b` start at the first residual's pixel of the first row read (`y0 − ry`), `stride_a`
+/// and `stride_b` apart; `n = rows + 2·ry` rows are read.
+///
+/// # Safety
+/// `a` holds `(n − 1)·stride_a + 32` bytes and `b` `(n − 1)·stride_b + 32` (asserted),
+/// `n <= 22`, `rows <= 8`.
+#[target_feature(enable = "neon")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn tile_box<const RX: usize>(
+    a: &[u8],
+    stride_a: usize,
+    b: &[u8],
+    stride_b: usize,
+    rows: usize,
+    ry: usize,
+    best: &mut [[u16; 16]; 8],
+) {
+    let n = rows + 2 * ry;
+    assert!(n >= 1 && n <= 22 && rows <= 8 && RX <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    let taps = 2 * ry + 1;
+    let zero = vdupq_n_u8(0);
+    let mut diff = [[zero; 2]; 22];
+    for (k, d) in diff[..n].iter_mut().enumerate() {
+        // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
+        unsafe {
+            let (pa, pb) = (a.as_ptr().add(k * stride_a), b.as_ptr().add(k * stride_b));
+            d[0] = vabdq_u8(vld1q_u8(pa), vld1q_u8(pb));
+            d[1] = vabdq_u8(vld1q_u8(pa.add(16)), vld1q_u8(pb.add(16)));
+        }
+    }
+    let mut c = [vdupq_n_u16(0); 4];
+    let add = |c: &mut [uint16x8_t; 4], d: &[uint8x16_t; 2]| {
+        c[0] = vaddw_u8(c[0], vget_low_u8(d[0]));
+        c[1] = vaddw_high_u8(c[1], d[0]);
+        c[2] = vaddw_u8(c[2], vget_low_u8(d[1]));
+        c[3] = vaddw_high_u8(c[3], d[1]);
+    };
+    for d in &diff[..taps] {
+        add(&mut c, d);
+    }
+    for (r, out) in best[..rows].iter_mut().enumerate() {
+        if r > 0 {
+            add(&mut c, &diff[r - 1 + taps]);
+            let g = &diff[r - 1];
+            c[0] = vsubw_u8(c[0], vget_low_u8(g[0]));
+            c[1] = vsubw_high_u8(c[1], g[0]);
+            c[2] = vsubw_u8(c[2], vget_low_u8(g[1]));
+            c[3] = vsubw_high_u8(c[3], g[1]);
+        }
+        let (mut lo, mut hi) = (c[0], c[1]);
+        macro_rules! tap {
+            ($($t:literal)*) => {$(
+                if $t <= 2 * RX {
+                    lo = vaddq_u16(lo, window::<$t>(&c, 0));
+                    hi = vaddq_u16(hi, window::<$t>(&c, 1));
+                }
+            )*};
+        }
+        tap!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+        // SAFETY: out holds 16 u16.
+        unsafe {
+            let p = out.as_mut_ptr();
+            vst1q_u16(p, vminq_u16(vld1q_u16(p), lo));
+            vst1q_u16(p.add(8), vminq_u16(vld1q_u16(p.add(8)), hi));
+        }
+    }
+}
