@@ -420,9 +420,10 @@ impl PixelRefiner {
         let r = self.params.flat_close_px;
         if r > 0 && self.any_flat {
             self.closed.clear();
-            let labelled = self.bitmap.iter().zip(&self.labels);
-            self.closed
-                .extend(labelled.map(|(&v, &l)| if l == PixelLabel::Flat { 0 } else { v }));
+            self.closed.resize(bw * h, 0);
+            for ((d, &v), &l) in self.closed.iter_mut().zip(&self.bitmap).zip(&self.labels) {
+                *d = v & 0u8.wrapping_sub(u8::from(l as u8 != PixelLabel::Flat as u8));
+            }
             morph(&mut self.closed, &mut self.words, bw, h, r, true);
             for ((v, &c), &l) in self.bitmap.iter_mut().zip(&self.closed).zip(&self.labels) {
                 let flat = 0u8.wrapping_sub(u8::from(l as u8 == PixelLabel::Flat as u8));
@@ -604,8 +605,8 @@ impl PixelRefiner {
             push(&mut self.cands, &mut self.stamp, d, (smin, smax), id);
         }
         let limits = Limits {
-            margin: (p.margin * area as f32).round() as u32,
-            occluded: (p.occluded * area as f32).round() as u32,
+            margin: (p.margin * area as f32).round() as u16,
+            occluded: (p.occluded * area as f32).round() as u16,
             min_texture: (p.min_texture * area as f32).round() as u16,
         };
         // Texture: the box sum of |A(x) − A(x + 1)|, the same kernel against A itself.
@@ -658,29 +659,26 @@ impl PixelRefiner {
         let mut flat = false;
         for r in 0..region.rows {
             let k = (region.y0 + r) * bw + t.i0;
-            let (mut canopy, mut clear) = ([false; TILE_COLS], [false; TILE_COLS]);
+            // Per column: 1 canopy, 0 clear, kept otherwise; the label's byte.
+            let (mut canopy, mut clear) = ([0u8; TILE_COLS], [0u8; TILE_COLS]);
             for c in 0..TILE_COLS {
-                (canopy[c], clear[c]) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
+                let (can, clr) = decide(best_c[r][c], best_o[r][c], texture[r][c], limits);
+                (canopy[c], clear[c]) = (u8::from(can), u8::from(clr));
             }
-            let mut bits = [0u8; TILE_COLS];
-            bits[..n].copy_from_slice(&self.bitmap[k..k + n]);
-            let mut labels = [PixelLabel::Flat; TILE_COLS];
-            for c in 0..TILE_COLS {
-                labels[c] = if canopy[c] {
-                    PixelLabel::Canopy
-                } else if clear[c] {
-                    PixelLabel::Clear
-                } else {
-                    PixelLabel::Flat
+            for ((b, &can), &clr) in self.bitmap[k..k + n].iter_mut().zip(&canopy).zip(&clear) {
+                *b = (*b | can) & (clr ^ 1);
+            }
+            for ((l, &can), &clr) in self.labels[k..k + n].iter_mut().zip(&canopy).zip(&clear) {
+                *l = match (can, clr) {
+                    (0, 0) => PixelLabel::Flat,
+                    (0, _) => PixelLabel::Clear,
+                    _ => PixelLabel::Canopy,
                 };
-                bits[c] = (bits[c] | u8::from(canopy[c])) & u8::from(!clear[c]);
-                flat |= !canopy[c] & !clear[c] & (c < n);
             }
-            self.labels[k..k + n].copy_from_slice(&labels[..n]);
-            self.bitmap[k..k + n].copy_from_slice(&bits[..n]);
+            flat |= (0..n).any(|c| canopy[c] | clear[c] == 0);
             green_clear |= match self.veg.get(k..k + n) {
-                Some(veg) if threshold.is_some() => (0..n).any(|c| clear[c] && veg[c] >= th),
-                _ => clear[..n].contains(&true),
+                Some(veg) if threshold.is_some() => (0..n).any(|c| clear[c] != 0 && veg[c] >= th),
+                _ => clear[..n].contains(&1),
             };
         }
         // Set by a first decision that the other side may revise: at worst a closing that
@@ -760,8 +758,8 @@ fn push(cands: &mut Vec<usize>, stamp: &mut [u32], d: usize, (lo, hi): (usize, u
 
 /// The decision's thresholds as box sums of one tile's boxes.
 struct Limits {
-    margin: u32,
-    occluded: u32,
+    margin: u16,
+    occluded: u16,
     min_texture: u16,
 }
 
@@ -770,10 +768,10 @@ struct Limits {
 /// cell's state, or the closing's. Branch-free, so that a tile row is decided in vectors.
 #[inline(always)]
 fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (bool, bool) {
-    let (c, o) = (c as u32, o as u32);
+    // In 16 bits: a sum that saturates is above any residual, as the true sum is.
     let textured = texture >= l.min_texture;
-    let clear = textured & ((c.min(o) > l.occluded) | (o + l.margin < c));
-    let canopy = textured & !clear & (c + l.margin < o);
+    let clear = textured & ((c.min(o) > l.occluded) | (o.saturating_add(l.margin) < c));
+    let canopy = textured & !clear & (c.saturating_add(l.margin) < o);
     (canopy, clear)
 }
 

@@ -274,16 +274,20 @@ pub(crate) unsafe fn tile_box<const RX: usize>(
     assert!(n >= 1 && n <= 22 && rows <= 8 && RX <= 7);
     assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
     let taps = 2 * ry + 1;
-    let zero = vdupq_n_u8(0);
-    let mut diff = [[zero; 2]; 22];
-    for (k, d) in diff[..n].iter_mut().enumerate() {
+    // Rows 0 .. n written before any is read: no zeroing.
+    let mut rows_mem = [std::mem::MaybeUninit::<[uint8x16_t; 2]>::uninit(); 22];
+    for (k, d) in rows_mem[..n].iter_mut().enumerate() {
         // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
         unsafe {
             let (pa, pb) = (a.as_ptr().add(k * stride_a), b.as_ptr().add(k * stride_b));
-            d[0] = vabdq_u8(vld1q_u8(pa), vld1q_u8(pb));
-            d[1] = vabdq_u8(vld1q_u8(pa.add(16)), vld1q_u8(pb.add(16)));
+            d.write([
+                vabdq_u8(vld1q_u8(pa), vld1q_u8(pb)),
+                vabdq_u8(vld1q_u8(pa.add(16)), vld1q_u8(pb.add(16))),
+            ]);
         }
     }
+    // SAFETY: the first n rows were written just above.
+    let diff: &[[uint8x16_t; 2]] = unsafe { std::slice::from_raw_parts(rows_mem.as_ptr().cast(), n) };
     let mut c = [vdupq_n_u16(0); 4];
     let add = |c: &mut [uint16x8_t; 4], d: &[uint8x16_t; 2]| {
         c[0] = vaddw_u8(c[0], vget_low_u8(d[0]));
