@@ -6,9 +6,10 @@
 //! This is the project's version of ripgrep's `lowargs → hiargs`: nothing after this module
 //! looks at a flag or a key again.
 
-use std::path::PathBuf;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
-use sflm_control::{FailSafe, Proportional};
+use sflm_control::{DecisionConfig, FailSafe, Proportional};
 use sflm_core::{Direction, SflmProfile};
 use sflm_io::OutputUri;
 
@@ -17,9 +18,6 @@ use crate::records::RecordFailure;
 use crate::speed::{SpeedUri, parse_speed_source};
 use crate::sprayer::{CanopyBand, Rotation, SprayerFile, parse_canopy};
 use crate::{Context, Result, bail};
-
-/// The default hysteresis, points of leaf percentage.
-const DEFAULT_HYSTERESIS_PCT: f64 = 5.0;
 
 /// How long a live input may deliver no frame before the frame fail-safe engages, seconds: 0.5 s
 /// is 7 frames at 15 fps and 1 m of row at 2 m/s — longer than any hiccup of a working camera,
@@ -172,27 +170,52 @@ where
     }
 }
 
-/// The hysteresis in points: the config's, which must leave the closing point above 0 % (else an
-/// open nozzle never closes), or by default 5 points, at most half the threshold.
+/// The hysteresis in points, by the one rule `sflm eval spray` follows too
+/// ([`DecisionConfig::with_threshold`]): the config's, which must leave the closing point above
+/// 0 % (else an open nozzle never closes), or by default 5 points, at most half the threshold.
 fn hysteresis_pct(threshold_pct: f64, hysteresis_pct: Option<f64>) -> Result<f64> {
-    match hysteresis_pct {
-        None => Ok(DEFAULT_HYSTERESIS_PCT.min(threshold_pct / 2.0)),
-        Some(h) if h == 0.0 || h < threshold_pct => Ok(h),
-        Some(h) => bail!(
-            "invalid decision.hysteresis_pct = {h} with a threshold of {threshold_pct} %: a nozzle would close only below {} %, so an open nozzle would never close (expected 0 <= hysteresis_pct < the threshold)",
-            threshold_pct - h
+    match DecisionConfig::with_threshold(threshold_pct, hysteresis_pct) {
+        Ok(d) => Ok(d.on_pct - d.off_pct),
+        Err(_) => bail!(
+            "invalid decision.hysteresis_pct = {} with a threshold of {threshold_pct} %: a nozzle would close only below {} %, so an open nozzle would never close (expected 0 <= hysteresis_pct < the threshold)",
+            hysteresis_pct.unwrap_or_default(),
+            threshold_pct - hysteresis_pct.unwrap_or_default()
         ),
     }
 }
 
+/// The largest config or scene file read, bytes: a real one is a few kilobytes, and a path that
+/// is no file at all (`/dev/zero`, a device) must not fill the memory.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The text of the TOML file `path` (`--config` of `sflm run` and `sflm simulate`), read through
+/// [`MAX_CONFIG_BYTES`]: a longer file is refused, naming it and the bound, before more of it is
+/// read. `what` names the file in errors (`the config`, `the scene file`).
+pub fn read_config_text(path: &Path, what: &str) -> Result<String> {
+    let file = std::fs::File::open(path).with_context(|| format!("cannot read {what} {}", path.display()))?;
+    let mut text = String::new();
+    file.take(MAX_CONFIG_BYTES + 1)
+        .read_to_string(&mut text)
+        .with_context(|| format!("cannot read {what} {}", path.display()))?;
+    if text.len() as u64 > MAX_CONFIG_BYTES {
+        bail!(
+            "{what} {} is larger than {MAX_CONFIG_BYTES} bytes (1 MiB), the most a config file may hold: is it a config file?",
+            path.display()
+        );
+    }
+    Ok(text)
+}
+
 impl RunConfig {
-    /// Resolves the flags against the `--config` file they name (read and checked here).
+    /// Resolves the flags against the `--config` file they name (read and checked here); every
+    /// error is a refusal ([`crate::Exit::Refused`]).
     pub fn resolve(args: &RunArgs) -> Result<Self> {
         let file = match &args.config {
-            Some(path) => SprayerFile::load(path)?,
-            None => SprayerFile::default(),
+            Some(path) => SprayerFile::load(path),
+            None => Ok(SprayerFile::default()),
         };
-        Self::from_parts(args, &file)
+        file.and_then(|file| Self::from_parts(args, &file))
+            .map_err(crate::Error::refused)
     }
 
     /// Resolves the flags against an already loaded sprayer file.

@@ -6,6 +6,10 @@
 //! the run's code reads the same; [`bail!`](crate::bail) returns one. The type is the crate's
 //! own (not `anyhow::Error`) so that a library client — a cab monitor, bindings — gets a typed
 //! error that implements [`std::error::Error`].
+//!
+//! An error is a *refusal* ([`Error::is_refusal`]) when a flag, the configuration or a setting
+//! was refused before anything ran, and a failure otherwise; [`Exit`] is the one table of exit
+//! codes every `sflm` command follows (`docs/TRACTOR.md`, "Exit codes").
 
 use std::fmt::Display;
 
@@ -19,6 +23,51 @@ type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
 pub struct Error {
     what: String,
     source: Option<Cause>,
+    /// A flag, the configuration or a setting was refused (exit 2), not a failure (exit 1).
+    refusal: bool,
+}
+
+/// The exit codes of every `sflm` command, one table (`docs/TRACTOR.md`, "Exit codes").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Exit {
+    /// 0: the command did all it was asked (`sflm run`: the input ended, everything written).
+    Success,
+    /// 1: an error stopped the command once it was running (named on standard error;
+    /// `sflm run` closed the valves and wrote the records first).
+    Failed,
+    /// 2: a flag, the configuration (a `--config` file, its values, a combination of settings
+    /// that cannot work) or an environment setting (`SFLM_CPU`) was refused before anything ran;
+    /// also clap's usage errors.
+    Refused,
+    /// 3 (`sflm run`): the input ended, but something was not written or an output was still
+    /// failing at the end (each named in a warning).
+    Degraded,
+    /// 128 + the signal (`sflm run`) after a clean stop: 130 SIGINT, 143 SIGTERM, 129 SIGHUP,
+    /// 131 SIGQUIT.
+    Signal(i32),
+}
+
+impl Exit {
+    /// The process's exit code.
+    pub fn code(self) -> u8 {
+        match self {
+            Exit::Success => 0,
+            Exit::Failed => 1,
+            Exit::Refused => 2,
+            Exit::Degraded => 3,
+            Exit::Signal(sig) => u8::try_from(128 + sig).unwrap_or(1),
+        }
+    }
+
+    /// [`Exit::Refused`] for a refusal, else [`Exit::Failed`].
+    pub fn of(error: &Error) -> Self {
+        if error.is_refusal() {
+            Exit::Refused
+        } else {
+            Exit::Failed
+        }
+    }
 }
 
 impl std::fmt::Display for Error {
@@ -43,6 +92,7 @@ impl Error {
         Self {
             what: what.to_string(),
             source: None,
+            refusal: false,
         }
     }
 
@@ -51,7 +101,27 @@ impl Error {
         Self {
             what: what.to_string(),
             source: Some(source.into()),
+            refusal: false,
         }
+    }
+
+    /// The same error, as a refusal: a flag, the configuration or a setting was refused
+    /// ([`Exit::Refused`]).
+    pub fn refused(mut self) -> Self {
+        self.refusal = true;
+        self
+    }
+
+    /// Whether this error, or one it was caused by, is a refusal ([`Error::refused`]).
+    pub fn is_refusal(&self) -> bool {
+        let mut next: Option<&(dyn std::error::Error + 'static)> = Some(self);
+        while let Some(e) = next {
+            if e.downcast_ref::<Error>().is_some_and(|e| e.refusal) {
+                return true;
+            }
+            next = e.source();
+        }
+        false
     }
 
     /// The sentences from this error down to the first cause, each once: a sentence that
@@ -108,7 +178,7 @@ macro_rules! from_errors {
     ($($t:ty),* $(,)?) => {
         $(impl From<$t> for Error {
             fn from(e: $t) -> Self {
-                Error { what: e.to_string(), source: Some(Box::new(e)) }
+                Error { what: e.to_string(), source: Some(Box::new(e)), refusal: false }
             }
         })*
     };
@@ -132,6 +202,7 @@ impl From<Box<dyn std::error::Error + Send + Sync>> for Error {
         Error {
             what: e.to_string(),
             source: None,
+            refusal: false,
         }
     }
 }
@@ -141,6 +212,15 @@ impl From<Box<dyn std::error::Error + Send + Sync>> for Error {
 macro_rules! bail {
     ($($arg:tt)*) => {
         return Err($crate::Error::msg(format!($($arg)*)))
+    };
+}
+
+/// Returns a refusal ([`Error::refused`]) with the formatted sentence: a flag, the
+/// configuration or a setting that cannot be used.
+#[macro_export]
+macro_rules! refuse {
+    ($($arg:tt)*) => {
+        return Err($crate::Error::msg(format!($($arg)*)).refused())
     };
 }
 
@@ -179,5 +259,18 @@ mod tests {
         assert_eq!(outer.chain_text(), "the config: cannot open: No such file");
         let none: Option<u8> = None;
         assert_eq!(none.context("no frame").unwrap_err().chain_text(), "no frame");
+    }
+
+    #[test]
+    fn a_refusal_stays_one_under_context_and_exits_2() {
+        let refused: Result<()> = Err(Error::msg("invalid decision.threshold_pct = 120").refused());
+        let e = refused.context("the config").unwrap_err();
+        assert!(e.is_refusal());
+        assert_eq!(Exit::of(&e), Exit::Refused);
+        assert_eq!(Exit::of(&e).code(), 2);
+        let failed: Result<()> = Err(std::io::Error::other("disk full")).context("the nozzle log");
+        assert_eq!(Exit::of(&failed.unwrap_err()).code(), 1);
+        assert_eq!(Exit::Degraded.code(), crate::run::EXIT_DEGRADED);
+        assert_eq!([Exit::Success.code(), Exit::Signal(15).code()], [0, 143]);
     }
 }

@@ -15,7 +15,7 @@ use sflm_sim::{MotionProfile, Recording, SimConfig};
 
 use crate::config::RunConfig;
 use crate::sources::{RecordingFrames, Rotated};
-use crate::{Context, Result, bail};
+use crate::{Context, Result, bail, refuse};
 
 impl Input {
     /// Opens `config.input`: `sim`, a recording directory (it has a `meta.json`), an image
@@ -191,7 +191,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
                 src.set_fps(fps).context("--fps")?;
             }
             let Some(fps) = src.fps() else {
-                bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
+                refuse!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
             };
             let dims = src.dimensions();
             let what = if input == "-" {
@@ -202,7 +202,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
             (what, src.into_source(), dims, fps, None)
         } else {
             let Some(fps) = fps else {
-                bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
+                refuse!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
             };
             let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
             let names = (0..src.frame_count() as u64)
@@ -219,7 +219,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
     let intrinsics = match (config.focal_px, config.hfov_deg) {
         (Some(f), _) => Intrinsics::new(f, w as f64 / 2.0, h as f64 / 2.0, w, h).context("--focal-px")?,
         (None, Some(hfov)) => Intrinsics::from_hfov(hfov, w, h).context("--hfov-deg")?,
-        (None, None) => bail!(
+        (None, None) => refuse!(
             "--input {input}: footage needs the camera's focal length: give --focal-px or --hfov-deg (or camera.focal_px / camera.hfov_deg in --config)"
         ),
     };

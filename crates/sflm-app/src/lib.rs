@@ -50,4 +50,4 @@ pub mod speed;
 pub mod sprayer;
 mod truth;
 
-pub use error::{Context, Error, Result};
+pub use error::{Context, Error, Exit, Result};

@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use crate::settings;
-use crate::{Context, Result, bail};
+use crate::{Result, bail};
 use serde::Deserialize;
 use sflm_control::FailSafe;
 use sflm_core::Direction;
@@ -223,8 +223,7 @@ pub fn parse_canopy(s: &str) -> Result<CanopyBand, String> {
 impl SprayerFile {
     /// Reads, parses and checks `path`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read the config {}", path.display()))?;
+        let text = crate::config::read_config_text(path, "the config")?;
         Self::parse(&text, path)
     }
 

@@ -7,15 +7,18 @@
 //! * `sflm eval` — the paper's Table 1 rerun in simulation (`docs/RESULTS.md`).
 //! * `sflm run` — the sprayer controller: frames and speed in, nozzle states out, savings.
 //!
-//! Errors are printed as `error: …` on standard error with exit code 1; usage errors keep
-//! clap's exit code 2. `sflm run` also exits with 128 + a stop signal (SIGINT 130, SIGTERM 143,
-//! SIGHUP 129, SIGQUIT 131) after a clean stop, and 3 when it reached its end with a record not
-//! written or an output failing (the warnings name them).
+//! Errors are printed as `error: …` on standard error. Every command exits by one table,
+//! [`sflm_app::Exit`] (`docs/TRACTOR.md`, "Exit codes"): 0 done; 1 an error stopped it; 2 a flag,
+//! the configuration or `SFLM_CPU` was refused before anything ran (clap's usage errors too);
+//! `sflm run` also 3 when it reached its end with a record not written or an output failing
+//! (the warnings name them), and 128 + a stop signal (SIGINT 130, SIGTERM 143, SIGHUP 129,
+//! SIGQUIT 131) after a clean stop.
 
 use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use sflm_app::Exit;
 
 mod eval;
 mod frames;
@@ -57,7 +60,7 @@ fn main() -> ExitCode {
     // the CPU has is capped at it, as the kernels do).
     if let Err(e) = sflm_core::CpuLevel::from_env() {
         let _ = writeln!(std::io::stderr(), "error: {e}");
-        return ExitCode::FAILURE;
+        return ExitCode::from(Exit::Refused.code());
     }
     let result = match &cli.command {
         Command::Pair(args) => pair::run(args),
@@ -71,12 +74,44 @@ fn main() -> ExitCode {
         },
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => ExitCode::from(Exit::Success.code()),
         Err(err) => {
             let _ = writeln!(std::io::stderr(), "error: {}", chain(&err));
-            ExitCode::FAILURE
+            ExitCode::from(exit_of(&err).code())
         }
     }
+}
+
+/// A refusal of the binary's own commands (a flag, a scene file, a combination of settings):
+/// exit 2 ([`Exit::Refused`]). It reads as the error it wraps.
+#[derive(Debug)]
+struct Refused(anyhow::Error);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for Refused {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.chain().nth(1)
+    }
+}
+
+/// `err` as a refusal ([`Exit::Refused`]); `map_err(refused)` where a command checks what it
+/// was given.
+pub(crate) fn refused(err: anyhow::Error) -> anyhow::Error {
+    anyhow::Error::new(Refused(err))
+}
+
+/// The exit of an error: [`Exit::Refused`] when it, or an error under it, is a refusal
+/// ([`refused`], [`sflm_app::Error::is_refusal`]), else [`Exit::Failed`].
+fn exit_of(err: &anyhow::Error) -> Exit {
+    let refusal = err.chain().any(|e| {
+        e.is::<Refused>() || e.downcast_ref::<sflm_app::Error>().is_some_and(sflm_app::Error::is_refusal)
+    });
+    if refusal { Exit::Refused } else { Exit::Failed }
 }
 
 /// The error and its causes, `: `-separated, each cause once: an error whose message already

@@ -312,7 +312,7 @@ impl SimulateArgs {
         let preset = self.preset.unwrap_or(Preset::June).as_str();
         let mut c = match &self.config {
             Some(path) => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+                let text = sflm_app::config::read_config_text(path, "the scene file")?;
                 SimConfig::parse_toml(&text, preset)
                     .with_context(|| format!("invalid scene file {}", path.display()))?
             }
@@ -528,7 +528,8 @@ fn num(x: f64) -> String {
 
 /// Runs `sflm simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    let config = args.config()?;
+    // The preset, the scene file and the flags, checked: what is wrong there is refused (exit 2).
+    let config = args.config().map_err(crate::refused)?;
     let t0 = Instant::now();
     let bar = if std::io::stderr().is_terminal() {
         ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr())

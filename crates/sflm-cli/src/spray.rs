@@ -13,7 +13,7 @@ use std::io::{IsTerminal, Write as _};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use clap::builder::PossibleValuesParser;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -46,7 +46,8 @@ pub struct SprayArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// A closed nozzle opens when its zone's leaf percentage exceeds this (0 ..= 100); it closes
-    /// 5 points below (hysteresis). The oracle uses the same rule.
+    /// 5 points below, at most half the threshold below (hysteresis, the rule of `sflm run`).
+    /// The oracle uses the same rule.
     #[arg(long, default_value_t = 15.0, value_parser = parse_threshold, value_name = "PCT")]
     pub threshold: f64,
     /// Number of nozzles, equally spaced over the canopy's height (1 ..= 64).
@@ -256,11 +257,11 @@ fn targets(report: &SprayReport, preset: &str) -> String {
 pub fn run(args: &SprayArgs) -> Result<()> {
     let t0 = Instant::now();
     if args.lead_in > args.length / 2.0 {
-        bail!(
+        return Err(crate::refused(anyhow::anyhow!(
             "invalid --lead-in {} (expected 0 ..= {} m, half the --length)",
             args.lead_in,
             args.length / 2.0
-        );
+        )));
     }
     let options = SprayOptions {
         preset: args.preset.clone(),

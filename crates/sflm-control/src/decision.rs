@@ -59,7 +59,53 @@ impl Default for DecisionConfig {
 /// Longest length (minimum on/off, margins) accepted, metres.
 const MAX_LENGTH_M: f64 = 100.0;
 
+/// The hysteresis when none is given, points of leaf percentage (at most half the threshold,
+/// see [`DecisionConfig::with_threshold`]).
+pub const DEFAULT_HYSTERESIS_PCT: f64 = 5.0;
+
 impl DecisionConfig {
+    /// The defaults with a nozzle opening above `threshold_pct` (`0 ..= 100`) and closing
+    /// `hysteresis_pct` points below it; the one rule of `sflm run` and `sflm eval spray`.
+    ///
+    /// Without a hysteresis given it is [`DEFAULT_HYSTERESIS_PCT`], but at most half the
+    /// threshold: `off_pct = threshold − min(5, threshold / 2)`. A fixed 5 points clamped at 0
+    /// (`max(threshold − 5, 0)`) would put the closing point at 0 % for any threshold up to 5 %,
+    /// and a zone never holds less than 0 % leaf, so an open nozzle would never close; half the
+    /// threshold keeps the closing point above 0 for every threshold above 0, and from 10 % up
+    /// both rules agree. A hysteresis given must be 0 or below the threshold, for the same reason
+    /// (else `Error::Parameter` naming `hysteresis_pct`, with the threshold as the bound).
+    ///
+    /// ```
+    /// use sflm_control::DecisionConfig;
+    /// assert_eq!(DecisionConfig::with_threshold(15.0, None)?.off_pct, 10.0);
+    /// assert_eq!(DecisionConfig::with_threshold(4.0, None)?.off_pct, 2.0);
+    /// assert_eq!(DecisionConfig::with_threshold(4.0, Some(1.0))?.off_pct, 3.0);
+    /// assert!(DecisionConfig::with_threshold(4.0, Some(4.0)).is_err());
+    /// # Ok::<(), sflm_control::Error>(())
+    /// ```
+    pub fn with_threshold(threshold_pct: f64, hysteresis_pct: Option<f64>) -> Result<Self, Error> {
+        check_range("threshold_pct", threshold_pct, 0.0, 100.0)?;
+        let h = match hysteresis_pct {
+            None => DEFAULT_HYSTERESIS_PCT.min(threshold_pct / 2.0),
+            Some(h) if h == 0.0 || (h > 0.0 && h < threshold_pct) => h,
+            Some(h) => {
+                return Err(Error::Parameter(sflm_core::OutOfRange {
+                    name: "hysteresis_pct",
+                    value: h,
+                    min: 0.0,
+                    max: threshold_pct,
+                }));
+            }
+        };
+        let config = Self {
+            on_pct: threshold_pct,
+            off_pct: threshold_pct - h,
+            ..Self::default()
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
     /// Checks every parameter against its range.
     pub fn validate(&self) -> Result<(), Error> {
         check_range("on_pct", self.on_pct, 0.0, 100.0)?;

@@ -136,7 +136,8 @@ pub struct SprayOptions {
     pub motion: MotionProfile,
     /// Number of nozzles over the canopy height (`1 ..= 64`).
     pub nozzles: usize,
-    /// Opening threshold, leaf percentage (`0 ..= 100`); closing 5 points below (as `sflm run`).
+    /// Opening threshold, leaf percentage (`0 ..= 100`); closing 5 points below, at most half the
+    /// threshold below ([`DecisionConfig::with_threshold`], the rule of `sflm run`).
     pub threshold_pct: f64,
     /// AND the canopy map with the green mask.
     pub green_mask: bool,
@@ -258,8 +259,11 @@ pub fn run_pass(
     };
     let zones = Zones::from_geometry(&intrinsics, &pass.mount(), &layout)?;
     let mut cc = ControllerConfig::new(intrinsics, pass.direction(), canopy, zones);
-    cc.decision.on_pct = options.threshold_pct;
-    cc.decision.off_pct = (options.threshold_pct - 5.0).max(0.0);
+    // The thresholds of `sflm run` with its default hysteresis: the same rule, so the same pass
+    // scores the same in both.
+    let decision = DecisionConfig::with_threshold(options.threshold_pct, None)?;
+    cc.decision.on_pct = decision.on_pct;
+    cc.decision.off_pct = decision.off_pct;
     if options.paper {
         cc.sflm = sflm_core::SflmProfile::paper();
     }
@@ -391,6 +395,23 @@ mod tests {
         // Edges outside the stretch are not counted; one never applied is unmatched.
         let r = align(&plan, &WallSchedule::closed(1), 0.0, 2.2).unwrap();
         assert_eq!((r.edges, r.unmatched), (0, 2));
+    }
+
+    #[test]
+    fn eval_spray_closes_by_the_rule_of_sflm_run() {
+        // At a 4 % threshold `max(threshold − 5, 0)` closed at 0 %, i.e. never; `sflm run`
+        // closes at 4 − min(5, 4 / 2) = 2 %.
+        let options = SprayOptions {
+            length_m: 2.0,
+            threshold_pct: 4.0,
+            ..SprayOptions::default()
+        };
+        let report = run_pass(&options, &mut |_, _| {}).unwrap();
+        assert_eq!((report.config.decision.on_pct, report.config.decision.off_pct), (4.0, 2.0));
+        let rule = DecisionConfig::with_threshold(4.0, None).unwrap();
+        assert_eq!(report.config.decision.off_pct, rule.off_pct);
+        // From 10 % up the two rules agree: the default pass is unchanged.
+        assert_eq!(DecisionConfig::with_threshold(15.0, None).unwrap().off_pct, 10.0);
     }
 
     #[test]

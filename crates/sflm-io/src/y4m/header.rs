@@ -87,17 +87,20 @@ pub struct FrameRate {
 }
 
 impl FrameRate {
-    /// `num / den` frames per second, both `>= 1`.
+    /// `num / den` frames per second, both `>= 1`, the rate in
+    /// [`FrameRate::MIN_FPS`]` ..= `[`FrameRate::MAX_FPS`].
     pub fn new(num: u32, den: u32) -> Result<Self, Error> {
         check_range("frame_rate_num", f64::from(num), 1.0, f64::from(u32::MAX))?;
         check_range("frame_rate_den", f64::from(den), 1.0, f64::from(u32::MAX))?;
-        Ok(Self { num, den })
+        let rate = Self { num, den };
+        check_range("frame_rate", rate.fps(), Self::MIN_FPS, Self::MAX_FPS)?;
+        Ok(rate)
     }
 
     /// The nearest rate of `fps` (`0.001 ..= 100000`) as a ratio: whole numbers over 1, the NTSC
     /// rates over 1001 (`29.97` is `30000:1001`), anything else in thousandths.
     pub fn from_fps(fps: f64) -> Result<Self, Error> {
-        check_range("fps", fps, 0.001, 100_000.0)?;
+        check_range("fps", fps, Self::MIN_FPS, Self::MAX_FPS)?;
         let near = |x: f64| (x - x.round()).abs() < 1e-6;
         let (num, den) = if near(fps) {
             (fps.round(), 1.0)
@@ -112,6 +115,16 @@ impl FrameRate {
             num: (num / g) as u32,
             den: (den / g) as u32,
         })
+    }
+
+    /// The lowest frame rate read or written, frames per second.
+    pub const MIN_FPS: f64 = 0.001;
+    /// The highest frame rate read or written, frames per second.
+    pub const MAX_FPS: f64 = 100_000.0;
+
+    /// Whether `fps` lies in `MIN_FPS ..= MAX_FPS`.
+    fn fps_in_range(fps: f64) -> bool {
+        (Self::MIN_FPS..=Self::MAX_FPS).contains(&fps)
     }
 
     /// Frames per second.
@@ -175,7 +188,8 @@ impl Y4mHeader {
                     *if tag == b'W' { &mut width_px } else { &mut height_px } = Some(n);
                 }
                 b'F' => {
-                    const EXPECTED: &str = "num:den, both 1 ..= 4294967295, or 0:0 for unknown";
+                    const EXPECTED: &str =
+                        "num:den, both 1 ..= 4294967295, giving 0.001 ..= 100000 fps, or 0:0 for unknown";
                     let mut parts = value.splitn(2, |&b| b == b':');
                     let (num, den) = match (parts.next().and_then(parse_u32), parts.next().and_then(parse_u32)) {
                         (Some(n), Some(d)) => (n, d),
@@ -184,6 +198,11 @@ impl Y4mHeader {
                     frame_rate = match (num, den) {
                         (0, 0) => None,
                         (0, _) | (_, 0) => return Err(bad(EXPECTED)),
+                        // The rate every reader of the project accepts (`--fps`, `set_fps`):
+                        // a rate outside it would only fail later, at the first frame.
+                        (num, den) if !FrameRate::fps_in_range(FrameRate { num, den }.fps()) => {
+                            return Err(bad(EXPECTED));
+                        }
                         (num, den) => Some(FrameRate { num, den }),
                     };
                 }
@@ -257,6 +276,23 @@ mod tests {
         assert!(FrameRate::from_fps(0.0).is_err());
         assert!(FrameRate::from_fps(f64::NAN).is_err());
         assert!(FrameRate::new(0, 1).is_err());
+    }
+
+    #[test]
+    fn y4m_header_with_absurd_frame_rate_is_refused() {
+        for line in ["YUV4MPEG2 W2 H2 F1:99999999", "YUV4MPEG2 W2 H2 F4294967295:1", "YUV4MPEG2 W2 H2 F1:1001"] {
+            let e = Y4mHeader::parse(line.as_bytes(), "s.y4m").expect_err(line).to_string();
+            let tag = line.rsplit(' ').next().unwrap();
+            assert!(
+                e.contains("s.y4m") && e.contains(tag) && e.contains("0.001 ..= 100000 fps"),
+                "{line}: {e}"
+            );
+        }
+        // The ends of the range are rates.
+        for (line, fps) in [("YUV4MPEG2 W2 H2 F1:1000", 0.001), ("YUV4MPEG2 W2 H2 F100000:1", 100_000.0)] {
+            let h = Y4mHeader::parse(line.as_bytes(), "s.y4m").unwrap();
+            assert_eq!(h.frame_rate.map(FrameRate::fps), Some(fps), "{line}");
+        }
     }
 
     #[test]

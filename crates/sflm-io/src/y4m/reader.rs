@@ -200,7 +200,7 @@ impl<R: Read> Y4mSource<R> {
 
     /// Overrides the header's frame rate (`0.001 ..= 100000` fps).
     pub fn set_fps(&mut self, fps: f64) -> Result<(), Error> {
-        check_range("fps", fps, 0.001, 100_000.0)?;
+        check_range("fps", fps, FrameRate::MIN_FPS, FrameRate::MAX_FPS)?;
         self.fps = Some(fps);
         Ok(())
     }
