@@ -24,8 +24,13 @@ const EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 ///
 /// Grey, grey + alpha, RGB and RGBA images, 8 or 16 bits, are delivered as packed 8-bit RGB
 /// (alpha dropped) in one buffer reused from frame to frame. A file that cannot be read or
-/// decoded is a [`BadFrame`] naming it, and the next call goes on with the next file. A frame
-/// of another size than the first is delivered as it is: the controller refuses it.
+/// decoded is a [`BadFrame`] naming it, and the next call goes on with the next file.
+///
+/// The frame size ([`ImageDirSource::dimensions`]) is the one most of the first
+/// [`FRAME_SIZE_SAMPLE`] images that decode have (the earliest of the most common sizes on a tie), not
+/// the first image's alone: one odd image at the head of a directory (a thumbnail, a test shot)
+/// would otherwise make every frame of the camera "the wrong size". A frame of another size is
+/// delivered as it is: the controller refuses it.
 #[derive(Debug)]
 pub struct ImageDirSource {
     dir: PathBuf,
@@ -33,16 +38,26 @@ pub struct ImageDirSource {
     fps: f64,
     next: usize,
     dimensions: (usize, usize),
-    /// Frame 0 is already in `rgb` (decoded by `open` to learn the size).
-    first_decoded: bool,
     raw: Vec<u8>,
     rgb: Vec<u8>,
 }
 
+/// How many images that decode [`ImageDirSource::open`] reads to learn the frame size: an odd
+/// one among them is outvoted by the others, and five decodes cost little at the start.
+pub const FRAME_SIZE_SAMPLE: usize = 5;
+
+/// The size most of `sizes` have; on a tie the one seen first. `None` when `sizes` is empty.
+fn majority(sizes: &[(usize, usize)]) -> Option<(usize, usize)> {
+    let count = |s: &(usize, usize)| sizes.iter().filter(|&t| t == s).count();
+    // `max_by_key` keeps the last of equal keys: look from the end to keep the first.
+    sizes.iter().rev().max_by_key(|s| count(s)).copied()
+}
+
 impl ImageDirSource {
     /// Lists the images of `dir`, to be delivered at `fps` (`0.001 ..= 100000`), and decodes
-    /// until one succeeds to learn [`ImageDirSource::dimensions`]. Errors when `dir` is missing,
-    /// is not a directory, holds no image, or none of them decodes.
+    /// until [`FRAME_SIZE_SAMPLE`] succeed (or the images run out) to learn
+    /// [`ImageDirSource::dimensions`], their most common size. Errors when `dir` is missing, is
+    /// not a directory, holds no image, or none of them decodes.
     pub fn open(dir: impl AsRef<Path>, fps: f64) -> Result<Self, Error> {
         check_range("fps", fps, 0.001, 100_000.0)?;
         let dir = dir.as_ref().to_path_buf();
@@ -76,33 +91,38 @@ impl ImageDirSource {
         });
         let (mut raw, mut rgb) = (Vec::new(), Vec::new());
         let mut first_error = None;
-        for (k, path) in files.iter().enumerate() {
+        let mut sizes = Vec::with_capacity(FRAME_SIZE_SAMPLE);
+        for path in &files {
             match decode_into(path, &mut raw, &mut rgb) {
-                Ok(dimensions) => {
-                    return Ok(Self {
-                        dir,
-                        fps,
-                        next: 0,
-                        dimensions,
-                        first_decoded: k == 0,
-                        raw,
-                        rgb,
-                        files,
-                    });
-                }
+                Ok(size) => sizes.push(size),
                 Err(e) => {
                     first_error.get_or_insert(e);
                 }
             }
+            if sizes.len() == FRAME_SIZE_SAMPLE {
+                break;
+            }
         }
-        Err(Error::NoImageDecodes {
-            dir,
-            count: files.len(),
-            first: first_error.unwrap_or_default(),
-        })
+        match majority(&sizes) {
+            Some(dimensions) => Ok(Self {
+                dir,
+                fps,
+                next: 0,
+                dimensions,
+                raw,
+                rgb,
+                files,
+            }),
+            None => Err(Error::NoImageDecodes {
+                dir,
+                count: files.len(),
+                first: first_error.unwrap_or_default(),
+            }),
+        }
     }
 
-    /// Width and height of the first image that decodes, pixels.
+    /// Width and height of the frames, pixels: the most common size of the first
+    /// [`FRAME_SIZE_SAMPLE`] images that decode.
     pub fn dimensions(&self) -> (usize, usize) {
         self.dimensions
     }
@@ -144,15 +164,11 @@ impl FrameSource for ImageDirSource {
         };
         self.next += 1;
         let t_s = k as f64 / self.fps;
-        let (width_px, height_px) = if k == 0 && self.first_decoded {
-            self.dimensions
-        } else {
-            decode_into(path, &mut self.raw, &mut self.rgb).map_err(|reason| BadFrame {
-                index: k as u64,
-                t_s: Some(t_s),
-                reason,
-            })?
-        };
+        let (width_px, height_px) = decode_into(path, &mut self.raw, &mut self.rgb).map_err(|reason| BadFrame {
+            index: k as u64,
+            t_s: Some(t_s),
+            reason,
+        })?;
         Ok(Some(FrameRef {
             index: k as u64,
             t_s,
@@ -386,6 +402,50 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Writes an RGB PNG of `w × h` pixels named `name` into `dir`.
+    fn png(dir: &Path, name: &str, w: u32, h: u32) {
+        image::RgbImage::from_pixel(w, h, image::Rgb([90, 140, 60]))
+            .save(dir.join(name))
+            .unwrap();
+    }
+
+    #[test]
+    fn first_image_of_another_size_does_not_set_the_frame_size() {
+        let tmp = tempfile::tempdir().unwrap();
+        png(tmp.path(), "f0.png", 32, 24);
+        for k in 1..8 {
+            png(tmp.path(), &format!("f{k}.png"), 64, 48);
+        }
+        let mut s = ImageDirSource::open(tmp.path(), 15.0).unwrap();
+        assert_eq!(s.dimensions(), (64, 48));
+        // The odd frame is delivered at its own size (the controller refuses it), the others at
+        // the camera's.
+        let f = s.next_frame().unwrap().unwrap();
+        assert_eq!((f.index, f.width_px, f.height_px, f.rgb.len()), (0, 32, 24, 32 * 24 * 3));
+        let f = s.next_frame().unwrap().unwrap();
+        assert_eq!((f.index, f.width_px, f.height_px, f.rgb.len()), (1, 64, 48, 64 * 48 * 3));
+    }
+
+    #[test]
+    fn the_frame_size_is_the_majority_of_the_first_images_that_decode() {
+        let tmp = tempfile::tempdir().unwrap();
+        // Two odd images and a corrupt one among the first five that decode.
+        png(tmp.path(), "f0.png", 32, 24);
+        std::fs::write(tmp.path().join("f1.png"), b"not a png").unwrap();
+        png(tmp.path(), "f2.png", 64, 48);
+        png(tmp.path(), "f3.png", 32, 24);
+        png(tmp.path(), "f4.png", 64, 48);
+        png(tmp.path(), "f5.png", 64, 48);
+        // Past the sample: not counted.
+        for k in 6..12 {
+            png(tmp.path(), &format!("f{k}.png"), 16, 12);
+        }
+        assert_eq!(ImageDirSource::open(tmp.path(), 15.0).unwrap().dimensions(), (64, 48));
+        assert_eq!(majority(&[(1, 1), (2, 2)]), Some((1, 1)), "a tie: the first");
+        assert_eq!(majority(&[(1, 1), (2, 2), (2, 2)]), Some((2, 2)));
+        assert_eq!(majority(&[]), None);
+    }
 
     #[test]
     fn natural_order_compares_numbers_by_value() {

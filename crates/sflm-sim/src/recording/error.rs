@@ -78,6 +78,30 @@ pub enum RecordingError {
         /// Height expected.
         expected_height: u32,
     },
+    /// `meta.json`'s camera size is not the size of the recording's frames.
+    #[error(
+        "{}: {key} says the frames are {declared_width}x{declared_height}, but {frame} (and most of the first {sampled} frames) is {width}x{height}; correct {key} in meta.json",
+        path.display(),
+        frame = frame.display()
+    )]
+    FrameSizeDisagrees {
+        /// `meta.json`.
+        path: PathBuf,
+        /// The keys that disagree: `camera.width`, `camera.height` or both.
+        key: &'static str,
+        /// Width `meta.json` gives.
+        declared_width: usize,
+        /// Height `meta.json` gives.
+        declared_height: usize,
+        /// The first frame of the size found.
+        frame: PathBuf,
+        /// Width most of the sampled frames have.
+        width: usize,
+        /// Height most of the sampled frames have.
+        height: usize,
+        /// Frames whose size was read.
+        sampled: usize,
+    },
     /// A frame index past the end.
     #[error("frame {index} does not exist (the recording holds {frames} frames, 0..{frames})")]
     FrameIndex {

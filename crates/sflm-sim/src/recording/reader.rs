@@ -19,6 +19,10 @@ use super::meta::{Meta, TruthMeta};
 use super::trajectory::{self, TrajectorySample};
 use crate::wall::{DepthWall, WallGeometry, WallMap};
 
+/// How many frame files [`Recording::open`] reads the size of, to check `meta.json`'s: an odd
+/// frame among them is outvoted by the others.
+const FRAME_SIZE_SAMPLE: usize = 5;
+
 /// One row of `ir_barrier.csv`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IrSample {
@@ -53,7 +57,11 @@ pub struct Recording {
 
 impl Recording {
     /// Opens the recording in `dir`: reads and checks `meta.json` and `trajectory.csv` (one row
-    /// per frame, times and positions non-decreasing).
+    /// per frame, times and positions non-decreasing), and that `meta.json`'s camera size is the
+    /// frames' own: the size most of the first 5 frame files that can be read have (their
+    /// headers only). A disagreement is [`RecordingError::FrameSizeDisagrees`],
+    /// naming `meta.json`, the key and both sizes: every frame would otherwise be refused as the
+    /// wrong size. Frames missing or unreadable are left to [`Recording::frame`].
     pub fn open(dir: impl AsRef<Path>) -> Result<Self, RecordingError> {
         let dir = dir.as_ref().to_path_buf();
         let meta_path = dir.join("meta.json");
@@ -72,7 +80,54 @@ impl Recording {
             });
         }
         let trajectory = trajectory::from_rows(&traj_path, &header, &rows)?;
-        Ok(Self { dir, meta, trajectory })
+        let rec = Self { dir, meta, trajectory };
+        rec.check_frame_size(&meta_path)?;
+        Ok(rec)
+    }
+
+    /// Checks `meta.json`'s camera size against the frames' (see [`Recording::open`]).
+    fn check_frame_size(&self, meta_path: &Path) -> Result<(), RecordingError> {
+        let mut sizes: Vec<((usize, usize), PathBuf)> = Vec::with_capacity(FRAME_SIZE_SAMPLE);
+        // At most 20 files are tried: a recording missing its first frames is left to the run.
+        for index in 0..self.meta.frames.min(4 * FRAME_SIZE_SAMPLE) {
+            let path = self.frame_path("frames", index)?;
+            let size = image::ImageReader::open(&path)
+                .ok()
+                .and_then(|r| r.with_guessed_format().ok())
+                .and_then(|r| r.into_dimensions().ok());
+            if let Some((w, h)) = size {
+                sizes.push(((w as usize, h as usize), path));
+                if sizes.len() == FRAME_SIZE_SAMPLE {
+                    break;
+                }
+            }
+        }
+        let count = |s: &(usize, usize)| sizes.iter().filter(|(t, _)| t == s).count();
+        // The most common size, the earliest on a tie (`max_by_key` keeps the last of equals),
+        // and the first frame of that size.
+        let Some((found, _)) = sizes.iter().rev().max_by_key(|(s, _)| count(s)) else {
+            return Ok(());
+        };
+        let c = &self.meta.camera;
+        let declared = (c.width_px, c.height_px);
+        if *found == declared {
+            return Ok(());
+        }
+        let frame = sizes.iter().find(|(s, _)| s == found).map(|(_, p)| p.clone()).unwrap_or_default();
+        Err(RecordingError::FrameSizeDisagrees {
+            path: meta_path.to_path_buf(),
+            key: match (found.0 != declared.0, found.1 != declared.1) {
+                (true, true) => "camera.width and camera.height",
+                (true, false) => "camera.width",
+                _ => "camera.height",
+            },
+            declared_width: declared.0,
+            declared_height: declared.1,
+            frame,
+            width: found.0,
+            height: found.1,
+            sampled: sizes.len(),
+        })
     }
 
     /// The recording's directory.
@@ -423,6 +478,48 @@ mod tests {
             .unwrap();
         let depth = rec.gt_depth_wall().unwrap().unwrap();
         assert_eq!(depth.in_band(0.9, 1.1).unwrap().leaf_count(), 150 * 150);
+    }
+
+    #[test]
+    fn a_recording_whose_meta_json_disagrees_with_its_frames_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        minimal(tmp.path());
+        fs::create_dir(tmp.path().join("frames")).unwrap();
+        // meta.json says 40x30; the frames are 80x30.
+        for k in 0..2 {
+            RgbImage::new(80, 30)
+                .save(tmp.path().join(format!("frames/{k:05}.png")))
+                .unwrap();
+        }
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        for want in ["meta.json", "camera.width says", "40x30", "80x30", "00000.png"] {
+            assert!(err.contains(want), "{want:?} not in {err}");
+        }
+        assert!(!err.contains("camera.height"), "{err}");
+        // Both sides wrong: both keys named.
+        for k in 0..2 {
+            RgbImage::new(80, 60)
+                .save(tmp.path().join(format!("frames/{k:05}.png")))
+                .unwrap();
+        }
+        let err = Recording::open(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("camera.width and camera.height") && err.contains("80x60"), "{err}");
+        // One odd frame is outvoted; the recording opens and the odd frame alone is refused.
+        write(tmp.path(), "meta.json", &meta_json(3));
+        write(
+            tmp.path(),
+            "trajectory.csv",
+            "t_s,x_m,speed_mps\n0,0,0.5\n0.1,0.05,0.5\n0.2,0.1,0.5\n",
+        );
+        RgbImage::new(80, 60).save(tmp.path().join("frames/00000.png")).unwrap();
+        for k in 1..3 {
+            RgbImage::new(40, 30)
+                .save(tmp.path().join(format!("frames/{k:05}.png")))
+                .unwrap();
+        }
+        let rec = Recording::open(tmp.path()).unwrap();
+        assert!(matches!(rec.frame(0), Err(RecordingError::ImageSize { width: 80, .. })));
+        assert_eq!(rec.frame(1).unwrap().dimensions(), (40, 30));
     }
 
     #[test]
