@@ -110,6 +110,9 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Input> {
     let mut config = SimConfig::preset("june").context("the june preset")?;
     config.length_m = 20.0;
     config.camera.fps = fps.unwrap_or(15.0);
+    // The preset's exposure, but never longer than a frame period: a camera cannot expose a
+    // frame for longer than it takes, and `--fps` up to 1000 must run with the preset.
+    config.camera.exposure_s = config.camera.exposure_s.min(1.0 / config.camera.fps);
     let speed_mps = speed_mps.unwrap_or(2.0);
     if speed_mps <= 0.0 {
         bail!("invalid --speed 0 for a simulated pass (expected > 0 and <= 10 m/s)");

@@ -65,15 +65,28 @@ impl RowSpan {
 
 /// The row span of every nozzle, nozzle 1 (index 0) the lowest on the wall.
 ///
-/// Spans are clipped to the image; a span that lies entirely outside it is refused. Explicit
-/// spans may overlap (jets often do).
+/// Spans are clipped to the image. Explicit spans ([`Zones::from_rows`]) may overlap (jets
+/// often do); one that lies entirely outside the image is refused, and one that holds no cell
+/// centre of the canopy map is an error when its fractions are asked for. Spans from the
+/// geometry ([`Zones::from_geometry`]) are the nozzles' own heights, so a nozzle whose height
+/// lies beyond the image, or between its rows of cells (a zone thinner than the cell pitch, or
+/// in the half footprint at the image's edge that no cell centre reaches), decides on the row
+/// of cells nearest to its span: with many nozzles over a canopy a little taller than the
+/// view, the top nozzles would otherwise have nothing to decide on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Zones {
     spans: Vec<RowSpan>,
+    /// A zone that holds no cell centre decides on the nearest row of cells (geometry zones).
+    nearest: bool,
 }
 
 impl Zones {
     /// Equal heights of the wall, mapped to rows through the pinhole model.
+    ///
+    /// Refused when every zone lies outside the image (the camera does not see the sprayed
+    /// height at all: the camera height, the wall distance or the heights are wrong); a zone
+    /// beyond the image while others are in it decides on the nearest row of cells (see
+    /// [`Zones`]).
     pub fn from_geometry(intrinsics: &Intrinsics, mount: &Mount, layout: &ZoneLayout) -> Result<Self, Error> {
         check_range("nozzles", layout.nozzles as f64, 1.0, MAX_NOZZLES as f64)?;
         check_range("camera_height_m", mount.camera_height_m, 0.0, 100.0)?;
@@ -91,6 +104,20 @@ impl Zones {
                 bottom_px: row_of_height(intrinsics, mount, low_m),
             })
             .collect();
+        let h = intrinsics.height_px as f64;
+        let outside = |span: &RowSpan| span.bottom_px <= 0.0 || span.top_px >= h;
+        if !spans.iter().all(outside) {
+            // Beyond the image: an empty span on the nearer edge, whose nearest cells are the
+            // edge's row.
+            let spans = spans
+                .into_iter()
+                .map(|span| RowSpan {
+                    top_px: span.top_px.clamp(0.0, h),
+                    bottom_px: span.bottom_px.clamp(0.0, h),
+                })
+                .collect();
+            return Ok(Self { spans, nearest: true });
+        }
         Self::clipped(spans, intrinsics.height_px)
     }
 
@@ -118,7 +145,7 @@ impl Zones {
             span.top_px = span.top_px.max(0.0);
             span.bottom_px = span.bottom_px.min(h);
         }
-        Ok(Self { spans })
+        Ok(Self { spans, nearest: false })
     }
 
     /// Number of nozzles.
@@ -189,14 +216,27 @@ impl Zones {
         }
         for (i, (span, out)) in self.spans.iter().zip(out.iter_mut()).enumerate() {
             let (mut cells, mut canopy) = (0usize, 0usize);
+            let mut count = |states: &[CanopyState]| {
+                let states = &states[cols.clone()];
+                cells += states.len();
+                canopy += states.iter().filter(|&&s| s == CanopyState::Canopy).count();
+            };
+            let mut seen = false;
             if geometry.cols > 0 {
                 for (row, states) in states.chunks_exact(geometry.cols).enumerate() {
                     let y = geometry.first_y_px as f64 + row as f64 * geometry.pitch_y_px as f64;
                     if span.contains(y) {
-                        let states = &states[cols.clone()];
-                        cells += states.len();
-                        canopy += states.iter().filter(|&&s| s == CanopyState::Canopy).count();
+                        seen = true;
+                        count(states);
                     }
+                }
+                if !seen && self.nearest && geometry.rows > 0 {
+                    // The row of cells whose centre is nearest the span's middle.
+                    let middle = 0.5 * (span.top_px + span.bottom_px);
+                    let pitch = f64::from(geometry.pitch_y_px).max(f64::MIN_POSITIVE);
+                    let row = ((middle - f64::from(geometry.first_y_px)) / pitch).round();
+                    let row = row.clamp(0.0, (geometry.rows - 1) as f64) as usize;
+                    count(&states[row * geometry.cols..(row + 1) * geometry.cols]);
                 }
             }
             if cells == 0 {
@@ -424,6 +464,37 @@ mod tests {
         let mut one = [0.0];
         z.leaf_fractions_of(&grid(4, 4), &states, &mut one).unwrap();
         assert_eq!(one, [0.25]);
+    }
+
+    #[test]
+    fn geometry_zones_beyond_the_image_or_between_its_cells_decide_on_the_nearest_row() {
+        // 250 px per metre; 0.0 ..= 1.98 m is rows 490 ..< -5: nozzle 1 lies below the image,
+        // the top nozzle reaches 5 px above it.
+        let (k, m) = camera();
+        let layout = ZoneLayout {
+            nozzles: 64,
+            bottom_m: 0.0,
+            top_m: 1.98,
+        };
+        let z = Zones::from_geometry(&k, &m, &layout).unwrap();
+        assert_eq!(z.len(), 64);
+        // Cells every 4 px from y = 8 to 472 (117 rows), the top row canopy, the rest clear.
+        let g = GridGeometry::regular(2, 117, 0, (16, 16), (4, 4));
+        let mut states = vec![CanopyState::Clear; g.len()];
+        states[..2].fill(CanopyState::Canopy);
+        let mut out = [0.0; 64];
+        z.leaf_fractions_of(&g, &states, &mut out).unwrap();
+        // The top nozzle (rows 0 ..< 2.7, no centre) decides on the top row; nozzle 1, below
+        // the image, on the bottom row.
+        assert_eq!(out[63], 1.0);
+        assert_eq!(out[0], 0.0);
+        // Explicit rows are what the user wrote: no cell is an error still.
+        let explicit = zones(&[(0.0, 4.0)], 480);
+        let mut one = [0.0];
+        assert!(matches!(
+            explicit.leaf_fractions_of(&g, &states, &mut one),
+            Err(Error::EmptyZone { nozzle: 1, .. })
+        ));
     }
 
     #[test]
