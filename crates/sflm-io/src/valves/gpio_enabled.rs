@@ -7,10 +7,14 @@ use gpiocdev::line::{Value, Values};
 use super::LineOutput;
 use crate::valves::error::OutputError;
 
-/// Output lines requested from a GPIO chip, set together in one ioctl; released when dropped.
+/// Output lines requested from a GPIO chip, set together in one ioctl; released when dropped,
+/// and requested again by [`LineOutput::reopen`] (a chip that went away and came back).
 #[derive(Debug)]
 pub struct GpioLines {
-    request: gpiocdev::Request,
+    /// `None` between a reopen's release and its new request, and after a request that failed.
+    request: Option<gpiocdev::Request>,
+    chip: String,
+    active_low: bool,
     offsets: Vec<u32>,
     values: Values,
 }
@@ -20,27 +24,34 @@ impl GpioLines {
     /// path such as `/dev/gpiochip0`) as outputs, inactive, under the consumer name `sflm`.
     /// With `active_low`, active is the low level (most relay boards switch on a low input).
     pub fn open(chip: &str, lines: &[u32], active_low: bool) -> Result<Self, OutputError> {
-        let path = if chip.contains('/') {
-            chip.to_string()
-        } else {
-            format!("/dev/{chip}")
-        };
-        let mut builder = gpiocdev::Request::builder();
-        builder.on_chip(&path).with_consumer("sflm").with_lines(lines);
-        if active_low {
-            builder.as_active_low();
-        }
-        builder.as_output(Value::Inactive);
-        let request = builder.request().map_err(|e| OutputError::Open {
+        let request = request(chip, lines, active_low).map_err(|source| OutputError::Open {
             output: format!("gpio:{chip}"),
-            source: io::Error::other(e),
+            source,
         })?;
         Ok(Self {
-            request,
+            request: Some(request),
+            chip: chip.to_string(),
+            active_low,
             offsets: lines.to_vec(),
             values: Values::from_offsets(lines),
         })
     }
+}
+
+/// Requests `lines` of `chip` as inactive outputs.
+fn request(chip: &str, lines: &[u32], active_low: bool) -> io::Result<gpiocdev::Request> {
+    let path = if chip.contains('/') {
+        chip.to_string()
+    } else {
+        format!("/dev/{chip}")
+    };
+    let mut builder = gpiocdev::Request::builder();
+    builder.on_chip(&path).with_consumer("sflm").with_lines(lines);
+    if active_low {
+        builder.as_active_low();
+    }
+    builder.as_output(Value::Inactive);
+    builder.request().map_err(io::Error::other)
 }
 
 impl LineOutput for GpioLines {
@@ -48,6 +59,17 @@ impl LineOutput for GpioLines {
         for (&offset, &on) in self.offsets.iter().zip(active) {
             self.values.set(offset, Value::from(on));
         }
-        self.request.set_values(&self.values).map_err(io::Error::other)
+        match &self.request {
+            Some(request) => request.set_values(&self.values).map_err(io::Error::other),
+            None => Err(io::Error::new(io::ErrorKind::NotConnected, "the lines are not requested")),
+        }
+    }
+
+    /// Releases the lines (the kernel refuses a second request of a line already held), then
+    /// requests them again, inactive.
+    fn reopen(&mut self) -> io::Result<()> {
+        self.request = None;
+        self.request = Some(request(&self.chip, &self.offsets, self.active_low)?);
+        Ok(())
     }
 }
