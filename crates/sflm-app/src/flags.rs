@@ -124,7 +124,7 @@ pub struct RunArgs {
     #[arg(help_heading = "Nozzles", long, value_parser = |s: &str| settings::NOZZLES.parse_count::<usize>(s))]
     pub nozzles: Option<usize>,
     /// A closed nozzle opens when its zone's leaf percentage exceeds this (0 ..= 100); it closes
-    /// 5 points below (hysteresis) [default: 15].
+    /// 5 points below, at most half the threshold below (hysteresis) [default: 15].
     #[arg(help_heading = "Nozzles", long, value_parser = |s: &str| settings::THRESHOLD_PCT.parse(s), value_name = "PCT")]
     pub threshold: Option<f64>,
     /// Distance from the camera's line of sight back to the nozzles, metres (0 ..= 100)

@@ -280,3 +280,21 @@ impl FrameSource for NoFrames {
         Ok(None)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_simulated_pass_opens_at_every_documented_frame_rate() {
+        // `--fps 0.1 ..= 1000` (settings::FPS): the preset's exposure must not refuse the top.
+        for fps in [crate::settings::FPS.min, 15.0, 120.0, crate::settings::FPS.max] {
+            let input = simulated(None, Some(fps)).unwrap_or_else(|e| panic!("--fps {fps}: {e:#}"));
+            let TruthSource::Sim(config) = &input.truth else {
+                panic!("the simulated pass has its truth");
+            };
+            assert_eq!(input.fps, fps);
+            assert!(config.camera.exposure_s <= 1.0 / fps, "--fps {fps}: {config:?}");
+        }
+    }
+}

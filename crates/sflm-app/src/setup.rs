@@ -13,7 +13,7 @@ use crate::config::RunConfig;
 use crate::input::Input;
 use crate::speed::{SpeedSetup, build};
 use crate::sprayer::CanopyBand;
-use crate::{Context, Result, bail};
+use crate::{Context, Result, refuse};
 
 /// The wall distance `--canopy auto` starts from when nothing gives it, metres.
 const DEFAULT_WALL_M: f64 = 1.2;
@@ -25,7 +25,7 @@ impl RunConfig {
             (Some(band), _) => Ok(band),
             (None, Some((a, b))) => Ok(CanopyBand::Fixed(a, b)),
             (None, None) => {
-                bail!("no canopy band: give --canopy MIN..MAX (metres) or --canopy auto (or row.canopy in --config)")
+                refuse!("no canopy band: give --canopy MIN..MAX (metres) or --canopy auto (or row.canopy in --config)")
             }
         }
     }
@@ -97,7 +97,7 @@ impl RunConfig {
         let (h, nozzles) = (input.intrinsics.height_px, self.nozzles);
         if let Some(rows) = &self.rows {
             if rows.len() != nozzles {
-                bail!(
+                refuse!(
                     "nozzles.rows lists {} nozzles but {nozzles} are configured (--nozzles or nozzles.count)",
                     rows.len()
                 );
@@ -175,7 +175,7 @@ pub fn speed_source(
     if config.speed_sources.is_empty() {
         return match input.trajectory.take() {
             Some(t) => Ok((Box::new(t), None)),
-            None => bail!(
+            None => refuse!(
                 "--input {}: footage has no trajectory: give --speed M/S or --speed-source URI (or speed.speed_mps / speed.sources in --config)",
                 config.input
             ),
@@ -188,7 +188,7 @@ pub fn speed_source(
         config.gps_timeout_s,
     )?;
     if s.live && !config.realtime && !config.input.starts_with("v4l2:") {
-        bail!(
+        refuse!(
             "live speed sensors ({}) need a live camera (--input v4l2:…) or --realtime: files are otherwise played faster than the sensors' clock",
             s.what
         );

@@ -717,7 +717,8 @@ fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // A setting refused: exit 2, as every refusal (docs/TRACTOR.md, "Exit codes").
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("SFLM_CPU") && stderr.contains("sclar") && stderr.contains("scalar"),
         "{stderr}"

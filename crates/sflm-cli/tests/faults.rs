@@ -460,7 +460,7 @@ fn a_hysteresis_that_would_keep_a_nozzle_open_is_refused() {
     let config = dir.path().join("sprayer.toml");
     fs::write(&config, "[decision]\nthreshold_pct = 2\nhysteresis_pct = 50\n").unwrap();
     let r = run(&["run", "--config", config.to_str().unwrap()]);
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(
         r.stderr.contains("decision.hysteresis_pct = 50") && r.stderr.contains("never close"),
         "{}",
@@ -469,7 +469,7 @@ fn a_hysteresis_that_would_keep_a_nozzle_open_is_refused() {
     // The flag's threshold against the file's hysteresis: refused the same way.
     fs::write(&config, "[decision]\nhysteresis_pct = 5\n").unwrap();
     let r = run(&["run", "--config", config.to_str().unwrap(), "--threshold", "3"]);
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(r.stderr.contains("never close"), "{}", r.stderr);
     // A low threshold with the default hysteresis (at most half the threshold) runs.
     let r = run(&["run", "-q", "--threshold", "3"]);

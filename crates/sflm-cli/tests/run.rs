@@ -413,12 +413,12 @@ fn a_bad_config_file_names_the_file_the_key_and_the_range() {
     ] {
         fs::write(&config, text).unwrap();
         let r = run(&["run", "--config", config.to_str().unwrap()]);
-        assert_eq!(r.code, 1, "{text}");
+        assert_eq!(r.code, 2, "{text}");
         assert!(r.stderr.contains(want), "{text}: {}", r.stderr);
         assert!(r.stderr.contains("sprayer.toml"), "{text}: {}", r.stderr);
     }
     let r = run(&["run", "--config", "/nonexistent/sprayer.toml"]);
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(
         r.stderr.contains("cannot read the config /nonexistent/sprayer.toml"),
         "{}",
@@ -494,7 +494,7 @@ fn a_directory_of_images_plays_with_the_camera_from_the_flags() {
     ] {
         let fewer = footage.without(drop);
         let args = fewer.args().join(" ");
-        let r = fewer.fails(1);
+        let r = fewer.fails(2);
         assert!(r.stderr.contains(want), "{args}: {}", r.stderr);
     }
 }
@@ -958,7 +958,7 @@ fn speed_sources_by_uri_a_trajectory_file_and_a_constant() {
         assert!(r.stderr.contains(want), "{uri}: {}", r.stderr);
     }
     // A device without a live camera or --realtime would run faster than its clock.
-    let r = base.clone().words("--speed-source nmea-udp:127.0.0.1:0").fails(1);
+    let r = base.clone().words("--speed-source nmea-udp:127.0.0.1:0").fails(2);
     assert!(
         r.stderr.contains("need a live camera (--input v4l2:…) or --realtime"),
         "{}",

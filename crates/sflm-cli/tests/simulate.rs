@@ -26,7 +26,8 @@ fn example_scene() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/scene-june.toml")
 }
 
-/// Asserts a bad parameter fails cleanly: exit 1, one `error:` line naming the flag and a range.
+/// Asserts a bad parameter fails cleanly: exit 2 (refused), one `error:` line naming the flag and
+/// a range.
 fn assert_rejected(args: &[&str], flag: &str) {
     let dir = TempDir::new().unwrap();
     let out = dir.path().join("rec");
@@ -34,7 +35,7 @@ fn assert_rejected(args: &[&str], flag: &str) {
     let mut all = small(out, &[]);
     all.extend_from_slice(args);
     let r = run(&all);
-    assert_eq!(r.code, 1, "{args:?}: {}", r.stderr);
+    assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
     assert!(r.stderr.starts_with("error: "), "{}", r.stderr);
     assert!(r.stderr.contains(flag), "{args:?} should name {flag}: {}", r.stderr);
     assert!(
@@ -224,14 +225,14 @@ fn a_bad_value_from_the_scene_file_names_its_key() {
     fs::write(&cfg, "[camera]\nfps = 0.0\n").unwrap();
     let out = dir.path().join("rec");
     let r = run(&small(out.to_str().unwrap(), &["--config", cfg.to_str().unwrap()]));
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(r.stderr.contains("camera.fps"), "{}", r.stderr);
     fs::write(&cfg, "[camera]\nfsp = 3\n").unwrap();
     let r = run(&small(out.to_str().unwrap(), &["--config", cfg.to_str().unwrap()]));
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(r.stderr.contains("fsp"), "unknown key named: {}", r.stderr);
     let r = run(&small(out.to_str().unwrap(), &["--config", "/nonexistent/scene.toml"]));
-    assert_eq!(r.code, 1);
+    assert_eq!(r.code, 2);
     assert!(r.stderr.contains("cannot read"), "{}", r.stderr);
 }
 

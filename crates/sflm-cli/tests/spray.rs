@@ -121,7 +121,7 @@ fn bad_flags_are_usage_errors_naming_the_flag_and_the_range() {
         assert!(r.stdout.is_empty(), "{}", r.stdout);
     }
     let r = run(&["eval", "spray", "--length", "4", "--lead-in", "3"]);
-    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(
         r.stderr.contains("invalid --lead-in 3 (expected 0 ..= 2 m"),
         "{}",
