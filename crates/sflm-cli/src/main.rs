@@ -109,7 +109,9 @@ pub(crate) fn refused(err: anyhow::Error) -> anyhow::Error {
 /// ([`refused`], [`sflm_app::Error::is_refusal`]), else [`Exit::Failed`].
 fn exit_of(err: &anyhow::Error) -> Exit {
     let refusal = err.chain().any(|e| {
-        e.is::<Refused>() || e.downcast_ref::<sflm_app::Error>().is_some_and(sflm_app::Error::is_refusal)
+        e.is::<Refused>()
+            || e.downcast_ref::<sflm_app::Error>()
+                .is_some_and(sflm_app::Error::is_refusal)
     });
     if refusal { Exit::Refused } else { Exit::Failed }
 }

@@ -24,9 +24,20 @@ fn config_refusal_exits_2() {
     // `sflm simulate`'s scene file, `sflm eval spray`'s flags together, SFLM_CPU.
     for (args, want) in [
         (&["run", "--config", config][..], "invalid decision.threshold_pct = 120"),
-        (&["run", "--input", images, "--speed", "2", "--canopy", "1..2", "--fps", "15"], "focal length"),
-        (&["simulate", "--out", "x", "--config", "/nonexistent/scene.toml"], "cannot read the scene file"),
-        (&["eval", "spray", "--length", "4", "--lead-in", "3"], "invalid --lead-in 3"),
+        (
+            &[
+                "run", "--input", images, "--speed", "2", "--canopy", "1..2", "--fps", "15",
+            ],
+            "focal length",
+        ),
+        (
+            &["simulate", "--out", "x", "--config", "/nonexistent/scene.toml"],
+            "cannot read the scene file",
+        ),
+        (
+            &["eval", "spray", "--length", "4", "--lead-in", "3"],
+            "invalid --lead-in 3",
+        ),
     ] {
         let r = run(args);
         assert_eq!(r.code, 2, "sflm {args:?}: {}", r.stderr);
@@ -51,7 +62,11 @@ fn config_file_read_is_bounded() {
     ] {
         let t0 = Instant::now();
         let r = run(args);
-        assert!(t0.elapsed() < Duration::from_secs(20), "{args:?} took {:?}", t0.elapsed());
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "{args:?} took {:?}",
+            t0.elapsed()
+        );
         assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
         let file = args.last().unwrap();
         assert!(
@@ -89,10 +104,7 @@ fn first_image_of_another_size_does_not_set_the_frame_size() {
     // A thumbnail sorted first ("0" before "00000"): the camera's frames are still the frames.
     image::RgbImage::new(320, 240).save(frames.join("0.png")).unwrap();
     let report = dir.path().join("report");
-    let r = Sflm::new("run")
-        .footage(&frames, focal, &band)
-        .report(&report)
-        .output();
+    let r = Sflm::new("run").footage(&frames, focal, &band).report(&report).output();
     assert_eq!(r.code, 0, "{}", r.stderr);
     let summary = common::summary(&report);
     assert_eq!(summary["frames_skipped"], 1, "{summary}");

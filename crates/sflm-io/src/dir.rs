@@ -422,9 +422,15 @@ mod tests {
         // The odd frame is delivered at its own size (the controller refuses it), the others at
         // the camera's.
         let f = s.next_frame().unwrap().unwrap();
-        assert_eq!((f.index, f.width_px, f.height_px, f.rgb.len()), (0, 32, 24, 32 * 24 * 3));
+        assert_eq!(
+            (f.index, f.width_px, f.height_px, f.rgb.len()),
+            (0, 32, 24, 32 * 24 * 3)
+        );
         let f = s.next_frame().unwrap().unwrap();
-        assert_eq!((f.index, f.width_px, f.height_px, f.rgb.len()), (1, 64, 48, 64 * 48 * 3));
+        assert_eq!(
+            (f.index, f.width_px, f.height_px, f.rgb.len()),
+            (1, 64, 48, 64 * 48 * 3)
+        );
     }
 
     #[test]

@@ -85,7 +85,9 @@ pub mod valves;
 pub mod y4m;
 mod yuv;
 
-pub use dir::{FRAME_SIZE_SAMPLE, ImageDirSource, catch_decoder_panic, decode_frame_bytes, natural_cmp, panic_is_contained};
+pub use dir::{
+    FRAME_SIZE_SAMPLE, ImageDirSource, catch_decoder_panic, decode_frame_bytes, natural_cmp, panic_is_contained,
+};
 pub use encoder::{EncoderConfig, EncoderError, GpioEncoder, TickCounter};
 pub use error::Error;
 pub use gps::{

@@ -407,7 +407,10 @@ mod tests {
             ..SprayOptions::default()
         };
         let report = run_pass(&options, &mut |_, _| {}).unwrap();
-        assert_eq!((report.config.decision.on_pct, report.config.decision.off_pct), (4.0, 2.0));
+        assert_eq!(
+            (report.config.decision.on_pct, report.config.decision.off_pct),
+            (4.0, 2.0)
+        );
         let rule = DecisionConfig::with_threshold(4.0, None).unwrap();
         assert_eq!(report.config.decision.off_pct, rule.off_pct);
         // From 10 % up the two rules agree: the default pass is unchanged.

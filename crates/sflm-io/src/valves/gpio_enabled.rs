@@ -61,7 +61,10 @@ impl LineOutput for GpioLines {
         }
         match &self.request {
             Some(request) => request.set_values(&self.values).map_err(io::Error::other),
-            None => Err(io::Error::new(io::ErrorKind::NotConnected, "the lines are not requested")),
+            None => Err(io::Error::new(
+                io::ErrorKind::NotConnected,
+                "the lines are not requested",
+            )),
         }
     }
 

@@ -280,7 +280,11 @@ mod tests {
 
     #[test]
     fn y4m_header_with_absurd_frame_rate_is_refused() {
-        for line in ["YUV4MPEG2 W2 H2 F1:99999999", "YUV4MPEG2 W2 H2 F4294967295:1", "YUV4MPEG2 W2 H2 F1:1001"] {
+        for line in [
+            "YUV4MPEG2 W2 H2 F1:99999999",
+            "YUV4MPEG2 W2 H2 F4294967295:1",
+            "YUV4MPEG2 W2 H2 F1:1001",
+        ] {
             let e = Y4mHeader::parse(line.as_bytes(), "s.y4m").expect_err(line).to_string();
             let tag = line.rsplit(' ').next().unwrap();
             assert!(
@@ -289,7 +293,10 @@ mod tests {
             );
         }
         // The ends of the range are rates.
-        for (line, fps) in [("YUV4MPEG2 W2 H2 F1:1000", 0.001), ("YUV4MPEG2 W2 H2 F100000:1", 100_000.0)] {
+        for (line, fps) in [
+            ("YUV4MPEG2 W2 H2 F1:1000", 0.001),
+            ("YUV4MPEG2 W2 H2 F100000:1", 100_000.0),
+        ] {
             let h = Y4mHeader::parse(line.as_bytes(), "s.y4m").unwrap();
             assert_eq!(h.frame_rate.map(FrameRate::fps), Some(fps), "{line}");
         }

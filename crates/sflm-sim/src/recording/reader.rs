@@ -113,7 +113,11 @@ impl Recording {
         if *found == declared {
             return Ok(());
         }
-        let frame = sizes.iter().find(|(s, _)| s == found).map(|(_, p)| p.clone()).unwrap_or_default();
+        let frame = sizes
+            .iter()
+            .find(|(s, _)| s == found)
+            .map(|(_, p)| p.clone())
+            .unwrap_or_default();
         Err(RecordingError::FrameSizeDisagrees {
             path: meta_path.to_path_buf(),
             key: match (found.0 != declared.0, found.1 != declared.1) {
@@ -503,7 +507,10 @@ mod tests {
                 .unwrap();
         }
         let err = Recording::open(tmp.path()).unwrap_err().to_string();
-        assert!(err.contains("camera.width and camera.height") && err.contains("80x60"), "{err}");
+        assert!(
+            err.contains("camera.width and camera.height") && err.contains("80x60"),
+            "{err}"
+        );
         // One odd frame is outvoted; the recording opens and the odd frame alone is refused.
         write(tmp.path(), "meta.json", &meta_json(3));
         write(
