@@ -15,7 +15,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::builder::PossibleValuesParser;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -164,7 +164,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         return spray::run(spray);
     }
     if args.speeds.is_empty() {
-        bail!("--speeds is empty (expected at least one speed, e.g. 0.1,0.6)");
+        return Err(crate::refused(anyhow::anyhow!(
+            "--speeds is empty (expected at least one speed, e.g. 0.1,0.6)"
+        )));
     }
     let t0 = Instant::now();
     let temp;

@@ -444,10 +444,11 @@ const WARM_UP: Duration = Duration::from_millis(250);
 /// Runs `sflm pair`.
 pub fn run(args: &PairArgs) -> Result<()> {
     if args.disparity.is_some() && args.search.max_px() > KITTI_MAX_SEARCH_PX {
-        anyhow::bail!(
+        // Two flags that cannot go together: refused (exit 2).
+        return Err(crate::refused(anyhow::anyhow!(
             "--disparity writes shift x 256 in 16 bits: --search {} must end at {KITTI_MAX_SEARCH_PX} or below",
             args.search
-        );
+        )));
     }
     let (a, b) = load_pair(&args.a, &args.b)?;
     let mut matcher = args.matcher()?;

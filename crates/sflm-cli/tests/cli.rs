@@ -793,7 +793,7 @@ fn disparity_search_beyond_what_16_bits_hold_is_refused() {
         .words("--search 0..256 --band-width 60")
         .flag("--disparity", dir.path().join("d.png"))
         .flag("--csv", dir.path().join("cells.csv"))
-        .fails(1);
+        .fails(2);
     assert!(
         err.stderr.contains("--search 0..256 must end at 255 or below"),
         "{}",
