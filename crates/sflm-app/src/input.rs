@@ -15,7 +15,7 @@ use sflm_sim::{MotionProfile, Recording, SimConfig};
 
 use crate::config::RunConfig;
 use crate::sources::{RecordingFrames, Rotated};
-use crate::{Context, Result, bail};
+use crate::{Context, Result, bail, refuse};
 
 impl Input {
     /// Opens `config.input`: `sim`, a recording directory (it has a `meta.json`), an image
@@ -110,6 +110,9 @@ fn simulated(speed_mps: Option<f64>, fps: Option<f64>) -> Result<Input> {
     let mut config = SimConfig::preset("june").context("the june preset")?;
     config.length_m = 20.0;
     config.camera.fps = fps.unwrap_or(15.0);
+    // The preset's exposure, but never longer than a frame period: a camera cannot expose a
+    // frame for longer than it takes, and `--fps` up to 1000 must run with the preset.
+    config.camera.exposure_s = config.camera.exposure_s.min(1.0 / config.camera.fps);
     let speed_mps = speed_mps.unwrap_or(2.0);
     if speed_mps <= 0.0 {
         bail!("invalid --speed 0 for a simulated pass (expected > 0 and <= 10 m/s)");
@@ -191,7 +194,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
                 src.set_fps(fps).context("--fps")?;
             }
             let Some(fps) = src.fps() else {
-                bail!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
+                refuse!("--input {input}: the Y4M header gives no frame rate; give --fps (or camera.fps in --config)");
             };
             let dims = src.dimensions();
             let what = if input == "-" {
@@ -202,7 +205,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
             (what, src.into_source(), dims, fps, None)
         } else {
             let Some(fps) = fps else {
-                bail!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
+                refuse!("--input {input}: a directory of images needs --fps (or camera.fps in --config)");
             };
             let src = ImageDirSource::open(input, fps).with_context(|| format!("--input {input}"))?;
             let names = (0..src.frame_count() as u64)
@@ -219,7 +222,7 @@ fn footage(input: &str, config: &RunConfig, clock: Clock) -> Result<Input> {
     let intrinsics = match (config.focal_px, config.hfov_deg) {
         (Some(f), _) => Intrinsics::new(f, w as f64 / 2.0, h as f64 / 2.0, w, h).context("--focal-px")?,
         (None, Some(hfov)) => Intrinsics::from_hfov(hfov, w, h).context("--hfov-deg")?,
-        (None, None) => bail!(
+        (None, None) => refuse!(
             "--input {input}: footage needs the camera's focal length: give --focal-px or --hfov-deg (or camera.focal_px / camera.hfov_deg in --config)"
         ),
     };
@@ -275,5 +278,23 @@ struct NoFrames;
 impl FrameSource for NoFrames {
     fn next_frame(&mut self) -> Result<Option<sflm_control::FrameRef<'_>>, SourceError> {
         Ok(None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_simulated_pass_opens_at_every_documented_frame_rate() {
+        // `--fps 0.1 ..= 1000` (settings::FPS): the preset's exposure must not refuse the top.
+        for fps in [crate::settings::FPS.min, 15.0, 120.0, crate::settings::FPS.max] {
+            let input = simulated(None, Some(fps)).unwrap_or_else(|e| panic!("--fps {fps}: {e:#}"));
+            let TruthSource::Sim(config) = &input.truth else {
+                panic!("the simulated pass has its truth");
+            };
+            assert_eq!(input.fps, fps);
+            assert!(config.camera.exposure_s <= 1.0 / fps, "--fps {fps}: {config:?}");
+        }
     }
 }

@@ -717,7 +717,8 @@ fn an_unknown_sflm_cpu_is_refused_and_a_known_one_runs() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // A setting refused: exit 2, as every refusal (docs/TRACTOR.md, "Exit codes").
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("SFLM_CPU") && stderr.contains("sclar") && stderr.contains("scalar"),
         "{stderr}"
@@ -792,7 +793,7 @@ fn disparity_search_beyond_what_16_bits_hold_is_refused() {
         .words("--search 0..256 --band-width 60")
         .flag("--disparity", dir.path().join("d.png"))
         .flag("--csv", dir.path().join("cells.csv"))
-        .fails(1);
+        .fails(2);
     assert!(
         err.stderr.contains("--search 0..256 must end at 255 or below"),
         "{}",
