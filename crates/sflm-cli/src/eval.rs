@@ -81,9 +81,10 @@ pub struct EvalArgs {
     #[arg(long)]
     pub no_paper_truth: bool,
     /// What area of the wall an IR or LIDAR sample stands for: `paper` (its cell of the
-    /// sensor's grid — an IR receiver's share of the wall height × the travel between samples, a
-    /// LIDAR beam's cell of the scan × the travel between revolutions — as Table 1's resolutions
-    /// read) or `footprint` (its physical spot: the 3 cm IR spot, the LIDAR's 1° cone).
+    /// sensor's grid — an IR receiver's row × the travel of its beam during its pulse train,
+    /// scored on the receivers' rows only, a LIDAR beam's cell of the scan × the travel between
+    /// revolutions — as Table 1's resolutions read) or `footprint` (its physical spot: the IR
+    /// beam's swept during its train, the LIDAR's 1° cone).
     #[arg(long, default_value = "paper", value_parser = parse_protocol, value_name = "paper|footprint")]
     pub protocol: Protocol,
 }
@@ -226,12 +227,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         if let Some(out) = &args.out {
             let maps = out.join("maps");
-            for (system, map) in &pass.maps {
+            for (system, m) in &pass.maps {
                 let path = maps.join(format!("{}_{}mps.png", system.as_str(), speed_name(speed)));
                 report::write_error_map_figure(
                     &path,
-                    map,
+                    &m.map,
                     &pass.truth,
+                    m.scored.as_ref(),
                     &format!(
                         "{} error map against the exact truth: {} preset at {} m/s, seed {}{}",
                         system.label(),
@@ -254,6 +256,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                     &path,
                     map,
                     &pass.truth,
+                    None,
                     &format!(
                         "Paper-style ground truth (panorama + segmentation) against the exact one: {} preset at {} m/s, seed {}",
                         args.preset,

@@ -3,8 +3,10 @@
 //!
 //! [`evaluate`] maps the four systems ([`crate::systems`]) over the evaluation geometry
 //! ([`crate::systems::evaluation_geometry`]: the pass's travel × the canopy band), counts
-//! TP/FP/TN/FN against the exact truth and returns one [`TableRow`] per system. The camera
-//! systems and the panorama run on two threads.
+//! TP/FP/TN/FN against the exact truth over the cells each system is scored on
+//! ([`crate::systems::SystemMap::scored`]: the whole geometry, or the IR barrier's receiver
+//! rows under the paper's protocol) and returns one [`TableRow`] per system. The camera systems
+//! and the panorama run on two threads.
 
 use crate::recording::Recording;
 use crate::report::{System, TableRow};
@@ -41,8 +43,8 @@ impl Default for BenchOptions {
 pub struct PassReport {
     /// The exact ground truth over the evaluation geometry.
     pub truth: WallMap,
-    /// Each system's map, in [`System::ALL`] order.
-    pub maps: Vec<(System, WallMap)>,
+    /// Each system's map (and the cells it is scored on), in [`System::ALL`] order.
+    pub maps: Vec<(System, SystemMap)>,
     /// Table 1's rows, in [`System::ALL`] order; `speed_mps` is the pass's mean speed.
     pub rows: Vec<TableRow>,
     /// The paper-style ground truth and its counts against the exact one (as the estimate).
@@ -103,10 +105,13 @@ pub fn evaluate(
             speed_mps: speed,
             vertical_res: m.vertical_res,
             horizontal_res_per_m: m.horizontal_res_per_m,
-            counts: Confusion::compare(&m.map, &truth)?,
+            counts: match &m.scored {
+                Some(scored) => Confusion::compare_within(&m.map, &truth, scored)?,
+                None => Confusion::compare(&m.map, &truth)?,
+            },
             protocol: options.protocol,
         });
-        maps.push((system, m.map));
+        maps.push((system, m));
     }
     let paper_truth = match paper {
         Some(p) => {

@@ -23,7 +23,8 @@
 //!   [`WallGeometry`] are `sflm-sim`'s too (the simulator draws the truth).
 //! * [`systems`] — the IR barrier, LIDAR, RGB-D and SfLM mapped into the wall, and the
 //!   paper-style ground truth; [`Protocol`]: what area an IR or LIDAR sample stands for (its
-//!   cell of the sensor's grid, as the paper's resolutions read, or its physical footprint).
+//!   cell of the sensor's grid, as the paper's resolutions read, the IR then scored on its
+//!   receivers' rows only, or its physical footprint).
 //! * [`mod@bench`] — one pass evaluated into Table 1 rows ([`evaluate`]).
 //! * [`spray`] — spray accuracy (§4.4): the controller on a simulated pass against the truth
 //!   at each nozzle and an oracle ([`spray::run_pass`]: missed canopy, wasted spray, savings,

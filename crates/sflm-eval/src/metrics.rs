@@ -31,14 +31,39 @@ pub struct Confusion {
 impl Confusion {
     /// Counts of `estimate` against `truth`; both must have the same [`WallGeometry`].
     pub fn compare(estimate: &WallMap, truth: &WallMap) -> Result<Self, EvalError> {
-        if !estimate.geometry().same_as(truth.geometry()) {
-            return Err(EvalError::GeometryMismatch {
-                estimate: estimate.geometry().to_string(),
-                truth: truth.geometry().to_string(),
-            });
+        Self::check(estimate, truth)?;
+        Ok(Self::count(estimate.leaves().iter().zip(truth.leaves())))
+    }
+
+    /// Counts of `estimate` against `truth` over the cells `scored` marks (leaf = counted); all
+    /// three must have the same [`WallGeometry`]. A system that describes only part of the wall
+    /// (the IR barrier's receiver rows) is scored where it describes it.
+    pub fn compare_within(estimate: &WallMap, truth: &WallMap, scored: &WallMap) -> Result<Self, EvalError> {
+        Self::check(estimate, truth)?;
+        Self::check(scored, truth)?;
+        Ok(Self::count(
+            estimate
+                .leaves()
+                .iter()
+                .zip(truth.leaves())
+                .zip(scored.leaves())
+                .filter_map(|(pair, &s)| s.then_some(pair)),
+        ))
+    }
+
+    fn check(estimate: &WallMap, truth: &WallMap) -> Result<(), EvalError> {
+        if estimate.geometry().same_as(truth.geometry()) {
+            return Ok(());
         }
+        Err(EvalError::GeometryMismatch {
+            estimate: estimate.geometry().to_string(),
+            truth: truth.geometry().to_string(),
+        })
+    }
+
+    fn count<'a>(pairs: impl Iterator<Item = (&'a bool, &'a bool)>) -> Self {
         let mut c = Confusion::default();
-        for (&e, &t) in estimate.leaves().iter().zip(truth.leaves()) {
+        for (&e, &t) in pairs {
             match (e, t) {
                 (true, true) => c.tp += 1,
                 (true, false) => c.fp += 1,
@@ -46,7 +71,7 @@ impl Confusion {
                 (false, true) => c.fn_ += 1,
             }
         }
-        Ok(c)
+        c
     }
 
     /// Leaf pixels in the truth, `P = TP + FN`.

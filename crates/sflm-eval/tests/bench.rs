@@ -54,8 +54,8 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
     assert!(tpr(System::Rgbd) > 0.85, "RGB-D TPR {}", tpr(System::Rgbd));
     assert!(tpr(System::Sflm) > 0.85, "SfLM TPR {}", tpr(System::Sflm));
     assert!(tpr(System::Ir) < 0.2, "4 spots of 3 cm cannot cover a 1.5 m wall");
-    // The paper's protocol: each IR sample stands for its receiver's quarter of the wall height
-    // and the LIDAR's for its cell of the scan grid, so both cover the whole band.
+    // The paper's protocol: the IR is scored on its receivers' rows, the LIDAR's samples stand
+    // for their cells of the scan grid over the whole band.
     let geometry = evaluation_geometry(&rec).unwrap();
     let truth = exact_truth(&rec, geometry).unwrap();
     for (system, paper) in [
@@ -65,7 +65,10 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
             systems::lidar_map(&rec, geometry, Protocol::Paper).unwrap(),
         ),
     ] {
-        let c = Confusion::compare(&paper.map, &truth).unwrap();
+        let c = match &paper.scored {
+            Some(scored) => Confusion::compare_within(&paper.map, &truth, scored).unwrap(),
+            None => Confusion::compare(&paper.map, &truth).unwrap(),
+        };
         assert!(
             c.tpr().unwrap() > 0.3 && c.tpr().unwrap() > tpr(system),
             "{}: {c:?}",
@@ -105,4 +108,32 @@ fn green_mask_removes_false_positives_over_the_backdrop() {
     );
     assert!(green.tp <= plain.tp);
     assert!(green.accuracy().unwrap() > plain.accuracy().unwrap());
+}
+
+/// The IR barrier's TPR on its receivers' rows (the paper's protocol) over 2 m of the lab
+/// bench passed at `speed_mps`, the camera shrunk and slowed (the IR does not use it).
+fn ir_tpr_on_the_lab_bench(speed_mps: f64) -> f64 {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut c = SimConfig::preset("lab").unwrap();
+    c.length_m = 2.0;
+    c.motion = MotionProfile::Constant { speed_mps };
+    (c.camera.width_px, c.camera.height_px, c.camera.fps) = (64, 48, 2.0);
+    (c.sensors.lidar.enabled, c.sensors.rgbd.enabled) = (false, false);
+    write_recording(&c, tmp.path(), &mut |_, _| {}).unwrap();
+    let rec = Recording::open(tmp.path()).unwrap();
+    let geometry = evaluation_geometry(&rec).unwrap();
+    let truth = exact_truth(&rec, geometry).unwrap();
+    let ir = systems::ir_map(&rec, geometry, Protocol::Paper).unwrap();
+    let c = Confusion::compare_within(&ir.map, &truth, ir.scored.as_ref().unwrap()).unwrap();
+    assert_eq!(c.total(), 4 * geometry.width_px as u64, "one row a receiver");
+    c.tpr().unwrap()
+}
+
+/// Paper §3.2: "a continuous description of the wall at a speed over about half a meter per
+/// second is not possible". The default barrier's readings tile the row up to 0.45 m/s.
+#[test]
+fn ir_tpr_falls_with_speed_on_the_lab_bench() {
+    let tpr: Vec<f64> = [0.1, 0.6, 1.5].into_iter().map(ir_tpr_on_the_lab_bench).collect();
+    assert!(tpr[0] > 0.9, "{tpr:?}");
+    assert!(tpr[1] < tpr[0] && tpr[2] < tpr[1] - 0.2, "{tpr:?}");
 }

@@ -48,8 +48,62 @@ pub(crate) fn ir_heights(ir: &IrBarrierConfig, canopy: (f64, f64)) -> Vec<f64> {
         .collect()
 }
 
+/// Rays a beam is sampled with: its unobstructed fraction is known to 1/37.
+const BEAM_RAYS: usize = 37;
+
+/// The rule of the paper's control logic (§3.2): a line of sight is free when at least half of
+/// the `pulses` pulses of its train arrive (5 of 10), blocked otherwise.
+pub(crate) fn line_free(arrived: usize, pulses: usize) -> bool {
+    2 * arrived >= pulses
+}
+
+/// One receiver's beam: the rays from the extended source that reach the receiver, a cone
+/// converging on it whose diameter is `spot_m` at the wall's mid-plane.
+struct IrBeam {
+    /// Offsets of the rays' starts on the source plane, metres (x along the row, y up).
+    starts: Vec<(f64, f64)>,
+    z_source: f64,
+    z_receiver: f64,
+}
+
+impl IrBeam {
+    fn new(spot_m: f64, (z_source, z_receiver): (f64, f64), z_mid: f64) -> Self {
+        // The cone's radius on the source plane; on equal areas of its disc (Vogel's sunflower).
+        let r = spot_m / 2.0 * (z_receiver - z_source) / (z_receiver - z_mid).max(1e-9);
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let starts = (0..BEAM_RAYS)
+            .map(|i| {
+                let (rho, a) = (r * ((i as f64 + 0.5) / BEAM_RAYS as f64).sqrt(), golden * i as f64);
+                (rho * a.cos(), rho * a.sin())
+            })
+            .collect();
+        Self {
+            starts,
+            z_source,
+            z_receiver,
+        }
+    }
+
+    /// The fraction of the beam no surface of `scene` stops, the receiver at `(x_m, h_m)`.
+    fn open_fraction(&self, scene: &Scene, x_m: f64, h_m: f64) -> f64 {
+        let open = self
+            .starts
+            .iter()
+            .filter(|(dx, dy)| {
+                let d = [-dx, -dy, self.z_receiver - self.z_source];
+                let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let dir = [d[0] / len, d[1] / len, d[2] / len];
+                scene.cast([x_m + dx, h_m + dy, self.z_source], dir, len).is_none()
+            })
+            .count();
+        open as f64 / self.starts.len() as f64
+    }
+}
+
 /// `ir_barrier.csv`: header `t_s,x_m,r1,…,rN`, one row per sample, 1 = line of sight
-/// blocked.
+/// blocked. Pulse `p` of the train that starts at `t` is sent at `t + p · train_s / pulses`,
+/// the vehicle where it is at that instant; it arrives when at least `arrival_fraction` of the
+/// receiver's beam is unobstructed then, and the line is free by [`line_free`].
 pub(crate) fn ir_barrier(
     scene: &Scene,
     ir: &IrBarrierConfig,
@@ -57,25 +111,14 @@ pub(crate) fn ir_barrier(
     wall: (f64, f64),
     track: &Track,
     duration_s: f64,
-    seed: u64,
 ) -> String {
-    let mut rng = Rng::new(seed, 0x4952_0000);
-    let (z_source, z_receiver) = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
-    let span = z_receiver - z_source;
-    // The spot: its centre and eight points at two thirds of its radius.
-    let r = ir.spot_m / 3.0;
-    let offsets: Vec<(f64, f64)> = std::iter::once((0.0, 0.0))
-        .chain((0..8).map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 8.0;
-            (r * a.cos(), r * a.sin())
-        }))
-        .collect();
+    let ends = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
+    let beam = IrBeam::new(ir.spot_m, ends, 0.5 * (wall.0 + wall.1));
     let mut out = String::from("t_s,x_m");
     for i in 1..=heights.len() {
         out.push_str(&format!(",r{i}"));
     }
     out.push('\n');
-    let need = ir.pulses.div_ceil(2);
     let mut k = 0u64;
     loop {
         let t = k as f64 / ir.rate_hz;
@@ -84,20 +127,13 @@ pub(crate) fn ir_barrier(
         }
         out.push_str(&format!("{t:.6},{:.6}", track.x_at(t)));
         for &h in heights {
-            let mut arrived = 0;
-            for p in 0..ir.pulses {
-                let tp = t + p as f64 * ir.train_s / ir.pulses as f64;
-                let x = track.x_at(tp);
-                let open = offsets
-                    .iter()
-                    .filter(|(dx, dy)| scene.cast([x + dx, h + dy, z_source], [0.0, 0.0, 1.0], span).is_none())
-                    .count();
-                // A pulse arrives with the probability of the beam's unobstructed fraction.
-                if rng.unit() < open as f64 / offsets.len() as f64 {
-                    arrived += 1;
-                }
-            }
-            out.push_str(if arrived >= need { ",0" } else { ",1" });
+            let arrived = (0..ir.pulses)
+                .filter(|&p| {
+                    let x = track.x_at(t + p as f64 * ir.train_s / ir.pulses as f64);
+                    beam.open_fraction(scene, x, h) >= ir.arrival_fraction
+                })
+                .count();
+            out.push_str(if line_free(arrived, ir.pulses) { ",0" } else { ",1" });
         }
         out.push('\n');
         k += 1;
@@ -273,6 +309,86 @@ mod tests {
         // The leaf itself is measured.
         let mid = (first + last) / 2;
         assert!((mm[y * w + mid] as f32 / 1000.0 - frame.depth_m[y * w + mid]).abs() < 0.02);
+    }
+
+    #[test]
+    fn a_line_is_free_when_at_least_half_of_its_pulses_arrive() {
+        assert!(line_free(5, 10) && line_free(10, 10) && line_free(3, 5) && line_free(1, 1));
+        assert!(!line_free(4, 10) && !line_free(0, 10) && !line_free(2, 5) && !line_free(0, 1));
+    }
+
+    /// The lab scene with one 30 cm leaf pointing up at `(x_m, 1.0 m)` on the mid-plane of a
+    /// wall at z 1.2..1.4 m.
+    fn one_leaf(x_m: f64) -> Scene {
+        let c = SimConfig::preset("lab").unwrap();
+        let mut scene = Scene::empty(&c).unwrap();
+        scene.add_leaf([x_m, 1.0, 1.3], 0.3, std::f64::consts::FRAC_PI_2, true);
+        scene
+    }
+
+    /// Where, moving along +x at 1.0 m, the line of sight through z 1.1..1.5 m first meets the
+    /// leaf of [`one_leaf`]`(x_m)`, to 0.01 mm.
+    fn leaf_edge(x_m: f64) -> f64 {
+        let scene = one_leaf(x_m);
+        let blocked = |x: f64| scene.cast([x, 1.0, 1.1], [0.0, 0.0, 1.0], 0.4).is_some();
+        let (mut free, mut hit) = (x_m - 0.3, x_m);
+        assert!(!blocked(free) && blocked(hit));
+        while hit - free > 1e-5 {
+            let mid = 0.5 * (free + hit);
+            if blocked(mid) { hit = mid } else { free = mid }
+        }
+        hit
+    }
+
+    #[test]
+    fn a_reading_whose_pulses_cross_a_leaf_edge_is_free_with_five_of_ten_pulses_clear() {
+        // One reading at t = 0, ten pulses 0.09 s apart while the vehicle moves at 0.1 m/s:
+        // pulse p sees the line at x = 9 mm · p. A 1 mm beam.
+        let ir = IrBarrierConfig {
+            rate_hz: 1.0,
+            train_s: 0.9,
+            pause_s: 0.1,
+            spot_m: 0.001,
+            ..IrBarrierConfig::default()
+        };
+        let track = Track::new(&MotionProfile::Constant { speed_mps: 0.1 }, 1.0, 0.5, 0);
+        let offset = leaf_edge(0.5) - 0.5;
+        // The leaf's edge between pulses k − 1 and k: pulses 0..k pass, k..10 are blocked.
+        let reading = |k: f64| {
+            let scene = one_leaf(0.009 * (k - 0.5) - offset);
+            ir_barrier(&scene, &ir, &[1.0], (1.2, 1.4), &track, 0.5)
+        };
+        assert_eq!(
+            reading(5.0),
+            "t_s,x_m,r1\n0.000000,0.000000,0\n",
+            "5 of 10 arrive: free"
+        );
+        assert_eq!(
+            reading(4.0),
+            "t_s,x_m,r1\n0.000000,0.000000,1\n",
+            "4 of 10 arrive: blocked"
+        );
+        assert_eq!(reading(0.0), "t_s,x_m,r1\n0.000000,0.000000,1\n", "none arrive");
+    }
+
+    #[test]
+    fn the_beam_is_a_cone_on_the_receiver_whose_open_fraction_is_what_no_leaf_covers() {
+        // A 4 cm beam from z 1.1 to 1.5 m, 4 cm wide at the mid-plane (z 1.3 m).
+        let beam = IrBeam::new(0.04, (1.1, 1.5), 1.3);
+        let offset = leaf_edge(0.5) - 0.5;
+        let at_edge = |scene: &Scene, dx: f64| beam.open_fraction(scene, leaf_edge(0.5) + dx, 1.0);
+        let scene = one_leaf(0.5);
+        assert!(offset < -0.05, "the leaf reaches {offset} m from its centre");
+        assert_eq!(at_edge(&scene, -0.021), 1.0, "the beam clear of the leaf");
+        let half = at_edge(&scene, 0.0);
+        assert!((0.4..=0.6).contains(&half), "half the beam on the leaf: {half}");
+        assert!(at_edge(&scene, 0.05) < 0.05, "the beam on the leaf");
+        // The same leaf 8 cm nearer the source, where the cone is 6 cm wide: 2.1 cm from its
+        // edge it covers part of the beam.
+        let c = SimConfig::preset("lab").unwrap();
+        let mut near_source = Scene::empty(&c).unwrap();
+        near_source.add_leaf([0.5, 1.0, 1.22], 0.3, std::f64::consts::FRAC_PI_2, true);
+        assert!(at_edge(&near_source, -0.021) < 0.95);
     }
 
     #[test]

@@ -20,17 +20,31 @@ pub const COLOUR_TN: [u8; 3] = [255, 255, 255];
 pub const COLOUR_FP: [u8; 3] = [220, 30, 30];
 /// Error-map colour of a false negative (under-estimation, or nothing measured): blue.
 pub const COLOUR_FN: [u8; 3] = [30, 70, 220];
+/// Error-map colour of a cell the system is not scored on (the IR barrier's map off its
+/// receivers' rows under the paper's protocol): pale yellow.
+pub const COLOUR_UNSCORED: [u8; 3] = [250, 236, 180];
 
 /// The paper's Fig. 10 for any system: each pixel of the wall coloured by its confusion class,
 /// [`COLOUR_TP`] grey, [`COLOUR_TN`] white, [`COLOUR_FP`] red, [`COLOUR_FN`] blue. Same
 /// orientation as the maps (row 0 at the top of the wall).
 pub fn error_map(estimate: &WallMap, truth: &WallMap) -> Result<RgbImage, EvalError> {
-    // Checks the geometry.
-    Confusion::compare(estimate, truth)?;
+    error_map_within(estimate, truth, None)
+}
+
+/// [`error_map`] over the cells `scored` marks (leaf = scored; `None` = all), the others
+/// [`COLOUR_UNSCORED`]; the three maps must have the same geometry.
+pub fn error_map_within(estimate: &WallMap, truth: &WallMap, scored: Option<&WallMap>) -> Result<RgbImage, EvalError> {
+    // Checks the geometries.
+    counts_within(estimate, truth, scored)?;
     let g = estimate.geometry();
     let mut img = RgbImage::new(g.width_px as u32, g.height_px as u32);
-    for (px, (&e, &t)) in img.pixels_mut().zip(estimate.leaves().iter().zip(truth.leaves())) {
+    for (i, (px, (&e, &t))) in img
+        .pixels_mut()
+        .zip(estimate.leaves().iter().zip(truth.leaves()))
+        .enumerate()
+    {
         *px = Rgb(match (e, t) {
+            _ if scored.is_some_and(|s| !s.leaves()[i]) => COLOUR_UNSCORED,
             (true, true) => COLOUR_TP,
             (false, false) => COLOUR_TN,
             (true, false) => COLOUR_FP,
@@ -38,6 +52,13 @@ pub fn error_map(estimate: &WallMap, truth: &WallMap) -> Result<RgbImage, EvalEr
         });
     }
     Ok(img)
+}
+
+fn counts_within(estimate: &WallMap, truth: &WallMap, scored: Option<&WallMap>) -> Result<Confusion, EvalError> {
+    match scored {
+        Some(scored) => Confusion::compare_within(estimate, truth, scored),
+        None => Confusion::compare(estimate, truth),
+    }
 }
 
 /// What each colour of an error map means, for legends, in the order of [`COLOUR_TP`] ….
@@ -53,18 +74,23 @@ const FIGURE_MAP_MIN_PX: usize = 900;
 /// The widest (and highest) an error map is drawn in [`error_map_figure`], pixels.
 const FIGURE_MAP_MAX_PX: usize = 4000;
 
-/// [`error_map`] as a figure that reads on its own: `title` above it (what the map is of: the
-/// system, the preset, the speed, as the caller words it), the map between axes in metres
-/// (position along the row, height above the ground), and below it a legend: what each colour
-/// means ([`ERROR_MAP_LEGEND`]) and how much of the wall it covers, then the TPR, FPR and
-/// accuracy.
+/// [`error_map_within`] as a figure that reads on its own: `title` above it (what the map is
+/// of: the system, the preset, the speed, as the caller words it), the map between axes in
+/// metres (position along the row, height above the ground), and below it a legend: what each
+/// colour means ([`ERROR_MAP_LEGEND`]) and how much of the scored wall it covers, then the TPR,
+/// FPR and accuracy over the scored cells (and, with `scored`, how much of the wall that is).
 ///
 /// The map is drawn pixel for pixel (nearest neighbour), enlarged by a whole factor when it is
 /// narrower than 900 px and sampled down by one when a side exceeds 4000 px, so its colours stay
-/// exactly [`COLOUR_TP`], [`COLOUR_TN`], [`COLOUR_FP`] and [`COLOUR_FN`].
-pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Result<RgbImage, EvalError> {
-    let map = error_map(estimate, truth)?;
-    let counts = Confusion::compare(estimate, truth)?;
+/// exactly [`COLOUR_TP`], [`COLOUR_TN`], [`COLOUR_FP`], [`COLOUR_FN`] and [`COLOUR_UNSCORED`].
+pub fn error_map_figure(
+    estimate: &WallMap,
+    truth: &WallMap,
+    scored: Option<&WallMap>,
+    title: &str,
+) -> Result<RgbImage, EvalError> {
+    let map = error_map_within(estimate, truth, scored)?;
+    let counts = counts_within(estimate, truth, scored)?;
     let g = estimate.geometry();
     let (w, h) = (g.width_px, g.height_px);
     let side = w.max(h);
@@ -134,7 +160,12 @@ pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Res
                     BLACK.stroke_width(1),
                 ))
                 .map_err(|e| plot_err(&e))?;
-            let text = format!("{meaning}: {:.1} % of the wall", 100.0 * n as f64 / total);
+            let of = if scored.is_some() {
+                "of the scored wall"
+            } else {
+                "of the wall"
+            };
+            let text = format!("{meaning}: {:.1} % {of}", 100.0 * n as f64 / total);
             legend_area
                 .draw(&Text::new(
                     text,
@@ -144,12 +175,18 @@ pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Res
                 .map_err(|e| plot_err(&e))?;
         }
         let pct = |r: Option<f64>| r.map_or("—".to_string(), |v| format!("{:.1} %", 100.0 * v));
-        let rates = format!(
+        let mut rates = format!(
             "TPR {}, FPR {}, accuracy {}",
             pct(counts.tpr()),
             pct(counts.fpr()),
             pct(counts.accuracy())
         );
+        if scored.is_some() {
+            let share = 100.0 * counts.total() as f64 / g.len().max(1) as f64;
+            rates.push_str(&format!(
+                " on the scored {share:.1} % of the wall (pale yellow: not scored)"
+            ));
+        }
         legend_area
             .draw(&Text::new(
                 rates,
@@ -183,6 +220,12 @@ pub fn error_map_figure(estimate: &WallMap, truth: &WallMap, title: &str) -> Res
 }
 
 /// Draws [`error_map_figure`] and saves it as PNG at `path`.
-pub fn write_error_map_figure(path: &Path, estimate: &WallMap, truth: &WallMap, title: &str) -> Result<(), EvalError> {
-    save_png(&error_map_figure(estimate, truth, title)?, path)
+pub fn write_error_map_figure(
+    path: &Path,
+    estimate: &WallMap,
+    truth: &WallMap,
+    scored: Option<&WallMap>,
+    title: &str,
+) -> Result<(), EvalError> {
+    save_png(&error_map_figure(estimate, truth, scored, title)?, path)
 }

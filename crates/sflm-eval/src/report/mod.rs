@@ -25,7 +25,8 @@ mod error_map;
 mod plot;
 
 pub use error_map::{
-    COLOUR_FN, COLOUR_FP, COLOUR_TN, COLOUR_TP, ERROR_MAP_LEGEND, error_map, error_map_figure, write_error_map_figure,
+    COLOUR_FN, COLOUR_FP, COLOUR_TN, COLOUR_TP, COLOUR_UNSCORED, ERROR_MAP_LEGEND, error_map, error_map_figure,
+    error_map_within, write_error_map_figure,
 };
 pub use plot::{accuracy_plot, write_accuracy_plot};
 
@@ -92,7 +93,7 @@ pub struct TableRow {
     pub vertical_res: f64,
     /// Samples per metre along the row (Table 1's "Horizontal Res").
     pub horizontal_res_per_m: f64,
-    /// Confusion counts against the ground truth.
+    /// Confusion counts against the ground truth, over the cells the system is scored on.
     pub counts: Confusion,
     /// What area of the wall an IR or LIDAR sample stood for (RGB-D and SfLM are mapped the
     /// same under both).

@@ -152,13 +152,38 @@ fn error_map_colours_known_pixels() {
 }
 
 #[test]
+fn error_map_within_colours_the_unscored_cells_apart() {
+    let g = WallGeometry::new(4, 2, 0.0, 0.0, 0.01).unwrap();
+    let truth = WallMap::from_leaves(g, vec![true, true, false, false, true, false, true, false]).unwrap();
+    let est = WallMap::from_leaves(g, vec![true, false, true, false, false, false, true, true]).unwrap();
+    // Only the top row is scored.
+    let scored = WallMap::from_leaves(g, vec![true, true, true, true, false, false, false, false]).unwrap();
+    let img = error_map_within(&est, &truth, Some(&scored)).unwrap();
+    let want = [COLOUR_TP, COLOUR_FN, COLOUR_FP, COLOUR_TN];
+    for (i, w) in want.iter().chain([COLOUR_UNSCORED; 4].iter()).enumerate() {
+        assert_eq!(&img.get_pixel(i as u32 % 4, i as u32 / 4).0, w, "pixel {i}");
+    }
+    assert_eq!(
+        error_map_within(&est, &truth, None).unwrap(),
+        error_map(&est, &truth).unwrap()
+    );
+    let fig = error_map_figure(&est, &truth, Some(&scored), "top row scored").unwrap();
+    assert!(fig.pixels().any(|p| p.0 == COLOUR_UNSCORED));
+    let other = WallMap::new(WallGeometry::new(3, 2, 0.0, 0.0, 0.01).unwrap());
+    assert!(matches!(
+        error_map_within(&est, &truth, Some(&other)),
+        Err(EvalError::GeometryMismatch { .. })
+    ));
+}
+
+#[test]
 fn error_map_figures_hold_the_map_and_a_legend_of_every_colour() {
     // A 60 × 20 wall: leaf in the left half of the truth, the estimate shifted 10 px right.
     let g = WallGeometry::new(60, 20, 1.0, 0.5, 0.01).unwrap();
     let half = |shift: usize| (0..60 * 20).map(move |i| (shift..30 + shift).contains(&(i % 60)));
     let truth = WallMap::from_leaves(g, half(0).collect()).unwrap();
     let est = WallMap::from_leaves(g, half(10).collect()).unwrap();
-    let img = error_map_figure(&est, &truth, "a title").unwrap();
+    let img = error_map_figure(&est, &truth, None, "a title").unwrap();
     // Enlarged to 900 px (15 × 60): each of the four classes covers its share of the map,
     // and its colour is also in the legend's swatch.
     assert!(img.width() >= 900 && img.height() > 300, "{:?}", img.dimensions());
@@ -176,7 +201,7 @@ fn error_map_figures_hold_the_map_and_a_legend_of_every_colour() {
     assert!(count(COLOUR_TN) > 20 * 20 * cell);
     let other = WallMap::new(WallGeometry::new(3, 2, 0.0, 0.0, 0.01).unwrap());
     assert!(matches!(
-        error_map_figure(&other, &truth, "mismatch"),
+        error_map_figure(&other, &truth, None, "mismatch"),
         Err(EvalError::GeometryMismatch { .. })
     ));
 }
@@ -246,6 +271,7 @@ fn render_samples_when_asked() {
         &dir.join("errors_figure.png"),
         &est,
         &truth,
+        None,
         "SfLM error map: sample blob, 0.6 m/s",
     )
     .unwrap();

@@ -1,35 +1,20 @@
-//! The beam sensors mapped into the wall: the IR barrier (§3.2, [`ir_map`]) and the 2-D LIDAR
-//! (§3.3, [`lidar_map`]), each sample covering its cell of the sensor's grid or its footprint
-//! ([`Protocol`]).
+//! The beam sensors mapped into the wall: the IR barrier (§3.2, [`ir_map`]: each reading the
+//! wall its beam swept during its pulse train, scored on the receivers' rows or on the whole
+//! band) and the 2-D LIDAR (§3.3, [`lidar_map`]: each sample its cell of the scan grid or its
+//! footprint), see [`Protocol`].
 
 use super::votes::Votes;
-use super::wall::{band_of, travel_cells, travel_m};
+use super::wall::{band_of, travel_cells, travel_m, x_at};
 use super::{Protocol, SystemError, SystemMap};
-use crate::WallGeometry;
-use crate::recording::{Recording, RecordingError};
+use crate::recording::{IrMeta, Recording, RecordingError};
+use crate::{WallGeometry, WallMap};
 
-/// The IR receivers' vertical cells under [`Protocol::Paper`], in the order of `heights_m`:
-/// from the midpoint to the receiver below to the midpoint to the one above, the lowest from
-/// the band's bottom `lo` and the highest to its top `hi` (or from and to the receiver itself
-/// if it lies outside the band).
-pub(super) fn receiver_cells(heights_m: &[f64], (lo, hi): (f64, f64)) -> Vec<(f64, f64)> {
-    let mut sorted: Vec<f64> = heights_m.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    heights_m
-        .iter()
-        .map(|&h| {
-            let i = sorted.partition_point(|&v| v < h);
-            let below = sorted[..i].last().map_or(lo.min(h), |&b| 0.5 * (b + h));
-            let above = sorted
-                .get(i + 1..)
-                .and_then(|s| s.first())
-                .map_or(hi.max(h), |&a| 0.5 * (h + a));
-            (below, above)
-        })
-        .collect()
-}
-
-/// The IR barrier's map under `protocol` (see the module docs).
+/// The IR barrier's map under `protocol` (see the module docs). Along the row, a reading at
+/// `t` covers what its beam swept while its pulses were sent: from the vehicle's position at
+/// its first pulse (`t`) to that at its last (`t + (pulses − 1) · train_s / pulses`), widened
+/// by the spot on both sides. Up the wall it covers the square of the spot's area centred on
+/// the receiver ([`Protocol::Footprint`], scored over the whole band) or the receiver's rows of
+/// the map ([`receiver_rows`], [`Protocol::Paper`], scored on those rows only).
 pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
     let Some(ir) = rec.meta().sensors.ir_barrier.clone() else {
         return Err(RecordingError::Absent {
@@ -38,36 +23,42 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Re
         }
         .into());
     };
+    let last_pulse_s = last_pulse_s(rec, &ir)?;
     let samples = rec.ir_samples()?;
     let (lo, hi) = band_of(&geometry);
     let travel = travel_m(rec);
+    let trajectory = rec.trajectory();
+    // A square of the spot's area (0.89 cm for the 1 cm spot).
+    let side = ir.spot_m * std::f64::consts::PI.sqrt() / 2.0;
+    let rows: Vec<Option<(f64, f64)>> = ir
+        .heights_m
+        .iter()
+        .map(|&h| match protocol {
+            Protocol::Paper => receiver_rows(geometry, h, ir.spot_m),
+            Protocol::Footprint => Some((h - side / 2.0, h + side / 2.0)),
+        })
+        .collect();
     let mut votes = Votes::new(geometry);
-    match protocol {
-        Protocol::Footprint => {
-            let side = ir.spot_m * std::f64::consts::PI.sqrt() / 2.0;
-            for s in &samples {
-                for (&h, &blocked) in ir.heights_m.iter().zip(&s.blocked) {
-                    votes.add_rect(
-                        s.x_m - side / 2.0,
-                        s.x_m + side / 2.0,
-                        h - side / 2.0,
-                        h + side / 2.0,
-                        blocked,
-                    );
-                }
-            }
-        }
-        Protocol::Paper => {
-            let rows = receiver_cells(&ir.heights_m, (lo, hi));
-            let xs: Vec<f64> = samples.iter().map(|s| s.x_m).collect();
-            let columns = travel_cells(&xs, travel.max(0.0) / samples.len().max(1) as f64);
-            for (s, &(x0, x1)) in samples.iter().zip(&columns) {
-                for (&(y0, y1), &blocked) in rows.iter().zip(&s.blocked) {
-                    votes.add_rect(x0, x1, y0, y1, blocked);
-                }
-            }
+    for s in &samples {
+        let x_last = s.x_m + (x_at(trajectory, s.t_s + last_pulse_s) - x_at(trajectory, s.t_s));
+        let (x0, x1) = (s.x_m.min(x_last) - side / 2.0, s.x_m.max(x_last) + side / 2.0);
+        for (&(y0, y1), &blocked) in rows.iter().flatten().zip(&s.blocked) {
+            votes.add_rect(x0, x1, y0, y1, blocked);
         }
     }
+    let scored = (protocol == Protocol::Paper).then(|| {
+        let mut scored = WallMap::new(geometry);
+        for &(y0, y1) in rows.iter().flatten() {
+            scored.fill_rect_m(
+                geometry.origin_x_m,
+                geometry.origin_x_m + geometry.width_px as f64 * geometry.resolution_m,
+                y0,
+                y1,
+                true,
+            );
+        }
+        scored
+    });
     Ok(SystemMap {
         map: votes.to_map(),
         vertical_res: ir.heights_m.iter().filter(|&&h| (lo..=hi).contains(&h)).count() as f64,
@@ -76,7 +67,45 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Re
         } else {
             0.0
         },
+        scored,
     })
+}
+
+/// Time from a reading's first pulse to its last, `(pulses − 1) · train_s / pulses`, seconds;
+/// 0 when `meta.json` does not give the train (every pulse at the reading's time).
+fn last_pulse_s(rec: &Recording, ir: &IrMeta) -> Result<f64, SystemError> {
+    let (Some(train_s), Some(pulses)) = (ir.train_s, ir.pulses) else {
+        return Ok(0.0);
+    };
+    let period_s = 1.0 / ir.rate_hz;
+    if !(0.0..=period_s).contains(&train_s) || pulses == 0 {
+        return Err(SystemError::Unusable {
+            what: format!(
+                "{}: sensors.ir_barrier.train_s {train_s} with {pulses} pulses (expected 0 ..= 1 / rate_hz = {period_s} s and at least one pulse)",
+                rec.dir().join("meta.json").display()
+            ),
+        });
+    }
+    Ok(train_s * (pulses - 1) as f64 / pulses as f64)
+}
+
+/// The wall heights `(bottom, top)` of the map's rows a receiver at `height_m` is scored on:
+/// the row holding its line of sight and every row whose centre lies within half the spot's
+/// diameter (`spot_m`) of it; `None` when the receiver lies outside the map.
+pub(super) fn receiver_rows(geometry: WallGeometry, height_m: f64, spot_m: f64) -> Option<(f64, f64)> {
+    let (_, own) = geometry.pixel_at_m(geometry.origin_x_m, height_m)?;
+    let r = geometry.resolution_m;
+    let mut rows = own..=own;
+    for row in 0..geometry.height_px {
+        let (_, y) = geometry.centre_m(0, row);
+        if (y - height_m).abs() < spot_m / 2.0 {
+            rows = (*rows.start()).min(row)..=(*rows.end()).max(row);
+        }
+    }
+    // Row 0 is the top of the map.
+    let (_, top_centre) = geometry.centre_m(0, *rows.start());
+    let (_, bottom_centre) = geometry.centre_m(0, *rows.end());
+    Some((bottom_centre - r / 2.0, top_centre + r / 2.0))
 }
 
 /// The LIDAR's map under `protocol` (see the module docs).
@@ -178,5 +207,6 @@ pub fn lidar_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) ->
         } else {
             0.0
         },
+        scored: None,
     })
 }

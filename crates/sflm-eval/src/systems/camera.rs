@@ -124,6 +124,7 @@ pub fn rgbd_map(
         map: votes.to_map(),
         vertical_res: (hi - lo) * pin.f / pin.d,
         horizontal_res_per_m: pin.f / pin.d,
+        scored: None,
     })
 }
 
@@ -276,6 +277,7 @@ pub fn sflm_map(
             map: votes.to_map(),
             vertical_res: strips_in_band as f64,
             horizontal_res_per_m: pin.f / (pin.d * grid.pitch_x_px as f64),
+            scored: None,
         },
         stats,
     ))

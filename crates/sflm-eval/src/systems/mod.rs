@@ -10,30 +10,35 @@
 //! The paper (§3.1) gives each IR or LIDAR sample "a suitable size of the light beam
 //! intercepting the vineyard plan" without saying which, and reports resolutions in the sensor's
 //! own grid (Table 1: IR 4 points × 350 lines/m, LIDAR 80 points × 50 lines/m). Its IR figures
-//! (83 % TPR from four receivers) are out of reach of four 3 cm spots on a 1.5 m wall, so the
-//! bench offers both readings:
+//! (83 % TPR from four receivers) are out of reach of four spots scored over a 1.5 m wall, so
+//! they were counted where the barrier looks (its Fig. 4 draws the readings as points on the
+//! panorama); the bench offers both readings:
 //!
 //! * [`Protocol::Paper`] (the default): each sample stands for **its cell of the sensor's grid**.
-//!   IR: receiver `i`'s cell is its share of the wall height band — from the midpoint to the
-//!   receiver below to the midpoint to the one above, the lowest and highest reaching the band's
-//!   edges (a quarter of the band each for the default four receivers at the centres of equal
-//!   bands) — times the distance travelled between its samples (from the midpoint to the
-//!   previous sample's position to the midpoint to the next one's; the first and last mirrored).
-//!   LIDAR: beam `b` (angle `b · 360° / samples_per_rev`) covers the wall height between the
-//!   midpoints of its and its neighbour beams' crossings of the wall mid-plane
+//!   IR: the grid is the receivers' rows of the map (the row holding each line of sight and
+//!   every row whose centre lies within half the spot's diameter of it: one row for the 1 cm
+//!   beam), and the map is **scored on those rows only**, over the whole travel. Along the row
+//!   a reading covers the wall its beam swept while its pulses were sent (the vehicle's
+//!   position at its first pulse to that at its last, from `trajectory.csv`, widened by half the
+//!   spot's square on each side), so the readings stop tiling the rows once the vehicle moves
+//!   more between two readings than in one train plus a spot; what they leave uncovered is "no
+//!   leaf". LIDAR: beam `b` (angle `b · 360° / samples_per_rev`) covers the wall height between
+//!   the midpoints of its and its neighbour beams' crossings of the wall mid-plane
 //!   (`height = scanner height + D·tan θ`), times the distance travelled between revolutions
-//!   (the same beam's previous and next samples, midpoints as for the IR). A return in the
-//!   double threshold is a leaf over its whole cell; any other sample is "no leaf" over it.
-//! * [`Protocol::Footprint`]: each sample covers only its physical footprint, below.
+//!   (from the midpoint to the same beam's previous sample's position to the midpoint to its
+//!   next one's; the first and last mirrored). A return in the double threshold is a leaf over
+//!   its whole cell; any other sample is "no leaf" over it.
+//! * [`Protocol::Footprint`]: each sample covers only its physical footprint, below, and every
+//!   system is scored over the whole evaluated band.
 //!
 //! RGB-D pixels and SfLM cells already stand for their pitch: both protocols map them the same.
 //!
 //! # Footprint model
 //!
-//! * **IR barrier** (§3.2): each sample of receiver `i` at vehicle position `x` covers a square
-//!   centred on `(x, heights_m[i])` with the area of the beam's spot, side
-//!   `spot_m · √π / 2` (2.7 cm for the 3 cm spot): "a spot of a few centimetres". Blocked =
-//!   leaf, free = no leaf.
+//! * **IR barrier** (§3.2): each reading of receiver `i` covers the square with the area of the
+//!   beam's spot (side `spot_m · √π / 2`, 0.89 cm for the 1 cm beam) centred on
+//!   `heights_m[i]`, swept along the row as under [`Protocol::Paper`]. Blocked = leaf, free =
+//!   no leaf.
 //! * **2-D LIDAR** (§3.3): each sample covers the cross-section of a cone whose aperture is the
 //!   scanning resolution (`360° / samples_per_rev`, 1°), `r·α` along the row and `r·α / cos θ`
 //!   up the wall (the beam meets the wall obliquely at elevation `θ`). A return whose distance
@@ -157,13 +162,13 @@ impl Protocol {
     pub fn description(self) -> &'static str {
         match self {
             Protocol::Paper => {
-                "each IR and LIDAR sample covers its cell of the sensor's grid (IR: the receiver's share of \
-                 the wall height × the travel between samples; LIDAR: the wall height between its neighbour \
-                 beams' midpoints × the travel between revolutions)"
+                "each IR and LIDAR sample covers its cell of the sensor's grid (IR: the receiver's row × the \
+                 travel of its beam during its pulse train, scored on the receivers' rows only; LIDAR: the wall \
+                 height between its neighbour beams' midpoints × the travel between revolutions)"
             }
             Protocol::Footprint => {
-                "each IR and LIDAR sample covers its physical footprint only (IR: the beam's spot; LIDAR: the \
-                 cone of the 1° scan resolution at its range)"
+                "each IR and LIDAR sample covers its physical footprint only (IR: the beam's spot swept during \
+                 its pulse train; LIDAR: the cone of the 1° scan resolution at its range)"
             }
         }
     }
@@ -178,6 +183,10 @@ pub struct SystemMap {
     pub vertical_res: f64,
     /// Samples per metre along the row (Table 1's "Horizontal Res").
     pub horizontal_res_per_m: f64,
+    /// The cells the system is scored on (leaf = scored), when it describes only part of the
+    /// wall (the IR barrier under [`Protocol::Paper`]: its receivers' rows); `None` = the whole
+    /// evaluation geometry.
+    pub scored: Option<WallMap>,
 }
 
 #[cfg(test)]

@@ -5,7 +5,6 @@ use std::path::Path;
 
 use image::GrayImage;
 
-use super::beams::receiver_cells;
 use super::wall::travel_cells;
 use super::*;
 use crate::Confusion;
@@ -16,13 +15,6 @@ use sflm_sim::testing::meta_json;
 /// for heights 0.45..1.05 m, and the given sensor files.
 fn recording(dir: &Path, ir_csv: &str, lidar_csv: &str) -> Recording {
     recording_with(dir, &meta_json(2), ir_csv, lidar_csv)
-}
-
-/// [`recording`] with four IR receivers at the centres of the quarters of the evaluated
-/// band 0.3..1.4 m (0.275 m each), as the simulator places them by default.
-fn four_receivers(dir: &Path, ir_csv: &str) -> Recording {
-    let meta = meta_json(2).replace("[0.5,1.0]", "[0.4375,0.7125,0.9875,1.2625]");
-    recording_with(dir, &meta, ir_csv, "t_s,x_m,angle_deg,range_m\n")
 }
 
 fn recording_with(dir: &Path, meta: &str, ir_csv: &str, lidar_csv: &str) -> Recording {
@@ -106,57 +98,120 @@ fn ir_footprint_samples_cover_their_spot_at_the_receiver_height() {
 const FOUR_SAMPLES: &str = "t_s,x_m,r1,r2,r3,r4\n0.2,0.1,1,0,0,0\n0.4,0.2,1,0,0,0\n0.6,0.3,1,0,0,0\n0.8,0.4,1,0,0,0\n";
 
 #[test]
-fn ir_paper_samples_cover_their_receivers_quarter_of_the_height() {
+fn receiver_rows_are_those_the_spot_crosses_and_at_least_the_receivers_own() {
     let tmp = tempfile::tempdir().unwrap();
-    let rec = four_receivers(tmp.path(), FOUR_SAMPLES);
+    let rec = recording(tmp.path(), "t_s,x_m,r1,r2\n", "t_s,x_m,angle_deg,range_m\n");
     let g = evaluation_geometry(&rec).unwrap();
-    let m = ir_map(&rec, g, Protocol::Paper).unwrap();
-    // Receiver 1's cell: the lowest quarter of the band, 0.300..0.575 m; the samples' cells
-    // run from midpoint to midpoint, the ends mirrored: 0.05..0.45 m. 40 columns × 27 rows
-    // (the row 0.57..0.58 m is half leaf, half receiver 2's free cell: a tie, no leaf).
-    assert_eq!(m.map.leaf_count(), 40 * 27);
-    for row in 0..g.height_px {
-        for col in 0..g.width_px {
-            let (x, y) = g.centre_m(col, row);
-            let inside = (0.05..0.45).contains(&x) && (0.3..0.57).contains(&y);
-            assert_eq!(m.map.get(col, row), inside, "cell at x {x:.3} m, height {y:.3} m");
-        }
-    }
-    assert_eq!(
-        (m.vertical_res, m.horizontal_res_per_m),
-        (4.0, 8.0),
-        "the same resolutions"
-    );
-    // The free lines cover their quarters too: receiver 2 at 0.7125 m, no leaf.
-    let (c, r) = g.pixel_at_m(0.2, 0.7125).unwrap();
-    assert!(!m.map.get(c, r));
+    let near = |(a, b): (f64, f64), (c, d): (f64, f64)| (a - c).abs() < 1e-9 && (b - d).abs() < 1e-9;
+    // A 3 cm spot at 0.4375 m: the rows centred at 0.425, 0.435 and 0.445 m.
+    assert!(near(
+        super::beams::receiver_rows(g, 0.4375, 0.03).unwrap(),
+        (0.42, 0.45)
+    ));
+    // A spot smaller than a cell: the row holding the line of sight.
+    assert!(near(
+        super::beams::receiver_rows(g, 0.4875, 0.001).unwrap(),
+        (0.48, 0.49)
+    ));
+    assert_eq!(super::beams::receiver_rows(g, 2.0, 0.01), None, "above the map");
 }
 
 #[test]
-fn ir_footprint_covers_the_spots_only_where_the_paper_protocol_covers_the_cells() {
+fn ir_paper_paints_each_reading_over_its_pulses_travel_on_the_receivers_rows_and_scores_them() {
     let tmp = tempfile::tempdir().unwrap();
-    let rec = four_receivers(tmp.path(), FOUR_SAMPLES);
+    // Trains of 5 pulses over 20 ms: the last pulse 16 ms after the first, 8 mm further at
+    // the trajectory's 0.5 m/s.
+    let meta = meta_json(2)
+        .replace("[0.5,1.0]", "[0.4375,0.7125,0.9875,1.2625]")
+        .replace("\"spot_m\":0.03", "\"spot_m\":0.03,\"train_s\":0.02,\"pulses\":5");
+    let rec = recording_with(tmp.path(), &meta, FOUR_SAMPLES, "t_s,x_m,angle_deg,range_m\n");
     let g = evaluation_geometry(&rec).unwrap();
-    let m = ir_map(&rec, g, Protocol::Footprint).unwrap();
-    // Four 2.7 cm squares centred on (x_k, 0.4375 m): a few cells each, nothing else.
-    assert!((4..=4 * 9).contains(&m.map.leaf_count()), "{}", m.map.leaf_count());
-    for row in 0..g.height_px {
-        for col in 0..g.width_px {
-            let (x, y) = g.centre_m(col, row);
-            let near_spot = [0.1, 0.2, 0.3, 0.4].iter().any(|&xk| (x - xk).abs() < 0.02) && (y - 0.4375).abs() < 0.02;
-            assert!(!m.map.get(col, row) || near_spot, "leaf at x {x:.3} m, height {y:.3} m");
-        }
-    }
     let paper = ir_map(&rec, g, Protocol::Paper).unwrap();
-    assert!(paper.map.leaf_count() > 20 * m.map.leaf_count());
+    // Reading k covers x_k − 1.33 cm ..= x_k + 0.8 cm + 1.33 cm (the 3 cm spot's 2.66 cm
+    // square swept 8 mm): the cells x_k + 0..3 cm more than half, on the rows 0.42..0.45 m.
+    for row in 0..g.height_px {
+        for col in 0..g.width_px {
+            let (x, y) = g.centre_m(col, row);
+            let swept = [0.1, 0.2, 0.3, 0.4]
+                .iter()
+                .any(|&xk| (xk - 0.01..xk + 0.02).contains(&x));
+            let want = swept && (0.42..0.45).contains(&y);
+            assert_eq!(paper.map.get(col, row), want, "x {x:.3} m, height {y:.3} m");
+        }
+    }
+    // Scored: three rows a receiver over the whole travel.
+    let scored = paper.scored.as_ref().unwrap();
+    assert_eq!(scored.leaf_count(), 12 * g.width_px);
+    for row in 0..g.height_px {
+        let (_, y) = g.centre_m(0, row);
+        let on = [0.42, 0.70, 0.97, 1.25].iter().any(|&y0| (y0..y0 + 0.03).contains(&y));
+        assert_eq!(scored.get(0, row), on, "row at {y:.3} m");
+    }
+    // The truth's leaves (0.45..1.05 m) fill the second and third receivers' rows, missed
+    // (free lines); the first receiver's 36 cells are below them.
+    let truth = exact_truth(&rec, g).unwrap();
+    let c = Confusion::compare_within(&paper.map, &truth, scored).unwrap();
+    assert_eq!((c.tp, c.fp, c.fn_, c.tn), (0, 36, 300, 264));
+    assert_eq!((paper.vertical_res, paper.horizontal_res_per_m), (4.0, 8.0));
+    // The footprint protocol paints the spot's square (0.4242..0.4508 m: the same three rows
+    // more than half) swept the same way, and is scored everywhere.
+    let footprint = ir_map(&rec, g, Protocol::Footprint).unwrap();
+    assert!(footprint.scored.is_none());
+    assert_eq!(footprint.map, paper.map);
+}
+
+/// Receivers at 0.505 and 1.005 m, in the truth's leaf band (0.45..1.05 m), always blocked,
+/// read at 30 Hz with the default train (10 pulses over 15.3 ms) and a 1 cm spot while the
+/// cart moves at `speed_mps` over the 0.5 m of travel: the TPR on the receivers' rows.
+fn ir_tpr_at(speed_mps: f64) -> f64 {
+    let tmp = tempfile::tempdir().unwrap();
+    let meta = meta_json(2).replace("[0.5,1.0]", "[0.505,1.005]").replace(
+        "\"rate_hz\":10.0,\"spot_m\":0.03",
+        "\"rate_hz\":30.0,\"spot_m\":0.01,\"train_s\":0.015333,\"pulses\":10",
+    );
+    let mut csv = String::from("t_s,x_m,r1,r2\n");
+    for k in 0.. {
+        let x = k as f64 * speed_mps / 30.0;
+        if x > 0.5 {
+            break;
+        }
+        csv.push_str(&format!("{},{x},1,1\n", k as f64 / 30.0));
+    }
+    recording_with(tmp.path(), &meta, &csv, "t_s,x_m,angle_deg,range_m\n");
+    fs::write(
+        tmp.path().join("trajectory.csv"),
+        format!(
+            "t_s,x_m,speed_mps,encoder_ticks\n0,0,{speed_mps},0\n{},0.5,{speed_mps},100\n",
+            0.5 / speed_mps
+        ),
+    )
+    .unwrap();
+    let rec = Recording::open(tmp.path()).unwrap();
+    let g = evaluation_geometry(&rec).unwrap();
+    let truth = exact_truth(&rec, g).unwrap();
+    let m = ir_map(&rec, g, Protocol::Paper).unwrap();
+    let c = Confusion::compare_within(&m.map, &truth, m.scored.as_ref().unwrap()).unwrap();
+    assert_eq!(c.fp + c.tn, 0, "every scored cell is leaf in this truth");
+    assert_eq!(c.total(), 2 * 50, "one row a receiver");
+    c.tpr().unwrap()
 }
 
 #[test]
-fn receiver_cells_split_the_band_at_the_midpoints() {
-    let cells = receiver_cells(&[1.0, 0.5, 1.5], (0.25, 2.0));
-    assert_eq!(cells, vec![(0.75, 1.25), (0.25, 0.75), (1.25, 2.0)]);
-    // A receiver outside the band keeps its own height as the outer edge.
-    assert_eq!(receiver_cells(&[0.1], (0.25, 2.0)), vec![(0.1, 2.0)]);
+fn ir_tpr_falls_once_the_readings_stop_tiling_the_row() {
+    // A reading covers 0.89 cm + v · 13.8 ms of the v · 33.3 ms between readings: the row up to
+    // 0.45 m/s, gaps under 0.5 cm (every cell still mostly covered) at 0.6 m/s, 1.1 cm of
+    // 3.3 cm at 1 m/s and 3 of 6.7 cm at 2 m/s.
+    let tpr: Vec<f64> = [0.1, 0.6, 1.0, 2.0].into_iter().map(ir_tpr_at).collect();
+    assert_eq!(&tpr[..2], &[1.0, 1.0], "{tpr:?}");
+    assert!(tpr[2] < 0.85 && tpr[3] < tpr[2], "{tpr:?}");
+    assert!(
+        (0.45..0.65).contains(&tpr[3]),
+        "about the share of the row covered: {tpr:?}"
+    );
+}
+
+#[test]
+fn travel_cells_run_from_midpoint_to_midpoint() {
     assert_eq!(
         travel_cells(&[0.0, 0.25, 0.75], 1.0),
         vec![(-0.125, 0.125), (0.125, 0.5), (0.5, 1.0)]

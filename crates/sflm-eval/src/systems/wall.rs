@@ -3,7 +3,7 @@
 //! `trajectory.csv`).
 
 use super::SystemError;
-use crate::recording::Recording;
+use crate::recording::{Recording, TrajectorySample};
 use crate::{WallGeometry, WallMap};
 
 /// The evaluated part of the wall: the pass's travel `x_first ..= x_last` along the row and the
@@ -81,6 +81,18 @@ pub(super) fn travel_m(rec: &Recording) -> f64 {
     }
 }
 
+/// The vehicle's position at `t_s` on `trajectory` (linear between its samples, clamped to its
+/// ends); 0 on an empty trajectory.
+pub(super) fn x_at(trajectory: &[TrajectorySample], t_s: f64) -> f64 {
+    let i = trajectory.partition_point(|s| s.t_s <= t_s);
+    match (i.checked_sub(1).map(|j| &trajectory[j]), trajectory.get(i)) {
+        (Some(a), Some(b)) if b.t_s > a.t_s => a.x_m + (b.x_m - a.x_m) * (t_s - a.t_s) / (b.t_s - a.t_s),
+        (Some(a), _) => a.x_m,
+        (None, Some(b)) => b.x_m,
+        (None, None) => 0.0,
+    }
+}
+
 /// The cells of positions `xs` along the row under [`Protocol::Paper`]: from the midpoint to
 /// the previous position to the midpoint to the next, the first and last mirrored; a lone
 /// position gets `lone_m` centred on it.
@@ -107,6 +119,24 @@ pub(super) fn travel_cells(xs: &[f64], lone_m: f64) -> Vec<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn at(t_s: f64, x_m: f64) -> TrajectorySample {
+        TrajectorySample {
+            t_s,
+            x_m,
+            speed_mps: 0.5,
+            encoder_ticks: 0,
+        }
+    }
+
+    #[test]
+    fn x_at_interpolates_between_samples_and_clamps_at_the_ends() {
+        let t = [at(0.0, 1.0), at(1.0, 1.5), at(2.0, 3.5)];
+        assert_eq!(x_at(&t, 0.5), 1.25);
+        assert_eq!(x_at(&t, 1.75), 3.0);
+        assert_eq!((x_at(&t, -1.0), x_at(&t, 9.0)), (1.0, 3.5));
+        assert_eq!(x_at(&[], 1.0), 0.0);
+    }
 
     #[test]
     fn crop_resamples_by_cell_centre() {

@@ -18,10 +18,12 @@ pub struct SensorsConfig {
 }
 
 /// An IR barrier (§3.2): an extended source on the camera's side of the wall and receivers
-/// behind it, each line of sight horizontal (along z) at its height. The source sends trains
-/// of `pulses` pulses of the 38 kHz carrier lasting `train_s`, then pauses `pause_s`; one
-/// train is evaluated per sample at `rate_hz`, and a line counts free when at least half its
-/// pulses arrive.
+/// behind it, each line of sight horizontal (along z) at its height. Every `1 / rate_hz` the
+/// source sends a train of `pulses` pulses of the 38 kHz carrier spread over `train_s`, then
+/// pauses `pause_s`; pulse `p` of the train starting at `t` leaves at `t + p · train_s /
+/// pulses`, the vehicle wherever it is then, and arrives when at least `arrival_fraction` of
+/// the receiver's beam is unobstructed at that instant; the line counts free when at least half
+/// of the train's pulses arrive.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IrBarrierConfig {
@@ -32,25 +34,36 @@ pub struct IrBarrierConfig {
     /// Receiver heights, metres; empty = `receivers` at the centres of equal bands of the
     /// canopy height.
     pub heights_m: Vec<f64>,
-    /// Samples (pulse trains evaluated) per second.
+    /// Readings (pulse trains) per second.
     pub rate_hz: f64,
     /// Pulses per train.
     pub pulses: usize,
-    /// Duration of one train, seconds.
+    /// Duration of one train, from its first pulse to the end of its last, seconds.
     pub train_s: f64,
-    /// Pause after a train, seconds.
+    /// Pause after a train, seconds (`train_s + pause_s <= 1 / rate_hz`).
     pub pause_s: f64,
     /// Carrier frequency, Hz (recorded; the carrier itself is not simulated).
     pub carrier_hz: f64,
-    /// Diameter of the beam spot on the wall, metres.
+    /// Diameter of the receiver's beam at the wall's mid-plane, metres: a cone from the
+    /// extended source converging on the receiver.
     pub spot_m: f64,
+    /// A pulse arrives when at least this fraction of the beam is unobstructed (the share of
+    /// a clear line's power the receiver still detects).
+    pub arrival_fraction: f64,
     /// Distance of the source and the receivers from the wall's faces, metres.
     pub clearance_m: f64,
 }
 
 impl Default for IrBarrierConfig {
-    /// The paper's prototype: 4 receivers, 10 pulses in 0.7 ms then 18 ms pause, 30 Hz,
-    /// a 3 cm spot ("a few centimeters").
+    /// The paper's prototype (§3.2): 4 receivers, one reading every 33 ms (30 Hz), each a train
+    /// of 10 pulses of the 38 kHz carrier followed by an 18 ms pause. Each pulse is a 0.7 ms
+    /// burst (27 carrier cycles; a receiver of the CHQ1838 kind needs at least 10 cycles per
+    /// burst and a gap of 14 after it, so ten pulses cannot fit in 0.7 ms), so the train fills
+    /// the 15.3 ms the pause leaves: a pulse every 1.53 ms. The beam is "almost point-like"
+    /// (§3.2): 1 cm at the wall. A reading then covers the 0.89 cm square of the spot's area
+    /// swept over 13.8 ms of travel, so readings 33 ms apart tile the row up to 0.45 m/s — the
+    /// paper's "a continuous description of the wall at a speed over about half a meter per
+    /// second is not possible". A pulse arrives when half the beam is clear.
     fn default() -> Self {
         Self {
             enabled: true,
@@ -58,10 +71,11 @@ impl Default for IrBarrierConfig {
             heights_m: Vec::new(),
             rate_hz: 30.0,
             pulses: 10,
-            train_s: 0.0007,
+            train_s: 0.0153,
             pause_s: 0.018,
             carrier_hz: 38_000.0,
-            spot_m: 0.03,
+            spot_m: 0.01,
+            arrival_fraction: 0.5,
             clearance_m: 0.1,
         }
     }
@@ -156,6 +170,7 @@ impl SensorsConfig {
         check("sensors.ir.pause_s", ir.pause_s, 0.0, 1.0 / ir.rate_hz - ir.train_s)?;
         check("sensors.ir.carrier_hz", ir.carrier_hz, 1.0, 1e7)?;
         check("sensors.ir.spot_m", ir.spot_m, 0.0, 0.5)?;
+        check("sensors.ir.arrival_fraction", ir.arrival_fraction, 0.01, 1.0)?;
         check("sensors.ir.clearance_m", ir.clearance_m, 0.0, 5.0)?;
         let l = &self.lidar;
         check("sensors.lidar.rate_hz", l.rate_hz, 0.1, 100.0)?;

@@ -204,15 +204,7 @@ pub fn write_recording(
     let ir_heights_m = ir_heights(&sensors.ir, canopy_h);
     if sensors.ir.enabled {
         let p = out.join("ir_barrier.csv");
-        let text = ir_barrier(
-            &scene,
-            &sensors.ir,
-            &ir_heights_m,
-            canopy,
-            &track,
-            duration,
-            config.seed,
-        );
+        let text = ir_barrier(&scene, &sensors.ir, &ir_heights_m, canopy, &track, duration);
         fs::write(&p, text).map_err(io(&p))?;
     }
     let truth = &config.truth;
