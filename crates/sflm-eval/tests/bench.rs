@@ -53,7 +53,7 @@ fn simulated_lab_pass_gives_table_columns_that_say_what_they_are() {
     let tpr = |s: System| pass.rows.iter().find(|r| r.system == s).unwrap().counts.tpr().unwrap();
     assert!(tpr(System::Rgbd) > 0.85, "RGB-D TPR {}", tpr(System::Rgbd));
     assert!(tpr(System::Sflm) > 0.85, "SfLM TPR {}", tpr(System::Sflm));
-    assert!(tpr(System::Ir) < 0.2, "4 spots of 3 cm cannot cover a 1.5 m wall");
+    assert!(tpr(System::Ir) < 0.2, "4 spots of 1 cm cannot cover a 1.5 m wall");
     // The paper's protocol: the IR is scored on its receivers' rows, the LIDAR's samples stand
     // for their cells of the scan grid over the whole band.
     let geometry = evaluation_geometry(&rec).unwrap();

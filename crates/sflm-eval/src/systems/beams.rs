@@ -12,9 +12,10 @@ use crate::{WallGeometry, WallMap};
 /// The IR barrier's map under `protocol` (see the module docs). Along the row, a reading at
 /// `t` covers what its beam swept while its pulses were sent: from the vehicle's position at
 /// its first pulse (`t`) to that at its last (`t + (pulses − 1) · train_s / pulses`), widened
-/// by the spot on both sides. Up the wall it covers the square of the spot's area centred on
-/// the receiver ([`Protocol::Footprint`], scored over the whole band) or the receiver's rows of
-/// the map ([`receiver_rows`], [`Protocol::Paper`], scored on those rows only).
+/// by half the square of the spot's area on both sides. Up the wall it covers that square
+/// centred on the receiver ([`Protocol::Footprint`], scored over the whole band) or the
+/// receiver's rows of the map — the row holding its line of sight and every row whose centre
+/// lies within half the spot's diameter of it ([`Protocol::Paper`], scored on those rows only).
 pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
     let Some(ir) = rec.meta().sensors.ir_barrier.clone() else {
         return Err(RecordingError::Absent {
@@ -42,8 +43,10 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Re
     for s in &samples {
         let x_last = s.x_m + (x_at(trajectory, s.t_s + last_pulse_s) - x_at(trajectory, s.t_s));
         let (x0, x1) = (s.x_m.min(x_last) - side / 2.0, s.x_m.max(x_last) + side / 2.0);
-        for (&(y0, y1), &blocked) in rows.iter().flatten().zip(&s.blocked) {
-            votes.add_rect(x0, x1, y0, y1, blocked);
+        for (row, &blocked) in rows.iter().zip(&s.blocked) {
+            if let Some((y0, y1)) = *row {
+                votes.add_rect(x0, x1, y0, y1, blocked);
+            }
         }
     }
     let scored = (protocol == Protocol::Paper).then(|| {

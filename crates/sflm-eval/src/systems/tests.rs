@@ -160,6 +160,38 @@ fn ir_paper_paints_each_reading_over_its_pulses_travel_on_the_receivers_rows_and
     assert_eq!(footprint.map, paper.map);
 }
 
+#[test]
+fn ir_receivers_off_the_map_keep_the_others_in_their_columns() {
+    let tmp = tempfile::tempdir().unwrap();
+    // r1 at 2.5 m lies above the map; r2 at 1.0 m is blocked.
+    let meta = meta_json(2).replace("[0.5,1.0]", "[2.5,1.0]");
+    let rec = recording_with(
+        tmp.path(),
+        &meta,
+        "t_s,x_m,r1,r2\n0.4,0.2,0,1\n",
+        "t_s,x_m,angle_deg,range_m\n",
+    );
+    let g = evaluation_geometry(&rec).unwrap();
+    let m = ir_map(&rec, g, Protocol::Paper).unwrap();
+    let (c, r) = g.pixel_at_m(0.2, 1.0).unwrap();
+    assert!(m.map.get(c, r), "r2's reading on r2's row");
+    assert_eq!(m.scored.unwrap().leaf_count() % g.width_px, 0);
+    assert_eq!(m.vertical_res, 1.0);
+}
+
+#[test]
+fn an_ir_train_longer_than_its_period_is_refused_with_its_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let meta = meta_json(2).replace("\"spot_m\":0.03", "\"spot_m\":0.03,\"train_s\":0.5,\"pulses\":10");
+    let rec = recording_with(tmp.path(), &meta, "t_s,x_m,r1,r2\n", "t_s,x_m,angle_deg,range_m\n");
+    let g = evaluation_geometry(&rec).unwrap();
+    let e = ir_map(&rec, g, Protocol::Paper).unwrap_err().to_string();
+    assert!(
+        e.contains("sensors.ir_barrier.train_s 0.5") && e.contains("expected 0 ..= 1 / rate_hz"),
+        "{e}"
+    );
+}
+
 /// Receivers at 0.505 and 1.005 m, in the truth's leaf band (0.45..1.05 m), always blocked,
 /// read at 30 Hz with the default train (10 pulses over 15.3 ms) and a 1 cm spot while the
 /// cart moves at `speed_mps` over the 0.5 m of travel: the TPR on the receivers' rows.
