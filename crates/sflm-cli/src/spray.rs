@@ -2,9 +2,11 @@
 //! pass, each nozzle's spray at its own position against the true leaf fraction of its zone,
 //! beside an oracle that knows the truth (`sflm_eval::spray`).
 //!
-//! Prints a table per nozzle (missed canopy, wasted spray, saving; SfLM and oracle), the boom,
-//! the alignment of the valves' edges against the controller's plan, and the issue's targets;
-//! with `--out DIR` writes `spray.json` and `spray.csv`.
+//! Prints a table per nozzle (missed canopy, wasted spray, saving; SfLM, the oracle and the
+//! depth oracle), the boom, the alignment of the valves' edges against the controller's plan,
+//! the issue's targets and how SfLM's gap to the oracle splits between its depth map and
+//! timing (SfLM against the depth oracle) and leaf against wood at canopy depth (the depth
+//! oracle against the oracle); with `--out DIR` writes `spray.json` and `spray.csv`.
 
 use std::fmt::Write as _;
 use std::io::{IsTerminal, Write as _};
@@ -54,6 +56,9 @@ pub struct SprayArgs {
     /// each cell, paper §4.1).
     #[arg(long)]
     pub green_mask: bool,
+    /// Depth alone: no per-pixel vegetation index (as `sflm run --no-colour`).
+    #[arg(long, visible_alias = "no-color")]
+    pub no_colour: bool,
     /// Match with the paper's profile (§3.5: integer shifts, no texture or uniqueness test)
     /// instead of `sflm run`'s default (the same sizes with sub-pixel shifts and both tests).
     #[arg(long)]
@@ -221,6 +226,18 @@ fn targets(report: &SprayReport, preset: &str) -> String {
             verdict(gap <= TARGET_SAVING_GAP)
         );
     }
+    let d = report.depth_oracle_score.overall();
+    if let (Some(a), Some(b), Some(c)) = (s.saving(), o.saving(), d.saving()) {
+        let _ = writeln!(
+            out,
+            "SfLM's {:+.1} points against the oracle are {:+.1} of its depth map and timing (against the depth oracle's \
+             {:.1} %) and {:+.1} of leaf against wood at canopy depth (the depth oracle against the oracle)",
+            100.0 * (a - b),
+            100.0 * (a - c),
+            100.0 * c,
+            100.0 * (c - b)
+        );
+    }
     let paper = match preset {
         "april" => Some("about 50 % (mid-April)"),
         "june" => Some("29 % (June)"),
@@ -254,6 +271,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         nozzles: args.nozzles,
         threshold_pct: args.threshold,
         green_mask: args.green_mask,
+        no_colour: args.no_colour,
         paper: args.paper,
         slice: args.slice,
         lead_in_m: args.lead_in,
@@ -297,12 +315,15 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         args.fps,
         args.nozzles,
         args.threshold,
-        match (args.green_mask, args.paper) {
-            (false, false) => "",
-            (true, false) => ", green mask",
-            (false, true) => ", paper profile",
-            (true, true) => ", paper profile, green mask",
-        }
+        [
+            (args.paper, ", paper profile"),
+            (args.green_mask, ", green mask"),
+            (args.no_colour && !args.paper, ", depth alone (no colour)"),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .map(|(_, what)| *what)
+        .collect::<String>()
     );
     let _ = writeln!(
         out,
@@ -329,6 +350,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         json["speed_profile"] = profile_name(&args.speed_profile).into();
         json["fps"] = args.fps.into();
         json["green_mask"] = args.green_mask.into();
+        json["colour"] = (!args.no_colour && !args.paper).into();
         json["paper_profile"] = args.paper.into();
         json["slice"] = args.slice.into();
         let p = dir.join("spray.json");

@@ -20,6 +20,9 @@
 //!   follows the speed: shift range, frame gap at low speed, overlap check.
 //! * [`CanopyMap`] — double threshold on distance, with a documented policy for invalid cells,
 //!   optionally AND-ed with a [`GreenMask`] (excess green over each cell's pitch, §4.1).
+//! * [`DisparityMatcher`] — a shift per pixel rather than per cell, over every candidate of the
+//!   search (box-filtered SAD of the x-Sobel prefiltered frames, as OpenCV's `StereoBM`), for
+//!   offline depth maps (`sflm pair --disparity`) and per-pixel comparison with stereo matchers.
 //! * [`SflmProfile`] — how SfLM runs along a pass (matcher, band, pairing, green mask), shared
 //!   by the comparison bench and the controller.
 //! * [`CpuLevel`] — the SIMD level, ordered (`Scalar < Avx2 < Avx512` on x86-64,
@@ -55,6 +58,7 @@
 mod bands;
 mod block;
 mod canopy;
+mod disparity;
 mod error;
 mod estimator;
 pub mod geometry;
@@ -71,10 +75,12 @@ mod range;
 mod select;
 mod shiftmap;
 mod simd;
+mod vegetation;
 
 pub use bands::{height_band, height_bands};
 pub use block::{BlockLayout, BlockMatcher};
 pub use canopy::{CanopyMap, CanopyState, CanopyThreshold, InvalidPolicy};
+pub use disparity::{DisparityMatcher, DisparityParams};
 pub use error::{Error, ParseError};
 pub use estimator::CanopyEstimator;
 pub use geometry::{Intrinsics, SearchPlan, SearchPlanner};
@@ -85,12 +91,13 @@ pub use params::{
     Band, BlockParams, Confidence, Direction, MAX_BLOCK, MAX_CANDIDATES, MAX_STRIP_HEIGHT, MatchConfig,
     ProjectionParams, Refinements, SearchRange,
 };
-pub use pixel::{PixelLabel, PixelParams, PixelRefiner};
+pub use pixel::{PixelLabel, PixelParams, PixelRefiner, PixelStats};
 pub use profile::SflmProfile;
 pub use projection::{ProjectionLayout, ProjectionMatcher};
 pub use range::{OutOfRange, check_range, range_text};
 pub use shiftmap::{Cell, CellStatus, GridGeometry, ShiftMap};
 pub use simd::CpuLevel;
+pub use vegetation::{VegetationIndex, VegetationStats};
 
 /// A seeded generator of `u64`s, for reproducible unit tests.
 #[cfg(test)]

@@ -32,7 +32,7 @@ impl Confusion {
     /// Counts of `estimate` against `truth`; both must have the same [`WallGeometry`].
     pub fn compare(estimate: &WallMap, truth: &WallMap) -> Result<Self, EvalError> {
         Self::check(estimate, truth)?;
-        Ok(Self::count(estimate.leaves().iter().zip(truth.leaves())))
+        Ok(Self::tally(estimate.leaves().iter().zip(truth.leaves())))
     }
 
     /// Counts of `estimate` against `truth` over the cells `scored` marks (leaf = counted); all
@@ -41,7 +41,7 @@ impl Confusion {
     pub fn compare_within(estimate: &WallMap, truth: &WallMap, scored: &WallMap) -> Result<Self, EvalError> {
         Self::check(estimate, truth)?;
         Self::check(scored, truth)?;
-        Ok(Self::count(
+        Ok(Self::tally(
             estimate
                 .leaves()
                 .iter()
@@ -61,17 +61,23 @@ impl Confusion {
         })
     }
 
-    fn count<'a>(pairs: impl Iterator<Item = (&'a bool, &'a bool)>) -> Self {
+    /// Tallies `(estimate, truth)` pairs through [`Confusion::count`].
+    fn tally<'a>(pairs: impl Iterator<Item = (&'a bool, &'a bool)>) -> Self {
         let mut c = Confusion::default();
         for (&e, &t) in pairs {
-            match (e, t) {
-                (true, true) => c.tp += 1,
-                (true, false) => c.fp += 1,
-                (false, false) => c.tn += 1,
-                (false, true) => c.fn_ += 1,
-            }
+            c.count(e, t);
         }
         c
+    }
+
+    /// Counts one pixel: leaf in the estimate, leaf in the truth.
+    pub fn count(&mut self, estimate: bool, truth: bool) {
+        match (estimate, truth) {
+            (true, true) => self.tp += 1,
+            (true, false) => self.fp += 1,
+            (false, false) => self.tn += 1,
+            (false, true) => self.fn_ += 1,
+        }
     }
 
     /// Leaf pixels in the truth, `P = TP + FN`.

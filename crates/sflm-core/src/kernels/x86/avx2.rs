@@ -8,7 +8,7 @@
 use std::arch::x86_64::*;
 
 use crate::image::LumaView;
-use crate::kernels::geometry::{Best, RowBlocks, TileGeometry, WindowBlocks, b_index};
+use crate::kernels::geometry::{Best, DisparityGeometry, RowBlocks, TileGeometry, WindowBlocks, b_index};
 use crate::kernels::scalar;
 use crate::select::Selector;
 use crate::shiftmap::{Cell, CellsMut};
@@ -649,4 +649,134 @@ fn second_by_masking<T: crate::select::Cost>(
     }
     // Real costs are always below PAD (the kernels' fit checks), so PAD means "none".
     if m == T::PAD { None } else { Some(m) }
+}
+
+/// See `scalar::disparity_columns`: the generic code, compiled for AVX2.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_columns(
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    scalar::disparity_columns(g, add, sub, cols)
+}
+
+/// See `scalar::disparity_boxes`: the generic code, compiled for AVX2.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    scalar::disparity_boxes(g, cols, costs)
+}
+
+/// See `scalar::disparity_picks`: 16 candidates per vector, padded lanes raised to `u16::MAX`
+/// by `pad` (`g.lanes` values: 0 for a real candidate, `u16::MAX` for padding); the minimum by
+/// `phminposuw`, its first lane by a bit scan of the compare's byte mask (without a branch on
+/// which vector holds it, which would be mispredicted), the best non-adjacent cost by a second
+/// minimum with the best and its neighbours masked. Each box's costs are loaded once, into
+/// registers: the function is compiled for each count of vectors up to 256 candidates (the
+/// scalar code beyond).
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn disparity_picks(
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
+    // SAFETY: every arm needs AVX2 alone, as this function does.
+    unsafe {
+        match g.lanes / 16 {
+            2 => picks::<2>(g, costs, pad, want_second, best),
+            4 => picks::<4>(g, costs, pad, want_second, best),
+            6 => picks::<6>(g, costs, pad, want_second, best),
+            8 => picks::<8>(g, costs, pad, want_second, best),
+            10 => picks::<10>(g, costs, pad, want_second, best),
+            12 => picks::<12>(g, costs, pad, want_second, best),
+            14 => picks::<14>(g, costs, pad, want_second, best),
+            16 => picks::<16>(g, costs, pad, want_second, best),
+            _ => scalar::disparity_picks(g, costs, want_second, best),
+        }
+    }
+}
+
+/// [`disparity_picks`] for boxes of `V` vectors (`16·V` lanes).
+#[target_feature(enable = "avx2")]
+unsafe fn picks<const V: usize>(
+    g: &DisparityGeometry,
+    costs: &[u16],
+    pad: &[u16],
+    want_second: bool,
+    best: &mut [u64],
+) {
+    let (lanes, pixels) = (g.lanes, g.pixels());
+    assert!(lanes == 16 * V && pad.len() >= lanes && costs.len() >= pixels * lanes && best.len() >= pixels);
+    let (two, all) = (_mm256_set1_epi16(2), _mm256_set1_epi16(-1));
+    let (mut pads, mut lane) = ([all; V], [all; V]);
+    for v in 0..V {
+        // SAFETY: `16·v + 16 <= lanes <= pad.len()`.
+        pads[v] = unsafe { _mm256_loadu_si256(pad.as_ptr().add(16 * v) as *const __m256i) };
+        let j = (16 * v) as i16;
+        lane[v] = _mm256_setr_epi16(
+            j,
+            j + 1,
+            j + 2,
+            j + 3,
+            j + 4,
+            j + 5,
+            j + 6,
+            j + 7,
+            j + 8,
+            j + 9,
+            j + 10,
+            j + 11,
+            j + 12,
+            j + 13,
+            j + 14,
+            j + 15,
+        );
+    }
+    for (row, out) in costs.chunks_exact(lanes).zip(&mut best[..pixels]) {
+        let mut c = [all; V];
+        for v in 0..V {
+            // SAFETY: `16·v + 16 <= lanes`, the length of `row`.
+            c[v] = _mm256_or_si256(
+                unsafe { _mm256_loadu_si256(row.as_ptr().add(16 * v) as *const __m256i) },
+                pads[v],
+            );
+        }
+        let mut m = c[0];
+        for &c in &c[1..] {
+            m = _mm256_min_epu16(m, c);
+        }
+        let pos = min_epu16(m);
+        let cost = _mm_cvtsi128_si32(pos) as u16;
+        let vb = _mm256_broadcastw_epi16(pos);
+        let mut index = usize::MAX;
+        for (v, &c) in c.iter().enumerate() {
+            let eq = _mm256_cmpeq_epi16(c, vb);
+            let lane = (_mm256_movemask_epi8(eq) as u32 as u64 | 1 << 32).trailing_zeros() as usize / 2;
+            index = index.min(if lane < 16 { 16 * v + lane } else { usize::MAX });
+        }
+        // Not `bool::then`: a closure is not compiled with the function's target features.
+        let second = if want_second {
+            let vi = _mm256_set1_epi16(index as i16);
+            let mut m = all;
+            for (&c, &l) in c.iter().zip(&lane) {
+                let near = _mm256_cmpgt_epi16(two, _mm256_abs_epi16(_mm256_sub_epi16(l, vi)));
+                m = _mm256_min_epu16(m, _mm256_or_si256(c, near));
+            }
+            let second = _mm_cvtsi128_si32(min_epu16(m)) as u16;
+            Some((second != u16::MAX).then_some(second))
+        } else {
+            None
+        };
+        *out = Best::pack(index, cost, second);
+    }
+}
+
+/// `phminposuw` of the 16 lanes: the least in lane 0, its first lane in lane 1.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn min_epu16(m: __m256i) -> __m128i {
+    _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)))
 }

@@ -28,7 +28,8 @@
 
 use std::arch::x86_64::*;
 
-use crate::kernels::geometry::{ProjectionGeometry, WindowBlocks, gcd};
+use crate::kernels::geometry::{DisparityGeometry, ProjectionGeometry, WindowBlocks, gcd};
+use crate::kernels::scalar;
 use crate::select::Selector;
 use crate::shiftmap::{CellStatus, CellsMut};
 
@@ -750,4 +751,22 @@ unsafe fn to_cells(
             _mm_mask_storeu_epi8(statuses.add(w0) as *mut i8, mask, _mm512_cvtepi32_epi8(status));
         }
     }
+}
+
+/// See `scalar::disparity_columns`: the generic code, compiled for AVX-512 (32 candidates per
+/// vector).
+#[target_feature(enable = "avx512f,avx512bw")]
+pub(in crate::kernels) unsafe fn disparity_columns(
+    g: &DisparityGeometry,
+    add: (&[u16], &[u16]),
+    sub: Option<(&[u16], &[u16])>,
+    cols: &mut [u16],
+) {
+    scalar::disparity_columns(g, add, sub, cols)
+}
+
+/// See `scalar::disparity_boxes`: the generic code, compiled for AVX-512.
+#[target_feature(enable = "avx512f,avx512bw")]
+pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
+    scalar::disparity_boxes(g, cols, costs)
 }
