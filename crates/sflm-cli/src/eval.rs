@@ -85,7 +85,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub no_paper_truth: bool,
     /// What area of the wall an IR or LIDAR sample stands for: `paper` (its cell of the
-    /// sensor's grid — an IR receiver's row × the travel of its beam during its pulse train,
+    /// sensor's grid — an IR reading the 1 cm cell of its receiver's row at its train's middle,
     /// scored on the receivers' rows only, a LIDAR beam's cell of the scan × the travel between
     /// revolutions — as Table 1's resolutions read) or `footprint` (its physical spot: the IR
     /// beam's swept during its train, the LIDAR's 1° cone).

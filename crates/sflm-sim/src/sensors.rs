@@ -48,8 +48,9 @@ pub(crate) fn ir_heights(ir: &IrBarrierConfig, canopy: (f64, f64)) -> Vec<f64> {
         .collect()
 }
 
-/// Rays a beam is sampled with: its unobstructed fraction is known to 1/37.
-const BEAM_RAYS: usize = 37;
+/// Rays a beam is sampled with, each carrying an equal share of a clear line's power: the
+/// received fraction is known to 1/128.
+const BEAM_RAYS: usize = 128;
 
 /// The rule of the paper's control logic (§3.2): a line of sight is free when at least half of
 /// the `pulses` pulses of its train arrive (5 of 10), blocked otherwise.
@@ -57,23 +58,39 @@ pub(crate) fn line_free(arrived: usize, pulses: usize) -> bool {
     2 * arrived >= pulses
 }
 
-/// One receiver's beam: the rays from the extended source that reach the receiver, a cone
-/// converging on it whose diameter is `spot_m` at the wall's mid-plane.
+/// The exponent `m` of a `cos^m` angular profile that falls to half at `half_angle_deg`.
+fn cos_power(half_angle_deg: f64) -> f64 {
+    0.5f64.ln() / half_angle_deg.to_radians().cos().ln()
+}
+
+/// One receiver's beam: the rays from the extended source that reach the receiver. The source
+/// is a plane of LEDs facing the receivers, each of radiant intensity `cos^m α` off its axis
+/// (half at `source_half_angle_deg`); the receiver's sensitivity is `cos^n α` off its axis (half
+/// at `receiver_half_angle_deg`). Per solid angle around the receiver the power arriving from
+/// direction `α` is then proportional to `cos^(m+n) α` (the `1/r²` of a farther LED cancels the
+/// larger source area a solid angle holds there), so the rays are drawn with that density and
+/// each carries an equal share: a pulse's received power, as a fraction of a clear line's, is
+/// the share of its rays no surface stops.
 struct IrBeam {
-    /// Offsets of the rays' starts on the source plane, metres (x along the row, y up).
+    /// Offsets of the rays' starts on the source plane from the receiver's axis, metres (x
+    /// along the row, y up).
     starts: Vec<(f64, f64)>,
     z_source: f64,
     z_receiver: f64,
 }
 
 impl IrBeam {
-    fn new(spot_m: f64, (z_source, z_receiver): (f64, f64), z_mid: f64) -> Self {
-        // The cone's radius on the source plane; on equal areas of its disc (Vogel's sunflower).
-        let r = spot_m / 2.0 * (z_receiver - z_source) / (z_receiver - z_mid).max(1e-9);
+    fn new(ir: &IrBarrierConfig, (z_source, z_receiver): (f64, f64)) -> Self {
+        let k = cos_power(ir.source_half_angle_deg) + cos_power(ir.receiver_half_angle_deg);
+        let span = z_receiver - z_source;
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        // Inverse of the cumulative power `1 − cos^(k+1) α` at the middle of equal shares; the
+        // azimuths on Vogel's spiral.
         let starts = (0..BEAM_RAYS)
             .map(|i| {
-                let (rho, a) = (r * ((i as f64 + 0.5) / BEAM_RAYS as f64).sqrt(), golden * i as f64);
+                let c = (1.0 - (i as f64 + 0.5) / BEAM_RAYS as f64).powf(1.0 / (k + 1.0));
+                let rho = span * (1.0 - c * c).sqrt() / c;
+                let a = golden * i as f64;
                 (rho * a.cos(), rho * a.sin())
             })
             .collect();
@@ -84,7 +101,8 @@ impl IrBeam {
         }
     }
 
-    /// The fraction of the beam no surface of `scene` stops, the receiver at `(x_m, h_m)`.
+    /// The fraction of a clear line's power that reaches the receiver at `(x_m, h_m)` past the
+    /// surfaces of `scene` (which are opaque).
     fn open_fraction(&self, scene: &Scene, x_m: f64, h_m: f64) -> f64 {
         let open = self
             .starts
@@ -97,6 +115,15 @@ impl IrBeam {
             })
             .count();
         open as f64 / self.starts.len() as f64
+    }
+
+    /// Diameter of the beam's half-power core at `distance_m` from the receiver: the cone that
+    /// holds half of a clear line's power.
+    #[cfg(test)]
+    fn half_power_diameter_m(ir: &IrBarrierConfig, distance_m: f64) -> f64 {
+        let k = cos_power(ir.source_half_angle_deg) + cos_power(ir.receiver_half_angle_deg);
+        let c = 0.5f64.powf(1.0 / (k + 1.0));
+        2.0 * distance_m * (1.0 - c * c).sqrt() / c
     }
 }
 
@@ -113,7 +140,7 @@ pub(crate) fn ir_barrier(
     duration_s: f64,
 ) -> String {
     let ends = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
-    let beam = IrBeam::new(ir.spot_m, ends, 0.5 * (wall.0 + wall.1));
+    let beam = IrBeam::new(ir, ends);
     let mut out = String::from("t_s,x_m");
     for i in 1..=heights.len() {
         out.push_str(&format!(",r{i}"));
@@ -238,6 +265,7 @@ mod tests {
     use super::*;
     use crate::config::SimConfig;
     use crate::render::{Frame, Renderer};
+    use crate::scene::Material;
 
     fn noise_sd_mm(z: f32) -> f64 {
         let r = RgbdConfig::default();
@@ -343,12 +371,13 @@ mod tests {
     #[test]
     fn a_reading_whose_pulses_cross_a_leaf_edge_is_free_with_five_of_ten_pulses_clear() {
         // One reading at t = 0, ten pulses 0.09 s apart while the vehicle moves at 0.1 m/s:
-        // pulse p sees the line at x = 9 mm · p. A 1 mm beam.
+        // pulse p sees the line at x = 9 mm · p. A beam well under 1 mm.
         let ir = IrBarrierConfig {
             rate_hz: 1.0,
             train_s: 0.9,
             pause_s: 0.1,
-            spot_m: 0.001,
+            source_half_angle_deg: 0.2,
+            receiver_half_angle_deg: 0.2,
             ..IrBarrierConfig::default()
         };
         let track = Track::new(&MotionProfile::Constant { speed_mps: 0.1 }, 1.0, 0.5, 0);
@@ -372,23 +401,44 @@ mod tests {
     }
 
     #[test]
-    fn the_beam_is_a_cone_on_the_receiver_whose_open_fraction_is_what_no_leaf_covers() {
-        // A 4 cm beam from z 1.1 to 1.5 m, 4 cm wide at the mid-plane (z 1.3 m).
-        let beam = IrBeam::new(0.04, (1.1, 1.5), 1.3);
-        let offset = leaf_edge(0.5) - 0.5;
-        let at_edge = |scene: &Scene, dx: f64| beam.open_fraction(scene, leaf_edge(0.5) + dx, 1.0);
-        let scene = one_leaf(0.5);
-        assert!(offset < -0.05, "the leaf reaches {offset} m from its centre");
-        assert_eq!(at_edge(&scene, -0.021), 1.0, "the beam clear of the leaf");
-        let half = at_edge(&scene, 0.0);
-        assert!((0.4..=0.6).contains(&half), "half the beam on the leaf: {half}");
-        assert!(at_edge(&scene, 0.05) < 0.05, "the beam on the leaf");
-        // The same leaf 8 cm nearer the source, where the cone is 6 cm wide: 2.1 cm from its
-        // edge it covers part of the beam.
+    fn the_beam_is_the_power_of_an_extended_source_whose_half_lies_in_its_core() {
+        // Source at z 1.1 m, receiver at z 1.5 m, the default 30° LEDs and 15° receivers.
+        let ir = IrBarrierConfig::default();
+        let beam = IrBeam::new(&ir, (1.1, 1.5));
         let c = SimConfig::preset("lab").unwrap();
-        let mut near_source = Scene::empty(&c).unwrap();
-        near_source.add_leaf([0.5, 1.0, 1.22], 0.3, std::f64::consts::FRAC_PI_2, true);
-        assert!(at_edge(&near_source, -0.021) < 0.95);
+        // An opaque square of the area of the half-power core at z, centred on the line.
+        let square = |z: f64, core_at: f64| {
+            let side = IrBeam::half_power_diameter_m(&ir, 1.5 - core_at) * std::f64::consts::PI.sqrt() / 2.0;
+            let mut scene = Scene::empty(&c).unwrap();
+            scene.add_quad(
+                Material::Post,
+                [0.5, 1.0, z],
+                ((side / 2.0) as f32, (side / 2.0) as f32),
+            );
+            beam.open_fraction(&scene, 0.5, 1.0)
+        };
+        let core = IrBeam::half_power_diameter_m(&ir, 0.2);
+        assert!((0.07..0.11).contains(&core), "half-power core at 20 cm: {core} m");
+        let mid = square(1.3, 1.3);
+        assert!((0.4..=0.6).contains(&mid), "the core's area blocks half: {mid}");
+        // The same square nearer the source, where the beam is wider, blocks less of it; nearer
+        // the receiver, more.
+        assert!(square(1.2, 1.3) > mid + 0.1 && square(1.4, 1.3) < mid - 0.1);
+        assert_eq!(
+            beam.open_fraction(&Scene::empty(&c).unwrap(), 0.5, 1.0),
+            1.0,
+            "a clear line"
+        );
+        // A leaf edge across the axis cuts the beam in half (it is symmetric about its axis).
+        let edge = leaf_edge(0.5);
+        let half = beam.open_fraction(&one_leaf(0.5), edge, 1.0);
+        assert!((0.35..=0.65).contains(&half), "half the beam on the leaf: {half}");
+        // A receiver of twice the half-angle integrates a wider beam.
+        let wide = IrBarrierConfig {
+            receiver_half_angle_deg: 30.0,
+            ..ir.clone()
+        };
+        assert!(IrBeam::half_power_diameter_m(&wide, 0.2) > 1.3 * core);
     }
 
     #[test]

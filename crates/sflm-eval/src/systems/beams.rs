@@ -1,6 +1,6 @@
-//! The beam sensors mapped into the wall: the IR barrier (§3.2, [`ir_map`]: each reading the
-//! wall its beam swept during its pulse train, scored on the receivers' rows or on the whole
-//! band) and the 2-D LIDAR (§3.3, [`lidar_map`]: each sample its cell of the scan grid or its
+//! The beam sensors mapped into the wall: the IR barrier (§3.2, [`ir_map`]: each reading a
+//! point on its receiver's row, scored on the receivers' rows, or its spot swept during its
+//! pulse train, scored on the whole band) and the 2-D LIDAR (§3.3, [`lidar_map`]: each sample its cell of the scan grid or its
 //! footprint), see [`Protocol`].
 
 use super::votes::Votes;
@@ -9,13 +9,14 @@ use super::{Protocol, SystemError, SystemMap};
 use crate::recording::{IrMeta, Recording, RecordingError};
 use crate::{WallGeometry, WallMap};
 
-/// The IR barrier's map under `protocol` (see the module docs). Along the row, a reading at
-/// `t` covers what its beam swept while its pulses were sent: from the vehicle's position at
-/// its first pulse (`t`) to that at its last (`t + (pulses − 1) · train_s / pulses`), widened
-/// by half the square of the spot's area on both sides. Up the wall it covers that square
-/// centred on the receiver ([`Protocol::Footprint`], scored over the whole band) or the
-/// receiver's rows of the map — the row holding its line of sight and every row whose centre
-/// lies within half the spot's diameter of it ([`Protocol::Paper`], scored on those rows only).
+/// The IR barrier's map under `protocol` (see the module docs). Up the wall a reading covers
+/// its receiver's rows of the map: the row holding its line of sight and every row whose centre
+/// lies within half the spot's diameter of it. Along the row, [`Protocol::Paper`] draws it as
+/// the paper's point: the one map cell holding the line of sight at the middle of its train
+/// (the vehicle's position halfway from its first pulse at `t` to its last at `t + (pulses − 1)
+/// · train_s / pulses`, from `trajectory.csv`; several readings in a cell vote), scored on the
+/// receivers' rows only; [`Protocol::Footprint`] draws the square of the spot's area swept from
+/// the first pulse's position to the last's, scored over the whole band.
 pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Result<SystemMap, SystemError> {
     let Some(ir) = rec.meta().sensors.ir_barrier.clone() else {
         return Err(RecordingError::Absent {
@@ -31,18 +32,27 @@ pub fn ir_map(rec: &Recording, geometry: WallGeometry, protocol: Protocol) -> Re
     let trajectory = rec.trajectory();
     // A square of the spot's area (0.89 cm for the 1 cm spot).
     let side = ir.spot_m * std::f64::consts::PI.sqrt() / 2.0;
+    // Up the wall both protocols draw a reading on its receiver's rows of the map, so that a
+    // receiver on the boundary of two rows still fills one.
     let rows: Vec<Option<(f64, f64)>> = ir
         .heights_m
         .iter()
-        .map(|&h| match protocol {
-            Protocol::Paper => receiver_rows(geometry, h, ir.spot_m),
-            Protocol::Footprint => Some((h - side / 2.0, h + side / 2.0)),
-        })
+        .map(|&h| receiver_rows(geometry, h, ir.spot_m))
         .collect();
+    let r = geometry.resolution_m;
     let mut votes = Votes::new(geometry);
     for s in &samples {
         let x_last = s.x_m + (x_at(trajectory, s.t_s + last_pulse_s) - x_at(trajectory, s.t_s));
-        let (x0, x1) = (s.x_m.min(x_last) - side / 2.0, s.x_m.max(x_last) + side / 2.0);
+        let (x0, x1) = match protocol {
+            // The map cell holding the line of sight at the train's middle, where the five of
+            // ten pulses the reading rests on were sent.
+            Protocol::Paper => {
+                let col = ((0.5 * (s.x_m + x_last) - geometry.origin_x_m) / r).floor();
+                let x0 = geometry.origin_x_m + col * r;
+                (x0, x0 + r)
+            }
+            Protocol::Footprint => (s.x_m.min(x_last) - side / 2.0, s.x_m.max(x_last) + side / 2.0),
+        };
         for (row, &blocked) in rows.iter().zip(&s.blocked) {
             if let Some((y0, y1)) = *row {
                 votes.add_rect(x0, x1, y0, y1, blocked);

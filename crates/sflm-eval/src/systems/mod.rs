@@ -17,12 +17,12 @@
 //! * [`Protocol::Paper`] (the default): each sample stands for **its cell of the sensor's grid**.
 //!   IR: the grid is the receivers' rows of the map (the row holding each line of sight and
 //!   every row whose centre lies within half the spot's diameter of it: one row for the 1 cm
-//!   beam), and the map is **scored on those rows only**, over the whole travel. Along the row
-//!   a reading covers the wall its beam swept while its pulses were sent (the vehicle's
-//!   position at its first pulse to that at its last, from `trajectory.csv`, widened by half the
-//!   spot's square on each side), so the readings stop tiling the rows once the vehicle moves
-//!   more between two readings than in one train plus a spot; what they leave uncovered is "no
-//!   leaf". LIDAR: beam `b` (angle `b · 360° / samples_per_rev`) covers the wall height between
+//!   spot), and the map is **scored on those rows only**, over the whole travel. Along the row
+//!   a reading is the paper's point (its Fig. 4; "the resolution with which the maps have been
+//!   defined is about 1 cm per pixel"): the one map cell holding the line of sight at the middle
+//!   of its pulse train (from `trajectory.csv`), the cell leaf when most readings in it are
+//!   blocked. Readings 33 ms apart land in every cell up to 0.3 m/s and in fewer above; a cell
+//!   no reading lands in is "no leaf". LIDAR: beam `b` (angle `b · 360° / samples_per_rev`) covers the wall height between
 //!   the midpoints of its and its neighbour beams' crossings of the wall mid-plane
 //!   (`height = scanner height + D·tan θ`), times the distance travelled between revolutions
 //!   (from the midpoint to the same beam's previous sample's position to the midpoint to its
@@ -36,9 +36,11 @@
 //! # Footprint model
 //!
 //! * **IR barrier** (§3.2): each reading of receiver `i` covers the square with the area of the
-//!   beam's spot (side `spot_m · √π / 2`, 0.89 cm for the 1 cm beam) centred on
-//!   `heights_m[i]`, swept along the row as under [`Protocol::Paper`]. Blocked = leaf, free =
-//!   no leaf.
+//!   spot it is drawn as (side `spot_m · √π / 2`, 0.89 cm for the 1 cm spot), swept along the
+//!   row from its first pulse's position to its last's, on the receiver's rows (as under
+//!   [`Protocol::Paper`], so that a receiver on a row boundary still fills a row). Blocked =
+//!   leaf, free = no leaf. The beam the receiver integrates is wider (about 9 cm at the wall's
+//!   mid-plane, `sflm-sim`'s IR barrier); the paper draws its readings "almost point-like".
 //! * **2-D LIDAR** (§3.3): each sample covers the cross-section of a cone whose aperture is the
 //!   scanning resolution (`360° / samples_per_rev`, 1°), `r·α` along the row and `r·α / cos θ`
 //!   up the wall (the beam meets the wall obliquely at elevation `θ`). A return whose distance
@@ -162,9 +164,9 @@ impl Protocol {
     pub fn description(self) -> &'static str {
         match self {
             Protocol::Paper => {
-                "each IR and LIDAR sample covers its cell of the sensor's grid (IR: the receiver's row × the \
-                 travel of its beam during its pulse train, scored on the receivers' rows only; LIDAR: the wall \
-                 height between its neighbour beams' midpoints × the travel between revolutions)"
+                "each IR and LIDAR sample covers its cell of the sensor's grid (IR: the 1 cm cell of the receiver's \
+                 row at its pulse train's middle, scored on the receivers' rows only; LIDAR: the wall height \
+                 between its neighbour beams' midpoints × the travel between revolutions)"
             }
             Protocol::Footprint => {
                 "each IR and LIDAR sample covers its physical footprint only (IR: the beam's spot swept during \

@@ -74,22 +74,28 @@ fn the_default_protocol_is_the_papers() {
 }
 
 #[test]
-fn ir_footprint_samples_cover_their_spot_at_the_receiver_height() {
+fn ir_footprint_readings_fill_their_receivers_row_even_on_a_row_boundary() {
     let tmp = tempfile::tempdir().unwrap();
-    // Receivers at 0.5 and 1.0 m; one sample at x = 0.2: r1 blocked, r2 free.
-    let rec = recording(
+    // Receivers at 0.5 m (the boundary of two map rows) and 1.0 m, an 8 mm spot (its square,
+    // 7.1 mm, is 3.5 mm in each row: less than half of either); trains of 5 pulses over 20 ms,
+    // 8 mm at 0.5 m/s. One reading at x = 0.2 m: r1 blocked, r2 free.
+    let meta = meta_json(2).replace("\"spot_m\":0.03", "\"spot_m\":0.008,\"train_s\":0.02,\"pulses\":5");
+    let rec = recording_with(
         tmp.path(),
+        &meta,
         "t_s,x_m,r1,r2\n0.4,0.2,1,0\n",
         "t_s,x_m,angle_deg,range_m\n",
     );
     let g = evaluation_geometry(&rec).unwrap();
     let m = ir_map(&rec, g, Protocol::Footprint).unwrap();
-    // Spot 3 cm: a 2.66 cm square over 0.1867..0.2133 m: 2×2 cells more than half covered.
-    assert_eq!(m.map.leaf_count(), 4);
-    let (c, r) = g.pixel_at_m(0.2, 0.5).unwrap();
+    // Along the row 0.19645..0.21155 m: the cell 0.20..0.21 m more than half covered; up the
+    // wall the receiver's own row.
+    assert_eq!(m.map.leaf_count(), 1);
+    let (c, r) = g.pixel_at_m(0.205, 0.5).unwrap();
     assert!(m.map.get(c, r));
-    let (c, r) = g.pixel_at_m(0.2, 1.0).unwrap();
+    let (c, r) = g.pixel_at_m(0.205, 1.0).unwrap();
     assert!(!m.map.get(c, r), "a free line is no leaf");
+    assert!(m.scored.is_none());
     assert_eq!(m.vertical_res, 2.0);
     assert_eq!(m.horizontal_res_per_m, 2.0, "1 sample over 0.5 m");
 }
@@ -117,26 +123,32 @@ fn receiver_rows_are_those_the_spot_crosses_and_at_least_the_receivers_own() {
 }
 
 #[test]
-fn ir_paper_paints_each_reading_over_its_pulses_travel_on_the_receivers_rows_and_scores_them() {
+fn ir_paper_paints_each_reading_on_the_cell_of_its_trains_middle_on_the_receivers_rows_and_scores_them() {
     let tmp = tempfile::tempdir().unwrap();
     // Trains of 5 pulses over 20 ms: the last pulse 16 ms after the first, 8 mm further at
-    // the trajectory's 0.5 m/s.
+    // the trajectory's 0.5 m/s; the train's middle 4 mm after the first pulse.
     let meta = meta_json(2)
         .replace("[0.5,1.0]", "[0.4375,0.7125,0.9875,1.2625]")
         .replace("\"spot_m\":0.03", "\"spot_m\":0.03,\"train_s\":0.02,\"pulses\":5");
     let rec = recording_with(tmp.path(), &meta, FOUR_SAMPLES, "t_s,x_m,angle_deg,range_m\n");
     let g = evaluation_geometry(&rec).unwrap();
     let paper = ir_map(&rec, g, Protocol::Paper).unwrap();
-    // Reading k covers x_k − 1.33 cm ..= x_k + 0.8 cm + 1.33 cm (the 3 cm spot's 2.66 cm
-    // square swept 8 mm): the cells x_k + 0..3 cm more than half, on the rows 0.42..0.45 m.
+    let footprint = ir_map(&rec, g, Protocol::Footprint).unwrap();
+    // Paper: reading k is the cell holding x_k + 4 mm (x_k .. x_k + 1 cm). Footprint: the 3 cm
+    // spot's 2.66 cm square swept 8 mm, x_k − 1.33 cm ..= x_k + 2.13 cm, so the cells
+    // x_k − 1 cm .. x_k + 2 cm more than half. Both on the rows 0.42..0.45 m.
     for row in 0..g.height_px {
         for col in 0..g.width_px {
             let (x, y) = g.centre_m(col, row);
-            let swept = [0.1, 0.2, 0.3, 0.4]
-                .iter()
-                .any(|&xk| (xk - 0.01..xk + 0.02).contains(&x));
-            let want = swept && (0.42..0.45).contains(&y);
-            assert_eq!(paper.map.get(col, row), want, "x {x:.3} m, height {y:.3} m");
+            let near = |lo: f64, hi: f64| [0.1, 0.2, 0.3, 0.4].iter().any(|&xk| (xk + lo..xk + hi).contains(&x));
+            let on_rows = (0.42..0.45).contains(&y);
+            let at = format!("x {x:.3} m, height {y:.3} m");
+            assert_eq!(paper.map.get(col, row), near(0.0, 0.01) && on_rows, "paper, {at}");
+            assert_eq!(
+                footprint.map.get(col, row),
+                near(-0.01, 0.02) && on_rows,
+                "footprint, {at}"
+            );
         }
     }
     // Scored: three rows a receiver over the whole travel.
@@ -148,16 +160,12 @@ fn ir_paper_paints_each_reading_over_its_pulses_travel_on_the_receivers_rows_and
         assert_eq!(scored.get(0, row), on, "row at {y:.3} m");
     }
     // The truth's leaves (0.45..1.05 m) fill the second and third receivers' rows, missed
-    // (free lines); the first receiver's 36 cells are below them.
+    // (free lines); the first receiver's 12 painted cells are below them.
     let truth = exact_truth(&rec, g).unwrap();
     let c = Confusion::compare_within(&paper.map, &truth, scored).unwrap();
-    assert_eq!((c.tp, c.fp, c.fn_, c.tn), (0, 36, 300, 264));
+    assert_eq!((c.tp, c.fp, c.fn_, c.tn), (0, 12, 300, 288));
     assert_eq!((paper.vertical_res, paper.horizontal_res_per_m), (4.0, 8.0));
-    // The footprint protocol paints the spot's square (0.4242..0.4508 m: the same three rows
-    // more than half) swept the same way, and is scored everywhere.
-    let footprint = ir_map(&rec, g, Protocol::Footprint).unwrap();
     assert!(footprint.scored.is_none());
-    assert_eq!(footprint.map, paper.map);
 }
 
 #[test]
@@ -229,17 +237,14 @@ fn ir_tpr_at(speed_mps: f64) -> f64 {
 }
 
 #[test]
-fn ir_tpr_falls_once_the_readings_stop_tiling_the_row() {
-    // A reading covers 0.89 cm + v · 13.8 ms of the v · 33.3 ms between readings: the row up to
-    // 0.45 m/s, gaps under 0.5 cm (every cell still mostly covered) at 0.6 m/s, 1.1 cm of
-    // 3.3 cm at 1 m/s and 3 of 6.7 cm at 2 m/s.
+fn ir_tpr_falls_with_the_share_of_cells_a_reading_lands_in() {
+    // A reading is one 1 cm cell; readings v · 33.3 ms apart land in every cell up to 0.3 m/s,
+    // in one of 2 at 0.6 m/s, one of 3.3 at 1 m/s and one of 6.7 at 2 m/s.
     let tpr: Vec<f64> = [0.1, 0.6, 1.0, 2.0].into_iter().map(ir_tpr_at).collect();
-    assert_eq!(&tpr[..2], &[1.0, 1.0], "{tpr:?}");
-    assert!(tpr[2] < 0.85 && tpr[3] < tpr[2], "{tpr:?}");
-    assert!(
-        (0.45..0.65).contains(&tpr[3]),
-        "about the share of the row covered: {tpr:?}"
-    );
+    assert_eq!(tpr[0], 1.0, "{tpr:?}");
+    for (t, share) in tpr[1..].iter().zip([0.5, 0.3, 0.15]) {
+        assert!((t - share).abs() <= 0.05, "about the share of cells read: {tpr:?}");
+    }
 }
 
 #[test]

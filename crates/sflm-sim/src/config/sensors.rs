@@ -21,9 +21,11 @@ pub struct SensorsConfig {
 /// behind it, each line of sight horizontal (along z) at its height. Every `1 / rate_hz` the
 /// source sends a train of `pulses` pulses of the 38 kHz carrier spread over `train_s`, then
 /// pauses `pause_s`; pulse `p` of the train starting at `t` leaves at `t + p · train_s /
-/// pulses`, the vehicle wherever it is then, and arrives when at least `arrival_fraction` of
-/// the receiver's beam is unobstructed at that instant; the line counts free when at least half
-/// of the train's pulses arrive.
+/// pulses`, the vehicle wherever it is then. The receiver integrates the source over its field
+/// of view (the LEDs' and the receiver's angular profiles, `source_half_angle_deg` and
+/// `receiver_half_angle_deg`), so a leaf partly in that cone takes part of the power; the pulse
+/// arrives when at least `arrival_fraction` of a clear line's power gets through at that
+/// instant, and the line counts free when at least half of the train's pulses arrive.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IrBarrierConfig {
@@ -44,12 +46,20 @@ pub struct IrBarrierConfig {
     pub pause_s: f64,
     /// Carrier frequency, Hz (recorded; the carrier itself is not simulated).
     pub carrier_hz: f64,
-    /// Diameter of the receiver's beam at the wall's mid-plane, metres: a cone from the
-    /// extended source converging on the receiver.
+    /// The spot a reading is drawn as on the wall, metres (recorded in `meta.json` for the
+    /// bench, which paints each reading with it: the paper's "almost point-like" reading). The
+    /// beam the receiver actually integrates is set by the two half-angles below.
     pub spot_m: f64,
-    /// A pulse arrives when at least this fraction of the beam is unobstructed (the share of
-    /// a clear line's power the receiver still detects).
+    /// A pulse arrives when the power reaching the receiver is at least this fraction of a
+    /// clear line's: the receiver's minimum irradiance over the clear line's irradiance, which
+    /// the source's LED current sets.
     pub arrival_fraction: f64,
+    /// Half-intensity half-angle of the source's LEDs, degrees (the paper's "illumination angle
+    /// of 60°": 30°). The source is a plane of such LEDs facing the receivers.
+    pub source_half_angle_deg: f64,
+    /// Half-sensitivity half-angle of a receiver, degrees: the angle off its axis at which it
+    /// sees half the irradiance it sees on its axis.
+    pub receiver_half_angle_deg: f64,
     /// Distance of the source and the receivers from the wall's faces, metres.
     pub clearance_m: f64,
 }
@@ -59,11 +69,18 @@ impl Default for IrBarrierConfig {
     /// of 10 pulses of the 38 kHz carrier followed by an 18 ms pause. Each pulse is a 0.7 ms
     /// burst (27 carrier cycles; a receiver of the CHQ1838 kind needs at least 10 cycles per
     /// burst and a gap of 14 after it, so ten pulses cannot fit in 0.7 ms), so the train fills
-    /// the 15.3 ms the pause leaves: a pulse every 1.53 ms. The beam is "almost point-like"
-    /// (§3.2): 1 cm at the wall. A reading then covers the 0.89 cm square of the spot's area
-    /// swept over 13.8 ms of travel, so readings 33 ms apart tile the row up to 0.45 m/s — the
-    /// paper's "a continuous description of the wall at a speed over about half a meter per
-    /// second is not possible". A pulse arrives when half the beam is clear.
+    /// the 15.3 ms the pause leaves: a pulse every 1.53 ms (650 bursts a second within the
+    /// train, under the 800 such receivers take without their gain control suppressing them).
+    ///
+    /// The beam: LEDs of the paper's "illumination angle of 60°" (half intensity at 30°) and a
+    /// receiver whose sensitivity halves 15° off its axis (a bare CHQ1838 / TSOP1838 module
+    /// halves at 45°; the paper wants the receivers' opening "as small as possible", which a
+    /// module recessed in a short tube gives: a 5 mm bore 8 mm deep halves at about 15°). Half a
+    /// clear line's power then comes through a core 9 cm across at the wall's mid-plane, 14 cm
+    /// from the receiver. A pulse arrives with 60 % of a clear line's power: the paper turns the
+    /// LED current down until scattered light no longer triggers a receiver, which leaves a
+    /// clear line at about 1.7 times a receiver's minimum irradiance. Each reading is drawn as
+    /// the paper draws it, "almost point-like": a 1 cm spot.
     fn default() -> Self {
         Self {
             enabled: true,
@@ -75,7 +92,9 @@ impl Default for IrBarrierConfig {
             pause_s: 0.018,
             carrier_hz: 38_000.0,
             spot_m: 0.01,
-            arrival_fraction: 0.5,
+            arrival_fraction: 0.6,
+            source_half_angle_deg: 30.0,
+            receiver_half_angle_deg: 15.0,
             clearance_m: 0.1,
         }
     }
@@ -171,6 +190,13 @@ impl SensorsConfig {
         check("sensors.ir.carrier_hz", ir.carrier_hz, 1.0, 1e7)?;
         check("sensors.ir.spot_m", ir.spot_m, 0.0, 0.5)?;
         check("sensors.ir.arrival_fraction", ir.arrival_fraction, 0.01, 1.0)?;
+        check("sensors.ir.source_half_angle_deg", ir.source_half_angle_deg, 0.1, 80.0)?;
+        check(
+            "sensors.ir.receiver_half_angle_deg",
+            ir.receiver_half_angle_deg,
+            0.1,
+            80.0,
+        )?;
         check("sensors.ir.clearance_m", ir.clearance_m, 0.0, 5.0)?;
         let l = &self.lidar;
         check("sensors.lidar.rate_hz", l.rate_hz, 0.1, 100.0)?;

@@ -262,11 +262,20 @@ pub struct IrMeta {
     /// z of the emitters, metres.
     #[serde(default)]
     pub source_z_m: Option<f64>,
-    /// Beam spot diameter, metres.
+    /// The spot a reading is drawn as on the wall, metres.
     pub spot_m: f64,
     /// Length of a pulse train, seconds.
     #[serde(default)]
     pub train_s: Option<f64>,
+    /// Half-intensity half-angle of the source's LEDs, degrees (recorded only).
+    #[serde(default)]
+    pub source_half_angle_deg: Option<f64>,
+    /// Half-sensitivity half-angle of a receiver, degrees (recorded only).
+    #[serde(default)]
+    pub receiver_half_angle_deg: Option<f64>,
+    /// Share of a clear line's power a pulse needs to arrive (recorded only).
+    #[serde(default)]
+    pub arrival_fraction: Option<f64>,
 }
 
 fn ir_file() -> String {

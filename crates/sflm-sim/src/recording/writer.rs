@@ -333,6 +333,9 @@ pub fn write_recording(
                 source_z_m: Some(canopy.0 - sensors.ir.clearance_m),
                 spot_m: sensors.ir.spot_m,
                 train_s: Some(sensors.ir.train_s),
+                source_half_angle_deg: Some(sensors.ir.source_half_angle_deg),
+                receiver_half_angle_deg: Some(sensors.ir.receiver_half_angle_deg),
+                arrival_fraction: Some(sensors.ir.arrival_fraction),
             }),
             lidar: sensors.lidar.enabled.then(|| LidarMeta {
                 divergence_deg: sensors.lidar.divergence_deg,
