@@ -39,7 +39,7 @@
 //!   spot it is drawn as (side `spot_m · √π / 2`, 0.89 cm for the 1 cm spot), swept along the
 //!   row from its first pulse's position to its last's, on the receiver's rows (as under
 //!   [`Protocol::Paper`], so that a receiver on a row boundary still fills a row). Blocked =
-//!   leaf, free = no leaf. The beam the receiver integrates is wider (about 9 cm at the wall's
+//!   leaf, free = no leaf. The beam the receiver integrates is wider (about 11 cm at the lab wall's
 //!   mid-plane, `sflm-sim`'s IR barrier); the paper draws its readings "almost point-like".
 //! * **2-D LIDAR** (§3.3): each sample covers the cross-section of a cone whose aperture is the
 //!   scanning resolution (`360° / samples_per_rev`, 1°), `r·α` along the row and `r·α / cos θ`
@@ -169,8 +169,8 @@ impl Protocol {
                  between its neighbour beams' midpoints × the travel between revolutions)"
             }
             Protocol::Footprint => {
-                "each IR and LIDAR sample covers its physical footprint only (IR: the beam's spot swept during \
-                 its pulse train; LIDAR: the cone of the 1° scan resolution at its range)"
+                "each IR and LIDAR sample covers its physical footprint only (IR: the square of its spot on its \
+                 receiver's row, swept during its pulse train; LIDAR: the cone of the 1° scan resolution at its range)"
             }
         }
     }

@@ -76,8 +76,8 @@ impl Default for IrBarrierConfig {
     /// receiver whose sensitivity halves 15° off its axis (a bare CHQ1838 / TSOP1838 module
     /// halves at 45°; the paper wants the receivers' opening "as small as possible", which a
     /// module recessed in a short tube gives: a 5 mm bore 8 mm deep halves at about 15°). Half a
-    /// clear line's power then comes through a core 9 cm across at the wall's mid-plane, 14 cm
-    /// from the receiver. A pulse arrives with 60 % of a clear line's power: the paper turns the
+    /// clear line's power then comes through a core 0.47 times its distance from the receiver
+    /// across: 11 cm at the lab wall's mid-plane, 24 cm from the receivers. A pulse arrives with 60 % of a clear line's power: the paper turns the
     /// LED current down until scattered light no longer triggers a receiver, which leaves a
     /// clear line at about 1.7 times a receiver's minimum irradiance. Each reading is drawn as
     /// the paper draws it, "almost point-like": a 1 cm spot.
