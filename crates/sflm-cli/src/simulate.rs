@@ -160,7 +160,9 @@ pub struct SimulateArgs {
     /// IR barrier samples (pulse trains) per second.
     #[arg(long, allow_negative_numbers = true, value_name = "HZ")]
     pub ir_rate: Option<f64>,
-    /// IR beam spot diameter on the wall, metres.
+    /// The spot an IR reading is drawn as on the wall by `sflm eval`, metres (the beam the
+    /// receivers integrate is set by `[sensors.ir]` `source_half_angle_deg` and
+    /// `receiver_half_angle_deg`).
     #[arg(long, allow_negative_numbers = true, value_name = "M")]
     pub ir_spot: Option<f64>,
     /// LIDAR revolutions per second.
