@@ -31,17 +31,43 @@ pub struct Confusion {
 impl Confusion {
     /// Counts of `estimate` against `truth`; both must have the same [`WallGeometry`].
     pub fn compare(estimate: &WallMap, truth: &WallMap) -> Result<Self, EvalError> {
-        if !estimate.geometry().same_as(truth.geometry()) {
-            return Err(EvalError::GeometryMismatch {
-                estimate: estimate.geometry().to_string(),
-                truth: truth.geometry().to_string(),
-            });
+        Self::check(estimate, truth)?;
+        Ok(Self::tally(estimate.leaves().iter().zip(truth.leaves())))
+    }
+
+    /// Counts of `estimate` against `truth` over the cells `scored` marks (leaf = counted); all
+    /// three must have the same [`WallGeometry`]. A system that describes only part of the wall
+    /// (the IR barrier's receiver rows) is scored where it describes it.
+    pub fn compare_within(estimate: &WallMap, truth: &WallMap, scored: &WallMap) -> Result<Self, EvalError> {
+        Self::check(estimate, truth)?;
+        Self::check(scored, truth)?;
+        Ok(Self::tally(
+            estimate
+                .leaves()
+                .iter()
+                .zip(truth.leaves())
+                .zip(scored.leaves())
+                .filter_map(|(pair, &s)| s.then_some(pair)),
+        ))
+    }
+
+    fn check(estimate: &WallMap, truth: &WallMap) -> Result<(), EvalError> {
+        if estimate.geometry().same_as(truth.geometry()) {
+            return Ok(());
         }
+        Err(EvalError::GeometryMismatch {
+            estimate: estimate.geometry().to_string(),
+            truth: truth.geometry().to_string(),
+        })
+    }
+
+    /// Tallies `(estimate, truth)` pairs through [`Confusion::count`].
+    fn tally<'a>(pairs: impl Iterator<Item = (&'a bool, &'a bool)>) -> Self {
         let mut c = Confusion::default();
-        for (&e, &t) in estimate.leaves().iter().zip(truth.leaves()) {
+        for (&e, &t) in pairs {
             c.count(e, t);
         }
-        Ok(c)
+        c
     }
 
     /// Counts one pixel: leaf in the estimate, leaf in the truth.

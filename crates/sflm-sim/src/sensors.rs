@@ -48,8 +48,89 @@ pub(crate) fn ir_heights(ir: &IrBarrierConfig, canopy: (f64, f64)) -> Vec<f64> {
         .collect()
 }
 
+/// Rays a beam is sampled with, each carrying an equal share of a clear line's power: the
+/// received fraction is known to 1/128.
+const BEAM_RAYS: usize = 128;
+
+/// The rule of the paper's control logic (§3.2): a line of sight is free when at least half of
+/// the `pulses` pulses of its train arrive (5 of 10), blocked otherwise.
+pub(crate) fn line_free(arrived: usize, pulses: usize) -> bool {
+    2 * arrived >= pulses
+}
+
+/// The exponent `m` of a `cos^m` angular profile that falls to half at `half_angle_deg`.
+fn cos_power(half_angle_deg: f64) -> f64 {
+    0.5f64.ln() / half_angle_deg.to_radians().cos().ln()
+}
+
+/// One receiver's beam: the rays from the extended source that reach the receiver. The source
+/// is a plane of LEDs facing the receivers, each of radiant intensity `cos^m α` off its axis
+/// (half at `source_half_angle_deg`); the receiver's sensitivity is `cos^n α` off its axis (half
+/// at `receiver_half_angle_deg`). Per solid angle around the receiver the power arriving from
+/// direction `α` is then proportional to `cos^(m+n) α` (the `1/r²` of a farther LED cancels the
+/// larger source area a solid angle holds there), so the rays are drawn with that density and
+/// each carries an equal share: a pulse's received power, as a fraction of a clear line's, is
+/// the share of its rays no surface stops.
+struct IrBeam {
+    /// Offsets of the rays' starts on the source plane from the receiver's axis, metres (x
+    /// along the row, y up).
+    starts: Vec<(f64, f64)>,
+    z_source: f64,
+    z_receiver: f64,
+}
+
+impl IrBeam {
+    fn new(ir: &IrBarrierConfig, (z_source, z_receiver): (f64, f64)) -> Self {
+        let k = cos_power(ir.source_half_angle_deg) + cos_power(ir.receiver_half_angle_deg);
+        let span = z_receiver - z_source;
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        // Inverse of the cumulative power `1 − cos^(k+1) α` at the middle of equal shares; the
+        // azimuths on Vogel's spiral.
+        let starts = (0..BEAM_RAYS)
+            .map(|i| {
+                let c = (1.0 - (i as f64 + 0.5) / BEAM_RAYS as f64).powf(1.0 / (k + 1.0));
+                let rho = span * (1.0 - c * c).sqrt() / c;
+                let a = golden * i as f64;
+                (rho * a.cos(), rho * a.sin())
+            })
+            .collect();
+        Self {
+            starts,
+            z_source,
+            z_receiver,
+        }
+    }
+
+    /// The fraction of a clear line's power that reaches the receiver at `(x_m, h_m)` past the
+    /// surfaces of `scene` (which are opaque).
+    fn open_fraction(&self, scene: &Scene, x_m: f64, h_m: f64) -> f64 {
+        let open = self
+            .starts
+            .iter()
+            .filter(|(dx, dy)| {
+                let d = [-dx, -dy, self.z_receiver - self.z_source];
+                let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let dir = [d[0] / len, d[1] / len, d[2] / len];
+                scene.cast([x_m + dx, h_m + dy, self.z_source], dir, len).is_none()
+            })
+            .count();
+        open as f64 / self.starts.len() as f64
+    }
+
+    /// Diameter of the beam's half-power core at `distance_m` from the receiver: the cone that
+    /// holds half of a clear line's power.
+    #[cfg(test)]
+    fn half_power_diameter_m(ir: &IrBarrierConfig, distance_m: f64) -> f64 {
+        let k = cos_power(ir.source_half_angle_deg) + cos_power(ir.receiver_half_angle_deg);
+        let c = 0.5f64.powf(1.0 / (k + 1.0));
+        2.0 * distance_m * (1.0 - c * c).sqrt() / c
+    }
+}
+
 /// `ir_barrier.csv`: header `t_s,x_m,r1,…,rN`, one row per sample, 1 = line of sight
-/// blocked.
+/// blocked. Pulse `p` of the train that starts at `t` is sent at `t + p · train_s / pulses`,
+/// the vehicle where it is at that instant; it arrives when at least `arrival_fraction` of the
+/// receiver's beam is unobstructed then, and the line is free by [`line_free`].
 pub(crate) fn ir_barrier(
     scene: &Scene,
     ir: &IrBarrierConfig,
@@ -57,25 +138,14 @@ pub(crate) fn ir_barrier(
     wall: (f64, f64),
     track: &Track,
     duration_s: f64,
-    seed: u64,
 ) -> String {
-    let mut rng = Rng::new(seed, 0x4952_0000);
-    let (z_source, z_receiver) = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
-    let span = z_receiver - z_source;
-    // The spot: its centre and eight points at two thirds of its radius.
-    let r = ir.spot_m / 3.0;
-    let offsets: Vec<(f64, f64)> = std::iter::once((0.0, 0.0))
-        .chain((0..8).map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 8.0;
-            (r * a.cos(), r * a.sin())
-        }))
-        .collect();
+    let ends = (wall.0 - ir.clearance_m, wall.1 + ir.clearance_m);
+    let beam = IrBeam::new(ir, ends);
     let mut out = String::from("t_s,x_m");
     for i in 1..=heights.len() {
         out.push_str(&format!(",r{i}"));
     }
     out.push('\n');
-    let need = ir.pulses.div_ceil(2);
     let mut k = 0u64;
     loop {
         let t = k as f64 / ir.rate_hz;
@@ -84,20 +154,13 @@ pub(crate) fn ir_barrier(
         }
         out.push_str(&format!("{t:.6},{:.6}", track.x_at(t)));
         for &h in heights {
-            let mut arrived = 0;
-            for p in 0..ir.pulses {
-                let tp = t + p as f64 * ir.train_s / ir.pulses as f64;
-                let x = track.x_at(tp);
-                let open = offsets
-                    .iter()
-                    .filter(|(dx, dy)| scene.cast([x + dx, h + dy, z_source], [0.0, 0.0, 1.0], span).is_none())
-                    .count();
-                // A pulse arrives with the probability of the beam's unobstructed fraction.
-                if rng.unit() < open as f64 / offsets.len() as f64 {
-                    arrived += 1;
-                }
-            }
-            out.push_str(if arrived >= need { ",0" } else { ",1" });
+            let arrived = (0..ir.pulses)
+                .filter(|&p| {
+                    let x = track.x_at(t + p as f64 * ir.train_s / ir.pulses as f64);
+                    beam.open_fraction(scene, x, h) >= ir.arrival_fraction
+                })
+                .count();
+            out.push_str(if line_free(arrived, ir.pulses) { ",0" } else { ",1" });
         }
         out.push('\n');
         k += 1;
@@ -202,6 +265,7 @@ mod tests {
     use super::*;
     use crate::config::SimConfig;
     use crate::render::{Frame, Renderer};
+    use crate::scene::Material;
 
     fn noise_sd_mm(z: f32) -> f64 {
         let r = RgbdConfig::default();
@@ -273,6 +337,108 @@ mod tests {
         // The leaf itself is measured.
         let mid = (first + last) / 2;
         assert!((mm[y * w + mid] as f32 / 1000.0 - frame.depth_m[y * w + mid]).abs() < 0.02);
+    }
+
+    #[test]
+    fn a_line_is_free_when_at_least_half_of_its_pulses_arrive() {
+        assert!(line_free(5, 10) && line_free(10, 10) && line_free(3, 5) && line_free(1, 1));
+        assert!(!line_free(4, 10) && !line_free(0, 10) && !line_free(2, 5) && !line_free(0, 1));
+    }
+
+    /// The lab scene with one 30 cm leaf pointing up at `(x_m, 1.0 m)` on the mid-plane of a
+    /// wall at z 1.2..1.4 m.
+    fn one_leaf(x_m: f64) -> Scene {
+        let c = SimConfig::preset("lab").unwrap();
+        let mut scene = Scene::empty(&c).unwrap();
+        scene.add_leaf([x_m, 1.0, 1.3], 0.3, std::f64::consts::FRAC_PI_2, true);
+        scene
+    }
+
+    /// Where, moving along +x at 1.0 m, the line of sight through z 1.1..1.5 m first meets the
+    /// leaf of [`one_leaf`]`(x_m)`, to 0.01 mm.
+    fn leaf_edge(x_m: f64) -> f64 {
+        let scene = one_leaf(x_m);
+        let blocked = |x: f64| scene.cast([x, 1.0, 1.1], [0.0, 0.0, 1.0], 0.4).is_some();
+        let (mut free, mut hit) = (x_m - 0.3, x_m);
+        assert!(!blocked(free) && blocked(hit));
+        while hit - free > 1e-5 {
+            let mid = 0.5 * (free + hit);
+            if blocked(mid) { hit = mid } else { free = mid }
+        }
+        hit
+    }
+
+    #[test]
+    fn a_reading_whose_pulses_cross_a_leaf_edge_is_free_with_five_of_ten_pulses_clear() {
+        // One reading at t = 0, ten pulses 0.09 s apart while the vehicle moves at 0.1 m/s:
+        // pulse p sees the line at x = 9 mm · p. A beam well under 1 mm.
+        let ir = IrBarrierConfig {
+            rate_hz: 1.0,
+            train_s: 0.9,
+            pause_s: 0.1,
+            source_half_angle_deg: 0.2,
+            receiver_half_angle_deg: 0.2,
+            ..IrBarrierConfig::default()
+        };
+        let track = Track::new(&MotionProfile::Constant { speed_mps: 0.1 }, 1.0, 0.5, 0);
+        let offset = leaf_edge(0.5) - 0.5;
+        // The leaf's edge between pulses k − 1 and k: pulses 0..k pass, k..10 are blocked.
+        let reading = |k: f64| {
+            let scene = one_leaf(0.009 * (k - 0.5) - offset);
+            ir_barrier(&scene, &ir, &[1.0], (1.2, 1.4), &track, 0.5)
+        };
+        assert_eq!(
+            reading(5.0),
+            "t_s,x_m,r1\n0.000000,0.000000,0\n",
+            "5 of 10 arrive: free"
+        );
+        assert_eq!(
+            reading(4.0),
+            "t_s,x_m,r1\n0.000000,0.000000,1\n",
+            "4 of 10 arrive: blocked"
+        );
+        assert_eq!(reading(0.0), "t_s,x_m,r1\n0.000000,0.000000,1\n", "none arrive");
+    }
+
+    #[test]
+    fn the_beam_is_the_power_of_an_extended_source_whose_half_lies_in_its_core() {
+        // Source at z 1.1 m, receiver at z 1.5 m, the default 30° LEDs and 15° receivers.
+        let ir = IrBarrierConfig::default();
+        let beam = IrBeam::new(&ir, (1.1, 1.5));
+        let c = SimConfig::preset("lab").unwrap();
+        // An opaque square of the area of the half-power core at z, centred on the line.
+        let square = |z: f64, core_at: f64| {
+            let side = IrBeam::half_power_diameter_m(&ir, 1.5 - core_at) * std::f64::consts::PI.sqrt() / 2.0;
+            let mut scene = Scene::empty(&c).unwrap();
+            scene.add_quad(
+                Material::Post,
+                [0.5, 1.0, z],
+                ((side / 2.0) as f32, (side / 2.0) as f32),
+            );
+            beam.open_fraction(&scene, 0.5, 1.0)
+        };
+        let core = IrBeam::half_power_diameter_m(&ir, 0.2);
+        assert!((0.07..0.11).contains(&core), "half-power core at 20 cm: {core} m");
+        let mid = square(1.3, 1.3);
+        assert!((0.4..=0.6).contains(&mid), "the core's area blocks half: {mid}");
+        // The same square nearer the source, where the beam is wider, blocks less of it; nearer
+        // the receiver, more.
+        assert!(square(1.2, 1.3) > mid + 0.1 && square(1.4, 1.3) < mid - 0.1);
+        assert_eq!(
+            beam.open_fraction(&Scene::empty(&c).unwrap(), 0.5, 1.0),
+            1.0,
+            "a clear line"
+        );
+        // A leaf edge across the axis cuts the beam in half (it is symmetric about its axis).
+        let edge = leaf_edge(0.5);
+        let half = beam.open_fraction(&one_leaf(0.5), edge, 1.0);
+        assert!((0.35..=0.65).contains(&half), "half the beam on the leaf: {half}");
+        // A receiver of twice the half-angle integrates a wider beam.
+        let wide = IrBarrierConfig {
+            receiver_half_angle_deg: 30.0,
+            ..ir.clone()
+        };
+        assert!(IrBeam::half_power_diameter_m(&wide, 0.2) > 1.3 * core);
     }
 
     #[test]

@@ -18,10 +18,14 @@ pub struct SensorsConfig {
 }
 
 /// An IR barrier (§3.2): an extended source on the camera's side of the wall and receivers
-/// behind it, each line of sight horizontal (along z) at its height. The source sends trains
-/// of `pulses` pulses of the 38 kHz carrier lasting `train_s`, then pauses `pause_s`; one
-/// train is evaluated per sample at `rate_hz`, and a line counts free when at least half its
-/// pulses arrive.
+/// behind it, each line of sight horizontal (along z) at its height. Every `1 / rate_hz` the
+/// source sends a train of `pulses` pulses of the 38 kHz carrier spread over `train_s`, then
+/// pauses `pause_s`; pulse `p` of the train starting at `t` leaves at `t + p · train_s /
+/// pulses`, the vehicle wherever it is then. The receiver integrates the source over its field
+/// of view (the LEDs' and the receiver's angular profiles, `source_half_angle_deg` and
+/// `receiver_half_angle_deg`), so a leaf partly in that cone takes part of the power; the pulse
+/// arrives when at least `arrival_fraction` of a clear line's power gets through at that
+/// instant, and the line counts free when at least half of the train's pulses arrive.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IrBarrierConfig {
@@ -32,25 +36,51 @@ pub struct IrBarrierConfig {
     /// Receiver heights, metres; empty = `receivers` at the centres of equal bands of the
     /// canopy height.
     pub heights_m: Vec<f64>,
-    /// Samples (pulse trains evaluated) per second.
+    /// Readings (pulse trains) per second.
     pub rate_hz: f64,
     /// Pulses per train.
     pub pulses: usize,
-    /// Duration of one train, seconds.
+    /// Duration of one train, from its first pulse to the end of its last, seconds.
     pub train_s: f64,
-    /// Pause after a train, seconds.
+    /// Pause after a train, seconds (`train_s + pause_s <= 1 / rate_hz`).
     pub pause_s: f64,
     /// Carrier frequency, Hz (recorded; the carrier itself is not simulated).
     pub carrier_hz: f64,
-    /// Diameter of the beam spot on the wall, metres.
+    /// The spot a reading is drawn as on the wall, metres (recorded in `meta.json` for the
+    /// bench, which paints each reading with it: the paper's "almost point-like" reading). The
+    /// beam the receiver actually integrates is set by the two half-angles below.
     pub spot_m: f64,
+    /// A pulse arrives when the power reaching the receiver is at least this fraction of a
+    /// clear line's: the receiver's minimum irradiance over the clear line's irradiance, which
+    /// the source's LED current sets.
+    pub arrival_fraction: f64,
+    /// Half-intensity half-angle of the source's LEDs, degrees (the paper's "illumination angle
+    /// of 60°": 30°). The source is a plane of such LEDs facing the receivers.
+    pub source_half_angle_deg: f64,
+    /// Half-sensitivity half-angle of a receiver, degrees: the angle off its axis at which it
+    /// sees half the irradiance it sees on its axis.
+    pub receiver_half_angle_deg: f64,
     /// Distance of the source and the receivers from the wall's faces, metres.
     pub clearance_m: f64,
 }
 
 impl Default for IrBarrierConfig {
-    /// The paper's prototype: 4 receivers, 10 pulses in 0.7 ms then 18 ms pause, 30 Hz,
-    /// a 3 cm spot ("a few centimeters").
+    /// The paper's prototype (§3.2): 4 receivers, one reading every 33 ms (30 Hz), each a train
+    /// of 10 pulses of the 38 kHz carrier followed by an 18 ms pause. Each pulse is a 0.7 ms
+    /// burst (27 carrier cycles; a receiver of the CHQ1838 kind needs at least 10 cycles per
+    /// burst and a gap of 14 after it, so ten pulses cannot fit in 0.7 ms), so the train fills
+    /// the 15.3 ms the pause leaves: a pulse every 1.53 ms (650 bursts a second within the
+    /// train, under the 800 such receivers take without their gain control suppressing them).
+    ///
+    /// The beam: LEDs of the paper's "illumination angle of 60°" (half intensity at 30°) and a
+    /// receiver whose sensitivity halves 15° off its axis (a bare CHQ1838 / TSOP1838 module
+    /// halves at 45°; the paper wants the receivers' opening "as small as possible", which a
+    /// module recessed in a short tube gives: a 5 mm bore 8 mm deep halves at about 15°). Half a
+    /// clear line's power then comes through a core 0.47 times its distance from the receiver
+    /// across: 11 cm at the lab wall's mid-plane, 24 cm from the receivers. A pulse arrives with 60 % of a clear line's power: the paper turns the
+    /// LED current down until scattered light no longer triggers a receiver, which leaves a
+    /// clear line at about 1.7 times a receiver's minimum irradiance. Each reading is drawn as
+    /// the paper draws it, "almost point-like": a 1 cm spot.
     fn default() -> Self {
         Self {
             enabled: true,
@@ -58,10 +88,13 @@ impl Default for IrBarrierConfig {
             heights_m: Vec::new(),
             rate_hz: 30.0,
             pulses: 10,
-            train_s: 0.0007,
+            train_s: 0.0153,
             pause_s: 0.018,
             carrier_hz: 38_000.0,
-            spot_m: 0.03,
+            spot_m: 0.01,
+            arrival_fraction: 0.6,
+            source_half_angle_deg: 30.0,
+            receiver_half_angle_deg: 15.0,
             clearance_m: 0.1,
         }
     }
@@ -156,6 +189,14 @@ impl SensorsConfig {
         check("sensors.ir.pause_s", ir.pause_s, 0.0, 1.0 / ir.rate_hz - ir.train_s)?;
         check("sensors.ir.carrier_hz", ir.carrier_hz, 1.0, 1e7)?;
         check("sensors.ir.spot_m", ir.spot_m, 0.0, 0.5)?;
+        check("sensors.ir.arrival_fraction", ir.arrival_fraction, 0.01, 1.0)?;
+        check("sensors.ir.source_half_angle_deg", ir.source_half_angle_deg, 0.1, 80.0)?;
+        check(
+            "sensors.ir.receiver_half_angle_deg",
+            ir.receiver_half_angle_deg,
+            0.1,
+            80.0,
+        )?;
         check("sensors.ir.clearance_m", ir.clearance_m, 0.0, 5.0)?;
         let l = &self.lidar;
         check("sensors.lidar.rate_hz", l.rate_hz, 0.1, 100.0)?;
