@@ -205,6 +205,8 @@ pub struct PixelRefiner {
     col_of: Vec<(u32, bool)>,
     /// Each row's cell row, and whether it lies in that cell's pitch.
     row_of: Vec<(u32, bool)>,
+    /// The band columns in each cell column's pitch: `(cell column, first, end)`, runs in order.
+    col_runs: Vec<(u32, u32, u32)>,
     /// The table of sums of the canopy cells: `sat[r·(cols + 1) + c]` counts those of rows
     /// `..r` and columns `..c`.
     sat: Vec<u32>,
@@ -467,6 +469,14 @@ impl PixelRefiner {
         self.row_of.clear();
         self.row_of
             .extend((0..h).map(|y| cell_of(y as f32 + 0.5, g.first_y_px, g.pitch_y_px, g.rows)));
+        self.col_runs.clear();
+        for (i, &(col, inside)) in self.col_of.iter().enumerate() {
+            match self.col_runs.last_mut() {
+                Some((c, _, end)) if inside && *c == col && *end == i as u32 => *end += 1,
+                _ if inside => self.col_runs.push((col, i as u32, i as u32 + 1)),
+                _ => {}
+            }
+        }
     }
 
     /// Each band pixel's depth bitmap from its cell's state (1 canopy): what the pixels keep
@@ -715,12 +725,10 @@ impl PixelRefiner {
                 y += 1;
             }
             let base = row as usize * g.cols;
-            for (&s, &(col, inside)) in self.colsum.iter().zip(&self.col_of) {
-                if inside {
-                    let c = base + col as usize;
-                    self.counts[c] += s;
-                    self.totals[c] += rows;
-                }
+            for &(col, i0, i1) in &self.col_runs {
+                let c = base + col as usize;
+                self.counts[c] += self.colsum[i0 as usize..i1 as usize].iter().sum::<u16>();
+                self.totals[c] += rows * (i1 - i0) as u16;
             }
         }
         let (counts, totals) = (&self.counts, &self.totals);
