@@ -91,7 +91,9 @@ impl Optical {
         if self.times.len() == 64 {
             self.times.pop_front();
         }
-        self.times.push_back((step.index, step.t_s));
+        // The frame's own time (a step on the wall clock can be later: the frame came late).
+        let frame_t_s = step.frame.map_or(step.t_s, |f| f.t_s);
+        self.times.push_back((step.index, frame_t_s));
         let Some(gap) = step.gap_frames else {
             return;
         };
@@ -104,12 +106,12 @@ impl Optical {
             step.canopy,
             step.canopy_band,
             self.focal_px,
-            step.t_s - t0,
+            frame_t_s - t0,
             &mut self.scratch,
         ) else {
             return;
         };
-        let t_s = step.t_s + offset_s;
+        let t_s = frame_t_s + offset_s;
         let reading = SpeedReading {
             t_s,
             speed_mps: Some(o.speed_mps),

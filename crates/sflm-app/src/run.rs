@@ -11,10 +11,9 @@
 use std::collections::VecDeque;
 use std::fs;
 use std::io::{IsTerminal, Write};
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use sflm_control::{Clock, Controller, OutputReport, Prefetch, SourceError, Step, StepKind};
+use sflm_control::{Clock, Controller, LivePace, OutputReport, Prefetch, SourceError, Step, StepKind};
 
 use crate::applied::AppliedMap;
 use crate::config::RunConfig;
@@ -153,26 +152,8 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     let mut frames =
         Prefetch::spawn(input.take_frames(), stop.clone(), timeout).context("starting the frame reader")?;
     let mut sink_error: Option<crate::Error> = None;
-    // Arrival of the frame being processed: after the pacer, so realtime sleeps are excluded.
+    // Arrival of the frame being processed (after a hold until its time, with --realtime).
     let arrived = std::cell::Cell::new(Instant::now());
-    let wall = Instant::now();
-    let mut first_t: Option<f64> = None;
-    let realtime = config.realtime;
-    let pace_stop = stop.clone();
-    let mut pace = |t_s: f64| {
-        if realtime {
-            let t0 = *first_t.get_or_insert(t_s);
-            let due = wall + Duration::from_secs_f64((t_s - t0).max(0.0));
-            while !pace_stop.load(Ordering::Relaxed) {
-                let now = Instant::now();
-                if now >= due {
-                    break;
-                }
-                std::thread::sleep((due - now).min(Duration::from_millis(20)));
-            }
-        }
-        arrived.set(Instant::now());
-    };
     let mut on_step = |step: &Step<'_>| -> Result<(), SourceError> {
         if step.kind == StepKind::Frame {
             out.latencies_us.push(arrived.get().elapsed().as_secs_f32() * 1e6);
@@ -187,7 +168,16 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
         }
         Ok(())
     };
-    let result = controller.run_paced(&mut frames, speed_source.as_mut(), &mut pace, &mut on_step);
+    // A live input runs the valves on the wall clock, whatever the frames do; a file played as
+    // fast as possible on its own time, so that the same file gives the same commands.
+    let result = if config.live_input() {
+        let pace = if config.realtime { LivePace::Hold } else { LivePace::AsTheyCome };
+        let mut mark = || arrived.set(Instant::now());
+        controller.run_live(&mut frames, speed_source.as_mut(), pace, &mut mark, &mut on_step)
+    } else {
+        let mut mark = |_: f64| arrived.set(Instant::now());
+        controller.run_paced(&mut frames, speed_source.as_mut(), &mut mark, &mut on_step)
+    };
     let signal = signals::received();
     // Every way out of the loop ends here: the valves first, then the records.
     let closed = out.close();

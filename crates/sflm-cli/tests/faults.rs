@@ -342,7 +342,16 @@ fn an_unplugged_board_is_reopened_when_it_comes_back_on_the_same_path() {
     let s = summary(&report);
     assert_eq!(s["outputs"][0]["episodes"], 1);
     assert_eq!(s["outputs"][0]["failing_at_end"], false);
-    assert_eq!(s["fail_safes"], 1);
+    // The output's episode; on the wall clock a tick may also pass the end of the simulated
+    // trajectory before the reader says the file ended (the no-speed fail-safe, at the end).
+    let frames_and_speed = s["fail_safes_frames_and_speed"].as_u64().unwrap();
+    assert_eq!(s["fail_safes"].as_u64(), Some(1 + frames_and_speed), "{events}");
+    assert_eq!(
+        events.matches("fail-safe engaged").count() as u64,
+        frames_and_speed,
+        "{events}"
+    );
+    assert!(frames_and_speed <= 1 && events.matches("the trajectory ends").count() as u64 == frames_and_speed);
     // While it was gone, the log says every valve was closed (the board's own timeout).
     let closed_rows = fs::read_to_string(&csv)
         .unwrap()

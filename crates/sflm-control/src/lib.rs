@@ -82,7 +82,7 @@ pub mod test_support;
 pub mod zones;
 
 pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
-pub use controller::{Controller, ControllerConfig, FailSafe, LoopCounters, LoopError, Step, StepKind};
+pub use controller::{Controller, ControllerConfig, FailSafe, LivePace, LoopCounters, LoopError, Step, StepKind};
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
 pub use device::{Clock, GeoFix, NoSpeed, NozzleSink, OutputRole, SensorEvent, SensorMessage, SpeedReading};
@@ -93,7 +93,7 @@ pub use fusion::{
 };
 pub use optical::{OpticalSpeed, optical_speed};
 pub use outputs::{OutputBank, OutputEvent, OutputReport};
-pub use prefetch::Prefetch;
+pub use prefetch::{Prefetch, Waited};
 pub use source::{
     BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, Stalled, TrajectoryPoint,
     TrajectorySpeed,

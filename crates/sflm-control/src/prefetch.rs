@@ -49,6 +49,8 @@ pub struct Prefetch {
     stop: Arc<AtomicBool>,
     timeout: Option<Duration>,
     waiting_since: Option<Instant>,
+    /// When the next [`Stalled`] is due, while waiting with a timeout.
+    stall_at: Option<Instant>,
     ended: bool,
 }
 
@@ -109,31 +111,68 @@ impl Prefetch {
             stop,
             timeout,
             waiting_since: None,
+            stall_at: None,
             ended: false,
         })
     }
 }
 
-impl FrameSource for Prefetch {
-    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+/// What a [`Prefetch::wait_until`] gave.
+#[derive(Debug)]
+pub enum Waited<'a> {
+    /// The next frame.
+    Frame(FrameRef<'a>),
+    /// Nothing before the deadline: the loop runs what its clock has due and waits again.
+    Idle,
+    /// The end of the stream, or the stop flag set.
+    End,
+}
+
+impl Prefetch {
+    /// The stop flag this reader ends on.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
+    }
+
+    /// Waits for the next frame until `until` at the latest: the loop that drives the valves
+    /// on its own clock calls this with its next tick's time, so it never waits longer than a
+    /// tick. With a timeout, no frame for that long since the last one is [`Stalled`], and
+    /// again after every further timeout until a frame arrives.
+    pub fn wait_until(&mut self, until: Instant) -> Result<Waited<'_>, SourceError> {
         if let Some(done) = self.current.take() {
             let _ = self.recycle.try_send(done.rgb);
         }
         if self.ended {
-            return Ok(None);
+            return Ok(Waited::End);
         }
-        let since = *self.waiting_since.get_or_insert_with(Instant::now);
-        let mut slice_start = Instant::now();
+        let now = Instant::now();
+        let since = *self.waiting_since.get_or_insert(now);
+        if let Some(timeout) = self.timeout {
+            let due = *self.stall_at.get_or_insert(now + timeout);
+            if now >= due {
+                self.stall_at = Some(now + timeout);
+                return Err(Box::new(Stalled {
+                    waited_s: since.elapsed().as_secs_f64(),
+                }));
+            }
+        }
         loop {
             if self.stop.load(Ordering::SeqCst) {
                 self.ended = true;
-                return Ok(None);
+                return Ok(Waited::End);
             }
-            match self.rx.recv_timeout(POLL) {
+            let now = Instant::now();
+            // The stall, the deadline or the stop flag's next look, whichever comes first.
+            let mut wake = until.min(now + POLL);
+            if let Some(due) = self.stall_at {
+                wake = wake.min(due);
+            }
+            match self.rx.recv_timeout(wake.saturating_duration_since(now)) {
                 Ok(Message::Frame(f)) => {
                     self.waiting_since = None;
+                    self.stall_at = None;
                     let f = self.current.insert(f);
-                    return Ok(Some(FrameRef {
+                    return Ok(Waited::Frame(FrameRef {
                         index: f.index,
                         t_s: f.t_s,
                         rgb: &f.rgb,
@@ -143,11 +182,12 @@ impl FrameSource for Prefetch {
                 }
                 Ok(Message::Error(e)) => {
                     self.waiting_since = None;
+                    self.stall_at = None;
                     return Err(e);
                 }
                 Ok(Message::End) => {
                     self.ended = true;
-                    return Ok(None);
+                    return Ok(Waited::End);
                 }
                 // The reader went without a word: it panicked (the hook has said why).
                 Err(RecvTimeoutError::Disconnected) => {
@@ -155,19 +195,41 @@ impl FrameSource for Prefetch {
                     return Err("the frame reader stopped without ending the stream (it panicked)".into());
                 }
                 Err(RecvTimeoutError::Timeout) => {
-                    if let Some(timeout) = self.timeout
-                        && slice_start.elapsed() >= timeout
-                    {
+                    let now = Instant::now();
+                    if self.stall_at.is_some_and(|due| now >= due) {
+                        self.stall_at = self.timeout.map(|t| now + t);
                         return Err(Box::new(Stalled {
                             waited_s: since.elapsed().as_secs_f64(),
                         }));
                     }
-                    if self.timeout.is_none() {
-                        slice_start = Instant::now();
+                    if now >= until {
+                        return Ok(Waited::Idle);
                     }
                 }
             }
         }
+    }
+}
+
+impl FrameSource for Prefetch {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        // Waits in slices until something other than "nothing yet" comes (the borrow checker
+        // does not let a loop return the frame of one call and call again: hence the probe).
+        loop {
+            match self.wait_until(Instant::now() + POLL)? {
+                Waited::Idle => continue,
+                Waited::End => return Ok(None),
+                Waited::Frame(_) => break,
+            }
+        }
+        let f = self.current.as_ref().ok_or("the frame reader lost the frame it handed over")?;
+        Ok(Some(FrameRef {
+            index: f.index,
+            t_s: f.t_s,
+            rgb: &f.rgb,
+            width_px: f.width_px,
+            height_px: f.height_px,
+        }))
     }
 }
 

@@ -10,6 +10,9 @@ use std::process::{Command, Stdio};
 
 use assert_cmd::cargo::cargo_bin_cmd;
 
+#[allow(dead_code)] // not every test binary drives a board
+pub mod board;
+
 /// What a run of `sflm` gave.
 #[derive(Debug)]
 pub struct Run {

@@ -23,7 +23,9 @@
 //! [`ControllerConfig::tick_s`] (2 ms: 4 mm at 2 m/s, 6 mm at 3 m/s) with the speed source's odometer, so a
 //! valve is commanded when its nozzle reaches the planned wall position rather than at the next
 //! frame (13 cm later at 2 m/s and 15 fps). Each tick is a [`Step`] of kind [`StepKind::Tick`].
-//! [`Controller::run_paced`] lets a pacer sleep until each step's time (`--realtime`).
+//! That is on stream time, for files played as fast as possible; [`Controller::run_live`]
+//! runs the ticks on the wall clock instead, whatever the frames do (a camera, a pipe,
+//! `--realtime`): see `run.rs`.
 //!
 //! **Bad frames and the fail-safe.** A source returns a [`BadFrame`] for a frame it could not
 //! deliver (corrupt, missing, cut short); the loop skips it ([`StepKind::Skipped`], with its
@@ -42,7 +44,8 @@
 //!   (admit, convert, check, push, pair, measure, decide, actuate), the fail-safe entry points
 //!   ([`Controller::skip`], [`Controller::stall`], [`Controller::no_speed`]) and the valve
 //!   ticks ([`Controller::tick`]).
-//! * `run.rs` — the run loop over the sources ([`Controller::run`], [`Controller::run_paced`]).
+//! * `run.rs` — the run loops over the sources: on stream time ([`Controller::run`],
+//!   [`Controller::run_paced`]) and on the wall clock ([`Controller::run_live`], [`LivePace`]).
 //! * `config.rs` — [`ControllerConfig`], its defaults and the loop's own range checks.
 //! * `error.rs` — [`LoopError`].
 //! * `failsafe.rs` — [`FailSafe`], what the nozzles do while it is engaged.
@@ -75,6 +78,7 @@ use sflm_core::{
 pub use self::config::ControllerConfig;
 pub use self::error::LoopError;
 pub use self::failsafe::FailSafe;
+pub use self::run::LivePace;
 pub use self::step::{LoopCounters, Step, StepKind};
 
 use self::decide::{plan_duties, slice_columns};
@@ -271,8 +275,14 @@ impl Controller {
             frame: Some(frame.index),
             source,
         };
-        self.valves.actuate(frame.t_s, speed).map_err(control)?;
-        Ok(self.frame_step(frame, speed, matched))
+        // On the wall clock the ticks may have passed this frame's time (it came late): the
+        // valves stay on the clock's time and odometer, and take the commands due there now.
+        let (t_s, at) = match self.valves.actuated_s() {
+            Some(p) if frame.t_s <= p => (p, self.valves.actuated()),
+            _ => (frame.t_s, speed),
+        };
+        self.valves.actuate(t_s, at).map_err(control)?;
+        Ok(self.frame_step(frame, t_s, at, matched))
     }
 
     /// Refuses a frame of another size than the camera's, a speed out of range, a time that
@@ -462,12 +472,19 @@ impl Controller {
         Ok(())
     }
 
-    /// The step of a processed frame, with its pair when it matched one.
-    fn frame_step<'s>(&'s mut self, frame: &FrameRef<'s>, speed: SpeedSample, matched: Option<Pair>) -> Step<'s> {
+    /// The step of a processed frame, at the valves' time `t_s` and `speed` (the frame's own,
+    /// unless it came after the ticks had passed its time), with its pair when it matched one.
+    fn frame_step<'s>(
+        &'s mut self,
+        frame: &FrameRef<'s>,
+        t_s: f64,
+        speed: SpeedSample,
+        matched: Option<Pair>,
+    ) -> Step<'s> {
         let mut step = self.step(
             StepKind::Frame,
             frame.index,
-            frame.t_s,
+            t_s,
             speed,
             false,
             matched.map(|p| p.a),

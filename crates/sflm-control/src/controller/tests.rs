@@ -3,6 +3,7 @@
 use sflm_core::{Direction, Intrinsics, SflmProfile};
 
 use super::*;
+use crate::controller::LivePace;
 use crate::auto_canopy::AutoCanopyConfig;
 use crate::decision::Proportional;
 use crate::device::NoSpeed;
@@ -764,5 +765,158 @@ fn no_usable_speed_engages_its_own_fail_safe_until_a_speed_is_back() {
             ),
             _ => assert_eq!(open_m, 0.0),
         }
+    }
+}
+
+/// [`Wall`] delivered as a camera does, each frame at its time on the wall clock from the first
+/// call, and with a pause of `pause` before frame `paused`.
+struct LiveWall {
+    wall: Wall,
+    start: Option<std::time::Instant>,
+    paused: u64,
+    pause: std::time::Duration,
+}
+
+impl FrameSource for LiveWall {
+    fn next_frame(&mut self) -> Result<Option<FrameRef<'_>>, SourceError> {
+        let start = *self.start.get_or_insert_with(std::time::Instant::now);
+        let k = self.wall.next;
+        let mut due = start + std::time::Duration::from_secs_f64(k as f64 / self.wall.fps);
+        if k >= self.paused {
+            due += self.pause;
+        }
+        std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
+        self.wall.next_frame()
+    }
+}
+
+/// Runs `frames` live (read on their own thread, frame timeout `timeout`), logging every step
+/// with the wall instant it was given out.
+fn live_run(
+    c: &mut Controller,
+    frames: impl FrameSource + Send + 'static,
+    pace: LivePace,
+    timeout: Option<std::time::Duration>,
+) -> Vec<(std::time::Instant, Logged)> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut p = crate::Prefetch::spawn(Box::new(frames), stop, timeout).unwrap();
+    let mut speed = ConstantSpeed::new(1.0, 0.0).unwrap();
+    let mut log = Vec::new();
+    c.run_live(&mut p, &mut speed, pace, &mut || {}, &mut |s| {
+        log.push((
+            std::time::Instant::now(),
+            Logged {
+                kind: s.kind,
+                index: s.index,
+                t_s: s.t_s,
+                odometer_m: s.odometer_m,
+                matched: s.gap_frames.is_some(),
+                leaf_fractions: s.leaf_fractions.to_vec(),
+                states: s.states.to_vec(),
+                reason: s.reason.map(String::from),
+                fail_safe: s.fail_safe,
+                fail_safe_changed: s.fail_safe_changed,
+            },
+        ));
+        Ok(())
+    })
+    .unwrap();
+    log
+}
+
+/// The wall time between two steps given out: its median and its longest, and where that was.
+/// The machine that runs the tests is shared: a step the scheduler delays shows in the longest
+/// gap, not in the median.
+fn gaps(log: &[(std::time::Instant, Logged)]) -> (f64, f64, usize) {
+    let mut g: Vec<(f64, usize)> = log
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| ((w[1].0 - w[0].0).as_secs_f64(), i))
+        .collect();
+    let (longest, at) = g.iter().copied().fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+    g.sort_by(|a, b| a.0.total_cmp(&b.0));
+    (g[(g.len() - 1) / 2].0, longest, at)
+}
+
+/// The longest gap allowed on the shared test machine (the tests run in parallel with others'
+/// builds): far below the 300 ms pauses the frames take, and a board's timeout of three 100 ms
+/// heartbeats.
+const LONGEST_GAP_S: f64 = 0.1;
+
+#[test]
+fn valve_ticks_keep_their_period_while_live_input_pauses() {
+    let wall = Wall::new(30, 1.0);
+    let cfg = config_edge_safe(&wall);
+    let tick_s = cfg.tick_s;
+    let mut c = Controller::new(cfg).unwrap();
+    let source = LiveWall {
+        wall,
+        start: None,
+        paused: 15,
+        pause: std::time::Duration::from_millis(300),
+    };
+    let log = live_run(&mut c, source, LivePace::AsTheyCome, Some(std::time::Duration::from_millis(500)));
+    // Through the 300 ms pause (under the frame timeout) the ticks go on on the clock, each
+    // a tick after the last: the valves follow the odometer and the outputs their heartbeat.
+    let (median, longest, at) = gaps(&log);
+    assert!(
+        median < tick_s + 0.005 && longest < LONGEST_GAP_S,
+        "median {median} s, {longest} s without a step at step {at}: {:?}",
+        &log[at.saturating_sub(2)..(at + 3).min(log.len())]
+    );
+    let pause: Vec<_> = log
+        .iter()
+        .filter(|(_, s)| s.kind == StepKind::Tick && (0.72..0.98).contains(&s.t_s))
+        .collect();
+    assert!(pause.len() > 100, "{} ticks in the pause", pause.len());
+    assert!(pause.windows(2).all(|w| w[1].1.odometer_m > w[0].1.odometer_m));
+    assert_eq!(c.counters().frames, 30);
+    assert_eq!(c.counters().stalls, 0);
+    // Steps in time order, frames late behind the clock included.
+    assert!(log.windows(2).all(|w| w[1].1.t_s >= w[0].1.t_s));
+}
+
+#[test]
+fn a_live_stall_engages_the_fail_safe_on_the_clock_and_the_ticks_go_on() {
+    let wall = Wall::new(20, 1.0);
+    let cfg = config_edge_safe(&wall);
+    let mut c = Controller::new(cfg).unwrap();
+    let source = LiveWall {
+        wall,
+        start: None,
+        paused: 10,
+        pause: std::time::Duration::from_millis(400),
+    };
+    let log = live_run(&mut c, source, LivePace::AsTheyCome, Some(std::time::Duration::from_millis(150)));
+    let stall = log.iter().position(|(_, s)| s.kind == StepKind::Stalled).expect("a stall");
+    let (at, s) = &log[stall];
+    assert!(s.fail_safe_changed && s.fail_safe == Some(FailSafe::Closed));
+    // The stall came on the clock: 150 ms after the last frame step before it.
+    let last_frame = log[..stall].iter().rev().find(|(_, s)| s.kind == StepKind::Frame).unwrap();
+    let waited = *at - last_frame.0;
+    assert!((0.14..0.2).contains(&waited.as_secs_f64()), "{waited:?}");
+    // Ticks after it, every nozzle closed, until the next frame.
+    let next_frame = stall + log[stall..].iter().position(|(_, s)| s.kind == StepKind::Frame).unwrap();
+    let ticks = &log[stall + 1..next_frame];
+    assert!(ticks.len() > 50 && ticks.iter().all(|(_, s)| s.states == vec![0.0; 4]));
+    assert_eq!(c.counters().stalls, 1);
+}
+
+#[test]
+fn a_file_played_in_real_time_is_held_to_its_frames_times_with_ticks_between() {
+    let wall = Wall::new(10, 1.0);
+    let cfg = config_edge_safe(&wall);
+    let mut c = Controller::new(cfg).unwrap();
+    let start = std::time::Instant::now();
+    let log = live_run(&mut c, wall, LivePace::Hold, None);
+    let took = start.elapsed().as_secs_f64();
+    // 10 frames at 20 fps: 0.45 s from the first to the last, the reader as fast as it goes.
+    assert!((0.44..0.45 + LONGEST_GAP_S).contains(&took), "{took}");
+    let (median, longest, _) = gaps(&log);
+    assert!(median < 0.002 + 0.005 && longest < LONGEST_GAP_S, "{median} {longest}");
+    let frames: Vec<_> = log.iter().filter(|(_, s)| s.kind == StepKind::Frame).collect();
+    for (at, s) in &frames {
+        let late = (*at - start).as_secs_f64() - s.t_s;
+        assert!((0.0..LONGEST_GAP_S).contains(&late), "frame {} at {late} s of its time", s.index);
     }
 }
