@@ -217,8 +217,8 @@ def main():
                 n = rest[0] if rest else 0
                 end = rest[1] if len(rest) > 1 else None
                 text = f"{g:.0f} ms at t={at:.1f} s"
-                # A frame the streamer sent late within the gap: the input stalled, and with it
-                # the loop's ticks and heartbeats (they run when the next frame has arrived).
+                # A frame the streamer sent late within the gap: the input stalled, and the
+                # heartbeats, which run on sflm's own clock, should not have (a regression).
                 hit = [ms for due, ms in late if end is not None and end - g / 1e3 - 0.1 <= due <= end]
                 if hit:
                     text += f", while the input was {max(hit):.0f} ms late (the streamer or sflm's read starved)"
