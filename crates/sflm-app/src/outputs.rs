@@ -1,31 +1,34 @@
 //! Everything a step of the run is written to, from what the valves were sent: the valve
 //! outputs through the [`OutputBank`] and its fail-safe, the nozzle log, the events log, the
-//! live line, the pictures, the spray statistics, the command log the truth is scored on, the
-//! as-applied map, and the optical speed fed back into the fusion.
+//! pictures, the spray statistics, the command log the truth is scored on and the as-applied
+//! map. What the run's client shows (a live line, the warnings) is its `Monitor`'s: this
+//! module prints nothing.
 //!
 //! The order is the safety invariant: the valves are sent first, and everything after records
 //! what they received; a record that fails never changes it ([`RecordFailure`]); at the end,
 //! whatever ended the run, [`Outputs::close`] sends every valve output all-closed.
+//!
+//! Nothing here blocks the loop on the outside world: the logs are written by threads of their
+//! own through bounded queues ([`RecordQueue`]), the log outputs (`terminal`, `csv:`) too
+//! ([`QueuedSink`]); a full queue drops the line, counted and reported at the end. The rows
+//! queued are the states sent, in order: only a drop (counted) can make the log differ.
 
-use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::fs;
-use std::io::Write;
-use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender};
-use std::time::{Duration, Instant};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, sync_channel};
+use std::time::Duration;
 
-use sflm_control::{
-    FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, SensorEvent, SensorMessage, SpeedReading, Step,
-    StepKind, optical_speed,
-};
-use sflm_io::open_output;
+use sflm_control::{FailSafe, FusionEventKind, NozzleSink, OutputBank, OutputRole, Step, StepKind};
 use sflm_sim::pass::CommandLog;
 
 use crate::applied::AppliedMap;
 use crate::config::RunConfig;
 use crate::nozzle_plot::Timeline;
 use crate::pictures::Pictures;
+use crate::queue::{Queue, QueuedSink};
 use crate::records::{Record, RecordFailure, Written};
 use crate::speed::Tap;
 use crate::{Context, Result, bail};
@@ -34,10 +37,8 @@ use crate::{Context, Result, bail};
 /// fail-safe), the nozzle log, the events log, the live line, the pictures and the report's
 /// statistics — all of them from the states the valves were sent.
 pub(crate) struct Outputs {
-    pub(crate) nozzle_log: Option<Record>,
-    pub(crate) events: Option<Record>,
-    pub(crate) live: bool,
-    pub(crate) last_live: Instant,
+    pub(crate) nozzle_log: Option<RecordQueue>,
+    pub(crate) events: Option<RecordQueue>,
     pub(crate) last_row: Vec<f32>,
     pub(crate) line: String,
     /// Processing time of each frame, from its arrival to its nozzle commands, µs.
@@ -59,7 +60,6 @@ pub(crate) struct Outputs {
     pub(crate) taps: Option<Receiver<Tap>>,
     /// Clock time minus frame time, once the fusion has been asked: where optical readings go.
     pub(crate) offset_s: Option<f64>,
-    pub(crate) optical: Option<Optical>,
     /// Speed events logged, for the report.
     pub(crate) speed_events: u64,
     /// What a record that cannot be written does to the run.
@@ -70,93 +70,89 @@ pub(crate) struct Outputs {
     pub(crate) last: (f64, u64, f64, f64),
     /// Warnings since the run's monitor last took them.
     pub(crate) warnings: Vec<String>,
+    /// The log outputs behind queues, to wait for at the end (their writers' end), and what
+    /// their queues dropped.
+    pub(crate) queued: Vec<(String, Receiver<()>)>,
+    pub(crate) queued_dropped: Arc<AtomicU64>,
 }
 
-/// The optical cross-check: the camera's own speed measure sent to the fusion.
-pub(crate) struct Optical {
-    pub(crate) sensor: usize,
-    pub(crate) tx: Sender<SensorMessage>,
-    pub(crate) focal_px: f64,
-    /// `(frame, t_s)` of the last frames, to time a pair.
-    pub(crate) times: VecDeque<(u64, f64)>,
-    pub(crate) scratch: Vec<f32>,
-    pub(crate) sent: u64,
+/// A record (the nozzle log, the events log) written line by line on a thread of its own.
+pub(crate) struct RecordQueue {
+    path: PathBuf,
+    queue: Queue<String, Record>,
+    /// Failures and recoveries, as the writer met them.
+    status: Receiver<Written>,
+    /// Lines lost: the record's own (once back at the end) and the queue's drops.
+    pub(crate) lost: u64,
 }
 
-impl Optical {
-    fn step(&mut self, step: &Step<'_>, offset_s: f64) {
-        if step.kind != StepKind::Frame {
-            return;
-        }
-        if self.times.len() == 64 {
-            self.times.pop_front();
-        }
-        // The frame's own time (a step on the wall clock can be later: the frame came late).
-        let frame_t_s = step.frame.map_or(step.t_s, |f| f.t_s);
-        self.times.push_back((step.index, frame_t_s));
-        let Some(gap) = step.gap_frames else {
-            return;
-        };
-        let older = step.index.saturating_sub(gap as u64);
-        let Some(&(_, t0)) = self.times.iter().find(|(k, _)| *k == older) else {
-            return;
-        };
-        let Some(o) = optical_speed(
-            step.shifts,
-            step.canopy,
-            step.canopy_band,
-            self.focal_px,
-            frame_t_s - t0,
-            &mut self.scratch,
-        ) else {
-            return;
-        };
-        let t_s = frame_t_s + offset_s;
-        let reading = SpeedReading {
-            t_s,
-            speed_mps: Some(o.speed_mps),
-            odometer_m: None,
-            fix: None,
-        };
-        if self
-            .tx
-            .send(SensorMessage {
-                sensor: self.sensor,
-                t_s,
-                event: SensorEvent::Reading(reading),
-            })
-            .is_ok()
-        {
-            self.sent += 1;
-        }
+/// Lines a record may fall behind by before they are dropped: a few seconds of a run.
+const RECORD_QUEUE: usize = 4096;
+
+impl RecordQueue {
+    /// `record` (already created, its header written) on a writer thread.
+    fn new(record: Record) -> Result<Self> {
+        let path = record.path().to_path_buf();
+        let (tell, status) = sync_channel::<Written>(64);
+        let queue = Queue::spawn("sflm-record", RECORD_QUEUE, record, move |r: &mut Record, line: String| {
+            match r.line(&line) {
+                Written::Ok | Written::Lost => {}
+                w => {
+                    let _ = tell.try_send(w);
+                }
+            }
+        })
+        .with_context(|| format!("starting the writer of {}", path.display()))?;
+        Ok(Self {
+            path,
+            queue,
+            status,
+            lost: 0,
+        })
+    }
+
+    fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Queues `line` (dropped and counted when the writer is behind).
+    fn line(&mut self, line: String) {
+        self.queue.send(line);
+    }
+
+    /// A failure or recovery the writer met, if any since the last call.
+    fn status(&mut self) -> Option<Written> {
+        self.status.try_recv().ok()
+    }
+
+    /// Waits up to `wait` for the writer to finish: the lines lost, and whether it finished.
+    fn finish(&mut self, wait: Duration) -> bool {
+        let record = self.queue.finish(wait);
+        self.lost = self.queue.dropped() + record.as_ref().map_or(0, |r| r.lost);
+        record.is_some()
     }
 }
+
+/// How long the end of a run waits for a writer (a record, a log output) to finish what is
+/// queued: a writer blocked longer (an unread pipe) is left behind, its lines counted as lost.
+pub(crate) const WRITER_WAIT: Duration = Duration::from_secs(2);
 
 /// Seconds of stream time between two status lines in the events log.
 const STATUS_EVERY_S: f64 = 60.0;
 
 impl Outputs {
-    /// Opens the valve outputs `config.outputs` and the records the configuration names.
-    pub(crate) fn new(config: &RunConfig, live: bool, pictures: Pictures, applied: Option<AppliedMap>) -> Result<Self> {
-        let nozzles = config.nozzles;
-        let sinks = config
-            .outputs
-            .iter()
-            .map(|uri| open_output(uri, nozzles).with_context(|| format!("--output {uri}")))
-            .collect::<Result<Vec<_>>>()?;
-        Self::with_sinks(config, live, pictures, applied, sinks)
-    }
-
-    /// The same with valve outputs already open (a client's own, or a test's).
+    /// Opens the records the configuration names over the valve outputs `sinks` (opened by
+    /// the run from `config.outputs`, or a client's own, or a test's): an output of role
+    /// [`OutputRole::Log`] is written on a thread of its own ([`QueuedSink`]).
     pub(crate) fn with_sinks(
         config: &RunConfig,
-        live: bool,
         pictures: Pictures,
         applied: Option<AppliedMap>,
         sinks: Vec<Box<dyn NozzleSink + Send>>,
     ) -> Result<Self> {
         let nozzles = config.nozzles;
         let (output_fail_safe, record_failure) = (config.output_fail_safe, config.record_failure);
+        let mut warnings = Vec::new();
         let nozzle_log = match &config.nozzles_out {
             Some(path) => {
                 let mut log = Record::create(path)?;
@@ -164,37 +160,47 @@ impl Outputs {
                 for n in 1..=nozzles {
                     let _ = write!(header, ",n{n}");
                 }
+                // Written here, before the pass: a disk already full is heard of at once.
                 if let Written::Failed(e) = log.line(&header) {
-                    // A disk already full: the operator hears of it before the pass begins.
                     let what = format!("writing the nozzle log {}", path.display());
                     match record_failure {
                         RecordFailure::Stop => {
                             bail!("{what} failed: {e} (safety.record_failure = stop: not starting)")
                         }
-                        RecordFailure::Continue => {
-                            let _ = writeln!(
-                                std::io::stderr(),
-                                "warning: {what} failed: {e}; the run goes on without it (lost rows are counted in the report; safety.record_failure = continue)"
-                            );
-                        }
+                        RecordFailure::Continue => warnings.push(format!(
+                            "{what} failed: {e}; the run goes on without it (lost rows are counted in the report; safety.record_failure = continue)"
+                        )),
                     }
                 }
-                Some(log)
+                Some(RecordQueue::new(log)?)
             }
             None => None,
         };
         let events = match &config.report {
             Some(dir) => {
                 fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-                Some(Record::create(&dir.join("events.log"))?)
+                Some(RecordQueue::new(Record::create(&dir.join("events.log"))?)?)
             }
             None => None,
         };
+        let queued_dropped = Arc::new(AtomicU64::new(0));
+        let mut queued = Vec::new();
+        let sinks = sinks
+            .into_iter()
+            .map(|sink| -> Result<Box<dyn NozzleSink + Send>> {
+                if sink.role() != OutputRole::Log {
+                    return Ok(sink);
+                }
+                let name = sink.name().to_string();
+                let (q, done) = QueuedSink::new(sink, queued_dropped.clone())
+                    .with_context(|| format!("starting the writer of --output {name}"))?;
+                queued.push((name, done));
+                Ok(Box::new(q))
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             nozzle_log,
             events,
-            live,
-            last_live: Instant::now() - Duration::from_secs(1),
             last_row: vec![f32::NAN; nozzles],
             line: String::new(),
             latencies_us: Vec::with_capacity(1 << 14),
@@ -207,48 +213,63 @@ impl Outputs {
             applied: config.applied.clone().zip(applied),
             taps: None,
             offset_s: None,
-            optical: None,
             speed_events: 0,
             record_failure,
             pictures_lost: 0,
-            warnings: Vec::new(),
+            warnings,
             last: (0.0, 0, 0.0, 0.0),
+            queued,
+            queued_dropped,
         })
     }
 
-    /// A line of the events log (without the terminal).
-    fn log(&mut self, t_s: f64, text: &str) -> Result<()> {
-        let Some(events) = self.events.as_mut() else {
-            return Ok(());
-        };
-        match events.line(&format!("t={t_s:.3}s {text}")) {
-            Written::Ok | Written::Lost => Ok(()),
-            Written::Failed(e) => {
-                let what = format!("writing {}", events.path().display());
-                self.record_failed(t_s, &what, &e)
+    /// What the records' writers met since the last step: a failure (warned about, and the run
+    /// goes on or stops as configured) or a recovery.
+    fn record_status(&mut self, t_s: f64) -> Result<()> {
+        for which in [true, false] {
+            loop {
+                let record = if which { self.nozzle_log.as_mut() } else { self.events.as_mut() };
+                let Some(r) = record else { break };
+                let Some(w) = r.status() else { break };
+                let path = r.path().display().to_string();
+                match w {
+                    Written::Failed(e) => {
+                        let what = match which {
+                            true => format!("writing the nozzle log {path}"),
+                            false => format!("writing {path}"),
+                        };
+                        self.record_failed(t_s, &what, &e)?;
+                    }
+                    Written::Recovered { lost } => {
+                        let text = match which {
+                            true => format!("the nozzle log {path} works again ({lost} rows lost)"),
+                            false => format!("{path} works again ({lost} lines lost)"),
+                        };
+                        self.warn(&text);
+                        self.log(t_s, &text);
+                    }
+                    Written::Ok | Written::Lost => {}
+                }
             }
-            Written::Recovered { lost } => {
-                let text = format!("{} works again ({lost} lines lost)", events.path().display());
-                self.warn(&text);
-                Ok(())
-            }
+        }
+        Ok(())
+    }
+
+    /// A line of the events log (queued).
+    fn log(&mut self, t_s: f64, text: &str) {
+        if let Some(events) = self.events.as_mut() {
+            events.line(format!("t={t_s:.3}s {text}"));
         }
     }
 
-    /// A warning: standard error and the events log.
-    fn event(&mut self, t_s: f64, text: &str) -> Result<()> {
+    /// A warning: the monitor's and the events log's.
+    fn event(&mut self, t_s: f64, text: &str) {
         self.warn(text);
-        self.log(t_s, text)
+        self.log(t_s, text);
     }
 
-    /// A warning on standard error only (never fails: a closed standard error is no reason to
-    /// stop the valves).
+    /// A warning for the run's monitor (which shows it: this module prints nothing).
     fn warn(&mut self, text: &str) {
-        let mut err = std::io::stderr().lock();
-        if self.live {
-            let _ = writeln!(err);
-        }
-        let _ = writeln!(err, "warning: {text}");
         self.warnings.push(text.to_string());
     }
 
@@ -267,19 +288,19 @@ impl Outputs {
         }
     }
 
-    /// The fusion's events (logged), fixes (to the as-applied map) and the optical reading.
-    fn speed(&mut self, step: &Step<'_>) -> Result<()> {
+    /// The fusion's events (logged), fixes (to the as-applied map) and its clock's offset.
+    fn speed(&mut self) {
         while let Some(tap) = self.taps.as_ref().and_then(|t| t.try_recv().ok()) {
             match tap {
                 Tap::Event(e) => {
                     self.speed_events += 1;
                     let text = format!("speed: {}", e.text);
                     match e.kind {
-                        // Every rejected sentence goes to the log file, not to the terminal.
+                        // Every rejected sentence goes to the log file, not to the monitor.
                         FusionEventKind::DeviceRejected { .. } | FusionEventKind::BadReading { .. } => {
-                            self.log(e.t_s, &text)?
+                            self.log(e.t_s, &text)
                         }
-                        _ => self.event(e.t_s, &text)?,
+                        _ => self.event(e.t_s, &text),
                     }
                 }
                 Tap::Fix(odometer_m, fix) => {
@@ -290,15 +311,10 @@ impl Outputs {
                 Tap::Offset(offset_s) => self.offset_s = Some(offset_s),
             }
         }
-        if let (Some(o), Some(offset)) = (self.optical.as_mut(), self.offset_s) {
-            o.step(step, offset);
-        }
-        Ok(())
     }
 
     /// Everything one step of the loop sends and records: the valves first.
     pub(crate) fn step(&mut self, step: &Step<'_>) -> Result<()> {
-        self.speed(step)?;
         // What the valves are sent is what everything below records.
         if self.bank.is_empty() {
             self.sent.copy_from_slice(step.states);
@@ -307,9 +323,11 @@ impl Outputs {
             self.sent.copy_from_slice(sent);
             let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
             for e in events {
-                self.event(step.t_s, &e)?;
+                self.event(step.t_s, &e);
             }
         }
+        self.speed();
+        self.record_status(step.t_s)?;
         self.last = (step.t_s, step.index, step.odometer_m, step.speed_mps);
         if let Some((_, map)) = self.applied.as_mut() {
             map.push(step.t_s, step.odometer_m, &self.sent);
@@ -325,7 +343,7 @@ impl Outputs {
         match step.kind {
             StepKind::Skipped => {
                 let reason = step.reason.unwrap_or("unusable frame");
-                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index))?;
+                self.event(step.t_s, &format!("frame {} skipped: {reason}", step.index));
             }
             // Logged when they begin (the fail-safe change below), not at every step.
             StepKind::NoSpeed | StepKind::Stalled | StepKind::Frame | StepKind::Tick => {}
@@ -348,67 +366,39 @@ impl Outputs {
                 ),
                 None => format!("fail-safe released at frame {}", step.index),
             };
-            self.event(step.t_s, &text)?;
+            self.event(step.t_s, &text);
         }
         let changed = self.sent.iter().zip(&self.last_row).any(|(a, b)| a != b);
         // A stall repeats the last step's time: a row only when it changed the states.
         if !matches!(step.kind, StepKind::Tick | StepKind::Stalled) || changed {
-            self.row(step.t_s, step.index, step.odometer_m, step.speed_mps)?;
-        }
-        if self.live && step.kind == StepKind::Frame && self.last_live.elapsed() >= Duration::from_millis(100) {
-            self.last_live = Instant::now();
-            self.line.clear();
-            let _ = write!(
-                self.line,
-                "\rframe {:5}  {:7.2} m  {:4.2} m/s  ",
-                step.index, step.odometer_m, step.speed_mps
-            );
-            // Nozzle N (the highest) first, as on the boom.
-            for &s in self.sent.iter().rev() {
-                self.line.push(match s {
-                    s if s >= 1.0 => '█',
-                    s if s > 0.0 => '▒',
-                    _ => '·',
-                });
-            }
-            let _ = write!(std::io::stderr().lock(), "{}", self.line);
+            self.row(step.t_s, step.index, step.odometer_m, step.speed_mps);
         }
         if step.kind == StepKind::Frame && step.t_s - self.status_from.1 >= STATUS_EVERY_S {
-            self.status(step)?;
+            self.status(step);
         }
         Ok(())
     }
 
-    /// A row of the nozzle log with what the valves were sent.
-    fn row(&mut self, t_s: f64, index: u64, odometer_m: f64, speed_mps: f64) -> Result<()> {
+    /// A row of the nozzle log with what the valves were sent (queued).
+    fn row(&mut self, t_s: f64, index: u64, odometer_m: f64, speed_mps: f64) {
         self.last_row.copy_from_slice(&self.sent);
         let Some(log) = self.nozzle_log.as_mut() else {
-            return Ok(());
+            return;
         };
         self.line.clear();
         let _ = write!(self.line, "{t_s:.6},{index},{odometer_m:.6},{speed_mps:.6}");
         for &s in &self.sent {
             let _ = write!(self.line, ",{s}");
         }
-        match log.line(&self.line) {
-            Written::Ok | Written::Lost => Ok(()),
-            Written::Failed(e) => {
-                let what = format!("writing the nozzle log {}", log.path().display());
-                self.record_failed(t_s, &what, &e)
-            }
-            Written::Recovered { lost } => {
-                let text = format!("the nozzle log {} works again ({lost} rows lost)", log.path().display());
-                self.event(t_s, &text)
-            }
-        }
+        log.line(self.line.clone());
     }
 
     /// The status line of the last minute, in the events log: frames, fail-safes and latency.
-    fn status(&mut self, step: &Step<'_>) -> Result<()> {
+    fn status(&mut self, step: &Step<'_>) {
         let mut window = self.latencies_us[self.status_from.0..].to_vec();
         self.status_from = (self.latencies_us.len(), step.t_s);
         let Some((p50, p99, max)) = percentiles(&mut window) else {
-            return Ok(());
+            return;
         };
         let text = format!(
             "status: frames={} latency_p50_us={p50:.0} latency_p99_us={p99:.0} latency_max_us={max:.0} (last {} frames) outputs_failing={}",
@@ -422,12 +412,12 @@ impl Outputs {
     /// The end of the run, whatever ended it: every valve output is sent all-closed (a failing
     /// one retried once more), and the nozzle log's last row says so. Returns whether every
     /// valve output took it.
-    pub(crate) fn close(&mut self) -> Result<bool> {
+    pub(crate) fn close(&mut self) -> bool {
         let (t_s, index, odometer_m, speed_mps) = self.last;
         let all = self.bank.close_all(t_s);
         let events: Vec<String> = self.bank.drain_events().map(|e| e.to_string()).collect();
         for e in events {
-            self.event(t_s, &e)?;
+            self.event(t_s, &e);
         }
         self.sent.fill(0.0);
         self.commands.record(t_s, &self.sent);
@@ -435,7 +425,7 @@ impl Outputs {
         if let Some((_, map)) = self.applied.as_mut() {
             map.push(t_s, odometer_m, &self.sent);
         }
-        self.row(t_s, index, odometer_m, speed_mps)?;
+        self.row(t_s, index, odometer_m, speed_mps);
         if !all {
             let failing: Vec<String> = self
                 .bank
@@ -449,36 +439,58 @@ impl Outputs {
                     "could not send the all-closed state to {}: its board must close on its heartbeat timeout (docs/VALVES.md)",
                     failing.join(", ")
                 ),
-            )?;
+            );
         }
-        Ok(all)
+        all
     }
 
-    /// Closes the live line and writes the as-applied map and the overlay's end; what fails is
-    /// warned about and counted, never lost silently.
-    pub(crate) fn finish(&mut self) -> Vec<String> {
-        let mut problems = Vec::new();
-        if self.live {
-            let _ = writeln!(std::io::stderr());
-            self.live = false;
-        }
+    /// After [`Outputs::close`]: waits for the writers (records, log outputs) to finish what is
+    /// queued, [`WRITER_WAIT`] at most each, writes the as-applied map and the overlay's end;
+    /// what fails is warned about and counted, never lost silently. The problems, and the
+    /// notes for the monitor.
+    pub(crate) fn finish(&mut self) -> (Vec<String>, Vec<String>) {
+        let (mut problems, mut notes) = (Vec::new(), Vec::new());
         if let Some((path, map)) = self.applied.as_mut() {
             map.finish();
             if let Err(e) = map.write(path) {
                 problems.push(format!("{e:#}"));
             } else if !map.has_gps() {
-                let _ = writeln!(
-                    std::io::stderr(),
-                    "note: {}: {} nozzle-on segments; no GPS source, so no coordinates: positions along the row in metres",
+                notes.push(format!(
+                    "{}: {} nozzle-on segments; no GPS source, so no coordinates: positions along the row in metres",
                     path.display(),
                     map.segments()
-                );
+                ));
             }
         }
         if let Err(e) = self.pictures.finish() {
             problems.push(format!("{e:#}"));
         }
-        for r in self.nozzle_log.iter().chain(self.events.iter()) {
+        // The log outputs' queues close with the bank (its reports are read before this).
+        let nozzles = self.sent.len();
+        drop(std::mem::replace(
+            &mut self.bank,
+            OutputBank::new(nozzles, Vec::new(), FailSafe::Closed),
+        ));
+        for (name, done) in self.queued.drain(..) {
+            if matches!(done.recv_timeout(WRITER_WAIT), Err(RecvTimeoutError::Timeout)) {
+                problems.push(format!(
+                    "output {name} was still blocked at the end (a terminal stopped, a pipe nobody reads): its last lines are lost"
+                ));
+            }
+        }
+        let dropped = self.queued_dropped.load(Ordering::Relaxed);
+        if dropped > 0 {
+            problems.push(format!(
+                "{dropped} changes not written to the log outputs (their writer was behind: a stopped terminal, a slow pipe)"
+            ));
+        }
+        for r in self.nozzle_log.iter_mut().chain(self.events.iter_mut()) {
+            if !r.finish(WRITER_WAIT) {
+                problems.push(format!(
+                    "{}: its writer was still blocked at the end (a stalled disk): its last lines are lost",
+                    r.path().display()
+                ));
+            }
             if r.lost > 0 {
                 problems.push(format!("{}: {} lines lost", r.path().display(), r.lost));
             }
@@ -489,7 +501,19 @@ impl Outputs {
                 self.pictures_lost
             ));
         }
-        problems
+        (problems, notes)
+    }
+
+    /// Lines the writers' queues dropped (records and log outputs).
+    pub(crate) fn queue_drops(&self) -> u64 {
+        self.nozzle_log.iter().chain(self.events.iter()).map(|r| r.queue.dropped()).sum::<u64>()
+            + self.queued_dropped.load(Ordering::Relaxed)
+    }
+
+    /// Lines of the records lost so far (known in full after [`Outputs::finish`]).
+    pub(crate) fn records_lost(&self) -> u64 {
+        self.nozzle_log.iter().chain(self.events.iter()).map(|r| r.lost).sum::<u64>()
+            + self.queued_dropped.load(Ordering::Relaxed)
     }
 }
 
@@ -605,12 +629,12 @@ mod tests {
         });
         let (good, good_got) = valves("good", f64::INFINITY..f64::INFINITY);
         let (flaky, _) = valves("flaky", 1.0..2.0);
-        let mut out = Outputs::with_sinks(&config, false, no_pictures(), None, vec![good, flaky]).unwrap();
+        let mut out = Outputs::with_sinks(&config, no_pictures(), None, vec![good, flaky]).unwrap();
         let open = [1.0, 1.0];
         for k in 0..40u64 {
             frame(&mut out, k, k as f64 / 10.0, &open).unwrap();
         }
-        assert!(out.close().unwrap(), "every valve output took the all-closed state");
+        assert!(out.close(), "every valve output took the all-closed state");
         let got = good_got.lock().unwrap();
         // While the flaky board failed (from t = 1 s until a retry wrote), the good one was
         // sent the output fail-safe, all closed, in the very step the failure happened (the
@@ -639,6 +663,7 @@ mod tests {
         assert!(out.warnings[1].contains("works again"), "{:?}", out.warnings);
         assert_eq!(out.bank.episodes(), 1);
         // The nozzle log holds what the valves were sent, not what the controller commanded.
+        let _ = out.finish();
         let text = fs::read_to_string(&log).unwrap();
         let rows: Vec<&str> = text.lines().collect();
         assert_eq!(rows[0], "t_s,frame,odometer_m,speed_mps,n1,n2");
@@ -672,18 +697,18 @@ mod tests {
             ..RunArgs::default()
         });
         let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
-        let mut out = Outputs::with_sinks(&config, false, no_pictures(), None, vec![valves_out]).unwrap();
+        let mut out = Outputs::with_sinks(&config, no_pictures(), None, vec![valves_out]).unwrap();
         for k in 0..10u64 {
             let s = if k < 5 { [1.0] } else { [0.0] };
             // `continue` by default: the run goes on.
             frame(&mut out, k, k as f64 / 10.0, &s).unwrap();
         }
-        out.close().unwrap();
+        out.close();
         let got = got.lock().unwrap();
         let states: Vec<f32> = got.iter().map(|(_, s)| s[0]).collect();
         assert_eq!(&states[..10], &[1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert!(out.finish().0.iter().any(|p| p.contains("lines lost")));
         assert!(out.nozzle_log.as_ref().unwrap().lost > 0);
-        assert!(out.finish().iter().any(|p| p.contains("lines lost")));
     }
 
     #[test]
@@ -700,7 +725,7 @@ mod tests {
         };
         let (valves_out, got) = valves("valves", f64::INFINITY..f64::INFINITY);
         // A disk already full before the pass: refused at the start.
-        let e = Outputs::with_sinks(&config(args), false, no_pictures(), None, vec![valves_out]);
+        let e = Outputs::with_sinks(&config(args), no_pictures(), None, vec![valves_out]);
         assert!(e.is_err_and(|e| e.to_string().contains("not starting")));
         assert!(got.lock().unwrap().is_empty());
     }
@@ -715,7 +740,7 @@ mod tests {
             ..RunArgs::default()
         });
         let applied = AppliedMap::new(0.5, vec![Some((0.8, 1.5)), Some((1.5, 2.2))]);
-        let mut out = Outputs::with_sinks(&config, false, no_pictures(), Some(applied), Vec::new()).unwrap();
+        let mut out = Outputs::with_sinks(&config, no_pictures(), Some(applied), Vec::new()).unwrap();
         let (tx, rx) = std::sync::mpsc::channel();
         out.taps = Some(rx);
         let event = sflm_control::FusionEvent {
@@ -736,8 +761,8 @@ mod tests {
         frame(&mut out, 1, 0.4, &[1.0, 0.0]).unwrap();
         assert_eq!(out.speed_events, 1);
         assert_eq!(out.offset_s, Some(12.5));
-        out.close().unwrap();
-        assert!(out.finish().is_empty());
+        out.close();
+        assert!(out.finish().0.is_empty());
         let log = fs::read_to_string(dir.path().join("report/events.log")).unwrap();
         assert!(log.contains("t=0.250s speed: gpsd:127.0.0.1:2947 silent"), "{log}");
         let (_, map) = out.applied.as_ref().unwrap();

@@ -45,6 +45,10 @@ pub(crate) struct Report<'a> {
     pub(crate) latency_us: Option<(f32, f32, f32)>,
     pub(crate) interrupted: bool,
     pub(crate) error: Option<String>,
+    /// Why no saving is claimed: too few frames were usable ([`crate::run::MIN_USABLE_SHARE`]).
+    pub(crate) unusable: Option<String>,
+    /// Lines the log outputs' and the records' queues dropped.
+    pub(crate) queue_drops: u64,
 }
 
 impl Report<'_> {
@@ -126,6 +130,17 @@ impl Report<'_> {
                 out,
                 "latency from frame arrival to nozzle commands: median {median:.0} µs, p99 {p99:.0} µs"
             );
+        }
+        if self.queue_drops > 0 {
+            let _ = writeln!(
+                out,
+                "{} lines dropped by the writers' queues (a stopped terminal, an unread pipe, a stalled disk)",
+                self.queue_drops
+            );
+        }
+        if let Some(why) = &self.unusable {
+            let _ = writeln!(out, "no saving: {why}");
+            return out;
         }
         let scores = match self.truth {
             Truth::Scored { scores, .. } => Some(scores),
@@ -376,6 +391,7 @@ impl Report<'_> {
             realtime: self.config.realtime,
             record_failure: self.config.record_failure.as_str().to_string(),
             records_lines_lost: self.records_lost,
+            queue_drops: self.queue_drops,
             slice: config.slice,
             speed_events: self.speed_events,
             speed_source: self.speed.clone(),
@@ -386,6 +402,7 @@ impl Report<'_> {
             total_m: stats.total_m(),
             total_s: stats.total_s(),
             truth,
+            unusable: self.unusable.clone(),
             wall_time_s: self.elapsed_s,
         }
     }
@@ -466,6 +483,10 @@ pub struct Summary {
     pub record_failure: String,
     /// Lines of the nozzle and events logs lost.
     pub records_lines_lost: u64,
+    /// Lines the writers' queues dropped (records and log outputs behind a stopped terminal,
+    /// an unread pipe, a stalled disk); the records' share is in `records_lines_lost` too.
+    #[serde(default)]
+    pub queue_drops: u64,
     /// Decisions on the slice of the band.
     pub slice: bool,
     /// Speed events logged.
@@ -486,6 +507,9 @@ pub struct Summary {
     pub total_s: f64,
     /// The run against the input's truth.
     pub truth: TruthSummary,
+    /// Why no saving is claimed (too few frames usable), if so: the run is an error.
+    #[serde(default)]
+    pub unusable: Option<String>,
     /// Wall-clock time of the run, seconds.
     pub wall_time_s: f64,
 }

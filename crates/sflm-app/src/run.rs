@@ -1,32 +1,48 @@
 //! One run of the sprayer controller: frames and speed in, nozzle commands out, the records and
 //! the report written whatever ends it.
 //!
-//! [`run`] resolves the flags ([`RunConfig::resolve`]) and calls [`run_config`], which opens the
-//! input ([`Input`]), wires the speed ([`setup::speed_source`]), builds the controller, opens the valve
-//! outputs and the records (`Outputs`) and runs the loop. Frames are read on a thread of their
-//! own, so a stop request is heard while the input blocks and a live input that stalls engages
-//! the frame fail-safe. Every way out of the loop goes through `Outputs::close` first: every
-//! valve output is sent all-closed, then the records and the report are written.
+//! [`run`] resolves the flags ([`RunConfig::resolve`]) and calls [`run_with`], which goes
+//! through four stages, each a function of its own:
+//!
+//! 1. **assemble** ([`assemble`]): the valve outputs are opened first, then the input — on a
+//!    thread, so that a stop while it blocks (a Y4M header that never comes) is heard —, the
+//!    speed, the controller, the records ([`Outputs`]) and the frame reader;
+//! 2. **loop** ([`run_loop`]): the controller on the wall clock for a live input, on the
+//!    stream's time for a file ([`Controller::run_live`], [`Controller::run_paced`]); every
+//!    step sent to the valves first, then recorded, then shown to the [`Monitor`];
+//! 3. **close** ([`close`]): whatever ended the loop, every valve output is sent all-closed and
+//!    the logs get their closing rows; the writers finish what is queued;
+//! 4. **report** ([`report`]): `summary.json`, the plots and the end table, handed to the
+//!    monitor; a run in which too few frames were usable is an error, not a saving.
+//!
+//! The library prints nothing and installs no process-wide hook: the [`Monitor`] is told
+//! everything (the binary's prints it), and a [`Stop`] is how the caller ends a run (the
+//! binary's signal handling calls it).
 
-use std::collections::VecDeque;
 use std::fs;
-use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
-use sflm_control::{Clock, Controller, LivePace, OutputReport, Prefetch, SourceError, Step, StepKind};
+use sflm_control::{
+    Clock, ConstantSpeed, Controller, FrameRef, FrameSource, LivePace, LoopError, NozzleSink, OutputReport,
+    Prefetch, SourceError, SpeedSource, Step, StepKind,
+};
+use sflm_core::Intrinsics;
+use sflm_io::open_output;
 
 use crate::applied::AppliedMap;
 use crate::config::RunConfig;
 use crate::flags::RunArgs;
-use crate::input::Input;
+use crate::input::{Input, TruthSource};
 use crate::nozzle_plot::{Axis, timeline_plot};
-use crate::outputs::{Optical, Outputs, percentiles};
+use crate::optical::Optical;
+use crate::outputs::{Outputs, percentiles};
 use crate::overlay::depth_range_m;
 use crate::pictures::{OverlaySink, Pictures};
 use crate::report::Report;
+use crate::signals::{self, Stop};
 use crate::sprayer::CanopyBand;
 use crate::truth::against_truth;
-use crate::{Context, Result, setup, signals};
+use crate::{Context, Result, setup};
 
 /// How a run ended that did not end on an error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,26 +68,67 @@ impl Outcome {
 /// output failing (named in the warnings).
 pub const EXIT_DEGRADED: u8 = 3;
 
-/// Runs `sflm run ARGS`: how it ended, or the error that ended it (the valves closed and the
-/// records written all the same).
-pub fn run(args: &RunArgs) -> Result<Outcome> {
-    run_config(&RunConfig::resolve(args)?)
+/// The share of the frames delivered that must be usable (processed, not skipped) for a run to
+/// claim a saving: fewer, and the fail-safe drove the pass, so the run is an error.
+pub const MIN_USABLE_SHARE: f64 = 0.5;
+
+/// What a run is, told to its [`Monitor`] before the first step.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct RunDescription {
+    /// The input (`simulated june pass, 20 m at 2 m/s, 15 fps`).
+    pub input: String,
+    /// Where the speed comes from.
+    pub speed: String,
+    /// Nozzles.
+    pub nozzles: usize,
+    /// The outputs (`serial:/dev/ttyUSB0`, `terminal`), valve and log.
+    pub outputs: Vec<String>,
+    /// The valves run on the wall clock (a camera, a pipe, `--realtime`); else on the file's time.
+    pub live: bool,
+    /// The valve tick, seconds.
+    pub tick_s: f64,
+    /// A live input with no frame for this long engages the frame fail-safe.
+    pub frame_timeout_s: Option<f64>,
+}
+
+/// The end of a run, told to its [`Monitor`] after the report was written.
+#[derive(Debug, Clone, Copy)]
+#[non_exhaustive]
+pub struct RunEnd<'a> {
+    /// The end table and headline (what `sflm run` prints on standard output).
+    pub table: &'a str,
+    /// What was not written, or failed at the end (each a warning).
+    pub problems: &'a [String],
+    /// The stop signal that ended the run, if one did.
+    pub signal: Option<i32>,
 }
 
 /// What a client of a run sees as it goes — a cab monitor, a dashboard, a second camera's
-/// supervisor: every step of the loop, after the valves were sent it and it was recorded.
+/// supervisor, the binary's terminal: the run's description, every step of the loop after the
+/// valves were sent it and it was recorded, the warnings, the end. The run itself prints
+/// nothing: a monitor that prints must not block (the loop waits for it), so it queues.
 pub trait Monitor {
+    /// The run is assembled and its loop starts.
+    fn start(&mut self, _run: &RunDescription) {}
+
     /// Step `step` is done; `sent` is what the valve outputs received (the controller's states,
     /// or the output fail-safe's), index 0 for nozzle 1.
     fn step(&mut self, step: &Step<'_>, sent: &[f32]);
 
-    /// A warning the run also writes to standard error and, when it has one, to the events log
-    /// (a skipped frame, a fail-safe engaged or released, an output failing or back).
+    /// A warning the run also writes, when it has one, to the events log (a skipped frame, a
+    /// fail-safe engaged or released, an output failing or back).
     fn warning(&mut self, _text: &str) {}
+
+    /// A note (no coordinates for the as-applied map, …).
+    fn note(&mut self, _text: &str) {}
 
     /// The run has ended and every valve output was sent all-closed; `all_took_it` is false
     /// when a valve output did not (its board must close on its heartbeat timeout).
     fn closed(&mut self, _all_took_it: bool) {}
+
+    /// The report is written: the table, the problems, the signal that stopped the run.
+    fn finished(&mut self, _end: &RunEnd<'_>) {}
 }
 
 /// A run nobody watches but its records.
@@ -82,38 +139,191 @@ impl Monitor for NoMonitor {
     fn step(&mut self, _: &Step<'_>, _: &[f32]) {}
 }
 
-/// Runs the resolved configuration `config`.
-pub fn run_config(config: &RunConfig) -> Result<Outcome> {
-    run_with(config, &mut NoMonitor)
+/// Runs `sflm run ARGS` until its end or `stop`: how it ended, or the error that ended it (the
+/// valves closed and the records written all the same).
+pub fn run(args: &RunArgs, stop: &Stop, monitor: &mut dyn Monitor) -> Result<Outcome> {
+    run_with(&RunConfig::resolve(args)?, stop, monitor)
 }
 
-/// Runs the resolved configuration `config`, showing every step to `monitor`.
-pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome> {
+/// Runs the resolved configuration `config`, showing every step to `monitor`, until the end of
+/// the input or `stop`.
+pub fn run_with(config: &RunConfig, stop: &Stop, monitor: &mut dyn Monitor) -> Result<Outcome> {
+    run_with_sinks(config, stop, monitor, Vec::new())
+}
+
+/// [`run_with`] with valve or log outputs of the caller's own beside `config.outputs` (a
+/// client's board driver, a test's recorder): they get what every output gets, through the
+/// same output fail-safe; a sink of role [`sflm_control::OutputRole::Log`] is written on a
+/// thread of its own.
+pub fn run_with_sinks(
+    config: &RunConfig,
+    stop: &Stop,
+    monitor: &mut dyn Monitor,
+    sinks: Vec<Box<dyn NozzleSink + Send>>,
+) -> Result<Outcome> {
     let started = Instant::now();
+    let mut run = assemble(config, stop, sinks)?;
+    monitor.start(&run.description);
+    let ended = run_loop(&mut run, config, monitor);
+    let closed = close(&mut run, monitor);
+    report(config, run, ended, closed, stop, monitor, started)
+}
+
+/// Everything a run is made of, assembled.
+pub(crate) struct Assembled {
+    input: Input,
+    controller: Controller,
+    speed: Box<dyn SpeedSource>,
+    speed_what: String,
+    canopy_m: (f64, f64),
+    auto_canopy: bool,
+    out: Outputs,
+    optical: Option<Optical>,
+    frames: Prefetch,
+    description: RunDescription,
+}
+
+/// Stage 1: the valve outputs, the input (a stop while it opens is heard), the speed, the
+/// controller, the records and the frame reader.
+fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Send>>) -> Result<Assembled> {
     let clock = Clock::new();
-    let mut input = Input::open(config, clock)?;
-    let (mut speed_source, mut speed_setup) = setup::speed_source(config, &mut input, clock)?;
+    // The valve outputs first: a stop while the input opens still ends with them all-closed.
+    let mut sinks = config
+        .outputs
+        .iter()
+        .map(|uri| open_output(uri, config.nozzles).with_context(|| format!("--output {uri}")))
+        .collect::<Result<Vec<_>>>()?;
+    sinks.extend(extra);
+    let (mut input, opened) = open_input(config, clock, stop)?;
+    let (speed, mut speed_setup) = match opened {
+        true => setup::speed_source(config, &mut input, clock)?,
+        // Nothing will move: the stop ends the loop at its first wait.
+        false => (Box::new(ConstantSpeed::new(0.0, 0.0).context("a standing speed")?) as _, None),
+    };
     let speed_what = speed_setup
         .as_ref()
         .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());
     let canopy_m = config.canopy_m(&input)?;
     let auto_canopy = config.canopy_band(&input)? == CanopyBand::Auto;
-    let mut controller = Controller::new(config.controller_config(&input)?).context("controller configuration")?;
-
-    for dir in [&config.mask_out, &config.overlay].into_iter().flatten() {
-        if dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m")) {
-            continue;
-        }
-        fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let controller = Controller::new(config.controller_config(&input)?).context("controller configuration")?;
+    let pictures = pictures(config, &mut input, &controller, canopy_m)?;
+    let applied = config
+        .applied
+        .as_ref()
+        .map(|_| AppliedMap::new(controller.config().delay.offset_m, config.zone_heights(&input)));
+    let outputs: Vec<String> = sinks.iter().map(|s| s.name().to_string()).collect();
+    let mut out = Outputs::with_sinks(config, pictures, applied, sinks)?;
+    let mut optical = None;
+    if let Some(s) = speed_setup.as_mut() {
+        out.taps = s.taps.take();
+        optical = s
+            .optical
+            .clone()
+            .map(|(sensor, tx)| Optical::new(sensor, tx, input.intrinsics.focal_px));
     }
-    let pictures = Pictures {
-        masks: config.mask_out.clone(),
-        overlay: config.overlay.as_ref().map(|p| {
-            if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m")) {
-                OverlaySink::Y4m(p.clone(), None)
-            } else {
-                OverlaySink::Dir(p.clone())
+    // Frames are read on a thread of their own: a stop request is heard while the input blocks,
+    // and a live input (a camera, a pipe, a file played in real time) that stalls engages the
+    // frame fail-safe after the frame timeout. Files played as fast as possible wait as long as
+    // a frame takes to decode, so that a slow disk never changes what the run decides.
+    let live = config.live_input();
+    let timeout = live.then(|| Duration::from_secs_f64(config.frame_timeout_s));
+    let frames = Prefetch::spawn(input.take_frames(), stop.flag(), timeout).context("starting the frame reader")?;
+    let description = RunDescription {
+        input: input.what.clone(),
+        speed: speed_what.clone(),
+        nozzles: config.nozzles,
+        outputs,
+        live,
+        tick_s: controller.config().tick_s,
+        frame_timeout_s: live.then_some(config.frame_timeout_s),
+    };
+    Ok(Assembled {
+        input,
+        controller,
+        speed,
+        speed_what,
+        canopy_m,
+        auto_canopy,
+        out,
+        optical,
+        frames,
+        description,
+    })
+}
+
+/// Opens the input on a thread of its own and waits for it, or for `stop`: the input and true,
+/// or, stopped first, a stand-in with no frames and false (the thread, blocked in a read, is
+/// left to the end of the process).
+fn open_input(config: &RunConfig, clock: Clock, stop: &Stop) -> Result<(Input, bool)> {
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    let theirs = config.clone();
+    std::thread::Builder::new()
+        .name("sflm-open".into())
+        .spawn(move || {
+            let _ = tx.send(Input::open(&theirs, clock));
+        })
+        .context("starting the input's opener")?;
+    loop {
+        match rx.recv_timeout(sflm_control::prefetch::POLL) {
+            Ok(opened) => return opened.map(|i| (i, true)),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if stop.requested() => {
+                return Ok((stand_in(config)?, false));
             }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                crate::bail!("--input {}: opening it failed without an error (a panic)", config.input)
+            }
+        }
+    }
+}
+
+/// An input that never opened (a stop came first): no frames, the camera the flags give or a
+/// nominal one, so that the run ends as every run does — closed, logged, reported.
+fn stand_in(config: &RunConfig) -> Result<Input> {
+    let (w, h) = (640, 480);
+    let intrinsics = match (config.focal_px, config.hfov_deg) {
+        (Some(f), _) => Intrinsics::new(f, w as f64 / 2.0, h as f64 / 2.0, w, h),
+        (None, Some(hfov)) => Intrinsics::from_hfov(hfov, w, h),
+        (None, None) => Intrinsics::from_hfov(60.0, w, h),
+    }
+    .context("the camera of an input that never opened")?;
+    Ok(Input {
+        what: format!("{} (stopped before it opened)", config.input),
+        frames: Box::new(NoFrames),
+        trajectory: None,
+        intrinsics,
+        direction: config.direction.unwrap_or(sflm_core::Direction::Rightward),
+        canopy: None,
+        mount: None,
+        heights_m: None,
+        fps: config.fps.unwrap_or(15.0),
+        names: None,
+        truth: TruthSource::None("an input that never opened"),
+    })
+}
+
+/// No frames.
+struct NoFrames;
+
+impl FrameSource for NoFrames {
+    fn next_frame(&mut self) -> std::result::Result<Option<FrameRef<'_>>, SourceError> {
+        Ok(None)
+    }
+}
+
+/// The per-frame pictures the configuration asks for, their directories made.
+fn pictures(config: &RunConfig, input: &mut Input, controller: &Controller, canopy_m: (f64, f64)) -> Result<Pictures> {
+    let is_y4m = |p: &std::path::Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
+    for dir in [&config.mask_out, &config.overlay].into_iter().flatten() {
+        if !is_y4m(dir) {
+            fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
+    Ok(Pictures {
+        masks: config.mask_out.clone(),
+        overlay: config.overlay.as_ref().map(|p| match is_y4m(p) {
+            true => OverlaySink::Y4m(p.clone(), None),
+            false => OverlaySink::Dir(p.clone()),
         }),
         names: input.names.take(),
         fps: input.fps,
@@ -122,45 +332,39 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
         threshold_pct: config.threshold_pct,
         zones: controller.zones().spans().to_vec(),
         pending: Default::default(),
-    };
-    let stop = signals::install()?;
-    install_panic_hook();
-    let live = std::io::stderr().is_terminal() && !config.quiet;
-    let applied = config
-        .applied
-        .as_ref()
-        .map(|_| AppliedMap::new(controller.config().delay.offset_m, config.zone_heights(&input)));
-    let mut out = Outputs::new(config, live, pictures, applied)?;
-    if let Some(s) = speed_setup.as_mut() {
-        out.taps = s.taps.take();
-        out.optical = s.optical.clone().map(|(sensor, tx)| Optical {
-            sensor,
-            tx,
-            focal_px: input.intrinsics.focal_px,
-            times: VecDeque::with_capacity(64),
-            scratch: Vec::new(),
-            sent: 0,
-        });
-    }
-    // Frames are read on a thread of their own: a stop request is heard while the input blocks,
-    // and a live input (a camera, a pipe, a file played in real time) that stalls engages the
-    // frame fail-safe after the frame timeout. Files played as fast as possible wait as long as
-    // a frame takes to decode, so that a slow disk never changes what the run decides.
-    let timeout = config
-        .live_input()
-        .then(|| Duration::from_secs_f64(config.frame_timeout_s));
-    let mut frames =
-        Prefetch::spawn(input.take_frames(), stop.clone(), timeout).context("starting the frame reader")?;
+    })
+}
+
+/// How the loop ended: its own result, and the record that failed, if one stopped it.
+struct Ended {
+    result: std::result::Result<(), LoopError>,
+    sink_error: Option<crate::Error>,
+}
+
+/// Stage 2: the loop, every step sent and recorded ([`Outputs::step`]), read by the optical
+/// sensor and shown to `monitor`.
+fn run_loop(run: &mut Assembled, config: &RunConfig, monitor: &mut dyn Monitor) -> Ended {
+    let Assembled {
+        controller,
+        speed,
+        out,
+        optical,
+        frames,
+        ..
+    } = run;
     let mut sink_error: Option<crate::Error> = None;
     // Arrival of the frame being processed (after a hold until its time, with --realtime).
     let arrived = std::cell::Cell::new(Instant::now());
-    let mut on_step = |step: &Step<'_>| -> Result<(), SourceError> {
+    let mut on_step = |step: &Step<'_>| -> std::result::Result<(), SourceError> {
         if step.kind == StepKind::Frame {
             out.latencies_us.push(arrived.get().elapsed().as_secs_f32() * 1e6);
         }
         if let Err(e) = out.step(step) {
             sink_error.get_or_insert(e);
             return Err("a record failed".into());
+        }
+        if let (Some(o), Some(offset)) = (optical.as_mut(), out.offset_s) {
+            o.step(step, offset);
         }
         monitor.step(step, &out.sent);
         for w in out.warnings.drain(..) {
@@ -173,55 +377,102 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
     let result = if config.live_input() {
         let pace = if config.realtime { LivePace::Hold } else { LivePace::AsTheyCome };
         let mut mark = || arrived.set(Instant::now());
-        controller.run_live(&mut frames, speed_source.as_mut(), pace, &mut mark, &mut on_step)
+        controller.run_live(frames, speed.as_mut(), pace, &mut mark, &mut on_step)
     } else {
         let mut mark = |_: f64| arrived.set(Instant::now());
-        controller.run_paced(&mut frames, speed_source.as_mut(), &mut mark, &mut on_step)
+        controller.run_paced(frames, speed.as_mut(), &mut mark, &mut on_step)
     };
-    let signal = signals::received();
-    // Every way out of the loop ends here: the valves first, then the records.
-    let closed = out.close();
-    for w in out.warnings.drain(..) {
+    Ended { result, sink_error }
+}
+
+/// Stage 3: every valve output all-closed, the logs' closing rows; whether every valve output
+/// took it.
+fn close(run: &mut Assembled, monitor: &mut dyn Monitor) -> bool {
+    let closed = run.out.close();
+    for w in run.out.warnings.drain(..) {
         monitor.warning(&w);
     }
-    monitor.closed(matches!(closed, Ok(true)));
-    let mut problems = out.finish();
-    // A source error still leaves the logs and the report written, then reports the error.
+    monitor.closed(closed);
+    closed
+}
+
+/// Why the run claims no saving, if too few of its frames were usable: every frame skipped (a
+/// first image of another size, a `meta.json` that gives the wrong size) is a pass the
+/// fail-safe drove, not a saving.
+fn unusable(controller: &Controller, stopped: bool) -> Option<String> {
+    let c = controller.counters();
+    let delivered = c.frames + c.bad_frames;
+    if delivered == 0 {
+        return (!stopped).then(|| "no frame came from the input".to_string());
+    }
+    ((c.frames as f64) < MIN_USABLE_SHARE * delivered as f64).then(|| {
+        format!(
+            "only {} of {delivered} frames were usable ({} skipped; at least {:.0} % must be): the fail-safe drove the pass",
+            c.frames,
+            c.bad_frames,
+            100.0 * MIN_USABLE_SHARE
+        )
+    })
+}
+
+/// Stage 4: the writers finished, `summary.json`, the plots and the table (to the monitor),
+/// and how the run ended.
+fn report(
+    config: &RunConfig,
+    mut run: Assembled,
+    ended: Ended,
+    closed: bool,
+    stop: &Stop,
+    monitor: &mut dyn Monitor,
+    started: Instant,
+) -> Result<Outcome> {
+    let Ended { result, sink_error } = ended;
+    let signal = stop.signal();
+    let out = &mut run.out;
+    let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
+    let output_fail_safes = out.bank.episodes();
+    let (mut problems, notes) = out.finish();
+    for n in &notes {
+        monitor.note(n);
+    }
     let elapsed_s = started.elapsed().as_secs_f64();
     let latency = percentiles(&mut out.latencies_us);
-    let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
-    let truth = against_truth(config, &input, controller.config(), &out.commands, out.last.0);
+    let truth = against_truth(config, &run.input, run.controller.config(), &out.commands, out.last.0);
+    let unusable = unusable(&run.controller, stop.requested());
     let report = Report {
         config,
-        setup: &input,
-        controller: &controller,
+        setup: &run.input,
+        controller: &run.controller,
         stats: out.timeline.stats(),
         truth: &truth,
         outputs: &outputs,
-        output_fail_safes: out.bank.episodes(),
-        records_lost: out.nozzle_log.as_ref().map_or(0, |r| r.lost) + out.events.as_ref().map_or(0, |r| r.lost),
+        output_fail_safes,
+        records_lost: out.records_lost(),
         pictures_lost: out.pictures_lost,
-        canopy_m,
-        auto_canopy,
-        speed: speed_what,
+        canopy_m: run.canopy_m,
+        auto_canopy: run.auto_canopy,
+        speed: run.speed_what.clone(),
         speed_events: out.speed_events,
-        optical_readings: out.optical.as_ref().map_or(0, |o| o.sent),
+        optical_readings: run.optical.as_ref().map_or(0, |o| o.sent),
         elapsed_s,
         latency_us: latency,
         stopped_by: match (&result, signal, &sink_error) {
             (_, _, Some(_)) => "a record that could not be written".to_string(),
             (Err(_), _, _) => "an error".to_string(),
             (Ok(()), Some(sig), _) => signals::name(sig).to_string(),
+            (Ok(()), None, _) if stop.requested() => "a stop request".to_string(),
             (Ok(()), None, _) => "the end of the input".to_string(),
         },
-        interrupted: signal.is_some(),
+        interrupted: stop.requested(),
         error: result
             .as_ref()
             .err()
             .map(|e| sflm_control::outputs::error_chain(e))
-            .or_else(|| sink_error.as_ref().map(|e| format!("{e:#}"))),
+            .or_else(|| sink_error.as_ref().map(|e| format!("{e:#}")))
+            .or_else(|| unusable.clone()),
+        unusable: unusable.clone(),
+        queue_drops: out.queue_drops(),
     };
-    // The report before the table: a closed or full standard output must not lose it.
     if let Some(dir) = &config.report {
         let subject = report.plot_subject();
         if let Err(e) = report.write(dir) {
@@ -238,59 +489,31 @@ pub fn run_with(config: &RunConfig, monitor: &mut dyn Monitor) -> Result<Outcome
             }
         }
     }
-    if !config.quiet {
-        let mut stdout = std::io::stdout().lock();
-        if let Err(e) = stdout.write_all(report.text().as_bytes()).and_then(|()| stdout.flush()) {
-            problems.push(format!("printing the summary on standard output: {e}"));
-        }
-    }
-    match &closed {
-        Ok(false) => problems.push("a valve output did not take the all-closed state at the end".into()),
-        Ok(true) => {}
-        Err(e) => problems.push(format!("{e:#}")),
+    if !closed {
+        problems.push("a valve output did not take the all-closed state at the end".into());
     }
     for r in &outputs {
         if r.failing {
             problems.push(format!("output {} was failing at the end", r.name));
         }
     }
-    for p in &problems {
-        let _ = writeln!(std::io::stderr(), "warning: {p}");
-    }
+    let table = report.text();
+    monitor.finished(&RunEnd {
+        table: &table,
+        problems: &problems,
+        signal,
+    });
     if let Some(e) = sink_error {
         return Err(e);
     }
     result.context("running the controller")?;
-    if let Some(sig) = signal {
-        let _ = writeln!(
-            std::io::stderr(),
-            "stopped by {}: the valves were sent all-closed, the logs and the report written",
-            signals::name(sig)
-        );
+    if let Some(why) = unusable {
+        crate::bail!("{why}");
     }
     Ok(Outcome {
         signal,
         degraded: !problems.is_empty(),
     })
-}
-
-/// On a panic, every valve output is sent all-closed before anything else (the unwinding that
-/// follows drops the outputs, which close them again): a bug must not leave nozzles open. A
-/// panic the image decoder raises on a corrupt file is caught and skipped as a bad frame
-/// (`sflm_io::catch_decoder_panic`): it closes nothing.
-fn install_panic_hook() {
-    let default = std::panic::take_hook();
-    std::panic::set_hook(Box::new(move |info| {
-        if sflm_io::panic_is_contained() {
-            return default(info);
-        }
-        let closed = sflm_io::valves::close_all_now();
-        default(info);
-        let _ = writeln!(
-            std::io::stderr(),
-            "sflm: internal error; {closed} valve outputs were sent all-closed"
-        );
-    }));
 }
 
 #[cfg(test)]
@@ -334,7 +557,7 @@ mod tests {
         })
         .unwrap();
         let mut cab = Cab::default();
-        let outcome = run_with(&config, &mut cab).unwrap();
+        let outcome = run_with(&config, &Stop::new(), &mut cab).unwrap();
         assert_eq!(outcome.exit_code(), 0);
         assert_eq!(cab.frames, 151, "20 m at 2 m/s, 15 fps");
         assert!(cab.open_steps > 100);

@@ -1,58 +1,62 @@
-//! Stop requests for `sflm run`: SIGINT (Ctrl-C), SIGTERM (a service manager, `kill`), SIGHUP
-//! (the cab's terminal closed) and SIGQUIT (Ctrl-\) all end the run the same clean way — the
-//! loop stops at its next step (or while it waits for a frame), every valve output is sent
-//! all-closed, the records and the report are written — and the exit code is 128 + the signal
-//! (130, 143, 129, 131), as a shell reports a process killed by it.
+//! Stop requests for a run: a [`Stop`] the run polls — in the loop's every wait, and while the
+//! input opens (a Y4M header that never comes) — and, when a signal made it, which one.
 //!
-//! A second signal while the run is ending means "now": every valve output is sent all-closed
-//! from the signal thread ([`sflm_io::valves::close_all_now`]) and the process exits at once
-//! with the same code; the records are whole up to their last line (they are written line by
-//! line). Signals are taken on a thread of their own (`signal-hook`'s iterator), so none of this
-//! runs inside a signal handler.
+//! The library installs no process-wide hook: who owns the process does. `sflm run` (the
+//! binary) listens for SIGINT (Ctrl-C), SIGTERM (a service manager, `kill`), SIGHUP (the cab's
+//! terminal closed) and SIGQUIT (Ctrl-\) before anything is opened and calls
+//! [`Stop::request`]; a cab monitor's button calls it with no signal. Every stop ends the same
+//! clean way — every valve output sent all-closed, the records' closing rows, the report — and
+//! the exit code is 128 + the signal (130, 143, 129, 131), as a shell reports a process killed
+//! by it.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
-use std::sync::{Arc, OnceLock};
 
-use crate::{Context, Result};
 use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
-use signal_hook::iterator::Signals;
 
-static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-static SIGNAL: AtomicI32 = AtomicI32::new(0);
+/// The stop signals `sflm run` listens for.
+pub const STOP_SIGNALS: [i32; 4] = [SIGINT, SIGTERM, SIGHUP, SIGQUIT];
 
-/// Starts listening for the stop signals (once per process) and returns the flag they set.
-pub fn install() -> Result<Arc<AtomicBool>> {
-    if let Some(stop) = STOP.get() {
-        return Ok(stop.clone());
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let mut signals = Signals::new([SIGINT, SIGTERM, SIGHUP, SIGQUIT]).context("installing the signal handlers")?;
-    let flag = stop.clone();
-    std::thread::Builder::new()
-        .name("sflm-signals".into())
-        .spawn(move || {
-            for signal in signals.forever() {
-                if SIGNAL
-                    .compare_exchange(0, signal, Ordering::SeqCst, Ordering::SeqCst)
-                    .is_ok()
-                {
-                    flag.store(true, Ordering::SeqCst);
-                    continue;
-                }
-                // The second: close the valves from here and go.
-                sflm_io::valves::close_all_now();
-                std::process::exit(128 + SIGNAL.load(Ordering::SeqCst));
-            }
-        })
-        .context("starting the signal thread")?;
-    Ok(STOP.get_or_init(|| stop).clone())
+/// A request to stop a run, shared between who asks and the run ([module doc](self)).
+#[derive(Debug, Clone, Default)]
+pub struct Stop {
+    flag: Arc<AtomicBool>,
+    /// The signal of the first request, 0 for none.
+    signal: Arc<AtomicI32>,
 }
 
-/// The first stop signal received, if any.
-pub fn received() -> Option<i32> {
-    match SIGNAL.load(Ordering::SeqCst) {
-        0 => None,
-        s => Some(s),
+impl Stop {
+    /// Nobody has asked yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Asks the run to stop, because of `signal` if one: true for the first request (a second
+    /// changes nothing: the first signal names the stop).
+    pub fn request(&self, signal: Option<i32>) -> bool {
+        let first = !self.flag.swap(true, Ordering::SeqCst);
+        if first && let Some(s) = signal {
+            self.signal.store(s, Ordering::SeqCst);
+        }
+        first
+    }
+
+    /// True once a stop was asked for.
+    pub fn requested(&self) -> bool {
+        self.flag.load(Ordering::SeqCst)
+    }
+
+    /// The signal that asked first, if a signal did.
+    pub fn signal(&self) -> Option<i32> {
+        match self.signal.load(Ordering::SeqCst) {
+            0 => None,
+            s => Some(s),
+        }
+    }
+
+    /// The flag the frame reader ends on.
+    pub(crate) fn flag(&self) -> Arc<AtomicBool> {
+        self.flag.clone()
     }
 }
 
@@ -64,5 +68,19 @@ pub fn name(signal: i32) -> &'static str {
         SIGHUP => "SIGHUP",
         SIGQUIT => "SIGQUIT",
         _ => "a signal",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_request_names_the_stop() {
+        let stop = Stop::new();
+        assert!(!stop.requested() && stop.signal().is_none());
+        assert!(stop.clone().request(Some(SIGTERM)));
+        assert!(!stop.request(Some(SIGINT)));
+        assert_eq!((stop.requested(), stop.signal()), (true, Some(SIGTERM)));
     }
 }

@@ -17,10 +17,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod cab;
 mod eval;
 mod frames;
 mod pair;
 mod render;
+mod signals;
 mod simulate;
 
 /// Command line of `sflm`.
@@ -65,8 +67,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         // 0, 128 + a stop signal (everything written), or 3: ended, but something was not
         // written or an output failed (the warnings say what).
-        Command::Run(args) => match sflm_app::run::run(args).map_err(anyhow::Error::new) {
-            Ok(outcome) => return ExitCode::from(outcome.exit_code()),
+        Command::Run(args) => match run(args) {
+            Ok(code) => return ExitCode::from(code),
             Err(e) => Err(e),
         },
     };
@@ -77,6 +79,26 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `sflm run`: the stop signals and the panic hook first (before the input is opened: a stop
+/// while it waits for a header still ends cleanly), then the run with the cab's monitor. The
+/// exit code of a run that ended, or the error that ended it.
+fn run(args: &sflm_app::flags::RunArgs) -> anyhow::Result<u8> {
+    let stop = sflm_app::signals::Stop::new();
+    signals::install(&stop)?;
+    signals::install_panic_hook();
+    let config = sflm_app::config::RunConfig::resolve(args)?;
+    let live = std::io::IsTerminal::is_terminal(&std::io::stderr()) && !config.quiet;
+    let mut cab = cab::Cab::new(live, config.quiet)?;
+    let result = sflm_app::run::run_with(&config, &stop, &mut cab);
+    cab.finish();
+    let outcome = result?;
+    // The table that could not be printed (the report was written): degraded.
+    Ok(match outcome.exit_code() {
+        0 if cab.stdout_failed => sflm_app::run::EXIT_DEGRADED,
+        code => code,
+    })
 }
 
 /// The error and its causes, `: `-separated, each cause once: an error whose message already
