@@ -11,6 +11,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
+
 use std::time::Duration;
 
 use sflm_control::{NozzleSink, OutputRole, SourceError};
@@ -86,10 +87,18 @@ enum SinkMessage {
 /// The most states a sink is given (the frame format's 64 nozzles).
 const MAX_STATES: usize = 64;
 
-/// What a [`QueuedSink`]'s writer shares with it: the error it met, the items dropped.
+/// What a [`QueuedSink`]'s writer shares with it: the error it met and not yet reported, and
+/// while its last write failed, that error (until a write goes through: a retry that was only
+/// queued is no recovery).
 #[derive(Debug, Default)]
 struct SinkShared {
-    error: Mutex<Option<String>>,
+    state: Mutex<SinkState>,
+}
+
+#[derive(Debug, Default)]
+struct SinkState {
+    new_error: Option<String>,
+    failing: Option<String>,
 }
 
 /// A log output (`terminal`, `csv:`) written on a thread of its own through a [`Queue`]: the
@@ -144,9 +153,16 @@ impl QueuedSink {
                     }
                     SinkMessage::Reopen => sink.reopen(),
                 };
-                if let Err(e) = result {
-                    let mut slot = theirs.error.lock().unwrap_or_else(|p| p.into_inner());
-                    slot.get_or_insert_with(|| sflm_control::outputs::error_chain(&*e));
+                let mut st = theirs.state.lock().unwrap_or_else(|p| p.into_inner());
+                match result {
+                    Err(e) => {
+                        let text = sflm_control::outputs::error_chain(&*e);
+                        if st.failing.is_none() {
+                            st.new_error = Some(text.clone());
+                        }
+                        st.failing = Some(text);
+                    }
+                    Ok(()) => st.failing = None,
                 }
             },
         )?;
@@ -163,9 +179,10 @@ impl QueuedSink {
         ))
     }
 
-    /// The error the writer met since the last call, if any.
-    fn take_error(&self) -> Option<String> {
-        self.shared.error.lock().unwrap_or_else(|p| p.into_inner()).take()
+    /// The error the writer met since the last call, if any, or while it is failing its last.
+    fn error(&self) -> Option<String> {
+        let mut st = self.shared.state.lock().unwrap_or_else(|p| p.into_inner());
+        st.new_error.take().or_else(|| st.failing.clone())
     }
 
     fn count_drop(&self, sent: bool) {
@@ -185,14 +202,12 @@ impl NozzleSink for QueuedSink {
     }
 
     fn apply(&mut self, t_s: f64, states: &[f32]) -> Result<(), SourceError> {
-        if let Some(e) = self.take_error() {
-            return Err(e.into());
-        }
+        let failing = self.error();
         let len = states.len().min(MAX_STATES);
         let mut copy = [0.0; MAX_STATES];
         copy[..len].copy_from_slice(&states[..len]);
         if !self.force && self.last.is_some_and(|(l, n)| n == len && l[..n] == copy[..n]) {
-            return Ok(());
+            return failing.map_or(Ok(()), |e| Err(e.into()));
         }
         let force = std::mem::take(&mut self.force);
         let sent = self.queue.send(SinkMessage::States {
@@ -204,7 +219,8 @@ impl NozzleSink for QueuedSink {
         self.count_drop(sent);
         // A dropped change is queued again at the next call.
         self.last = sent.then_some((copy, len));
-        Ok(())
+        // Failing until the writer says a write went through.
+        failing.map_or(Ok(()), |e| Err(e.into()))
     }
 
     fn force_next(&mut self) {
