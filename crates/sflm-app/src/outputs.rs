@@ -94,14 +94,17 @@ impl RecordQueue {
     fn new(record: Record) -> Result<Self> {
         let path = record.path().to_path_buf();
         let (tell, status) = sync_channel::<Written>(64);
-        let queue = Queue::spawn("sflm-record", RECORD_QUEUE, record, move |r: &mut Record, line: String| {
-            match r.line(&line) {
+        let queue = Queue::spawn(
+            "sflm-record",
+            RECORD_QUEUE,
+            record,
+            move |r: &mut Record, line: String| match r.line(&line) {
                 Written::Ok | Written::Lost => {}
                 w => {
                     let _ = tell.try_send(w);
                 }
-            }
-        })
+            },
+        )
         .with_context(|| format!("starting the writer of {}", path.display()))?;
         Ok(Self {
             path,
@@ -228,7 +231,11 @@ impl Outputs {
     fn record_status(&mut self, t_s: f64) -> Result<()> {
         for which in [true, false] {
             loop {
-                let record = if which { self.nozzle_log.as_mut() } else { self.events.as_mut() };
+                let record = if which {
+                    self.nozzle_log.as_mut()
+                } else {
+                    self.events.as_mut()
+                };
                 let Some(r) = record else { break };
                 let Some(w) = r.status() else { break };
                 let path = r.path().display().to_string();
@@ -506,13 +513,21 @@ impl Outputs {
 
     /// Lines the writers' queues dropped (records and log outputs).
     pub(crate) fn queue_drops(&self) -> u64 {
-        self.nozzle_log.iter().chain(self.events.iter()).map(|r| r.queue.dropped()).sum::<u64>()
+        self.nozzle_log
+            .iter()
+            .chain(self.events.iter())
+            .map(|r| r.queue.dropped())
+            .sum::<u64>()
             + self.queued_dropped.load(Ordering::Relaxed)
     }
 
     /// Lines of the records lost so far (known in full after [`Outputs::finish`]).
     pub(crate) fn records_lost(&self) -> u64 {
-        self.nozzle_log.iter().chain(self.events.iter()).map(|r| r.lost).sum::<u64>()
+        self.nozzle_log
+            .iter()
+            .chain(self.events.iter())
+            .map(|r| r.lost)
+            .sum::<u64>()
             + self.queued_dropped.load(Ordering::Relaxed)
     }
 }

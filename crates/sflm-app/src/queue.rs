@@ -77,9 +77,16 @@ impl<T: Send + 'static, S: Send + 'static> Queue<T, S> {
 }
 
 /// What a [`QueuedSink`]'s writer is told.
+// The states in a fixed array, so that a change queued allocates nothing.
+#[allow(clippy::large_enum_variant)]
 enum SinkMessage {
     /// States from `t_s` on: `len` of them.
-    States { t_s: f64, states: [f32; MAX_STATES], len: usize, force: bool },
+    States {
+        t_s: f64,
+        states: [f32; MAX_STATES],
+        len: usize,
+        force: bool,
+    },
     /// Open the output again.
     Reopen,
 }
@@ -104,8 +111,8 @@ struct SinkState {
 /// A log output (`terminal`, `csv:`) written on a thread of its own through a [`Queue`]: the
 /// loop hands it the states and goes on. Only changes are queued (and a forced write); an
 /// error the writer met comes back at the next [`apply`](NozzleSink::apply), so the output
-/// bank reports and retries it as it does any output; a full queue drops the change (counted:
-/// [`QueuedSink::dropped`]).
+/// bank reports and retries it as it does any output; a full queue drops the change (counted
+/// in the counter given to [`QueuedSink::new`]).
 pub struct QueuedSink {
     name: String,
     queue: Queue<SinkMessage, Box<dyn NozzleSink + Send>>,
@@ -117,7 +124,9 @@ pub struct QueuedSink {
 
 impl std::fmt::Debug for QueuedSink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("QueuedSink").field("name", &self.name).finish_non_exhaustive()
+        f.debug_struct("QueuedSink")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
     }
 }
 

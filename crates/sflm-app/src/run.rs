@@ -4,15 +4,15 @@
 //! [`run`] resolves the flags ([`RunConfig::resolve`]) and calls [`run_with`], which goes
 //! through four stages, each a function of its own:
 //!
-//! 1. **assemble** ([`assemble`]): the valve outputs are opened first, then the input — on a
+//! 1. **assemble** (`assemble`): the valve outputs are opened first, then the input — on a
 //!    thread, so that a stop while it blocks (a Y4M header that never comes) is heard —, the
-//!    speed, the controller, the records ([`Outputs`]) and the frame reader;
-//! 2. **loop** ([`run_loop`]): the controller on the wall clock for a live input, on the
+//!    speed, the controller, the records (`Outputs`) and the frame reader;
+//! 2. **loop** (`run_loop`): the controller on the wall clock for a live input, on the
 //!    stream's time for a file ([`Controller::run_live`], [`Controller::run_paced`]); every
 //!    step sent to the valves first, then recorded, then shown to the [`Monitor`];
-//! 3. **close** ([`close`]): whatever ended the loop, every valve output is sent all-closed and
+//! 3. **close** (`close`): whatever ended the loop, every valve output is sent all-closed and
 //!    the logs get their closing rows; the writers finish what is queued;
-//! 4. **report** ([`report`]): `summary.json`, the plots and the end table, handed to the
+//! 4. **report** (`report`): `summary.json`, the plots and the end table, handed to the
 //!    monitor; a run in which too few frames were usable is an error, not a saving.
 //!
 //! The library prints nothing and installs no process-wide hook: the [`Monitor`] is told
@@ -23,8 +23,8 @@ use std::fs;
 use std::time::{Duration, Instant};
 
 use sflm_control::{
-    Clock, ConstantSpeed, Controller, FrameRef, FrameSource, LivePace, LoopError, NozzleSink, OutputReport,
-    Prefetch, SourceError, SpeedSource, Step, StepKind,
+    Clock, ConstantSpeed, Controller, FrameRef, FrameSource, LivePace, LoopError, NozzleSink, OutputReport, Prefetch,
+    SourceError, SpeedSource, Step, StepKind,
 };
 use sflm_core::Intrinsics;
 use sflm_io::open_output;
@@ -198,7 +198,10 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
     let (speed, mut speed_setup) = match opened {
         true => setup::speed_source(config, &mut input, clock)?,
         // Nothing will move: the stop ends the loop at its first wait.
-        false => (Box::new(ConstantSpeed::new(0.0, 0.0).context("a standing speed")?) as _, None),
+        false => (
+            Box::new(ConstantSpeed::new(0.0, 0.0).context("a standing speed")?) as _,
+            None,
+        ),
     };
     let speed_what = speed_setup
         .as_ref()
@@ -375,7 +378,11 @@ fn run_loop(run: &mut Assembled, config: &RunConfig, monitor: &mut dyn Monitor) 
     // A live input runs the valves on the wall clock, whatever the frames do; a file played as
     // fast as possible on its own time, so that the same file gives the same commands.
     let result = if config.live_input() {
-        let pace = if config.realtime { LivePace::Hold } else { LivePace::AsTheyCome };
+        let pace = if config.realtime {
+            LivePace::Hold
+        } else {
+            LivePace::AsTheyCome
+        };
         let mut mark = || arrived.set(Instant::now());
         controller.run_live(frames, speed.as_mut(), pace, &mut mark, &mut on_step)
     } else {
@@ -403,7 +410,10 @@ fn unusable(controller: &Controller, stopped: bool) -> Option<String> {
     let c = controller.counters();
     let delivered = c.frames + c.bad_frames;
     if delivered == 0 {
-        return (!stopped).then(|| "no frame came from the input".to_string());
+        return (!stopped).then(|| match c.no_speed {
+            0 => "no frame came from the input".to_string(),
+            _ => "no frame was processed: none had a usable speed (the no-speed fail-safe drove the pass)".to_string(),
+        });
     }
     ((c.frames as f64) < MIN_USABLE_SHARE * delivered as f64).then(|| {
         format!(

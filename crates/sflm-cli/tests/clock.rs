@@ -73,7 +73,10 @@ fn assert_keeps_its_period(name: &str, frames: &[(Instant, sflm_io::valves::Valv
     let mut gaps: Vec<Duration> = frames.windows(2).map(|w| w[1].0 - w[0].0).collect();
     gaps.sort();
     let median = gaps[(gaps.len() - 1) / 2];
-    eprintln!("{name}: {} frames, gaps median {median:?}, longest {longest:?}", frames.len());
+    eprintln!(
+        "{name}: {} frames, gaps median {median:?}, longest {longest:?}",
+        frames.len()
+    );
     assert!(
         median <= HEARTBEAT + LATE && longest < HEARTBEAT * 3 / 2,
         "{name}: gaps median {median:?}, longest {longest:?} without a valve frame (mask {mask:#b} before it)"
@@ -156,6 +159,7 @@ fn xoff_on_stderr_does_not_delay_valve_frames() {
     keys.write_all(b"\x11").unwrap(); // Ctrl-Q
     let out = child.wait_with_output().unwrap();
     let _ = socat.kill();
+    let _ = socat.wait();
     assert_eq!(out.status.code(), Some(0));
     let frames = board.frames();
     assert!(frames.len() > 80, "{} frames", frames.len());
@@ -167,7 +171,13 @@ fn xoff_on_stderr_does_not_delay_valve_frames() {
 fn an_unread_pipe_on_standard_output_does_not_delay_valve_frames() {
     let dir = TempDir::new().unwrap();
     let fifo = dir.path().join("out");
-    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(
+        std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
     // A reader that never reads, and the pipe already full: sflm's first write would block.
     // O_NONBLOCK (Linux): opening the read end does not wait for a writer.
     let reader = std::os::unix::fs::OpenOptionsExt::custom_flags(fs::OpenOptions::new().read(true), 0o4000)
@@ -190,7 +200,10 @@ fn an_unread_pipe_on_standard_output_does_not_delay_valve_frames() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     // The table could not be printed and the terminal output was blocked: degraded, named.
     assert_eq!(out.status.code(), Some(3), "{stderr}");
-    assert!(stderr.contains("output terminal was still blocked at the end"), "{stderr}");
+    assert!(
+        stderr.contains("output terminal was still blocked at the end"),
+        "{stderr}"
+    );
     assert!(started.elapsed() < Duration::from_secs(20), "{:?}", started.elapsed());
     let frames = board.frames();
     assert!(frames.len() > 80, "{} frames", frames.len());
@@ -219,10 +232,17 @@ fn sigint_before_the_y4m_header_closes_valves_and_reports() {
     assert!(sent.elapsed() < Duration::from_secs(5), "{:?}", sent.elapsed());
     assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
     let s = summary(&report);
-    assert_eq!((s["stopped_by"].as_str(), s["frames"].as_u64()), (Some("SIGINT"), Some(0)));
+    assert_eq!(
+        (s["stopped_by"].as_str(), s["frames"].as_u64()),
+        (Some("SIGINT"), Some(0))
+    );
     std::thread::sleep(Duration::from_millis(100));
     let frames = board.frames();
-    assert_eq!(frames.last().map(|(_, f)| f.mask_bits()), Some(Some(0)), "the board got all-closed");
+    assert_eq!(
+        frames.last().map(|(_, f)| f.mask_bits()),
+        Some(Some(0)),
+        "the board got all-closed"
+    );
     assert!(last_row_states(&csv).iter().all(|v| v == "0"));
     drop(stdin);
 }
@@ -239,7 +259,11 @@ fn a_second_sigterm_during_the_shutdown_keeps_the_closing_rows_and_the_report() 
         .spawn();
     // Into the pass, with nozzles open.
     let start = Instant::now();
-    while !board.frames().iter().any(|(_, f)| f.mask_bits().is_some_and(|m| m != 0)) {
+    while !board
+        .frames()
+        .iter()
+        .any(|(_, f)| f.mask_bits().is_some_and(|m| m != 0))
+    {
         assert!(start.elapsed() < Duration::from_secs(20), "no nozzle opened");
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -249,7 +273,10 @@ fn a_second_sigterm_during_the_shutdown_keeps_the_closing_rows_and_the_report() 
     signal(&child, "TERM");
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(143), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(last_row_states(&csv).iter().all(|v| v == "0"), "the nozzle log ends all closed");
+    assert!(
+        last_row_states(&csv).iter().all(|v| v == "0"),
+        "the nozzle log ends all closed"
+    );
     assert_eq!(summary(&report)["stopped_by"], "SIGTERM");
     let frames = board.frames();
     assert_eq!(frames.last().unwrap().1.mask_bits(), Some(0));
@@ -260,8 +287,7 @@ fn a_run_in_which_no_frame_is_usable_is_an_error_not_a_saving() {
     let dir = TempDir::new().unwrap();
     // Every frame black: each one skipped as unusable, the fail-safe drives the whole pass.
     let rate = sflm_io::FrameRate::new(15, 1).unwrap();
-    let mut w = sflm_io::Y4mWriter::new(Vec::new(), "black".into(), 640, 480, rate, sflm_io::Colorspace::C444)
-        .unwrap();
+    let mut w = sflm_io::Y4mWriter::new(Vec::new(), "black".into(), 640, 480, rate, sflm_io::Colorspace::C444).unwrap();
     let black = vec![0u8; 640 * 480 * 3];
     for _ in 0..30 {
         w.write_frame(&black).unwrap();
@@ -275,7 +301,11 @@ fn a_run_in_which_no_frame_is_usable_is_an_error_not_a_saving() {
         .output();
     assert_ne!(r.code, 0, "{}", r.stderr);
     assert!(r.stderr.contains("only 0 of 30 frames were usable"), "{}", r.stderr);
-    assert!(r.stdout.contains("no saving: only 0 of 30 frames were usable"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("no saving: only 0 of 30 frames were usable"),
+        "{}",
+        r.stdout
+    );
     assert!(!r.stdout.contains("overall saving"), "{}", r.stdout);
     let s = summary(&report);
     assert!(s["unusable"].as_str().is_some_and(|u| u.contains("0 of 30")), "{s}");

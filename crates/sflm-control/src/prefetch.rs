@@ -5,7 +5,9 @@
 //! no fail-safe, and a stop request (Ctrl-C, `SIGTERM`) unheard until the next frame. [`Prefetch`]
 //! runs the source on a reader thread that copies each frame into a buffer of its own (two in
 //! flight, recycled: no allocation per frame in steady state) and hands it over a bounded
-//! channel. The loop's side waits in slices of [`POLL`]:
+//! channel. The loop's side waits in slices of [`POLL`] at most, and with
+//! [`Prefetch::wait_until`] no longer than its next valve tick (the loop on the wall clock,
+//! [`Controller::run_live`](crate::Controller::run_live), runs its ticks between two waits):
 //!
 //! * a stop flag set ends the stream at once (`Ok(None)`): the run writes its records and
 //!   closes the valves even while the reader is blocked;
@@ -222,7 +224,10 @@ impl FrameSource for Prefetch {
                 Waited::Frame(_) => break,
             }
         }
-        let f = self.current.as_ref().ok_or("the frame reader lost the frame it handed over")?;
+        let f = self
+            .current
+            .as_ref()
+            .ok_or("the frame reader lost the frame it handed over")?;
         Ok(Some(FrameRef {
             index: f.index,
             t_s: f.t_s,

@@ -481,14 +481,7 @@ impl Controller {
         speed: SpeedSample,
         matched: Option<Pair>,
     ) -> Step<'s> {
-        let mut step = self.step(
-            StepKind::Frame,
-            frame.index,
-            t_s,
-            speed,
-            false,
-            matched.map(|p| p.a),
-        );
+        let mut step = self.step(StepKind::Frame, frame.index, t_s, speed, false, matched.map(|p| p.a));
         step.gap_frames = matched.map(|p| p.gap_frames);
         step.baseline_m = matched.map(|p| p.baseline_m);
         step.frame = Some(*frame);

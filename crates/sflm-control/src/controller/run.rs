@@ -114,10 +114,13 @@ impl Controller {
         }
     }
 
-    /// Runs the loop on the wall clock to the end of `frames` or its stop flag ([module
-    /// doc](self)): the valve ticks due are run every [`ControllerConfig::tick_s`](super::ControllerConfig::tick_s)
-    /// whatever the frames do; `arrived()` is called when a frame is taken up (after a hold), to
-    /// time its processing.
+    /// Runs the loop on the wall clock to the end of `frames` or its stop flag: it waits for a
+    /// frame ([`Prefetch::wait_until`]) only until the next valve tick is due, and runs the
+    /// ticks due by the clock every [`ControllerConfig::tick_s`](super::ControllerConfig::tick_s)
+    /// with the speed source's odometer, whatever the frames do; `pace` maps the clock onto the
+    /// frames' time ([`LivePace`]); `arrived()` is called when a frame is taken up (after a
+    /// hold), to time its processing. A frame that comes after the ticks passed its time is
+    /// processed on its own time while the valves stay on the clock.
     pub fn run_live(
         &mut self,
         frames: &mut Prefetch,

@@ -3,8 +3,8 @@
 use sflm_core::{Direction, Intrinsics, SflmProfile};
 
 use super::*;
-use crate::controller::LivePace;
 use crate::auto_canopy::AutoCanopyConfig;
+use crate::controller::LivePace;
 use crate::decision::Proportional;
 use crate::device::NoSpeed;
 use crate::source::{ConstantSpeed, FrameSource, SourceError, SpeedSource, Stalled, TrajectoryPoint, TrajectorySpeed};
@@ -855,7 +855,12 @@ fn valve_ticks_keep_their_period_while_live_input_pauses() {
         paused: 15,
         pause: std::time::Duration::from_millis(300),
     };
-    let log = live_run(&mut c, source, LivePace::AsTheyCome, Some(std::time::Duration::from_millis(500)));
+    let log = live_run(
+        &mut c,
+        source,
+        LivePace::AsTheyCome,
+        Some(std::time::Duration::from_millis(500)),
+    );
     // Through the 300 ms pause (under the frame timeout) the ticks go on on the clock, each
     // a tick after the last: the valves follow the odometer and the outputs their heartbeat.
     let (median, longest, at) = gaps(&log);
@@ -887,16 +892,32 @@ fn a_live_stall_engages_the_fail_safe_on_the_clock_and_the_ticks_go_on() {
         paused: 10,
         pause: std::time::Duration::from_millis(400),
     };
-    let log = live_run(&mut c, source, LivePace::AsTheyCome, Some(std::time::Duration::from_millis(150)));
-    let stall = log.iter().position(|(_, s)| s.kind == StepKind::Stalled).expect("a stall");
+    let log = live_run(
+        &mut c,
+        source,
+        LivePace::AsTheyCome,
+        Some(std::time::Duration::from_millis(150)),
+    );
+    let stall = log
+        .iter()
+        .position(|(_, s)| s.kind == StepKind::Stalled)
+        .expect("a stall");
     let (at, s) = &log[stall];
     assert!(s.fail_safe_changed && s.fail_safe == Some(FailSafe::Closed));
     // The stall came on the clock: 150 ms after the last frame step before it.
-    let last_frame = log[..stall].iter().rev().find(|(_, s)| s.kind == StepKind::Frame).unwrap();
+    let last_frame = log[..stall]
+        .iter()
+        .rev()
+        .find(|(_, s)| s.kind == StepKind::Frame)
+        .unwrap();
     let waited = *at - last_frame.0;
     assert!((0.14..0.2).contains(&waited.as_secs_f64()), "{waited:?}");
     // Ticks after it, every nozzle closed, until the next frame.
-    let next_frame = stall + log[stall..].iter().position(|(_, s)| s.kind == StepKind::Frame).unwrap();
+    let next_frame = stall
+        + log[stall..]
+            .iter()
+            .position(|(_, s)| s.kind == StepKind::Frame)
+            .unwrap();
     let ticks = &log[stall + 1..next_frame];
     assert!(ticks.len() > 50 && ticks.iter().all(|(_, s)| s.states == vec![0.0; 4]));
     assert_eq!(c.counters().stalls, 1);
@@ -917,6 +938,10 @@ fn a_file_played_in_real_time_is_held_to_its_frames_times_with_ticks_between() {
     let frames: Vec<_> = log.iter().filter(|(_, s)| s.kind == StepKind::Frame).collect();
     for (at, s) in &frames {
         let late = (*at - start).as_secs_f64() - s.t_s;
-        assert!((0.0..LONGEST_GAP_S).contains(&late), "frame {} at {late} s of its time", s.index);
+        assert!(
+            (0.0..LONGEST_GAP_S).contains(&late),
+            "frame {} at {late} s of its time",
+            s.index
+        );
     }
 }
