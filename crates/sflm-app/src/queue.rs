@@ -148,7 +148,9 @@ impl QueuedSink {
             move |sink: &mut Box<dyn NozzleSink + Send>, m| {
                 // Dropped with the thread's closure: the writer's end.
                 let _ = &finished;
-                let result = match m {
+                // Only a forced write that went through ends a failure (a reopen, or a write of
+                // nothing new, proves nothing: the bank retries with a forced write).
+                let (result, proves) = match m {
                     SinkMessage::States {
                         t_s,
                         states,
@@ -158,9 +160,9 @@ impl QueuedSink {
                         if force {
                             sink.force_next();
                         }
-                        sink.apply(t_s, &states[..len])
+                        (sink.apply(t_s, &states[..len]), force)
                     }
-                    SinkMessage::Reopen => sink.reopen(),
+                    SinkMessage::Reopen => (sink.reopen(), false),
                 };
                 let mut st = theirs.state.lock().unwrap_or_else(|p| p.into_inner());
                 match result {
@@ -171,7 +173,8 @@ impl QueuedSink {
                         }
                         st.failing = Some(text);
                     }
-                    Ok(()) => st.failing = None,
+                    Ok(()) if proves => st.failing = None,
+                    Ok(()) => {}
                 }
             },
         )?;
@@ -271,6 +274,60 @@ mod tests {
         assert_eq!(q.dropped(), 95);
         assert!(q.finish(Duration::from_millis(50)).is_none(), "still stalled");
         gate.wait();
+    }
+
+    /// A log output that fails while `broken` is set, and records what it wrote.
+    struct Flaky {
+        broken: Arc<std::sync::atomic::AtomicBool>,
+        wrote: Arc<Mutex<Vec<f32>>>,
+    }
+
+    impl NozzleSink for Flaky {
+        fn name(&self) -> &str {
+            "csv:flaky"
+        }
+        fn role(&self) -> OutputRole {
+            OutputRole::Log
+        }
+        fn apply(&mut self, _t_s: f64, states: &[f32]) -> Result<(), SourceError> {
+            if self.broken.load(Ordering::SeqCst) {
+                return Err("broken pipe".into());
+            }
+            self.wrote.lock().unwrap().push(states[0]);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_queued_log_output_is_failing_until_a_forced_write_goes_through() {
+        let broken = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let wrote = Arc::new(Mutex::new(Vec::new()));
+        let flaky = Flaky {
+            broken: broken.clone(),
+            wrote: wrote.clone(),
+        };
+        let (mut q, done) = QueuedSink::new(Box::new(flaky), Arc::new(AtomicU64::new(0))).unwrap();
+        let settle = || std::thread::sleep(Duration::from_millis(50));
+        assert!(q.apply(0.0, &[1.0]).is_ok(), "queued: the failure is not known yet");
+        settle();
+        assert!(q.apply(0.1, &[1.0]).is_err(), "the writer's failure comes back");
+        // A retry as the bank makes it: reopened and forced, still broken.
+        q.reopen().unwrap();
+        q.force_next();
+        assert!(q.apply(0.2, &[1.0]).is_err());
+        settle();
+        q.force_next();
+        assert!(q.apply(0.3, &[1.0]).is_err(), "a reopen that worked is no recovery");
+        settle();
+        broken.store(false, Ordering::SeqCst);
+        q.force_next();
+        let _ = q.apply(0.4, &[0.0]);
+        settle();
+        q.force_next();
+        assert!(q.apply(0.5, &[0.0]).is_ok(), "a forced write went through");
+        drop(q);
+        assert!(done.recv_timeout(Duration::from_secs(5)).is_err(), "the writer ended");
+        assert_eq!(wrote.lock().unwrap().as_slice(), &[0.0, 0.0]);
     }
 
     #[test]
