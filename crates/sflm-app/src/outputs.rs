@@ -469,9 +469,9 @@ impl Outputs {
                 ));
             }
         }
-        if let Err(e) = self.pictures.finish() {
-            problems.push(format!("{e:#}"));
-        }
+        let (lost, error) = self.pictures.finish(WRITER_WAIT);
+        self.pictures_lost += lost;
+        problems.extend(error);
         // The log outputs' queues close with the bank (its reports are read before this).
         let nozzles = self.sent.len();
         drop(std::mem::replace(
@@ -601,6 +601,7 @@ mod tests {
             threshold_pct: 15.0,
             zones: Vec::new(),
             pending: Default::default(),
+            writer: None,
         }
     }
 

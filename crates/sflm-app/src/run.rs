@@ -325,7 +325,7 @@ fn pictures(config: &RunConfig, input: &mut Input, controller: &Controller, cano
     Ok(Pictures {
         masks: config.mask_out.clone(),
         overlay: config.overlay.as_ref().map(|p| match is_y4m(p) {
-            true => OverlaySink::Y4m(p.clone(), None),
+            true => OverlaySink::Y4m(p.clone()),
             false => OverlaySink::Dir(p.clone()),
         }),
         names: input.names.take(),
@@ -335,6 +335,7 @@ fn pictures(config: &RunConfig, input: &mut Input, controller: &Controller, cano
         threshold_pct: config.threshold_pct,
         zones: controller.zones().spans().to_vec(),
         pending: Default::default(),
+        writer: None,
     })
 }
 
