@@ -87,8 +87,8 @@ pub mod zones;
 
 pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
 pub use controller::{
-    Applied, Command, CommandError, CommandQueue, CommandSender, Controller, ControllerConfig, FailSafe, LoopCounters,
-    LoopError, Master, NozzleMode, OverrideState, Step, StepKind, command_queue,
+    Applied, Command, CommandError, CommandQueue, CommandSender, Controller, ControllerConfig, FailSafe, LivePace,
+    LoopCounters, LoopError, Master, NozzleMode, OverrideState, Step, StepKind, command_queue,
 };
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};
@@ -100,7 +100,7 @@ pub use fusion::{
 };
 pub use optical::{OpticalSpeed, optical_speed};
 pub use outputs::{OutputBank, OutputEvent, OutputReport};
-pub use prefetch::Prefetch;
+pub use prefetch::{Prefetch, Waited};
 pub use source::{
     BadFrame, ConstantSpeed, FrameRef, FrameSource, SourceError, SpeedSample, SpeedSource, Stalled, TrajectoryPoint,
     TrajectorySpeed,

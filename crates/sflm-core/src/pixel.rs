@@ -1004,7 +1004,11 @@ fn morph_pass<const DILATE: bool>(cur: &mut [u64], tmp: &mut [u64], fill: &mut [
     for k in 1..=r.min(63) {
         for j in 0..nw {
             let col = &cur[j * h..(j + 1) * h];
-            let next = if j + 1 < nw { &cur[(j + 1) * h..(j + 2) * h] } else { &*fill };
+            let next = if j + 1 < nw {
+                &cur[(j + 1) * h..(j + 2) * h]
+            } else {
+                &*fill
+            };
             let prev = if j > 0 { &cur[(j - 1) * h..j * h] } else { &*fill };
             let out = &mut tmp[j * h..(j + 1) * h];
             for y in 0..h {
@@ -1385,7 +1389,11 @@ mod tests {
                         .collect();
                     let mut got = bitmap.clone();
                     morph(&mut got, &mut words, w, h, r, closing);
-                    assert_eq!(got, naive_morph(&bitmap, w, h, r, closing), "w {w} r {r} closing {closing}");
+                    assert_eq!(
+                        got,
+                        naive_morph(&bitmap, w, h, r, closing),
+                        "w {w} r {r} closing {closing}"
+                    );
                 }
             }
         }
@@ -1394,7 +1402,9 @@ mod tests {
     #[test]
     fn packing_keeps_every_pattern_of_eight_pixels() {
         for v in 0..256u32 {
-            let row: Vec<u8> = (0..72).map(|i| ((v >> (i % 8)) & 1) as u8 ^ u8::from(i >= 64)).collect();
+            let row: Vec<u8> = (0..72)
+                .map(|i| ((v >> (i % 8)) & 1) as u8 ^ u8::from(i >= 64))
+                .collect();
             let words = [pack64(&row[..64]), pack64(&row[64..])];
             let mut back = vec![9u8; 72];
             unpack64(words[0], &mut back[..64]);
