@@ -355,6 +355,9 @@ impl Outputs {
             // Logged when they begin (the fail-safe change below), not at every step.
             StepKind::NoSpeed | StepKind::Stalled | StepKind::Frame | StepKind::Tick => {}
         }
+        for note in step.commands {
+            self.log(step.t_s, note);
+        }
         if step.fail_safe_changed {
             let why = match step.kind {
                 StepKind::NoSpeed => format!("no usable speed ({})", step.reason.unwrap_or("no sensor")),
@@ -628,6 +631,7 @@ mod tests {
             canopy: &canopy,
             canopy_band: CanopyThreshold::new(1.0, 2.0).unwrap(),
             overrides: sflm_control::OverrideState::NONE,
+            commands: &[],
         })
     }
 

@@ -112,6 +112,15 @@ pub trait Monitor {
     /// The run is assembled and its loop starts.
     fn start(&mut self, _run: &RunDescription) {}
 
+    /// The operator's way in: the queue whose commands (master off / auto / all-on, a nozzle
+    /// forced on / off / auto, the threshold, the canopy band, a mark) the loop takes at every
+    /// valve tick and frame, range-checked, each written to the events log (asked once, before
+    /// the loop starts; `None`: no commands). Keep the [`CommandSender`](sflm_control::CommandSender)
+    /// of [`sflm_control::command_queue`] and send from any thread: a full queue refuses at once.
+    fn commands(&mut self) -> Option<sflm_control::CommandQueue> {
+        None
+    }
+
     /// Step `step` is done; `sent` is what the valve outputs received (the controller's states,
     /// or the output fail-safe's), index 0 for nozzle 1.
     fn step(&mut self, step: &Step<'_>, sent: &[f32]);
@@ -163,6 +172,9 @@ pub fn run_with_sinks(
 ) -> Result<Outcome> {
     let started = Instant::now();
     let mut run = assemble(config, stop, sinks)?;
+    if let Some(queue) = monitor.commands() {
+        run.controller.attach_commands(queue);
+    }
     monitor.start(&run.description);
     let ended = run_loop(&mut run, config, monitor);
     let closed = close(&mut run, monitor);
@@ -553,6 +565,82 @@ mod tests {
         fn closed(&mut self, all_took_it: bool) {
             assert!(self.closed.is_none(), "closed once");
             self.closed = Some(all_took_it);
+        }
+    }
+
+    /// An operator on the run's command channel: master off at frame 60, a threshold out of
+    /// range, then auto again at frame 90.
+    struct Operator {
+        sender: sflm_control::CommandSender,
+        queue: Option<sflm_control::CommandQueue>,
+        frames: u64,
+        open_after_off: u64,
+        steps_after_off: u64,
+        open_after_auto: u64,
+        notes: Vec<String>,
+    }
+
+    impl Monitor for Operator {
+        fn commands(&mut self) -> Option<sflm_control::CommandQueue> {
+            self.queue.take()
+        }
+        fn step(&mut self, step: &Step<'_>, sent: &[f32]) {
+            self.notes.extend(step.commands.iter().cloned());
+            let open = sent.iter().any(|&s| s > 0.0);
+            if (61..90).contains(&self.frames) {
+                self.steps_after_off += 1;
+                self.open_after_off += u64::from(open);
+            } else if self.frames > 91 {
+                self.open_after_auto += u64::from(open);
+            }
+            if step.kind == StepKind::Frame {
+                self.frames += 1;
+                let send = |c: &str| self.sender.send(c.parse().unwrap()).unwrap();
+                match self.frames {
+                    60 => {
+                        send("master off");
+                        send("threshold 120");
+                    }
+                    90 => send("master auto"),
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn commands_from_the_monitor_reach_the_valves_at_the_next_step_and_the_events_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = RunConfig::resolve(&RunArgs {
+            report: Some(dir.path().join("report")),
+            quiet: true,
+            ..RunArgs::default()
+        })
+        .unwrap();
+        let (sender, queue) = sflm_control::command_queue(16).unwrap();
+        let mut op = Operator {
+            sender,
+            queue: Some(queue),
+            frames: 0,
+            open_after_off: 0,
+            steps_after_off: 0,
+            open_after_auto: 0,
+            notes: Vec::new(),
+        };
+        run_with(&config, &Stop::new(), &mut op).unwrap();
+        assert!(op.steps_after_off > 0);
+        assert_eq!(op.open_after_off, 0, "a nozzle was sent open under master off");
+        assert!(op.open_after_auto > 0, "master auto did not give the plan back");
+        assert_eq!(op.notes.len(), 3, "{:?}", op.notes);
+        assert!(op.notes[0].contains("master off"), "{:?}", op.notes);
+        assert!(
+            op.notes[1].starts_with("command refused") && op.notes[1].contains("120"),
+            "{:?}",
+            op.notes
+        );
+        let log = std::fs::read_to_string(dir.path().join("report/events.log")).unwrap();
+        for note in &op.notes {
+            assert!(log.contains(note.as_str()), "{note} not in the events log:\n{log}");
         }
     }
 

@@ -55,6 +55,31 @@ impl Controller {
         taken
     }
 
+    /// Takes the commands of `queue` at every step from now on (tick, frame, skipped frame,
+    /// no speed, stall), before the step's valve states are decided: a command sent between two
+    /// steps reaches the valves at the next one, on the valve clock. What each did is in
+    /// [`Step::commands`](crate::Step::commands) of that step.
+    pub fn attach_commands(&mut self, queue: CommandQueue) {
+        self.attached = Some(queue);
+    }
+
+    /// The commands of the attached queue at time `t_s`, their outcomes as text for the step.
+    pub(super) fn drain_attached(&mut self, t_s: f64) {
+        self.command_notes.clear();
+        let Some(queue) = self.attached.take() else {
+            return;
+        };
+        let mut notes = std::mem::take(&mut self.command_notes);
+        self.drain_commands(&queue, t_s, &mut |outcome| {
+            notes.push(match outcome {
+                Ok(applied) => format!("command {applied}"),
+                Err(e) => format!("command refused: {e}"),
+            })
+        });
+        self.command_notes = notes;
+        self.attached = Some(queue);
+    }
+
     /// The commands applied so far, in order (the first [`MAX_LOGGED`]), for the report.
     pub fn commands(&self) -> &[Applied] {
         &self.commands

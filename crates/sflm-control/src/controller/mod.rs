@@ -149,6 +149,11 @@ pub struct Controller {
     room_px: usize,
     /// The operator's commands applied, the first [`MAX_LOGGED`].
     commands: Vec<command::Applied>,
+    /// The queue the run loop's commands come from ([`Controller::attach_commands`]), drained
+    /// at every step.
+    attached: Option<CommandQueue>,
+    /// What the commands drained at the current step did, as the events log writes it.
+    command_notes: Vec<String>,
     /// Commands applied beyond those.
     commands_unlogged: u64,
 }
@@ -227,6 +232,8 @@ impl Controller {
             room_px,
             commands: Vec::new(),
             commands_unlogged: 0,
+            attached: None,
+            command_notes: Vec::new(),
             config,
         })
     }
@@ -279,6 +286,7 @@ impl Controller {
 
     /// Processes one frame with the speed at its time.
     pub fn process<'s>(&'s mut self, frame: &FrameRef<'s>, speed: SpeedSample) -> Result<Step<'s>, LoopError> {
+        self.drain_attached(frame.t_s);
         self.admit(frame, speed)?;
         let moving = self.valves.moving(speed.speed_mps);
         let head = self.ring.convert(frame.rgb);
@@ -527,6 +535,7 @@ impl Controller {
     /// fail-safe at once (counted once per stall), without moving the valves' clock, until the
     /// next frame.
     pub fn stall(&mut self, waited_s: f64) -> Step<'_> {
+        self.drain_attached(self.valves.actuated_s().unwrap_or(0.0));
         let engage = !self.valves.frame_fail_safe();
         if engage {
             self.valves.engage(self.config.fail_safe);
@@ -548,6 +557,7 @@ impl Controller {
     /// A valve tick between frames at `t_s` (after the last step, before the next frame):
     /// advances the delay line to the odometer `speed` gives and returns the valves' states.
     pub fn tick(&mut self, t_s: f64, speed: SpeedSample) -> Result<Step<'_>, LoopError> {
+        self.drain_attached(t_s);
         let index = self.last_seen.unwrap_or(0);
         let control = |source| LoopError::Control {
             frame: Some(index),
@@ -572,6 +582,7 @@ impl Controller {
     /// [`ControllerConfig::max_bad_frames`] in a row, and advances the valves to `t_s` when the
     /// source gave the frame's time (else they stay as they are).
     pub fn skip(&mut self, bad: &BadFrame, speed: Option<SpeedSample>) -> Result<Step<'_>, LoopError> {
+        self.drain_attached(bad.t_s.or(self.valves.actuated_s()).unwrap_or(0.0));
         self.counters.bad_frames += 1;
         self.last_seen = Some(bad.index);
         self.bad_in_a_row = self.bad_in_a_row.saturating_add(1);
@@ -609,6 +620,7 @@ impl Controller {
     /// any, is not processed. The statistics count the time now, and the distance travelled
     /// meanwhile, with these states, when a speed is back.
     pub fn no_speed(&mut self, t_s: f64, index: u64, reason: &str) -> Step<'_> {
+        self.drain_attached(t_s);
         self.counters.no_speed += 1;
         let (t_s, engaged) = self.valves.no_speed(t_s, self.config.no_speed);
         if engaged {
@@ -667,6 +679,7 @@ impl Controller {
             shifts: self.estimator.shifts(),
             canopy: self.estimator.canopy(),
             canopy_band: self.band,
+            commands: &self.command_notes,
         }
     }
 }

@@ -73,6 +73,9 @@ pub struct Step<'a> {
     pub canopy: &'a CanopyMap,
     /// The canopy band in force ([`Controller::canopy_band`](crate::Controller::canopy_band)).
     pub canopy_band: CanopyThreshold,
+    /// What the operator's commands taken at this step did (applied, or refused and why), as
+    /// the events log writes them ([`Controller::attach_commands`](crate::Controller::attach_commands)).
+    pub commands: &'a [String],
 }
 
 /// Frames the loop saw and what became of them.
