@@ -1,6 +1,6 @@
 //! Where `sflm run` gets its frames: a directory of images, a YUV4MPEG2 file or pipe (a camera
 //! through `ffmpeg -f yuv4mpegpipe`); and where it writes its overlay video. (Playing a file at
-//! its frame rate, `--realtime`, is the loop's pacer: `sflm_control::Controller::run_paced`.)
+//! its frame rate, `--realtime`, is the loop's pacer: `sflm_control::Controller::run_live`, which holds each frame to its time with the valve ticks on the wall clock between.)
 //!
 //! Every source is a [`sflm_control::FrameSource`] delivering packed 8-bit RGB in a buffer it
 //! reuses from frame to frame. A frame it cannot deliver while its stream goes on (a corrupt
