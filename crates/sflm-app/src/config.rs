@@ -6,8 +6,7 @@
 //! This is the project's version of ripgrep's `lowargs → hiargs`: nothing after this module
 //! looks at a flag or a key again.
 
-use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use sflm_control::{DecisionConfig, FailSafe, Proportional};
 use sflm_core::{Direction, SflmProfile};
@@ -186,27 +185,7 @@ fn hysteresis_pct(threshold_pct: f64, hysteresis_pct: Option<f64>) -> Result<f64
     }
 }
 
-/// The largest config or scene file read, bytes: a real one is a few kilobytes, and a path that
-/// is no file at all (`/dev/zero`, a device) must not fill the memory.
-pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
-
-/// The text of the TOML file `path` (`--config` of `sflm run` and `sflm simulate`), read through
-/// [`MAX_CONFIG_BYTES`]: a longer file is refused, naming it and the bound, before more of it is
-/// read. `what` names the file in errors (`the config`, `the scene file`).
-pub fn read_config_text(path: &Path, what: &str) -> Result<String> {
-    let file = std::fs::File::open(path).with_context(|| format!("cannot read {what} {}", path.display()))?;
-    let mut text = String::new();
-    file.take(MAX_CONFIG_BYTES + 1)
-        .read_to_string(&mut text)
-        .with_context(|| format!("cannot read {what} {}", path.display()))?;
-    if text.len() as u64 > MAX_CONFIG_BYTES {
-        bail!(
-            "{what} {} is larger than {MAX_CONFIG_BYTES} bytes (1 MiB), the most a config file may hold: is it a config file?",
-            path.display()
-        );
-    }
-    Ok(text)
-}
+pub use crate::sprayer::{MAX_CONFIG_BYTES, read_config_text};
 
 impl RunConfig {
     /// Resolves the flags against the `--config` file they name (read and checked here); every

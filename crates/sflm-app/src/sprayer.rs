@@ -6,10 +6,11 @@
 //! every value is checked against its range (the numeric ones against [`crate::settings`], the
 //! table the flags use too); errors name the file, the key, the value and the valid range.
 
+use std::io::Read;
 use std::path::Path;
 
 use crate::settings;
-use crate::{Result, bail};
+use crate::{Context, Result, bail};
 use serde::Deserialize;
 use sflm_control::FailSafe;
 use sflm_core::Direction;
@@ -225,7 +226,7 @@ pub fn parse_canopy(s: &str) -> Result<CanopyBand, String> {
 impl SprayerFile {
     /// Reads, parses and checks `path`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = crate::config::read_config_text(path, "the config")?;
+        let text = read_config_text(path, "the config")?;
         Self::parse(&text, path)
     }
 
@@ -372,6 +373,28 @@ impl SprayerFile {
         }
         Ok(())
     }
+}
+
+/// The largest config or scene file read, bytes: a real one is a few kilobytes, and a path that
+/// is no file at all (`/dev/zero`, a device) must not fill the memory.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The text of the TOML file `path` (`--config` of `sflm run` and `sflm simulate`), read through
+/// [`MAX_CONFIG_BYTES`]: a longer file is refused, naming it and the bound, before more of it is
+/// read. `what` names the file in errors (`the config`, `the scene file`).
+pub fn read_config_text(path: &Path, what: &str) -> Result<String> {
+    let file = std::fs::File::open(path).with_context(|| format!("cannot read {what} {}", path.display()))?;
+    let mut text = String::new();
+    file.take(MAX_CONFIG_BYTES + 1)
+        .read_to_string(&mut text)
+        .with_context(|| format!("cannot read {what} {}", path.display()))?;
+    if text.len() as u64 > MAX_CONFIG_BYTES {
+        bail!(
+            "{what} {} is larger than {MAX_CONFIG_BYTES} bytes (1 MiB), the most a config file may hold: is it a config file?",
+            path.display()
+        );
+    }
+    Ok(text)
 }
 
 #[cfg(test)]
