@@ -993,7 +993,7 @@ fn morph_pass<const DILATE: bool>(cur: &mut [u64], tmp: &mut [u64], fill: &mut [
     let nw = w.div_ceil(64);
     // Beyond the band: what changes nothing (0 for a dilation, 1 for an erosion).
     fill.fill(if DILATE { 0 } else { u64::MAX });
-    if w % 64 != 0 {
+    if !w.is_multiple_of(64) {
         let pad = u64::MAX << (w % 64);
         for v in &mut cur[(nw - 1) * h..] {
             *v = if DILATE { *v & !pad } else { *v | pad };

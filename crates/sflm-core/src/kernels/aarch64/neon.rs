@@ -271,7 +271,7 @@ pub(crate) unsafe fn tile_box<const RX: usize>(
     best: &mut [[u16; 16]; 8],
 ) {
     let n = rows + 2 * ry;
-    assert!(n >= 1 && n <= 22 && rows <= 8 && RX <= 7);
+    assert!((1..=22).contains(&n) && rows <= 8 && RX <= 7);
     assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
     let taps = 2 * ry + 1;
     // Rows 0 .. n written before any is read: no zeroing.
