@@ -131,6 +131,14 @@ impl Report<'_> {
                 "latency from frame arrival to nozzle commands: median {median:.0} µs, p99 {p99:.0} µs"
             );
         }
+        let counters = self.controller.counters();
+        if counters.commands + counters.refused_commands > 0 {
+            let _ = writeln!(
+                out,
+                "operator's commands: {} applied, {} refused (each in the events log and summary.json)",
+                counters.commands, counters.refused_commands
+            );
+        }
         if self.queue_drops > 0 {
             let _ = writeln!(
                 out,
@@ -340,6 +348,8 @@ impl Report<'_> {
             canopy_min_m: self.controller.canopy_band().near_m,
             canopy_tracked: self.controller.canopy_tracked(),
             colour: config.sflm.pixel.is_some_and(|p| p.vegetation.is_some()),
+            commands: self.controller.commands().iter().map(|a| a.to_string()).collect(),
+            commands_refused: self.controller.counters().refused_commands,
             error: self.error.clone(),
             fail_safe: config.fail_safe.as_str().to_string(),
             fail_safes: counters.fail_safes + self.output_fail_safes,
@@ -425,6 +435,13 @@ pub struct Summary {
     /// The per-pixel vegetation index told leaves from wood (off: depth alone, `--no-colour`,
     /// or a profile without per-pixel decisions).
     pub colour: bool,
+    /// The operator's commands applied, in order, as the events log writes them (time,
+    /// odometer, the command and what it replaced; the first 10 000).
+    #[serde(default)]
+    pub commands: Vec<String>,
+    /// The operator's commands refused (out of range; each named in the events log).
+    #[serde(default)]
+    pub commands_refused: u64,
     /// The error that ended the run, if one did.
     pub error: Option<String>,
     /// What the nozzles did under the frame fail-safe.

@@ -642,6 +642,12 @@ mod tests {
         for note in &op.notes {
             assert!(log.contains(note.as_str()), "{note} not in the events log:\n{log}");
         }
+        // And the report: the two applied in order, the refusal counted.
+        let text = std::fs::read_to_string(dir.path().join("report/summary.json")).unwrap();
+        let summary: crate::report::Summary = serde_json::from_str(&text).unwrap();
+        assert_eq!(summary.commands.len(), 2, "{:?}", summary.commands);
+        assert!(summary.commands[0].contains("master off") && summary.commands[1].contains("master auto"));
+        assert_eq!(summary.commands_refused, 1);
     }
 
     #[test]
