@@ -827,19 +827,25 @@ fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &T
     tile_box_generic(a, b, off, t, best);
 }
 
+/// The first columns of A's and B's 32 residual columns of a tile at column `x` (box half
+/// width `rx`, B `off` columns from A), when both runs lie inside a frame `w` wide.
+fn columns_inside(w: usize, x: usize, rx: usize, off: isize) -> Option<(usize, usize)> {
+    let xa = x as isize - rx as isize;
+    let xb = xa + off;
+    let inside = |x: isize| x >= 0 && x + SPAN as isize <= w as isize;
+    (inside(xa) && inside(xb)).then_some((xa as usize, xb as usize))
+}
+
 /// [`tile_box`] by the NEON kernel, when the tile's 32 columns lie inside both frames (false:
 /// nothing done, the generic code clamps the columns).
 #[cfg(target_arch = "aarch64")]
 fn tile_box_neon(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) -> bool {
-    let w = a.width() as isize;
-    let xa = t.x as isize - t.rx as isize;
-    let xb = xa + off;
-    if !(xa >= 0 && xa + SPAN as isize <= w && xb >= 0 && xb + SPAN as isize <= w) {
+    let Some((xa, xb)) = columns_inside(a.width(), t.x, t.rx, off) else {
         return false;
-    }
+    };
     let n = t.rows + 2 * t.ry;
     let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
-    let (ra, rb) = (&ra[xa as usize..], &rb[xb as usize..]);
+    let (ra, rb) = (&ra[xa..], &rb[xb..]);
     let (sa, sb) = (a.stride(), b.stride());
     // SAFETY: NEON is the aarch64 baseline; the rows hold (n − 1)·stride + 32 bytes from the
     // first column (the columns are inside the frame), n <= 8 + 14, rows <= 8 (the kernel
@@ -902,7 +908,7 @@ fn tile_box_rx<const RX: usize>(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, 
     let diff = &mut diff[..n];
     // Both rows' 32 columns inside the frame: straight loads; else each column clamped into a
     // copy (one loop for both, so that it is vectorised).
-    let fast = xa0 >= 0 && xa0 + SPAN as isize <= w && xb0 >= 0 && xb0 + SPAN as isize <= w;
+    let fast = columns_inside(a.width(), t.x, RX, off).is_some();
     let clamp = |x: isize| x.clamp(0, w - 1) as usize;
     let (mut ca, mut cb) = ([0u8; SPAN], [0u8; SPAN]);
     // The rows as one slice each, so that a row is an offset rather than a look-up.
