@@ -107,7 +107,8 @@ pub struct RunConfig {
     pub open_latency_s: Option<f64>,
     /// Valve closing latency, seconds.
     pub close_latency_s: Option<f64>,
-    /// Decide on the slice of the band that looks at the wall travelled since the last frame.
+    /// Decide each stretch of wall on the cell column that looks at it (false: on the whole
+    /// band).
     pub slice: bool,
     /// PWM valves: duty from the leaf percentage.
     pub proportional: Option<Proportional>,
@@ -262,7 +263,7 @@ impl RunConfig {
             nozzle_offset_m: args.nozzle_offset.or(file.nozzles.offset_m),
             open_latency_s: file.nozzles.open_latency_s,
             close_latency_s: file.nozzles.close_latency_s,
-            slice: args.slice || file.decision.slice.unwrap_or(false),
+            slice: !args.whole_band && file.decision.slice.unwrap_or(true),
             proportional,
             profile,
             green_mask: args.green_mask || file.matcher.green_mask.unwrap_or(false),

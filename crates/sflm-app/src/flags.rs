@@ -100,11 +100,11 @@ pub struct RunArgs {
     /// the background's shifts, and the canopy decided pixel by pixel.
     #[arg(help_heading = "Canopy", long)]
     pub paper: bool,
-    /// Decide on the slice of the band that looks at the wall travelled since the last frame
-    /// (centred on the optical axis) instead of the whole band's 0.5–1 m of wall: more product
-    /// saved, a little more canopy missed at stops (docs/RESULTS.md).
+    /// Decide each nozzle on the whole band's 0.5–1 m of wall at once, instead of each few
+    /// centimetres of wall on the cell column that looks at it (the default): more canopy
+    /// missed, less product saved (docs/RESULTS.md).
     #[arg(help_heading = "Canopy", long)]
-    pub slice: bool,
+    pub whole_band: bool,
     /// Constant speed, m/s (0 ..= 10): the simulated pass's speed, or for other inputs the
     /// shorthand for `--speed-source const:V`.
     #[arg(help_heading = "Speed", long, allow_negative_numbers = true, value_parser = |s: &str| settings::SPEED_MPS.parse(s), value_name = "M/S")]

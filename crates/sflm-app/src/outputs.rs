@@ -627,6 +627,7 @@ mod tests {
             frame: None,
             decided_frame: None,
             decided_m: None,
+            plan: &[],
             shifts: &shifts,
             canopy: &canopy,
             canopy_band: CanopyThreshold::new(1.0, 2.0).unwrap(),

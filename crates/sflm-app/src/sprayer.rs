@@ -109,7 +109,8 @@ pub struct DecisionSection {
     pub margin_before_m: Option<f64>,
     /// Close this far after the canopy, metres.
     pub margin_after_m: Option<f64>,
-    /// Decide on the slice of the band that looks at the wall travelled since the last frame.
+    /// Decide each stretch of wall on the cell column that looks at it (false: on the whole
+    /// band).
     pub slice: Option<bool>,
 }
 

@@ -64,10 +64,10 @@ pub struct SprayArgs {
     /// instead of `sflm run`'s default (the same sizes with sub-pixel shifts and both tests).
     #[arg(long)]
     pub paper: bool,
-    /// Decide on the slice of the band that looks at the wall travelled since the last frame,
-    /// not on the whole band (as `sflm run --slice`).
+    /// Decide each nozzle on the whole band at once, not each few centimetres of wall on the
+    /// cell column that looks at it (as `sflm run --whole-band`).
     #[arg(long)]
-    pub slice: bool,
+    pub whole_band: bool,
     /// Start the scored stretch this far along the wall, metres (0 ..= half the length): the
     /// first frames fill the controller's ring before it decides anything.
     #[arg(long, default_value_t = 0.5, value_parser = parse_lead_in, value_name = "M")]
@@ -274,7 +274,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         green_mask: args.green_mask,
         no_colour: args.no_colour,
         paper: args.paper,
-        slice: args.slice,
+        slice: !args.whole_band,
         lead_in_m: args.lead_in,
     };
     if let Some(out) = &args.out {
@@ -353,7 +353,7 @@ pub fn run(args: &SprayArgs) -> Result<()> {
         json["green_mask"] = args.green_mask.into();
         json["colour"] = (!args.no_colour && !args.paper).into();
         json["paper_profile"] = args.paper.into();
-        json["slice"] = args.slice.into();
+        json["slice"] = (!args.whole_band).into();
         let p = dir.join("spray.json");
         let text = serde_json::to_string_pretty(&json).context("serialising the report")?;
         std::fs::write(&p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;

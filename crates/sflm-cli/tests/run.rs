@@ -392,11 +392,13 @@ fn a_config_file_sets_the_run_and_flags_override_it() {
     let summary = common::summary(&report);
     assert_eq!(summary["fail_safe"], "hold");
     // Without the file: the default profile, the paper's sizes with the refinements; the
-    // decisions on the band's slice that looks at the wall travelled.
-    Sflm::new("run --nozzles 4 --slice").report(&report).ok();
+    // decisions per cell column, or on the whole band.
+    Sflm::new("run --nozzles 4").report(&report).ok();
     let summary = common::summary(&report);
     assert_eq!(summary["paper_profile"], false);
     assert_eq!(summary["slice"], true);
+    Sflm::new("run --nozzles 4 --whole-band").report(&report).ok();
+    assert_eq!(common::summary(&report)["slice"], false);
 }
 
 #[test]

@@ -168,7 +168,7 @@ impl Zones {
     ///
     /// `out` receives one value per nozzle, `out[0]` for nozzle 1.
     pub fn leaf_fractions(&self, map: &CanopyMap, out: &mut [f64]) -> Result<(), Error> {
-        self.leaf_fractions_of(map.geometry(), map.states(), out)
+        self.fractions(map.geometry(), map.states(), map.covers(), 0..map.geometry().cols, out)
     }
 
     /// [`Zones::leaf_fractions`] over the map's cell columns `cols` only (clamped to the map):
@@ -179,7 +179,7 @@ impl Zones {
         cols: std::ops::Range<usize>,
         out: &mut [f64],
     ) -> Result<(), Error> {
-        self.fractions(map.geometry(), map.states(), cols, out)
+        self.fractions(map.geometry(), map.states(), map.covers(), cols, out)
     }
 
     /// [`Zones::leaf_fractions`] over a grid and its row-major states, for maps built elsewhere.
@@ -189,17 +189,19 @@ impl Zones {
         states: &[CanopyState],
         out: &mut [f64],
     ) -> Result<(), Error> {
-        self.fractions(geometry, states, 0..geometry.cols, out)
+        self.fractions(geometry, states, None, 0..geometry.cols, out)
     }
 
     fn fractions(
         &self,
         geometry: &GridGeometry,
         states: &[CanopyState],
+        covers: Option<&[f32]>,
         cols: std::ops::Range<usize>,
         out: &mut [f64],
     ) -> Result<(), Error> {
         let cols = cols.start.min(geometry.cols)..cols.end.min(geometry.cols);
+        let covers = covers.filter(|c| c.len() == states.len());
         if states.len() != geometry.len() {
             return Err(Error::Length {
                 what: "canopy_states",
@@ -215,19 +217,22 @@ impl Zones {
             });
         }
         for (i, (span, out)) in self.spans.iter().zip(out.iter_mut()).enumerate() {
-            let (mut cells, mut canopy) = (0usize, 0usize);
-            let mut count = |states: &[CanopyState]| {
-                let states = &states[cols.clone()];
-                cells += states.len();
-                canopy += states.iter().filter(|&&s| s == CanopyState::Canopy).count();
+            let (mut cells, mut canopy) = (0usize, 0.0f64);
+            let mut count = |row: usize| {
+                let range = row * geometry.cols + cols.start..row * geometry.cols + cols.end;
+                cells += range.len();
+                canopy += match covers {
+                    Some(covers) => covers[range].iter().map(|&c| f64::from(c)).sum::<f64>(),
+                    None => states[range].iter().filter(|&&s| s == CanopyState::Canopy).count() as f64,
+                };
             };
             let mut seen = false;
             if geometry.cols > 0 {
-                for (row, states) in states.chunks_exact(geometry.cols).enumerate() {
+                for row in 0..geometry.rows {
                     let y = geometry.first_y_px as f64 + row as f64 * geometry.pitch_y_px as f64;
                     if span.contains(y) {
                         seen = true;
-                        count(states);
+                        count(row);
                     }
                 }
                 if !seen && self.nearest && geometry.rows > 0 {
@@ -236,7 +241,7 @@ impl Zones {
                     let pitch = f64::from(geometry.pitch_y_px).max(f64::MIN_POSITIVE);
                     let row = ((middle - f64::from(geometry.first_y_px)) / pitch).round();
                     let row = row.clamp(0.0, (geometry.rows - 1) as f64) as usize;
-                    count(&states[row * geometry.cols..(row + 1) * geometry.cols]);
+                    count(row);
                 }
             }
             if cells == 0 {
@@ -249,7 +254,7 @@ impl Zones {
                     pitch_y_px: geometry.pitch_y_px,
                 });
             }
-            *out = canopy as f64 / cells as f64;
+            *out = canopy / cells as f64;
         }
         Ok(())
     }

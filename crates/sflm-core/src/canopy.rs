@@ -78,6 +78,9 @@ pub struct CanopyMap {
     states: Vec<CanopyState>,
     /// How many of `states` are [`CanopyState::Canopy`] (counted wherever they change).
     canopy: usize,
+    /// The canopy share `0 ..= 1` of each cell's pitch, when the canopy was decided pixel by
+    /// pixel ([`CanopyMap::covers`]); empty otherwise.
+    covers: Vec<f32>,
 }
 
 /// The smallest `f32` at or above `x` (NaN for NaN): for every `f32` value `s`,
@@ -142,6 +145,7 @@ impl CanopyMap {
         let (lo, hi) = (f32_at_least(lo), f32_at_most(hi));
         // Every state is written below: the old ones need no clearing.
         self.states.resize(shifts.len(), CanopyState::Clear);
+        self.covers.clear();
         #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let (mut done, mut canopy) = (0, 0);
         #[cfg(target_arch = "x86_64")]
@@ -175,13 +179,34 @@ impl CanopyMap {
     pub fn apply_green(&mut self, green: &[bool]) {
         assert_eq!(green.len(), self.states.len(), "one green value per cell");
         let mut canopy = 0;
-        for (state, &g) in self.states.iter_mut().zip(green) {
+        for (i, (state, &g)) in self.states.iter_mut().zip(green).enumerate() {
             if *state == CanopyState::Canopy && !g {
                 *state = CanopyState::Clear;
+                if let Some(c) = self.covers.get_mut(i) {
+                    *c = 0.0;
+                }
             }
             canopy += usize::from(*state == CanopyState::Canopy);
         }
         self.canopy = canopy;
+    }
+
+    /// Sets the canopy share of each cell's pitch to `f(cell index, state)` (clamped to
+    /// `0 ..= 1`); the next [`CanopyMap::update`] clears them.
+    pub(crate) fn set_covers(&mut self, f: impl Fn(usize, CanopyState) -> f32) {
+        self.covers.clear();
+        let states = &self.states;
+        self.covers
+            .extend(states.iter().enumerate().map(|(i, &s)| f(i, s).clamp(0.0, 1.0)));
+    }
+
+    /// The canopy share `0 ..= 1` of each cell's pitch, row-major, when the canopy was decided
+    /// pixel by pixel (a cell is [`CanopyState::Canopy`] when its share reaches
+    /// [`crate::PixelParams::cell_fraction`]); `None` for a map decided per cell. The nozzles'
+    /// zones measure their leaf fraction on these when they are there: a cell a quarter covered
+    /// by a small leaf counts a quarter, not a whole cell.
+    pub fn covers(&self) -> Option<&[f32]> {
+        (!self.covers.is_empty()).then_some(&self.covers[..])
     }
 
     /// Sets every state to `f(cell index, old state)` and recounts the canopy cells.

@@ -96,14 +96,14 @@ pub struct PixelParams {
 }
 
 impl Default for PixelParams {
-    /// 5 × 5 boxes, no margin (the better hypothesis wins), occlusion above 24 grey levels,
+    /// Boxes 3 wide and 5 tall, no margin (the better hypothesis wins), occlusion above 24 grey levels,
     /// texture at least 3 grey levels (above what sensor noise of σ = 2 gives a flat sky), a
     /// 5 × 5 opening (the simulated shoots are 2–4 px wide at 1.5 m), a cell canopy when a quarter of
     /// its pitch is, the shifts of the cells within 4 px and every 16th shift candidates, the
     /// colour test on.
     fn default() -> Self {
         Self {
-            radius_x: 2,
+            radius_x: 1,
             radius_y: 2,
             margin: 0.0,
             occluded: 24.0,
@@ -745,6 +745,10 @@ impl PixelRefiner {
                 CanopyState::Clear
             }
         });
+        canopy.set_covers(|c, state| match totals[c] {
+            0 => f32::from(u8::from(state == CanopyState::Canopy)),
+            t => f32::from(counts[c]) / f32::from(t),
+        });
     }
 }
 
@@ -1214,6 +1218,15 @@ mod tests {
         assert_eq!(r.canopy_pixels()[30 * lw + (63 - 30)], 1);
         assert_eq!(r.canopy_pixels()[30 * lw + (56 - 30)], 0);
         assert!(r.stats().active_tiles > 0 && r.stats().active_tiles < r.stats().tiles);
+        // Each cell's canopy share: a cell is canopy exactly when its share reaches the
+        // fraction; the square's edges cover parts of cells, its inside whole ones.
+        let covers = map.covers().expect("the covers of a map decided pixel by pixel");
+        assert_eq!(covers.len(), g.len());
+        for (i, (&c, &s)) in covers.iter().zip(map.states()).enumerate() {
+            assert_eq!(s == CanopyState::Canopy, c >= 0.5, "cell {i}: {s:?} at a cover of {c}");
+        }
+        assert!(covers.contains(&1.0) && covers.contains(&0.0));
+        assert!(covers.iter().any(|&c| c > 0.0 && c < 1.0), "{covers:?}");
     }
 
     /// `r` on the band from column 30, search 0..28, canopy shifts 15..25, frame B alone, frame

@@ -49,10 +49,12 @@ pub struct ControllerConfig {
     /// What the nozzles do while no speed is usable (the speed source returns [`NoSpeed`](crate::NoSpeed)).
     pub no_speed: FailSafe,
     /// Decide on the slice of the band that looks at the wall travelled since the last matched
-    /// frame (centred on the optical axis, at least 3 cell columns), rather than on the whole
-    /// band: each stretch of wall is decided once, from the cells that look at it, instead of
-    /// the 0.5–1 m of wall the band spans. Off by default: it saves more product but misses a
-    /// little more canopy at stops (`docs/RESULTS.md`, spray accuracy).
+    /// frame (centred on the optical axis, at least 3 cell columns), one cell column at a time:
+    /// each column's zone fractions decide the few centimetres of wall it looks at, at that
+    /// wall position, in the order the nozzles reach them — as the oracle decides each column
+    /// of the truth. On by default; off, every zone is decided once per frame on the 0.5–1 m
+    /// of wall the whole band spans, which misses small leaves (their share of the band stays
+    /// under the threshold) and sprays more (`docs/RESULTS.md`, spray accuracy).
     pub slice: bool,
     /// Proportional mode (PWM valves): an open nozzle's duty follows its zone's leaf fraction
     /// (in steps of 5 %, at least 5 %) instead of being fully open; `None` for on/off valves.
@@ -85,7 +87,7 @@ impl ControllerConfig {
             max_bad_frames: 3,
             fail_safe: FailSafe::Closed,
             no_speed: FailSafe::Closed,
-            slice: false,
+            slice: true,
             proportional: None,
         }
     }

@@ -107,7 +107,7 @@ pub use self::overrides::{Master, NozzleMode, OverrideState};
 pub use self::run::LivePace;
 pub use self::step::{LoopCounters, Step, StepKind};
 
-use self::decide::{plan_duties, slice_columns};
+use self::decide::{column_positions, plan_duties, slice_columns};
 use self::ring::{Pair, Ring, luma_columns};
 use self::valves::Valves;
 use crate::auto_canopy::CanopyTracker;
@@ -143,6 +143,8 @@ pub struct Controller {
     band: CanopyThreshold,
     /// The odometer of the last decision.
     decided_m: Option<f64>,
+    /// The wall position of the last cell column decided ([`ControllerConfig::slice`]).
+    column_m: Option<f64>,
     /// The band's tracker: it follows the band while [`ControllerConfig::auto_canopy`] is set,
     /// and is kept, paused, while an operator's fixed band is in force.
     tracker: Option<CanopyTracker>,
@@ -228,6 +230,7 @@ impl Controller {
             reason: String::with_capacity(256),
             band: config.canopy,
             decided_m: None,
+            column_m: None,
             tracker,
             room_px,
             commands: Vec::new(),
@@ -485,26 +488,72 @@ impl Controller {
                 k.focal_px,
             )
         });
-        match cols {
-            Some(cols) => self.config.zones.leaf_fractions_in(canopy, cols, &mut self.fractions),
-            None => self.config.zones.leaf_fractions(canopy, &mut self.fractions),
-        }
-        .map_err(control)?;
-        self.decided_m = Some(position_m);
         self.plan.clear();
-        self.decider
-            .update(position_m, &self.fractions, &mut self.plan)
-            .map_err(control)?;
-        if let Some(p) = self.config.proportional {
-            plan_duties(
-                p,
-                &self.decider,
-                &self.fractions,
-                &mut self.duty,
-                &mut self.plan,
-                position_m,
-            );
+        match cols {
+            Some(cols) => {
+                // Each cell column of the slice decides the wall it looks at, in the order the
+                // nozzles reach it: a stretch of a few centimetres, as the oracle's columns.
+                let k = &self.config.intrinsics;
+                let columns = column_positions(
+                    canopy.geometry(),
+                    cols.clone(),
+                    self.band,
+                    k,
+                    self.config.direction,
+                    position_m,
+                );
+                for (col, x) in columns {
+                    // Positions go forwards: a slice may overlap the last one by a column.
+                    let x = self.column_m.map_or(x, |last| x.max(last));
+                    self.column_m = Some(x);
+                    self.config
+                        .zones
+                        .leaf_fractions_in(canopy, col..col + 1, &mut self.fractions)
+                        .map_err(control)?;
+                    let from = self.plan.len();
+                    self.decider
+                        .update(x, &self.fractions, &mut self.plan)
+                        .map_err(control)?;
+                    if let Some(p) = self.config.proportional {
+                        plan_duties(
+                            p,
+                            &self.decider,
+                            &self.fractions,
+                            &mut self.duty,
+                            &mut self.plan,
+                            from,
+                            x,
+                        );
+                    }
+                }
+                // What the step shows: the slice's fractions.
+                self.config
+                    .zones
+                    .leaf_fractions_in(canopy, cols, &mut self.fractions)
+                    .map_err(control)?;
+            }
+            None => {
+                self.config
+                    .zones
+                    .leaf_fractions(canopy, &mut self.fractions)
+                    .map_err(control)?;
+                self.decider
+                    .update(position_m, &self.fractions, &mut self.plan)
+                    .map_err(control)?;
+                if let Some(p) = self.config.proportional {
+                    plan_duties(
+                        p,
+                        &self.decider,
+                        &self.fractions,
+                        &mut self.duty,
+                        &mut self.plan,
+                        0,
+                        position_m,
+                    );
+                }
+            }
         }
+        self.decided_m = Some(position_m);
         for t in &self.plan {
             self.valves.plan(*t).map_err(control)?;
         }
@@ -676,6 +725,7 @@ impl Controller {
                 height_px: h,
             }),
             decided_m: decided.map(|s| s.odometer_m),
+            plan: if decided.is_some() { &self.plan } else { &[] },
             shifts: self.estimator.shifts(),
             canopy: self.estimator.canopy(),
             canopy_band: self.band,

@@ -5,6 +5,7 @@ use sflm_core::{CanopyMap, CanopyThreshold, ShiftMap};
 
 use super::failsafe::FailSafe;
 use super::overrides::OverrideState;
+use crate::decision::Transition;
 use crate::source::FrameRef;
 
 /// What a step of the loop was.
@@ -67,6 +68,10 @@ pub struct Step<'a> {
     /// The odometer of [`Step::decided_frame`], metres: where the camera was when it saw what
     /// was decided.
     pub decided_m: Option<f64>,
+    /// What the decider planned at this step, onto the delay line ([`StepKind::Frame`] with a
+    /// matched pair; empty at other steps): each transition's nozzle, wall position and value,
+    /// in the order planned (a transition replaces what was planned at or after it).
+    pub plan: &'a [Transition],
     /// The shift map of the last matched frame (this frame's when `gap_frames` is set).
     pub shifts: &'a ShiftMap,
     /// Its canopy map.

@@ -239,11 +239,13 @@ fn the_delay_line_opens_where_the_canopy_starts() {
     // The wall switches texture at once when the camera passes a position, so the two
     // frames of a pair show different walls there: the per-pixel decision (which needs the
     // canopy in both) would see it one frame late. These tests are about the valves' timing,
-    // so they match with the cells alone.
+    // so they match with the cells alone; and on the whole band: the wall changes everywhere
+    // in the frame at once, so a cell column does not look at its own stretch of it.
     config.sflm = SflmProfile {
         band_width_px: config.sflm.band_width_px,
         ..SflmProfile::full()
     };
+    config.slice = false;
     let (offset, margin) = (config.delay.offset_m, config.decision.margin_before_m);
     let latency_m = config.delay.open_latency_s * 1.0;
     let (c, log) = run_steps(&mut wall, config, 1.0);
@@ -366,11 +368,12 @@ fn the_valves_open_and_close_where_planned_through_a_stop_and_go() {
     wall.trajectory = Some(truth.clone());
     let mut config = config(&wall);
     // The wall switches texture at once when the camera passes a position (see
-    // `the_delay_line_opens_where_the_canopy_starts`): the cells alone.
+    // `the_delay_line_opens_where_the_canopy_starts`): the cells alone, on the whole band.
     config.sflm = SflmProfile {
         band_width_px: config.sflm.band_width_px,
         ..SflmProfile::full()
     };
+    config.slice = false;
     let (offset, lat_on, lat_off) = (
         config.delay.offset_m,
         config.delay.open_latency_s,

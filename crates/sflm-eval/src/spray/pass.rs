@@ -156,7 +156,7 @@ pub struct SprayOptions {
 
 impl Default for SprayOptions {
     /// `june`, 20 m at a constant 2 m/s (the paper's Figs. 17–18 speed), 15 fps, seed 1,
-    /// 10 nozzles, 15 % threshold, no green mask, 0.5 m lead-in.
+    /// 10 nozzles, 15 % threshold, no green mask, decisions per cell column, 0.5 m lead-in.
     fn default() -> Self {
         Self {
             preset: "june".into(),
@@ -169,7 +169,7 @@ impl Default for SprayOptions {
             green_mask: false,
             no_colour: false,
             paper: false,
-            slice: false,
+            slice: true,
             lead_in_m: LEAD_IN_M,
         }
     }
@@ -276,11 +276,9 @@ pub fn run_pass(
 
     let nozzles = options.nozzles;
     let mut log = CommandLog::new(nozzles);
-    let mut decider = Decider::new(cc.decision, nozzles)?;
     let mut plan: Vec<Transition> = Vec::new();
     let mut steps = 0usize;
     let mut matched_m: Vec<f64> = Vec::new();
-    let mut replay: Option<sflm_control::Error> = None;
     let mut frames = pass.frames().with_progress(progress);
     let mut on_step = |step: &Step<'_>| -> Result<(), SourceError> {
         steps += 1;
@@ -292,18 +290,10 @@ pub fn run_pass(
         if step.gap_frames.is_some() {
             matched_m.push(decided_m);
         }
-        if step.gap_frames.is_some()
-            && replay.is_none()
-            && let Err(e) = decider.update(decided_m, step.leaf_fractions, &mut plan)
-        {
-            replay = Some(e);
-        }
+        plan.extend_from_slice(step.plan);
         Ok(())
     };
     controller.run(&mut frames, &mut speed, &mut on_step)?;
-    if let Some(e) = replay {
-        return Err(e.into());
-    }
 
     let motion = pass.motion();
     let last = trajectory.last().copied();
