@@ -32,9 +32,8 @@
 //! 6. A square **opening** (`open_px`) removes what is thinner than `2·open_px + 1` pixels:
 //!    shoots, wires, tendrils, stray pixels. Each cell of the canopy map then becomes canopy when
 //!    at least `cell_fraction` (a quarter) of the pixels of its pitch (`pitch_x × pitch_y` around
-//!    its centre) are canopy: at half, the small leaves at the top of the simulated April wall
-//!    fell below the nozzles' threshold and 8 % of its leaf area went unsprayed (3.8 % at a
-//!    quarter).
+//!    its centre) are canopy, and keeps that share as its cover ([`CanopyMap::covers`]), which
+//!    the nozzle zones average: a cell a quarter covered counts a quarter, not a whole cell.
 //!
 //! Pixels in the rows the box cannot reach keep their cell's state. The per-pixel labels and the
 //! final canopy pixels are kept ([`PixelRefiner::labels`], [`PixelRefiner::canopy_pixels`]).
