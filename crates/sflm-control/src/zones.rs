@@ -228,7 +228,16 @@ impl Zones {
             };
             let mut seen = false;
             if geometry.cols > 0 {
-                for row in 0..geometry.rows {
+                // Only the rows around the span are tested (the test itself decides, so the
+                // window is one row wider on each side than the span's rounding needs).
+                let (first, pitch) = (f64::from(geometry.first_y_px), f64::from(geometry.pitch_y_px));
+                let window = if pitch > 0.0 {
+                    let row_at = |y: f64| ((y - first) / pitch).floor().clamp(0.0, geometry.rows as f64) as usize;
+                    row_at(span.top_px).saturating_sub(1)..(row_at(span.bottom_px) + 2).min(geometry.rows)
+                } else {
+                    0..geometry.rows
+                };
+                for row in window {
                     let y = geometry.first_y_px as f64 + row as f64 * geometry.pitch_y_px as f64;
                     if span.contains(y) {
                         seen = true;

@@ -191,15 +191,6 @@ impl CanopyMap {
         self.canopy = canopy;
     }
 
-    /// Sets the canopy share of each cell's pitch to `f(cell index, state)` (clamped to
-    /// `0 ..= 1`); the next [`CanopyMap::update`] clears them.
-    pub(crate) fn set_covers(&mut self, f: impl Fn(usize, CanopyState) -> f32) {
-        self.covers.clear();
-        let states = &self.states;
-        self.covers
-            .extend(states.iter().enumerate().map(|(i, &s)| f(i, s).clamp(0.0, 1.0)));
-    }
-
     /// The canopy share `0 ..= 1` of each cell's pitch, row-major, when the canopy was decided
     /// pixel by pixel (a cell is [`CanopyState::Canopy`] when its share reaches
     /// [`crate::PixelParams::cell_fraction`]); `None` for a map decided per cell. The nozzles'
@@ -209,11 +200,31 @@ impl CanopyMap {
         (!self.covers.is_empty()).then_some(&self.covers[..])
     }
 
-    /// Sets every state to `f(cell index, old state)` and recounts the canopy cells.
-    pub(crate) fn set_states(&mut self, f: impl Fn(usize, CanopyState) -> CanopyState) {
+    /// Sets each cell from the pixels decided in its pitch: `counts[c]` canopy pixels of
+    /// `totals[c]`. A cell with no pixel decided keeps its state (its cover is 1 when that is
+    /// canopy, else 0); the others are canopy when at least `fraction` of them are (and at
+    /// least one), unknown when they were unknown and none is, clear otherwise; their cover is
+    /// `counts / totals`. Recounts the canopy cells. One pass, no closure per cell: this runs
+    /// on every frame of the default profile.
+    pub(crate) fn set_from_counts(&mut self, counts: &[u16], totals: &[u16], fraction: f32) {
+        assert!(counts.len() == self.states.len() && totals.len() == self.states.len());
+        self.covers.clear();
+        self.covers.resize(self.states.len(), 0.0);
         let mut canopy = 0;
-        for (i, state) in self.states.iter_mut().enumerate() {
-            *state = f(i, *state);
+        for (((state, cover), &count), &total) in self.states.iter_mut().zip(&mut self.covers).zip(counts).zip(totals) {
+            if total == 0 {
+                *cover = f32::from(u8::from(*state == CanopyState::Canopy));
+            } else {
+                let need = (fraction * f32::from(total)).ceil().max(1.0) as u16;
+                *state = if count >= need {
+                    CanopyState::Canopy
+                } else if *state == CanopyState::Unknown && count == 0 {
+                    CanopyState::Unknown
+                } else {
+                    CanopyState::Clear
+                };
+                *cover = (f32::from(count) / f32::from(total)).min(1.0);
+            }
             canopy += usize::from(*state == CanopyState::Canopy);
         }
         self.canopy = canopy;

@@ -251,9 +251,15 @@ fn stabilise(
     out: &mut Vec<u8>,
 ) -> (i32, u32) {
     let (w, h) = (a.width(), a.height());
+    // Sums of 257 pixels at most fit in 16 bits (257 · 255 = 65 535): twice the lanes of u32.
     let row_sums = |v: &LumaView<'_>, out: &mut Vec<u32>| {
         out.clear();
-        out.extend((0..h).map(|y| v.row(y)[x0..x1].iter().map(|&p| p as u32).sum::<u32>()));
+        out.extend((0..h).map(|y| {
+            v.row(y)[x0..x1]
+                .chunks(257)
+                .map(|c| c.iter().fold(0u16, |s, &p| s + p as u16) as u32)
+                .sum::<u32>()
+        }));
     };
     row_sums(a, profile_a);
     row_sums(b, profile_b);
@@ -284,8 +290,10 @@ fn stabilise(
         if gain == 64 {
             dst.copy_from_slice(&src[..w]);
         } else {
+            // 255 · 80 + 32 fits in 16 bits: twice the lanes of u32, the same values.
+            let gain = gain as u16;
             for (d, &s) in dst.iter_mut().zip(src) {
-                *d = ((s as u32 * gain + 32) >> 6).min(255) as u8;
+                *d = ((s as u16 * gain + 32) >> 6).min(255) as u8;
             }
         }
     }

@@ -10,9 +10,9 @@
 //! keep the order of `-0.0` and `0.0`, which compare equal); the matchers' shifts are such.
 //!
 //! **General path.** The grid is first copied into a buffer with a one-cell border of invalid
-//! cells, so borders need no special case. The SIMD version sorts nine neighbour vectors of
-//! eight cells with a sorting network, invalid values replaced by +∞, and picks element `k / 2`
-//! lane by lane.
+//! cells, so borders need no special case. The SIMD versions (AVX2: eight cells, NEON: four)
+//! sort nine neighbour vectors with a sorting network, invalid values replaced by +∞, and pick
+//! element `k / 2` lane by lane (the median network alone where all nine lanes are valid).
 //!
 //! **All-valid path** (every cell valid, as in the paper profile; AVX2, at least 8 columns and
 //! 2 rows). Every cell then takes the median of nine values: the `k` cells of its 3×3
@@ -72,7 +72,7 @@ fn padding(j: usize, n: usize) -> f32 {
     }
 }
 
-#[cfg(any(test, target_arch = "x86_64"))]
+#[cfg(any(test, target_arch = "x86_64", target_arch = "aarch64"))]
 /// Calls `$m!` with the 25 comparators of a sorting network for nine values (each pair puts
 /// the smaller value first): one list serves the table below and the unrolled SIMD code.
 macro_rules! network9 {
@@ -81,7 +81,7 @@ macro_rules! network9 {
     };
 }
 
-#[cfg(any(test, target_arch = "x86_64"))]
+#[cfg(any(test, target_arch = "x86_64", target_arch = "aarch64"))]
 /// Calls `$m!` with the 19 comparators of Paeth's median-of-nine network: afterwards element 4
 /// is the median.
 macro_rules! median9 {
@@ -170,7 +170,18 @@ pub(crate) fn median3x3(
                 col = c + 8;
             }
         }
-        let _ = cpu; // only read on x86-64
+        #[cfg(target_arch = "aarch64")]
+        if cpu == CpuLevel::Neon {
+            while col < cols && cols >= 4 {
+                // As on x86-64: the last vector overlaps the one before.
+                let c = col.min(cols - 4);
+                // SAFETY: NEON is present; cells c..c+4 of `row` and their neighbours lie
+                // inside the bordered buffers (asserted in the function).
+                unsafe { neon::median4(&scratch.shifts, &scratch.valid, pc, row, c, &mut out[c..c + 4]) };
+                col = c + 4;
+            }
+        }
+        let _ = cpu; // only read on x86-64 and aarch64
         for (c, shift) in out.iter_mut().enumerate().skip(col) {
             if scratch.valid[(row + 1) * pc + c + 1] != 0.0 {
                 *shift = median_at(&scratch.shifts, &scratch.valid, pc, row, c);
@@ -420,6 +431,65 @@ mod avx2 {
             med = _mm256_blendv_ps(med, *vi, _mm256_cmp_ps(half, _mm256_set1_ps(i as f32), _CMP_EQ_OQ));
         }
         med
+    }
+}
+
+#[cfg(target_arch = "aarch64")]
+mod neon {
+    use std::arch::aarch64::*;
+
+    /// Unrolled compare-exchanges on an array of vectors (literal indices keep it in registers).
+    macro_rules! compare_exchange {
+        ($v:ident; $(($i:literal, $j:literal)),*) => {
+            $(
+                let lo = vminq_f32($v[$i], $v[$j]);
+                $v[$j] = vmaxq_f32($v[$i], $v[$j]);
+                $v[$i] = lo;
+            )*
+        };
+    }
+
+    /// Median of four adjacent cells `col..col+4` of `row`, written into `out` where valid: the
+    /// AVX2 `median8` on four lanes.
+    #[target_feature(enable = "neon")]
+    pub(super) unsafe fn median4(shifts: &[f32], valid: &[f32], pc: usize, row: usize, col: usize, out: &mut [f32]) {
+        assert!(out.len() == 4 && (row + 2) * pc + col + 2 + 4 <= shifts.len() && shifts.len() == valid.len());
+        let mut v = [vdupq_n_f32(0.0); 9];
+        let mut count = vdupq_n_f32(0.0);
+        // SAFETY: the centre row and column are inside the bordered buffer (asserted above).
+        let v_centre = unsafe { vld1q_f32(valid.as_ptr().add((row + 1) * pc + col + 1)) };
+        for dy in 0..3 {
+            for dx in 0..3 {
+                let j = (row + dy) * pc + col + dx;
+                // SAFETY: j + 4 <= (row + 2) * pc + col + 2 + 4 <= len (asserted above).
+                unsafe {
+                    v[dy * 3 + dx] = vld1q_f32(shifts.as_ptr().add(j));
+                    count = vaddq_f32(count, vld1q_f32(valid.as_ptr().add(j)));
+                }
+            }
+        }
+        let med = if vminvq_f32(count) == 9.0 {
+            // Every lane has nine values: the median network leaves the median in v[4].
+            median9!(compare_exchange!(v;));
+            v[4]
+        } else {
+            network9!(compare_exchange!(v;));
+            // Element k / 2 of the sorted values, k the number of valid ones (invalid are +∞,
+            // last).
+            let half = vrndmq_f32(vmulq_f32(count, vdupq_n_f32(0.5)));
+            let mut med = v[0];
+            for (i, vi) in v.iter().enumerate().skip(1) {
+                med = vbslq_f32(vceqq_f32(half, vdupq_n_f32(i as f32)), *vi, med);
+            }
+            med
+        };
+        // Invalid centres keep their shift.
+        let centre = vmvnq_u32(vceqq_f32(v_centre, vdupq_n_f32(0.0)));
+        // SAFETY: `out` holds 4 floats (asserted).
+        unsafe {
+            let orig = vld1q_f32(out.as_ptr());
+            vst1q_f32(out.as_mut_ptr(), vbslq_f32(centre, med, orig));
+        }
     }
 }
 

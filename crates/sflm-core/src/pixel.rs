@@ -730,24 +730,7 @@ impl PixelRefiner {
                 self.totals[c] += rows * (i1 - i0) as u16;
             }
         }
-        let (counts, totals) = (&self.counts, &self.totals);
-        let fraction = self.params.cell_fraction;
-        let need = |total: u16| (fraction * total as f32).ceil().max(1.0) as u16;
-        canopy.set_states(|c, old| {
-            if totals[c] == 0 {
-                old
-            } else if counts[c] >= need(totals[c]) {
-                CanopyState::Canopy
-            } else if old == CanopyState::Unknown && counts[c] == 0 {
-                CanopyState::Unknown
-            } else {
-                CanopyState::Clear
-            }
-        });
-        canopy.set_covers(|c, state| match totals[c] {
-            0 => f32::from(u8::from(state == CanopyState::Canopy)),
-            t => f32::from(counts[c]) / f32::from(t),
-        });
+        canopy.set_from_counts(&self.counts, &self.totals, self.params.cell_fraction);
     }
 }
 

@@ -206,8 +206,13 @@ impl Ring {
         let (mut dark, mut bright, mut all) = (0usize, 0usize, 0usize);
         for row in rows().step_by(4) {
             all += row.len();
-            dark += row.iter().filter(|&&y| y <= EXPOSURE_DARK).count();
-            bright += row.iter().filter(|&&y| y >= EXPOSURE_BRIGHT).count();
+            // Counted in bytes, 255 pixels at a time: sixteen lanes to a vector, not two.
+            for chunk in row.chunks(255) {
+                let (d, b) = chunk.iter().fold((0u8, 0u8), |(d, b), &y| {
+                    (d + (y <= EXPOSURE_DARK) as u8, b + (y >= EXPOSURE_BRIGHT) as u8)
+                });
+                (dark, bright) = (dark + d as usize, bright + b as usize);
+            }
         }
         let limit = all - all / 50;
         if all > 0 && dark >= limit {
