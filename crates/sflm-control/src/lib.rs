@@ -88,7 +88,8 @@ pub mod zones;
 pub use auto_canopy::{AutoCanopyConfig, CanopyMeasurement, CanopyTracker};
 pub use controller::{
     Applied, Command, CommandError, CommandQueue, CommandSender, Controller, ControllerConfig, FailSafe, LivePace,
-    LoopCounters, LoopError, Master, NozzleMode, OverrideState, Step, StepKind, command_queue,
+    LoopCounters, LoopError, Master, NozzleMode, OverrideState, SWITCH_QUEUE, Step, StepKind, SwitchChange,
+    SwitchQueue, SwitchReading, SwitchSender, WorkState, command_queue, work_switch_queue,
 };
 pub use decision::{Decider, DecisionConfig, Proportional, Transition};
 pub use delay::{DelayConfig, DelayLine};

@@ -8,7 +8,8 @@
 use sflm_core::CanopyThreshold;
 
 use super::command::{Applied, Command, CommandError, CommandQueue, MAX_LOGGED, check_mark};
-use super::overrides::OverrideState;
+use super::overrides::{OverrideState, WorkState};
+use super::switch::{SWITCH_QUEUE, SwitchChange, SwitchQueue};
 use super::{Controller, check_planner};
 use crate::auto_canopy::{AutoCanopyConfig, CanopyTracker};
 use crate::decision::DecisionConfig;
@@ -63,9 +64,33 @@ impl Controller {
         self.attached = Some(queue);
     }
 
-    /// The commands of the attached queue at time `t_s`, their outcomes as text for the step.
+    /// Takes the work switch's readings (`switch` of [`work_switch_queue`](crate::work_switch_queue))
+    /// at every step from now on, before the step's valve states are decided, as the closing
+    /// layer of the overrides: while it is off every nozzle is closed, whatever the master
+    /// switch and the nozzles' forcing say. Every nozzle is closed from now until the switch
+    /// first says on (fail closed: see `switch.rs`). Each change is in
+    /// [`Step::commands`](crate::Step::commands) of the step that applied it and in
+    /// [`Controller::work_switch_changes`].
+    pub fn attach_work_switch(&mut self, switch: SwitchQueue) {
+        self.valves.set_work(WorkState::Off);
+        self.switch = Some(switch);
+    }
+
+    /// The work switch's changes applied so far, in order (the first [`MAX_LOGGED`]).
+    pub fn work_switch_changes(&self) -> &[SwitchChange] {
+        &self.switch_changes
+    }
+
+    /// The work switch's changes applied beyond the [`MAX_LOGGED`] kept.
+    pub fn work_switch_unlogged(&self) -> u64 {
+        self.switch_unlogged
+    }
+
+    /// The commands of the attached queue and the work switch's readings at time `t_s`, their
+    /// outcomes as text for the step.
     pub(super) fn drain_attached(&mut self, t_s: f64) {
         self.command_notes.clear();
+        self.drain_switch(t_s);
         let Some(queue) = self.attached.take() else {
             return;
         };
@@ -78,6 +103,31 @@ impl Controller {
         });
         self.command_notes = notes;
         self.attached = Some(queue);
+    }
+
+    /// Applies the work switch's readings waiting (at most [`SWITCH_QUEUE`]) at `t_s`.
+    fn drain_switch(&mut self, t_s: f64) {
+        let Some(mut switch) = self.switch.take() else {
+            return;
+        };
+        for _ in 0..SWITCH_QUEUE {
+            let Some(reading) = switch.try_next() else {
+                break;
+            };
+            self.valves.set_work(reading.state());
+            let change = SwitchChange {
+                t_s,
+                odometer_m: self.valves.actuated().odometer_m,
+                name: switch.name().to_string(),
+                reading,
+            };
+            self.command_notes.push(change.to_string());
+            match self.switch_changes.len() < MAX_LOGGED {
+                true => self.switch_changes.push(change),
+                false => self.switch_unlogged += 1,
+            }
+        }
+        self.switch = Some(switch);
     }
 
     /// The commands applied so far, in order (the first [`MAX_LOGGED`]), for the report.

@@ -44,7 +44,9 @@
 //! which overrides are in force ([`Step::overrides`]), and the statistics count the spray under
 //! them apart ([`SprayStats::under_override`]). Other threads send through a bounded
 //! [`command_queue`] that the run loop drains before each step ([`Controller::drain_commands`]);
-//! a full queue refuses a command rather than block its sender.
+//! a full queue refuses a command rather than block its sender. A work switch (a tractor's
+//! spray switch, [`Controller::attach_work_switch`]) is a layer below them all: while it is
+//! off, not heard from yet, or silent, every nozzle is closed, whatever the commands say.
 //!
 //! **Proportional mode.** With [`ControllerConfig::proportional`], the decider's open intervals
 //! carry a duty from the zone's leaf fraction, in 5 % steps, revised as the fraction changes.
@@ -62,7 +64,9 @@
 //! * `command.rs` — the operator's [`Command`]s, their outcome ([`Applied`], [`CommandError`])
 //!   and the [`command_queue`]; `apply.rs` applies them ([`Controller::apply`],
 //!   [`Controller::drain_commands`]).
-//! * `overrides.rs` — [`Master`], [`NozzleMode`] and the rule of how they meet the plan, the
+//! * `switch.rs` — the work switch's queue ([`work_switch_queue`], [`SwitchReading`]) and its
+//!   changes ([`SwitchChange`]); `apply.rs` applies them as the overrides' closing layer.
+//! * `overrides.rs` — [`Master`], [`NozzleMode`], [`WorkState`] and the rule of how they meet the plan, the
 //!   fail-safes and the minimum-speed rule.
 //! * `config.rs` — [`ControllerConfig`], its defaults and the loop's own range checks.
 //! * `error.rs` — [`LoopError`].
@@ -87,6 +91,7 @@ mod overrides;
 mod ring;
 mod run;
 mod step;
+mod switch;
 mod valves;
 
 #[cfg(test)]
@@ -103,9 +108,10 @@ pub use self::command::{
 pub use self::config::ControllerConfig;
 pub use self::error::LoopError;
 pub use self::failsafe::FailSafe;
-pub use self::overrides::{Master, NozzleMode, OverrideState};
+pub use self::overrides::{Master, NozzleMode, OverrideState, WorkState};
 pub use self::run::LivePace;
 pub use self::step::{LoopCounters, Step, StepKind};
+pub use self::switch::{SWITCH_QUEUE, SwitchChange, SwitchQueue, SwitchReading, SwitchSender, work_switch_queue};
 
 use self::decide::{column_positions, plan_duties, slice_columns};
 use self::ring::{Pair, Ring, luma_columns};
@@ -158,6 +164,12 @@ pub struct Controller {
     command_notes: Vec<String>,
     /// Commands applied beyond those.
     commands_unlogged: u64,
+    /// The work switch ([`Controller::attach_work_switch`]), taken from at every step.
+    switch: Option<switch::SwitchQueue>,
+    /// Its changes applied, the first [`MAX_LOGGED`].
+    switch_changes: Vec<switch::SwitchChange>,
+    /// Its changes applied beyond those.
+    switch_unlogged: u64,
 }
 
 impl Controller {
@@ -237,6 +249,9 @@ impl Controller {
             commands_unlogged: 0,
             attached: None,
             command_notes: Vec::new(),
+            switch: None,
+            switch_changes: Vec::new(),
+            switch_unlogged: 0,
             config,
         })
     }

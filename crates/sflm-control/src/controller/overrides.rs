@@ -6,7 +6,12 @@
 //! 1. master *all-on* opens every nozzle fully (a blanket spray, as the AgOpenGPS and
 //!    OpenWeedLocator master switches do);
 //! 2. a nozzle forced *on* opens fully, one forced *off* closes, whatever the master's all-on;
-//! 3. master *off* closes every nozzle, whatever the nozzles' forcing.
+//! 3. master *off* closes every nozzle, whatever the nozzles' forcing;
+//! 4. the **work switch** (a tractor's spray switch: a GPIO line or a UDP message, see
+//!    `switch.rs`), when the run has one, closes every nozzle while it is off, whatever the
+//!    master switch and the nozzles' forcing say. It is a layer of its own, not a master
+//!    setting, so that no command (from a cab page or a script) can undo it: it can only
+//!    close. A switch that has not said *on* yet, or stopped answering, counts as off.
 //!
 //! Below the minimum speed every nozzle stays closed, all-on and forced-on included: a standing
 //! or backing sprayer must not spray, and a blanket-spray switch left on at a headland stop
@@ -35,6 +40,29 @@ impl Master {
             Master::Auto => "auto",
             Master::Off => "off",
             Master::AllOn => "all-on",
+        }
+    }
+}
+
+/// The work switch's state in the overrides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WorkState {
+    /// The run has no work switch (the default): it closes nothing.
+    #[default]
+    Absent,
+    /// The switch says on: the other layers decide.
+    On,
+    /// Off, not heard from yet, or silent beyond its timeout: every nozzle closed.
+    Off,
+}
+
+impl WorkState {
+    /// `none`, `on`, `off`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WorkState::Absent => "none",
+            WorkState::On => "on",
+            WorkState::Off => "off",
         }
     }
 }
@@ -71,6 +99,8 @@ pub struct OverrideState<'a> {
     pub master: Master,
     /// Each nozzle's forcing, index 0 for nozzle 1.
     pub nozzles: &'a [NozzleMode],
+    /// The work switch: [`WorkState::Off`] closes every nozzle whatever the rest says.
+    pub work: WorkState,
     /// An opening override (all-on, a forced-on nozzle) is in force but closed by the
     /// minimum-speed rule or held by a fail-safe at this step.
     pub held_back: bool,
@@ -84,21 +114,25 @@ impl OverrideState<'_> {
     pub const NONE: OverrideState<'static> = OverrideState {
         master: Master::Auto,
         nozzles: &[],
+        work: WorkState::Absent,
         held_back: false,
         changed: false,
     };
 
-    /// True when the master switch is not auto or a nozzle is forced.
+    /// True when the master switch is not auto, a nozzle is forced, or the work switch is off.
     pub fn active(&self) -> bool {
-        self.master != Master::Auto || self.nozzles.iter().any(|&m| m != NozzleMode::Auto)
+        self.master != Master::Auto
+            || self.work == WorkState::Off
+            || self.nozzles.iter().any(|&m| m != NozzleMode::Auto)
     }
 }
 
-/// The master switch and each nozzle's forcing.
+/// The master switch, each nozzle's forcing and the work switch.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct Overrides {
     pub(super) master: Master,
     pub(super) nozzles: Vec<NozzleMode>,
+    pub(super) work: WorkState,
 }
 
 impl Overrides {
@@ -107,12 +141,22 @@ impl Overrides {
         Self {
             master: Master::Auto,
             nozzles: vec![NozzleMode::Auto; nozzles],
+            work: WorkState::Absent,
         }
     }
 
-    /// True when an opening override would open nozzle index `n` (master is not off, the
-    /// nozzle is forced on, or master is all-on and the nozzle is not forced off).
+    /// True when a closing layer closes nozzle index `n`: the work switch off, master off, the
+    /// nozzle forced off.
+    fn closes(&self, n: usize) -> bool {
+        self.work == WorkState::Off || self.master == Master::Off || self.nozzles[n] == NozzleMode::ForceOff
+    }
+
+    /// True when an opening override would open nozzle index `n` (no closing layer closes it,
+    /// and the nozzle is forced on, or master is all-on).
     fn would_open(&self, n: usize) -> bool {
+        if self.work == WorkState::Off {
+            return false;
+        }
         match (self.master, self.nozzles[n]) {
             (Master::Off, _) | (_, NozzleMode::ForceOff) => false,
             (_, NozzleMode::ForceOn) | (Master::AllOn, NozzleMode::Auto) => true,
@@ -139,8 +183,7 @@ impl Overrides {
             .enumerate()
             .take(self.nozzles.len())
         {
-            let closes = self.master == Master::Off || self.nozzles[n] == NozzleMode::ForceOff;
-            let value = match closes {
+            let value = match self.closes(n) {
                 true => Some(0.0),
                 false => (may_open && self.would_open(n)).then_some(1.0),
             };
@@ -180,6 +223,25 @@ mod tests {
             over(&o, &[0.0, 1.0, 0.5], true),
             (vec![1.0, 0.0, 0.5], vec![true, true, false])
         );
+    }
+
+    #[test]
+    fn the_work_switch_off_closes_every_nozzle_even_with_master_all_on_and_forced_on_nozzles() {
+        let mut o = Overrides::new(3);
+        o.master = Master::AllOn;
+        o.nozzles[0] = NozzleMode::ForceOn;
+        o.work = WorkState::Off;
+        assert_eq!(over(&o, &[1.0, 0.0, 0.5], true), (vec![0.0; 3], vec![true; 3]));
+        // Closed by a closing layer, not held back by a safety rule.
+        assert!(!o.held_back(&[0.0; 3]));
+        // Under an open fail-safe too.
+        assert_eq!(over(&o, &[1.0; 3], false), (vec![0.0; 3], vec![true; 3]));
+        // On: the other layers decide again.
+        o.work = WorkState::On;
+        assert_eq!(over(&o, &[0.0, 0.0, 0.5], true), (vec![1.0; 3], vec![true; 3]));
+        // No switch: the same.
+        o.work = WorkState::Absent;
+        assert_eq!(over(&o, &[0.0, 0.0, 0.5], true).0, vec![1.0; 3]);
     }
 
     #[test]

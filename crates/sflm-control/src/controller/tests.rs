@@ -12,6 +12,7 @@ use crate::test_support::texture;
 use crate::zones::RowSpan;
 
 mod commands;
+mod switch;
 
 /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
 /// sees a textured plane `NEAR_M` away (canopy), the lower half one `FAR_M` away (the row

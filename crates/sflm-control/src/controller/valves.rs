@@ -7,7 +7,7 @@
 //! speed. Each engagement or release is reported once, at the next step given out.
 
 use super::failsafe::FailSafe;
-use super::overrides::{Master, NozzleMode, OverrideState, Overrides};
+use super::overrides::{Master, NozzleMode, OverrideState, Overrides, WorkState};
 use crate::decision::Transition;
 use crate::delay::DelayLine;
 use crate::error::Error;
@@ -115,6 +115,12 @@ impl Valves {
         Some(std::mem::replace(slot, mode))
     }
 
+    /// Sets the work switch's state from the next actuation on; returns the previous one.
+    pub(super) fn set_work(&mut self, work: WorkState) -> WorkState {
+        self.overrides_changed |= self.overrides.work != work;
+        std::mem::replace(&mut self.overrides.work, work)
+    }
+
     /// True (once) when a command changed the overrides since the last call.
     pub(super) fn take_overrides_changed(&mut self) -> bool {
         std::mem::take(&mut self.overrides_changed)
@@ -125,6 +131,7 @@ impl Valves {
         OverrideState {
             master: self.overrides.master,
             nozzles: &self.overrides.nozzles,
+            work: self.overrides.work,
             held_back: self.held_back,
             changed,
         }
