@@ -24,6 +24,9 @@
 //! * [`valves`] — nozzle outputs: the valve frame and its decoders, frames to serial and UDP
 //!   boards on change and as a heartbeat, GPIO lines (feature `gpio`), [`parse_output_uri`] →
 //!   [`OutputUri`] → [`open_output`]; [`OutputError`] (`docs/VALVES.md`).
+//! * [`switch`] — the work switch (a tractor's spray switch): a GPIO line (feature `gpio`) or
+//!   `on` / `off` UDP datagrams, [`switch::parse_switch_uri`] → [`switch::SwitchUri`] →
+//!   [`switch::WorkSwitch::open`], whose readings close every nozzle while it is off.
 //! * GPS speed sources (`docs/GPS.md`): [`parse_gps_uri`] reads `nmea-serial:/dev/ttyUSB0?baud=4800`,
 //!   `nmea-udp:0.0.0.0:10110` or `gpsd:127.0.0.1:2947` into a [`GpsUri`]; [`spawn_gps`] runs the backend it names on a thread sending
 //!   [`sflm_control::SensorMessage`]s, until its [`GpsHandle`] is stopped or dropped; a lost device
@@ -80,6 +83,7 @@ mod dir;
 pub mod encoder;
 mod error;
 mod gps;
+pub mod switch;
 pub mod v4l2;
 pub mod valves;
 pub mod y4m;

@@ -114,7 +114,9 @@ impl Controller {
             let Some(reading) = switch.try_next() else {
                 break;
             };
-            self.valves.set_work(reading.state());
+            if let Some(state) = reading.state() {
+                self.valves.set_work(state);
+            }
             let change = SwitchChange {
                 t_s,
                 odometer_m: self.valves.actuated().odometer_m,

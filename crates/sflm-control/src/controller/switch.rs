@@ -20,7 +20,9 @@
 //! [`Controller::work_switch_changes`]: crate::Controller::work_switch_changes
 
 use std::fmt;
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
+use std::time::Duration;
 
 use super::overrides::WorkState;
 
@@ -37,14 +39,18 @@ pub enum SwitchReading {
     Off,
     /// The switch cannot be read (why, for the log): counted as off.
     Lost(String),
+    /// Something for the log that changes nothing (a datagram refused: from another sender,
+    /// or neither `on` nor `off`).
+    Note(String),
 }
 
 impl SwitchReading {
-    /// The state it puts the overrides in.
-    pub fn state(&self) -> WorkState {
+    /// The state it puts the overrides in; `None` for a [`SwitchReading::Note`].
+    pub fn state(&self) -> Option<WorkState> {
         match self {
-            SwitchReading::On => WorkState::On,
-            SwitchReading::Off | SwitchReading::Lost(_) => WorkState::Off,
+            SwitchReading::On => Some(WorkState::On),
+            SwitchReading::Off | SwitchReading::Lost(_) => Some(WorkState::Off),
+            SwitchReading::Note(_) => None,
         }
     }
 }
@@ -57,9 +63,21 @@ pub struct SwitchSender {
 
 impl SwitchSender {
     /// Sends a change; waits while the queue is full (the loop takes [`SWITCH_QUEUE`] per
-    /// step). False when the controller's side is gone (the run ended): stop reading.
-    pub fn send(&self, reading: SwitchReading) -> bool {
-        self.tx.send(reading).is_ok()
+    /// step), looking at `stop` every millisecond. False when the controller's side is gone
+    /// (the run ended) or `stop` is set: stop reading.
+    pub fn send(&self, reading: SwitchReading, stop: &AtomicBool) -> bool {
+        let mut reading = reading;
+        loop {
+            match self.tx.try_send(reading) {
+                Ok(()) => return true,
+                Err(TrySendError::Disconnected(_)) => return false,
+                Err(TrySendError::Full(r)) if !stop.load(Ordering::Relaxed) => {
+                    reading = r;
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(TrySendError::Full(_)) => return false,
+            }
+        }
     }
 }
 
@@ -79,9 +97,10 @@ impl SwitchQueue {
         &self.name
     }
 
-    /// The next reading waiting, if any; once the reader is gone, one [`SwitchReading::Lost`]
-    /// saying so, then nothing.
-    pub(super) fn try_next(&mut self) -> Option<SwitchReading> {
+    /// The next reading waiting, if any (never waits); once the reader is gone, one
+    /// [`SwitchReading::Lost`] saying so, then nothing. The controller takes them at every
+    /// step once attached.
+    pub fn try_next(&mut self) -> Option<SwitchReading> {
         match self.rx.try_recv() {
             Ok(r) => Some(r),
             Err(TryRecvError::Empty) => None,
@@ -106,7 +125,8 @@ pub fn work_switch_queue(name: impl Into<String>) -> (SwitchSender, SwitchQueue)
     (SwitchSender { tx }, queue)
 }
 
-/// A change of the work switch applied, for the events log and the report.
+/// A change of the work switch applied (or a note of its reader), for the events log and the
+/// report.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwitchChange {
     /// The stream time it was applied at, seconds (the step's).
@@ -131,6 +151,7 @@ impl fmt::Display for SwitchChange {
             SwitchReading::On => f.write_str("on"),
             SwitchReading::Off => f.write_str("off (every nozzle closed)"),
             SwitchReading::Lost(why) => write!(f, "lost: {why} (fail closed: every nozzle closed)"),
+            SwitchReading::Note(text) => f.write_str(text),
         }
     }
 }

@@ -2,7 +2,12 @@
 //! synthetic wall of the loop's tests, fail closed at start and when its reader goes away.
 
 use super::*;
+use std::sync::atomic::AtomicBool;
+
 use crate::controller::{SwitchReading, WorkState, work_switch_queue};
+
+/// A stop flag never set.
+static RUN: AtomicBool = AtomicBool::new(false);
 
 /// What the tests read of a step, owned.
 #[derive(Debug, Clone)]
@@ -66,11 +71,11 @@ fn the_work_switch_off_closes_every_nozzle_even_with_master_all_on() {
     let rows = drive(&mut c, &mut wall, &mut |_, t| {
         let mut once = |i: usize, at: f64| t >= at && !std::mem::replace(&mut done[i], true);
         if once(0, 0.5) {
-            assert!(switch.send(SwitchReading::On));
+            assert!(switch.send(SwitchReading::On, &RUN));
             commands.send(Command::Master(Master::AllOn)).unwrap();
         }
         if once(1, 1.5) {
-            assert!(switch.send(SwitchReading::Off));
+            assert!(switch.send(SwitchReading::Off, &RUN));
         }
         // The operator's all-on again while the switch is off: it cannot open anything.
         if once(2, 1.8) {
@@ -83,7 +88,7 @@ fn the_work_switch_off_closes_every_nozzle_even_with_master_all_on() {
                 .unwrap();
         }
         if once(3, 2.5) {
-            assert!(switch.send(SwitchReading::On));
+            assert!(switch.send(SwitchReading::On, &RUN));
         }
     });
     let on = between(&rows, 0.5, 1.5);
@@ -121,7 +126,7 @@ fn no_nozzle_opens_before_the_work_switch_first_says_on() {
     let rows = drive(&mut c, &mut wall, &mut |_, t| {
         if t >= 1.0 && !sent {
             sent = true;
-            assert!(switch.send(SwitchReading::On));
+            assert!(switch.send(SwitchReading::On, &RUN));
         }
     });
     assert!(
@@ -144,15 +149,15 @@ fn a_work_switch_whose_reader_is_lost_or_gone_closes_the_valves_and_says_why() {
     let rows = drive(&mut c, &mut wall, &mut |_, t| {
         match (step, &switch) {
             (0, Some(s)) if t >= 0.2 => {
-                s.send(SwitchReading::On);
+                s.send(SwitchReading::On, &RUN);
                 step = 1;
             }
             (1, Some(s)) if t >= 1.0 => {
-                s.send(SwitchReading::Lost("no datagram for 0.5 s".into()));
+                s.send(SwitchReading::Lost("no datagram for 0.5 s".into()), &RUN);
                 step = 2;
             }
             (2, Some(s)) if t >= 1.5 => {
-                s.send(SwitchReading::On);
+                s.send(SwitchReading::On, &RUN);
                 step = 3;
             }
             (3, _) if t >= 2.0 => {
