@@ -6,11 +6,13 @@
 //! This is the project's version of ripgrep's `lowargs → hiargs`: nothing after this module
 //! looks at a flag or a key again.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
 
 use sflm_control::{DecisionConfig, FailSafe, Proportional};
 use sflm_core::{Direction, SflmProfile};
-use sflm_io::OutputUri;
+use sflm_io::switch::{SwitchUri, parse_switch_uri};
+use sflm_io::{OutputUri, parse_output_uri};
 
 use crate::flags::RunArgs;
 use crate::records::RecordFailure;
@@ -157,6 +159,31 @@ pub struct RunConfig {
     pub report: Option<PathBuf>,
     /// The as-applied map.
     pub applied: Option<PathBuf>,
+    /// The report went into a dated directory under the one asked for (`report` is that one).
+    pub dated_report: bool,
+    /// The work switch.
+    pub work_switch: Option<SwitchUri>,
+}
+
+/// The name of a dated report directory for a run started at `at`: its UTC time to the
+/// second, RFC 3339 with `-` for `:` (a colon is no character of a FAT file name, the USB
+/// sticks records are carried on): `2026-12-25T13-05-00Z`.
+pub fn dated_name(at: SystemTime) -> String {
+    humantime::format_rfc3339_seconds(at).to_string().replace(':', "-")
+}
+
+/// The dated report directory under `base` for a run started at `at`: [`dated_name`], with
+/// `-2`, `-3`… when one of that name is already there (two runs in one second: a service
+/// restarted at once).
+pub fn dated_dir(base: &Path, at: SystemTime) -> PathBuf {
+    let name = dated_name(at);
+    let mut dir = base.join(&name);
+    let mut n = 1;
+    while dir.exists() && n < 1000 {
+        n += 1;
+        dir = base.join(format!("{name}-{n}"));
+    }
+    dir
 }
 
 /// A setting from its flag, else from its config key (checked at load: a parse error here names
@@ -200,16 +227,59 @@ impl RunConfig {
             .map_err(crate::Error::refused)
     }
 
-    /// Resolves the flags against an already loaded sprayer file.
+    /// Resolves the flags against an already loaded sprayer file, for a run starting now.
     pub fn from_parts(args: &RunArgs, file: &SprayerFile) -> Result<Self> {
-        let input = args.input.clone().unwrap_or_else(|| "sim".to_string());
+        Self::from_parts_at(args, file, SystemTime::now())
+    }
+
+    /// Resolves the flags against an already loaded sprayer file, for a run starting at `now`
+    /// (the name of a dated report directory).
+    ///
+    /// A flag overrides its key; a list flag (`--output`, `--speed-source`) given replaces the
+    /// file's list. A relative path of `[records]` (but `report`) is taken inside the report
+    /// directory, the dated one with `records.dated`; a flag's path as it is given.
+    pub fn from_parts_at(args: &RunArgs, file: &SprayerFile, now: SystemTime) -> Result<Self> {
+        let input = args
+            .input
+            .clone()
+            .or_else(|| file.input.source.clone())
+            .unwrap_or_else(|| "sim".to_string());
         let speed_mps = args.speed.or(file.speed.speed_mps);
-        // Speed: the --speed-source list (and the config's), `--speed V` as `const:V` (for the
+        // Speed: the --speed-source list (else the config's), `--speed V` as `const:V` (for the
         // simulated pass it is the pass's own speed), else the input's trajectory.
         let mut speed_sources = args.speed_sources.clone();
-        for s in file.speed.sources.iter().flatten() {
-            speed_sources.push(parse_speed_source(s).map_err(|e| crate::err!("speed.sources in --config: {e}"))?);
+        if speed_sources.is_empty() {
+            for s in file.speed.sources.iter().flatten() {
+                speed_sources.push(parse_speed_source(s).map_err(|e| crate::err!("speed.sources in --config: {e}"))?);
+            }
         }
+        let mut outputs = args.outputs.clone();
+        if outputs.is_empty() {
+            for s in file.outputs.valves.iter().flatten() {
+                outputs.push(parse_output_uri(s).map_err(|e| crate::err!("outputs.valves in --config: {e}"))?);
+            }
+        }
+        let work_switch = match (&args.work_switch, &file.work_switch.uri) {
+            (Some(w), _) => Some(w.clone()),
+            (None, Some(uri)) => {
+                Some(parse_switch_uri(uri).map_err(|e| crate::err!("work_switch.uri in --config: {e}"))?)
+            }
+            (None, None) => None,
+        };
+        let r = &file.records;
+        let dated_report = args.dated_report || r.dated.unwrap_or(false);
+        let report = match (args.report.clone().or_else(|| r.report.clone()), dated_report) {
+            (Some(base), true) => Some(dated_dir(&base, now)),
+            (report, false) => report,
+            (None, true) => bail!("--dated-report needs a report directory (--report DIR or records.report)"),
+        };
+        // A record of the file: inside the report directory when relative.
+        let inside = |path: &Option<PathBuf>| {
+            path.as_ref().map(|p| match (&report, p.is_relative()) {
+                (Some(dir), true) => dir.join(p),
+                _ => p.clone(),
+            })
+        };
         if let (Some(v), false) = (speed_mps, input == "sim") {
             speed_sources.insert(0, SpeedUri::Const(v));
         }
@@ -240,8 +310,8 @@ impl RunConfig {
         };
         let s = &file.safety;
         Ok(Self {
-            realtime: args.realtime,
-            quiet: args.quiet,
+            realtime: args.realtime || file.input.realtime.unwrap_or(false),
+            quiet: args.quiet || r.quiet.unwrap_or(false),
             fps: args.fps.or(file.camera.fps),
             focal_px: args.focal_px.or(file.camera.focal_px),
             hfov_deg: args.hfov_deg.or(file.camera.hfov_deg),
@@ -304,12 +374,14 @@ impl RunConfig {
                 "safety.record_failure",
             )?
             .unwrap_or_default(),
-            outputs: args.outputs.clone(),
-            nozzles_out: args.nozzles_out.clone(),
-            mask_out: args.mask_out.clone(),
-            overlay: args.overlay.clone(),
-            report: args.report.clone(),
-            applied: args.applied.clone(),
+            outputs,
+            nozzles_out: args.nozzles_out.clone().or_else(|| inside(&r.nozzle_log)),
+            mask_out: args.mask_out.clone().or_else(|| inside(&r.masks)),
+            overlay: args.overlay.clone().or_else(|| inside(&r.overlay)),
+            applied: args.applied.clone().or_else(|| inside(&r.applied)),
+            report,
+            dated_report,
+            work_switch,
             input,
         })
     }
@@ -318,5 +390,85 @@ impl RunConfig {
     /// files played with `--realtime`.
     pub fn live_input(&self) -> bool {
         self.input.starts_with("v4l2:") || self.input == "-" || self.realtime
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::{Duration, UNIX_EPOCH};
+
+    use super::*;
+
+    fn file(text: &str) -> SprayerFile {
+        SprayerFile::parse(text, Path::new("sprayer.toml")).unwrap()
+    }
+
+    /// 2026-12-25T13:05:00Z.
+    fn christmas() -> SystemTime {
+        UNIX_EPOCH + Duration::from_secs(1_798_203_900)
+    }
+
+    #[test]
+    fn the_file_alone_names_a_field_pass_and_flags_override_it() {
+        let f = file(
+            "[input]\nsource = \"y4m/pass.y4m\"\nrealtime = true\n\
+             [outputs]\nvalves = [\"udp:127.0.0.1:8888\", \"terminal\"]\n\
+             [speed]\nsources = [\"const:1.5\"]\n\
+             [work_switch]\nuri = \"udp:0.0.0.0:7001\"\n\
+             [records]\nreport = \"/var/lib/sflm/runs\"\nnozzle_log = \"nozzles.csv\"\napplied = \"/tmp/a.geojson\"\nquiet = true\n",
+        );
+        let c = RunConfig::from_parts(&RunArgs::default(), &f).unwrap();
+        assert_eq!((c.input.as_str(), c.realtime, c.quiet), ("y4m/pass.y4m", true, true));
+        assert_eq!(c.outputs.len(), 2);
+        assert_eq!(c.speed_sources, vec![SpeedUri::Const(1.5)]);
+        assert_eq!(c.work_switch.as_ref().unwrap().to_string(), "udp:0.0.0.0:7001");
+        // A relative record inside the report directory, an absolute one where it says.
+        assert_eq!(
+            c.nozzles_out.as_deref(),
+            Some(Path::new("/var/lib/sflm/runs/nozzles.csv"))
+        );
+        assert_eq!(c.applied.as_deref(), Some(Path::new("/tmp/a.geojson")));
+        // Flags override: a list flag replaces the file's list.
+        let args = RunArgs {
+            input: Some("sim".into()),
+            outputs: vec![parse_output_uri("csv:out.csv").unwrap()],
+            speed_sources: vec![SpeedUri::Const(2.0)],
+            work_switch: Some(parse_switch_uri("udp:127.0.0.1:7002").unwrap()),
+            nozzles_out: Some("here.csv".into()),
+            ..RunArgs::default()
+        };
+        let c = RunConfig::from_parts(&args, &f).unwrap();
+        assert_eq!(c.input, "sim");
+        assert_eq!(c.outputs.len(), 1);
+        assert_eq!(c.speed_sources, vec![SpeedUri::Const(2.0)]);
+        assert_eq!(c.work_switch.as_ref().unwrap().to_string(), "udp:127.0.0.1:7002");
+        assert_eq!(c.nozzles_out.as_deref(), Some(Path::new("here.csv")));
+    }
+
+    #[test]
+    fn a_dated_report_is_a_new_directory_named_by_the_start_in_utc() {
+        let base = tempfile::tempdir().unwrap();
+        let text = format!(
+            "[records]\nreport = {:?}\ndated = true\nnozzle_log = \"nozzles.csv\"\n",
+            base.path().display().to_string()
+        );
+        let c = RunConfig::from_parts_at(&RunArgs::default(), &file(&text), christmas()).unwrap();
+        let dir = base.path().join("2026-12-25T13-05-00Z");
+        assert_eq!(c.report.as_deref(), Some(dir.as_path()));
+        assert!(c.dated_report);
+        assert_eq!(c.nozzles_out, Some(dir.join("nozzles.csv")));
+        // Taken already (a run in the same second): the next free name.
+        std::fs::create_dir(&dir).unwrap();
+        let c = RunConfig::from_parts_at(&RunArgs::default(), &file(&text), christmas()).unwrap();
+        assert_eq!(c.report, Some(base.path().join("2026-12-25T13-05-00Z-2")));
+        // --dated-report without any report directory is refused.
+        let args = RunArgs {
+            dated_report: true,
+            ..RunArgs::default()
+        };
+        let e = RunConfig::from_parts(&args, &SprayerFile::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--dated-report needs a report directory"), "{e}");
     }
 }

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use clap::Args;
 use sflm_control::FailSafe;
 use sflm_core::Direction;
+use sflm_io::switch::{SwitchUri, parse_switch_uri};
 use sflm_io::{OutputUri, parse_output_uri};
 
 use crate::records::RecordFailure;
@@ -21,8 +22,9 @@ Examples:
   # The built-in default: a simulated June pass, 20 m at 2 m/s, scored against its truth.
   sflm run
 
-  # Every parameter from one file (flags override it; examples/sprayer.toml documents each key).
-  sflm run --config sprayer.toml
+  # Every parameter from one file (flags override it; examples/sprayer.toml documents each key),
+  # as the service does (examples/sflm.service).
+  sflm run --config /etc/sflm/sprayer.toml
 
   # Footage from any video through ffmpeg: the camera's field of view, the speed, the band found.
   ffmpeg -i field.mp4 -f yuv4mpegpipe - | sflm run --input - --hfov-deg 70 --speed 2.2 --canopy auto
@@ -30,9 +32,11 @@ Examples:
   # A directory of frames from a camera on its side, at 15 fps, 2 m/s, a fixed canopy band.
   sflm run --input frames/ --fps 15 --focal-px 457 --speed 2 --canopy 1.1..1.9 --portrait cw
 
-  # On the tractor: a camera, a relay board, GPS fused with the wheel encoder, the records.
+  # On the tractor: a camera, a relay board, GPS fused with the wheel encoder, the spray switch,
+  # the records.
   sflm run --input v4l2:/dev/video0 --output serial:/dev/ttyUSB0?baud=115200 \\
       --speed-source gpsd:127.0.0.1:2947 --speed-source encoder:gpiochip0:17?ticks_per_m=120 \\
+      --work-switch gpio:gpiochip0:27?active=low \\
       --nozzles-out nozzles.csv --report report --applied applied.geojson
 
   # What it did, frame by frame: masks and overlays (the paper's Figs. 15-16).
@@ -141,6 +145,13 @@ pub struct RunArgs {
     /// line per nozzle, a build with `--features gpio`), `csv:FILE`, `terminal`.
     #[arg(help_heading = "Outputs", long = "output", value_name = "URI", value_parser = parse_output)]
     pub outputs: Vec<OutputUri>,
+    /// A work switch (a tractor's spray switch): while it is off, not heard from yet, or
+    /// silent, every nozzle is closed, whatever the plan and the operator's commands say.
+    /// `gpio:gpiochip0:17[?active=low]` (one input line, a build with `--features gpio`) or
+    /// `udp:0.0.0.0:7001[?from=IP[:PORT]][&timeout_s=1]` (datagrams `on` / `off`, repeated as
+    /// a heartbeat, from one sender: the first heard, or `from=`).
+    #[arg(help_heading = "Outputs", long, value_name = "URI", value_parser = parse_switch)]
+    pub work_switch: Option<SwitchUri>,
     /// Write the nozzle log: CSV `t_s,frame,odometer_m,speed_mps,n1,…,nN`, states as applied:
     /// a row per frame, and per valve tick between frames where a state changed.
     #[arg(help_heading = "Records", long, value_name = "FILE")]
@@ -150,6 +161,11 @@ pub struct RunArgs {
     /// 17–18) into this directory.
     #[arg(help_heading = "Records", long, value_name = "DIR")]
     pub report: Option<PathBuf>,
+    /// Put this run's report into a new directory under --report named by the run's start in
+    /// UTC (`2026-12-25T13-05-00Z`; `-2`, `-3`… when it exists), for a service that runs every
+    /// pass into the same place.
+    #[arg(help_heading = "Records", long)]
+    pub dated_report: bool,
     /// Write each frame's canopy mask into this directory: an 8-bit PNG of the frame's size
     /// and name, 255 canopy, 0 no canopy, 128 not analysed.
     #[arg(help_heading = "Records", long, value_name = "DIR")]
@@ -187,6 +203,10 @@ pub struct RunArgs {
     /// the fail-safe at once, seconds (0.05 ..= 10) [default: 0.5].
     #[arg(help_heading = "Safety", long, value_parser = |s: &str| settings::FRAME_TIMEOUT_S.parse(s), value_name = "S")]
     pub frame_timeout: Option<f64>,
+}
+
+fn parse_switch(s: &str) -> Result<SwitchUri, String> {
+    parse_switch_uri(s).map_err(|e| e.to_string())
 }
 
 fn parse_output(s: &str) -> Result<OutputUri, String> {

@@ -29,7 +29,7 @@ use crate::config::RunConfig;
 use crate::nozzle_plot::Timeline;
 use crate::pictures::Pictures;
 use crate::queue::{Queue, QueuedSink};
-use crate::records::{Record, RecordFailure, Written};
+use crate::records::{Record, RecordFailure, Written, utc_now};
 use crate::speed::Tap;
 use crate::{Context, Result, bail};
 
@@ -40,6 +40,8 @@ pub(crate) struct Outputs {
     pub(crate) nozzle_log: Option<RecordQueue>,
     pub(crate) events: Option<RecordQueue>,
     pub(crate) last_row: Vec<f32>,
+    /// The nozzle log has a `utc` column (a live run: its rows happen on the wall clock).
+    pub(crate) utc_column: bool,
     pub(crate) line: String,
     /// Processing time of each frame, from its arrival to its nozzle commands, µs.
     pub(crate) latencies_us: Vec<f32>,
@@ -163,6 +165,9 @@ impl Outputs {
                 for n in 1..=nozzles {
                     let _ = write!(header, ",n{n}");
                 }
+                if config.live_input() {
+                    header.push_str(",utc");
+                }
                 // Written here, before the pass: a disk already full is heard of at once.
                 if let Written::Failed(e) = log.line(&header) {
                     let what = format!("writing the nozzle log {}", path.display());
@@ -205,6 +210,7 @@ impl Outputs {
             nozzle_log,
             events,
             last_row: vec![f32::NAN; nozzles],
+            utc_column: config.live_input(),
             line: String::new(),
             latencies_us: Vec::with_capacity(1 << 14),
             status_from: (0, 0.0),
@@ -263,9 +269,9 @@ impl Outputs {
     }
 
     /// A line of the events log (queued).
-    fn log(&mut self, t_s: f64, text: &str) {
+    pub(crate) fn log(&mut self, t_s: f64, text: &str) {
         if let Some(events) = self.events.as_mut() {
-            events.line(format!("t={t_s:.3}s {text}"));
+            events.line(format!("t={t_s:.3}s {} {text}", utc_now()));
         }
     }
 
@@ -399,6 +405,9 @@ impl Outputs {
         let _ = write!(self.line, "{t_s:.6},{index},{odometer_m:.6},{speed_mps:.6}");
         for &s in &self.sent {
             let _ = write!(self.line, ",{s}");
+        }
+        if self.utc_column {
+            let _ = write!(self.line, ",{}", utc_now());
         }
         log.line(self.line.clone());
     }
@@ -786,7 +795,19 @@ mod tests {
         out.close();
         assert!(out.finish().0.is_empty());
         let log = fs::read_to_string(dir.path().join("report/events.log")).unwrap();
-        assert!(log.contains("t=0.250s speed: gpsd:127.0.0.1:2947 silent"), "{log}");
+        // The run's seconds, then the UTC wall-clock time (RFC 3339), then the event.
+        let line = log
+            .lines()
+            .find(|l| l.contains("speed: gpsd"))
+            .expect("the speed event");
+        let mut words = line.splitn(3, ' ');
+        assert_eq!(words.next(), Some("t=0.250s"), "{line}");
+        let utc = words.next().unwrap();
+        assert!(utc.ends_with('Z') && humantime::parse_rfc3339(utc).is_ok(), "{line}");
+        assert!(
+            words.next().unwrap().starts_with("speed: gpsd:127.0.0.1:2947 silent"),
+            "{line}"
+        );
         let (_, map) = out.applied.as_ref().unwrap();
         assert!(map.has_gps());
     }

@@ -8,6 +8,14 @@
 //! by the failure never runs into the next one. What the run does meanwhile is
 //! [`RecordFailure`]: by default it goes on spraying, since what the valves do never depends on
 //! the records.
+//!
+//! **Two clocks.** Every line of the events log carries the run's own seconds (`t=12.345s`,
+//! the stream's time, the same for the same file) and the UTC wall-clock time it was written
+//! at, RFC 3339 to the millisecond ([`utc_now`]: `2026-12-25T13:05:00.123Z`), so that a
+//! service's records line up with the tractor's other logs. The nozzle log gets a `utc` column
+//! only on a live run (a camera, standard input, `--realtime`), whose rows happen on the wall
+//! clock; a file played as fast as possible has no wall-clock time worth writing, and its
+//! nozzle log stays the same bytes from run to run (the golden files).
 
 use std::fs::File;
 use std::io::{self, Write};
@@ -50,6 +58,11 @@ impl RecordFailure {
             Self::Stop => "stop",
         }
     }
+}
+
+/// The UTC wall-clock time now, RFC 3339 to the millisecond (`2026-12-25T13:05:00.123Z`).
+pub fn utc_now() -> humantime::Rfc3339Timestamp {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now())
 }
 
 /// What became of a line.

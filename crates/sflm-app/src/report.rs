@@ -139,6 +139,18 @@ impl Report<'_> {
                 counters.commands, counters.refused_commands
             );
         }
+        if let Some(w) = &self.config.work_switch {
+            let changes = self.controller.work_switch_changes();
+            let offs = changes
+                .iter()
+                .filter(|c| c.reading.state() == Some(sflm_control::WorkState::Off))
+                .count();
+            let _ = writeln!(
+                out,
+                "work switch {w}: {} changes, {offs} of them off or lost (each in the events log and summary.json)",
+                changes.len()
+            );
+        }
         if self.queue_drops > 0 {
             let _ = writeln!(
                 out,
@@ -414,6 +426,13 @@ impl Report<'_> {
             truth,
             unusable: self.unusable.clone(),
             wall_time_s: self.elapsed_s,
+            work_switch: self.config.work_switch.as_ref().map(|w| w.to_string()),
+            work_switch_changes: self
+                .controller
+                .work_switch_changes()
+                .iter()
+                .map(|c| c.to_string())
+                .collect(),
         }
     }
 }
@@ -529,6 +548,13 @@ pub struct Summary {
     pub unusable: Option<String>,
     /// Wall-clock time of the run, seconds.
     pub wall_time_s: f64,
+    /// The work switch's URI, if the run had one.
+    #[serde(default)]
+    pub work_switch: Option<String>,
+    /// Its changes in order, as the events log writes them (the first 10 000): every nozzle
+    /// was closed from the start until the first `on`, and while off or lost.
+    #[serde(default)]
+    pub work_switch_changes: Vec<String>,
 }
 
 /// Latency percentiles, µs.

@@ -28,6 +28,7 @@ use sflm_control::{
 };
 use sflm_core::Intrinsics;
 use sflm_io::open_output;
+use sflm_io::switch::WorkSwitch;
 
 use crate::applied::AppliedMap;
 use crate::config::RunConfig;
@@ -90,6 +91,9 @@ pub struct RunDescription {
     pub tick_s: f64,
     /// A live input with no frame for this long engages the frame fail-safe.
     pub frame_timeout_s: Option<f64>,
+    /// The work switch (its URI, with the port bound for a UDP one), if the run has one: every
+    /// nozzle is closed until it says on.
+    pub work_switch: Option<String>,
 }
 
 /// The end of a run, told to its [`Monitor`] after the report was written.
@@ -193,6 +197,8 @@ pub(crate) struct Assembled {
     optical: Option<Optical>,
     frames: Prefetch,
     description: RunDescription,
+    /// The work switch's reader, kept until the run ends.
+    _work_switch: Option<WorkSwitch>,
 }
 
 /// Stage 1: the valve outputs, the input (a stop while it opens is heard), the speed, the
@@ -220,7 +226,20 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
         .map_or_else(|| "the input's trajectory".to_string(), |s| s.what.clone());
     let canopy_m = config.canopy_m(&input)?;
     let auto_canopy = config.canopy_band(&input)? == CanopyBand::Auto;
-    let controller = Controller::new(config.controller_config(&input)?).context("controller configuration")?;
+    let mut controller = Controller::new(config.controller_config(&input)?).context("controller configuration")?;
+    // The work switch closes every nozzle from now until it says on (fail closed).
+    let work_switch = match &config.work_switch {
+        Some(uri) => {
+            let (switch, queue) = WorkSwitch::open(uri).with_context(|| format!("--work-switch {uri}"))?;
+            controller.attach_work_switch(queue);
+            Some(switch)
+        }
+        None => None,
+    };
+    let work_switch_name = work_switch.as_ref().map(|w| match w.local_addr() {
+        Some(a) => format!("udp:{a}"),
+        None => w.name().to_string(),
+    });
     let pictures = pictures(config, &mut input, &controller, canopy_m)?;
     let applied = config
         .applied
@@ -251,7 +270,14 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
         live,
         tick_s: controller.config().tick_s,
         frame_timeout_s: live.then_some(config.frame_timeout_s),
+        work_switch: work_switch_name.clone(),
     };
+    if let Some(name) = &work_switch_name {
+        out.log(
+            0.0,
+            &format!("work switch {name}: every nozzle closed until it says on"),
+        );
+    }
     Ok(Assembled {
         input,
         controller,
@@ -263,6 +289,7 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
         optical,
         frames,
         description,
+        _work_switch: work_switch,
     })
 }
 

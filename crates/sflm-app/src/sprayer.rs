@@ -7,7 +7,7 @@
 //! table the flags use too); errors name the file, the key, the value and the valid range.
 
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::settings;
 use crate::{Context, Result, bail};
@@ -43,6 +43,67 @@ pub struct SprayerFile {
     /// `[speed]`.
     #[serde(default)]
     pub speed: SpeedSection,
+    /// `[input]`.
+    #[serde(default)]
+    pub input: InputSection,
+    /// `[outputs]`.
+    #[serde(default)]
+    pub outputs: OutputsSection,
+    /// `[records]`.
+    #[serde(default)]
+    pub records: RecordsSection,
+    /// `[work_switch]`.
+    #[serde(default)]
+    pub work_switch: WorkSwitchSection,
+}
+
+/// `[input]`: where the frames come from.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSection {
+    /// What `--input` takes: `sim`, a directory, a `.y4m` file, `-`, `v4l2:…`.
+    pub source: Option<String>,
+    /// Play files at their frame rate (`--realtime`).
+    pub realtime: Option<bool>,
+}
+
+/// `[outputs]`: where the nozzle states go.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputsSection {
+    /// Output URIs (`--output`): valve boards, GPIO lines, logs.
+    pub valves: Option<Vec<String>>,
+}
+
+/// `[records]`: what a run writes. A relative path other than `report`'s is taken inside the
+/// run's report directory (the dated one with `dated`), or, without a report, in the working
+/// directory.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordsSection {
+    /// The report directory (`--report`).
+    pub report: Option<PathBuf>,
+    /// Each run's report in a new directory under `report` named by its UTC start
+    /// (`--dated-report`).
+    pub dated: Option<bool>,
+    /// The nozzle log (`--nozzles-out`).
+    pub nozzle_log: Option<PathBuf>,
+    /// The as-applied map (`--applied`).
+    pub applied: Option<PathBuf>,
+    /// Per-frame canopy masks (`--mask-out`).
+    pub masks: Option<PathBuf>,
+    /// Overlays (`--overlay`).
+    pub overlay: Option<PathBuf>,
+    /// No live line, no end table (`--quiet`).
+    pub quiet: Option<bool>,
+}
+
+/// `[work_switch]`: the tractor's spray switch.
+#[derive(Debug, Default, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorkSwitchSection {
+    /// Its URI (`--work-switch`).
+    pub uri: Option<String>,
 }
 
 /// `[camera]`: the camera and how it is mounted.
@@ -372,6 +433,38 @@ impl SprayerFile {
             crate::speed::parse_speed_source(uri)
                 .map_err(|e| crate::err!("invalid speed.sources[{i}] in {}: {e}", p.display()))?;
         }
+        if self.input.source.as_deref().is_some_and(|s| s.trim().is_empty()) {
+            bail!(
+                "invalid input.source = \"\" in {} (expected sim, a directory, a .y4m file, - or v4l2:…)",
+                p.display()
+            );
+        }
+        for (i, uri) in self.outputs.valves.iter().flatten().enumerate() {
+            sflm_io::parse_output_uri(uri)
+                .map_err(|e| crate::err!("invalid outputs.valves[{i}] = {uri:?} in {}: {e}", p.display()))?;
+        }
+        if let Some(uri) = &self.work_switch.uri {
+            sflm_io::switch::parse_switch_uri(uri)
+                .map_err(|e| crate::err!("invalid work_switch.uri = {uri:?} in {}: {e}", p.display()))?;
+        }
+        let r = &self.records;
+        for (key, path) in [
+            ("records.report", &r.report),
+            ("records.nozzle_log", &r.nozzle_log),
+            ("records.applied", &r.applied),
+            ("records.masks", &r.masks),
+            ("records.overlay", &r.overlay),
+        ] {
+            if path.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+                bail!("invalid {key} = \"\" in {} (expected a path)", p.display());
+            }
+        }
+        if r.dated == Some(true) && r.report.is_none() {
+            bail!(
+                "records.dated = true in {} needs records.report: the directory the dated ones are made in",
+                p.display()
+            );
+        }
         Ok(())
     }
 }
@@ -420,6 +513,24 @@ mod tests {
             (f.safety.frame_timeout_s, f.speed.gps_timeout_s),
             (Some(0.5), Some(1.5))
         );
+        assert_eq!(f.input.source.as_deref(), Some("sim"));
+        assert_eq!(
+            (f.outputs.valves.as_deref(), f.records.quiet),
+            (Some(&[][..]), Some(false))
+        );
+    }
+
+    #[test]
+    fn the_services_file_names_a_whole_field_pass() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/tractor.toml");
+        let f = SprayerFile::load(&path).unwrap();
+        assert!(f.input.source.as_deref().unwrap().starts_with("v4l2:"));
+        assert_eq!(f.outputs.valves.as_ref().map(Vec::len), Some(1));
+        assert!(f.work_switch.uri.is_some() && f.speed.sources.is_some());
+        assert_eq!(
+            (f.records.report.as_deref(), f.records.dated),
+            (Some(Path::new("/var/lib/sflm/runs")), Some(true))
+        );
     }
 
     #[test]
@@ -455,6 +566,19 @@ mod tests {
             e.contains("speed.gps_timeout_s = 60") && e.contains("0.2 ..= 10"),
             "{e}"
         );
+        let e = parse("[outputs]\nvalves = [\"serial:\"]\n").unwrap_err().to_string();
+        assert!(e.contains("outputs.valves[0]") && e.contains("sprayer.toml"), "{e}");
+        let e = parse("[work_switch]\nuri = \"udp:0.0.0.0:7001?timeout_s=0\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("work_switch.uri") && e.contains("sprayer.toml") && e.contains("0.05 ..= 60"),
+            "{e}"
+        );
+        let e = parse("[records]\ndated = true\n").unwrap_err().to_string();
+        assert!(e.contains("records.dated") && e.contains("records.report"), "{e}");
+        let e = parse("[input]\nsource = \"\"\n").unwrap_err().to_string();
+        assert!(e.contains("input.source"), "{e}");
         let e = parse("[speed]\nmax_accel_mps2 = 0\n").unwrap_err().to_string();
         assert!(
             e.contains("speed.max_accel_mps2 = 0") && e.contains("0.1 ..= 20"),
