@@ -1,5 +1,6 @@
 //! The flags of `sflm run`, as a person types them: every one optional, grouped as a
-//! technician looks for them (input, camera, canopy, speed, nozzles, outputs, records, safety).
+//! technician looks for them (input, camera, canopy, speed, nozzles, outputs, records, safety:
+//! the spray switch among them).
 //! [`crate::config::RunConfig::resolve`] merges them with the `--config` file and checks them;
 //! the numeric ones parse through [`crate::settings`], the one table of ranges.
 
@@ -150,7 +151,7 @@ pub struct RunArgs {
     /// `gpio:gpiochip0:17[?active=low]` (one input line, a build with `--features gpio`) or
     /// `udp:0.0.0.0:7001[?from=IP[:PORT]][&timeout_s=1]` (datagrams `on` / `off`, repeated as
     /// a heartbeat, from one sender: the first heard, or `from=`).
-    #[arg(help_heading = "Outputs", long, value_name = "URI", value_parser = parse_switch)]
+    #[arg(help_heading = "Safety", long, value_name = "URI", value_parser = parse_switch)]
     pub work_switch: Option<SwitchUri>,
     /// Write the nozzle log: CSV `t_s,frame,odometer_m,speed_mps,n1,…,nN`, states as applied:
     /// a row per frame, and per valve tick between frames where a state changed.

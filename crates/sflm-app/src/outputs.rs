@@ -40,8 +40,6 @@ pub(crate) struct Outputs {
     pub(crate) nozzle_log: Option<RecordQueue>,
     pub(crate) events: Option<RecordQueue>,
     pub(crate) last_row: Vec<f32>,
-    /// The nozzle log has a `utc` column (a live run: its rows happen on the wall clock).
-    pub(crate) utc_column: bool,
     pub(crate) line: String,
     /// Processing time of each frame, from its arrival to its nozzle commands, µs.
     pub(crate) latencies_us: Vec<f32>,
@@ -158,15 +156,20 @@ impl Outputs {
         let nozzles = config.nozzles;
         let (output_fail_safe, record_failure) = (config.output_fail_safe, config.record_failure);
         let mut warnings = Vec::new();
+        // The report directory first: the records of a config file lie inside it.
+        let events = match &config.report {
+            Some(dir) => {
+                fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                Some(RecordQueue::new(Record::create(&dir.join("events.log"))?)?)
+            }
+            None => None,
+        };
         let nozzle_log = match &config.nozzles_out {
             Some(path) => {
                 let mut log = Record::create(path)?;
                 let mut header = String::from("t_s,frame,odometer_m,speed_mps");
                 for n in 1..=nozzles {
                     let _ = write!(header, ",n{n}");
-                }
-                if config.live_input() {
-                    header.push_str(",utc");
                 }
                 // Written here, before the pass: a disk already full is heard of at once.
                 if let Written::Failed(e) = log.line(&header) {
@@ -181,13 +184,6 @@ impl Outputs {
                     }
                 }
                 Some(RecordQueue::new(log)?)
-            }
-            None => None,
-        };
-        let events = match &config.report {
-            Some(dir) => {
-                fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-                Some(RecordQueue::new(Record::create(&dir.join("events.log"))?)?)
             }
             None => None,
         };
@@ -210,7 +206,6 @@ impl Outputs {
             nozzle_log,
             events,
             last_row: vec![f32::NAN; nozzles],
-            utc_column: config.live_input(),
             line: String::new(),
             latencies_us: Vec::with_capacity(1 << 14),
             status_from: (0, 0.0),
@@ -405,9 +400,6 @@ impl Outputs {
         let _ = write!(self.line, "{t_s:.6},{index},{odometer_m:.6},{speed_mps:.6}");
         for &s in &self.sent {
             let _ = write!(self.line, ",{s}");
-        }
-        if self.utc_column {
-            let _ = write!(self.line, ",{}", utc_now());
         }
         log.line(self.line.clone());
     }

@@ -12,10 +12,11 @@
 //! **Two clocks.** Every line of the events log carries the run's own seconds (`t=12.345s`,
 //! the stream's time, the same for the same file) and the UTC wall-clock time it was written
 //! at, RFC 3339 to the millisecond ([`utc_now`]: `2026-12-25T13:05:00.123Z`), so that a
-//! service's records line up with the tractor's other logs. The nozzle log gets a `utc` column
-//! only on a live run (a camera, standard input, `--realtime`), whose rows happen on the wall
-//! clock; a file played as fast as possible has no wall-clock time worth writing, and its
-//! nozzle log stays the same bytes from run to run (the golden files).
+//! service's records line up with the tractor's other logs; its first line (`run started`) ties
+//! the run's second 0 to the wall clock. The nozzle log keeps the run's seconds alone: its
+//! bytes are the same from run to run and from a file as from the same stream on standard
+//! input (the golden files, the tests that compare them), and its readers take every column
+//! after the fourth as a nozzle.
 
 use std::fs::File;
 use std::io::{self, Write};

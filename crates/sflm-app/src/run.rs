@@ -272,6 +272,21 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
         frame_timeout_s: live.then_some(config.frame_timeout_s),
         work_switch: work_switch_name.clone(),
     };
+    // The first line ties the run's second 0 to the wall clock (the line's UTC time).
+    out.log(
+        0.0,
+        &format!(
+            "run started: {}; speed from {}; {} nozzles; outputs [{}]; valves on {}",
+            description.input,
+            description.speed,
+            description.nozzles,
+            description.outputs.join(", "),
+            match live {
+                true => "the wall clock",
+                false => "the input's time",
+            }
+        ),
+    );
     if let Some(name) = &work_switch_name {
         out.log(
             0.0,

@@ -46,7 +46,11 @@ fn the_unit_passes_systemd_analyze_verify_without_a_warning() {
     let dir = TempDir::new().unwrap();
     let path = dir.path().join("sflm.service");
     fs::write(&path, unit.replace("/usr/bin/sflm", env!("CARGO_BIN_EXE_sflm"))).unwrap();
-    let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     if stderr.contains("Failed to initialize") || stderr.contains("not been booted with systemd") {
         println!("SKIPPED systemd-analyze verify: it cannot run in this container: {stderr}");
@@ -55,9 +59,22 @@ fn the_unit_passes_systemd_analyze_verify_without_a_warning() {
     // It reports a bad key or value as a warning and exits 0: any line on stderr fails.
     assert!(out.status.success() && stderr.trim().is_empty(), "{stderr}");
     // And it does catch one (the check can fail).
-    fs::write(&path, fs::read_to_string(&path).unwrap().replace("Restart=on-failure", "Restart=sometimes")).unwrap();
-    let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("Restart"), "a bad value went unnoticed");
+    fs::write(
+        &path,
+        fs::read_to_string(&path)
+            .unwrap()
+            .replace("Restart=on-failure", "Restart=sometimes"),
+    )
+    .unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("sometimes"),
+        "a bad value went unnoticed"
+    );
 }
 
 #[test]
@@ -75,10 +92,18 @@ fn the_deb_installs_the_binary_the_unit_and_the_config_as_a_conffile() {
     let stderr = String::from_utf8_lossy(&built.stderr);
     assert!(built.status.success(), "scripts/deb: {stderr}");
     let deb = PathBuf::from(String::from_utf8_lossy(&built.stdout).trim().lines().last().unwrap());
-    assert!(deb.ends_with(format!("sflm_{}_amd64.deb", env!("CARGO_PKG_VERSION"))), "{}", deb.display());
+    assert!(
+        deb.ends_with(format!("sflm_{}_amd64.deb", env!("CARGO_PKG_VERSION"))),
+        "{}",
+        deb.display()
+    );
     let dpkg_deb = |args: &[&str]| {
         let o = Command::new("dpkg-deb").args(args).arg(&deb).output().unwrap();
-        assert!(o.status.success(), "dpkg-deb {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "dpkg-deb {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
     let files = dpkg_deb(&["--contents"]);
@@ -91,15 +116,32 @@ fn the_deb_installs_the_binary_the_unit_and_the_config_as_a_conffile() {
         "./usr/share/doc/sflm/copyright",
         "./usr/share/doc/sflm/examples/sprayer.toml",
     ] {
-        assert!(files.lines().any(|l| l.ends_with(f)), "{f} not in the package:\n{files}");
+        assert!(
+            files.lines().any(|l| l.ends_with(f)),
+            "{f} not in the package:\n{files}"
+        );
     }
-    assert!(files.lines().any(|l| l.starts_with("-rwxr-xr-x root/root") && l.ends_with("./usr/bin/sflm")));
+    assert!(
+        files
+            .lines()
+            .any(|l| l.starts_with("-rwxr-xr-x root/root") && l.ends_with("./usr/bin/sflm"))
+    );
     let info = dpkg_deb(&["--info"]);
     assert!(info.contains("conffiles"), "{info}");
-    for field in ["Package: sflm", "Architecture: amd64", "Depends: libc6 (>= 2.", "adduser"] {
+    for field in [
+        "Package: sflm",
+        "Architecture: amd64",
+        "Depends: libc6 (>= 2.",
+        "adduser",
+    ] {
         assert!(info.contains(field), "no {field:?} in:\n{info}");
     }
-    let conffiles = Command::new("dpkg-deb").arg("--ctrl-tarfile").arg(&deb).output().unwrap().stdout;
+    let conffiles = Command::new("dpkg-deb")
+        .arg("--ctrl-tarfile")
+        .arg(&deb)
+        .output()
+        .unwrap()
+        .stdout;
     let ctrl = out_dir.path().join("ctrl");
     fs::create_dir(&ctrl).unwrap();
     let mut tar = Command::new("tar")
@@ -112,21 +154,43 @@ fn the_deb_installs_the_binary_the_unit_and_the_config_as_a_conffile() {
     std::io::Write::write_all(tar.stdin.as_mut().unwrap(), &conffiles).unwrap();
     drop(tar.stdin.take());
     assert!(tar.wait().unwrap().success());
-    assert_eq!(fs::read_to_string(ctrl.join("conffiles")).unwrap().trim(), "/etc/sflm/sprayer.toml");
+    assert_eq!(
+        fs::read_to_string(ctrl.join("conffiles")).unwrap().trim(),
+        "/etc/sflm/sprayer.toml"
+    );
     // What the package installs runs, and its configuration is the service's, checked.
     let tree = out_dir.path().join("tree");
-    let x = Command::new("dpkg-deb").arg("-x").arg(&deb).arg(&tree).status().unwrap();
+    let x = Command::new("dpkg-deb")
+        .arg("-x")
+        .arg(&deb)
+        .arg(&tree)
+        .status()
+        .unwrap();
     assert!(x.success());
-    let version = Command::new(tree.join("usr/bin/sflm")).arg("--version").output().unwrap();
+    let version = Command::new(tree.join("usr/bin/sflm"))
+        .arg("--version")
+        .output()
+        .unwrap();
     assert!(version.status.success() && String::from_utf8_lossy(&version.stdout).contains("sflm"));
     let config = fs::read_to_string(tree.join("etc/sflm/sprayer.toml")).unwrap();
-    assert_eq!(config, fs::read_to_string(root().join("examples/tractor.toml")).unwrap());
+    assert_eq!(
+        config,
+        fs::read_to_string(root().join("examples/tractor.toml")).unwrap()
+    );
     // As root, dpkg checks that it would install here (dependencies, conflicts) without doing it.
     let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout == b"0\n");
     match root_user && have("dpkg", "dpkg --dry-run --install") {
         true => {
-            let o = Command::new("dpkg").args(["--dry-run", "--install"]).arg(&deb).output().unwrap();
-            assert!(o.status.success(), "dpkg --dry-run --install: {}", String::from_utf8_lossy(&o.stderr));
+            let o = Command::new("dpkg")
+                .args(["--dry-run", "--install"])
+                .arg(&deb)
+                .output()
+                .unwrap();
+            assert!(
+                o.status.success(),
+                "dpkg --dry-run --install: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
         }
         false => println!("SKIPPED dpkg --dry-run --install: not root"),
     }

@@ -50,10 +50,15 @@ fn a_silent_udp_work_switch_closes_the_valves_of_a_run() {
     let mask = |f: &sflm_io::valves::ValveFrame| f.mask_bits().unwrap();
     // Closed until the switch first said on (fail closed at start).
     let before: Vec<_> = frames.iter().filter(|(t, _)| *t < first_on).collect();
-    assert!(before.len() > 5 && before.iter().all(|(_, f)| mask(f) == 0), "a nozzle opened before the switch said on");
+    assert!(
+        before.len() > 5 && before.iter().all(|(_, f)| mask(f) == 0),
+        "a nozzle opened before the switch said on"
+    );
     // Spraying while on.
     assert!(
-        frames.iter().any(|(t, f)| *t > first_on && *t < last_on && mask(f) != 0),
+        frames
+            .iter()
+            .any(|(t, f)| *t > first_on && *t < last_on && mask(f) != 0),
         "no nozzle opened while the switch was on"
     );
     // Silent beyond its 0.3 s timeout: every nozzle closed until the end of the pass, which
@@ -61,16 +66,25 @@ fn a_silent_udp_work_switch_closes_the_valves_of_a_run() {
     let closed_from = last_on + Duration::from_millis(300 + 100);
     let after: Vec<_> = frames.iter().filter(|(t, _)| *t > closed_from).collect();
     assert!(after.len() > 10, "{} frames after the switch fell silent", after.len());
-    assert!(after.iter().all(|(_, f)| mask(f) == 0), "a nozzle open after the switch fell silent");
+    assert!(
+        after.iter().all(|(_, f)| mask(f) == 0),
+        "a nozzle open after the switch fell silent"
+    );
     // The events log and the report say so.
     let events = fs::read_to_string(report.join("events.log")).unwrap();
     assert!(events.contains("every nozzle closed until it says on"), "{events}");
-    assert!(events.contains(&format!("work switch udp:127.0.0.1:{port} on")), "{events}");
+    assert!(
+        events.contains(&format!("work switch udp:127.0.0.1:{port} on")),
+        "{events}"
+    );
     assert!(events.contains("lost: no datagram from 127.0.0.1:"), "{events}");
     let s = summary(&report);
     let changes = s["work_switch_changes"].as_array().unwrap();
     assert_eq!(changes.len(), 2, "{changes:?}");
-    assert!(changes[1].as_str().unwrap().contains("for 0.3 s (timeout_s)"), "{changes:?}");
+    assert!(
+        changes[1].as_str().unwrap().contains("for 0.3 s (timeout_s)"),
+        "{changes:?}"
+    );
     assert_eq!(s["work_switch"], format!("udp:127.0.0.1:{port}"));
 }
 
@@ -99,14 +113,16 @@ fn the_config_file_alone_runs_a_pass_into_a_dated_report_with_utc_in_its_logs() 
     for f in ["summary.json", "events.log", "nozzles.csv"] {
         assert!(dated[0].join(f).exists(), "{f} in {name}");
     }
-    // A file played as fast as possible: no wall-clock column in the nozzle log (its bytes are
-    // the same from run to run); the events log has both clocks.
-    let header = fs::read_to_string(dated[0].join("nozzles.csv")).unwrap();
-    assert!(!header.lines().next().unwrap().contains("utc"));
+    // Every line of the events log has both clocks: the run's seconds, the UTC time; the first
+    // ties the run's second 0 to the wall clock.
     let events = fs::read_to_string(dated[0].join("events.log")).unwrap();
-    let line = events.lines().next().expect("an event");
-    let utc = line.split(' ').nth(1).unwrap();
-    assert!(line.starts_with("t=") && humantime::parse_rfc3339(utc).is_ok(), "{line}");
+    assert!(events.lines().next().unwrap().contains("run started: "), "{events}");
+    for line in events.lines() {
+        let mut words = line.split(' ');
+        let (t, utc) = (words.next().unwrap(), words.next().unwrap());
+        assert!(t.starts_with("t=") && t.ends_with('s'), "{line}");
+        assert!(humantime::parse_rfc3339(utc).is_ok(), "{line}");
+    }
     assert!(dir.path().join("valves.csv").exists(), "outputs.valves");
     // A second run: a directory of its own.
     Sflm::new("run").flag("--config", &config).in_dir(dir.path()).ok();

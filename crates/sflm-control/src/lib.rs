@@ -26,7 +26,9 @@
 //! * [`Command`] — the operator's commands to the running loop (master off / auto / all-on,
 //!   forced nozzles, threshold, canopy band, a mark), checked and applied by
 //!   [`Controller::apply`] at the next valve tick, from any thread through a bounded
-//!   [`command_queue`] ([`CommandSender`], [`CommandQueue`]).
+//!   [`command_queue`] ([`CommandSender`], [`CommandQueue`]). Below them, a tractor's spray
+//!   switch ([`work_switch_queue`], [`Controller::attach_work_switch`]): while it is off, not
+//!   heard from yet or lost ([`WorkState::Off`]), every nozzle is closed, whatever they say.
 //! * [`SprayStats`] — open time and distance per nozzle, savings against continuous spraying.
 //! * [`SpeedFusion`] — one speed and odometer from encoders, GPS, the optical estimate and a
 //!   constant ([`SensorConfig`], [`FusionConfig`]): gating against a reference filter, slip,
