@@ -230,7 +230,7 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
     // The work switch closes every nozzle from now until it says on (fail closed).
     let work_switch = match &config.work_switch {
         Some(uri) => {
-            let (switch, queue) = WorkSwitch::open(uri).with_context(|| format!("--work-switch {uri}"))?;
+            let (switch, queue) = WorkSwitch::open(uri).context("--work-switch")?;
             controller.attach_work_switch(queue);
             Some(switch)
         }

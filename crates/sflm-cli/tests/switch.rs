@@ -25,7 +25,7 @@ fn a_silent_udp_work_switch_closes_the_valves_of_a_run() {
     let port = free_port();
     let report = dir.path().join("r");
     // The simulated June pass on the wall clock: 20 m at 4 m/s, 5 s.
-    let mut child = Sflm::new("run -q --realtime --speed 4")
+    let child = Sflm::new("run -q --realtime --speed 4")
         .flag("--output", board.uri())
         .flag("--work-switch", format!("udp:127.0.0.1:{port}?timeout_s=0.3"))
         .report(&report)
