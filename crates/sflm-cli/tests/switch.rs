@@ -89,6 +89,43 @@ fn a_silent_udp_work_switch_closes_the_valves_of_a_run() {
 }
 
 #[test]
+fn the_work_switch_off_closes_the_valves_at_the_next_tick() {
+    let dir = TempDir::new().unwrap();
+    let board = PtyBoard::plug(dir.path(), "board");
+    let port = free_port();
+    let child = Sflm::new("run -q --realtime --speed 4")
+        .flag("--output", board.uri())
+        .flag("--work-switch", format!("udp:127.0.0.1:{port}?timeout_s=2"))
+        .spawn();
+    let switch = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let start = Instant::now();
+    std::thread::sleep(Duration::from_millis(500));
+    // On (repeated well within the timeout) until a nozzle is open and 2.5 s have passed.
+    while start.elapsed() < Duration::from_millis(2500) {
+        switch.send_to(b"on", ("127.0.0.1", port)).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let open = |t: Instant| board.frames().iter().any(|(a, f)| *a >= t && f.mask_bits().unwrap() != 0);
+    assert!(open(start), "no nozzle opened while the switch was on");
+    let off = Instant::now();
+    switch.send_to(b"off", ("127.0.0.1", port)).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    std::thread::sleep(Duration::from_millis(200));
+    let frames = board.frames();
+    let closed = frames
+        .iter()
+        .find(|(a, f)| *a >= off && f.mask_bits().unwrap() == 0)
+        .expect("an all-closed frame after off")
+        .0;
+    let latency = closed.duration_since(off);
+    println!("work switch off to the all-closed valve frame: {:.1} ms", latency.as_secs_f64() * 1e3);
+    // The reader's poll is 20 ms, the tick 2 ms: well within 50 ms.
+    assert!(latency < Duration::from_millis(50), "{latency:?}");
+    assert!(frames.iter().filter(|(a, _)| *a >= closed).all(|(_, f)| f.mask_bits().unwrap() == 0));
+}
+
+#[test]
 fn the_config_file_alone_runs_a_pass_into_a_dated_report_with_utc_in_its_logs() {
     let dir = TempDir::new().unwrap();
     let runs = dir.path().join("runs");
