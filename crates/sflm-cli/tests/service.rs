@@ -1,7 +1,9 @@
 //! sflm as a service: the systemd unit checked by `systemd-analyze verify`, and the Debian
 //! package `scripts/deb` builds from this test's own binary — its files, its conffile, its
-//! control fields, and (as root) `dpkg --dry-run --install` of it. A missing tool skips its
-//! check with the reason printed (CI installs them: `.ci/run`).
+//! control fields, and (as root) `dpkg -i` of it on a copy-on-write view of the system
+//! (`scripts/deb-install-check`: the user it makes, the conffile kept on removal, gone on a
+//! purge). A missing tool or permission skips its check with the reason printed (CI installs
+//! the tools and runs as root: `.ci/run`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -177,21 +179,45 @@ fn the_deb_installs_the_binary_the_unit_and_the_config_as_a_conffile() {
         config,
         fs::read_to_string(root().join("examples/tractor.toml")).unwrap()
     );
-    // As root, dpkg checks that it would install here (dependencies, conflicts) without doing it.
-    let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout == b"0\n");
-    match root_user && have("dpkg", "dpkg --dry-run --install") {
-        true => {
-            let o = Command::new("dpkg")
-                .args(["--dry-run", "--install"])
-                .arg(&deb)
-                .output()
-                .unwrap();
-            assert!(
-                o.status.success(),
-                "dpkg --dry-run --install: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
+    // dpkg -i as a user would, on a copy-on-write view of this system (nothing stays), then
+    // remove and purge: scripts/deb-install-check. Without root or a mount namespace it says
+    // why it skips (exit 77), and as root dpkg checks at least that it would install here.
+    let check = Command::new(root().join("scripts/deb-install-check"))
+        .arg(&deb)
+        .output()
+        .unwrap();
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    println!("{said}");
+    match check.status.code() {
+        Some(0) => {
+            for step in [
+                "== dpkg -i",
+                "user: uid=",
+                "== dpkg -r sflm",
+                "installed, checked, removed and purged",
+            ] {
+                assert!(said.contains(step), "no {step:?} in:\n{said}");
+            }
         }
-        false => println!("SKIPPED dpkg --dry-run --install: not root"),
+        Some(77) => {
+            let root_user = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout == b"0\n");
+            if root_user && have("dpkg", "dpkg --dry-run --install") {
+                let o = Command::new("dpkg")
+                    .args(["--dry-run", "--install"])
+                    .arg(&deb)
+                    .output()
+                    .unwrap();
+                assert!(
+                    o.status.success(),
+                    "dpkg --dry-run --install: {}",
+                    String::from_utf8_lossy(&o.stderr)
+                );
+            }
+        }
+        _ => panic!("scripts/deb-install-check failed:\n{said}"),
     }
 }
