@@ -276,7 +276,7 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
     out.log(
         0.0,
         &format!(
-            "run started: {}; speed from {}; {} nozzles; outputs [{}]; valves on {}",
+            "run started: {}; speed from {}; {} nozzles; outputs [{}]; valves on {}; UTC from the system clock",
             description.input,
             description.speed,
             description.nozzles,

@@ -261,7 +261,11 @@ fn the_config_file_alone_runs_a_pass_into_a_dated_report_with_utc_in_its_logs() 
     // Every line of the events log has both clocks: the run's seconds, the UTC time; the first
     // ties the run's second 0 to the wall clock.
     let events = fs::read_to_string(dated[0].join("events.log")).unwrap();
-    assert!(events.lines().next().unwrap().contains("run started: "), "{events}");
+    let first = events.lines().next().unwrap();
+    assert!(
+        first.contains("run started: ") && first.ends_with("UTC from the system clock"),
+        "{events}"
+    );
     for line in events.lines() {
         let mut words = line.split(' ');
         let (t, utc) = (words.next().unwrap(), words.next().unwrap());
