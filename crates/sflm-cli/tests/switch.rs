@@ -194,7 +194,7 @@ fn the_work_switch_off_closes_the_valves_at_the_next_tick() {
         })
         .collect();
     let open = |r: &&(f64, Vec<f64>)| r.1.iter().any(|&v| v > 0.0);
-    let before = rows.iter().filter(|r| r.0 < applied_s - 0.0005).next_back().unwrap();
+    let before = rows.iter().rfind(|r| r.0 < applied_s - 0.0005).unwrap();
     assert!(
         open(&before),
         "the last row before the off, at {} s, was closed already",
