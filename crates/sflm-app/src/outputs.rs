@@ -29,7 +29,7 @@ use crate::config::RunConfig;
 use crate::nozzle_plot::Timeline;
 use crate::pictures::Pictures;
 use crate::queue::{Queue, QueuedSink};
-use crate::records::{Record, RecordFailure, Written};
+use crate::records::{Record, RecordFailure, Written, utc_now};
 use crate::speed::Tap;
 use crate::{Context, Result, bail};
 
@@ -156,6 +156,14 @@ impl Outputs {
         let nozzles = config.nozzles;
         let (output_fail_safe, record_failure) = (config.output_fail_safe, config.record_failure);
         let mut warnings = Vec::new();
+        // The report directory first: the records of a config file lie inside it.
+        let events = match &config.report {
+            Some(dir) => {
+                fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                Some(RecordQueue::new(Record::create(&dir.join("events.log"))?)?)
+            }
+            None => None,
+        };
         let nozzle_log = match &config.nozzles_out {
             Some(path) => {
                 let mut log = Record::create(path)?;
@@ -176,13 +184,6 @@ impl Outputs {
                     }
                 }
                 Some(RecordQueue::new(log)?)
-            }
-            None => None,
-        };
-        let events = match &config.report {
-            Some(dir) => {
-                fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-                Some(RecordQueue::new(Record::create(&dir.join("events.log"))?)?)
             }
             None => None,
         };
@@ -263,9 +264,9 @@ impl Outputs {
     }
 
     /// A line of the events log (queued).
-    fn log(&mut self, t_s: f64, text: &str) {
+    pub(crate) fn log(&mut self, t_s: f64, text: &str) {
         if let Some(events) = self.events.as_mut() {
-            events.line(format!("t={t_s:.3}s {text}"));
+            events.line(format!("t={t_s:.3}s {} {text}", utc_now()));
         }
     }
 
@@ -786,7 +787,19 @@ mod tests {
         out.close();
         assert!(out.finish().0.is_empty());
         let log = fs::read_to_string(dir.path().join("report/events.log")).unwrap();
-        assert!(log.contains("t=0.250s speed: gpsd:127.0.0.1:2947 silent"), "{log}");
+        // The run's seconds, then the UTC wall-clock time (RFC 3339), then the event.
+        let line = log
+            .lines()
+            .find(|l| l.contains("speed: gpsd"))
+            .expect("the speed event");
+        let mut words = line.splitn(3, ' ');
+        assert_eq!(words.next(), Some("t=0.250s"), "{line}");
+        let utc = words.next().unwrap();
+        assert!(utc.ends_with('Z') && humantime::parse_rfc3339(utc).is_ok(), "{line}");
+        assert!(
+            words.next().unwrap().starts_with("speed: gpsd:127.0.0.1:2947 silent"),
+            "{line}"
+        );
         let (_, map) = out.applied.as_ref().unwrap();
         assert!(map.has_gps());
     }

@@ -8,6 +8,15 @@
 //! by the failure never runs into the next one. What the run does meanwhile is
 //! [`RecordFailure`]: by default it goes on spraying, since what the valves do never depends on
 //! the records.
+//!
+//! **Two clocks.** Every line of the events log carries the run's own seconds (`t=12.345s`,
+//! the stream's time, the same for the same file) and the UTC wall-clock time it was written
+//! at, RFC 3339 to the millisecond ([`utc_now`]: `2026-12-25T13:05:00.123Z`), so that a
+//! service's records line up with the tractor's other logs; its first line (`run started`) ties
+//! the run's second 0 to the wall clock. The nozzle log keeps the run's seconds alone: its
+//! bytes are the same from run to run and from a file as from the same stream on standard
+//! input (the golden files, the tests that compare them), and its readers take every column
+//! after the fourth as a nozzle.
 
 use std::fs::File;
 use std::io::{self, Write};
@@ -50,6 +59,11 @@ impl RecordFailure {
             Self::Stop => "stop",
         }
     }
+}
+
+/// The UTC wall-clock time now, RFC 3339 to the millisecond (`2026-12-25T13:05:00.123Z`).
+pub fn utc_now() -> humantime::Rfc3339Timestamp {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now())
 }
 
 /// What became of a line.
