@@ -808,8 +808,17 @@ struct TileRegion {
 }
 
 /// Box residuals `Σ |A(x, y) − B(x + off, y)|` of a tile's pixels (columns clamped to the
-/// frame), folded into `best` by minimum.
+/// frame), folded into `best` by minimum: by the level's kernel (`kernels::tile_box`) when the
+/// tile's 32 columns lie inside both frames, else by the generic code, which clamps them.
 fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    if let Some((xa, xb)) = columns_inside(a.width(), t.x, t.rx, off).filter(|_| t.rows > 0) {
+        let n = t.rows + 2 * t.ry;
+        let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
+        let (ra, rb) = ((&ra[xa..], a.stride()), (&rb[xb..], b.stride()));
+        if crate::kernels::tile_box(cpu, ra, rb, t.rows, (t.rx, t.ry), best) {
+            return;
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if cpu == CpuLevel::Avx512 {
@@ -823,11 +832,6 @@ fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &T
             return;
         }
     }
-    #[cfg(target_arch = "aarch64")]
-    if cpu == CpuLevel::Neon && tile_box_neon(a, b, off, t, best) {
-        return;
-    }
-    let _ = cpu;
     tile_box_generic(a, b, off, t, best);
 }
 
@@ -838,35 +842,6 @@ fn columns_inside(w: usize, x: usize, rx: usize, off: isize) -> Option<(usize, u
     let xb = xa + off;
     let inside = |x: isize| x >= 0 && x + SPAN as isize <= w as isize;
     (inside(xa) && inside(xb)).then_some((xa as usize, xb as usize))
-}
-
-/// [`tile_box`] by the NEON kernel, when the tile's 32 columns lie inside both frames (false:
-/// nothing done, the generic code clamps the columns).
-#[cfg(target_arch = "aarch64")]
-fn tile_box_neon(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) -> bool {
-    let Some((xa, xb)) = columns_inside(a.width(), t.x, t.rx, off) else {
-        return false;
-    };
-    let n = t.rows + 2 * t.ry;
-    let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
-    let (ra, rb) = (&ra[xa..], &rb[xb..]);
-    let (sa, sb) = (a.stride(), b.stride());
-    // SAFETY: NEON is the aarch64 baseline; the rows hold (n − 1)·stride + 32 bytes from the
-    // first column (the columns are inside the frame), n <= 8 + 14, rows <= 8 (the kernel
-    // asserts it).
-    unsafe {
-        match t.rx {
-            0 => crate::kernels::tile_box_neon::<0>(ra, sa, rb, sb, t.rows, t.ry, best),
-            1 => crate::kernels::tile_box_neon::<1>(ra, sa, rb, sb, t.rows, t.ry, best),
-            2 => crate::kernels::tile_box_neon::<2>(ra, sa, rb, sb, t.rows, t.ry, best),
-            3 => crate::kernels::tile_box_neon::<3>(ra, sa, rb, sb, t.rows, t.ry, best),
-            4 => crate::kernels::tile_box_neon::<4>(ra, sa, rb, sb, t.rows, t.ry, best),
-            5 => crate::kernels::tile_box_neon::<5>(ra, sa, rb, sb, t.rows, t.ry, best),
-            6 => crate::kernels::tile_box_neon::<6>(ra, sa, rb, sb, t.rows, t.ry, best),
-            _ => crate::kernels::tile_box_neon::<7>(ra, sa, rb, sb, t.rows, t.ry, best),
-        }
-    }
-    true
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1339,6 +1314,63 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Where the tile's 32 columns leave a frame the generic code clamps them, inside both the
+    /// level's kernel runs: at every level, radius and row count, with tiles and offsets one
+    /// column either side of that boundary, the residuals are the naive box's.
+    #[test]
+    fn tile_residuals_at_the_frame_edges_are_the_naive_box_at_every_level() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(808);
+        let (w, h, stride) = (90, 30, 97);
+        let frame = |rng: &mut rand_pcg::Pcg64| -> Vec<u8> { (0..stride * h).map(|_| rng.r#gen()).collect() };
+        let (a, b) = (frame(&mut rng), frame(&mut rng));
+        let va = LumaView::with_stride(&a, w, h, stride).unwrap();
+        let vb = LumaView::with_stride(&b, w, h, stride).unwrap();
+        let (mut inside, mut clamped) = (0, 0);
+        for cpu in CpuLevel::all_supported() {
+            for rx in 0..=MAX_RADIUS {
+                for ry in [0, 1, 2, 5, 7] {
+                    for rows in 1..=TILE_ROWS {
+                        let y0 = rng.gen_range(ry..=h - ry - rows);
+                        // The first residual column xa = x − rx at 0 and at w − 32, one
+                        // either side; B's first column xa + off likewise.
+                        let edge = w - SPAN + rx;
+                        for x in [rx.saturating_sub(1), rx, rx + 1, edge - 1, edge, edge + 1] {
+                            let xa = x as isize - rx as isize;
+                            let last = (w - SPAN) as isize;
+                            for off in [-xa - 1, -xa, -xa + 1, last - xa - 1, last - xa, last - xa + 1, 0, 1] {
+                                match columns_inside(w, x, rx, off) {
+                                    Some(_) => inside += 1,
+                                    None => clamped += 1,
+                                }
+                                let t = TileRegion { x, y0, rows, rx, ry };
+                                let start: TileBest = std::array::from_fn(|_| std::array::from_fn(|_| rng.r#gen()));
+                                let mut best = start;
+                                tile_box(cpu, &va, &vb, off, &t, &mut best);
+                                for (r, row) in best.iter().enumerate() {
+                                    for (c, &got) in row.iter().enumerate() {
+                                        let want = if r < rows && x + c < w {
+                                            start[r][c].min(naive_box(&va, &vb, off, x + c, y0 + r, rx, ry))
+                                        } else if r < rows {
+                                            continue;
+                                        } else {
+                                            start[r][c]
+                                        };
+                                        assert_eq!(
+                                            got, want,
+                                            "{cpu:?} r {rx},{ry} rows {rows} x {x} off {off} at {r},{c}"
+                                        );
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(inside > 1000 && clamped > 1000, "{inside} inside, {clamped} clamped");
     }
 
     #[test]

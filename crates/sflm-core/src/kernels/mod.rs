@@ -36,8 +36,6 @@ mod x86;
 #[cfg(test)]
 mod tests;
 
-#[cfg(target_arch = "aarch64")]
-pub(crate) use aarch64::neon::tile_box as tile_box_neon;
 pub(crate) use geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, gcd};
 
 use crate::image::LumaView;
@@ -417,5 +415,69 @@ pub(crate) fn disparity_picks(
             unsafe { neon::disparity_picks(g, costs, pad, want_second, best) }
         }
         _ => scalar::disparity_picks(g, costs, want_second, best),
+    }
+}
+
+/// Box residuals `Σ |A − B|` of one tile of the per-pixel decision (`pixel::tile_box`) by the
+/// SIMD kernel of `cpu`, folded into `best` by minimum; false, having done nothing, at a level
+/// without one (scalar), where the caller runs its generic code.
+///
+/// `a` and `b` start at the first of the 32 residual columns of the first row read, `stride_a`
+/// and `stride_b` apart; `rows + 2·ry` rows are read, 32 bytes each, with horizontal box half
+/// width `rx`: residual `(r, c)` of `best` sums columns `c .. c + 2·rx + 1` over rows
+/// `r .. r + 2·ry + 1`. Every level gives the sums of the generic code, bit for bit.
+///
+/// # Panics
+/// If a slice is shorter than the rows it must hold, `rows` is not `1 ..= 8`, or `rx` or `ry`
+/// is above 7 (a bug in the caller, never input).
+#[allow(clippy::too_many_arguments)]
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(unused_variables))]
+pub(crate) fn tile_box(
+    cpu: CpuLevel,
+    (a, stride_a): (&[u8], usize),
+    (b, stride_b): (&[u8], usize),
+    rows: usize,
+    (rx, ry): (usize, usize),
+    best: &mut [[u16; 16]; 8],
+) -> bool {
+    let n = rows + 2 * ry;
+    assert!((1..=8).contains(&rows) && rx <= 7 && ry <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    // The box's width a constant: the horizontal taps unrolled.
+    macro_rules! by_radius {
+        ($m:ident) => {
+            match rx {
+                0 => $m::tile_box::<0>(a, stride_a, b, stride_b, rows, ry, best),
+                1 => $m::tile_box::<1>(a, stride_a, b, stride_b, rows, ry, best),
+                2 => $m::tile_box::<2>(a, stride_a, b, stride_b, rows, ry, best),
+                3 => $m::tile_box::<3>(a, stride_a, b, stride_b, rows, ry, best),
+                4 => $m::tile_box::<4>(a, stride_a, b, stride_b, rows, ry, best),
+                5 => $m::tile_box::<5>(a, stride_a, b, stride_b, rows, ry, best),
+                6 => $m::tile_box::<6>(a, stride_a, b, stride_b, rows, ry, best),
+                _ => $m::tile_box::<7>(a, stride_a, b, stride_b, rows, ry, best),
+            }
+        };
+    }
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW/VL are present (`cpu` is clamped to what the CPU supports);
+            // the asserts above are the kernel's contract (n <= 8 + 14).
+            unsafe { by_radius!(avx512) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the asserts above are the kernel's contract.
+            unsafe { by_radius!(avx2) };
+            true
+        }
+        #[cfg(target_arch = "aarch64")]
+        CpuLevel::Neon => {
+            // SAFETY: NEON is present; the asserts above are the kernel's contract.
+            unsafe { by_radius!(neon) };
+            true
+        }
+        _ => false,
     }
 }

@@ -307,3 +307,66 @@ fn disparity_kernels_simd_equal_scalar() {
         }
     }
 }
+
+/// The per-pixel decision's box residual of tile residual `(r, c)`, as simply as it can be
+/// written: rows `r ..= r + 2·ry`, columns `c ..= c + 2·rx` from the first ones given.
+fn naive_tile_box(a: (&[u8], usize), b: (&[u8], usize), r: usize, c: usize, rx: usize, ry: usize) -> u16 {
+    let mut s = 0u32;
+    for y in r..=r + 2 * ry {
+        for x in c..=c + 2 * rx {
+            s += a.0[y * a.1 + x].abs_diff(b.0[y * b.1 + x]) as u32;
+        }
+    }
+    u16::try_from(s).expect("15 · 15 · 255 fits 16 bits")
+}
+
+/// Every SIMD level's tile kernel against the naive box: all radii, row counts 1 ..= 8, random
+/// strides, random and saturated (255 against 0) residuals, a random `best` to fold into; the
+/// rows past `rows` untouched. The buffers end at the last byte the kernel may read.
+#[test]
+fn tile_box_simd_equals_the_naive_box() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(18);
+    let levels = simd_levels();
+    assert!(!levels.is_empty() || cfg!(not(any(target_arch = "x86_64", target_arch = "aarch64"))));
+    assert!(!tile_box(
+        CpuLevel::Scalar,
+        (&[0; 64], 32),
+        (&[0; 64], 32),
+        1,
+        (0, 0),
+        &mut [[0; 16]; 8]
+    ));
+    for case in 0..3 {
+        for rx in 0..=7 {
+            for ry in 0..=7 {
+                for rows in 1..=8 {
+                    let n = rows + 2 * ry;
+                    let (sa, sb) = (rng.gen_range(32..80), rng.gen_range(32..80));
+                    let fill = |len: usize, rng: &mut rand_pcg::Pcg64, v: u8| -> Vec<u8> {
+                        (0..len).map(|_| if case == 2 { v } else { rng.r#gen() }).collect()
+                    };
+                    let a = fill((n - 1) * sa + 32, &mut rng, 255);
+                    let b = fill((n - 1) * sb + 32, &mut rng, 0);
+                    // Case 0 folds into random sums, the others into sums above any.
+                    let start: [[u16; 16]; 8] = std::array::from_fn(|_| {
+                        std::array::from_fn(|_| if case >= 1 { u16::MAX } else { rng.gen_range(0..4000) })
+                    });
+                    for &cpu in levels {
+                        let mut best = start;
+                        assert!(tile_box(cpu, (&a, sa), (&b, sb), rows, (rx, ry), &mut best), "{cpu:?}");
+                        for (r, row) in best.iter().enumerate() {
+                            for (c, &got) in row.iter().enumerate() {
+                                let want = if r < rows {
+                                    start[r][c].min(naive_tile_box((&a, sa), (&b, sb), r, c, rx, ry))
+                                } else {
+                                    start[r][c]
+                                };
+                                assert_eq!(got, want, "{cpu:?} case {case} r {rx},{ry} rows {rows} at {r},{c}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

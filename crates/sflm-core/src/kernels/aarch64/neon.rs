@@ -261,7 +261,7 @@ fn window<const T: usize>(c: &[uint16x8_t; 4], first: usize) -> uint16x8_t {
 /// `n <= 22`, `rows <= 8`.
 #[target_feature(enable = "neon")]
 #[allow(clippy::too_many_arguments)]
-pub(crate) unsafe fn tile_box<const RX: usize>(
+pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
     a: &[u8],
     stride_a: usize,
     b: &[u8],

@@ -780,3 +780,102 @@ unsafe fn picks<const V: usize>(
 fn min_epu16(m: __m256i) -> __m128i {
     _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)))
 }
+
+/// Lanes `S .. S + 16` of the 32 column sums `lo` (0 .. 16), `hi` (16 .. 32); `mid` is lanes
+/// 8 .. 24 (`vperm2i128` of the two), so that each shift is one `vpalignr`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn window<const S: usize>(lo: __m256i, mid: __m256i, hi: __m256i) -> __m256i {
+    // S is a constant once the caller's loop is unrolled; vpalignr shifts by bytes, within
+    // each 128-bit half: (mid:lo) gives lanes S .. S + 16 for S < 8, (hi:mid) for S >= 8.
+    macro_rules! shift {
+        ($($s:literal)*) => {
+            match S {
+                0 => lo,
+                8 => mid,
+                $($s => if $s < 8 {
+                    _mm256_alignr_epi8::<{ 2 * ($s % 8) }>(mid, lo)
+                } else {
+                    _mm256_alignr_epi8::<{ 2 * ($s % 8) }>(hi, mid)
+                },)*
+                _ => unreachable!("a shift of at most 14 lanes"),
+            }
+        };
+    }
+    shift!(1 2 3 4 5 6 7 9 10 11 12 13 14)
+}
+
+/// The AVX2 twin of `pixel::tile_box` on a tile whose 32 columns lie inside both frames
+/// (`kernels::tile_box`): each row's 32 residuals in one vector of bytes (`max − min`), widened
+/// to two vectors of 16 × u16 and slid down the rows as column sums; the `2·RX + 1` horizontal
+/// taps by `vpalignr` on the sums in registers, folded into `best` by minimum.
+///
+/// `a` and `b` start at the first residual's pixel of the first row read (`y0 − ry`), `stride_a`
+/// and `stride_b` apart; `n = rows + 2·ry` rows are read.
+///
+/// # Safety
+/// AVX2 is present. `a` holds `(n − 1)·stride_a + 32` bytes and `b` `(n − 1)·stride_b + 32`
+/// (asserted), `1 <= n <= 22`, `rows <= 8`.
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
+    a: &[u8],
+    stride_a: usize,
+    b: &[u8],
+    stride_b: usize,
+    rows: usize,
+    ry: usize,
+    best: &mut [[u16; 16]; 8],
+) {
+    let n = rows + 2 * ry;
+    assert!((1..=22).contains(&n) && (1..=8).contains(&rows) && RX <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    let taps = 2 * ry + 1;
+    // The residual rows widened to 16 bits (columns 0 .. 16, 16 .. 32); rows 0 .. n written
+    // before any is read.
+    let mut diff_mem = [std::mem::MaybeUninit::<[__m256i; 2]>::uninit(); 22];
+    for (k, d) in diff_mem[..n].iter_mut().enumerate() {
+        // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
+        let (va, vb) = unsafe {
+            (
+                _mm256_loadu_si256(a.as_ptr().add(k * stride_a).cast()),
+                _mm256_loadu_si256(b.as_ptr().add(k * stride_b).cast()),
+            )
+        };
+        let ad = _mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb));
+        d.write([
+            _mm256_cvtepu8_epi16(_mm256_castsi256_si128(ad)),
+            _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(ad)),
+        ]);
+    }
+    // SAFETY: the first n rows were written just above.
+    let diff: &[[__m256i; 2]] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
+    // The column sums (wrapping: the true sums fit 16 bits, 15 · 255).
+    let (mut lo, mut hi) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+    for d in &diff[..taps] {
+        lo = _mm256_add_epi16(lo, d[0]);
+        hi = _mm256_add_epi16(hi, d[1]);
+    }
+    for (r, out) in best[..rows].iter_mut().enumerate() {
+        if r > 0 {
+            let (new, gone) = (&diff[r - 1 + taps], &diff[r - 1]);
+            lo = _mm256_sub_epi16(_mm256_add_epi16(lo, new[0]), gone[0]);
+            hi = _mm256_sub_epi16(_mm256_add_epi16(hi, new[1]), gone[1]);
+        }
+        let mid = _mm256_permute2x128_si256::<0x21>(lo, hi);
+        let mut sum = lo;
+        macro_rules! tap {
+            ($($t:literal)*) => {$(
+                if $t <= 2 * RX {
+                    sum = _mm256_add_epi16(sum, window::<$t>(lo, mid, hi));
+                }
+            )*};
+        }
+        tap!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+        // SAFETY: out holds 16 u16.
+        unsafe {
+            let p = out.as_mut_ptr().cast::<__m256i>();
+            _mm256_storeu_si256(p, _mm256_min_epu16(_mm256_loadu_si256(p), sum));
+        }
+    }
+}

@@ -770,3 +770,99 @@ pub(in crate::kernels) unsafe fn disparity_columns(
 pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
     scalar::disparity_boxes(g, cols, costs)
 }
+
+/// `vpermt2w` indices of tap `t`: lanes `t .. t + 16` of the first row's 32 column sums, then
+/// the same of the second row's (indices 32 and up pick from the second operand).
+const PAIR_TAPS: [[u16; 32]; 15] = {
+    let mut idx = [[0u16; 32]; 15];
+    let mut t = 0;
+    while t < 15 {
+        let mut j = 0;
+        while j < 16 {
+            idx[t][j] = (j + t) as u16;
+            idx[t][16 + j] = (32 + j + t) as u16;
+            j += 1;
+        }
+        t += 1;
+    }
+    idx
+};
+
+/// The AVX-512 twin of `pixel::tile_box` on a tile whose 32 columns lie inside both frames
+/// (`kernels::tile_box`): each row's 32 residuals in one vector of bytes (`max − min`), widened
+/// to 32 × u16 and slid down the rows as column sums; the `2·RX + 1` horizontal taps of two
+/// tile rows at once by `vpermt2w` (the 16 sums of one row in the low half, the next row's in
+/// the high half), folded into two rows of `best` (one vector) by minimum.
+///
+/// `a` and `b` start at the first residual's pixel of the first row read (`y0 − ry`), `stride_a`
+/// and `stride_b` apart; `n = rows + 2·ry` rows are read.
+///
+/// # Safety
+/// AVX-512 F/BW/VL are present. `a` holds `(n − 1)·stride_a + 32` bytes and `b`
+/// `(n − 1)·stride_b + 32` (asserted), `1 <= n <= 22`, `rows <= 8`.
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
+    a: &[u8],
+    stride_a: usize,
+    b: &[u8],
+    stride_b: usize,
+    rows: usize,
+    ry: usize,
+    best: &mut [[u16; 16]; 8],
+) {
+    let n = rows + 2 * ry;
+    assert!((1..=22).contains(&n) && (1..=8).contains(&rows) && RX <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    let taps = 2 * ry + 1;
+    // The residual rows widened to 16 bits; rows 0 .. n written before any is read.
+    let mut diff_mem = [std::mem::MaybeUninit::<__m512i>::uninit(); 22];
+    for (k, d) in diff_mem[..n].iter_mut().enumerate() {
+        // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
+        let (va, vb) = unsafe {
+            (
+                _mm256_loadu_si256(a.as_ptr().add(k * stride_a).cast()),
+                _mm256_loadu_si256(b.as_ptr().add(k * stride_b).cast()),
+            )
+        };
+        let ad = _mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb));
+        d.write(_mm512_cvtepu8_epi16(ad));
+    }
+    // SAFETY: the first n rows were written just above.
+    let diff: &[__m512i] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
+    // Each tile row's 32 column sums (wrapping: the true sums fit 16 bits, 15 · 255).
+    let mut cols = [_mm512_setzero_si512(); 8];
+    let mut c = _mm512_setzero_si512();
+    for d in &diff[..taps] {
+        c = _mm512_add_epi16(c, *d);
+    }
+    cols[0] = c;
+    for r in 1..rows {
+        c = _mm512_sub_epi16(_mm512_add_epi16(c, diff[r - 1 + taps]), diff[r - 1]);
+        cols[r] = c;
+    }
+    // SAFETY: PAIR_TAPS holds 15 rows of 32 indices; RX <= 7, so tap 2·RX <= 14 is one.
+    let idx = |t: usize| unsafe { _mm512_loadu_si512(PAIR_TAPS[t].as_ptr().cast()) };
+    let p = best.as_mut_ptr().cast::<u16>();
+    let mut r = 0;
+    while r < rows {
+        // The last row of an odd count pairs with itself; only its low half is stored.
+        let (lo, hi) = (cols[r], cols[(r + 1).min(rows - 1)]);
+        let mut sum = _mm512_permutex2var_epi16(lo, idx(0), hi);
+        for t in 1..=2 * RX {
+            sum = _mm512_add_epi16(sum, _mm512_permutex2var_epi16(lo, idx(t), hi));
+        }
+        // SAFETY: rows r (and r + 1 when stored) of best, 16 u16 each, are inside it (r < rows <= 8).
+        unsafe {
+            let out = p.add(16 * r);
+            if r + 1 < rows {
+                let m = _mm512_min_epu16(_mm512_loadu_si512(out.cast()), sum);
+                _mm512_storeu_si512(out.cast(), m);
+            } else {
+                let m = _mm256_min_epu16(_mm256_loadu_si256(out.cast()), _mm512_castsi512_si256(sum));
+                _mm256_storeu_si256(out.cast(), m);
+            }
+        }
+        r += 2;
+    }
+}
