@@ -505,10 +505,11 @@ impl PixelRefiner {
         self.veg.resize(bw * h, 0);
         self.hist.clear();
         self.hist.resize(BINS, 0);
+        let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
         for y in 0..h {
             let row = &rgb[3 * (y * w + x0)..3 * (y * w + x0 + bw)];
             let out = &mut self.veg[y * bw..(y + 1) * bw];
-            bins(row, out);
+            crate::kernels::vegetation_bins(cpu, row, out);
             // The pixels of canopy cells: the depth bitmap still holds the cells' states.
             let hist: &mut [u32; BINS] = (&mut self.hist[..]).try_into().expect("BINS bins");
             for (&bin, &cell) in out.iter().zip(&self.bitmap[y * bw..(y + 1) * bw]) {
@@ -785,16 +786,6 @@ fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (bool, bool) {
     let clear = textured & ((c.min(o) > l.occluded) | (o.saturating_add(l.margin) < c));
     let canopy = textured & !clear & (c.saturating_add(l.margin) < o);
     (canopy, clear)
-}
-
-/// The vegetation bins of a row of packed RGB.
-fn bins(rgb: &[u8], out: &mut [u16]) {
-    // [`VegetationIndex::bin`] without its branch, so that the row is vectorised: a black pixel
-    // has g = 0, and 0 / 1 is its bin 0.
-    for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
-        let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
-        *o = ((384 * g) as f32 / (r + g + b).max(1) as f32) as u16;
-    }
 }
 
 /// The pixels of a tile whose box residuals are computed: frame columns `x .. x + 16`, rows
@@ -1466,13 +1457,20 @@ mod tests {
 
     #[test]
     fn row_bins_are_the_vegetation_index_bins() {
+        // Every colour at every level; the rows start at pixel 0 or 5 (vectors then a tail).
         let mut out = [0u16; 256];
-        for r in 0..=255u8 {
-            for g in 0..=255u8 {
-                let row: Vec<u8> = (0..=255u8).flat_map(|b| [r, g, b]).collect();
-                bins(&row, &mut out);
-                for b in 0..=255u8 {
-                    assert_eq!(out[b as usize], VegetationIndex::bin(r, g, b), "rgb {r} {g} {b}");
+        for cpu in CpuLevel::all_supported() {
+            for r in 0..=255u8 {
+                for g in 0..=255u8 {
+                    let row: Vec<u8> = (0..=255u8).flat_map(|b| [r, g, b]).collect();
+                    let first = if g % 2 == 0 { 0 } else { 5 };
+                    out.fill(u16::MAX);
+                    crate::kernels::vegetation_bins(cpu, &row[3 * first..], &mut out[first..]);
+                    for b in first..=255 {
+                        let want = VegetationIndex::bin(r, g, b as u8);
+                        assert_eq!(out[b], want, "{cpu:?} rgb {r} {g} {b}");
+                    }
+                    assert!(out[..first].iter().all(|&v| v == u16::MAX));
                 }
             }
         }

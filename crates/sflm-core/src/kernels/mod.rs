@@ -481,3 +481,25 @@ pub(crate) fn tile_box(
         _ => false,
     }
 }
+
+/// The vegetation bins of a row of packed RGB (see `scalar::vegetation_bins`), as many as
+/// `out` holds: `rgb` holds at least `3 · out.len()` bytes.
+///
+/// # Panics
+/// If `rgb` is shorter than that (a bug in the caller, never input).
+pub(crate) fn vegetation_bins(cpu: CpuLevel, rgb: &[u8], out: &mut [u16]) {
+    assert!(rgb.len() >= 3 * out.len());
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW/VL and AVX2 are present; the kernel bounds its own loads.
+            unsafe { avx512::vegetation_bins(rgb, out) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the kernel bounds its own loads.
+            unsafe { avx2::vegetation_bins(rgb, out) }
+        }
+        _ => scalar::vegetation_bins(rgb, out),
+    }
+}

@@ -290,3 +290,17 @@ pub(crate) fn disparity_picks(g: &DisparityGeometry, costs: &[u16], want_second:
         *out = Best::pack(index, cost, second);
     }
 }
+
+/// The vegetation bins of a row of packed RGB, `out[i] = ⌊384·g / (r + g + b)⌋` of pixel `i`
+/// (`VegetationIndex::bin`), as many as `out` holds.
+///
+/// Without the bin's branch, so that the AVX-512 and AVX2 twins compute the same: a black pixel
+/// has g = 0, and 0 / 1 is its bin 0. Both operands are integers below 2^24, exact in f32, and
+/// the division is correctly rounded at every level; the conversion truncates.
+#[inline(always)]
+pub(crate) fn vegetation_bins(rgb: &[u8], out: &mut [u16]) {
+    for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+        let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
+        *o = ((384 * g) as f32 / (r + g + b).max(1) as f32) as u16;
+    }
+}

@@ -879,3 +879,68 @@ pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
         }
     }
 }
+
+/// `pshufb` masks that gather channel `ch` of 16 packed RGB pixels from their three 16-byte
+/// vectors: `[ch][v]` takes the bytes of vector `v` (lanes of the others are zeroed, 0x80).
+pub(in crate::kernels) const RGB_PLANES: [[[u8; 16]; 3]; 3] = {
+    let mut m = [[[0x80u8; 16]; 3]; 3];
+    let mut ch = 0;
+    while ch < 3 {
+        let mut pos = 0;
+        while pos < 16 {
+            let byte = 3 * pos + ch;
+            m[ch][byte / 16][pos] = (byte % 16) as u8;
+            pos += 1;
+        }
+        ch += 1;
+    }
+    m
+};
+
+/// The r, g, b bytes of 16 packed RGB pixels (48 bytes at `p`), one vector each.
+///
+/// # Safety
+/// SSSE3 is present (AVX2 implies it); `p` points to 48 readable bytes.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(in crate::kernels) unsafe fn rgb_planes(p: *const u8) -> [__m128i; 3] {
+    // SAFETY: the caller's contract: 48 bytes at p; the masks are 3 × 3 × 16 bytes.
+    unsafe {
+        let v = [
+            _mm_loadu_si128(p.cast()),
+            _mm_loadu_si128(p.add(16).cast()),
+            _mm_loadu_si128(p.add(32).cast()),
+        ];
+        std::array::from_fn(|ch| {
+            let m = |k: usize| _mm_loadu_si128(RGB_PLANES[ch][k].as_ptr().cast());
+            let x = _mm_or_si128(_mm_shuffle_epi8(v[0], m(0)), _mm_shuffle_epi8(v[1], m(1)));
+            _mm_or_si128(x, _mm_shuffle_epi8(v[2], m(2)))
+        })
+    }
+}
+
+/// See `scalar::vegetation_bins`: 16 pixels per step, their channels gathered by `pshufb`, eight
+/// divisions per vector of f32; the tail by the scalar code.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn vegetation_bins(rgb: &[u8], out: &mut [u16]) {
+    let n = out.len().min(rgb.len() / 3);
+    let whole = n / 16 * 16;
+    let (one, k384) = (_mm256_set1_epi32(1), _mm256_set1_epi32(384));
+    for i in (0..whole).step_by(16) {
+        // SAFETY: i + 16 <= n: pixels i .. i + 16 (48 bytes) lie inside rgb, and 16 bins inside out.
+        unsafe {
+            let [r, g, b] = rgb_planes(rgb.as_ptr().add(3 * i));
+            let half = |x: __m128i| [_mm256_cvtepu8_epi32(x), _mm256_cvtepu8_epi32(_mm_srli_si128::<8>(x))];
+            let (r, g, b) = (half(r), half(g), half(b));
+            let q: [__m256i; 2] = std::array::from_fn(|h| {
+                let s = _mm256_max_epi32(_mm256_add_epi32(_mm256_add_epi32(r[h], g[h]), b[h]), one);
+                let num = _mm256_cvtepi32_ps(_mm256_mullo_epi32(g[h], k384));
+                _mm256_cvttps_epi32(_mm256_div_ps(num, _mm256_cvtepi32_ps(s)))
+            });
+            // packus interleaves the 128-bit halves: put the quarters back in order.
+            let bins = _mm256_permute4x64_epi64::<0xD8>(_mm256_packus_epi32(q[0], q[1]));
+            _mm256_storeu_si256(out.as_mut_ptr().add(i).cast(), bins);
+        }
+    }
+    scalar::vegetation_bins(&rgb[3 * whole..], &mut out[whole..n]);
+}

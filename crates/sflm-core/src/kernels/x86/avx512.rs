@@ -866,3 +866,29 @@ pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
         r += 2;
     }
 }
+
+/// See `scalar::vegetation_bins`: 16 pixels per step, their channels gathered by `pshufb` (the
+/// AVX2 code's), sixteen divisions in one vector of f32; the tail by the scalar code.
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+pub(in crate::kernels) unsafe fn vegetation_bins(rgb: &[u8], out: &mut [u16]) {
+    let n = out.len().min(rgb.len() / 3);
+    let whole = n / 16 * 16;
+    let (one, k384) = (_mm512_set1_epi32(1), _mm512_set1_epi32(384));
+    for i in (0..whole).step_by(16) {
+        // SAFETY: i + 16 <= n: pixels i .. i + 16 (48 bytes) lie inside rgb, and 16 bins inside
+        // out; AVX2 is present.
+        unsafe {
+            let [r, g, b] = super::avx2::rgb_planes(rgb.as_ptr().add(3 * i));
+            let (r, g, b) = (
+                _mm512_cvtepu8_epi32(r),
+                _mm512_cvtepu8_epi32(g),
+                _mm512_cvtepu8_epi32(b),
+            );
+            let s = _mm512_max_epi32(_mm512_add_epi32(_mm512_add_epi32(r, g), b), one);
+            let num = _mm512_cvtepi32_ps(_mm512_mullo_epi32(g, k384));
+            let q = _mm512_cvttps_epi32(_mm512_div_ps(num, _mm512_cvtepi32_ps(s)));
+            _mm256_storeu_si256(out.as_mut_ptr().add(i).cast(), _mm512_cvtepi32_epi16(q));
+        }
+    }
+    scalar::vegetation_bins(&rgb[3 * whole..], &mut out[whole..n]);
+}
