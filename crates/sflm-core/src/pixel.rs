@@ -810,6 +810,20 @@ fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &T
             return;
         }
     }
+    tile_box_clamped(cpu, a, b, off, t, best);
+}
+
+/// [`tile_box`] by the generic code, compiled for the level (out of line: the kernels' call
+/// stays small enough to inline into the candidates' loop).
+#[inline(never)]
+fn tile_box_clamped(
+    cpu: CpuLevel,
+    a: &LumaView<'_>,
+    b: &LumaView<'_>,
+    off: isize,
+    t: &TileRegion,
+    best: &mut TileBest,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if cpu == CpuLevel::Avx512 {

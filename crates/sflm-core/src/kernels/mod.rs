@@ -430,7 +430,7 @@ pub(crate) fn disparity_picks(
 /// # Panics
 /// If a slice is shorter than the rows it must hold, `rows` is not `1 ..= 8`, or `rx` or `ry`
 /// is above 7 (a bug in the caller, never input).
-#[allow(clippy::too_many_arguments)]
+#[inline]
 #[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(unused_variables))]
 pub(crate) fn tile_box(
     cpu: CpuLevel,
