@@ -837,6 +837,7 @@ fn tile_box_clamped(
             return;
         }
     }
+    let _ = cpu;
     tile_box_generic(a, b, off, t, best);
 }
 
@@ -1480,9 +1481,9 @@ mod tests {
                     let first = if g % 2 == 0 { 0 } else { 5 };
                     out.fill(u16::MAX);
                     crate::kernels::vegetation_bins(cpu, &row[3 * first..], &mut out[first..]);
-                    for b in first..=255 {
+                    for (b, &got) in out.iter().enumerate().skip(first) {
                         let want = VegetationIndex::bin(r, g, b as u8);
-                        assert_eq!(out[b], want, "{cpu:?} rgb {r} {g} {b}");
+                        assert_eq!(got, want, "{cpu:?} rgb {r} {g} {b}");
                     }
                     assert!(out[..first].iter().all(|&v| v == u16::MAX));
                 }
