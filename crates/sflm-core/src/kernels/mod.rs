@@ -3,22 +3,27 @@
 //!
 //! Every function of this module takes the [`CpuLevel`] (clamped by the matcher to what the
 //! CPU supports, cached once by [`CpuLevel::detect`]) and runs the version of that level; no
-//! other module chooses an instruction set for the matchers' kernels. (The filters after
-//! matching — the 3×3 median, the canopy classification, the per-pixel residuals — keep their
-//! AVX2 twins beside their scalar code in `median.rs`, `canopy.rs` and `pixel.rs`.) The files,
-//! by concern (as rav1e's `src/asm/{x86,aarch64}/`):
+//! other module chooses an instruction set for the matchers' kernels, nor for the per-pixel
+//! decision's box residuals and vegetation bins ([`tile_box`], [`vegetation_bins`]). (The
+//! filters after matching — the 3×3 median, the canopy classification — keep their AVX2 twins
+//! beside their scalar code in `median.rs` and `canopy.rs`; `pixel.rs` keeps the generic box
+//! code for tiles whose columns leave the frame.) The files, by concern (as rav1e's
+//! `src/asm/{x86,aarch64}/`):
 //!
 //! - `geometry.rs` — the sizes each kernel family reads (one type per family, see its table),
 //!   the packed argmin [`Best`] and [`gcd`];
 //! - `scalar.rs` — the specification, plain loops;
 //! - `x86/avx2.rs` — AVX2: 16 candidate shifts per vector (32 for the block matcher's bytes);
-//!   the AVX-512 level runs these too, except the projection costs below;
+//!   the per-pixel decision's tile residuals (two vectors of 16 column sums, `vpalignr` taps)
+//!   and vegetation bins; the AVX-512 level runs these too, except the kernels below;
 //! - `x86/avx512.rs` — AVX-512: the projection matcher's strips 32 at a time, transposed, a
 //!   whole band per call ([`projection_batches`]) whenever the costs fit 16 bits; the per-pixel
-//!   disparity's column and box sums (the scalar code compiled for 32-lane vectors);
-//! - `aarch64/neon.rs` — NEON: the projection and tile costs and the per-pixel disparity's
-//!   argmins (the other families run the scalar code on aarch64, which LLVM vectorises for
-//!   NEON, the baseline there);
+//!   disparity's column and box sums (the scalar code compiled for 32-lane vectors); the
+//!   per-pixel decision's tile residuals (32 column sums in one vector, two tile rows' taps per
+//!   `vpermt2w`) and vegetation bins (16 divisions per vector);
+//! - `aarch64/neon.rs` — NEON: the projection and tile costs, the per-pixel disparity's
+//!   argmins and the per-pixel decision's tile residuals (the other families run the scalar
+//!   code on aarch64, which LLVM vectorises for NEON, the baseline there);
 //! - `tests.rs` — unit tests of each SIMD level against the scalar one.
 //!
 //! Every SIMD function has a scalar twin that defines its result: the unit tests here and the
@@ -440,9 +445,9 @@ pub(crate) fn tile_box(
     (rx, ry): (usize, usize),
     best: &mut [[u16; 16]; 8],
 ) -> bool {
-    let n = rows + 2 * ry;
+    // Each kernel asserts the slices' lengths (its safety contract); a radius past 7 would run
+    // as 7.
     assert!((1..=8).contains(&rows) && rx <= 7 && ry <= 7);
-    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
     // The box's width a constant: the horizontal taps unrolled.
     macro_rules! by_radius {
         ($m:ident) => {
@@ -462,19 +467,19 @@ pub(crate) fn tile_box(
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx512 => {
             // SAFETY: AVX-512 F/BW/VL are present (`cpu` is clamped to what the CPU supports);
-            // the asserts above are the kernel's contract (n <= 8 + 14).
+            // the kernel asserts the rest of its contract (the slices' lengths).
             unsafe { by_radius!(avx512) };
             true
         }
         #[cfg(target_arch = "x86_64")]
         CpuLevel::Avx2 => {
-            // SAFETY: AVX2 is present; the asserts above are the kernel's contract.
+            // SAFETY: AVX2 is present; the kernel asserts the rest of its contract.
             unsafe { by_radius!(avx2) };
             true
         }
         #[cfg(target_arch = "aarch64")]
         CpuLevel::Neon => {
-            // SAFETY: NEON is present; the asserts above are the kernel's contract.
+            // SAFETY: NEON is present; the kernel asserts the rest of its contract.
             unsafe { by_radius!(neon) };
             true
         }

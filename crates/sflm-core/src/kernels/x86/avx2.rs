@@ -2,7 +2,8 @@
 //!
 //! Each function is the twin of the scalar one named in its doc (`kernels/scalar.rs`), with
 //! the same result bit for bit; some are that scalar code itself, compiled with AVX2 enabled.
-//! The AVX-512 level runs these too, except the projection matcher's costs (`avx512.rs`).
+//! The AVX-512 level runs these too, except those `avx512.rs` has its own of (the projection
+//! matcher's costs, the per-pixel disparity's sums, the tile residuals, the vegetation bins).
 //! Called only from the dispatch in `kernels/mod.rs`, which checks the level and the sizes.
 
 use std::arch::x86_64::*;

@@ -25,6 +25,11 @@
 //!
 //! [`StripScratch::match_batch`] is the safe driver, called only from `kernels::projection_batches`
 //! at the AVX-512 level; the `unsafe` functions below it hold the intrinsics.
+//!
+//! After the projection matcher: the per-pixel disparity's sums (the scalar code compiled for
+//! AVX-512), and the per-pixel decision's tile residuals ([`tile_box`], 32 column sums in one
+//! vector) and vegetation bins ([`vegetation_bins`]), dispatched from `kernels::tile_box` and
+//! `kernels::vegetation_bins`.
 
 use std::arch::x86_64::*;
 
