@@ -820,8 +820,9 @@ pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
     assert!((1..=22).contains(&n) && (1..=8).contains(&rows) && RX <= 7);
     assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
     let taps = 2 * ry + 1;
-    // The residual rows widened to 16 bits; rows 0 .. n written before any is read.
-    let mut diff_mem = [std::mem::MaybeUninit::<__m512i>::uninit(); 22];
+    // The residual rows in bytes (widened where they are read: a load and a zero extension in
+    // one instruction); rows 0 .. n written before any is read.
+    let mut diff_mem = [std::mem::MaybeUninit::<__m256i>::uninit(); 22];
     for (k, d) in diff_mem[..n].iter_mut().enumerate() {
         // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
         let (va, vb) = unsafe {
@@ -830,45 +831,50 @@ pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
                 _mm256_loadu_si256(b.as_ptr().add(k * stride_b).cast()),
             )
         };
-        let ad = _mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb));
-        d.write(_mm512_cvtepu8_epi16(ad));
+        d.write(_mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb)));
     }
     // SAFETY: the first n rows were written just above.
-    let diff: &[__m512i] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
-    // Each tile row's 32 column sums (wrapping: the true sums fit 16 bits, 15 · 255).
-    let mut cols = [_mm512_setzero_si512(); 8];
-    let mut c = _mm512_setzero_si512();
-    for d in &diff[..taps] {
-        c = _mm512_add_epi16(c, *d);
-    }
-    cols[0] = c;
-    for r in 1..rows {
-        c = _mm512_sub_epi16(_mm512_add_epi16(c, diff[r - 1 + taps]), diff[r - 1]);
-        cols[r] = c;
-    }
+    let diff: &[__m256i] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
+    let wide = |k: usize| _mm512_cvtepu8_epi16(diff[k]);
     // SAFETY: PAIR_TAPS holds 15 rows of 32 indices; RX <= 7, so tap 2·RX <= 14 is one.
     let idx = |t: usize| unsafe { _mm512_loadu_si512(PAIR_TAPS[t].as_ptr().cast()) };
-    let p = best.as_mut_ptr().cast::<u16>();
-    let mut r = 0;
-    while r < rows {
-        // The last row of an odd count pairs with itself; only its low half is stored.
-        let (lo, hi) = (cols[r], cols[(r + 1).min(rows - 1)]);
+    // The horizontal taps of tile rows r (its 32 column sums `lo`) and r + 1 (`hi`), one vector.
+    let taps_of = |lo: __m512i, hi: __m512i| {
         let mut sum = _mm512_permutex2var_epi16(lo, idx(0), hi);
         for t in 1..=2 * RX {
             sum = _mm512_add_epi16(sum, _mm512_permutex2var_epi16(lo, idx(t), hi));
         }
-        // SAFETY: rows r (and r + 1 when stored) of best, 16 u16 each, are inside it (r < rows <= 8).
-        unsafe {
-            let out = p.add(16 * r);
-            if r + 1 < rows {
-                let m = _mm512_min_epu16(_mm512_loadu_si512(out.cast()), sum);
-                _mm512_storeu_si512(out.cast(), m);
-            } else {
-                let m = _mm256_min_epu16(_mm256_loadu_si256(out.cast()), _mm512_castsi512_si256(sum));
-                _mm256_storeu_si256(out.cast(), m);
+        sum
+    };
+    let p = best.as_mut_ptr().cast::<u16>();
+    // The column sums slide down the rows (wrapping: the true sums fit 16 bits, 15 · 255); each
+    // pair of tile rows is folded as soon as its second row's sums are known.
+    let mut c = wide(0);
+    for k in 1..taps {
+        c = _mm512_add_epi16(c, wide(k));
+    }
+    let mut prev = c;
+    for r in 1..rows {
+        c = _mm512_sub_epi16(_mm512_add_epi16(c, wide(r - 1 + taps)), wide(r - 1));
+        if r % 2 == 1 {
+            let sum = taps_of(prev, c);
+            // SAFETY: rows r − 1 and r of best, 16 u16 each, are inside it (r < rows <= 8).
+            unsafe {
+                let out = p.add(16 * (r - 1));
+                _mm512_storeu_si512(out.cast(), _mm512_min_epu16(_mm512_loadu_si512(out.cast()), sum));
             }
+        } else {
+            prev = c;
         }
-        r += 2;
+    }
+    if rows % 2 == 1 {
+        // The last row of an odd count, alone: the low half.
+        let sum = _mm512_castsi512_si256(taps_of(prev, prev));
+        // SAFETY: row rows − 1 of best, 16 u16, is inside it (rows <= 8).
+        unsafe {
+            let out = p.add(16 * (rows - 1));
+            _mm256_storeu_si256(out.cast(), _mm256_min_epu16(_mm256_loadu_si256(out.cast()), sum));
+        }
     }
 }
 
