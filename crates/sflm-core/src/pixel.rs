@@ -1323,19 +1323,22 @@ mod tests {
     }
 
     /// Where the tile's 32 columns leave a frame the generic code clamps them, inside both the
-    /// level's kernel runs: at every level, radius and row count, with tiles and offsets one
-    /// column either side of that boundary, the residuals are the naive box's.
+    /// level's kernel runs: at every level, radius and row count, on an even frame with padded
+    /// rows and an odd one without, with tiles and offsets one column either side of that
+    /// boundary, the residuals are the naive box's.
     #[test]
     fn tile_residuals_at_the_frame_edges_are_the_naive_box_at_every_level() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_pcg::Pcg64::seed_from_u64(808);
-        let (w, h, stride) = (90, 30, 97);
-        let frame = |rng: &mut rand_pcg::Pcg64| -> Vec<u8> { (0..stride * h).map(|_| rng.r#gen()).collect() };
-        let (a, b) = (frame(&mut rng), frame(&mut rng));
-        let va = LumaView::with_stride(&a, w, h, stride).unwrap();
-        let vb = LumaView::with_stride(&b, w, h, stride).unwrap();
         let (mut inside, mut clamped) = (0, 0);
-        for cpu in CpuLevel::all_supported() {
+        for ((w, h, stride), cpu) in [(90, 30, 97), (77, 27, 77)]
+            .into_iter()
+            .flat_map(|size| CpuLevel::all_supported().into_iter().map(move |cpu| (size, cpu)))
+        {
+            let frame = |rng: &mut rand_pcg::Pcg64| -> Vec<u8> { (0..stride * h).map(|_| rng.r#gen()).collect() };
+            let (a, b) = (frame(&mut rng), frame(&mut rng));
+            let va = LumaView::with_stride(&a, w, h, stride).unwrap();
+            let vb = LumaView::with_stride(&b, w, h, stride).unwrap();
             for rx in 0..=MAX_RADIUS {
                 for ry in [0, 1, 2, 5, 7] {
                     for rows in 1..=TILE_ROWS {
@@ -1366,7 +1369,7 @@ mod tests {
                                         };
                                         assert_eq!(
                                             got, want,
-                                            "{cpu:?} r {rx},{ry} rows {rows} x {x} off {off} at {r},{c}"
+                                            "{cpu:?} w {w} r {rx},{ry} rows {rows} x {x} off {off} at {r},{c}"
                                         );
                                     }
                                 }
@@ -1381,13 +1384,24 @@ mod tests {
 
     #[test]
     fn the_maps_do_not_depend_on_the_cpu_level() {
-        let (w, h) = (150, 70);
+        // The default box (3 wide) and a 5 wide one, on an even and an odd frame width.
+        for (w, radius_x) in [(150, 1), (150, 2), (151, 1), (143, 2)] {
+            maps_do_not_depend_on_the_cpu_level(w, radius_x);
+        }
+    }
+
+    fn maps_do_not_depend_on_the_cpu_level(w: usize, radius_x: usize) {
+        let h = 70;
         let square = (60, 95, 14, 50);
         let (a, b) = pair(w, h, square);
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
         let run = |cpu| {
             let (shifts, mut map) = fattened(w, h, 30, square);
-            let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+            let params = PixelParams {
+                radius_x,
+                ..PixelParams::default()
+            };
+            let mut r = PixelRefiner::new(params).unwrap();
             r.set_cpu(cpu);
             let other = (&vb, (15.0, 25.0));
             r.refine(
@@ -1408,7 +1422,7 @@ mod tests {
         };
         let reference = run(CpuLevel::Scalar);
         for cpu in CpuLevel::all_supported() {
-            assert!(run(cpu) == reference, "{cpu:?}");
+            assert!(run(cpu) == reference, "{cpu:?} width {w} radius_x {radius_x}");
         }
     }
 
