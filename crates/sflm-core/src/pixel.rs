@@ -504,10 +504,11 @@ impl PixelRefiner {
         self.veg.resize(bw * h, 0);
         self.hist.clear();
         self.hist.resize(BINS, 0);
+        let cpu = self.cpu.unwrap_or_else(CpuLevel::detect).clamp_to_supported();
         for y in 0..h {
             let row = &rgb[3 * (y * w + x0)..3 * (y * w + x0 + bw)];
             let out = &mut self.veg[y * bw..(y + 1) * bw];
-            bins(row, out);
+            crate::kernels::vegetation_bins(cpu, row, out);
             // The pixels of canopy cells: the depth bitmap still holds the cells' states.
             let hist: &mut [u32; BINS] = (&mut self.hist[..]).try_into().expect("BINS bins");
             for (&bin, &cell) in out.iter().zip(&self.bitmap[y * bw..(y + 1) * bw]) {
@@ -769,16 +770,6 @@ fn decide(c: u16, o: u16, texture: u16, l: &Limits) -> (bool, bool) {
     (canopy, clear)
 }
 
-/// The vegetation bins of a row of packed RGB.
-fn bins(rgb: &[u8], out: &mut [u16]) {
-    // [`VegetationIndex::bin`] without its branch, so that the row is vectorised: a black pixel
-    // has g = 0, and 0 / 1 is its bin 0.
-    for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
-        let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
-        *o = ((384 * g) as f32 / (r + g + b).max(1) as f32) as u16;
-    }
-}
-
 /// The pixels of a tile whose box residuals are computed: frame columns `x .. x + 16`, rows
 /// `y0 .. y0 + rows` (all with the box inside the frame's rows), boxes `(2·rx + 1) × (2·ry + 1)`.
 struct TileRegion {
@@ -790,8 +781,31 @@ struct TileRegion {
 }
 
 /// Box residuals `Σ |A(x, y) − B(x + off, y)|` of a tile's pixels (columns clamped to the
-/// frame), folded into `best` by minimum.
+/// frame), folded into `best` by minimum: by the level's kernel (`kernels::tile_box`) when the
+/// tile's 32 columns lie inside both frames, else by the generic code, which clamps them.
 fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) {
+    if let Some((xa, xb)) = columns_inside(a.width(), t.x, t.rx, off).filter(|_| t.rows > 0) {
+        let n = t.rows + 2 * t.ry;
+        let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
+        let (ra, rb) = ((&ra[xa..], a.stride()), (&rb[xb..], b.stride()));
+        if crate::kernels::tile_box(cpu, ra, rb, t.rows, (t.rx, t.ry), best) {
+            return;
+        }
+    }
+    tile_box_clamped(cpu, a, b, off, t, best);
+}
+
+/// [`tile_box`] by the generic code, compiled for the level (out of line: the kernels' call
+/// stays small enough to inline into the candidates' loop).
+#[inline(never)]
+fn tile_box_clamped(
+    cpu: CpuLevel,
+    a: &LumaView<'_>,
+    b: &LumaView<'_>,
+    off: isize,
+    t: &TileRegion,
+    best: &mut TileBest,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if cpu == CpuLevel::Avx512 {
@@ -805,10 +819,6 @@ fn tile_box(cpu: CpuLevel, a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &T
             return;
         }
     }
-    #[cfg(target_arch = "aarch64")]
-    if cpu == CpuLevel::Neon && tile_box_neon(a, b, off, t, best) {
-        return;
-    }
     let _ = cpu;
     tile_box_generic(a, b, off, t, best);
 }
@@ -820,35 +830,6 @@ fn columns_inside(w: usize, x: usize, rx: usize, off: isize) -> Option<(usize, u
     let xb = xa + off;
     let inside = |x: isize| x >= 0 && x + SPAN as isize <= w as isize;
     (inside(xa) && inside(xb)).then_some((xa as usize, xb as usize))
-}
-
-/// [`tile_box`] by the NEON kernel, when the tile's 32 columns lie inside both frames (false:
-/// nothing done, the generic code clamps the columns).
-#[cfg(target_arch = "aarch64")]
-fn tile_box_neon(a: &LumaView<'_>, b: &LumaView<'_>, off: isize, t: &TileRegion, best: &mut TileBest) -> bool {
-    let Some((xa, xb)) = columns_inside(a.width(), t.x, t.rx, off) else {
-        return false;
-    };
-    let n = t.rows + 2 * t.ry;
-    let (ra, rb) = (a.rows(t.y0 - t.ry, n), b.rows(t.y0 - t.ry, n));
-    let (ra, rb) = (&ra[xa..], &rb[xb..]);
-    let (sa, sb) = (a.stride(), b.stride());
-    // SAFETY: NEON is the aarch64 baseline; the rows hold (n − 1)·stride + 32 bytes from the
-    // first column (the columns are inside the frame), n <= 8 + 14, rows <= 8 (the kernel
-    // asserts it).
-    unsafe {
-        match t.rx {
-            0 => crate::kernels::tile_box_neon::<0>(ra, sa, rb, sb, t.rows, t.ry, best),
-            1 => crate::kernels::tile_box_neon::<1>(ra, sa, rb, sb, t.rows, t.ry, best),
-            2 => crate::kernels::tile_box_neon::<2>(ra, sa, rb, sb, t.rows, t.ry, best),
-            3 => crate::kernels::tile_box_neon::<3>(ra, sa, rb, sb, t.rows, t.ry, best),
-            4 => crate::kernels::tile_box_neon::<4>(ra, sa, rb, sb, t.rows, t.ry, best),
-            5 => crate::kernels::tile_box_neon::<5>(ra, sa, rb, sb, t.rows, t.ry, best),
-            6 => crate::kernels::tile_box_neon::<6>(ra, sa, rb, sb, t.rows, t.ry, best),
-            _ => crate::kernels::tile_box_neon::<7>(ra, sa, rb, sb, t.rows, t.ry, best),
-        }
-    }
-    true
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1323,15 +1304,86 @@ mod tests {
         }
     }
 
+    /// Where the tile's 32 columns leave a frame the generic code clamps them, inside both the
+    /// level's kernel runs: at every level, radius and row count, on an even frame with padded
+    /// rows and an odd one without, with tiles and offsets one column either side of that
+    /// boundary, the residuals are the naive box's.
+    #[test]
+    fn tile_residuals_at_the_frame_edges_are_the_naive_box_at_every_level() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(808);
+        let (mut inside, mut clamped) = (0, 0);
+        for ((w, h, stride), cpu) in [(90, 30, 97), (77, 27, 77)]
+            .into_iter()
+            .flat_map(|size| CpuLevel::all_supported().into_iter().map(move |cpu| (size, cpu)))
+        {
+            let frame = |rng: &mut rand_pcg::Pcg64| -> Vec<u8> { (0..stride * h).map(|_| rng.r#gen()).collect() };
+            let (a, b) = (frame(&mut rng), frame(&mut rng));
+            let va = LumaView::with_stride(&a, w, h, stride).unwrap();
+            let vb = LumaView::with_stride(&b, w, h, stride).unwrap();
+            for rx in 0..=MAX_RADIUS {
+                for ry in [0, 1, 2, 5, 7] {
+                    for rows in 1..=TILE_ROWS {
+                        let y0 = rng.gen_range(ry..=h - ry - rows);
+                        // The first residual column xa = x − rx at 0 and at w − 32, one
+                        // either side; B's first column xa + off likewise.
+                        let edge = w - SPAN + rx;
+                        for x in [rx.saturating_sub(1), rx, rx + 1, edge - 1, edge, edge + 1] {
+                            let xa = x as isize - rx as isize;
+                            let last = (w - SPAN) as isize;
+                            for off in [-xa - 1, -xa, -xa + 1, last - xa - 1, last - xa, last - xa + 1, 0, 1] {
+                                match columns_inside(w, x, rx, off) {
+                                    Some(_) => inside += 1,
+                                    None => clamped += 1,
+                                }
+                                let t = TileRegion { x, y0, rows, rx, ry };
+                                let start: TileBest = std::array::from_fn(|_| std::array::from_fn(|_| rng.r#gen()));
+                                let mut best = start;
+                                tile_box(cpu, &va, &vb, off, &t, &mut best);
+                                for (r, row) in best.iter().enumerate() {
+                                    for (c, &got) in row.iter().enumerate() {
+                                        let want = if r < rows && x + c < w {
+                                            start[r][c].min(naive_box(&va, &vb, off, x + c, y0 + r, rx, ry))
+                                        } else if r < rows {
+                                            continue;
+                                        } else {
+                                            start[r][c]
+                                        };
+                                        assert_eq!(
+                                            got, want,
+                                            "{cpu:?} w {w} r {rx},{ry} rows {rows} x {x} off {off} at {r},{c}"
+                                        );
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(inside > 1000 && clamped > 1000, "{inside} inside, {clamped} clamped");
+    }
+
     #[test]
     fn the_maps_do_not_depend_on_the_cpu_level() {
-        let (w, h) = (150, 70);
+        // The default box (3 wide) and a 5 wide one, on an even and an odd frame width.
+        for (w, radius_x) in [(150, 1), (150, 2), (151, 1), (143, 2)] {
+            maps_do_not_depend_on_the_cpu_level(w, radius_x);
+        }
+    }
+
+    fn maps_do_not_depend_on_the_cpu_level(w: usize, radius_x: usize) {
+        let h = 70;
         let square = (60, 95, 14, 50);
         let (a, b) = pair(w, h, square);
         let (va, vb) = (LumaView::new(&a, w, h).unwrap(), LumaView::new(&b, w, h).unwrap());
         let run = |cpu| {
             let (shifts, mut map) = fattened(w, h, 30, square);
-            let mut r = PixelRefiner::new(PixelParams::default()).unwrap();
+            let params = PixelParams {
+                radius_x,
+                ..PixelParams::default()
+            };
+            let mut r = PixelRefiner::new(params).unwrap();
             r.set_cpu(cpu);
             let other = (&vb, (15.0, 25.0));
             r.refine(
@@ -1352,7 +1404,7 @@ mod tests {
         };
         let reference = run(CpuLevel::Scalar);
         for cpu in CpuLevel::all_supported() {
-            assert!(run(cpu) == reference, "{cpu:?}");
+            assert!(run(cpu) == reference, "{cpu:?} width {w} radius_x {radius_x}");
         }
     }
 
@@ -1416,13 +1468,20 @@ mod tests {
 
     #[test]
     fn row_bins_are_the_vegetation_index_bins() {
+        // Every colour at every level; the rows start at pixel 0 or 5 (vectors then a tail).
         let mut out = [0u16; 256];
-        for r in 0..=255u8 {
-            for g in 0..=255u8 {
-                let row: Vec<u8> = (0..=255u8).flat_map(|b| [r, g, b]).collect();
-                bins(&row, &mut out);
-                for b in 0..=255u8 {
-                    assert_eq!(out[b as usize], VegetationIndex::bin(r, g, b), "rgb {r} {g} {b}");
+        for cpu in CpuLevel::all_supported() {
+            for r in 0..=255u8 {
+                for g in 0..=255u8 {
+                    let row: Vec<u8> = (0..=255u8).flat_map(|b| [r, g, b]).collect();
+                    let first = if g % 2 == 0 { 0 } else { 5 };
+                    out.fill(u16::MAX);
+                    crate::kernels::vegetation_bins(cpu, &row[3 * first..], &mut out[first..]);
+                    for (b, &got) in out.iter().enumerate().skip(first) {
+                        let want = VegetationIndex::bin(r, g, b as u8);
+                        assert_eq!(got, want, "{cpu:?} rgb {r} {g} {b}");
+                    }
+                    assert!(out[..first].iter().all(|&v| v == u16::MAX));
                 }
             }
         }

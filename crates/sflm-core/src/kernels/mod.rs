@@ -3,22 +3,27 @@
 //!
 //! Every function of this module takes the [`CpuLevel`] (clamped by the matcher to what the
 //! CPU supports, cached once by [`CpuLevel::detect`]) and runs the version of that level; no
-//! other module chooses an instruction set for the matchers' kernels. (The filters after
-//! matching — the 3×3 median, the canopy classification, the per-pixel residuals — keep their
-//! AVX2 twins beside their scalar code in `median.rs`, `canopy.rs` and `pixel.rs`.) The files,
-//! by concern (as rav1e's `src/asm/{x86,aarch64}/`):
+//! other module chooses an instruction set for the matchers' kernels, nor for the per-pixel
+//! decision's box residuals and vegetation bins ([`tile_box`], [`vegetation_bins`]). (The
+//! filters after matching — the 3×3 median, the canopy classification — keep their AVX2 twins
+//! beside their scalar code in `median.rs` and `canopy.rs`; `pixel.rs` keeps the generic box
+//! code for tiles whose columns leave the frame.) The files, by concern (as rav1e's
+//! `src/asm/{x86,aarch64}/`):
 //!
 //! - `geometry.rs` — the sizes each kernel family reads (one type per family, see its table),
 //!   the packed argmin [`Best`] and [`gcd`];
 //! - `scalar.rs` — the specification, plain loops;
 //! - `x86/avx2.rs` — AVX2: 16 candidate shifts per vector (32 for the block matcher's bytes);
-//!   the AVX-512 level runs these too, except the projection costs below;
+//!   the per-pixel decision's tile residuals (two vectors of 16 column sums, `vpalignr` taps)
+//!   and vegetation bins; the AVX-512 level runs these too, except the kernels below;
 //! - `x86/avx512.rs` — AVX-512: the projection matcher's strips 32 at a time, transposed, a
 //!   whole band per call ([`projection_batches`]) whenever the costs fit 16 bits; the per-pixel
-//!   disparity's column and box sums (the scalar code compiled for 32-lane vectors);
-//! - `aarch64/neon.rs` — NEON: the projection and tile costs and the per-pixel disparity's
-//!   argmins (the other families run the scalar code on aarch64, which LLVM vectorises for
-//!   NEON, the baseline there);
+//!   disparity's column and box sums (the scalar code compiled for 32-lane vectors); the
+//!   per-pixel decision's tile residuals (32 column sums in one vector, two tile rows' taps per
+//!   `vpermt2w`) and vegetation bins (16 divisions per vector);
+//! - `aarch64/neon.rs` — NEON: the projection and tile costs, the per-pixel disparity's
+//!   argmins and the per-pixel decision's tile residuals (the other families run the scalar
+//!   code on aarch64, which LLVM vectorises for NEON, the baseline there);
 //! - `tests.rs` — unit tests of each SIMD level against the scalar one.
 //!
 //! Every SIMD function has a scalar twin that defines its result: the unit tests here and the
@@ -36,8 +41,6 @@ mod x86;
 #[cfg(test)]
 mod tests;
 
-#[cfg(target_arch = "aarch64")]
-pub(crate) use aarch64::neon::tile_box as tile_box_neon;
 pub(crate) use geometry::{Best, DisparityGeometry, ProjectionGeometry, RowBlocks, TileGeometry, gcd};
 
 use crate::image::LumaView;
@@ -417,5 +420,91 @@ pub(crate) fn disparity_picks(
             unsafe { neon::disparity_picks(g, costs, pad, want_second, best) }
         }
         _ => scalar::disparity_picks(g, costs, want_second, best),
+    }
+}
+
+/// Box residuals `Σ |A − B|` of one tile of the per-pixel decision (`pixel::tile_box`) by the
+/// SIMD kernel of `cpu`, folded into `best` by minimum; false, having done nothing, at a level
+/// without one (scalar), where the caller runs its generic code.
+///
+/// `a` and `b` start at the first of the 32 residual columns of the first row read, `stride_a`
+/// and `stride_b` apart; `rows + 2·ry` rows are read, 32 bytes each, with horizontal box half
+/// width `rx`: residual `(r, c)` of `best` sums columns `c .. c + 2·rx + 1` over rows
+/// `r .. r + 2·ry + 1`. Every level gives the sums of the generic code, bit for bit.
+///
+/// # Panics
+/// If a slice is shorter than the rows it must hold, `rows` is not `1 ..= 8`, or `rx` or `ry`
+/// is above 7 (a bug in the caller, never input).
+#[inline]
+#[cfg_attr(not(any(target_arch = "x86_64", target_arch = "aarch64")), allow(unused_variables))]
+pub(crate) fn tile_box(
+    cpu: CpuLevel,
+    (a, stride_a): (&[u8], usize),
+    (b, stride_b): (&[u8], usize),
+    rows: usize,
+    (rx, ry): (usize, usize),
+    best: &mut [[u16; 16]; 8],
+) -> bool {
+    // Each kernel asserts the slices' lengths (its safety contract); a radius past 7 would run
+    // as 7.
+    assert!((1..=8).contains(&rows) && rx <= 7 && ry <= 7);
+    // The box's width a constant: the horizontal taps unrolled.
+    macro_rules! by_radius {
+        ($m:ident) => {
+            match rx {
+                0 => $m::tile_box::<0>(a, stride_a, b, stride_b, rows, ry, best),
+                1 => $m::tile_box::<1>(a, stride_a, b, stride_b, rows, ry, best),
+                2 => $m::tile_box::<2>(a, stride_a, b, stride_b, rows, ry, best),
+                3 => $m::tile_box::<3>(a, stride_a, b, stride_b, rows, ry, best),
+                4 => $m::tile_box::<4>(a, stride_a, b, stride_b, rows, ry, best),
+                5 => $m::tile_box::<5>(a, stride_a, b, stride_b, rows, ry, best),
+                6 => $m::tile_box::<6>(a, stride_a, b, stride_b, rows, ry, best),
+                _ => $m::tile_box::<7>(a, stride_a, b, stride_b, rows, ry, best),
+            }
+        };
+    }
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW/VL are present (`cpu` is clamped to what the CPU supports);
+            // the kernel asserts the rest of its contract (the slices' lengths).
+            unsafe { by_radius!(avx512) };
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the kernel asserts the rest of its contract.
+            unsafe { by_radius!(avx2) };
+            true
+        }
+        #[cfg(target_arch = "aarch64")]
+        CpuLevel::Neon => {
+            // SAFETY: NEON is present; the kernel asserts the rest of its contract.
+            unsafe { by_radius!(neon) };
+            true
+        }
+        _ => false,
+    }
+}
+
+/// The vegetation bins of a row of packed RGB (see `scalar::vegetation_bins`), as many as
+/// `out` holds: `rgb` holds at least `3 · out.len()` bytes.
+///
+/// # Panics
+/// If `rgb` is shorter than that (a bug in the caller, never input).
+pub(crate) fn vegetation_bins(cpu: CpuLevel, rgb: &[u8], out: &mut [u16]) {
+    assert!(rgb.len() >= 3 * out.len());
+    match cpu {
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx512 => {
+            // SAFETY: AVX-512 F/BW/VL and AVX2 are present; the kernel bounds its own loads.
+            unsafe { avx512::vegetation_bins(rgb, out) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        CpuLevel::Avx2 => {
+            // SAFETY: AVX2 is present; the kernel bounds its own loads.
+            unsafe { avx2::vegetation_bins(rgb, out) }
+        }
+        _ => scalar::vegetation_bins(rgb, out),
     }
 }

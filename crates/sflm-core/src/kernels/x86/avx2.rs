@@ -2,7 +2,8 @@
 //!
 //! Each function is the twin of the scalar one named in its doc (`kernels/scalar.rs`), with
 //! the same result bit for bit; some are that scalar code itself, compiled with AVX2 enabled.
-//! The AVX-512 level runs these too, except the projection matcher's costs (`avx512.rs`).
+//! The AVX-512 level runs these too, except those `avx512.rs` has its own of (the projection
+//! matcher's costs, the per-pixel disparity's sums, the tile residuals, the vegetation bins).
 //! Called only from the dispatch in `kernels/mod.rs`, which checks the level and the sizes.
 
 use std::arch::x86_64::*;
@@ -779,4 +780,168 @@ unsafe fn picks<const V: usize>(
 #[target_feature(enable = "avx2")]
 fn min_epu16(m: __m256i) -> __m128i {
     _mm_minpos_epu16(_mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1)))
+}
+
+/// Lanes `S .. S + 16` of the 32 column sums `lo` (0 .. 16), `hi` (16 .. 32); `mid` is lanes
+/// 8 .. 24 (`vperm2i128` of the two), so that each shift is one `vpalignr`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn window<const S: usize>(lo: __m256i, mid: __m256i, hi: __m256i) -> __m256i {
+    // S is a constant once the caller's loop is unrolled; vpalignr shifts by bytes, within
+    // each 128-bit half: (mid:lo) gives lanes S .. S + 16 for S < 8, (hi:mid) for S >= 8.
+    macro_rules! shift {
+        ($($s:literal)*) => {
+            match S {
+                0 => lo,
+                8 => mid,
+                $($s => if $s < 8 {
+                    _mm256_alignr_epi8::<{ 2 * ($s % 8) }>(mid, lo)
+                } else {
+                    _mm256_alignr_epi8::<{ 2 * ($s % 8) }>(hi, mid)
+                },)*
+                _ => unreachable!("a shift of at most 14 lanes"),
+            }
+        };
+    }
+    shift!(1 2 3 4 5 6 7 9 10 11 12 13 14)
+}
+
+/// The AVX2 twin of `pixel::tile_box` on a tile whose 32 columns lie inside both frames
+/// (`kernels::tile_box`): each row's 32 residuals in one vector of bytes (`max − min`), widened
+/// to two vectors of 16 × u16 and slid down the rows as column sums; the `2·RX + 1` horizontal
+/// taps by `vpalignr` on the sums in registers, folded into `best` by minimum.
+///
+/// `a` and `b` start at the first residual's pixel of the first row read (`y0 − ry`), `stride_a`
+/// and `stride_b` apart; `n = rows + 2·ry` rows are read.
+///
+/// # Safety
+/// AVX2 is present. `a` holds `(n − 1)·stride_a + 32` bytes and `b` `(n − 1)·stride_b + 32`
+/// (asserted), `1 <= n <= 22`, `rows <= 8`.
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
+    a: &[u8],
+    stride_a: usize,
+    b: &[u8],
+    stride_b: usize,
+    rows: usize,
+    ry: usize,
+    best: &mut [[u16; 16]; 8],
+) {
+    let n = rows + 2 * ry;
+    assert!((1..=22).contains(&n) && (1..=8).contains(&rows) && RX <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    let taps = 2 * ry + 1;
+    // The residual rows widened to 16 bits (columns 0 .. 16, 16 .. 32); rows 0 .. n written
+    // before any is read.
+    let mut diff_mem = [std::mem::MaybeUninit::<[__m256i; 2]>::uninit(); 22];
+    for (k, d) in diff_mem[..n].iter_mut().enumerate() {
+        // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
+        let (va, vb) = unsafe {
+            (
+                _mm256_loadu_si256(a.as_ptr().add(k * stride_a).cast()),
+                _mm256_loadu_si256(b.as_ptr().add(k * stride_b).cast()),
+            )
+        };
+        let ad = _mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb));
+        d.write([
+            _mm256_cvtepu8_epi16(_mm256_castsi256_si128(ad)),
+            _mm256_cvtepu8_epi16(_mm256_extracti128_si256::<1>(ad)),
+        ]);
+    }
+    // SAFETY: the first n rows were written just above.
+    let diff: &[[__m256i; 2]] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
+    // The column sums (wrapping: the true sums fit 16 bits, 15 · 255).
+    let (mut lo, mut hi) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+    for d in &diff[..taps] {
+        lo = _mm256_add_epi16(lo, d[0]);
+        hi = _mm256_add_epi16(hi, d[1]);
+    }
+    for (r, out) in best[..rows].iter_mut().enumerate() {
+        if r > 0 {
+            let (new, gone) = (&diff[r - 1 + taps], &diff[r - 1]);
+            lo = _mm256_sub_epi16(_mm256_add_epi16(lo, new[0]), gone[0]);
+            hi = _mm256_sub_epi16(_mm256_add_epi16(hi, new[1]), gone[1]);
+        }
+        let mid = _mm256_permute2x128_si256::<0x21>(lo, hi);
+        let mut sum = lo;
+        macro_rules! tap {
+            ($($t:literal)*) => {$(
+                if $t <= 2 * RX {
+                    sum = _mm256_add_epi16(sum, window::<$t>(lo, mid, hi));
+                }
+            )*};
+        }
+        tap!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+        // SAFETY: out holds 16 u16.
+        unsafe {
+            let p = out.as_mut_ptr().cast::<__m256i>();
+            _mm256_storeu_si256(p, _mm256_min_epu16(_mm256_loadu_si256(p), sum));
+        }
+    }
+}
+
+/// `pshufb` masks that gather channel `ch` of 16 packed RGB pixels from their three 16-byte
+/// vectors: `[ch][v]` takes the bytes of vector `v` (lanes of the others are zeroed, 0x80).
+pub(in crate::kernels) const RGB_PLANES: [[[u8; 16]; 3]; 3] = {
+    let mut m = [[[0x80u8; 16]; 3]; 3];
+    let mut ch = 0;
+    while ch < 3 {
+        let mut pos = 0;
+        while pos < 16 {
+            let byte = 3 * pos + ch;
+            m[ch][byte / 16][pos] = (byte % 16) as u8;
+            pos += 1;
+        }
+        ch += 1;
+    }
+    m
+};
+
+/// The r, g, b bytes of 16 packed RGB pixels (48 bytes at `p`), one vector each.
+///
+/// # Safety
+/// SSSE3 is present (AVX2 implies it); `p` points to 48 readable bytes.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(in crate::kernels) unsafe fn rgb_planes(p: *const u8) -> [__m128i; 3] {
+    // SAFETY: the caller's contract: 48 bytes at p; the masks are 3 × 3 × 16 bytes.
+    unsafe {
+        let v = [
+            _mm_loadu_si128(p.cast()),
+            _mm_loadu_si128(p.add(16).cast()),
+            _mm_loadu_si128(p.add(32).cast()),
+        ];
+        std::array::from_fn(|ch| {
+            let m = |k: usize| _mm_loadu_si128(RGB_PLANES[ch][k].as_ptr().cast());
+            let x = _mm_or_si128(_mm_shuffle_epi8(v[0], m(0)), _mm_shuffle_epi8(v[1], m(1)));
+            _mm_or_si128(x, _mm_shuffle_epi8(v[2], m(2)))
+        })
+    }
+}
+
+/// See `scalar::vegetation_bins`: 16 pixels per step, their channels gathered by `pshufb`, eight
+/// divisions per vector of f32; the tail by the scalar code.
+#[target_feature(enable = "avx2")]
+pub(in crate::kernels) unsafe fn vegetation_bins(rgb: &[u8], out: &mut [u16]) {
+    let n = out.len().min(rgb.len() / 3);
+    let whole = n / 16 * 16;
+    let (one, k384) = (_mm256_set1_epi32(1), _mm256_set1_epi32(384));
+    for i in (0..whole).step_by(16) {
+        // SAFETY: i + 16 <= n: pixels i .. i + 16 (48 bytes) lie inside rgb, and 16 bins inside out.
+        unsafe {
+            let [r, g, b] = rgb_planes(rgb.as_ptr().add(3 * i));
+            let half = |x: __m128i| [_mm256_cvtepu8_epi32(x), _mm256_cvtepu8_epi32(_mm_srli_si128::<8>(x))];
+            let (r, g, b) = (half(r), half(g), half(b));
+            let q: [__m256i; 2] = std::array::from_fn(|h| {
+                let s = _mm256_max_epi32(_mm256_add_epi32(_mm256_add_epi32(r[h], g[h]), b[h]), one);
+                let num = _mm256_cvtepi32_ps(_mm256_mullo_epi32(g[h], k384));
+                _mm256_cvttps_epi32(_mm256_div_ps(num, _mm256_cvtepi32_ps(s)))
+            });
+            // packus interleaves the 128-bit halves: put the quarters back in order.
+            let bins = _mm256_permute4x64_epi64::<0xD8>(_mm256_packus_epi32(q[0], q[1]));
+            _mm256_storeu_si256(out.as_mut_ptr().add(i).cast(), bins);
+        }
+    }
+    scalar::vegetation_bins(&rgb[3 * whole..], &mut out[whole..n]);
 }

@@ -25,6 +25,11 @@
 //!
 //! [`StripScratch::match_batch`] is the safe driver, called only from `kernels::projection_batches`
 //! at the AVX-512 level; the `unsafe` functions below it hold the intrinsics.
+//!
+//! After the projection matcher: the per-pixel disparity's sums (the scalar code compiled for
+//! AVX-512), and the per-pixel decision's tile residuals ([`tile_box`], 32 column sums in one
+//! vector) and vegetation bins ([`vegetation_bins`]), dispatched from `kernels::tile_box` and
+//! `kernels::vegetation_bins`.
 
 use std::arch::x86_64::*;
 
@@ -769,4 +774,132 @@ pub(in crate::kernels) unsafe fn disparity_columns(
 #[target_feature(enable = "avx512f,avx512bw")]
 pub(in crate::kernels) unsafe fn disparity_boxes(g: &DisparityGeometry, cols: &[u16], costs: &mut [u16]) {
     scalar::disparity_boxes(g, cols, costs)
+}
+
+/// `vpermt2w` indices of tap `t`: lanes `t .. t + 16` of the first row's 32 column sums, then
+/// the same of the second row's (indices 32 and up pick from the second operand).
+const PAIR_TAPS: [[u16; 32]; 15] = {
+    let mut idx = [[0u16; 32]; 15];
+    let mut t = 0;
+    while t < 15 {
+        let mut j = 0;
+        while j < 16 {
+            idx[t][j] = (j + t) as u16;
+            idx[t][16 + j] = (32 + j + t) as u16;
+            j += 1;
+        }
+        t += 1;
+    }
+    idx
+};
+
+/// The AVX-512 twin of `pixel::tile_box` on a tile whose 32 columns lie inside both frames
+/// (`kernels::tile_box`): each row's 32 residuals in one vector of bytes (`max − min`), widened
+/// to 32 × u16 and slid down the rows as column sums; the `2·RX + 1` horizontal taps of two
+/// tile rows at once by `vpermt2w` (the 16 sums of one row in the low half, the next row's in
+/// the high half), folded into two rows of `best` (one vector) by minimum.
+///
+/// `a` and `b` start at the first residual's pixel of the first row read (`y0 − ry`), `stride_a`
+/// and `stride_b` apart; `n = rows + 2·ry` rows are read.
+///
+/// # Safety
+/// AVX-512 F/BW/VL are present. `a` holds `(n − 1)·stride_a + 32` bytes and `b`
+/// `(n − 1)·stride_b + 32` (asserted), `1 <= n <= 22`, `rows <= 8`.
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+pub(in crate::kernels) unsafe fn tile_box<const RX: usize>(
+    a: &[u8],
+    stride_a: usize,
+    b: &[u8],
+    stride_b: usize,
+    rows: usize,
+    ry: usize,
+    best: &mut [[u16; 16]; 8],
+) {
+    let n = rows + 2 * ry;
+    assert!((1..=22).contains(&n) && (1..=8).contains(&rows) && RX <= 7);
+    assert!(a.len() >= (n - 1) * stride_a + 32 && b.len() >= (n - 1) * stride_b + 32);
+    let taps = 2 * ry + 1;
+    // The residual rows in bytes (widened where they are read: a load and a zero extension in
+    // one instruction); rows 0 .. n written before any is read.
+    let mut diff_mem = [std::mem::MaybeUninit::<__m256i>::uninit(); 22];
+    for (k, d) in diff_mem[..n].iter_mut().enumerate() {
+        // SAFETY: k < n: the 32 bytes at k·stride lie inside a and b (asserted above).
+        let (va, vb) = unsafe {
+            (
+                _mm256_loadu_si256(a.as_ptr().add(k * stride_a).cast()),
+                _mm256_loadu_si256(b.as_ptr().add(k * stride_b).cast()),
+            )
+        };
+        d.write(_mm256_sub_epi8(_mm256_max_epu8(va, vb), _mm256_min_epu8(va, vb)));
+    }
+    // SAFETY: the first n rows were written just above.
+    let diff: &[__m256i] = unsafe { std::slice::from_raw_parts(diff_mem.as_ptr().cast(), n) };
+    let wide = |k: usize| _mm512_cvtepu8_epi16(diff[k]);
+    // SAFETY: PAIR_TAPS holds 15 rows of 32 indices; RX <= 7, so tap 2·RX <= 14 is one.
+    let idx = |t: usize| unsafe { _mm512_loadu_si512(PAIR_TAPS[t].as_ptr().cast()) };
+    // The horizontal taps of tile rows r (its 32 column sums `lo`) and r + 1 (`hi`), one vector.
+    let taps_of = |lo: __m512i, hi: __m512i| {
+        let mut sum = _mm512_permutex2var_epi16(lo, idx(0), hi);
+        for t in 1..=2 * RX {
+            sum = _mm512_add_epi16(sum, _mm512_permutex2var_epi16(lo, idx(t), hi));
+        }
+        sum
+    };
+    let p = best.as_mut_ptr().cast::<u16>();
+    // The column sums slide down the rows (wrapping: the true sums fit 16 bits, 15 · 255); each
+    // pair of tile rows is folded as soon as its second row's sums are known.
+    let mut c = wide(0);
+    for k in 1..taps {
+        c = _mm512_add_epi16(c, wide(k));
+    }
+    let mut prev = c;
+    for r in 1..rows {
+        c = _mm512_sub_epi16(_mm512_add_epi16(c, wide(r - 1 + taps)), wide(r - 1));
+        if r % 2 == 1 {
+            let sum = taps_of(prev, c);
+            // SAFETY: rows r − 1 and r of best, 16 u16 each, are inside it (r < rows <= 8).
+            unsafe {
+                let out = p.add(16 * (r - 1));
+                _mm512_storeu_si512(out.cast(), _mm512_min_epu16(_mm512_loadu_si512(out.cast()), sum));
+            }
+        } else {
+            prev = c;
+        }
+    }
+    if rows % 2 == 1 {
+        // The last row of an odd count, alone: the low half.
+        let sum = _mm512_castsi512_si256(taps_of(prev, prev));
+        // SAFETY: row rows − 1 of best, 16 u16, is inside it (rows <= 8).
+        unsafe {
+            let out = p.add(16 * (rows - 1));
+            _mm256_storeu_si256(out.cast(), _mm256_min_epu16(_mm256_loadu_si256(out.cast()), sum));
+        }
+    }
+}
+
+/// See `scalar::vegetation_bins`: 16 pixels per step, their channels gathered by `pshufb` (the
+/// AVX2 code's), sixteen divisions in one vector of f32; the tail by the scalar code.
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+pub(in crate::kernels) unsafe fn vegetation_bins(rgb: &[u8], out: &mut [u16]) {
+    let n = out.len().min(rgb.len() / 3);
+    let whole = n / 16 * 16;
+    let (one, k384) = (_mm512_set1_epi32(1), _mm512_set1_epi32(384));
+    for i in (0..whole).step_by(16) {
+        // SAFETY: i + 16 <= n: pixels i .. i + 16 (48 bytes) lie inside rgb, and 16 bins inside
+        // out; AVX2 is present.
+        unsafe {
+            let [r, g, b] = super::avx2::rgb_planes(rgb.as_ptr().add(3 * i));
+            let (r, g, b) = (
+                _mm512_cvtepu8_epi32(r),
+                _mm512_cvtepu8_epi32(g),
+                _mm512_cvtepu8_epi32(b),
+            );
+            let s = _mm512_max_epi32(_mm512_add_epi32(_mm512_add_epi32(r, g), b), one);
+            let num = _mm512_cvtepi32_ps(_mm512_mullo_epi32(g, k384));
+            let q = _mm512_cvttps_epi32(_mm512_div_ps(num, _mm512_cvtepi32_ps(s)));
+            _mm256_storeu_si256(out.as_mut_ptr().add(i).cast(), _mm512_cvtepi32_epi16(q));
+        }
+    }
+    scalar::vegetation_bins(&rgb[3 * whole..], &mut out[whole..n]);
 }
