@@ -157,6 +157,8 @@ pub struct RunConfig {
     pub report: Option<PathBuf>,
     /// The as-applied map.
     pub applied: Option<PathBuf>,
+    /// Where the live monitor listens (`--monitor`, the `monitor` key).
+    pub monitor: Option<std::net::SocketAddr>,
 }
 
 /// A setting from its flag, else from its config key (checked at load: a parse error here names
@@ -310,6 +312,11 @@ impl RunConfig {
             overlay: args.overlay.clone(),
             report: args.report.clone(),
             applied: args.applied.clone(),
+            monitor: match (args.monitor, file.monitor.as_deref()) {
+                (Some(m), _) => Some(m),
+                (None, Some(m)) => Some(crate::sprayer::parse_monitor(m)?),
+                (None, None) => None,
+            },
             input,
         })
     }

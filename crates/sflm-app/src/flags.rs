@@ -141,6 +141,13 @@ pub struct RunArgs {
     /// line per nozzle, a build with `--features gpio`), `csv:FILE`, `terminal`.
     #[arg(help_heading = "Outputs", long = "output", value_name = "URI", value_parser = parse_output)]
     pub outputs: Vec<OutputUri>,
+    /// Serve the live monitor on this address (`127.0.0.1:8080`): a page for a phone or tablet
+    /// in the cab (the picture, the nozzles, speed, saving, events; master, per-nozzle
+    /// overrides, threshold, canopy band, marks with the token the run prints), a JSON status
+    /// and an event stream (docs/MONITOR.md). An address outside loopback (`0.0.0.0:8080`)
+    /// opens it to the network.
+    #[arg(help_heading = "Outputs", long, value_name = "ADDR:PORT")]
+    pub monitor: Option<std::net::SocketAddr>,
     /// Write the nozzle log: CSV `t_s,frame,odometer_m,speed_mps,n1,…,nN`, states as applied:
     /// a row per frame, and per valve tick between frames where a state changed.
     #[arg(help_heading = "Records", long, value_name = "FILE")]

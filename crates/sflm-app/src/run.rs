@@ -90,6 +90,15 @@ pub struct RunDescription {
     pub tick_s: f64,
     /// A live input with no frame for this long engages the frame fail-safe.
     pub frame_timeout_s: Option<f64>,
+    /// What a monitor needs to draw the overlay ([`crate::overlay::overlay_image`]): each
+    /// nozzle's image rows, index 0 for nozzle 1.
+    pub zones: Vec<sflm_control::RowSpan>,
+    /// The camera's focal length, pixels (shifts to metres).
+    pub focal_px: f64,
+    /// The overlay's depth colour scale, metres ([`crate::overlay::depth_range_m`]).
+    pub depth_range_m: (f64, f64),
+    /// The opening threshold at the start, percent of the zone's leaf area.
+    pub threshold_pct: f64,
 }
 
 /// The end of a run, told to its [`Monitor`] after the report was written.
@@ -251,6 +260,10 @@ fn assemble(config: &RunConfig, stop: &Stop, extra: Vec<Box<dyn NozzleSink + Sen
         live,
         tick_s: controller.config().tick_s,
         frame_timeout_s: live.then_some(config.frame_timeout_s),
+        zones: controller.zones().spans().to_vec(),
+        focal_px: input.intrinsics.focal_px,
+        depth_range_m: depth_range_m(canopy_m.0, canopy_m.1),
+        threshold_pct: config.threshold_pct,
     };
     Ok(Assembled {
         input,

@@ -19,6 +19,8 @@ use sflm_core::Direction;
 #[derive(Debug, Default, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SprayerFile {
+    /// `monitor = "127.0.0.1:8080"` (before the first section): serve the live monitor there.
+    pub monitor: Option<String>,
     /// `[camera]`.
     #[serde(default)]
     pub camera: CameraSection,
@@ -197,6 +199,13 @@ impl std::str::FromStr for Rotation {
     }
 }
 
+/// The `monitor` key: `ADDR:PORT`, an IP address and a port (`127.0.0.1:8080`, `[::1]:8080`).
+pub fn parse_monitor(s: &str) -> Result<std::net::SocketAddr> {
+    s.trim().parse().map_err(|_| {
+        crate::err!("invalid monitor = {s:?} (expected ADDR:PORT, an IP address and a port, e.g. 127.0.0.1:8080)")
+    })
+}
+
 /// The canopy band: fixed, or found from the shifts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CanopyBand {
@@ -241,6 +250,9 @@ impl SprayerFile {
 
     /// Checks every value against its range.
     pub fn validate(&self, p: &Path) -> Result<()> {
+        if let Some(m) = &self.monitor {
+            parse_monitor(m).map_err(|e| crate::err!("{e} in {}", p.display()))?;
+        }
         let c = &self.camera;
         settings::FPS.check(p, c.fps)?;
         settings::FOCAL_PX.check(p, c.focal_px)?;
@@ -404,6 +416,16 @@ mod tests {
 
     fn parse(text: &str) -> Result<SprayerFile> {
         SprayerFile::parse(text, Path::new("sprayer.toml"))
+    }
+
+    #[test]
+    fn the_monitor_key_reads_an_address_and_refuses_anything_else() {
+        let f = parse("monitor = \"127.0.0.1:8080\"\n[nozzles]\ncount = 4\n").unwrap();
+        assert_eq!(f.monitor.as_deref(), Some("127.0.0.1:8080"));
+        for bad in ["localhost:8080", "127.0.0.1", "127.0.0.1:99999", ""] {
+            let e = parse(&format!("monitor = {bad:?}\n")).unwrap_err().to_string();
+            assert!(e.contains("invalid monitor") && e.contains("ADDR:PORT"), "{bad}: {e}");
+        }
     }
 
     #[test]

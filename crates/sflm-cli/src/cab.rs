@@ -68,6 +68,11 @@ impl Cab {
     fn say(&mut self, text: String) {
         self.stderr.send(Text::Line(text));
     }
+
+    /// A line on standard error, as it is (through the queue, as every line).
+    pub fn line(&mut self, text: String) {
+        self.say(text);
+    }
 }
 
 impl Monitor for Cab {

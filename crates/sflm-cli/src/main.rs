@@ -23,6 +23,7 @@ use sflm_app::Exit;
 mod cab;
 mod eval;
 mod frames;
+mod monitor;
 mod pair;
 mod render;
 mod signals;
@@ -119,8 +120,9 @@ fn exit_of(err: &anyhow::Error) -> Exit {
 }
 
 /// `sflm run`: the stop signals and the panic hook first (before the input is opened: a stop
-/// while it waits for a header still ends cleanly), then the run with the cab's monitor. The
-/// exit code of a run that ended, or the error that ended it.
+/// while it waits for a header still ends cleanly), then the run with the cab's monitor (and
+/// the live page, with `--monitor`: its address, token and QR code printed first). The exit
+/// code of a run that ended, or the error that ended it.
 fn run(args: &sflm_app::flags::RunArgs) -> anyhow::Result<u8> {
     let stop = sflm_app::signals::Stop::new();
     signals::install(&stop)?;
@@ -128,7 +130,20 @@ fn run(args: &sflm_app::flags::RunArgs) -> anyhow::Result<u8> {
     let config = sflm_app::config::RunConfig::resolve(args)?;
     let live = std::io::IsTerminal::is_terminal(&std::io::stderr()) && !config.quiet;
     let mut cab = cab::Cab::new(live, config.quiet)?;
-    let result = sflm_app::run::run_with(&config, &stop, &mut cab);
+    let mut served = config.monitor.map(monitor::serve).transpose().map_err(refused)?;
+    let result = match served.as_mut() {
+        Some(served) => {
+            for line in monitor::banner(served, live) {
+                cab.line(line);
+            }
+            let mut both = monitor::Tee {
+                a: &mut served.web,
+                b: &mut cab,
+            };
+            sflm_app::run::run_with(&config, &stop, &mut both)
+        }
+        None => sflm_app::run::run_with(&config, &stop, &mut cab),
+    };
     cab.finish();
     let outcome = result?;
     // The table that could not be printed (the report was written): degraded.
