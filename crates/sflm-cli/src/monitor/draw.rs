@@ -113,8 +113,8 @@ pub struct Picture {
 pub struct Jpeg {
     /// Pictures drawn so far.
     pub seq: u64,
-    /// The JPEG.
-    pub bytes: Arc<Vec<u8>>,
+    /// The JPEG (shared by every answer that sends it).
+    pub bytes: axum::body::Bytes,
 }
 
 /// What the drawer publishes for the server.
@@ -257,7 +257,7 @@ impl Drawer {
                 self.picture_seq += 1;
                 self.published.picture.send_replace(Jpeg {
                     seq: self.picture_seq,
-                    bytes: Arc::new(bytes),
+                    bytes: axum::body::Bytes::from(bytes),
                 });
                 self.publish();
             }
@@ -328,6 +328,7 @@ pub fn spawn(rx: Receiver<Update>, shared: Arc<Shared>, published: Published) ->
         picture_seq: 0,
     };
     std::thread::Builder::new().name("sflm-monitor".into()).spawn(move || {
+        super::yield_to_the_loop();
         for update in rx {
             drawer.take(update);
         }

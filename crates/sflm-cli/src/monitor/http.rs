@@ -256,14 +256,19 @@ async fn status(State(app): State<Arc<App>>) -> Response {
 async fn events(State(app): State<Arc<App>>) -> impl IntoResponse {
     let mut rx = app.published.status.subscribe();
     rx.mark_changed();
-    let stream = futures_util::stream::unfold((rx, true), |(mut rx, first)| async move {
+    let shared = app.shared.clone();
+    let stream = futures_util::stream::unfold((rx, true), move |(mut rx, first)| {
+        let shared = shared.clone();
+        async move {
         if !first {
             tokio::time::sleep(SSE_PERIOD).await;
         }
         rx.changed().await.ok()?;
         let json = rx.borrow_and_update().clone();
+        shared.watched();
         let event = Event::default().event("status").data(json.as_str());
         Some((Ok::<Event, Infallible>(event), (rx, false)))
+        }
     });
     (
         [(header::CACHE_CONTROL, "no-store")],
@@ -273,6 +278,7 @@ async fn events(State(app): State<Arc<App>>) -> impl IntoResponse {
 
 /// `GET /api/frame.jpg`: the latest picture (404 before the first).
 async fn frame(State(app): State<Arc<App>>) -> Response {
+    app.shared.watched();
     let jpeg = app.published.picture.borrow().clone();
     if jpeg.seq == 0 {
         return text(StatusCode::NOT_FOUND, "no picture yet");
@@ -282,7 +288,7 @@ async fn frame(State(app): State<Arc<App>>) -> Response {
             (header::CONTENT_TYPE, HeaderValue::from_static("image/jpeg")),
             (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
         ],
-        Body::from(Vec::clone(&jpeg.bytes)),
+        Body::from(jpeg.bytes),
     )
         .into_response()
 }

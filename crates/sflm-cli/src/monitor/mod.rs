@@ -90,6 +90,46 @@ pub(crate) struct Shared {
     pub picture_wanted: AtomicBool,
     /// The run's nozzles (0 before it started).
     pub nozzles: AtomicUsize,
+    /// When a viewer last asked for a picture or read the event stream, milliseconds after
+    /// [`Shared::epoch`] (0: never): with nobody watching, no picture is copied or drawn.
+    pub watched_ms: AtomicU64,
+    /// The origin of [`Shared::watched_ms`].
+    pub epoch: Option<Instant>,
+}
+
+impl Shared {
+    /// Milliseconds since the epoch, from 1.
+    pub fn now_ms(&self) -> u64 {
+        self.epoch.map_or(1, |e| e.elapsed().as_millis() as u64 + 1)
+    }
+
+    /// A viewer is here.
+    pub fn watched(&self) {
+        self.watched_ms.store(self.now_ms(), Ordering::Relaxed);
+    }
+
+    /// A viewer was here within [`WATCHED`].
+    fn is_watched(&self) -> bool {
+        let at = self.watched_ms.load(Ordering::Relaxed);
+        at > 0 && self.now_ms().saturating_sub(at) <= WATCHED.as_millis() as u64
+    }
+}
+
+/// How long a picture is still drawn after the last viewer asked for one or read the stream.
+const WATCHED: Duration = Duration::from_secs(5);
+
+/// The nice value of the monitor's threads: the loop and the frame reader win the CPU.
+const NICE: libc::c_int = 10;
+
+/// Lowers the calling thread's priority to [`NICE`] (Linux: a thread's own nice value); a
+/// refusal leaves it as it was.
+pub(crate) fn yield_to_the_loop() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid and setpriority take no pointers; they change only this thread's nice value.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, NICE);
+    }
 }
 
 /// A monitor being served: its address, its token, and the loop's side ([`Web`]).
@@ -118,7 +158,10 @@ pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
         .with_context(|| format!("--monitor {addr}"))?;
     let local = listener.local_addr().with_context(|| format!("--monitor {addr}"))?;
     let (commands, queue) = sflm_control::command_queue(COMMANDS)?;
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared {
+        epoch: Some(Instant::now()),
+        ..Shared::default()
+    });
     shared.picture_wanted.store(true, Ordering::Relaxed);
     let (tx, rx) = std::sync::mpsc::sync_channel(UPDATES);
     let published = draw::Published::new();
@@ -172,6 +215,9 @@ impl Web {
     /// The picture of this step, if one is due and the drawer is free.
     fn picture(&mut self, step: &Step<'_>, sent: &[f32]) {
         let Some(frame) = step.frame else { return };
+        if !self.shared.is_watched() {
+            return;
+        }
         let period = Duration::from_secs_f64(1.0 / PICTURE_FPS);
         if self.last_picture.is_some_and(|t| t.elapsed() < period) {
             return;
