@@ -9,7 +9,9 @@ It opens the page with the token the run printed, waits for the picture and the 
 takes a screenshot (DIR/monitor.png: the overlay and the nozzle bar must show), then presses
 master all-on, master off, master auto, nozzle 10 "on" and nozzle 1 "off", and for each reads
 the first valve frame that shows it: each must arrive within 100 ms of the press. A command
-sent without the token from the page must be refused (401) and change nothing. The run must
+sent without the token from the page must be refused (401) and change nothing. After the
+presses: DIR/monitor-overrides.png (the whole page) and DIR/monitor-phone.png (its first
+screen at one device pixel per CSS pixel, the README's picture). The run must
 end cleanly and its report list the commands. Prints each latency; exits 1 on any failure.
 
 Talks to Chromium over the DevTools protocol (package websocket-client); the board decodes
@@ -119,8 +121,11 @@ class Cdp:
             time.sleep(0.05)
         raise RuntimeError(f"timed out waiting for {what}")
 
-    def screenshot(self, path):
-        data = self.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)["data"]
+    def screenshot(self, path, **clip):
+        if clip:
+            data = self.call("Page.captureScreenshot", format="png", clip=dict(x=0, y=0, scale=1, **clip))["data"]
+        else:
+            data = self.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)["data"]
         with open(path, "wb") as f:
             f.write(b64decode(data))
 
@@ -256,6 +261,10 @@ def main():
         cdp.wait("document.querySelector('#seg-1').classList.contains('forced')", "the bar to show nozzle 1 forced")
         time.sleep(0.4)
         cdp.screenshot(os.path.join(args.out, "monitor-overrides.png"))
+        # The first screen of a phone, for the README.
+        cdp.call("Emulation.setDeviceMetricsOverride", width=412, height=1400, deviceScaleFactor=1, mobile=True)
+        time.sleep(0.3)
+        cdp.screenshot(os.path.join(args.out, "monitor-phone.png"), width=412, height=1000)
         cdp.ws.close()
 
         code = sflm.wait(timeout=60)

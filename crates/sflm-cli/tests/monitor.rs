@@ -83,7 +83,10 @@ impl Live {
         };
         let start = Instant::now();
         while !live.board.frames().iter().any(|(_, f)| f.mask_bits().unwrap_or(0) != 0) {
-            assert!(start.elapsed() < Duration::from_secs(15), "no nozzle opened on the board");
+            assert!(
+                start.elapsed() < Duration::from_secs(15),
+                "no nozzle opened on the board"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         live
@@ -167,7 +170,10 @@ impl Live {
         let (code, text) = self.command("master all-on", &[("X-Sflm-Token", &self.token)]);
         assert_eq!(code, 202, "{text}");
         let took = self.wait_for(t1, Duration::from_secs(2), |m| m == ALL);
-        assert!(took.is_some_and(|t| t <= REACH), "the operator's master all-on took {took:?}");
+        assert!(
+            took.is_some_and(|t| t <= REACH),
+            "the operator's master all-on took {took:?}"
+        );
     }
 
     /// Stops the run (SIGINT) and reads its report: the commands the controller applied.
@@ -182,7 +188,11 @@ impl Live {
         assert_eq!(code, Some(130), "{stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
         let frames = self.board.frames();
-        assert_eq!(frames.last().map(|(_, f)| f.mask_bits().unwrap_or(1)), Some(0), "not closed at the end");
+        assert_eq!(
+            frames.last().map(|(_, f)| f.mask_bits().unwrap_or(1)),
+            Some(0),
+            "not closed at the end"
+        );
         let summary = common::summary(&self.report);
         summary["commands"]
             .as_array()
@@ -206,7 +216,11 @@ fn a_request_without_the_token_changes_no_valve() {
 fn a_wrong_token_changes_no_valve() {
     let live = Live::start();
     let wrong = format!("{}0", &live.token[..31]);
-    let wrong = if wrong == live.token { format!("{}1", &live.token[..31]) } else { wrong };
+    let wrong = if wrong == live.token {
+        format!("{}1", &live.token[..31])
+    } else {
+        wrong
+    };
     let bearer = format!("Bearer {wrong}");
     for (name, value) in [("X-Sflm-Token", wrong.as_str()), ("Authorization", bearer.as_str())] {
         let (code, text) = live.command("master all-on", &[(name, value)]);
@@ -266,8 +280,15 @@ fn an_oversized_request_gets_413_and_changes_nothing() {
         assert_eq!(code, 400, "{:?}: {text}", String::from_utf8_lossy(bad));
     }
     // Not a route, not a method.
-    assert_eq!(live.request("GET", "/api/command", &[("X-Sflm-Token", &token)], b"").0, 405);
-    assert_eq!(live.request("POST", "/api/nothing", &[("X-Sflm-Token", &token)], b"x").0, 404);
+    assert_eq!(
+        live.request("GET", "/api/command", &[("X-Sflm-Token", &token)], b"").0,
+        405
+    );
+    assert_eq!(
+        live.request("POST", "/api/nothing", &[("X-Sflm-Token", &token)], b"x")
+            .0,
+        404
+    );
     let applied = live.stop();
     assert_eq!(applied.len(), 1, "{applied:?}");
 }
@@ -288,11 +309,20 @@ fn a_forced_nozzle_reaches_the_valves_within_100_ms() {
     let master = live.wait_for(t2, Duration::from_secs(2), |m| m == 0);
     eprintln!("forced on {on:?}, forced off {off:?}, master off {master:?}");
     for (what, took) in [("nozzle 10 on", on), ("nozzle 1 off", off), ("master off", master)] {
-        assert!(took.is_some_and(|t| t <= REACH), "{what} reached the valves in {took:?}");
+        assert!(
+            took.is_some_and(|t| t <= REACH),
+            "{what} reached the valves in {took:?}"
+        );
     }
     // Held while the run goes on: nozzle 10 stays closed under master off.
     std::thread::sleep(Duration::from_millis(300));
-    assert!(live.board.frames().iter().filter(|(t, _)| *t > t2 + REACH).all(|(_, f)| f.mask_bits() == Some(0)));
+    assert!(
+        live.board
+            .frames()
+            .iter()
+            .filter(|(t, _)| *t > t2 + REACH)
+            .all(|(_, f)| f.mask_bits() == Some(0))
+    );
     let (code, status) = live.request("GET", "/api/status", &[], b"");
     assert_eq!(code, 200);
     let status: serde_json::Value = serde_json::from_str(&status).unwrap();
@@ -301,7 +331,10 @@ fn a_forced_nozzle_reaches_the_valves_within_100_ms() {
     assert_eq!(status["status"]["forced"][0], "force-off");
     let applied = live.stop();
     assert_eq!(applied.len(), 3, "{applied:?}");
-    assert!(applied[0].contains("nozzle 10 force-on") && applied[2].contains("master off"), "{applied:?}");
+    assert!(
+        applied[0].contains("nozzle 10 force-on") && applied[2].contains("master off"),
+        "{applied:?}"
+    );
 }
 
 #[test]
@@ -328,7 +361,12 @@ fn the_page_the_status_the_picture_and_the_stream_are_open_to_view() {
     let start = Instant::now();
     loop {
         let mut s = TcpStream::connect(&live.addr).unwrap();
-        write!(s, "GET /api/frame.jpg HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n\r\n", live.addr).unwrap();
+        write!(
+            s,
+            "GET /api/frame.jpg HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n\r\n",
+            live.addr
+        )
+        .unwrap();
         let mut out = Vec::new();
         s.read_to_end(&mut out).unwrap();
         if out.starts_with(b"HTTP/1.1 200") {
@@ -352,7 +390,10 @@ fn the_page_the_status_the_picture_and_the_stream_are_open_to_view() {
         got.extend_from_slice(&buf[..n]);
     }
     let text = String::from_utf8_lossy(&got);
-    assert!(text.contains("text/event-stream") && text.contains("event: status"), "{text}");
+    assert!(
+        text.contains("text/event-stream") && text.contains("event: status"),
+        "{text}"
+    );
     assert!(live.stop().is_empty());
 }
 
@@ -367,12 +408,18 @@ fn idle_connections_and_a_stream_nobody_reads_do_not_hold_up_the_valves() {
     let (code, text) = live.command("master all-on", &[("X-Sflm-Token", &live.token)]);
     assert_eq!(code, 202, "{text}");
     let took = live.wait_for(t0, Duration::from_secs(2), |m| m == ALL);
-    assert!(took.is_some_and(|t| t <= REACH), "master all-on under load took {took:?}");
+    assert!(
+        took.is_some_and(|t| t <= REACH),
+        "master all-on under load took {took:?}"
+    );
     std::thread::sleep(Duration::from_secs(1));
     // The heartbeat never missed: no gap longer than a heartbeat and a half.
     let frames = live.board.frames();
     let (longest, _) = common::board::longest_gap(&frames);
-    assert!(longest < Duration::from_millis(150), "a gap of {longest:?} between valve frames");
+    assert!(
+        longest < Duration::from_millis(150),
+        "a gap of {longest:?} between valve frames"
+    );
     drop((idle, stalled));
     assert_eq!(live.stop().len(), 1);
 }

@@ -74,7 +74,11 @@ impl Status {
             odometer_m: step.odometer_m,
             speed_mps: step.speed_mps,
             sent: sent.to_vec(),
-            leaf_pct: step.leaf_fractions.iter().map(|f| (1000.0 * f).round() / 10.0).collect(),
+            leaf_pct: step
+                .leaf_fractions
+                .iter()
+                .map(|f| (1000.0 * f).round() / 10.0)
+                .collect(),
             master: step.overrides.master.as_str(),
             forced: step.overrides.nozzles.iter().map(|m| m.as_str()).collect(),
             held_back: step.overrides.held_back,
@@ -279,7 +283,10 @@ fn jpeg(p: &Picture, d: &RunDescription, threshold_pct: f64) -> anyhow::Result<V
         range_m: d.depth_range_m,
     });
     let n = d.zones.len();
-    let (states, fractions) = (&p.states[..n.min(p.states.len())], &p.fractions[..n.min(p.fractions.len())]);
+    let (states, fractions) = (
+        &p.states[..n.min(p.states.len())],
+        &p.fractions[..n.min(p.fractions.len())],
+    );
     let img = overlay_image(&OverlayInput {
         rgb: &p.rgb,
         width_px: p.width_px,
@@ -343,11 +350,19 @@ mod tests {
     #[test]
     fn the_threshold_in_force_is_read_from_an_applied_command_only() {
         assert_eq!(
-            threshold_set("command 12.345 s, 24.69 m: threshold 20 % (closes below 15 %) (was 15 % (closes below 10 %))"),
+            threshold_set(
+                "command 12.345 s, 24.69 m: threshold 20 % (closes below 15 %) (was 15 % (closes below 10 %))"
+            ),
             Some(20.0)
         );
-        assert_eq!(threshold_set("1.000 s, 2.00 m: threshold 7.5 % (hysteresis kept)"), Some(7.5));
-        assert_eq!(threshold_set("command refused: threshold refused: 120 (expected 0 ..= 100)"), None);
+        assert_eq!(
+            threshold_set("1.000 s, 2.00 m: threshold 7.5 % (hysteresis kept)"),
+            Some(7.5)
+        );
+        assert_eq!(
+            threshold_set("command refused: threshold refused: 120 (expected 0 ..= 100)"),
+            None
+        );
         assert_eq!(threshold_set("1.0 s, 2.0 m: mark \"threshold 30 %\""), None);
         assert_eq!(threshold_set("1.0 s, 2.0 m: mark \"a m: threshold 30 %\""), None);
         assert_eq!(threshold_set("1.0 s, 2.0 m: master off (was auto)"), None);

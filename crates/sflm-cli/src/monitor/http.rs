@@ -101,7 +101,11 @@ fn same_secret(a: &[u8], b: &[u8]) -> bool {
 /// `None` when the request comes from this monitor's own page or from no page (no `Origin`,
 /// no `Referer`: a program); else why it is refused.
 fn foreign_origin(headers: &HeaderMap) -> Option<String> {
-    let text = |name| headers.get(name).map(|v: &HeaderValue| v.to_str().unwrap_or("(not text)"));
+    let text = |name| {
+        headers
+            .get(name)
+            .map(|v: &HeaderValue| v.to_str().unwrap_or("(not text)"))
+    };
     let host = text(header::HOST);
     let (what, value) = match (text(header::ORIGIN), text(header::REFERER)) {
         (Some(o), _) => ("Origin", o),
@@ -229,10 +233,7 @@ async fn command(State(app): State<Arc<App>>, request: Request) -> Response {
     }
     let shown = command.to_string();
     match app.commands.send(command) {
-        Ok(()) => json(
-            StatusCode::ACCEPTED,
-            serde_json::json!({ "queued": shown }).to_string(),
-        ),
+        Ok(()) => json(StatusCode::ACCEPTED, serde_json::json!({ "queued": shown }).to_string()),
         Err(e @ CommandError::QueueFull { .. }) => text(StatusCode::SERVICE_UNAVAILABLE, e.to_string()),
         Err(e) => text(StatusCode::CONFLICT, e.to_string()),
     }
@@ -260,14 +261,14 @@ async fn events(State(app): State<Arc<App>>) -> impl IntoResponse {
     let stream = futures_util::stream::unfold((rx, true), move |(mut rx, first)| {
         let shared = shared.clone();
         async move {
-        if !first {
-            tokio::time::sleep(SSE_PERIOD).await;
-        }
-        rx.changed().await.ok()?;
-        let json = rx.borrow_and_update().clone();
-        shared.watched();
-        let event = Event::default().event("status").data(json.as_str());
-        Some((Ok::<Event, Infallible>(event), (rx, false)))
+            if !first {
+                tokio::time::sleep(SSE_PERIOD).await;
+            }
+            rx.changed().await.ok()?;
+            let json = rx.borrow_and_update().clone();
+            shared.watched();
+            let event = Event::default().event("status").data(json.as_str());
+            Some((Ok::<Event, Infallible>(event), (rx, false)))
         }
     });
     (
@@ -311,7 +312,10 @@ fn asset(kind: &'static str, body: &'static str) -> Response {
 pub fn router(app: App) -> Router {
     Router::new()
         .route("/", get(|| async { asset("text/html; charset=utf-8", PAGE) }))
-        .route("/page.js", get(|| async { asset("text/javascript; charset=utf-8", SCRIPT) }))
+        .route(
+            "/page.js",
+            get(|| async { asset("text/javascript; charset=utf-8", SCRIPT) }),
+        )
         .route("/page.css", get(|| async { asset("text/css; charset=utf-8", STYLE) }))
         .route("/api/status", get(status))
         .route("/api/events", get(events))
@@ -360,7 +364,10 @@ mod tests {
     fn a_command_from_another_origin_is_refused_and_one_from_the_page_or_a_program_is_not() {
         let host = ("host", "127.0.0.1:8080");
         assert_eq!(foreign_origin(&headers(&[host])), None);
-        assert_eq!(foreign_origin(&headers(&[host, ("origin", "http://127.0.0.1:8080")])), None);
+        assert_eq!(
+            foreign_origin(&headers(&[host, ("origin", "http://127.0.0.1:8080")])),
+            None
+        );
         assert_eq!(
             foreign_origin(&headers(&[host, ("referer", "http://127.0.0.1:8080/?token=x")])),
             None
@@ -374,7 +381,10 @@ mod tests {
             ("origin", "http://127.0.0.1:8080@evil.example"),
         ] {
             let why = foreign_origin(&headers(&[host, (name, bad)]));
-            assert!(why.as_deref().is_some_and(|w| w.contains("another origin")), "{bad}: {why:?}");
+            assert!(
+                why.as_deref().is_some_and(|w| w.contains("another origin")),
+                "{bad}: {why:?}"
+            );
         }
         // An origin but no host to compare it with.
         assert!(foreign_origin(&headers(&[("origin", "http://127.0.0.1:8080")])).is_some());
@@ -402,7 +412,14 @@ mod tests {
         assert!(bad("threshold NaN").contains("0 ..= 100"));
         assert!(bad("canopy 1.6 0.8").contains("NEAR < FAR"));
         assert!(bad(&format!("mark {}", "x".repeat(201))).contains("at most 200"));
-        for ok in ["nozzle 10 on", "threshold 20 15", "canopy 0.8 1.6", "canopy auto", "master all-on", "mark row 12"] {
+        for ok in [
+            "nozzle 10 on",
+            "threshold 20 15",
+            "canopy 0.8 1.6",
+            "canopy auto",
+            "master all-on",
+            "mark row 12",
+        ] {
             assert_eq!(check(&ok.parse().unwrap(), 10), Ok(()), "{ok}");
         }
     }

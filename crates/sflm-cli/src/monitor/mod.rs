@@ -8,13 +8,18 @@
 //!
 //! **It never slows the nozzles.** The loop's side ([`Web`], a [`Monitor`]) only copies: at
 //! each step a few numbers (the saving so far); at most every [`STATUS_MIN`] a small status;
-//! at most [`PICTURE_FPS`] times a second, and only when the drawer has finished the last one,
-//! the decided frame with its shift and canopy maps. Everything goes into one bounded channel
-//! whose full sends are dropped and counted (shown on the page). Drawing the overlay
-//! ([`sflm_app::overlay::overlay_image`]), encoding the JPEG and the JSON happen on the drawer's
-//! thread (`sflm-monitor`), the HTTP on the server's (`sflm-http`); the loop never waits for
+//! at most [`PICTURE_FPS`] times a second — only while a viewer has asked for a picture or read
+//! the event stream in the last few seconds, and only when the drawer has finished the last
+//! one — the decided frame with its shift and canopy maps (one copy of the frame's bytes: the
+//! overlay is drawn at the frame's size, where the maps' cells are, and scaled down after).
+//! Everything goes into one bounded channel whose full sends are dropped and counted (shown on
+//! the page). Drawing the overlay ([`sflm_app::overlay::overlay_image`]), encoding the JPEG and
+//! the JSON happen on the drawer's thread (`sflm-monitor`, at nice 10: the loop and the frame
+//! reader win the CPU), the HTTP on the server's (`sflm-http`); the loop never waits for
 //! either. Commands go the other way through the controller's bounded command queue
-//! ([`sflm_control::command_queue`]), which the loop drains at every valve tick.
+//! ([`sflm_control::command_queue`]), which the loop drains at every valve tick: the server's
+//! thread keeps the normal priority, so that a press reaches the valves within 100 ms on a
+//! busy machine too.
 //!
 //! **The HTTP stack: axum on a current-thread tokio runtime, on one dedicated thread.** The
 //! page must survive a cab's worst clients — a phone that sleeps with its stream open, a
@@ -166,7 +171,10 @@ pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
     let (tx, rx) = std::sync::mpsc::sync_channel(UPDATES);
     let published = draw::Published::new();
     draw::spawn(rx, shared.clone(), published.clone())?;
-    http::spawn(listener, http::App::new(token.clone(), commands, published, shared.clone()))?;
+    http::spawn(
+        listener,
+        http::App::new(token.clone(), commands, published, shared.clone()),
+    )?;
     Ok(Served {
         addr: local,
         token,
@@ -235,9 +243,7 @@ impl Web {
             rgb: rgb[..len.min(rgb.len())].to_vec(),
             width_px: frame.width_px,
             height_px: frame.height_px,
-            maps: step
-                .baseline_m
-                .map(|b| (step.shifts.clone(), step.canopy.clone(), b)),
+            maps: step.baseline_m.map(|b| (step.shifts.clone(), step.canopy.clone(), b)),
             states: sent.to_vec(),
             fractions: step.leaf_fractions.to_vec(),
             caption: sflm_app::overlay::caption(step),

@@ -17,6 +17,7 @@ let pictureSeq = 0;
 let pictureLoading = false;
 let lastEvent = 0;
 let editing = false;
+let speedSource = '';
 
 function setControl(on) {
   control = on;
@@ -100,12 +101,13 @@ function show(s) {
   state.className = 'pill ' + s.state;
   if (s.run && s.run.input) {
     $('run').textContent = s.run.input + ' → ' + s.run.outputs.join(', ');
-    $('speed-source').textContent = s.run.speed_source;
+    speedSource = s.run.speed_source;
     if (s.run.nozzles !== nozzles) buildNozzles(s.run.nozzles);
   }
   const st = s.status;
   if (st) {
-    $('speed').textContent = fmt(st.speed_mps, 2) + ' m/s · ' + fmt(st.speed_mps * 3.6, 1) + ' km/h';
+    $('speed').textContent = fmt(st.speed_mps, 2) + ' m/s';
+    $('speed-source').textContent = fmt(st.speed_mps * 3.6, 1) + ' km/h · from ' + speedSource;
     $('odometer').textContent = fmt(st.odometer_m, 1) + ' m';
     $('saving').textContent = st.saving === null ? '–' : fmt(100 * st.saving, 1) + ' %';
     const fs = $('failsafe');
