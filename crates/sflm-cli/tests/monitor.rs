@@ -430,3 +430,22 @@ fn unread_stream(addr: &str) -> TcpStream {
     write!(s, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
     s
 }
+
+#[test]
+fn a_monitor_address_that_cannot_be_bound_refuses_the_run_before_it_starts() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let dir = TempDir::new().unwrap();
+    let r = Sflm::new("run -q")
+        .flag("--monitor", &addr)
+        .report(&dir.path().join("r"))
+        .fails(2);
+    assert!(
+        r.stderr.contains(&format!("--monitor {addr}: cannot listen")),
+        "{}",
+        r.stderr
+    );
+    assert!(!dir.path().join("r").exists(), "the run started");
+    let r = Sflm::new("run -q").flag("--monitor", "localhost:8080").fails(2);
+    assert!(r.stderr.contains("--monitor"), "{}", r.stderr);
+}

@@ -385,3 +385,58 @@ pub fn banner(served: &Served, qr: bool) -> Vec<String> {
     }
     lines
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn served(addr: &str) -> Served {
+        let (tx, _rx) = std::sync::mpsc::sync_channel(1);
+        let (_commands, queue) = sflm_control::command_queue(1).unwrap();
+        Served {
+            addr: addr.parse().unwrap(),
+            token: "0123456789abcdef0123456789abcdef".into(),
+            web: Web::new(tx, Arc::new(Shared::default()), queue),
+        }
+    }
+
+    #[test]
+    fn the_banner_gives_the_address_with_its_token_a_warning_off_loopback_and_a_qr_code() {
+        let lines = banner(&served("127.0.0.1:8080"), false);
+        assert_eq!(
+            lines,
+            [
+                "monitor: http://127.0.0.1:8080/?token=0123456789abcdef0123456789abcdef (with the token: it can drive the valves)",
+                "monitor: http://127.0.0.1:8080/ (view only)",
+            ]
+        );
+        let lines = banner(&served("0.0.0.0:8080"), true);
+        assert!(lines[2].starts_with("warning: the monitor listens on 0.0.0.0:8080, outside this computer"));
+        // The QR code: a square of half-block characters, two modules a character high.
+        let qr = &lines[3..];
+        let width = qr[0].chars().count();
+        assert!(qr.len() >= 12 && width >= 25, "{} lines of {width}", qr.len());
+        assert!(qr.iter().all(|l| l.chars().count() == width));
+        assert!(qr.iter().all(|l| l.chars().all(|c| " ▀▄█".contains(c))));
+        assert!(qr.iter().any(|l| l.contains('█')) && qr.iter().any(|l| l.contains(' ')));
+    }
+
+    #[test]
+    fn nothing_is_copied_for_the_picture_while_nobody_watches() {
+        let shared = Shared {
+            epoch: Some(Instant::now()),
+            ..Shared::default()
+        };
+        assert!(!shared.is_watched());
+        shared.watched();
+        assert!(shared.is_watched());
+        shared.watched_ms.store(1, Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(5));
+        let long_ago = Shared {
+            epoch: Some(Instant::now() - WATCHED - Duration::from_secs(1)),
+            watched_ms: AtomicU64::new(1),
+            ..Shared::default()
+        };
+        assert!(!long_ago.is_watched());
+    }
+}
