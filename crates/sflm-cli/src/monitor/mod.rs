@@ -157,6 +157,7 @@ impl Served {
 /// Binds `addr`, makes the token and starts the drawer and the server threads.
 pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
     let token = http::new_token()?;
+    raise_open_files();
     let listener = std::net::TcpListener::bind(addr).with_context(|| format!("--monitor {addr}: cannot listen"))?;
     listener
         .set_nonblocking(true)
@@ -180,6 +181,30 @@ pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
         token,
         web: Web::new(tx, shared, queue),
     })
+}
+
+/// Open files the monitor asks room for: a thousand clients and the run's own files.
+const OPEN_FILES: u64 = 8192;
+
+/// Raises the soft limit of open files towards [`OPEN_FILES`] (within the hard limit): a
+/// system's default 1024 would refuse connections (the server waits and retries) long before a
+/// thousand idle clients cost anything else. A refusal leaves it as it was.
+fn raise_open_files() {
+    #[cfg(unix)]
+    // SAFETY: getrlimit and setrlimit only read and write the struct on this stack.
+    unsafe {
+        let mut r = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut r) == 0 {
+            let want = r.rlim_max.min(OPEN_FILES as libc::rlim_t);
+            if want > r.rlim_cur {
+                r.rlim_cur = want;
+                let _ = libc::setrlimit(libc::RLIMIT_NOFILE, &r);
+            }
+        }
+    }
 }
 
 /// The loop's side of the monitor ([module doc](self)): copies, never waits.
