@@ -18,6 +18,7 @@ let pictureLoading = false;
 let lastEvent = 0;
 let editing = false;
 let speedSource = '';
+let runState = 'starting';
 
 function setControl(on) {
   control = on;
@@ -97,6 +98,7 @@ function fmt(v, digits) { return (v === null || v === undefined || !isFinite(v))
 
 function show(s) {
   const state = $('state');
+  runState = s.state;
   state.textContent = s.state;
   state.className = 'pill ' + s.state;
   if (s.run && s.run.input) {
@@ -160,7 +162,12 @@ function show(s) {
 function connect() {
   const events = new EventSource('/api/events');
   events.addEventListener('status', (m) => show(JSON.parse(m.data)));
-  events.onerror = () => { $('state').textContent = 'reconnecting'; };
+  // The run's process ends with the run: after its end the page keeps what it last showed.
+  events.onerror = () => {
+    const ended = runState === 'closed' || runState === 'finished';
+    $('state').textContent = ended ? 'ended' : 'reconnecting';
+    if (ended) events.close();
+  };
 }
 
 document.addEventListener('DOMContentLoaded', () => {
