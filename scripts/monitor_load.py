@@ -7,7 +7,8 @@ Plays one simulated recording (`sflm simulate --length M`) with --realtime, in r
 runs each: without --monitor; with --monitor and no client; with --monitor and the load — 1000
 idle TCP connections that never send a byte, ten viewers (each reads the event stream and
 fetches the picture five times a second) and one client that opens the event stream with a
-small receive buffer and never reads it. The loop's latency (a frame's arrival to its step
+small receive buffer and never reads it. The clients run in a process of their own, 10 nicer
+than sflm: on a tractor they are phones, here they share the machine's two cores. The loop's latency (a frame's arrival to its step
 done: summary.json's latency_us) of each run is printed, and the p99 of all rounds of each
 kind against the runs without the monitor. Only loopback is used; every client stops with its
 run. Standard library only.
@@ -18,6 +19,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -28,6 +30,60 @@ IDLE = 1000
 VIEWERS = 10
 
 
+def clients(host, port):
+    """The load, until SIGTERM: its counts as JSON on standard output."""
+    addr = (host, port)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    counts = {"idle": 0, "pictures": 0, "events_bytes": 0}
+    socks = []
+    for _ in range(IDLE):
+        socks.append(socket.create_connection(addr))
+    counts["idle"] = len(socks)
+    stalled = socket.socket()
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.connect(addr)
+    stalled.sendall(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
+    socks.append(stalled)
+    lock = threading.Lock()
+
+    def viewer():
+        s = socket.create_connection(addr)
+        s.settimeout(0.2)
+        s.sendall(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
+        next_picture = time.monotonic()
+        while not stop.is_set():
+            try:
+                n = len(s.recv(65536))
+                if n == 0:
+                    break
+                with lock:
+                    counts["events_bytes"] += n
+            except (socket.timeout, OSError):
+                pass
+            if time.monotonic() >= next_picture:
+                next_picture += 0.2
+                try:
+                    with socket.create_connection(addr, timeout=2) as f:
+                        f.sendall(b"GET /api/frame.jpg HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+                        while f.recv(65536):
+                            pass
+                    with lock:
+                        counts["pictures"] += 1
+                except OSError:
+                    pass
+        s.close()
+
+    threads = [threading.Thread(target=viewer, daemon=True) for _ in range(VIEWERS)]
+    for t in threads:
+        t.start()
+    while not stop.is_set():
+        stop.wait(0.5)
+    for t in threads:
+        t.join(timeout=2)
+    print(json.dumps(counts), flush=True)
+
+
 def run(sflm, recording, report, monitor, load):
     """One run; the summary's latency and, with the load, what the clients did."""
     shutil.rmtree(report, ignore_errors=True)
@@ -35,67 +91,27 @@ def run(sflm, recording, report, monitor, load):
     if monitor:
         cmd += ["--monitor", "127.0.0.1:0"]
     p = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    stop = threading.Event()
-    threads, socks, counts = [], [], {"events_bytes": 0, "pictures": 0, "idle": 0}
+    load_proc = None
+    counts = {}
     if monitor:
-        addr = None
-        while addr is None:
+        port = None
+        while port is None:
             line = p.stderr.readline()
             if not line:
                 raise SystemExit("sflm ended before printing its monitor's address")
-            m = re.search(r"http://([0-9.]+):(\d+)/\?token=", line)
+            m = re.search(r"http://127\.0\.0\.1:(\d+)/\?token=", line)
             if m:
-                addr = (m.group(1), int(m.group(2)))
+                port = m.group(1)
         if load:
-            for _ in range(IDLE):
-                s = socket.create_connection(addr)
-                socks.append(s)
-            counts["idle"] = len(socks)
-            stalled = socket.socket()
-            stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-            stalled.connect(addr)
-            stalled.sendall(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
-            socks.append(stalled)
-            lock = threading.Lock()
-
-            def viewer():
-                s = socket.create_connection(addr)
-                s.settimeout(1.0)
-                s.sendall(b"GET /api/events HTTP/1.1\r\nHost: x\r\n\r\n")
-                next_picture = time.monotonic()
-                while not stop.is_set():
-                    try:
-                        n = len(s.recv(65536))
-                        if n == 0:
-                            break
-                        with lock:
-                            counts["events_bytes"] += n
-                    except (socket.timeout, OSError):
-                        pass
-                    if time.monotonic() >= next_picture:
-                        next_picture += 0.2
-                        try:
-                            with socket.create_connection(addr, timeout=2) as f:
-                                f.sendall(b"GET /api/frame.jpg HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-                                while f.recv(65536):
-                                    pass
-                            with lock:
-                                counts["pictures"] += 1
-                        except OSError:
-                            pass
-                s.close()
-
-            for _ in range(VIEWERS):
-                t = threading.Thread(target=viewer, daemon=True)
-                t.start()
-                threads.append(t)
+            # The clients are phones on a tractor; here they share the machine, 10 nicer.
+            load_proc = subprocess.Popen(["nice", "-n", "10", sys.executable, os.path.abspath(__file__),
+                                          "--clients", f"127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
     threading.Thread(target=lambda: [None for _ in p.stderr], daemon=True).start()
     code = p.wait()
-    stop.set()
-    for t in threads:
-        t.join(timeout=5)
-    for s in socks:
-        s.close()
+    if load_proc:
+        load_proc.send_signal(signal.SIGTERM)
+        out, _ = load_proc.communicate(timeout=30)
+        counts = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
     if code != 0:
         raise SystemExit(f"sflm exited {code} ({' '.join(cmd)})")
     with open(os.path.join(report, "summary.json")) as f:
@@ -115,7 +131,12 @@ def main():
     ap.add_argument("--length", default="100", help="metres of the simulated pass (2 m/s, 15 fps)")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(here, "..", "target", "monitor-load"))
+    ap.add_argument("--clients", metavar="HOST:PORT", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.clients:
+        host, port = args.clients.rsplit(":", 1)
+        clients(host, int(port))
+        return 0
     os.makedirs(args.out, exist_ok=True)
     recording = os.path.join(args.out, "recording")
     if not os.path.exists(os.path.join(recording, "meta.json")):
@@ -130,8 +151,8 @@ def main():
             p99s[kind].append(lat["p99"])
             extra = ""
             if load:
-                extra = (f"; clients: {counts['idle']} idle, {counts['pictures']} pictures fetched, "
-                         f"{counts['events_bytes'] // 1024} KiB of events read")
+                extra = (f"; clients: {counts.get('idle')} idle, {counts.get('pictures')} pictures fetched, "
+                         f"{counts.get('events_bytes', 0) // 1024} KiB of events read")
             print(f"round {r + 1}, {kind}: {frames} frames, latency median {lat['median'] / 1e3:.2f} ms, "
                   f"p99 {lat['p99'] / 1e3:.2f} ms, max {lat['max'] / 1e3:.2f} ms{extra}", flush=True)
     base = sum(p99s[kinds[0][0]]) / len(p99s[kinds[0][0]])

@@ -14,8 +14,8 @@
 //! overlay is drawn at the frame's size, where the maps' cells are, and scaled down after).
 //! Everything goes into one bounded channel whose full sends are dropped and counted (shown on
 //! the page). Drawing the overlay ([`sflm_app::overlay::overlay_image`]), encoding the JPEG and
-//! the JSON happen on the drawer's thread (`sflm-monitor`, at nice 10: the loop and the frame
-//! reader win the CPU), the HTTP on the server's (`sflm-http`); the loop never waits for
+//! the JSON happen on the drawer's thread (`sflm-monitor`, 10 nicer than the process: the loop
+//! and the frame reader win the CPU), the HTTP on the server's (`sflm-http`); the loop never waits for
 //! either. Commands go the other way through the controller's bounded command queue
 //! ([`sflm_control::command_queue`]), which the loop drains at every valve tick: the server's
 //! thread keeps the normal priority, so that a press reaches the valves within 100 ms on a
@@ -123,17 +123,20 @@ impl Shared {
 /// How long a picture is still drawn after the last viewer asked for one or read the stream.
 const WATCHED: Duration = Duration::from_secs(5);
 
-/// The nice value of the monitor's threads: the loop and the frame reader win the CPU.
-const NICE: libc::c_int = 10;
+/// How much nicer than the process the drawer's thread is: the loop and the frame reader win
+/// the CPU.
+const NICER: libc::c_int = 10;
 
-/// Lowers the calling thread's priority to [`NICE`] (Linux: a thread's own nice value); a
-/// refusal leaves it as it was.
+/// Lowers the calling thread's priority by [`NICER`] (Linux: a thread's own nice value), to 19
+/// at most; a refusal leaves it as it was.
 pub(crate) fn yield_to_the_loop() {
     #[cfg(target_os = "linux")]
-    // SAFETY: gettid and setpriority take no pointers; they change only this thread's nice value.
+    // SAFETY: gettid, getpriority and setpriority take no pointers; they read and change only
+    // this thread's nice value.
     unsafe {
         let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, NICE);
+        let now = libc::getpriority(libc::PRIO_PROCESS, tid);
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, (now + NICER).min(19));
     }
 }
 
