@@ -259,6 +259,17 @@ def main():
         press(cdp, frames, "#nozzle-1 button[data-value='force-off']", lambda m: not m & 1,
               "nozzle 1 forced off", results)
         cdp.wait("document.querySelector('#seg-1').classList.contains('forced')", "the bar to show nozzle 1 forced")
+        # The settings: each form sends its command, and the events list shows it applied.
+        for form, fields, shown in [
+            ("threshold-form", {"threshold": "25"}, "threshold 25 %"),
+            ("canopy-form", {"near": "1.0", "far": "1.9"}, "canopy band 1–1.9 m"),
+            ("mark-form", {"mark": "browser test"}, 'mark "browser test"'),
+        ]:
+            sets = "".join(f"document.getElementById({json.dumps(k)}).value = {json.dumps(v)};" for k, v in fields.items())
+            cdp.eval(f"(() => {{ {sets} document.getElementById({json.dumps(form)}).requestSubmit(); }})()")
+            cdp.wait(f"[...document.querySelectorAll('#events li')].some(li => li.textContent.includes({json.dumps(shown)}))",
+                     f"the events to show {shown}", timeout_s=5)
+            print(f"  {form}: the events list shows {shown!r}")
         time.sleep(0.4)
         cdp.screenshot(os.path.join(args.out, "monitor-overrides.png"))
         # The first screen of a phone, for the README.
@@ -273,7 +284,8 @@ def main():
         with open(os.path.join(report, "summary.json")) as f:
             summary = json.load(f)
         applied = " | ".join(summary.get("commands", []))
-        for c in ("master all-on", "master off", "master auto", f"nozzle {NOZZLES} force-on", "nozzle 1 force-off"):
+        for c in ("master all-on", "master off", "master auto", f"nozzle {NOZZLES} force-on", "nozzle 1 force-off",
+                  "threshold 25 %", "canopy band 1–1.9 m", 'mark "browser test"'):
             if c not in applied:
                 raise RuntimeError(f"the report's commands lack {c!r}: {applied}")
         if frames.last()[1] != 0:
