@@ -175,6 +175,8 @@ struct Whole<'a> {
 /// The drawer's state.
 struct Drawer {
     shared: Arc<Shared>,
+    /// Where the frame buffers go back to the loop.
+    spare: std::sync::mpsc::SyncSender<Vec<u8>>,
     published: Published,
     state: &'static str,
     run: Run,
@@ -209,8 +211,9 @@ impl Drawer {
                 }
                 self.event(text);
             }
-            Update::Picture(p) => {
+            Update::Picture(mut p) => {
                 self.draw(&p);
+                let _ = self.spare.try_send(std::mem::take(&mut p.rgb));
                 self.shared.picture_wanted.store(true, Ordering::Release);
                 return;
             }
@@ -321,9 +324,15 @@ fn threshold_set(line: &str) -> Option<f64> {
 }
 
 /// Starts the drawer on `rx`.
-pub fn spawn(rx: Receiver<Update>, shared: Arc<Shared>, published: Published) -> anyhow::Result<()> {
+pub fn spawn(
+    rx: Receiver<Update>,
+    shared: Arc<Shared>,
+    published: Published,
+    spare: std::sync::mpsc::SyncSender<Vec<u8>>,
+) -> anyhow::Result<()> {
     let mut drawer = Drawer {
         shared,
+        spare,
         published,
         state: "starting",
         run: Run::default(),

@@ -10,8 +10,9 @@
 //! each step a few numbers (the saving so far); at most every [`STATUS_MIN`] a small status;
 //! at most [`PICTURE_FPS`] times a second — only while a viewer has asked for a picture or read
 //! the event stream in the last few seconds, and only when the drawer has finished the last
-//! one — the decided frame with its shift and canopy maps (one copy of the frame's bytes: the
-//! overlay is drawn at the frame's size, where the maps' cells are, and scaled down after).
+//! one — the decided frame with its shift and canopy maps (one copy of the frame's bytes, into a
+//! buffer the drawer handed back, so no fresh memory is mapped on the loop's thread: the overlay
+//! is drawn at the frame's size, where the maps' cells are, and scaled down after).
 //! Everything goes into one bounded channel whose full sends are dropped and counted (shown on
 //! the page). Drawing the overlay ([`sflm_app::overlay::overlay_image`]), encoding the JPEG and
 //! the JSON happen on the drawer's thread (`sflm-monitor`, 10 nicer than the process: the loop
@@ -173,8 +174,10 @@ pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
     });
     shared.picture_wanted.store(true, Ordering::Relaxed);
     let (tx, rx) = std::sync::mpsc::sync_channel(UPDATES);
+    // The frame buffers come back from the drawer: the loop copies into memory already mapped.
+    let (spare_tx, spares) = std::sync::mpsc::sync_channel(2);
     let published = draw::Published::new();
-    draw::spawn(rx, shared.clone(), published.clone())?;
+    draw::spawn(rx, shared.clone(), published.clone(), spare_tx)?;
     http::spawn(
         listener,
         http::App::new(token.clone(), commands, published, shared.clone()),
@@ -182,7 +185,7 @@ pub fn serve(addr: SocketAddr) -> anyhow::Result<Served> {
     Ok(Served {
         addr: local,
         token,
-        web: Web::new(tx, shared, queue),
+        web: Web::new(tx, shared, queue, spares),
     })
 }
 
@@ -213,6 +216,8 @@ fn raise_open_files() {
 /// The loop's side of the monitor ([module doc](self)): copies, never waits.
 pub struct Web {
     tx: SyncSender<Update>,
+    /// Frame buffers the drawer is done with.
+    spares: std::sync::mpsc::Receiver<Vec<u8>>,
     shared: Arc<Shared>,
     queue: Option<CommandQueue>,
     last_status: Option<Instant>,
@@ -227,9 +232,15 @@ pub struct Web {
 }
 
 impl Web {
-    fn new(tx: SyncSender<Update>, shared: Arc<Shared>, queue: CommandQueue) -> Self {
+    fn new(
+        tx: SyncSender<Update>,
+        shared: Arc<Shared>,
+        queue: CommandQueue,
+        spares: std::sync::mpsc::Receiver<Vec<u8>>,
+    ) -> Self {
         Self {
             tx,
+            spares,
             shared,
             queue: Some(queue),
             last_status: None,
@@ -267,8 +278,11 @@ impl Web {
         let decided = step.decided_frame.filter(|_| step.gap_frames.is_some());
         let rgb = decided.map_or(frame.rgb, |d| d.rgb);
         let len = 3 * frame.width_px * frame.height_px;
+        let mut copy = self.spares.try_recv().unwrap_or_default();
+        copy.clear();
+        copy.extend_from_slice(&rgb[..len.min(rgb.len())]);
         let picture = draw::Picture {
-            rgb: rgb[..len.min(rgb.len())].to_vec(),
+            rgb: copy,
             width_px: frame.width_px,
             height_px: frame.height_px,
             maps: step.baseline_m.map(|b| (step.shifts.clone(), step.canopy.clone(), b)),
@@ -420,11 +434,12 @@ mod tests {
 
     fn served(addr: &str) -> Served {
         let (tx, _rx) = std::sync::mpsc::sync_channel(1);
+        let (_spare, spares) = std::sync::mpsc::sync_channel(1);
         let (_commands, queue) = sflm_control::command_queue(1).unwrap();
         Served {
             addr: addr.parse().unwrap(),
             token: "0123456789abcdef0123456789abcdef".into(),
-            web: Web::new(tx, Arc::new(Shared::default()), queue),
+            web: Web::new(tx, Arc::new(Shared::default()), queue, spares),
         }
     }
 
