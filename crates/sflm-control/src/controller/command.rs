@@ -114,16 +114,32 @@ impl fmt::Display for Value<'_> {
             Command::Master(m) => f.write_str(m.as_str()),
             Command::Nozzle { mode, .. } => f.write_str(mode.as_str()),
             Command::Threshold { on_pct, off_pct } => {
-                write!(f, "{on_pct} %")?;
+                write!(f, "{} %", Short(*on_pct))?;
                 match off_pct {
-                    Some(off) => write!(f, " (closes below {off} %)"),
+                    Some(off) => write!(f, " (closes below {} %)", Short(*off)),
                     None => f.write_str(" (hysteresis kept)"),
                 }
             }
-            Command::CanopyBand { near_m, far_m } => write!(f, "{near_m}–{far_m} m"),
+            Command::CanopyBand { near_m, far_m } => write!(f, "{}–{} m", Short(*near_m), Short(*far_m)),
             Command::CanopyAuto => f.write_str("auto"),
             Command::Mark(text) => write!(f, "{text:?}"),
         }
+    }
+}
+
+/// A setting's number as the log writes it: to 3 decimals (a millimetre, a thousandth of a
+/// percent), without trailing zeros (`1`, `1.9`, `1.156`); a band found from the shifts does
+/// not print its seventeen digits.
+struct Short(f64);
+
+impl fmt::Display for Short {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if !self.0.is_finite() {
+            return write!(f, "{}", self.0);
+        }
+        let text = format!("{:.3}", self.0);
+        let text = text.trim_end_matches('0').trim_end_matches('.');
+        f.write_str(if text == "-0" { "0" } else { text })
     }
 }
 

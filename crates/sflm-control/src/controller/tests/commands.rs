@@ -592,4 +592,29 @@ fn commands_read_from_their_text_form_and_print_back_to_it() {
         .to_string(),
         "threshold 20 % (closes below 15 %)"
     );
+    // A band found from the shifts, or a closing level worked out, prints to 3 decimals.
+    assert_eq!(
+        Command::CanopyBand {
+            near_m: 1.1562379270792007,
+            far_m: 1.9
+        }
+        .to_string(),
+        "canopy band 1.156–1.9 m"
+    );
+    assert_eq!(
+        Command::Threshold {
+            on_pct: 25.3,
+            off_pct: Some(25.3 - 5.0)
+        }
+        .to_string(),
+        "threshold 25.3 % (closes below 20.3 %)"
+    );
+    assert_eq!(
+        Command::CanopyBand {
+            near_m: 1.0,
+            far_m: 2.0004
+        }
+        .to_string(),
+        "canopy band 1–2 m"
+    );
 }
