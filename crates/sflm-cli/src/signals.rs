@@ -46,12 +46,23 @@ pub fn install(stop: &Stop) -> anyhow::Result<()> {
 /// On a panic, every valve output is sent all-closed before anything else (the unwinding that
 /// follows drops the outputs, which close them again): a bug must not leave nozzles open. A
 /// panic the image decoder raises on a corrupt file is caught and skipped as a bad frame
-/// (`sflm_io::catch_decoder_panic`): it closes nothing.
+/// (`sflm_io::catch_decoder_panic`): it closes nothing. Nor does a panic on a thread beside the
+/// loop ([`beside_the_loop`], the live monitor's): that thread ends, the loop goes on driving
+/// the valves.
 pub fn install_panic_hook() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         if sflm_io::panic_is_contained() {
             return default(info);
+        }
+        if is_beside_the_loop() {
+            default(info);
+            let name = std::thread::current().name().unwrap_or("?").to_owned();
+            let _ = writeln!(
+                std::io::stderr(),
+                "sflm: internal error on the thread {name}, beside the loop: no valve was touched, the loop goes on"
+            );
+            return;
         }
         let closed = sflm_io::valves::close_all_now();
         default(info);
@@ -60,4 +71,51 @@ pub fn install_panic_hook() {
             "sflm: internal error; {closed} valve outputs were sent all-closed"
         );
     }));
+}
+
+thread_local! {
+    static BESIDE_THE_LOOP: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Marks the calling thread as one beside the loop, which neither drives nor holds a valve
+/// (the live monitor's drawer and server): a panic on it ends it alone, and the panic hook
+/// closes no valve (the loop's valve ticks go on as they were).
+pub fn beside_the_loop() {
+    BESIDE_THE_LOOP.with(|b| b.set(true));
+}
+
+/// The calling thread was marked by [`beside_the_loop`].
+fn is_beside_the_loop() -> bool {
+    BESIDE_THE_LOOP.with(std::cell::Cell::get)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use super::*;
+
+    #[test]
+    fn a_panic_beside_the_loop_closes_no_valve_and_one_elsewhere_closes_them() {
+        install_panic_hook();
+        let closes = Arc::new(AtomicUsize::new(0));
+        let counted = closes.clone();
+        let _closer = sflm_io::valves::EmergencyClose::register(move || {
+            counted.fetch_add(1, Ordering::SeqCst);
+        });
+        let beside = std::thread::Builder::new()
+            .name("sflm-test-beside".into())
+            .spawn(|| {
+                beside_the_loop();
+                panic!("a monitor's bug");
+            })
+            .unwrap()
+            .join();
+        assert!(beside.is_err());
+        assert_eq!(closes.load(Ordering::SeqCst), 0, "a panic beside the loop sent all-closed");
+        let elsewhere = std::thread::spawn(|| panic!("the loop's bug")).join();
+        assert!(elsewhere.is_err());
+        assert!(closes.load(Ordering::SeqCst) >= 1, "a panic elsewhere did not send all-closed");
+    }
 }

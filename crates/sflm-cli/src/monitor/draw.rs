@@ -344,6 +344,8 @@ pub fn spawn(
         picture_seq: 0,
     };
     std::thread::Builder::new().name("sflm-monitor".into()).spawn(move || {
+        // A panic here ends the drawer alone: the loop's sends find it gone and drop.
+        crate::signals::beside_the_loop();
         super::yield_to_the_loop();
         for update in rx {
             drawer.take(update);

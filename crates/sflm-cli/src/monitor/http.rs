@@ -341,6 +341,9 @@ pub fn spawn(listener: std::net::TcpListener, app: App) -> anyhow::Result<()> {
     std::thread::Builder::new()
         .name("sflm-http".into())
         .spawn(move || {
+            // A panic in a request's task ends that connection; one here ends the server; the
+            // loop goes on either way, and no valve is touched.
+            crate::signals::beside_the_loop();
             // Ends with the process; axum keeps accepting through passing errors (EMFILE).
             let _ = runtime.block_on(async move { axum::serve(listener, routes).await });
         })
