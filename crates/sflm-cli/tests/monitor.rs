@@ -398,12 +398,28 @@ fn the_page_the_status_the_picture_and_the_stream_are_open_to_view() {
 }
 
 #[test]
-fn idle_connections_and_a_stream_nobody_reads_do_not_hold_up_the_valves() {
+fn idle_connections_and_clients_that_never_read_do_not_hold_up_the_valves() {
     let live = Live::start();
-    // 500 connections that never send a byte, and one event stream that is never read.
-    let idle: Vec<TcpStream> = (0..500).map(|_| TcpStream::connect(&live.addr).unwrap()).collect();
+    // 1000 connections that never send a byte, one event stream that is never read, and one
+    // client that asks for the picture 400 times in one go (some 20 MB of answers, pipelined)
+    // with a small receive buffer and never reads: the server's send queue to it fills.
+    room_for_files(1200);
+    let idle: Vec<TcpStream> = (0..1000).map(|_| TcpStream::connect(&live.addr).unwrap()).collect();
     let stalled = unread_stream(&live.addr);
-    std::thread::sleep(Duration::from_secs(2));
+    wait_for_a_picture(&live.addr);
+    let hostile = unread_pictures(&live.addr, 400);
+    let port: u16 = live.addr.rsplit(':').next().unwrap().parse().unwrap();
+    let start = Instant::now();
+    let mut queued = 0;
+    while queued < 64 * 1024 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the client that never reads is not stalled: {queued} bytes queued to it"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        queued = server_send_queue(port, &hostile);
+    }
+    std::thread::sleep(Duration::from_secs(1));
     let t0 = Instant::now();
     let (code, text) = live.command("master all-on", &[("X-Sflm-Token", &live.token)]);
     assert_eq!(code, 202, "{text}");
@@ -413,6 +429,9 @@ fn idle_connections_and_a_stream_nobody_reads_do_not_hold_up_the_valves() {
         "master all-on under load took {took:?}"
     );
     std::thread::sleep(Duration::from_secs(1));
+    // Still stalled, and the page still answers the others.
+    assert!(server_send_queue(port, &hostile) > 0, "the stalled client was let go");
+    assert_eq!(live.request("GET", "/api/status", &[], b"").0, 200);
     // The heartbeat never missed: no gap longer than a heartbeat and a half.
     let frames = live.board.frames();
     let (longest, _) = common::board::longest_gap(&frames);
@@ -420,8 +439,34 @@ fn idle_connections_and_a_stream_nobody_reads_do_not_hold_up_the_valves() {
         longest < Duration::from_millis(150),
         "a gap of {longest:?} between valve frames"
     );
-    drop((idle, stalled));
+    eprintln!(
+        "{queued} bytes queued to the client that never reads; master all-on took {took:?}; longest gap {longest:?}"
+    );
+    drop((idle, stalled, hostile));
     assert_eq!(live.stop().len(), 1);
+}
+
+/// Raises this process's soft limit of open files towards 4096 (within the hard limit, which
+/// must allow `n`): the test holds a thousand connections, the tests beside it their own.
+fn room_for_files(n: u64) {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit and setrlimit read and write only this struct on the stack.
+    unsafe {
+        assert_eq!(libc::getrlimit(libc::RLIMIT_NOFILE, &mut r), 0);
+        assert!(
+            r.rlim_max >= n as libc::rlim_t,
+            "the hard limit of open files is {}",
+            r.rlim_max
+        );
+        let want = r.rlim_max.min(4096);
+        if r.rlim_cur < want {
+            r.rlim_cur = want;
+            assert_eq!(libc::setrlimit(libc::RLIMIT_NOFILE, &r), 0);
+        }
+    }
 }
 
 /// An event stream opened and never read.
@@ -429,6 +474,67 @@ fn unread_stream(addr: &str) -> TcpStream {
     let mut s = TcpStream::connect(addr).unwrap();
     write!(s, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
     s
+}
+
+/// Waits until the monitor has a picture (asking for one makes it draw).
+fn wait_for_a_picture(addr: &str) {
+    let start = Instant::now();
+    loop {
+        let mut s = TcpStream::connect(addr).unwrap();
+        write!(
+            s,
+            "GET /api/frame.jpg HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        let _ = s.read_to_end(&mut out);
+        if out.starts_with(b"HTTP/1.1 200") {
+            return;
+        }
+        assert!(start.elapsed() < Duration::from_secs(10), "no picture");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// `count` picture requests sent at once on one connection with a 4 KiB receive buffer, and
+/// never a byte read.
+fn unread_pictures(addr: &str, count: usize) -> TcpStream {
+    use std::os::fd::AsRawFd as _;
+    let mut s = TcpStream::connect(addr).unwrap();
+    let small: libc::c_int = 4096;
+    // SAFETY: setsockopt reads one c_int from this stack for this socket.
+    let r = unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&raw const small).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    assert_eq!(r, 0, "setsockopt SO_RCVBUF");
+    let one = format!("GET /api/frame.jpg HTTP/1.1\r\nHost: {addr}\r\n\r\n");
+    s.write_all(one.repeat(count).as_bytes()).unwrap();
+    s
+}
+
+/// Bytes the server on `port` has queued and not yet had acknowledged to `client` (Linux's
+/// `/proc/net/tcp`: the server's socket, whose remote port is the client's), 0 when none.
+fn server_send_queue(port: u16, client: &TcpStream) -> u64 {
+    let client_port = client.local_addr().unwrap().port();
+    let table = std::fs::read_to_string("/proc/net/tcp").unwrap();
+    let port_of = |a: &str| u16::from_str_radix(a.rsplit(':').next()?, 16).ok();
+    table
+        .lines()
+        .skip(1)
+        .find_map(|line| {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() < 5 || port_of(f[1])? != port || port_of(f[2])? != client_port {
+                return None;
+            }
+            u64::from_str_radix(f[4].split(':').next()?, 16).ok()
+        })
+        .unwrap_or(0)
 }
 
 #[test]
