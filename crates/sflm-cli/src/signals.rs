@@ -113,9 +113,16 @@ mod tests {
             .unwrap()
             .join();
         assert!(beside.is_err());
-        assert_eq!(closes.load(Ordering::SeqCst), 0, "a panic beside the loop sent all-closed");
+        assert_eq!(
+            closes.load(Ordering::SeqCst),
+            0,
+            "a panic beside the loop sent all-closed"
+        );
         let elsewhere = std::thread::spawn(|| panic!("the loop's bug")).join();
         assert!(elsewhere.is_err());
-        assert!(closes.load(Ordering::SeqCst) >= 1, "a panic elsewhere did not send all-closed");
+        assert!(
+            closes.load(Ordering::SeqCst) >= 1,
+            "a panic elsewhere did not send all-closed"
+        );
     }
 }
