@@ -14,6 +14,10 @@
 //! **Without a GPS** there are no coordinates: each Feature has a `null` geometry (valid
 //! GeoJSON) and the positions along the row in metres (`from_m`, `to_m`), and the collection
 //! says so in its `sflm` member.
+//!
+//! **Marks.** Each `mark TEXT` the operator dropped (from the live monitor) is a Feature too: a
+//! Point where the camera (the antenna) was when the mark was applied, with `mark` (the text),
+//! `at_m` (the odometer) and `time_s`; `null` geometry without a GPS.
 
 use std::path::Path;
 
@@ -32,6 +36,14 @@ struct Segment {
     duty_m: f64,
 }
 
+/// A mark the operator dropped: its text, when and where along the row.
+#[derive(Debug, Clone, PartialEq)]
+struct Mark {
+    t_s: f64,
+    odometer_m: f64,
+    text: String,
+}
+
 /// The segments of a run and the GPS track to place them.
 #[derive(Debug, Clone)]
 pub struct AppliedMap {
@@ -41,6 +53,7 @@ pub struct AppliedMap {
     open: Vec<Option<(f64, f64, f64)>>,
     last: Option<(f64, f64, Vec<f32>)>,
     segments: Vec<Segment>,
+    marks: Vec<Mark>,
     /// `(odometer, lon, lat)`, odometer non-decreasing.
     track: Vec<(f64, f64, f64)>,
 }
@@ -56,6 +69,7 @@ impl AppliedMap {
             open: vec![None; n],
             last: None,
             segments: Vec::new(),
+            marks: Vec::new(),
             track: Vec::new(),
         }
     }
@@ -107,6 +121,15 @@ impl AppliedMap {
         self.last = Some((t_s, odometer_m, states.to_vec()));
     }
 
+    /// The operator's mark `text`, applied at `t_s` with the odometer at `odometer_m`.
+    pub fn push_mark(&mut self, t_s: f64, odometer_m: f64, text: &str) {
+        self.marks.push(Mark {
+            t_s,
+            odometer_m,
+            text: text.to_string(),
+        });
+    }
+
     /// Closes the segments still open at the end of the run.
     pub fn finish(&mut self) {
         if let Some((t, o, _)) = self.last.clone() {
@@ -144,7 +167,7 @@ impl AppliedMap {
 
     /// The FeatureCollection.
     pub fn to_geojson(&self) -> serde_json::Value {
-        let features: Vec<serde_json::Value> = self
+        let mut features: Vec<serde_json::Value> = self
             .segments
             .iter()
             .map(|s| {
@@ -184,6 +207,17 @@ impl AppliedMap {
                 })
             })
             .collect();
+        features.extend(self.marks.iter().map(|m| {
+            let geometry = match self.position(m.odometer_m) {
+                Some((lon, lat)) => serde_json::json!({ "type": "Point", "coordinates": [lon, lat] }),
+                None => serde_json::Value::Null,
+            };
+            serde_json::json!({
+                "type": "Feature",
+                "geometry": geometry,
+                "properties": { "mark": m.text, "at_m": m.odometer_m, "time_s": m.t_s }
+            })
+        }));
         serde_json::json!({
             "type": "FeatureCollection",
             "sflm": {
@@ -266,6 +300,22 @@ mod tests {
         assert!((lon(0) - 3.000_02).abs() < 1e-12 && (lon(3) - 3.000_05).abs() < 1e-12);
         assert!(c.iter().all(|p| p[1].as_f64() == Some(43.0)));
         assert!(g["sflm"]["positions"].as_str().unwrap().starts_with("WGS 84"));
+        // A mark: a Point where the camera was (no nozzle offset), after the segments.
+        m.push_mark(0.5, 3.5, "row 12: missing vines");
+        let g = m.to_geojson();
+        let mark = &g["features"][1];
+        assert_eq!(mark["geometry"]["type"], "Point");
+        let c = mark["geometry"]["coordinates"].as_array().unwrap();
+        assert!((c[0].as_f64().unwrap() - 3.000_035).abs() < 1e-12 && c[1].as_f64() == Some(43.0));
+        assert_eq!(mark["properties"]["mark"], "row 12: missing vines");
+        assert_eq!(mark["properties"]["at_m"], 3.5);
+        assert_eq!(mark["properties"]["time_s"], 0.5);
+        // Without a GPS, a mark has no geometry but its place along the row.
+        let mut bare = AppliedMap::new(0.5, vec![None]);
+        bare.push_mark(1.0, 2.0, "stone");
+        let f = &bare.to_geojson()["features"][0];
+        assert!(f["geometry"].is_null());
+        assert_eq!(f["properties"]["at_m"], 2.0);
         // Fixes going backwards or not finite are ignored.
         m.push_fix(1.0, fix(0.0, 0.0));
         m.push_fix(20.0, fix(f64::NAN, 0.0));

@@ -465,6 +465,14 @@ fn report(
     let Ended { result, sink_error } = ended;
     let signal = stop.signal();
     let out = &mut run.out;
+    // The operator's marks go on the as-applied map where they were dropped.
+    if let Some((_, map)) = out.applied.as_mut() {
+        for a in run.controller.commands() {
+            if let sflm_control::Command::Mark(text) = &a.command {
+                map.push_mark(a.t_s, a.odometer_m, text);
+            }
+        }
+    }
     let outputs: Vec<OutputReport> = out.bank.reports().cloned().collect();
     let output_fail_safes = out.bank.episodes();
     let (mut problems, notes) = out.finish();
@@ -661,6 +669,62 @@ mod tests {
         assert_eq!(summary.commands.len(), 2, "{:?}", summary.commands);
         assert!(summary.commands[0].contains("master off") && summary.commands[1].contains("master auto"));
         assert_eq!(summary.commands_refused, 1);
+    }
+
+    /// An operator who drops a mark at frame 60.
+    struct Marker {
+        sender: sflm_control::CommandSender,
+        queue: Option<sflm_control::CommandQueue>,
+        frames: u64,
+    }
+
+    impl Monitor for Marker {
+        fn commands(&mut self) -> Option<sflm_control::CommandQueue> {
+            self.queue.take()
+        }
+        fn step(&mut self, step: &Step<'_>, _sent: &[f32]) {
+            if step.kind == StepKind::Frame {
+                self.frames += 1;
+                if self.frames == 60 {
+                    self.sender.send("mark row 12: missing vines".parse().unwrap()).unwrap();
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_mark_from_the_monitor_is_on_the_as_applied_map_where_it_was_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let applied = dir.path().join("applied.geojson");
+        let config = RunConfig::resolve(&RunArgs {
+            report: Some(dir.path().join("report")),
+            applied: Some(applied.clone()),
+            quiet: true,
+            ..RunArgs::default()
+        })
+        .unwrap();
+        let (sender, queue) = sflm_control::command_queue(4).unwrap();
+        let mut op = Marker {
+            sender,
+            queue: Some(queue),
+            frames: 0,
+        };
+        run_with(&config, &Stop::new(), &mut op).unwrap();
+        let map: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&applied).unwrap()).unwrap();
+        let marks: Vec<&serde_json::Value> = map["features"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["properties"]["mark"].is_string())
+            .collect();
+        assert_eq!(marks.len(), 1, "{map}");
+        let p = &marks[0]["properties"];
+        assert_eq!(p["mark"], "row 12: missing vines");
+        // Frame 60 of the default pass at 2 m/s and 15 fps: about 8 m along the row, 4 s in.
+        let (at_m, time_s) = (p["at_m"].as_f64().unwrap(), p["time_s"].as_f64().unwrap());
+        assert!((7.0..9.0).contains(&at_m) && (3.5..4.5).contains(&time_s), "{p}");
+        // The default pass has no GPS: no geometry.
+        assert!(marks[0]["geometry"].is_null());
     }
 
     #[test]
