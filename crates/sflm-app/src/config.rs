@@ -163,6 +163,8 @@ pub struct RunConfig {
     pub dated_report: bool,
     /// The work switch.
     pub work_switch: Option<SwitchUri>,
+    /// Where the live monitor listens (`--monitor`, the `monitor` key).
+    pub monitor: Option<std::net::SocketAddr>,
 }
 
 /// The name of a dated report directory for a run started at `at`: its UTC time to the
@@ -382,6 +384,11 @@ impl RunConfig {
             report,
             dated_report,
             work_switch,
+            monitor: match (args.monitor, file.monitor.as_deref()) {
+                (Some(m), _) => Some(m),
+                (None, Some(m)) => Some(crate::sprayer::parse_monitor(m)?),
+                (None, None) => None,
+            },
             input,
         })
     }
