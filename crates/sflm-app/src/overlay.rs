@@ -11,9 +11,11 @@
 //! each end of the band with the paper's sizes), so the mask covers every pixel the matcher
 //! read and no pixel it did not.
 //!
-//! The zone's leaf fraction (`sflm_control::Zones::leaf_fractions`) counts the cells whose
+//! The zone's leaf fraction (`sflm_control::Zones::leaf_fractions`) is taken over the cells whose
 //! centre row lies in the zone; this picture shows those cells' tiles, so what is drawn inside a
 //! zone is what its percentage was computed from, to within half a pitch at the zone's edges.
+//! With the default profile a zone averages its cells' covers (the share of each cell's pixels
+//! decided canopy), which a tile drawn whole or not at all shows only to within that share.
 
 use crate::{Context, Result, bail, ensure};
 use image::{GrayImage, Luma, Rgb, RgbImage};
