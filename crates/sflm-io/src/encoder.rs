@@ -125,6 +125,24 @@ pub struct EncoderConfig {
     pub debounce_us: u32,
 }
 
+/// The GPIO chip's device path and the line offset of a `CHIP:LINE` URI path
+/// (`gpiochip0:17`, `/dev/gpiochip0:17`), or why not.
+pub(crate) fn chip_and_line(path: &str) -> Result<(String, u32), String> {
+    let (chip, line) = path.rsplit_once(':').ok_or("no :LINE after the chip")?;
+    if chip.is_empty() {
+        return Err("no chip".to_string());
+    }
+    let line: u32 = line
+        .parse()
+        .map_err(|_| format!("line {line:?} is not a line offset (0, 1, 2 …)"))?;
+    let chip = if chip.starts_with('/') {
+        chip.to_string()
+    } else {
+        format!("/dev/{chip}")
+    };
+    Ok((chip, line))
+}
+
 impl EncoderConfig {
     /// Parses `encoder:CHIP:LINE?ticks_per_m=…[&edges=rising|falling|both][&window=N]`
     /// `[&timeout_s=S][&report_hz=H][&debounce_us=U]`.
@@ -137,18 +155,7 @@ impl EncoderConfig {
             .strip_prefix("encoder:")
             .ok_or_else(|| err("does not start with encoder:"))?;
         let (path, query) = rest.split_once('?').unwrap_or((rest, ""));
-        let (chip, line) = path.rsplit_once(':').ok_or_else(|| err("no :LINE after the chip"))?;
-        if chip.is_empty() {
-            return Err(err("no chip"));
-        }
-        let line: u32 = line
-            .parse()
-            .map_err(|_| err(&format!("line {line:?} is not a line offset (0, 1, 2 …)")))?;
-        let chip = if chip.starts_with('/') {
-            chip.to_string()
-        } else {
-            format!("/dev/{chip}")
-        };
+        let (chip, line) = chip_and_line(path).map_err(|why| err(&why))?;
         let mut config = Self {
             uri: uri.to_string(),
             chip,

@@ -9,6 +9,7 @@ use std::ops::Range;
 use sflm_core::{CanopyThreshold, Direction, GridGeometry, Intrinsics};
 
 use crate::decision::{Decider, Proportional, Transition};
+use crate::error::Error;
 
 /// The cell columns looking at the wall travelled since the last decision at `decided_m`:
 /// centred on the principal point `cx_px`, `Δodometer · f / Z` pixels wide at the canopy's
@@ -57,11 +58,29 @@ pub(super) fn column_positions(
     (0..end - start).map(move |i| at(if sign > 0.0 { start + i } else { end - 1 - i }))
 }
 
+/// The decider's transitions at wall position `position_m` for the zones' `fractions`,
+/// appended to `plan`; in proportional mode, their duties (see [`plan_duties`]).
+pub(super) fn plan_at(
+    decider: &mut Decider,
+    proportional: Option<Proportional>,
+    fractions: &[f64],
+    duty: &mut [f32],
+    plan: &mut Vec<Transition>,
+    position_m: f64,
+) -> Result<(), Error> {
+    let from = plan.len();
+    decider.update(position_m, fractions, plan)?;
+    if let Some(p) = proportional {
+        plan_duties(p, decider, fractions, duty, plan, from, position_m);
+    }
+    Ok(())
+}
+
 /// In proportional mode `p`, turns the decider's open transitions in `plan` into duties from
 /// each zone's leaf fraction (in 5 % steps, at least 5 %), and plans a duty change at
 /// `position_m` for every open nozzle whose fraction moved by a step; `duty` is the duty last
 /// planned per nozzle. The decider's transitions of this update are `plan[from..]`.
-pub(super) fn plan_duties(
+fn plan_duties(
     p: Proportional,
     decider: &Decider,
     fractions: &[f64],

@@ -113,7 +113,7 @@ pub use self::run::LivePace;
 pub use self::step::{LoopCounters, Step, StepKind};
 pub use self::switch::{SWITCH_QUEUE, SwitchChange, SwitchQueue, SwitchReading, SwitchSender, work_switch_queue};
 
-use self::decide::{column_positions, plan_duties, slice_columns};
+use self::decide::{column_positions, plan_at, slice_columns};
 use self::ring::{Pair, Ring, luma_columns};
 use self::valves::Valves;
 use crate::auto_canopy::CanopyTracker;
@@ -525,21 +525,15 @@ impl Controller {
                         .zones
                         .leaf_fractions_in(canopy, col..col + 1, &mut self.fractions)
                         .map_err(control)?;
-                    let from = self.plan.len();
-                    self.decider
-                        .update(x, &self.fractions, &mut self.plan)
-                        .map_err(control)?;
-                    if let Some(p) = self.config.proportional {
-                        plan_duties(
-                            p,
-                            &self.decider,
-                            &self.fractions,
-                            &mut self.duty,
-                            &mut self.plan,
-                            from,
-                            x,
-                        );
-                    }
+                    plan_at(
+                        &mut self.decider,
+                        self.config.proportional,
+                        &self.fractions,
+                        &mut self.duty,
+                        &mut self.plan,
+                        x,
+                    )
+                    .map_err(control)?;
                 }
                 // What the step shows: the slice's fractions.
                 self.config
@@ -552,20 +546,15 @@ impl Controller {
                     .zones
                     .leaf_fractions(canopy, &mut self.fractions)
                     .map_err(control)?;
-                self.decider
-                    .update(position_m, &self.fractions, &mut self.plan)
-                    .map_err(control)?;
-                if let Some(p) = self.config.proportional {
-                    plan_duties(
-                        p,
-                        &self.decider,
-                        &self.fractions,
-                        &mut self.duty,
-                        &mut self.plan,
-                        0,
-                        position_m,
-                    );
-                }
+                plan_at(
+                    &mut self.decider,
+                    self.config.proportional,
+                    &self.fractions,
+                    &mut self.duty,
+                    &mut self.plan,
+                    position_m,
+                )
+                .map_err(control)?;
             }
         }
         self.decided_m = Some(position_m);

@@ -14,6 +14,40 @@ use crate::zones::RowSpan;
 mod commands;
 mod switch;
 
+/// Runs `c` over `wall` at its constant speed, frames and valve ticks in time order as the
+/// run loop gives them, calling `before(c, t_s)` before each step (where the run loop drains
+/// its commands and the work switch) and keeping `row(step)` of each.
+fn drive_rows<R>(
+    c: &mut Controller,
+    wall: &mut Wall,
+    before: &mut dyn FnMut(&mut Controller, f64),
+    row: impl Fn(&Step<'_>) -> R,
+) -> Vec<R> {
+    let (v, tick_s) = (wall.speed_mps, c.config().tick_s);
+    let at = |t: f64| SpeedSample {
+        speed_mps: v,
+        odometer_m: v * t,
+    };
+    let mut rows = Vec::new();
+    let mut last: Option<f64> = None;
+    while let Some(frame) = wall.next_frame().unwrap() {
+        if let Some(mut t) = last {
+            loop {
+                t += tick_s;
+                if t >= frame.t_s - 0.25 * tick_s {
+                    break;
+                }
+                before(c, t);
+                rows.push(row(&c.tick(t, at(t)).unwrap()));
+            }
+        }
+        before(c, frame.t_s);
+        rows.push(row(&c.process(&frame, at(frame.t_s)).unwrap()));
+        last = Some(frame.t_s);
+    }
+    rows
+}
+
 /// A synthetic wall seen by a camera of focal `F_PX` at `fps`: the upper half of the image
 /// sees a textured plane `NEAR_M` away (canopy), the lower half one `FAR_M` away (the row
 /// behind); content moves rightward as the camera travels at `speed_mps`.

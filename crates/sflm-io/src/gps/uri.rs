@@ -57,6 +57,20 @@ pub enum UdpSender {
 }
 
 impl UdpSender {
+    /// The sender a `from=` value names: an address with its port (`192.168.1.20:4001`,
+    /// `[::1]:4001`) or a host alone (`192.168.1.20`, `[::1]`); `None` for anything else.
+    pub(crate) fn parse_from(value: &str) -> Option<Self> {
+        let host = value
+            .strip_prefix('[')
+            .and_then(|h| h.strip_suffix(']'))
+            .unwrap_or(value);
+        if let Ok(a) = value.parse::<SocketAddr>() {
+            Some(UdpSender::Addr(a))
+        } else {
+            host.parse::<IpAddr>().ok().map(UdpSender::Host)
+        }
+    }
+
     /// Whether a datagram from `peer` is taken; `pinned` is the first sender, once heard.
     pub fn accepts(&self, pinned: Option<SocketAddr>, peer: SocketAddr) -> bool {
         let same_ip = |a: IpAddr, b: IpAddr| a.to_canonical() == b.to_canonical();
@@ -178,17 +192,7 @@ pub fn parse_gps_uri(uri: &str) -> Result<GpsUri, GpsError> {
                     .ok_or_else(|| bad(BAUD_EXPECTED))?;
             }
             "from" if scheme == "nmea-udp" => {
-                let host = value
-                    .strip_prefix('[')
-                    .and_then(|h| h.strip_suffix(']'))
-                    .unwrap_or(value);
-                from = if let Ok(a) = value.parse::<SocketAddr>() {
-                    UdpSender::Addr(a)
-                } else if let Ok(ip) = host.parse::<IpAddr>() {
-                    UdpSender::Host(ip)
-                } else {
-                    return Err(bad(FROM_EXPECTED));
-                };
+                from = UdpSender::parse_from(value).ok_or_else(|| bad(FROM_EXPECTED))?;
             }
             "max_accel" => {
                 limits.max_accel_mps2 = value

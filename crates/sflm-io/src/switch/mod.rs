@@ -22,7 +22,7 @@
 //! says on, every nozzle stays closed ([`sflm_control::Controller::attach_work_switch`]).
 
 use std::fmt;
-use std::net::{IpAddr, SocketAddr};
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -178,17 +178,7 @@ pub fn parse_switch_uri(uri: &str) -> Result<SwitchUri, SwitchError> {
     };
     match scheme {
         "gpio" => {
-            let (chip, line) = path.rsplit_once(':').ok_or_else(|| err("no :LINE after the chip"))?;
-            if chip.is_empty() {
-                return Err(err("no chip"));
-            }
-            let line: u32 = line
-                .parse()
-                .map_err(|_| err(&format!("line {line:?} is not a line offset (0, 1, 2 …)")))?;
-            let chip = match chip.starts_with('/') {
-                true => chip.to_string(),
-                false => format!("/dev/{chip}"),
-            };
+            let (chip, line) = crate::encoder::chip_and_line(path).map_err(|why| err(&why))?;
             let (mut active_low, mut debounce_ms, mut poll_ms) = (false, 20, 10);
             for (name, value) in pairs {
                 match name {
@@ -234,21 +224,13 @@ pub fn parse_switch_uri(uri: &str) -> Result<SwitchUri, SwitchError> {
             for (name, value) in pairs {
                 match name {
                     "from" => {
-                        let host = value
-                            .strip_prefix('[')
-                            .and_then(|h| h.strip_suffix(']'))
-                            .unwrap_or(value);
-                        from = if let Ok(a) = value.parse::<SocketAddr>() {
-                            UdpSender::Addr(a)
-                        } else if let Ok(ip) = host.parse::<IpAddr>() {
-                            UdpSender::Host(ip)
-                        } else {
-                            return Err(bad(
+                        from = UdpSender::parse_from(value).ok_or_else(|| {
+                            bad(
                                 "from",
                                 value,
                                 "the sender's IP address, with or without its port: 192.168.1.20 or 192.168.1.20:4001",
-                            ));
-                        };
+                            )
+                        })?;
                     }
                     "timeout_s" => {
                         timeout_s = value

@@ -45,26 +45,7 @@ fn at(speed_mps: f64, t_s: f64) -> SpeedSample {
 /// run loop gives them, calling `before(c, t_s)` before each step (where the run loop drains
 /// its commands).
 fn drive(c: &mut Controller, wall: &mut Wall, before: &mut dyn FnMut(&mut Controller, f64)) -> Vec<Row> {
-    let (v, tick_s) = (wall.speed_mps, c.config().tick_s);
-    let mut rows = Vec::new();
-    let mut last: Option<f64> = None;
-    while let Some(frame) = wall.next_frame().unwrap() {
-        if let Some(mut t) = last {
-            loop {
-                t += tick_s;
-                if t >= frame.t_s - 0.25 * tick_s {
-                    break;
-                }
-                before(c, t);
-                rows.push(row(&c.tick(t, at(v, t)).unwrap()));
-            }
-        }
-        before(c, frame.t_s);
-        let t_s = frame.t_s;
-        rows.push(row(&c.process(&frame, at(v, t_s)).unwrap()));
-        last = Some(t_s);
-    }
-    rows
+    drive_rows(c, wall, before, row)
 }
 
 /// [`config`] with the canopy above the edge's reach (nozzles 3 and 4 open, 1 and 2 not).

@@ -22,11 +22,6 @@ struct Row {
 /// Runs `c` over `wall`, frames and valve ticks in time order as the run loop gives them,
 /// calling `before(c, t_s)` before each step.
 fn drive(c: &mut Controller, wall: &mut Wall, before: &mut dyn FnMut(&mut Controller, f64)) -> Vec<Row> {
-    let (v, tick_s) = (wall.speed_mps, c.config().tick_s);
-    let at = |t: f64| SpeedSample {
-        speed_mps: v,
-        odometer_m: v * t,
-    };
     let row = |s: &Step<'_>| Row {
         t_s: s.t_s,
         states: s.states.to_vec(),
@@ -34,25 +29,7 @@ fn drive(c: &mut Controller, wall: &mut Wall, before: &mut dyn FnMut(&mut Contro
         work: s.overrides.work,
         notes: s.commands.to_vec(),
     };
-    let mut rows = Vec::new();
-    let mut last: Option<f64> = None;
-    while let Some(frame) = wall.next_frame().unwrap() {
-        if let Some(mut t) = last {
-            loop {
-                t += tick_s;
-                if t >= frame.t_s - 0.25 * tick_s {
-                    break;
-                }
-                before(c, t);
-                rows.push(row(&c.tick(t, at(t)).unwrap()));
-            }
-        }
-        before(c, frame.t_s);
-        let t_s = frame.t_s;
-        rows.push(row(&c.process(&frame, at(t_s)).unwrap()));
-        last = Some(t_s);
-    }
-    rows
+    drive_rows(c, wall, before, row)
 }
 
 fn between(rows: &[Row], from: f64, to: f64) -> Vec<&Row> {
